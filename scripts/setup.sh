@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Sets up somv2v in ./.venv from a bare machine.
+#   scripts/setup.sh            runtime only (live pipeline: no torch, no Sionna)
+#   scripts/setup.sh all        runtime + training (torch CPU) + ray tracing (Sionna RT) + test tools
+#   scripts/setup.sh train,dev  any comma-separated list of extras
+set -euo pipefail
+cd "$(dirname "$0")/.."
+extras="${1:-}"
+[ "$extras" = "all" ] && extras="train,rt,dev"
+if [[ ",$extras," == *",rt,"* ]]; then
+    # Dr.Jit's LLVM backend (Sionna RT on CPU) crashes with Debian's libLLVM 15; libLLVM 19 works.
+    if [ ! -e /usr/lib/x86_64-linux-gnu/libLLVM-19.so ] && [ ! -e /usr/lib/x86_64-linux-gnu/libLLVM.so.19.1 ]; then
+        if command -v apt-get >/dev/null; then
+            SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+            $SUDO apt-get update -qq && $SUDO apt-get install -y -qq libllvm19
+        else
+            echo "setup: Sionna RT on CPU needs libLLVM 19; install it with your package manager" >&2
+        fi
+    fi
+fi
+[ -x .venv/bin/python ] || python3 -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip
+if [ -n "$extras" ]; then spec=".[${extras}]"; else spec="."; fi
+.venv/bin/python -m pip install -q -e "$spec"
+echo "setup: installed somv2v${extras:+ with extras [$extras]} into .venv (activate: source .venv/bin/activate)"

@@ -1,0 +1,17 @@
+"""Errors a user can act on. Commands catch ``SomError`` and print its message instead of a traceback."""
+
+
+class SomError(Exception):
+    """Base class: a bad file, parameter or model. The message says what is wrong and where."""
+
+
+class ScenarioError(SomError, ValueError):
+    """A scenario file is malformed: the message names the file and the field."""
+
+
+class DatasetError(SomError):
+    """A dataset directory is missing, incomplete or inconsistent."""
+
+
+class ModelError(SomError):
+    """A model file is missing or does not fit (for example, a wrong input shape)."""
