@@ -1,0 +1,63 @@
+"""Field specifications of each message type, version SCHEMA_VERSION.
+
+One table drives both the strict decoder (msgs/codec.py) and the JSON schema written into
+bags (msgs/jsonschema.py). An array spec is ("array", dtype, shape): dtype is a numpy
+little-endian type string, shape entries are fixed ints or a letter; the same letter must
+have the same length everywhere in one message (e.g. every per-path array has P entries).
+"""
+from __future__ import annotations
+
+SCHEMA_VERSION = 1
+SCHEMA_NAME = "somv2v"
+
+HEADER = ("map", {"stamp_ns": ("int",), "seq": ("int",), "frame_id": ("str",), "pub_time_ns": ("int",)})
+SOURCE = ("map", {"vehicle": ("str",), "stamp_ns": ("int",), "seq": ("int",), "pub_time_ns": ("int",)})
+SOURCES = ("list", SOURCE)
+TIMINGS = ("floatmap",)  # str -> float (ms)
+
+FIELDS: dict[str, dict[str, tuple]] = {
+    "LidarScan": {
+        "header": HEADER,
+        "vehicle": ("str",),
+        "snapshot": ("int",),
+        "pose": ("array", "<f8", (4,)),
+        "velocity": ("array", "<f8", (3,)),
+        "points": ("array", "<f4", ("N", 3)),
+    },
+    "ScattererMap": {
+        "header": HEADER,
+        "link": ("str",),
+        "tx": ("str",),
+        "rx": ("str",),
+        "density": ("array", "<f4", ("S", "S")),
+        "box": ("array", "<f8", (4,)),
+        "features": ("array", "<f4", (3, "G", "G")),
+        "n_valid": ("int",),
+        "tx_pose": ("array", "<f8", (4,)),
+        "rx_pose": ("array", "<f8", (4,)),
+        "tx_velocity": ("array", "<f8", (3,)),
+        "rx_velocity": ("array", "<f8", (3,)),
+        "scatterers": ("array", "<f4", ("K", 3)),
+        "scatterer_class": ("array", "|u1", ("K",)),
+        "scatterer_cluster": ("array", "<i4", ("K",)),
+        "sources": SOURCES,
+        "timings_ms": TIMINGS,
+    },
+    "ChannelState": {
+        "header": HEADER,
+        "link": ("str",),
+        "tx": ("str",),
+        "rx": ("str",),
+        "delay_s": ("array", "<f8", ("P",)),
+        "gain": ("array", "<c8", ("P",)),
+        "doppler_hz": ("array", "<f8", ("P",)),
+        "kind": ("array", "|u1", ("P",)),
+        "summary": ("map", {k: ("float",) for k in
+                            ("distance_m", "k_factor_db", "rms_delay_spread_s", "doppler_spread_hz", "path_gain_db")}),
+        "sources": SOURCES,
+        "timings_ms": TIMINGS,
+    },
+}
+
+# Largest array a decoder accepts, in elements (guards against a hostile shape field)
+MAX_ARRAY_ELEMENTS = 1 << 26
