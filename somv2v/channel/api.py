@@ -1,0 +1,250 @@
+"""Public API of the channel model: one stateful object per V2V link.
+
+    from somv2v.channel.api import LinkChannel, ChannelParams
+    link = LinkChannel(ChannelParams.load("medium"), seed=7, consistent=True)
+    res = link.update(t_s, density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel)
+    res.delay_s, res.gain, res.doppler_hz, res.kind, res.summary
+
+``update`` is called once per LiDAR frame (10 Hz) with that frame's recognised 10x10 scatterer
+density map (per m^2), its box (xmin, ymin, xmax, ymax) in world metres, the 3x80x80 ScaR feature
+maps (density, max height, position encoding) on the same box, and the antenna positions and
+velocities (world frame). It returns the CIR valid from ``t_s`` until the next frame: path delays,
+complex baseband gains at ``t_s``, Dopplers at fc and kinds (0 LoS, 1 ground, 2 static, 3 dynamic).
+Within the frame the gain of path p at time t is ``gain[p] * exp(j*2*pi*doppler_hz[p]*(t - t_s))``
+(see ``ChannelResult.gains_at``); ``somv2v.channel.tvtf.tvtf`` gives H(t, f).
+
+Bad inputs (NaN, wrong shape, inverted box) raise ``ChannelInputError`` (a ``SomError``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from somv2v import FC
+
+from . import cir
+from .clusters import BlobTracker, cluster_labels, twin_paths
+from .errors import ChannelInputError
+from .params import ChannelParams
+from .scatterers import (DYNAMIC, STATIC, UNKNOWN, cell_size, check_inputs, classify,
+                         counts_from_density, label_cell_of, sample_in_cells)
+
+__all__ = ["LinkChannel", "ChannelResult", "ChannelParams", "ChannelInputError",
+           "KIND_LOS", "KIND_GROUND", "KIND_STATIC", "KIND_DYNAMIC"]
+
+KIND_LOS, KIND_GROUND, KIND_STATIC, KIND_DYNAMIC = cir.KIND_LOS, cir.KIND_GROUND, cir.KIND_STATIC, cir.KIND_DYNAMIC
+
+
+@dataclass
+class ChannelResult:
+    """The CIR of one link for one frame (valid from ``t_s`` until the next update)."""
+    t_s: float
+    delay_s: np.ndarray        # float64 [P]
+    gain: np.ndarray           # complex64 [P], complex baseband amplitude at t_s (path gain included)
+    doppler_hz: np.ndarray     # float32 [P], at fc
+    kind: np.ndarray           # uint8 [P]: 0 LoS, 1 ground, 2 static, 3 dynamic
+    summary: dict              # distance_m, k_factor_db, rms_delay_spread_s, doppler_spread_hz, path_gain_db, ...
+    born_s: np.ndarray = field(default_factory=lambda: np.zeros(0))   # float64 [P]: birth time of the path's scatterer
+    fc_hz: float = FC
+    vartheta: float = 0.0
+
+    @property
+    def n_paths(self) -> int:
+        return int(self.delay_s.size)
+
+    def gains_at(self, t_s: float) -> np.ndarray:
+        """Complex gains at time t_s inside this frame (Doppler phase rotation)."""
+        return (self.gain * np.exp(2j * np.pi * self.doppler_hz.astype(np.float64) * (t_s - self.t_s))).astype(np.complex64)
+
+
+def summarize(delay, gain, doppler, kind, distance) -> dict:
+    p = np.abs(gain.astype(np.complex128)) ** 2
+    tot = float(p.sum())
+    if tot <= 0:
+        return {"distance_m": float(distance), "k_factor_db": float("-inf"), "rms_delay_spread_s": 0.0,
+                "doppler_spread_hz": 0.0, "path_gain_db": float("-inf"), "n_paths": int(p.size)}
+    w = p / tot
+    md = float(np.dot(w, delay))
+    mf = float(np.dot(w, doppler))
+    p_los = float(p[kind == KIND_LOS].sum())
+    rest = tot - p_los
+    return {
+        "distance_m": float(distance),
+        "k_factor_db": float(10 * np.log10(p_los / rest)) if rest > 0 and p_los > 0 else (float("inf") if p_los > 0 else float("-inf")),
+        "rms_delay_spread_s": float(np.sqrt(max(np.dot(w, (delay - md) ** 2), 0.0))),
+        "doppler_spread_hz": float(np.sqrt(max(np.dot(w, (doppler - mf) ** 2), 0.0))),
+        "path_gain_db": float(10 * np.log10(tot)),
+        "n_paths": int(p.size),
+    }
+
+
+class LinkChannel:
+    """Stateful channel of one Tx-Rx link (paper Sec. IV).
+
+    consistent=True: a scatterer that persists from frame to frame (it still falls in a cell that
+    asks for scatterers) keeps its position and random draws (phase, rho, virtual delay); cells
+    that ask for fewer lose their youngest ones (deaths), cells that ask for more get new ones
+    (births). consistent=False: every frame draws everything afresh (the paper's baseline).
+    """
+
+    def __init__(self, params: ChannelParams | None = None, seed: int = 0, consistent: bool = True, fc_hz: float = FC):
+        self.params = params if params is not None else ChannelParams()
+        self.seed = int(seed)
+        self.consistent = bool(consistent)
+        self.fc = float(fc_hz)
+        self.lam = 299_792_458.0 / self.fc
+        self.rng = np.random.default_rng(self.seed)
+        self.tracker = BlobTracker(self.params.h_th_m, self.params.v_track_max_mps)
+        self._t = None
+        self._next_id = 0
+        self._empty_state()
+        self._los_phase0 = self.rng.uniform(0, 2 * np.pi)
+        self._gr_phase0 = self.rng.uniform(0, 2 * np.pi)
+
+    # ---- state ---------------------------------------------------------------------------------
+    def _empty_state(self):
+        self.pos = np.zeros((0, 3))
+        self.ids = np.zeros(0, np.int64)
+        self.cls = np.zeros(0, np.uint8)
+        self.vel = np.zeros((0, 3))
+        self.phase0 = np.zeros(0)
+        self.rho_n = np.zeros(0)      # standard normal, scaled by sigma_rho of the class at use
+        self.u_v = np.zeros(0)        # Exp(1), scaled by tau_virtual_mean_s at use
+        self.born = np.zeros(0)
+
+    def reset(self):
+        self.__init__(self.params, self.seed, self.consistent, self.fc)
+
+    def _draw(self, n, t):
+        r = self.rng
+        ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
+        self._next_id += n
+        return ids, r.uniform(0, 2 * np.pi, n), r.standard_normal(n), r.exponential(1.0, n), np.full(n, t)
+
+    def _positions(self, t, counts, box):
+        """xy [N,2], flat label cells [N], persistence mask [N] for this frame (births appended)."""
+        if not self.consistent or self._t is None or self.pos.shape[0] == 0:
+            xy, cells = sample_in_cells(counts, box, self.rng)
+            n = xy.shape[0]
+            self.ids, self.phase0, self.rho_n, self.u_v, self.born = self._draw(n, t)
+            self.pos = np.zeros((n, 3))
+            self.vel = np.zeros((n, 3))
+            if not self.consistent:
+                self._los_phase0 = self.rng.uniform(0, 2 * np.pi)
+                self._gr_phase0 = self.rng.uniform(0, 2 * np.pi)
+            return xy, cells, np.zeros(n, bool)
+        dt = t - self._t
+        pred = self.pos[:, :2] + self.vel[:, :2] * (dt if 0 < dt <= 1.0 else 0.0)
+        cells = label_cell_of(pred, box)
+        flat = counts.reshape(-1)
+        inside = cells >= 0
+        order = np.flatnonzero(inside)
+        order = order[np.lexsort((self.ids[order], cells[order]))]      # by cell, oldest first
+        cs = cells[order]
+        first = np.searchsorted(cs, cs)                                  # index of first of its cell
+        rank = np.arange(cs.size) - first
+        keep = order[rank < flat[cs]]
+        keep.sort()
+        kept_per_cell = np.bincount(cells[keep], minlength=flat.size)
+        need = np.maximum(flat - kept_per_cell, 0).reshape(counts.shape)
+        bxy, bcells = sample_in_cells(need, box, self.rng)
+        nb = bxy.shape[0]
+        ids, ph, rh, uv, bo = self._draw(nb, t)
+        self.ids = np.concatenate([self.ids[keep], ids])
+        self.phase0 = np.concatenate([self.phase0[keep], ph])
+        self.rho_n = np.concatenate([self.rho_n[keep], rh])
+        self.u_v = np.concatenate([self.u_v[keep], uv])
+        self.born = np.concatenate([self.born[keep], bo])
+        old_z = self.pos[keep, 2]
+        old_cls = self.cls[keep]
+        self.pos = np.zeros((keep.size + nb, 3))
+        self.pos[: keep.size, 2] = old_z
+        self._old_cls = old_cls
+        self.vel = np.zeros((keep.size + nb, 3))
+        xy = np.concatenate([pred[keep], bxy])
+        return xy, np.concatenate([cells[keep], bcells]), np.arange(keep.size + nb) < keep.size
+
+    # ---- one frame -----------------------------------------------------------------------------
+    def update(self, t_s, density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel) -> ChannelResult:
+        p = self.params
+        density, box, fmaps, tx, rx, vt, vr = check_inputs(density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel)
+        t = float(t_s)
+        if self._t is not None and t < self._t:
+            raise ChannelInputError(f"time went backwards ({t} s after {self._t} s); call reset() first")
+        counts = counts_from_density(density, box)
+        xy, cells, persist = self._positions(t, counts, box)
+        z_ant = 0.5 * (tx[2] + rx[2])
+        cls, z = classify(xy, cells, fmaps, box, p.h_th_m, z_ant)
+        if np.any(persist):
+            # a persisting scatterer keeps its height unless its class changed
+            same = persist & (np.concatenate([self._old_cls, np.zeros(int((~persist).sum()), np.uint8)]) == cls)
+            z = np.where(same, self.pos[:, 2], z)
+        self.pos[:, :2] = xy
+        self.pos[:, 2] = z
+        self.cls = cls
+        self.tracker.update(t, fmaps, box)
+        self._t = t
+        return self._paths(t, box, tx, rx, vt, vr)
+
+    def _paths(self, t, box, tx, rx, vt, vr) -> ChannelResult:
+        p = self.params
+        lam, fc = self.lam, self.fc
+        dx, dy = cell_size(box)
+        eps = p.dbscan_eps_cells * max(dx, dy)
+        stat_mask = (self.cls == STATIC) | ((self.cls == UNKNOWN) & p.unknown_as_static)
+        dyn_mask = self.cls == DYNAMIC
+        k_lin = p.k_factor
+        tau_l, f_l, dist = cir.los(tx, rx, vt, vr, lam)
+        tau_g, f_g, _ = cir.ground(tx, rx, vt, vr, lam)
+        delays = [np.array([tau_l, tau_g])]
+        dops = [np.array([f_l, f_g])]
+        phases = [np.array([self._los_phase0, self._gr_phase0])]
+        kinds = [np.array([cir.KIND_LOS, cir.KIND_GROUND], np.uint8)]
+        borns = [np.array([-np.inf, -np.inf])]
+        rel = []
+        present = [True, False, False]
+        present[0] = True
+        for ci, (mask, kind, chi, nu, sig) in enumerate((
+                (stat_mask, cir.KIND_STATIC, p.chi_s, p.nu_s, p.sigma_rho_s_db),
+                (dyn_mask, cir.KIND_DYNAMIC, p.chi_d, p.nu_d, p.sigma_rho_d_db))):
+            idx = np.flatnonzero(mask)
+            if idx.size == 0:
+                rel.append(np.zeros(0))
+                continue
+            pos = self.pos[idx]
+            lab = cluster_labels(pos[:, :2], eps, p.dbscan_min_samples)
+            if kind == cir.KIND_DYNAMIC:
+                k = int(lab.max()) + 1
+                cnt = np.bincount(lab, minlength=k)
+                cen = np.stack([np.bincount(lab, weights=pos[:, c], minlength=k) for c in range(2)], 1) / cnt[:, None]
+                vcl = self.tracker.velocity_at(cen, max(dx, dy), p.v_dyn_default)
+                self.vel[idx] = vcl[lab]
+            a, b, pr = twin_paths(pos, self.ids[idx], lab, tx, rx, self.seed)
+            single = a == b
+            tau_v = np.where(single, 0.0, p.tau_virtual_mean_s * self.u_v[idx[pr]])
+            v_a = self.vel[idx[a]]
+            v_b = self.vel[idx[b]]
+            tau, fd = cir.nlos(tx, rx, vt, vr, pos[a], pos[b], v_a, v_b, tau_v, lam)
+            pw = cir.nlos_power(tau, sig * self.rho_n[idx[pr]], chi, nu)
+            rel.append(pw / pw.sum())
+            delays.append(tau)
+            dops.append(fd)
+            phases.append(self.phase0[idx[pr]])
+            kinds.append(np.full(tau.size, kind, np.uint8))
+            borns.append(self.born[idx[pr]])
+            present[1 + ci] = True
+        w = cir.component_weights(k_lin, p.thetas(), [True, present[1], present[2]])
+        g_db = p.pl_intercept_db - 10 * p.pl_exponent * np.log10(max(dist, 1.0))
+        scale = 10 ** (g_db / 10)
+        power = np.concatenate([[w[0], w[1]], rel[0] * w[2], rel[1] * w[3]]) * scale
+        delay = np.concatenate(delays)
+        dop = np.concatenate(dops)
+        phase = cir.path_phase(np.concatenate(phases), delay, fc)
+        gain = (np.sqrt(power) * np.exp(1j * phase)).astype(np.complex64)
+        kind = np.concatenate(kinds)
+        summary = summarize(delay, gain, dop, kind, dist)
+        summary["n_static"] = int((kind == cir.KIND_STATIC).sum())
+        summary["n_dynamic"] = int((kind == cir.KIND_DYNAMIC).sum())
+        return ChannelResult(t_s=t, delay_s=delay, gain=gain, doppler_hz=dop.astype(np.float32), kind=kind,
+                             summary=summary, born_s=np.concatenate(borns), fc_hz=fc, vartheta=p.vartheta)

@@ -1,0 +1,71 @@
+"""Path geometry of the CIR (paper Sec. IV-B): LoS, ground reflection, NLoS via twin clusters.
+
+Conventions: a path's complex gain at the frame instant is ``sqrt(P) * exp(j*phase)`` with
+``phase = varrho_0 - 2*pi*fc*tau`` (baseband convention; the paper writes ``+2*pi*d/lambda``, whose
+sign contradicts its own Doppler ``<D, v_T - v_R>/(lambda*|D|)``: with ``-`` the phase change from
+frame to frame agrees with the Doppler integral, see docs/channel.md). Inside a frame the phase
+advances by ``2*pi*f_D*(t - t_frame)``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from somv2v import C
+
+KIND_LOS, KIND_GROUND, KIND_STATIC, KIND_DYNAMIC = 0, 1, 2, 3
+TWO_PI = 2.0 * np.pi
+
+
+def _unit_dot(d, v):
+    """<d, v>/|d| row-wise."""
+    n = np.linalg.norm(d, axis=-1)
+    return np.einsum("...k,...k->...", d, v) / np.maximum(n, 1e-9), n
+
+
+def los(tx, rx, vt, vr, lam):
+    """(delay s, Doppler Hz, distance m) of the LoS path."""
+    d = rx - tx
+    proj, dist = _unit_dot(d, vt - vr)
+    return dist / C, proj / lam, dist
+
+
+def ground(tx, rx, vt, vr, lam):
+    """(delay, Doppler, reflection point) of the specular ground reflection on z = 0."""
+    zt, zr = max(tx[2], 1e-3), max(rx[2], 1e-3)
+    g = tx + (np.array([rx[0], rx[1], -zr]) - tx) * (zt / (zt + zr))
+    g[2] = 0.0
+    ft, lt = _unit_dot(g - tx, vt)
+    fr, lr = _unit_dot(g - rx, vr)
+    return (lt + lr) / C, (ft + fr) / lam, g
+
+
+def nlos(tx, rx, vt, vr, p_first, p_last, v_first, v_last, tau_v, lam):
+    """Delays and Dopplers of paths Tx -> p_first ~virtual link tau_v~ p_last -> Rx.
+
+    Doppler f^T + f^R with f^{T/R} = <D^{T/R}, v^{T/R} - v_scatterer>/(lambda |D^{T/R}|),
+    D^{T/R} = scatterer - Tx/Rx (paper eqs. for static and dynamic clusters; v = 0 for static)."""
+    ft, dt = _unit_dot(p_first - tx, vt - v_first)
+    fr, dr = _unit_dot(p_last - rx, vr - v_last)
+    return (dt + dr) / C + tau_v, (ft + fr) / lam
+
+
+def nlos_power(tau, rho_db, chi, nu):
+    """P = exp(-chi*tau - nu) * 10^(-rho/10) (Sec. IV-A)."""
+    return np.exp(-chi * tau - nu) * 10.0 ** (-rho_db / 10.0)
+
+
+def component_weights(k_lin, thetas, present):
+    """Powers of (LoS, GR, static, dynamic) summing to 1: K/(K+1) and Theta_x/(K+1).
+
+    A component with no path this frame (``present`` False) hands its share to the present
+    non-LoS components in proportion to their Theta, so the non-LoS power stays 1/(K+1)."""
+    th = np.array(thetas, dtype=np.float64) * np.asarray(present, dtype=np.float64)
+    s = th.sum()
+    if s <= 0:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    th = th / s
+    return np.concatenate([[k_lin / (k_lin + 1.0)], th / (k_lin + 1.0)])
+
+
+def path_phase(phase0, tau, fc):
+    return np.mod(phase0 - TWO_PI * np.mod(fc * tau, 1.0), TWO_PI)

@@ -1,0 +1,136 @@
+"""Clusters, Tx/Rx clusters and twin clusters (paper Sec. IV-B), and LiDAR tracking of dynamic clusters.
+
+* DBSCAN per class; a noise point stays a cluster of its own (every recognised scatterer contributes).
+* A cluster whose centroid is nearer Tx is a Tx cluster, otherwise an Rx cluster.
+* Twin clusters: Tx and Rx clusters are shuffled by a seeded, *stable* key (a hash of the link seed
+  and the oldest scatterer id of the cluster) and zipped, so a cluster that persists keeps its twin
+  from frame to frame. Clusters left without a partner are their own twin (a single-bounce path).
+* Inside a twin pair (A, B) there are max(|A|, |B|) paths; path i goes Tx -> A[i mod |A|] ... virtual
+  link ... B[i mod |B|] -> Rx and takes its random draws from the member of the larger cluster.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from .dbscan import dbscan
+
+_MIX = np.uint64(0x9E3779B97F4A7C15)
+
+
+def _hash(ids: np.ndarray, seed: int) -> np.ndarray:
+    x = (ids.astype(np.uint64) + np.uint64(seed & 0xFFFFFFFF)) * _MIX
+    x ^= x >> np.uint64(31)
+    x *= np.uint64(0xBF58476D1CE4E5B9)
+    x ^= x >> np.uint64(29)
+    return x
+
+
+def cluster_labels(xy: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
+    """DBSCAN labels with every noise point promoted to its own cluster."""
+    lab = dbscan(xy, eps, min_samples)
+    noise = lab < 0
+    if np.any(noise):
+        lab = lab.copy()
+        lab[noise] = lab.max(initial=-1) + 1 + np.arange(int(noise.sum()))
+    return lab
+
+
+def twin_paths(pos, ids, labels, tx, rx, seed):
+    """Index pairs (first, last, primary) of the NLoS paths of one class.
+
+    pos [N,3], ids [N] (persistent ids), labels [N] cluster labels. Returns three int arrays of
+    equal length: the Tx-side scatterer, the Rx-side scatterer, and the scatterer whose random
+    draws the path uses."""
+    n = pos.shape[0]
+    if n == 0:
+        z = np.zeros(0, np.int64)
+        return z, z, z
+    k = int(labels.max()) + 1
+    order = np.lexsort((ids, labels))           # members sorted by id inside each cluster
+    lab_sorted = labels[order]
+    starts = np.searchsorted(lab_sorted, np.arange(k))
+    ends = np.searchsorted(lab_sorted, np.arange(k), side="right")
+    cnt = np.bincount(labels, minlength=k).astype(np.float64)
+    cen = np.stack([np.bincount(labels, weights=pos[:, c], minlength=k) for c in range(3)], 1) / cnt[:, None]
+    to_tx = np.linalg.norm(cen - tx, axis=1) <= np.linalg.norm(cen - rx, axis=1)
+    key = _hash(ids[order[starts]], seed)       # oldest member's id, hashed with the link seed
+    txc = np.flatnonzero(to_tx)
+    rxc = np.flatnonzero(~to_tx)
+    txc = txc[np.argsort(key[txc], kind="stable")]
+    rxc = rxc[np.argsort(key[rxc], kind="stable")]
+    m = min(txc.size, rxc.size)
+    pairs = [(txc[i], rxc[i]) for i in range(m)]
+    pairs += [(c, c) for c in txc[m:]] + [(c, c) for c in rxc[m:]]
+    first, last, prim = [], [], []
+    for a, b in pairs:
+        ma = order[starts[a]:ends[a]]
+        mb = order[starts[b]:ends[b]]
+        if a == b:
+            first.append(ma); last.append(ma); prim.append(ma)
+            continue
+        npath = max(ma.size, mb.size)
+        i = np.arange(npath)
+        fa, lb = ma[i % ma.size], mb[i % mb.size]
+        first.append(fa); last.append(lb); prim.append(fa if ma.size >= mb.size else lb)
+    return np.concatenate(first), np.concatenate(last), np.concatenate(prim)
+
+
+class BlobTracker:
+    """Velocities of dynamic objects from consecutive LiDAR feature maps.
+
+    Dynamic LiDAR evidence = occupied feature cells with max height below h_th; its 8-connected
+    blobs are matched frame to frame by nearest centroid (gate v_max*dt + one feature cell);
+    velocity = centroid displacement / dt. A dynamic scatterer cluster takes the velocity of the
+    nearest tracked blob within ``gate_m`` of its centroid, else the fallback parameter."""
+
+    def __init__(self, h_th: float, v_max: float):
+        self.h_th = h_th
+        self.v_max = v_max
+        self._prev = None  # (t, centroids [K,2])
+        self.centroids = np.zeros((0, 2))
+        self.velocities = np.zeros((0, 2))
+        self.tracked = np.zeros(0, bool)
+
+    def update(self, t: float, feature_maps: np.ndarray, box) -> None:
+        dens, height = feature_maps[0], feature_maps[1]
+        mask = (dens > 0) & (height < self.h_th)
+        n = mask.shape[0]
+        fx = (box[2] - box[0]) / n
+        fy = (box[3] - box[1]) / mask.shape[1]
+        lab, k = ndimage.label(mask, structure=np.ones((3, 3), bool))
+        if k:
+            ii, jj = np.nonzero(mask)
+            l = lab[ii, jj] - 1
+            c = np.bincount(l, minlength=k)
+            cx = box[0] + (np.bincount(l, weights=ii, minlength=k) / c + 0.5) * fx
+            cy = box[1] + (np.bincount(l, weights=jj, minlength=k) / c + 0.5) * fy
+            cen = np.stack([cx, cy], 1)
+        else:
+            cen = np.zeros((0, 2))
+        vel = np.zeros_like(cen)
+        tracked = np.zeros(cen.shape[0], bool)
+        if self._prev is not None and cen.shape[0] and self._prev[1].shape[0]:
+            dt = t - self._prev[0]
+            if 0 < dt <= 1.0:
+                d = np.linalg.norm(cen[:, None, :] - self._prev[1][None, :, :], axis=2)
+                j = d.argmin(axis=1)
+                ok = d[np.arange(cen.shape[0]), j] <= self.v_max * dt + max(fx, fy)
+                vel[ok] = (cen[ok] - self._prev[1][j[ok]]) / dt
+                tracked = ok
+        self._prev = (t, cen)
+        self.centroids, self.velocities, self.tracked = cen, vel, tracked
+
+    def velocity_at(self, xy: np.ndarray, gate_m: float, fallback) -> np.ndarray:
+        """Velocity [K,3] for cluster centroids xy [K,2]."""
+        out = np.tile(np.asarray(fallback, np.float64), (xy.shape[0], 1))
+        if xy.shape[0] == 0 or not np.any(self.tracked):
+            return out
+        c = self.centroids[self.tracked]
+        v = self.velocities[self.tracked]
+        d = np.linalg.norm(xy[:, None, :] - c[None, :, :], axis=2)
+        j = d.argmin(axis=1)
+        ok = d[np.arange(xy.shape[0]), j] <= gate_m
+        out[ok, :2] = v[j[ok]]
+        out[ok, 2] = 0.0
+        return out

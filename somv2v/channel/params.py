@@ -1,0 +1,125 @@
+"""Parameters of the multi-modal channel model (paper Sec. IV-A, IV-B, V).
+
+The fitted values live in ``somv2v/data/channel_params.json`` (written by ``somv2v channel fit``),
+one block per VTD. ``ChannelParams()`` holds neutral defaults used until a fit exists; every
+loaded block says whether it was fitted (``fitted``) and from what (``source``).
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+from .errors import ChannelParamsError
+
+PARAMS_PATH = Path(__file__).resolve().parent.parent / "data" / "channel_params.json"
+VTDS = ("high", "medium", "low")
+
+
+@dataclass
+class ChannelParams:
+    # Path power P = exp(-chi*tau - nu) * 10^(-rho/10), rho ~ N(0, sigma_rho^2) dB  (Sec. IV-A)
+    chi_s: float = 2.0e7          # 1/s, static
+    nu_s: float = 0.0
+    sigma_rho_s_db: float = 4.0
+    chi_d: float = 2.0e7          # 1/s, dynamic
+    nu_d: float = 0.0
+    sigma_rho_d_db: float = 4.0
+    # Ricean factor and power ratios of the non-LoS part (Theta_GR + Theta_s + Theta_d = 1)
+    k_factor_db: float = 6.0
+    theta_gr: float = 0.4
+    theta_s: float = 0.4
+    theta_d: float = 0.2
+    # Frequency-dependent factor (f/fc)^vartheta of the non-LoS components (Sec. IV-C)
+    vartheta: float = 0.0
+    # Mean of the exponential virtual-link delay tau' between twin clusters (s)
+    tau_virtual_mean_s: float = 5.0e-9
+    # Large-scale path gain of the whole CIR: G_dB = pl_intercept_db - 10*pl_exponent*log10(d/1 m)
+    pl_intercept_db: float = -61.4   # free space at 28 GHz, 1 m
+    pl_exponent: float = 2.0
+    # Scatterer classification and clustering (Sec. IV-A, IV-B)
+    h_th_m: float = 1.5
+    dbscan_eps_cells: float = 1.0     # DBSCAN eps in units of the larger label-cell side
+    dbscan_min_samples: int = 2
+    unknown_as_static: bool = True    # unknown scatterers join the static component (see docs/channel.md)
+    # Dynamic clusters: velocity when no LiDAR track exists yet (m/s, world frame)
+    v_dyn_default: tuple = (0.0, 0.0, 0.0)
+    v_track_max_mps: float = 40.0     # gate of the LiDAR blob tracker
+    # Book-keeping
+    fitted: bool = False
+    source: str = "defaults"
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.v_dyn_default = tuple(float(v) for v in self.v_dyn_default)
+        self.validate()
+
+    # ---- derived ---------------------------------------------------------------------------
+    @property
+    def k_factor(self) -> float:
+        return 10.0 ** (self.k_factor_db / 10.0)
+
+    def thetas(self) -> tuple[float, float, float]:
+        """(Theta_GR, Theta_s, Theta_d), renormalised to sum to exactly 1."""
+        t = (max(self.theta_gr, 0.0), max(self.theta_s, 0.0), max(self.theta_d, 0.0))
+        s = sum(t)
+        return (t[0] / s, t[1] / s, t[2] / s)
+
+    def validate(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ChannelParamsError(f"channel parameter {f.name} is not finite ({v})")
+        if min(self.theta_gr, self.theta_s, self.theta_d) < 0 or (self.theta_gr + self.theta_s + self.theta_d) <= 0:
+            raise ChannelParamsError("power ratios theta_gr/theta_s/theta_d must be >= 0 with a positive sum")
+        if self.tau_virtual_mean_s < 0:
+            raise ChannelParamsError("tau_virtual_mean_s must be >= 0")
+        if self.sigma_rho_s_db < 0 or self.sigma_rho_d_db < 0:
+            raise ChannelParamsError("sigma_rho must be >= 0")
+        if self.dbscan_eps_cells <= 0 or self.dbscan_min_samples < 1:
+            raise ChannelParamsError("dbscan_eps_cells must be > 0 and dbscan_min_samples >= 1")
+        if len(self.v_dyn_default) != 3:
+            raise ChannelParamsError("v_dyn_default must have 3 components")
+
+    # ---- (de)serialisation -------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["v_dyn_default"] = list(self.v_dyn_default)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ChannelParams":
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ChannelParamsError(f"unknown channel parameter(s): {sorted(unknown)}")
+        try:
+            return cls(**d)
+        except TypeError as exc:
+            raise ChannelParamsError(f"bad channel parameters: {exc}") from None
+
+    @classmethod
+    def load(cls, vtd: str = "medium", path: str | Path | None = None) -> "ChannelParams":
+        """The fitted block of one VTD; defaults (``fitted=False``) if no file exists and no path was given."""
+        p = Path(path) if path is not None else PARAMS_PATH
+        if not p.exists():
+            if path is not None:
+                raise ChannelParamsError(f"{p}: no such parameter file (run `somv2v channel fit`)")
+            return cls()
+        try:
+            doc = json.loads(p.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ChannelParamsError(f"{p}: cannot read channel parameters: {exc}") from None
+        blocks = doc.get("vtd", {})
+        if vtd not in blocks:
+            raise ChannelParamsError(f"{p}: no parameters for VTD {vtd!r} (have {sorted(blocks)})")
+        return cls.from_dict(blocks[vtd])
+
+
+def save_params(blocks: dict[str, ChannelParams], path: str | Path = PARAMS_PATH, meta: dict | None = None) -> Path:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    doc = {"version": 1, "meta": meta or {}, "vtd": {k: v.to_dict() for k, v in blocks.items()}}
+    p.write_text(json.dumps(doc, indent=2, sort_keys=False) + "\n")
+    return p

@@ -1,0 +1,120 @@
+"""Scatterers from a recognised 10x10 density map (paper Sec. IV-A).
+
+Grid convention (shared with the dataset's labels and features): ``grid[i, j]`` is the cell whose
+x range is ``xmin + i*dx .. xmin + (i+1)*dx`` and y range ``ymin + j*dy .. ymin + (j+1)*dy`` of the
+box ``(xmin, ymin, xmax, ymax)`` (world metres). The 10x10 label cell (i, j) covers exactly the
+8x8 feature cells ``[8i:8i+8, 8j:8j+8]`` of the 80x80 feature maps.
+
+Choices the paper leaves open (see docs/channel.md):
+* kappa = round(xi * cell area); scatterers uniform in their cell (x, y).
+* class per scatterer: *unknown* when the 8x8 density block under its label cell is all zero;
+  otherwise the LiDAR max height of the feature cell under the scatterer, or of the nearest
+  occupied feature cell when that one is empty; *dynamic* below h_th, *static* above.
+* height z = min(LiDAR height, mean antenna height), at least 0.1 m; unknown scatterers take the
+  mean antenna height. A first-order reflection off a wall or a car happens near antenna height,
+  and never above the object that reflects.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from .errors import ChannelInputError
+
+LABEL_N = 10
+FEAT_N = 80
+BLOCK = FEAT_N // LABEL_N
+
+UNKNOWN, STATIC, DYNAMIC = 0, 1, 2
+
+
+def check_inputs(density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel):
+    """Validate and convert the per-frame inputs; raise ChannelInputError with a clear message."""
+    try:
+        d = np.asarray(density, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ChannelInputError("density map is not numeric") from None
+    if d.shape != (LABEL_N, LABEL_N):
+        raise ChannelInputError(f"density map must have shape ({LABEL_N}, {LABEL_N}), got {d.shape}")
+    if not np.all(np.isfinite(d)):
+        raise ChannelInputError(f"density map holds {int(np.sum(~np.isfinite(d)))} NaN/inf value(s)")
+    if np.any(d < 0):
+        raise ChannelInputError(f"density map holds negative values (min {d.min():.3g})")
+    b = np.asarray(box, dtype=np.float64).reshape(-1)
+    if b.shape != (4,) or not np.all(np.isfinite(b)) or not (b[2] > b[0] and b[3] > b[1]):
+        raise ChannelInputError(f"box must be finite (xmin, ymin, xmax, ymax) with xmax>xmin, ymax>ymin, got {box!r}")
+    f = np.asarray(feature_maps)
+    if f.shape != (3, FEAT_N, FEAT_N):
+        raise ChannelInputError(f"feature maps must have shape (3, {FEAT_N}, {FEAT_N}), got {f.shape}")
+    f = f.astype(np.float32, copy=False)
+    if not np.all(np.isfinite(f[:2])):
+        raise ChannelInputError("feature maps (density / height) hold NaN/inf values")
+    vecs = []
+    for name, v in (("tx_pos", tx_pos), ("rx_pos", rx_pos), ("tx_vel", tx_vel), ("rx_vel", rx_vel)):
+        a = np.asarray(v, dtype=np.float64).reshape(-1)
+        if a.shape != (3,) or not np.all(np.isfinite(a)):
+            raise ChannelInputError(f"{name} must be 3 finite numbers, got {v!r}")
+        vecs.append(a)
+    return (d, b, f, *vecs)
+
+
+def cell_size(box) -> tuple[float, float]:
+    return ((box[2] - box[0]) / LABEL_N, (box[3] - box[1]) / LABEL_N)
+
+
+def counts_from_density(density, box) -> np.ndarray:
+    """kappa = round(xi * cell area) per label cell (int array [10, 10])."""
+    dx, dy = cell_size(box)
+    return np.rint(density * dx * dy).astype(np.int64)
+
+
+def sample_in_cells(counts, box, rng) -> tuple[np.ndarray, np.ndarray]:
+    """``counts[i, j]`` points uniform in each cell; returns (xy [N, 2], flat cell index [N])."""
+    flat = counts.reshape(-1)
+    cells = np.repeat(np.arange(flat.size), flat)
+    dx, dy = cell_size(box)
+    u = rng.random((cells.size, 2))
+    xy = np.empty((cells.size, 2))
+    xy[:, 0] = box[0] + (cells // LABEL_N + u[:, 0]) * dx
+    xy[:, 1] = box[1] + (cells % LABEL_N + u[:, 1]) * dy
+    return xy, cells
+
+
+def label_cell_of(xy, box) -> np.ndarray:
+    """Flat label-cell index of each point, -1 outside the box."""
+    dx, dy = cell_size(box)
+    i = np.floor((xy[:, 0] - box[0]) / dx).astype(np.int64)
+    j = np.floor((xy[:, 1] - box[1]) / dy).astype(np.int64)
+    ok = (i >= 0) & (i < LABEL_N) & (j >= 0) & (j < LABEL_N)
+    return np.where(ok, i * LABEL_N + j, -1)
+
+
+def classify(xy, cells, feature_maps, box, h_th, z_ant) -> tuple[np.ndarray, np.ndarray]:
+    """Class (UNKNOWN/STATIC/DYNAMIC, uint8) and height z (m) of each scatterer."""
+    n = xy.shape[0]
+    cls = np.zeros(n, np.uint8)
+    z = np.full(n, max(z_ant, 0.1))
+    if n == 0:
+        return cls, z
+    dens = feature_maps[0]
+    height = feature_maps[1]
+    occ = dens > 0
+    block_occ = occ.reshape(LABEL_N, BLOCK, LABEL_N, BLOCK).any(axis=(1, 3)).reshape(-1)
+    known = block_occ[cells]
+    if not np.any(known):
+        return cls, z
+    fx = (box[2] - box[0]) / FEAT_N
+    fy = (box[3] - box[1]) / FEAT_N
+    a = np.clip(((xy[:, 0] - box[0]) / fx).astype(np.int64), 0, FEAT_N - 1)
+    b = np.clip(((xy[:, 1] - box[1]) / fy).astype(np.int64), 0, FEAT_N - 1)
+    empty_here = known & ~occ[a, b]
+    if np.any(empty_here):
+        # nearest occupied feature cell (in metres: sampling=(fx, fy))
+        _, (ia, ib) = ndimage.distance_transform_edt(~occ, sampling=(fx, fy), return_indices=True)
+        a2, b2 = ia[a, b], ib[a, b]
+        a = np.where(empty_here, a2, a)
+        b = np.where(empty_here, b2, b)
+    h = height[a, b].astype(np.float64)
+    cls[known] = np.where(h[known] < h_th, DYNAMIC, STATIC)
+    z[known] = np.maximum(np.minimum(h[known], z_ant), 0.1)
+    return cls, z
