@@ -48,6 +48,9 @@ class ChannelResult:
     born_s: np.ndarray = field(default_factory=lambda: np.zeros(0))   # float64 [P]: birth time of the path's scatterer
     fc_hz: float = FC
     vartheta: float = 0.0
+    scatterers: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))   # float32 [K,3] world frame
+    scatterer_class: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))     # uint8 [K]: 0 static, 1 dynamic, 2 unknown (msgs SCAT_*)
+    scatterer_cluster: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))   # int32 [K], -1 none; ids unique per frame
 
     @property
     def n_paths(self) -> int:
@@ -204,7 +207,8 @@ class LinkChannel:
         borns = [np.array([-np.inf, -np.inf])]
         rel = []
         present = [True, False, False]
-        present[0] = True
+        clus = np.full(self.pos.shape[0], -1, np.int32)
+        clus_off = 0
         for ci, (mask, kind, chi, nu, sig) in enumerate((
                 (stat_mask, cir.KIND_STATIC, p.chi_s, p.nu_s, p.sigma_rho_s_db),
                 (dyn_mask, cir.KIND_DYNAMIC, p.chi_d, p.nu_d, p.sigma_rho_d_db))):
@@ -214,6 +218,8 @@ class LinkChannel:
                 continue
             pos = self.pos[idx]
             lab = cluster_labels(pos[:, :2], eps, p.dbscan_min_samples)
+            clus[idx] = lab + clus_off
+            clus_off += int(lab.max()) + 1
             if kind == cir.KIND_DYNAMIC:
                 k = int(lab.max()) + 1
                 cnt = np.bincount(lab, minlength=k)
@@ -247,4 +253,6 @@ class LinkChannel:
         summary["n_static"] = int((kind == cir.KIND_STATIC).sum())
         summary["n_dynamic"] = int((kind == cir.KIND_DYNAMIC).sum())
         return ChannelResult(t_s=t, delay_s=delay, gain=gain, doppler_hz=dop.astype(np.float32), kind=kind,
-                             summary=summary, born_s=np.concatenate(borns), fc_hz=fc, vartheta=p.vartheta)
+                             summary=summary, born_s=np.concatenate(borns), fc_hz=fc, vartheta=p.vartheta,
+                             scatterers=self.pos.astype(np.float32), scatterer_class=self.cls.copy(),
+                             scatterer_cluster=clus)

@@ -25,7 +25,8 @@ LABEL_N = 10
 FEAT_N = 80
 BLOCK = FEAT_N // LABEL_N
 
-UNKNOWN, STATIC, DYNAMIC = 0, 1, 2
+# same codes as msgs.types.SCAT_* (ScattererMap.scatterer_class)
+STATIC, DYNAMIC, UNKNOWN = 0, 1, 2
 
 
 def check_inputs(density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel):
@@ -92,7 +93,7 @@ def label_cell_of(xy, box) -> np.ndarray:
 def classify(xy, cells, feature_maps, box, h_th, z_ant) -> tuple[np.ndarray, np.ndarray]:
     """Class (UNKNOWN/STATIC/DYNAMIC, uint8) and height z (m) of each scatterer."""
     n = xy.shape[0]
-    cls = np.zeros(n, np.uint8)
+    cls = np.full(n, UNKNOWN, np.uint8)
     z = np.full(n, max(z_ant, 0.1))
     if n == 0:
         return cls, z
