@@ -1,0 +1,321 @@
+"""The ScaR dataset: LiDAR features and ray-traced labels and paths, per VTD and snapshot.
+
+Layout of a dataset directory ``ROOT``::
+
+    ROOT/<vtd>/manifest.json        settings, links, object names, split (written first)
+    ROOT/<vtd>/snap_00001.npz       one compressed file per snapshot, all links of it
+
+Each shard holds, for its L links (order = manifest["links"]):
+``features`` float16 [L,3,80,80], ``labels`` float32 [L,10,10] (scatterer density, 1/m^2),
+``boxes`` float32 [L,4], ``tx_pos``/``rx_pos`` float32 [L,3] (antennas, world frame),
+``tx_vel``/``rx_vel`` float32 [L,3] (m/s), ``n_valid`` int32 [L] (valid LiDAR points),
+``link_power`` float64 [L,4] (received power of all ray-traced paths by class: LoS, ground
+reflection, static, dynamic), the strongest ``store_paths`` paths as ragged arrays
+(``path_offsets`` int64 [L+1], ``path_delay`` float64, ``path_gain`` complex64,
+``path_doppler`` float32, ``path_kind`` uint8 [P,D], ``path_vertices`` float32 [P,D,3],
+``path_object`` int32 [P,D], ``path_class`` uint8 [P]) and the scatterers
+(``scat_offsets`` int64 [L+1], ``scatterers`` float32 [S,3], ``scat_object`` int32 [S]).
+
+A shard is written to a temporary name and renamed, so an interrupted build leaves only
+complete shards, and a rerun skips them (resume). Results do not depend on the number of
+workers: the LiDAR noise is seeded per (vehicle, snapshot) and the ray tracer is
+deterministic.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import queue
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from somv2v.errors import DatasetError
+from somv2v.scar.features import FeatureConfig, extract_features, scatterer_label
+from somv2v.world.lidar import LidarConfig, LidarSimulator, sensor_to_world
+from somv2v.world.scenario import Scenario, load_scenario
+from somv2v.world.scene import World
+from somv2v.world.split import SPLITS, split_assignment
+
+FORMAT_VERSION = 1
+PATH_CLASSES = ("los", "ground", "static", "dynamic")
+
+
+@dataclass
+class BuildConfig:
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    rt_max_depth: int = 2
+    rt_samples_per_src: int = 50_000
+    rt_seed: int = 7
+    scat_max_paths: int = 64
+    scat_dynamic_range_db: float = 40.0
+    store_paths: int = 128
+    split_block: int = 50
+    split_guard: int = 5
+    split_seed: int = 0
+    lidar_seed: int = 0
+
+
+def shard_name(snapshot: int) -> str:
+    return f"snap_{snapshot:05d}.npz"
+
+
+def path_class(kind: np.ndarray, obj: np.ndarray, vehicle_ids: np.ndarray, ground_index: int = 0) -> np.ndarray:
+    """Class of each path: 0 LoS, 1 ground reflection only, 2 via static objects, 3 via a vehicle."""
+    has = kind > 0
+    n_int = has.sum(1)
+    on_vehicle = (np.isin(obj, vehicle_ids) & has).any(1)
+    only_ground = ((obj == ground_index) | ~has).all(1) & (n_int > 0)
+    cls = np.full(len(kind), 2, np.uint8)
+    cls[on_vehicle] = 3
+    cls[only_ground] = 1
+    cls[n_int == 0] = 0
+    return cls
+
+
+def _manifest(scenario: Scenario, vtd: str, cfg: BuildConfig, world: World) -> dict:
+    return {
+        "format_version": FORMAT_VERSION,
+        "scenario": str(scenario.path),
+        "scenario_sha256": hashlib.sha256(Path(scenario.path).read_bytes()).hexdigest(),
+        "vtd": vtd,
+        "snapshots": scenario.snapshots,
+        "rate_hz": scenario.rate_hz,
+        "links": [ln.name for ln in scenario.links],
+        "streets": [ln.street for ln in scenario.links],
+        "objects": world.object_names,
+        "vehicles": list(world.vehicles),
+        "config": asdict(cfg),
+        "split": split_assignment(scenario.snapshots, cfg.split_block, cfg.split_guard, cfg.split_seed).tolist(),
+    }
+
+
+_SETTINGS_KEYS = ("format_version", "scenario_sha256", "vtd", "snapshots", "links", "objects", "config")
+
+
+class SnapshotBuilder:
+    """Everything needed to turn one snapshot of one VTD into a shard (one per worker)."""
+
+    def __init__(self, scenario: Scenario, vtd: str, cfg: BuildConfig):
+        from somv2v.world.raytrace import RayTracer, RTConfig  # Sionna only where RT is needed
+        self.scenario, self.vtd, self.cfg = scenario, vtd, cfg
+        self.world = World(scenario, vtd)
+        self.lidar = LidarSimulator(self.world, cfg.lidar, seed=cfg.lidar_seed)
+        self.rt = RayTracer(self.world, RTConfig(max_depth=cfg.rt_max_depth,
+                                                 samples_per_src=cfg.rt_samples_per_src, seed=cfg.rt_seed))
+        self.vehicle_ids = np.array([self.world.object_index[n] for n in self.world.vehicles])
+
+    def build(self, snapshot: int) -> dict[str, np.ndarray]:
+        from somv2v.world.scatterers import scatterers_from_paths, strongest_paths
+        sc, cfg, w = self.scenario, self.cfg, self.world
+        clouds = {}
+        for n in sc.link_vehicles():
+            s = self.lidar.scan(n, snapshot)
+            clouds[n] = sensor_to_world(s.points, s.pose)
+        rt_paths = self.rt.solve(snapshot)
+        out = {k: [] for k in ("features", "labels", "boxes", "tx_pos", "rx_pos", "tx_vel", "rx_vel",
+                               "n_valid", "link_power")}
+        paths_parts, scat_parts = [], []
+        for ln in sc.links:
+            vt, vr = w.vehicles[ln.tx], w.vehicles[ln.rx]
+            tx, rx = vt.mount_world(snapshot), vr.mount_world(snapshot)
+            f = extract_features(clouds[ln.tx], clouds[ln.rx], tx, rx, cfg.features)
+            lp = rt_paths[ln.name]
+            scat = scatterers_from_paths(lp, w.object_index["ground"], cfg.scat_max_paths,
+                                         cfg.scat_dynamic_range_db)
+            idx = strongest_paths(lp, cfg.scat_max_paths, cfg.scat_dynamic_range_db)
+            sel = (lp.kind[idx] > 0) & (lp.obj[idx] != w.object_index["ground"]) & (lp.obj[idx] >= 0)
+            scat_obj = lp.obj[idx][sel]
+            label, counted = scatterer_label(scat, f.box, tx, rx, cfg.features)
+            cls = path_class(lp.kind, lp.obj, self.vehicle_ids, w.object_index["ground"])
+            power = np.bincount(cls, weights=lp.power, minlength=4)[:4]
+            keep = np.argsort(-lp.power, kind="stable")[:cfg.store_paths]
+            out["features"].append(f.maps.astype(np.float16))
+            out["labels"].append(label)
+            out["boxes"].append(f.box.astype(np.float32))
+            out["tx_pos"].append(tx)
+            out["rx_pos"].append(rx)
+            out["tx_vel"].append(vt.velocity_mps(snapshot, sc.rate_hz))
+            out["rx_vel"].append(vr.velocity_mps(snapshot, sc.rate_hz))
+            out["n_valid"].append(f.n_valid)
+            out["link_power"].append(power)
+            paths_parts.append((lp, keep, cls[keep]))
+            scat_parts.append((scat, scat_obj))
+        arr = {
+            "features": np.stack(out["features"]),
+            "labels": np.stack(out["labels"]).astype(np.float32),
+            "boxes": np.stack(out["boxes"]).astype(np.float32),
+            "n_valid": np.asarray(out["n_valid"], np.int32),
+            "link_power": np.stack(out["link_power"]).astype(np.float64),
+        }
+        for k in ("tx_pos", "rx_pos", "tx_vel", "rx_vel"):
+            arr[k] = np.stack(out[k]).astype(np.float32)
+        arr["path_offsets"] = np.concatenate([[0], np.cumsum([len(k) for _, k, _ in paths_parts])]).astype(np.int64)
+        arr["path_delay"] = np.concatenate([lp.delay[k] for lp, k, _ in paths_parts]).astype(np.float64)
+        arr["path_gain"] = np.concatenate([lp.gain[k] for lp, k, _ in paths_parts]).astype(np.complex64)
+        arr["path_doppler"] = np.concatenate([lp.doppler[k] for lp, k, _ in paths_parts]).astype(np.float32)
+        depth = cfg.rt_max_depth
+        arr["path_kind"] = np.concatenate([lp.kind[k].reshape(-1, depth) for lp, k, _ in paths_parts]).astype(np.uint8)
+        arr["path_vertices"] = np.concatenate(
+            [lp.vertices[k].reshape(-1, depth, 3) for lp, k, _ in paths_parts]).astype(np.float32)
+        arr["path_object"] = np.concatenate([lp.obj[k].reshape(-1, depth) for lp, k, _ in paths_parts]).astype(np.int32)
+        arr["path_class"] = np.concatenate([c for _, _, c in paths_parts]).astype(np.uint8)
+        arr["scat_offsets"] = np.concatenate([[0], np.cumsum([len(s) for s, _ in scat_parts])]).astype(np.int64)
+        arr["scatterers"] = np.concatenate([s.reshape(-1, 3) for s, _ in scat_parts]).astype(np.float32)
+        arr["scat_object"] = np.concatenate([o for _, o in scat_parts]).astype(np.int32)
+        arr["snapshot"] = np.int32(snapshot)
+        return arr
+
+
+def write_shard(path: Path, arrays: dict) -> None:
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)  # atomic: a shard is either complete or absent
+
+
+def _worker(scenario_path: str, vtd: str, cfg: BuildConfig, out_dir: str, snapshots: list[int], q) -> None:
+    try:
+        builder = SnapshotBuilder(load_scenario(scenario_path), vtd, cfg)
+        for s in snapshots:
+            write_shard(Path(out_dir) / shard_name(s), builder.build(s))
+            q.put(("done", s))
+    except BaseException as e:  # report, then let the parent stop the build
+        q.put(("error", f"{type(e).__name__}: {e}"))
+        raise
+
+
+def prepare_vtd_dir(root: Path, scenario: Scenario, vtd: str, cfg: BuildConfig) -> Path:
+    """Create ROOT/<vtd> with its manifest, or check an existing one matches (resume)."""
+    d = root / vtd
+    d.mkdir(parents=True, exist_ok=True)
+    man = _manifest(scenario, vtd, cfg, World(scenario, vtd))
+    mpath = d / "manifest.json"
+    if mpath.exists():
+        old = json.loads(mpath.read_text())
+        diff = [k for k in _SETTINGS_KEYS if old.get(k) != json.loads(json.dumps(man[k]))]
+        if diff:
+            raise DatasetError(f"{d}: was built with other settings ({', '.join(diff)} differ); "
+                               f"use another --out, or delete it to rebuild")
+    else:
+        tmp = mpath.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(man))
+        os.replace(tmp, mpath)
+    for stale in d.glob("*.tmp*"):
+        stale.unlink()
+    return d
+
+
+def build_dataset(root: Path, scenario: Scenario, vtds: list[str], snapshots: list[int],
+                  cfg: BuildConfig | None = None, workers: int = 2, progress: bool = True) -> dict:
+    """Build (or resume) the shards of ``snapshots`` for each VTD; returns timing and size."""
+    import multiprocessing as mp
+
+    from tqdm import tqdm
+
+    cfg = cfg or BuildConfig()
+    for s in snapshots:
+        scenario.check_snapshot(s)
+    t0 = time.perf_counter()
+    todo = []
+    for vtd in vtds:
+        scenario.vehicles_of(vtd)
+        d = prepare_vtd_dir(root, scenario, vtd, cfg)
+        missing = [s for s in snapshots if not (d / shard_name(s)).exists()]
+        todo.append((vtd, d, missing))
+    total = sum(len(m) for _, _, m in todo)
+    done = len(vtds) * len(snapshots) - total
+    bar = tqdm(total=len(vtds) * len(snapshots), initial=done, unit="snap", desc="dataset",
+               disable=not progress, smoothing=0.05)
+    ctx = mp.get_context("spawn")  # Dr.Jit's threads do not survive fork
+    q = ctx.Queue()
+    for vtd, d, missing in todo:
+        if not missing:
+            continue
+        bar.set_postfix_str(vtd)
+        n = max(1, min(workers, len(missing)))
+        chunks = [missing[i::n] for i in range(n)]
+        procs = [ctx.Process(target=_worker, args=(str(scenario.path), vtd, cfg, str(d), c, q), daemon=True)
+                 for c in chunks if c]
+        for p in procs:
+            p.start()
+        remaining = len(missing)
+        try:
+            while remaining:
+                try:
+                    kind, val = q.get(timeout=5)
+                except queue.Empty:
+                    if not any(p.is_alive() for p in procs):
+                        raise DatasetError(f"{d}: the build workers stopped with {remaining} snapshots left")
+                    continue
+                if kind == "error":
+                    raise DatasetError(f"{d}: a build worker failed: {val}")
+                remaining -= 1
+                bar.update(1)
+        finally:
+            for p in procs:
+                if p.is_alive() and remaining:
+                    p.terminate()
+                p.join()
+    bar.close()
+    wall = time.perf_counter() - t0
+    size = sum(f.stat().st_size for vtd in vtds for f in (root / vtd).glob("snap_*.npz"))
+    return {"wall_s": wall, "bytes": size, "built": total,
+            "samples": len(vtds) * len(snapshots) * len(scenario.links)}
+
+
+# ----------------------------------------------------------------------------------------
+# Reading
+
+
+def read_manifest(root: Path, vtd: str) -> dict:
+    p = Path(root) / vtd / "manifest.json"
+    if not p.exists():
+        raise DatasetError(f"{p.parent}: no dataset here (missing manifest.json); "
+                           f"build one with `somv2v dataset build --out {root}`")
+    try:
+        return json.loads(p.read_text())
+    except json.JSONDecodeError as e:
+        raise DatasetError(f"{p}: unreadable manifest ({e})") from None
+
+
+def shard_paths(root: Path, vtd: str) -> list[Path]:
+    return sorted((Path(root) / vtd).glob("snap_*.npz"))
+
+
+def load_shard(path: Path) -> dict:
+    try:
+        with np.load(path) as z:
+            return {k: z[k] for k in z.files}
+    except Exception as e:  # a damaged file is named, not a traceback
+        raise DatasetError(f"{path}: unreadable shard ({e}); delete it and rerun the build to redo it") from None
+
+
+def load_samples(root: Path, vtd: str, split: str | None = None, keys=("features", "labels", "boxes")) -> dict:
+    """Stack the per-link samples of one VTD (optionally one split) into arrays."""
+    man = read_manifest(root, vtd)
+    assign = np.asarray(man["split"])
+    want = None if split is None else SPLITS.index(split)
+    parts = {k: [] for k in keys}
+    snaps = []
+    for p in shard_paths(root, vtd):
+        s = int(p.stem.split("_")[1])
+        if want is not None and assign[s - 1] != want:
+            continue
+        z = load_shard(p)
+        for k in keys:
+            parts[k].append(z[k])
+        snaps.append(np.full(len(man["links"]), s))
+    if not snaps:
+        raise DatasetError(f"{Path(root) / vtd}: no shards{'' if split is None else ' in split ' + split}")
+    out = {k: np.concatenate(v) for k, v in parts.items()}
+    out["snapshot"] = np.concatenate(snaps)
+    out["link"] = np.tile(np.arange(len(man["links"])), len(snaps))
+    return out
