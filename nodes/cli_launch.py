@@ -1,0 +1,25 @@
+"""`somv2v launch FILE [overrides]`: start every node of a launch file."""
+
+
+def register(sub, name="launch"):
+    p = sub.add_parser(name, help="start the nodes of a YAML launch file",
+                       description="Start each node of FILE as its own process. Overrides: NODE.key:=value, "
+                                   "key:=value (every node that sets key), /topic:=/other, NODE./topic:=/other. "
+                                   "A bare name finds a shipped file: `somv2v launch crossroad`.")
+    p.add_argument("file", nargs="?", default="launch/crossroad.yaml", help="launch file (default launch/crossroad.yaml)")
+    p.add_argument("overrides", nargs="*", metavar="NODE.key:=value")
+    p.add_argument("--check", action="store_true", help="only validate the file and print the plan")
+    p.set_defaults(func=_launch)
+
+
+def _launch(args):
+    from .launch_file import apply_overrides, load_launch
+    from .launcher import Launcher
+    spec = apply_overrides(load_launch(args.file), args.overrides)
+    if args.check:
+        from .params import to_assignments
+        for n in spec.nodes:
+            flags = " respawn" if n.respawn else ""
+            print(f"{n.name}: {n.node} {' '.join(to_assignments(n.params, n.remap))}{flags}")
+        return 0
+    return Launcher(spec).run()

@@ -1,0 +1,50 @@
+"""Runtime settings from the environment (like ROS_MASTER_URI), with loopback defaults."""
+from __future__ import annotations
+
+import os
+
+from somv2v.errors import SomError
+
+DEFAULT_MASTER_URI = "tcp://127.0.0.1:11511"
+DEFAULT_MAX_MESSAGE_BYTES = 64 * 1024 * 1024  # a 24k-point scan is ~0.3 MB; 64 MiB leaves room for dense clouds
+
+
+class ConfigError(SomError):
+    pass
+
+
+def master_uri() -> str:
+    """SOMV2V_MASTER_URI: the one well-known endpoint every node and tool talks to."""
+    uri = os.environ.get("SOMV2V_MASTER_URI", DEFAULT_MASTER_URI)
+    if not uri.startswith(("tcp://", "ipc://")):
+        raise ConfigError(f"SOMV2V_MASTER_URI={uri!r}: expected tcp://HOST:PORT or ipc://PATH")
+    return uri
+
+
+def bind_host() -> str:
+    """SOMV2V_BIND_HOST: interface publishers bind to. Loopback by default; 0.0.0.0 (or an IP) for other hosts."""
+    return os.environ.get("SOMV2V_BIND_HOST", "127.0.0.1")
+
+
+def advertise_host() -> str:
+    """SOMV2V_ADVERTISE_HOST: the address other hosts use to reach this one (defaults to the bind host)."""
+    host = os.environ.get("SOMV2V_ADVERTISE_HOST")
+    if host:
+        return host
+    bind = bind_host()
+    if bind in ("0.0.0.0", "*"):
+        raise ConfigError("SOMV2V_BIND_HOST=0.0.0.0 needs SOMV2V_ADVERTISE_HOST (this host's address as others see it)")
+    return bind
+
+
+def max_message_bytes() -> int:
+    """SOMV2V_MAX_MESSAGE_BYTES: larger messages are refused by publishers and cut off by subscribers."""
+    raw = os.environ.get("SOMV2V_MAX_MESSAGE_BYTES")
+    if raw is None:
+        return DEFAULT_MAX_MESSAGE_BYTES
+    try:
+        value = int(raw)
+        assert value > 0
+    except (ValueError, AssertionError):
+        raise ConfigError(f"SOMV2V_MAX_MESSAGE_BYTES={raw!r}: expected a positive integer") from None
+    return value

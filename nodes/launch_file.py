@@ -1,0 +1,156 @@
+"""Launch files: parse and validate the YAML into NodeSpecs (pure; nodes/launcher.py runs them).
+
+    master: auto            # auto (default): start a master unless one answers; false: expect one
+    env: {KEY: value}       # extra environment for every node
+    nodes:
+      - node: scar          # the node type (nodes/registry.py)
+        name: scar          # unique; default = the node type
+        params: {key: value}
+        remap: {/from: /to}
+        respawn: false      # restart it when it crashes (exit code other than 0 and 2)
+        respawn_delay: 1.0
+        required: false     # if it ends, the whole launch ends
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from somv2v.errors import SomError
+
+from .params import ParamError, parse_assignments
+from .registry import NODE_TYPES
+
+TOP_KEYS = {"master", "env", "nodes"}
+NODE_KEYS = {"node", "name", "params", "remap", "respawn", "respawn_delay", "required"}
+
+
+class LaunchError(SomError):
+    pass
+
+
+@dataclass
+class NodeSpec:
+    name: str
+    node: str
+    params: dict = field(default_factory=dict)
+    remap: dict = field(default_factory=dict)
+    respawn: bool = False
+    respawn_delay: float = 1.0
+    required: bool = False
+
+
+@dataclass
+class LaunchSpec:
+    path: str
+    nodes: list
+    master: str = "auto"
+    env: dict = field(default_factory=dict)
+
+
+def _fail(path, what):
+    raise LaunchError(f"launch file {path}: {what}")
+
+
+def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        _fail(path, f"not valid YAML{where}: {getattr(exc, 'problem', exc)}")
+    if not isinstance(doc, dict):
+        _fail(path, "expected a mapping with a `nodes:` list at the top")
+    unknown = set(doc) - TOP_KEYS
+    if unknown:
+        _fail(path, f"unknown top-level key(s) {sorted(map(str, unknown))}; allowed: {sorted(TOP_KEYS)}")
+    master = doc.get("master", "auto")
+    if master is False:
+        master = "false"
+    if master not in ("auto", "false"):
+        _fail(path, f"master: {master!r} should be auto or false")
+    env = doc.get("env") or {}
+    if not isinstance(env, dict):
+        _fail(path, "env: should be a mapping of NAME: value")
+    nodes_doc = doc.get("nodes")
+    if not isinstance(nodes_doc, list) or not nodes_doc:
+        _fail(path, "nodes: should be a non-empty list")
+    nodes, names = [], set()
+    for i, nd in enumerate(nodes_doc):
+        where = f"nodes[{i}]"
+        if not isinstance(nd, dict):
+            _fail(path, f"{where}: should be a mapping with at least `node:`")
+        unknown = set(nd) - NODE_KEYS
+        if unknown:
+            _fail(path, f"{where}: unknown key(s) {sorted(map(str, unknown))}; allowed: {sorted(NODE_KEYS)}")
+        ntype = nd.get("node")
+        if ntype not in NODE_TYPES:
+            _fail(path, f"{where}: node: {ntype!r} is not a node type; known: {', '.join(sorted(NODE_TYPES))}")
+        name = nd.get("name", ntype)
+        if not isinstance(name, str) or not name or "/" in name or " " in name:
+            _fail(path, f"{where}: name: {name!r} should be a word")
+        if name in names:
+            _fail(path, f"{where}: name {name!r} is used twice")
+        names.add(name)
+        params = nd.get("params") or {}
+        remap = nd.get("remap") or {}
+        if not isinstance(params, dict):
+            _fail(path, f"{where} ({name}): params: should be a mapping")
+        if not isinstance(remap, dict) or not all(isinstance(k, str) and k.startswith("/") and isinstance(v, str)
+                                                  and v.startswith("/") for k, v in remap.items()):
+            _fail(path, f"{where} ({name}): remap: should map /topic: /other_topic")
+        for key in ("respawn", "required"):
+            if not isinstance(nd.get(key, False), bool):
+                _fail(path, f"{where} ({name}): {key}: should be true or false")
+        delay = nd.get("respawn_delay", 1.0)
+        if not isinstance(delay, (int, float)) or isinstance(delay, bool) or delay < 0:
+            _fail(path, f"{where} ({name}): respawn_delay: should be a number of seconds >= 0")
+        nodes.append(NodeSpec(name, ntype, dict(params), dict(remap), nd.get("respawn", False), float(delay),
+                              nd.get("required", False)))
+    return LaunchSpec(path, nodes, master, {str(k): str(v) for k, v in env.items()})
+
+
+def load_launch(path) -> LaunchSpec:
+    p = Path(path)
+    if not p.is_file():
+        # a bare name finds the shipped file: `somv2v launch crossroad`
+        shipped = Path(__file__).resolve().parent.parent / "launch" / (p.name if p.suffix else p.name + ".yaml")
+        if p.parent == Path(".") and shipped.is_file():
+            p = shipped
+        else:
+            raise LaunchError(f"launch file {path}: no such file")
+    return parse_launch(p.read_text(), str(p))
+
+
+def apply_overrides(spec: LaunchSpec, args: list[str]) -> LaunchSpec:
+    """Command-line overrides: NODE.key:=v (one node), key:=v (every node whose entry sets key), /a:=/b, NODE./a:=/b."""
+    by_name = {n.name: n for n in spec.nodes}
+    for arg in args:
+        key, sep, value = arg.partition(":=")
+        target = None
+        if "." in key.split("/")[0] and not key.startswith("/"):
+            target, _, key = key.partition(".")
+            if target not in by_name:
+                raise LaunchError(f"override {arg!r}: no node named {target!r} in {spec.path} "
+                                  f"(nodes: {', '.join(by_name)})")
+        try:
+            params, remaps, _ = parse_assignments([f"{key}{sep}{value}"], where=f"override {arg!r}")
+        except ParamError as exc:
+            raise LaunchError(str(exc)) from None
+        if target:
+            by_name[target].params.update(params)
+            by_name[target].remap.update(remaps)
+            continue
+        for n in spec.nodes:
+            n.remap.update(remaps)
+        for k, v in params.items():
+            # a bare key:=v sets that parameter on every node whose launch entry has it
+            having = [n for n in spec.nodes if k in n.params]
+            if not having:
+                raise LaunchError(f"override {arg!r}: no node in {spec.path} sets {k!r}; "
+                                  f"use NODE.{k}:=value (nodes: {', '.join(by_name)})")
+            for n in having:
+                n.params[k] = v
+    return spec

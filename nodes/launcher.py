@@ -1,0 +1,165 @@
+"""Run a LaunchSpec: one process per node, prefixed logs, respawn, clean shutdown.
+
+Shutdown (Ctrl-C, SIGTERM, or a required node ending): SIGTERM to every child's process
+group, SIGKILL to what is left after STOP_GRACE_S, so everything is gone within 2 s.
+Children run in their own sessions (a terminal's Ctrl-C reaches only the launcher, which
+then stops them in order) and get PR_SET_PDEATHSIG, so a SIGKILLed launcher leaves no
+orphans either. A node that exits with code 2 reported a configuration error (bad
+parameter, missing model): respawning cannot fix that, so the launch stops with code 2.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from . import config, master
+from .launch_file import LaunchError, LaunchSpec, NodeSpec
+from .params import to_assignments
+
+STOP_GRACE_S = 1.2
+_print_lock = threading.Lock()
+
+
+def _say(prefix: str, line: str) -> None:
+    with _print_lock:
+        sys.stdout.write(f"[{prefix}] {line}\n")
+        sys.stdout.flush()
+
+
+class Child:
+    def __init__(self, spec: NodeSpec, env: dict):
+        self.spec, self.env = spec, env
+        self.proc: subprocess.Popen | None = None
+        self.restarts = 0
+        self.respawn_at: float | None = None
+
+    def start(self) -> None:
+        cmd = [sys.executable, "-u", "-m", "nodes.runner", self.spec.node,
+               *to_assignments(self.spec.params, self.spec.remap, self.spec.name)]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                     env=self.env, start_new_session=True, text=True, bufsize=1, errors="replace")
+        threading.Thread(target=self._pump, args=(self.proc,), daemon=True).start()
+
+    def _pump(self, proc) -> None:
+        for line in proc.stdout:
+            _say(self.spec.name, line.rstrip("\n"))
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def signal(self, sig) -> None:
+        if self.alive():
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+
+class Launcher:
+    def __init__(self, spec: LaunchSpec):
+        self.spec = spec
+        self.children: list[Child] = []
+        self.stop_requested = False
+        self.exit_code = 0
+
+    def _env(self) -> dict:
+        env = dict(os.environ)
+        env.update(self.spec.env)
+        env["SOMV2V_LAUNCHED"] = "1"
+        env["PYTHONUNBUFFERED"] = "1"
+        env.setdefault("SOMV2V_MASTER_URI", config.master_uri())
+        return env
+
+    def _on_signal(self, signum, _frame) -> None:
+        self.stop_requested = True
+
+    def run(self) -> int:
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            env = self._env()
+            uri = env["SOMV2V_MASTER_URI"]
+            if self.spec.master == "auto" and not master.is_running(uri):
+                m = Child(NodeSpec("master", "master"), env)
+                m.start()
+                self.children.append(m)
+                end = time.monotonic() + 5
+                while not master.is_running(uri, 200):
+                    if not m.alive() or time.monotonic() > end or self.stop_requested:
+                        raise LaunchError(f"the master did not start at {uri} (see [master] lines above)")
+            elif self.spec.master == "false" and not master.is_running(uri):
+                raise LaunchError(f"{self.spec.path} says master: false, but no master answers at {uri}")
+            _say("launch", f"master {uri}; starting {', '.join(n.name for n in self.spec.nodes)}")
+            for ns in self.spec.nodes:
+                c = Child(ns, env)
+                c.start()
+                self.children.append(c)
+            self._supervise()
+        finally:
+            self.shutdown()
+            for s, h in old.items():
+                signal.signal(s, h)
+        return self.exit_code
+
+    def _supervise(self) -> None:
+        while not self.stop_requested:
+            time.sleep(0.05)
+            now = time.monotonic()
+            running = 0
+            for c in self.children:
+                if c.alive():
+                    running += 1
+                    continue
+                if c.respawn_at is not None:
+                    if now >= c.respawn_at:
+                        c.respawn_at = None
+                        c.restarts += 1
+                        _say("launch", f"respawning {c.spec.name} (restart {c.restarts})")
+                        c.start()
+                        running += 1
+                    else:
+                        running += 1
+                    continue
+                if c.proc is None or getattr(c, "reported", False):
+                    continue
+                c.reported = True
+                rc = c.proc.returncode
+                _say("launch", f"{c.spec.name} exited with code {rc}")
+                if rc == 2:
+                    _say("launch", f"{c.spec.name} reported a configuration error; stopping")
+                    self.exit_code = 2
+                    return
+                if c.spec.respawn and rc != 0:
+                    c.reported = False
+                    c.respawn_at = now + c.spec.respawn_delay
+                    running += 1
+                elif c.spec.required or c.spec.name == "master":
+                    _say("launch", f"{c.spec.name} is required; stopping")
+                    self.exit_code = rc if rc else 0
+                    return
+            if running == 0:
+                _say("launch", "all nodes have exited")
+                return
+
+    def shutdown(self) -> None:
+        live = [c for c in self.children if c.alive()]
+        if not live:
+            return
+        _say("launch", f"stopping {len(live)} process(es)")
+        for c in live:
+            c.signal(signal.SIGTERM)
+        end = time.monotonic() + STOP_GRACE_S
+        while time.monotonic() < end and any(c.alive() for c in live):
+            time.sleep(0.02)
+        for c in live:
+            if c.alive():
+                _say("launch", f"{c.spec.name} did not stop in {STOP_GRACE_S} s; killing it")
+                c.signal(signal.SIGKILL)
+        for c in live:
+            try:
+                c.proc.wait(0.5)
+            except subprocess.TimeoutExpired:
+                pass

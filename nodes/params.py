@@ -1,0 +1,61 @@
+"""ROS-style command-line arguments: `key:=value` is a parameter, `/from:=/to` a topic remap.
+
+Values are parsed as YAML scalars/lists (`rate_hz:=10`, `links:=[Car1-Car2]`, `model:=null`).
+`__name:=x` sets the node name.
+"""
+from __future__ import annotations
+
+import yaml
+
+from somv2v.errors import SomError
+
+
+class ParamError(SomError):
+    pass
+
+
+def parse_assignments(args: list[str], where: str = "command line"):
+    """-> (params, remaps, name or None)."""
+    params, remaps, name = {}, {}, None
+    for arg in args:
+        key, sep, value = arg.partition(":=")
+        if not sep or not key:
+            raise ParamError(f"{where}: {arg!r} is not key:=value or /topic:=/other")
+        if key == "__name":
+            name = value
+        elif key.startswith("/"):
+            if not value.startswith("/"):
+                raise ParamError(f"{where}: remap {arg!r}: the target must be a topic starting with '/'")
+            remaps[key] = value
+        else:
+            try:
+                params[key] = yaml.safe_load(value) if value != "" else ""
+            except yaml.YAMLError as exc:
+                raise ParamError(f"{where}: value of {key!r} is not valid YAML: {exc}") from None
+    return params, remaps, name
+
+
+def to_assignments(params: dict, remaps: dict, name: str | None = None) -> list[str]:
+    """The inverse, for the launcher's child command lines (flow-style YAML keeps one arg per value)."""
+    out = [f"__name:={name}"] if name else []
+    for k, v in params.items():
+        out.append(f"{k}:={yaml.safe_dump(v, default_flow_style=True, width=1 << 30).strip().removesuffix('...').strip()}")
+    out += [f"{a}:={b}" for a, b in remaps.items()]
+    return out
+
+
+def get(params: dict, key: str, default, kind=None, node: str = "node"):
+    """A parameter with a type check that names the node and the key."""
+    value = params.get(key, default)
+    if kind is not None and value is not None and not isinstance(value, kind):
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            return float(value)
+        names = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
+        raise ParamError(f"{node}: parameter {key!r} = {value!r} should be {names}")
+    return value
+
+
+def check_known(params: dict, known, node: str) -> None:
+    unknown = sorted(set(params) - set(known))
+    if unknown:
+        raise ParamError(f"{node}: unknown parameter(s) {unknown}; known: {sorted(known)}")

@@ -1,0 +1,75 @@
+"""Run one node in this process: `python -m nodes.runner TYPE key:=value ... /a:=/b`.
+
+Sets up logging, turns SIGINT/SIGTERM into a clean stop, asks Linux to SIGTERM this
+process if the launcher dies (so no node outlives a killed launcher), and turns a
+SomError into one line on stderr with exit code 2.
+"""
+from __future__ import annotations
+
+import ctypes
+import importlib
+import logging
+import os
+import signal
+import sys
+
+from somv2v.errors import SomError
+
+from .params import ParamError, parse_assignments
+from .registry import NODE_TYPES
+
+
+def _die_with_parent() -> None:
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def load_node(node_type: str):
+    target = NODE_TYPES.get(node_type)
+    if target is None:
+        raise ParamError(f"unknown node type {node_type!r}; known: {', '.join(sorted(NODE_TYPES))}")
+    module, _, func = target.partition(":")
+    try:
+        return getattr(importlib.import_module(module), func)
+    except ImportError as exc:
+        raise ParamError(f"node {node_type!r} cannot start: {exc}") from None
+
+
+def run(node_type: str, params: dict, remaps: dict, name: str | None = None) -> int:
+    name = name or node_type
+    logging.basicConfig(level=os.environ.get("SOMV2V_LOG_LEVEL", "INFO"), stream=sys.stderr,
+                        format="%(levelname)s %(name)s: %(message)s")
+    stop = {"flag": False}
+
+    def on_signal(signum, _frame):
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    main = load_node(node_type)
+    main(params, remaps, name, lambda: stop["flag"])
+    return 0
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if os.environ.get("SOMV2V_LAUNCHED"):
+        _die_with_parent()
+    if not argv:
+        print("usage: python -m nodes.runner NODE_TYPE [key:=value ...] [/topic:=/other ...]", file=sys.stderr)
+        return 2
+    try:
+        params, remaps, name = parse_assignments(argv[1:])
+        return run(argv[0], params, remaps, name)
+    except SomError as exc:
+        print(f"{argv[0]}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
