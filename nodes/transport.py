@@ -103,6 +103,7 @@ class Node:
         self._next_heartbeat = 0.0
         self.master_seen = False
         self.stopped = False
+        self.keep_raw = False  # poll() yields (msg, payload bytes) instead of msg: for the recorder
 
     # ------------------------------------------------------------ setup
     def resolve(self, topic: str) -> str:
@@ -275,7 +276,7 @@ class Node:
             for topic, payload, recv_ns in self._receive():
                 msg = self.decode(topic, payload)
                 if msg is not None:
-                    items.append((topic, msg, recv_ns))
+                    items.append((topic, (msg, bytes(payload)) if self.keep_raw else msg, recv_ns))
         now = time.monotonic()
         for t in self._timers:
             if now >= t[1]:

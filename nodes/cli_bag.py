@@ -1,0 +1,68 @@
+"""`somv2v bag record | play | info | sim`."""
+from __future__ import annotations
+
+
+def register(sub, name="bag"):
+    p = sub.add_parser(name, help="record / play / info of MCAP bags")
+    bsub = p.add_subparsers(dest="bag_cmd", metavar="record|play|info|sim", required=True)
+    r = bsub.add_parser("record", help="record topics to an MCAP file (Ctrl-C to stop)")
+    r.add_argument("topics", nargs="*", help="topics (default: all)")
+    r.add_argument("-o", "--output", default=None, help="file (default bags/<time>.mcap)")
+    r.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"])
+    r.set_defaults(func=_record)
+    pl = bsub.add_parser("play", help="publish a bag's messages with their original timing")
+    pl.add_argument("bag")
+    pl.add_argument("-r", "--rate", type=float, default=1.0, help="speed factor (0 = as fast as possible)")
+    pl.add_argument("-l", "--loop", action="store_true")
+    pl.add_argument("-s", "--start", type=float, default=0.0, help="start S seconds into the bag")
+    pl.add_argument("--topics", nargs="*", default=[])
+    pl.add_argument("--wait-subscribers", action="store_true", help="start once every topic has a subscriber")
+    pl.set_defaults(func=_play)
+    i = bsub.add_parser("info", help="topics, types, counts and duration of a bag")
+    i.add_argument("bag")
+    i.set_defaults(func=_info)
+    s = bsub.add_parser("sim", help="write a bag of simulated LiDAR scans (no bus needed)")
+    s.add_argument("output")
+    s.add_argument("--seconds", type=float, default=12.0)
+    s.add_argument("--vtd", default="high")
+    s.add_argument("--scenario", default=None)
+    s.add_argument("--vehicles", nargs="*", default=None, help="default: the link vehicles")
+    s.add_argument("--first-snapshot", type=int, default=1)
+    s.set_defaults(func=_sim)
+
+
+def _record(args):
+    from .runner import run
+    params = {"topics": args.topics, "compression": args.compression}
+    if args.output:
+        params["output"] = args.output
+    return run("recorder", params, {}, "recorder")
+
+
+def _play(args):
+    from .runner import run
+    return run("replay", {"bag": args.bag, "rate": args.rate, "loop": args.loop, "start": args.start,
+                          "topics": args.topics, "wait_subscribers": args.wait_subscribers}, {}, "replay")
+
+
+def _info(args):
+    from .bag import bag_info
+    info = bag_info(args.bag)
+    print(f"path:      {info['path']}")
+    print(f"size:      {info['bytes'] / 1e6:.1f} MB")
+    print(f"messages:  {info['messages']}")
+    print(f"duration:  {info['duration_s']:.2f} s")
+    print(f"start/end: {info['start_ns']} / {info['end_ns']} ns")
+    print("topics:")
+    w = max((len(t) for t in info["topics"]), default=5)
+    for t, r in info["topics"].items():
+        print(f"  {t:<{w}}  {r['count']:>6} msgs  {r['type']} ({r['encoding']})")
+    return 0
+
+
+def _sim(args):
+    from .lidar_sim import simulate_to_bag
+    n = simulate_to_bag(args.output, seconds=args.seconds, vtd=args.vtd, scenario=args.scenario,
+                        vehicles=args.vehicles, first_snapshot=args.first_snapshot, progress=True)
+    print(f"wrote {n} scans to {args.output}")
+    return 0

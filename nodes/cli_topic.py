@@ -1,0 +1,99 @@
+"""`somv2v topic list | echo | hz`: introspection of the live bus through the master."""
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+
+def register(sub, name="topic"):
+    p = sub.add_parser(name, help="list / echo / hz of live topics")
+    tsub = p.add_subparsers(dest="topic_cmd", metavar="list|echo|hz", required=True)
+    lp = tsub.add_parser("list", help="topics with type, publishers, subscribers and counters")
+    lp.add_argument("-v", "--verbose", action="store_true", help="also the nodes on each topic")
+    lp.set_defaults(func=_list)
+    ep = tsub.add_parser("echo", help="print messages of a topic")
+    ep.add_argument("topic")
+    ep.add_argument("-n", "--count", type=int, default=0, help="stop after N messages")
+    ep.add_argument("--full", action="store_true", help="print whole arrays")
+    ep.add_argument("--timeout", type=float, default=0, help="give up after S seconds (0 = never)")
+    ep.set_defaults(func=_echo)
+    hp = tsub.add_parser("hz", help="message rate (and latency) of topics")
+    hp.add_argument("topics", nargs="+")
+    hp.add_argument("--window", type=float, default=1.0, help="print every S seconds")
+    hp.add_argument("--duration", type=float, default=0, help="stop after S seconds (0 = never)")
+    hp.set_defaults(func=_hz)
+
+
+def _nodes():
+    from .master import require_master
+    return require_master()["nodes"]
+
+
+def _list(args):
+    from .introspect import topics_table
+    table = topics_table(_nodes())
+    if not table:
+        print("no topics")
+        return 0
+    w = max(len(t) for t in table)
+    print(f"{'topic':<{w}}  {'type':<13} {'pub':>3} {'sub':>3} {'sent':>7} {'recv':>7} {'dropped':>7} {'malformed':>9}")
+    for topic, r in table.items():
+        print(f"{topic:<{w}}  {r['type'] or '?':<13} {len(r['publishers']):>3} {len(r['subscribers']):>3} "
+              f"{r['sent']:>7} {r['received']:>7} {r['dropped']:>7} {r['malformed']:>9}")
+        if args.verbose:
+            print(f"    publishers: {', '.join(r['publishers']) or '-'}; subscribers: {', '.join(r['subscribers']) or '-'}")
+    return 0
+
+
+def _topic_type(topic: str, nodes) -> str | None:
+    from .introspect import topics_table
+    return topics_table(nodes).get(topic, {}).get("type")
+
+
+def _echo(args):
+    from .introspect import describe
+    from .transport import Node
+    nodes = _nodes()
+    with Node(f"_echo_{os.getpid()}") as node:
+        node.subscribe(args.topic, _topic_type(args.topic, nodes))
+        n, end = 0, (time.monotonic() + args.timeout if args.timeout else None)
+        while args.count == 0 or n < args.count:
+            if end and time.monotonic() > end:
+                print(f"no more messages on {args.topic} after {args.timeout} s", file=sys.stderr)
+                return 1
+            for topic, msg, recv_ns in node.poll(0.2):
+                print(f"--- {topic} ({type(msg).__name__})")
+                print(describe(msg, args.full))
+                sys.stdout.flush()
+                n += 1
+                if args.count and n >= args.count:
+                    break
+    return 0
+
+
+def _hz(args):
+    from .introspect import latency_ms
+    from .transport import Node
+    nodes = _nodes()
+    with Node(f"_hz_{os.getpid()}") as node:
+        for t in args.topics:
+            node.subscribe(t, _topic_type(t, nodes))
+        t_start = last = time.monotonic()
+        counts = {t: 0 for t in args.topics}
+        lat = {t: [] for t in args.topics}
+        while not args.duration or time.monotonic() - t_start < args.duration:
+            for topic, msg, recv_ns in node.poll(0.1):
+                counts[topic] += 1
+                lat[topic].append(latency_ms(msg, recv_ns))
+            now = time.monotonic()
+            if now - last >= args.window:
+                for t in args.topics:
+                    l = sorted(lat[t])
+                    extra = f"  latency p50 {l[len(l) // 2]:.1f} ms max {l[-1]:.1f} ms" if l else ""
+                    st = node.subs[t]
+                    print(f"{t}: {counts[t] / (now - last):.2f} Hz{extra}  (malformed {st.malformed})")
+                    counts[t], lat[t] = 0, []
+                sys.stdout.flush()
+                last = now
+    return 0

@@ -1,0 +1,68 @@
+"""Pure helpers for the topic tools: aggregate the master's node list per topic, summarise messages."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+
+def topics_table(nodes: list[dict]) -> dict[str, dict]:
+    """topic -> {type, publishers, subscribers, sent, received, dropped, malformed, oversize}."""
+    out: dict[str, dict] = {}
+
+    def row(topic):
+        return out.setdefault(topic, {"type": None, "publishers": [], "subscribers": [], "sent": 0, "received": 0,
+                                      "dropped": 0, "malformed": 0, "oversize": 0})
+
+    for n in nodes:
+        for topic, p in (n.get("pubs") or {}).items():
+            r = row(topic)
+            r["type"] = p.get("type") or r["type"]
+            r["publishers"].append(n.get("node"))
+            r["sent"] += int(p.get("sent", 0))
+            r["oversize"] += int(p.get("oversize", 0))
+        for topic, s in (n.get("subs") or {}).items():
+            r = row(topic)
+            r["type"] = r["type"] or s.get("type")
+            r["subscribers"].append(n.get("node"))
+            for k in ("received", "dropped", "malformed"):
+                r[k] += int(s.get(k, 0))
+    return dict(sorted(out.items()))
+
+
+def _fmt_array(a: np.ndarray, full: bool) -> str:
+    if full:
+        with np.printoptions(threshold=np.inf, linewidth=120):
+            return f"{a.dtype.str}{list(a.shape)}\n{a}"
+    flat = a.reshape(-1)
+    head = ", ".join(f"{v:.4g}" if np.isrealobj(v) else f"{v:.3g}" for v in flat[:4])
+    more = ", ..." if flat.size > 4 else ""
+    return f"{a.dtype.str}{list(a.shape)} [{head}{more}]"
+
+
+def describe(msg, full: bool = False, indent: str = "") -> str:
+    """A readable, YAML-like view of a message: arrays as dtype[shape] and their first values."""
+    lines = []
+    items = dataclasses.asdict(msg).items() if dataclasses.is_dataclass(msg) else msg.items()
+    for key, value in items:
+        if isinstance(value, np.ndarray):
+            lines.append(f"{indent}{key}: {_fmt_array(value, full)}")
+        elif isinstance(value, dict):
+            lines.append(f"{indent}{key}:")
+            lines.append(describe(value, full, indent + "  "))
+        elif isinstance(value, list) and value and isinstance(value[0], dict):
+            lines.append(f"{indent}{key}:")
+            for v in value:
+                lines.append(f"{indent}  - " + ", ".join(f"{k}: {x}" for k, x in v.items()))
+        elif isinstance(value, float):
+            lines.append(f"{indent}{key}: {value:.6g}")
+        else:
+            lines.append(f"{indent}{key}: {value}")
+    return "\n".join(lines)
+
+
+def latency_ms(msg, recv_ns: int) -> float:
+    """End-to-end latency: receive time minus the earliest publication of the scans it came from."""
+    sources = getattr(msg, "sources", None)
+    t0 = min(s.pub_time_ns for s in sources) if sources else msg.header.pub_time_ns
+    return (recv_ns - t0) / 1e6

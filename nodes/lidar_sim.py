@@ -1,0 +1,118 @@
+"""lidar_sim node: the scenario world -> one LidarScan topic per vehicle (/<vehicle>/lidar).
+
+Parameters: scenario (path; null = the shipped crossroad), vtd (high), vehicles ("links" =
+the vehicles of the links, "all" = every vehicle of the VTD, or a list), rate_hz (10 on the
+wall clock; 0 = as fast as possible), first_snapshot (1), frames (0 = to the end),
+loop (true), seed (0), wait_subscribers (false).
+All vehicles of a snapshot are scanned, then published together.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import msgs
+
+from .params import check_known, get
+from .transport import Node
+
+log = logging.getLogger("lidar_sim")
+KNOWN = {"scenario", "vtd", "vehicles", "rate_hz", "first_snapshot", "frames", "loop", "seed", "wait_subscribers"}
+
+
+def to_msg(scan, seq: int, stamp_shift_ns: int = 0) -> msgs.LidarScan:
+    """somv2v.world.lidar.LidarScan -> the wire message."""
+    return msgs.LidarScan(msgs.Header(int(scan.stamp_ns) + stamp_shift_ns, seq, scan.vehicle, 0), scan.vehicle,
+                          int(scan.snapshot), scan.pose, scan.velocity, scan.points)
+
+
+class Sim:
+    """The world and its LiDAR simulator for a set of vehicles (pure: no transport)."""
+
+    def __init__(self, scenario=None, vtd="high", vehicles="links", seed=0):
+        from somv2v.errors import SomError
+        from somv2v.world.lidar import LidarSimulator
+        from somv2v.world.scenario import load_scenario
+        from somv2v.world.scene import World
+        self.scenario = load_scenario(scenario)
+        self.world = World(self.scenario, vtd)
+        in_vtd = list(self.scenario.vtd[vtd]) if vtd in self.scenario.vtd else []
+        if vehicles == "links":
+            self.vehicles = self.scenario.link_vehicles()
+        elif vehicles == "all":
+            self.vehicles = in_vtd
+        elif isinstance(vehicles, list):
+            self.vehicles = list(vehicles)
+        else:
+            raise SomError(f"lidar_sim: vehicles {vehicles!r} should be links, all or a list of names")
+        missing = [v for v in self.vehicles if v not in self.world.vehicles]
+        if missing:
+            raise SomError(f"lidar_sim: vehicle(s) {missing} are not in VTD {vtd!r} of {self.scenario.path}")
+        self.sim = LidarSimulator(self.world, seed=seed)
+
+    def scans(self, snapshot: int):
+        return [self.sim.scan(v, snapshot) for v in self.vehicles]
+
+
+def simulate_to_bag(output, seconds=12.0, vtd="high", scenario=None, vehicles=None, first_snapshot=1,
+                    progress=False) -> int:
+    """Write a bag of simulated scans directly (publish_time = stamp): the input of replay tests."""
+    from .bag import BagWriter
+    sim = Sim(scenario, vtd, vehicles or "links")
+    n_snap = int(round(seconds * sim.scenario.rate_hz))
+    last = min(sim.scenario.snapshots, first_snapshot + n_snap - 1)
+    n = 0
+    with BagWriter(output) as w:
+        for seq, snap in enumerate(range(first_snapshot, last + 1)):
+            for scan in sim.scans(snap):
+                w.write_message(f"/{scan.vehicle}/lidar", to_msg(scan, seq))
+                n += 1
+            if progress:
+                print(f"\rsnapshot {snap}/{last}", end="", flush=True)
+    if progress:
+        print()
+    return n
+
+
+def main(params, remaps, name, should_stop):
+    check_known(params, KNOWN, name)
+    sim = Sim(get(params, "scenario", None, str, name), get(params, "vtd", "high", str, name),
+              get(params, "vehicles", "links", (str, list), name), get(params, "seed", 0, int, name))
+    rate = get(params, "rate_hz", sim.scenario.rate_hz, float, name)
+    first = get(params, "first_snapshot", 1, int, name)
+    frames = get(params, "frames", 0, int, name)
+    loop = get(params, "loop", True, bool, name)
+    last = sim.scenario.snapshots if frames <= 0 else min(sim.scenario.snapshots, first + frames - 1)
+    sim.scenario.check_snapshot(first)
+    node = Node(name, remaps)
+    pubs = {v: node.advertise(f"/{v}/lidar", "LidarScan") for v in sim.vehicles}
+    length_ns = int(round((last - first + 1) * 1e9 / sim.scenario.rate_hz))
+    try:
+        if get(params, "wait_subscribers", False, bool, name):
+            node.wait_for_subscribers(timeout_s=30, should_stop=should_stop)
+        log.info("%d vehicles at %s Hz, snapshots %d..%d%s", len(sim.vehicles), rate or "max", first, last,
+                 " (loop)" if loop else "")
+        seq, shift, t0, late = 0, 0, time.monotonic(), 0
+        while not should_stop():
+            for snap in range(first, last + 1):
+                if should_stop():
+                    break
+                out = [to_msg(s, seq, shift) for s in sim.scans(snap)]
+                if rate > 0:
+                    due = t0 + seq / rate
+                    if time.monotonic() > due + 0.5 / rate:
+                        late += 1
+                        if late in (1, 10) or late % 100 == 0:
+                            log.warning("simulation is slower than %s Hz (%d late frames)", rate, late)
+                        t0 = time.monotonic() - seq / rate  # re-anchor instead of bursting to catch up
+                    while not should_stop() and time.monotonic() < due:
+                        node.spin_once(due - time.monotonic())
+                for m in out:
+                    pubs[m.vehicle].publish(m)
+                node.spin_once(0)
+                seq += 1
+            if not loop:
+                break
+            shift += length_ns
+    finally:
+        node.close()
