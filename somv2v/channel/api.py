@@ -28,7 +28,7 @@ from .clusters import BlobTracker, cluster_labels, twin_paths
 from .errors import ChannelInputError
 from .params import ChannelParams
 from .scatterers import (DYNAMIC, STATIC, UNKNOWN, cell_size, check_inputs, classify,
-                         counts_from_density, label_cell_of, sample_in_cells)
+                         counts_from_density, label_cell_of, los_blocked, sample_in_cells)
 
 __all__ = ["LinkChannel", "ChannelResult", "ChannelParams", "ChannelInputError",
            "KIND_LOS", "KIND_GROUND", "KIND_STATIC", "KIND_DYNAMIC"]
@@ -188,9 +188,10 @@ class LinkChannel:
         self.cls = cls
         self.tracker.update(t, fmaps, box)
         self._t = t
-        return self._paths(t, box, tx, rx, vt, vr)
+        blocked = bool(p.los_blockage and los_blocked(fmaps, box, tx, rx))
+        return self._paths(t, box, tx, rx, vt, vr, blocked)
 
-    def _paths(self, t, box, tx, rx, vt, vr) -> ChannelResult:
+    def _paths(self, t, box, tx, rx, vt, vr, blocked=False) -> ChannelResult:
         p = self.params
         lam, fc = self.lam, self.fc
         dx, dy = cell_size(box)
@@ -240,7 +241,7 @@ class LinkChannel:
             kinds.append(np.full(tau.size, kind, np.uint8))
             borns.append(self.born[idx[pr]])
             present[1 + ci] = True
-        w = cir.component_weights(k_lin, p.thetas(), [True, present[1], present[2]])
+        w = cir.component_weights(0.0 if blocked else k_lin, p.thetas(), [True, present[1], present[2]])
         g_db = p.pl_intercept_db - 10 * p.pl_exponent * np.log10(max(dist, 1.0))
         scale = 10 ** (g_db / 10)
         power = np.concatenate([[w[0], w[1]], rel[0] * w[2], rel[1] * w[3]]) * scale
@@ -249,10 +250,15 @@ class LinkChannel:
         phase = cir.path_phase(np.concatenate(phases), delay, fc)
         gain = (np.sqrt(power) * np.exp(1j * phase)).astype(np.complex64)
         kind = np.concatenate(kinds)
+        born = np.concatenate(borns)
+        if blocked:   # the LoS path dies (rectangular window R(t) = 0 while the LiDAR sees an obstacle)
+            keep = kind != cir.KIND_LOS
+            delay, gain, dop, kind, born = delay[keep], gain[keep], dop[keep], kind[keep], born[keep]
         summary = summarize(delay, gain, dop, kind, dist)
         summary["n_static"] = int((kind == cir.KIND_STATIC).sum())
         summary["n_dynamic"] = int((kind == cir.KIND_DYNAMIC).sum())
+        summary["los_blocked"] = blocked
         return ChannelResult(t_s=t, delay_s=delay, gain=gain, doppler_hz=dop.astype(np.float32), kind=kind,
-                             summary=summary, born_s=np.concatenate(borns), fc_hz=fc, vartheta=p.vartheta,
+                             summary=summary, born_s=born, fc_hz=fc, vartheta=p.vartheta,
                              scatterers=self.pos.astype(np.float32), scatterer_class=self.cls.copy(),
                              scatterer_cluster=clus)

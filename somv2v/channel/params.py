@@ -43,6 +43,7 @@ class ChannelParams:
     dbscan_eps_cells: float = 1.0     # DBSCAN eps in units of the larger label-cell side
     dbscan_min_samples: int = 2
     unknown_as_static: bool = True    # unknown scatterers join the static component (see docs/channel.md)
+    los_blockage: bool = True         # drop the LoS path when the LiDAR maps show an obstacle on the Tx-Rx line
     # Dynamic clusters: velocity when no LiDAR track exists yet (m/s, world frame)
     v_dyn_default: tuple = (0.0, 0.0, 0.0)
     v_track_max_mps: float = 40.0     # gate of the LiDAR blob tracker

@@ -119,3 +119,24 @@ def classify(xy, cells, feature_maps, box, h_th, z_ant) -> tuple[np.ndarray, np.
     cls[known] = np.where(h[known] < h_th, DYNAMIC, STATIC)
     z[known] = np.maximum(np.minimum(h[known], z_ant), 0.1)
     return cls, z
+
+
+def los_blocked(feature_maps, box, tx, rx, clear_m: float = 3.0) -> bool:
+    """LoS blockage from LiDAR: an occupied feature cell on the Tx-Rx segment (farther than
+    ``clear_m`` from both ends, which are the vehicles carrying the antennas) whose max height
+    reaches the segment's height there. Cars lower than the antennas do not block."""
+    dens, height = feature_maps[0], feature_maps[1]
+    fx = (box[2] - box[0]) / FEAT_N
+    fy = (box[3] - box[1]) / FEAT_N
+    d = rx - tx
+    L = float(np.hypot(d[0], d[1]))
+    if L <= 2 * clear_m:
+        return False
+    n = int(np.ceil(L / (0.5 * min(fx, fy)))) + 1
+    s = np.linspace(clear_m / L, 1.0 - clear_m / L, n)
+    pts = tx[None, :] + s[:, None] * d[None, :]
+    a = np.floor((pts[:, 0] - box[0]) / fx).astype(np.int64)
+    b = np.floor((pts[:, 1] - box[1]) / fy).astype(np.int64)
+    ok = (a >= 0) & (a < FEAT_N) & (b >= 0) & (b < FEAT_N)
+    a, b, z = a[ok], b[ok], pts[ok, 2]
+    return bool(np.any((dens[a, b] > 0) & (height[a, b] >= z)))

@@ -1,0 +1,60 @@
+"""Time-varying transfer function H(t, f) (paper Sec. IV-C) of one frame or a sequence of frames.
+
+A *path set* is anything with ``t_s``, ``delay_s``, ``gain``, ``doppler_hz``, ``kind`` (and
+optionally ``vartheta``, ``fc_hz``): a model ``ChannelResult`` or a ray-traced snapshot
+(``somv2v.channel.rtdata.RTFrame``). Both go through the same function, so model and ray-tracing
+statistics are computed identically.
+
+    H(t, f) = sum_p g_p w_p(f) exp(j 2 pi f_D,p (t - t_s)) exp(-j 2 pi (f - f_c) tau_p)
+
+with w_p(f) = 1 for the LoS path and (f/f_c)^vartheta otherwise. The delay drift within one frame
+(at most ~10 ns in 100 ms) is neglected (narrow-band Doppler approximation), which makes H a
+matrix product. A sequence of frames is joined by the rectangular window: frame n holds on
+[t_n, t_{n+1}).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from somv2v import FC
+
+
+def band(fc_hz: float = FC, bandwidth_hz: float = 2e9, n: int = 256) -> np.ndarray:
+    """n absolute frequencies evenly spaced over [fc - B/2, fc + B/2)."""
+    return fc_hz - bandwidth_hz / 2 + bandwidth_hz * np.arange(n) / n
+
+
+def _freq_matrix(ps, freqs_hz):
+    fc = float(getattr(ps, "fc_hz", FC))
+    vt = float(getattr(ps, "vartheta", 0.0))
+    g = np.asarray(ps.gain, np.complex128)
+    tau = np.asarray(ps.delay_s, np.float64)
+    B = g[:, None] * np.exp(-2j * np.pi * (freqs_hz[None, :] - fc) * tau[:, None])
+    if vt != 0.0:
+        nlos = np.asarray(ps.kind) != 0
+        B[nlos] *= (freqs_hz[None, :] / fc) ** vt
+    return B
+
+
+def tvtf(ps, freqs_hz, t_rel_s) -> np.ndarray:
+    """H [len(t_rel), len(freqs)] of one path set at times t_s + t_rel."""
+    freqs_hz = np.asarray(freqs_hz, np.float64)
+    t_rel_s = np.asarray(t_rel_s, np.float64)
+    if len(ps.delay_s) == 0:
+        return np.zeros((t_rel_s.size, freqs_hz.size), np.complex128)
+    E = np.exp(2j * np.pi * t_rel_s[:, None] * np.asarray(ps.doppler_hz, np.float64)[None, :])
+    return E @ _freq_matrix(ps, freqs_hz)
+
+
+def tvtf_series(frames, t_abs_s, freqs_hz) -> np.ndarray:
+    """H [len(t), len(freqs)] over a sequence of path sets (sorted by t_s), rectangular window per frame."""
+    t_abs_s = np.asarray(t_abs_s, np.float64)
+    starts = np.array([f.t_s for f in frames])
+    which = np.searchsorted(starts, t_abs_s, side="right") - 1
+    H = np.zeros((t_abs_s.size, np.asarray(freqs_hz).size), np.complex128)
+    for n in np.unique(which):
+        if n < 0:
+            continue
+        sel = which == n
+        H[sel] = tvtf(frames[n], freqs_hz, t_abs_s[sel] - frames[n].t_s)
+    return H
