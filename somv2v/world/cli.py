@@ -1,0 +1,169 @@
+"""`somv2v dataset build | info | show`."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from somv2v.errors import DatasetError, SomError
+
+
+def parse_snapshots(text: str, n_max: int) -> list[int]:
+    """'1:1500' (inclusive), '5', or '1,2,10:20' -> sorted snapshot list."""
+    out: set[int] = set()
+    try:
+        for part in text.split(","):
+            if ":" in part:
+                a, b = part.split(":")
+                a, b = int(a or 1), int(b or n_max)
+                if a > b:
+                    raise ValueError
+                out.update(range(a, b + 1))
+            else:
+                out.add(int(part))
+    except ValueError:
+        raise SomError(f"--snapshots {text!r}: expected N, A:B or a comma list of them") from None
+    bad = [s for s in out if not 1 <= s <= n_max]
+    if bad:
+        raise SomError(f"--snapshots {text!r}: {bad[0]} is outside 1..{n_max}")
+    return sorted(out)
+
+
+def _vtds(text: str, scenario) -> list[str]:
+    vtds = [v.strip() for v in text.split(",") if v.strip()]
+    for v in vtds:
+        scenario.vehicles_of(v)  # raises with the list of known VTDs
+    return vtds
+
+
+def cmd_build(args) -> int:
+    from somv2v.world.dataset import BuildConfig, build_dataset
+    from somv2v.world.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    vtds = _vtds(args.vtd, sc)
+    snaps = parse_snapshots(args.snapshots or f"1:{sc.snapshots}", sc.snapshots)
+    if args.workers < 1:
+        raise SomError(f"--workers must be >= 1, got {args.workers}")
+    cfg = BuildConfig()
+    if args.split_block:
+        cfg.split_block = args.split_block
+        cfg.split_guard = args.split_guard if args.split_guard is not None else max(0, args.split_block // 10)
+    r = build_dataset(Path(args.out), sc, vtds, snaps, cfg, workers=args.workers, progress=not args.quiet)
+    print(f"dataset: {r['samples']} samples ({len(vtds)} VTD x {len(snaps)} snapshots x {len(sc.links)} links), "
+          f"{r['built']} snapshots built in {r['wall_s']:.1f} s, {r['bytes'] / 2**20:.1f} MiB in {args.out}")
+    return 0
+
+
+def dataset_stats(root: Path, vtd: str) -> dict:
+    from somv2v.world.dataset import load_shard, read_manifest, shard_paths
+    from somv2v.world.split import SPLITS
+
+    man = read_manifest(root, vtd)
+    files = shard_paths(root, vtd)
+    if not files:
+        raise DatasetError(f"{Path(root) / vtd}: manifest but no shards yet")
+    assign = np.asarray(man["split"])
+    n_links = len(man["links"])
+    per_split = {s: 0 for s in SPLITS}
+    dropped = 0
+    zero_cells = cells = 0
+    scat, valid, paths, power = [], [], [], []
+    for p in files:
+        s = int(p.stem.split("_")[1])
+        a = assign[s - 1]
+        if a < 0:
+            dropped += n_links
+        else:
+            per_split[SPLITS[a]] += n_links
+        z = load_shard(p)
+        lab = z["labels"]
+        zero_cells += int((lab == 0).sum())
+        cells += lab.size
+        scat.append(np.diff(z["scat_offsets"]))
+        valid.append(z["n_valid"])
+        paths.append(np.diff(z["path_offsets"]))
+        power.append(z["link_power"])
+    scat, valid, paths = (np.concatenate(x) for x in (scat, valid, paths))
+    power = np.concatenate(power)
+    frac = power / np.maximum(power.sum(1, keepdims=True), 1e-300)
+    size = sum(p.stat().st_size for p in files)
+    return {"vtd": vtd, "snapshots": len(files), "samples": len(files) * n_links, "split": per_split,
+            "guard_dropped": dropped, "label_zero_fraction": zero_cells / max(cells, 1),
+            "scatterers_per_link": {"mean": float(scat.mean()), "median": float(np.median(scat)),
+                                    "p90": float(np.percentile(scat, 90))},
+            "valid_points_per_link": {"mean": float(valid.mean()), "median": float(np.median(valid)),
+                                      "p90": float(np.percentile(valid, 90))},
+            "stored_paths_per_link": float(paths.mean()),
+            "power_fraction": {k: float(frac[:, i].mean()) for i, k in enumerate(("los", "ground", "static", "dynamic"))},
+            "bytes": size}
+
+
+def cmd_info(args) -> int:
+    import json
+
+    root = Path(args.data)
+    vtds = [v for v in args.vtd.split(",") if v] if args.vtd else sorted(
+        p.name for p in root.iterdir() if (p / "manifest.json").exists()) if root.is_dir() else []
+    if not vtds:
+        raise DatasetError(f"{root}: no dataset here; build one with `somv2v dataset build --out {root}`")
+    rows = [dataset_stats(root, v) for v in vtds]
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    for r in rows:
+        sp = r["split"]
+        print(f"[{r['vtd']}] {r['samples']} samples from {r['snapshots']} snapshots, {r['bytes'] / 2**20:.1f} MiB")
+        print(f"  split train/val/test: {sp['train']}/{sp['val']}/{sp['test']} (guard dropped {r['guard_dropped']})")
+        print(f"  label cells that are zero: {100 * r['label_zero_fraction']:.1f} %")
+        s, v = r["scatterers_per_link"], r["valid_points_per_link"]
+        print(f"  scatterers per link: mean {s['mean']:.1f}, median {s['median']:.0f}, p90 {s['p90']:.0f}")
+        print(f"  valid LiDAR points per link: mean {v['mean']:.0f}, median {v['median']:.0f}, p90 {v['p90']:.0f}")
+        pf = r["power_fraction"]
+        print(f"  ray-traced power (mean share): LoS {100 * pf['los']:.1f} %, ground {100 * pf['ground']:.1f} %, "
+              f"static {100 * pf['static']:.1f} %, dynamic {100 * pf['dynamic']:.1f} %")
+        print(f"  stored paths per link: {r['stored_paths_per_link']:.0f}")
+    return 0
+
+
+def cmd_show(args) -> int:
+    from somv2v.world.show import show_link
+
+    out = show_link(Path(args.data), args.vtd, args.snapshot, args.link, Path(args.out), scenario=args.scenario)
+    print(f"dataset show: wrote {out}")
+    return 0
+
+
+def register(sub, name="dataset"):
+    p = sub.add_parser(name, help="build / info / show of the ScaR dataset")
+    dsub = p.add_subparsers(dest="dataset_command", metavar="{build,info,show}", required=True)
+
+    b = dsub.add_parser("build", help="build (or resume) the dataset: LiDAR + ray tracing + features",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    b.add_argument("--scenario", default=None, help="scenario YAML (default: the shipped crossroad)")
+    b.add_argument("--vtd", default="high,medium,low", help="comma-separated traffic densities")
+    b.add_argument("--snapshots", default=None, help="range A:B (inclusive), N, or a comma list (default: all)")
+    b.add_argument("--out", default="data", help="dataset directory")
+    b.add_argument("--workers", type=int, default=2, help="worker processes")
+    b.add_argument("--split-block", type=int, default=None,
+                   help="snapshots per split block (default 50; small builds need small blocks)")
+    b.add_argument("--split-guard", type=int, default=None, help="snapshots dropped at block edges")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(func=cmd_build)
+
+    i = dsub.add_parser("info", help="samples, label sparsity, scatterers and points per link")
+    i.add_argument("--data", default="data")
+    i.add_argument("--vtd", default=None, help="comma-separated (default: all found)")
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(func=cmd_info)
+
+    s = dsub.add_parser("show", help="top-down PNG of one snapshot and link (like the paper's Fig. 3c)")
+    s.add_argument("--data", default="data")
+    s.add_argument("--vtd", default="low")
+    s.add_argument("--snapshot", type=int, default=800)
+    s.add_argument("--link", default="Car1-Car3")
+    s.add_argument("--scenario", default=None, help="scenario YAML (default: the one in the manifest)")
+    s.add_argument("--out", default="dataset_show.png")
+    s.set_defaults(func=cmd_show)

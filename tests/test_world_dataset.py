@@ -1,0 +1,98 @@
+"""The dataset builder: shard contents, resume after an interruption, determinism, info/show."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from somv2v.world.dataset import load_samples, load_shard, read_manifest, shard_name
+from somv2v.errors import DatasetError
+
+pytestmark = pytest.mark.rt
+
+
+def test_shards_hold_features_labels_paths_and_scatterers(small_dataset, world_low):
+    root, _ = small_dataset
+    man = read_manifest(root, "low")
+    assert len(man["links"]) == 18 and man["objects"] == world_low.object_names
+    z = load_shard(root / "low" / shard_name(3))
+    L = 18
+    assert z["features"].shape == (L, 3, 80, 80) and z["features"].dtype == np.float16
+    assert z["labels"].shape == (L, 10, 10) and np.all(z["labels"] >= 0)
+    assert z["path_offsets"][-1] == len(z["path_delay"]) == len(z["path_gain"]) == len(z["path_kind"])
+    assert z["scat_offsets"][-1] == len(z["scatterers"]) == len(z["scat_object"])
+    # scatterers lie on the meshes and never on the ground plane
+    mesh, owner = world_low.mesh_at(3)
+    _, dist, _ = trimesh.proximity.closest_point(mesh, z["scatterers"][::5].astype(float))
+    assert dist.max() < 0.02
+    assert not np.any(z["scat_object"] == world_low.object_index["ground"])
+    # the label counts the scatterers that are inside the VR and the box
+    area = (z["boxes"][:, 2] - z["boxes"][:, 0]) * (z["boxes"][:, 3] - z["boxes"][:, 1]) / 100
+    counts = z["labels"].sum((1, 2)) * area
+    assert np.allclose(counts, np.round(counts), atol=1e-3)
+    assert np.all(counts <= np.diff(z["scat_offsets"]) + 1e-3) and counts.sum() > 18
+    # density integrates to the valid point count
+    fa = (z["boxes"][:, 2] - z["boxes"][:, 0]) * (z["boxes"][:, 3] - z["boxes"][:, 1]) / 6400
+    assert np.allclose(z["features"][:, 0].astype(float).sum((1, 2)) * fa, z["n_valid"], rtol=2e-3)
+
+
+def test_resume_rebuilds_only_missing_shards_identically(small_dataset, scenario):
+    from somv2v.world.dataset import build_dataset
+    root, cfg = small_dataset
+    d = root / "low"
+    victim = d / shard_name(4)
+    before = load_shard(victim)
+    mtimes = {p.name: p.stat().st_mtime_ns for p in d.glob("snap_*.npz")}
+    victim.unlink()
+    (d / (shard_name(5) + ".tmp999")).write_bytes(b"half a shard")  # an interrupted write
+    r = build_dataset(root, scenario, ["low"], list(range(1, 7)), cfg, workers=1, progress=False)
+    assert r["built"] == 1
+    after = load_shard(victim)
+    for k in ("features", "labels", "boxes", "path_delay", "scatterers"):
+        assert np.array_equal(before[k], after[k]), k
+    assert not list(d.glob("*.tmp*"))
+    for p in d.glob("snap_*.npz"):
+        if p.name != victim.name:
+            assert p.stat().st_mtime_ns == mtimes[p.name]
+
+
+def test_resume_refuses_other_settings(small_dataset, scenario):
+    from somv2v.world.dataset import BuildConfig, build_dataset
+    root, _ = small_dataset
+    with pytest.raises(DatasetError, match="other settings"):
+        build_dataset(root, scenario, ["low"], [1], BuildConfig(scat_max_paths=8), workers=1, progress=False)
+
+
+def test_split_has_no_shared_snapshots(small_dataset):
+    root, _ = small_dataset
+    tr = load_samples(root, "low", "train")
+    va = load_samples(root, "low", "val")
+    assert set(tr["snapshot"]).isdisjoint(va["snapshot"])
+    assert len(tr["features"]) % 18 == 0
+
+
+def test_info_and_show_commands(small_dataset, tmp_path):
+    root, _ = small_dataset
+    r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "info", "--data", str(root), "--json"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    info = json.loads(r.stdout)[0]
+    assert info["samples"] == 6 * 18 and 0 < info["label_zero_fraction"] < 1
+    png = tmp_path / "show.png"
+    r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "show", "--data", str(root), "--vtd", "low",
+                        "--snapshot", "2", "--link", "Car1-Car3", "--out", str(png)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "show", "--data", str(root),
+                        "--link", "Car9-Car1"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "Car9-Car1" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_missing_dataset_is_a_clear_error(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "info", "--data", str(tmp_path / "none")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "no dataset here" in r.stderr and "Traceback" not in r.stderr
