@@ -109,6 +109,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # `somv2v topic list | head`
+        sys.stderr.close()
+        return 0
     return int(rc or 0)
 
 

@@ -1,0 +1,75 @@
+"""Subscribing from your own process: a small blocking client over the somv2v bus.
+
+    from nodes.client import Subscriber, channel_topics
+    with Subscriber(channel_topics(["Car1-Car2"])) as sub:
+        for topic, state, recv_ns in sub:          # msgs.ChannelState
+            print(state.link, state.summary["k_factor_db"])
+
+The master (SOMV2V_MASTER_URI) tells it where the publishers are; they may start later.
+No numpy/zmq knowledge needed beyond this; docs/streaming.md shows the raw pyzmq way.
+"""
+from __future__ import annotations
+
+import collections
+import os
+import time
+
+from .transport import Node
+
+
+def channel_topics(links):
+    return [f"/links/{l}/channel" for l in links]
+
+
+def all_link_names(scenario=None):
+    from somv2v.world.scenario import load_scenario
+    return [ln.name for ln in load_scenario(scenario).links]
+
+
+class Subscriber:
+    def __init__(self, topics, msg_type: str | None = None, latest: bool = False, name: str | None = None,
+                 master_uri: str | None = None):
+        self.node = Node(name or f"_client_{os.getpid()}", master_uri=master_uri)
+        self.topics = [self.node.subscribe(t, msg_type, latest=latest) for t in topics]
+        self._queue: collections.deque = collections.deque()
+
+    def connected(self) -> bool:
+        """True once every topic has a known publisher endpoint."""
+        return all(self.node.subs[t].endpoints for t in self.topics)
+
+    def wait_connected(self, timeout_s: float = 10.0) -> bool:
+        end = time.monotonic() + timeout_s
+        while not self.connected() and time.monotonic() < end:
+            self._fill(0.05)
+        return self.connected()
+
+    def _fill(self, timeout_s):
+        self._queue.extend(self.node.poll(timeout_s))
+
+    def recv(self, timeout_s: float | None = None):
+        """(topic, msg, recv_time_ns), or None after timeout_s (None = wait forever)."""
+        end = None if timeout_s is None else time.monotonic() + timeout_s
+        while not self._queue:
+            left = 0.1 if end is None else end - time.monotonic()
+            if left <= 0:
+                return None
+            self._fill(min(left, 0.1))
+        return self._queue.popleft()
+
+    def __iter__(self):
+        while True:
+            yield self.recv()
+
+    @property
+    def stats(self) -> dict:
+        return {t: {"received": s.received, "dropped": s.dropped, "malformed": s.malformed}
+                for t, s in self.node.subs.items()}
+
+    def close(self):
+        self.node.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

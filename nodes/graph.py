@@ -1,0 +1,139 @@
+"""Run the pipeline as separate processes from Python: used by the replay test and `somv2v bench`.
+
+GraphRun writes a launch file for scar + channel nodes, starts `somv2v launch` on a private
+master port, waits until every topic of the graph is connected end to end (ZeroMQ drops
+what is published before a subscriber has joined), then replays a bag into it.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from . import master
+from .client import Subscriber, channel_topics
+from .introspect import latency_ms, topics_table
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def split(items, n):
+    """n nearly equal consecutive chunks."""
+    k, r = divmod(len(items), n)
+    out, i = [], 0
+    for j in range(n):
+        m = k + (1 if j < r else 0)
+        out.append(items[i:i + m])
+        i += m
+    return [c for c in out if c]
+
+
+@dataclass
+class Received:
+    link: str
+    stamp_ns: int
+    latency_ms: float        # receive time - earliest source scan publication
+    delivery_ms: float       # receive time - ChannelState publication
+    timings_ms: dict
+
+
+class GraphRun:
+    def __init__(self, links, model=None, channel_procs=2, scar_params=None, log_path=None):
+        self.links = list(links)
+        self.uri = f"tcp://127.0.0.1:{free_port()}"
+        self.env = dict(os.environ, SOMV2V_MASTER_URI=self.uri)
+        chans = split(self.links, max(1, min(channel_procs, len(self.links))))
+        nodes = [{"node": "scar", "params": {"links": self.links, "model": model, **(scar_params or {})}}]
+        nodes += [{"node": "channel", "name": f"channel_{i}", "params": {"links": c}} for i, c in enumerate(chans)]
+        self.tmp = tempfile.TemporaryDirectory(prefix="somv2v_graph_")
+        self.launch_file = Path(self.tmp.name) / "graph.yaml"
+        self.launch_file.write_text(yaml.safe_dump({"master": "auto", "nodes": nodes}))
+        self.log_path = Path(log_path) if log_path else Path(self.tmp.name) / "launch.log"
+        self.proc = None
+        self.sub = None
+
+    def __enter__(self):
+        self._log = open(self.log_path, "w")
+        self.proc = subprocess.Popen([sys.executable, "-m", "nodes.cli", "launch", str(self.launch_file)],
+                                     env=self.env, stdout=self._log, stderr=subprocess.STDOUT)
+        return self
+
+    def log_text(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text()
+
+    def graph_topics(self):
+        vehicles = sorted({v for l in self.links for v in l.split("-", 1)})
+        return ([f"/{v}/lidar" for v in vehicles] + [f"/links/{l}/density" for l in self.links]
+                + channel_topics(self.links))
+
+    def wait_ready(self, timeout_s=60.0) -> None:
+        """Every density and channel topic has a publisher that sees a subscriber, and our client is connected."""
+        self.sub = Subscriber(channel_topics(self.links), "ChannelState", master_uri=self.uri)
+        need = [t for t in self.graph_topics() if not t.endswith("/lidar")]
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"launch exited with {self.proc.returncode}:\n{self.log_text()}")
+            self.sub.recv(0.1)
+            rep = master.request({"op": "list"}, self.uri, 300)
+            if rep and self.sub.connected():
+                nodes = rep["nodes"]
+                subscribed = {t: 0 for t in need}
+                for n in nodes:
+                    for t, p in (n.get("pubs") or {}).items():
+                        if t in subscribed:
+                            subscribed[t] += p.get("subscribers", 0)
+                if all(subscribed.values()):
+                    return
+        raise RuntimeError(f"graph not connected after {timeout_s} s:\n{self.log_text()}")
+
+    def replay(self, bag, rate=1.0, start=0.0) -> subprocess.Popen:
+        vehicles = sorted({v for l in self.links for v in l.split("-", 1)})
+        topics = "[" + ",".join(f"/{v}/lidar" for v in vehicles) + "]"
+        return subprocess.Popen([sys.executable, "-m", "nodes.runner", "replay", f"bag:={bag}", f"rate:={rate}",
+                                 f"start:={start}", f"topics:={topics}", "wait_subscribers:=true",
+                                 "__name:=replay"], env=dict(self.env, SOMV2V_LAUNCHED="1"),
+                                stdout=self._log, stderr=subprocess.STDOUT)
+
+    def collect(self, replay: subprocess.Popen, idle_s=2.0, timeout_s=120.0) -> list[Received]:
+        """ChannelStates until the replay has ended and nothing arrived for idle_s."""
+        out, last, end = [], time.monotonic(), time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            r = self.sub.recv(0.1)
+            if r is not None:
+                topic, m, recv_ns = r
+                out.append(Received(m.link, m.header.stamp_ns, latency_ms(m, recv_ns),
+                                    (recv_ns - m.header.pub_time_ns) / 1e6, m.timings_ms))
+                last = time.monotonic()
+            elif replay.poll() is not None and time.monotonic() - last > idle_s:
+                break
+        return out
+
+    def topic_stats(self) -> dict:
+        rep = master.request({"op": "list"}, self.uri, 500)
+        return topics_table(rep["nodes"]) if rep else {}
+
+    def __exit__(self, *exc):
+        if self.sub is not None:
+            self.sub.close()
+        if self.proc and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        self._log.close()
+        self.tmp.cleanup()
