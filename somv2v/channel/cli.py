@@ -1,0 +1,129 @@
+"""`somv2v channel fit` and `somv2v channel validate`.
+
+The dispatcher (nodes/cli.py) imports ``register`` lazily. Errors are SomError subclasses: the
+dispatcher prints their message, no traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from .errors import ChannelDatasetError
+from .params import PARAMS_PATH, VTDS, ChannelParams, save_params
+
+
+def register(subparsers, name: str = "channel") -> None:
+    p = subparsers.add_parser(name, help="fit / validate the channel model",
+                              description="Fit the multi-modal channel model to the ray-traced dataset, "
+                                          "and verify it against ray tracing and baselines (paper Sec. VI).")
+    sub = p.add_subparsers(dest="channel_command", metavar="SUBCOMMAND")
+    p.set_defaults(func=lambda a: (p.print_help(), 2)[1])
+
+    f = sub.add_parser("fit", help="fit chi, nu, sigma_rho, K, Theta, vartheta, virtual delay per VTD")
+    f.add_argument("--data", default="data", help="dataset root holding <vtd>/manifest.json (default: data)")
+    f.add_argument("--vtd", nargs="+", choices=VTDS, help="VTDs to fit (default: all present)")
+    f.add_argument("--out", default=str(PARAMS_PATH), help=f"parameter JSON (default: {PARAMS_PATH})")
+    f.add_argument("--max-snapshots", type=int, default=400, help="training snapshots used per VTD (evenly spaced)")
+    f.add_argument("--no-figures", action="store_true", help="do not write the fit PNGs")
+    f.set_defaults(func=cmd_fit)
+
+    v = sub.add_parser("validate", help="Figs. 11-14 and the error table vs ray tracing")
+    v.add_argument("--data", default="data", help="dataset root (default: data)")
+    v.add_argument("--vtd", nargs="+", choices=VTDS, help="VTDs (default: all present)")
+    v.add_argument("--params", default=None, help=f"parameter JSON (default: {PARAMS_PATH})")
+    v.add_argument("--out", default="channel_validate", help="output folder for PNGs and tables")
+    v.add_argument("--split", default="test", choices=("test", "val"), help="held-out split (default: test)")
+    v.add_argument("--windows", type=int, default=6, help="evaluation windows per VTD (x all links)")
+    v.add_argument("--no-3gpp", action="store_true", help="skip the TR 38.901 baseline (needs Sionna)")
+    v.add_argument("--seed", type=int, default=0)
+    v.set_defaults(func=cmd_validate)
+
+
+def _vtds(root: Path, wanted):
+    from .rtdata import available_vtds
+    have = available_vtds(root)
+    if wanted:
+        missing = [x for x in wanted if x not in have]
+        if missing:
+            raise ChannelDatasetError(f"{root}: no ray-traced data for VTD(s) {missing} (present: {have or 'none'})")
+        return list(wanted)
+    if not have:
+        raise ChannelDatasetError(f"{root}: no ray-traced dataset (expected <vtd>/manifest.json and snap_*.npz; "
+                                  "run `somv2v dataset build`)")
+    return have
+
+
+def cmd_fit(args) -> int:
+    from .fit import fit_vtd, plot_fit
+    from .rtdata import RTDataset
+    root = Path(args.data)
+    out = Path(args.out)
+    blocks = {}
+    if out.exists():
+        try:
+            doc = json.loads(out.read_text())
+            blocks = {k: ChannelParams.from_dict(b) for k, b in doc.get("vtd", {}).items()}
+        except Exception:  # noqa: BLE001 - an unreadable old file is replaced
+            blocks = {}
+    for vtd in _vtds(root, args.vtd):
+        t = time.time()
+        ds = RTDataset(root, vtd)
+        p, diag = fit_vtd(ds, max_snapshots=args.max_snapshots)
+        blocks[vtd] = p
+        info = diag["info"]
+        print(f"[{vtd}] {info['snapshots_used']} train snapshots x {len(ds.links)} links ({time.time() - t:.1f} s)")
+        print(f"  K = {p.k_factor_db:.2f} dB (std {info.get('k_factor_db_std', float('nan')):.2f}, LoS blocked in "
+              f"{100 * info['los_blocked_fraction']:.1f} %)   Theta GR/s/d = {p.theta_gr:.3f}/{p.theta_s:.3f}/{p.theta_d:.3f}")
+        print(f"  static:  chi = {p.chi_s:.4g} 1/s  nu = {p.nu_s:.3f}  sigma_rho = {p.sigma_rho_s_db:.2f} dB")
+        print(f"  dynamic: chi = {p.chi_d:.4g} 1/s  nu = {p.nu_d:.3f}  sigma_rho = {p.sigma_rho_d_db:.2f} dB")
+        print(f"  virtual-link delay mean = {p.tau_virtual_mean_s * 1e9:.2f} ns   path gain = {p.pl_intercept_db:.1f} dB"
+              f" - 10*{p.pl_exponent:.2f}*log10(d)   vartheta = {p.vartheta:g} ({p.extra.get('vartheta_source', 'not identifiable from single-frequency RT')})")
+        p.extra["fit_info"] = info
+        if not args.no_figures:
+            png = out.with_name(f"{out.stem}_fit_{vtd}.png")
+            plot_fit(p, diag, png, f"channel fit, {vtd} VTD ({info['snapshots_used']} train snapshots)")
+            print(f"  figure: {png}")
+    path = save_params(blocks, out, meta={"data": str(root), "fitted_at": time.strftime("%Y-%m-%d %H:%M:%S")})
+    print(f"parameters: {path}")
+    return 0
+
+
+def cmd_validate(args) -> int:
+    import numpy as np
+    from .rtdata import RTDataset
+    from .validate import MODELS, ValidateConfig, error_table, evaluate_vtd, make_figures, trends_table
+    root = Path(args.data)
+    cfg = ValidateConfig(split=args.split, windows=args.windows, seed=args.seed, with_3gpp=not args.no_3gpp)
+    all_res, params = {}, {}
+    for vtd in _vtds(root, args.vtd):
+        t = time.time()
+        p = ChannelParams.load(vtd, args.params)
+        if not p.fitted:
+            print(f"[{vtd}] warning: no fitted parameters (run `somv2v channel fit`); using defaults", file=sys.stderr)
+        ds = RTDataset(root, vtd)
+        all_res[vtd] = evaluate_vtd(ds, p, cfg, log=lambda m: print(f"[{vtd}] {m}", file=sys.stderr))
+        params[vtd] = p
+        print(f"[{vtd}] {all_res[vtd]['n_pairs']} window-links from {len(all_res[vtd]['windows'])} {cfg.split} windows "
+              f"({time.time() - t:.1f} s)")
+    out = Path(args.out)
+    figs = make_figures(all_res, params, out, cfg)
+    table = error_table(all_res)
+    trends = trends_table(all_res)
+    print()
+    print("Error to ray tracing (mean +- std over window-links; * = smallest TACF error):")
+    print(table)
+    print()
+    print("Trends (mean over window-links):")
+    print(trends)
+    (out / "error_table.txt").write_text(table + "\n\n" + trends + "\n")
+    summary = {v: {m: {"rmse_tacf": float(np.mean(r[m]["rmse"])) if r[m]["rmse"] else None,
+                       "w1_dpsd_hz": float(np.mean(r[m]["w1"])) if r[m]["w1"] else None,
+                       "pairs": len(r[m]["rmse"])} for m in MODELS} for v, r in all_res.items()}
+    (out / "error_table.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print()
+    for f in figs:
+        print(f"figure: {f}")
+    return 0
