@@ -42,7 +42,13 @@ class Child:
                *to_assignments(self.spec.params, self.spec.remap, self.spec.name)]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                      env=self.env, start_new_session=True, text=True, bufsize=1, errors="replace")
-        threading.Thread(target=self._pump, args=(self.proc,), daemon=True).start()
+        self.pump = threading.Thread(target=self._pump, args=(self.proc,), daemon=True)
+        self.pump.start()
+
+    def drain(self) -> None:
+        """Wait for the last lines of an exited child (its error message comes before our report)."""
+        if getattr(self, "pump", None) is not None:
+            self.pump.join(0.5)
 
     def _pump(self, proc) -> None:
         for line in proc.stdout:
@@ -126,6 +132,7 @@ class Launcher:
                 if c.proc is None or getattr(c, "reported", False):
                     continue
                 c.reported = True
+                c.drain()
                 rc = c.proc.returncode
                 _say("launch", f"{c.spec.name} exited with code {rc}")
                 if rc == 2:
@@ -163,3 +170,4 @@ class Launcher:
                 c.proc.wait(0.5)
             except subprocess.TimeoutExpired:
                 pass
+            c.drain()

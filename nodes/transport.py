@@ -231,11 +231,11 @@ class Node:
             st = self.subs.get(topic)
             if st is None:  # a prefix match of a longer topic name
                 continue
+            st.received += 1  # everything that arrived, malformed included
             if len(frames) != 2:
                 st.malformed += 1
                 self._log_malformed(topic, st, f"{len(frames)} frames, expected 2")
                 continue
-            st.received += 1
             item = (topic, frames[1].buffer, now)
             if st.latest:
                 if topic in latest_at:

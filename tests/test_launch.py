@@ -1,0 +1,172 @@
+"""Launch files and the launcher: validation, overrides, respawn, shutdown within 2 s, nothing left behind."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from nodes import master
+from nodes.graph import free_port
+from nodes.launch_file import LaunchError, apply_overrides, load_launch, parse_launch
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.parametrize("text, match", [
+    ("nodes: [", "not valid YAML at line"),
+    ("- a\n- b", "mapping"),
+    ("foo: 1\nnodes: [{node: scar}]", "unknown top-level key"),
+    ("nodes: []", "non-empty list"),
+    ("nodes: [{node: nosuch}]", "'nosuch' is not a node type"),
+    ("nodes: [{node: scar}, {node: scar}]", "used twice"),
+    ("nodes: [{node: scar, colour: red}]", "unknown key"),
+    ("nodes: [{node: scar, remap: {a: b}}]", "remap"),
+    ("nodes: [{node: scar, respawn: maybe}]", "respawn"),
+    ("nodes: [{node: scar, params: [1]}]", "params"),
+    ("master: sometimes\nnodes: [{node: scar}]", "master"),
+])
+def test_bad_launch_files_name_the_problem(text, match):
+    with pytest.raises(LaunchError, match=match) as exc:
+        parse_launch(text, "x.yaml")
+    assert "x.yaml" in str(exc.value)
+
+
+def test_shipped_launch_file_is_valid_and_has_18_links():
+    spec = load_launch(ROOT / "launch" / "crossroad.yaml")
+    assert [n.node for n in spec.nodes][:2] == ["lidar_sim", "scar"]
+    links = [l for n in spec.nodes if n.node == "channel" for l in n.params["links"]]
+    from somv2v.world.scenario import load_scenario
+    assert sorted(links) == sorted(ln.name for ln in load_scenario().links)
+    assert spec.nodes[1].params["links"] == "all"
+    assert load_launch("crossroad").path == spec.path  # a bare name finds the shipped file
+
+
+def test_overrides_target_one_node_or_every_node_that_has_the_key():
+    spec = parse_launch("nodes: [{node: scar, params: {model: a}}, {node: channel, params: {vtd: high}}]")
+    apply_overrides(spec, ["scar.model:=b.onnx", "vtd:=low", "/x:=/y", "channel./p:=/q"])
+    assert spec.nodes[0].params == {"model": "b.onnx"} and spec.nodes[1].params == {"vtd": "low"}
+    assert spec.nodes[0].remap == {"/x": "/y"} and spec.nodes[1].remap == {"/x": "/y", "/p": "/q"}
+    with pytest.raises(LaunchError, match="no node named"):
+        apply_overrides(spec, ["nobody.x:=1"])
+    with pytest.raises(LaunchError, match="no node in"):
+        apply_overrides(spec, ["colour:=red"])
+    with pytest.raises(LaunchError, match="key:=value"):
+        apply_overrides(spec, ["scar.model"])
+
+
+def _cli(*args, env=None, timeout=60):
+    return subprocess.run([sys.executable, "-m", "nodes.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, env=env, cwd=ROOT)
+
+
+def test_cli_bad_launch_file_is_one_line_exit_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("nodes: [{node: nosuch}]")
+    r = _cli("launch", str(bad))
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr and "nosuch" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = _cli("launch", str(tmp_path / "missing.yaml"))
+    assert r.returncode == 2 and "no such file" in r.stderr
+
+
+def _state(pid):
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+
+
+def _alive(pid):
+    return _state(pid) not in (None, "Z")
+
+
+def _graph_pids(uri, names, timeout=30):
+    """pids of the master and of the named nodes, once all have registered."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        rep = master.request({"op": "list"}, uri, 300)
+        ping = master.request({"op": "ping"}, uri, 300)
+        if rep and ping:
+            pids = {n["node"]: n["pid"] for n in rep["nodes"]}
+            if set(names) <= set(pids):
+                return [ping["pid"]] + [pids[n] for n in names]
+        time.sleep(0.1)
+    raise AssertionError(f"nodes {names} did not register")
+
+
+LAUNCH = """
+nodes:
+  - node: synthetic_lidar
+    name: steady
+    params: {vehicles: [Car1], rate_hz: 10, n_points: 100}
+  - node: synthetic_lidar
+    name: crashy
+    params: {vehicles: [Car2], rate_hz: 20, n_points: 100, crash_after: 4}
+    respawn: true
+    respawn_delay: 0.1
+"""
+
+
+@pytest.fixture
+def launched(tmp_path):
+    f = tmp_path / "two.yaml"
+    f.write_text(LAUNCH)
+    uri = f"tcp://127.0.0.1:{free_port()}"
+    env = dict(os.environ, SOMV2V_MASTER_URI=uri)
+    log = open(tmp_path / "log.txt", "w+")
+    p = subprocess.Popen([sys.executable, "-m", "nodes.cli", "launch", str(f)], env=env, stdout=log,
+                         stderr=subprocess.STDOUT, cwd=ROOT)
+    yield p, uri, tmp_path / "log.txt"
+    if p.poll() is None:
+        p.kill()
+    log.close()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_shutdown_within_2s_leaves_no_process(launched, sig):
+    p, uri, log = launched
+    pids = _graph_pids(uri, ["steady", "crashy"])
+    # the crashing node is respawned (a new pid registers under the same name)
+    end = time.monotonic() + 20
+    while "respawning crashy" not in log.read_text():
+        assert time.monotonic() < end, log.read_text()
+        time.sleep(0.1)
+    pids += _graph_pids(uri, ["crashy"])[1:]
+    t0 = time.monotonic()
+    p.send_signal(sig)
+    p.wait(5)
+    took = time.monotonic() - t0
+    text = log.read_text()
+    assert took < 2.0, f"shutdown took {took:.2f} s"
+    assert p.returncode == 0, text
+    end = time.monotonic() + 0.5
+    while any(_alive(x) for x in pids) and time.monotonic() < end:
+        time.sleep(0.02)
+    assert not [x for x in pids if _alive(x)], "processes left behind"
+    # every line of a node is prefixed with its name
+    assert "[steady]" in text or "[master]" in text
+    assert all(line.startswith("[") for line in text.splitlines() if line.strip())
+
+
+def test_killed_launcher_takes_its_nodes_along(launched):
+    p, uri, _ = launched
+    pids = _graph_pids(uri, ["steady"])
+    p.kill()  # SIGKILL: no chance to clean up; PR_SET_PDEATHSIG stops the children
+    p.wait(5)
+    end = time.monotonic() + 3
+    while any(_alive(x) for x in pids) and time.monotonic() < end:
+        time.sleep(0.05)
+    assert not [x for x in pids if _alive(x)]
+
+
+def test_configuration_error_in_a_node_stops_the_launch(tmp_path):
+    f = tmp_path / "bad_model.yaml"
+    f.write_text("nodes: [{node: scar, params: {model: /nonexistent/model.onnx}, respawn: true}]")
+    env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}")
+    r = _cli("launch", str(f), env=env, timeout=90)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "/nonexistent/model.onnx" in r.stdout and "no such" in r.stdout
+    assert "Traceback" not in r.stdout + r.stderr

@@ -1,0 +1,182 @@
+"""Transport: discovery through the master, latest-frame sensor topics, bad messages, size limit."""
+import threading
+import time
+
+import msgpack
+import numpy as np
+import pytest
+import zmq
+
+import msgs
+from msgs import examples
+from nodes import master, transport
+from nodes.graph import free_port
+from nodes.introspect import topics_table
+
+
+@pytest.fixture
+def bus(monkeypatch):
+    uri = f"tcp://127.0.0.1:{free_port()}"
+    monkeypatch.setenv("SOMV2V_MASTER_URI", uri)
+    stop = threading.Event()
+    th = threading.Thread(target=master.serve, kwargs={"uri": uri, "should_stop": stop.is_set}, daemon=True)
+    th.start()
+    end = time.monotonic() + 5
+    while not master.is_running(uri, 200):
+        assert time.monotonic() < end, "master did not start"
+    yield uri
+    stop.set()
+    th.join(5)
+
+
+def spin_until(nodes, cond, timeout=5.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        for n in nodes:
+            n.spin_once(0.01)
+        if cond():
+            return True
+    return False
+
+
+def connect(pub_node, pub, sub_node):
+    assert spin_until([pub_node, sub_node], lambda: pub.subscribers > 0), "subscriber never joined"
+
+
+def test_subscriber_finds_a_publisher_that_starts_later(bus):
+    got = []
+    with transport.Node("sub") as sub:
+        sub.subscribe("/links/A-B/channel", "ChannelState", lambda t, m, r: got.append(m))
+        for _ in range(5):
+            sub.spin_once(0.02)
+        with transport.Node("pub") as pn:
+            pub = pn.advertise("/links/A-B/channel", "ChannelState")
+            connect(pn, pub, sub)
+            for i in range(3):
+                pub.publish(examples.channel_state("A-B", seq=i))
+            assert spin_until([sub], lambda: len(got) == 3)
+    assert [m.header.seq for m in got] == [0, 1, 2]
+    assert all(m.header.pub_time_ns > 0 for m in got)
+
+
+def test_latest_topic_keeps_the_newest_and_counts_drops(bus):
+    got = []
+    with transport.Node("pub") as pn, transport.Node("sub") as sub:
+        pub = pn.advertise("/Car1/lidar", "LidarScan")
+        sub.subscribe("/Car1/lidar", "LidarScan", lambda t, m, r: got.append(m.header.seq), latest=True)
+        connect(pn, pub, sub)
+        for i in range(10):
+            pub.publish(examples.lidar_scan(seq=i, n_points=100))
+        time.sleep(0.2)  # all ten are queued before the subscriber looks
+        sub.spin_once(0.1)
+        assert got == [9]
+        assert sub.subs["/Car1/lidar"].dropped == 9 and sub.subs["/Car1/lidar"].received == 10
+
+
+def test_reliable_topic_delivers_everything_in_order(bus):
+    got = []
+    with transport.Node("pub") as pn, transport.Node("sub") as sub:
+        pub = pn.advertise("/links/A-B/density", "ScattererMap")
+        sub.subscribe("/links/A-B/density", "ScattererMap", lambda t, m, r: got.append(m.header.seq))
+        connect(pn, pub, sub)
+        for i in range(20):
+            pub.publish(examples.scatterer_map("A-B", seq=i))
+        assert spin_until([sub], lambda: len(got) == 20)
+        assert got == list(range(20)) and sub.subs["/links/A-B/density"].dropped == 0
+
+
+def test_malformed_and_wrong_version_are_counted_skipped_and_visible(bus):
+    got = []
+    ctx = zmq.Context()
+    raw = ctx.socket(zmq.XPUB)
+    raw.setsockopt(zmq.LINGER, 0)
+    raw.bind("tcp://127.0.0.1:0")
+    ep = raw.getsockopt_string(zmq.LAST_ENDPOINT)
+    # announce the raw publisher to the master like a node would
+    master.request({"op": "heartbeat", "id": "raw-1", "node": "raw", "pid": 0, "endpoint": ep,
+                    "pubs": {"/links/A-B/channel": {"type": "ChannelState"}}, "subs": {}}, bus)
+    try:
+        with transport.Node("sub") as sub:
+            sub.subscribe("/links/A-B/channel", "ChannelState", lambda t, m, r: got.append(m.header.seq))
+            assert spin_until([sub], lambda: raw.poll(0) != 0)
+            raw.recv()  # the subscription
+            time.sleep(0.05)
+            wrong = msgpack.unpackb(msgs.encode(examples.channel_state(seq=1)), raw=False)
+            wrong["_v"] = 99
+            topic = b"/links/A-B/channel"
+            raw.send_multipart([topic, b"\xc1garbage"])
+            raw.send_multipart([topic, msgpack.packb(wrong, use_bin_type=True)])
+            raw.send_multipart([topic, msgs.encode(examples.lidar_scan())])  # wrong type
+            raw.send_multipart([topic, b"a", b"b"])  # three frames
+            raw.send_multipart([topic, msgs.encode(examples.channel_state(seq=7))])
+            assert spin_until([sub], lambda: got == [7])
+            st = sub.subs["/links/A-B/channel"]
+            assert st.malformed == 4 and st.received == 5
+            # the counter reaches `somv2v topic list` through the heartbeat
+            sub._next_heartbeat = 0
+            assert spin_until([sub], lambda: topics_table(master.request({"op": "list"}, bus)["nodes"])
+                              ["/links/A-B/channel"]["malformed"] == 4)
+    finally:
+        ctx.destroy(0)
+
+
+def test_oversize_message_is_refused_and_counted(bus, monkeypatch):
+    monkeypatch.setenv("SOMV2V_MAX_MESSAGE_BYTES", "50000")
+    with transport.Node("pub") as pn:
+        pub = pn.advertise("/Car1/lidar", "LidarScan")
+        assert pub.publish(examples.lidar_scan(n_points=100))
+        assert not pub.publish(examples.lidar_scan(n_points=10000))  # 120 kB
+        assert pn.pubs["/Car1/lidar"].oversize == 1 and pn.pubs["/Car1/lidar"].sent == 1
+
+
+def test_remap_renames_the_topic(bus):
+    got = []
+    with transport.Node("pub", remaps={"/Car1/lidar": "/sim/Car1/lidar"}) as pn, transport.Node("sub") as sub:
+        pub = pn.advertise("/Car1/lidar", "LidarScan")
+        assert pub.topic == "/sim/Car1/lidar"
+        sub.subscribe("/sim/Car1/lidar", "LidarScan", lambda t, m, r: got.append(t))
+        connect(pn, pub, sub)
+        pub.publish(examples.lidar_scan())
+        assert spin_until([sub], lambda: got == ["/sim/Car1/lidar"])
+
+
+def test_prefix_topics_do_not_leak(bus):
+    got = []
+    with transport.Node("pub") as pn, transport.Node("sub") as sub:
+        long = pn.advertise("/Car1/lidar_raw", "LidarScan")
+        short = pn.advertise("/Car1/lidar", "LidarScan")
+        sub.subscribe("/Car1/lidar", "LidarScan", lambda t, m, r: got.append(m.header.seq))
+        connect(pn, short, sub)
+        long.publish(examples.lidar_scan(seq=1))
+        short.publish(examples.lidar_scan(seq=2))
+        assert spin_until([sub], lambda: got == [2])
+        time.sleep(0.05)
+        sub.spin_once(0.05)
+        assert got == [2]
+
+
+def test_env_config_errors_are_clear(monkeypatch):
+    from nodes import config
+    monkeypatch.setenv("SOMV2V_MASTER_URI", "http://x")
+    with pytest.raises(config.ConfigError, match="SOMV2V_MASTER_URI"):
+        config.master_uri()
+    monkeypatch.setenv("SOMV2V_MAX_MESSAGE_BYTES", "lots")
+    with pytest.raises(config.ConfigError, match="positive integer"):
+        config.max_message_bytes()
+    monkeypatch.setenv("SOMV2V_BIND_HOST", "0.0.0.0")
+    monkeypatch.delenv("SOMV2V_ADVERTISE_HOST", raising=False)
+    with pytest.raises(config.ConfigError, match="ADVERTISE"):
+        config.advertise_host()
+
+
+def test_master_registry_expires_silent_nodes_and_replaces_respawned_ones():
+    reg = master.Registry()
+    reg.handle({"op": "heartbeat", "id": "a-1", "node": "a", "endpoint": "tcp://x:1",
+                "pubs": {"/t": {"type": "LidarScan"}}}, 0.0)
+    assert reg.handle({"op": "heartbeat", "id": "b-1", "node": "b", "subs": {"/t": {}}}, 0.5)["publishers"] == \
+        {"/t": [{"node": "a", "endpoint": "tcp://x:1", "type": "LidarScan"}]}
+    reg.handle({"op": "heartbeat", "id": "a-2", "node": "a", "endpoint": "tcp://x:2", "pubs": {"/t": {}}}, 1.0)
+    assert [r["endpoint"] for r in reg.publishers(["/t"])["/t"]] == ["tcp://x:2"]
+    reg.expire(1.0 + master.EXPIRY_S + 0.1)
+    assert reg.nodes == {}
+    assert reg.handle({"op": "nope"}, 0)["ok"] is False
