@@ -198,8 +198,8 @@ class LinkChannel:
         eps = p.dbscan_eps_cells * max(dx, dy)
         stat_mask = (self.cls == STATIC) | ((self.cls == UNKNOWN) & p.unknown_as_static)
         dyn_mask = self.cls == DYNAMIC
-        k_lin = p.k_factor
         tau_l, f_l, dist = cir.los(tx, rx, vt, vr, lam)
+        k_lin = p.k_factor_at(dist)
         tau_g, f_g, _ = cir.ground(tx, rx, vt, vr, lam)
         delays = [np.array([tau_l, tau_g])]
         dops = [np.array([f_l, f_g])]
@@ -233,6 +233,7 @@ class LinkChannel:
             v_a = self.vel[idx[a]]
             v_b = self.vel[idx[b]]
             tau, fd = cir.nlos(tx, rx, vt, vr, pos[a], pos[b], v_a, v_b, tau_v, lam)
+            tau = np.maximum(tau, tau_l)      # causality: no path arrives before the LoS
             pw = cir.nlos_power(tau, sig * self.rho_n[idx[pr]], chi, nu)
             rel.append(pw / pw.sum())
             delays.append(tau)
@@ -241,8 +242,11 @@ class LinkChannel:
             kinds.append(np.full(tau.size, kind, np.uint8))
             borns.append(self.born[idx[pr]])
             present[1 + ci] = True
-        w = cir.component_weights(0.0 if blocked else k_lin, p.thetas(), [True, present[1], present[2]])
-        g_db = p.pl_intercept_db - 10 * p.pl_exponent * np.log10(max(dist, 1.0))
+        w = cir.component_weights(0.0 if blocked else k_lin, p.thetas(dist, blocked), [True, present[1], present[2]])
+        if blocked:
+            g_db = p.pl_nlos_intercept_db - 10 * p.pl_nlos_exponent * np.log10(max(dist, 1.0))
+        else:
+            g_db = p.pl_intercept_db - 10 * p.pl_exponent * np.log10(max(dist, 1.0))
         scale = 10 ** (g_db / 10)
         power = np.concatenate([[w[0], w[1]], rel[0] * w[2], rel[1] * w[3]]) * scale
         delay = np.concatenate(delays)

@@ -80,14 +80,20 @@ class BlobTracker:
     """Velocities of dynamic objects from consecutive LiDAR feature maps.
 
     Dynamic LiDAR evidence = occupied feature cells with max height below h_th; its 8-connected
-    blobs are matched frame to frame by nearest centroid (gate v_max*dt + one feature cell);
-    velocity = centroid displacement / dt. A dynamic scatterer cluster takes the velocity of the
-    nearest tracked blob within ``gate_m`` of its centroid, else the fallback parameter."""
+    blobs are matched frame to frame by nearest centroid (gate v_max*dt + one feature cell) into
+    tracks. A track's velocity is the least-squares slope of its centroid over the last
+    ``history_s`` (at least ``min_frames`` frames): one 10 Hz step moves a 1 m/s car by 0.1 m,
+    far less than a feature cell (~1-2 m), so a two-frame difference would be mostly noise.
+    A dynamic scatterer cluster takes the velocity of the nearest tracked blob within ``gate_m`` of
+    its centroid, else the fallback parameter (a new cluster)."""
 
-    def __init__(self, h_th: float, v_max: float):
+    def __init__(self, h_th: float, v_max: float, history_s: float = 1.0, min_frames: int = 4):
         self.h_th = h_th
         self.v_max = v_max
-        self._prev = None  # (t, centroids [K,2])
+        self.history_s = history_s
+        self.min_frames = min_frames
+        self._tracks: list[dict] = []
+        self._t = None
         self.centroids = np.zeros((0, 2))
         self.velocities = np.zeros((0, 2))
         self.tracked = np.zeros(0, bool)
@@ -108,17 +114,46 @@ class BlobTracker:
             cen = np.stack([cx, cy], 1)
         else:
             cen = np.zeros((0, 2))
+        dt = (t - self._t) if self._t is not None else None
+        if dt is None or not (0 < dt <= 1.0):
+            self._tracks = []
+        tracks = self._tracks
+        assign = np.full(cen.shape[0], -1)
+        if tracks and cen.shape[0]:
+            last = np.stack([tr["c"][-1] for tr in tracks])
+            d = np.linalg.norm(cen[:, None, :] - last[None, :, :], axis=2)
+            gate = self.v_max * dt + max(fx, fy)
+            used = set()
+            for flat in np.argsort(d, axis=None):
+                i, j = divmod(int(flat), d.shape[1])
+                if d[i, j] > gate:
+                    break
+                if assign[i] >= 0 or j in used:
+                    continue
+                assign[i] = j
+                used.add(j)
+        new_tracks = []
         vel = np.zeros_like(cen)
         tracked = np.zeros(cen.shape[0], bool)
-        if self._prev is not None and cen.shape[0] and self._prev[1].shape[0]:
-            dt = t - self._prev[0]
-            if 0 < dt <= 1.0:
-                d = np.linalg.norm(cen[:, None, :] - self._prev[1][None, :, :], axis=2)
-                j = d.argmin(axis=1)
-                ok = d[np.arange(cen.shape[0]), j] <= self.v_max * dt + max(fx, fy)
-                vel[ok] = (cen[ok] - self._prev[1][j[ok]]) / dt
-                tracked = ok
-        self._prev = (t, cen)
+        for i in range(cen.shape[0]):
+            if assign[i] >= 0:
+                tr = tracks[assign[i]]
+                tr["t"].append(t)
+                tr["c"].append(cen[i])
+                while tr["t"] and t - tr["t"][0] > self.history_s + 1e-9:
+                    tr["t"].pop(0)
+                    tr["c"].pop(0)
+            else:
+                tr = {"t": [t], "c": [cen[i]]}
+            new_tracks.append(tr)
+            if len(tr["t"]) >= self.min_frames:
+                tt = np.asarray(tr["t"]) - t
+                cc = np.asarray(tr["c"])
+                tc = tt - tt.mean()
+                vel[i] = (tc @ (cc - cc.mean(axis=0))) / float(tc @ tc)
+                tracked[i] = True
+        self._tracks = new_tracks
+        self._t = t
         self.centroids, self.velocities, self.tracked = cen, vel, tracked
 
     def velocity_at(self, xy: np.ndarray, gate_m: float, fallback) -> np.ndarray:

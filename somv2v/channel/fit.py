@@ -65,7 +65,8 @@ def fit_vtd(ds: RTDataset, max_snapshots: int = 400, split: str = "train") -> tu
         raise ChannelDatasetError(f"{ds.dir}: no snapshots of the {split!r} split yet")
     if len(snaps) > max_snapshots:
         snaps = [snaps[i] for i in np.linspace(0, len(snaps) - 1, max_snapshots).astype(int)]
-    k_db, blocked, thetas, pl_d, pl_g = [], 0, [], [], []
+    k_dist, thetas_blk = [], []
+    k_db, blocked, thetas, pl_d, pl_g, pl_los = [], 0, [], [], [], []
     per_class = {2: [], 3: []}
     tau_v = []
     n_scat, frac_dyn = [], []
@@ -81,12 +82,15 @@ def fit_vtd(ds: RTDataset, max_snapshots: int = 400, split: str = "train") -> tu
             if tot > 0:
                 pl_d.append(d)
                 pl_g.append(10 * np.log10(tot))
+                pl_los.append(lp[0] > 0)
             if lp[0] > 0 and rest > 0:
                 k_db.append(10 * np.log10(lp[0] / rest))
+                k_dist.append(d)
+                thetas.append(lp[1:] / rest)
             elif lp[0] <= 0:
                 blocked += 1
-            if rest > 0:
-                thetas.append(lp[1:] / rest)
+                if rest > 0:
+                    thetas_blk.append(lp[1:] / rest)
             rt = ls.rt
             p = np.abs(rt.gain.astype(np.complex128)) ** 2
             for c in (2, 3):
@@ -117,6 +121,22 @@ def fit_vtd(ds: RTDataset, max_snapshots: int = 400, split: str = "train") -> tu
         th = np.mean(np.stack(thetas), axis=0)
         th = th / th.sum()
         p.theta_gr, p.theta_s, p.theta_d = (float(x) for x in th)
+        # distance tables (Upsilon(t), Theta(t) through D_tcv(t)): bins with >= 20 LoS link-snapshots
+        kd, dd, tt = np.asarray(k_db), np.asarray(k_dist), np.stack(thetas)
+        edges = np.array([0, 10, 20, 30, 40, 50, 60, 80, 100, 130, 1e9])
+        cen, kt, tht = [], [], []
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            m = (dd >= lo) & (dd < hi)
+            if np.count_nonzero(m) >= 20:
+                cen.append(float(np.mean(dd[m])))
+                kt.append(float(np.mean(kd[m])))
+                t3 = tt[m].mean(axis=0)
+                tht.append([float(x) for x in t3 / t3.sum()])
+        if len(cen) >= 2:
+            p.dist_table_m, p.k_factor_db_table, p.theta_table = cen, kt, tht
+    if thetas_blk:
+        tb = np.mean(np.stack(thetas_blk), axis=0)
+        p.theta_blocked = [float(x) for x in tb / tb.sum()]
     for c, (chi_n, nu_n, sig_n) in ((2, ("chi_s", "nu_s", "sigma_rho_s_db")), (3, ("chi_d", "nu_d", "sigma_rho_d_db"))):
         r = _class_regression(per_class[c])
         if r is not None:
@@ -130,12 +150,20 @@ def fit_vtd(ds: RTDataset, max_snapshots: int = 400, split: str = "train") -> tu
         tv = np.concatenate(tau_v)
         p.tau_virtual_mean_s = float(tv.mean())
         info["virtual_delay_samples"] = int(tv.size)
-    if len(pl_d) >= 2:
-        x = -10 * np.log10(np.maximum(np.asarray(pl_d), 1.0))
-        A = np.stack([np.ones_like(x), x], 1)
-        coef, *_ = np.linalg.lstsq(A, np.asarray(pl_g), rcond=None)
+    pl_los_a = np.asarray(pl_los, bool)
+    pd_, pg_ = np.asarray(pl_d), np.asarray(pl_g)
+    x = -10 * np.log10(np.maximum(pd_, 1.0))
+    if np.count_nonzero(pl_los_a) >= 2:
+        A = np.stack([np.ones_like(x), x], 1)[pl_los_a]
+        coef, *_ = np.linalg.lstsq(A, pg_[pl_los_a], rcond=None)
         p.pl_intercept_db, p.pl_exponent = float(coef[0]), float(coef[1])
-        info["pl_rmse_db"] = float(np.sqrt(np.mean((A @ coef - np.asarray(pl_g)) ** 2)))
+        info["pl_rmse_db_los"] = float(np.sqrt(np.mean((A @ coef - pg_[pl_los_a]) ** 2)))
+    if np.count_nonzero(~pl_los_a) >= 1:
+        # blocked links span a narrow distance range here: same exponent, own offset (the blockage loss)
+        p.pl_nlos_exponent = p.pl_exponent
+        r = pg_[~pl_los_a] - p.pl_exponent * x[~pl_los_a]
+        p.pl_nlos_intercept_db = float(r.mean())
+        info["pl_rmse_db_nlos"] = float(r.std())
     info["mean_scatterers_per_link"] = float(np.mean(n_scat)) if n_scat else 0.0
     info["mean_speed_mps"] = float(np.mean(speeds)) if speeds else 0.0
     p.extra = {"mean_scatterers_per_link": info["mean_scatterers_per_link"]}
@@ -143,7 +171,7 @@ def fit_vtd(ds: RTDataset, max_snapshots: int = 400, split: str = "train") -> tu
     p.source = f"{ds.dir} ({split} split, {len(snaps)} snapshots x {len(ds.links)} links)"
     p.validate()
     diag = {"info": info, "k_db": np.asarray(k_db), "per_class": per_class,
-            "tau_v": np.concatenate(tau_v) if tau_v else np.zeros(0), "pl": (np.asarray(pl_d), np.asarray(pl_g))}
+            "tau_v": np.concatenate(tau_v) if tau_v else np.zeros(0), "pl": (np.asarray(pl_d), np.asarray(pl_g), pl_los_a)}
     return p, diag
 
 
@@ -180,13 +208,16 @@ def plot_fit(p: ChannelParams, diag: dict, path, title: str) -> None:
             ax[1, 0].plot(x, np.exp(-x / m) / m, "k", label=f"Exp(mean {m:.2f} ns)")
         ax[1, 0].legend(fontsize=8)
     ax[1, 0].set_xlabel("virtual-link delay (ns)")
-    d, g = diag["pl"]
+    d, g, los = diag["pl"]
     if d.size:
-        ax[1, 1].scatter(d, g, s=2, alpha=0.3)
+        ax[1, 1].scatter(d[los], g[los], s=2, alpha=0.3, color="C0", label="RT, LoS")
+        ax[1, 1].scatter(d[~los], g[~los], s=2, alpha=0.3, color="C3", label="RT, LoS blocked")
         dd = np.linspace(max(d.min(), 1), d.max(), 50)
-        ax[1, 1].plot(dd, p.pl_intercept_db - 10 * p.pl_exponent * np.log10(dd), "k",
+        ax[1, 1].plot(dd, p.pl_intercept_db - 10 * p.pl_exponent * np.log10(dd), "C0",
                       label=f"{p.pl_intercept_db:.1f} - 10*{p.pl_exponent:.2f} log10 d")
-        ax[1, 1].legend(fontsize=8)
+        ax[1, 1].plot(dd, p.pl_nlos_intercept_db - 10 * p.pl_nlos_exponent * np.log10(dd), "C3",
+                      label=f"{p.pl_nlos_intercept_db:.1f} - 10*{p.pl_nlos_exponent:.2f} log10 d")
+        ax[1, 1].legend(fontsize=7)
     ax[1, 1].set_xlabel("distance (m)"); ax[1, 1].set_ylabel("total path gain (dB)")
     fig.suptitle(title)
     fig.tight_layout()

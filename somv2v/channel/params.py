@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import math
+
+import numpy as np
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -31,6 +33,13 @@ class ChannelParams:
     theta_gr: float = 0.4
     theta_s: float = 0.4
     theta_d: float = 0.2
+    # Time variation of K and Theta through the link distance D_tcv(t) (paper: Upsilon(t), Theta(t)):
+    # tables at distance-bin centres, linearly interpolated; empty = the constants above.
+    dist_table_m: list = field(default_factory=list)
+    k_factor_db_table: list = field(default_factory=list)
+    theta_table: list = field(default_factory=list)          # [[GR, s, d], ...]
+    # Theta when the LiDAR sees the LoS blocked (the ground reflection is usually blocked too)
+    theta_blocked: list = field(default_factory=list)        # [GR, s, d]; empty = the constants
     # Frequency-dependent factor (f/fc)^vartheta of the non-LoS components (Sec. IV-C)
     vartheta: float = 0.0
     # Mean of the exponential virtual-link delay tau' between twin clusters (s)
@@ -38,6 +47,9 @@ class ChannelParams:
     # Large-scale path gain of the whole CIR: G_dB = pl_intercept_db - 10*pl_exponent*log10(d/1 m)
     pl_intercept_db: float = -61.4   # free space at 28 GHz, 1 m
     pl_exponent: float = 2.0
+    # ... and when the LiDAR sees the LoS blocked
+    pl_nlos_intercept_db: float = -61.4
+    pl_nlos_exponent: float = 3.0
     # Scatterer classification and clustering (Sec. IV-A, IV-B)
     h_th_m: float = 1.5
     dbscan_eps_cells: float = 1.0     # DBSCAN eps in units of the larger label-cell side
@@ -61,11 +73,26 @@ class ChannelParams:
     def k_factor(self) -> float:
         return 10.0 ** (self.k_factor_db / 10.0)
 
-    def thetas(self) -> tuple[float, float, float]:
-        """(Theta_GR, Theta_s, Theta_d), renormalised to sum to exactly 1."""
-        t = (max(self.theta_gr, 0.0), max(self.theta_s, 0.0), max(self.theta_d, 0.0))
+    def thetas(self, distance_m: float | None = None, blocked: bool = False) -> tuple[float, float, float]:
+        """(Theta_GR, Theta_s, Theta_d) for a link state, renormalised to sum to exactly 1."""
+        if blocked and len(self.theta_blocked) == 3:
+            t = tuple(self.theta_blocked)
+        elif distance_m is not None and self.theta_table and self.dist_table_m:
+            th = np.asarray(self.theta_table, np.float64)
+            t = tuple(np.interp(distance_m, self.dist_table_m, th[:, c]) for c in range(3))
+        else:
+            t = (self.theta_gr, self.theta_s, self.theta_d)
+        t = tuple(max(float(x), 0.0) for x in t)
         s = sum(t)
+        if s <= 0:
+            return (1 / 3, 1 / 3, 1 / 3)
         return (t[0] / s, t[1] / s, t[2] / s)
+
+    def k_factor_at(self, distance_m: float | None = None) -> float:
+        """Linear Ricean factor for a link of this length."""
+        if distance_m is not None and self.k_factor_db_table and self.dist_table_m:
+            return 10.0 ** (float(np.interp(distance_m, self.dist_table_m, self.k_factor_db_table)) / 10.0)
+        return self.k_factor
 
     def validate(self) -> None:
         for f in fields(self):
@@ -80,6 +107,11 @@ class ChannelParams:
             raise ChannelParamsError("sigma_rho must be >= 0")
         if self.dbscan_eps_cells <= 0 or self.dbscan_min_samples < 1:
             raise ChannelParamsError("dbscan_eps_cells must be > 0 and dbscan_min_samples >= 1")
+        n = len(self.dist_table_m)
+        if len(self.k_factor_db_table) not in (0, n) or len(self.theta_table) not in (0, n):
+            raise ChannelParamsError("dist_table_m, k_factor_db_table and theta_table must have equal lengths")
+        if any(len(t) != 3 for t in self.theta_table) or len(self.theta_blocked) not in (0, 3):
+            raise ChannelParamsError("theta_table rows and theta_blocked must have 3 entries (GR, s, d)")
         if len(self.v_dyn_default) != 3:
             raise ChannelParamsError("v_dyn_default must have 3 components")
 

@@ -9,6 +9,7 @@ terms of resolvable paths, so the TACF tends to sum_p P_p exp(j 2 pi f_D,p dt).
 from __future__ import annotations
 
 import numpy as np
+import scipy.fft as sfft
 
 
 def tf_cf(H: np.ndarray, n_win_t: int, lags_t: np.ndarray, lags_f: np.ndarray, n_win_f: int | None = None) -> np.ndarray:
@@ -32,9 +33,9 @@ def tacf(H: np.ndarray, n_win: int, max_lag: int) -> np.ndarray:
         raise ValueError(f"TACF needs {n_win + max_lag} time samples, got {nt}")
     A = H[:n_win]
     n = 1 << int(np.ceil(np.log2(n_win + max_lag + n_win)))
-    FA = np.fft.fft(A, n, axis=0)
-    FB = np.fft.fft(H[: n_win + max_lag], n, axis=0)
-    r = np.fft.ifft(FA.conj() * FB, axis=0)[: max_lag + 1]
+    FA = sfft.fft(A, n, axis=0)
+    FB = sfft.fft(H[: n_win + max_lag], n, axis=0)
+    r = sfft.ifft(FA.conj() * FB, axis=0)[: max_lag + 1]
     return r.mean(axis=1) / n_win
 
 

@@ -44,7 +44,7 @@ class ValidateConfig:
     averaging_s: float = 0.5    # W
     max_lag_s: float = 0.1
     rmse_lag_s: float = 0.05
-    dt_s: float = 2.5e-4        # 4 kHz sampling (Nyquist 2 kHz; ray-traced |f_D| here < 0.5 kHz)
+    dt_s: float = 5e-4          # 2 kHz sampling (Nyquist 1 kHz; checked against the ray-traced |f_D|)
     n_freq: int = 128
     seed: int = 0
     with_3gpp: bool = True
@@ -151,7 +151,7 @@ def evaluate_vtd(ds: RTDataset, params: ChannelParams, cfg: ValidateConfig, log=
     return res
 
 
-def fcf_bands(result_frames, bands_hz=(27e9, 28e9, 29e9), span_hz=200e6, n=101, dt=2.5e-4, n_t=400):
+def fcf_bands(result_frames, bands_hz=(27e9, 28e9, 29e9), span_hz=200e6, n=101, dt=5e-4, n_t=200):
     """Normalised |FCF| at reference frequencies (Fig. 11): H on f_ref + [0, span], averaged over time."""
     t0 = result_frames[0].t_s
     out = {}
