@@ -1,7 +1,7 @@
 # The default pipeline: simulated LiDAR of the six link vehicles (high VTD world) at 10 Hz
 # -> ScaR on the shipped ONNX model (one batched inference per frame) -> channel model,
 # for the 18 links of the crossroad. The channel model runs in two processes (9 links
-# each) so that both cores work on a frame at once.
+# each) so that both cores work on a frame at once; `monitor` prints a live per-link summary.
 #   somv2v launch launch/crossroad.yaml                       # as is
 #   somv2v launch launch/crossroad.yaml scar.model:=my.onnx   # another model
 #   somv2v launch launch/crossroad.yaml lidar_sim.rate_hz:=5
@@ -21,3 +21,5 @@ nodes:
     name: channel_b
     params: {vtd: high, links: [Car6-Car4, Car5-Car6, Car6-Car5, Car1-Car4, Car4-Car1, Car2-Car5, Car5-Car2, Car3-Car6, Car6-Car3]}
     respawn: true
+  - node: monitor
+    params: {links: all, period_s: 2.0}

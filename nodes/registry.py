@@ -10,6 +10,7 @@ NODE_TYPES = {
     "scar": "nodes.scar:main",
     "channel": "nodes.channel:main",
     "recorder": "nodes.recorder:main",
+    "monitor": "nodes.monitor:main",
     # test and benchmark helpers
     "synthetic_lidar": "nodes.synthetic:lidar_main",
 }

@@ -1,0 +1,58 @@
+"""monitor node: a live per-link summary of the ChannelStates, printed every `period_s` seconds.
+
+Parameters: links (all = the scenario's), period_s (1.0), scenario (null).
+Per link: rate, distance, K-factor, RMS delay spread, Doppler spread, path gain, number of
+paths and end-to-end latency (p50 / max over the period).
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from .introspect import latency_ms
+from .params import check_known, get
+from .transport import Node
+
+KNOWN = {"links", "period_s", "scenario"}
+
+
+def format_rows(rows: dict, period_s: float) -> str:
+    head = (f"{'link':<10} {'Hz':>5} {'dist m':>7} {'K dB':>6} {'DS ns':>7} {'Dop Hz':>7} {'PG dB':>7} "
+            f"{'paths':>5} {'lat p50/max ms':>15}")
+    lines = [head]
+    for link, r in rows.items():
+        if not r["lat"]:
+            lines.append(f"{link:<10} {0.0:>5.1f}   (no data)")
+            continue
+        s, lat = r["last"].summary, sorted(r["lat"])
+        lines.append(f"{link:<10} {len(lat) / period_s:>5.1f} {s['distance_m']:>7.1f} {s['k_factor_db']:>6.1f} "
+                     f"{s['rms_delay_spread_s'] * 1e9:>7.1f} {s['doppler_spread_hz']:>7.1f} {s['path_gain_db']:>7.1f} "
+                     f"{r['last'].delay_s.size:>5d} {lat[len(lat) // 2]:>7.1f}/{lat[-1]:<7.1f}")
+    return "\n".join(lines)
+
+
+def main(params, remaps, name, should_stop):
+    check_known(params, KNOWN, name)
+    links = get(params, "links", "all", (str, list), name)
+    if links == "all":
+        from somv2v.world.scenario import load_scenario
+        links = [ln.name for ln in load_scenario(get(params, "scenario", None, str, name)).links]
+    period = get(params, "period_s", 1.0, float, name)
+    node = Node(name, remaps)
+    rows = {l: {"last": None, "lat": []} for l in links}
+    by_topic = {node.subscribe(f"/links/{l}/channel", "ChannelState"): l for l in links}
+    try:
+        next_print = time.monotonic() + period
+        while not should_stop():
+            for topic, m, recv_ns in node.poll(max(0.0, next_print - time.monotonic())):
+                r = rows[by_topic[topic]]
+                r["last"] = m
+                r["lat"].append(latency_ms(m, recv_ns))
+            if time.monotonic() >= next_print:
+                sys.stdout.write(format_rows(rows, period) + "\n\n")
+                sys.stdout.flush()
+                for r in rows.values():
+                    r["lat"] = []
+                next_print += period
+    finally:
+        node.close()
