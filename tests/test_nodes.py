@@ -214,3 +214,31 @@ def test_raw_pyzmq_msgpack_subscriber_in_another_process_decodes_channel_state(m
             proc.kill()
         stop.set()
         th.join(5)
+
+
+# ------------------------------------------------------------------ topic tools against a live publisher
+def test_topic_list_echo_hz_on_a_live_topic():
+    env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}")
+    procs = [subprocess.Popen([sys.executable, "-m", "nodes.runner", "master"], env=env, cwd=ROOT)]
+    try:
+        end = time.monotonic() + 10
+        while not master.is_running(env["SOMV2V_MASTER_URI"], 200):
+            assert time.monotonic() < end
+        procs.append(subprocess.Popen([sys.executable, "-m", "nodes.runner", "synthetic_lidar",
+                                       "vehicles:=[Car1]", "rate_hz:=10", "n_points:=50"], env=env, cwd=ROOT))
+        hz = subprocess.Popen([sys.executable, "-m", "nodes.cli", "topic", "hz", "/Car1/lidar", "--window", "1",
+                               "--duration", "4.5"], env=env, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+        echo = _cli("topic", "echo", "/Car1/lidar", "-n", "1", "--timeout", "20", env=env)
+        assert echo.returncode == 0, echo.stderr
+        assert "--- /Car1/lidar (LidarScan)" in echo.stdout and "points: <f4[50, 3]" in echo.stdout
+        out, _ = hz.communicate(timeout=30)
+        rates = [float(l.split(":")[1].split("Hz")[0]) for l in out.splitlines() if l.startswith("/Car1/lidar")]
+        assert rates and 8.0 <= max(rates) <= 12.0, out
+        lst = _cli("topic", "list", env=env)
+        assert lst.returncode == 0
+        (row,) = [l for l in lst.stdout.splitlines() if l.startswith("/Car1/lidar")]
+        assert "LidarScan" in row
+    finally:
+        for p in procs[::-1]:
+            p.terminate()
+            p.wait(5)
