@@ -28,7 +28,8 @@ from .clusters import BlobTracker, cluster_labels, twin_paths
 from .errors import ChannelInputError
 from .params import ChannelParams
 from .scatterers import (DYNAMIC, STATIC, UNKNOWN, cell_size, check_inputs, classify,
-                         counts_from_density, label_cell_of, los_blocked, sample_in_cells)
+                         counts_from_density, label_cell_of, los_blocked, sample_in_cells,
+                         sample_on_lidar)
 
 __all__ = ["LinkChannel", "ChannelResult", "ChannelParams", "ChannelInputError",
            "KIND_LOS", "KIND_GROUND", "KIND_STATIC", "KIND_DYNAMIC"]
@@ -125,10 +126,15 @@ class LinkChannel:
         self._next_id += n
         return ids, r.uniform(0, 2 * np.pi, n), r.standard_normal(n), r.exponential(1.0, n), np.full(n, t)
 
-    def _positions(self, t, counts, box):
+    def _sample(self, counts, box, fmaps):
+        if self.params.placement == "lidar":
+            return sample_on_lidar(counts, box, self.rng, fmaps)
+        return sample_in_cells(counts, box, self.rng)
+
+    def _positions(self, t, counts, box, fmaps):
         """xy [N,2], flat label cells [N], persistence mask [N] for this frame (births appended)."""
         if not self.consistent or self._t is None or self.pos.shape[0] == 0:
-            xy, cells = sample_in_cells(counts, box, self.rng)
+            xy, cells = self._sample(counts, box, fmaps)
             n = xy.shape[0]
             self.ids, self.phase0, self.rho_n, self.u_v, self.born = self._draw(n, t)
             self.pos = np.zeros((n, 3))
@@ -151,7 +157,7 @@ class LinkChannel:
         keep.sort()
         kept_per_cell = np.bincount(cells[keep], minlength=flat.size)
         need = np.maximum(flat - kept_per_cell, 0).reshape(counts.shape)
-        bxy, bcells = sample_in_cells(need, box, self.rng)
+        bxy, bcells = self._sample(need, box, fmaps)
         nb = bxy.shape[0]
         ids, ph, rh, uv, bo = self._draw(nb, t)
         self.ids = np.concatenate([self.ids[keep], ids])
@@ -176,7 +182,7 @@ class LinkChannel:
         if self._t is not None and t < self._t:
             raise ChannelInputError(f"time went backwards ({t} s after {self._t} s); call reset() first")
         counts = counts_from_density(density, box)
-        xy, cells, persist = self._positions(t, counts, box)
+        xy, cells, persist = self._positions(t, counts, box, fmaps)
         z_ant = 0.5 * (tx[2] + rx[2])
         cls, z = classify(xy, cells, fmaps, box, p.h_th_m, z_ant)
         if np.any(persist):

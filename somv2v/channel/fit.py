@@ -166,6 +166,9 @@ def fit_vtd(ds: RTDataset, max_snapshots: int = 400, split: str = "train") -> tu
         info["pl_rmse_db_nlos"] = float(r.std())
     info["mean_scatterers_per_link"] = float(np.mean(n_scat)) if n_scat else 0.0
     info["mean_speed_mps"] = float(np.mean(speeds)) if speeds else 0.0
+    if speeds:
+        # gate of the LiDAR blob tracker: 3x the fastest antenna vehicle of the training data, >= 3 m/s
+        p.v_track_max_mps = float(max(3.0, 3.0 * np.max(speeds)))
     p.extra = {"mean_scatterers_per_link": info["mean_scatterers_per_link"]}
     p.fitted = True
     p.source = f"{ds.dir} ({split} split, {len(snaps)} snapshots x {len(ds.links)} links)"

@@ -55,6 +55,7 @@ class ChannelParams:
     dbscan_eps_cells: float = 1.0     # DBSCAN eps in units of the larger label-cell side
     dbscan_min_samples: int = 2
     unknown_as_static: bool = True    # unknown scatterers join the static component (see docs/channel.md)
+    placement: str = "uniform"       # "uniform" in the label cell (paper) or "lidar": on its occupied feature cells
     los_blockage: bool = True         # drop the LoS path when the LiDAR maps show an obstacle on the Tx-Rx line
     # Dynamic clusters: velocity when no LiDAR track exists yet (m/s, world frame)
     v_dyn_default: tuple = (0.0, 0.0, 0.0)
@@ -112,6 +113,8 @@ class ChannelParams:
             raise ChannelParamsError("dist_table_m, k_factor_db_table and theta_table must have equal lengths")
         if any(len(t) != 3 for t in self.theta_table) or len(self.theta_blocked) not in (0, 3):
             raise ChannelParamsError("theta_table rows and theta_blocked must have 3 entries (GR, s, d)")
+        if self.placement not in ("uniform", "lidar"):
+            raise ChannelParamsError(f"placement must be 'uniform' or 'lidar', got {self.placement!r}")
         if len(self.v_dyn_default) != 3:
             raise ChannelParamsError("v_dyn_default must have 3 components")
 

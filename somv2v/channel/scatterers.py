@@ -81,6 +81,37 @@ def sample_in_cells(counts, box, rng) -> tuple[np.ndarray, np.ndarray]:
     return xy, cells
 
 
+def sample_on_lidar(counts, box, rng, feature_maps) -> tuple[np.ndarray, np.ndarray]:
+    """Like ``sample_in_cells``, but inside a label cell each scatterer lands uniformly in one of the
+    cell's *occupied* 80x80 feature cells (chosen uniformly), i.e. on a surface the LiDAR saw;
+    label cells without LiDAR points fall back to the uniform placement. (Option
+    ``placement="lidar"``; the paper's placement is uniform.)"""
+    xy, cells = sample_in_cells(counts, box, rng)
+    if cells.size == 0:
+        return xy, cells
+    occ = feature_maps[0] > 0
+    a, b = np.nonzero(occ)
+    if a.size == 0:
+        return xy, cells
+    blk = (a // BLOCK) * LABEL_N + (b // BLOCK)
+    order = np.argsort(blk, kind="stable")
+    a, b, blk = a[order], b[order], blk[order]
+    start = np.searchsorted(blk, np.arange(LABEL_N * LABEL_N))
+    n_occ = np.bincount(blk, minlength=LABEL_N * LABEL_N)
+    has = n_occ[cells] > 0
+    if not np.any(has):
+        return xy, cells
+    c = cells[has]
+    r = np.minimum((rng.random(c.size) * n_occ[c]).astype(np.int64), n_occ[c] - 1)
+    k = start[c] + r
+    fx = (box[2] - box[0]) / FEAT_N
+    fy = (box[3] - box[1]) / FEAT_N
+    u = rng.random((c.size, 2))
+    xy[has, 0] = box[0] + (a[k] + u[:, 0]) * fx
+    xy[has, 1] = box[1] + (b[k] + u[:, 1]) * fy
+    return xy, cells
+
+
 def label_cell_of(xy, box) -> np.ndarray:
     """Flat label-cell index of each point, -1 outside the box."""
     dx, dy = cell_size(box)

@@ -31,8 +31,8 @@ from .params import ChannelParams
 from .rtdata import RTDataset, contiguous_runs
 from .tvtf import band, tvtf_series
 
-MODELS = ("proposed", "3gpp_38901", "random_positions", "no_consistency")
-LABELS = {"rt": "ray tracing", "proposed": "proposed", "3gpp_38901": "3GPP TR 38.901 (UMi)",
+MODELS = ("proposed", "proposed_lidar", "3gpp_38901", "random_positions", "no_consistency")
+LABELS = {"rt": "ray tracing", "proposed": "proposed", "proposed_lidar": "proposed, LiDAR placement", "3gpp_38901": "3GPP TR 38.901 (UMi)",
           "random_positions": "random scatterer positions", "no_consistency": "no time consistency"}
 
 
@@ -89,7 +89,9 @@ def evaluate_vtd(ds: RTDataset, params: ChannelParams, cfg: ValidateConfig, log=
         snaps = w
         t0 = ds.time_of(snaps[cfg.warmup])
         seed = _link_seed(ds.vtd, snaps[0], li, cfg.seed)
+        p_lidar = ChannelParams.from_dict({**params.to_dict(), "placement": "lidar"})
         chans = {"proposed": LinkChannel(params, seed=seed, consistent=True),
+                 "proposed_lidar": LinkChannel(p_lidar, seed=seed, consistent=True),
                  "no_consistency": LinkChannel(params, seed=seed, consistent=False),
                  "random_positions": RandomPositionsChannel(params, seed=seed, consistent=True)}
         frames = {m: [] for m in chans}
@@ -123,7 +125,7 @@ def evaluate_vtd(ds: RTDataset, params: ChannelParams, cfg: ValidateConfig, log=
         t0, rt_frames, frames = model_frames[(w[0], li)]
         tg = t0 + np.arange(n_t) * cfg.dt_s
         Hs = {"rt": tvtf_series(rt_frames, tg, freqs)}
-        for m in ("proposed", "random_positions", "no_consistency"):
+        for m in ("proposed", "proposed_lidar", "random_positions", "no_consistency"):
             Hs[m] = tvtf_series(frames[m], tg, freqs)
         if g3 is not None:
             Hs["3gpp_38901"] = g3[idx].tvtf(freqs, n_t)
