@@ -1,0 +1,66 @@
+"""ScaR inference on ONNX Runtime: a batch of links in, their scatterer densities out.
+
+No torch here: this is what the live ``scar`` node and ``somv2v evaluate`` use. The model
+takes the raw feature maps ``float32 [B, 3, 80, 80]`` (input "features") and returns the
+densities ``float32 [B, 10, 10]`` (output "density"); the batch axis is dynamic.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from somv2v.errors import ModelError
+
+DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "data" / "scar_default.onnx"
+
+
+class ScarModel:
+    def __init__(self, session, path: Path):
+        self.session = session
+        self.path = path
+        inp = session.get_inputs()[0]
+        self.input_name = inp.name
+        self.output_name = session.get_outputs()[0].name
+        self.input_shape = tuple(inp.shape)
+        meta = session.get_modelmeta().custom_metadata_map
+        self.metadata = {k: (json.loads(v) if v[:1] in "{[" else v) for k, v in meta.items()}
+        self.grid = int(self.input_shape[-1]) if isinstance(self.input_shape[-1], int) else 80
+
+    @classmethod
+    def load(cls, path: str | Path | None = None, threads: int | None = None) -> "ScarModel":
+        import onnxruntime as ort
+
+        path = Path(path) if path is not None else DEFAULT_MODEL
+        if not path.is_file():
+            raise ModelError(f"{path}: no such model file" + (
+                " (the shipped default is missing: reinstall somv2v)" if path == DEFAULT_MODEL else ""))
+        opts = ort.SessionOptions()
+        if threads:
+            opts.intra_op_num_threads = threads
+            opts.inter_op_num_threads = 1
+        opts.log_severity_level = 3
+        try:
+            sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        except Exception as e:
+            raise ModelError(f"{path}: not a loadable ONNX model ({e})") from None
+        model = cls(sess, path)
+        shape = model.input_shape
+        if len(shape) != 4 or tuple(shape[1:]) != (3, 80, 80):
+            raise ModelError(f"{path}: model input shape {list(shape)} does not match the ScaR "
+                             f"features [batch, 3, 80, 80]")
+        return model
+
+    def predict(self, maps: np.ndarray) -> np.ndarray:
+        x = np.ascontiguousarray(maps, dtype=np.float32)
+        if x.ndim == 3:
+            x = x[None]
+        if x.ndim != 4 or x.shape[1:] != (3, 80, 80):
+            raise ModelError(f"features of shape {list(x.shape)} do not match the model input "
+                             f"[batch, 3, 80, 80] of {self.path.name}")
+        return self.session.run([self.output_name], {self.input_name: x})[0]
+
+    def predict_batched(self, maps: np.ndarray, batch: int = 256) -> np.ndarray:
+        return np.concatenate([self.predict(maps[i:i + batch]) for i in range(0, len(maps), batch)])

@@ -1,0 +1,153 @@
+"""The ScaR network (paper Sec. III-B, Table II): SegNet backbone + task-specific head.
+
+Backbone: 13 conv (3x3, BN, ReLU) + 5 max-pool with indices in the encoder (VGG16 layout,
+widths 64-128-256-512-512), 13 conv + 5 max-unpool with those indices in the decoder.
+Head: interpolate to 10 x 10, 1 x 1 conv to one channel, BN, ReLU.
+
+Configurations are named variants of this one code:
+- ``paper``: VGG16 widths, full decoder (29.5 M parameters);
+- ``w4`` / ``w8``: widths divided by 4 / 8 (real-time candidates on two CPU cores);
+- ``w4-d10`` / ``w8-d10``: same widths, but the decoder stops once it is back at 10 x 10,
+  the resolution the head needs (the full decoder climbs to 80 x 80 only to be interpolated
+  down again, and most of its FLOPs sit in those full-resolution blocks). It keeps the
+  decoder stages 5 and 4 (unpool 2->5, 5->10, six convs).
+
+The input goes through a fixed, non-learned scaling first (log1p of the point density,
+height / H_h, distance / 100 m) so that the exported ONNX model takes the raw feature
+maps of ``somv2v.scar.features`` and nothing else has to know about normalisation.
+
+80 -> 40 -> 20 -> 10 -> 5 -> 2: the fifth pool drops a row, so unpooling passes
+``output_size`` explicitly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+VGG_STAGES = ((64, 64), (128, 128), (256, 256, 256), (512, 512, 512), (512, 512, 512))
+
+
+@dataclass(frozen=True)
+class SegNetConfig:
+    name: str = "paper"
+    width_div: int = 1
+    decoder_stages: int = 5  # 5 = full SegNet decoder back to 80 x 80; 2 = stop at 10 x 10
+    in_channels: int = 3
+    grid: int = 80
+    out_grid: int = 10
+    height_scale_m: float = 8.0
+    distance_scale_m: float = 100.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+VARIANTS = {
+    "paper": SegNetConfig("paper", 1, 5),
+    "w4": SegNetConfig("w4", 4, 5),
+    "w8": SegNetConfig("w8", 8, 5),
+    "w4-d10": SegNetConfig("w4-d10", 4, 2),
+    "w8-d10": SegNetConfig("w8-d10", 8, 2),
+}
+
+
+def conv_bn_relu(cin: int, cout: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+
+
+class InputScaling(nn.Module):
+    """Fixed scaling of the raw feature maps (density, max height, position encoding)."""
+
+    def __init__(self, height_scale: float, distance_scale: float):
+        super().__init__()
+        self.register_buffer("scale", torch.tensor([1.0, 1.0 / height_scale, 1.0 / distance_scale]).view(1, 3, 1, 1))
+
+    def forward(self, x):
+        dens = torch.log1p(torch.clamp(x[:, :1], min=0.0))
+        return torch.cat([dens, x[:, 1:]], dim=1) * self.scale
+
+
+class ScarSegNet(nn.Module):
+    def __init__(self, config: SegNetConfig = VARIANTS["paper"]):
+        super().__init__()
+        self.config = config
+        k = config.width_div
+        stages = [tuple(max(4, c // k) for c in st) for st in VGG_STAGES]
+        self.inp = InputScaling(config.height_scale_m, config.distance_scale_m)
+        enc, cin = [], config.in_channels
+        for st in stages:
+            layers = []
+            for c in st:
+                layers.append(conv_bn_relu(cin, c))
+                cin = c
+            enc.append(nn.Sequential(*layers))
+        self.encoder = nn.ModuleList(enc)
+        # Decoder stage i mirrors encoder stage 4 - i; its last conv goes to the width of the
+        # stage below (SegNet), and the final stage keeps the first stage's width.
+        dec = []
+        for i in range(config.decoder_stages):
+            e = 4 - i
+            st = stages[e]
+            out_last = stages[e - 1][-1] if e > 0 else stages[0][-1]
+            widths = list(st[:-1]) + [out_last]
+            layers, c_in = [], st[-1]
+            for c in widths:
+                layers.append(conv_bn_relu(c_in, c))
+                c_in = c
+            dec.append(nn.Sequential(*layers))
+        self.decoder = nn.ModuleList(dec)
+        self.head_conv = nn.Conv2d(c_in, 1, 1)
+        self.head_bn = nn.BatchNorm2d(1)
+
+    def forward(self, x):
+        x = self.inp(x)
+        indices, sizes = [], []
+        for stage in self.encoder:
+            x = stage(x)
+            sizes.append(x.shape[-2:])
+            x, idx = F.max_pool2d(x, 2, 2, return_indices=True)
+            indices.append(idx)
+        for i, stage in enumerate(self.decoder):
+            e = 4 - i
+            x = F.max_unpool2d(x, indices[e], 2, 2, output_size=sizes[e])
+            x = stage(x)
+        n = self.config.out_grid
+        if x.shape[-1] != n:
+            x = F.interpolate(x, size=(n, n), mode="bilinear", align_corners=False)
+        return F.relu(self.head_bn(self.head_conv(x)))[:, 0]
+
+
+def build(name_or_config) -> ScarSegNet:
+    if isinstance(name_or_config, SegNetConfig):
+        return ScarSegNet(name_or_config)
+    if isinstance(name_or_config, dict):
+        return ScarSegNet(SegNetConfig(**name_or_config))
+    if name_or_config not in VARIANTS:
+        from somv2v.errors import ModelError
+        raise ModelError(f"unknown ScaR configuration {name_or_config!r} (have {', '.join(VARIANTS)})")
+    return ScarSegNet(VARIANTS[name_or_config])
+
+
+def n_params(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def count_macs(model: ScarSegNet) -> int:
+    """Multiply-accumulates of one forward pass on one link (convolutions only)."""
+    macs = 0
+
+    def hook(mod, inp, out):
+        nonlocal macs
+        macs += out.numel() // out.shape[0] * mod.in_channels * mod.kernel_size[0] * mod.kernel_size[1] // mod.groups
+
+    hs = [m.register_forward_hook(hook) for m in model.modules() if isinstance(m, nn.Conv2d)]
+    model.eval()
+    with torch.no_grad():
+        model(torch.zeros(1, 3, model.config.grid, model.config.grid))
+    for h in hs:
+        h.remove()
+    return macs

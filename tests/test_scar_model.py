@@ -1,0 +1,144 @@
+"""The ScaR SegNet: Table II shapes, learning, ONNX export and torch-free inference."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tests.conftest import HAVE_TORCH
+
+torch_only = pytest.mark.skipif(not HAVE_TORCH, reason="needs PyTorch (the `train` extra)")
+
+
+def _realistic(n, seed=0):
+    rng = np.random.default_rng(seed)
+    x = rng.random((n, 3, 80, 80)) * np.array([50.0, 8.0, 100.0])[None, :, None, None]
+    x[:, 0] *= rng.random((n, 80, 80)) < 0.1
+    return x.astype(np.float32)
+
+
+def _randomise_bn(model):
+    import torch
+    g = torch.Generator().manual_seed(0)
+    for m in model.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.1, 0.1, generator=g)
+            m.running_var.uniform_(0.5, 1.5, generator=g)
+            m.bias.data.uniform_(0.05, 0.3, generator=g)
+    return model.eval()
+
+
+@torch_only
+def test_paper_configuration_matches_table_ii():
+    import torch
+    from somv2v.scar.segnet import build, n_params
+    m = build("paper").eval()
+    assert 29.4e6 < n_params(m) < 29.6e6  # VGG16-width SegNet: 29.5 M
+    convs = [c for c in m.modules() if isinstance(c, torch.nn.Conv2d)]
+    assert sum(c.kernel_size == (3, 3) for c in convs) == 26  # 13 encoder + 13 decoder
+    assert convs[-1].kernel_size == (1, 1) and convs[-1].out_channels == 1
+    sizes = []
+    hooks = [s.register_forward_hook(lambda mod, i, o: sizes.append(o.shape[-1])) for s in m.encoder]
+    with torch.no_grad():
+        y = m(torch.rand(2, 3, 80, 80))
+    for h in hooks:
+        h.remove()
+    assert sizes == [80, 40, 20, 10, 5]  # then the fifth pool goes 5 -> 2, unpooled back with output_size
+    assert y.shape == (2, 10, 10) and bool((y >= 0).all())
+
+
+@torch_only
+@pytest.mark.parametrize("variant, max_params", [("w4", 1.9e6), ("w8", 0.47e6), ("w8-d10", 0.44e6)])
+def test_real_time_variants_share_the_code(variant, max_params):
+    import torch
+    from somv2v.scar.segnet import build, count_macs, n_params
+    m = build(variant)
+    assert n_params(m) < max_params
+    assert count_macs(m) < count_macs(build("paper")) / 15
+    assert m(torch.rand(1, 3, 80, 80)).shape == (1, 10, 10)
+
+
+@torch_only
+def test_a_tiny_model_overfits_a_small_batch():
+    import torch
+    from somv2v.scar.segnet import build
+    torch.manual_seed(0)
+    m = build("w8-d10")
+    x = torch.from_numpy(_realistic(8))
+    y = torch.zeros(8, 10, 10)
+    y[:, 2:5, 3:6] = torch.rand(8, 3, 3) * 0.5 + 0.1
+    opt = torch.optim.Adam(m.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(200):
+        loss = ((m(x) - y) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss))
+    assert losses[-1] < 0.1 * losses[0]
+
+
+@torch_only
+def test_onnx_export_matches_pytorch(tmp_path):
+    from somv2v.scar.export import export_onnx, parity
+    from somv2v.scar.segnet import build
+    m = _randomise_bn(build("w8"))
+    p = export_onnx(m, tmp_path / "m.onnx", {"config": m.config.to_dict()})
+    x = _realistic(5)
+    import torch
+    with torch.no_grad():
+        assert float(m(torch.from_numpy(x)).abs().max()) > 1e-3  # the check is not on zeros
+    assert parity(m, p, x) < 1e-4
+    assert parity(m, p, x[:1]) < 1e-4  # dynamic batch
+
+
+def test_inference_runs_without_torch(tmp_path):
+    from somv2v.scar.infer import DEFAULT_MODEL
+    code = (
+        "import sys; sys.modules['torch'] = None\n"
+        "import numpy as np\n"
+        "from somv2v.scar.infer import ScarModel\n"
+        "m = ScarModel.load()\n"
+        "y = m.predict(np.zeros((18, 3, 80, 80), np.float32))\n"
+        "assert y.shape == (18, 10, 10), y.shape\n"
+        "assert 'torch' not in [k for k, v in sys.modules.items() if v is not None]\n"
+        "print('ok', m.metadata['config']['name'])\n")
+    if not DEFAULT_MODEL.exists():
+        pytest.skip("no shipped model yet")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("ok")
+
+
+def _onnx_with_input(path, shape):
+    import onnx
+    from onnx import TensorProto, helper
+    x = helper.make_tensor_value_info("features", TensorProto.FLOAT, shape)
+    y = helper.make_tensor_value_info("density", TensorProto.FLOAT, shape)
+    g = helper.make_graph([helper.make_node("Identity", ["features"], ["density"])], "g", [x], [y])
+    onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)]), str(path))
+    return path
+
+
+def test_a_model_with_the_wrong_input_shape_is_refused(tmp_path):
+    pytest.importorskip("onnx")
+    from somv2v.errors import ModelError
+    from somv2v.scar.infer import ScarModel
+    p = _onnx_with_input(tmp_path / "wrong.onnx", ["batch", 3, 64, 64])
+    with pytest.raises(ModelError, match=r"input shape .*64, 64.* does not match .*3, 80, 80"):
+        ScarModel.load(p)
+    r = subprocess.run([sys.executable, "-m", "nodes.cli", "evaluate", "--model", str(p), "--data", str(tmp_path)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "does not match" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_missing_or_broken_model_is_a_clear_error(tmp_path):
+    from somv2v.errors import ModelError
+    from somv2v.scar.infer import ScarModel
+    with pytest.raises(ModelError, match="no such model file"):
+        ScarModel.load(tmp_path / "nope.onnx")
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(b"not a model")
+    with pytest.raises(ModelError, match="not a loadable ONNX model"):
+        ScarModel.load(bad)
