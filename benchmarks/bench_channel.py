@@ -76,27 +76,35 @@ def main(argv=None):
     for k in range(3):
         for ch, inp in zip(chans, frames[k % len(frames)]):
             ch.update(0.1 * k, **inp)
-    one, all_ = [], []
+    one, all_, cpu_one, cpu_all = [], [], [], []
     n_paths = []
     for r in range(args.runs):
         k = 3 + r
         fr = frames[k % len(frames)]
         t = 0.1 * k
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         res = chans[0].update(t, **fr[0])
-        t1 = time.perf_counter()
+        c1, t1 = time.process_time(), time.perf_counter()
         for ch, inp in zip(chans[1:], fr[1:]):
             res2 = ch.update(t, **inp)
             n_paths.append(res2.n_paths)
-        t2 = time.perf_counter()
+        c2, t2 = time.process_time(), time.perf_counter()
         one.append((t1 - t0) * 1e3)
         all_.append((t2 - t0) * 1e3)
+        cpu_one.append((c1 - c0) * 1e3)
+        cpu_all.append((c2 - c0) * 1e3)
         n_paths.append(res.n_paths)
     q = lambda xs, p: float(np.percentile(xs, p))  # noqa: E731
     print(f"inputs: {src}; params: {'fitted ' + args.vtd if params.fitted else 'defaults'}; runs: {args.runs}")
     print(f"paths per link: median {statistics.median(n_paths):.0f}, max {max(n_paths)}")
-    print(f"1 link : median {statistics.median(one):.3f} ms  (p90 {q(one, 90):.3f} ms)")
-    print(f"{n_links} links: median {statistics.median(all_):.3f} ms  (p90 {q(all_, 90):.3f} ms)  goal: well under 20 ms")
+    try:
+        load = " ".join(f"{x:.1f}" for x in __import__("os").getloadavg())
+    except OSError:
+        load = "n/a"
+    print(f"load average: {load} (wall times include waiting for a core on a shared machine; CPU = process time)")
+    print(f"1 link : wall median {statistics.median(one):.3f} ms (p90 {q(one, 90):.3f})   CPU median {statistics.median(cpu_one):.3f} ms")
+    print(f"{n_links} links: wall median {statistics.median(all_):.3f} ms (p90 {q(all_, 90):.3f})   CPU median "
+          f"{statistics.median(cpu_all):.3f} ms   goal: well under 20 ms")
 
 
 if __name__ == "__main__":

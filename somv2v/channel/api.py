@@ -17,6 +17,7 @@ Bad inputs (NaN, wrong shape, inverted box) raise ``ChannelInputError`` (a ``Som
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -202,71 +203,70 @@ class LinkChannel:
         lam, fc = self.lam, self.fc
         dx, dy = cell_size(box)
         eps = p.dbscan_eps_cells * max(dx, dy)
-        stat_mask = (self.cls == STATIC) | ((self.cls == UNKNOWN) & p.unknown_as_static)
-        dyn_mask = self.cls == DYNAMIC
+        # group 0: static (and unknown, if so configured), group 1: dynamic, -1: left out
+        grp = np.where(self.cls == DYNAMIC, 1, np.where((self.cls == STATIC) | p.unknown_as_static, 0, -1))
         tau_l, f_l, dist = cir.los(tx, rx, vt, vr, lam)
         k_lin = p.k_factor_at(dist)
         tau_g, f_g, _ = cir.ground(tx, rx, vt, vr, lam)
-        delays = [np.array([tau_l, tau_g])]
-        dops = [np.array([f_l, f_g])]
-        phases = [np.array([self._los_phase0, self._gr_phase0])]
-        kinds = [np.array([cir.KIND_LOS, cir.KIND_GROUND], np.uint8)]
-        borns = [np.array([-np.inf, -np.inf])]
-        rel = []
-        present = [True, False, False]
         clus = np.full(self.pos.shape[0], -1, np.int32)
-        clus_off = 0
-        for ci, (mask, kind, chi, nu, sig) in enumerate((
-                (stat_mask, cir.KIND_STATIC, p.chi_s, p.nu_s, p.sigma_rho_s_db),
-                (dyn_mask, cir.KIND_DYNAMIC, p.chi_d, p.nu_d, p.sigma_rho_d_db))):
-            idx = np.flatnonzero(mask)
-            if idx.size == 0:
-                rel.append(np.zeros(0))
-                continue
+        idx = np.flatnonzero(grp >= 0)
+        present = [True, False, False]
+        if idx.size:
             pos = self.pos[idx]
-            lab = cluster_labels(pos[:, :2], eps, p.dbscan_min_samples)
-            clus[idx] = lab + clus_off
-            clus_off += int(lab.max()) + 1
-            if kind == cir.KIND_DYNAMIC:
-                k = int(lab.max()) + 1
-                cnt = np.bincount(lab, minlength=k)
+            g = grp[idx]
+            # one DBSCAN for both classes: the classes are moved 1e7 m apart so they never mix
+            xy = pos[:, :2].copy()
+            xy[:, 0] += 1e7 * g
+            lab = cluster_labels(xy, eps, p.dbscan_min_samples)
+            clus[idx] = lab
+            k = int(lab.max()) + 1
+            cnt = np.bincount(lab, minlength=k)
+            cgrp = np.zeros(k, np.int64)
+            cgrp[lab] = g
+            dyn_c = np.flatnonzero(cgrp == 1)
+            if dyn_c.size:
                 cen = np.stack([np.bincount(lab, weights=pos[:, c], minlength=k) for c in range(2)], 1) / cnt[:, None]
-                vcl = self.tracker.velocity_at(cen, max(dx, dy), p.v_dyn_default)
+                vcl = np.zeros((k, 3))
+                vcl[dyn_c] = self.tracker.velocity_at(cen[dyn_c], max(dx, dy), p.v_dyn_default)
                 self.vel[idx] = vcl[lab]
-            a, b, pr = twin_paths(pos, self.ids[idx], lab, tx, rx, self.seed)
-            single = a == b
-            tau_v = np.where(single, 0.0, p.tau_virtual_mean_s * self.u_v[idx[pr]])
-            v_a = self.vel[idx[a]]
-            v_b = self.vel[idx[b]]
-            tau, fd = cir.nlos(tx, rx, vt, vr, pos[a], pos[b], v_a, v_b, tau_v, lam)
+            a, b, pr = twin_paths(pos, self.ids[idx], lab, tx, rx, self.seed, cgrp)
+            pg = g[pr]
+            tau_v = np.where(a == b, 0.0, p.tau_virtual_mean_s * self.u_v[idx[pr]])
+            tau, fd = cir.nlos(tx, rx, vt, vr, pos[a], pos[b], self.vel[idx[a]], self.vel[idx[b]], tau_v, lam)
             tau = np.maximum(tau, tau_l)      # causality: no path arrives before the LoS
+            chi = np.where(pg == 1, p.chi_d, p.chi_s)
+            nu = np.where(pg == 1, p.nu_d, p.nu_s)
+            sig = np.where(pg == 1, p.sigma_rho_d_db, p.sigma_rho_s_db)
             pw = cir.nlos_power(tau, sig * self.rho_n[idx[pr]], chi, nu)
-            rel.append(pw / pw.sum())
-            delays.append(tau)
-            dops.append(fd)
-            phases.append(self.phase0[idx[pr]])
-            kinds.append(np.full(tau.size, kind, np.uint8))
-            borns.append(self.born[idx[pr]])
-            present[1 + ci] = True
-        w = cir.component_weights(0.0 if blocked else k_lin, p.thetas(dist, blocked), [True, present[1], present[2]])
-        if blocked:
-            g_db = p.pl_nlos_intercept_db - 10 * p.pl_nlos_exponent * np.log10(max(dist, 1.0))
+            tot = np.bincount(pg, weights=pw, minlength=2)
+            present[1] = tot[0] > 0
+            present[2] = tot[1] > 0
+            rel = pw / np.where(tot[pg] > 0, tot[pg], 1.0)
+            kind_n = np.where(pg == 1, cir.KIND_DYNAMIC, cir.KIND_STATIC).astype(np.uint8)
+            ph_n = self.phase0[idx[pr]]
+            born_n = self.born[idx[pr]]
         else:
-            g_db = p.pl_intercept_db - 10 * p.pl_exponent * np.log10(max(dist, 1.0))
+            pg = rel = tau = fd = ph_n = born_n = np.zeros(0)
+            pg = pg.astype(np.int64)
+            kind_n = np.zeros(0, np.uint8)
+        w = cir.component_weights(0.0 if blocked else k_lin, p.thetas(dist, blocked), present)
+        if blocked:
+            g_db = p.pl_nlos_intercept_db - 10 * p.pl_nlos_exponent * math.log10(max(dist, 1.0))
+        else:
+            g_db = p.pl_intercept_db - 10 * p.pl_exponent * math.log10(max(dist, 1.0))
         scale = 10 ** (g_db / 10)
-        power = np.concatenate([[w[0], w[1]], rel[0] * w[2], rel[1] * w[3]]) * scale
-        delay = np.concatenate(delays)
-        dop = np.concatenate(dops)
-        phase = cir.path_phase(np.concatenate(phases), delay, fc)
+        power = np.concatenate([[w[0], w[1]], rel * w[2 + pg]]) * scale
+        delay = np.concatenate([[tau_l, tau_g], tau])
+        dop = np.concatenate([[f_l, f_g], fd])
+        phase = cir.path_phase(np.concatenate([[self._los_phase0, self._gr_phase0], ph_n]), delay, fc)
         gain = (np.sqrt(power) * np.exp(1j * phase)).astype(np.complex64)
-        kind = np.concatenate(kinds)
-        born = np.concatenate(borns)
+        kind = np.concatenate([np.array([cir.KIND_LOS, cir.KIND_GROUND], np.uint8), kind_n])
+        born = np.concatenate([[-np.inf, -np.inf], born_n])
         if blocked:   # the LoS path dies (rectangular window R(t) = 0 while the LiDAR sees an obstacle)
-            keep = kind != cir.KIND_LOS
-            delay, gain, dop, kind, born = delay[keep], gain[keep], dop[keep], kind[keep], born[keep]
+            delay, gain, dop, kind, born = delay[1:], gain[1:], dop[1:], kind[1:], born[1:]
         summary = summarize(delay, gain, dop, kind, dist)
-        summary["n_static"] = int((kind == cir.KIND_STATIC).sum())
-        summary["n_dynamic"] = int((kind == cir.KIND_DYNAMIC).sum())
+        summary["n_static"] = int(np.count_nonzero(kind == cir.KIND_STATIC))
+        summary["n_dynamic"] = int(np.count_nonzero(kind == cir.KIND_DYNAMIC))
         summary["los_blocked"] = blocked
         return ChannelResult(t_s=t, delay_s=delay, gain=gain, doppler_hz=dop.astype(np.float32), kind=kind,
                              summary=summary, born_s=born, fc_hz=fc, vartheta=p.vartheta,

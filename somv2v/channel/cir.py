@@ -17,9 +17,9 @@ TWO_PI = 2.0 * np.pi
 
 
 def _unit_dot(d, v):
-    """<d, v>/|d| row-wise."""
-    n = np.linalg.norm(d, axis=-1)
-    return np.einsum("...k,...k->...", d, v) / np.maximum(n, 1e-9), n
+    """<d, v>/|d| row-wise, and |d|."""
+    n = np.sqrt((d * d).sum(axis=-1))
+    return (d * v).sum(axis=-1) / np.maximum(n, 1e-9), n
 
 
 def los(tx, rx, vt, vr, lam):

@@ -36,10 +36,11 @@ def cluster_labels(xy: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
     return lab
 
 
-def twin_paths(pos, ids, labels, tx, rx, seed):
+def twin_paths(pos, ids, labels, tx, rx, seed, cluster_group=None):
     """Index pairs (first, last, primary) of the NLoS paths of one class.
 
-    pos [N,3], ids [N] (persistent ids), labels [N] cluster labels. Returns three int arrays of
+    pos [N,3], ids [N] (persistent ids), labels [N] cluster labels, cluster_group [K] (twins are
+    formed only inside a group: static with static, dynamic with dynamic). Returns three int arrays of
     equal length: the Tx-side scatterer, the Rx-side scatterer, and the scatterer whose random
     draws the path uses."""
     n = pos.shape[0]
@@ -55,25 +56,28 @@ def twin_paths(pos, ids, labels, tx, rx, seed):
     cen = np.stack([np.bincount(labels, weights=pos[:, c], minlength=k) for c in range(3)], 1) / cnt[:, None]
     to_tx = np.linalg.norm(cen - tx, axis=1) <= np.linalg.norm(cen - rx, axis=1)
     key = _hash(ids[order[starts]], seed)       # oldest member's id, hashed with the link seed
-    txc = np.flatnonzero(to_tx)
-    rxc = np.flatnonzero(~to_tx)
-    txc = txc[np.argsort(key[txc], kind="stable")]
-    rxc = rxc[np.argsort(key[rxc], kind="stable")]
-    m = min(txc.size, rxc.size)
-    pairs = [(txc[i], rxc[i]) for i in range(m)]
-    pairs += [(c, c) for c in txc[m:]] + [(c, c) for c in rxc[m:]]
-    first, last, prim = [], [], []
-    for a, b in pairs:
-        ma = order[starts[a]:ends[a]]
-        mb = order[starts[b]:ends[b]]
-        if a == b:
-            first.append(ma); last.append(ma); prim.append(ma)
-            continue
-        npath = max(ma.size, mb.size)
-        i = np.arange(npath)
-        fa, lb = ma[i % ma.size], mb[i % mb.size]
-        first.append(fa); last.append(lb); prim.append(fa if ma.size >= mb.size else lb)
-    return np.concatenate(first), np.concatenate(last), np.concatenate(prim)
+    grp = np.zeros(k, np.int64) if cluster_group is None else np.asarray(cluster_group)
+    As, Bs = [], []
+    for gv in np.unique(grp):
+        txc = np.flatnonzero(to_tx & (grp == gv))
+        rxc = np.flatnonzero(~to_tx & (grp == gv))
+        txc = txc[np.argsort(key[txc], kind="stable")]
+        rxc = rxc[np.argsort(key[rxc], kind="stable")]
+        m = min(txc.size, rxc.size)
+        As += [txc[:m], txc[m:], rxc[m:]]
+        Bs += [rxc[:m], txc[m:], rxc[m:]]
+    A = np.concatenate(As)
+    B = np.concatenate(Bs)
+    na = (ends - starts)[A]
+    nbm = (ends - starts)[B]
+    npath = np.where(A == B, na, np.maximum(na, nbm))
+    pair = np.repeat(np.arange(A.size), npath)
+    off = np.concatenate([[0], np.cumsum(npath)[:-1]])
+    i = np.arange(pair.size) - off[pair]
+    first = order[starts[A[pair]] + i % na[pair]]
+    last = order[starts[B[pair]] + i % nbm[pair]]
+    prim = np.where(na[pair] >= nbm[pair], first, last)
+    return first, last, prim
 
 
 class BlobTracker:
@@ -120,7 +124,7 @@ class BlobTracker:
         tracks = self._tracks
         assign = np.full(cen.shape[0], -1)
         if tracks and cen.shape[0]:
-            last = np.stack([tr["c"][-1] for tr in tracks])
+            last = np.array([tr["c"][-1] for tr in tracks])
             d = np.linalg.norm(cen[:, None, :] - last[None, :, :], axis=2)
             gate = self.v_max * dt + max(fx, fy)
             used = set()
@@ -135,22 +139,27 @@ class BlobTracker:
         new_tracks = []
         vel = np.zeros_like(cen)
         tracked = np.zeros(cen.shape[0], bool)
-        for i in range(cen.shape[0]):
+        cl = cen.tolist()
+        for i, c in enumerate(cl):
             if assign[i] >= 0:
                 tr = tracks[assign[i]]
                 tr["t"].append(t)
-                tr["c"].append(cen[i])
-                while tr["t"] and t - tr["t"][0] > self.history_s + 1e-9:
+                tr["c"].append(c)
+                while t - tr["t"][0] > self.history_s + 1e-9:
                     tr["t"].pop(0)
                     tr["c"].pop(0)
             else:
-                tr = {"t": [t], "c": [cen[i]]}
+                tr = {"t": [t], "c": [c]}
             new_tracks.append(tr)
-            if len(tr["t"]) >= self.min_frames:
-                tt = np.asarray(tr["t"]) - t
-                cc = np.asarray(tr["c"])
-                tc = tt - tt.mean()
-                vel[i] = (tc @ (cc - cc.mean(axis=0))) / float(tc @ tc)
+            m = len(tr["t"])
+            if m >= self.min_frames:
+                ts = tr["t"]
+                tm = sum(ts) / m
+                xm = sum(q[0] for q in tr["c"]) / m
+                ym = sum(q[1] for q in tr["c"]) / m
+                stt = sum((a - tm) ** 2 for a in ts)
+                vel[i, 0] = sum((a - tm) * (q[0] - xm) for a, q in zip(ts, tr["c"])) / stt
+                vel[i, 1] = sum((a - tm) * (q[1] - ym) for a, q in zip(ts, tr["c"])) / stt
                 tracked[i] = True
         self._tracks = new_tracks
         self._t = t

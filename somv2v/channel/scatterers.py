@@ -17,7 +17,6 @@ Choices the paper leaves open (see docs/channel.md):
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 from .errors import ChannelInputError
 
@@ -141,11 +140,16 @@ def classify(xy, cells, feature_maps, box, h_th, z_ant) -> tuple[np.ndarray, np.
     b = np.clip(((xy[:, 1] - box[1]) / fy).astype(np.int64), 0, FEAT_N - 1)
     empty_here = known & ~occ[a, b]
     if np.any(empty_here):
-        # nearest occupied feature cell (in metres: sampling=(fx, fy))
-        _, (ia, ib) = ndimage.distance_transform_edt(~occ, sampling=(fx, fy), return_indices=True)
-        a2, b2 = ia[a, b], ib[a, b]
-        a = np.where(empty_here, a2, a)
-        b = np.where(empty_here, b2, b)
+        # nearest occupied feature cell (metres), brute force: few scatterers x occupied cells
+        oa, ob = np.nonzero(occ)
+        e = np.flatnonzero(empty_here)
+        da = (a[e, None] - oa[None, :]) * fx
+        db = (b[e, None] - ob[None, :]) * fy
+        k = np.argmin(da * da + db * db, axis=1)
+        a = a.copy()
+        b = b.copy()
+        a[e] = oa[k]
+        b[e] = ob[k]
     h = height[a, b].astype(np.float64)
     cls[known] = np.where(h[known] < h_th, DYNAMIC, STATIC)
     z[known] = np.maximum(np.minimum(h[known], z_ant), 0.1)
