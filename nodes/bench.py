@@ -49,6 +49,10 @@ def format_table(result: dict) -> str:
              f"  {'stage':<14} {'p50':>8} {'p90':>8} {'p99':>8} {'max':>8}  (ms)"]
     for stage, p in result["stages"].items():
         lines.append(f"  {stage:<14} " + " ".join(f"{p[k]:>8.1f}" for k in ("p50", "p90", "p99", "max")))
+    cpu = result.get("cpu_ms_per_frame")
+    if cpu:
+        lines.append("  CPU per frame: " + ", ".join(f"{k} {v:.1f} ms" for k, v in sorted(cpu.items()))
+                     + f" (total {sum(cpu.values()):.1f} ms of 200 ms on 2 cores)")
     return "\n".join(lines)
 
 
@@ -93,11 +97,15 @@ def run_bench(link_counts=(1, 6, 18), seconds=5.0, bag=None, model=None, channel
         links = names[:n]
         with GraphRun(links, model=model, channel_procs=channel_procs) as g:
             g.wait_ready()
+            cpu0 = g.cpu_seconds()
             rp = g.replay(bag)
             rec = g.collect(rp)
+            cpu1 = g.cpu_seconds()
             rp.wait(5)
-        # only the first `frames` frames of the bag count
         res = summarize(rec, n, frames)
+        # CPU per frame of each node: independent of how busy the machine is (2 cores = 200 ms per 100 ms frame)
+        res["cpu_ms_per_frame"] = {k: (cpu1[k] - cpu0[k]) * 1e3 / frames for k in cpu1
+                                   if k in cpu0 and not k.startswith("_")}
         results.append(res)
         out(format_table(res))
     return results

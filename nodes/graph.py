@@ -53,7 +53,7 @@ class GraphRun:
     def __init__(self, links, model=None, channel_procs=2, scar_params=None, log_path=None):
         self.links = list(links)
         self.uri = f"tcp://127.0.0.1:{free_port()}"
-        self.env = dict(os.environ, SOMV2V_MASTER_URI=self.uri)
+        self.env = dict(os.environ, SOMV2V_MASTER_URI=self.uri, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
         chans = split(self.links, max(1, min(channel_procs, len(self.links))))
         nodes = [{"node": "scar", "params": {"links": self.links, "model": model, **(scar_params or {})}}]
         nodes += [{"node": "channel", "name": f"channel_{i}", "params": {"links": c}} for i, c in enumerate(chans)]
@@ -120,6 +120,19 @@ class GraphRun:
                 last = time.monotonic()
             elif replay.poll() is not None and time.monotonic() - last > idle_s:
                 break
+        return out
+
+    def cpu_seconds(self) -> dict:
+        """CPU time (user + system, s) used so far by each node of the graph, from /proc."""
+        rep = master.request({"op": "list"}, self.uri, 500)
+        out = {}
+        tick = os.sysconf("SC_CLK_TCK")
+        for n in (rep or {}).get("nodes", []):
+            try:
+                fields = Path(f"/proc/{n['pid']}/stat").read_text().rsplit(")", 1)[1].split()
+                out[n["node"]] = (int(fields[11]) + int(fields[12])) / tick
+            except (OSError, KeyError, IndexError, ValueError):
+                pass
         return out
 
     def topic_stats(self) -> dict:

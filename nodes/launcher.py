@@ -78,6 +78,9 @@ class Launcher:
         env["SOMV2V_LAUNCHED"] = "1"
         env["PYTHONUNBUFFERED"] = "1"
         env.setdefault("SOMV2V_MASTER_URI", config.master_uri())
+        # one BLAS/OpenMP thread per node: several nodes share few cores, and idle BLAS threads spin
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            env.setdefault(var, "1")
         return env
 
     def _on_signal(self, signum, _frame) -> None:

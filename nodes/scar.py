@@ -4,7 +4,8 @@ Pairs the Tx and Rx scans of each link by stamp; when every vehicle of a frame h
 arrived (or frame_timeout_ms after the first one) it extracts the features of every
 complete link and runs ONE batched ONNX Runtime inference for all of them.
 Parameters: scenario (null = shipped), links ("all" or a list of link names), model
-(null = shipped), frame_timeout_ms (60), prefilter (true), reuse_reverse (true).
+(null = shipped), frame_timeout_ms (60), prefilter (true), reuse_reverse (true),
+infer_threads (2; ONNX Runtime intra-op threads, never spinning), feature_threads (2).
 Sensor topics keep only the newest scan: if the node falls behind it skips frames
 (counted as dropped in `somv2v topic list`) instead of queueing them.
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -21,7 +23,8 @@ from .params import check_known, get
 from .transport import Node
 
 log = logging.getLogger("scar")
-KNOWN = {"scenario", "links", "model", "frame_timeout_ms", "prefilter", "reuse_reverse"}
+KNOWN = {"scenario", "links", "model", "frame_timeout_ms", "prefilter", "reuse_reverse", "infer_threads",
+         "feature_threads"}
 
 
 def select_links(scenario, links):
@@ -42,9 +45,12 @@ def select_links(scenario, links):
 class FramePipeline:
     """Pure: the scans of one frame -> ScattererMaps of its links (features + batched inference)."""
 
-    def __init__(self, links, model, feature_config=None, prefilter=True, reuse_reverse=True):
+    def __init__(self, links, model, feature_config=None, prefilter=True, reuse_reverse=True, threads=1):
         from somv2v.scar.features import FeatureConfig
         self.links, self.model = links, model
+        # numpy releases the GIL in its loops: two threads put both cores on a frame's links while the
+        # channel processes wait for it
+        self.pool = ThreadPoolExecutor(threads, thread_name_prefix="features") if threads > 1 else None
         self.cfg = feature_config or FeatureConfig()
         self.prefilter = prefilter
         # Tx->Rx and Rx->Tx merge the same two clouds with swapped foci: the ellipsoid, box and maps are the
@@ -84,14 +90,18 @@ class FramePipeline:
         if self.reuse_reverse and not self.symmetry_checked:
             self.check_symmetry(world, scans)
         unique: dict[tuple, int] = {}   # pair key -> index into feats
-        feats, done = [], []
+        jobs, done = [], []
         for name, tx, rx in self.links:
             if tx in scans and rx in scans:
                 key = tuple(sorted((tx, rx))) if self.reuse_reverse else (tx, rx)
                 if key not in unique:
-                    unique[key] = len(feats)
-                    feats.append(self._features(world, scans, tx, rx))
+                    unique[key] = len(jobs)
+                    jobs.append((tx, rx))
                 done.append((name, tx, rx, unique[key]))
+        if self.pool is not None and len(jobs) > 1:
+            feats = list(self.pool.map(lambda j: self._features(world, scans, *j), jobs))
+        else:
+            feats = [self._features(world, scans, *j) for j in jobs]
         t1 = time.perf_counter()
         if not done:
             return []
@@ -170,9 +180,10 @@ def main(params, remaps, name, should_stop):
     check_known(params, KNOWN, name)
     scenario = load_scenario(get(params, "scenario", None, str, name))
     links = select_links(scenario, get(params, "links", "all", (str, list), name))
-    model = load_model(get(params, "model", None, str, name))
+    model = load_model(get(params, "model", None, str, name), get(params, "infer_threads", 2, int, name))
     pipe = FramePipeline(links, model, prefilter=get(params, "prefilter", True, bool, name),
-                         reuse_reverse=get(params, "reuse_reverse", True, bool, name))
+                         reuse_reverse=get(params, "reuse_reverse", True, bool, name),
+                         threads=get(params, "feature_threads", 2, int, name))
     vehicles = sorted({v for _, tx, rx in links for v in (tx, rx)})
     asm = FrameAssembler(vehicles, get(params, "frame_timeout_ms", 60.0, float, name) / 1e3)
     node = Node(name, remaps)
