@@ -28,6 +28,8 @@ def register(subparsers, name: str = "channel") -> None:
     f.add_argument("--out", default=str(PARAMS_PATH), help=f"parameter JSON (default: {PARAMS_PATH})")
     f.add_argument("--max-snapshots", type=int, default=400, help="training snapshots used per VTD (evenly spaced)")
     f.add_argument("--no-figures", action="store_true", help="do not write the fit PNGs")
+    f.add_argument("--vartheta-snapshots", type=int, default=8,
+                   help="training snapshots re-solved with Sionna RT at 27/28/29 GHz to fit vartheta (0: skip)")
     f.set_defaults(func=cmd_fit)
 
     v = sub.add_parser("validate", help="Figs. 11-14 and the error table vs ray tracing")
@@ -57,6 +59,7 @@ def _vtds(root: Path, wanted):
 
 
 def cmd_fit(args) -> int:
+    import numpy as np
     from .fit import fit_vtd, plot_fit
     from .rtdata import RTDataset
     root = Path(args.data)
@@ -80,7 +83,22 @@ def cmd_fit(args) -> int:
         print(f"  static:  chi = {p.chi_s:.4g} 1/s  nu = {p.nu_s:.3f}  sigma_rho = {p.sigma_rho_s_db:.2f} dB")
         print(f"  dynamic: chi = {p.chi_d:.4g} 1/s  nu = {p.nu_d:.3f}  sigma_rho = {p.sigma_rho_d_db:.2f} dB")
         print(f"  virtual-link delay mean = {p.tau_virtual_mean_s * 1e9:.2f} ns   path gain = {p.pl_intercept_db:.1f} dB"
-              f" - 10*{p.pl_exponent:.2f}*log10(d)   vartheta = {p.vartheta:g} ({p.extra.get('vartheta_source', 'not identifiable from single-frequency RT')})")
+              f" - 10*{p.pl_exponent:.2f}*log10(d)")
+        if args.vartheta_snapshots > 0:
+            from .fit_vartheta import fit_vartheta
+            train = ds.snapshots_in("train")
+            pick = [train[i] for i in np.linspace(0, len(train) - 1, min(args.vartheta_snapshots, len(train))).astype(int)]
+            try:
+                vt, vinfo = fit_vartheta(ds.manifest.get("scenario"), vtd, pick, log=print)
+                p.vartheta = vt
+                p.extra["vartheta_source"] = (f"Sionna RT at 27/28/29 GHz, {len(pick)} train snapshots, "
+                                              f"SE {vinfo['vartheta_se']:.3f}")
+                info.update(vinfo)
+            except Exception as exc:  # noqa: BLE001 - no RT here: vartheta stays as it was, and we say so
+                p.extra["vartheta_source"] = f"not fitted ({exc})"
+            print(f"  vartheta = {p.vartheta:.4f} ({p.extra['vartheta_source']})")
+        else:
+            p.extra["vartheta_source"] = "not fitted (--vartheta-snapshots 0); single-frequency RT cannot identify it"
         p.extra["fit_info"] = info
         if not args.no_figures:
             png = out.with_name(f"{out.stem}_fit_{vtd}.png")
