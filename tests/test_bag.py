@@ -16,6 +16,8 @@ from nodes.bag import BagError, BagWriter, bag_info, read_bag
 from nodes.graph import free_port
 from nodes.replay import load_schedule
 
+pytestmark = pytest.mark.timeout(120)  # every test here is bounded, even if a process hangs
+
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -12,6 +12,8 @@ from nodes import master
 from nodes.graph import free_port
 from nodes.launch_file import LaunchError, apply_overrides, load_launch, parse_launch
 
+pytestmark = pytest.mark.timeout(120)  # every test here is bounded, even if a process hangs
+
 ROOT = Path(__file__).resolve().parent.parent
 
 

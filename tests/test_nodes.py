@@ -17,6 +17,8 @@ from nodes.graph import free_port
 from nodes.params import ParamError, parse_assignments, to_assignments
 from nodes.scar import FrameAssembler, FramePipeline, fake_scans, select_links
 
+pytestmark = pytest.mark.timeout(120)  # every test here is bounded, even if a process hangs
+
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -14,7 +14,7 @@ from nodes.graph import GraphRun
 FRAME_PERIOD_MS = 100.0
 SECONDS = 12.0
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)] if hasattr(pytest.mark, "timeout") else [pytest.mark.slow]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 
 @pytest.fixture(scope="module")
@@ -35,12 +35,12 @@ def model(tmp_path_factory):
 
 
 def test_18_links_at_1x_all_within_the_frame_period_none_lost(lidar_bag, model):
-    from nodes.bag import bag_info
+    from nodes.bag import bag_info, read_bag
     info = bag_info(lidar_bag)
     assert info["duration_s"] >= 10 - 0.1 - 1e-9 and len(info["topics"]) == 6
     links = all_link_names()
     assert len(links) == 18
-    stamps = sorted({m.publish_time_ns for m in __import__("nodes.bag", fromlist=["read_bag"]).read_bag(lidar_bag)})
+    stamps = sorted({m.publish_time_ns for m in read_bag(lidar_bag)})
     with GraphRun(links, model=model, channel_procs=2) as g:
         g.wait_ready()
         rp = g.replay(lidar_bag, rate=1.0)

@@ -13,6 +13,8 @@ from nodes import master, transport
 from nodes.graph import free_port
 from nodes.introspect import topics_table
 
+pytestmark = pytest.mark.timeout(120)  # every test here is bounded, even if a process hangs
+
 
 @pytest.fixture
 def bus(monkeypatch):
