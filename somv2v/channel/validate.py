@@ -230,17 +230,26 @@ def make_figures(all_res: dict, params: dict, outdir: Path, cfg: ValidateConfig)
 
 
 def error_table(all_res: dict) -> str:
-    lines = [f"{'VTD':<7} {'model':<27} {'pairs':>5} {'RMSE|TACF| 0-50ms':>19} {'W1(DPSD) Hz':>13}"]
+    """Per VTD and model: mean +- std over window-links of the two errors, and the paired difference
+    of the TACF error to the proposed model's (mean +- standard error; > 0 = worse than proposed)."""
+    lines = [f"{'VTD':<7} {'model':<27} {'pairs':>5} {'RMSE|TACF| 0-50ms':>19} {'W1(DPSD) Hz':>14} "
+             f"{'dRMSE vs proposed':>19}"]
     for v, r in all_res.items():
         best = min((m for m in MODELS if r[m]["rmse"]), key=lambda m: np.mean(r[m]["rmse"]))
+        ref = np.asarray(r["proposed"]["rmse"])
         for m in MODELS:
             if not r[m]["rmse"]:
-                lines.append(f"{v:<7} {LABELS[m]:<27} {'-':>5} {'n/a':>19} {'n/a':>13}")
+                lines.append(f"{v:<7} {LABELS[m]:<27} {'-':>5} {'n/a':>19} {'n/a':>14}")
                 continue
             e, w = np.asarray(r[m]["rmse"]), np.asarray(r[m]["w1"])
+            if m == "proposed" or e.size != ref.size:
+                dd = f"{'-':>19}"
+            else:
+                d = e - ref
+                dd = f"{d.mean():+9.4f} +- {d.std(ddof=1) / np.sqrt(d.size):.4f}"
             star = " *" if m == best else ""
             lines.append(f"{v:<7} {LABELS[m]:<27} {e.size:>5} {e.mean():>9.4f} +- {e.std():<6.4f} "
-                         f"{w.mean():>7.1f} +- {w.std():<5.1f}{star}")
+                         f"{w.mean():>7.1f} +- {w.std():<5.1f} {dd}{star}")
     return "\n".join(lines)
 
 
