@@ -149,21 +149,25 @@ def evaluate_vtd(ds: RTDataset, params: ChannelParams, cfg: ValidateConfig, log=
     res["windows"] = wins
     res["n_pairs"] = len(pairs)
     res["n_rmse"] = n_rmse
-    res["first_pair"] = model_frames[(wins[0][0], 0)]
+    res["first_window_proposed"] = [model_frames[(wins[0][0], li)][2]["proposed"] for li in range(len(ds.links))]
     return res
 
 
-def fcf_bands(result_frames, bands_hz=(27e9, 28e9, 29e9), span_hz=200e6, n=101, dt=5e-4, n_t=200):
-    """Normalised |FCF| at reference frequencies (Fig. 11): H on f_ref + [0, span], averaged over time."""
-    t0 = result_frames[0].t_s
+def fcf_bands(frames_list, bands_hz=(27e9, 28e9, 29e9), half_width_hz=100e6, max_sep_hz=100e6, step_hz=2e6,
+              dt=5e-4, n_t=200):
+    """Normalised |FCF| per band (Fig. 11): Lambda(df) = E[H*(t, f') H(t, f'+df)] with E over
+    f' in [f_b - 100 MHz, f_b + 100 MHz] and over the first 100 ms of the window, then |.|/|Lambda(0)|
+    averaged over the links given (``frames_list``: one frame sequence per link)."""
+    n_sep = int(round(max_sep_hz / step_hz))
     out = {}
     for fb in bands_hz:
-        f = fb + np.linspace(0, span_hz, n)
-        H = tvtf_series(result_frames, t0 + np.arange(n_t) * dt, f)
-        # Lambda(f_ref; df) = E_t[H*(t, f_ref) H(t, f_ref + df)]
-        acf = np.mean(H[:, :1].conj() * H, axis=0)
-        out[fb] = stats.normalise(acf)
-    return np.linspace(0, span_hz, n), out
+        f = np.arange(fb - half_width_hz, fb + half_width_hz + max_sep_hz + step_hz / 2, step_hz)
+        curves = []
+        for frames in frames_list:
+            H = tvtf_series(frames, frames[0].t_s + np.arange(n_t) * dt, f)
+            curves.append(stats.normalise(stats.fcf(H, n_sep)))
+        out[fb] = np.mean(curves, axis=0)
+    return np.arange(n_sep + 1) * step_hz, out
 
 
 def make_figures(all_res: dict, params: dict, outdir: Path, cfg: ValidateConfig) -> list[Path]:
@@ -175,13 +179,13 @@ def make_figures(all_res: dict, params: dict, outdir: Path, cfg: ValidateConfig)
     vtds = list(all_res)
     # Fig. 11: FCF per band, proposed model, highest VTD available, first evaluation pair
     v = "high" if "high" in all_res else vtds[0]
-    _, _, frames = all_res[v]["first_pair"]
-    df, fcf = fcf_bands(frames["proposed"])
+    df, fcf = fcf_bands(all_res[v]["first_window_proposed"])
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for fb, c in fcf.items():
         ax.plot(df / 1e6, c, label=f"{fb / 1e9:.0f} GHz")
     ax.set_xlabel("frequency separation (MHz)"); ax.set_ylabel("|FCF| (normalised)")
-    ax.set_title(f"Fig. 11: FCF per band, {v} VTD (vartheta={params[v].vartheta:.3g})", fontsize=9)
+    ax.set_title(f"Fig. 11: FCF per band, proposed, {v} VTD, mean of "
+                 f"{len(all_res[v]['first_window_proposed'])} links (vartheta={params[v].vartheta:.3g})", fontsize=8)
     ax.legend(); ax.grid(alpha=0.3)
     paths.append(outdir / "fig11_fcf_bands.png"); fig.tight_layout(); fig.savefig(paths[-1], dpi=110); plt.close(fig)
     # Fig. 12: proposed TACF per VTD at two instants (first and last window, mean over links)
