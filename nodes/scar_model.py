@@ -74,12 +74,14 @@ def load_model(path=None, threads: int = 2):
 
 
 def write_tiny_model(path) -> Path:
-    """A small stand-in SegNet (8x8 average pool, 1x1 conv, ReLU): [B,3,80,80] -> [B,10,10].
+    """A small stand-in SegNet (8x8 average pool, 1x1 conv, ReLU): [B,3,80,80] -> [B,10,10], with a realistic
+    number of scatterers per link (the channel model's cost grows with it).
 
     For tests and the transport benchmark when no trained model is shipped. Needs `onnx`."""
     import onnx
     from onnx import TensorProto, helper
-    w = np.array([1e-3, 0.05, 0.0], np.float32).reshape(1, 3, 1, 1)
+    # scaled so that a link gets ~30 scatterers (the median of the ray-traced labels of the crossroad dataset)
+    w = np.array([2.2e-4, 0.011, 0.0], np.float32).reshape(1, 3, 1, 1)
     b = np.zeros(1, np.float32)
     nodes = [
         helper.make_node("AveragePool", ["maps"], ["pooled"], kernel_shape=[8, 8], strides=[8, 8]),
