@@ -231,3 +231,24 @@ def test_series_uses_rectangular_window():
     b.t_s = 0.1
     H = tvtf_series([a, b], np.array([0.05, 0.1, 0.15]), np.array([FC]))
     np.testing.assert_allclose(np.abs(H[:, 0]), [1.0, 0.5, 0.5], rtol=1e-6)
+
+
+def test_tracker_recovers_blob_velocity():
+    from somv2v.channel.clusters import BlobTracker
+    tr = BlobTracker(h_th=1.5, v_max=20.0)
+    box = (0.0, 0.0, 80.0, 80.0)          # 1 m feature cells
+    v = np.array([4.0, -2.0])
+    for k in range(12):
+        f = np.zeros((3, 80, 80), np.float32)
+        c = np.array([20.0, 50.0]) + v * 0.1 * k
+        i0, j0 = int(c[0]), int(c[1])
+        f[0, i0:i0 + 4, j0:j0 + 2] = 1.0
+        f[1, i0:i0 + 4, j0:j0 + 2] = 1.3
+        f[0, 60:64, 10:14] = 1.0           # a parked car
+        f[1, 60:64, 10:14] = 1.2
+        tr.update(0.1 * k, f, box)
+    vel = tr.velocity_at(np.array([[20.0 + 4 * 1.1 + 2, 50.0 - 2 * 1.1 + 1], [62.0, 12.0]]), 5.0, (9.0, 9.0, 0.0))
+    np.testing.assert_allclose(vel[0, :2], v, atol=0.5)
+    np.testing.assert_allclose(vel[1, :2], 0.0, atol=0.1)
+    # far from any track: the fallback parameter
+    assert tuple(tr.velocity_at(np.array([[5.0, 5.0]]), 5.0, (9.0, 9.0, 0.0))[0]) == (9.0, 9.0, 0.0)

@@ -186,7 +186,7 @@ class LinkChannel:
         xy, cells, persist = self._positions(t, counts, box, fmaps)
         z_ant = 0.5 * (tx[2] + rx[2])
         cls, z = classify(xy, cells, fmaps, box, p.h_th_m, z_ant)
-        if np.any(persist):
+        if persist.any():
             # a persisting scatterer keeps its height unless its class changed
             same = persist & (np.concatenate([self._old_cls, np.zeros(int((~persist).sum()), np.uint8)]) == cls)
             z = np.where(same, self.pos[:, 2], z)

@@ -30,7 +30,7 @@ def cluster_labels(xy: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
     """DBSCAN labels with every noise point promoted to its own cluster."""
     lab = dbscan(xy, eps, min_samples)
     noise = lab < 0
-    if np.any(noise):
+    if noise.any():
         lab = lab.copy()
         lab[noise] = lab.max(initial=-1) + 1 + np.arange(int(noise.sum()))
     return lab
@@ -124,7 +124,7 @@ class BlobTracker:
         tracks = self._tracks
         assign = np.full(cen.shape[0], -1)
         if tracks and cen.shape[0]:
-            last = np.array([tr["c"][-1] for tr in tracks])
+            last = np.array([tr["pts"][-1][1:] for tr in tracks])
             d = np.linalg.norm(cen[:, None, :] - last[None, :, :], axis=2)
             gate = self.v_max * dt + max(fx, fy)
             used = set()
@@ -143,24 +143,27 @@ class BlobTracker:
         for i, c in enumerate(cl):
             if assign[i] >= 0:
                 tr = tracks[assign[i]]
-                tr["t"].append(t)
-                tr["c"].append(c)
-                while t - tr["t"][0] > self.history_s + 1e-9:
-                    tr["t"].pop(0)
-                    tr["c"].pop(0)
             else:
-                tr = {"t": [t], "c": [c]}
+                tr = {"t0": t, "pts": [], "S": [0.0] * 6}   # sums: n, t, tt, x, tx, y ... see below
+            # running least-squares sums over the window (times relative to the track's start)
+            tt = t - tr["t0"]
+            tr["pts"].append((tt, c[0], c[1]))
+            S = tr["S"]
+            S[0] += 1.0; S[1] += tt; S[2] += tt * tt; S[3] += c[0]; S[4] += tt * c[0]; S[5] += c[1]
+            tr.setdefault("ty", 0.0)
+            tr["ty"] += tt * c[1]
+            while tt - tr["pts"][0][0] > self.history_s + 1e-9:
+                ot, ox, oy = tr["pts"].pop(0)
+                S[0] -= 1.0; S[1] -= ot; S[2] -= ot * ot; S[3] -= ox; S[4] -= ot * ox; S[5] -= oy
+                tr["ty"] -= ot * oy
             new_tracks.append(tr)
-            m = len(tr["t"])
-            if m >= self.min_frames:
-                ts = tr["t"]
-                tm = sum(ts) / m
-                xm = sum(q[0] for q in tr["c"]) / m
-                ym = sum(q[1] for q in tr["c"]) / m
-                stt = sum((a - tm) ** 2 for a in ts)
-                vel[i, 0] = sum((a - tm) * (q[0] - xm) for a, q in zip(ts, tr["c"])) / stt
-                vel[i, 1] = sum((a - tm) * (q[1] - ym) for a, q in zip(ts, tr["c"])) / stt
-                tracked[i] = True
+            n_, st, stt, sx, stx, sy = S
+            if n_ >= self.min_frames:
+                den = n_ * stt - st * st
+                if den > 1e-12:
+                    vel[i, 0] = (n_ * stx - st * sx) / den
+                    vel[i, 1] = (n_ * tr["ty"] - st * sy) / den
+                    tracked[i] = True
         self._tracks = new_tracks
         self._t = t
         self.centroids, self.velocities, self.tracked = cen, vel, tracked
@@ -168,7 +171,7 @@ class BlobTracker:
     def velocity_at(self, xy: np.ndarray, gate_m: float, fallback) -> np.ndarray:
         """Velocity [K,3] for cluster centroids xy [K,2]."""
         out = np.tile(np.asarray(fallback, np.float64), (xy.shape[0], 1))
-        if xy.shape[0] == 0 or not np.any(self.tracked):
+        if xy.shape[0] == 0 or not self.tracked.any():
             return out
         c = self.centroids[self.tracked]
         v = self.velocities[self.tracked]

@@ -36,23 +36,23 @@ def check_inputs(density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel):
         raise ChannelInputError("density map is not numeric") from None
     if d.shape != (LABEL_N, LABEL_N):
         raise ChannelInputError(f"density map must have shape ({LABEL_N}, {LABEL_N}), got {d.shape}")
-    if not np.all(np.isfinite(d)):
+    if not np.isfinite(d).all():
         raise ChannelInputError(f"density map holds {int(np.sum(~np.isfinite(d)))} NaN/inf value(s)")
     if np.any(d < 0):
         raise ChannelInputError(f"density map holds negative values (min {d.min():.3g})")
     b = np.asarray(box, dtype=np.float64).reshape(-1)
-    if b.shape != (4,) or not np.all(np.isfinite(b)) or not (b[2] > b[0] and b[3] > b[1]):
+    if b.shape != (4,) or not np.isfinite(b).all() or not (b[2] > b[0] and b[3] > b[1]):
         raise ChannelInputError(f"box must be finite (xmin, ymin, xmax, ymax) with xmax>xmin, ymax>ymin, got {box!r}")
     f = np.asarray(feature_maps)
     if f.shape != (3, FEAT_N, FEAT_N):
         raise ChannelInputError(f"feature maps must have shape (3, {FEAT_N}, {FEAT_N}), got {f.shape}")
     f = f.astype(np.float32, copy=False)
-    if not np.all(np.isfinite(f[:2])):
+    if not np.isfinite(f[:2]).all():
         raise ChannelInputError("feature maps (density / height) hold NaN/inf values")
     vecs = []
     for name, v in (("tx_pos", tx_pos), ("rx_pos", rx_pos), ("tx_vel", tx_vel), ("rx_vel", rx_vel)):
         a = np.asarray(v, dtype=np.float64).reshape(-1)
-        if a.shape != (3,) or not np.all(np.isfinite(a)):
+        if a.shape != (3,) or not np.isfinite(a).all():
             raise ChannelInputError(f"{name} must be 3 finite numbers, got {v!r}")
         vecs.append(a)
     return (d, b, f, *vecs)
@@ -98,7 +98,7 @@ def sample_on_lidar(counts, box, rng, feature_maps) -> tuple[np.ndarray, np.ndar
     start = np.searchsorted(blk, np.arange(LABEL_N * LABEL_N))
     n_occ = np.bincount(blk, minlength=LABEL_N * LABEL_N)
     has = n_occ[cells] > 0
-    if not np.any(has):
+    if not has.any():
         return xy, cells
     c = cells[has]
     r = np.minimum((rng.random(c.size) * n_occ[c]).astype(np.int64), n_occ[c] - 1)
@@ -132,14 +132,14 @@ def classify(xy, cells, feature_maps, box, h_th, z_ant) -> tuple[np.ndarray, np.
     occ = dens > 0
     block_occ = occ.reshape(LABEL_N, BLOCK, LABEL_N, BLOCK).any(axis=(1, 3)).reshape(-1)
     known = block_occ[cells]
-    if not np.any(known):
+    if not known.any():
         return cls, z
     fx = (box[2] - box[0]) / FEAT_N
     fy = (box[3] - box[1]) / FEAT_N
     a = np.clip(((xy[:, 0] - box[0]) / fx).astype(np.int64), 0, FEAT_N - 1)
     b = np.clip(((xy[:, 1] - box[1]) / fy).astype(np.int64), 0, FEAT_N - 1)
     empty_here = known & ~occ[a, b]
-    if np.any(empty_here):
+    if empty_here.any():
         # nearest occupied feature cell (metres), brute force: few scatterers x occupied cells
         oa, ob = np.nonzero(occ)
         e = np.flatnonzero(empty_here)
