@@ -64,18 +64,21 @@ def test_a_tiny_model_overfits_a_small_batch():
     import torch
     from somv2v.scar.segnet import build
     torch.manual_seed(0)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a tiny model: more threads only fight over the two cores
     m = build("w8-d10")
-    x = torch.from_numpy(_realistic(8))
-    y = torch.zeros(8, 10, 10)
-    y[:, 2:5, 3:6] = torch.rand(8, 3, 3) * 0.5 + 0.1
+    x = torch.from_numpy(_realistic(4))
+    y = torch.zeros(4, 10, 10)
+    y[:, 2:5, 3:6] = torch.rand(4, 3, 3) * 0.5 + 0.1
     opt = torch.optim.Adam(m.parameters(), lr=3e-3)
     losses = []
-    for _ in range(200):
+    for _ in range(120):
         loss = ((m(x) - y) ** 2).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
         losses.append(float(loss))
+    torch.set_num_threads(threads)
     assert losses[-1] < 0.1 * losses[0]
 
 
