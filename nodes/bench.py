@@ -4,7 +4,8 @@ For each link count: start scar + channel nodes, connect a client, replay a LiDA
 1x, collect every ChannelState; report per-stage and end-to-end latency percentiles and
 lost messages. Stages (ms, from the messages' own stamps and timings):
   scar.wait      first scan published -> scar starts the frame (transport, pairing, queue)
-  scar.features  feature extraction of one link (unique pairs; the frame total is scar.features_frame)
+  scar.features  feature extraction of one unordered link pair (wall time of the frame / pairs)
+  scar.features_frame  feature extraction of the whole frame (all pairs, 2 threads)
   scar.infer     one batched ONNX Runtime inference for the whole frame
   scar.total     scar's work for the frame
   channel.wait   ScattererMap published -> channel model starts it (transport + queue behind other links)
@@ -17,7 +18,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-STAGES = [("scar.wait", "scar.wait"), ("scar.features", "scar.features"), ("scar.infer", "scar.infer_batch"),
+STAGES = [("scar.wait", "scar.wait"), ("scar.features", "scar.features"),
+          ("scar.feat_frame", "scar.features_frame"), ("scar.infer", "scar.infer_batch"),
           ("scar.total", "scar.total"), ("channel.wait", "channel.wait"), ("channel.model", "channel.model")]
 
 

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import yaml
 
+from somv2v.errors import SomError
+
 from . import master
 from .client import Subscriber, channel_topics
 from .introspect import latency_ms, topics_table
@@ -38,6 +40,10 @@ def split(items, n):
         out.append(items[i:i + m])
         i += m
     return [c for c in out if c]
+
+
+class GraphError(SomError):
+    pass
 
 
 @dataclass
@@ -86,7 +92,9 @@ class GraphRun:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             if self.proc.poll() is not None:
-                raise RuntimeError(f"launch exited with {self.proc.returncode}:\n{self.log_text()}")
+                raise GraphError(f"launch exited with {self.proc.returncode}:\n{self.log_text()[-3000:]}")
+            if "exited with code" in self.log_text():
+                raise GraphError(f"a node of the graph exited:\n{self.log_text()[-3000:]}")
             self.sub.recv(0.1)
             rep = master.request({"op": "list"}, self.uri, 300)
             if rep and self.sub.connected():
@@ -98,7 +106,7 @@ class GraphRun:
                             subscribed[t] += p.get("subscribers", 0)
                 if all(subscribed.values()):
                     return
-        raise RuntimeError(f"graph not connected after {timeout_s} s:\n{self.log_text()}")
+        raise GraphError(f"graph not connected after {timeout_s} s:\n{self.log_text()[-3000:]}")
 
     def replay(self, bag, rate=1.0, start=0.0) -> subprocess.Popen:
         vehicles = sorted({v for l in self.links for v in l.split("-", 1)})

@@ -116,7 +116,7 @@ class FramePipeline:
                 st.pose, sr.pose, st.velocity, sr.velocity,
                 sources=[msgs.Source(tx, st.header.stamp_ns, st.header.seq, st.header.pub_time_ns),
                          msgs.Source(rx, sr.header.stamp_ns, sr.header.seq, sr.header.pub_time_ns)],
-                timings_ms={"scar.features": (t1 - t0) * 1e3 / len(done), "scar.features_frame": (t1 - t0) * 1e3,
+                timings_ms={"scar.features": (t1 - t0) * 1e3 / len(feats), "scar.features_frame": (t1 - t0) * 1e3,
                             "scar.infer_batch": (t2 - t1) * 1e3, "scar.batch_size": float(len(feats))}))
         return out
 
