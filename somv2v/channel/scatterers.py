@@ -27,6 +27,8 @@ BLOCK = FEAT_N // LABEL_N
 # same codes as msgs.types.SCAT_* (ScattererMap.scatterer_class)
 STATIC, DYNAMIC, UNKNOWN = 0, 1, 2
 
+_SUB_A, _SUB_B = (x.reshape(-1) for x in np.meshgrid(np.arange(BLOCK), np.arange(BLOCK), indexing="ij"))
+
 
 def check_inputs(density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel):
     """Validate and convert the per-frame inputs; raise ChannelInputError with a clear message."""
@@ -140,16 +142,21 @@ def classify(xy, cells, feature_maps, box, h_th, z_ant) -> tuple[np.ndarray, np.
     b = np.clip(((xy[:, 1] - box[1]) / fy).astype(np.int64), 0, FEAT_N - 1)
     empty_here = known & ~occ[a, b]
     if empty_here.any():
-        # nearest occupied feature cell (metres), brute force: few scatterers x occupied cells
-        oa, ob = np.nonzero(occ)
+        # nearest occupied feature cell of the same 8x8 block (the block is known: it has one)
         e = np.flatnonzero(empty_here)
-        da = (a[e, None] - oa[None, :]) * fx
-        db = (b[e, None] - ob[None, :]) * fy
-        k = np.argmin(da * da + db * db, axis=1)
+        bi = (a[e] // BLOCK) * BLOCK
+        bj = (b[e] // BLOCK) * BLOCK
+        ga = bi[:, None] + _SUB_A[None, :]                    # [E, 64] feature cells of the block
+        gb = bj[:, None] + _SUB_B[None, :]
+        da = (ga - a[e, None]) * fx
+        db = (gb - b[e, None]) * fy
+        d2 = np.where(occ[ga, gb], da * da + db * db, np.inf)
+        k = d2.argmin(axis=1)
+        rows = np.arange(e.size)
         a = a.copy()
         b = b.copy()
-        a[e] = oa[k]
-        b[e] = ob[k]
+        a[e] = ga[rows, k]
+        b[e] = gb[rows, k]
     h = height[a, b].astype(np.float64)
     cls[known] = np.where(h[known] < h_th, DYNAMIC, STATIC)
     z[known] = np.maximum(np.minimum(h[known], z_ant), 0.1)
