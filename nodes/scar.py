@@ -188,7 +188,6 @@ def main(params, remaps, name, should_stop):
     asm = FrameAssembler(vehicles, get(params, "frame_timeout_ms", 60.0, float, name) / 1e3)
     node = Node(name, remaps)
     pubs = {l[0]: node.advertise(f"/links/{l[0]}/density", "ScattererMap") for l in links}
-    recv_at: dict[tuple, int] = {}
     for v in vehicles:
         node.subscribe(f"/{v}/lidar", "LidarScan", latest=True)
     warm_up(pipe, vehicles)
@@ -199,18 +198,17 @@ def main(params, remaps, name, should_stop):
             wait = 0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic()))
             for topic, scan, recv_ns in node.poll(wait):
                 asm.add(scan, time.monotonic())
-                recv_at[(scan.vehicle, scan.header.stamp_ns)] = recv_ns
             frame = asm.ready(time.monotonic())
             if frame is None:
                 continue
             stamp, scans = frame
             start_ns = time.time_ns()
             maps = pipe.run(scans, stamp)
+            total_ms = (time.time_ns() - start_ns) / 1e6
             for m in maps:
                 first_pub = min(s.pub_time_ns for s in m.sources)
                 m.timings_ms["scar.wait"] = (start_ns - first_pub) / 1e6  # transport + pairing
-                m.timings_ms["scar.total"] = (time.time_ns() - start_ns) / 1e6
+                m.timings_ms["scar.total"] = total_ms
                 pubs[m.link].publish(m)
-            recv_at = {k: v for k, v in recv_at.items() if k[1] > stamp}
     finally:
         node.close()
