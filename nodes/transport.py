@@ -308,6 +308,8 @@ class Node:
         if self.stopped and self.ctx.closed:
             return
         self.stopped = True
+        if self._pub_sock is not None:
+            self._pub_sock.close(linger=200)  # let what was just published leave (bounded)
         try:
             self._master.send_multipart([b"", msgpack.packb({"op": "bye", "id": self.id})], zmq.NOBLOCK)
             self._master.close(linger=100)  # let the bye leave; bounded if the master is gone

@@ -244,3 +244,31 @@ def test_topic_list_echo_hz_on_a_live_topic():
         for p in procs[::-1]:
             p.terminate()
             p.wait(5)
+
+
+def test_lidar_sim_node_publishes_each_vehicle_of_a_snapshot():
+    from nodes.client import Subscriber
+    env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}")
+    procs = [subprocess.Popen([sys.executable, "-m", "nodes.runner", "master"], env=env, cwd=ROOT)]
+    try:
+        with Subscriber(["/Car1/lidar", "/Car2/lidar"], "LidarScan", master_uri=env["SOMV2V_MASTER_URI"]) as sub:
+            procs.append(subprocess.Popen([sys.executable, "-m", "nodes.runner", "lidar_sim", "vehicles:=[Car1,Car2]",
+                                           "frames:=2", "rate_hz:=0", "loop:=false", "wait_subscribers:=true"],
+                                          env=env, cwd=ROOT))
+            got = []
+            end = time.monotonic() + 60
+            while len(got) < 4 and time.monotonic() < end:
+                r = sub.recv(0.2)
+                if r:
+                    got.append(r[1])
+        assert sorted((m.vehicle, m.snapshot) for m in got) == [("Car1", 1), ("Car1", 2), ("Car2", 1), ("Car2", 2)]
+        for m in got:
+            assert m.points.shape[1] == 3 and m.points.shape[0] > 1000 and m.header.frame_id == m.vehicle
+            assert m.header.stamp_ns == (m.snapshot - 1) * 100_000_000
+        procs[1].wait(10)
+        assert procs[1].returncode == 0
+    finally:
+        for p in procs[::-1]:
+            if p.poll() is None:
+                p.terminate()
+                p.wait(5)
