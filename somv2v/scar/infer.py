@@ -40,7 +40,11 @@ class ScarModel:
         opts = ort.SessionOptions()
         if threads:
             opts.intra_op_num_threads = threads
-            opts.inter_op_num_threads = 1
+        opts.inter_op_num_threads = 1
+        # No spinning: idle ONNX Runtime workers otherwise burn ~30 ms of CPU after each call,
+        # taken on two cores from the processes that work on the same frame.
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
         opts.log_severity_level = 3
         try:
             sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
