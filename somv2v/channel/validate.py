@@ -149,25 +149,34 @@ def evaluate_vtd(ds: RTDataset, params: ChannelParams, cfg: ValidateConfig, log=
     res["windows"] = wins
     res["n_pairs"] = len(pairs)
     res["n_rmse"] = n_rmse
-    res["first_window_proposed"] = [model_frames[(wins[0][0], li)][2]["proposed"] for li in range(len(ds.links))]
+    res["first_window_inputs"] = [[ds.link(s, li) for s in wins[0]] for li in range(len(ds.links))]
     return res
 
 
-def fcf_bands(frames_list, bands_hz=(27e9, 28e9, 29e9), half_width_hz=100e6, max_sep_hz=100e6, step_hz=2e6,
-              dt=5e-4, n_t=200):
-    """Normalised |FCF| per band (Fig. 11): Lambda(df) = E[H*(t, f') H(t, f'+df)] with E over
-    f' in [f_b - 100 MHz, f_b + 100 MHz] and over the first 100 ms of the window, then |.|/|Lambda(0)|
-    averaged over the links given (``frames_list``: one frame sequence per link)."""
+def fcf_bands(link_inputs, params: ChannelParams, warmup: int, bands_hz=(27e9, 28e9, 29e9), seeds: int = 16,
+              half_width_hz=100e6, max_sep_hz=100e6, step_hz=2e6, dt=5e-3, n_t=20):
+    """Normalised |FCF| per band (Fig. 11) of the proposed model.
+
+    Lambda(f_b; df) = E[H*(t, f') H(t, f'+df)], E = ensemble over ``seeds`` model realisations (the
+    random draws), the first 100 ms of the window, and f' in [f_b - 100 MHz, f_b + 100 MHz];
+    normalised per link, then averaged over the links (``link_inputs``: per link, its LinkSnapshots)."""
     n_sep = int(round(max_sep_hz / step_hz))
-    out = {}
-    for fb in bands_hz:
-        f = np.arange(fb - half_width_hz, fb + half_width_hz + max_sep_hz + step_hz / 2, step_hz)
-        curves = []
-        for frames in frames_list:
-            H = tvtf_series(frames, frames[0].t_s + np.arange(n_t) * dt, f)
-            curves.append(stats.normalise(stats.fcf(H, n_sep)))
-        out[fb] = np.mean(curves, axis=0)
-    return np.arange(n_sep + 1) * step_hz, out
+    grids = {fb: np.arange(fb - half_width_hz, fb + half_width_hz + max_sep_hz + step_hz / 2, step_hz) for fb in bands_hz}
+    acc = {fb: [] for fb in bands_hz}
+    for li, snaps in enumerate(link_inputs):
+        per_band = {fb: 0.0 for fb in bands_hz}
+        for sd in range(seeds):
+            ch = LinkChannel(params, seed=1000 * li + sd, consistent=True)
+            frames = []
+            for k, ls in enumerate(snaps[:warmup + 1]):
+                r = ch.update(ls.t_s, ls.density, ls.box, ls.features, ls.tx_pos, ls.rx_pos, ls.tx_vel, ls.rx_vel)
+            frames.append(r)
+            for fb, f in grids.items():
+                H = tvtf_series(frames, frames[0].t_s + np.arange(n_t) * dt, f)
+                per_band[fb] = per_band[fb] + stats.fcf(H, n_sep)
+        for fb in bands_hz:
+            acc[fb].append(stats.normalise(per_band[fb]))
+    return np.arange(n_sep + 1) * step_hz, {fb: np.mean(acc[fb], axis=0) for fb in bands_hz}
 
 
 def make_figures(all_res: dict, params: dict, outdir: Path, cfg: ValidateConfig) -> list[Path]:
@@ -179,13 +188,13 @@ def make_figures(all_res: dict, params: dict, outdir: Path, cfg: ValidateConfig)
     vtds = list(all_res)
     # Fig. 11: FCF per band, proposed model, highest VTD available, first evaluation pair
     v = "high" if "high" in all_res else vtds[0]
-    df, fcf = fcf_bands(all_res[v]["first_window_proposed"])
+    df, fcf = fcf_bands(all_res[v]["first_window_inputs"], params[v], cfg.warmup)
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for fb, c in fcf.items():
         ax.plot(df / 1e6, c, label=f"{fb / 1e9:.0f} GHz")
     ax.set_xlabel("frequency separation (MHz)"); ax.set_ylabel("|FCF| (normalised)")
     ax.set_title(f"Fig. 11: FCF per band, proposed, {v} VTD, mean of "
-                 f"{len(all_res[v]['first_window_proposed'])} links (vartheta={params[v].vartheta:.3g})", fontsize=8)
+                 f"{len(all_res[v]['first_window_inputs'])} links x 16 seeds (vartheta={params[v].vartheta:.3g})", fontsize=8)
     ax.legend(); ax.grid(alpha=0.3)
     paths.append(outdir / "fig11_fcf_bands.png"); fig.tight_layout(); fig.savefig(paths[-1], dpi=110); plt.close(fig)
     # Fig. 12: proposed TACF per VTD at two instants (first and last window, mean over links)
