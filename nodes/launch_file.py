@@ -115,9 +115,9 @@ def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
 def load_launch(path) -> LaunchSpec:
     p = Path(path)
     if not p.is_file():
-        # a bare name finds the shipped file: `somv2v launch crossroad`
+        # a bare name (or launch/NAME from another directory) finds the shipped file: `somv2v launch crossroad`
         shipped = Path(__file__).resolve().parent.parent / "launch" / (p.name if p.suffix else p.name + ".yaml")
-        if p.parent == Path(".") and shipped.is_file():
+        if p.parent in (Path("."), Path("launch")) and shipped.is_file():
             p = shipped
         else:
             raise LaunchError(f"launch file {path}: no such file")

@@ -182,3 +182,25 @@ def test_master_registry_expires_silent_nodes_and_replaces_respawned_ones():
     reg.expire(1.0 + master.EXPIRY_S + 0.1)
     assert reg.nodes == {}
     assert reg.handle({"op": "nope"}, 0)["ok"] is False
+
+
+def test_subscriber_follows_a_respawned_publisher_to_its_new_port(bus):
+    got = []
+    with transport.Node("sub") as sub:
+        sub.subscribe("/links/A-B/channel", "ChannelState", lambda t, m, r: got.append(m.header.seq))
+        first = transport.Node("chan")
+        pub = first.advertise("/links/A-B/channel", "ChannelState")
+        connect(first, pub, sub)
+        pub.publish(examples.channel_state("A-B", seq=1))
+        assert spin_until([sub], lambda: got == [1])
+        old_ep = first.endpoint
+        first.ctx.destroy(0)  # dies without saying bye (a crash)
+        with transport.Node("chan") as second:  # respawned: same name, new port
+            pub2 = second.advertise("/links/A-B/channel", "ChannelState")
+            assert second.endpoint != old_ep
+            # the master replaces the dead record at once; the subscriber learns it on its next heartbeat
+            sub._next_heartbeat = 0
+            connect(second, pub2, sub)
+            pub2.publish(examples.channel_state("A-B", seq=2))
+            assert spin_until([sub], lambda: got == [1, 2])
+            assert spin_until([sub, second], lambda: sub.subs["/links/A-B/channel"].endpoints == {second.endpoint})
