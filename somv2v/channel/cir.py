@@ -8,6 +8,8 @@ advances by ``2*pi*f_D*(t - t_frame)``.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from somv2v import C
@@ -22,21 +24,29 @@ def _unit_dot(d, v):
     return (d * v).sum(axis=-1) / np.maximum(n, 1e-9), n
 
 
+def _sdot(d, v):
+    """Scalar <d, v>/|d| and |d| for 3-vectors given as sequences (plain floats: cheaper than numpy)."""
+    n = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    return (d[0] * v[0] + d[1] * v[1] + d[2] * v[2]) / max(n, 1e-9), n
+
+
 def los(tx, rx, vt, vr, lam):
     """(delay s, Doppler Hz, distance m) of the LoS path."""
-    d = rx - tx
-    proj, dist = _unit_dot(d, vt - vr)
+    tx, rx, vt, vr = (list(map(float, x)) for x in (tx, rx, vt, vr))
+    d = [rx[0] - tx[0], rx[1] - tx[1], rx[2] - tx[2]]
+    proj, dist = _sdot(d, [vt[0] - vr[0], vt[1] - vr[1], vt[2] - vr[2]])
     return dist / C, proj / lam, dist
 
 
 def ground(tx, rx, vt, vr, lam):
     """(delay, Doppler, reflection point) of the specular ground reflection on z = 0."""
+    tx, rx, vt, vr = (list(map(float, x)) for x in (tx, rx, vt, vr))
     zt, zr = max(tx[2], 1e-3), max(rx[2], 1e-3)
-    g = tx + (np.array([rx[0], rx[1], -zr]) - tx) * (zt / (zt + zr))
-    g[2] = 0.0
-    ft, lt = _unit_dot(g - tx, vt)
-    fr, lr = _unit_dot(g - rx, vr)
-    return (lt + lr) / C, (ft + fr) / lam, g
+    s = zt / (zt + zr)
+    g = [tx[0] + (rx[0] - tx[0]) * s, tx[1] + (rx[1] - tx[1]) * s, 0.0]
+    ft, lt = _sdot([g[0] - tx[0], g[1] - tx[1], -tx[2]], vt)
+    fr, lr = _sdot([g[0] - rx[0], g[1] - rx[1], -rx[2]], vr)
+    return (lt + lr) / C, (ft + fr) / lam, np.array(g)
 
 
 def nlos(tx, rx, vt, vr, p_first, p_last, v_first, v_last, tau_v, lam):
