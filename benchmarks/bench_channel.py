@@ -104,7 +104,7 @@ def main(argv=None):
     print(f"load average: {load} (wall times include waiting for a core on a shared machine; CPU = process time)")
     print(f"1 link : wall median {statistics.median(one):.3f} ms (p90 {q(one, 90):.3f})   CPU median {statistics.median(cpu_one):.3f} ms")
     print(f"{n_links} links: wall median {statistics.median(all_):.3f} ms (p90 {q(all_, 90):.3f})   CPU median "
-          f"{statistics.median(cpu_all):.3f} ms   goal: well under 20 ms")
+          f"{statistics.median(cpu_all):.3f} ms   min {min(all_):.3f} ms   goal: well under 20 ms")
 
 
 if __name__ == "__main__":

@@ -79,8 +79,16 @@ class ChannelParams:
         if blocked and len(self.theta_blocked) == 3:
             t = tuple(self.theta_blocked)
         elif distance_m is not None and self.theta_table and self.dist_table_m:
-            th = np.asarray(self.theta_table, np.float64)
-            t = tuple(np.interp(distance_m, self.dist_table_m, th[:, c]) for c in range(3))
+            d = self.dist_table_m
+            th = self.theta_table
+            if distance_m <= d[0]:
+                t = tuple(th[0])
+            elif distance_m >= d[-1]:
+                t = tuple(th[-1])
+            else:   # linear interpolation in plain floats (called once per link and frame)
+                i = next(k for k in range(1, len(d)) if d[k] >= distance_m)
+                w = (distance_m - d[i - 1]) / (d[i] - d[i - 1])
+                t = tuple(th[i - 1][c] * (1 - w) + th[i][c] * w for c in range(3))
         else:
             t = (self.theta_gr, self.theta_s, self.theta_d)
         t = tuple(max(float(x), 0.0) for x in t)
