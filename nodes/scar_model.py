@@ -29,6 +29,9 @@ class OnnxScarModel:
         opts = ort.SessionOptions()
         if threads:
             opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
         try:
             sess = ort.InferenceSession(str(p), opts, providers=["CPUExecutionProvider"])
         except Exception as exc:
@@ -44,33 +47,14 @@ class OnnxScarModel:
         return out.reshape(out.shape[0], out.shape[-2], out.shape[-1]).astype(np.float32, copy=False)
 
 
-def _session_options(threads: int):
-    """No spinning: ONNX Runtime's idle worker threads otherwise spin ~30 ms of CPU after every call,
-    which on two cores is taken from the channel processes working on the same frame."""
-    import onnxruntime as ort
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
-    opts.inter_op_num_threads = 1
-    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
-    opts.log_severity_level = 3
-    return opts
-
-
 def load_model(path=None, threads: int = 2):
-    """The ScaR model for the live node: validated by ScarModel.load (clear errors), run in a session without
-    thread spinning."""
-    import onnxruntime as ort
+    """The ScaR model for the live node: somv2v.scar.infer.ScarModel (no ONNX Runtime thread spinning:
+    idle workers otherwise burn ~30 ms CPU per call, taken from the channel processes on two cores)."""
     try:
         from somv2v.scar.infer import ScarModel
     except ImportError:
-        model = OnnxScarModel.load(path)
-        wrap = OnnxScarModel
-    else:
-        model = ScarModel.load(path)
-        wrap = ScarModel
-    sess = ort.InferenceSession(str(model.path), _session_options(threads), providers=["CPUExecutionProvider"])
-    return wrap(sess, model.path)
+        return OnnxScarModel.load(path, threads)
+    return ScarModel.load(path, threads)
 
 
 def write_tiny_model(path) -> Path:
