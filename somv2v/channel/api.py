@@ -118,7 +118,13 @@ class LinkChannel:
         self.u_v = np.zeros(0)        # Exp(1), scaled by tau_virtual_mean_s at use
         self.born = np.zeros(0)
 
+    @property
+    def last_t_s(self) -> float | None:
+        """Time of the last update (None before the first): a source that restarts should ``reset()``."""
+        return self._t
+
     def reset(self):
+        """Forget all scatterers and tracks; the same seed replays the same random draws."""
         self.__init__(self.params, self.seed, self.consistent, self.fc)
 
     def _draw(self, n, t):
