@@ -112,7 +112,8 @@ def cmd_fit(args) -> int:
 def cmd_validate(args) -> int:
     import numpy as np
     from .rtdata import RTDataset
-    from .validate import MODELS, ValidateConfig, error_table, evaluate_vtd, make_figures, trends_table
+    from .validate import (MODELS, ValidateConfig, error_table, evaluate_vtd, make_figures, street_table,
+                           trends_table)
     root = Path(args.data)
     cfg = ValidateConfig(split=args.split, windows=args.windows, seed=args.seed, with_3gpp=not args.no_3gpp)
     all_res, params = {}, {}
@@ -130,13 +131,17 @@ def cmd_validate(args) -> int:
     figs = make_figures(all_res, params, out, cfg)
     table = error_table(all_res)
     trends = trends_table(all_res)
+    streets = street_table(all_res)
     print()
     print("Error to ray tracing (mean +- std over window-links; * = smallest TACF error):")
     print(table)
     print()
+    print("RMSE |TACF| 0-50 ms by street type:")
+    print(streets)
+    print()
     print("Trends (mean over window-links):")
     print(trends)
-    (out / "error_table.txt").write_text(table + "\n\n" + trends + "\n")
+    (out / "error_table.txt").write_text(table + "\n\n" + streets + "\n\n" + trends + "\n")
     summary = {v: {m: {"rmse_tacf": float(np.mean(r[m]["rmse"])) if r[m]["rmse"] else None,
                        "w1_dpsd_hz": float(np.mean(r[m]["w1"])) if r[m]["w1"] else None,
                        "pairs": len(r[m]["rmse"])} for m in MODELS} for v, r in all_res.items()}

@@ -144,6 +144,8 @@ def evaluate_vtd(ds: RTDataset, params: ChannelParams, cfg: ValidateConfig, log=
             res[m]["dpsd"].append(S)
             res[m]["rmse"].append(stats.rmse(a[: n_rmse + 1], out["rt"][0][: n_rmse + 1]))
             res[m]["w1"].append(stats.wasserstein1(fd, S, out["rt"][1]))
+    streets = ds.manifest.get("streets") or ["?"] * len(ds.links)
+    res["street"] = [streets[li] for _, li in pairs]
     res["lags_s"] = np.arange(max_lag + 1) * cfg.dt_s
     res["doppler_hz"] = fd
     res["windows"] = wins
@@ -263,6 +265,21 @@ def error_table(all_res: dict) -> str:
             star = " *" if m == best else ""
             lines.append(f"{v:<7} {LABELS[m]:<27} {e.size:>5} {e.mean():>9.4f} +- {e.std():<6.4f} "
                          f"{w.mean():>7.1f} +- {w.std():<5.1f} {dd}{star}")
+    return "\n".join(lines)
+
+
+def street_table(all_res: dict) -> str:
+    """RMSE |TACF| per street type (manifest["streets"]) and model."""
+    lines = [f"{'VTD':<7} {'street':<11} {'pairs':>5} " + " ".join(f"{m[:14]:>14}" for m in MODELS)]
+    for v, r in all_res.items():
+        st = np.asarray(r.get("street", []))
+        for s in sorted(set(st.tolist())):
+            sel = st == s
+            cells = []
+            for m in MODELS:
+                e = np.asarray(r[m]["rmse"])
+                cells.append(f"{e[sel].mean():>14.4f}" if e.size == sel.size else f"{'n/a':>14}")
+            lines.append(f"{v:<7} {s:<11} {int(sel.sum()):>5} " + " ".join(cells))
     return "\n".join(lines)
 
 
