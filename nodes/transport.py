@@ -41,6 +41,7 @@ class PubStats:
     type: str
     sent: int = 0
     oversize: int = 0
+    unheard: int = 0      # published while nobody subscribed: not encoded, not sent
     subscribers: int = 0
 
 
@@ -65,8 +66,12 @@ class Publisher:
         return self.node.pubs[self.topic].subscribers
 
     def publish(self, msg) -> bool:
-        """Stamp header.pub_time_ns, encode and send. False (and counted) if over the size limit."""
+        """Stamp header.pub_time_ns, encode and send. False (and counted) if over the size limit.
+        With no subscriber the message is not even encoded (ZeroMQ would drop it anyway); counted as `unheard`."""
         msg.header.pub_time_ns = time.time_ns()
+        if self.node.pubs[self.topic].subscribers <= 0:
+            self.node.pubs[self.topic].unheard += 1
+            return False
         return self.publish_raw(msgs.encode(msg))
 
     def publish_raw(self, payload: bytes) -> bool:
@@ -159,7 +164,8 @@ class Node:
     def _heartbeat(self) -> None:
         req = {"op": "heartbeat", "id": self.id, "node": self.name, "pid": os.getpid(), "host": socket.gethostname(),
                "endpoint": self.endpoint,
-               "pubs": {t: {"type": p.type, "sent": p.sent, "oversize": p.oversize, "subscribers": p.subscribers}
+               "pubs": {t: {"type": p.type, "sent": p.sent, "oversize": p.oversize, "unheard": p.unheard,
+                            "subscribers": p.subscribers}
                         for t, p in self.pubs.items()},
                "subs": {t: {"type": s.type, "received": s.received, "dropped": s.dropped, "malformed": s.malformed,
                             "latest": s.latest, "publishers": len(s.endpoints)} for t, s in self.subs.items()}}

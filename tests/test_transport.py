@@ -124,8 +124,12 @@ def test_malformed_and_wrong_version_are_counted_skipped_and_visible(bus):
 
 def test_oversize_message_is_refused_and_counted(bus, monkeypatch):
     monkeypatch.setenv("SOMV2V_MAX_MESSAGE_BYTES", "50000")
-    with transport.Node("pub") as pn:
+    with transport.Node("pub") as pn, transport.Node("sub") as sub:
         pub = pn.advertise("/Car1/lidar", "LidarScan")
+        assert not pub.publish(examples.lidar_scan(n_points=100))  # nobody listens: not even encoded
+        assert pn.pubs["/Car1/lidar"].unheard == 1 and pn.pubs["/Car1/lidar"].sent == 0
+        sub.subscribe("/Car1/lidar", "LidarScan")
+        connect(pn, pub, sub)
         assert pub.publish(examples.lidar_scan(n_points=100))
         assert not pub.publish(examples.lidar_scan(n_points=10000))  # 120 kB
         assert pn.pubs["/Car1/lidar"].oversize == 1 and pn.pubs["/Car1/lidar"].sent == 1
