@@ -68,9 +68,13 @@ def vr_major_axis(distance: float, config: FeatureConfig) -> float:
 def in_vr(points: np.ndarray, tx: np.ndarray, rx: np.ndarray, config: FeatureConfig) -> np.ndarray:
     """Mask of points inside the VR ellipsoid (sum of focal distances <= 2a)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    d = np.linalg.norm(np.asarray(rx, float) - np.asarray(tx, float))
-    s = np.linalg.norm(pts - tx, axis=1) + np.linalg.norm(pts - rx, axis=1)
-    return s <= vr_major_axis(d, config)
+    tx, rx = np.asarray(tx, float), np.asarray(rx, float)
+    d = float(np.linalg.norm(rx - tx))
+    # Per-coordinate arithmetic: ~3x faster than norm(axis=1) on [N, 3] (the live node's hot path).
+    x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+    st = np.sqrt((x - tx[0]) ** 2 + (y - tx[1]) ** 2 + (z - tx[2]) ** 2)
+    sr = np.sqrt((x - rx[0]) ** 2 + (y - rx[1]) ** 2 + (z - rx[2]) ** 2)
+    return st + sr <= vr_major_axis(d, config)
 
 
 def valid_points(tx_points_world, rx_points_world, tx_pos, rx_pos, config: FeatureConfig) -> np.ndarray:
@@ -85,7 +89,8 @@ def valid_points(tx_points_world, rx_points_world, tx_pos, rx_pos, config: Featu
 def bounding_box(points: np.ndarray, tx_pos, rx_pos, config: FeatureConfig) -> np.ndarray:
     """Box of the valid points; with too few points, the box of Tx and Rx (both padded)."""
     if len(points) >= 2:
-        lo, hi = points[:, :2].min(0), points[:, :2].max(0)
+        x, y = points[:, 0], points[:, 1]
+        lo, hi = np.array([x.min(), y.min()]), np.array([x.max(), y.max()])
     else:
         ends = np.stack([np.asarray(tx_pos, float)[:2], np.asarray(rx_pos, float)[:2]])
         lo, hi = ends.min(0), ends.max(0)
@@ -100,11 +105,12 @@ def cell_index(xy: np.ndarray, box: np.ndarray, n: int) -> tuple[np.ndarray, np.
     the last cell so that the extreme points that define the box are counted.
     """
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
-    w = np.array([box[2] - box[0], box[3] - box[1]])
-    u = (xy - box[:2]) / w * n
-    inside = np.all((u >= 0) & (u <= n), axis=1)
-    idx = np.clip(np.floor(u).astype(np.int64), 0, n - 1)
-    return idx[:, 0], idx[:, 1], inside
+    ux = (xy[:, 0] - box[0]) * (n / (box[2] - box[0]))
+    uy = (xy[:, 1] - box[1]) * (n / (box[3] - box[1]))
+    inside = (ux >= 0) & (ux <= n) & (uy >= 0) & (uy <= n)
+    ix = np.clip(ux.astype(np.int64), 0, n - 1)  # truncation == floor for the inside points
+    iy = np.clip(uy.astype(np.int64), 0, n - 1)
+    return ix, iy, inside
 
 
 def extract_features(tx_points_world, rx_points_world, tx_pos, rx_pos,
