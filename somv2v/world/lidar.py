@@ -12,9 +12,30 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import trimesh
 
 from somv2v.world.scene import World
+
+
+class EmbreeCaster:
+    """First-hit ray casting on a triangle mesh with Embree (embreex), no trimesh overhead.
+
+    Embree returns the hit distance directly, so hit points are origin + t * direction; the
+    trimesh wrapper recomputes them by plane intersection, which cost more than the cast.
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        self.scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(scene=self.scene, vertices=np.asarray(vertices, np.float32),
+                     indices=np.asarray(faces, np.int32))
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(triangle index or -1, distance) per ray; directions must be unit vectors."""
+        r = self.scene.run(np.ascontiguousarray(origins, np.float32), np.ascontiguousarray(directions, np.float32),
+                           output=1)
+        return r["primID"].astype(np.int64), r["tfar"].astype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -77,8 +98,8 @@ class LidarSimulator:
 
     def _prepare(self, snapshot: int):
         if self._snapshot != snapshot:
-            mesh, owner = self.world.mesh_at(snapshot)
-            self._intersector = trimesh.ray.ray_pyembree.RayMeshIntersector(mesh)
+            verts, faces, owner = self.world.arrays_at(snapshot)
+            self._intersector = EmbreeCaster(verts, faces)
             self._owner = owner
             self._snapshot = snapshot
 
@@ -95,20 +116,18 @@ class LidarSimulator:
         rot = yaw_rotation(v.yaw)
         dirs_w = self._dirs @ rot.T
         origins = np.broadcast_to(origin, dirs_w.shape)
-        loc, idx_ray, idx_tri = self._intersector.intersects_location(origins, dirs_w, multiple_hits=False)
-        owner = self._owner[idx_tri]
-        rng_m = np.linalg.norm(loc - origin, axis=1)
+        tri, dist = self._intersector.cast(origins, dirs_w)
+        hit = np.flatnonzero(tri >= 0)  # ray indices: already ring by ring, azimuth by azimuth
+        owner = self._owner[tri[hit]]
         cfg = self.config
         noise = self._rng(vehicle, snapshot).normal(0.0, cfg.range_noise_std_m, size=len(self._dirs))
-        keep = owner != self.world.object_index[vehicle]
-        rng_noisy = rng_m + noise[idx_ray]
-        keep &= (rng_noisy >= cfg.min_range_m) & (rng_noisy <= cfg.max_range_m)
-        # Sort by ray index so the cloud is ordered ring by ring, azimuth by azimuth.
-        order = np.argsort(idx_ray[keep], kind="stable")
-        ray = idx_ray[keep][order]
-        pts = self._dirs[ray] * rng_noisy[keep][order][:, None]
+        rng_noisy = dist[hit] + noise[hit]
+        keep = (owner != self.world.object_index[vehicle]) & (rng_noisy >= cfg.min_range_m) & \
+            (rng_noisy <= cfg.max_range_m)
+        ray = hit[keep]
+        pts = self._dirs[ray] * rng_noisy[keep][:, None]
         return LidarScan(
             vehicle=vehicle, snapshot=snapshot, stamp_ns=sc.stamp_ns(snapshot),
             points=pts.astype(np.float32), ring=self._ring[ray],
             pose=np.array([origin[0], origin[1], origin[2], v.yaw]),
-            velocity=v.velocity_mps(snapshot, sc.rate_hz), hit_object=owner[keep][order])
+            velocity=v.velocity_mps(snapshot, sc.rate_hz), hit_object=owner[keep])

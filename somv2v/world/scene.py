@@ -91,6 +91,10 @@ class World:
         self._static_mesh = trimesh.util.concatenate([o.mesh for o in self.static])
         self._static_owner = np.concatenate(
             [np.full(len(o.mesh.faces), i, dtype=np.int32) for i, o in enumerate(self.static)])
+        self._static_v = np.asarray(self._static_mesh.vertices, np.float64)
+        self._static_f = np.asarray(self._static_mesh.faces, np.int64)
+        self._local_vf = {n: (np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64))
+                          for n, m in self.vehicle_local.items()}
         self._cache_snapshot = None
         self._cache = None
 
@@ -100,20 +104,28 @@ class World:
         m.apply_transform(pose_matrix(v.centre(snapshot), v.yaw))
         return m
 
-    def mesh_at(self, snapshot: int) -> tuple[trimesh.Trimesh, np.ndarray]:
-        """All geometry at a snapshot and, per triangle, the index of its object."""
+    def arrays_at(self, snapshot: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """All geometry at a snapshot as (vertices [V,3], faces [F,3], owner [F]), where owner
+        is each triangle's object index. Plain numpy: this runs for every LiDAR frame."""
         if self._cache_snapshot == snapshot:
             return self._cache
-        parts = [self._static_mesh]
-        owners = [self._static_owner]
-        for name in self.vehicles:
-            vm = self.vehicle_mesh_at(name, snapshot)
-            parts.append(vm)
-            owners.append(np.full(len(vm.faces), self.object_index[name], dtype=np.int32))
-        mesh = trimesh.util.concatenate(parts)
+        verts, faces, owners = [self._static_v], [self._static_f], [self._static_owner]
+        nv = len(self._static_v)
+        for name, v in self.vehicles.items():
+            lv, lf = self._local_vf[name]
+            m = pose_matrix(v.centre(snapshot), v.yaw)
+            verts.append(lv @ m[:3, :3].T + m[:3, 3])
+            faces.append(lf + nv)
+            owners.append(np.full(len(lf), self.object_index[name], dtype=np.int32))
+            nv += len(lv)
         self._cache_snapshot = snapshot
-        self._cache = (mesh, np.concatenate(owners))
+        self._cache = (np.concatenate(verts), np.concatenate(faces), np.concatenate(owners))
         return self._cache
+
+    def mesh_at(self, snapshot: int) -> tuple[trimesh.Trimesh, np.ndarray]:
+        """All geometry at a snapshot as one trimesh and, per triangle, the index of its object."""
+        v, f, owner = self.arrays_at(snapshot)
+        return trimesh.Trimesh(v, f, process=False), owner
 
     def footprints(self) -> list[tuple[float, float, float, float]]:
         return [b.footprint for b in self.scenario.buildings]
