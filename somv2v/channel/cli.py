@@ -36,7 +36,7 @@ def register(subparsers, name: str = "channel") -> None:
     v.add_argument("--data", default="data", help="dataset root (default: data)")
     v.add_argument("--vtd", nargs="+", choices=VTDS, help="VTDs (default: all present)")
     v.add_argument("--params", default=None, help=f"parameter JSON (default: {PARAMS_PATH})")
-    v.add_argument("--out", default="channel_validate", help="output folder for PNGs and tables")
+    v.add_argument("--out", default="out/channel_validate", help="output folder for PNGs and tables (default: out/channel_validate)")
     v.add_argument("--split", default="test", choices=("test", "val"), help="held-out split (default: test)")
     v.add_argument("--windows", type=int, default=6, help="evaluation windows per VTD (x all links)")
     v.add_argument("--no-3gpp", action="store_true", help="skip the TR 38.901 baseline (needs Sionna)")
