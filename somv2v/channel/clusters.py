@@ -54,20 +54,30 @@ def twin_paths(pos, ids, labels, tx, rx, seed, cluster_group=None):
     ends = np.searchsorted(lab_sorted, np.arange(k), side="right")
     cnt = np.bincount(labels, minlength=k).astype(np.float64)
     cen = np.stack([np.bincount(labels, weights=pos[:, c], minlength=k) for c in range(3)], 1) / cnt[:, None]
-    to_tx = np.linalg.norm(cen - tx, axis=1) <= np.linalg.norm(cen - rx, axis=1)
+    dtx = cen - tx
+    drx = cen - rx
+    to_tx = (dtx * dtx).sum(axis=1) <= (drx * drx).sum(axis=1)
     key = _hash(ids[order[starts]], seed)       # oldest member's id, hashed with the link seed
     grp = np.zeros(k, np.int64) if cluster_group is None else np.asarray(cluster_group)
-    As, Bs = [], []
-    for gv in np.unique(grp):
-        txc = np.flatnonzero(to_tx & (grp == gv))
-        rxc = np.flatnonzero(~to_tx & (grp == gv))
-        txc = txc[np.argsort(key[txc], kind="stable")]
-        rxc = rxc[np.argsort(key[rxc], kind="stable")]
-        m = min(txc.size, rxc.size)
-        As += [txc[:m], txc[m:], rxc[m:]]
-        Bs += [rxc[:m], txc[m:], rxc[m:]]
-    A = np.concatenate(As)
-    B = np.concatenate(Bs)
+    # seeded shuffle inside each (group, side): sort by (group, side, key); zip the i-th Tx cluster
+    # of a group with its i-th Rx cluster; the rest are their own twin
+    side = (~to_tx).astype(np.int64)
+    blk = grp * 2 + side
+    srt = np.lexsort((key, blk))
+    bs = blk[srt]
+    nblk = int(blk.max()) + 1 if k else 0
+    first_of = np.searchsorted(bs, np.arange(nblk + (nblk % 2)))
+    cnt_b = np.bincount(blk, minlength=nblk + (nblk % 2))
+    rank = np.arange(k) - first_of[bs]
+    g_s = bs // 2
+    m = np.minimum(cnt_b[0::2], cnt_b[1::2])           # pairs per group
+    is_tx = (bs % 2) == 0
+    paired_tx = is_tx & (rank < m[g_s])
+    A_p = srt[paired_tx]
+    B_p = srt[first_of[2 * g_s[paired_tx] + 1] + rank[paired_tx]]
+    single = srt[~paired_tx & (is_tx | (rank >= m[g_s]))]
+    A = np.concatenate([A_p, single])
+    B = np.concatenate([B_p, single])
     na = (ends - starts)[A]
     nbm = (ends - starts)[B]
     npath = np.where(A == B, na, np.maximum(na, nbm))
