@@ -102,7 +102,8 @@ def show_link(root: Path, vtd: str, snapshot: int, link: str, out: Path, scenari
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
     ax.set_title(f"{vtd} VTD, snapshot {snapshot}, link {link}")
-    ax.legend(loc="upper right", fontsize=8, markerscale=2)
+    leg = ax.legend(loc="upper right", fontsize=8)
+    leg.legend_handles[0].set_sizes([12])  # the point cloud's own marker is too small to see
     ext = [box[0], box[2], box[1], box[3]]
     im1 = ax1.imshow(np.log1p(z["features"][li, 0].astype(float)).T, origin="lower", extent=ext, cmap="magma")
     ax1.set_title("LiDAR density, log(1 + points/m$^2$)")
