@@ -1,0 +1,84 @@
+"""Write the model card of a ScaR ONNX model from what was measured.
+
+    .venv/bin/python scripts/model_card.py --model somv2v/data/scar_default.onnx \
+        --eval somv2v/data/scar_default_eval.json --bench somv2v/data/scar_bench.json \
+        --history runs/w8-d10/history.json --command "..." > somv2v/data/scar_default.md
+
+Every figure in the card comes from those files; nothing is typed in by hand.
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", required=True)
+    ap.add_argument("--eval", required=True)
+    ap.add_argument("--bench", required=True)
+    ap.add_argument("--history", required=True)
+    ap.add_argument("--command", action="append", default=[], help="a command that reproduces it (in order)")
+    ap.add_argument("--extra-eval", action="append", default=[], help="LABEL=eval.json of another model")
+    args = ap.parse_args()
+
+    from somv2v.scar.infer import ScarModel
+
+    m = ScarModel.load(args.model)
+    meta = m.metadata
+    ev = json.loads(Path(args.eval).read_text())
+    bench = json.loads(Path(args.bench).read_text())
+    hist = json.loads(Path(args.history).read_text())
+    tc = meta.get("train_config", {})
+    cfg = meta.get("config", {})
+    name = cfg.get("name", "?")
+    size = Path(args.model).stat().st_size / 2**20
+    out = [f"# ScaR default model: `{Path(args.model).name}`", ""]
+    out += ["The SegNet scatterer-recognition network the live `scar` node runs by default "
+            "(paper Sec. III-B; `somv2v/scar/segnet.py`).", ""]
+    out += ["## Configuration", "",
+            f"- variant `{name}`: width divider {cfg.get('width_div')}, decoder stages {cfg.get('decoder_stages')} "
+            f"of 5, input [B, 3, 80, 80] raw ScaR features, output [B, 10, 10] scatterer density (1/m^2)",
+            f"- ONNX (opset 18, dynamo exporter), {size:.2f} MiB", ""]
+    out += ["## Data and training", "",
+            f"- dataset: somv2v's own crossroad ({', '.join(tc.get('vtds', []))} VTDs together), train split; "
+            f"stride {tc.get('stride')} over training snapshots; {meta.get('samples', {}).get('train', '?')} "
+            f"training and {meta.get('samples', {}).get('val', '?')} validation samples",
+            f"- schedule: batch {tc.get('batch')}, Adam, lr {tc.get('lr')} halved at epochs "
+            f"{tc.get('milestones') or 'at 40 % and 80 %'} of {tc.get('epochs')} "
+            f"(Table III's 40/80 of 100 scaled to the CPU budget), MSE x {tc.get('loss_scale')}, seed {tc.get('seed')}",
+            f"- epochs run: {meta.get('epochs_done')}; best validation loss {meta.get('best_val_loss'):.5f} "
+            f"(checkpoint kept: best on validation)",
+            f"- training time: {sum(h['seconds'] for h in hist) / 60:.0f} min on the CPU of the project machine "
+            f"(2 cores, shared with other jobs)", ""]
+    out += ["## Accuracy on the held-out test split", "",
+            "P_cla and its breakdown (fractions of all cells), P_reg over the cells with scatterers (the paper's), "
+            "P_reg_all over every cell. A cell is predicted non-zero when round(xi * cell area) >= 1.", "",
+            "| VTD | predictor | P_cla | 0_0 | nz_nz | nz_0 | 0_nz | P_reg | P_reg_all | samples |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    rows = [("this model", ev)] + [tuple(x.split("=", 1)) for x in args.extra_eval]
+    rows = [(lab, e if isinstance(e, dict) else json.loads(Path(e).read_text())) for lab, e in rows]
+    for vtd in ev["vtd"]:
+        for lab, e in rows:
+            preds = [("model", lab)] + ([("lidar-occupancy", "baseline: LiDAR occupancy"),
+                                         ("all-zero", "baseline: all zero")] if e is ev else [])
+            for key, shown in preds:
+                r = e["vtd"][vtd][key]
+                b = r["breakdown"]
+                out.append(f"| {vtd} | {shown} | {100 * r['p_cla']:.1f} % | {100 * b['0_0']:.1f} | {100 * b['nz_nz']:.1f} | "
+                           f"{100 * b['nz_0']:.1f} | {100 * b['0_nz']:.1f} | {100 * r['p_reg']:.1f} % | "
+                           f"{100 * r['p_reg_all']:.1f} % | {r['samples']} |")
+    out += ["", "Paper (Han et al.): P_cla > 93 % on every VTD; P_reg 85 / 88 / 89 % (high / medium / low).", ""]
+    out += ["## Inference time (ONNX Runtime, CPU)", "",
+            f"{bench['threads']} threads, median over repeated runs, load average {bench['load']:.1f} during the run.", "",
+            "| variant | params | GMAC/link | 1 link | 18 links |", "|---|---|---|---|---|"]
+    for v, r in bench["rows"].items():
+        mark = " (this model)" if v == name else ""
+        out.append(f"| {v}{mark} | {r['params_M']:.2f} M | {r['gmac_per_link']:.3f} | {r['ms_1_link']:.1f} ms | "
+                   f"{r['ms_18_links']:.1f} ms |")
+    out += ["", "## Reproduce", "", "```"] + args.command + ["```", ""]
+    print("\n".join(out))
+
+
+if __name__ == "__main__":
+    main()
