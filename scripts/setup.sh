@@ -19,7 +19,14 @@ if [[ ",$extras," == *",rt,"* ]]; then
         fi
     fi
 fi
-[ -x .venv/bin/python ] || python3 -m venv .venv
+if [ ! -x .venv/bin/python ]; then
+    if ! python3 -m venv .venv 2>/dev/null; then  # Debian's python3 ships venv separately
+        rm -rf .venv
+        SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+        $SUDO apt-get update -qq && $SUDO apt-get install -y -qq python3-venv
+        python3 -m venv .venv
+    fi
+fi
 .venv/bin/python -m pip install -q --upgrade pip
 if [ -n "$extras" ]; then spec=".[${extras}]"; else spec="."; fi
 .venv/bin/python -m pip install -q -e "$spec"
