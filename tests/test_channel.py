@@ -252,3 +252,15 @@ def test_tracker_recovers_blob_velocity():
     np.testing.assert_allclose(vel[1, :2], 0.0, atol=0.1)
     # far from any track: the fallback parameter
     assert tuple(tr.velocity_at(np.array([[5.0, 5.0]]), 5.0, (9.0, 9.0, 0.0))[0]) == (9.0, 9.0, 0.0)
+
+
+@pytest.mark.parametrize("min_samples", [1, 2, 4])
+def test_dbscan_matches_scikit_learn_small_min_samples(min_samples):
+    from sklearn.cluster import DBSCAN
+    rng = np.random.default_rng(min_samples)
+    pts = rng.uniform(0, 60, (45, 2))
+    ours = dbscan(pts, 6.0, min_samples)
+    ref = DBSCAN(eps=6.0, min_samples=min_samples).fit_predict(pts)
+    assert np.array_equal(ours < 0, ref < 0)
+    pairs = {(a, b) for a, b in zip(ours[ours >= 0], ref[ref >= 0])}
+    assert len(pairs) == len(set(ours[ours >= 0])) == len(set(ref[ref >= 0]))

@@ -23,21 +23,24 @@ def dbscan(points: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
         dz = points[:, 2][:, None] - points[:, 2][None, :]
         d2 += dz * dz
     nb = d2 <= eps * eps
+    if min_samples <= 2:
+        # every point with a neighbour is core, so the clusters are the connected components of the
+        # eps-graph and the noise points are the isolated ones (no border points exist)
+        comp = _components(nb.astype(np.float32))
+        iso = nb.sum(axis=1) < min_samples
+        if iso.any():
+            keep = ~iso
+            labels = np.full(n, -1, np.int64)
+            if keep.any():
+                _, labels[keep] = np.unique(comp[keep], return_inverse=True)
+            return labels
+        return np.unique(comp, return_inverse=True)[1]
     core = nb.sum(axis=1) >= min_samples
     labels = np.full(n, -1, np.int64)
     if not core.any():
         return labels
     ci = np.flatnonzero(core)
-    adj = nb[np.ix_(ci, ci)].astype(np.float32)
-    # connected components of the core graph: transitive closure by repeated squaring
-    reach = adj
-    for _ in range(int(np.ceil(np.log2(max(ci.size, 2)))) + 1):
-        nxt = np.minimum(reach @ reach, 1.0)
-        if np.array_equal(nxt, reach):
-            break
-        reach = nxt
-    first = (reach > 0).argmax(axis=1)          # smallest core index reachable = component id
-    _, comp = np.unique(first, return_inverse=True)
+    _, comp = np.unique(_components(nb[np.ix_(ci, ci)].astype(np.float32)), return_inverse=True)
     labels[ci] = comp
     # border points join the cluster of their first core neighbour
     border = np.flatnonzero(~core)
@@ -47,3 +50,15 @@ def dbscan(points: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
         f = nbc.argmax(axis=1)
         labels[border[has]] = comp[f[has]]
     return labels
+
+
+def _components(adj: np.ndarray) -> np.ndarray:
+    """Component id (smallest reachable index) of each node of a symmetric 0/1 adjacency with
+    self-loops: transitive closure by repeated squaring."""
+    reach = adj
+    for _ in range(int(np.ceil(np.log2(max(adj.shape[0], 2)))) + 1):
+        nxt = np.minimum(reach @ reach, 1.0)
+        if np.array_equal(nxt, reach):
+            break
+        reach = nxt
+    return (reach > 0).argmax(axis=1)
