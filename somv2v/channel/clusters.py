@@ -16,6 +16,7 @@ from scipy import ndimage
 from .dbscan import dbscan
 
 _MIX = np.uint64(0x9E3779B97F4A7C15)
+_STRUCT8 = np.ones((3, 3), bool)
 
 
 def _hash(ids: np.ndarray, seed: int) -> np.ndarray:
@@ -118,7 +119,7 @@ class BlobTracker:
         n = mask.shape[0]
         fx = (box[2] - box[0]) / n
         fy = (box[3] - box[1]) / mask.shape[1]
-        lab, k = ndimage.label(mask, structure=np.ones((3, 3), bool))
+        lab, k = ndimage.label(mask, structure=_STRUCT8)
         if k:
             ii, jj = np.nonzero(mask)
             l = lab[ii, jj] - 1
@@ -135,7 +136,8 @@ class BlobTracker:
         assign = np.full(cen.shape[0], -1)
         if tracks and cen.shape[0]:
             last = np.array([tr["pts"][-1][1:] for tr in tracks])
-            d = np.linalg.norm(cen[:, None, :] - last[None, :, :], axis=2)
+            dd = cen[:, None, :] - last[None, :, :]
+            d = np.sqrt((dd * dd).sum(axis=2))
             gate = self.v_max * dt + max(fx, fy)
             used = set()
             for flat in np.argsort(d, axis=None):

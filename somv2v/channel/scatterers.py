@@ -138,8 +138,8 @@ def classify(xy, cells, feature_maps, box, h_th, z_ant) -> tuple[np.ndarray, np.
         return cls, z
     fx = (box[2] - box[0]) / FEAT_N
     fy = (box[3] - box[1]) / FEAT_N
-    a = np.clip(((xy[:, 0] - box[0]) / fx).astype(np.int64), 0, FEAT_N - 1)
-    b = np.clip(((xy[:, 1] - box[1]) / fy).astype(np.int64), 0, FEAT_N - 1)
+    a = np.minimum(np.maximum(((xy[:, 0] - box[0]) / fx).astype(np.int64), 0), FEAT_N - 1)
+    b = np.minimum(np.maximum(((xy[:, 1] - box[1]) / fy).astype(np.int64), 0), FEAT_N - 1)
     empty_here = known & ~occ[a, b]
     if empty_here.any():
         # nearest occupied feature cell of the same 8x8 block (the block is known: it has one)
