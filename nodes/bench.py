@@ -73,15 +73,6 @@ def ensure_bag(path, seconds) -> Path:
     return p
 
 
-def pick_model(model):
-    from .scar_model import SHIPPED, write_tiny_model
-    if model:
-        return model, False
-    if SHIPPED.is_file():
-        return None, False
-    tiny = Path("bags") / "stand_in_scar.onnx"
-    write_tiny_model(tiny)
-    return str(tiny), True
 
 
 def run_bench(link_counts=(1, 6, 18), seconds=5.0, bag=None, model=None, channel_procs=2, out=print):
@@ -90,9 +81,8 @@ def run_bench(link_counts=(1, 6, 18), seconds=5.0, bag=None, model=None, channel
     from .graph import GraphRun
     bag = ensure_bag(bag or "bags/bench_crossroad.mcap", seconds)
     frames = int(round(min(seconds, bag_info(bag)["duration_s"] + 0.1) * 10))
-    model, stand_in = pick_model(model)
-    if stand_in:
-        out(f"note: no shipped model (somv2v/data/scar_default.onnx); using a stand-in ONNX model ({model})")
+    from .scar_model import load_model
+    load_model(model)  # a missing or unfit model stops here with its name, before any process starts
     names = all_link_names()
     results = []
     for n in link_counts:

@@ -27,11 +27,10 @@ def lidar_bag(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def model(tmp_path_factory):
-    from nodes.scar_model import SHIPPED, write_tiny_model
-    if SHIPPED.is_file():
-        return None  # the shipped model
-    return str(write_tiny_model(tmp_path_factory.mktemp("model") / "stand_in.onnx"))
+def model():
+    from nodes.scar_model import SHIPPED
+    assert SHIPPED.is_file(), f"the shipped ScaR model {SHIPPED} is missing"
+    return None  # None = the shipped model, as the default launch runs it
 
 
 def test_18_links_at_1x_all_within_the_frame_period_none_lost(lidar_bag, model):

@@ -40,6 +40,9 @@ def register(subparsers, name: str = "channel") -> None:
     v.add_argument("--split", default="test", choices=("test", "val"), help="held-out split (default: test)")
     v.add_argument("--windows", type=int, default=6, help="evaluation windows per VTD (x all links)")
     v.add_argument("--no-3gpp", action="store_true", help="skip the TR 38.901 baseline (needs Sionna)")
+    v.add_argument("--density", default="scar", metavar="scar|label|MODEL.onnx",
+                   help="density maps fed to the models: ScaR predictions of the shipped model (scar, default), "
+                        "of another ONNX model, or the ray-traced labels (label)")
     v.add_argument("--seed", type=int, default=0)
     v.set_defaults(func=cmd_validate)
 
@@ -116,13 +119,20 @@ def cmd_validate(args) -> int:
                            trends_table)
     root = Path(args.data)
     cfg = ValidateConfig(split=args.split, windows=args.windows, seed=args.seed, with_3gpp=not args.no_3gpp)
+    scar = None
+    if args.density != "label":
+        from somv2v.scar.infer import ScarModel
+        scar = ScarModel.load(None if args.density == "scar" else args.density)
+        print(f"density maps: ScaR predictions of {scar.path}")
+    else:
+        print("density maps: ray-traced labels")
     all_res, params = {}, {}
     for vtd in _vtds(root, args.vtd):
         t = time.time()
         p = ChannelParams.load(vtd, args.params)
         if not p.fitted:
             print(f"[{vtd}] warning: no fitted parameters (run `somv2v channel fit`); using defaults", file=sys.stderr)
-        ds = RTDataset(root, vtd)
+        ds = RTDataset(root, vtd, scar=scar)
         all_res[vtd] = evaluate_vtd(ds, p, cfg, log=lambda m: print(f"[{vtd}] {m}", file=sys.stderr))
         params[vtd] = p
         print(f"[{vtd}] {all_res[vtd]['n_pairs']} window-links from {len(all_res[vtd]['windows'])} {cfg.split} windows "

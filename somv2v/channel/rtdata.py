@@ -55,7 +55,10 @@ class LinkSnapshot:
 class RTDataset:
     """One VTD directory of the ray-traced dataset."""
 
-    def __init__(self, root: str | Path, vtd: str):
+    def __init__(self, root: str | Path, vtd: str, scar=None):
+        """``scar``: a ``somv2v.scar.infer.ScarModel``; when given, each link's density map is the
+        model's prediction from the stored LiDAR features instead of the ray-traced label."""
+        self.scar = scar
         self.root = Path(root)
         self.vtd = vtd
         self.dir = self.root / vtd
@@ -102,6 +105,8 @@ class RTDataset:
                   "path_offsets", "path_delay", "path_gain", "path_doppler"):
             if k not in d:
                 raise ChannelDatasetError(f"{p}: missing array {k!r}")
+        if self.scar is not None:
+            d["density_pred"] = self.scar.predict(d["features"].astype(np.float32))
         if len(self._cache) > 64:
             self._cache.clear()
         self._cache[snapshot] = d
@@ -126,7 +131,8 @@ class RTDataset:
         else:
             scat = np.zeros((0, 3), np.float32)
         lp = d["link_power"][li] if "link_power" in d else np.bincount(kind, weights=np.abs(rt.gain) ** 2, minlength=4)[:4]
-        return LinkSnapshot(snapshot=snapshot, t_s=t, density=d["labels"][li].astype(np.float64),
+        dens = d["density_pred"] if "density_pred" in d else d["labels"]
+        return LinkSnapshot(snapshot=snapshot, t_s=t, density=dens[li].astype(np.float64),
                             box=d["boxes"][li].astype(np.float64), features=d["features"][li].astype(np.float32),
                             tx_pos=d["tx_pos"][li].astype(np.float64), rx_pos=d["rx_pos"][li].astype(np.float64),
                             tx_vel=d["tx_vel"][li].astype(np.float64), rx_vel=d["rx_vel"][li].astype(np.float64),
