@@ -45,10 +45,11 @@ def main():
             f"stride {tc.get('stride')} over training snapshots; {meta.get('samples', {}).get('train', '?')} "
             f"training and {meta.get('samples', {}).get('val', '?')} validation samples",
             f"- schedule: batch {tc.get('batch')}, Adam, lr {tc.get('lr')} halved at epochs "
-            f"{tc.get('milestones') or 'at 40 % and 80 %'} of {tc.get('epochs')} "
+            f"{tc.get('milestones') or [max(1, round(0.4 * tc['epochs'])), max(1, round(0.8 * tc['epochs']))]} "
+            f"of {tc.get('epochs')} "
             f"(Table III's 40/80 of 100 scaled to the CPU budget), MSE x {tc.get('loss_scale')}, seed {tc.get('seed')}",
-            f"- epochs run: {meta.get('epochs_done')}; best validation loss {meta.get('best_val_loss'):.5f} "
-            f"(checkpoint kept: best on validation)",
+            f"- shipped checkpoint: the best on the validation split, after epoch {meta.get('epochs_done')} of "
+            f"{len(hist)} run (validation loss {meta.get('best_val_loss'):.5f})",
             f"- training time: {sum(h['seconds'] for h in hist) / 60:.0f} min on the CPU of the project machine "
             f"(2 cores, shared with other jobs)", ""]
     out += ["## Accuracy on the held-out test split", "",
@@ -60,6 +61,8 @@ def main():
     rows = [(lab, e if isinstance(e, dict) else json.loads(Path(e).read_text())) for lab, e in rows]
     for vtd in ev["vtd"]:
         for lab, e in rows:
+            if vtd not in e["vtd"]:
+                continue
             preds = [("model", lab)] + ([("lidar-occupancy", "baseline: LiDAR occupancy"),
                                          ("all-zero", "baseline: all zero")] if e is ev else [])
             for key, shown in preds:
@@ -68,7 +71,11 @@ def main():
                 out.append(f"| {vtd} | {shown} | {100 * r['p_cla']:.1f} % | {100 * b['0_0']:.1f} | {100 * b['nz_nz']:.1f} | "
                            f"{100 * b['nz_0']:.1f} | {100 * b['0_nz']:.1f} | {100 * r['p_reg']:.1f} % | "
                            f"{100 * r['p_reg_all']:.1f} % | {r['samples']} |")
-    out += ["", "Paper (Han et al.): P_cla > 93 % on every VTD; P_reg 85 / 88 / 89 % (high / medium / low).", ""]
+    out += ["", "Paper (Han et al.): P_cla > 93 % on every VTD; P_reg 85 / 88 / 89 % (high / medium / low). "
+            "This model is short of both. 93 % of the label cells are empty, so P_cla stays at the all-zero "
+            "level; P_reg beats the LiDAR-occupancy baseline by 10-13 points.",
+            "The paper configuration (29.5 M parameters) was not trained: this session had no GPU, and on "
+            "2 CPU cores one of its training steps takes ~5 s.", ""]
     out += ["## Inference time (ONNX Runtime, CPU)", "",
             f"{bench['threads']} threads, median over repeated runs, load average {bench['load']:.1f} during the run.", "",
             "| variant | params | GMAC/link | 1 link | 18 links |", "|---|---|---|---|---|"]

@@ -17,6 +17,13 @@ from somv2v.errors import ModelError
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "data" / "scar_default.onnx"
 
 
+def _json_or_text(v: str):
+    try:
+        return json.loads(v)
+    except ValueError:
+        return v
+
+
 class ScarModel:
     def __init__(self, session, path: Path):
         self.session = session
@@ -26,7 +33,7 @@ class ScarModel:
         self.output_name = session.get_outputs()[0].name
         self.input_shape = tuple(inp.shape)
         meta = session.get_modelmeta().custom_metadata_map
-        self.metadata = {k: (json.loads(v) if v[:1] in "{[" else v) for k, v in meta.items()}
+        self.metadata = {k: _json_or_text(v) for k, v in meta.items()}
         self.grid = int(self.input_shape[-1]) if isinstance(self.input_shape[-1], int) else 80
 
     @classmethod
