@@ -134,3 +134,24 @@ def test_validate_never_uses_training_snapshots(tmp_path, capsys):
     rc = main(["channel", "validate", "--data", str(root), "--no-3gpp", "--out", str(tmp_path / "v")])
     assert rc == 2
     assert "test" in capsys.readouterr().err
+
+
+def test_validate_with_a_missing_scar_model_is_a_clean_error(dataset, tmp_path, capsys):
+    from nodes.cli import main
+    rc = main(["channel", "validate", "--data", str(dataset), "--no-3gpp", "--density", str(tmp_path / "none.onnx"),
+               "--out", str(tmp_path / "v")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no such model file" in err and "Traceback" not in err
+
+
+def test_validate_feeds_scar_predictions_or_labels(dataset):
+    import numpy as np
+    from somv2v.channel.rtdata import RTDataset
+    from somv2v.scar.infer import ScarModel
+    s = RTDataset(dataset, "high").snapshots_in("test")[0]
+    lab = RTDataset(dataset, "high").link(s, 0)
+    model = ScarModel.load()
+    pred = RTDataset(dataset, "high", scar=model).link(s, 0)
+    want = model.predict(lab.features[None])[0]
+    assert np.allclose(pred.density, want, atol=1e-6)
+    assert np.array_equal(lab.box, pred.box)
