@@ -123,7 +123,8 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            run = 0.98 * run + 0.02 * float(loss) if k else float(loss)
+            lv = loss.item()
+            run = 0.98 * run + 0.02 * lv if k else lv
             if k % 20 == 0:
                 bar.set_postfix(loss=f"{run:.4f}", lr=f"{sched.get_last_lr()[0]:.1e}")
         sched.step()
