@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Install everything the tests need (runtime + train + rt + dev extras, and Debian's
+# Install everything the tests need (runtime + train + rt + baselines + dev extras, and Debian's
 # libLLVM 19 for Sionna RT on CPU) into ./.venv, then run the test suite.
 # Extra arguments go to pytest (e.g. scripts/test.sh -k lidar).
 set -euo pipefail
