@@ -4,7 +4,7 @@ import pytest
 
 from somv2v import C, FC
 from somv2v.channel import stats
-from somv2v.channel.api import KIND_DYNAMIC, KIND_GROUND, KIND_LOS, KIND_STATIC, ChannelResult, LinkChannel
+from somv2v.channel.api import KIND_DYNAMIC, KIND_GROUND, KIND_LOS, KIND_STATIC, LinkChannel
 from somv2v.channel.cir import component_weights
 from somv2v.channel.dbscan import dbscan
 from somv2v.channel.errors import ChannelInputError

@@ -28,7 +28,7 @@ from . import cir
 from .clusters import BlobTracker, cluster_labels, twin_paths
 from .errors import ChannelInputError
 from .params import ChannelParams
-from .scatterers import (DYNAMIC, STATIC, UNKNOWN, cell_size, check_inputs, classify,
+from .scatterers import (DYNAMIC, STATIC, cell_size, check_inputs, classify,
                          counts_from_density, label_cell_of, los_blocked, sample_in_cells,
                          sample_on_lidar)
 

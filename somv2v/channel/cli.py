@@ -5,7 +5,6 @@ dispatcher prints their message, no traceback.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time

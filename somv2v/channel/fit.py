@@ -69,7 +69,7 @@ def fit_vtd(ds: RTDataset, max_snapshots: int = 400, split: str = "train") -> tu
     k_db, blocked, thetas, pl_d, pl_g, pl_los = [], 0, [], [], [], []
     per_class = {2: [], 3: []}
     tau_v = []
-    n_scat, frac_dyn = [], []
+    n_scat = []
     dens_all = []
     speeds = []
     for s in snaps:
