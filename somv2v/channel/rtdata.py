@@ -6,7 +6,6 @@ reflection, 2 static, 3 via a vehicle) use the same codes as ``ChannelResult.kin
 """
 from __future__ import annotations
 
-import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from somv2v import FC
+from somv2v.world.dataset import load_shard, read_manifest, shard_name
 
 from .errors import ChannelDatasetError
 
@@ -65,10 +65,7 @@ class RTDataset:
         mpath = self.dir / "manifest.json"
         if not mpath.exists():
             raise ChannelDatasetError(f"{mpath}: no manifest; build the dataset first (`somv2v dataset build`)")
-        try:
-            self.manifest = json.loads(mpath.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ChannelDatasetError(f"{mpath}: unreadable manifest: {exc}") from None
+        self.manifest = read_manifest(self.root, vtd)  # the dataset's own reader (clear error if unreadable)
         self.links = list(self.manifest.get("links", []))
         if not self.links:
             raise ChannelDatasetError(f"{mpath}: manifest lists no links")
@@ -95,12 +92,8 @@ class RTDataset:
     def load(self, snapshot: int) -> dict:
         if snapshot in self._cache:
             return self._cache[snapshot]
-        p = self.dir / f"snap_{snapshot:05d}.npz"
-        try:
-            with np.load(p) as z:
-                d = {k: z[k] for k in z.files}
-        except (OSError, ValueError) as exc:
-            raise ChannelDatasetError(f"{p}: cannot read: {exc}") from None
+        p = self.dir / shard_name(snapshot)
+        d = load_shard(p)  # the dataset's own reader: a damaged file is named, not a traceback
         for k in ("labels", "boxes", "features", "tx_pos", "rx_pos", "tx_vel", "rx_vel",
                   "path_offsets", "path_delay", "path_gain", "path_doppler"):
             if k not in d:
