@@ -81,7 +81,8 @@ class FramePipeline:
         if self.prefilter:
             # the ground / height filter of extract_features, once per vehicle instead of once per link
             # (idempotent: extract_features applies it again to what is left)
-            pts = pts[(pts[:, 2] >= self.cfg.h_ground_m) & (pts[:, 2] <= self.cfg.h_max_m)]
+            from somv2v.scar.features import height_filter
+            pts = height_filter(pts, self.cfg)
         return pts
 
     def run(self, scans: dict, stamp_ns: int) -> list:

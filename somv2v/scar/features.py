@@ -77,12 +77,17 @@ def in_vr(points: np.ndarray, tx: np.ndarray, rx: np.ndarray, config: FeatureCon
     return st + sr <= vr_major_axis(d, config)
 
 
+def height_filter(points: np.ndarray, config: FeatureConfig) -> np.ndarray:
+    """Steps 2-3: drop ground points (z < H_g) and tall points (z > H_h)."""
+    z = points[:, 2]
+    return points[(z >= config.h_ground_m) & (z <= config.h_max_m)]
+
+
 def valid_points(tx_points_world, rx_points_world, tx_pos, rx_pos, config: FeatureConfig) -> np.ndarray:
     """Steps 1-4: merged, ground- and height-filtered, VR-filtered points (world frame)."""
     pts = np.concatenate([np.asarray(tx_points_world, np.float64).reshape(-1, 3),
                           np.asarray(rx_points_world, np.float64).reshape(-1, 3)])
-    keep = (pts[:, 2] >= config.h_ground_m) & (pts[:, 2] <= config.h_max_m)
-    pts = pts[keep]
+    pts = height_filter(pts, config)
     return pts[in_vr(pts, np.asarray(tx_pos, float), np.asarray(rx_pos, float), config)]
 
 

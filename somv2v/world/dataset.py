@@ -111,7 +111,7 @@ class SnapshotBuilder:
         self.vehicle_ids = np.array([self.world.object_index[n] for n in self.world.vehicles])
 
     def build(self, snapshot: int) -> dict[str, np.ndarray]:
-        from somv2v.world.scatterers import scatterers_from_paths, strongest_paths
+        from somv2v.world.scatterers import scatterers_from_paths
         sc, cfg, w = self.scenario, self.cfg, self.world
         clouds = {}
         for n in sc.link_vehicles():
@@ -126,11 +126,8 @@ class SnapshotBuilder:
             tx, rx = vt.mount_world(snapshot), vr.mount_world(snapshot)
             f = extract_features(clouds[ln.tx], clouds[ln.rx], tx, rx, cfg.features)
             lp = rt_paths[ln.name]
-            scat = scatterers_from_paths(lp, w.object_index["ground"], cfg.scat_max_paths,
-                                         cfg.scat_dynamic_range_db)
-            idx = strongest_paths(lp, cfg.scat_max_paths, cfg.scat_dynamic_range_db)
-            sel = (lp.kind[idx] > 0) & (lp.obj[idx] != w.object_index["ground"]) & (lp.obj[idx] >= 0)
-            scat_obj = lp.obj[idx][sel]
+            scat, scat_obj = scatterers_from_paths(lp, w.object_index["ground"], cfg.scat_max_paths,
+                                                   cfg.scat_dynamic_range_db, return_objects=True)
             label, counted = scatterer_label(scat, f.box, tx, rx, cfg.features)
             cls = path_class(lp.kind, lp.obj, self.vehicle_ids, w.object_index["ground"])
             power = np.bincount(cls, weights=lp.power, minlength=4)[:4]

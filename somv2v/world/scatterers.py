@@ -28,11 +28,13 @@ def strongest_paths(paths: LinkPaths, max_paths: int = 64, dynamic_range_db: flo
 
 
 def scatterers_from_paths(paths: LinkPaths, ground_index: int = 0, max_paths: int = 64,
-                          dynamic_range_db: float = 40.0) -> np.ndarray:
-    """Interaction points [S, 3] of the strongest paths, without ground-plane hits."""
+                          dynamic_range_db: float = 40.0, return_objects: bool = False):
+    """Interaction points [S, 3] of the strongest paths, without ground-plane hits.
+
+    With ``return_objects``, also the object index [S] each point lies on.
+    """
     idx = strongest_paths(paths, max_paths, dynamic_range_db)
-    if len(idx) == 0:
-        return np.zeros((0, 3), np.float32)
     kind, obj, vert = paths.kind[idx], paths.obj[idx], paths.vertices[idx]
     sel = (kind > 0) & (obj != ground_index) & (obj >= 0)
-    return vert[sel].astype(np.float32)
+    pts = vert[sel].reshape(-1, 3).astype(np.float32)
+    return (pts, obj[sel].astype(np.int32)) if return_objects else pts
