@@ -96,3 +96,39 @@ def test_missing_dataset_is_a_clear_error(tmp_path):
     r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "info", "--data", str(tmp_path / "none")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "no dataset here" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_relabel_switches_the_scatterer_definition_and_back_exactly(small_dataset, scenario, tmp_path):
+    import shutil
+
+    from somv2v.world.dataset import build_dataset
+    from somv2v.world.relabel import relabel_dataset
+    src, cfg = small_dataset
+    root = tmp_path / "copy"
+    shutil.copytree(src, root)  # the other tests keep the original
+    built = {s: load_shard(root / "low" / shard_name(s)) for s in range(1, 7)}
+    assert all(str(z["label_paths"]) == "specular" for z in built.values())
+    r = relabel_dataset(root, ["low"], "all", workers=1, progress=False)
+    assert r["rewritten"] == 6 and read_manifest(root, "low")["config"]["scat_paths"] == "all"
+    z_all = load_shard(root / "low" / shard_name(3))
+    # the all-kinds label holds the specular scatterers and the diffuse ones on top
+    assert np.all(z_all["labels"].sum((1, 2)) >= built[3]["labels"].sum((1, 2)) - 1e-6)
+    assert len(z_all["scatterers"]) > len(built[3]["scatterers"])
+    # a build into a dataset labelled otherwise is refused, and the message names the fix
+    with pytest.raises(DatasetError, match="dataset relabel"):
+        build_dataset(root, scenario, ["low"], [1], cfg, workers=1, progress=False)
+    assert relabel_dataset(root, ["low"], "all", workers=1, progress=False)["skipped"] == 6  # resumable
+    r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "relabel", "--data", str(root), "--quiet"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "6 shards rewritten" in r.stdout, r.stderr
+    for s, z in built.items():  # relabelled from the stored paths == written by the build
+        back = load_shard(root / "low" / shard_name(s))
+        for k in ("scatterers", "scat_object", "scat_offsets", "features", "path_gain"):
+            assert np.array_equal(back[k], z[k]), (s, k)
+        # same counts per cell; the density differs by float32 rounding only (the build divides by
+        # the float64 box area, the relabel by the stored float32 box)
+        assert np.array_equal(back["labels"] > 0, z["labels"] > 0)
+        assert np.allclose(back["labels"], z["labels"], rtol=1e-5, atol=0), s
+    r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "relabel", "--data", str(root),
+                        "--paths", "diffuse"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--paths 'diffuse'" in r.stderr and "Traceback" not in r.stderr

@@ -51,8 +51,11 @@ def test_scatterers_lie_on_meshes_and_never_on_the_ground(world_low, solved):
     mesh, owner = world_low.mesh_at(120)
     ground = world_low.object_index["ground"]
     for name in ("Car1-Car3", "Car4-Car6", "Car3-Car6"):
-        sc = scatterers_from_paths(solved[name], ground_index=ground)
+        sc = scatterers_from_paths(solved[name], ground_index=ground, which="all")
         assert 5 <= len(sc) <= 64 * 2
+        spec = scatterers_from_paths(solved[name], ground_index=ground)  # a subset of those points
+        assert len(spec) >= 1 and all((np.abs(sc - p).max(1) == 0).any() for p in spec)
+        sc = np.concatenate([sc, spec])
         _, dist, tri = trimesh.proximity.closest_point(mesh, sc.astype(float))
         assert dist.max() < 0.02
         assert not np.any(owner[tri] == ground) or np.all(sc[owner[tri] == ground][:, 2] > 0.05)

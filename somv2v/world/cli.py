@@ -128,6 +128,22 @@ def cmd_info(args) -> int:
     return 0
 
 
+def cmd_relabel(args) -> int:
+    from somv2v.world.relabel import relabel_dataset
+
+    root = Path(args.data)
+    vtds = [v for v in args.vtd.split(",") if v] if args.vtd else sorted(
+        p.name for p in root.iterdir() if (p / "manifest.json").exists()) if root.is_dir() else []
+    if not vtds:
+        raise DatasetError(f"{root}: no dataset here; build one with `somv2v dataset build --out {root}`")
+    if args.workers < 1:
+        raise SomError(f"--workers must be >= 1, got {args.workers}")
+    r = relabel_dataset(root, vtds, args.paths, workers=args.workers, progress=not args.quiet)
+    print(f"dataset relabel: {r['rewritten']} shards rewritten, {r['skipped']} already '{args.paths}', "
+          f"{r['possibly_incomplete_links']} links with all stored paths inside the range (a weaker specular path could be missing; see somv2v.world.relabel)")
+    return 0
+
+
 def cmd_show(args) -> int:
     from somv2v.world.show import show_link
 
@@ -138,7 +154,7 @@ def cmd_show(args) -> int:
 
 def register(sub, name="dataset"):
     p = sub.add_parser(name, help="build / info / show of the ScaR dataset")
-    dsub = p.add_subparsers(dest="dataset_command", metavar="{build,info,show}", required=True)
+    dsub = p.add_subparsers(dest="dataset_command", metavar="{build,info,relabel,show}", required=True)
 
     b = dsub.add_parser("build", help="build (or resume) the dataset: LiDAR + ray tracing + features",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -158,6 +174,15 @@ def register(sub, name="dataset"):
     i.add_argument("--vtd", default=None, help="comma-separated (default: all found)")
     i.add_argument("--json", action="store_true")
     i.set_defaults(func=cmd_info)
+
+    r = dsub.add_parser("relabel", help="recompute scatterers and labels from the stored paths (no ray tracing)",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    r.add_argument("--data", default="data", help="dataset directory")
+    r.add_argument("--vtd", default=None, help="comma-separated (default: all found)")
+    r.add_argument("--paths", default="specular", help="scatterer definition: specular or all")
+    r.add_argument("--workers", type=int, default=2, help="worker processes")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_relabel)
 
     s = dsub.add_parser("show", help="top-down PNG of one snapshot and link (like the paper's Fig. 3c)")
     s.add_argument("--data", default="data")

@@ -54,6 +54,7 @@ class BuildConfig:
     rt_seed: int = 7
     scat_max_paths: int = 64
     scat_dynamic_range_db: float = 40.0
+    scat_paths: str = "specular"  # which paths give scatterers: "specular" or "all" (see world.scatterers)
     store_paths: int = 128
     split_block: int = 50
     split_guard: int = 5
@@ -127,7 +128,8 @@ class SnapshotBuilder:
             f = extract_features(clouds[ln.tx], clouds[ln.rx], tx, rx, cfg.features)
             lp = rt_paths[ln.name]
             scat, scat_obj = scatterers_from_paths(lp, w.object_index["ground"], cfg.scat_max_paths,
-                                                   cfg.scat_dynamic_range_db, return_objects=True)
+                                                   cfg.scat_dynamic_range_db, return_objects=True,
+                                                   which=cfg.scat_paths)
             label, counted = scatterer_label(scat, f.box, tx, rx, cfg.features)
             cls = path_class(lp.kind, lp.obj, self.vehicle_ids, w.object_index["ground"])
             power = np.bincount(cls, weights=lp.power, minlength=4)[:4]
@@ -166,6 +168,7 @@ class SnapshotBuilder:
         arr["scatterers"] = np.concatenate([s.reshape(-1, 3) for s, _ in scat_parts]).astype(np.float32)
         arr["scat_object"] = np.concatenate([o for _, o in scat_parts]).astype(np.int32)
         arr["snapshot"] = np.int32(snapshot)
+        arr["label_paths"] = np.str_(cfg.scat_paths)
         return arr
 
 
@@ -189,6 +192,12 @@ def _worker(scenario_path: str, vtd: str, cfg: BuildConfig, out_dir: str, snapsh
         raise
 
 
+def _only_label_differs(old_cfg: dict, new_cfg: dict) -> bool:
+    new = json.loads(json.dumps(new_cfg))
+    strip = lambda c: {k: v for k, v in c.items() if k != "scat_paths"}  # noqa: E731
+    return strip(old_cfg) == strip(new)
+
+
 def prepare_vtd_dir(root: Path, scenario: Scenario, vtd: str, cfg: BuildConfig) -> Path:
     """Create ROOT/<vtd> with its manifest, or check an existing one matches (resume)."""
     d = root / vtd
@@ -199,8 +208,11 @@ def prepare_vtd_dir(root: Path, scenario: Scenario, vtd: str, cfg: BuildConfig) 
         old = json.loads(mpath.read_text())
         diff = [k for k in _SETTINGS_KEYS if old.get(k) != json.loads(json.dumps(man[k]))]
         if diff:
+            hint = ""
+            if diff == ["config"] and _only_label_differs(old.get("config", {}), man["config"]):
+                hint = f"; only the scatterer label differs: `somv2v dataset relabel --data {root}` converts it"
             raise DatasetError(f"{d}: was built with other settings ({', '.join(diff)} differ); "
-                               f"use another --out, or delete it to rebuild")
+                               f"use another --out, or delete it to rebuild{hint}")
     else:
         tmp = mpath.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(man))

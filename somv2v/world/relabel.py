@@ -1,0 +1,110 @@
+"""`somv2v dataset relabel`: recompute the scatterers and labels of a built dataset from its
+stored paths, without ray tracing again.
+
+Exactness: a shard stores each link's ``store_paths`` (128) strongest paths. A selection of
+at most ``scat_max_paths`` (64) paths of any kind is always inside them. The specular
+selection can reach below the 128th path only on a link whose stored list was truncated while
+its weakest stored path is still inside the 40 dB range; such links are counted and reported
+("possibly incomplete"), never silently relabelled. On the crossroad dataset there are none
+(and 6 high-VTD snapshots re-traced from scratch gave identical labels).
+
+Resumable: each shard records ``label_paths``; shards already in the target definition are
+skipped, each rewrite is atomic, and the manifest switches to the new definition last.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from somv2v.errors import DatasetError
+from somv2v.scar.features import FeatureConfig, scatterer_label
+from somv2v.world.dataset import load_shard, read_manifest, shard_paths, write_shard
+from somv2v.world.raytrace import LinkPaths
+from somv2v.world.scatterers import SCATTERER_PATHS, scatterers_from_paths
+
+
+def shard_label_paths(z: dict) -> str:
+    """The scatterer definition a shard's labels follow (shards before the field: "all")."""
+    return str(z["label_paths"]) if "label_paths" in z else "all"
+
+
+def relabel_arrays(z: dict, cfg: dict, ground_index: int, which: str) -> tuple[dict, int]:
+    """New labels and scatterers of one shard; returns (arrays, possibly incomplete links)."""
+    fcfg = FeatureConfig(**cfg["features"])
+    off = z["path_offsets"]
+    thr = 10 ** (-cfg["scat_dynamic_range_db"] / 10)
+    labels, scats, objs, incomplete = [], [], [], 0
+    for i in range(len(z["boxes"])):
+        sl = slice(off[i], off[i + 1])
+        lp = LinkPaths(delay=z["path_delay"][sl], gain=z["path_gain"][sl], doppler=z["path_doppler"][sl],
+                       kind=z["path_kind"][sl], vertices=z["path_vertices"][sl], obj=z["path_object"][sl])
+        p = lp.power
+        if which == "specular" and len(p) >= cfg["store_paths"] and p.min() >= p.max() * thr:
+            incomplete += 1
+        pts, ob = scatterers_from_paths(lp, ground_index, cfg["scat_max_paths"], cfg["scat_dynamic_range_db"],
+                                        return_objects=True, which=which)
+        lab, _ = scatterer_label(pts, z["boxes"][i].astype(np.float64), z["tx_pos"][i].astype(np.float64),
+                                 z["rx_pos"][i].astype(np.float64), fcfg)
+        labels.append(lab)
+        scats.append(pts.reshape(-1, 3))
+        objs.append(ob)
+    out = dict(z)
+    out["labels"] = np.stack(labels).astype(np.float32)
+    out["scat_offsets"] = np.concatenate([[0], np.cumsum([len(s) for s in scats])]).astype(np.int64)
+    out["scatterers"] = np.concatenate(scats).astype(np.float32)
+    out["scat_object"] = np.concatenate(objs).astype(np.int32)
+    out["label_paths"] = np.str_(which)
+    return out, incomplete
+
+
+def _relabel_one(args) -> tuple[int, int]:
+    path, cfg, ground, which = args
+    z = load_shard(Path(path))
+    if shard_label_paths(z) == which:
+        return 0, 0
+    arr, incomplete = relabel_arrays(z, cfg, ground, which)
+    write_shard(Path(path), arr)
+    return 1, incomplete
+
+
+def relabel_dataset(root: Path, vtds: list[str], which: str = "specular", workers: int = 2,
+                    progress: bool = True) -> dict:
+    """Relabel every shard of ``vtds`` to the ``which`` scatterer definition."""
+    import multiprocessing as mp
+
+    from tqdm import tqdm
+
+    if which not in SCATTERER_PATHS:
+        raise DatasetError(f"--paths {which!r}: expected one of {', '.join(SCATTERER_PATHS)}")
+    stats = {"rewritten": 0, "skipped": 0, "possibly_incomplete_links": 0, "by_vtd": {}}
+    for vtd in vtds:
+        man = read_manifest(root, vtd)
+        cfg = man["config"]
+        if "ground" not in man["objects"]:
+            raise DatasetError(f"{Path(root) / vtd}/manifest.json: no 'ground' object")
+        ground = man["objects"].index("ground")
+        files = shard_paths(root, vtd)
+        if not files:
+            raise DatasetError(f"{Path(root) / vtd}: no shards to relabel")
+        jobs = [(str(f), cfg, ground, which) for f in files]
+        done = inc = 0
+        # fork is safe here (no Dr.Jit in this process); each worker rewrites whole shards
+        with mp.get_context("fork").Pool(max(1, workers)) as pool:
+            for d, i in tqdm(pool.imap_unordered(_relabel_one, jobs, chunksize=8), total=len(jobs),
+                             desc=f"relabel {vtd}", unit="snap", disable=not progress):
+                done += d
+                inc += i
+        man["config"]["scat_paths"] = which
+        mpath = Path(root) / vtd / "manifest.json"
+        tmp = mpath.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(man))
+        os.replace(tmp, mpath)
+        stats["rewritten"] += done
+        stats["skipped"] += len(jobs) - done
+        stats["possibly_incomplete_links"] += inc
+        stats["by_vtd"][vtd] = {"rewritten": done, "skipped": len(jobs) - done, "possibly_incomplete_links": inc}
+    return stats
