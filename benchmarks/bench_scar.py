@@ -45,16 +45,17 @@ def main():
         models[v] = ScarModel.load(path, threads=args.threads)
     rng = np.random.default_rng(0)
     x18 = (rng.random((18, 3, 80, 80)) * np.array([50.0, 8.0, 100.0])[None, :, None, None]).astype(np.float32)
+    b18 = np.tile([0.0, 0.0, 50.0, 50.0], (18, 1))  # count models divide by the cell area
     times = {v: {1: [], 18: []} for v in models}
     for v, m in models.items():  # warm-up
         for _ in range(3):
-            m.predict(x18[:1])
-            m.predict(x18)
+            m.predict(x18[:1], b18[:1])
+            m.predict(x18, b18)
     for _ in range(args.repeats):
         for v, m in models.items():
             for b in (1, 18):
                 t = time.perf_counter()
-                m.predict(x18[:b])
+                m.predict(x18[:b], b18[:b])
                 times[v][b].append(time.perf_counter() - t)
     load = os.getloadavg()[0]
     print(f"ScaR inference, ONNX Runtime CPU, {args.threads} threads, median of {args.repeats} "

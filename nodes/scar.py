@@ -106,7 +106,7 @@ class FramePipeline:
         t1 = time.perf_counter()
         if not done:
             return []
-        dens = self.model.predict(np.stack([f.maps for f in feats]))
+        dens = self.model.predict(np.stack([f.maps for f in feats]), np.stack([f.box for f in feats]))
         t2 = time.perf_counter()
         out = []
         for name, tx, rx, i in done:

@@ -96,6 +96,29 @@ def test_onnx_export_matches_pytorch(tmp_path):
     assert parity(m, p, x[:1]) < 1e-4  # dynamic batch
 
 
+@torch_only
+def test_a_count_model_returns_densities_per_link_box(tmp_path):
+    from somv2v.errors import ModelError
+    from somv2v.scar.export import export_onnx
+    from somv2v.scar.infer import ScarModel
+    from somv2v.scar.segnet import build
+    m = _randomise_bn(build("w8-d10"))
+    p = export_onnx(m, tmp_path / "c.onnx", {"config": m.config.to_dict(), "target": "count"})
+    sm = ScarModel.load(p)
+    assert sm.target == "count"
+    x = _realistic(3)
+    boxes = np.array([[0, 0, 10, 10], [0, 0, 100, 50], [-5, 2, 15, 42]], float)  # cells of 1, 50, 8 m^2
+    raw = sm.run(x)
+    assert raw.max() > 1e-3
+    got = sm.predict(x, boxes)
+    assert np.allclose(got, raw / np.array([1.0, 50.0, 8.0])[:, None, None], rtol=1e-6)
+    assert np.allclose(sm.predict_batched(x, boxes, batch=2), got)
+    with pytest.raises(ModelError, match="pass the link boxes"):
+        sm.predict(x)
+    with pytest.raises(ModelError, match="2 boxes for 3"):
+        sm.predict(x, boxes[:2])
+
+
 def test_inference_runs_without_torch(tmp_path):
     from somv2v.scar.infer import DEFAULT_MODEL
     code = (
@@ -103,7 +126,7 @@ def test_inference_runs_without_torch(tmp_path):
         "import numpy as np\n"
         "from somv2v.scar.infer import ScarModel\n"
         "m = ScarModel.load()\n"
-        "y = m.predict(np.zeros((18, 3, 80, 80), np.float32))\n"
+        "y = m.predict(np.zeros((18, 3, 80, 80), np.float32), np.tile([0.0, 0.0, 60.0, 40.0], (18, 1)))\n"
         "assert y.shape == (18, 10, 10), y.shape\n"
         "assert 'torch' not in [k for k, v in sys.modules.items() if v is not None]\n"
         "print('ok', m.metadata['config']['name'])\n")

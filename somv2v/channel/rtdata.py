@@ -99,7 +99,7 @@ class RTDataset:
             if k not in d:
                 raise ChannelDatasetError(f"{p}: missing array {k!r}")
         if self.scar is not None:
-            d["density_pred"] = self.scar.predict(d["features"].astype(np.float32))
+            d["density_pred"] = self.scar.predict(d["features"].astype(np.float32), d["boxes"])
         if len(self._cache) > 64:
             self._cache.clear()
         self._cache[snapshot] = d

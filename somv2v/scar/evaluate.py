@@ -29,7 +29,7 @@ def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", 
         if len(te["labels"]) == 0:
             raise DatasetError(f"{data_root}/{vtd}: the {split} split is empty")
         x = te["features"].astype(np.float32)
-        pred = model.predict_batched(x)
+        pred = model.predict_batched(x, te["boxes"])
         base, dens = occupancy_baseline(tr["features"], tr["labels"])
         rows[vtd] = {
             "model": scar_metrics(pred, te["labels"], te["boxes"]),

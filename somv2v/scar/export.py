@@ -42,7 +42,7 @@ def parity(model: torch.nn.Module, onnx_path: Path, x: np.ndarray) -> float:
     model = model.eval()
     with torch.no_grad():
         ref = model(torch.from_numpy(np.asarray(x, np.float32))).numpy()
-    got = ScarModel.load(onnx_path).predict(x)
+    got = ScarModel.load(onnx_path).run(x)
     if got.shape != ref.shape:
         raise ModelError(f"ONNX output shape {got.shape} != PyTorch {ref.shape}")
     return float(np.abs(got - ref).max() / max(np.abs(ref).max(), 1e-12))

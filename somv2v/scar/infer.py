@@ -3,6 +3,10 @@
 No torch here: this is what the live ``scar`` node and ``somv2v evaluate`` use. The model
 takes the raw feature maps ``float32 [B, 3, 80, 80]`` (input "features") and returns the
 densities ``float32 [B, 10, 10]`` (output "density"); the batch axis is dynamic.
+
+A model trained on counts (metadata ``target: count``) outputs scatterers per label cell;
+``predict`` then needs each link's box and divides by its label-cell area, so callers always
+get densities. ``run`` returns the network's raw output.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from somv2v.errors import ModelError
+from somv2v.scar.features import label_cell_area
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "data" / "scar_default.onnx"
 
@@ -35,6 +40,9 @@ class ScarModel:
         meta = session.get_modelmeta().custom_metadata_map
         self.metadata = {k: _json_or_text(v) for k, v in meta.items()}
         self.grid = int(self.input_shape[-1]) if isinstance(self.input_shape[-1], int) else 80
+        self.target = str(self.metadata.get("target", "density"))
+        if self.target not in ("density", "count"):
+            raise ModelError(f"{path}: unknown output target {self.target!r} in the model metadata")
 
     @classmethod
     def load(cls, path: str | Path | None = None, threads: int | None = None) -> "ScarModel":
@@ -64,7 +72,8 @@ class ScarModel:
                              f"features [batch, 3, 80, 80]")
         return model
 
-    def predict(self, maps: np.ndarray) -> np.ndarray:
+    def run(self, maps: np.ndarray) -> np.ndarray:
+        """The network's raw output for feature maps [B, 3, 80, 80] (or one [3, 80, 80])."""
         x = np.ascontiguousarray(maps, dtype=np.float32)
         if x.ndim == 3:
             x = x[None]
@@ -73,5 +82,18 @@ class ScarModel:
                              f"[batch, 3, 80, 80] of {self.path.name}")
         return self.session.run([self.output_name], {self.input_name: x})[0]
 
-    def predict_batched(self, maps: np.ndarray, batch: int = 256) -> np.ndarray:
-        return np.concatenate([self.predict(maps[i:i + batch]) for i in range(0, len(maps), batch)])
+    def predict(self, maps: np.ndarray, boxes: np.ndarray | None = None) -> np.ndarray:
+        """Scatterer densities (1/m^2) [B, 10, 10]; ``boxes`` [B, 4] is needed by count models."""
+        y = self.run(maps)
+        if self.target == "density":
+            return y
+        if boxes is None:
+            raise ModelError(f"{self.path.name} predicts scatterers per cell: pass the link boxes to predict()")
+        b = np.asarray(boxes, np.float64).reshape(-1, 4)
+        if len(b) != len(y):
+            raise ModelError(f"{len(b)} boxes for {len(y)} feature maps")
+        return (y / label_cell_area(b, y.shape[-1])[:, None, None]).astype(np.float32)
+
+    def predict_batched(self, maps: np.ndarray, boxes: np.ndarray | None = None, batch: int = 256) -> np.ndarray:
+        return np.concatenate([self.predict(maps[i:i + batch], None if boxes is None else boxes[i:i + batch])
+                               for i in range(0, len(maps), batch)])

@@ -1,6 +1,13 @@
 """Training the ScaR SegNet (paper Table III): batch 32, Adam, lr 1e-3 halved at epochs 40
 and 80 of 100, MSE loss.
 
+The regression target is either the label density (``target="density"``, the paper's) or the
+scatterer count per label cell (``target="count"`` = density x cell area). Why counts: the
+cell area varies ~400x between a 5 m and a 150 m link, so densities of the same single
+scatterer span 0.01 to 3 per m^2 and the MSE is ruled by the few shortest links. The ONNX
+model records its target in its metadata, and ``ScarModel.predict`` divides counts by the
+cell area of each link's box, so every consumer still receives densities.
+
 A shorter schedule (for CPU) keeps the same shape: the halvings sit at 40 % and 80 % of the
 epochs. The loss is the MSE of the densities times ``loss_scale`` (a constant, so the
 minimiser is the same; it only keeps the tiny densities, ~1e-2 per m^2, away from float
@@ -21,6 +28,7 @@ import torch
 from torch import nn
 
 from somv2v.errors import ModelError
+from somv2v.scar.features import label_cell_area
 from somv2v.scar.segnet import VARIANTS, build
 from somv2v.world.dataset import load_samples
 
@@ -34,7 +42,8 @@ class TrainConfig:
     lr: float = 1e-3
     milestones: list | None = None  # default: 40 % and 80 % of the epochs (Table III: 40, 80)
     gamma: float = 0.5
-    loss_scale: float = 100.0
+    loss_scale: float = 100.0  # for target="density"; counts are O(1) and use 1
+    target: str = "density"  # "density" (paper) or "count" (scatterers per label cell)
     stride: int = 1  # use every stride-th training snapshot (neighbours are near-duplicates)
     seed: int = 0
     device: str = "auto"
@@ -58,6 +67,15 @@ def load_split(root: Path, vtds: list[str], split: str, stride: int = 1) -> dict
     return out
 
 
+TARGETS = ("density", "count")
+
+
+def target_counts(split: dict) -> np.ndarray:
+    """Scatterers per label cell (density x cell area), float32 [N, s, s]."""
+    area = label_cell_area(split["boxes"], split["labels"].shape[-1])
+    return (split["labels"] * area[:, None, None]).astype(np.float32)
+
+
 def _save_atomic(obj, path: Path):
     tmp = path.with_name(path.name + ".tmp")
     torch.save(obj, tmp)
@@ -79,6 +97,8 @@ def evaluate_loss(model, x, y, device, loss_scale, batch=256) -> float:
 def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False, progress: bool = True) -> Path:
     from tqdm import tqdm
 
+    if cfg.target not in TARGETS:
+        raise ModelError(f"unknown target {cfg.target!r} (have {', '.join(TARGETS)})")
     if cfg.variant not in VARIANTS:
         raise ModelError(f"unknown configuration {cfg.variant!r} (have {', '.join(VARIANTS)})")
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -89,6 +109,10 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
     torch.manual_seed(cfg.seed)
     tr = load_split(data_root, cfg.vtds, "train", cfg.stride)
     va = load_split(data_root, cfg.vtds, "val", cfg.stride)
+    scale = cfg.loss_scale
+    if cfg.target == "count":
+        tr["labels"], va["labels"] = target_counts(tr), target_counts(va)
+        scale = 1.0
     model = build(cfg.variant).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=cfg.resolved_milestones(), gamma=cfg.gamma)
@@ -119,7 +143,7 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
             idx = np.sort(perm[k * cfg.batch:(k + 1) * cfg.batch])
             xb = torch.from_numpy(tr["features"][idx].astype(np.float32)).to(device)
             yb = torch.from_numpy(tr["labels"][idx]).to(device)
-            loss = loss_fn(model(xb), yb) * cfg.loss_scale
+            loss = loss_fn(model(xb), yb) * scale
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -128,7 +152,7 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
             if k % 20 == 0:
                 bar.set_postfix(loss=f"{run:.4f}", lr=f"{sched.get_last_lr()[0]:.1e}")
         sched.step()
-        val = evaluate_loss(model, va["features"], va["labels"], device, cfg.loss_scale)
+        val = evaluate_loss(model, va["features"], va["labels"], device, scale)
         row = {"epoch": epoch + 1, "train_loss": run, "val_loss": val, "lr": sched.get_last_lr()[0],
                "seconds": time.perf_counter() - t0}
         history.append(row)
