@@ -78,3 +78,41 @@ def test_label_counts_scatterers_inside_vr_and_box():
 def test_empty_cloud_still_gives_a_box():
     f = extract_features(np.zeros((0, 3)), np.zeros((0, 3)), TX, RX)
     assert f.n_valid == 0 and f.box[2] > f.box[0] and np.all(f.maps[0] == 0)
+
+
+def _link(seed=3):
+    rng = np.random.default_rng(seed)
+    pts = np.column_stack([rng.uniform(-30, 30, 4000), rng.uniform(-20, 25, 4000), rng.uniform(0.3, 7, 4000)])
+    sc = np.column_stack([rng.uniform(-25, 25, 40), rng.uniform(-15, 20, 40), rng.uniform(0.5, 3, 40)])
+    return pts, sc, np.array([-12.0, 3.0, 1.9]), np.array([14.0, -6.0, 1.9])
+
+
+@pytest.mark.parametrize("name", ["mirror x", "mirror y", "swap axes"])
+def test_mirroring_the_world_mirrors_the_maps_and_label(name):
+    """The symmetry the training augmentation (somv2v.scar.train.dihedral_augment) relies on."""
+    from somv2v.scar.features import extract_features, scatterer_label
+    pts, sc, tx, rx = _link()
+    T = {"mirror x": np.diag([-1.0, 1, 1]), "mirror y": np.diag([1.0, -1, 1]),
+         "swap axes": np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, 1]])}[name]
+    f0 = extract_features(pts, pts[:0], tx, rx)
+    l0, _ = scatterer_label(sc, f0.box, tx, rx)
+    f1 = extract_features(pts @ T.T, pts[:0], T @ tx, T @ rx)
+    l1, _ = scatterer_label(sc @ T.T, f1.box, T @ tx, T @ rx)
+    op = {"mirror x": lambda a: np.flip(a, -2), "mirror y": lambda a: np.flip(a, -1),
+          "swap axes": lambda a: np.swapaxes(a, -2, -1)}[name]
+    assert l0.sum() > 0
+    np.testing.assert_allclose(f1.maps, op(f0.maps), rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(l1, op(l0), rtol=1e-5)
+
+
+def test_dihedral_augment_moves_maps_and_label_together():
+    torch = pytest.importorskip("torch")
+    from somv2v.scar.train import dihedral_augment
+    rng = np.random.default_rng(0)
+    y = torch.from_numpy(rng.random((64, 10, 10)).astype(np.float32))
+    x = y.repeat_interleave(8, -2).repeat_interleave(8, -1)[:, None].repeat(1, 3, 1, 1)  # maps = label blown up
+    xa, ya = dihedral_augment(x, y, rng)
+    assert torch.equal(xa[:, 0, ::8, ::8], ya)  # same transform on both, sample by sample
+    assert not torch.equal(ya, y) and torch.equal(x[:, 0, ::8, ::8], y)  # changed, input untouched
+    changed = (ya != y).flatten(1).any(1).float().mean()
+    assert 0.7 < changed < 0.98  # 7 of the 8 group elements change a random map

@@ -31,7 +31,7 @@ def cmd_train(args) -> int:
     ms = [int(m) for m in args.milestones.split(",")] if args.milestones else None
     cfg = TrainConfig(variant=args.variant, vtds=_vtds(args.vtd), epochs=args.epochs, batch=args.batch,
                       lr=args.lr, milestones=ms, stride=args.stride, seed=args.seed, device=args.device,
-                      threads=args.threads, target=args.target)
+                      threads=args.threads, target=args.target, augment=args.augment)
     out = Path(args.out or f"runs/{args.variant}-{'+'.join(cfg.vtds)}")
     best = train(cfg, Path(args.data), out, resume=args.resume, progress=not args.quiet)
     print(f"train: best checkpoint {best}")
@@ -100,6 +100,8 @@ def register(sub, name):
         p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
         p.add_argument("--target", default="density", choices=["density", "count"],
                        help="regress the density (paper) or the scatterers per label cell")
+        p.add_argument("--augment", action="store_true",
+                       help="random flips/transposes of maps and labels (the problem's symmetries)")
         p.add_argument("--out", default=None, help="run directory (default runs/VARIANT-VTDS)")
         p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
         p.add_argument("--export", default=None, help="export the best checkpoint to this ONNX file")

@@ -44,6 +44,7 @@ class TrainConfig:
     gamma: float = 0.5
     loss_scale: float = 100.0  # for target="density"; counts are O(1) and use 1
     target: str = "density"  # "density" (paper) or "count" (scatterers per label cell)
+    augment: bool = False  # random flips / transposes of maps and label together (see dihedral_augment)
     stride: int = 1  # use every stride-th training snapshot (neighbours are near-duplicates)
     seed: int = 0
     device: str = "auto"
@@ -74,6 +75,27 @@ def target_counts(split: dict) -> np.ndarray:
     """Scatterers per label cell (density x cell area), float32 [N, s, s]."""
     area = label_cell_area(split["boxes"], split["labels"].shape[-1])
     return (split["labels"] * area[:, None, None]).astype(np.float32)
+
+
+def dihedral_augment(x, y, rng: np.random.Generator):
+    """Per sample, a random element of the square's symmetry group on maps [B,3,g,g] and label [B,s,s].
+
+    Valid because every feature is a per-cell function of the geometry in the box frame: mirroring
+    the world along x or y, or swapping the axes, mirrors or transposes the maps and the label in
+    the same way (the cell area, and with it every density, is unchanged).
+    """
+    ops = rng.random((3, len(x))) < 0.5
+    x, y = x.clone(), y.clone()
+    for k, (dx, dy) in enumerate(((-2, -2), (-1, -1))):
+        m = torch.from_numpy(ops[k]).to(x.device)
+        if m.any():
+            x[m] = x[m].flip(dx)
+            y[m] = y[m].flip(dy)
+    m = torch.from_numpy(ops[2]).to(x.device)
+    if m.any():
+        x[m] = x[m].transpose(-2, -1)
+        y[m] = y[m].transpose(-2, -1)
+    return x, y
 
 
 def _save_atomic(obj, path: Path):
@@ -143,6 +165,8 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
             idx = np.sort(perm[k * cfg.batch:(k + 1) * cfg.batch])
             xb = torch.from_numpy(tr["features"][idx].astype(np.float32)).to(device)
             yb = torch.from_numpy(tr["labels"][idx]).to(device)
+            if cfg.augment:
+                xb, yb = dihedral_augment(xb, yb, rng)
             loss = loss_fn(model(xb), yb) * scale
             opt.zero_grad(set_to_none=True)
             loss.backward()
