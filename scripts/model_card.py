@@ -12,6 +12,28 @@ import json
 from pathlib import Path
 
 
+PAPER_P_REG = {"high": 0.85, "medium": 0.88, "low": 0.89}
+
+
+def _label(ev: dict) -> str:
+    kinds = sorted({r.get("label_paths", "all") for r in ev["vtd"].values()})
+    return ", ".join({"all": "strongest (any kind)"}.get(k, k) for k in kinds)
+
+
+def _verdict(ev: dict) -> list[str]:
+    """The comparison with the paper and the baselines, computed from the evaluation."""
+    lines = []
+    for vtd, r in ev["vtd"].items():
+        m, z, o = r["model"], r["all-zero"], r["lidar-occupancy"]
+        goal = PAPER_P_REG.get(vtd)
+        lines.append(
+            f"- {vtd}: P_cla {100 * m['p_cla']:.1f} % ({'meets' if m['p_cla'] >= 0.93 else 'misses'} 93 %; "
+            f"all-zero {100 * z['p_cla']:.1f} %), P_reg {100 * m['p_reg']:.1f} % "
+            + (f"({'meets' if m['p_reg'] >= goal else 'misses'} the paper's {100 * goal:.0f} %; " if goal else "(")
+            + f"LiDAR-occupancy baseline {100 * o['p_reg']:.1f} %)")
+    return lines + [""]
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", required=True)
@@ -38,7 +60,9 @@ def main():
             "(paper Sec. III-B; `somv2v/scar/segnet.py`).", ""]
     out += ["## Configuration", "",
             f"- variant `{name}`: width divider {cfg.get('width_div')}, decoder stages {cfg.get('decoder_stages')} "
-            f"of 5, input [B, 3, 80, 80] raw ScaR features, output [B, 10, 10] scatterer density (1/m^2)",
+            f"of 5, input [B, 3, 80, 80] raw ScaR features, output [B, 10, 10] "
+            + ("scatterers per label cell (`ScarModel.predict` divides by each link's cell area: densities, 1/m^2)"
+               if meta.get("target") == "count" else "scatterer density (1/m^2)"),
             f"- ONNX (opset 18, dynamo exporter), {size:.2f} MiB", ""]
     out += ["## Data and training", "",
             f"- dataset: somv2v's own crossroad ({', '.join(tc.get('vtds', []))} VTDs together), train split; "
@@ -47,7 +71,13 @@ def main():
             f"- schedule: batch {tc.get('batch')}, Adam, lr {tc.get('lr')} halved at epochs "
             f"{tc.get('milestones') or [max(1, round(0.4 * tc['epochs'])), max(1, round(0.8 * tc['epochs']))]} "
             f"of {tc.get('epochs')} "
-            f"(Table III's 40/80 of 100 scaled to the CPU budget), MSE x {tc.get('loss_scale')}, seed {tc.get('seed')}",
+            f"(Table III's 40/80 of 100 scaled to the CPU budget), "
+            + ("MSE on the scatterer count per label cell" if tc.get("target") == "count"
+               else f"MSE on the density x {tc.get('loss_scale')}")
+            + (", random flips/transposes of maps and label" if tc.get("augment") else "")
+            + f", seed {tc.get('seed')}",
+            f"- label: scatterers from the ray-traced **{_label(ev)}** paths within 40 dB of the strongest "
+            f"(`somv2v/world/scatterers.py`)",
             f"- shipped checkpoint: the best on the validation split, after epoch {meta.get('epochs_done')} of "
             f"{len(hist)} run (validation loss {meta.get('best_val_loss'):.5f})",
             f"- training time: {sum(h['seconds'] for h in hist) / 60:.0f} min on the CPU of the project machine "
@@ -71,9 +101,8 @@ def main():
                 out.append(f"| {vtd} | {shown} | {100 * r['p_cla']:.1f} % | {100 * b['0_0']:.1f} | {100 * b['nz_nz']:.1f} | "
                            f"{100 * b['nz_0']:.1f} | {100 * b['0_nz']:.1f} | {100 * r['p_reg']:.1f} % | "
                            f"{100 * r['p_reg_all']:.1f} % | {r['samples']} |")
-    out += ["", "Paper (Han et al.): P_cla > 93 % on every VTD; P_reg 85 / 88 / 89 % (high / medium / low). "
-            "This model is short of both. 93 % of the label cells are empty, so P_cla stays at the all-zero "
-            "level; P_reg beats the LiDAR-occupancy baseline by 10-13 points.",
+    out += ["", "Paper (Han et al.): P_cla > 93 % on every VTD; P_reg 85 / 88 / 89 % (high / medium / low).",
+            ""] + _verdict(ev) + [
             "The paper configuration (29.5 M parameters) was not trained: this session had no GPU, and on "
             "2 CPU cores one of its training steps takes ~5 s.", ""]
     out += ["## Inference time (ONNX Runtime, CPU)", "",

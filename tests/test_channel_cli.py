@@ -152,6 +152,6 @@ def test_validate_feeds_scar_predictions_or_labels(dataset):
     lab = RTDataset(dataset, "high").link(s, 0)
     model = ScarModel.load()
     pred = RTDataset(dataset, "high", scar=model).link(s, 0)
-    want = model.predict(lab.features[None])[0]
+    want = model.predict(lab.features[None], lab.box[None])[0]
     assert np.allclose(pred.density, want, atol=1e-6)
     assert np.array_equal(lab.box, pred.box)

@@ -23,7 +23,7 @@ def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", 
     model = ScarModel.load(model_path, threads=threads)
     rows = {}
     for vtd in vtds:
-        read_manifest(data_root, vtd)
+        man = read_manifest(data_root, vtd)
         te = load_samples(data_root, vtd, split)
         tr = load_samples(data_root, vtd, "train", keys=("features", "labels"))
         if len(te["labels"]) == 0:
@@ -37,6 +37,7 @@ def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", 
             "lidar-occupancy": scar_metrics(base(x), te["labels"], te["boxes"]),
             "lidar_occupancy_density": dens,
             "test_snapshots": int(len(np.unique(te["snapshot"]))),
+            "label_paths": man["config"].get("scat_paths", "all"),
         }
     return {"model": str(model_path), "split": split, "data": str(data_root), "vtd": rows,
             "model_metadata": model.metadata}
