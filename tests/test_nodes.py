@@ -123,7 +123,8 @@ class CountingModel:
     def __init__(self):
         self.batches = []
 
-    def predict(self, maps):
+    def predict(self, maps, boxes):
+        assert boxes.shape == (maps.shape[0], 4)  # count models need each link's box
         self.batches.append(maps.shape[0])
         return maps[:, 0, ::8, ::8] * 1e-3 + np.arange(maps.shape[0], dtype=np.float32)[:, None, None] * 0
 
