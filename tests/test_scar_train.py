@@ -40,7 +40,11 @@ def test_train_export_evaluate_with_the_count_target(small_dataset, tmp_path):
     assert r.returncode == 2 and "other settings" in r.stderr and "Traceback" not in r.stderr
     out = tmp_path / "eval.json"
     r = subprocess.run([sys.executable, "-m", "nodes.cli", "evaluate", "--model", str(onnx), "--data", str(root),
-                        "--vtd", "low", "--split", "val", "--json", str(out)], capture_output=True, text=True, timeout=300)
+                        "--vtd", "low", "--split", "val", "--json", str(out),
+                        "--figures", str(tmp_path / "fig")], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     res = json.loads(out.read_text())["vtd"]["low"]
     assert 0 <= res["model"]["p_cla"] <= 1 and res["all-zero"]["p_reg"] == 0.0
+    assert res["label_paths"] == "specular"
+    for png in ("scar_breakdown.png", "scar_example_low.png"):
+        assert (tmp_path / "fig" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -75,11 +75,21 @@ def cmd_export(args) -> int:
 def cmd_evaluate(args) -> int:
     from somv2v.scar.evaluate import evaluate, format_table, write_json
 
-    res = evaluate(args.model, Path(args.data), _vtds(args.vtd), args.split, threads=args.threads)
+    ex = {} if args.figures else None
+    res = evaluate(args.model, Path(args.data), _vtds(args.vtd), args.split, threads=args.threads, examples=ex)
     print(format_table(res))
     if args.json:
         write_json(res, Path(args.json))
         print(f"evaluate: wrote {args.json}")
+    if args.figures:
+        from somv2v.scar.figures import breakdown_figure, example_figure
+
+        d = Path(args.figures)
+        print(f"evaluate: wrote {breakdown_figure(res, d / 'scar_breakdown.png')}")
+        for vtd, e in ex.items():
+            p = example_figure(e, d / f"scar_example_{vtd}.png",
+                               f"{vtd} VTD, {args.split} snapshot {e['snapshot']}, link {e['link']}")
+            print(f"evaluate: wrote {p}")
     return 0
 
 
@@ -122,6 +132,7 @@ def register(sub, name):
         p.add_argument("--split", default="test", choices=["train", "val", "test"])
         p.add_argument("--threads", type=int, default=None)
         p.add_argument("--json", default=None, help="also write the results here")
+        p.add_argument("--figures", default=None, help="also write the breakdown (Fig. 10) and example PNGs here")
         p.set_defaults(func=cmd_evaluate)
     else:  # pragma: no cover - the dispatcher only passes the three names above
         raise SomError(f"unknown ScaR command {name}")

@@ -19,18 +19,28 @@ from somv2v.scar.metrics import occupancy_baseline, scar_metrics
 from somv2v.world.dataset import load_samples, read_manifest
 
 
-def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", threads: int | None = None) -> dict:
+def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", threads: int | None = None,
+             examples: dict | None = None) -> dict:
+    """Metrics per VTD. With ``examples`` (a dict), also fills it with one link per VTD for the
+    figures: the link with the most label cells in the middle snapshot of the split."""
     model = ScarModel.load(model_path, threads=threads)
     rows = {}
     for vtd in vtds:
         man = read_manifest(data_root, vtd)
-        te = load_samples(data_root, vtd, split)
+        te = load_samples(data_root, vtd, split, keys=("features", "labels", "boxes", "tx_pos", "rx_pos"))
         tr = load_samples(data_root, vtd, "train", keys=("features", "labels"))
         if len(te["labels"]) == 0:
             raise DatasetError(f"{data_root}/{vtd}: the {split} split is empty")
         x = te["features"].astype(np.float32)
         pred = model.predict_batched(x, te["boxes"])
         base, dens = occupancy_baseline(tr["features"], tr["labels"])
+        if examples is not None:
+            snaps = np.unique(te["snapshot"])
+            rows_mid = np.flatnonzero(te["snapshot"] == snaps[len(snaps) // 2])
+            i = int(rows_mid[np.argmax((te["labels"][rows_mid] > 0).sum((1, 2)))])
+            examples[vtd] = {"features": x[i], "label": te["labels"][i], "pred": pred[i], "box": te["boxes"][i],
+                             "tx": te["tx_pos"][i], "rx": te["rx_pos"][i], "snapshot": int(te["snapshot"][i]),
+                             "link": read_manifest(data_root, vtd)["links"][int(te["link"][i])]}
         rows[vtd] = {
             "model": scar_metrics(pred, te["labels"], te["boxes"]),
             "all-zero": scar_metrics(np.zeros_like(te["labels"]), te["labels"], te["boxes"]),
