@@ -31,6 +31,7 @@ def main():
     from somv2v.scar.features import FeatureConfig, scatterer_label
     from somv2v.scar.metrics import scar_metrics
     from somv2v.world.dataset import BuildConfig, SnapshotBuilder, load_shard, read_manifest, shard_name
+    from somv2v.world.relabel import truncation_may_hide
     from somv2v.world.scatterers import SCATTERER_PATHS, scatterers_from_paths
     from somv2v.world.scenario import load_scenario
 
@@ -66,9 +67,8 @@ def main():
                     if name == "dataset":
                         boxes.append(box)
                         stored.append(z["labels"][i])
-                        p = paths[ln.name].power
-                        flagged += int(len(p) >= c["store_paths"] and
-                                       np.sort(p)[-c["store_paths"]] >= p.max() * 10 ** (-c["scat_dynamic_range_db"] / 10))
+                        flagged += int(truncation_may_hide(paths[ln.name].power, c["store_paths"],
+                                                           c["scat_dynamic_range_db"]))
             report["runs"][f"{vtd} {name}"] = {"rt_seed": cfg.rt_seed, "samples_per_src": cfg.rt_samples_per_src,
                                                "seconds": time.perf_counter() - t0}
         boxes = np.stack(boxes)

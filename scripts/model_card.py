@@ -11,8 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
-
-PAPER_P_REG = {"high": 0.85, "medium": 0.88, "low": 0.89}
+from somv2v.scar.figures import PAPER_P_REG
 
 
 def _label(ev: dict) -> str:

@@ -40,7 +40,7 @@ def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", 
             i = int(rows_mid[np.argmax((te["labels"][rows_mid] > 0).sum((1, 2)))])
             examples[vtd] = {"features": x[i], "label": te["labels"][i], "pred": pred[i], "box": te["boxes"][i],
                              "tx": te["tx_pos"][i], "rx": te["rx_pos"][i], "snapshot": int(te["snapshot"][i]),
-                             "link": read_manifest(data_root, vtd)["links"][int(te["link"][i])]}
+                             "link": man["links"][int(te["link"][i])]}
         rows[vtd] = {
             "model": scar_metrics(pred, te["labels"], te["boxes"]),
             "all-zero": scar_metrics(np.zeros_like(te["labels"]), te["labels"], te["boxes"]),

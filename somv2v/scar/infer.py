@@ -20,6 +20,7 @@ from somv2v.errors import ModelError
 from somv2v.scar.features import label_cell_area
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "data" / "scar_default.onnx"
+TARGETS = ("density", "count")  # what the network regresses (ONNX metadata "target")
 
 
 def _json_or_text(v: str):
@@ -41,7 +42,7 @@ class ScarModel:
         self.metadata = {k: _json_or_text(v) for k, v in meta.items()}
         self.grid = int(self.input_shape[-1]) if isinstance(self.input_shape[-1], int) else 80
         self.target = str(self.metadata.get("target", "density"))
-        if self.target not in ("density", "count"):
+        if self.target not in TARGETS:
             raise ModelError(f"{path}: unknown output target {self.target!r} in the model metadata")
 
     @classmethod

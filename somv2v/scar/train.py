@@ -29,6 +29,7 @@ from torch import nn
 
 from somv2v.errors import ModelError
 from somv2v.scar.features import label_cell_area
+from somv2v.scar.infer import TARGETS
 from somv2v.scar.segnet import VARIANTS, build
 from somv2v.world.dataset import load_samples
 
@@ -66,9 +67,6 @@ def load_split(root: Path, vtds: list[str], split: str, stride: int = 1) -> dict
         keep = out["snapshot"] % stride == 0
         out = {k: v[keep] for k, v in out.items()}
     return out
-
-
-TARGETS = ("density", "count")
 
 
 def target_counts(split: dict) -> np.ndarray:

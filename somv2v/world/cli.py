@@ -101,14 +101,20 @@ def dataset_stats(root: Path, vtd: str) -> dict:
             "bytes": size}
 
 
+def _found_vtds(root: Path, text: str | None) -> list[str]:
+    """The VTDs named in ``--vtd``, or every VTD directory of ``root`` that has a manifest."""
+    vtds = [v for v in text.split(",") if v] if text else sorted(
+        p.name for p in root.iterdir() if (p / "manifest.json").exists()) if root.is_dir() else []
+    if not vtds:
+        raise DatasetError(f"{root}: no dataset here; build one with `somv2v dataset build --out {root}`")
+    return vtds
+
+
 def cmd_info(args) -> int:
     import json
 
     root = Path(args.data)
-    vtds = [v for v in args.vtd.split(",") if v] if args.vtd else sorted(
-        p.name for p in root.iterdir() if (p / "manifest.json").exists()) if root.is_dir() else []
-    if not vtds:
-        raise DatasetError(f"{root}: no dataset here; build one with `somv2v dataset build --out {root}`")
+    vtds = _found_vtds(root, args.vtd)
     rows = [dataset_stats(root, v) for v in vtds]
     if args.json:
         print(json.dumps(rows, indent=1))
@@ -132,10 +138,7 @@ def cmd_relabel(args) -> int:
     from somv2v.world.relabel import relabel_dataset
 
     root = Path(args.data)
-    vtds = [v for v in args.vtd.split(",") if v] if args.vtd else sorted(
-        p.name for p in root.iterdir() if (p / "manifest.json").exists()) if root.is_dir() else []
-    if not vtds:
-        raise DatasetError(f"{root}: no dataset here; build one with `somv2v dataset build --out {root}`")
+    vtds = _found_vtds(root, args.vtd)
     if args.workers < 1:
         raise SomError(f"--workers must be >= 1, got {args.workers}")
     r = relabel_dataset(root, vtds, args.paths, workers=args.workers, progress=not args.quiet)

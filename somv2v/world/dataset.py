@@ -210,7 +210,8 @@ def prepare_vtd_dir(root: Path, scenario: Scenario, vtd: str, cfg: BuildConfig) 
         if diff:
             hint = ""
             if diff == ["config"] and _only_label_differs(old.get("config", {}), man["config"]):
-                hint = f"; only the scatterer label differs: `somv2v dataset relabel --data {root}` converts it"
+                hint = (f"; only the scatterer label differs: `somv2v dataset relabel --data {root} "
+                        f"--paths {cfg.scat_paths}` converts it")
             raise DatasetError(f"{d}: was built with other settings ({', '.join(diff)} differ); "
                                f"use another --out, or delete it to rebuild{hint}")
     else:

@@ -27,6 +27,12 @@ from somv2v.world.raytrace import LinkPaths
 from somv2v.world.scatterers import SCATTERER_PATHS, scatterers_from_paths
 
 
+def truncation_may_hide(power: np.ndarray, store_paths: int, dynamic_range_db: float) -> bool:
+    """Could a path weaker than the ``store_paths`` strongest still be inside the range?"""
+    p = np.asarray(power)
+    return len(p) >= store_paths and np.sort(p)[-store_paths] >= p.max() * 10 ** (-dynamic_range_db / 10)
+
+
 def shard_label_paths(z: dict) -> str:
     """The scatterer definition a shard's labels follow (shards before the field: "all")."""
     return str(z["label_paths"]) if "label_paths" in z else "all"
@@ -36,14 +42,12 @@ def relabel_arrays(z: dict, cfg: dict, ground_index: int, which: str) -> tuple[d
     """New labels and scatterers of one shard; returns (arrays, possibly incomplete links)."""
     fcfg = FeatureConfig(**cfg["features"])
     off = z["path_offsets"]
-    thr = 10 ** (-cfg["scat_dynamic_range_db"] / 10)
     labels, scats, objs, incomplete = [], [], [], 0
     for i in range(len(z["boxes"])):
         sl = slice(off[i], off[i + 1])
         lp = LinkPaths(delay=z["path_delay"][sl], gain=z["path_gain"][sl], doppler=z["path_doppler"][sl],
                        kind=z["path_kind"][sl], vertices=z["path_vertices"][sl], obj=z["path_object"][sl])
-        p = lp.power
-        if which == "specular" and len(p) >= cfg["store_paths"] and p.min() >= p.max() * thr:
+        if which == "specular" and truncation_may_hide(lp.power, cfg["store_paths"], cfg["scat_dynamic_range_db"]):
             incomplete += 1
         pts, ob = scatterers_from_paths(lp, ground_index, cfg["scat_max_paths"], cfg["scat_dynamic_range_db"],
                                         return_objects=True, which=which)
