@@ -18,8 +18,8 @@ import numpy as np
 
 import msgs
 
-from .params import check_known, get
-from .transport import Node
+from runtime.params import check_known, get
+from runtime.transport import Node
 
 log = logging.getLogger("channel")
 KNOWN = {"vtd", "params_file", "consistent", "seed", "links", "scatterers", "scenario"}

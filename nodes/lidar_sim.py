@@ -13,8 +13,8 @@ import time
 
 import msgs
 
-from .params import check_known, get
-from .transport import Node
+from runtime.params import check_known, get
+from runtime.transport import Node
 
 log = logging.getLogger("lidar_sim")
 KNOWN = {"scenario", "vtd", "vehicles", "rate_hz", "first_snapshot", "frames", "loop", "seed", "wait_subscribers"}
@@ -57,7 +57,7 @@ class Sim:
 def simulate_to_bag(output, seconds=12.0, vtd="high", scenario=None, vehicles=None, first_snapshot=1,
                     progress=False) -> int:
     """Write a bag of simulated scans directly (publish_time = stamp): the input of replay tests."""
-    from .bag import BagWriter
+    from runtime.bag import BagWriter
     sim = Sim(scenario, vtd, vehicles or "links")
     n_snap = int(round(seconds * sim.scenario.rate_hz))
     last = min(sim.scenario.snapshots, first_snapshot + n_snap - 1)

@@ -9,9 +9,9 @@ from __future__ import annotations
 import sys
 import time
 
-from .introspect import latency_ms
-from .params import check_known, get
-from .transport import Node
+from runtime.introspect import latency_ms
+from runtime.params import check_known, get
+from runtime.transport import Node
 
 KNOWN = {"links", "period_s", "scenario"}
 

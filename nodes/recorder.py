@@ -10,11 +10,11 @@ from __future__ import annotations
 import logging
 import time
 
-from . import master
-from .bag import BagWriter
-from .introspect import topics_table
-from .params import check_known, get
-from .transport import Node
+from runtime import master
+from runtime.bag import BagWriter
+from runtime.introspect import topics_table
+from runtime.params import check_known, get
+from runtime.transport import Node
 
 log = logging.getLogger("recorder")
 KNOWN = {"output", "topics", "compression"}

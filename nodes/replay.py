@@ -16,9 +16,9 @@ import time
 import msgs
 from somv2v.errors import SomError
 
-from .bag import read_bag
-from .params import check_known, get
-from .transport import Node
+from runtime.bag import read_bag
+from runtime.params import check_known, get
+from runtime.transport import Node
 
 log = logging.getLogger("replay")
 KNOWN = {"bag", "rate", "loop", "start", "topics", "wait_subscribers", "wait_timeout"}

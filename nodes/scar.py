@@ -19,8 +19,8 @@ import numpy as np
 
 import msgs
 
-from .params import check_known, get
-from .transport import Node
+from runtime.params import check_known, get
+from runtime.transport import Node
 
 log = logging.getLogger("scar")
 KNOWN = {"scenario", "links", "model", "frame_timeout_ms", "prefilter", "reuse_reverse", "infer_threads",

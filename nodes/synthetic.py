@@ -10,8 +10,8 @@ import time
 
 from msgs import examples
 
-from .params import check_known, get
-from .transport import Node
+from runtime.params import check_known, get
+from runtime.transport import Node
 
 KNOWN = {"vehicles", "rate_hz", "n_points", "frames", "wait_subscribers", "crash_after"}
 

@@ -12,8 +12,8 @@ from mcap.reader import make_reader
 
 import msgs
 from msgs import examples
-from nodes.bag import BagError, BagWriter, bag_info, read_bag
-from nodes.graph import free_port
+from runtime.bag import BagError, BagWriter, bag_info, read_bag
+from runtime.graph import free_port
 from nodes.replay import load_schedule
 
 pytestmark = pytest.mark.timeout(120)  # every test here is bounded, even if a process hangs
@@ -62,7 +62,7 @@ def test_unreadable_bag_is_a_clear_error(tmp_path):
         read_bag(junk)
     with pytest.raises(BagError, match="no such file"):
         bag_info(tmp_path / "nope.mcap")
-    r = subprocess.run([sys.executable, "-m", "nodes.cli", "bag", "info", str(junk)], capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "bag", "info", str(junk)], capture_output=True, text=True,
                        cwd=ROOT, timeout=30)
     assert r.returncode == 2 and "Traceback" not in r.stderr
 
@@ -80,7 +80,7 @@ def test_replay_schedule_start_offset_and_rate(tmp_path):
 
 
 def _spawn(node, *args, env):
-    return subprocess.Popen([sys.executable, "-m", "nodes.runner", node, *args], env=env, cwd=ROOT,
+    return subprocess.Popen([sys.executable, "-m", "runtime.runner", node, *args], env=env, cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -90,7 +90,7 @@ def env():
 
 
 def _wait_master(env):
-    from nodes import master
+    from runtime import master
     end = time.monotonic() + 10
     while not master.is_running(env["SOMV2V_MASTER_URI"], 200):
         assert time.monotonic() < end
@@ -120,7 +120,7 @@ def test_recorder_interrupted_by_ctrl_c_leaves_a_complete_playable_bag(tmp_path,
         assert seqs == sorted(seqs) and len(seqs) == len(set(seqs))
         assert time.monotonic() < end
         # ... and it plays back: replay it into a subscriber
-        from nodes.client import Subscriber
+        from runtime.client import Subscriber
         with Subscriber(["/Car1/lidar", "/Car2/lidar"], "LidarScan", master_uri=env["SOMV2V_MASTER_URI"]) as sub:
             src.send_signal(signal.SIGTERM)
             src.wait(5)
@@ -147,7 +147,7 @@ def test_replay_keeps_original_timing_with_rate_and_loop(tmp_path, env):
     procs = [m]
     try:
         _wait_master(env)
-        from nodes.client import Subscriber
+        from runtime.client import Subscriber
         with Subscriber(["/Car1/lidar"], "LidarScan", master_uri=env["SOMV2V_MASTER_URI"]) as sub:
             for rate, loop in ((1.0, False), (2.0, True)):
                 rp = _spawn("replay", f"bag:={p}", f"rate:={rate}", f"loop:={str(loop).lower()}",

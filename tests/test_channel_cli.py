@@ -89,7 +89,7 @@ def dataset(tmp_path):
 
 
 def test_fit_then_validate(dataset, tmp_path, capsys):
-    from nodes.cli import main
+    from runtime.cli import main
     params = tmp_path / "channel_params.json"
     assert main(["channel", "fit", "--data", str(dataset), "--out", str(params), "--vartheta-snapshots", "0"]) == 0
     doc = json.loads(params.read_text())
@@ -117,7 +117,7 @@ def test_fit_then_validate(dataset, tmp_path, capsys):
 
 
 def test_validate_without_data_is_a_clean_error(tmp_path, capsys):
-    from nodes.cli import main
+    from runtime.cli import main
     rc = main(["channel", "validate", "--data", str(tmp_path / "nothing"), "--no-3gpp"])
     err = capsys.readouterr().err
     assert rc == 2
@@ -125,7 +125,7 @@ def test_validate_without_data_is_a_clean_error(tmp_path, capsys):
 
 
 def test_validate_never_uses_training_snapshots(tmp_path, capsys):
-    from nodes.cli import main
+    from runtime.cli import main
     root = tmp_path / "data"
     _write_dataset(root, n=12)          # 12 snapshots, all in train
     m = json.loads((root / "high" / "manifest.json").read_text())
@@ -137,7 +137,7 @@ def test_validate_never_uses_training_snapshots(tmp_path, capsys):
 
 
 def test_validate_with_a_missing_scar_model_is_a_clean_error(dataset, tmp_path, capsys):
-    from nodes.cli import main
+    from runtime.cli import main
     rc = main(["channel", "validate", "--data", str(dataset), "--no-3gpp", "--density", str(tmp_path / "none.onnx"),
                "--out", str(tmp_path / "v")])
     err = capsys.readouterr().err

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from nodes import master
-from nodes.graph import free_port
-from nodes.launch_file import LaunchError, apply_overrides, load_launch, parse_launch
+from runtime import master
+from runtime.graph import free_port
+from runtime.launch_file import LaunchError, apply_overrides, load_launch, parse_launch
 
 pytestmark = pytest.mark.timeout(120)  # every test here is bounded, even if a process hangs
 
@@ -60,7 +60,7 @@ def test_overrides_target_one_node_or_every_node_that_has_the_key():
 
 
 def _cli(*args, env=None, timeout=60):
-    return subprocess.run([sys.executable, "-m", "nodes.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "runtime.cli", *args], capture_output=True, text=True,
                           timeout=timeout, env=env, cwd=ROOT)
 
 
@@ -119,7 +119,7 @@ def launched(tmp_path):
     uri = f"tcp://127.0.0.1:{free_port()}"
     env = dict(os.environ, SOMV2V_MASTER_URI=uri)
     log = open(tmp_path / "log.txt", "w+")
-    p = subprocess.Popen([sys.executable, "-m", "nodes.cli", "launch", str(f)], env=env, stdout=log,
+    p = subprocess.Popen([sys.executable, "-m", "runtime.cli", "launch", str(f)], env=env, stdout=log,
                          stderr=subprocess.STDOUT, cwd=ROOT)
     yield p, uri, tmp_path / "log.txt"
     if p.poll() is None:

@@ -12,9 +12,9 @@ import pytest
 
 import msgs
 from msgs import examples
-from nodes import cli, master, transport
-from nodes.graph import free_port
-from nodes.params import ParamError, parse_assignments, to_assignments
+from runtime import cli, master, transport
+from runtime.graph import free_port
+from runtime.params import ParamError, parse_assignments, to_assignments
 from nodes.scar import FrameAssembler, FramePipeline, fake_scans, select_links
 
 pytestmark = pytest.mark.timeout(120)  # every test here is bounded, even if a process hangs
@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _cli(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "nodes.cli", *args], capture_output=True, text=True, cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "runtime.cli", *args], capture_output=True, text=True, cwd=ROOT,
                           timeout=60, env=env)
 
 
@@ -68,7 +68,7 @@ def test_one_argument_register_may_add_several_commands(monkeypatch):
 
 def test_topic_tools_import_neither_torch_nor_sionna_and_fail_clearly_without_master():
     env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}")
-    code = ("import sys\nfrom nodes.cli import main\nrc = main(['topic', 'list'])\n"
+    code = ("import sys\nfrom runtime.cli import main\nrc = main(['topic', 'list'])\n"
             "print('LOADED', [m for m in ('torch', 'sionna', 'mitsuba') if m in sys.modules], rc)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=env, timeout=60)
     assert "LOADED [] 2" in r.stdout, r.stdout + r.stderr
@@ -93,7 +93,7 @@ def test_assignments_roundtrip_and_errors():
 
 
 def test_unknown_node_parameter_is_a_clear_error():
-    r = subprocess.run([sys.executable, "-m", "nodes.runner", "synthetic_lidar", "colour:=red"], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "runtime.runner", "synthetic_lidar", "colour:=red"], capture_output=True,
                        text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 2 and "unknown parameter(s) ['colour']" in r.stderr and "Traceback" not in r.stderr
 
@@ -192,7 +192,7 @@ def test_raw_pyzmq_msgpack_subscriber_in_another_process_decodes_channel_state(m
             pub = node.advertise("/links/Car1-Car2/channel", "ChannelState")
             for _ in range(10):
                 node.spin_once(0.02)
-            proc = subprocess.Popen([sys.executable, str(ROOT / "nodes" / "raw_subscriber_example.py"),
+            proc = subprocess.Popen([sys.executable, str(ROOT / "runtime" / "raw_subscriber_example.py"),
                                      "/links/Car1-Car2/channel", "3"], stdout=subprocess.PIPE, text=True,
                                     env=dict(os.environ, SOMV2V_MASTER_URI=uri))
             assert proc.stdout.readline().strip() == "ready"
@@ -222,14 +222,14 @@ def test_raw_pyzmq_msgpack_subscriber_in_another_process_decodes_channel_state(m
 # ------------------------------------------------------------------ topic tools against a live publisher
 def test_topic_list_echo_hz_on_a_live_topic():
     env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}")
-    procs = [subprocess.Popen([sys.executable, "-m", "nodes.runner", "master"], env=env, cwd=ROOT)]
+    procs = [subprocess.Popen([sys.executable, "-m", "runtime.runner", "master"], env=env, cwd=ROOT)]
     try:
         end = time.monotonic() + 10
         while not master.is_running(env["SOMV2V_MASTER_URI"], 200):
             assert time.monotonic() < end
-        procs.append(subprocess.Popen([sys.executable, "-m", "nodes.runner", "synthetic_lidar",
+        procs.append(subprocess.Popen([sys.executable, "-m", "runtime.runner", "synthetic_lidar",
                                        "vehicles:=[Car1]", "rate_hz:=10", "n_points:=50"], env=env, cwd=ROOT))
-        hz = subprocess.Popen([sys.executable, "-m", "nodes.cli", "topic", "hz", "/Car1/lidar", "--window", "1",
+        hz = subprocess.Popen([sys.executable, "-m", "runtime.cli", "topic", "hz", "/Car1/lidar", "--window", "1",
                                "--duration", "4.5"], env=env, cwd=ROOT, stdout=subprocess.PIPE, text=True)
         echo = _cli("topic", "echo", "/Car1/lidar", "-n", "1", "--timeout", "20", env=env)
         assert echo.returncode == 0, echo.stderr
@@ -248,12 +248,12 @@ def test_topic_list_echo_hz_on_a_live_topic():
 
 
 def test_lidar_sim_node_publishes_each_vehicle_of_a_snapshot():
-    from nodes.client import Subscriber
+    from runtime.client import Subscriber
     env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}")
-    procs = [subprocess.Popen([sys.executable, "-m", "nodes.runner", "master"], env=env, cwd=ROOT)]
+    procs = [subprocess.Popen([sys.executable, "-m", "runtime.runner", "master"], env=env, cwd=ROOT)]
     try:
         with Subscriber(["/Car1/lidar", "/Car2/lidar"], "LidarScan", master_uri=env["SOMV2V_MASTER_URI"]) as sub:
-            procs.append(subprocess.Popen([sys.executable, "-m", "nodes.runner", "lidar_sim", "vehicles:=[Car1,Car2]",
+            procs.append(subprocess.Popen([sys.executable, "-m", "runtime.runner", "lidar_sim", "vehicles:=[Car1,Car2]",
                                            "frames:=2", "rate_hz:=0", "loop:=false", "wait_subscribers:=true"],
                                           env=env, cwd=ROOT))
             got = []

@@ -7,9 +7,9 @@ On a machine whose two cores are busy with other work this can fail: the numbers
 """
 import pytest
 
-from nodes.bench import percentiles
-from nodes.client import all_link_names
-from nodes.graph import GraphRun
+from runtime.bench import percentiles
+from runtime.client import all_link_names
+from runtime.graph import GraphRun
 
 FRAME_PERIOD_MS = 100.0
 SECONDS = 12.0
@@ -34,7 +34,7 @@ def model():
 
 
 def test_18_links_at_1x_all_within_the_frame_period_none_lost(lidar_bag, model):
-    from nodes.bag import bag_info, read_bag
+    from runtime.bag import bag_info, read_bag
     info = bag_info(lidar_bag)
     assert info["duration_s"] >= 10 - 0.1 - 1e-9 and len(info["topics"]) == 6
     links = all_link_names()

@@ -154,7 +154,7 @@ def test_a_model_with_the_wrong_input_shape_is_refused(tmp_path):
     p = _onnx_with_input(tmp_path / "wrong.onnx", ["batch", 3, 64, 64])
     with pytest.raises(ModelError, match=r"input shape .*64, 64.* does not match .*3, 80, 80"):
         ScarModel.load(p)
-    r = subprocess.run([sys.executable, "-m", "nodes.cli", "evaluate", "--model", str(p), "--data", str(tmp_path)],
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "evaluate", "--model", str(p), "--data", str(tmp_path)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "does not match" in r.stderr and "Traceback" not in r.stderr
 

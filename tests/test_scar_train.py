@@ -24,7 +24,7 @@ def test_count_target_is_the_scatterer_number_per_cell(small_dataset):
 def test_train_export_evaluate_with_the_count_target(small_dataset, tmp_path):
     root, _ = small_dataset
     run, onnx = tmp_path / "run", tmp_path / "m.onnx"
-    cmd = [sys.executable, "-m", "nodes.cli", "train", "--data", str(root), "--vtd", "low", "--epochs", "2",
+    cmd = [sys.executable, "-m", "runtime.cli", "train", "--data", str(root), "--vtd", "low", "--epochs", "2",
            "--threads", "1", "--target", "count", "--out", str(run), "--export", str(onnx), "--quiet"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -39,7 +39,7 @@ def test_train_export_evaluate_with_the_count_target(small_dataset, tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "other settings" in r.stderr and "Traceback" not in r.stderr
     out = tmp_path / "eval.json"
-    r = subprocess.run([sys.executable, "-m", "nodes.cli", "evaluate", "--model", str(onnx), "--data", str(root),
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "evaluate", "--model", str(onnx), "--data", str(root),
                         "--vtd", "low", "--split", "val", "--json", str(out),
                         "--figures", str(tmp_path / "fig")], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr

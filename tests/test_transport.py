@@ -8,9 +8,9 @@ import zmq
 
 import msgs
 from msgs import examples
-from nodes import master, transport
-from nodes.graph import free_port
-from nodes.introspect import topics_table
+from runtime import master, transport
+from runtime.graph import free_port
+from runtime.introspect import topics_table
 
 pytestmark = pytest.mark.timeout(120)  # every test here is bounded, even if a process hangs
 
@@ -161,7 +161,7 @@ def test_prefix_topics_do_not_leak(bus):
 
 
 def test_env_config_errors_are_clear(monkeypatch):
-    from nodes import config
+    from runtime import config
     monkeypatch.setenv("SOMV2V_MASTER_URI", "http://x")
     with pytest.raises(config.ConfigError, match="SOMV2V_MASTER_URI"):
         config.master_uri()

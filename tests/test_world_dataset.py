@@ -76,24 +76,24 @@ def test_split_has_no_shared_snapshots(small_dataset):
 
 def test_info_and_show_commands(small_dataset, tmp_path):
     root, _ = small_dataset
-    r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "info", "--data", str(root), "--json"],
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "dataset", "info", "--data", str(root), "--json"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     info = json.loads(r.stdout)[0]
     assert info["samples"] == 6 * 18 and 0 < info["label_zero_fraction"] < 1
     png = tmp_path / "show.png"
-    r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "show", "--data", str(root), "--vtd", "low",
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "dataset", "show", "--data", str(root), "--vtd", "low",
                         "--snapshot", "2", "--link", "Car1-Car3", "--out", str(png)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "show", "--data", str(root),
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "dataset", "show", "--data", str(root),
                         "--link", "Car9-Car1"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "Car9-Car1" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_missing_dataset_is_a_clear_error(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "info", "--data", str(tmp_path / "none")],
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "dataset", "info", "--data", str(tmp_path / "none")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "no dataset here" in r.stderr and "Traceback" not in r.stderr
 
@@ -118,7 +118,7 @@ def test_relabel_switches_the_scatterer_definition_and_back_exactly(small_datase
     with pytest.raises(DatasetError, match="dataset relabel"):
         build_dataset(root, scenario, ["low"], [1], cfg, workers=1, progress=False)
     assert relabel_dataset(root, ["low"], "all", workers=1, progress=False)["skipped"] == 6  # resumable
-    r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "relabel", "--data", str(root), "--quiet"],
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "dataset", "relabel", "--data", str(root), "--quiet"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "6 shards rewritten" in r.stdout, r.stderr
     for s, z in built.items():  # relabelled from the stored paths == written by the build
@@ -129,6 +129,6 @@ def test_relabel_switches_the_scatterer_definition_and_back_exactly(small_datase
         # the float64 box area, the relabel by the stored float32 box)
         assert np.array_equal(back["labels"] > 0, z["labels"] > 0)
         assert np.allclose(back["labels"], z["labels"], rtol=1e-5, atol=0), s
-    r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "relabel", "--data", str(root),
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "dataset", "relabel", "--data", str(root),
                         "--paths", "diffuse"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "--paths 'diffuse'" in r.stderr and "Traceback" not in r.stderr

@@ -86,7 +86,7 @@ def test_malformed_scenario_names_field_and_file(tmp_path, mutate, field):
 
 def test_malformed_scenario_stops_the_command_without_traceback(tmp_path):
     p = _write(tmp_path, lambda r: r["vehicles"]["Car1"].pop("start"))
-    r = subprocess.run([sys.executable, "-m", "nodes.cli", "dataset", "build", "--scenario", str(p),
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "dataset", "build", "--scenario", str(p),
                         "--out", str(tmp_path / "ds"), "--quiet"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert "vehicles.Car1.start" in r.stderr and str(p) in r.stderr

@@ -1,6 +1,6 @@
 """`somv2v channel fit` and `somv2v channel validate`.
 
-The dispatcher (nodes/cli.py) imports ``register`` lazily. Errors are SomError subclasses: the
+The dispatcher (runtime/cli.py) imports ``register`` lazily. Errors are SomError subclasses: the
 dispatcher prints their message, no traceback.
 """
 from __future__ import annotations

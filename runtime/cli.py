@@ -20,11 +20,11 @@ import sys
 
 # (command name, "module:register function", one-line help, what it needs if the module is absent)
 COMMANDS: list[tuple[str, str, str, str]] = [
-    ("launch", "nodes.cli_launch:register", "start the nodes of a YAML launch file", "the somv2v runtime (pip install -e .)"),
-    ("run", "nodes.cli_run:register", "run one node in the foreground", "the somv2v runtime (pip install -e .)"),
-    ("topic", "nodes.cli_topic:register", "list / echo / hz of live topics", "the somv2v runtime (pip install -e .)"),
-    ("bag", "nodes.cli_bag:register", "record / play / info of MCAP bags", "the somv2v runtime (pip install -e .)"),
-    ("bench", "nodes.cli_bench:register", "latency benchmark of the pipeline for 1, 6 and 18 links", "the somv2v runtime (pip install -e .)"),
+    ("launch", "runtime.cli_launch:register", "start the nodes of a YAML launch file", "the somv2v runtime (pip install -e .)"),
+    ("run", "runtime.cli_run:register", "run one node in the foreground", "the somv2v runtime (pip install -e .)"),
+    ("topic", "runtime.cli_topic:register", "list / echo / hz of live topics", "the somv2v runtime (pip install -e .)"),
+    ("bag", "runtime.cli_bag:register", "record / play / info of MCAP bags", "the somv2v runtime (pip install -e .)"),
+    ("bench", "runtime.cli_bench:register", "latency benchmark of the pipeline for 1, 6 and 18 links", "the somv2v runtime (pip install -e .)"),
     ("dataset", "somv2v.world.cli:register", "build / info / show of training datasets", "the world package (somv2v.world.cli) and the `rt` extra"),
     ("train", "somv2v.scar.cli:register", "train the ScaR SegNet", "the ScaR package (somv2v.scar.cli) and the `train` extra"),
     ("evaluate", "somv2v.scar.cli:register", "evaluate a ScaR model", "the ScaR package (somv2v.scar.cli) and the `train` extra"),

@@ -61,7 +61,7 @@ def _info(args):
 
 
 def _sim(args):
-    from .lidar_sim import simulate_to_bag
+    from nodes.lidar_sim import simulate_to_bag
     n = simulate_to_bag(args.output, seconds=args.seconds, vtd=args.vtd, scenario=args.scenario,
                         vehicles=args.vehicles, first_snapshot=args.first_snapshot, progress=True)
     print(f"wrote {n} scans to {args.output}")

@@ -1,7 +1,7 @@
 """ZeroMQ pub/sub for somv2v nodes: one XPUB socket per publishing node, one SUB per subscribing node.
 
 A message is two frames [topic, msgpack bytes] (msgs/README.md). Topics are found
-through the master (nodes/master.py): each Node heartbeats what it publishes and
+through the master (runtime/master.py): each Node heartbeats what it publishes and
 subscribes to, and connects its SUB socket to the endpoints the master returns.
 
 Why these choices:

@@ -1,4 +1,4 @@
-"""Run one node in this process: `python -m nodes.runner TYPE key:=value ... /a:=/b`.
+"""Run one node in this process: `python -m runtime.runner TYPE key:=value ... /a:=/b`.
 
 Sets up logging, turns SIGINT/SIGTERM into a clean stop, asks Linux to SIGTERM this
 process if the launcher dies (so no node outlives a killed launcher), and turns a
@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     if os.environ.get("SOMV2V_LAUNCHED"):
         _die_with_parent()
     if not argv:
-        print("usage: python -m nodes.runner NODE_TYPE [key:=value ...] [/topic:=/other ...]", file=sys.stderr)
+        print("usage: python -m runtime.runner NODE_TYPE [key:=value ...] [/topic:=/other ...]", file=sys.stderr)
         return 2
     try:
         params, remaps, name = parse_assignments(argv[1:])

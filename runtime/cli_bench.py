@@ -1,4 +1,4 @@
-"""`somv2v bench`: per-stage and end-to-end latency for 1, 6 and 18 links (see nodes/bench.py)."""
+"""`somv2v bench`: per-stage and end-to-end latency for 1, 6 and 18 links (see runtime/bench.py)."""
 
 
 def register(sub, name="bench"):

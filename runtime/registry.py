@@ -4,7 +4,7 @@ A node's main(params: dict, remaps: dict, name: str, should_stop: () -> bool) ru
 should_stop() is true. Modules are imported only when that node starts.
 """
 NODE_TYPES = {
-    "master": "nodes.master:main",
+    "master": "runtime.master:main",
     "lidar_sim": "nodes.lidar_sim:main",
     "replay": "nodes.replay:main",
     "scar": "nodes.scar:main",

@@ -1,9 +1,9 @@
-"""Launch files: parse and validate the YAML into NodeSpecs (pure; nodes/launcher.py runs them).
+"""Launch files: parse and validate the YAML into NodeSpecs (pure; runtime/launcher.py runs them).
 
     master: auto            # auto (default): start a master unless one answers; false: expect one
     env: {KEY: value}       # extra environment for every node
     nodes:
-      - node: scar          # the node type (nodes/registry.py)
+      - node: scar          # the node type (runtime/registry.py)
         name: scar          # unique; default = the node type
         params: {key: value}
         remap: {/from: /to}

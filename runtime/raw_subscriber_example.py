@@ -1,6 +1,6 @@
 """Subscribe to ChannelState with nothing but pyzmq + msgpack (+ numpy for the arrays).
 
-    python nodes/raw_subscriber_example.py /links/Car1-Car2/channel [count]
+    python runtime/raw_subscriber_example.py /links/Car1-Car2/channel [count]
 
 This is what a program in another language does (docs/streaming.md, msgs/README.md):
 1. ask the master (REQ socket at SOMV2V_MASTER_URI) for the node list: {"op": "list"};

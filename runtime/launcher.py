@@ -38,7 +38,7 @@ class Child:
         self.respawn_at: float | None = None
 
     def start(self) -> None:
-        cmd = [sys.executable, "-u", "-m", "nodes.runner", self.spec.node,
+        cmd = [sys.executable, "-u", "-m", "runtime.runner", self.spec.node,
                *to_assignments(self.spec.params, self.spec.remap, self.spec.name)]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                      env=self.env, start_new_session=True, text=True, bufsize=1, errors="replace")

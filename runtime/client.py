@@ -1,6 +1,6 @@
 """Subscribing from your own process: a small blocking client over the somv2v bus.
 
-    from nodes.client import Subscriber, channel_topics
+    from runtime.client import Subscriber, channel_topics
     with Subscriber(channel_topics(["Car1-Car2"])) as sub:
         for topic, state, recv_ns in sub:          # msgs.ChannelState
             print(state.link, state.summary["k_factor_db"])

@@ -60,7 +60,7 @@ def format_table(result: dict) -> str:
 
 def ensure_bag(path, seconds) -> Path:
     from .bag import bag_info
-    from .lidar_sim import simulate_to_bag
+    from nodes.lidar_sim import simulate_to_bag
     p = Path(path)
     if p.is_file():
         try:
@@ -81,7 +81,7 @@ def run_bench(link_counts=(1, 6, 18), seconds=5.0, bag=None, model=None, channel
     from .graph import GraphRun
     bag = ensure_bag(bag or "bags/bench_crossroad.mcap", seconds)
     frames = int(round(min(seconds, bag_info(bag)["duration_s"] + 0.1) * 10))
-    from .scar_model import load_model
+    from nodes.scar_model import load_model
     load_model(model)  # a missing or unfit model stops here with its name, before any process starts
     names = all_link_names()
     results = []

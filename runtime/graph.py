@@ -72,7 +72,7 @@ class GraphRun:
 
     def __enter__(self):
         self._log = open(self.log_path, "w")
-        self.proc = subprocess.Popen([sys.executable, "-m", "nodes.cli", "launch", str(self.launch_file)],
+        self.proc = subprocess.Popen([sys.executable, "-m", "runtime.cli", "launch", str(self.launch_file)],
                                      env=self.env, stdout=self._log, stderr=subprocess.STDOUT)
         return self
 
@@ -111,7 +111,7 @@ class GraphRun:
     def replay(self, bag, rate=1.0, start=0.0) -> subprocess.Popen:
         vehicles = sorted({v for l in self.links for v in l.split("-", 1)})
         topics = "[" + ",".join(f"/{v}/lidar" for v in vehicles) + "]"
-        return subprocess.Popen([sys.executable, "-m", "nodes.runner", "replay", f"bag:={bag}", f"rate:={rate}",
+        return subprocess.Popen([sys.executable, "-m", "runtime.runner", "replay", f"bag:={bag}", f"rate:={rate}",
                                  f"start:={start}", f"topics:={topics}", "wait_subscribers:=true",
                                  "__name:=replay"], env=dict(self.env, SOMV2V_LAUNCHED="1"),
                                 stdout=self._log, stderr=subprocess.STDOUT)
