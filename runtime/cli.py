@@ -25,6 +25,7 @@ COMMANDS: list[tuple[str, str, str, str]] = [
     ("topic", "runtime.cli_topic:register", "list / echo / hz of live topics", "the somv2v runtime (pip install -e .)"),
     ("bag", "runtime.cli_bag:register", "record / play / info of MCAP bags", "the somv2v runtime (pip install -e .)"),
     ("bench", "runtime.cli_bench:register", "latency benchmark of the pipeline for 1, 6 and 18 links", "the somv2v runtime (pip install -e .)"),
+    ("scenario", "somv2v.world.cli_scenario:register", "generate / show / validate scenario files", "the world package (somv2v.world)"),
     ("dataset", "somv2v.world.cli:register", "build / info / show of training datasets", "the world package (somv2v.world.cli) and the `rt` extra"),
     ("train", "somv2v.scar.cli:register", "train the ScaR SegNet", "the ScaR package (somv2v.scar.cli) and the `train` extra"),
     ("evaluate", "somv2v.scar.cli:register", "evaluate a ScaR model", "the ScaR package (somv2v.scar.cli) and the `train` extra"),

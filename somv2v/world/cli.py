@@ -38,20 +38,57 @@ def _vtds(text: str, scenario) -> list[str]:
     return vtds
 
 
+def scenario_files(items: list[str] | None) -> list[Path]:
+    """Scenario files from a mix of files and folders (a folder: its *.yaml, sorted)."""
+    out: list[Path] = []
+    for it in items or []:
+        p = Path(it)
+        if p.is_dir():
+            found = sorted(p.glob("*.yaml")) + sorted(p.glob("*.yml"))
+            if not found:
+                raise SomError(f"{p}: no scenario files (*.yaml) in this folder")
+            out += found
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise SomError(f"{p}: no such scenario file or folder")
+    return out
+
+
 def cmd_build(args) -> int:
-    from somv2v.world.dataset import BuildConfig, build_dataset
+    from somv2v.world.dataset import BuildConfig, build_dataset, build_scenes, scene_list
     from somv2v.world.scenario import load_scenario
 
-    sc = load_scenario(args.scenario)
-    vtds = _vtds(args.vtd, sc)
-    snaps = parse_snapshots(args.snapshots or f"1:{sc.snapshots}", sc.snapshots)
     if args.workers < 1:
         raise SomError(f"--workers must be >= 1, got {args.workers}")
+    if args.every < 1:
+        raise SomError(f"--every must be >= 1, got {args.every}")
     cfg = BuildConfig()
     if args.split_block:
         cfg.split_block = args.split_block
         cfg.split_guard = args.split_guard if args.split_guard is not None else max(0, args.split_block // 10)
-    r = build_dataset(Path(args.out), sc, vtds, snaps, cfg, workers=args.workers, progress=not args.quiet)
+    multi = args.scenarios or args.val_scenarios or args.test_scenarios
+    if multi:
+        if args.scenario or args.snapshots:
+            raise SomError("--scenarios builds whole scenes (sub-sampled with --every); "
+                           "--scenario and --snapshots are for a single-scene build")
+        scenes = scene_list({"train": scenario_files(args.scenarios), "val": scenario_files(args.val_scenarios),
+                             "test": scenario_files(args.test_scenarios)})
+        vtds = [v.strip() for v in args.vtd.split(",") if v.strip()]
+        for sc_info in scenes:
+            _vtds(args.vtd, load_scenario(sc_info["scenario"]))
+        r = build_scenes(Path(args.out), scenes, vtds, args.every, cfg, workers=args.workers,
+                         progress=not args.quiet, ray_address=args.ray)
+        roles = {k: sum(s["role"] == k for s in scenes) for k in ("train", "val", "test")}
+        print(f"dataset: {r['samples']} samples from {r['scenes']} scenes ({roles['train']} train, {roles['val']} val, "
+              f"{roles['test']} test held out) x {len(vtds)} VTD, {r['snapshots']} snapshots (every {args.every}th); "
+              f"{r['built']} built in {r['wall_s']:.1f} s, {r['bytes'] / 2**20:.1f} MiB in {args.out}")
+        return 0
+    sc = load_scenario(args.scenario)
+    vtds = _vtds(args.vtd, sc)
+    snaps = parse_snapshots(args.snapshots or f"1:{sc.snapshots}", sc.snapshots)[::args.every]
+    r = build_dataset(Path(args.out), sc, vtds, snaps, cfg, workers=args.workers, progress=not args.quiet,
+                      ray_address=args.ray)
     print(f"dataset: {r['samples']} samples ({len(vtds)} VTD x {len(snaps)} snapshots x {len(sc.links)} links), "
           f"{r['built']} snapshots built in {r['wall_s']:.1f} s, {r['bytes'] / 2**20:.1f} MiB in {args.out}")
     return 0
@@ -113,14 +150,30 @@ def _found_vtds(root: Path, text: str | None) -> list[str]:
 def cmd_info(args) -> int:
     import json
 
+    from somv2v.world.dataset import is_multiscene, read_scenes
+
     root = Path(args.data)
-    vtds = _found_vtds(root, args.vtd)
-    rows = [dataset_stats(root, v) for v in vtds]
+    if is_multiscene(root):
+        rows = []
+        for sc in read_scenes(root):
+            d = Path(sc["root"])
+            for v in _found_vtds(d, args.vtd):
+                r = dataset_stats(d, v)
+                r.update(scene=sc["name"], role=sc["role"], kind=sc["kind"])
+                rows.append(r)
+    else:
+        rows = [dataset_stats(root, v) for v in _found_vtds(root, args.vtd)]
     if args.json:
         print(json.dumps(rows, indent=1))
         return 0
+    if rows and "scene" in rows[0]:
+        tot = {k: sum(r["split"][k] for r in rows) for k in ("train", "val", "test")}
+        print(f"{len({r['scene'] for r in rows})} scenes: {sum(r['samples'] for r in rows)} samples, "
+              f"train/val/test {tot['train']}/{tot['val']}/{tot['test']}, {sum(r['bytes'] for r in rows) / 2**20:.1f} MiB")
     for r in rows:
         sp = r["split"]
+        if "scene" in r:
+            print(f"scene {r['scene']} ({r['kind']}, {r['role']}{' scene held out' if r['role'] != 'train' else ''}):")
         print(f"[{r['vtd']}] {r['samples']} samples from {r['snapshots']} snapshots, {r['bytes'] / 2**20:.1f} MiB")
         print(f"  split train/val/test: {sp['train']}/{sp['val']}/{sp['test']} (guard dropped {r['guard_dropped']})")
         print(f"  label cells that are zero: {100 * r['label_zero_fraction']:.1f} %")
@@ -161,9 +214,19 @@ def register(sub, name="dataset"):
 
     b = dsub.add_parser("build", help="build (or resume) the dataset: LiDAR + ray tracing + features",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    b.add_argument("--scenario", default=None, help="scenario YAML (default: the shipped crossroad)")
+    b.add_argument("--scenario", default=None, help="scenario YAML of a single-scene build (default: the shipped crossroad)")
+    b.add_argument("--scenarios", nargs="+", default=None, metavar="FILE_OR_DIR",
+                   help="multi-scene build: training scenes (block split into train/val/test)")
+    b.add_argument("--val-scenarios", nargs="+", default=None, metavar="FILE_OR_DIR",
+                   help="held-out validation scenes (every snapshot in val; never trained on)")
+    b.add_argument("--test-scenarios", nargs="+", default=None, metavar="FILE_OR_DIR",
+                   help="held-out test scenes (every snapshot in test; never trained or selected on)")
+    b.add_argument("--every", type=int, default=1, help="keep every k-th snapshot (sub-sampling)")
+    b.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="build on Ray: a local Ray, or join the cluster at ADDRESS (the `ray` extra)")
     b.add_argument("--vtd", default="high,medium,low", help="comma-separated traffic densities")
     b.add_argument("--snapshots", default=None, help="range A:B (inclusive), N, or a comma list (default: all)")
+
     b.add_argument("--out", default="data", help="dataset directory")
     b.add_argument("--workers", type=int, default=2, help="worker processes")
     b.add_argument("--split-block", type=int, default=None,

@@ -16,6 +16,13 @@ reflection, static, dynamic), the strongest ``store_paths`` paths as ragged arra
 ``path_object`` int32 [P,D], ``path_class`` uint8 [P]) and the scatterers
 (``scat_offsets`` int64 [L+1], ``scatterers`` float32 [S,3], ``scat_object`` int32 [S]).
 
+A multi-scene dataset (``somv2v dataset build --scenarios ...``) holds one such directory
+per scene, ``ROOT/<scene>/<vtd>/...``, and ``ROOT/scenes.json`` listing the scenes and
+their roles: a ``train`` scene is split into train / val / test blocks like a single-scene
+dataset; a ``val`` or ``test`` scene is held out whole (every snapshot in that split), so a
+test layout is never trained or selected on. ``load_samples`` and ``read_manifest`` take
+either kind of root; each scene directory is itself a valid single-scene dataset.
+
 A shard is written to a temporary name and renamed, so an interrupted build leaves only
 complete shards, and a rerun skips them (resume). Results do not depend on the number of
 workers: the LiDAR noise is seeded per (vehicle, snapshot) and the ray tracer is
@@ -49,7 +56,7 @@ PATH_CLASSES = ("los", "ground", "static", "dynamic")
 class BuildConfig:
     lidar: LidarConfig = field(default_factory=LidarConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)
-    rt_max_depth: int = 2
+    rt_max_depth: int = 3  # specular paths to depth 3: twice the scatterers of depth 2, as stable (docs/world/label.md)
     rt_samples_per_src: int = 50_000
     rt_seed: int = 7
     scat_max_paths: int = 64
@@ -79,7 +86,20 @@ def path_class(kind: np.ndarray, obj: np.ndarray, vehicle_ids: np.ndarray, groun
     return cls
 
 
-def _manifest(scenario: Scenario, vtd: str, cfg: BuildConfig, world: World) -> dict:
+ROLES = ("train", "val", "test")
+
+
+def role_split(n_snapshots: int, cfg: BuildConfig, role: str) -> np.ndarray:
+    """Per-snapshot split of a scene: the block split for a training scene, all val or all
+    test for a held-out one."""
+    if role not in ROLES:
+        raise DatasetError(f"scene role {role!r}: expected one of {', '.join(ROLES)}")
+    if role == "train":
+        return split_assignment(n_snapshots, cfg.split_block, cfg.split_guard, cfg.split_seed)
+    return np.full(n_snapshots, SPLITS.index(role), dtype=np.int64)
+
+
+def _manifest(scenario: Scenario, vtd: str, cfg: BuildConfig, world: World, role: str = "train") -> dict:
     return {
         "format_version": FORMAT_VERSION,
         "scenario": str(scenario.path),
@@ -92,11 +112,14 @@ def _manifest(scenario: Scenario, vtd: str, cfg: BuildConfig, world: World) -> d
         "objects": world.object_names,
         "vehicles": list(world.vehicles),
         "config": asdict(cfg),
-        "split": split_assignment(scenario.snapshots, cfg.split_block, cfg.split_guard, cfg.split_seed).tolist(),
+        "scene": scenario.name,
+        "scene_kind": scenario.kind,
+        "role": role,
+        "split": role_split(scenario.snapshots, cfg, role).tolist(),
     }
 
 
-_SETTINGS_KEYS = ("format_version", "scenario_sha256", "vtd", "snapshots", "links", "objects", "config")
+_SETTINGS_KEYS = ("format_version", "scenario_sha256", "vtd", "snapshots", "links", "objects", "config", "role")
 
 
 class SnapshotBuilder:
@@ -132,7 +155,9 @@ class SnapshotBuilder:
                                                    which=cfg.scat_paths)
             label, counted = scatterer_label(scat, f.box, tx, rx, cfg.features)
             cls = path_class(lp.kind, lp.obj, self.vehicle_ids, w.object_index["ground"])
-            power = np.bincount(cls, weights=lp.power, minlength=4)[:4]
+            # Summed in sorted order: Sionna's path order varies with its thread scheduling,
+            # and a float sum in another order differs in the last bits between runs.
+            power = np.array([np.sort(lp.power[cls == c]).sum() for c in range(4)])
             keep = np.argsort(-lp.power, kind="stable")[:cfg.store_paths]
             out["features"].append(f.maps.astype(np.float16))
             out["labels"].append(label)
@@ -181,31 +206,21 @@ def write_shard(path: Path, arrays: dict) -> None:
     os.replace(tmp, path)  # atomic: a shard is either complete or absent
 
 
-def _worker(scenario_path: str, vtd: str, cfg: BuildConfig, out_dir: str, snapshots: list[int], q) -> None:
-    try:
-        builder = SnapshotBuilder(load_scenario(scenario_path), vtd, cfg)
-        for s in snapshots:
-            write_shard(Path(out_dir) / shard_name(s), builder.build(s))
-            q.put(("done", s))
-    except BaseException as e:  # report, then let the parent stop the build
-        q.put(("error", f"{type(e).__name__}: {e}"))
-        raise
-
-
 def _only_label_differs(old_cfg: dict, new_cfg: dict) -> bool:
     new = json.loads(json.dumps(new_cfg))
     strip = lambda c: {k: v for k, v in c.items() if k != "scat_paths"}  # noqa: E731
     return strip(old_cfg) == strip(new)
 
 
-def prepare_vtd_dir(root: Path, scenario: Scenario, vtd: str, cfg: BuildConfig) -> Path:
+def prepare_vtd_dir(root: Path, scenario: Scenario, vtd: str, cfg: BuildConfig, role: str = "train") -> Path:
     """Create ROOT/<vtd> with its manifest, or check an existing one matches (resume)."""
     d = root / vtd
     d.mkdir(parents=True, exist_ok=True)
-    man = _manifest(scenario, vtd, cfg, World(scenario, vtd))
+    man = _manifest(scenario, vtd, cfg, World(scenario, vtd), role)
     mpath = d / "manifest.json"
     if mpath.exists():
         old = json.loads(mpath.read_text())
+        old.setdefault("role", "train")  # manifests before multi-scene datasets
         diff = [k for k in _SETTINGS_KEYS if old.get(k) != json.loads(json.dumps(man[k]))]
         if diff:
             hint = ""
@@ -224,49 +239,188 @@ def prepare_vtd_dir(root: Path, scenario: Scenario, vtd: str, cfg: BuildConfig) 
 
 
 def build_dataset(root: Path, scenario: Scenario, vtds: list[str], snapshots: list[int],
-                  cfg: BuildConfig | None = None, workers: int = 2, progress: bool = True) -> dict:
-    """Build (or resume) the shards of ``snapshots`` for each VTD; returns timing and size."""
-    import multiprocessing as mp
+                  cfg: BuildConfig | None = None, workers: int = 2, progress: bool = True,
+                  ray_address: str | None = None, role: str = "train") -> dict:
+    """Build (or resume) the shards of ``snapshots`` for each VTD; returns timing and size.
 
-    from tqdm import tqdm
-
+    ``ray_address``: None runs a local process pool of ``workers``; "local" starts a local
+    Ray, anything else joins that Ray cluster (``somv2v.world.build_ray``).
+    """
     cfg = cfg or BuildConfig()
     for s in snapshots:
         scenario.check_snapshot(s)
     t0 = time.perf_counter()
-    todo = []
+    tasks, dirs = [], []
     for vtd in vtds:
         scenario.vehicles_of(vtd)
-        d = prepare_vtd_dir(root, scenario, vtd, cfg)
-        missing = [s for s in snapshots if not (d / shard_name(s)).exists()]
-        todo.append((vtd, d, missing))
-    total = sum(len(m) for _, _, m in todo)
-    done = len(vtds) * len(snapshots) - total
-    bar = tqdm(total=len(vtds) * len(snapshots), initial=done, unit="snap", desc="dataset",
-               disable=not progress, smoothing=0.05)
-    ctx = mp.get_context("spawn")  # Dr.Jit's threads do not survive fork
-    q = ctx.Queue()
-    for vtd, d, missing in todo:
-        if not missing:
-            continue
-        bar.set_postfix_str(vtd)
-        n = max(1, min(workers, len(missing)))
-        chunks = [missing[i::n] for i in range(n)]
-        procs = [ctx.Process(target=_worker, args=(str(scenario.path), vtd, cfg, str(d), c, q), daemon=True)
-                 for c in chunks if c]
+        d = prepare_vtd_dir(root, scenario, vtd, cfg, role)
+        dirs.append(d)
+        tasks += [BuildTask(str(scenario.path), vtd, s, str(d)) for s in snapshots if not (d / shard_name(s)).exists()]
+    run_tasks(tasks, cfg, len(vtds) * len(snapshots), workers, progress, ray_address)
+    size = sum(f.stat().st_size for d in dirs for f in d.glob("snap_*.npz"))
+    return {"wall_s": time.perf_counter() - t0, "bytes": size, "built": len(tasks),
+            "samples": len(vtds) * len(snapshots) * len(scenario.links)}
+
+
+SCENES_FILE = "scenes.json"
+
+
+def scene_list(paths_by_role: dict[str, list[Path]]) -> list[dict]:
+    """[{name, scenario, role, kind}] for the scenario files of each role; names must be unique."""
+    out, seen = [], {}
+    for role, paths in paths_by_role.items():
+        for p in paths:
+            sc = load_scenario(p)
+            name = Path(p).stem
+            if name in seen:
+                raise DatasetError(f"two scenarios are both named {name!r} ({seen[name]} and {p}); rename one")
+            seen[name] = p
+            out.append({"name": name, "scenario": str(p), "role": role, "kind": sc.kind,
+                        "scenario_sha256": hashlib.sha256(Path(p).read_bytes()).hexdigest()})
+    if not out:
+        raise DatasetError("no scenarios given")
+    return out
+
+
+def build_scenes(root: Path, scenes: list[dict], vtds: list[str], every: int = 1,
+                 cfg: BuildConfig | None = None, workers: int = 2, progress: bool = True,
+                 ray_address: str | None = None) -> dict:
+    """Build (or resume) a multi-scene dataset: a shard per scene, VTD and every ``every``-th
+    snapshot, one ``scenes.json``. A rerun with other scenes, roles or sub-sampling is refused."""
+    cfg = cfg or BuildConfig()
+    if every < 1:
+        raise DatasetError(f"--every must be >= 1, got {every}")
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    index = {"format_version": FORMAT_VERSION, "every": every, "vtds": list(vtds), "scenes": scenes}
+    ipath = root / SCENES_FILE
+    if ipath.exists():
+        old = json.loads(ipath.read_text())
+        if old != json.loads(json.dumps(index)):
+            raise DatasetError(f"{root}: was built with other scenes, roles, VTDs or --every; "
+                               f"use another --out, or delete it to rebuild")
+    else:
+        tmp = ipath.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(index, indent=1))
+        os.replace(tmp, ipath)
+    t0 = time.perf_counter()
+    tasks, dirs, total, samples = [], [], 0, 0
+    for sc_info in scenes:
+        sc = load_scenario(sc_info["scenario"])
+        snaps = list(range(1, sc.snapshots + 1, every))
+        for vtd in vtds:
+            sc.vehicles_of(vtd)
+            d = prepare_vtd_dir(root / sc_info["name"], sc, vtd, cfg, sc_info["role"])
+            dirs.append(d)
+            total += len(snaps)
+            samples += len(snaps) * len(sc.links)
+            tasks += [BuildTask(str(sc.path), vtd, s, str(d)) for s in snaps if not (d / shard_name(s)).exists()]
+    run_tasks(tasks, cfg, total, workers, progress, ray_address)
+    size = sum(f.stat().st_size for d in dirs for f in d.glob("snap_*.npz"))
+    return {"wall_s": time.perf_counter() - t0, "bytes": size, "built": len(tasks), "samples": samples,
+            "snapshots": total, "scenes": len(scenes)}
+
+
+@dataclass(frozen=True)
+class BuildTask:
+    """One shard to build: a snapshot of one scenario at one VTD, written into ``out_dir``."""
+    scenario: str
+    vtd: str
+    snapshot: int
+    out_dir: str
+
+    @property
+    def group(self) -> tuple[str, str]:
+        return (self.scenario, self.vtd)
+
+
+class BuilderCache:
+    """SnapshotBuilders by (scenario, VTD), the last few kept: a builder costs seconds to make
+    (meshes, Embree, the Sionna scene), a shard about as much to build."""
+
+    def __init__(self, cfg: BuildConfig, keep: int = 2):
+        self.cfg, self.keep, self._b = cfg, keep, {}
+
+    def get(self, task: BuildTask) -> SnapshotBuilder:
+        key = task.group
+        if key not in self._b:
+            while len(self._b) >= self.keep:
+                old = self._b.pop(next(iter(self._b)))
+                old.rt.close()
+            self._b[key] = SnapshotBuilder(load_scenario(task.scenario), task.vtd, self.cfg)
+        return self._b[key]
+
+
+def build_task(cache: BuilderCache, task: BuildTask) -> dict:
+    return cache.get(task).build(task.snapshot)
+
+
+def _pool_worker(cfg: BuildConfig, jobs, q) -> None:
+    cache = BuilderCache(cfg)
+    try:
+        while True:
+            chunk = jobs.get()
+            if chunk is None:
+                return
+            for t in chunk:
+                write_shard(Path(t.out_dir) / shard_name(t.snapshot), build_task(cache, t))
+                q.put(("done", t.snapshot))
+    except BaseException as e:  # report, then let the parent stop the build
+        q.put(("error", f"{type(e).__name__}: {e}"))
+        raise
+
+
+def chunk_tasks(tasks: list[BuildTask], workers: int) -> list[list[BuildTask]]:
+    """Runs of consecutive tasks of one (scenario, VTD), small enough to balance the workers
+    and large enough that each builder serves many shards."""
+    size = max(1, -(-len(tasks) // (workers * 4)))
+    chunks: list[list[BuildTask]] = []
+    for t in tasks:
+        if chunks and chunks[-1][0].group == t.group and len(chunks[-1]) < size:
+            chunks[-1].append(t)
+        else:
+            chunks.append([t])
+    return chunks
+
+
+def run_tasks(tasks: list[BuildTask], cfg: BuildConfig, total: int, workers: int = 2, progress: bool = True,
+              ray_address: str | None = None) -> None:
+    """Build every task's shard, on a local process pool or on Ray; a tqdm bar over ``total``."""
+    import multiprocessing as mp
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, initial=total - len(tasks), unit="snap", desc="dataset", disable=not progress,
+               smoothing=0.05)
+    try:
+        if not tasks:
+            return
+        if ray_address is not None:
+            from somv2v.world.build_ray import run_tasks_on_ray
+            run_tasks_on_ray(tasks, cfg, ray_address, on_done=lambda: bar.update(1))
+            return
+        ctx = mp.get_context("spawn")  # Dr.Jit's threads do not survive fork
+        q, jobs = ctx.Queue(), ctx.Queue()
+        chunks = chunk_tasks(tasks, workers)
+        for c in chunks:
+            jobs.put(c)
+        n = max(1, min(workers, len(chunks)))
+        for _ in range(n):
+            jobs.put(None)
+        procs = [ctx.Process(target=_pool_worker, args=(cfg, jobs, q), daemon=True) for _ in range(n)]
         for p in procs:
             p.start()
-        remaining = len(missing)
+        remaining = len(tasks)
         try:
             while remaining:
                 try:
                     kind, val = q.get(timeout=5)
                 except queue.Empty:
                     if not any(p.is_alive() for p in procs):
-                        raise DatasetError(f"{d}: the build workers stopped with {remaining} snapshots left")
+                        raise DatasetError(f"the build workers stopped with {remaining} snapshots left")
                     continue
                 if kind == "error":
-                    raise DatasetError(f"{d}: a build worker failed: {val}")
+                    raise DatasetError(f"a build worker failed: {val}")
                 remaining -= 1
                 bar.update(1)
         finally:
@@ -274,18 +428,42 @@ def build_dataset(root: Path, scenario: Scenario, vtds: list[str], snapshots: li
                 if p.is_alive() and remaining:
                     p.terminate()
                 p.join()
-    bar.close()
-    wall = time.perf_counter() - t0
-    size = sum(f.stat().st_size for vtd in vtds for f in (root / vtd).glob("snap_*.npz"))
-    return {"wall_s": wall, "bytes": size, "built": total,
-            "samples": len(vtds) * len(snapshots) * len(scenario.links)}
+    finally:
+        bar.close()
 
 
 # ----------------------------------------------------------------------------------------
 # Reading
 
 
+def is_multiscene(root: Path) -> bool:
+    return (Path(root) / SCENES_FILE).exists()
+
+
+def read_scenes(root: Path) -> list[dict]:
+    """The scenes of a multi-scene root ([{name, scenario, role, kind}]); one pseudo-scene for
+    a single-scene root."""
+    root = Path(root)
+    if not is_multiscene(root):
+        return [{"name": "", "scenario": None, "role": "train", "kind": None, "root": str(root)}]
+    try:
+        index = json.loads((root / SCENES_FILE).read_text())
+    except json.JSONDecodeError as e:
+        raise DatasetError(f"{root / SCENES_FILE}: unreadable ({e})") from None
+    return [dict(sc, root=str(root / sc["name"])) for sc in index["scenes"]]
+
+
 def read_manifest(root: Path, vtd: str) -> dict:
+    """The manifest of ROOT/<vtd>; for a multi-scene root, the first scene's (all scenes share
+    the build settings), with ``scenes`` listing every scene."""
+    if is_multiscene(root):
+        scenes = read_scenes(root)
+        have = [sc for sc in scenes if (Path(sc["root"]) / vtd / "manifest.json").exists()]
+        if not have:
+            raise DatasetError(f"{root}: no scene has VTD {vtd!r}")
+        man = read_manifest(Path(have[0]["root"]), vtd)
+        man["scenes"] = scenes
+        return man
     p = Path(root) / vtd / "manifest.json"
     if not p.exists():
         raise DatasetError(f"{p.parent}: no dataset here (missing manifest.json); "
@@ -309,7 +487,25 @@ def load_shard(path: Path) -> dict:
 
 
 def load_samples(root: Path, vtd: str, split: str | None = None, keys=("features", "labels", "boxes")) -> dict:
-    """Stack the per-link samples of one VTD (optionally one split) into arrays."""
+    """Stack the per-link samples of one VTD (optionally one split) into arrays.
+
+    A multi-scene root stacks its scenes (``scene``: the index into ``read_scenes``); held-out
+    scenes contribute only to their own split."""
+    if is_multiscene(root):
+        parts = []
+        for i, sc in enumerate(read_scenes(root)):
+            d = Path(sc["root"])
+            if not (d / vtd / "manifest.json").exists():
+                continue
+            try:
+                z = load_samples(d, vtd, split, keys)
+            except DatasetError:
+                continue  # this scene has nothing in the split
+            z["scene"] = np.full(len(z["snapshot"]), i)
+            parts.append(z)
+        if not parts:
+            raise DatasetError(f"{root}: no shards of VTD {vtd}{'' if split is None else ' in split ' + split}")
+        return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     man = read_manifest(root, vtd)
     assign = np.asarray(man["split"])
     want = None if split is None else SPLITS.index(split)

@@ -140,19 +140,28 @@ class RayTracer:
         if missing:
             raise SomError(f"Sionna scene lost objects: {sorted(missing)[:5]}")
         self._solver = rt.PathSolver(deterministic=True)
-        self._base_centre = {n: self._bbox_centre(n, 1) for n in world.vehicles}
-
-    def _bbox_centre(self, name: str, snapshot: int) -> np.ndarray:
-        m = self.world.vehicle_mesh_at(name, snapshot)
-        return m.bounds.mean(axis=0)
+        # Each vehicle's vertices as loaded (snapshot 1). Sionna's ``position`` setter moves a
+        # mesh by adding a float32 offset to its current vertices, so after many moves the
+        # vertices (and the paths) depend on the order the snapshots were solved in, and a
+        # shard would differ between a process pool and Ray. Setting the vertices from this
+        # copy makes every snapshot's geometry a function of the snapshot alone.
+        params = self.scene.mi_scene_params
+        self._vp_keys = {n: self.scene.objects[n]._mi_mesh.id() + ".vertex_positions" for n in world.vehicles}
+        self._base_vertices = {n: np.array(params[k], dtype=np.float64).reshape(-1, 3)
+                               for n, k in self._vp_keys.items()}
 
     def set_snapshot(self, snapshot: int) -> None:
+        import mitsuba as mi
+
         w, sc = self.world, self.world.scenario
+        params = self.scene.mi_scene_params
         for n, v in w.vehicles.items():
             obj = self.scene.objects[n]
             shift = v.centre(snapshot) - v.centre(1)
-            obj.position = [float(x) for x in self._base_centre[n] + shift]
+            params[self._vp_keys[n]] = mi.Float((self._base_vertices[n] + shift).astype(np.float32).ravel())
             obj.velocity = [float(x) for x in v.velocity_mps(snapshot, sc.rate_hz)]
+        params.update()
+        self.scene.scene_geometry_updated()
         for n in self.ends:
             v = w.vehicles[n]
             p = [float(x) for x in v.mount_world(snapshot)]

@@ -84,6 +84,9 @@ def relabel_dataset(root: Path, vtds: list[str], which: str = "specular", worker
 
     if which not in SCATTERER_PATHS:
         raise DatasetError(f"--paths {which!r}: expected one of {', '.join(SCATTERER_PATHS)}")
+    if which == "specular+diffuse":
+        raise DatasetError("--paths specular+diffuse sums the diffuse power of every ray-traced path, and a shard "
+                           "stores only the strongest; rebuild the dataset instead")
     stats = {"rewritten": 0, "skipped": 0, "possibly_incomplete_links": 0, "by_vtd": {}}
     for vtd in vtds:
         man = read_manifest(root, vtd)

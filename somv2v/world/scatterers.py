@@ -28,8 +28,10 @@ import numpy as np
 
 from somv2v.world.raytrace import LinkPaths
 
-SCATTERER_PATHS = ("specular", "all")
+SCATTERER_PATHS = ("specular", "all", "specular+diffuse")
 SPECULAR = 1  # sionna.rt.constants.InteractionType.SPECULAR
+DIFFUSE = 2  # sionna.rt.constants.InteractionType.DIFFUSE
+DIFFUSE_PATCH_M = 1.0  # edge of the surface patches that diffuse power is summed over
 
 
 def is_specular(kind: np.ndarray) -> np.ndarray:
@@ -47,6 +49,8 @@ def strongest_paths(paths: LinkPaths, max_paths: int = 64, dynamic_range_db: flo
     """
     if which not in SCATTERER_PATHS:
         raise ValueError(f"scatterer paths {which!r}: expected one of {SCATTERER_PATHS}")
+    if which == "specular+diffuse":
+        which = "specular"  # the diffuse part is aggregated by diffuse_patches, not picked per path
     p = paths.power
     if len(p) == 0:
         return np.zeros(0, dtype=np.int64)
@@ -68,4 +72,75 @@ def scatterers_from_paths(paths: LinkPaths, ground_index: int = 0, max_paths: in
     kind, obj, vert = paths.kind[idx], paths.obj[idx], paths.vertices[idx]
     sel = (kind > 0) & (obj != ground_index) & (obj >= 0)
     pts = vert[sel].reshape(-1, 3).astype(np.float32)
-    return (pts, obj[sel].astype(np.int32)) if return_objects else pts
+    ob = obj[sel].astype(np.int32)
+    if which == "specular+diffuse":
+        dp, dob, _ = diffuse_patches(paths, ground_index, dynamic_range_db)
+        pts, ob = np.concatenate([pts, dp]), np.concatenate([ob, dob])
+    return (pts, ob) if return_objects else pts
+
+
+def diffuse_patches(paths: LinkPaths, ground_index: int = 0, dynamic_range_db: float = 40.0,
+                    patch_m: float = DIFFUSE_PATCH_M):
+    """Diffuse scattering as scatterers that converge with the ray count.
+
+    Sionna RT makes every sampled ray that hits a surface into its own diffuse path, with a
+    power of ~1/rays: one such path is a sample, not a scatterer. Their *sum* over a surface
+    patch is a Monte Carlo estimate of the power that patch scatters toward the Rx, and that
+    converges as rays grow. So the diffuse power of each path is summed per (object, patch)
+    at its diffuse interaction points (``patch_m`` cubes, world-aligned; ground hits left
+    out, as the ground is its own channel component), and a patch whose summed power is
+    within ``dynamic_range_db`` of the strongest path of any kind becomes one scatterer at
+    its power-weighted centroid (which lies on the surface).
+
+    Returns (points float32 [S, 3], objects int32 [S], mask [P] of the diffuse paths whose
+    power a kept patch carries: for the completeness figure).
+    """
+    p = paths.power
+    kind, obj, vert = np.asarray(paths.kind), np.asarray(paths.obj), np.asarray(paths.vertices)
+    empty = (np.zeros((0, 3), np.float32), np.zeros(0, np.int32), np.zeros(len(p), bool))
+    if len(p) == 0:
+        return empty
+    hit = (kind == DIFFUSE) & (obj != ground_index) & (obj >= 0)  # [P, D]
+    pi, di = np.nonzero(hit)
+    if len(pi) == 0:
+        return empty
+    pts = vert[pi, di].astype(np.float64)
+    w = p[pi]
+    cell = np.floor(pts / patch_m).astype(np.int64)
+    key = np.column_stack([obj[pi, di].astype(np.int64), cell])
+    uniq, inv = np.unique(key, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    tot = np.bincount(inv, weights=w, minlength=len(uniq))
+    keep = tot >= p.max() * 10 ** (-dynamic_range_db / 10)
+    if not keep.any():
+        return empty
+    cen = np.stack([np.bincount(inv, weights=w * pts[:, k], minlength=len(uniq)) for k in range(3)], 1)
+    cen = cen[keep] / tot[keep, None]
+    carried = np.zeros(len(p), bool)
+    carried[pi[keep[inv]]] = True
+    return cen.astype(np.float32), uniq[keep, 0].astype(np.int32), carried
+
+
+def label_power_share(paths: LinkPaths, ground_index: int = 0, max_paths: int = 64,
+                      dynamic_range_db: float = 40.0, which: str = "specular") -> dict:
+    """How much of the link's non-LoS ray-traced power a label definition accounts for.
+
+    ``label``: share carried by the label's paths (specular paths picked, diffuse paths whose
+    patch was kept); ``with_ground``: the same plus the specular ground reflection, which
+    the channel model has as its own component.
+    """
+    p = paths.power
+    kind, obj = np.asarray(paths.kind), np.asarray(paths.obj)
+    has = kind > 0
+    nlos = has.any(1)
+    total = float(p[nlos].sum())
+    if total <= 0:
+        return {"label": float("nan"), "with_ground": float("nan"), "nlos_power": 0.0}
+    mask = np.zeros(len(p), bool)
+    mask[strongest_paths(paths, max_paths, dynamic_range_db, which)] = True
+    if which == "specular+diffuse":
+        mask |= diffuse_patches(paths, ground_index, dynamic_range_db)[2]
+    ground_only = is_specular(kind) & ((obj == ground_index) | ~has).all(1)
+    mask &= nlos
+    return {"label": float(p[mask & ~ground_only].sum() / total),
+            "with_ground": float(p[mask | ground_only].sum() / total), "nlos_power": total}

@@ -41,9 +41,13 @@ class Trees:
     trunk_height: float
     crown_radius: float
     crown_height: float
+    explicit: tuple[tuple[float, float], ...] | None = None  # `positions:` in the file
 
     def positions(self) -> np.ndarray:
-        """Tree (x, y) positions: rows on both sides of both arms of both streets."""
+        """Tree (x, y) positions: the file's list, or rows on both sides of both arms of both
+        streets (the crossroad's form)."""
+        if self.explicit is not None:
+            return np.asarray(self.explicit, dtype=float).reshape(-1, 2)
         along = np.arange(self.start, self.stop + 1e-9, self.spacing)
         pts = []
         for d in along:
@@ -96,6 +100,39 @@ class Vehicle:
 
 
 @dataclass(frozen=True)
+class Street:
+    """A straight street along the x or y axis (generated scenarios carry them; optional).
+
+    Right-hand traffic: on an x street the +x lanes lie at y < centre; on a y street the +y
+    lanes lie at x > centre. Lane i (0 = innermost) of a direction has its centre line at
+    (i + 0.5) * lane_width from the street's centre line. A parking strip, where present,
+    lies outside the lanes on both sides, then the sidewalk.
+    """
+    name: str
+    axis: str  # "x" or "y"
+    centre: float  # the other coordinate of the centre line
+    start: float  # extent along the axis
+    stop: float
+    lanes: int  # per direction
+    lane_width: float
+    parking: float  # width of the parking strip on each side (0: none)
+    sidewalk: float
+
+    @property
+    def road_half_width(self) -> float:
+        return self.lanes * self.lane_width + self.parking
+
+    @property
+    def corridor_half_width(self) -> float:
+        return self.road_half_width + self.sidewalk
+
+    def lane_offsets(self, direction: int) -> list[float]:
+        """Signed offsets from the centre line of the lanes that drive toward +axis (1) or -axis (-1)."""
+        side = -1.0 if (direction > 0) == (self.axis == "x") else 1.0
+        return [side * (i + 0.5) * self.lane_width for i in range(self.lanes)]
+
+
+@dataclass(frozen=True)
 class Link:
     name: str
     tx: str
@@ -119,6 +156,8 @@ class Scenario:
     vehicles: dict[str, Vehicle]
     vtd: dict[str, tuple[str, ...]]
     links: tuple[Link, ...]
+    streets: tuple[Street, ...] = ()
+    kind: str = "crossroad"
     raw: dict = field(repr=False, compare=False, default_factory=dict)
 
     def stamp_ns(self, snapshot: int) -> int:
@@ -257,12 +296,21 @@ def parse_scenario(raw: dict, path: Path) -> Scenario:
     if traw is not None:
         trunk = c.get(traw, "trunk", "trees")
         crown = c.get(traw, "crown", "trees")
+        explicit = None
+        if isinstance(traw, dict) and "positions" in traw:
+            praw = traw["positions"]
+            if not isinstance(praw, list):
+                c.fail("trees.positions", "expected a list of [x, y]")
+            explicit = tuple(c.check(q, f"trees.positions[{i}]", ("vec", 2)) for i, q in enumerate(praw))
+        # The row fields (the crossroad's form) are required unless explicit positions are given.
+        row = (lambda key, default: ...) if explicit is None else (lambda key, default: default)
         trees = Trees(
             material=material(c.get(traw, "material", "trees"), "trees.material"),
-            offset=c.get(traw, "offset", "trees", kind="pos"),
-            spacing=c.get(traw, "spacing", "trees", kind="pos"),
-            start=c.get(traw, "from", "trees", kind="num"),
-            stop=c.get(traw, "to", "trees", kind="num"),
+            offset=c.get(traw, "offset", "trees", row("offset", 1.0), kind="pos"),
+            spacing=c.get(traw, "spacing", "trees", row("spacing", 1.0), kind="pos"),
+            start=c.get(traw, "from", "trees", row("from", 0.0), kind="num"),
+            stop=c.get(traw, "to", "trees", row("to", 0.0), kind="num"),
+            explicit=explicit,
             trunk_width=c.get(trunk, "width", "trees.trunk", kind="pos"),
             trunk_height=c.get(trunk, "height", "trees.trunk", kind="pos"),
             crown_radius=c.get(crown, "radius", "trees.crown", kind="pos"),
@@ -346,7 +394,30 @@ def parse_scenario(raw: dict, path: Path) -> Scenario:
     if len({ln.name for ln in links}) != len(links):
         c.fail("links", "lists the same (tx, rx) pair twice")
 
+    streets = []
+    sraw = c.get(raw, "streets", "", [])
+    if not isinstance(sraw, list):
+        c.fail("streets", "expected a list")
+    for i, st in enumerate(sraw):
+        where = f"streets[{i}]"
+        axis = c.get(st, "axis", where, kind="str")
+        if axis not in ("x", "y"):
+            c.fail(f"{where}.axis", f"expected 'x' or 'y', got {axis!r}")
+        extent = c.get(st, "extent", where, kind=("vec", 2))
+        if extent[1] <= extent[0]:
+            c.fail(f"{where}.extent", f"needs start < stop, got {list(extent)}")
+        lanes = c.get(st, "lanes", where, kind="int")
+        if lanes < 1:
+            c.fail(f"{where}.lanes", f"must be >= 1, got {lanes}")
+        streets.append(Street(
+            name=str(c.get(st, "name", where, f"street{i}")), axis=axis,
+            centre=c.get(st, "centre", where, kind="num"), start=extent[0], stop=extent[1], lanes=lanes,
+            lane_width=c.get(st, "lane_width", where, kind="pos"),
+            parking=c.get(st, "parking", where, 0.0, kind="num"),
+            sidewalk=c.get(st, "sidewalk", where, kind="pos")))
+    kind_ = str(c.get(raw, "kind", "", "crossroad", kind="str"))
+
     return Scenario(path=path, name=name, snapshots=snapshots, rate_hz=rate, frequency_hz=freq,
                     bandwidth_hz=bw, ground_size=gsize, ground_material=gmat, materials=materials,
                     buildings=tuple(buildings), trees=trees, vehicles=vehicles, vtd=vtd,
-                    links=tuple(links), raw=raw)
+                    links=tuple(links), streets=tuple(streets), kind=kind_, raw=raw)

@@ -1,0 +1,83 @@
+"""The dataset build on Ray: one task per shard, on a local Ray or a cluster (the `ray` extra).
+
+Each task builds one shard with the same ``SnapshotBuilder`` code as the local process pool,
+and returns its arrays; the driver writes them atomically into the dataset. Shards are
+therefore identical to the pool's for the same settings (the LiDAR noise is seeded per
+vehicle and snapshot, and the ray tracer is deterministic), and a cluster needs no shared
+file system. Ray reuses its worker processes, so each keeps a small cache of builders
+(one per scenario and VTD); tasks are submitted scene by scene, with a bounded number in
+flight, so that a worker mostly meets the scene it already has.
+
+GPUs: with ``gpus_per_task > 0`` each task claims that share of a GPU; Sionna RT then runs on
+Dr.Jit's CUDA backend in that worker (its results may differ from the CPU backend's in the
+last bits, so keep one backend per dataset).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from somv2v.errors import SomError
+
+_CACHE = None  # per Ray worker process: BuilderCache
+
+
+def _build_remote(cfg, task):
+    global _CACHE
+    from somv2v.world.dataset import BuilderCache, build_task
+
+    if _CACHE is None or _CACHE.cfg != cfg:
+        _CACHE = BuilderCache(cfg)
+    return build_task(_CACHE, task)
+
+
+def run_tasks_on_ray(tasks, cfg, address: str = "local", on_done=None, gpus_per_task: float | None = None,
+                     max_in_flight: int | None = None) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise SomError("--ray needs Ray: install the `ray` extra (scripts/setup.sh ray, or pip install -e '.[ray]')") from None
+    from somv2v.world.dataset import shard_name, write_shard
+
+    gpus = float(os.environ.get("SOMV2V_RAY_GPUS_PER_TASK", "0")) if gpus_per_task is None else gpus_per_task
+    started = False
+    if not ray.is_initialized():
+        # The package must be importable on the workers: ship this checkout's code with the job.
+        root = str(Path(__file__).resolve().parents[2])
+        env = {"working_dir": root, "excludes": [".git", ".venv", "data*", "runs", "bags", "*.onnx.tmp"]}
+        try:
+            if address == "local":
+                ray.init(include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": root}})
+            else:
+                ray.init(address=address, log_to_driver=False, runtime_env=env)
+        except Exception as e:  # a wrong address or an unreachable cluster: one line
+            raise SomError(f"--ray {address}: could not start or join Ray ({type(e).__name__}: {e})") from None
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1, num_gpus=gpus, max_retries=2)(_build_remote)
+        cfg_ref = ray.put(cfg)
+        limit = max_in_flight or max(2, int(2 * ray.cluster_resources().get("CPU", 2)))
+        pending, it = {}, iter(tasks)  # tasks arrive ordered by scene and VTD
+        while True:
+            while len(pending) < limit:
+                t = next(it, None)
+                if t is None:
+                    break
+                pending[remote.remote(cfg_ref, t)] = t
+            if not pending:
+                break
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                t = pending.pop(ref)
+                try:
+                    arrays = ray.get(ref)
+                except Exception as e:
+                    raise SomError(f"a Ray build task failed on {Path(t.scenario).name} {t.vtd} snapshot "
+                                   f"{t.snapshot}: {type(e).__name__}: {str(e).splitlines()[0][:300]}") from None
+                write_shard(Path(t.out_dir) / shard_name(t.snapshot), arrays)
+                if on_done:
+                    on_done()
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,74 @@
+"""`somv2v scenario generate | show | validate`: procedural worlds in the scenario-file format."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from somv2v.errors import SomError
+
+
+def cmd_generate(args) -> int:
+    from somv2v.world.generate import generate_scenario, link_distance_range, write_scenario
+
+    if args.count < 1:
+        raise SomError(f"--count must be >= 1, got {args.count}")
+    outs = []
+    for i in range(args.count):
+        seed = args.seed + i
+        out = Path(args.out)
+        if args.count > 1 or out.suffix not in (".yaml", ".yml"):
+            out = out / f"{args.kind}_s{seed}.yaml"
+        raw = generate_scenario(seed, args.kind)
+        write_scenario(raw, out)
+        lo, hi = link_distance_range(raw)
+        outs.append(out)
+        print(f"scenario generate: wrote {out} ({args.kind}, seed {seed}: {len(raw['buildings'])} buildings, "
+              f"{len(raw['trees']['positions'])} trees, {len(raw['vehicles'])} vehicles, links {lo:.0f}-{hi:.0f} m)")
+    return 0
+
+
+def cmd_show(args) -> int:
+    from somv2v.world.scenario import load_scenario
+    from somv2v.world.scenario_show import show_scenario
+
+    sc = load_scenario(args.file)
+    out = Path(args.out) if args.out else Path(args.file).with_suffix(".png")
+    show_scenario(sc, out, args.vtd, args.snapshot)
+    print(f"scenario show: wrote {out}")
+    return 0
+
+
+def cmd_validate(args) -> int:
+    from somv2v.world.scenario import load_scenario
+    from somv2v.world.validate import check_scenario
+
+    for f in args.files:
+        sc = load_scenario(f)
+        check_scenario(sc)
+        print(f"scenario validate: {f}: ok ({sc.kind}, {len(sc.vehicles)} vehicles, {sc.snapshots} snapshots, "
+              f"no overlaps{', vehicles on lanes' if sc.streets else ''})")
+    return 0
+
+
+def register(sub, name="scenario"):
+    from somv2v.world.generate import KINDS
+
+    p = sub.add_parser(name, help="generate / show / validate scenario files")
+    ssub = p.add_subparsers(dest="scenario_command", metavar="{generate,show,validate}", required=True)
+    g = ssub.add_parser("generate", help="write a random urban scenario (deterministic per seed)",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    g.add_argument("--seed", type=int, default=0, help="random seed (the first one, with --count)")
+    g.add_argument("--kind", default="crossroad", choices=KINDS, help="street layout")
+    g.add_argument("--count", type=int, default=1, help="how many scenarios (seeds seed..seed+count-1)")
+    g.add_argument("--out", required=True, help="FILE.yaml, or a folder (with --count > 1)")
+    g.set_defaults(func=cmd_generate)
+    s = ssub.add_parser("show", help="top-down PNG of a scenario", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    s.add_argument("file", help="scenario YAML")
+    s.add_argument("--vtd", default="high", help="traffic density to draw")
+    s.add_argument("--snapshot", type=int, default=1, help="snapshot whose vehicle positions are drawn")
+    s.add_argument("--out", default=None, help="PNG path (default: next to the file)")
+    s.set_defaults(func=cmd_show)
+    v = ssub.add_parser("validate", help="check scenario files: format, no overlaps, vehicles on lanes")
+    v.add_argument("files", nargs="+")
+    v.set_defaults(func=cmd_validate)

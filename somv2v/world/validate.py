@@ -1,0 +1,129 @@
+"""Physical validity of a scenario: what `parse_scenario` cannot see field by field.
+
+- No two vehicles of a traffic density overlap at any snapshot (footprints, every snapshot).
+- No vehicle overlaps a building footprint or a tree trunk at any snapshot.
+- Where the file describes its streets (generated scenarios do): every moving vehicle stays
+  on a lane centre of a street, heading along that lane's direction, and parked vehicles
+  stand on a parking strip or a lane; no building reaches into a street corridor.
+- Every vehicle stays on the ground plane.
+
+``scenario_problems`` lists what is wrong; ``check_scenario`` raises ``ScenarioError`` with
+the first problems, naming the file.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from somv2v.errors import ScenarioError
+from somv2v.world.scenario import Scenario, Street, Vehicle
+
+LANE_TOL_M = 0.3  # a vehicle's centre may sit this far off its lane's centre line
+
+
+def footprint_half(v: Vehicle) -> tuple[float, float]:
+    """Half extents (x, y) of the axis-aligned box around a vehicle's footprint."""
+    length, width = v.size[0], v.size[1]
+    c, s = abs(math.cos(v.yaw)), abs(math.sin(v.yaw))
+    return (length * c + width * s) / 2, (length * s + width * c) / 2
+
+
+def footprint_boxes(sc: Scenario, names: list[str], snapshots: np.ndarray) -> np.ndarray:
+    """[V, S, 4] (xmin, ymin, xmax, ymax) of each vehicle's footprint at each snapshot."""
+    out = np.empty((len(names), len(snapshots), 4))
+    for i, n in enumerate(names):
+        v = sc.vehicles[n]
+        k = v.travelled(snapshots)
+        cx = v.start[0] + v.velocity[0] * k
+        cy = v.start[1] + v.velocity[1] * k
+        hx, hy = footprint_half(v)
+        out[i] = np.stack([cx - hx, cy - hy, cx + hx, cy + hy], axis=1)
+    return out
+
+
+def _overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a[..., 0] < b[..., 2]) & (b[..., 0] < a[..., 2]) & (a[..., 1] < b[..., 3]) & (b[..., 1] < a[..., 3])
+
+
+def _static_boxes(sc: Scenario) -> list[tuple[str, np.ndarray]]:
+    out = [(f"building {b.name}", np.asarray(b.footprint, float)) for b in sc.buildings]
+    if sc.trees is not None:
+        w = sc.trees.trunk_width / 2
+        for i, (x, y) in enumerate(sc.trees.positions()):
+            out.append((f"tree {i}", np.array([x - w, y - w, x + w, y + w])))
+    return out
+
+
+def _on_lane(st: Street, v: Vehicle, x: np.ndarray, y: np.ndarray) -> bool:
+    along, across = (x, y) if st.axis == "x" else (y, x)
+    if along.min() < st.start - 1e-6 or along.max() > st.stop + 1e-6:
+        return False
+    vel = v.velocity[0] if st.axis == "x" else v.velocity[1]
+    other = v.velocity[1] if st.axis == "x" else v.velocity[0]
+    off = across - st.centre
+    if vel == 0 and other == 0:  # parked or standing: a lane or the parking strip
+        spots = st.lane_offsets(1) + st.lane_offsets(-1)
+        if st.parking > 0:
+            r = st.lanes * st.lane_width + st.parking / 2
+            spots += [r, -r]
+        return bool(np.all(np.min(np.abs(off[:, None] - np.asarray(spots)[None]), axis=1) <= LANE_TOL_M))
+    if other != 0:
+        return False
+    lanes = np.asarray(st.lane_offsets(1 if vel > 0 else -1))
+    return bool(np.all(np.min(np.abs(off[:, None] - lanes[None]), axis=1) <= LANE_TOL_M))
+
+
+def scenario_problems(sc: Scenario, step: int = 1, limit: int = 20) -> list[str]:
+    """Everything physically wrong with a scenario (checked every ``step`` snapshots)."""
+    snaps = np.arange(1, sc.snapshots + 1, step)
+    if snaps[-1] != sc.snapshots:
+        snaps = np.append(snaps, sc.snapshots)
+    problems: list[str] = []
+    names = list(sc.vehicles)
+    boxes = footprint_boxes(sc, names, snaps)
+    idx = {n: i for i, n in enumerate(names)}
+    seen: set[tuple[str, str]] = set()
+    for vtd, members in sc.vtd.items():
+        ii = [idx[n] for n in members]
+        b = boxes[ii]
+        ov = _overlap(b[:, None], b[None, :])  # [V, V, S]
+        for a, c in zip(*np.nonzero(np.triu(ov.any(2), 1))):
+            pair = tuple(sorted((members[a], members[c])))
+            if pair in seen:
+                continue
+            seen.add(pair)
+            s = int(snaps[np.argmax(ov[a, c])])
+            problems.append(f"vehicles {pair[0]} and {pair[1]} overlap at snapshot {s} (vtd {vtd})")
+    gx, gy = sc.ground_size[0] / 2, sc.ground_size[1] / 2
+    for name, fp in _static_boxes(sc):
+        hit = _overlap(boxes, fp[None, None, :])
+        for vi in np.flatnonzero(hit.any(1)):
+            problems.append(f"vehicle {names[vi]} overlaps {name} at snapshot {int(snaps[np.argmax(hit[vi])])}")
+    off = (boxes[..., 0] < -gx) | (boxes[..., 2] > gx) | (boxes[..., 1] < -gy) | (boxes[..., 3] > gy)
+    for vi in np.flatnonzero(off.any(1)):
+        problems.append(f"vehicle {names[vi]} leaves the ground plane at snapshot {int(snaps[np.argmax(off[vi])])}")
+    if sc.streets:
+        for vi, n in enumerate(names):
+            v = sc.vehicles[n]
+            x, y = (boxes[vi, :, 0] + boxes[vi, :, 2]) / 2, (boxes[vi, :, 1] + boxes[vi, :, 3]) / 2
+            if not any(_on_lane(st, v, x, y) for st in sc.streets):
+                problems.append(f"vehicle {n} is not on a lane of any street (start {list(v.start)}, "
+                                f"velocity {list(v.velocity)})")
+        for b in sc.buildings:
+            x0, y0, x1, y1 = b.footprint
+            for st in sc.streets:
+                h = st.corridor_half_width
+                corr = ((st.start, st.centre - h, st.stop, st.centre + h) if st.axis == "x"
+                        else (st.centre - h, st.start, st.centre + h, st.stop))
+                if x0 < corr[2] and corr[0] < x1 and y0 < corr[3] and corr[1] < y1:
+                    problems.append(f"building {b.name} reaches into street {st.name}")
+    return problems[:limit]
+
+
+def check_scenario(sc: Scenario, step: int = 1) -> None:
+    problems = scenario_problems(sc, step)
+    if problems:
+        more = f" (and {len(problems) - 3} more)" if len(problems) > 3 else ""
+        raise ScenarioError(f"{sc.path}: {'; '.join(problems[:3])}{more}")
