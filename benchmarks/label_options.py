@@ -19,7 +19,6 @@ every label definition it then reports:
 """
 
 import argparse
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -42,7 +41,12 @@ def main():
     ap.add_argument("--snapshots", type=int, default=4, help="evenly spaced snapshots per scenario and VTD")
     ap.add_argument("--options", default=",".join(OPTIONS), help="comma list of label options")
     ap.add_argument("--json", default="docs/world/label_options.json")
+    ap.add_argument("--png", default="docs/figures/world/label_options.png")
+    ap.add_argument("--plot-only", action="store_true", help="redraw the PNG from an existing --json")
     args = ap.parse_args()
+    if args.plot_only:
+        plot(json.loads(Path(args.json).read_text()), Path(args.png))
+        return
     from scipy.spatial import cKDTree
     from tqdm import tqdm
 
@@ -132,7 +136,54 @@ def main():
               f"{row['scatterers_per_link_mean']:9.1f} {row['rt_seconds_per_snapshot']['base']:9.2f}")
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(report, indent=1))
-    print(f"wrote {args.json}")
+    plot(report, Path(args.png))
+    print(f"wrote {args.json} and {args.png}")
+
+
+def plot(report: dict, out: Path) -> None:
+    """Four panels, one bar per option, each with its goal line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(report["options"])
+    rows = [report["options"][n] for n in names]
+    fig, axes = plt.subplots(1, 4, figsize=(15, 3.8))
+    x = np.arange(len(names))
+    ax = axes[0]
+    ax.bar(x - 0.2, [r["stability_p_reg"]["seed+1"] for r in rows], 0.4, label="another ray seed")
+    ax.bar(x + 0.2, [r["stability_p_reg"]["4x rays"] for r in rows], 0.4, label="4x rays")
+    ax.axhline(0.95, color="k", ls="--", lw=0.8)
+    ax.set_title("stability: P_reg label vs label (goal 0.95)", fontsize=9)
+    ax.set_ylim(0, 1.05)
+    ax.legend(fontsize=7, loc="lower left")
+    ax = axes[1]
+    ax.bar(x - 0.2, [100 * r["power_share_mean"] for r in rows], 0.4, label="label paths")
+    ax.bar(x + 0.2, [100 * r["power_share_with_ground_mean"] for r in rows], 0.4, label="+ ground reflection")
+    ax.axhline(90, color="k", ls="--", lw=0.8)
+    ax.set_title("completeness: % of non-LoS power (goal 90)", fontsize=9)
+    ax.legend(fontsize=7, loc="lower left")
+    ax = axes[2]
+    ax.bar(x, [r["alignment_median_m"] for r in rows], 0.6)
+    ax.axhline(0.5, color="k", ls="--", lw=0.8)
+    ax.set_title("visibility: median distance to LiDAR (m, goal 0.5)", fontsize=9)
+    ax = axes[3]
+    ax.bar(x - 0.2, [r["scatterers_per_link_mean"] for r in rows], 0.4, label="scatterers / link")
+    ax2 = ax.twinx()
+    ax2.bar(x + 0.2, [r["rt_seconds_per_snapshot"]["base"] for r in rows], 0.4, color="C1", label="RT s / snapshot")
+    ax.set_title("density and cost", fontsize=9)
+    ax.set_ylabel("scatterers per link", fontsize=8)
+    ax2.set_ylabel("ray tracing, s per snapshot", fontsize=8, color="C1")
+    for a in list(axes):
+        a.set_xticks(x)
+        a.set_xticklabels(names, rotation=20, fontsize=7, ha="right")
+    fig.suptitle(f"Label options on {', '.join(Path(s).stem for s in report['scenarios'])} "
+                 f"({report['vtd']} VTD, {report['snapshots_per_vtd']} snapshots each)", fontsize=10)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -296,7 +296,7 @@ def build_scenes(root: Path, scenes: list[dict], vtds: list[str], every: int = 1
     ipath = root / SCENES_FILE
     if ipath.exists():
         old = json.loads(ipath.read_text())
-        if old != json.loads(json.dumps(index)):
+        if _index_key(old) != _index_key(json.loads(json.dumps(index))):
             raise DatasetError(f"{root}: was built with other scenes, roles, VTDs or --every; "
                                f"use another --out, or delete it to rebuild")
     else:
@@ -319,6 +319,13 @@ def build_scenes(root: Path, scenes: list[dict], vtds: list[str], every: int = 1
     size = sum(f.stat().st_size for d in dirs for f in d.glob("snap_*.npz"))
     return {"wall_s": time.perf_counter() - t0, "bytes": size, "built": len(tasks), "samples": samples,
             "snapshots": total, "scenes": len(scenes)}
+
+
+def _index_key(index: dict):
+    """What must match for a resume: scenes by name, role and content (not by the path they
+    were given with), the VTDs and the sub-sampling."""
+    scenes = sorted((sc["name"], sc["role"], sc["scenario_sha256"]) for sc in index["scenes"])
+    return index["format_version"], index["every"], sorted(index["vtds"]), scenes
 
 
 @dataclass(frozen=True)
