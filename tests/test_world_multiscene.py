@@ -151,3 +151,12 @@ def test_ray_and_the_process_pool_write_identical_shards(multiscene, tmp_path):
         assert za.keys() == zb.keys()
         for k in za:
             assert np.array_equal(za[k], zb[k]), (rel, k)
+
+
+def test_ray_address_nobody_answers_stops_with_one_line(tmp_path):
+    if not HAVE_RAY:
+        pytest.skip("needs Ray (the `ray` extra)")
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "dataset", "build", "--scenario", str(TEST), "--vtd", "low",
+                        "--snapshots", "1:2", "--split-block", "2", "--out", str(tmp_path / "d"), "--ray", "127.0.0.1:1",
+                        "--quiet"], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and "no Ray cluster answers" in r.stderr and "Traceback" not in r.stderr

@@ -23,6 +23,22 @@ from somv2v.errors import SomError
 _CACHE = None  # per Ray worker process: BuilderCache
 
 
+def check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Fail fast on a cluster address nobody answers: ``ray.init`` would retry for minutes."""
+    import socket
+
+    if address in ("auto", "local"):
+        return
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        raise SomError(f"--ray {address}: expected HOST:PORT (or ray://HOST:PORT, or auto)")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        raise SomError(f"--ray {address}: no Ray cluster answers there ({e.strerror or e})") from None
+
+
 def _build_remote(cfg, task):
     global _CACHE
     from somv2v.world.dataset import BuilderCache, build_task
@@ -50,7 +66,10 @@ def run_tasks_on_ray(tasks, cfg, address: str = "local", on_done=None, gpus_per_
             if address == "local":
                 ray.init(include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": root}})
             else:
+                check_reachable(address)
                 ray.init(address=address, log_to_driver=False, runtime_env=env)
+        except SomError:
+            raise
         except Exception as e:  # a wrong address or an unreachable cluster: one line
             raise SomError(f"--ray {address}: could not start or join Ray ({type(e).__name__}: {e})") from None
         started = True
