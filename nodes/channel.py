@@ -7,6 +7,10 @@ consistent (true), seed (0), links (all = whatever arrives; or a list), scattere
 also publish the sampled scatterers).
 All density maps that arrived are processed in one go, newest frame per link only (a
 link that falls behind skips frames instead of queueing them; counted as dropped).
+max_ahead_s (1.0): a map stamped further ahead of the other links' maps is rejected.
+A map with an implausible stamp or content (non-finite, out of range, link not matching
+its topic) is rejected (counted per node, `somv2v topic list`); a confirmed jump back in
+time resets every link. A ChannelState that is not finite is never published.
 """
 from __future__ import annotations
 
@@ -22,7 +26,7 @@ from runtime.params import check_known, get
 from runtime.transport import Node
 
 log = logging.getLogger("channel")
-KNOWN = {"vtd", "params_file", "consistent", "seed", "links", "scatterers", "scenario"}
+KNOWN = {"vtd", "params_file", "consistent", "seed", "links", "scatterers", "scenario", "max_ahead_s"}
 
 
 class ChannelBank:
@@ -40,6 +44,10 @@ class ChannelBank:
             ch = self.links[name] = LinkChannel(self.params, seed=self.seed + zlib.crc32(name.encode()) % 100_000,
                                                 consistent=self.consistent)
         return ch
+
+    def reset(self) -> None:
+        for ch in self.links.values():
+            ch.reset()
 
     def update(self, m: msgs.ScattererMap):
         t0 = time.perf_counter()
@@ -61,6 +69,62 @@ class ChannelBank:
         return state, scat
 
 
+class MapGate:
+    """Pure: the node boundary of channel. ScattererMap -> (ChannelState, ScattererMap) or None (rejected,
+    counted). Implausible stamps and contents are rejected; a confirmed jump back resets every link; an
+    output that is not finite is withheld."""
+
+    def __init__(self, bank: ChannelBank, counters: dict, guard=None, log_every: int = 100):
+        from somv2v.input_guard import StampGuard
+        self.bank, self.counters, self.log_every = bank, counters, log_every
+        self.guard = guard or StampGuard()
+        for k in ("rejected", "time_jumps"):
+            self.counters.setdefault(k, 0)
+
+    def _reject(self, topic, why) -> None:
+        n = self.counters["rejected"] = self.counters["rejected"] + 1
+        if n <= 3 or n % self.log_every == 0:
+            log.warning("%s: rejected map #%d: %s", topic, n, why)
+
+    def process(self, topic: str, m: msgs.ScattererMap) -> list:
+        """[(ChannelState, sampled ScattererMap)] for this map (and maps held back that a time jump confirmed)."""
+        from somv2v.channel.errors import ChannelInputError
+        from somv2v.input_guard import JUMP, REJECT, check_channel_state, check_density_map
+        if topic != f"/links/{m.link}/density" or m.link != f"{m.tx}-{m.rx}":
+            self._reject(topic, f"map of link {m.link!r} ({m.tx} -> {m.rx}) on {topic}")
+            return []
+        bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity)
+        if bad:
+            self._reject(topic, bad)
+            return []
+        v = self.guard.check(m.link, m.header.stamp_ns, m)
+        if v.action == REJECT:
+            self._reject(topic, f"stamp {m.header.stamp_ns / 1e9:.3f} s {v.reason}")
+            return []
+        todo = [m]
+        if v.action == JUMP:
+            self.counters["time_jumps"] += 1
+            log.warning("time jumped %s by %.3f s (%s), resetting", "back" if v.jump_ns < 0 else "ahead",
+                        abs(v.jump_ns) / 1e9, v.reason)
+            self.bank.reset()
+            todo = list(v.replay) + todo
+        out = []
+        for mm in todo:
+            try:
+                state, scat = self.bank.update(mm)
+            except ChannelInputError as exc:  # e.g. a link whose own time went back within the guard's window
+                self.bank._link(mm.link).reset()
+                self._reject(topic, str(exc))
+                continue
+            bad = check_channel_state(state.delay_s, state.gain, state.doppler_hz, state.summary)
+            if bad:
+                self.counters["withheld"] = self.counters.get("withheld", 0) + 1
+                self._reject(topic, f"output withheld: {bad}")
+                continue
+            out.append((state, scat))
+        return out
+
+
 def warm_up(cparams) -> None:
     """One throwaway update before data arrives: the first call pays imports and first-use setup."""
     from msgs import examples
@@ -69,6 +133,13 @@ def warm_up(cparams) -> None:
         m = examples.scatterer_map("WarmA-WarmB", seq=seq)
         m.tx_pose[:], m.rx_pose[:] = [-20.0, 0.0, 1.8, 0.0], [20.0, 0.0, 1.8, 0.0]
         bank.update(m)
+
+
+def _asked_topic(remaps: dict, topic: str) -> str:
+    for src, dst in remaps.items():
+        if dst == topic:
+            return src
+    return topic
 
 
 def main(params, remaps, name, should_stop):
@@ -82,6 +153,9 @@ def main(params, remaps, name, should_stop):
         links = [ln.name for ln in load_scenario(get(params, "scenario", None, str, name)).links]
     publish_scatterers = get(params, "scatterers", True, bool, name)
     node = Node(name, remaps)
+    from somv2v.input_guard import StampGuard
+    max_ahead = get(params, "max_ahead_s", 1.0, float, name)
+    gate = MapGate(bank, node.counters, StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead))
     out = {}
     for link in links:
         node.subscribe(f"/links/{link}/density", "ScattererMap", latest=True)
@@ -93,11 +167,11 @@ def main(params, remaps, name, should_stop):
         while not should_stop():
             for topic, m, recv_ns in node.poll(0.1):
                 start_ns = time.time_ns()
-                state, scat = bank.update(m)
-                state.timings_ms["channel.wait"] = (start_ns - m.header.pub_time_ns) / 1e6  # transport + queue
-                pub_state, pub_scat = out[m.link]
-                pub_state.publish(state)
-                if pub_scat is not None:
-                    pub_scat.publish(scat)
+                for state, scat in gate.process(_asked_topic(remaps, topic), m):
+                    state.timings_ms["channel.wait"] = (start_ns - m.header.pub_time_ns) / 1e6  # transport + queue
+                    pub_state, pub_scat = out[state.link]
+                    pub_state.publish(state)
+                    if pub_scat is not None:
+                        pub_scat.publish(scat)
     finally:
         node.close()

@@ -5,7 +5,11 @@ arrived (or frame_timeout_ms after the first one) it extracts the features of ev
 complete link and runs ONE batched ONNX Runtime inference for all of them.
 Parameters: scenario (null = shipped), links ("all" or a list of link names), model
 (null = shipped), frame_timeout_ms (60), prefilter (true), reuse_reverse (true),
-infer_threads (2; ONNX Runtime intra-op threads, never spinning), feature_threads (2).
+infer_threads (2; ONNX Runtime intra-op threads, never spinning), feature_threads (2),
+max_ahead_s (1.0: a scan stamped further ahead of the other vehicles' is rejected).
+Scans with an implausible stamp, non-finite or out-of-range content, or a vehicle that does
+not match their topic are rejected (counted per node, `somv2v topic list`); a confirmed jump
+back in time (restarted source, looped bag) resets the frame assembly (somv2v/input_guard.py).
 Sensor topics keep only the newest scan: if the node falls behind it skips frames
 (counted as dropped in `somv2v topic list`) instead of queueing them.
 """
@@ -24,7 +28,7 @@ from runtime.transport import Node
 
 log = logging.getLogger("scar")
 KNOWN = {"scenario", "links", "model", "frame_timeout_ms", "prefilter", "reuse_reverse", "infer_threads",
-         "feature_threads"}
+         "feature_threads", "max_ahead_s"}
 
 
 def select_links(scenario, links):
@@ -123,17 +127,43 @@ class FramePipeline:
 
 
 class FrameAssembler:
-    """Pure: collects scans by stamp; says when a frame is ready (all vehicles, or timed out)."""
+    """Pure: collects scans by stamp; says when a frame is ready (all vehicles, or timed out).
 
-    def __init__(self, vehicles, timeout_s):
+    Every stamp goes through a StampGuard first: a stamp far ahead of the other vehicles' is
+    rejected (it must not make every later scan look "late"), and a confirmed jump back (a
+    restarted simulator, a looped or new bag) empties the assembler and starts afresh."""
+
+    def __init__(self, vehicles, timeout_s, guard=None):
+        from somv2v.input_guard import StampGuard
         self.vehicles, self.timeout_s = set(vehicles), timeout_s
+        self.guard = guard or StampGuard()
         self.frames: dict[int, dict] = {}   # stamp -> {vehicle: scan}
         self.first_seen: dict[int, float] = {}
         self.last_done = -1
 
-    def add(self, scan: msgs.LidarScan, now: float) -> None:
+    def reset(self) -> None:
+        self.frames.clear()
+        self.first_seen.clear()
+        self.last_done = -1
+
+    def add(self, scan: msgs.LidarScan, now: float):
+        """Take one scan; returns the guard's Verdict (OK, REJECT, or JUMP after which the assembler was reset)."""
+        from somv2v.input_guard import JUMP, OK, REJECT, Verdict
+        if scan.vehicle not in self.vehicles:
+            return Verdict(REJECT, f"vehicle {scan.vehicle!r} is not one of this node's")
+        v = self.guard.check(scan.vehicle, scan.header.stamp_ns, scan)
+        if v.action == REJECT:
+            return v
+        if v.action == JUMP:
+            self.reset()
+            for held in v.replay:
+                self._put(held, now)
+        self._put(scan, now)
+        return v
+
+    def _put(self, scan, now) -> None:
         stamp = scan.header.stamp_ns
-        if stamp <= self.last_done or scan.vehicle not in self.vehicles:
+        if stamp <= self.last_done:   # a straggler of a frame already processed
             return
         self.frames.setdefault(stamp, {})[scan.vehicle] = scan
         self.first_seen.setdefault(stamp, now)
@@ -152,6 +182,40 @@ class FrameAssembler:
 
     def next_deadline(self):
         return min(self.first_seen.values()) + self.timeout_s if self.first_seen else None
+
+
+class ScanGate:
+    """Pure: the node boundary of scar. A scan is used only if its topic, content and stamp are plausible;
+    otherwise it is counted as rejected (logged the first times, then every 100th). Time jumps are logged once."""
+
+    def __init__(self, asm: FrameAssembler, counters: dict, log_every: int = 100):
+        self.asm, self.counters, self.log_every = asm, counters, log_every
+        self.counters.setdefault("rejected", 0)
+        self.counters.setdefault("time_jumps", 0)
+
+    def _reject(self, topic, why) -> None:
+        n = self.counters["rejected"] = self.counters["rejected"] + 1
+        if n <= 3 or n % self.log_every == 0:
+            log.warning("%s: rejected scan #%d: %s", topic, n, why)
+
+    def offer(self, topic: str, scan: msgs.LidarScan, now: float) -> bool:
+        from somv2v.input_guard import JUMP, REJECT, check_scan
+        if topic != f"/{scan.vehicle}/lidar":
+            self._reject(topic, f"scan of {scan.vehicle!r} on {topic}")
+            return False
+        bad = check_scan(scan.points, scan.pose, scan.velocity)
+        if bad:
+            self._reject(topic, bad)
+            return False
+        v = self.asm.add(scan, now)
+        if v.action == REJECT:
+            self._reject(topic, f"stamp {scan.header.stamp_ns / 1e9:.3f} s {v.reason}")
+            return False
+        if v.action == JUMP:
+            self.counters["time_jumps"] += 1
+            direction = "back" if v.jump_ns < 0 else "ahead"
+            log.warning("time jumped %s by %.3f s (%s), resetting", direction, abs(v.jump_ns) / 1e9, v.reason)
+        return True
 
 
 def fake_scans(vehicles, n_points=2000, seed=0) -> dict:
@@ -174,6 +238,14 @@ def warm_up(pipe: FramePipeline, vehicles) -> None:
     pipe.run(scans, 0)
 
 
+def node_topic_of(remaps: dict, topic: str) -> str:
+    """The topic name the node asked for (before a remap): /<vehicle>/lidar."""
+    for src, dst in remaps.items():
+        if dst == topic:
+            return src
+    return topic
+
+
 def main(params, remaps, name, should_stop):
     from somv2v.world.scenario import load_scenario
 
@@ -186,8 +258,12 @@ def main(params, remaps, name, should_stop):
                          reuse_reverse=get(params, "reuse_reverse", True, bool, name),
                          threads=get(params, "feature_threads", 2, int, name))
     vehicles = sorted({v for _, tx, rx in links for v in (tx, rx)})
-    asm = FrameAssembler(vehicles, get(params, "frame_timeout_ms", 60.0, float, name) / 1e3)
+    from somv2v.input_guard import StampGuard, check_density_map
+    max_ahead = get(params, "max_ahead_s", 1.0, float, name)
+    asm = FrameAssembler(vehicles, get(params, "frame_timeout_ms", 60.0, float, name) / 1e3,
+                         StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead))
     node = Node(name, remaps)
+    gate = ScanGate(asm, node.counters)
     pubs = {l[0]: node.advertise(f"/links/{l[0]}/density", "ScattererMap") for l in links}
     for v in vehicles:
         node.subscribe(f"/{v}/lidar", "LidarScan", latest=True)
@@ -198,7 +274,7 @@ def main(params, remaps, name, should_stop):
             deadline = asm.next_deadline()
             wait = 0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic()))
             for topic, scan, recv_ns in node.poll(wait):
-                asm.add(scan, time.monotonic())
+                gate.offer(node_topic_of(remaps, topic), scan, time.monotonic())
             frame = asm.ready(time.monotonic())
             if frame is None:
                 continue
@@ -207,6 +283,12 @@ def main(params, remaps, name, should_stop):
             maps = pipe.run(scans, stamp)
             total_ms = (time.time_ns() - start_ns) / 1e6
             for m in maps:
+                bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity,
+                                        m.rx_velocity)
+                if bad:  # never publish what the channel model would turn into NaN
+                    if node.count("withheld") <= 3:
+                        log.warning("%s: not publishing a density map: %s", m.link, bad)
+                    continue
                 first_pub = min(s.pub_time_ns for s in m.sources)
                 m.timings_ms["scar.wait"] = (start_ns - first_pub) / 1e6  # transport + pairing
                 m.timings_ms["scar.total"] = total_ms

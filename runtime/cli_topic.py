@@ -32,7 +32,8 @@ def _nodes():
 
 def _list(args):
     from .introspect import topics_table
-    table = topics_table(_nodes())
+    nodes = _nodes()
+    table = topics_table(nodes)
     if not table:
         print("no topics")
         return 0
@@ -43,7 +44,21 @@ def _list(args):
               f"{r['sent']:>7} {r['received']:>7} {r['dropped']:>7} {r['malformed']:>9}")
         if args.verbose:
             print(f"    publishers: {', '.join(r['publishers']) or '-'}; subscribers: {', '.join(r['subscribers']) or '-'}")
+    _print_node_counters(nodes)
     return 0
+
+
+def _print_node_counters(nodes) -> None:
+    """Per node: messages it rejected (implausible stamp or content) and time jumps it reset on."""
+    from .introspect import node_counters
+    counters = node_counters(nodes)
+    if not counters:
+        return
+    w = max(len(str(n)) for n in counters)
+    print(f"\n{'node':<{w}}  {'rejected':>8} {'time_jumps':>10}  other")
+    for name, c in counters.items():
+        other = ", ".join(f"{k} {v}" for k, v in c.items() if k not in ("rejected", "time_jumps"))
+        print(f"{name:<{w}}  {c.get('rejected', 0):>8} {c.get('time_jumps', 0):>10}  {other}")
 
 
 def _topic_type(topic: str, nodes) -> str | None:

@@ -66,3 +66,9 @@ def latency_ms(msg, recv_ns: int) -> float:
     sources = getattr(msg, "sources", None)
     t0 = min(s.pub_time_ns for s in sources) if sources else msg.header.pub_time_ns
     return (recv_ns - t0) / 1e6
+
+
+def node_counters(nodes: list[dict]) -> dict[str, dict]:
+    """node name -> its node-level counters (rejected, time_jumps, ...), for the nodes that keep any."""
+    return {n.get("node"): dict(sorted(n["counters"].items())) for n in sorted(nodes, key=lambda n: str(n.get("node")))
+            if n.get("counters")}

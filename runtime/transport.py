@@ -109,6 +109,9 @@ class Node:
         self.master_seen = False
         self.stopped = False
         self.keep_raw = False  # poll() yields (msg, payload bytes) instead of msg: for the recorder
+        # node-level counters the node program keeps (rejected, time_jumps, ...): sent with each heartbeat,
+        # shown by `somv2v topic list`
+        self.counters: dict[str, int] = {}
 
     # ------------------------------------------------------------ setup
     def resolve(self, topic: str) -> str:
@@ -157,6 +160,11 @@ class Node:
         self._next_heartbeat = 0.0
         return topic
 
+    def count(self, key: str, n: int = 1) -> int:
+        """Add n to the node counter `key` (shown by `somv2v topic list`); returns the new value."""
+        self.counters[key] = self.counters.get(key, 0) + n
+        return self.counters[key]
+
     def timer(self, period_s: float, fn: Callable) -> None:
         self._timers.append([period_s, time.monotonic() + period_s, fn])
 
@@ -168,7 +176,8 @@ class Node:
                             "subscribers": p.subscribers}
                         for t, p in self.pubs.items()},
                "subs": {t: {"type": s.type, "received": s.received, "dropped": s.dropped, "malformed": s.malformed,
-                            "latest": s.latest, "publishers": len(s.endpoints)} for t, s in self.subs.items()}}
+                            "latest": s.latest, "publishers": len(s.endpoints)} for t, s in self.subs.items()},
+               "counters": dict(self.counters)}
         try:
             self._master.send_multipart([b"", msgpack.packb(req, use_bin_type=True)], zmq.NOBLOCK)
         except zmq.Again:

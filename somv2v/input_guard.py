@@ -1,0 +1,198 @@
+"""Checks at a node's input boundary: is this stamp plausible, is this content sane? (pure: no transport)
+
+A node on a live bus lives with sensors that restart, clocks that jump and neighbours that
+send garbage. Two things decide whether a well-formed message is used:
+
+``StampGuard`` (time). The node keeps one *present*: the newest stamp it accepted, from any
+source (vehicle or link). For each new stamp t from source s:
+
+- t more than ``max_ahead_s`` ahead of the present (or, when stamps are wall-clock times,
+  of the wall clock) is *rejected*, never adopted: one scan from another clock must not
+  become "now" for the whole pipeline.
+- t before the source's own last stamp, or more than ``max_behind_s`` behind the present, is
+  a backward jump candidate. One such stamp alone is rejected (a stale message); a second
+  one that agrees with it (within ``max_ahead_s``) with no plausible stamp in between
+  confirms a *time jump*: a restarted source or a looped / new bag. The guard forgets the
+  old timeline and says so once; the node resets its own state and goes on with both.
+- If no stamp was plausible for ``resync_s`` seconds while implausible ones keep arriving,
+  the old timeline is gone (its source stopped): the guard adopts the new one (a jump too).
+  While the real stream is alive a hostile stamp is therefore never adopted.
+
+Content (``check_scan``, ``check_density_map``, ``check_channel_state``): non-finite or
+out-of-range numbers, degenerate clouds and mislabelled sources are reasons to reject;
+empty or sparse clouds are valid.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+OK, REJECT, JUMP = "ok", "reject", "jump"
+WALL_CLOCK_WINDOW_NS = 86_400 * 10**9  # a stamp within a day of time.time_ns() is taken as a wall-clock stamp
+
+
+@dataclass
+class Verdict:
+    action: str              # OK, REJECT or JUMP (JUMP: reset your state, then use `replay` + this message)
+    reason: str = ""
+    jump_ns: int = 0          # JUMP: how far the present moved (negative = back)
+    replay: tuple = ()        # JUMP: earlier held messages of the new timeline, oldest first
+
+
+class StampGuard:
+    def __init__(self, max_ahead_s: float = 1.0, max_behind_s: float = 1.0, resync_s: float = 1.0,
+                 clock=time.monotonic, wall_ns=time.time_ns):
+        self.max_ahead = int(max_ahead_s * 1e9)
+        self.max_behind = int(max_behind_s * 1e9)
+        self.resync_s = resync_s
+        self.clock, self.wall_ns = clock, wall_ns
+        self.last: dict[str, int] = {}      # source -> last accepted stamp
+        self.present: int | None = None
+        self.accepted_at = 0.0
+        self.pending = None                 # (stamp, source, item): a held backward-jump candidate
+        self.rejected = 0
+        self.time_jumps = 0
+        self.reasons: dict[str, int] = {}
+
+    def reset(self) -> None:
+        self.last.clear()
+        self.present = None
+        self.pending = None
+
+    def _accept(self, source, t, now) -> None:
+        self.last[source] = max(t, self.last.get(source, t))
+        self.present = t if self.present is None else max(self.present, t)
+        self.accepted_at = now
+        self.pending = None
+
+    def _reject(self, reason) -> Verdict:
+        self.rejected += 1
+        self.reasons[reason] = self.reasons.get(reason, 0) + 1
+        return Verdict(REJECT, reason)
+
+    def _jump(self, source, t, now, replay, why) -> Verdict:
+        old = self.present
+        self.reset()
+        for pt, ps, _ in replay:
+            self._accept(ps, pt, now)
+        self._accept(source, t, now)
+        self.time_jumps += 1
+        first = min([t] + [pt for pt, _, _ in replay])
+        return Verdict(JUMP, why, (first - old) if old is not None else 0, tuple(item for _, _, item in replay))
+
+    def check(self, source: str, t: int, item=None) -> Verdict:
+        """Judge stamp t (ns) of `source`; `item` is handed back in Verdict.replay if this stamp is held and
+        later confirmed as the start of a new timeline."""
+        now = self.clock()
+        t = int(t)
+        if self.present is None:
+            if self._too_far_ahead_of_wall(t):
+                return self._reject("ahead of the wall clock")
+            self._accept(source, t, now)
+            return Verdict(OK)
+        if self._too_far_ahead_of_wall(t):
+            return self._reject("ahead of the wall clock")
+        last = self.last.get(source)
+        backward = (last is not None and t < last) or t < self.present - self.max_behind
+        ahead = t > self.present + self.max_ahead
+        if not backward and not ahead:
+            if last is not None and t == last:
+                return self._reject("repeated stamp")
+            self._accept(source, t, now)
+            return Verdict(OK)
+        if now - self.accepted_at >= self.resync_s:
+            # the old timeline has gone quiet: whatever arrives now is the stream
+            held = [self.pending] if self.pending and abs(self.pending[0] - t) <= self.max_ahead else []
+            return self._jump(source, t, now, held, f"no plausible stamp for {self.resync_s:g} s")
+        if backward:
+            p = self.pending
+            if p is not None and abs(t - p[0]) <= self.max_ahead and (p[1] != source or t > p[0]):
+                return self._jump(source, t, now, [p], "time jumped back")
+            self.pending = (t, source, item)
+            return self._reject("behind the present")
+        return self._reject("ahead of the present")
+
+    def _too_far_ahead_of_wall(self, t: int) -> bool:
+        wall = self.wall_ns()
+        return abs(t - wall) < WALL_CLOCK_WINDOW_NS and t > wall + self.max_ahead
+
+
+# ------------------------------------------------------------------ content checks
+@dataclass(frozen=True)
+class Limits:
+    max_coord_m: float = 1e4        # world positions (poses, boxes): the scene is a few hundred metres
+    max_range_m: float = 1e3        # sensor-frame points: no LiDAR sees a kilometre
+    max_speed_mps: float = 150.0
+    max_yaw_rad: float = 1e3
+    min_extent_m: float = 0.01      # a cloud of >= degenerate_n points inside 1 cm is a broken driver, not a scene
+    degenerate_n: int = 10
+    max_density: float = 1e4        # scatterers per m^2
+
+
+LIMITS = Limits()
+
+
+def _finite_within(a, bound) -> bool:
+    a = np.asarray(a, np.float64)
+    return bool(np.isfinite(a).all() and (np.abs(a) <= bound).all())
+
+
+def check_pose(pose, velocity, lim: Limits = LIMITS, what: str = "") -> str | None:
+    pose = np.asarray(pose, np.float64).reshape(-1)
+    if pose.size < 3 or not _finite_within(pose[:3], lim.max_coord_m):
+        return f"{what}pose not finite or beyond {lim.max_coord_m:g} m"
+    if pose.size > 3 and not _finite_within(pose[3:], lim.max_yaw_rad):
+        return f"{what}yaw not finite"
+    v = np.asarray(velocity, np.float64).reshape(-1)
+    if not np.isfinite(v).all() or float(np.linalg.norm(v)) > lim.max_speed_mps:
+        return f"{what}velocity not finite or above {lim.max_speed_mps:g} m/s"
+    return None
+
+
+def check_scan(points, pose, velocity, lim: Limits = LIMITS) -> str | None:
+    """None if a LiDAR scan is usable, else why not. Empty and sparse clouds are usable."""
+    bad = check_pose(pose, velocity, lim)
+    if bad:
+        return bad
+    pts = np.asarray(points)
+    if pts.size:
+        if not np.isfinite(pts).all():
+            return f"{int((~np.isfinite(pts).all(axis=1)).sum())} non-finite point(s)"
+        if float(np.abs(pts).max()) > lim.max_range_m:
+            return f"point(s) beyond {lim.max_range_m:g} m"
+        if len(pts) >= lim.degenerate_n and float((pts.max(0) - pts.min(0)).max()) < lim.min_extent_m:
+            return f"degenerate cloud: {len(pts)} points within {lim.min_extent_m * 100:g} cm"
+    return None
+
+
+def check_density_map(density, box, features, tx_pose, rx_pose, tx_vel, rx_vel, lim: Limits = LIMITS) -> str | None:
+    """None if a ScattererMap can drive the channel model, else why not."""
+    for what, p, v in (("tx ", tx_pose, tx_vel), ("rx ", rx_pose, rx_vel)):
+        bad = check_pose(p, v, lim, what)
+        if bad:
+            return bad
+    d = np.asarray(density, np.float64)
+    if d.size == 0 or not np.isfinite(d).all() or d.min() < 0 or d.max() > lim.max_density:
+        return "density not finite, negative or huge"
+    b = np.asarray(box, np.float64).reshape(-1)
+    if b.size != 4 or not _finite_within(b, lim.max_coord_m) or not (b[2] > b[0] and b[3] > b[1]):
+        return "box not finite, beyond range or empty"
+    f = np.asarray(features)
+    if f.size == 0 or not np.isfinite(f).all() or float(np.abs(f).max()) > 1e9:
+        return "features not finite or huge"
+    return None
+
+
+def check_channel_state(delay, gain, doppler, summary) -> str | None:
+    """None if a ChannelState may be published. Everything finite, except k_factor_db, whose
+    -inf (no LoS power: the LiDAR sees the LoS blocked) and +inf (LoS only) are documented values."""
+    for name, a in (("delay_s", delay), ("gain", gain), ("doppler_hz", doppler)):
+        if not np.isfinite(np.asarray(a)).all():
+            return f"{name} not finite"
+    for k, v in summary.items():
+        if math.isnan(v) or (math.isinf(v) and k != "k_factor_db"):
+            return f"summary {k} = {v}"
+    return None

@@ -1,0 +1,208 @@
+"""Time and content at the node boundary (issue 14, findings 1-3): future stamps, restarted sources and hostile
+but well-formed content, on scar's FrameAssembler / ScanGate and channel's MapGate as pure objects."""
+import math
+
+import numpy as np
+import pytest
+
+import msgs
+from msgs import examples
+from nodes.scar import FrameAssembler, FramePipeline, fake_scans, select_links
+from somv2v.input_guard import JUMP, OK, REJECT, StampGuard, check_channel_state
+
+S = 1_000_000_000
+VEH = ["Car1", "Car2", "Car3"]
+
+
+class FakeClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def frame(asm, seq, now, vehicles=VEH, stamp_ns=None):
+    for v in vehicles:
+        asm.add(examples.lidar_scan(v, seq=seq, n_points=20, stamp_ns=stamp_ns), now)
+    return asm.ready(now)
+
+
+def test_one_future_stamp_does_not_stop_the_frames_that_follow():
+    # finding 1: after one scan stamped far ahead, every later scan was dropped (`stamp <= last_done`)
+    asm = FrameAssembler(VEH, timeout_s=0.05)
+    assert frame(asm, 1, 0.0)[0] == 100_000_000
+    hostile = examples.lidar_scan("Car2", seq=2, n_points=20, stamp_ns=10_000 * S)
+    asm.add(hostile, 0.01)
+    assert asm.ready(1.0) is None  # not a frame, not the new present
+    for seq in range(2, 6):
+        got = frame(asm, seq, 0.1 * seq)
+        assert got is not None and got[0] == seq * 100_000_000 and set(got[1]) == set(VEH)
+    assert asm.guard.rejected == 1 and asm.guard.time_jumps == 0
+
+
+def test_a_restarted_source_is_followed_after_a_jump_back_and_nothing_of_the_new_timeline_is_lost():
+    # finding 2: a respawned simulator starts its stamps again from the beginning; scar dropped them all
+    clock = FakeClock()
+    asm = FrameAssembler(VEH, timeout_s=0.05, guard=StampGuard(clock=clock))
+    for seq in range(100, 105):
+        clock.t += 0.1
+        assert frame(asm, seq, clock.t)[0] == seq * 100_000_000
+    clock.t += 0.05  # the restart is quick: the old timeline is still "alive" for the guard
+    verdicts = [asm.add(examples.lidar_scan(v, seq=0, n_points=20), clock.t) for v in VEH]
+    stamp, scans = asm.ready(clock.t)
+    assert stamp == 0 and set(scans) == set(VEH)  # the held first scan was not lost
+    # one stale stamp alone proves nothing; the second confirms the jump
+    assert [v.action for v in verdicts] == [REJECT, JUMP, OK]
+    for seq in range(1, 4):
+        clock.t += 0.1
+        assert frame(asm, seq, clock.t)[0] == seq * 100_000_000
+    assert asm.guard.time_jumps == 1
+
+
+def test_one_stale_stamp_is_rejected_without_resetting_the_live_stream():
+    clock = FakeClock()
+    g = StampGuard(clock=clock)
+    for i in range(10):
+        clock.t += 0.1
+        assert g.check("Car1", i * S // 10).action == OK
+    assert g.check("Car2", -50 * S).action == REJECT     # a past stamp from elsewhere
+    assert g.check("Car1", 10 * S // 10).action == OK    # the live stream goes on and clears it
+    assert g.check("Car2", -50 * S + 1).action == REJECT  # not confirmed: the candidate was dropped
+    assert g.time_jumps == 0 and g.rejected == 2
+
+
+def test_future_stamps_are_never_adopted_while_the_stream_lives_but_a_silent_timeline_is_left():
+    clock = FakeClock()
+    g = StampGuard(clock=clock)
+    for i in range(30):
+        clock.t += 0.1
+        assert g.check("Car1", i * S // 10).action == OK
+        assert g.check("Car2", 1000 * S + i).action == REJECT  # consistent future stamps, again and again
+    assert g.present < 3 * S
+    clock.t += 1.5  # the real source stopped for good: the next stamps become the present
+    assert g.check("Car2", 1000 * S + 99).action == JUMP and g.present == 1000 * S + 99
+
+
+def test_stamps_ahead_of_the_wall_clock_are_rejected_in_live_mode():
+    wall = 1_800_000_000 * S
+    g = StampGuard(wall_ns=lambda: wall)
+    assert g.check("Car1", wall + 5 * S).action == REJECT   # even as the very first stamp
+    assert g.check("Car1", wall - S // 10).action == OK
+    assert g.check("Car2", wall + S // 2).action == OK      # within max_ahead of both
+
+
+@pytest.mark.parametrize("mutate, why", [
+    (lambda s: s.points.__setitem__((3, 1), np.nan), "non-finite"),
+    (lambda s: s.points.__setitem__((0, 0), np.inf), "non-finite"),
+    (lambda s: s.points.__setitem__((5, 2), 1e30), "beyond"),
+    (lambda s: s.pose.__setitem__(0, np.nan), "pose"),
+    (lambda s: s.pose.__setitem__(1, 1e30), "pose"),
+    (lambda s: s.velocity.__setitem__(2, np.inf), "velocity"),
+    (lambda s: s.points.__setitem__(slice(None), 3.0), "degenerate"),
+])
+def test_hostile_scan_content_is_rejected_and_counted(mutate, why):
+    from nodes.scar import ScanGate
+    asm = FrameAssembler(VEH, timeout_s=0.05)
+    counters = {}
+    gate = ScanGate(asm, counters)
+    scan = examples.lidar_scan("Car1", seq=1, n_points=50)
+    scan.points, scan.pose, scan.velocity = scan.points.copy(), scan.pose.copy(), scan.velocity.copy()
+    mutate(scan)
+    assert not gate.offer("/Car1/lidar", scan, 0.0)
+    assert counters == {"rejected": 1, "time_jumps": 0} and asm.frames == {}
+    ok = examples.lidar_scan("Car1", seq=1, n_points=50)
+    assert not gate.offer("/Car2/lidar", ok, 0.0)  # a scan on another vehicle's topic
+    assert gate.offer("/Car1/lidar", ok, 0.0) and counters["rejected"] == 2
+
+
+def _finite_everywhere(state: msgs.ChannelState):
+    """Every numeric field of a ChannelState is finite; the only documented exception is k_factor_db = -inf
+    (LoS blocked) or +inf (LoS only). Never NaN."""
+    for a in (state.delay_s, state.gain, state.doppler_hz):
+        assert np.isfinite(a).all()
+    for k, v in state.summary.items():
+        assert not math.isnan(v), k
+        assert math.isfinite(v) or k == "k_factor_db", (k, v)
+    for v in state.timings_ms.values():
+        assert math.isfinite(v)
+    for s in state.sources:
+        assert all(isinstance(x, int) for x in (s.stamp_ns, s.seq, s.pub_time_ns))
+    assert state.delay_s.size > 0
+
+
+@pytest.mark.parametrize("n_points", [0, 1, 5, 200])
+def test_empty_and_sparse_clouds_are_valid_and_give_finite_channel_states(n_points):
+    from nodes.channel import ChannelBank, MapGate
+    from nodes.scar import ScanGate
+    from nodes.scar_model import load_model
+    from somv2v.channel.api import ChannelParams
+    from somv2v.world.scenario import load_scenario
+    links = select_links(load_scenario(), ["Car1-Car2", "Car2-Car1"])
+    pipe = FramePipeline(links, load_model(None, 1))
+    asm = FrameAssembler(["Car1", "Car2"], timeout_s=0.05)
+    gate = ScanGate(asm, {})
+    counters = {}
+    mgate = MapGate(ChannelBank(ChannelParams.load("high")), counters)
+    for seq in range(3):
+        scans = fake_scans(["Car1", "Car2"], n_points=n_points, seed=seq)
+        for v, s in scans.items():
+            s.header.stamp_ns = seq * 100_000_000
+            assert gate.offer(f"/{v}/lidar", s, 0.0)
+        stamp, got = asm.ready(0.0)
+        maps = pipe.run(got, stamp)
+        assert len(maps) == 2
+        for m in maps:
+            out = mgate.process(f"/links/{m.link}/density", msgs.decode(msgs.encode(m)))
+            assert len(out) == 1, counters
+            _finite_everywhere(msgs.decode(msgs.encode(out[0][0])))
+    assert counters["rejected"] == 0
+
+
+@pytest.mark.parametrize("field, value", [("density", np.nan), ("density", -1.0), ("box", np.inf),
+                                          ("tx_pose", np.nan), ("rx_velocity", 1e30), ("features", np.inf)])
+def test_hostile_density_maps_are_rejected_and_no_nan_is_published(field, value):
+    from nodes.channel import ChannelBank, MapGate
+    from somv2v.channel.api import ChannelParams
+    counters = {}
+    gate = MapGate(ChannelBank(ChannelParams.load("high")), counters)
+    m = examples.scatterer_map("Car1-Car2", seq=1)
+    m.tx_pose[:], m.rx_pose[:] = [-20.0, 0.0, 1.8, 0.0], [20.0, 0.0, 1.8, 0.0]
+    a = getattr(m, field).copy()
+    a.reshape(-1)[0] = value
+    setattr(m, field, a)
+    assert gate.process("/links/Car1-Car2/density", m) == [] and counters["rejected"] == 1
+    good = examples.scatterer_map("Car1-Car2", seq=2)
+    good.tx_pose[:], good.rx_pose[:] = [-20.0, 0.0, 1.8, 0.0], [20.0, 0.0, 1.8, 0.0]
+    assert gate.process("/links/Car2-Car1/density", good) == []  # wrong topic for its link
+    (state, _), = gate.process("/links/Car1-Car2/density", good)
+    _finite_everywhere(state)
+
+
+def test_channel_gate_resets_every_link_on_a_jump_back():
+    from nodes.channel import ChannelBank, MapGate
+    from somv2v.channel.api import ChannelParams
+    counters = {}
+    gate = MapGate(ChannelBank(ChannelParams.load("high")), counters, StampGuard(clock=FakeClock()))
+
+    def m(link, seq):
+        x = examples.scatterer_map(link, seq=seq)
+        x.tx_pose[:], x.rx_pose[:] = [-20.0, 0.0, 1.8, 0.0], [20.0, 0.0, 1.8, 0.0]
+        return x
+    for seq in range(50, 53):
+        for link in ("Car1-Car2", "Car2-Car1"):
+            assert len(gate.process(f"/links/{link}/density", m(link, seq))) == 1
+    assert gate.process("/links/Car1-Car2/density", m("Car1-Car2", 0)) == []
+    out = gate.process("/links/Car2-Car1/density", m("Car2-Car1", 0))
+    assert [s.link for s, _ in out] == ["Car1-Car2", "Car2-Car1"]  # the held map and this one
+    assert counters["time_jumps"] == 1 and all(ch.last_t_s == 0.0 for ch in gate.bank.links.values())
+
+
+def test_check_channel_state_catches_nan_and_inf():
+    d, g, f = np.zeros(3), np.ones(3, np.complex64), np.zeros(3)
+    ok = {"distance_m": 1.0, "k_factor_db": -math.inf, "rms_delay_spread_s": 0.0, "doppler_spread_hz": 0.0,
+          "path_gain_db": -90.0}
+    assert check_channel_state(d, g, f, ok) is None
+    assert check_channel_state(d, g, f, dict(ok, path_gain_db=-math.inf))
+    assert check_channel_state(d, g, f, dict(ok, k_factor_db=math.nan))
+    assert check_channel_state(d, np.array([np.nan], np.complex64), f, ok)
