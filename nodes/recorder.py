@@ -3,15 +3,22 @@
 Parameters: output (path, default bags/<time>.mcap), topics (list; empty = every topic the
 master knows, re-checked each second), compression (zstd|lz4|none).
 Messages are validated on receipt (malformed ones are counted and not recorded) and
-written byte for byte as they arrived. Stopping (Ctrl-C/SIGTERM) finishes the file.
+written byte for byte as they arrived. A message the bag cannot hold (e.g. a negative
+pub_time_ns) is skipped and counted (`skipped`, `somv2v topic list`); the recording goes on.
+Stopping (Ctrl-C/SIGTERM) finishes the file. The open chunk is flushed every second, so a
+SIGKILLed recorder loses about a second at most (`somv2v bag recover` reads the rest). An
+existing output file is never overwritten (a respawned recorder must not destroy the bag of
+the one that died): the new recording gets a numbered name beside it.
 """
 from __future__ import annotations
 
 import logging
 import time
 
+from pathlib import Path
+
 from runtime import master
-from runtime.bag import BagWriter
+from runtime.bag import BagError, BagWriter
 from runtime.introspect import topics_table
 from runtime.params import check_known, get
 from runtime.transport import Node
@@ -20,12 +27,26 @@ log = logging.getLogger("recorder")
 KNOWN = {"output", "topics", "compression"}
 
 
+def free_name(output: str) -> str:
+    """output, or output with -1, -2, ... before the suffix if that file exists already."""
+    p = Path(output)
+    i = 0
+    while p.exists():
+        i += 1
+        p = Path(output).with_name(f"{Path(output).stem}-{i}{Path(output).suffix}")
+    if i:
+        log.warning("%s exists; recording to %s instead", output, p)
+    return str(p)
+
+
 def main(params, remaps, name, should_stop):
     check_known(params, KNOWN, name)
     output = get(params, "output", time.strftime("bags/%Y%m%d-%H%M%S.mcap"), str, name)
     topics = get(params, "topics", [], list, name)
+    output = free_name(output)
     writer = BagWriter(output, get(params, "compression", "zstd", str, name))
     node = Node(name, remaps)
+    node.counters["skipped"] = 0
     types: dict[str, str] = {}
 
     def discover():
@@ -43,11 +64,17 @@ def main(params, remaps, name, should_stop):
     try:
         discover()
         node.timer(1.0, discover)
+        node.timer(1.0, writer.flush)
         node.keep_raw = True  # poll() then returns the payload bytes alongside the decoded message
         while not should_stop():
             for topic, (msg, payload), recv_ns in node.poll(0.1):
-                writer.write(topic, type(msg).__name__, payload, recv_ns, msg.header.pub_time_ns, msg.header.seq)
+                try:
+                    writer.write(topic, type(msg).__name__, payload, recv_ns, msg.header.pub_time_ns, msg.header.seq)
+                except BagError as exc:
+                    n = node.count("skipped")
+                    if n <= 3 or n % 100 == 0:
+                        log.warning("skipped message #%d: %s", n, exc)
     finally:
         writer.close()
         node.close()
-        log.info("wrote %d messages to %s", writer.count, output)
+        log.info("wrote %d messages to %s (%d skipped)", writer.count, output, node.counters["skipped"])

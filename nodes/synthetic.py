@@ -36,6 +36,7 @@ def lidar_main(params, remaps, name, should_stop):
             for v, p in pubs.items():
                 p.publish(examples.lidar_scan(v, seq=seq, n_points=n_points))
             seq += 1
+            node.spin_once(0)  # heartbeats and subscription events even at rate 0, where there is no wait below
             due = t0 + seq / rate if rate > 0 else time.monotonic()
             while not should_stop():
                 left = due - time.monotonic()

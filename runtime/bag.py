@@ -5,10 +5,18 @@ the JSON Schema of the decoded map). Message: log_time = when it was written (re
 clock), publish_time = when it was published (header.pub_time_ns; for simulated bags, the
 scan stamp), sequence = header.seq. Replay follows publish_time.
 A writer is finished (summary + footer written) by close(); the recorder calls it on
-Ctrl-C/SIGTERM, so an interrupted recording is a complete file.
+Ctrl-C/SIGTERM, so an interrupted recording is a complete file. A recording killed with
+SIGKILL (or a power cut) has no summary: `recover_bag` (`somv2v bag recover`) reads its
+records one by one and writes every complete message into a finished file. The recorder
+flushes the open chunk every second, so at most about a second of messages is lost.
+Reading streams the file chunk by chunk (`iter_bag`): memory stays bounded by a chunk and
+the reorder window, not by the bag.
 """
 from __future__ import annotations
 
+import heapq
+import itertools
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +31,10 @@ from somv2v.errors import SomError
 MESSAGE_ENCODING = "msgpack"
 SCHEMA_ENCODING = "jsonschema"
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+U64 = 1 << 64
+REORDER_NS = 500_000_000   # replay order is publish_time; a bag is stored in log_time order, which differs by
+                           # the recording latency (milliseconds): half a second of look-ahead sorts it
+log = logging.getLogger("bag")
 
 
 class BagError(SomError):
@@ -43,6 +55,11 @@ class BagWriter:
         self.count = 0
 
     def write(self, topic: str, msg_type: str, payload: bytes, log_time_ns: int, publish_time_ns: int, seq: int = 0):
+        """Add one message. Raises BagError, before anything is written, for a time MCAP cannot store
+        (MCAP times are unsigned 64-bit): the file stays valid and the caller may go on."""
+        for name, t in (("log_time", log_time_ns), ("publish_time", publish_time_ns)):
+            if not isinstance(t, int) or not 0 <= t < U64:
+                raise BagError(f"{topic}: {name} {t!r} is not an unsigned 64-bit time in ns")
         ch = self._channels.get(topic)
         if ch is None:
             sid = self._schemas.get(msg_type)
@@ -58,6 +75,14 @@ class BagWriter:
         stamp = msg.header.stamp_ns
         self.write(topic, type(msg).__name__, msgs.encode(msg), stamp if log_time_ns is None else log_time_ns,
                    stamp if publish_time_ns is None else publish_time_ns, msg.header.seq)
+
+    def flush(self) -> None:
+        """End the open chunk and write it out, so a killed recorder loses only what came after."""
+        if self._f is not None:
+            end_chunk = getattr(self._w, "_Writer__finalize_chunk", None)  # mcap 1.x has no public call for it
+            if end_chunk is not None:
+                end_chunk()
+            self._f.flush()  # to the OS: a SIGKILL of this process no longer loses it
 
     def close(self):
         if self._f is not None:
@@ -88,32 +113,123 @@ def _open(path):
     return p
 
 
-def read_bag(path, topics=None):
-    """Yield BagMessage in publish_time order (the order replay publishes them)."""
+RECOVER_HINT = "`somv2v bag recover {path}` gets its complete messages back"
+
+
+def _unreadable(path, exc) -> BagError:
+    return BagError(f"bag {path}: not a readable MCAP file ({type(exc).__name__}: {exc}); an interrupted "
+                    f"recording? " + RECOVER_HINT.format(path=path))
+
+
+def _summary(reader, path):
+    try:
+        summary = reader.get_summary()
+    except (McapError, ValueError, OSError, EOFError, KeyError) as exc:
+        raise _unreadable(path, exc) from None
+    if summary is None or summary.statistics is None:
+        raise BagError(f"bag {path}: no summary section (an interrupted recording?); " + RECOVER_HINT.format(path=path))
+    return summary
+
+
+def iter_bag(path, topics=None, start_offset_ns: int = 0, reorder_ns: int = REORDER_NS):
+    """Yield the BagMessages in publish_time order, streaming chunk by chunk (bounded memory).
+    start_offset_ns: skip what was published less than this after the bag's first message."""
     p = _open(path)
     try:
         with open(p, "rb") as f:
             reader = make_reader(f)
-            rows = []
-            for schema, channel, message in reader.iter_messages(topics=list(topics) if topics else None):
+            summary = _summary(reader, path)
+            t_begin = summary.statistics.message_start_time
+            starting_at = max(0, t_begin + start_offset_ns - reorder_ns) if start_offset_ns else None
+            heap, order, t_first = [], itertools.count(), None
+            for schema, channel, message in reader.iter_messages(topics=list(topics) if topics else None,
+                                                                 log_time_order=True, starting_at=starting_at):
                 if channel.message_encoding != MESSAGE_ENCODING:
                     continue
                 mtype = channel.metadata.get("somv2v_type") or (schema.name.split("/", 1)[-1] if schema else "")
-                rows.append(BagMessage(channel.topic, mtype, message.data, message.log_time, message.publish_time))
+                heapq.heappush(heap, (message.publish_time, channel.topic, next(order),
+                                      BagMessage(channel.topic, mtype, message.data, message.log_time,
+                                                 message.publish_time)))
+                while heap and heap[0][0] < message.log_time - reorder_ns:
+                    m = heapq.heappop(heap)[3]
+                    if t_first is None:
+                        t_first = min(m.publish_time_ns, t_begin)
+                    if m.publish_time_ns >= t_first + start_offset_ns:
+                        yield m
+            while heap:
+                m = heapq.heappop(heap)[3]
+                if t_first is None:
+                    t_first = min(m.publish_time_ns, t_begin)
+                if m.publish_time_ns >= t_first + start_offset_ns:
+                    yield m
     except (McapError, ValueError, OSError, EOFError) as exc:
-        raise BagError(f"bag {path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from None
+        raise _unreadable(path, exc) from None
+
+
+def read_bag(path, topics=None):
+    """All BagMessages in publish_time order (a list: for tests and small bags; replay uses iter_bag)."""
+    rows = list(iter_bag(path, topics))
     rows.sort(key=lambda m: (m.publish_time_ns, m.topic))
     return rows
+
+
+def bag_topics(path, topics=None) -> dict:
+    """topic -> somv2v message type of a finished bag's msgpack channels (from its summary, no data read)."""
+    p = _open(path)
+    try:
+        with open(p, "rb") as f:
+            summary = _summary(make_reader(f), path)
+    except (McapError, ValueError, OSError, EOFError) as exc:
+        raise _unreadable(path, exc) from None
+    out = {}
+    for ch in summary.channels.values():
+        if ch.message_encoding != MESSAGE_ENCODING or (topics and ch.topic not in topics):
+            continue
+        sch = summary.schemas.get(ch.schema_id)
+        out[ch.topic] = ch.metadata.get("somv2v_type") or (sch.name.split("/", 1)[-1] if sch else "")
+    return out
+
+
+def recover_bag(src, dst, compression: str = "zstd") -> dict:
+    """Copy every complete message of a damaged bag (a killed recording: no summary, a cut-off chunk) into a
+    finished one. Reads the records in order and stops at the first one that is cut off or corrupt."""
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+    p = _open(src)
+    if Path(dst).resolve() == p.resolve():
+        raise BagError(f"bag recover: the output {dst} must not be the input")
+    schemas, channels, n, stopped = {}, {}, 0, "end of file"
+    with open(p, "rb") as f, BagWriter(dst, compression) as w:
+        try:
+            for rec in StreamReader(f, validate_crcs=True, record_size_limit=1 << 30).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    ch = channels.get(rec.channel_id)
+                    if ch is None or ch.message_encoding != MESSAGE_ENCODING:
+                        continue
+                    sch = schemas.get(ch.schema_id)
+                    mtype = ch.metadata.get("somv2v_type") or (sch.name.split("/", 1)[-1] if sch else "")
+                    if mtype not in msgs.types.MESSAGE_TYPES:
+                        continue
+                    w.write(ch.topic, mtype, rec.data, rec.log_time, rec.publish_time, rec.sequence)
+                    n += 1
+        except Exception as exc:  # whatever a cut-off or corrupt record raises, what came before it is kept
+            stopped = f"{type(exc).__name__}: {exc}"
+    if n == 0:
+        Path(dst).unlink(missing_ok=True)
+        raise BagError(f"bag {src}: no complete somv2v message could be recovered ({stopped})")
+    return {"messages": n, "topics": sorted({c.topic for c in channels.values()}), "stopped": stopped,
+            "output": str(dst)}
 
 
 def bag_info(path) -> dict:
     p = _open(path)
     try:
         with open(p, "rb") as f:
-            reader = make_reader(f)
-            summary = reader.get_summary()
-            if summary is None or summary.statistics is None:
-                raise BagError(f"bag {path}: no summary section (an interrupted recording?)")
+            summary = _summary(make_reader(f), path)
             st = summary.statistics
             topics = {}
             for cid, ch in summary.channels.items():
@@ -121,7 +237,7 @@ def bag_info(path) -> dict:
                 topics[ch.topic] = {"type": sch.name if sch else "", "encoding": ch.message_encoding,
                                     "count": st.channel_message_counts.get(cid, 0)}
     except (McapError, ValueError, OSError, EOFError) as exc:
-        raise BagError(f"bag {path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from None
+        raise _unreadable(path, exc) from None
     return {"path": str(p), "bytes": p.stat().st_size, "messages": st.message_count,
             "start_ns": st.message_start_time, "end_ns": st.message_end_time,
             "duration_s": (st.message_end_time - st.message_start_time) / 1e9 if st.message_count else 0.0,

@@ -1,10 +1,10 @@
-"""`somv2v bag record | play | info | sim`."""
+"""`somv2v bag record | play | info | recover | sim`."""
 from __future__ import annotations
 
 
 def register(sub, name="bag"):
     p = sub.add_parser(name, help="record / play / info of MCAP bags")
-    bsub = p.add_subparsers(dest="bag_cmd", metavar="record|play|info|sim", required=True)
+    bsub = p.add_subparsers(dest="bag_cmd", metavar="record|play|info|recover|sim", required=True)
     r = bsub.add_parser("record", help="record topics to an MCAP file (Ctrl-C to stop)")
     r.add_argument("topics", nargs="*", help="topics (default: all)")
     r.add_argument("-o", "--output", default=None, help="file (default bags/<time>.mcap)")
@@ -21,6 +21,10 @@ def register(sub, name="bag"):
     i = bsub.add_parser("info", help="topics, types, counts and duration of a bag")
     i.add_argument("bag")
     i.set_defaults(func=_info)
+    rc = bsub.add_parser("recover", help="get the complete messages of a damaged bag (a killed recording) back")
+    rc.add_argument("bag")
+    rc.add_argument("-o", "--output", default=None, help="file (default <bag>.recovered.mcap)")
+    rc.set_defaults(func=_recover)
     s = bsub.add_parser("sim", help="write a bag of simulated LiDAR scans (no bus needed)")
     s.add_argument("output")
     s.add_argument("--seconds", type=float, default=12.0)
@@ -57,6 +61,17 @@ def _info(args):
     w = max((len(t) for t in info["topics"]), default=5)
     for t, r in info["topics"].items():
         print(f"  {t:<{w}}  {r['count']:>6} msgs  {r['type']} ({r['encoding']})")
+    return 0
+
+
+def _recover(args):
+    from pathlib import Path
+
+    from .bag import recover_bag
+    out = args.output or str(Path(args.bag).with_suffix("")) + ".recovered.mcap"
+    r = recover_bag(args.bag, out)
+    print(f"recovered {r['messages']} messages on {len(r['topics'])} topics into {r['output']} "
+          f"(read up to: {r['stopped']})")
     return 0
 
 
