@@ -1,0 +1,229 @@
+"""Bags that survive (issue 14, findings 4-6): a SIGKILLed recording is recovered, an unwritable message is skipped,
+replay streams, -r 0 delivers everything, loops keep period and stamps continuous; synthetic spins at rate 0."""
+import os
+import signal
+import subprocess
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import pytest
+
+import msgs
+from msgs import examples
+from runtime import master
+from runtime.bag import BagError, BagWriter, bag_info, read_bag
+from runtime.graph import free_port
+
+pytestmark = pytest.mark.timeout(120)
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _spawn(node, *args, env):
+    return subprocess.Popen([sys.executable, "-m", "runtime.runner", node, *args], env=env, cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _cli(*args, env=None):
+    return subprocess.run([sys.executable, "-m", "runtime.cli", *args], capture_output=True, text=True, cwd=ROOT,
+                          timeout=60, env=env)
+
+
+@pytest.fixture
+def bus(tmp_path):
+    env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}")
+    procs = [_spawn("master", env=env)]
+    end = time.monotonic() + 10
+    while not master.is_running(env["SOMV2V_MASTER_URI"], 200):
+        assert time.monotonic() < end
+    yield env, procs
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def _write(path, frames=10, vehicles=("Car1",), period_ns=100_000_000, n_points=50, **kw):
+    with BagWriter(path, **kw) as w:
+        for seq in range(frames):
+            for v in vehicles:
+                w.write_message(f"/{v}/lidar", examples.lidar_scan(v, seq=seq, n_points=n_points,
+                                                                   stamp_ns=seq * period_ns))
+    return path
+
+
+def _stream_reader_messages(path) -> int:
+    """How many whole Message records the MCAP stream reader finds before the file breaks off."""
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+    n = 0
+    with open(path, "rb") as f:
+        try:
+            for rec in StreamReader(f).records:
+                n += isinstance(rec, Message)
+        except Exception:
+            pass
+    return n
+
+
+def test_sigkilled_recording_is_recovered_and_info_points_to_recover(tmp_path, bus):
+    env, procs = bus
+    out = tmp_path / "killed.mcap"
+    rec = _spawn("recorder", f"output:={out}", env=env)
+    procs.append(rec)
+    src = _spawn("synthetic_lidar", "vehicles:=[Car1,Car2]", "rate_hz:=20", "n_points:=3000",
+                 "wait_subscribers:=true", env=env)
+    procs.append(src)
+    time.sleep(3.5)
+    assert rec.poll() is None and src.poll() is None
+    rec.kill()  # SIGKILL: no summary, no footer, a chunk cut off
+    rec.wait(5)
+    r = _cli("bag", "info", str(out), env=env)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "somv2v bag recover" in r.stderr, r.stderr
+    r = _cli("bag", "play", str(out), env=env)
+    assert r.returncode == 2 and "somv2v bag recover" in r.stderr, r.stderr
+    fixed = tmp_path / "fixed.mcap"
+    r = _cli("bag", "recover", str(out), "-o", str(fixed), env=env)
+    assert r.returncode == 0, r.stderr
+    info = bag_info(fixed)
+    assert info["messages"] == _stream_reader_messages(out) > 20  # every complete message, ~1 s flushes
+    for topic in ("/Car1/lidar", "/Car2/lidar"):
+        seqs = [msgs.decode(m.payload).header.seq for m in read_bag(fixed, [topic])]
+        assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # no hole in what came back
+
+
+def test_recover_keeps_every_message_of_the_complete_chunks(tmp_path):
+    full = _write(tmp_path / "full.mcap", frames=300, n_points=400, chunk_size=1 << 16)
+    data = full.read_bytes()
+    from mcap.reader import make_reader
+    with open(full, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    cut = len(data) * 3 // 5
+    whole = [c for c in chunks if c.chunk_start_offset + c.chunk_length <= cut]
+    from mcap.data_stream import ReadDataStream
+    from mcap.reader import breakup_chunk
+    from mcap.records import Chunk, Message
+    expect = 0  # the messages of the chunks that lie wholly before the cut
+    with open(full, "rb") as f:
+        for c in whole:
+            f.seek(c.chunk_start_offset + 1 + 8)
+            expect += sum(isinstance(r, Message) for r in breakup_chunk(Chunk.read(ReadDataStream(f))))
+    (tmp_path / "cut.mcap").write_bytes(data[:cut])
+    with pytest.raises(BagError, match="bag recover"):
+        bag_info(tmp_path / "cut.mcap")
+    from runtime.bag import recover_bag
+    r = recover_bag(tmp_path / "cut.mcap", tmp_path / "back.mcap")
+    assert r["messages"] == expect > 100 and bag_info(tmp_path / "back.mcap")["messages"] == expect
+    with pytest.raises(BagError, match="no complete"):
+        (tmp_path / "junk.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 100)
+        recover_bag(tmp_path / "junk.mcap", tmp_path / "junk-back.mcap")
+
+
+def test_recorder_skips_and_counts_a_message_it_cannot_write(tmp_path, bus):
+    from runtime.transport import Node
+    env, procs = bus
+    out = tmp_path / "rec.mcap"
+    rec = _spawn("recorder", f"output:={out}", env=env)
+    procs.append(rec)
+    with Node("_bad_pub", master_uri=env["SOMV2V_MASTER_URI"]) as node:
+        pub = node.advertise("/Car1/lidar", "LidarScan")
+        assert node.wait_for_subscribers(timeout_s=20)
+        for seq in range(6):
+            m = examples.lidar_scan("Car1", seq=seq, n_points=20)
+            m.header.pub_time_ns = -1 if seq == 2 else time.time_ns()  # decodes fine; MCAP cannot store it
+            pub.publish_raw(msgs.encode(m))
+            node.spin_once(0.05)
+        end = time.monotonic() + 3
+        while time.monotonic() < end:
+            node.spin_once(0.1)
+        rep = master.request({"op": "list"}, env["SOMV2V_MASTER_URI"])
+        counters = {n["node"]: n.get("counters", {}) for n in rep["nodes"]}
+    assert rec.poll() is None, rec.stdout.read()  # still recording
+    assert counters["recorder"]["skipped"] == 1
+    rec.send_signal(signal.SIGINT)
+    assert rec.wait(5) == 0
+    seqs = [msgs.decode(m.payload).header.seq for m in read_bag(out)]
+    assert seqs == [0, 1, 3, 4, 5]  # the file is whole and holds the others
+
+
+def test_a_respawned_recorder_does_not_overwrite_the_bag_of_the_one_that_died(tmp_path):
+    from nodes.recorder import free_name
+    p = _write(tmp_path / "a.mcap", frames=2)
+    assert free_name(str(tmp_path / "b.mcap")) == str(tmp_path / "b.mcap")
+    assert free_name(str(p)) == str(tmp_path / "a-1.mcap")
+
+
+def test_replay_rate_0_delivers_everything(tmp_path, bus):
+    from runtime.client import Subscriber
+    env, procs = bus
+    p = _write(tmp_path / "a.mcap", frames=25, vehicles=("Car1", "Car2"))
+    with Subscriber(["/Car1/lidar", "/Car2/lidar"], "LidarScan", master_uri=env["SOMV2V_MASTER_URI"]) as sub:
+        rp = _spawn("replay", f"bag:={p}", "rate:=0", env=env)  # no wait_subscribers: rate 0 waits by itself
+        procs.append(rp)
+        got = []
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            r = sub.recv(0.2)
+            if r:
+                got.append((r[0], r[1].header.seq))
+            elif rp.poll() is not None:
+                break
+        assert rp.wait(5) == 0
+    assert len(got) == 50 and len(set(got)) == 50
+
+
+def test_loop_keeps_the_period_and_continuous_stamps_also_with_start(tmp_path, bus):
+    from runtime.client import Subscriber
+    env, procs = bus
+    p = _write(tmp_path / "a.mcap", frames=5, period_ns=200_000_000)  # stamps 0.0 .. 0.8 s, 5 Hz
+    with Subscriber(["/Car1/lidar"], "LidarScan", master_uri=env["SOMV2V_MASTER_URI"]) as sub:
+        rp = _spawn("replay", f"bag:={p}", "rate:=2", "loop:=true", "start:=0.4", "wait_subscribers:=true", env=env)
+        procs.append(rp)
+        got = []
+        end = time.monotonic() + 20
+        while len(got) < 10 and time.monotonic() < end:
+            r = sub.recv(0.2)
+            if r:
+                got.append((r[1].header.stamp_ns, r[2]))
+        rp.send_signal(signal.SIGTERM)
+        rp.wait(5)
+    assert len(got) == 10
+    stamps = [s for s, _ in got]
+    assert stamps == [400_000_000 + i * 200_000_000 for i in range(10)]  # 0.4, 0.6, 0.8 | 1.0, 1.2, 1.4 | ...
+    gaps = [(b - a) / 1e9 for (_, a), (_, b) in zip(got, got[1:])]
+    # every gap is one period at rate 2 (0.1 s), across the loop boundaries too (loose: a shared 2-core machine)
+    assert all(0.05 < g < 0.16 for g in gaps), gaps
+
+
+def test_replay_streams_the_bag_in_bounded_memory(tmp_path):
+    from nodes.replay import messages
+    p = _write(tmp_path / "big.mcap", frames=600, n_points=2000, compression="none")  # 24 kB per message
+    size = p.stat().st_size
+    assert size > 14e6
+    tracemalloc.start()
+    n, last = 0, -1
+    for pub_ns, topic, msg in messages(p):
+        assert pub_ns >= last
+        last, n = pub_ns, n + 1
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert n == 600
+    assert peak < size / 4, f"peak {peak / 1e6:.1f} MB for a {size / 1e6:.1f} MB bag"
+
+
+def test_synthetic_source_spins_at_rate_0(bus):
+    from runtime.client import Subscriber
+    env, procs = bus
+    with Subscriber(["/Car1/lidar"], "LidarScan", master_uri=env["SOMV2V_MASTER_URI"]) as sub:
+        src = _spawn("synthetic_lidar", "vehicles:=[Car1]", "rate_hz:=0", "n_points:=10", env=env)
+        procs.append(src)
+        n, end = 0, time.monotonic() + 15
+        while n < 20 and time.monotonic() < end:
+            n += sub.recv(0.2) is not None
+    rep = master.request({"op": "list"}, env["SOMV2V_MASTER_URI"])
+    assert "synthetic_lidar" in {x["node"] for x in rep["nodes"]}  # it heartbeats
+    assert n >= 20
