@@ -33,6 +33,9 @@ log = logging.getLogger("transport")
 ZERO_COPY_MIN = 64 * 1024
 HEARTBEAT_S = 1.0
 HEARTBEAT_FAST_S = 0.1  # while some subscribed topic has no known publisher yet
+# ... or has gone quiet: its publisher may have died and respawned on another port, which the master's reply
+# to the next heartbeat tells us (a respawned node is back on the bus within 0.1 s, not within a second)
+QUIET_S = 0.3
 MALFORMED_LOG_EVERY = 100
 
 
@@ -54,6 +57,7 @@ class SubStats:
     dropped: int = 0
     malformed: int = 0
     endpoints: set = field(default_factory=set)
+    last_recv: float = 0.0   # monotonic time of the last message (0 = none yet)
 
 
 class Publisher:
@@ -182,7 +186,8 @@ class Node:
             self._master.send_multipart([b"", msgpack.packb(req, use_bin_type=True)], zmq.NOBLOCK)
         except zmq.Again:
             pass
-        unresolved = any(not s.endpoints for s in self.subs.values())
+        now = time.monotonic()
+        unresolved = any(not s.endpoints or (s.last_recv and now - s.last_recv > QUIET_S) for s in self.subs.values())
         self._next_heartbeat = time.monotonic() + (HEARTBEAT_FAST_S if unresolved or not self.master_seen
                                                    else HEARTBEAT_S)
 
@@ -247,6 +252,7 @@ class Node:
             if st is None:  # a prefix match of a longer topic name
                 continue
             st.received += 1  # everything that arrived, malformed included
+            st.last_recv = time.monotonic()
             if len(frames) != 2:
                 st.malformed += 1
                 self._log_malformed(topic, st, f"{len(frames)} frames, expected 2")

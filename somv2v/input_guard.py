@@ -11,9 +11,11 @@ source (vehicle or link). For each new stamp t from source s:
   become "now" for the whole pipeline.
 - t before the source's own last stamp, or more than ``max_behind_s`` behind the present, is
   a backward jump candidate. One such stamp alone is rejected (a stale message); a second
-  one that agrees with it (within ``max_ahead_s``) with no plausible stamp in between
-  confirms a *time jump*: a restarted source or a looped / new bag. The guard forgets the
-  old timeline and says so once; the node resets its own state and goes on with both.
+  one that agrees with it (within ``max_ahead_s``) confirms a *time jump* (a restarted
+  source, a looped or new bag) if the old timeline has also gone quiet for ``jump_quiet_s``
+  (a few frame periods): a live stream is never thrown away for stale stamps sent beside
+  it. The guard forgets the old timeline and says so once; the node resets its own state
+  and goes on with both messages.
 - If no stamp was plausible for ``resync_s`` seconds while implausible ones keep arriving,
   the old timeline is gone (its source stopped): the guard adopts the new one (a jump too).
   While the real stream is alive a hostile stamp is therefore never adopted.
@@ -44,10 +46,11 @@ class Verdict:
 
 class StampGuard:
     def __init__(self, max_ahead_s: float = 1.0, max_behind_s: float = 1.0, resync_s: float = 1.0,
-                 clock=time.monotonic, wall_ns=time.time_ns):
+                 jump_quiet_s: float = 0.25, clock=time.monotonic, wall_ns=time.time_ns):
         self.max_ahead = int(max_ahead_s * 1e9)
         self.max_behind = int(max_behind_s * 1e9)
         self.resync_s = resync_s
+        self.jump_quiet_s = jump_quiet_s
         self.clock, self.wall_ns = clock, wall_ns
         self.last: dict[str, int] = {}      # source -> last accepted stamp
         self.present: int | None = None
@@ -109,7 +112,8 @@ class StampGuard:
             return self._jump(source, t, now, held, f"no plausible stamp for {self.resync_s:g} s")
         if backward:
             p = self.pending
-            if p is not None and abs(t - p[0]) <= self.max_ahead and (p[1] != source or t > p[0]):
+            quiet = now - self.accepted_at >= self.jump_quiet_s
+            if quiet and p is not None and abs(t - p[0]) <= self.max_ahead and (p[1] != source or t > p[0]):
                 return self._jump(source, t, now, [p], "time jumped back")
             self.pending = (t, source, item)
             return self._reject("behind the present")

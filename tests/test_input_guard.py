@@ -48,7 +48,7 @@ def test_a_restarted_source_is_followed_after_a_jump_back_and_nothing_of_the_new
     for seq in range(100, 105):
         clock.t += 0.1
         assert frame(asm, seq, clock.t)[0] == seq * 100_000_000
-    clock.t += 0.05  # the restart is quick: the old timeline is still "alive" for the guard
+    clock.t += 0.3  # a quick restart: the old timeline is quiet, but not long enough to be given up (resync_s)
     verdicts = [asm.add(examples.lidar_scan(v, seq=0, n_points=20), clock.t) for v in VEH]
     stamp, scans = asm.ready(clock.t)
     assert stamp == 0 and set(scans) == set(VEH)  # the held first scan was not lost
@@ -70,6 +70,17 @@ def test_one_stale_stamp_is_rejected_without_resetting_the_live_stream():
     assert g.check("Car1", 10 * S // 10).action == OK    # the live stream goes on and clears it
     assert g.check("Car2", -50 * S + 1).action == REJECT  # not confirmed: the candidate was dropped
     assert g.time_jumps == 0 and g.rejected == 2
+
+
+def test_stale_stamps_sent_beside_a_live_stream_never_reset_it():
+    clock = FakeClock()
+    g = StampGuard(clock=clock)
+    for i in range(50):
+        clock.t += 0.1
+        assert g.check("Car1", 100 * S + i * S // 10).action == OK
+        for v in ("Car2", "Car3"):  # two consistent stale stamps in a row, from two sources, every frame
+            assert g.check(v, 70 * S + i * S // 10).action == REJECT
+    assert g.time_jumps == 0 and g.present == 100 * S + 49 * S // 10
 
 
 def test_future_stamps_are_never_adopted_while_the_stream_lives_but_a_silent_timeline_is_left():
@@ -183,7 +194,8 @@ def test_channel_gate_resets_every_link_on_a_jump_back():
     from nodes.channel import ChannelBank, MapGate
     from somv2v.channel.api import ChannelParams
     counters = {}
-    gate = MapGate(ChannelBank(ChannelParams.load("high")), counters, StampGuard(clock=FakeClock()))
+    clock = FakeClock()
+    gate = MapGate(ChannelBank(ChannelParams.load("high")), counters, StampGuard(clock=clock))
 
     def m(link, seq):
         x = examples.scatterer_map(link, seq=seq)
@@ -192,6 +204,8 @@ def test_channel_gate_resets_every_link_on_a_jump_back():
     for seq in range(50, 53):
         for link in ("Car1-Car2", "Car2-Car1"):
             assert len(gate.process(f"/links/{link}/density", m(link, seq))) == 1
+        clock.t += 0.1
+    clock.t += 0.3  # scar restarted: its maps start again from 0
     assert gate.process("/links/Car1-Car2/density", m("Car1-Car2", 0)) == []
     out = gate.process("/links/Car2-Car1/density", m("Car2-Car1", 0))
     assert [s.link for s, _ in out] == ["Car1-Car2", "Car2-Car1"]  # the held map and this one
