@@ -132,6 +132,9 @@ def warm_up(cparams) -> None:
     for seq in range(2):
         m = examples.scatterer_map("WarmA-WarmB", seq=seq)
         m.tx_pose[:], m.rx_pose[:] = [-20.0, 0.0, 1.8, 0.0], [20.0, 0.0, 1.8, 0.0]
+        # a realistic density (a few scatterers per link, as ScaR predicts): the example's ~1000 made the
+        # warm-up's clustering cost 0.7 s, which a respawned node paid before its first frame
+        m.density = m.density * np.float32(0.01)
         bank.update(m)
 
 

@@ -13,7 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from somv2v.world.scene import World
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # only a type here: the scene (trimesh, 0.8 s to import) is not needed for sensor_to_world,
+    from somv2v.world.scene import World  # which a respawning scar node calls before its first frame
 
 
 class EmbreeCaster:
