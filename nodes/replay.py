@@ -123,6 +123,8 @@ def main(params, remaps, name, should_stop):
         raise SomError(f"bag {bag}: no somv2v messages" + (f" on {topics}" if topics else ""))
     node = Node(name, remaps)
     pubs = {t: node.advertise(t, ty) for t, ty in types.items() if ty in msgs.types.MESSAGE_TYPES}
+    if not pubs:
+        raise SomError(f"bag {bag}: none of its topics has a somv2v message type ({types})")
     lossless = rate == 0
     if lossless:
         node._pub_sock.setsockopt(zmq.XPUB_NODROP, 1)  # block (below) instead of dropping at the high-water mark

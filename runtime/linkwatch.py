@@ -45,6 +45,7 @@ class LinkWatcher:
     def __init__(self, links, master_uri=None, period_s: float = 0.1):
         self.links = list(links)
         self.period = period_s
+        self.slack = 0.9   # "steady": at least this share of the nominal rate over a whole second
         self.arrivals: dict[str, list] = {l: [] for l in self.links}   # link -> [(t_mono, stamp_ns, latency_ms)]
         self.nan: list = []          # (link, stamp, fields)
         self.received = 0
@@ -81,10 +82,10 @@ class LinkWatcher:
         with self._lock:
             return [a[0] for a in self.arrivals[link]]
 
-    def steady_from(self, link, t0: float, window_s: float = 1.0, slack: float = 0.9):
+    def steady_from(self, link, t0: float, window_s: float = 1.0):
         """First arrival at or after t0 that starts a whole window_s with >= slack * rate arrivals; None if none."""
         ts = self.times(link)
-        need = int(slack * window_s / self.period)
+        need = int(self.slack * window_s / self.period)
         i = next((k for k, t in enumerate(ts) if t >= t0), None)
         if i is None:
             return None

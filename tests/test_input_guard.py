@@ -220,3 +220,39 @@ def test_check_channel_state_catches_nan_and_inf():
     assert check_channel_state(d, g, f, dict(ok, path_gain_db=-math.inf))
     assert check_channel_state(d, g, f, dict(ok, k_factor_db=math.nan))
     assert check_channel_state(d, np.array([np.nan], np.complex64), f, ok)
+
+
+def test_topic_list_shows_rejected_and_time_jumps_per_node():
+    import os
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from runtime import master
+    from runtime.graph import free_port
+    from runtime.transport import Node
+    root = Path(__file__).resolve().parent.parent
+    uri = f"tcp://127.0.0.1:{free_port()}"
+    env = dict(os.environ, SOMV2V_MASTER_URI=uri)
+    m = subprocess.Popen([sys.executable, "-m", "runtime.runner", "master"], env=env, cwd=root)
+    try:
+        end = time.monotonic() + 10
+        while not master.is_running(uri, 200):
+            assert time.monotonic() < end
+        with Node("guarded", master_uri=uri) as node:
+            node.advertise("/x/lidar", "LidarScan")
+            node.count("rejected", 7)
+            node.count("time_jumps")
+            end = time.monotonic() + 5
+            while not node.master_seen and time.monotonic() < end:
+                node.spin_once(0.05)
+            node.spin_once(0.05)
+            out = subprocess.run([sys.executable, "-m", "runtime.cli", "topic", "list"], env=env, cwd=root,
+                                 capture_output=True, text=True, timeout=30).stdout
+        (row,) = [l for l in out.splitlines() if l.startswith("guarded")]
+        assert row.split()[:3] == ["guarded", "7", "1"], out
+        assert "rejected" in out and "time_jumps" in out
+    finally:
+        m.terminate()
+        m.wait(5)
