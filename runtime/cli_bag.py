@@ -3,7 +3,7 @@ from __future__ import annotations
 
 
 def register(sub, name="bag"):
-    p = sub.add_parser(name, help="record / play / info of MCAP bags")
+    p = sub.add_parser(name, help="record / play / info / recover of MCAP bags")
     bsub = p.add_subparsers(dest="bag_cmd", metavar="record|play|info|recover|sim", required=True)
     r = bsub.add_parser("record", help="record topics to an MCAP file (Ctrl-C to stop)")
     r.add_argument("topics", nargs="*", help="topics (default: all)")
@@ -12,7 +12,7 @@ def register(sub, name="bag"):
     r.set_defaults(func=_record)
     pl = bsub.add_parser("play", help="publish a bag's messages with their original timing")
     pl.add_argument("bag")
-    pl.add_argument("-r", "--rate", type=float, default=1.0, help="speed factor (0 = as fast as possible)")
+    pl.add_argument("-r", "--rate", type=float, default=1.0, help="speed factor (0 = as fast as possible: waits for subscribers, delivers every message)")
     pl.add_argument("-l", "--loop", action="store_true")
     pl.add_argument("-s", "--start", type=float, default=0.0, help="start S seconds into the bag")
     pl.add_argument("--topics", nargs="*", default=[])

@@ -114,7 +114,7 @@ class StampGuard:
             p = self.pending
             quiet = now - self.accepted_at >= self.jump_quiet_s
             if quiet and p is not None and abs(t - p[0]) <= self.max_ahead and (p[1] != source or t > p[0]):
-                return self._jump(source, t, now, [p], "time jumped back")
+                return self._jump(source, t, now, [p], "confirmed by a second stamp")
             self.pending = (t, source, item)
             return self._reject("behind the present")
         return self._reject("ahead of the present")
