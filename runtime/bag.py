@@ -140,8 +140,14 @@ def iter_bag(path, topics=None, start_offset_ns: int = 0, reorder_ns: int = REOR
             reader = make_reader(f)
             summary = _summary(reader, path)
             t_begin = summary.statistics.message_start_time
+            t_first = None
+            if start_offset_ns:
+                # `start` counts from the first publish_time: read the first half second (its first chunks) for it
+                t_first = min((m.publish_time for _, ch, m in reader.iter_messages(
+                    topics=list(topics) if topics else None, log_time_order=True,
+                    ending_before=t_begin + reorder_ns) if ch.message_encoding == MESSAGE_ENCODING), default=t_begin)
             starting_at = max(0, t_begin + start_offset_ns - reorder_ns) if start_offset_ns else None
-            heap, order, t_first = [], itertools.count(), None
+            heap, order = [], itertools.count()
             for schema, channel, message in reader.iter_messages(topics=list(topics) if topics else None,
                                                                  log_time_order=True, starting_at=starting_at):
                 if channel.message_encoding != MESSAGE_ENCODING:
@@ -153,13 +159,13 @@ def iter_bag(path, topics=None, start_offset_ns: int = 0, reorder_ns: int = REOR
                 while heap and heap[0][0] < message.log_time - reorder_ns:
                     m = heapq.heappop(heap)[3]
                     if t_first is None:
-                        t_first = min(m.publish_time_ns, t_begin)
+                        t_first = m.publish_time_ns
                     if m.publish_time_ns >= t_first + start_offset_ns:
                         yield m
             while heap:
                 m = heapq.heappop(heap)[3]
                 if t_first is None:
-                    t_first = min(m.publish_time_ns, t_begin)
+                    t_first = m.publish_time_ns
                 if m.publish_time_ns >= t_first + start_offset_ns:
                     yield m
     except (McapError, ValueError, OSError, EOFError) as exc:

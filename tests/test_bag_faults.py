@@ -227,3 +227,20 @@ def test_synthetic_source_spins_at_rate_0(bus):
     rep = master.request({"op": "list"}, env["SOMV2V_MASTER_URI"])
     assert "synthetic_lidar" in {x["node"] for x in rep["nodes"]}  # it heartbeats
     assert n >= 20
+
+
+def test_streamed_reading_puts_a_recorded_bag_into_publish_time_order(tmp_path):
+    from runtime.bag import iter_bag
+    p = tmp_path / "rec.mcap"
+    with BagWriter(p, chunk_size=1 << 12) as w:  # small chunks: the order crosses chunk boundaries
+        for seq in range(40):
+            for k, v in enumerate(("Car1", "Car2")):
+                m = examples.lidar_scan(v, seq=seq, n_points=20)
+                pub = 1_000_000_000 + seq * 100_000_000 + k * 1_000_000
+                # written (log_time) in arrival order: Car2's message of a frame can arrive before Car1's
+                log_t = pub + (20_000_000 if k == 0 else 5_000_000)
+                w.write(f"/{v}/lidar", "LidarScan", msgs.encode(m), log_t, pub, seq)
+    pubs = [m.publish_time_ns for m in iter_bag(p)]
+    assert len(pubs) == 80 and pubs == sorted(pubs)
+    later = [m.publish_time_ns for m in iter_bag(p, start_offset_ns=2_000_000_000)]
+    assert later == pubs[40:]
