@@ -33,6 +33,9 @@ log = logging.getLogger("transport")
 ZERO_COPY_MIN = 64 * 1024
 HEARTBEAT_S = 1.0
 HEARTBEAT_FAST_S = 0.1  # while some subscribed topic has no known publisher yet
+# ... or has gone quiet: its publisher may have died and respawned on another port, which the master's reply
+# to the next heartbeat tells us (a respawned node is back on the bus within 0.1 s, not within a second)
+QUIET_S = 0.3
 MALFORMED_LOG_EVERY = 100
 
 
@@ -54,6 +57,7 @@ class SubStats:
     dropped: int = 0
     malformed: int = 0
     endpoints: set = field(default_factory=set)
+    last_recv: float = 0.0   # monotonic time of the last message (0 = none yet)
 
 
 class Publisher:
@@ -109,6 +113,9 @@ class Node:
         self.master_seen = False
         self.stopped = False
         self.keep_raw = False  # poll() yields (msg, payload bytes) instead of msg: for the recorder
+        # node-level counters the node program keeps (rejected, time_jumps, ...): sent with each heartbeat,
+        # shown by `somv2v topic list`
+        self.counters: dict[str, int] = {}
 
     # ------------------------------------------------------------ setup
     def resolve(self, topic: str) -> str:
@@ -157,6 +164,11 @@ class Node:
         self._next_heartbeat = 0.0
         return topic
 
+    def count(self, key: str, n: int = 1) -> int:
+        """Add n to the node counter `key` (shown by `somv2v topic list`); returns the new value."""
+        self.counters[key] = self.counters.get(key, 0) + n
+        return self.counters[key]
+
     def timer(self, period_s: float, fn: Callable) -> None:
         self._timers.append([period_s, time.monotonic() + period_s, fn])
 
@@ -168,12 +180,14 @@ class Node:
                             "subscribers": p.subscribers}
                         for t, p in self.pubs.items()},
                "subs": {t: {"type": s.type, "received": s.received, "dropped": s.dropped, "malformed": s.malformed,
-                            "latest": s.latest, "publishers": len(s.endpoints)} for t, s in self.subs.items()}}
+                            "latest": s.latest, "publishers": len(s.endpoints)} for t, s in self.subs.items()},
+               "counters": dict(self.counters)}
         try:
             self._master.send_multipart([b"", msgpack.packb(req, use_bin_type=True)], zmq.NOBLOCK)
         except zmq.Again:
             pass
-        unresolved = any(not s.endpoints for s in self.subs.values())
+        now = time.monotonic()
+        unresolved = any(not s.endpoints or (s.last_recv and now - s.last_recv > QUIET_S) for s in self.subs.values())
         self._next_heartbeat = time.monotonic() + (HEARTBEAT_FAST_S if unresolved or not self.master_seen
                                                    else HEARTBEAT_S)
 
@@ -238,6 +252,7 @@ class Node:
             if st is None:  # a prefix match of a longer topic name
                 continue
             st.received += 1  # everything that arrived, malformed included
+            st.last_recv = time.monotonic()
             if len(frames) != 2:
                 st.malformed += 1
                 self._log_malformed(topic, st, f"{len(frames)} frames, expected 2")
