@@ -60,7 +60,9 @@ class FramePipeline:
 
     def _features(self, world, scans, tx, rx):
         from somv2v.scar.features import extract_features
-        return extract_features(world[tx], world[rx], scans[tx].pose[:3], scans[rx].pose[:3], self.cfg)
+        # the extra input layers the model was trained with (ONNX metadata), by the same code as training
+        return extract_features(world[tx], world[rx], scans[tx].pose[:3], scans[rx].pose[:3], self.cfg,
+                                layers=getattr(self.model, "layers", ()))
 
     def check_symmetry(self, world, scans) -> bool:
         """True if features(A, B) == features(B, A) on this frame; else reuse is switched off."""
@@ -113,7 +115,7 @@ class FramePipeline:
             f, d = feats[i], dens[i]
             st, sr = scans[tx], scans[rx]
             out.append(msgs.ScattererMap(
-                msgs.Header(stamp_ns, st.header.seq, "world", 0), name, tx, rx, d, f.box, f.maps, int(f.n_valid),
+                msgs.Header(stamp_ns, st.header.seq, "world", 0), name, tx, rx, d, f.box, f.maps[:3], int(f.n_valid),
                 st.pose, sr.pose, st.velocity, sr.velocity,
                 sources=[msgs.Source(tx, st.header.stamp_ns, st.header.seq, st.header.pub_time_ns),
                          msgs.Source(rx, sr.header.stamp_ns, sr.header.seq, sr.header.pub_time_ns)],

@@ -22,16 +22,45 @@ def _vtds(text: str) -> list[str]:
     return v
 
 
+def _layers(text: str | None) -> list[str]:
+    from somv2v.scar.features import check_layers
+    return list(check_layers([x.strip() for x in (text or "").split(",") if x.strip()]))
+
+
+def _point_aug(text: str | None) -> dict:
+    """--point-aug "yaw_deg=180,dropout=0.3,..." -> the PointAugment fields ("on": the defaults)."""
+    if not text:
+        return {}
+    from dataclasses import fields
+
+    from somv2v.scar.augment import PointAugment
+    names = {f.name for f in fields(PointAugment)}
+    out = {}
+    for item in (x.strip() for x in text.split(",") if x.strip() and x.strip() != "on"):
+        k, _, v = item.partition("=")
+        if k not in names or not v:
+            raise SomError(f"--point-aug {item!r}: give NAME=VALUE with NAME in {', '.join(sorted(names))}")
+        try:
+            out[k] = float(v)
+        except ValueError:
+            raise SomError(f"--point-aug {item!r}: {v!r} is not a number") from None
+    return {**{f.name: f.default for f in fields(PointAugment)}, **out}
+
+
 def cmd_train(args) -> int:
     _need_torch()
     from somv2v.scar.train import TrainConfig, train
 
-    if args.epochs < 1 or args.batch < 1 or args.stride < 1:
-        raise SomError("--epochs, --batch and --stride must be >= 1")
+    if args.epochs < 1 or args.batch < 1 or args.stride < 1 or args.frozen_stride < 1:
+        raise SomError("--epochs, --batch, --stride and --frozen-stride must be >= 1")
     ms = [int(m) for m in args.milestones.split(",")] if args.milestones else None
     cfg = TrainConfig(variant=args.variant, vtds=_vtds(args.vtd), epochs=args.epochs, batch=args.batch,
                       lr=args.lr, milestones=ms, stride=args.stride, seed=args.seed, device=args.device,
-                      threads=args.threads, target=args.target, augment=args.augment)
+                      threads=args.threads, target=args.target, augment=args.augment,
+                      layers=_layers(args.layers), head=args.head, loss=args.loss, occ_loss=args.occ_loss,
+                      count_loss=args.count_loss, occ_threshold=args.occ_threshold, select=args.select,
+                      reverse=args.reverse, frozen_stride=args.frozen_stride, weight_decay=args.weight_decay,
+                      point_aug=_point_aug(args.point_aug))
     out = Path(args.out or f"runs/{args.variant}-{'+'.join(cfg.vtds)}")
     best = train(cfg, Path(args.data), out, resume=args.resume, progress=not args.quiet)
     print(f"train: best checkpoint {best}")
@@ -50,15 +79,24 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str) -> int:
     tc = ck["train_config"]
     meta = {"config": ck["config"], "train_config": tc, "epochs_done": ck["epoch"],
             "best_val_loss": ck["best_val"], "samples": ck.get("samples", {}),
-            "target": tc.get("target", "density")}
+            "target": tc.get("target", "density"), "select": ck.get("select", "loss"),
+            "best_criterion": ck.get("best_criterion", -ck["best_val"]), "data": ck.get("data", {})}
+    if "occupancy_baseline_density" in ck:  # lets `evaluate` run on a dataset without a train split
+        meta["occupancy_baseline_density"] = ck["occupancy_baseline_density"]
     export_onnx(model, out, meta)
     x = None
-    if data is not None and (data / vtd / "manifest.json").exists():
-        from somv2v.world.dataset import load_samples
-        x = load_samples(data, vtd, "val")["features"][:64].astype(np.float32)
+    layers = tuple(model.config.layers)
+    if data is not None and (data / vtd / "manifest.json").exists() and "mirror" not in layers:
+        from somv2v.scar.data import load_split
+        from somv2v.scar.features import stack_layers
+        v = load_split(data, [vtd], "val")
+        k = slice(0, 64)
+        x = stack_layers(v["features"][k], v["boxes"][k], v["tx_pos"][k], v["rx_pos"][k], layers)
     if x is None:
         rng = np.random.default_rng(0)
-        x = (rng.random((16, 3, 80, 80)) * np.array([50.0, 8.0, 100.0])[None, :, None, None]).astype(np.float32)
+        c = model.config.in_channels
+        x = (rng.random((16, c, 80, 80)) * np.array([50.0, 8.0, 100.0] + [1.0] * (c - 3))[None, :, None, None]
+             ).astype(np.float32)
     rel = parity(model, out, x)
     size = out.stat().st_size
     print(f"export: wrote {out} ({size / 2**20:.2f} MiB); ONNX Runtime vs PyTorch max relative error {rel:.2e}")
@@ -76,7 +114,8 @@ def cmd_evaluate(args) -> int:
     from somv2v.scar.evaluate import evaluate, format_table, write_json
 
     ex = {} if args.figures else None
-    res = evaluate(args.model, Path(args.data), _vtds(args.vtd), args.split, threads=args.threads, examples=ex)
+    res = evaluate(args.model, Path(args.data), _vtds(args.vtd), args.split, threads=args.threads, examples=ex,
+                   reverse=args.reverse)
     print(format_table(res))
     if args.json:
         write_json(res, Path(args.json))
@@ -112,6 +151,24 @@ def register(sub, name):
                        help="regress the density (paper) or the scatterers per label cell")
         p.add_argument("--augment", action="store_true",
                        help="random flips/transposes of maps and labels (the problem's symmetries)")
+        p.add_argument("--layers", default="", help="extra input layers, comma-separated: antennas, excess, "
+                       "occupancy, cell_size, mirror (docs/scar/README.md)")
+        p.add_argument("--head", default="relu", choices=["relu", "softplus", "linear", "occ-count"])
+        p.add_argument("--loss", default="mse", choices=["mse", "l1", "poisson"], help="for single-map heads")
+        p.add_argument("--occ-loss", default="focal", choices=["focal", "bce"], help="occ-count head")
+        p.add_argument("--count-loss", default="poisson", choices=["poisson", "l1"],
+                       help="occ-count head, on label-positive cells")
+        p.add_argument("--occ-threshold", type=float, default=0.5, help="occ-count head: occupancy from which "
+                       "a cell is non-zero at inference")
+        p.add_argument("--select", default="loss", choices=["loss", "p_reg", "p_cla", "p_reg_all", "p_reg_count"],
+                       help="validation figure that picks best.pt (never the test split)")
+        p.add_argument("--reverse", default="keep", choices=["keep", "drop", "max", "mean"],
+                       help="reverse-link twins (same features): keep, drop B->A, or merge labels (max/mean)")
+        p.add_argument("--frozen-stride", type=int, default=1,
+                       help="keep every N-th snapshot of a stretch where all vehicles stand")
+        p.add_argument("--weight-decay", type=float, default=0.0)
+        p.add_argument("--point-aug", default=None, help="point-level augmentation on regenerated LiDAR, e.g. "
+                       "'prob=0.5,yaw_deg=180,translate_m=20,box_jitter=0.1,dropout=0.3,noise_m=0.02' or 'on'")
         p.add_argument("--out", default=None, help="run directory (default runs/VARIANT-VTDS)")
         p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
         p.add_argument("--export", default=None, help="export the best checkpoint to this ONNX file")
@@ -131,6 +188,8 @@ def register(sub, name):
         p.add_argument("--vtd", default="high,medium,low")
         p.add_argument("--split", default="test", choices=["train", "val", "test"])
         p.add_argument("--threads", type=int, default=None)
+        p.add_argument("--reverse", default="keep", choices=["keep", "drop", "max", "mean"],
+                       help="reverse-link twins: keep both, drop B->A, or merge their labels")
         p.add_argument("--json", default=None, help="also write the results here")
         p.add_argument("--figures", default=None, help="also write the breakdown (Fig. 10) and example PNGs here")
         p.set_defaults(func=cmd_evaluate)

@@ -3,7 +3,8 @@
 The dynamo exporter (opset 18) handles ``max_unpool2d``, which the legacy exporter rejects.
 The batch axis stays dynamic so the live node can run all links of a frame in one call.
 The model's configuration and training summary go into the ONNX metadata, where
-``ScarModel`` (no torch) can read them.
+``ScarModel`` (no torch) can read them; ``feature_layers`` tells it which extra input layers
+to compute (``somv2v.scar.features``).
 """
 
 from __future__ import annotations
@@ -21,7 +22,10 @@ def export_onnx(model: torch.nn.Module, out: Path, metadata: dict | None = None)
     import onnx
 
     model = model.eval()
-    x = torch.rand(2, 3, 80, 80) * torch.tensor([50.0, 8.0, 100.0]).view(1, 3, 1, 1)
+    c = model.config.in_channels
+    x = torch.rand(2, c, 80, 80) * torch.tensor([50.0, 8.0, 100.0] + [1.0] * (c - 3)).view(1, c, 1, 1)
+    # what ScarModel needs to feed and read the network: the layers it must compute, the head
+    metadata = {"feature_layers": list(model.config.layers), "head": model.config.head, **(metadata or {})}
     batch = torch.export.Dim("batch", min=1, max=4096)
     out.parent.mkdir(parents=True, exist_ok=True)
     prog = torch.onnx.export(model, (x,), dynamo=True, opset_version=18, input_names=["features"],

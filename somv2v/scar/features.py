@@ -16,6 +16,22 @@ Steps, on the Tx and Rx clouds already in the world frame:
    density (points / cell area), maximum height (0 where empty), and position encoding
    (mean of the horizontal distances from the cell centre to Tx and Rx; empty cells get the
    maximum over occupied cells, as the paper says).
+Optional extra layers (``FEATURE_LAYERS``, issue 10), appended after the paper's three in the
+order given; the paper's three alone stay bit-identical to the builds without them. They are
+computed by ``extra_layers`` from the box, Tx/Rx and the density map (and, for ``mirror``,
+the valid points), in float32 geometry, so the live node (on fresh clouds) and training /
+evaluation (on the stored shards, whose box and antennas are float32) get the same numbers:
+- ``antennas``: Tx and Rx marks, a Gaussian bump (sigma 1.5 cells) at each; one layer for
+  both, so A->B and B->A keep identical features (the label is reciprocal);
+- ``excess``: excess path length d_T + d_R - D (m) of every cell centre, horizontal, with no
+  fill (the paper's position encoding is flat where it is filled);
+- ``occupancy``: 1 where the cell holds a valid point;
+- ``cell_size``: two constant layers, cell width and height (m): the physical scale;
+- ``mirror``: how far the cell's LiDAR surface is from being a mirror between Tx and Rx:
+  |sin| of the angle between the local surface normal (principal axis of the cell's points
+  in x-y) and the bisector of the directions to Tx and Rx; 1 where fewer than 3 points.
+  Needs the points, so stored shards can only give it with regenerated clouds.
+
 The label: scatterers inside the VR and the box, counted on the s x s = 10 x 10 grid of the
 same box, divided by the label-cell area (density xi).
 
@@ -47,9 +63,30 @@ class FeatureConfig:
             raise SomError(f"feature grid {self.grid} must be a multiple of the label grid {self.label_grid}")
 
 
+# name -> number of channels it adds
+FEATURE_LAYERS = {"antennas": 1, "excess": 1, "occupancy": 1, "cell_size": 2, "mirror": 1}
+POINT_LAYERS = ("mirror",)  # need the valid points, not only the maps and the geometry
+ANTENNA_SIGMA_CELLS = 1.5
+
+
+def check_layers(layers) -> tuple[str, ...]:
+    """The layer names as a tuple, refusing unknown or repeated ones by name."""
+    layers = tuple(layers or ())
+    bad = [x for x in layers if x not in FEATURE_LAYERS]
+    if bad:
+        raise SomError(f"unknown feature layers {bad} (have {', '.join(FEATURE_LAYERS)})")
+    if len(set(layers)) != len(layers):
+        raise SomError(f"feature layers {list(layers)}: each at most once")
+    return layers
+
+
+def n_channels(layers=()) -> int:
+    return 3 + sum(FEATURE_LAYERS[x] for x in check_layers(layers))
+
+
 @dataclass
 class LinkFeatures:
-    maps: np.ndarray  # float32 [3, g, g]: density, max height, position encoding
+    maps: np.ndarray  # float32 [3 + extra, g, g]: density, max height, position encoding, then the extra layers
     box: np.ndarray  # float64 [4]: xmin, ymin, xmax, ymax
     valid_points: np.ndarray  # float32 [M, 3], world frame
     n_valid: int
@@ -119,12 +156,21 @@ def cell_index(xy: np.ndarray, box: np.ndarray, n: int) -> tuple[np.ndarray, np.
 
 
 def extract_features(tx_points_world, rx_points_world, tx_pos, rx_pos,
-                     config: FeatureConfig | None = None) -> LinkFeatures:
-    """The 3 x g x g ScaR input of one link (paper Sec. III-A)."""
+                     config: FeatureConfig | None = None, layers=(), box=None) -> LinkFeatures:
+    """The (3 + extra) x g x g ScaR input of one link (paper Sec. III-A, plus ``layers``).
+
+    ``box`` (xmin, ymin, xmax, ymax) replaces the bounding box of the valid points (used by
+    box-jitter augmentation); points outside it are dropped.
+    """
     cfg = config or FeatureConfig()
+    layers = check_layers(layers)
     tx_pos, rx_pos = np.asarray(tx_pos, float), np.asarray(rx_pos, float)
     pts = valid_points(tx_points_world, rx_points_world, tx_pos, rx_pos, cfg)
-    box = bounding_box(pts, tx_pos, rx_pos, cfg)
+    if box is None:
+        box = bounding_box(pts, tx_pos, rx_pos, cfg)
+    else:
+        box = np.asarray(box, np.float64).reshape(4)
+        pts = pts[cell_index(pts[:, :2], box, cfg.grid)[2]]
     g = cfg.grid
     cw, ch = (box[2] - box[0]) / g, (box[3] - box[1]) / g
     ix, iy, _ = cell_index(pts[:, :2], box, g)
@@ -142,7 +188,89 @@ def extract_features(tx_points_world, rx_points_world, tx_pos, rx_pos,
     fill = dist[occupied].max() if occupied.any() else dist.max()
     pos_enc = np.where(occupied, dist, fill)
     maps = np.stack([counts / (cw * ch), height, pos_enc]).astype(np.float32)
+    if layers:
+        maps = np.concatenate([maps, extra_layers(maps[0], box, tx_pos, rx_pos, layers, pts)])
     return LinkFeatures(maps=maps, box=box, valid_points=pts.astype(np.float32), n_valid=len(pts))
+
+
+def _cell_centres(box: np.ndarray, g: int):
+    cw, ch = (box[2] - box[0]) / g, (box[3] - box[1]) / g
+    cx = box[0] + (np.arange(g) + 0.5) * cw
+    cy = box[1] + (np.arange(g) + 0.5) * ch
+    gx, gy = np.meshgrid(cx, cy, indexing="ij")
+    return gx, gy, cw, ch
+
+
+def extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None) -> np.ndarray:
+    """The extra layers [k, g, g] float32 of one link (see the module docstring).
+
+    ``density`` is the link's density map (only ``> 0`` is used); the geometry goes through
+    float32 first, as the shards store it, so the live and the offline layers are equal.
+    """
+    layers = check_layers(layers)
+    g = density.shape[-1]
+    box = np.asarray(box, np.float32).astype(np.float64)
+    tx = np.asarray(tx_pos, np.float32).astype(np.float64)
+    rx = np.asarray(rx_pos, np.float32).astype(np.float64)
+    gx, gy, cw, ch = _cell_centres(box, g)
+    dt, dr = np.hypot(gx - tx[0], gy - tx[1]), np.hypot(gx - rx[0], gy - rx[1])
+    out = []
+    for name in layers:
+        if name == "antennas":
+            s2 = 2.0 * ANTENNA_SIGMA_CELLS**2
+            bump = lambda p: np.exp(-(((gx - p[0]) / cw) ** 2 + ((gy - p[1]) / ch) ** 2) / s2)  # noqa: E731
+            out.append(np.maximum(bump(tx), bump(rx)))
+        elif name == "excess":
+            out.append(dt + dr - np.hypot(*(rx[:2] - tx[:2])))
+        elif name == "occupancy":
+            out.append((np.asarray(density) > 0).astype(np.float64))
+        elif name == "cell_size":
+            out += [np.full((g, g), cw), np.full((g, g), ch)]
+        elif name == "mirror":
+            if points is None:
+                raise SomError("the mirror feature layer needs the LiDAR points (stored shards hold only the maps)")
+            out.append(mirror_residual(points, box, tx, rx, g))
+    return np.stack(out).astype(np.float32)
+
+
+def mirror_residual(points, box, tx, rx, g: int) -> np.ndarray:
+    """|sin| of the angle between each cell's surface normal and the Tx/Rx bisector; 1 if < 3 points."""
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    ix, iy, inside = cell_index(pts[:, :2], box, g)
+    flat = (ix * g + iy)[inside]
+    x, y = pts[inside, 0], pts[inside, 1]
+    bc = lambda w=None: np.bincount(flat, weights=w, minlength=g * g)  # noqa: E731
+    n = bc()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mx, my = bc(x) / n, bc(y) / n
+        cxx, cyy, cxy = bc(x * x) / n - mx**2, bc(y * y) / n - my**2, bc(x * y) / n - mx * my
+    theta = 0.5 * np.arctan2(2 * cxy, cxx - cyy)  # direction of the surface in x-y
+    gx, gy, _, _ = _cell_centres(box, g)
+    px, py = gx.ravel(), gy.ravel()
+    ut = np.stack([tx[0] - px, tx[1] - py])
+    ur = np.stack([rx[0] - px, rx[1] - py])
+    b = ut / np.maximum(np.hypot(*ut), 1e-9) + ur / np.maximum(np.hypot(*ur), 1e-9)
+    b /= np.maximum(np.hypot(*b), 1e-9)
+    # the normal is perpendicular to the surface direction: |sin(normal, b)| = |cos(surface, b)|
+    res = np.abs(np.cos(theta) * b[0] + np.sin(theta) * b[1])
+    return np.where(n >= 3, np.nan_to_num(res, nan=1.0), 1.0).reshape(g, g)
+
+
+def stack_layers(maps3: np.ndarray, boxes, tx_pos, rx_pos, layers, points=None) -> np.ndarray:
+    """The network input [N, 3 + extra, g, g] from the stored paper maps [N, 3, g, g] of a dataset.
+
+    ``points`` (a list of [M, 3] arrays, one per sample) only where a layer needs them.
+    """
+    layers = check_layers(layers)
+    maps3 = np.asarray(maps3, np.float32)
+    if not layers:
+        return maps3
+    if points is None and any(x in POINT_LAYERS for x in layers):
+        raise SomError(f"feature layers {[x for x in layers if x in POINT_LAYERS]} need the LiDAR points; "
+                       f"the dataset shards hold only the paper's maps")
+    extra = [extra_layers(maps3[i, 0], boxes[i], tx_pos[i], rx_pos[i], layers,
+                          None if points is None else points[i]) for i in range(len(maps3))]
+    return np.concatenate([maps3, np.stack(extra)], axis=1)
 
 
 def scatterer_label(scatterers_world, box, tx_pos, rx_pos, config: FeatureConfig | None = None):

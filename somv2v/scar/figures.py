@@ -35,6 +35,8 @@ def breakdown_figure(res: dict, path: Path) -> Path:
     a.legend(fontsize=8, ncol=4, loc="upper right")
     preds = (("model", "ScaR"), ("lidar-occupancy", "LiDAR occupancy"))
     for k, (key, name) in enumerate(preds):
+        if any(res["vtd"][t].get(key) is None for t in vtds):
+            continue  # no occupancy baseline (no density to give it)
         bars = b.bar(x + (k - 0.5) * 0.35, [100 * res["vtd"][t][key]["p_reg"] for t in vtds], 0.35, label=name)
         b.bar_label(bars, fmt="%.0f", fontsize=7)
     b.scatter(x, [100 * PAPER_P_REG.get(t, np.nan) for t in vtds], marker="_", s=400, c="k", label="paper")

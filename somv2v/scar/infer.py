@@ -1,8 +1,10 @@
 """ScaR inference on ONNX Runtime: a batch of links in, their scatterer densities out.
 
 No torch here: this is what the live ``scar`` node and ``somv2v evaluate`` use. The model
-takes the raw feature maps ``float32 [B, 3, 80, 80]`` (input "features") and returns the
-densities ``float32 [B, 10, 10]`` (output "density"); the batch axis is dynamic.
+takes the raw feature maps ``float32 [B, C, 80, 80]`` (input "features") and returns the
+densities ``float32 [B, 10, 10]`` (output "density"); the batch axis is dynamic. C is 3 (the
+paper's layers) plus the extra layers named in the metadata ``feature_layers`` (a JSON list,
+``somv2v.scar.features.FEATURE_LAYERS``); ``layers`` tells callers which to compute.
 
 A model trained on counts (metadata ``target: count``) outputs scatterers per label cell;
 ``predict`` then needs each link's box and divides by its label-cell area, so callers always
@@ -17,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from somv2v.errors import ModelError
-from somv2v.scar.features import label_cell_area
+from somv2v.errors import SomError
+from somv2v.scar.features import check_layers, label_cell_area, n_channels
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "data" / "scar_default.onnx"
 TARGETS = ("density", "count")  # what the network regresses (ONNX metadata "target")
@@ -44,6 +47,11 @@ class ScarModel:
         self.target = str(self.metadata.get("target", "density"))
         if self.target not in TARGETS:
             raise ModelError(f"{path}: unknown output target {self.target!r} in the model metadata")
+        try:
+            self.layers = check_layers(self.metadata.get("feature_layers", ()))
+        except SomError as e:
+            raise ModelError(f"{path}: {e}") from None
+        self.channels = n_channels(self.layers)
 
     @classmethod
     def load(cls, path: str | Path | None = None, threads: int | None = None) -> "ScarModel":
@@ -68,19 +76,19 @@ class ScarModel:
             raise ModelError(f"{path}: not a loadable ONNX model ({e})") from None
         model = cls(sess, path)
         shape = model.input_shape
-        if len(shape) != 4 or tuple(shape[1:]) != (3, 80, 80):
+        if len(shape) != 4 or tuple(shape[1:]) != (model.channels, 80, 80):
             raise ModelError(f"{path}: model input shape {list(shape)} does not match the ScaR "
-                             f"features [batch, 3, 80, 80]")
+                             f"features [batch, {model.channels}, 80, 80] (layers: paper + {list(model.layers)})")
         return model
 
     def run(self, maps: np.ndarray) -> np.ndarray:
-        """The network's raw output for feature maps [B, 3, 80, 80] (or one [3, 80, 80])."""
+        """The network's raw output for feature maps [B, C, 80, 80] (or one [C, 80, 80])."""
         x = np.ascontiguousarray(maps, dtype=np.float32)
         if x.ndim == 3:
             x = x[None]
-        if x.ndim != 4 or x.shape[1:] != (3, 80, 80):
+        if x.ndim != 4 or x.shape[1:] != (self.channels, 80, 80):
             raise ModelError(f"features of shape {list(x.shape)} do not match the model input "
-                             f"[batch, 3, 80, 80] of {self.path.name}")
+                             f"[batch, {self.channels}, 80, 80] of {self.path.name}")
         return self.session.run([self.output_name], {self.input_name: x})[0]
 
     def predict(self, maps: np.ndarray, boxes: np.ndarray | None = None) -> np.ndarray:

@@ -13,8 +13,19 @@ Configurations are named variants of this one code:
   decoder stages 5 and 4 (unpool 2->5, 5->10, six convs).
 
 The input goes through a fixed, non-learned scaling first (log1p of the point density,
-height / H_h, distance / 100 m) so that the exported ONNX model takes the raw feature
-maps of ``somv2v.scar.features`` and nothing else has to know about normalisation.
+height / H_h, distance / 100 m, and per extra layer the scale in ``LAYER_SCALE``) so that
+the exported ONNX model takes the raw feature maps of ``somv2v.scar.features`` and nothing
+else has to know about normalisation. ``layers`` names the extra feature layers.
+
+Heads (``head``; issue 10, finding 4: the paper's final ReLU outputs exactly 0 on many
+label-positive cells, so no gradient reaches them):
+- ``relu``: 1 x 1 conv, BN, ReLU (the paper's);
+- ``softplus``: 1 x 1 conv, BN, softplus (never flat);
+- ``linear``: 1 x 1 conv, BN, trained unclamped, clamped at 0 in ``forward`` (inference);
+- ``occ-count``: two maps, an occupancy logit and a count; the count is 1 + softplus (a
+  non-zero cell holds at least one scatterer) and ``forward`` outputs it where
+  sigmoid(logit) >= ``occ_threshold``, else 0. Only for the count target.
+``forward`` is what is exported and evaluated; ``train_output`` is what the loss sees.
 
 80 -> 40 -> 20 -> 10 -> 5 -> 2: the fifth pool drops a row, so unpooling passes
 ``output_size`` explicitly.
@@ -28,6 +39,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+HEADS = ("relu", "softplus", "linear", "occ-count")
+# fixed input scale of each extra layer's channels (raw units -> O(1))
+LAYER_SCALE = {"antennas": (1.0,), "excess": (1 / 20.0,), "occupancy": (1.0,), "cell_size": (1.0, 1.0),
+               "mirror": (1.0,)}
 VGG_STAGES = ((64, 64), (128, 128), (256, 256, 256), (512, 512, 512), (512, 512, 512))
 
 
@@ -41,9 +56,23 @@ class SegNetConfig:
     out_grid: int = 10
     height_scale_m: float = 8.0
     distance_scale_m: float = 100.0
+    layers: tuple = ()  # extra feature layers (somv2v.scar.features.FEATURE_LAYERS), after the paper's 3
+    head: str = "relu"
+    occ_threshold: float = 0.5  # occ-count head: occupancy probability from which a cell is non-zero
+
+    def __post_init__(self):
+        from somv2v.scar.features import check_layers, n_channels
+        object.__setattr__(self, "layers", check_layers(self.layers))
+        object.__setattr__(self, "in_channels", n_channels(self.layers))
+        if self.head not in HEADS:
+            from somv2v.errors import ModelError
+            raise ModelError(f"unknown head {self.head!r} (have {', '.join(HEADS)})")
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["layers"] = list(self.layers)
+        return d
+
 
 
 VARIANTS = {
@@ -60,11 +89,12 @@ def conv_bn_relu(cin: int, cout: int) -> nn.Sequential:
 
 
 class InputScaling(nn.Module):
-    """Fixed scaling of the raw feature maps (density, max height, position encoding)."""
+    """Fixed scaling of the raw feature maps (density, max height, position encoding, extra layers)."""
 
-    def __init__(self, height_scale: float, distance_scale: float):
+    def __init__(self, height_scale: float, distance_scale: float, layers=()):
         super().__init__()
-        self.register_buffer("scale", torch.tensor([1.0, 1.0 / height_scale, 1.0 / distance_scale]).view(1, 3, 1, 1))
+        sc = [1.0, 1.0 / height_scale, 1.0 / distance_scale] + [v for x in layers for v in LAYER_SCALE[x]]
+        self.register_buffer("scale", torch.tensor(sc).view(1, len(sc), 1, 1))
 
     def forward(self, x):
         dens = torch.log1p(torch.clamp(x[:, :1], min=0.0))
@@ -77,7 +107,7 @@ class ScarSegNet(nn.Module):
         self.config = config
         k = config.width_div
         stages = [tuple(max(4, c // k) for c in st) for st in VGG_STAGES]
-        self.inp = InputScaling(config.height_scale_m, config.distance_scale_m)
+        self.inp = InputScaling(config.height_scale_m, config.distance_scale_m, config.layers)
         enc, cin = [], config.in_channels
         for st in stages:
             layers = []
@@ -100,10 +130,14 @@ class ScarSegNet(nn.Module):
                 c_in = c
             dec.append(nn.Sequential(*layers))
         self.decoder = nn.ModuleList(dec)
-        self.head_conv = nn.Conv2d(c_in, 1, 1)
-        self.head_bn = nn.BatchNorm2d(1)
+        if config.head == "occ-count":
+            self.head_conv = nn.Conv2d(c_in, 2, 1)  # occupancy logit, count
+            self.head_bn = nn.Identity()
+        else:
+            self.head_conv = nn.Conv2d(c_in, 1, 1)
+            self.head_bn = nn.BatchNorm2d(1)
 
-    def forward(self, x):
+    def head_raw(self, x):
         x = self.inp(x)
         indices, sizes = [], []
         for stage in self.encoder:
@@ -118,14 +152,44 @@ class ScarSegNet(nn.Module):
         n = self.config.out_grid
         if x.shape[-1] != n:
             x = F.interpolate(x, size=(n, n), mode="bilinear", align_corners=False)
-        return F.relu(self.head_bn(self.head_conv(x)))[:, 0]
+        return self.head_bn(self.head_conv(x))
+
+    def train_output(self, x):
+        """What the loss sees: [B, s, s], or [B, 2, s, s] (logit, count) for the occ-count head."""
+        h, r = self.config.head, self.head_raw(x)
+        if h == "relu":
+            return F.relu(r)[:, 0]
+        if h == "softplus":
+            return F.softplus(r)[:, 0]
+        if h == "linear":
+            return r[:, 0]
+        return torch.stack([r[:, 0], 1.0 + F.softplus(r[:, 1])], dim=1)
+
+    def forward(self, x):
+        """The prediction (what ONNX exports): [B, s, s], never negative."""
+        h = self.config.head
+        y = self.train_output(x)
+        if h == "linear":
+            return torch.clamp(y, min=0.0)
+        if h == "occ-count":
+            return y[:, 1] * (torch.sigmoid(y[:, 0]) >= self.config.occ_threshold).to(y.dtype)
+        return y
+
+
+def variant_config(name: str, layers=(), head: str = "relu", occ_threshold: float = 0.5) -> SegNetConfig:
+    """A named variant with extra input layers and another head."""
+    import dataclasses
+    if name not in VARIANTS:
+        from somv2v.errors import ModelError
+        raise ModelError(f"unknown ScaR configuration {name!r} (have {', '.join(VARIANTS)})")
+    return dataclasses.replace(VARIANTS[name], layers=tuple(layers), head=head, occ_threshold=occ_threshold)
 
 
 def build(name_or_config) -> ScarSegNet:
     if isinstance(name_or_config, SegNetConfig):
         return ScarSegNet(name_or_config)
     if isinstance(name_or_config, dict):
-        return ScarSegNet(SegNetConfig(**name_or_config))
+        return ScarSegNet(SegNetConfig(**{**name_or_config, "layers": tuple(name_or_config.get("layers", ()))}))
     if name_or_config not in VARIANTS:
         from somv2v.errors import ModelError
         raise ModelError(f"unknown ScaR configuration {name_or_config!r} (have {', '.join(VARIANTS)})")
@@ -147,7 +211,7 @@ def count_macs(model: ScarSegNet) -> int:
     hs = [m.register_forward_hook(hook) for m in model.modules() if isinstance(m, nn.Conv2d)]
     model.eval()
     with torch.no_grad():
-        model(torch.zeros(1, 3, model.config.grid, model.config.grid))
+        model(torch.zeros(1, model.config.in_channels, model.config.grid, model.config.grid))
     for h in hs:
         h.remove()
     return macs

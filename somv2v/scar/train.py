@@ -13,6 +13,21 @@ epochs. The loss is the MSE of the densities times ``loss_scale`` (a constant, s
 minimiser is the same; it only keeps the tiny densities, ~1e-2 per m^2, away from float
 round-off in the loss). Checkpoints (last and best on the validation split) are written
 atomically every epoch; ``resume`` continues from the last one, RNG state included.
+
+Issue 10 options (each recorded in the checkpoint and the ONNX metadata):
+- ``layers``: extra input layers (``somv2v.scar.features``), computed per batch from the
+  stored maps, boxes and antennas by the same code the live node runs;
+- ``head`` and ``loss``: ``relu`` + MSE is the paper's; ``softplus`` / ``linear`` heads keep a
+  gradient on every cell; ``occ-count`` trains an occupancy logit (``occ_loss``: focal or
+  BCE) and, on the label-positive cells only, a count (``count_loss``: Poisson or L1);
+- ``select``: which validation figure picks ``best.pt``: ``loss``, or P_reg / P_cla /
+  P_reg_all / P_reg in counts of the validation split. The test split is never read;
+- ``reverse``: drop or merge the reverse-link twins (``somv2v.scar.data.reverse_links``),
+  on the training and the validation split alike;
+- ``frozen_stride``: keep every k-th snapshot of each frozen stretch (all vehicles standing);
+- ``point_aug``: point-level augmentation (``somv2v.scar.augment``), on LiDAR clouds
+  regenerated from the dataset's scenario (the shards do not store points);
+- ``weight_decay``: Adam's L2 regularisation.
 """
 
 from __future__ import annotations
@@ -28,10 +43,16 @@ import torch
 from torch import nn
 
 from somv2v.errors import ModelError
-from somv2v.scar.features import label_cell_area
+from somv2v.scar import data as scar_data
+from somv2v.scar.features import FEATURE_LAYERS, check_layers, label_cell_area, stack_layers
 from somv2v.scar.infer import TARGETS
-from somv2v.scar.segnet import VARIANTS, build
-from somv2v.world.dataset import load_samples
+from somv2v.scar.metrics import occupancy_density, scar_metrics
+from somv2v.scar.segnet import HEADS, VARIANTS, build, variant_config
+
+LOSSES = ("mse", "l1", "poisson")  # single-map heads
+OCC_LOSSES = ("focal", "bce")
+COUNT_LOSSES = ("poisson", "l1")
+SELECT = ("loss", "p_reg", "p_cla", "p_reg_all", "p_reg_count")
 
 
 @dataclass
@@ -50,6 +71,39 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"
     threads: int = 0  # 0: torch's default
+    layers: list = field(default_factory=list)  # extra feature layers (features.FEATURE_LAYERS)
+    head: str = "relu"  # segnet.HEADS
+    loss: str = "mse"  # single-map heads: mse, l1, poisson
+    occ_loss: str = "focal"  # occ-count head: focal or bce on the occupancy logit
+    focal_gamma: float = 2.0
+    count_loss: str = "poisson"  # occ-count head, on the label-positive cells: poisson or l1
+    occ_threshold: float = 0.5
+    select: str = "loss"  # what picks best.pt on the validation split (SELECT)
+    reverse: str = "keep"  # reverse-link twins: keep, drop, max, mean (data.REVERSE)
+    frozen_stride: int = 1  # keep every k-th snapshot of a frozen stretch
+    weight_decay: float = 0.0
+    point_aug: dict = field(default_factory=dict)  # augment.PointAugment fields; empty: off
+
+    def check(self) -> None:
+        """Refuse settings that cannot train, by name."""
+        if self.target not in TARGETS:
+            raise ModelError(f"unknown target {self.target!r} (have {', '.join(TARGETS)})")
+        if self.variant not in VARIANTS:
+            raise ModelError(f"unknown configuration {self.variant!r} (have {', '.join(VARIANTS)})")
+        for name, v, have in (("head", self.head, HEADS), ("loss", self.loss, LOSSES),
+                              ("occ_loss", self.occ_loss, OCC_LOSSES), ("count_loss", self.count_loss, COUNT_LOSSES),
+                              ("select", self.select, SELECT), ("reverse", self.reverse, scar_data.REVERSE)):
+            if v not in have:
+                raise ModelError(f"unknown {name} {v!r} (have {', '.join(have)})")
+        check_layers(self.layers)
+        if self.head == "occ-count" and self.target != "count":
+            raise ModelError("the occ-count head predicts scatterer counts: use --target count")
+        if self.loss == "poisson" and self.head == "linear":
+            raise ModelError("the Poisson loss needs a non-negative output: use the relu or softplus head")
+        if not 0 < self.occ_threshold < 1:
+            raise ModelError(f"occ_threshold {self.occ_threshold}: should be in (0, 1)")
+        if self.frozen_stride < 1:
+            raise ModelError("frozen_stride should be >= 1")
 
     def resolved_milestones(self) -> list[int]:
         if self.milestones:
@@ -57,16 +111,37 @@ class TrainConfig:
         return [max(1, round(0.4 * self.epochs)), max(1, round(0.8 * self.epochs))]
 
 
-def load_split(root: Path, vtds: list[str], split: str, stride: int = 1) -> dict:
-    parts = [load_samples(root, v, split) for v in vtds]
-    out = {}
-    for k in ("features", "labels", "boxes", "snapshot", "link"):
-        out[k] = np.concatenate([p[k] for p in parts])
-    out["vtd"] = np.concatenate([np.full(len(p["labels"]), i) for i, p in enumerate(parts)])
-    if stride > 1:
-        keep = out["snapshot"] % stride == 0
-        out = {k: v[keep] for k, v in out.items()}
+def load_split(root: Path, vtds: list[str], split: str, stride: int = 1, opened: list | None = None) -> dict:
+    """One split over ``vtds`` (``somv2v.scar.data.load_split``: arrays, antennas, scenes)."""
+    return scar_data.load_split(root, vtds, split, stride, opened=opened)
+
+
+def prepare_split(root: Path, cfg: "TrainConfig", split: str, opened: list | None = None) -> tuple[dict, dict]:
+    """A split as training uses it: reverse twins and frozen stretches handled. Returns (data, stats)."""
+    d = load_split(root, cfg.vtds, split, cfg.stride, opened)
+    n0 = len(d["labels"])
+    d, rstats = scar_data.reverse_links(d, cfg.reverse)
+    d, frozen_dropped = scar_data.thin_frozen(d, cfg.frozen_stride)
+    return d, {"loaded": n0, "reverse": rstats, "frozen_dropped": frozen_dropped, "samples": len(d["labels"])}
+
+
+def layer_channels(layers) -> dict[str, list[int]]:
+    """Input channel indices of each extra layer (after the paper's 3)."""
+    out, c = {}, 3
+    for x in check_layers(layers):
+        out[x] = list(range(c, c + FEATURE_LAYERS[x]))
+        c += FEATURE_LAYERS[x]
     return out
+
+
+def inputs(split: dict, idx, layers, points=None) -> np.ndarray:
+    """The network input of samples ``idx``: stored maps plus the extra layers, float32.
+
+    ``points`` (an ``augment.PointStore`` of the split) gives the clouds the mirror layer needs.
+    """
+    pts = None if points is None or "mirror" not in layers else [points.valid[i] for i in np.atleast_1d(idx)]
+    return stack_layers(split["features"][idx], split["boxes"][idx], split["tx_pos"][idx], split["rx_pos"][idx],
+                        layers, pts)
 
 
 def target_counts(split: dict) -> np.ndarray:
@@ -75,12 +150,13 @@ def target_counts(split: dict) -> np.ndarray:
     return (split["labels"] * area[:, None, None]).astype(np.float32)
 
 
-def dihedral_augment(x, y, rng: np.random.Generator):
-    """Per sample, a random element of the square's symmetry group on maps [B,3,g,g] and label [B,s,s].
+def dihedral_augment(x, y, rng: np.random.Generator, swap=()):
+    """Per sample, a random element of the square's symmetry group on maps [B,C,g,g] and label [B,s,s].
 
     Valid because every feature is a per-cell function of the geometry in the box frame: mirroring
     the world along x or y, or swapping the axes, mirrors or transposes the maps and the label in
-    the same way (the cell area, and with it every density, is unchanged).
+    the same way (the cell area, and with it every density, is unchanged). ``swap`` lists channel
+    pairs that trade places when the axes swap (the cell width and height of ``cell_size``).
     """
     ops = rng.random((3, len(x))) < 0.5
     x, y = x.clone(), y.clone()
@@ -91,7 +167,10 @@ def dihedral_augment(x, y, rng: np.random.Generator):
             y[m] = y[m].flip(dy)
     m = torch.from_numpy(ops[2]).to(x.device)
     if m.any():
-        x[m] = x[m].transpose(-2, -1)
+        xt = x[m].transpose(-2, -1)
+        for a, b in swap:
+            xt[:, [a, b]] = xt[:, [b, a]]
+        x[m] = xt
         y[m] = y[m].transpose(-2, -1)
     return x, y
 
@@ -102,54 +181,119 @@ def _save_atomic(obj, path: Path):
     os.replace(tmp, path)
 
 
-def evaluate_loss(model, x, y, device, loss_scale, batch=256) -> float:
+def make_loss(cfg: "TrainConfig"):
+    """loss(train_output, target) -> scalar tensor, for the head and losses of ``cfg``."""
+    import torch.nn.functional as F
+
+    if cfg.head == "occ-count":
+        def occ_count(out, y):
+            logit, cnt = out[:, 0], out[:, 1]
+            pos = (y > 0.5).to(out.dtype)  # counts: a non-zero cell holds >= 1 scatterer
+            ce = F.binary_cross_entropy_with_logits(logit, pos, reduction="none")
+            if cfg.occ_loss == "focal":
+                p = torch.sigmoid(logit)
+                pt = p * pos + (1 - p) * (1 - pos)
+                ce = ce * (1 - pt) ** cfg.focal_gamma
+            npos = pos.sum().clamp(min=1.0)
+            if cfg.count_loss == "l1":
+                cl = (torch.abs(cnt - y) * pos).sum() / npos
+            else:
+                cl = ((cnt - y * torch.log(cnt)) * pos).sum() / npos  # Poisson NLL, cnt >= 1
+            return ce.mean() + cl
+        return occ_count
+    if cfg.loss == "l1":
+        return lambda out, y: torch.abs(out - y).mean()
+    if cfg.loss == "poisson":
+        return lambda out, y: F.poisson_nll_loss(out, y, log_input=False, full=False, eps=1e-6)
+    return lambda out, y: ((out - y) ** 2).mean()
+
+
+def validate(model, va: dict, y: np.ndarray, dens_label: np.ndarray, cfg: "TrainConfig", device, loss_fn, scale,
+             batch=256, points=None) -> dict:
+    """Validation loss and the metrics of the predictions (densities) on the validation split."""
     model.eval()
-    tot, n = 0.0, 0
+    tot, nb, preds = 0.0, 0, []
     with torch.no_grad():
-        for i in range(0, len(x), batch):
-            xb = torch.from_numpy(x[i:i + batch].astype(np.float32)).to(device)
-            yb = torch.from_numpy(y[i:i + batch]).to(device)
-            tot += float(((model(xb) - yb) ** 2).sum()) * loss_scale
-            n += yb.numel()
-    return tot / max(n, 1)
+        for i in range(0, len(y), batch):
+            idx = np.arange(i, min(i + batch, len(y)))
+            xb = torch.from_numpy(inputs(va, idx, cfg.layers, points)).to(device)
+            yb = torch.from_numpy(y[idx]).to(device)
+            tot += float(loss_fn(model.train_output(xb), yb)) * scale * len(idx)
+            nb += len(idx)
+            preds.append(model(xb).cpu().numpy())
+    pred = np.concatenate(preds).astype(np.float64)
+    if cfg.target == "count":
+        pred = pred / label_cell_area(va["boxes"], pred.shape[-1])[:, None, None]
+    m = scar_metrics(pred, dens_label, va["boxes"])
+    return {"val_loss": tot / max(nb, 1), "val_p_reg": m["p_reg"], "val_p_cla": m["p_cla"],
+            "val_p_reg_all": m["p_reg_all"], "val_p_reg_count": m["p_reg_count"], "val_recall": m["recall"],
+            "val_false_alarm": m["false_alarm"]}
 
 
-def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False, progress: bool = True) -> Path:
+def _criterion(row: dict, select: str) -> float:
+    """Larger is better: -loss, or the validation metric (NaN counts as worst)."""
+    v = -row["val_loss"] if select == "loss" else row[f"val_{select}"]
+    return float(v) if np.isfinite(v) else -np.inf
+
+
+def _same_settings(saved: dict, cfg: "TrainConfig") -> bool:
+    # runs saved before an option existed trained with its default
+    full = {**asdict(TrainConfig()), **saved}
+    return json.loads(json.dumps(full)) == json.loads(json.dumps(asdict(cfg)))
+
+
+def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False, progress: bool = True,
+          opened: list | None = None) -> Path:
+    """Train; returns best.pt. ``opened`` collects the shards read (train and val only)."""
     from tqdm import tqdm
 
-    if cfg.target not in TARGETS:
-        raise ModelError(f"unknown target {cfg.target!r} (have {', '.join(TARGETS)})")
-    if cfg.variant not in VARIANTS:
-        raise ModelError(f"unknown configuration {cfg.variant!r} (have {', '.join(VARIANTS)})")
+    cfg.check()
     out_dir.mkdir(parents=True, exist_ok=True)
     device = torch.device("cuda" if cfg.device == "auto" and torch.cuda.is_available() else
                           ("cpu" if cfg.device == "auto" else cfg.device))
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
-    tr = load_split(data_root, cfg.vtds, "train", cfg.stride)
-    va = load_split(data_root, cfg.vtds, "val", cfg.stride)
+    tr, tr_stats = prepare_split(data_root, cfg, "train", opened)
+    va, va_stats = prepare_split(data_root, cfg, "val", opened)
+    occ_dens = occupancy_density(tr["features"], tr["labels"])
+    va_density = va["labels"].astype(np.float64)
     scale = cfg.loss_scale
     if cfg.target == "count":
         tr["labels"], va["labels"] = target_counts(tr), target_counts(va)
         scale = 1.0
-    model = build(cfg.variant).to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    if cfg.head != "relu" or cfg.loss != "mse":
+        scale = 1.0  # loss_scale is the paper's MSE on densities only
+    points = va_points = None
+    if cfg.point_aug or "mirror" in cfg.layers:  # both need the LiDAR points, which the shards do not hold
+        from somv2v.scar.augment import PointAugment, PointStore
+        aug = PointAugment(**cfg.point_aug) if cfg.point_aug else None
+        points = PointStore.build(data_root, cfg.vtds, tr, progress=progress)
+        if "mirror" in cfg.layers:
+            va_points = PointStore.build(data_root, cfg.vtds, va, progress=progress)
+    model = build(variant_config(cfg.variant, cfg.layers, cfg.head, cfg.occ_threshold)).to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=cfg.resolved_milestones(), gamma=cfg.gamma)
     rng = np.random.default_rng(cfg.seed)
-    start, history, best = 0, [], float("inf")
+    start, history, best, best_row = 0, [], -np.inf, None
     last, best_path = out_dir / "last.pt", out_dir / "best.pt"
     if resume and last.exists():
         ck = torch.load(last, map_location=device, weights_only=False)
-        if ck["train_config"] != asdict(cfg):
+        if not _same_settings(ck["train_config"], cfg):
             raise ModelError(f"{last}: was trained with other settings; use another --out or drop --resume")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
         sched.load_state_dict(ck["sched"])
-        start, history, best = ck["epoch"], ck["history"], ck["best_val"]
+        start, history = ck["epoch"], ck["history"]
+        if history:
+            best_row = max(history, key=lambda h: _criterion(h, cfg.select))
+            best = _criterion(best_row, cfg.select)
         rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
-    loss_fn = nn.MSELoss()
+    if not cfg.point_aug:
+        aug = None
+    loss_fn = make_loss(cfg)
+    swap = [tuple(layer_channels(cfg.layers)["cell_size"])] if "cell_size" in cfg.layers else []
     n = len(tr["labels"])
     steps = -(-n // cfg.batch)
     for epoch in range(start, cfg.epochs):
@@ -161,11 +305,14 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
                    mininterval=2)
         for k in bar:
             idx = np.sort(perm[k * cfg.batch:(k + 1) * cfg.batch])
-            xb = torch.from_numpy(tr["features"][idx].astype(np.float32)).to(device)
-            yb = torch.from_numpy(tr["labels"][idx]).to(device)
+            xn, yn = inputs(tr, idx, cfg.layers, points), tr["labels"][idx]
+            if aug is not None:
+                xn, yn = points.augment_batch(idx, xn, yn, rng, aug, cfg.layers, cfg.target)
+            xb = torch.from_numpy(xn).to(device)
+            yb = torch.from_numpy(np.ascontiguousarray(yn, np.float32)).to(device)
             if cfg.augment:
-                xb, yb = dihedral_augment(xb, yb, rng)
-            loss = loss_fn(model(xb), yb) * scale
+                xb, yb = dihedral_augment(xb, yb, rng, swap)
+            loss = loss_fn(model.train_output(xb), yb) * scale
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -174,19 +321,25 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
             if k % 20 == 0:
                 bar.set_postfix(loss=f"{run:.4f}", lr=f"{sched.get_last_lr()[0]:.1e}")
         sched.step()
-        val = evaluate_loss(model, va["features"], va["labels"], device, scale)
-        row = {"epoch": epoch + 1, "train_loss": run, "val_loss": val, "lr": sched.get_last_lr()[0],
-               "seconds": time.perf_counter() - t0}
+        row = {"epoch": epoch + 1, "train_loss": run,
+               **validate(model, va, va["labels"], va_density, cfg, device, loss_fn, scale, points=va_points),
+               "lr": sched.get_last_lr()[0], "seconds": time.perf_counter() - t0}
         history.append(row)
         if progress:
-            print(f"epoch {epoch + 1}/{cfg.epochs}: train {run:.5f}  val {val:.5f}  "
-                  f"({row['seconds']:.0f} s)", flush=True)
+            print(f"epoch {epoch + 1}/{cfg.epochs}: train {run:.5f}  val {row['val_loss']:.5f}  "
+                  f"P_reg {100 * row['val_p_reg']:.1f}%  P_cla {100 * row['val_p_cla']:.2f}%  "
+                  f"recall {100 * row['val_recall']:.1f}%  ({row['seconds']:.0f} s)", flush=True)
+        crit = _criterion(row, cfg.select)
+        improved = crit > best or best_row is None
+        if improved:
+            best, best_row = crit, row
         ck = {"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
               "epoch": epoch + 1, "config": model.config.to_dict(), "train_config": asdict(cfg),
-              "history": history, "best_val": min(best, val), "rng": rng.bit_generator.state,
-              "torch_rng": torch.get_rng_state(), "samples": {"train": n, "val": len(va["labels"])}}
-        if val < best:
-            best = val
+              "history": history, "best_val": best_row["val_loss"], "best_epoch": best_row["epoch"],
+              "best_criterion": best, "select": cfg.select, "rng": rng.bit_generator.state,
+              "torch_rng": torch.get_rng_state(), "occupancy_baseline_density": occ_dens,
+              "samples": {"train": n, "val": len(va["labels"])}, "data": {"train": tr_stats, "val": va_stats}}
+        if improved:
             _save_atomic(ck, best_path)
         _save_atomic(ck, last)
         (out_dir / "history.json").write_text(json.dumps(history, indent=1))
