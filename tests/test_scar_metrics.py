@@ -60,3 +60,16 @@ def test_occupancy_baseline_uses_lidar_blocks_and_training_mean():
     assert dens == pytest.approx(0.3)
     p = predict(feats)
     assert p[0, 0, 0] == pytest.approx(0.3) and p[0].sum() == pytest.approx(0.3)
+
+
+def test_both_non_zero_rules_recall_false_alarms_and_counts_by_hand():
+    label = _grid({(0, 0): 1.0, (1, 1): 0.5, (2, 2): 1.5})  # 2, 1, 3 scatterers (cells of 2 m^2)
+    pred = _grid({(0, 0): 0.75, (1, 1): 0.1, (5, 5): 0.5, (6, 6): 0.2})  # 1.5->2, 0.2->0, 1 spurious, 0.4->0
+    m = scar_metrics(pred, label, BOX)
+    assert m["recall"] == pytest.approx(1 / 3)  # only (0, 0) survives the rounding
+    assert m["false_alarm"] == pytest.approx(1 / 97)  # (5, 5) among the 97 label-zero cells
+    z = m["gt0"]  # the paper's rule: any density > 0 is non-zero
+    assert z["recall"] == pytest.approx(2 / 3) and z["false_alarm"] == pytest.approx(2 / 97)
+    assert z["breakdown"]["nz_nz"] == pytest.approx(2 / 100) and z["p_cla"] == pytest.approx(97 / 100)  # 2 hits, 1 miss, 2 spurious
+    # counts: predicted round(xi * 2) = 2, 0, 0 on the label cells holding 2, 1, 3
+    assert m["p_reg_count"] == pytest.approx(1 - (0 + 1 + 3) / 6)

@@ -5,8 +5,10 @@ and adds what ``somv2v.world.dataset.load_samples`` does not give:
 - the antennas' positions and velocities (moving / static links, the extra feature layers);
 - the scene of each sample: a shard's ``scene`` (a string, per shard or per link) when the
   dataset has several scenes; a dataset without it is one scene, named "";
-- the split of a shard from its own ``split`` entry when it has one (held-out scenes),
-  else from the manifest's per-snapshot assignment (one scene);
+- the split of a shard from the manifest's per-snapshot assignment (one scene), or, where
+  the manifest sets ``shard_splits`` or has no per-snapshot list (held-out scenes), from
+  the shard's own ``split`` entry (a split name or index). Shards of other splits are not
+  opened when the manifest decides;
 - reverse-link handling (``reverse_links``) and sub-sampling of frozen stretches
   (``thin_frozen``).
 """
@@ -26,11 +28,18 @@ REVERSE = ("keep", "drop", "max", "mean")  # what to do with the B->A twin of an
 STATIC_SPEED_MPS = 0.1  # below this an antenna stands still
 
 
-def _shard_split(z, man: dict, snapshot: int) -> int:
-    if "split" in z.files:
-        v = z["split"].item() if z["split"].ndim == 0 else z["split"].reshape(-1)[0]
-        return SPLITS.index(v) if isinstance(v, str) else int(v)
+def _manifest_split(man: dict, snapshot: int) -> int | None:
+    """The split of a snapshot from the manifest, or None where the shards carry their own."""
+    if man.get("shard_splits") or not isinstance(man.get("split"), list):
+        return None
     return int(man["split"][snapshot - 1])
+
+
+def _shard_split(z) -> int:
+    if "split" not in z.files:
+        raise DatasetError("a shard of a dataset whose manifest has no per-snapshot split carries no split")
+    v = z["split"].item() if z["split"].ndim == 0 else z["split"].reshape(-1)[0]
+    return SPLITS.index(v) if isinstance(v, str) else int(v)
 
 
 def _scene(z, n_links: int) -> np.ndarray:
@@ -59,9 +68,12 @@ def load_split(root: Path, vtds: list[str], split: str, stride: int = 1, keys=AR
             s = int(p.stem.split("_")[-1])
             if stride > 1 and s % stride:
                 continue
+            ms = _manifest_split(man, s)
+            if ms is not None and ms != want:
+                continue  # never opened: selection must not even read a test shard's header
             try:
                 with np.load(p) as z:
-                    if _shard_split(z, man, s) != want:
+                    if ms is None and _shard_split(z) != want:
                         continue
                     if opened is not None:
                         opened.append(p)

@@ -6,7 +6,8 @@ stored antenna velocities), it reports P_cla with the Fig. 10 breakdown under bo
 non-zero rules (round(xi * area) >= 1, and the paper's xi > 0), recall and false-alarm rate
 of the non-zero cells, P_reg in density units (the paper's) and in counts, and P_reg_all
 (``somv2v.scar.metrics``). Predictors:
-- the model, fed the feature layers its metadata names (``somv2v.scar.features``);
+- the model, fed the feature layers its metadata names (``somv2v.scar.features``; a layer
+  that needs the LiDAR points gets them regenerated, ``somv2v.scar.augment.CloudSource``);
 - ``all-zero``: no scatterer anywhere (what P_cla gets for free from sparsity);
 - ``lidar-occupancy``: scatterers wherever the LiDAR has points, at one density: the one
   the model's metadata records from its training split (``occupancy_baseline_density``);
@@ -23,7 +24,7 @@ import numpy as np
 
 from somv2v.errors import DatasetError
 from somv2v.scar.data import ARRAYS, load_split, reverse_links, select, static_links
-from somv2v.scar.features import stack_layers
+from somv2v.scar.features import POINT_LAYERS, stack_layers
 from somv2v.scar.infer import DEFAULT_MODEL, ScarModel
 from somv2v.scar.metrics import occupancy_density, occupancy_predictor, scar_metrics
 from somv2v.world.dataset import read_manifest
@@ -86,7 +87,11 @@ def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", 
         te, rstats = reverse_links(te, reverse)
         if len(te["labels"]) == 0:
             raise DatasetError(f"{data_root}/{vtd}: the {split} split is empty")
-        x = stack_layers(te["features"], te["boxes"], te["tx_pos"], te["rx_pos"], model.layers)
+        pts = None
+        if any(x in POINT_LAYERS for x in model.layers):  # the shards hold no points: regenerate the LiDAR
+            from somv2v.scar.augment import PointStore
+            pts = PointStore.build(data_root, [vtd], te).valid
+        x = stack_layers(te["features"], te["boxes"], te["tx_pos"], te["rx_pos"], model.layers, pts)
         pred = model.predict_batched(x, te["boxes"])
         preds = {"model": pred, "lidar-occupancy": None if occ is None else occ(te["features"]),
                  "all-zero": np.zeros_like(te["labels"])}

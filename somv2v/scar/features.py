@@ -229,7 +229,8 @@ def extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None) 
         elif name == "mirror":
             if points is None:
                 raise SomError("the mirror feature layer needs the LiDAR points (stored shards hold only the maps)")
-            out.append(mirror_residual(points, box, tx, rx, g))
+            # float32 points, as the point store keeps them (live and offline equal)
+            out.append(mirror_residual(np.asarray(points, np.float32), box, tx, rx, g))
     return np.stack(out).astype(np.float32)
 
 

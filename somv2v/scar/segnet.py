@@ -133,6 +133,8 @@ class ScarSegNet(nn.Module):
         if config.head == "occ-count":
             self.head_conv = nn.Conv2d(c_in, 2, 1)  # occupancy logit, count
             self.head_bn = nn.Identity()
+            with torch.no_grad():  # start at the prior of a sparse target (~2 % non-zero cells), as focal-loss
+                self.head_conv.bias[0].fill_(-4.0)  # detectors do, not at 50 % everywhere
         else:
             self.head_conv = nn.Conv2d(c_in, 1, 1)
             self.head_bn = nn.BatchNorm2d(1)

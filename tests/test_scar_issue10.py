@@ -1,0 +1,152 @@
+"""Issue 10 end to end on the small ray-traced dataset: evaluation that tells the truth, selection
+that never reads the test split, regenerated LiDAR, and every new training option through
+train -> export -> evaluate -> the live pipeline."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import HAVE_TORCH
+
+pytestmark = pytest.mark.rt
+
+
+def _copy(small_dataset, tmp_path_factory, name, split=None, scenes=None) -> Path:
+    root, _ = small_dataset
+    dst = tmp_path_factory.mktemp(name)
+    shutil.copytree(root / "low", dst / "low")
+    man = json.loads((dst / "low" / "manifest.json").read_text())
+    if split is not None:
+        man["split"] = [split(i + 1) for i in range(len(man["split"]))]
+        (dst / "low" / "manifest.json").write_text(json.dumps(man))
+    if scenes is not None:  # the multi-scene format: a `scene` per shard
+        for p in sorted((dst / "low").glob("snap_*.npz")):
+            with np.load(p) as z:
+                arr = {k: z[k] for k in z.files}
+            arr["scene"] = np.str_(scenes(int(p.stem.split("_")[1])))
+            np.savez_compressed(p, **arr)
+    return dst
+
+
+@pytest.fixture(scope="module")
+def three_splits(small_dataset, tmp_path_factory):
+    """Snapshots 1-2 train, 3-4 validation, 5-6 test."""
+    return _copy(small_dataset, tmp_path_factory, "ds3", split=lambda s: 0 if s <= 2 else (1 if s <= 4 else 2))
+
+
+@pytest.fixture(scope="module")
+def test_only(small_dataset, tmp_path_factory):
+    return _copy(small_dataset, tmp_path_factory, "dstest", split=lambda s: 2,
+                 scenes=lambda s: "crossroad" if s <= 3 else "crossroad-bis")
+
+
+def _evaluate(data, *extra):
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "evaluate", "--data", str(data), "--vtd", "low",
+                        "--threads", "1", *extra], capture_output=True, text=True, timeout=300)
+    return r
+
+
+def test_evaluate_runs_on_a_test_only_dataset_and_names_the_model(test_only, tmp_path):
+    # before issue 10: exit 2 with "no shards in split train", and the title said "(None)"
+    out = tmp_path / "e.json"
+    r = _evaluate(test_only, "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    title = r.stdout.splitlines()[0]
+    assert "scar_default.onnx" in title and "None" not in title
+    res = json.loads(out.read_text())
+    row = res["vtd"]["low"]
+    # the shipped model records no occupancy density and there is no train split: said, not invented
+    assert row["lidar-occupancy"] is None and res["lidar_occupancy_density_from"].startswith("none")
+    m = row["model"]
+    for k in ("p_cla", "recall", "false_alarm", "p_reg", "p_reg_count", "p_reg_all"):
+        assert k in m
+    assert set(m["gt0"]) == {"p_cla", "breakdown", "recall", "false_alarm"}
+    assert m["gt0"]["recall"] >= m["recall"]  # "> 0" is the looser rule
+    # moving and static links: the crossroad's first snapshots have every car moving
+    assert row["subsets"]["moving"]["model"]["samples"] + (row["subsets"]["static"] or {"model": {"samples": 0}}
+                                                           )["model"]["samples"] == m["samples"]
+    # one block per scene, adding up to the whole
+    sc = row["scenes"]
+    assert set(sc) == {"crossroad", "crossroad-bis"}
+    assert sum(b["model"]["samples"] for b in sc.values()) == m["samples"] == 6 * 18
+    assert "scene crossroad-bis" in r.stdout
+
+
+def test_regenerated_lidar_gives_back_the_stored_maps(small_dataset):
+    from somv2v.scar.augment import PointStore
+    from somv2v.scar.data import load_split
+    from somv2v.scar.features import extract_features, scatterer_label
+    root, _ = small_dataset
+    d = load_split(root, ["low"], "train")
+    ps = PointStore.build(root, ["low"], d)
+    for i in range(0, len(d["labels"]), 7):
+        f = extract_features(ps.valid[i], np.zeros((0, 3)), d["tx_pos"][i], d["rx_pos"][i])
+        ref = d["features"][i].astype(np.float32)
+        np.testing.assert_allclose(f.maps, ref, rtol=2e-3, atol=1e-2)  # float16 storage
+        lab, _ = scatterer_label(ps.scatterers[i], d["boxes"][i], d["tx_pos"][i], d["rx_pos"][i])
+        np.testing.assert_allclose(lab, d["labels"][i], rtol=1e-5)
+
+
+@pytest.mark.skipif(not HAVE_TORCH, reason="needs PyTorch (the `train` extra)")
+def test_model_selection_never_reads_the_test_split(three_splits, tmp_path, monkeypatch):
+    from somv2v.scar.train import TrainConfig, train
+    read = []
+    real = np.load
+
+    def spy(path, *a, **k):
+        read.append(Path(path))
+        return real(path, *a, **k)
+
+    monkeypatch.setattr(np, "load", spy)
+    opened = []
+    cfg = TrainConfig(vtds=["low"], epochs=2, threads=1, target="count", head="softplus", select="p_reg",
+                      layers=["antennas"], reverse="max")
+    best = train(cfg, three_splits, tmp_path / "run", progress=False, opened=opened)
+    assert best.exists()
+    snaps = sorted({int(p.stem.split("_")[1]) for p in read if p.name.startswith("snap_")})
+    assert snaps == [1, 2, 3, 4] and sorted({int(p.stem.split("_")[1]) for p in opened}) == [1, 2, 3, 4]
+    hist = json.loads((tmp_path / "run" / "history.json").read_text())
+    import torch
+    ck = torch.load(best, weights_only=False)
+    # best.pt is the epoch with the best validation P_reg
+    assert ck["epoch"] == max(hist, key=lambda h: h["val_p_reg"])["epoch"] and ck["select"] == "p_reg"
+    assert ck["data"]["train"]["reverse"]["pairs"] == 2 * 9
+
+
+@pytest.mark.skipif(not HAVE_TORCH, reason="needs PyTorch (the `train` extra)")
+def test_every_new_option_trains_exports_evaluates_and_runs_live(three_splits, tmp_path):
+    run, onnx = tmp_path / "run", tmp_path / "m.onnx"
+    cmd = [sys.executable, "-m", "runtime.cli", "train", "--data", str(three_splits), "--vtd", "low",
+           "--epochs", "2", "--threads", "1", "--target", "count", "--head", "occ-count",
+           "--layers", "antennas,excess,occupancy,cell_size,mirror", "--select", "p_reg_all", "--reverse", "mean",
+           "--frozen-stride", "3", "--augment", "--weight-decay", "1e-4",
+           "--point-aug", "prob=0.5,yaw_deg=180,translate_m=5,box_jitter=0.1,dropout=0.3,noise_m=0.02",
+           "--out", str(run), "--export", str(onnx), "--quiet"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    from somv2v.scar.infer import ScarModel
+    m = ScarModel.load(onnx)
+    assert m.layers == ("antennas", "excess", "occupancy", "cell_size", "mirror") and m.channels == 9
+    assert m.metadata["head"] == "occ-count" and m.metadata["select"] == "p_reg_all"
+    assert m.metadata["train_config"]["point_aug"]["yaw_deg"] == 180
+    assert m.metadata["occupancy_baseline_density"] > 0
+    out = tmp_path / "e.json"
+    r = _evaluate(three_splits, "--model", str(onnx), "--reverse", "mean", "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    res = json.loads(out.read_text())
+    assert res["lidar_occupancy_density_from"] == "model metadata"
+    assert res["vtd"]["low"]["model"]["samples"] == 2 * 9  # test snapshots 5-6, reverse twins merged
+    assert "head occ-count" in r.stdout.splitlines()[0]
+    # the live pipeline asks the model for its layers and feeds it 9 channels; the wire keeps the paper's 3
+    from nodes.scar import FramePipeline, fake_scans, select_links
+    from somv2v.world.scenario import load_scenario
+    links = select_links(load_scenario(), "all")
+    scans = fake_scans(sorted({v for _, a, b in links for v in (a, b)}), seed=1)
+    maps = FramePipeline(links, m).run(scans, 5)
+    assert len(maps) == 18 and maps[0].features.shape == (3, 80, 80)
+    assert np.all(np.isfinite(maps[0].density))
