@@ -1,0 +1,113 @@
+"""Heads and losses for a sparse target (issue 10, item 3), and the training options' guards."""
+
+import numpy as np
+import pytest
+
+from tests.conftest import HAVE_TORCH
+
+pytestmark = pytest.mark.skipif(not HAVE_TORCH, reason="needs PyTorch (the `train` extra)")
+
+
+def _model(head, layers=()):
+    import torch
+
+    from somv2v.scar.segnet import build, variant_config
+    torch.manual_seed(0)
+    return build(variant_config("w8-d10", layers, head))
+
+
+@pytest.mark.parametrize("head", ["relu", "softplus", "linear", "occ-count"])
+def test_a_dead_output_still_gets_a_gradient_except_with_the_relu_head(head):
+    """Review finding 4: where the paper's final ReLU outputs exactly 0 on a label-positive cell,
+    no gradient reaches it. The other heads keep one."""
+    import torch
+
+    from somv2v.scar.train import TrainConfig, make_loss
+    m = _model(head)
+    with torch.no_grad():  # every pre-activation far below 0 (after the BN, which would undo a conv bias)
+        if head == "occ-count":
+            m.head_conv.bias.copy_(torch.tensor([-50.0, 0.0]))
+        else:
+            m.head_bn.bias.fill_(-50.0)
+    m.train()
+    x = torch.rand(4, 3, 80, 80) * torch.tensor([5.0, 8.0, 100.0]).view(1, 3, 1, 1)
+    y = torch.zeros(4, 10, 10)
+    y[:, 3, 4] = 2.0  # label-positive cells (2 scatterers)
+    cfg = TrainConfig(target="count", head=head, loss="mse")
+    out = m.train_output(x)
+    if head == "relu":
+        assert float(out.detach().abs().max()) == 0.0
+    make_loss(cfg)(out, y).backward()
+    g = float(m.head_conv.weight.grad.abs().sum())
+    assert (g == 0.0) if head == "relu" else (g > 0.0)
+
+
+def test_inference_output_is_never_negative_and_occ_count_zeroes_unlikely_cells():
+    import torch
+    x = torch.rand(2, 3, 80, 80)
+    for head in ("linear", "occ-count"):
+        m = _model(head).eval()
+        with torch.no_grad():
+            (m.head_conv if head == "occ-count" else m.head_bn).bias.fill_(-50.0)
+            y = m(x)
+        assert float(y.min()) == 0.0 and float(y.max()) == 0.0  # clamped / below the occupancy threshold
+    m = _model("occ-count").eval()
+    with torch.no_grad():
+        m.head_conv.bias.copy_(torch.tensor([50.0, 0.0]))
+        y = m(x)
+    assert float(y.min()) >= 1.0  # occupied cells hold at least one scatterer
+
+
+def test_occ_count_loss_rewards_the_right_occupancy_and_count():
+    import torch
+
+    from somv2v.scar.train import TrainConfig, make_loss
+    y = torch.zeros(1, 10, 10)
+    y[0, 2, 2] = 3.0
+    for occ_loss in ("focal", "bce"):
+        for count_loss in ("poisson", "l1"):
+            f = make_loss(TrainConfig(target="count", head="occ-count", occ_loss=occ_loss, count_loss=count_loss))
+            good = torch.stack([torch.where(y > 0, 8.0, -8.0), torch.where(y > 0, 3.0, 1.0)], 1)
+            bad = torch.stack([torch.where(y > 0, -8.0, 8.0), torch.where(y > 0, 1.0, 1.0)], 1)
+            assert float(f(good, y)) < float(f(bad, y))
+
+
+def test_settings_that_cannot_train_are_refused_by_name():
+    from somv2v.errors import ModelError, SomError
+    from somv2v.scar.train import TrainConfig
+    for kw, msg in ((dict(head="occ-count"), "use --target count"), (dict(head="linear", loss="poisson"), "Poisson"),
+                    (dict(select="test_p_reg"), "unknown select"), (dict(reverse="union"), "unknown reverse"),
+                    (dict(layers=["sonar"]), "unknown feature layers")):
+        with pytest.raises((ModelError, SomError), match=msg):
+            TrainConfig(**kw).check()
+
+
+def test_point_aug_option_parsing():
+    from somv2v.errors import SomError
+    from somv2v.scar.cli import _point_aug
+    assert _point_aug(None) == {}
+    d = _point_aug("yaw_deg=90,dropout=0.2")
+    assert d["yaw_deg"] == 90 and d["dropout"] == 0.2 and d["prob"] == 0.5
+    assert _point_aug("on")["yaw_deg"] == 180
+    for bad in ("spin=3", "yaw_deg=lots", "yaw_deg"):
+        with pytest.raises(SomError, match="--point-aug"):
+            _point_aug(bad)
+
+
+def test_a_transpose_swaps_the_cell_width_and_height_layers():
+    import torch
+
+    from somv2v.scar.train import dihedral_augment, layer_channels
+    ch = layer_channels(("antennas", "cell_size"))
+    assert ch == {"antennas": [3], "cell_size": [4, 5]}
+    x = torch.zeros(64, 6, 80, 80)
+    x[:, 4], x[:, 5] = 0.5, 2.0  # cells 0.5 m wide, 2 m high
+    x[:, 0, 10, 20] = 1.0
+    y = torch.zeros(64, 10, 10)
+    y[:, 1, 2] = 1.0
+    xa, ya = dihedral_augment(x, y, np.random.default_rng(0), [tuple(ch["cell_size"])])
+    swapped = xa[:, 4, 0, 0] == 2.0
+    assert 0 < int(swapped.sum()) < 64 and bool(torch.all(xa[swapped, 5] == 0.5))
+    # transposed samples are those whose label cell (1, 2) now has its row in {2, 7} (flips give 1 or 8)
+    row = ya.reshape(64, -1).argmax(1) // 10
+    assert bool(torch.all(((row == 2) | (row == 7)) == swapped))
