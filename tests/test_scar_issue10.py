@@ -82,10 +82,11 @@ def test_regenerated_lidar_gives_back_the_stored_maps(small_dataset):
     from somv2v.scar.data import load_split
     from somv2v.scar.features import extract_features, scatterer_label
     root, _ = small_dataset
-    d = load_split(root, ["low"], "train")
+    d = load_split(root, ["low"], "train", keys=("features", "labels", "boxes", "tx_pos", "rx_pos", "n_valid"))
     ps = PointStore.build(root, ["low"], d)
+    assert [len(ps.valid(i)) for i in range(len(d["labels"]))] == d["n_valid"].tolist()
     for i in range(0, len(d["labels"]), 7):
-        f = extract_features(ps.valid[i], np.zeros((0, 3)), d["tx_pos"][i], d["rx_pos"][i])
+        f = extract_features(ps.valid(i), np.zeros((0, 3)), d["tx_pos"][i], d["rx_pos"][i])
         ref = d["features"][i].astype(np.float32)
         np.testing.assert_allclose(f.maps, ref, rtol=2e-3, atol=1e-2)  # float16 storage
         lab, _ = scatterer_label(ps.scatterers[i], d["boxes"][i], d["tx_pos"][i], d["rx_pos"][i])

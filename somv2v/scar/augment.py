@@ -7,7 +7,7 @@ yaw changes the axis-aligned box, and with it every cell. So the points are rege
 the LiDAR simulation is deterministic (noise seeded per vehicle and snapshot), and the
 manifest records the scenario, the LiDAR settings and the seed
 (``regenerate_clouds``; a test checks that the regenerated clouds give back the stored
-maps). ``PointStore`` holds each training sample's valid points and scatterers, and
+maps). ``PointStore`` holds each training snapshot's clouds and each sample's scatterers, and
 ``augment_link`` transforms a sample's world and recomputes features and label with the
 same code as the dataset builder and the live node:
 - yaw rotation by any angle about the link's midpoint, and a horizontal translation (the
@@ -139,15 +139,30 @@ class CloudSource:
 
 
 class PointStore:
-    """Valid points and scatterers of every sample of a split (same order as the split's arrays)."""
+    """The LiDAR of every sample of a split (same order as the split's arrays) and its scatterers.
 
-    def __init__(self, valid: list, scatterers: list, fcfg: FeatureConfig, split: dict):
-        self.valid, self.scatterers, self.fcfg, self.split = valid, scatterers, fcfg, split
+    Keeps each snapshot's height-filtered cloud per vehicle once (float32), not each link's
+    valid points: 18 links share 6 clouds, which is ~3x less memory on the crossroad.
+    ``valid(i)`` gives sample i's valid points (VR filter on demand).
+    """
+
+    def __init__(self, clouds: list, sample_clouds: list, scatterers: list, fcfg: FeatureConfig, split: dict):
+        self.clouds, self.sample_clouds = clouds, sample_clouds  # [{vehicle: cloud}], per sample (group, tx, rx)
+        self.scatterers, self.fcfg, self.split = scatterers, fcfg, split
+
+    def valid(self, i: int) -> np.ndarray:
+        g, tx, rx = self.sample_clouds[i]
+        c = self.clouds[g]
+        return valid_points(c[tx], c[rx], self.split["tx_pos"][i], self.split["rx_pos"][i], self.fcfg)
+
+    def nbytes(self) -> int:
+        return sum(c.nbytes for cl in self.clouds for c in cl.values())
 
     @classmethod
     def build(cls, root: Path, vtds: list[str], split: dict, progress: bool = False) -> "PointStore":
+        from somv2v.scar.features import height_filter
         n = len(split["labels"])
-        valid, scat = [None] * n, [None] * n
+        sample_clouds, scat, clouds = [None] * n, [None] * n, []
         sources = {}
         groups = {}
         for i in range(n):
@@ -159,18 +174,17 @@ class PointStore:
                 sources[vtd] = CloudSource(root, vtd)
             src = sources[vtd]
             fcfg = src.features
-            clouds, links = src.clouds(snap, scene), src.links(scene)
+            links = src.links(scene)
+            clouds.append({v: height_filter(c, fcfg).astype(np.float32) for v, c in src.clouds(snap, scene).items()})
             with np.load(split["shard"][idx[0]]) as sh:
                 z = (sh["scat_offsets"], sh["scatterers"])
             for i in idx:
                 li = int(split["link"][i])
-                tx, rx = links[li]
-                valid[i] = valid_points(clouds[tx], clouds[rx], split["tx_pos"][i], split["rx_pos"][i],
-                                        fcfg).astype(np.float32)
+                sample_clouds[i] = (len(clouds) - 1, *links[li])
                 scat[i] = z[1][z[0][li]:z[0][li + 1]]
             if progress and k % 50 == 0:
                 print(f"points: {k + 1}/{len(groups)} snapshots regenerated", flush=True)
-        return cls(valid, scat, fcfg or FeatureConfig(), split)
+        return cls(clouds, sample_clouds, scat, fcfg or FeatureConfig(), split)
 
     def augment_batch(self, idx, x: np.ndarray, y: np.ndarray, rng: np.random.Generator, aug: PointAugment,
                       layers=(), target: str = "density"):
@@ -179,7 +193,7 @@ class PointStore:
         for j, i in enumerate(np.atleast_1d(idx)):
             if rng.random() >= aug.prob:
                 continue
-            maps, label, box = augment_link(self.valid[i], self.split["tx_pos"][i], self.split["rx_pos"][i],
+            maps, label, box = augment_link(self.valid(i), self.split["tx_pos"][i], self.split["rx_pos"][i],
                                             self.scatterers[i], rng, aug, self.fcfg, layers)
             x[j] = maps
             y[j] = label * label_cell_area(box, label.shape[-1]) if target == "count" else label

@@ -90,7 +90,8 @@ def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", 
         pts = None
         if any(x in POINT_LAYERS for x in model.layers):  # the shards hold no points: regenerate the LiDAR
             from somv2v.scar.augment import PointStore
-            pts = PointStore.build(data_root, [vtd], te).valid
+            store = PointStore.build(data_root, [vtd], te)
+            pts = [store.valid(i) for i in range(len(te["labels"]))]
         x = stack_layers(te["features"], te["boxes"], te["tx_pos"], te["rx_pos"], model.layers, pts)
         pred = model.predict_batched(x, te["boxes"])
         preds = {"model": pred, "lidar-occupancy": None if occ is None else occ(te["features"]),

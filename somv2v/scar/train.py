@@ -139,7 +139,7 @@ def inputs(split: dict, idx, layers, points=None) -> np.ndarray:
 
     ``points`` (an ``augment.PointStore`` of the split) gives the clouds the mirror layer needs.
     """
-    pts = None if points is None or "mirror" not in layers else [points.valid[i] for i in np.atleast_1d(idx)]
+    pts = None if points is None or "mirror" not in layers else [points.valid(i) for i in np.atleast_1d(idx)]
     return stack_layers(split["features"][idx], split["boxes"][idx], split["tx_pos"][idx], split["rx_pos"][idx],
                         layers, pts)
 
