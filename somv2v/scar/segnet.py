@@ -169,8 +169,11 @@ class ScarSegNet(nn.Module):
 
     def forward(self, x):
         """The prediction (what ONNX exports): [B, s, s], never negative."""
+        return self.predict_from(self.train_output(x))
+
+    def predict_from(self, y):
+        """The prediction from ``train_output`` (validation computes the network once for both)."""
         h = self.config.head
-        y = self.train_output(x)
         if h == "linear":
             return torch.clamp(y, min=0.0)
         if h == "occ-count":

@@ -218,9 +218,10 @@ def validate(model, va: dict, y: np.ndarray, dens_label: np.ndarray, cfg: "Train
             idx = np.arange(i, min(i + batch, len(y)))
             xb = torch.from_numpy(inputs(va, idx, cfg.layers, points)).to(device)
             yb = torch.from_numpy(y[idx]).to(device)
-            tot += float(loss_fn(model.train_output(xb), yb)) * scale * len(idx)
+            out = model.train_output(xb)
+            tot += float(loss_fn(out, yb)) * scale * len(idx)
             nb += len(idx)
-            preds.append(model(xb).cpu().numpy())
+            preds.append(model.predict_from(out).cpu().numpy())
     pred = np.concatenate(preds).astype(np.float64)
     if cfg.target == "count":
         pred = pred / label_cell_area(va["boxes"], pred.shape[-1])[:, None, None]
@@ -262,8 +263,8 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
     if cfg.target == "count":
         tr["labels"], va["labels"] = target_counts(tr), target_counts(va)
         scale = 1.0
-    if cfg.head != "relu" or cfg.loss != "mse":
-        scale = 1.0  # loss_scale is the paper's MSE on densities only
+    if cfg.loss != "mse" or cfg.head == "occ-count":
+        scale = 1.0  # loss_scale only lifts the MSE of tiny densities away from float round-off
     points = va_points = None
     if cfg.point_aug or "mirror" in cfg.layers:  # both need the LiDAR points, which the shards do not hold
         from somv2v.scar.augment import PointAugment, PointStore
