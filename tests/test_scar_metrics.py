@@ -70,6 +70,7 @@ def test_both_non_zero_rules_recall_false_alarms_and_counts_by_hand():
     assert m["false_alarm"] == pytest.approx(1 / 97)  # (5, 5) among the 97 label-zero cells
     z = m["gt0"]  # the paper's rule: any density > 0 is non-zero
     assert z["recall"] == pytest.approx(2 / 3) and z["false_alarm"] == pytest.approx(2 / 97)
-    assert z["breakdown"]["nz_nz"] == pytest.approx(2 / 100) and z["p_cla"] == pytest.approx(97 / 100)  # 2 hits, 1 miss, 2 spurious
+    # 2 hits, 1 miss, 2 spurious
+    assert z["breakdown"]["nz_nz"] == pytest.approx(2 / 100) and z["p_cla"] == pytest.approx(97 / 100)
     # counts: predicted round(xi * 2) = 2, 0, 0 on the label cells holding 2, 1, 3
     assert m["p_reg_count"] == pytest.approx(1 - (0 + 1 + 3) / 6)

@@ -40,7 +40,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch import nn
 
 from somv2v.errors import ModelError
 from somv2v.scar import data as scar_data
