@@ -23,13 +23,14 @@ def _verdict(ev: dict) -> list[str]:
     """The comparison with the paper and the baselines, computed from the evaluation."""
     lines = []
     for vtd, r in ev["vtd"].items():
-        m, z, o = r["model"], r["all-zero"], r["lidar-occupancy"]
+        m, z, o = r["model"], r["all-zero"], r.get("lidar-occupancy")
         goal = PAPER_P_REG.get(vtd)
+        base = f"LiDAR-occupancy baseline {100 * o['p_reg']:.1f} %" if o else "no LiDAR-occupancy baseline"
         lines.append(
             f"- {vtd}: P_cla {100 * m['p_cla']:.1f} % ({'meets' if m['p_cla'] >= 0.93 else 'misses'} 93 %; "
             f"all-zero {100 * z['p_cla']:.1f} %), P_reg {100 * m['p_reg']:.1f} % "
             + (f"({'meets' if m['p_reg'] >= goal else 'misses'} the paper's {100 * goal:.0f} %; " if goal else "(")
-            + f"LiDAR-occupancy baseline {100 * o['p_reg']:.1f} %)")
+            + f"{base})")
     return lines + [""]
 
 
@@ -74,11 +75,17 @@ def main():
             + ("MSE on the scatterer count per label cell" if tc.get("target") == "count"
                else f"MSE on the density x {tc.get('loss_scale')}")
             + (", random flips/transposes of maps and label" if tc.get("augment") else "")
+            + (f", head {tc['head']} (loss {tc.get('loss')}, occupancy {tc.get('occ_loss')}, counts "
+               f"{tc.get('count_loss')})" if tc.get("head", "relu") != "relu" else "")
+            + (f", extra input layers {'+'.join(tc['layers'])}" if tc.get("layers") else "")
+            + (f", reverse-link twins: {tc['reverse']}" if tc.get("reverse", "keep") != "keep" else "")
+            + (f", point augmentation {tc['point_aug']}" if tc.get("point_aug") else "")
             + f", seed {tc.get('seed')}",
             f"- label: scatterers from the ray-traced **{_label(ev)}** paths within 40 dB of the strongest "
             f"(`somv2v/world/scatterers.py`)",
             f"- shipped checkpoint: the best on the validation split, after epoch {meta.get('epochs_done')} of "
-            f"{len(hist)} run (validation loss {meta.get('best_val_loss'):.5f})",
+            f"{len(hist)} run (validation loss {meta.get('best_val_loss'):.5f}; selected on "
+            f"{meta.get('select', 'loss')})",
             f"- training time: {sum(h['seconds'] for h in hist) / 60:.0f} min on the CPU of the project machine "
             f"(2 cores, shared with other jobs)", ""]
     out += ["## Accuracy on the held-out test split", "",
@@ -95,7 +102,9 @@ def main():
             preds = [("model", lab)] + ([("lidar-occupancy", "baseline: LiDAR occupancy"),
                                          ("all-zero", "baseline: all zero")] if e is ev else [])
             for key, shown in preds:
-                r = e["vtd"][vtd][key]
+                r = e["vtd"][vtd].get(key)
+                if r is None:  # no occupancy density (test-only data, old model)
+                    continue
                 b = r["breakdown"]
                 out.append(f"| {vtd} | {shown} | {100 * r['p_cla']:.1f} % | {100 * b['0_0']:.1f} | {100 * b['nz_nz']:.1f} | "
                            f"{100 * b['nz_0']:.1f} | {100 * b['0_nz']:.1f} | {100 * r['p_reg']:.1f} % | "
