@@ -18,8 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from somv2v.errors import ModelError
-from somv2v.errors import SomError
+from somv2v.errors import ModelError, SomError
 from somv2v.scar.features import check_layers, label_cell_area, n_channels
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "data" / "scar_default.onnx"
