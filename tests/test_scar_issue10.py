@@ -151,3 +151,22 @@ def test_every_new_option_trains_exports_evaluates_and_runs_live(three_splits, t
     maps = FramePipeline(links, m).run(scans, 5)
     assert len(maps) == 18 and maps[0].features.shape == (3, 80, 80)
     assert np.all(np.isfinite(maps[0].density))
+
+
+def test_reverse_twins_have_identical_features_but_not_always_the_same_label(small_dataset):
+    """Review finding 3 on ray-traced data: A->B and B->A have bit-identical features, yet some
+    labels differ (2 of 54 pairs in this build); --reverse max/mean makes the label reciprocal."""
+    from somv2v.scar.data import load_split, reverse_links
+    root, _ = small_dataset
+    parts = [load_split(root, ["low"], sp) for sp in ("train", "val")]  # this build has no test snapshots
+    d = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    n = len(d["labels"])
+    out, st = reverse_links(d, "max")
+    assert st["pairs"] == n // 2 and st["features_differ"] == 0
+    assert st["label_differs"] >= 1  # the finding
+    assert len(out["labels"]) == n // 2
+    # the merged label holds every scatterer cell of both directions
+    for i in range(len(out["labels"])):
+        j = np.flatnonzero((d["snapshot"] == out["snapshot"][i]) & np.all(d["tx_pos"] == out["rx_pos"][i], 1)
+                           & np.all(d["rx_pos"] == out["tx_pos"][i], 1))
+        assert len(j) == 1 and np.all(out["labels"][i] >= d["labels"][j[0]])
