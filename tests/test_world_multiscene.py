@@ -160,3 +160,14 @@ def test_ray_address_nobody_answers_stops_with_one_line(tmp_path):
                         "--snapshots", "1:2", "--split-block", "2", "--out", str(tmp_path / "d"), "--ray", "127.0.0.1:1",
                         "--quiet"], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 2 and "no Ray cluster answers" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_scar_training_loader_reads_scenes_and_never_a_held_out_one_for_training(multiscene):
+    from somv2v.scar.data import load_split
+    root, _, _ = multiscene
+    opened = []
+    tr = load_split(root, ["low"], "train", opened=opened)
+    assert set(tr["scene"]) == {TRAIN.stem}
+    assert all(TEST.stem not in str(p) for p in opened)
+    te = load_split(root, ["low"], "test")
+    assert TEST.stem in set(te["scene"]) and (te["scene"] == TEST.stem).sum() == 2 * 18

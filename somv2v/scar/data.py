@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from somv2v.errors import DatasetError, SomError
-from somv2v.world.dataset import read_manifest, shard_paths
+from somv2v.world.dataset import is_multiscene, read_manifest, read_scenes, shard_paths
 from somv2v.world.split import SPLITS
 
 ARRAYS = ("features", "labels", "boxes", "tx_pos", "rx_pos", "tx_vel", "rx_vel")
@@ -58,16 +58,33 @@ def load_split(root: Path, vtds: list[str], split: str, stride: int = 1, keys=AR
     """
     if split not in SPLITS:
         raise SomError(f"unknown split {split!r} (have {', '.join(SPLITS)})")
+    if is_multiscene(root):  # ROOT/<scene>/<vtd>/...: each scene is a single-scene dataset
+        scenes = []
+        for sc in read_scenes(root):
+            d = Path(sc["root"])
+            if not all((d / v / "manifest.json").exists() for v in vtds):
+                continue
+            try:
+                z = load_split(d, vtds, split, stride, keys, opened)
+            except DatasetError as e:
+                if "no shards in split" in str(e):
+                    continue  # e.g. a held-out test scene asked for its train split
+                raise
+            z["scene"] = np.full(len(z["snapshot"]), sc["name"], dtype=object)
+            scenes.append(z)
+        if not scenes:
+            raise DatasetError(f"{root} ({', '.join(vtds)}): no shards in split {split}")
+        return {k: np.concatenate([z[k] for z in scenes]) for k in scenes[0]}
     want = SPLITS.index(split)
     parts = {k: [] for k in keys}
     meta = {"snapshot": [], "link": [], "vtd": [], "scene": [], "shard": []}
     for iv, vtd in enumerate(vtds):
         man = read_manifest(root, vtd)
         n_links = len(man["links"])
-        for p in shard_paths(root, vtd):
+        for pos, p in enumerate(shard_paths(root, vtd)):
             s = int(p.stem.split("_")[-1])
-            if stride > 1 and s % stride:
-                continue
+            if stride > 1 and pos % stride:
+                continue  # by position: a sub-sampled build's snapshots need not be multiples
             ms = _manifest_split(man, s)
             if ms is not None and ms != want:
                 continue  # never opened: selection must not even read a test shard's header
