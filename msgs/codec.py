@@ -5,20 +5,54 @@ Arrays: a map {"dtype": "<f4", "shape": [N, 3], "data": bin} whose data is the r
 C-order little-endian buffer. The encoder hands msgpack a memoryview of the array (no
 tobytes() copy); the decoder wraps msgpack's bin with np.frombuffer (no copy beyond
 msgpack's own), so decoded arrays are read-only views.
+
+Hostile input: the unpacker itself refuses long arrays/maps/strings, ext types, nesting
+deeper than MAX_DEPTH and more than MAX_CONTAINERS containers (hooks raise as soon as
+the limit is crossed, so the work is bounded whatever the payload's size), and every
+error text shows values through reprlib (a few dozen characters, never the payload).
 """
 from __future__ import annotations
 
 import dataclasses
 import math
+import operator
+import reprlib
 
 import msgpack
 import numpy as np
 
 from .errors import MessageError
-from .schema import FIELDS, MAX_ARRAY_ELEMENTS, SCHEMA_NAME, SCHEMA_VERSION
+from .schema import (FIELDS, INT64_MAX, INT64_MIN, MAX_ARRAY_ELEMENTS, MAX_ARRAY_LEN, MAX_CONTAINERS, MAX_DEPTH,
+                     MAX_MAP_LEN, MAX_STR_LEN, MAX_TIMINGS, SCHEMA_NAME, SCHEMA_VERSION)
 from .types import MESSAGE_TYPES, Header, Source
 
 _ENVELOPE = ("_schema", "_v", "_type")
+
+# error texts show values through this: a hostile value (deeply nested, megabytes long) stays a few dozen characters
+_repr = reprlib.Repr()
+_repr.maxlevel, _repr.maxstring, _repr.maxother, _repr.maxlong = 2, 40, 40, 40
+_repr.maxlist = _repr.maxtuple = _repr.maxdict = _repr.maxset = 4
+MAX_ERROR_CHARS = 300
+
+
+def short(value) -> str:
+    try:
+        return _repr.repr(value)
+    except Exception:  # a repr that fails is not worth a crash
+        return f"<{type(value).__name__}>"
+
+
+def _as_int(value, where, minimum=INT64_MIN):
+    """An int in [minimum, 2**63 - 1] (numpy ints accepted, bool and None refused), else MessageError."""
+    if isinstance(value, bool):
+        raise MessageError(f"{where}: expected an int, got a bool")
+    try:
+        value = operator.index(value)
+    except TypeError:
+        raise MessageError(f"{where}: expected an int, got {type(value).__name__} {short(value)}") from None
+    if not minimum <= value <= INT64_MAX:
+        raise MessageError(f"{where}: {short(value)} is outside [{minimum}, 2**63 - 1]")
+    return value
 
 
 # ---------------------------------------------------------------- encode
@@ -45,14 +79,32 @@ def _encode_value(value, spec, where):
             value = dataclasses.asdict(value)
         return {k: _encode_value(value[k], s, f"{where}.{k}") for k, s in spec[1].items()}
     if kind == "list":
+        value = list(value)
+        if len(value) != spec[2]:
+            raise MessageError(f"{where}: {len(value)} entries, the spec says exactly {spec[2]}")
         return [_encode_value(v, spec[1], f"{where}[{i}]") for i, v in enumerate(value)]
     if kind == "floatmap":
-        return {str(k): float(v) for k, v in value.items()}
+        if len(value) > MAX_TIMINGS:
+            raise MessageError(f"{where}: {len(value)} entries, at most {MAX_TIMINGS}")
+        return {_encode_value(k, ("str",), f"{where} key"): _encode_value(v, ("float",), f"{where}.{k}")
+                for k, v in value.items()}
     if kind == "int":
-        return int(value)
+        return _as_int(value, where)
+    if kind == "time":
+        return _as_int(value, where, 0)
     if kind == "float":
-        return float(value)
+        if isinstance(value, (str, bytes, bool)) or value is None:
+            raise MessageError(f"{where}: expected a float, got {type(value).__name__} {short(value)}")
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            raise MessageError(f"{where}: expected a float, got {type(value).__name__} {short(value)}") from None
     if kind == "str":
+        # str(None) would put "None" on the wire
+        if not isinstance(value, str):
+            raise MessageError(f"{where}: expected a string, got {type(value).__name__} {short(value)}")
+        if len(value.encode()) > MAX_STR_LEN:
+            raise MessageError(f"{where}: string of {len(value.encode())} bytes, at most {MAX_STR_LEN}")
         return str(value)
     raise AssertionError(kind)
 
@@ -69,23 +121,31 @@ def to_wire(msg) -> dict:
 
 
 def encode(msg) -> bytes:
-    return msgpack.packb(to_wire(msg), use_bin_type=True)
+    """message -> bytes. Raises MessageError (never anything else) for a value the spec does not allow."""
+    try:
+        return msgpack.packb(to_wire(msg), use_bin_type=True)
+    except MessageError:
+        raise
+    except (TypeError, ValueError, OverflowError, AttributeError, KeyError) as exc:
+        raise MessageError(f"cannot encode {type(msg).__name__}: {type(exc).__name__}: {short(str(exc))}") from None
 
 
 # ---------------------------------------------------------------- decode
 def _check(cond, where, what):
     if not cond:
-        raise MessageError(f"{where}: {what}")
+        text = f"{where}: {what}"
+        raise MessageError(text if len(text) <= MAX_ERROR_CHARS else text[:MAX_ERROR_CHARS] + "...")
 
 
 def _decode_array(value, dtype: str, shape_spec, where, dims: dict):
     _check(isinstance(value, dict), where, f"expected an array map, got {type(value).__name__}")
     _check(set(value) == {"dtype", "shape", "data"}, where,
-           f"array map must have exactly dtype, shape, data (got {sorted(map(str, value))})")
-    _check(value["dtype"] == dtype, where, f"dtype {value['dtype']!r}, expected {dtype!r}")
+           f"array map must have exactly dtype, shape, data (got {short(sorted(map(str, value)))})")
+    _check(value["dtype"] == dtype, where, f"dtype {short(value['dtype'])}, expected {dtype!r}")
     shape = value["shape"]
-    _check(isinstance(shape, list) and all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in shape),
-           where, f"shape must be a list of non-negative ints, got {shape!r}")
+    _check(isinstance(shape, list) and all(isinstance(d, int) and not isinstance(d, bool) and 0 <= d <= INT64_MAX
+                                           for d in shape),
+           where, f"shape must be a list of non-negative ints, got {short(shape)}")
     _check(len(shape) == len(shape_spec), where, f"shape {shape} has {len(shape)} dims, expected {len(shape_spec)}")
     for i, (got, want) in enumerate(zip(shape, shape_spec)):
         if isinstance(want, int):
@@ -109,22 +169,28 @@ def _decode_value(value, spec, where, dims):
     if kind == "map":
         _check(isinstance(value, dict), where, f"expected a map, got {type(value).__name__}")
         _check(set(value) == set(spec[1]), where,
-               f"keys {sorted(map(str, value))}, expected {sorted(spec[1])}")
+               f"keys {short(sorted(map(str, value)))}, expected {sorted(spec[1])}")
         return {k: _decode_value(value[k], s, f"{where}.{k}", dims) for k, s in spec[1].items()}
     if kind == "list":
         _check(isinstance(value, list), where, f"expected a list, got {type(value).__name__}")
+        _check(len(value) == spec[2], where, f"{len(value)} entries, the spec says exactly {spec[2]}")
         return [_decode_value(v, spec[1], f"{where}[{i}]", dims) for i, v in enumerate(value)]
     if kind == "floatmap":
         _check(isinstance(value, dict), where, f"expected a map, got {type(value).__name__}")
+        _check(len(value) <= MAX_TIMINGS, where, f"{len(value)} entries, at most {MAX_TIMINGS}")
         for k, v in value.items():
-            _check(isinstance(k, str), where, f"key {k!r} is not a string")
-            _check(isinstance(v, (int, float)) and not isinstance(v, bool), f"{where}.{k}", f"not a number: {v!r}")
+            _check(isinstance(k, str), where, f"key {short(k)} is not a string")
+            _check(isinstance(v, (int, float)) and not isinstance(v, bool), f"{where}.{short(k)}",
+                   f"not a number: {short(v)}")
         return {k: float(v) for k, v in value.items()}
-    if kind == "int":
-        _check(isinstance(value, int) and not isinstance(value, bool), where, f"expected an int, got {value!r}")
+    if kind in ("int", "time"):
+        _check(isinstance(value, int) and not isinstance(value, bool), where, f"expected an int, got {short(value)}")
+        lo = 0 if kind == "time" else INT64_MIN
+        _check(lo <= value <= INT64_MAX, where, f"{short(value)} is outside [{lo}, 2**63 - 1]")
         return value
     if kind == "float":
-        _check(isinstance(value, (int, float)) and not isinstance(value, bool), where, f"expected a float, got {value!r}")
+        _check(isinstance(value, (int, float)) and not isinstance(value, bool), where,
+               f"expected a float, got {short(value)}")
         return float(value)
     if kind == "str":
         _check(isinstance(value, str), where, f"expected a string, got {type(value).__name__}")
@@ -135,19 +201,21 @@ def _decode_value(value, spec, where, dims):
 def from_wire(obj, expected_type: str | None = None):
     """Validate a decoded msgpack map and build the message dataclass."""
     _check(isinstance(obj, dict), "message", f"top level must be a map, got {type(obj).__name__}")
-    _check(obj.get("_schema") == SCHEMA_NAME, "message", f"_schema is {obj.get('_schema')!r}, expected {SCHEMA_NAME!r}")
+    _check(obj.get("_schema") == SCHEMA_NAME, "message",
+           f"_schema is {short(obj.get('_schema'))}, expected {SCHEMA_NAME!r}")
     version = obj.get("_v")
     _check(version == SCHEMA_VERSION, "message",
-           f"schema version {version!r}, this decoder reads version {SCHEMA_VERSION}")
+           f"schema version {short(version)}, this decoder reads version {SCHEMA_VERSION}")
     name = obj.get("_type")
-    _check(name in FIELDS, "message", f"unknown _type {name!r} (known: {', '.join(FIELDS)})")
+    _check(isinstance(name, str) and name in FIELDS, "message",
+           f"unknown _type {short(name)} (known: {', '.join(FIELDS)})")
     if expected_type is not None:
         _check(name == expected_type, "message", f"got a {name}, expected a {expected_type}")
     spec = FIELDS[name]
     keys = set(obj) - set(_ENVELOPE)
     missing, extra = set(spec) - keys, keys - set(spec)
     _check(not missing, name, f"missing field(s) {sorted(missing)}")
-    _check(not extra, name, f"unknown field(s) {sorted(map(str, extra))}")
+    _check(not extra, name, f"unknown field(s) {short(sorted(map(str, extra)))}")
     dims: dict = {}
     values = {k: _decode_value(obj[k], s, f"{name}.{k}", dims) for k, s in spec.items()}
     values["header"] = Header(**values["header"])
@@ -156,21 +224,62 @@ def from_wire(obj, expected_type: str | None = None):
     return MESSAGE_TYPES[name](**values)
 
 
-def decode(data, expected_type: str | None = None):
-    """bytes -> message. Raises MessageError (never anything else) on bad input."""
+class _Limits:
+    """msgpack hooks that bound nesting depth and container count while unpacking.
+
+    msgpack builds innermost containers first and calls the hook on each; the depth of a
+    container is 1 + the deepest container inside it. Raising from a hook stops the
+    unpacker at once, so a hostile payload costs at most MAX_CONTAINERS hooks."""
+
+    def __init__(self):
+        self.count = 0
+        self.depth: dict[int, int] = {}  # id(container) -> depth; the containers stay alive until unpack ends
+
+    def _seen(self, obj, children):
+        self.count += 1
+        if self.count > MAX_CONTAINERS:
+            raise MessageError(f"message: more than {MAX_CONTAINERS} maps/arrays")
+        d = 1 + max((self.depth.get(id(c), 0) for c in children if type(c) in (list, dict)), default=0)
+        if d > MAX_DEPTH:
+            raise MessageError(f"message: nested deeper than {MAX_DEPTH} levels")
+        self.depth[id(obj)] = d
+        return obj
+
+    def list_hook(self, obj):
+        return self._seen(obj, obj)
+
+    def object_hook(self, obj):
+        return self._seen(obj, obj.values())
+
+
+def unpack(data):
+    """bytes -> plain msgpack objects under the structural limits; MessageError on anything wrong."""
+    limits = _Limits()
     try:
-        obj = msgpack.unpackb(data, raw=False, strict_map_key=True)
+        return msgpack.unpackb(data, raw=False, strict_map_key=True, max_array_len=MAX_ARRAY_LEN,
+                               max_map_len=MAX_MAP_LEN, max_str_len=MAX_STR_LEN, max_ext_len=0,
+                               list_hook=limits.list_hook, object_hook=limits.object_hook)
     except MessageError:
         raise
     except Exception as exc:  # msgpack raises several unrelated types on garbage
-        raise MessageError(f"message: not valid msgpack ({type(exc).__name__}: {exc})") from None
-    return from_wire(obj, expected_type)
+        raise MessageError(f"message: not valid msgpack ({type(exc).__name__}: {short(str(exc))})") from None
+
+
+def decode(data, expected_type: str | None = None):
+    """bytes -> message. Raises MessageError (never anything else) on bad input."""
+    obj = unpack(data)
+    try:
+        return from_wire(obj, expected_type)
+    except MessageError:
+        raise
+    except Exception as exc:  # a validator bug or an input nobody foresaw: still just a bad message
+        raise MessageError(f"message: {type(exc).__name__}: {short(str(exc))}") from None
 
 
 def message_type(data) -> str | None:
     """Peek the _type of encoded bytes without full validation (for tools); None if unreadable."""
     try:
-        obj = msgpack.unpackb(data, raw=False)
+        obj = unpack(data)
         return obj.get("_type") if isinstance(obj, dict) else None
     except Exception:
         return None

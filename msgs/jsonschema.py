@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 
-from .schema import FIELDS, SCHEMA_NAME, SCHEMA_VERSION
+from .schema import FIELDS, INT64_MAX, INT64_MIN, MAX_TIMINGS, SCHEMA_NAME, SCHEMA_VERSION
 
 
 def _node(spec) -> dict:
@@ -26,10 +26,12 @@ def _node(spec) -> dict:
         return {"type": "object", "required": list(spec[1]), "additionalProperties": False,
                 "properties": {k: _node(s) for k, s in spec[1].items()}}
     if kind == "list":
-        return {"type": "array", "items": _node(spec[1])}
+        return {"type": "array", "items": _node(spec[1]), "minItems": spec[2], "maxItems": spec[2]}
     if kind == "floatmap":
-        return {"type": "object", "additionalProperties": {"type": "number"}}
-    return {"int": {"type": "integer"}, "float": {"type": "number"}, "str": {"type": "string"}}[kind]
+        return {"type": "object", "additionalProperties": {"type": "number"}, "maxProperties": MAX_TIMINGS}
+    return {"int": {"type": "integer", "minimum": INT64_MIN, "maximum": INT64_MAX},
+            "time": {"type": "integer", "minimum": 0, "maximum": INT64_MAX},
+            "float": {"type": "number"}, "str": {"type": "string"}}[kind]
 
 
 def schema_name(type_name: str) -> str:

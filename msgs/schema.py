@@ -10,10 +10,11 @@ from __future__ import annotations
 SCHEMA_VERSION = 1
 SCHEMA_NAME = "somv2v"
 
-HEADER = ("map", {"stamp_ns": ("int",), "seq": ("int",), "frame_id": ("str",), "pub_time_ns": ("int",)})
-SOURCE = ("map", {"vehicle": ("str",), "stamp_ns": ("int",), "seq": ("int",), "pub_time_ns": ("int",)})
-SOURCES = ("list", SOURCE)
-TIMINGS = ("floatmap",)  # str -> float (ms)
+# ("time",) is an int >= 0 (nanoseconds); every ("int",) is signed 64-bit
+HEADER = ("map", {"stamp_ns": ("time",), "seq": ("int",), "frame_id": ("str",), "pub_time_ns": ("time",)})
+SOURCE = ("map", {"vehicle": ("str",), "stamp_ns": ("time",), "seq": ("int",), "pub_time_ns": ("time",)})
+SOURCES = ("list", SOURCE, 2)  # exactly two: the Tx scan, then the Rx scan
+TIMINGS = ("floatmap",)  # str -> float (ms), at most MAX_TIMINGS entries
 
 FIELDS: dict[str, dict[str, tuple]] = {
     "LidarScan": {
@@ -61,3 +62,15 @@ FIELDS: dict[str, dict[str, tuple]] = {
 
 # Largest array a decoder accepts, in elements (guards against a hostile shape field)
 MAX_ARRAY_ELEMENTS = 1 << 26
+
+# Bounds on the msgpack structure itself, enforced while unpacking, before any validation: a valid message
+# nests three containers deep (message -> array map -> shape list), has at most 4 array items (a shape),
+# about 30 containers and 20 map keys. The limits leave room and make a hostile payload cost at most
+# MAX_CONTAINERS * MAX_MAP_LEN objects of work, whatever its size (see tests/test_bus_fuzz.py).
+MAX_DEPTH = 6
+MAX_CONTAINERS = 256
+MAX_ARRAY_LEN = 8
+MAX_MAP_LEN = 64
+MAX_STR_LEN = 1024
+MAX_TIMINGS = 32
+INT64_MIN, INT64_MAX = -(1 << 63), (1 << 63) - 1
