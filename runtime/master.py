@@ -2,64 +2,160 @@
 
 Nodes send a heartbeat every second with what they publish (topic, type, endpoint) and
 subscribe to, and their counters. The master answers each heartbeat with the publisher
-endpoints of the node's subscribed topics, so subscribers find publishers that start
-(or respawn on a new port) later. A node silent for EXPIRY_S is dropped. It carries no
-data: messages go publisher -> subscriber directly.
+endpoints of the node's subscribed topics (a subscription with `"prefix": true` gets every
+topic that starts with it), so subscribers find publishers that start (or respawn on a
+new port) later. A node silent for EXPIRY_S is dropped from the lists; subscribers do
+not disconnect from it (runtime/transport.py). It carries no data: messages go
+publisher -> subscriber directly.
+
+Every reply carries `started_ns` (the master's start, wall clock), `uptime_s` and
+`grace_s`: for its first GRACE_S seconds a fresh master has not heard every node, so
+nodes only add what it lists and remove nothing.
+
+Heartbeats are validated (validate_heartbeat); a bad one gets {"ok": false, "error"}
+and is counted in `stats` (ping and list show them).
 
 Protocol (ROUTER; clients use DEALER or REQ, one msgpack map per request):
   {"op": "heartbeat", "id", "node", "pid", "host", "endpoint", "pubs": {topic: {...}}, "subs": {topic: {...}}}
-      -> {"ok": true, "publishers": {topic: [{"node", "endpoint", "type"}]}}
+      -> {"ok": true, "publishers": {topic: [{"node", "endpoint", "type", "key"}]}, "started_ns", ...}
   {"op": "bye", "id"}       -> {"ok": true}
-  {"op": "list"}            -> {"ok": true, "nodes": [heartbeat maps + "age_s"]}
-  {"op": "ping"}            -> {"ok": true, "pid": master pid}
+  {"op": "list"}            -> {"ok": true, "nodes": [heartbeat maps + "age_s"], "stats": {...}}
+  {"op": "ping"}            -> {"ok": true, "pid": master pid, "stats": {...}}
 """
 from __future__ import annotations
 
+import collections
 import logging
 import os
+import socket
 import time
 
 import msgpack
 import zmq
 
-from . import config
+from . import config, curve
 
 log = logging.getLogger("master")
 EXPIRY_S = 3.0
+GRACE_S = EXPIRY_S  # every live node heartbeats (1 s) well within this
+MAX_NAME = 200
+MAX_TOPICS = 4096
+
+
+class HeartbeatError(ValueError):
+    pass
+
+
+def _word(value, what, required=True):
+    if value is None and not required:
+        return
+    if not isinstance(value, str) or not value or len(value) > MAX_NAME:
+        raise HeartbeatError(f"{what} should be a non-empty string of at most {MAX_NAME} characters, "
+                             f"got {type(value).__name__}")
+
+
+def validate_heartbeat(req: dict) -> None:
+    """Raise HeartbeatError naming the first field that is not what a node sends."""
+    _word(req.get("id"), "id")
+    _word(req.get("node"), "node")
+    _word(req.get("host"), "host", required=False)
+    pid = req.get("pid")
+    if pid is not None and (not isinstance(pid, int) or isinstance(pid, bool) or pid < 0):
+        raise HeartbeatError("pid should be a non-negative int")
+    ep = req.get("endpoint")
+    if ep is not None and not (isinstance(ep, str) and ep.startswith(("tcp://", "ipc://")) and len(ep) <= MAX_NAME):
+        raise HeartbeatError(f"endpoint should be tcp://HOST:PORT or ipc://PATH, got {type(ep).__name__}")
+    key = req.get("key")
+    if key is not None and not (isinstance(key, str) and len(key) == 40):
+        raise HeartbeatError("key should be a 40-character z85 CURVE public key")
+    for field in ("pubs", "subs"):
+        table = req.get(field, {})
+        if table is None:
+            continue
+        if not isinstance(table, dict) or len(table) > MAX_TOPICS:
+            raise HeartbeatError(f"{field} should be a map of topic -> map")
+        for topic, info in table.items():
+            if not isinstance(topic, str) or len(topic) > MAX_NAME or not isinstance(info, dict):
+                raise HeartbeatError(f"{field} should be a map of topic -> map")
+    if req.get("pubs") and ep is None:
+        raise HeartbeatError("a node that publishes needs an endpoint")
+
+
+def pid_alive(pid) -> bool:
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError, TypeError):
+        return True  # exists (not ours), or not a pid we can judge: keep it
+    return True
 
 
 class Registry:
     """Pure state of the master: node records keyed by node id."""
 
-    def __init__(self):
+    def __init__(self, now: float = 0.0, host: str | None = None):
         self.nodes: dict[str, dict] = {}
+        self.started = now
+        self.started_ns = time.time_ns()
+        self.host = host or socket.gethostname()
+        self.stats: collections.Counter = collections.Counter()  # requests, rejected heartbeats, ... by kind
 
     def expire(self, now: float) -> None:
         for nid in [n for n, rec in self.nodes.items() if now - rec["_seen"] > EXPIRY_S]:
             log.info("node %s (pid %s) timed out", self.nodes[nid].get("node"), self.nodes[nid].get("pid"))
             del self.nodes[nid]
 
-    def publishers(self, topics) -> dict:
-        out: dict[str, list] = {t: [] for t in topics}
+    def publishers(self, subs) -> dict:
+        """subscription key -> publishers. `subs` is a list of exact topics or the heartbeat's subs map,
+        whose entries with "prefix": true match every topic that starts with the key (ZeroMQ semantics)."""
+        if isinstance(subs, dict):
+            keys = {t: bool(isinstance(i, dict) and i.get("prefix")) for t, i in subs.items()}
+        else:
+            keys = {t: False for t in subs}
+        out: dict[str, list] = {t: [] for t in keys}
         for rec in self.nodes.values():
-            for topic, info in rec.get("pubs", {}).items():
-                if topic in out:
-                    out[topic].append({"node": rec.get("node"), "endpoint": rec.get("endpoint"), "type": info.get("type")})
+            for topic, info in (rec.get("pubs") or {}).items():
+                entry = {"node": rec.get("node"), "endpoint": rec.get("endpoint"), "type": info.get("type")}
+                if rec.get("key"):
+                    entry["key"] = rec["key"]
+                for key, is_prefix in keys.items():
+                    if topic == key or (is_prefix and topic.startswith(key)):
+                        if not any(e["endpoint"] == entry["endpoint"] for e in out[key]):
+                            out[key].append(entry)
         return out
+
+    def _replaces(self, old: dict, new: dict) -> bool:
+        """A respawned node replaces its predecessor at once only when that one is provably dead: same name,
+        same host as the master (else the pid cannot be checked), and no such process any more."""
+        return (old.get("node") == new.get("node") and old.get("host") == self.host == new.get("host")
+                and old.get("pid") != new.get("pid") and not pid_alive(old.get("pid")))
+
+    def _times(self, now: float) -> dict:
+        return {"started_ns": self.started_ns, "uptime_s": now - self.started, "grace_s": GRACE_S}
 
     def handle(self, req: dict, now: float) -> dict:
         op = req.get("op") if isinstance(req, dict) else None
+        self.stats["requests"] += 1
         if op == "heartbeat":
-            nid = str(req.get("id"))
+            try:
+                validate_heartbeat(req)
+            except HeartbeatError as exc:
+                self.stats["rejected_heartbeats"] += 1
+                if self.stats["rejected_heartbeats"] <= 3 or self.stats["rejected_heartbeats"] % 100 == 0:
+                    log.warning("refused heartbeat #%d: %s", self.stats["rejected_heartbeats"], exc)
+                return {"ok": False, "error": f"bad heartbeat: {exc}", **self._times(now)}
+            nid = req["id"]
             if nid not in self.nodes:
                 log.info("node %s (pid %s) registered", req.get("node"), req.get("pid"))
-                # a respawned node replaces its dead predecessor at once (as a ROS master does)
-                for old in [n for n, r in self.nodes.items() if r.get("node") == req.get("node")]:
+                for old in [n for n, r in self.nodes.items() if self._replaces(r, req)]:
+                    log.info("node %s: pid %s is gone; replaced by pid %s", req["node"], self.nodes[old].get("pid"),
+                             req.get("pid"))
                     del self.nodes[old]
             rec = dict(req)
             rec["_seen"] = now
             self.nodes[nid] = rec
-            return {"ok": True, "publishers": self.publishers(req.get("subs", {}) or {})}
+            return {"ok": True, "publishers": self.publishers(req.get("subs") or {}), **self._times(now)}
         if op == "bye":
             rec = self.nodes.pop(str(req.get("id")), None)
             if rec:
@@ -71,25 +167,31 @@ class Registry:
                 r = {k: v for k, v in rec.items() if not k.startswith("_") and k != "op"}
                 r["age_s"] = now - rec["_seen"]
                 nodes.append(r)
-            return {"ok": True, "nodes": nodes}
+            return {"ok": True, "nodes": nodes, "stats": dict(self.stats), **self._times(now)}
         if op == "ping":
-            return {"ok": True, "pid": os.getpid()}
-        return {"ok": False, "error": f"unknown op {op!r}"}
+            return {"ok": True, "pid": os.getpid(), "stats": dict(self.stats), **self._times(now)}
+        self.stats["bad_requests"] += 1
+        return {"ok": False, "error": f"unknown op {str(op)[:40]!r}"}
 
 
 def serve(uri: str | None = None, should_stop=lambda: False) -> None:
     uri = uri or config.master_uri()
+    keys = curve.load(curve.MASTER_NAME)
     ctx = zmq.Context()
+    auth = curve.start_authenticator(ctx, keys)
     sock = ctx.socket(zmq.ROUTER)
     sock.setsockopt(zmq.LINGER, 0)
     sock.setsockopt(zmq.MAXMSGSIZE, 1 << 20)  # heartbeats are small; refuse anything huge
+    curve.server(sock, keys)
     try:
         sock.bind(uri)
     except zmq.ZMQError as exc:
+        if auth is not None:
+            auth.stop()
         ctx.destroy(linger=0)
         raise config.ConfigError(f"cannot bind the master at {uri}: {exc} (is another master running?)") from None
-    log.info("master at %s (pid %d)", uri, os.getpid())
-    reg = Registry()
+    log.info("master at %s (pid %d)%s", uri, os.getpid(), " with CURVE" if keys else "")
+    reg = Registry(time.monotonic())
     try:
         while not should_stop():
             if sock.poll(200):
@@ -100,24 +202,30 @@ def serve(uri: str | None = None, should_stop=lambda: False) -> None:
                         break
                     ident, body = frames[0], frames[-1]
                     try:
-                        req = msgpack.unpackb(body, raw=False)
+                        req = msgpack.unpackb(body, raw=False, max_array_len=1024, max_map_len=MAX_TOPICS,
+                                              max_str_len=4096, max_bin_len=0, max_ext_len=0)
                         rep = reg.handle(req, time.monotonic())
                     except Exception as exc:  # a bad request must not take the master down
-                        rep = {"ok": False, "error": f"bad request: {exc}"}
+                        reg.stats["bad_requests"] += 1
+                        rep = {"ok": False, "error": f"bad request: {type(exc).__name__}: {str(exc)[:200]}"}
                     # echo the envelope (REQ clients send an empty delimiter frame)
                     sock.send_multipart([ident, *frames[1:-1], msgpack.packb(rep, use_bin_type=True)])
             reg.expire(time.monotonic())
     finally:
+        if auth is not None:
+            auth.stop()
         ctx.destroy(linger=0)
 
 
 def request(req: dict, uri: str | None = None, timeout_ms: int = 500) -> dict | None:
     """One request to the master from a tool; None if no master answers in time."""
     uri = uri or config.master_uri()
+    keys = curve.load()
     ctx = zmq.Context.instance()
     sock = ctx.socket(zmq.REQ)
     sock.setsockopt(zmq.LINGER, 0)
     try:
+        curve.client(sock, keys, curve.master_public(keys))
         sock.connect(uri)
         sock.send(msgpack.packb(req, use_bin_type=True))
         if not sock.poll(timeout_ms):

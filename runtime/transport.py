@@ -8,13 +8,25 @@ Why these choices:
 - XPUB instead of PUB: the publisher sees subscriptions, so a source node can wait until
   its topics have subscribers (ZeroMQ drops what is published before a SUB joins).
 - "latest" (sensor) topics: CONFLATE does not work with multipart messages, so the node
-  drains the socket itself, keeps the newest frame per topic and counts what it replaced.
+  drains the socket itself and keeps the newest frame per topic. They have their own SUB
+  socket with a small high-water mark (LATEST_HWM), and sensor publishers use a small one
+  too, so a slow reader queues a few scans, not a thousand.
+- Drops are counted from `seq` gaps at the subscriber, per topic: whatever lost a message
+  (a high-water mark on either side, a replaced latest frame) shows up as `dropped`.
+- A subscriber never disconnects an endpoint: libzmq aborts (`!_more`, fq.cpp) when a pipe
+  is terminated while a multipart message from it is half read, and the master's view
+  can be briefly wrong (a restart, a stalled heartbeat). An endpoint whose publisher is
+  gone costs a reconnect attempt every RECONNECT_IVL_MAX ms.
+- Subscriptions use ZeroMQ prefix semantics end to end: `subscribe("/links/", prefix=True)`
+  or a raw SUB with any prefix makes every matching publisher send.
 - Everything runs in one thread with a poll loop: no locks, and a slow callback delays
   only its own node.
 - Payloads of 64 KiB and more are sent with copy=False (pyzmq copies smaller ones anyway).
 """
 from __future__ import annotations
 
+import collections
+import dataclasses
 import logging
 import os
 import socket
@@ -27,13 +39,17 @@ import msgpack
 import zmq
 
 import msgs
-from . import config
+from . import config, curve
 
 log = logging.getLogger("transport")
 ZERO_COPY_MIN = 64 * 1024
 HEARTBEAT_S = 1.0
 HEARTBEAT_FAST_S = 0.1  # while some subscribed topic has no known publisher yet
 MALFORMED_LOG_EVERY = 100
+RELIABLE_HWM = 1000     # messages queued per connection and side for derived topics
+LATEST_HWM = 20         # for sensor (latest-only) topics: about three frames of six scans
+SENSOR_TYPES = {"LidarScan"}  # published with the small high-water mark
+RECONNECT_IVL_MAX_MS = 5000   # a vanished publisher's endpoint is retried at most this often
 
 
 @dataclass
@@ -42,7 +58,7 @@ class PubStats:
     sent: int = 0
     oversize: int = 0
     unheard: int = 0      # published while nobody subscribed: not encoded, not sent
-    subscribers: int = 0
+    subscribers: int = 0  # subscriptions (exact or prefix) that match this topic
 
 
 @dataclass
@@ -50,10 +66,22 @@ class SubStats:
     type: str
     latest: bool
     callback: Callable | None
+    prefix: bool = False  # ZeroMQ prefix semantics: every topic that starts with the key
     received: int = 0
-    dropped: int = 0
+    dropped: int = 0      # seq gaps between consecutive delivered messages of a topic
     malformed: int = 0
-    endpoints: set = field(default_factory=set)
+    endpoints: set = field(default_factory=set)           # publishers the master lists for it
+    last_seq: dict = field(default_factory=dict)           # topic -> seq of the last delivered message
+    replaced: dict = field(default_factory=dict)           # topic -> latest frames replaced in this drain
+
+
+# fields of the stats that are bookkeeping, not counters for the heartbeat
+_NOT_SENT = {"callback", "endpoints", "last_seq", "replaced"}
+
+
+def _counters(stats) -> dict:
+    """Every counter of a PubStats/SubStats, by field name: a new field reaches `topic list` without edits here."""
+    return {f.name: getattr(stats, f.name) for f in dataclasses.fields(stats) if f.name not in _NOT_SENT}
 
 
 class Publisher:
@@ -96,11 +124,19 @@ class Node:
         self.master_uri = master_uri or config.master_uri()
         self.max_bytes = config.max_message_bytes()
         self.ctx = zmq.Context()
+        self.keys = curve.load()  # None: no CURVE (the loopback default)
+        self._auth = curve.start_authenticator(self.ctx, self.keys)
         self.pubs: dict[str, PubStats] = {}
         self.subs: dict[str, SubStats] = {}
         self.endpoint: str | None = None
         self._pub_sock = None
-        self._sub_sock = None
+        self._sub_sock = None     # derived (reliable) topics
+        self._latest_sock = None  # sensor (latest-only) topics, small high-water mark
+        self._connected: dict = {}  # socket -> endpoints it is connected to (never shrinks, see module doc)
+        self._subscriptions: collections.Counter = collections.Counter()  # prefix bytes -> live subscriptions
+        self._key_of: dict[str, str | None] = {}  # received topic -> the subscription key it belongs to
+        self.master_started_ns = None  # the master's start time: a change means it restarted
+        self.master_errors = 0         # heartbeats the master refused
         self._master = self._master_socket()
         self._poller = zmq.Poller()
         self._poller.register(self._master, zmq.POLLIN)
@@ -118,6 +154,7 @@ class Node:
         s = self.ctx.socket(zmq.DEALER)
         s.setsockopt(zmq.LINGER, 0)
         s.setsockopt(zmq.SNDHWM, 4)  # heartbeats to a dead master must not pile up
+        curve.client(s, self.keys, curve.master_public(self.keys))
         s.connect(self.master_uri)
         return s
 
@@ -125,37 +162,69 @@ class Node:
         topic = self.resolve(topic)
         if msg_type not in msgs.types.MESSAGE_TYPES:
             raise config.ConfigError(f"cannot publish {topic}: unknown message type {msg_type!r}")
+        hwm = LATEST_HWM if msg_type in SENSOR_TYPES else RELIABLE_HWM
+        if self._pub_sock is not None and hwm > self._pub_sock.getsockopt(zmq.SNDHWM):
+            self._pub_sock.setsockopt(zmq.SNDHWM, hwm)  # a derived topic too: connections from now on get more
         if self._pub_sock is None:
             s = self.ctx.socket(zmq.XPUB)
             s.setsockopt(zmq.LINGER, 0)
             s.setsockopt(zmq.XPUB_VERBOSER, 1)  # every (un)subscribe reaches us: count subscribers per topic
-            s.setsockopt(zmq.SNDHWM, 1000)
+            s.setsockopt(zmq.SNDHWM, hwm)
+            curve.server(s, self.keys)
             host = config.bind_host()
             s.bind(f"tcp://{host}:0")
             port = s.getsockopt_string(zmq.LAST_ENDPOINT).rsplit(":", 1)[1]
             self.endpoint = f"tcp://{config.advertise_host()}:{port}"
             self._pub_sock = s
             self._poller.register(s, zmq.POLLIN)
-        self.pubs.setdefault(topic, PubStats(msg_type))
+        if topic not in self.pubs:
+            self.pubs[topic] = PubStats(msg_type, subscribers=self._matching_subscriptions(topic))
         self._next_heartbeat = 0.0
         return Publisher(self, topic, msg_type)
 
-    def subscribe(self, topic: str, msg_type: str | None, callback: Callable | None = None, latest: bool = False) -> str:
-        """callback(topic, msg, recv_time_ns). msg_type None = accept any message type.
-        latest=True: sensor topic, only the newest message per spin is delivered, the rest counted as dropped."""
-        topic = self.resolve(topic)
-        if self._sub_sock is None:
+    def _sub_socket(self, latest: bool):
+        s = self._latest_sock if latest else self._sub_sock
+        if s is None:
             s = self.ctx.socket(zmq.SUB)
             s.setsockopt(zmq.LINGER, 0)
             s.setsockopt(zmq.MAXMSGSIZE, self.max_bytes + 4096)
-            s.setsockopt(zmq.RCVHWM, 1000)
-            self._sub_sock = s
+            s.setsockopt(zmq.RCVHWM, LATEST_HWM if latest else RELIABLE_HWM)
+            s.setsockopt(zmq.RECONNECT_IVL_MAX, RECONNECT_IVL_MAX_MS)
+            self._connected[s] = set()
             self._poller.register(s, zmq.POLLIN)
-        if topic not in self.subs:
-            self._sub_sock.setsockopt(zmq.SUBSCRIBE, topic.encode())
-        self.subs[topic] = SubStats(msg_type, latest, callback)
+            if latest:
+                self._latest_sock = s
+            else:
+                self._sub_sock = s
+        return s
+
+    def subscribe(self, topic: str, msg_type: str | None, callback: Callable | None = None, latest: bool = False,
+                  prefix: bool = False) -> str:
+        """callback(topic, msg, recv_time_ns). msg_type None = accept any message type.
+        latest=True: sensor topic, only the newest message per spin is delivered, the rest counted as dropped.
+        prefix=True: every topic that starts with `topic` ("" = all), as a raw ZeroMQ SUB would."""
+        topic = topic if prefix else self.resolve(topic)
+        old = self.subs.get(topic)
+        if old is not None and old.latest != latest:
+            raise config.ConfigError(f"{topic}: subscribed twice, once with latest={old.latest}")
+        if old is None:
+            self._sub_socket(latest).setsockopt(zmq.SUBSCRIBE, topic.encode())
+        self.subs[topic] = SubStats(msg_type, latest, callback, prefix)
+        self._key_of.clear()
         self._next_heartbeat = 0.0
         return topic
+
+    def _match(self, topic: str) -> str | None:
+        """The subscription key a received topic belongs to: the exact name, else the longest prefix subscription."""
+        if topic in self._key_of:
+            return self._key_of[topic]
+        key = topic if topic in self.subs and not self.subs[topic].prefix else None
+        if key is None:
+            prefixes = [k for k, s in self.subs.items() if s.prefix and topic.startswith(k)]
+            key = max(prefixes, key=len) if prefixes else None
+        if len(self._key_of) < 10000:  # bounded: a publisher may invent topic names
+            self._key_of[topic] = key
+        return key
 
     def timer(self, period_s: float, fn: Callable) -> None:
         self._timers.append([period_s, time.monotonic() + period_s, fn])
@@ -164,16 +233,15 @@ class Node:
     def _heartbeat(self) -> None:
         req = {"op": "heartbeat", "id": self.id, "node": self.name, "pid": os.getpid(), "host": socket.gethostname(),
                "endpoint": self.endpoint,
-               "pubs": {t: {"type": p.type, "sent": p.sent, "oversize": p.oversize, "unheard": p.unheard,
-                            "subscribers": p.subscribers}
-                        for t, p in self.pubs.items()},
-               "subs": {t: {"type": s.type, "received": s.received, "dropped": s.dropped, "malformed": s.malformed,
-                            "latest": s.latest, "publishers": len(s.endpoints)} for t, s in self.subs.items()}}
+               "pubs": {t: _counters(p) for t, p in self.pubs.items()},
+               "subs": {t: {**_counters(s), "publishers": len(s.endpoints)} for t, s in self.subs.items()}}
+        if self.keys is not None and self.endpoint is not None:
+            req["key"] = self.keys.public.decode()  # subscribers need it to reach our CURVE server
         try:
             self._master.send_multipart([b"", msgpack.packb(req, use_bin_type=True)], zmq.NOBLOCK)
         except zmq.Again:
             pass
-        unresolved = any(not s.endpoints for s in self.subs.values())
+        unresolved = any(not s.endpoints for s in self.subs.values() if not s.prefix)
         self._next_heartbeat = time.monotonic() + (HEARTBEAT_FAST_S if unresolved or not self.master_seen
                                                    else HEARTBEAT_S)
 
@@ -185,30 +253,46 @@ class Node:
                 return
             try:
                 rep = msgpack.unpackb(frames[-1], raw=False)
-            except Exception:
-                continue
-            if not self.master_seen:
-                log.debug("master found at %s", self.master_uri)
-            self.master_seen = True
-            for topic, pubs in (rep.get("publishers") or {}).items():
-                st = self.subs.get(topic)
-                if st is None:
-                    continue
-                want = {p["endpoint"] for p in pubs if p.get("endpoint")}
-                for ep in want - st.endpoints:
-                    if not self._endpoint_in_use(ep):
-                        self._sub_sock.connect(ep)
-                for ep in st.endpoints - want:
-                    st.endpoints.discard(ep)
-                    if not self._endpoint_in_use(ep):
-                        try:
-                            self._sub_sock.disconnect(ep)
-                        except zmq.ZMQError:
-                            pass
-                st.endpoints = want
+                self._apply_master_reply(rep)
+            except Exception as exc:  # a broken reply must not stop the data path
+                log.warning("ignored a bad reply from the master: %s", msgs.codec.short(exc))
 
-    def _endpoint_in_use(self, ep: str) -> bool:
-        return any(ep in s.endpoints for s in self.subs.values())
+    def _apply_master_reply(self, rep: dict) -> None:
+        if not rep.get("ok"):
+            self.master_errors += 1
+            if self.master_errors <= 3 or self.master_errors % MALFORMED_LOG_EVERY == 0:
+                log.warning("the master refused our heartbeat: %s", msgs.codec.short(rep.get("error")))
+            return
+        if not self.master_seen:
+            log.debug("master found at %s", self.master_uri)
+        self.master_seen = True
+        started = rep.get("started_ns")
+        if started != self.master_started_ns and self.master_started_ns is not None:
+            log.info("the master restarted; keeping every connection")
+        self.master_started_ns = started
+        # a fresh master has not heard every node yet: its lists may be short, so only add during the grace period
+        settled = float(rep.get("uptime_s", 0.0)) >= float(rep.get("grace_s", 0.0))
+        for key, pubs in (rep.get("publishers") or {}).items():
+            st = self.subs.get(key)
+            if st is None or not isinstance(pubs, list):
+                continue
+            want = {}
+            for p in pubs:
+                ep = p.get("endpoint") if isinstance(p, dict) else None
+                if isinstance(ep, str) and ep.startswith(("tcp://", "ipc://")):
+                    want[ep] = p.get("key")
+            sock = self._sub_socket(st.latest)
+            for ep, key_z85 in want.items():
+                if ep not in self._connected[sock]:
+                    try:
+                        curve.client(sock, self.keys, key_z85)
+                        sock.connect(ep)
+                    except (zmq.ZMQError, ValueError) as exc:
+                        log.warning("cannot connect to %s: %s", ep, exc)
+                        continue
+                    self._connected[sock].add(ep)
+            # bookkeeping only (`publishers` in topic list, fast heartbeats): the socket stays connected
+            st.endpoints = set(want) if settled else st.endpoints | set(want)
 
     # ------------------------------------------------------------ loop
     def _on_subscription_events(self) -> None:
@@ -217,52 +301,74 @@ class Node:
                 ev = self._pub_sock.recv(zmq.NOBLOCK)
             except zmq.Again:
                 return
-            if not ev:
+            if not ev or ev[0] not in (0, 1):
                 continue
-            topic = ev[1:].decode(errors="replace")
-            if topic in self.pubs:
-                self.pubs[topic].subscribers += 1 if ev[0] == 1 else -1
+            # ZeroMQ prefix semantics: a subscription to b"/links/" (or b"") covers every topic it starts
+            prefix = ev[1:]
+            self._subscriptions[prefix] += 1 if ev[0] == 1 else -1
+            if self._subscriptions[prefix] <= 0:
+                del self._subscriptions[prefix]
+            for topic, p in self.pubs.items():
+                p.subscribers = self._matching_subscriptions(topic)
 
-    def _receive(self) -> list:
-        """Drain the SUB socket. Returns [(topic, payload, recv_ns)] in arrival order, latest-topics collapsed."""
+    def _matching_subscriptions(self, topic: str) -> int:
+        t = topic.encode()
+        return sum(n for prefix, n in self._subscriptions.items() if t.startswith(prefix))
+
+    def _receive(self, sock) -> list:
+        """Drain one SUB socket. Returns [(topic, key, payload, recv_ns)] in arrival order, latest-topics collapsed."""
         out: list = []
         latest_at: dict[str, int] = {}
         for _ in range(10000):
             try:
-                frames = self._sub_sock.recv_multipart(zmq.NOBLOCK, copy=False)
+                frames = sock.recv_multipart(zmq.NOBLOCK, copy=False)
             except zmq.Again:
                 break
             now = time.time_ns()
             topic = frames[0].bytes.decode(errors="replace")
-            st = self.subs.get(topic)
-            if st is None:  # a prefix match of a longer topic name
+            key = self._match(topic)
+            if key is None:  # a prefix match of a longer topic name
                 continue
+            st = self.subs[key]
             st.received += 1  # everything that arrived, malformed included
             if len(frames) != 2:
                 st.malformed += 1
                 self._log_malformed(topic, st, f"{len(frames)} frames, expected 2")
                 continue
-            item = (topic, frames[1].buffer, now)
             if st.latest:
                 if topic in latest_at:
-                    st.dropped += 1
+                    st.replaced[topic] = st.replaced.get(topic, 0) + 1
                     out[latest_at[topic]] = None
                 latest_at[topic] = len(out)
-            out.append(item)
+            out.append((topic, key, frames[1].buffer, now))
         return [i for i in out if i is not None]
+
+    def _count_gap(self, topic: str, st: SubStats, msg) -> None:
+        """dropped += the seq gap since this topic's last delivered message (a latest frame replaced in the
+        drain is part of that gap). A seq that does not increase is a restarted publisher: start over,
+        counting only the frames replaced just now."""
+        replaced = st.replaced.pop(topic, 0)
+        seq = msg.header.seq
+        last = st.last_seq.get(topic)
+        if last is not None and seq > last:
+            st.dropped += seq - last - 1
+        else:
+            st.dropped += replaced
+        if len(st.last_seq) < 10000 or topic in st.last_seq:
+            st.last_seq[topic] = seq
 
     def _log_malformed(self, topic, st, why) -> None:
         if st.malformed <= 3 or st.malformed % MALFORMED_LOG_EVERY == 0:
             log.warning("%s: skipped malformed message #%d: %s", topic, st.malformed, why)
 
-    def decode(self, topic: str, payload):
-        """Decode a payload of a subscribed topic; None (counted, logged) if malformed."""
-        st = self.subs[topic]
+    def decode(self, topic: str, payload, key: str | None = None):
+        """Decode a payload of a subscribed topic; None (counted, logged) if malformed, whatever went wrong."""
+        st = self.subs[key if key is not None else self._match(topic)]
         try:
             return msgs.decode(payload, st.type)
-        except msgs.MessageError as exc:
+        except Exception as exc:  # MessageError, or anything the codec did not foresee: never kill the node
             st.malformed += 1
-            self._log_malformed(topic, st, exc)
+            self._log_malformed(topic, st, msgs.codec.short(str(exc)))
             return None
 
     def poll(self, timeout_s: float) -> list:
@@ -278,10 +384,13 @@ class Node:
         if self._pub_sock is not None and self._pub_sock in ready:
             self._on_subscription_events()
         items = []
-        if self._sub_sock is not None and self._sub_sock in ready:
-            for topic, payload, recv_ns in self._receive():
-                msg = self.decode(topic, payload)
+        for sock in (self._latest_sock, self._sub_sock):
+            if sock is None or sock not in ready:
+                continue
+            for topic, key, payload, recv_ns in self._receive(sock):
+                msg = self.decode(topic, payload, key)
                 if msg is not None:
+                    self._count_gap(topic, self.subs[key], msg)
                     items.append((topic, (msg, bytes(payload)) if self.keep_raw else msg, recv_ns))
         now = time.monotonic()
         for t in self._timers:
@@ -292,7 +401,7 @@ class Node:
 
     def spin_once(self, timeout_s: float = 0.1) -> None:
         for topic, msg, recv_ns in self.poll(timeout_s):
-            cb = self.subs[topic].callback
+            cb = self.subs[self._match(topic)].callback
             if cb is not None:
                 cb(topic, msg, recv_ns)
 
@@ -321,6 +430,8 @@ class Node:
             self._master.close(linger=100)  # let the bye leave; bounded if the master is gone
         except zmq.ZMQError:
             pass
+        if self._auth is not None:
+            self._auth.stop()
         self.ctx.destroy(linger=0)
 
     def __enter__(self):

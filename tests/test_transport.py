@@ -1,6 +1,10 @@
 """Transport: discovery through the master, latest-frame sensor topics, bad messages, size limit."""
+import os
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import msgpack
 import pytest
@@ -12,6 +16,7 @@ from runtime import master, transport
 from runtime.graph import free_port
 from runtime.introspect import topics_table
 
+ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.timeout(120)  # every test here is bounded, even if a process hangs
 
 
@@ -174,36 +179,64 @@ def test_env_config_errors_are_clear(monkeypatch):
         config.advertise_host()
 
 
-def test_master_registry_expires_silent_nodes_and_replaces_respawned_ones():
+def _dead_pid():
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_master_registry_expires_silent_nodes_and_replaces_dead_respawned_ones():
     reg = master.Registry()
-    reg.handle({"op": "heartbeat", "id": "a-1", "node": "a", "endpoint": "tcp://x:1",
-                "pubs": {"/t": {"type": "LidarScan"}}}, 0.0)
+    host = reg.host
+    reg.handle({"op": "heartbeat", "id": "a-1", "node": "a", "pid": _dead_pid(), "host": host,
+                "endpoint": "tcp://x:1", "pubs": {"/t": {"type": "LidarScan"}}}, 0.0)
     assert reg.handle({"op": "heartbeat", "id": "b-1", "node": "b", "subs": {"/t": {}}}, 0.5)["publishers"] == \
         {"/t": [{"node": "a", "endpoint": "tcp://x:1", "type": "LidarScan"}]}
-    reg.handle({"op": "heartbeat", "id": "a-2", "node": "a", "endpoint": "tcp://x:2", "pubs": {"/t": {}}}, 1.0)
+    # the respawn: same name, same host, the old pid is gone -> replaced at once
+    reg.handle({"op": "heartbeat", "id": "a-2", "node": "a", "pid": os.getpid(), "host": host,
+                "endpoint": "tcp://x:2", "pubs": {"/t": {}}}, 1.0)
     assert [r["endpoint"] for r in reg.publishers(["/t"])["/t"]] == ["tcp://x:2"]
     reg.expire(1.0 + master.EXPIRY_S + 0.1)
     assert reg.nodes == {}
     assert reg.handle({"op": "nope"}, 0)["ok"] is False
 
 
+PUBLISHER = """
+import sys, time
+from msgs import examples
+from runtime import transport
+n = transport.Node("chan")
+pub = n.advertise("/links/A-B/channel", "ChannelState")
+print(n.endpoint, flush=True)
+seq = int(sys.argv[1])
+while True:
+    n.spin_once(0.02)
+    if pub.subscribers:
+        pub.publish(examples.channel_state("A-B", seq=seq))
+"""
+
+
 def test_subscriber_follows_a_respawned_publisher_to_its_new_port(bus):
     got = []
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
     with transport.Node("sub") as sub:
         sub.subscribe("/links/A-B/channel", "ChannelState", lambda t, m, r: got.append(m.header.seq))
-        first = transport.Node("chan")
-        pub = first.advertise("/links/A-B/channel", "ChannelState")
-        connect(first, pub, sub)
-        pub.publish(examples.channel_state("A-B", seq=1))
-        assert spin_until([sub], lambda: got == [1])
-        old_ep = first.endpoint
-        first.ctx.destroy(0)  # dies without saying bye (a crash)
-        with transport.Node("chan") as second:  # respawned: same name, new port
-            pub2 = second.advertise("/links/A-B/channel", "ChannelState")
-            assert second.endpoint != old_ep
+        first = subprocess.Popen([sys.executable, "-c", PUBLISHER, "1"], env=env, stdout=subprocess.PIPE, text=True)
+        second = None
+        try:
+            old_ep = first.stdout.readline().strip()
+            assert spin_until([sub], lambda: 1 in got, 20)
+            first.kill()  # dies without saying bye (a crash)
+            first.wait()
+            second = subprocess.Popen([sys.executable, "-c", PUBLISHER, "2"], env=env, stdout=subprocess.PIPE,
+                                      text=True)
+            new_ep = second.stdout.readline().strip()
+            assert new_ep != old_ep
             # the master replaces the dead record at once; the subscriber learns it on its next heartbeat
-            sub._next_heartbeat = 0
-            connect(second, pub2, sub)
-            pub2.publish(examples.channel_state("A-B", seq=2))
-            assert spin_until([sub], lambda: got == [1, 2])
-            assert spin_until([sub, second], lambda: sub.subs["/links/A-B/channel"].endpoints == {second.endpoint})
+            assert spin_until([sub], lambda: 2 in got, 20)
+            assert spin_until([sub], lambda: sub.subs["/links/A-B/channel"].endpoints == {new_ep}, 10)
+        finally:
+            for p in (first, second):
+                if p is not None:
+                    p.kill()
+                    p.wait()
