@@ -24,6 +24,7 @@ COMMANDS: list[tuple[str, str, str, str]] = [
     ("run", "runtime.cli_run:register", "run one node in the foreground", "the somv2v runtime (pip install -e .)"),
     ("topic", "runtime.cli_topic:register", "list / echo / hz of live topics", "the somv2v runtime (pip install -e .)"),
     ("bag", "runtime.cli_bag:register", "record / play / info of MCAP bags", "the somv2v runtime (pip install -e .)"),
+    ("keys", "runtime.cli_keys:register", "CURVE keys for an authenticated bus across hosts", "the somv2v runtime (pip install -e .)"),
     ("bench", "runtime.cli_bench:register", "latency benchmark of the pipeline for 1, 6 and 18 links", "the somv2v runtime (pip install -e .)"),
     ("dataset", "somv2v.world.cli:register", "build / info / show of training datasets", "the world package (somv2v.world.cli) and the `rt` extra"),
     ("train", "somv2v.scar.cli:register", "train the ScaR SegNet", "the ScaR package (somv2v.scar.cli) and the `train` extra"),

@@ -31,18 +31,25 @@ def register(sub, name="bag"):
     s.set_defaults(func=_sim)
 
 
+def cli_node_name(kind: str) -> str:
+    """A name no other CLI process uses: two `bag play` must not look like one node to the master."""
+    import os
+    return f"{kind}_{os.getpid()}"
+
+
 def _record(args):
     from .runner import run
     params = {"topics": args.topics, "compression": args.compression}
     if args.output:
         params["output"] = args.output
-    return run("recorder", params, {}, "recorder")
+    return run("recorder", params, {}, cli_node_name("recorder"))
 
 
 def _play(args):
     from .runner import run
     return run("replay", {"bag": args.bag, "rate": args.rate, "loop": args.loop, "start": args.start,
-                          "topics": args.topics, "wait_subscribers": args.wait_subscribers}, {}, "replay")
+                          "topics": args.topics, "wait_subscribers": args.wait_subscribers}, {},
+               cli_node_name("replay"))
 
 
 def _info(args):

@@ -8,7 +8,10 @@
         params: {key: value}
         remap: {/from: /to}
         respawn: false      # restart it when it crashes (exit code other than 0 and 2)
-        respawn_delay: 1.0
+        respawn_delay: 1.0  # first delay; doubled after each crash in a row, up to respawn_max_delay
+        respawn_max: 10     # give up after this many crashes in a row (0 = never give up)
+        respawn_max_delay: 30.0
+        respawn_reset_s: 10.0  # a run at least this long resets the delay and the count
         required: false     # if it ends, the whole launch ends
 """
 from __future__ import annotations
@@ -24,7 +27,8 @@ from .params import ParamError, parse_assignments
 from .registry import NODE_TYPES
 
 TOP_KEYS = {"master", "env", "nodes"}
-NODE_KEYS = {"node", "name", "params", "remap", "respawn", "respawn_delay", "required"}
+NODE_KEYS = {"node", "name", "params", "remap", "respawn", "respawn_delay", "respawn_max", "respawn_max_delay",
+             "respawn_reset_s", "required"}
 
 
 class LaunchError(SomError):
@@ -40,6 +44,9 @@ class NodeSpec:
     respawn: bool = False
     respawn_delay: float = 1.0
     required: bool = False
+    respawn_max: int = 10
+    respawn_max_delay: float = 30.0
+    respawn_reset_s: float = 10.0
 
 
 @dataclass
@@ -104,11 +111,18 @@ def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
         for key in ("respawn", "required"):
             if not isinstance(nd.get(key, False), bool):
                 _fail(path, f"{where} ({name}): {key}: should be true or false")
-        delay = nd.get("respawn_delay", 1.0)
-        if not isinstance(delay, (int, float)) or isinstance(delay, bool) or delay < 0:
-            _fail(path, f"{where} ({name}): respawn_delay: should be a number of seconds >= 0")
-        nodes.append(NodeSpec(name, ntype, dict(params), dict(remap), nd.get("respawn", False), float(delay),
-                              nd.get("required", False)))
+        numbers = {}
+        for key, default in (("respawn_delay", 1.0), ("respawn_max_delay", 30.0), ("respawn_reset_s", 10.0)):
+            v = nd.get(key, default)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or v < 0:
+                _fail(path, f"{where} ({name}): {key}: should be a number of seconds >= 0")
+            numbers[key] = float(v)
+        rmax = nd.get("respawn_max", 10)
+        if not isinstance(rmax, int) or isinstance(rmax, bool) or rmax < 0:
+            _fail(path, f"{where} ({name}): respawn_max: should be an integer >= 0 (0 = no limit)")
+        nodes.append(NodeSpec(name, ntype, dict(params), dict(remap), nd.get("respawn", False),
+                              numbers["respawn_delay"], nd.get("required", False), rmax,
+                              numbers["respawn_max_delay"], numbers["respawn_reset_s"]))
     return LaunchSpec(path, nodes, master, {str(k): str(v) for k, v in env.items()})
 
 

@@ -6,6 +6,11 @@ Children run in their own sessions (a terminal's Ctrl-C reaches only the launche
 then stops them in order) and get PR_SET_PDEATHSIG, so a SIGKILLed launcher leaves no
 orphans either. A node that exits with code 2 reported a configuration error (bad
 parameter, missing model): respawning cannot fix that, so the launch stops with code 2.
+
+Respawn backs off: the n-th crash in a row waits respawn_delay * 2**(n-1) (at most
+respawn_max_delay); after respawn_max crashes in a row the node is given up; a run of at
+least respawn_reset_s counts as stable and starts the series over. The launch ends when
+every node has finished, the master it started itself not counted.
 """
 from __future__ import annotations
 
@@ -30,14 +35,34 @@ def _say(prefix: str, line: str) -> None:
         sys.stdout.flush()
 
 
+class RespawnPolicy:
+    """When (and whether) to restart a node that crashed: exponential backoff, a limit, a reset when stable."""
+
+    def __init__(self, delay: float, max_count: int, max_delay: float, reset_s: float):
+        self.delay, self.max_count, self.max_delay, self.reset_s = delay, max_count, max_delay, reset_s
+        self.crashes = 0  # in a row
+
+    def on_crash(self, uptime_s: float) -> float | None:
+        """Seconds to wait before the restart, or None: give up."""
+        if uptime_s >= self.reset_s:
+            self.crashes = 0
+        self.crashes += 1
+        if self.max_count and self.crashes > self.max_count:
+            return None
+        return min(self.delay * 2 ** (self.crashes - 1), max(self.max_delay, self.delay))
+
+
 class Child:
     def __init__(self, spec: NodeSpec, env: dict):
         self.spec, self.env = spec, env
         self.proc: subprocess.Popen | None = None
         self.restarts = 0
         self.respawn_at: float | None = None
+        self.started_at = 0.0
+        self.policy = RespawnPolicy(spec.respawn_delay, spec.respawn_max, spec.respawn_max_delay, spec.respawn_reset_s)
 
     def start(self) -> None:
+        self.started_at = time.monotonic()
         cmd = [sys.executable, "-u", "-m", "runtime.runner", self.spec.node,
                *to_assignments(self.spec.params, self.spec.remap, self.spec.name)]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -88,6 +113,7 @@ class Launcher:
 
     def run(self) -> int:
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        self.master_child = None
         try:
             env = self._env()
             uri = env["SOMV2V_MASTER_URI"]
@@ -95,6 +121,7 @@ class Launcher:
                 m = Child(NodeSpec("master", "master"), env)
                 m.start()
                 self.children.append(m)
+                self.master_child = m
                 end = time.monotonic() + 5
                 while not master.is_running(uri, 200):
                     if not m.alive() or time.monotonic() > end or self.stop_requested:
@@ -119,8 +146,10 @@ class Launcher:
             now = time.monotonic()
             running = 0
             for c in self.children:
+                # the master serves the nodes; it is not a node that keeps the launch going
+                is_master = c is self.master_child or c.spec.node == "master"
                 if c.alive():
-                    running += 1
+                    running += 0 if is_master else 1
                     continue
                 if c.respawn_at is not None:
                     if now >= c.respawn_at:
@@ -143,10 +172,17 @@ class Launcher:
                     self.exit_code = 2
                     return
                 if c.spec.respawn and rc != 0:
-                    c.reported = False
-                    c.respawn_at = now + c.spec.respawn_delay
-                    running += 1
-                elif c.spec.required or c.spec.name == "master":
+                    wait = c.policy.on_crash(now - c.started_at)
+                    if wait is not None:
+                        c.reported = False
+                        c.respawn_at = now + wait
+                        _say("launch", f"{c.spec.name}: restart in {wait:.2f} s (crash {c.policy.crashes} in a row)")
+                        running += 1
+                        continue
+                    _say("launch", f"{c.spec.name} crashed {c.policy.crashes} times in a row; giving up "
+                                   f"(respawn_max {c.spec.respawn_max})")
+                    self.exit_code = self.exit_code or 1
+                if c.spec.required or is_master:
                     _say("launch", f"{c.spec.name} is required; stopping")
                     self.exit_code = rc if rc else 0
                     return

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from somv2v.errors import SomError
+from somv2v.help_format import DefaultsOnceFormatter
 
 
 def _need_torch():
@@ -96,7 +97,7 @@ def cmd_evaluate(args) -> int:
 def register(sub, name):
     if name == "train":
         p = sub.add_parser("train", help="train the ScaR SegNet (Table III schedule)",
-                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                           formatter_class=DefaultsOnceFormatter)
         p.add_argument("--data", default="data", help="dataset directory")
         p.add_argument("--variant", default="w8-d10", help="paper, w4, w8, w4-d10, w8-d10")
         p.add_argument("--vtd", default="high,medium,low", help="train on these VTDs together")

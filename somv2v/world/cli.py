@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from somv2v.errors import DatasetError, SomError
+from somv2v.help_format import DefaultsOnceFormatter
 
 
 def parse_snapshots(text: str, n_max: int) -> list[int]:
@@ -160,7 +161,7 @@ def register(sub, name="dataset"):
     dsub = p.add_subparsers(dest="dataset_command", metavar="{build,info,relabel,show}", required=True)
 
     b = dsub.add_parser("build", help="build (or resume) the dataset: LiDAR + ray tracing + features",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                        formatter_class=DefaultsOnceFormatter)
     b.add_argument("--scenario", default=None, help="scenario YAML (default: the shipped crossroad)")
     b.add_argument("--vtd", default="high,medium,low", help="comma-separated traffic densities")
     b.add_argument("--snapshots", default=None, help="range A:B (inclusive), N, or a comma list (default: all)")
@@ -179,7 +180,7 @@ def register(sub, name="dataset"):
     i.set_defaults(func=cmd_info)
 
     r = dsub.add_parser("relabel", help="recompute scatterers and labels from the stored paths (no ray tracing)",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                        formatter_class=DefaultsOnceFormatter)
     r.add_argument("--data", default="data", help="dataset directory")
     r.add_argument("--vtd", default=None, help="comma-separated (default: all found)")
     r.add_argument("--paths", default="specular", help="scatterer definition: specular or all")
