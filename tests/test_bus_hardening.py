@@ -229,18 +229,24 @@ def test_latest_topics_use_a_small_high_water_mark(bus):
 
 
 def test_latest_topic_drops_are_the_seq_gaps(bus):
+    """Replaced frames and frames lost to a high-water mark both count: dropped = the seq gaps."""
     got = []
     with transport.Node("pub") as pn, transport.Node("sub") as sub:
         pub = pn.advertise("/Car1/lidar", "LidarScan")
         sub.subscribe("/Car1/lidar", "LidarScan", lambda t, m, r: got.append(m.header.seq), latest=True)
         assert spin_until([pn, sub], lambda: pub.subscribers > 0)
-        for burst in range(5):
-            for i in range(10):
-                pub.publish(examples.lidar_scan(seq=burst * 10 + i, n_points=100))
-            time.sleep(0.1)
-            sub.spin_once(0.1)
+        scan = examples.lidar_scan(n_points=2000)  # 24 kB: a burst of 3000 overflows every buffer on the way
+        pub.publish(scan)
+        assert spin_until([sub], lambda: got == [0])
+        for i in range(1, 3001):
+            scan.header.seq = i
+            pub.publish(scan)
+        spin_until([sub], lambda: False, 1.0)
+        scan.header.seq = 3001  # once there is room again: a loss at the tail becomes a gap
+        pub.publish(scan)
+        assert spin_until([sub], lambda: got and got[-1] == 3001)
         st = sub.subs["/Car1/lidar"]
-        assert got and st.dropped == got[-1] + 1 - len(got)
+        assert st.dropped == 3002 - len(got) == gaps(got)
 
 
 # ---------------------------------------------------------------- 5. data path without the master
