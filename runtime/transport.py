@@ -50,6 +50,7 @@ RELIABLE_HWM = 1000     # messages queued per connection and side for derived to
 LATEST_HWM = 20         # for sensor (latest-only) topics: about three frames of six scans
 SENSOR_TYPES = {"LidarScan"}  # published with the small high-water mark
 RECONNECT_IVL_MAX_MS = 5000   # a vanished publisher's endpoint is retried at most this often
+MAX_SEQ_GAP = 1_000_000       # a larger jump is a restarted (or lying) publisher, not a million lost messages
 
 
 @dataclass
@@ -241,6 +242,8 @@ class Node:
             self._master.send_multipart([b"", msgpack.packb(req, use_bin_type=True)], zmq.NOBLOCK)
         except zmq.Again:
             pass
+        except (OverflowError, TypeError, ValueError) as exc:  # a counter a node program broke: say so, go on
+            log.warning("heartbeat not sent: %s", msgs.codec.short(str(exc)))
         unresolved = any(not s.endpoints for s in self.subs.values() if not s.prefix)
         self._next_heartbeat = time.monotonic() + (HEARTBEAT_FAST_S if unresolved or not self.master_seen
                                                    else HEARTBEAT_S)
@@ -350,7 +353,7 @@ class Node:
         replaced = st.replaced.pop(topic, 0)
         seq = msg.header.seq
         last = st.last_seq.get(topic)
-        if last is not None and seq > last:
+        if last is not None and last < seq <= last + MAX_SEQ_GAP:
             st.dropped += seq - last - 1
         else:
             st.dropped += replaced
