@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import zmq
+import zmq.auth
 
 from .config import ConfigError
 
@@ -38,7 +39,6 @@ def key_dir() -> Path | None:
 
 
 def _load_pair(directory: Path, name: str) -> tuple[bytes, bytes]:
-    import zmq.auth
     path = directory / f"{name}.key_secret"
     if not path.is_file():
         raise ConfigError(f"SOMV2V_CURVE_KEYS={directory}: no {path.name} (make one with "
@@ -66,7 +66,6 @@ def load(name: str | None = None) -> Keys | None:
     master_file = directory / f"{MASTER_NAME}.key"
     if not master_file.is_file():
         raise ConfigError(f"SOMV2V_CURVE_KEYS={directory}: no {master_file.name} (the master's public key)")
-    import zmq.auth
     master, _ = zmq.auth.load_certificate(master_file)
     return Keys(directory, name, public, secret, master)
 
@@ -108,7 +107,6 @@ def client(sock, keys: Keys | None, server_key) -> None:
 
 def generate(directory, names) -> list[Path]:
     """Write NAME.key and NAME.key_secret for each name (a `master` pair too, if the directory has none)."""
-    import zmq.auth
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     names = list(names)
