@@ -28,13 +28,14 @@ def all_link_names(scenario=None):
 
 class Subscriber:
     def __init__(self, topics, msg_type: str | None = None, latest: bool = False, name: str | None = None,
-                 master_uri: str | None = None):
+                 master_uri: str | None = None, prefix: bool = False):
+        """prefix=True: each entry of topics is a prefix ("/links/", "" = everything), as in ZeroMQ."""
         self.node = Node(name or f"_client_{os.getpid()}", master_uri=master_uri)
-        self.topics = [self.node.subscribe(t, msg_type, latest=latest) for t in topics]
+        self.topics = [self.node.subscribe(t, msg_type, latest=latest, prefix=prefix) for t in topics]
         self._queue: collections.deque = collections.deque()
 
     def connected(self) -> bool:
-        """True once every topic has a known publisher endpoint."""
+        """True once every topic (prefix: at least one matching topic) has a known publisher endpoint."""
         return all(self.node.subs[t].endpoints for t in self.topics)
 
     def wait_connected(self, timeout_s: float = 10.0) -> bool:
