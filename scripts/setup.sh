@@ -19,6 +19,11 @@ if [[ ",$extras," == *",rt,"* ]]; then
         fi
     fi
 fi
+if [[ ",$extras," == *",dev,"* ]] && ! command -v ip >/dev/null && command -v apt-get >/dev/null; then
+    # `ip` (iproute2) for the two-host test in network namespaces (tests/test_two_hosts.py; skipped without it)
+    SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+    $SUDO apt-get update -qq && $SUDO apt-get install -y -qq iproute2 || echo "setup: no iproute2; the two-host test will be skipped" >&2
+fi
 if [ ! -x .venv/bin/python ]; then
     if ! python3 -m venv .venv 2>/dev/null; then  # Debian's python3 ships venv separately
         rm -rf .venv
