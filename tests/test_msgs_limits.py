@@ -94,7 +94,6 @@ def test_error_texts_are_truncated():
 @pytest.mark.parametrize("field, value, match", [
     (("header", "seq"), 1 << 63, "outside"),                 # uint64, above int64
     (("header", "seq"), (1 << 64) - 1, "outside"),
-    (("snapshot",), -(1 << 63) - 1, "outside|max"),          # below int64: msgpack cannot even pack it
     (("header", "stamp_ns"), -1, "outside"),                 # times >= 0
     (("header", "pub_time_ns"), -5, "outside"),
 ])
@@ -104,11 +103,14 @@ def test_decoder_enforces_int64_and_non_negative_times(field, value, match):
     for k in field[:-1]:
         target = target[k]
     target[field[-1]] = value
-    try:
-        data = msgpack.packb(w, use_bin_type=True)
-    except OverflowError:
-        return  # not representable in msgpack at all: no decoder will see it
-    _reject(data, match)
+    _reject(msgpack.packb(w, use_bin_type=True), match)
+
+
+def test_the_int64_bounds_themselves_are_accepted():
+    m = examples.lidar_scan(n_points=10)
+    for seq in (-(1 << 63), (1 << 63) - 1):
+        m.header.seq = seq
+        assert msgs.decode(msgs.encode(m)).header.seq == seq
 
 
 def test_encoder_enforces_the_spec():
