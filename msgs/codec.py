@@ -132,33 +132,34 @@ def encode(msg) -> bytes:
 
 # ---------------------------------------------------------------- decode
 def _check(cond, where, what):
+    """what: a callable that builds the text, called only on failure (reprlib and f-strings cost on every field)."""
     if not cond:
-        text = f"{where}: {what}"
+        text = f"{where}: {what() if callable(what) else what}"
         raise MessageError(text if len(text) <= MAX_ERROR_CHARS else text[:MAX_ERROR_CHARS] + "...")
 
 
 def _decode_array(value, dtype: str, shape_spec, where, dims: dict):
-    _check(isinstance(value, dict), where, f"expected an array map, got {type(value).__name__}")
+    _check(isinstance(value, dict), where, lambda: f"expected an array map, got {type(value).__name__}")
     _check(set(value) == {"dtype", "shape", "data"}, where,
-           f"array map must have exactly dtype, shape, data (got {short(sorted(map(str, value)))})")
-    _check(value["dtype"] == dtype, where, f"dtype {short(value['dtype'])}, expected {dtype!r}")
+           lambda: f"array map must have exactly dtype, shape, data (got {short(sorted(map(str, value)))})")
+    _check(value["dtype"] == dtype, where, lambda: f"dtype {short(value['dtype'])}, expected {dtype!r}")
     shape = value["shape"]
     _check(isinstance(shape, list) and all(isinstance(d, int) and not isinstance(d, bool) and 0 <= d <= INT64_MAX
                                            for d in shape),
-           where, f"shape must be a list of non-negative ints, got {short(shape)}")
-    _check(len(shape) == len(shape_spec), where, f"shape {shape} has {len(shape)} dims, expected {len(shape_spec)}")
+           where, lambda: f"shape must be a list of non-negative ints, got {short(shape)}")
+    _check(len(shape) == len(shape_spec), where, lambda: f"shape {shape} has {len(shape)} dims, expected {len(shape_spec)}")
     for i, (got, want) in enumerate(zip(shape, shape_spec)):
         if isinstance(want, int):
-            _check(got == want, where, f"shape {shape}: dim {i} is {got}, expected {want}")
+            _check(got == want, where, lambda: f"shape {shape}: dim {i} is {got}, expected {want}")
         else:
             prev = dims.setdefault(want, (got, where))
-            _check(prev[0] == got, where, f"shape {shape}: {want}={got} but {prev[1]} has {want}={prev[0]}")
+            _check(prev[0] == got, where, lambda: f"shape {shape}: {want}={got} but {prev[1]} has {want}={prev[0]}")
     n = math.prod(shape)
-    _check(n <= MAX_ARRAY_ELEMENTS, where, f"{n} elements exceeds the limit {MAX_ARRAY_ELEMENTS}")
+    _check(n <= MAX_ARRAY_ELEMENTS, where, lambda: f"{n} elements exceeds the limit {MAX_ARRAY_ELEMENTS}")
     data = value["data"]
-    _check(isinstance(data, (bytes, bytearray, memoryview)), where, f"data must be bin, got {type(data).__name__}")
+    _check(isinstance(data, (bytes, bytearray, memoryview)), where, lambda: f"data must be bin, got {type(data).__name__}")
     itemsize = np.dtype(dtype).itemsize
-    _check(len(data) == n * itemsize, where, f"data has {len(data)} bytes, shape {shape} x {itemsize} needs {n * itemsize}")
+    _check(len(data) == n * itemsize, where, lambda: f"data has {len(data)} bytes, shape {shape} x {itemsize} needs {n * itemsize}")
     return np.frombuffer(data, dtype=dtype).reshape(shape)
 
 
@@ -167,55 +168,55 @@ def _decode_value(value, spec, where, dims):
     if kind == "array":
         return _decode_array(value, spec[1], spec[2], where, dims)
     if kind == "map":
-        _check(isinstance(value, dict), where, f"expected a map, got {type(value).__name__}")
+        _check(isinstance(value, dict), where, lambda: f"expected a map, got {type(value).__name__}")
         _check(set(value) == set(spec[1]), where,
-               f"keys {short(sorted(map(str, value)))}, expected {sorted(spec[1])}")
+               lambda: f"keys {short(sorted(map(str, value)))}, expected {sorted(spec[1])}")
         return {k: _decode_value(value[k], s, f"{where}.{k}", dims) for k, s in spec[1].items()}
     if kind == "list":
-        _check(isinstance(value, list), where, f"expected a list, got {type(value).__name__}")
-        _check(len(value) == spec[2], where, f"{len(value)} entries, the spec says exactly {spec[2]}")
+        _check(isinstance(value, list), where, lambda: f"expected a list, got {type(value).__name__}")
+        _check(len(value) == spec[2], where, lambda: f"{len(value)} entries, the spec says exactly {spec[2]}")
         return [_decode_value(v, spec[1], f"{where}[{i}]", dims) for i, v in enumerate(value)]
     if kind == "floatmap":
-        _check(isinstance(value, dict), where, f"expected a map, got {type(value).__name__}")
-        _check(len(value) <= MAX_TIMINGS, where, f"{len(value)} entries, at most {MAX_TIMINGS}")
+        _check(isinstance(value, dict), where, lambda: f"expected a map, got {type(value).__name__}")
+        _check(len(value) <= MAX_TIMINGS, where, lambda: f"{len(value)} entries, at most {MAX_TIMINGS}")
         for k, v in value.items():
-            _check(isinstance(k, str), where, f"key {short(k)} is not a string")
-            _check(isinstance(v, (int, float)) and not isinstance(v, bool), f"{where}.{short(k)}",
-                   f"not a number: {short(v)}")
+            _check(isinstance(k, str), where, lambda: f"key {short(k)} is not a string")
+            _check(isinstance(v, (int, float)) and not isinstance(v, bool), f"{where}.{k}",
+                   lambda: f"not a number: {short(v)}")
         return {k: float(v) for k, v in value.items()}
     if kind in ("int", "time"):
-        _check(isinstance(value, int) and not isinstance(value, bool), where, f"expected an int, got {short(value)}")
+        _check(isinstance(value, int) and not isinstance(value, bool), where, lambda: f"expected an int, got {short(value)}")
         lo = 0 if kind == "time" else INT64_MIN
-        _check(lo <= value <= INT64_MAX, where, f"{short(value)} is outside [{lo}, 2**63 - 1]")
+        _check(lo <= value <= INT64_MAX, where, lambda: f"{short(value)} is outside [{lo}, 2**63 - 1]")
         return value
     if kind == "float":
         _check(isinstance(value, (int, float)) and not isinstance(value, bool), where,
-               f"expected a float, got {short(value)}")
+               lambda: f"expected a float, got {short(value)}")
         return float(value)
     if kind == "str":
-        _check(isinstance(value, str), where, f"expected a string, got {type(value).__name__}")
+        _check(isinstance(value, str), where, lambda: f"expected a string, got {type(value).__name__}")
         return value
     raise AssertionError(kind)
 
 
 def from_wire(obj, expected_type: str | None = None):
     """Validate a decoded msgpack map and build the message dataclass."""
-    _check(isinstance(obj, dict), "message", f"top level must be a map, got {type(obj).__name__}")
+    _check(isinstance(obj, dict), "message", lambda: f"top level must be a map, got {type(obj).__name__}")
     _check(obj.get("_schema") == SCHEMA_NAME, "message",
-           f"_schema is {short(obj.get('_schema'))}, expected {SCHEMA_NAME!r}")
+           lambda: f"_schema is {short(obj.get('_schema'))}, expected {SCHEMA_NAME!r}")
     version = obj.get("_v")
     _check(version == SCHEMA_VERSION, "message",
-           f"schema version {short(version)}, this decoder reads version {SCHEMA_VERSION}")
+           lambda: f"schema version {short(version)}, this decoder reads version {SCHEMA_VERSION}")
     name = obj.get("_type")
     _check(isinstance(name, str) and name in FIELDS, "message",
-           f"unknown _type {short(name)} (known: {', '.join(FIELDS)})")
+           lambda: f"unknown _type {short(name)} (known: {', '.join(FIELDS)})")
     if expected_type is not None:
-        _check(name == expected_type, "message", f"got a {name}, expected a {expected_type}")
+        _check(name == expected_type, "message", lambda: f"got a {name}, expected a {expected_type}")
     spec = FIELDS[name]
     keys = set(obj) - set(_ENVELOPE)
     missing, extra = set(spec) - keys, keys - set(spec)
-    _check(not missing, name, f"missing field(s) {sorted(missing)}")
-    _check(not extra, name, f"unknown field(s) {short(sorted(map(str, extra)))}")
+    _check(not missing, name, lambda: f"missing field(s) {sorted(missing)}")
+    _check(not extra, name, lambda: f"unknown field(s) {short(sorted(map(str, extra)))}")
     dims: dict = {}
     values = {k: _decode_value(obj[k], s, f"{name}.{k}", dims) for k, s in spec.items()}
     values["header"] = Header(**values["header"])
@@ -239,10 +240,16 @@ class _Limits:
         self.count += 1
         if self.count > MAX_CONTAINERS:
             raise MessageError(f"message: more than {MAX_CONTAINERS} maps/arrays")
-        d = 1 + max((self.depth.get(id(c), 0) for c in children if type(c) in (list, dict)), default=0)
+        depth, d = self.depth, 1
+        for c in children:
+            t = type(c)
+            if t is list or t is dict:
+                dc = depth[id(c)] + 1
+                if dc > d:
+                    d = dc
         if d > MAX_DEPTH:
             raise MessageError(f"message: nested deeper than {MAX_DEPTH} levels")
-        self.depth[id(obj)] = d
+        depth[id(obj)] = d
         return obj
 
     def list_hook(self, obj):
