@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from somv2v.errors import SomError
+from somv2v.help_format import DefaultsOnceFormatter
 
 
 def cmd_generate(args) -> int:
@@ -57,13 +58,13 @@ def register(sub, name="scenario"):
     p = sub.add_parser(name, help="generate / show / validate scenario files")
     ssub = p.add_subparsers(dest="scenario_command", metavar="{generate,show,validate}", required=True)
     g = ssub.add_parser("generate", help="write a random urban scenario (deterministic per seed)",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                        formatter_class=DefaultsOnceFormatter)
     g.add_argument("--seed", type=int, default=0, help="random seed (the first one, with --count)")
     g.add_argument("--kind", default="crossroad", choices=KINDS, help="street layout")
     g.add_argument("--count", type=int, default=1, help="how many scenarios (seeds seed..seed+count-1)")
     g.add_argument("--out", required=True, help="FILE.yaml, or a folder (with --count > 1)")
     g.set_defaults(func=cmd_generate)
-    s = ssub.add_parser("show", help="top-down PNG of a scenario", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    s = ssub.add_parser("show", help="top-down PNG of a scenario", formatter_class=DefaultsOnceFormatter)
     s.add_argument("file", help="scenario YAML")
     s.add_argument("--vtd", default="high", help="traffic density to draw")
     s.add_argument("--snapshot", type=int, default=1, help="snapshot whose vehicle positions are drawn")
