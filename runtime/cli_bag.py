@@ -1,10 +1,10 @@
-"""`somv2v bag record | play | info | sim`."""
+"""`somv2v bag record | play | info | sim | import | export`."""
 from __future__ import annotations
 
 
 def register(sub, name="bag"):
     p = sub.add_parser(name, help="record / play / info of MCAP bags")
-    bsub = p.add_subparsers(dest="bag_cmd", metavar="record|play|info|sim", required=True)
+    bsub = p.add_subparsers(dest="bag_cmd", metavar="record|play|info|sim|import|export", required=True)
     r = bsub.add_parser("record", help="record topics to an MCAP file (Ctrl-C to stop)")
     r.add_argument("topics", nargs="*", help="topics (default: all)")
     r.add_argument("-o", "--output", default=None, help="file (default bags/<time>.mcap)")
@@ -29,6 +29,8 @@ def register(sub, name="bag"):
     s.add_argument("--vehicles", nargs="*", default=None, help="default: the link vehicles")
     s.add_argument("--first-snapshot", type=int, default=1)
     s.set_defaults(func=_sim)
+    from .cli_bag_io import register as register_io  # import / export (issue 12)
+    register_io(bsub)
 
 
 def _record(args):

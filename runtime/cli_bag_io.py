@@ -1,0 +1,41 @@
+"""`somv2v bag import | export`: the doors to the ROS / KITTI / Foxglove world (the `io` and `view` extras)."""
+from __future__ import annotations
+
+
+def register(bsub):
+    im = bsub.add_parser("import", help="logged LiDAR (ROS 1/2 bag, KITTI, PCD/PLY folder, Velodyne PCAP) -> a somv2v bag")
+    im.add_argument("inputs", nargs="+", metavar="INPUT",
+                    help="a ROS bag (with --map), or per-vehicle sources PATH[=Vehicle]: a KITTI raw or odometry "
+                         "sequence, a point-cloud folder with a pose file, a .pcap")
+    im.add_argument("-o", "--output", required=True, help="the somv2v bag to write (.mcap)")
+    im.add_argument("--format", default="auto", help="auto | ros | kitti-raw | kitti-odometry | folder | pcap")
+    im.add_argument("--map", dest="topic_map", default=None, help="ROS: /car1/points=Car1,/car2/points=Car2")
+    im.add_argument("--odom", dest="odom_map", default=None,
+                    help="ROS: nav_msgs/Odometry poses, /car1/odom=Car1,... (default: poses from /tf)")
+    im.add_argument("--world-frame", default=None, help="ROS /tf: the world frame (default: the root of the tf tree)")
+    im.add_argument("--mount", default=None, help="static body -> sensor offset: x,y,z[,yaw] or x,y,z,roll,pitch,yaw")
+    im.add_argument("--poses", default=None, help="pose file of a folder / PCAP / KITTI odometry sequence")
+    im.add_argument("--pose", dest="fixed_pose", default=None, help="PCAP of a parked sensor: X,Y,Z,YAW")
+    im.add_argument("--frame", default="rep103", choices=["rep103", "ned"],
+                    help="folder: ned = AirSim / SynthSoM (NED world, FRD sensor, 20 Hz), converted to REP 103")
+    im.add_argument("--rate-in", dest="rate_in_hz", type=float, default=None,
+                    help="folder without a time column: its sweep rate (default 10 Hz; 20 with --frame ned)")
+    im.add_argument("--velodyne-model", default="VLP16")
+    im.add_argument("--rate", dest="rate_hz", type=float, default=10.0, help="the output frame clock (Hz)")
+    im.add_argument("--max-skew-ms", type=float, default=25.0,
+                    help="a vehicle's sweep may be this far from a frame tick (else the frame is left out)")
+    im.add_argument("--origin", default="none", help="world origin: none, first (under the first pose) or X,Y,Z")
+    im.add_argument("--sensor-height", dest="sensor_height_m", type=float, default=1.75,
+                    help="with --origin first: the first sensor's height above the ground plane z = 0")
+    im.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"])
+    im.set_defaults(func=_import)
+
+
+def _import(args):
+    from .bag_import import ImportOptions, import_log
+    opt = ImportOptions(**{k: getattr(args, k) for k in ImportOptions.__dataclass_fields__})
+    r = import_log(args.inputs, args.output, opt)
+    print(f"wrote {r['scans']} scans ({r['frames']} frames x {', '.join(r['vehicles'])}; {r['dropped_ticks']} ticks "
+          f"left out beyond {opt.max_skew_ms:g} ms skew) to {args.output} in {r['total_s']:.2f} s "
+          f"({r['log_seconds'] / max(r['total_s'], 1e-9):.0f}x real time)")
+    return 0

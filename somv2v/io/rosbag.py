@@ -1,0 +1,162 @@
+"""ROS 1 (.bag) and ROS 2 (sqlite3 or mcap storage) bags through `rosbags`' AnyReader.
+
+Clouds: sensor_msgs/PointCloud2 topics mapped to vehicles (`/car1/points=Car1`), decoded by
+somv2v.io.pointcloud2 (any field layout). Poses, per vehicle, from either
+  - a nav_msgs/Odometry topic (`/car1/odom=Car1`): pose of child_frame_id in the world,
+    twist (in child_frame_id, ROS convention) rotated into the world; or
+  - /tf and /tf_static: the chain from the world frame to the cloud's header.frame_id,
+    each edge interpolated at the cloud's stamp.
+A static mount (body -> sensor) is applied after the odometry pose (the tf chain already
+ends at the sensor frame, so there it is identity unless given).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import LogFormatError, need
+from .frames import pose_matrix
+from .pointcloud2 import xyz
+from .timeline import PoseTrack, SensorFrame, attach_poses
+
+CLOUD = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/PointCloud2")
+ODOM = ("nav_msgs/msg/Odometry", "nav_msgs/Odometry")
+TF = ("tf2_msgs/msg/TFMessage", "tf2_msgs/TFMessage")
+
+
+def _stamp(h) -> int:
+    return int(h.stamp.sec) * 1_000_000_000 + int(getattr(h.stamp, "nanosec", getattr(h.stamp, "nsec", 0)))
+
+
+def _T(tr) -> np.ndarray:
+    q = tr.rotation
+    return pose_matrix((tr.translation.x, tr.translation.y, tr.translation.z), (q.x, q.y, q.z, q.w))
+
+
+def _norm(msgtype: str) -> str:
+    return msgtype.replace("/msg/", "/")
+
+
+class TfTree:
+    """/tf and /tf_static edges: lookup(world, frame, t) composes the chain at time t."""
+
+    def __init__(self):
+        self.edges: dict[str, dict] = {}    # child -> {parent, stamps, poses, static}
+
+    def add(self, ts, static: bool):
+        child, parent = ts.child_frame_id.lstrip("/"), ts.header.frame_id.lstrip("/")
+        e = self.edges.setdefault(child, {"parent": parent, "stamps": [], "poses": [], "static": static})
+        e["stamps"].append(_stamp(ts.header))
+        e["poses"].append(_T(ts.transform))
+
+    def finish(self):
+        for child, e in self.edges.items():
+            e["track"] = PoseTrack(np.array(e["stamps"]), np.array(e["poses"]), name=f"/tf {e['parent']}->{child}")
+
+    def root(self, frame: str) -> str:
+        seen = set()
+        while frame in self.edges and frame not in seen:
+            seen.add(frame)
+            frame = self.edges[frame]["parent"]
+        return frame
+
+    def lookup(self, world: str, frame: str, stamp_ns: int) -> np.ndarray:
+        T, f, seen = np.eye(4), frame, set()
+        while f != world:
+            e = self.edges.get(f)
+            if e is None or f in seen:
+                raise LogFormatError(f"/tf: no transform from {world!r} to {frame!r} (the chain stops at {f!r})")
+            seen.add(f)
+            T = (e["track"].poses[0] if e["static"] else e["track"].at(stamp_ns)) @ T
+            f = e["parent"]
+        return T
+
+
+def _parse_map(text_or_dict, what: str) -> dict:
+    if isinstance(text_or_dict, dict):
+        return dict(text_or_dict)
+    out = {}
+    for item in filter(None, (text_or_dict or "").split(",")):
+        topic, sep, vehicle = item.partition("=")
+        if not sep or not topic or not vehicle:
+            raise LogFormatError(f"{what} {item!r}: use /topic=Vehicle[,/topic=Vehicle]")
+        out[topic.strip()] = vehicle.strip()
+    return out
+
+
+def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: np.ndarray | None = None):
+    """{vehicle: [SensorFrame]} with poses, from a ROS 1 or ROS 2 bag."""
+    rb = need("rosbags.highlevel", "ROS bag import")
+    from rosbags.typesys import Stores, get_typestore
+    clouds = _parse_map(topic_map, "--map")
+    odoms = _parse_map(odom_map, "--odom")
+    if not clouds:
+        raise LogFormatError("ROS bag import: --map /cloud/topic=Vehicle is required")
+    p = Path(path)
+    if not p.exists():
+        raise LogFormatError(f"{path}: no such bag")
+    try:
+        reader = rb.AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
+    except Exception as exc:  # rosbags raises its own AnyReaderError / ReaderError family
+        raise LogFormatError(f"{path}: not a readable ROS bag ({type(exc).__name__}: {exc})") from None
+    try:
+        have = {c.topic: c.msgtype for c in reader.connections}
+        for t in list(clouds) + list(odoms):
+            if t not in have:
+                raise LogFormatError(f"{path}: topic {t} is not in the bag (have {', '.join(sorted(have))})")
+        for t in clouds:
+            if have[t] not in CLOUD:
+                raise LogFormatError(f"{path}: topic {t} is {have[t]}, not sensor_msgs/PointCloud2")
+        for t in odoms:
+            if have[t] not in ODOM:
+                raise LogFormatError(f"{path}: topic {t} is {have[t]}, not nav_msgs/Odometry")
+        tf_topics = [t for t, ty in have.items() if ty in TF and t in ("/tf", "/tf_static")]
+        want = set(clouds) | set(odoms) | set(tf_topics)
+        frames = {v: [] for v in clouds.values()}
+        cloud_frame = {}
+        odom_rows = {v: ([], [], []) for v in odoms.values()}
+        tf = TfTree()
+        conns = [c for c in reader.connections if c.topic in want]
+        for conn, _t, raw in reader.messages(connections=conns):
+            try:
+                msg = reader.deserialize(raw, conn.msgtype)
+            except Exception as exc:
+                raise LogFormatError(f"{path}: {conn.topic}: undecodable message ({exc})") from None
+            if conn.topic in clouds:
+                v = clouds[conn.topic]
+                frames[v].append(SensorFrame(_stamp(msg.header), xyz(msg, f"{path}: {conn.topic}"),
+                                             source=conn.topic))
+                cloud_frame.setdefault(v, msg.header.frame_id.lstrip("/"))
+            elif conn.topic in odoms:
+                st, po, ve = odom_rows[odoms[conn.topic]]
+                pp, tw = msg.pose.pose, msg.twist.twist
+                T = pose_matrix((pp.position.x, pp.position.y, pp.position.z),
+                                (pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w))
+                st.append(_stamp(msg.header))
+                po.append(T)
+                ve.append(T[:3, :3] @ np.array([tw.linear.x, tw.linear.y, tw.linear.z]))
+            else:
+                for ts in msg.transforms:
+                    tf.add(ts, conn.topic == "/tf_static")
+    finally:
+        reader.close()
+    tf.finish()
+    for v, fr in frames.items():
+        if not fr:
+            raise LogFormatError(f"{path}: no PointCloud2 messages for {v}")
+        if v in odom_rows:
+            st, po, ve = odom_rows[v]
+            if not st:
+                raise LogFormatError(f"{path}: no Odometry messages for {v}")
+            # the twist is of child_frame_id (the body); the mount's lever arm is ignored (its yaw-rate term)
+            attach_poses(fr, PoseTrack(np.array(st), np.array(po), np.array(ve), name=f"odometry of {v}"), mount)
+        else:
+            if not tf.edges:
+                raise LogFormatError(f"{path}: no pose for {v}: no /tf in the bag and no --odom topic for it")
+            world = world_frame or tf.root(cloud_frame[v])
+            M = np.eye(4) if mount is None else mount
+            for f in fr:
+                f.pose = tf.lookup(world, cloud_frame[v], f.stamp_ns) @ M
+    return frames

@@ -1,0 +1,69 @@
+"""Aligned sensor frames -> the fields of somv2v LidarScans (level points, x/y/z/yaw pose, velocity)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import LogFormatError
+from .frames import level
+from .timeline import Aligned, velocities_from_poses
+
+DEFAULT_SENSOR_HEIGHT_M = 1.75   # the car mount of the shipped crossroad scenario
+
+
+@dataclass
+class ScanRecord:
+    vehicle: str
+    stamp_ns: int
+    seq: int
+    pose: np.ndarray       # float64 [4]
+    velocity: np.ndarray   # float64 [3]
+    points: np.ndarray     # float32 [N, 3]
+
+
+def parse_origin(text: str | None):
+    """'none' | 'first' | 'X,Y,Z' -> None | 'first' | array."""
+    if text in (None, "", "none"):
+        return None
+    if text == "first":
+        return "first"
+    try:
+        v = np.array([float(x) for x in str(text).split(",")])
+    except ValueError:
+        v = np.zeros(0)
+    if v.shape != (3,) or not np.isfinite(v).all():
+        raise LogFormatError(f"origin {text!r}: use none, first or X,Y,Z (metres)")
+    return v
+
+
+def world_origin(aligned: Aligned, origin, sensor_height_m: float = DEFAULT_SENSOR_HEIGHT_M) -> np.ndarray:
+    """The world point that becomes (0, 0, 0). 'first': under the first vehicle's first pose, so that
+    its sensor sits sensor_height_m above z = 0 (somv2v's ground plane: the features drop z < 0.2 m)."""
+    if origin is None:
+        return np.zeros(3)
+    if isinstance(origin, str):
+        v = sorted(aligned.frames)[0]
+        p = aligned.frames[v][0].pose[:3, 3]
+        return np.array([p[0], p[1], p[2] - sensor_height_m])
+    return np.asarray(origin, float)
+
+
+def records(aligned: Aligned, origin=None, sensor_height_m: float = DEFAULT_SENSOR_HEIGHT_M):
+    """Yield ScanRecords frame by frame (every vehicle of a tick, then the next tick)."""
+    for v, fr in aligned.frames.items():
+        missing = [f for f in fr if f.pose is None]
+        if missing:
+            raise LogFormatError(f"vehicle {v}: no pose for the frame at t = {missing[0].stamp_ns / 1e9:.3f} s"
+                                 + (f" ({missing[0].source})" if missing[0].source else ""))
+        velocities_from_poses(fr)
+    o = world_origin(aligned, origin, sensor_height_m)
+    vehicles = sorted(aligned.frames)
+    for k, stamp in enumerate(aligned.stamps_ns):
+        for v in vehicles:
+            f = aligned.frames[v][k]
+            pts, pose4 = level(f.points, f.pose)
+            pose4[:3] -= o
+            if not np.isfinite(pose4).all() or not np.isfinite(f.velocity).all():
+                raise LogFormatError(f"vehicle {v}: pose or velocity is not finite at t = {f.stamp_ns / 1e9:.3f} s")
+            yield ScanRecord(v, int(stamp), k, pose4, np.asarray(f.velocity, float), pts)

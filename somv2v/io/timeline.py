@@ -1,0 +1,147 @@
+"""Put logged sensor frames on somv2v's frame clock.
+
+somv2v's nodes pair the scans of a frame by equal stamps at 10 Hz. Logged sensors run at
+their own rate (SynthSoM 20 Hz, a VLP-16 at 5-20 Hz) and are not synchronised. `align`
+lays a clock of `rate_hz` from the first instant every vehicle has data, takes for each
+tick the frame of each vehicle nearest to it, and keeps the tick only when every vehicle
+has one within `max_skew_s`. The kept scans all get the tick as their stamp (so the graph
+pairs them); each keeps the pose measured at its own time of capture.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from .errors import LogFormatError
+
+
+@dataclass
+class SensorFrame:
+    stamp_ns: int
+    points: np.ndarray          # float32 [N, 3], sensor frame (REP 103)
+    pose: np.ndarray | None = None      # float64 4x4 sensor -> world, or None (from a PoseTrack)
+    velocity: np.ndarray | None = None  # float64 [3] world frame m/s, or None (from poses)
+    source: str = ""            # file / topic the frame came from (for messages)
+
+
+@dataclass
+class PoseTrack:
+    """Timed sensor poses (4x4) with interpolation and velocities."""
+    stamps_ns: np.ndarray
+    poses: np.ndarray                      # [M, 4, 4]
+    velocities: np.ndarray | None = None   # [M, 3] world frame, when the log has them
+    name: str = "poses"
+    _slerp: object = field(default=None, repr=False)
+
+    def __post_init__(self):
+        order = np.argsort(self.stamps_ns, kind="stable")
+        self.stamps_ns = np.asarray(self.stamps_ns, np.int64)[order]
+        self.poses = np.asarray(self.poses, float)[order]
+        if self.velocities is not None:
+            self.velocities = np.asarray(self.velocities, float)[order]
+        if len(self.stamps_ns) == 0:
+            raise LogFormatError(f"{self.name}: no poses")
+
+    def _t(self, stamp_ns):
+        return (np.asarray(stamp_ns, np.int64) - self.stamps_ns[0]) / 1e9
+
+    def at(self, stamp_ns: int, max_gap_s: float = 0.5) -> np.ndarray:
+        """Pose at a time: linear in position, slerp in rotation; beyond the ends by at most max_gap_s."""
+        s = self.stamps_ns
+        if stamp_ns < s[0] - max_gap_s * 1e9 or stamp_ns > s[-1] + max_gap_s * 1e9:
+            raise LogFormatError(f"{self.name}: no pose near t = {stamp_ns / 1e9:.3f} s "
+                                 f"(poses cover {s[0] / 1e9:.3f} .. {s[-1] / 1e9:.3f} s)")
+        if len(s) == 1 or stamp_ns <= s[0]:
+            return self.poses[0].copy()
+        if stamp_ns >= s[-1]:
+            return self.poses[-1].copy()
+        i = int(np.searchsorted(s, stamp_ns))
+        if s[i] == stamp_ns:
+            return self.poses[i].copy()
+        a = (stamp_ns - s[i - 1]) / (s[i] - s[i - 1])
+        T = np.eye(4)
+        T[:3, 3] = (1 - a) * self.poses[i - 1][:3, 3] + a * self.poses[i][:3, 3]
+        rots = Rotation.from_matrix(self.poses[i - 1:i + 1, :3, :3])
+        T[:3, :3] = Slerp([0.0, 1.0], rots)([a]).as_matrix()[0]
+        return T
+
+    def velocity(self, stamp_ns: int) -> np.ndarray:
+        """World-frame velocity: the log's own if it has one, else the central difference of positions."""
+        s = self.stamps_ns
+        i = int(np.clip(np.searchsorted(s, stamp_ns), 0, len(s) - 1))
+        if i > 0 and abs(s[i - 1] - stamp_ns) < abs(s[i] - stamp_ns):
+            i -= 1
+        if self.velocities is not None:
+            return self.velocities[i].copy()
+        if len(s) < 2:
+            return np.zeros(3)
+        lo, hi = max(i - 1, 0), min(i + 1, len(s) - 1)
+        return (self.poses[hi][:3, 3] - self.poses[lo][:3, 3]) / ((s[hi] - s[lo]) / 1e9)
+
+
+def attach_poses(frames: list[SensorFrame], track: PoseTrack, mount: np.ndarray | None = None) -> None:
+    """Fill each frame's pose (and velocity) from a track, with a static mount (track body -> sensor)."""
+    M = np.eye(4) if mount is None else mount
+    for f in frames:
+        if f.pose is None:
+            f.pose = track.at(f.stamp_ns) @ M
+        if f.velocity is None:
+            f.velocity = track.velocity(f.stamp_ns)
+
+
+def velocities_from_poses(frames: list[SensorFrame]) -> None:
+    """Velocity of frames that have a pose but no velocity: central difference of positions."""
+    for i, f in enumerate(frames):
+        if f.velocity is None:
+            lo, hi = frames[max(i - 1, 0)], frames[min(i + 1, len(frames) - 1)]
+            dt = (hi.stamp_ns - lo.stamp_ns) / 1e9
+            f.velocity = (hi.pose[:3, 3] - lo.pose[:3, 3]) / dt if dt > 0 else np.zeros(3)
+
+
+@dataclass
+class Aligned:
+    stamps_ns: list[int]
+    frames: dict[str, list[SensorFrame]]   # vehicle -> one frame per kept tick
+    dropped: int                           # ticks left out (some vehicle beyond the skew)
+
+
+def align(per_vehicle: dict[str, list[SensorFrame]], rate_hz: float = 10.0, max_skew_s: float = 0.02,
+          start_ns: int | None = None) -> Aligned:
+    if rate_hz <= 0:
+        raise LogFormatError(f"rate {rate_hz} Hz: must be > 0")
+    if max_skew_s < 0:
+        raise LogFormatError(f"max skew {max_skew_s} s: must be >= 0")
+    stamps = {}
+    for v, fr in per_vehicle.items():
+        if not fr:
+            raise LogFormatError(f"vehicle {v}: no LiDAR frames in the input")
+        fr.sort(key=lambda f: f.stamp_ns)
+        stamps[v] = np.array([f.stamp_ns for f in fr], np.int64)
+    period = int(round(1e9 / rate_hz))
+    t0 = max(int(s[0]) for s in stamps.values()) if start_ns is None else int(start_ns)
+    t_end = min(int(s[-1]) for s in stamps.values())
+    skew_ns = max_skew_s * 1e9
+    out = Aligned([], {v: [] for v in per_vehicle}, 0)
+    # a frame a little earlier than t0 may still be within the skew of the first tick
+    tick = t0
+    while tick <= t_end + skew_ns:
+        picks = {}
+        for v, s in stamps.items():
+            i = int(np.searchsorted(s, tick))
+            cand = [j for j in (i - 1, i) if 0 <= j < len(s)]
+            j = min(cand, key=lambda j: abs(int(s[j]) - tick))
+            if abs(int(s[j]) - tick) <= skew_ns:
+                picks[v] = j
+        if len(picks) == len(stamps):
+            out.stamps_ns.append(tick)
+            for v, j in picks.items():
+                out.frames[v].append(per_vehicle[v][j])
+        else:
+            out.dropped += 1
+        tick += period
+    if not out.stamps_ns:
+        spans = ", ".join(f"{v} {s[0] / 1e9:.3f}..{s[-1] / 1e9:.3f} s" for v, s in stamps.items())
+        raise LogFormatError(f"no common frame within {max_skew_s * 1e3:g} ms skew at {rate_hz:g} Hz ({spans})")
+    return out
