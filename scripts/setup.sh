@@ -2,12 +2,12 @@
 # Sets up somv2v in ./.venv from a bare machine.
 #   scripts/setup.sh            runtime only (live pipeline: no torch, no Sionna)
 #   scripts/setup.sh all        runtime + training (torch CPU) + ray tracing (Sionna RT) + the TR 38.901
-#                               baseline (Sionna) + test tools
+#                               baseline (Sionna) + log import (io) + Foxglove view (view) + test tools
 #   scripts/setup.sh train,dev  any comma-separated list of extras
 set -euo pipefail
 cd "$(dirname "$0")/.."
 extras="${1:-}"
-[ "$extras" = "all" ] && extras="train,rt,baselines,dev"
+[ "$extras" = "all" ] && extras="train,rt,baselines,io,view,dev"
 if [[ ",$extras," == *",rt,"* ]]; then
     # Dr.Jit's LLVM backend (Sionna RT on CPU) crashes with Debian's libLLVM 15; libLLVM 19 works.
     if [ ! -e /usr/lib/x86_64-linux-gnu/libLLVM-19.so ] && [ ! -e /usr/lib/x86_64-linux-gnu/libLLVM.so.19.1 ]; then

@@ -103,6 +103,9 @@ def write_rosbag(path, scans, version=2, storage="sqlite3", poses="odom", layout
     from rosbags.typesys import Stores, get_typestore
     ros1 = version == 1
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    if "tf2_msgs/msg/TFMessage" not in ts.types:   # rosbags' noetic store leaves tf2_msgs out
+        from rosbags.typesys import get_types_from_msg
+        ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
     ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
     if ros1:
         from rosbags.rosbag1 import Writer
@@ -243,3 +246,40 @@ def write_ned_folder(folder, scans_one, ext=".ply"):
             k += 1
     (d / "poses.txt").write_text("\n".join(rows) + "\n")
     return d
+
+
+# ---- Velodyne PCAP ------------------------------------------------------------------------------------
+
+VLP16_ELEVATIONS_DEG = [-15, 1, -13, 3, -11, 5, -9, 7, -7, 9, -5, 11, -3, 13, -1, 15]
+
+
+def write_vlp16_pcap(path, revolutions=3.5, rpm=600.0, range_m=10.0, t0_s=1_700_000_000.0):
+    """A VLP-16 capture (UDP port 2368, strongest return) of a sensor inside a round wall of range_m,
+    packet by packet as the sensor sends them: 12 blocks x 2 firings x 16 lasers, 2 mm range units."""
+    import struct
+
+    import dpkt
+    firing_s = 55.296e-6                      # one 16-laser firing sequence
+    per_packet_s = 24 * firing_s
+    deg_per_s = rpm / 60.0 * 360.0
+    n_packets = int(revolutions * 60.0 / rpm / per_packet_s)
+    dist = int(round(range_m / 0.002))
+    with open(path, "wb") as f:
+        w = dpkt.pcap.Writer(f)
+        for k in range(n_packets):
+            t = k * per_packet_s
+            body = b""
+            for b in range(12):
+                az = (t + 2 * b * firing_s) * deg_per_s % 360.0
+                body += struct.pack("<HH", 0xEEFF, int(round(az * 100)) % 36000)
+                body += struct.pack("<HB", dist, 100) * 32
+            body += struct.pack("<IBB", int(round((t0_s + t) * 1e6)) % 3_600_000_000, 0x37, 0x22)
+            udp = dpkt.udp.UDP(sport=2368, dport=2368, data=body)
+            udp.ulen = len(udp)
+            ip = dpkt.ip.IP(src=bytes([192, 168, 1, 201]), dst=bytes([255, 255, 255, 255]), p=dpkt.ip.IP_PROTO_UDP,
+                            data=udp)
+            ip.len = len(ip)
+            eth = dpkt.ethernet.Ethernet(src=b"\x60\x76\x88\x00\x00\x01", dst=b"\xff" * 6,
+                                         type=dpkt.ethernet.ETH_TYPE_IP, data=ip)
+            w.writepkt(bytes(eth), ts=t0_s + t)
+    return path

@@ -30,11 +30,15 @@ def read(path, model: str = "VLP16", poses=None, fixed_pose=None, mount=None) ->
     try:
         for stamp, pts in vd.read_pcap(str(p), cfg):
             xyz = np.ascontiguousarray(np.asarray(pts)[:, :3], np.float32)
-            frames.append(SensorFrame(int(round(stamp * 1e9)), xyz[np.isfinite(xyz).all(1)], source=str(p)))
+            t = getattr(stamp, "device", None) or getattr(stamp, "host", stamp)   # velodyne-decoder 3: TimePair
+            frames.append(SensorFrame(int(round(float(t) * 1e9)), xyz[np.isfinite(xyz).all(1)], source=str(p)))
     except Exception as exc:
         raise LogFormatError(f"{p}: not a readable Velodyne {model} capture ({type(exc).__name__}: {exc})") from None
     if not frames:
         raise LogFormatError(f"{p}: no Velodyne {model} sweeps in the capture")
+    # the decoder flushes the capture's last, unfinished revolution too: it is not a sweep
+    if len(frames) > 2 and len(frames[-1].points) < 0.9 * np.median([len(f.points) for f in frames[:-1]]):
+        frames.pop()
     if poses:
         cols = read_pose_table(poses)
         if "t" not in cols and "stamp_ns" not in cols:

@@ -1,0 +1,335 @@
+"""`somv2v bag import`: fixtures written by the formats' own libraries from simulated scans, imported back.
+
+Every format must give back the native scans (points, pose, velocity; stamps on the frame
+clock), and the imported scans must give the same ChannelStates as the native ones.
+"""
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rosbags")
+pytest.importorskip("pypcd4")
+pytest.importorskip("plyfile")
+
+import msgs  # noqa: E402
+from somv2v.io.errors import LogFormatError  # noqa: E402
+from somv2v.io.frames import ned_pose_to_enu, yaw_pose  # noqa: E402
+from somv2v.world.lidar import sensor_to_world  # noqa: E402
+
+from runtime.bag import read_bag  # noqa: E402
+from runtime.bag_import import ImportOptions, import_log  # noqa: E402
+
+from . import io_fixtures as fx  # noqa: E402
+
+FRAMES = 5
+ROS_MAP = "/Car1/points=Car1,/Car2/points=Car2"
+ODOM_MAP = "/Car1/odom=Car1,/Car2/odom=Car2"
+
+
+@pytest.fixture(scope="module")
+def native():
+    return fx.simulated(("Car1", "Car2"), FRAMES)
+
+
+def imported(path):
+    return [msgs.decode(m.payload) for m in read_bag(path)]
+
+
+def assert_same_scans(got, native, t0_ns=0, shift=(0.0, 0.0, 0.0), atol_pose=1e-9, atol_vel=1e-9):
+    assert len(got) == sum(len(v) for v in native.values())
+    for m in got:
+        s = native[m.vehicle][m.snapshot - 1]
+        assert m.header.stamp_ns - t0_ns == s.stamp_ns
+        assert m.points.dtype == np.float32 and np.array_equal(m.points, s.points)
+        np.testing.assert_allclose(m.pose[:3], s.pose[:3] - np.asarray(shift), atol=atol_pose)
+        assert abs(np.angle(np.exp(1j * (m.pose[3] - s.pose[3])))) < 1e-9
+        np.testing.assert_allclose(m.velocity, s.velocity, atol=atol_vel)
+
+
+# ---- the pieces -----------------------------------------------------------------------------------------
+
+def test_pointcloud2_layouts_decode_from_offsets():
+    from somv2v.io.pointcloud2 import xyz
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    scan = fx.simulated(("Car1", "Car2"), FRAMES)["Car1"][0]
+    for layout in (fx.VELODYNE_LAYOUT, fx.ODD_LAYOUT):
+        msg = fx.cloud_msg(ts, scan, "lidar", layout)
+        assert np.array_equal(xyz(msg), scan.points)
+    # two rows with row padding, and NaN points (a non-dense cloud) dropped
+    pts = np.arange(24, dtype=np.float32).reshape(8, 3)
+    pts[5] = np.nan
+    rec = np.zeros((2, 4 * 4 + 8), np.uint8)   # row_step = 24 bytes: 4 points of 4 bytes... built below
+    rows = [pts[:4], pts[4:]]
+    data = b"".join(r.astype("<f4").tobytes() + b"\0" * 8 for r in rows)   # 48 bytes of points + 8 of padding
+    fields = [{"name": c, "offset": 4 * i, "datatype": 7, "count": 1} for i, c in enumerate("xyz")]
+    msg = {"fields": fields, "is_bigendian": False, "point_step": 12, "row_step": 56, "width": 4, "height": 2,
+           "data": data}
+    got = xyz(msg)
+    assert np.array_equal(got, pts[np.isfinite(pts).all(1)]) and len(rec)
+
+
+def test_pointcloud2_without_z_names_the_layout():
+    from somv2v.io.pointcloud2 import xyz
+    msg = {"fields": [{"name": "x", "offset": 0, "datatype": 7, "count": 1},
+                      {"name": "y", "offset": 4, "datatype": 7, "count": 1},
+                      {"name": "range", "offset": 8, "datatype": 7, "count": 1}],
+           "is_bigendian": False, "point_step": 12, "row_step": 12, "width": 1, "height": 1, "data": bytes(12)}
+    with pytest.raises(LogFormatError, match=r"/car1/points: no field z .*fields: x, y, range"):
+        xyz(msg, "/car1/points")
+
+
+def test_ned_to_rep103_conversion():
+    # AirSim NED: a sensor 2 m up (z = -2), 10 m north, facing east (yaw +90 deg about NED's down axis)
+    T_ned = np.eye(4)
+    T_ned[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    T_ned[:3, 3] = [10.0, 0.0, -2.0]
+    T = ned_pose_to_enu(T_ned)
+    np.testing.assert_allclose(T[:3, 3], [0.0, 10.0, 2.0])        # ENU: 0 east, 10 north, 2 up
+    # facing east in ENU is yaw 0 (x axis = east)
+    np.testing.assert_allclose(T[:3, 0], [1, 0, 0], atol=1e-12)
+    assert np.isclose(np.linalg.det(T[:3, :3]), 1.0)
+    # a point 5 m ahead, 1 m right, 0.5 m below the sensor (FRD) lands at the same place either way
+    p_frd = np.array([5.0, 1.0, 0.5])
+    world_ned = T_ned[:3, :3] @ p_frd + T_ned[:3, 3]
+    from somv2v.io.frames import NED_TO_ENU, frd_points_to_flu
+    p_flu = frd_points_to_flu(p_frd[None])[0]
+    np.testing.assert_allclose(T[:3, :3] @ p_flu + T[:3, 3], NED_TO_ENU @ world_ned, atol=1e-6)
+    np.testing.assert_allclose(T[:3, :3] @ p_flu + T[:3, 3], [5.0, 9.0, 1.5], atol=1e-6)
+
+
+def test_tilted_sensor_points_are_levelled():
+    from somv2v.io.frames import level, pose_matrix
+    T = pose_matrix((1.0, 2.0, 1.8), rpy=(0.05, -0.1, 0.7))
+    pts = np.random.default_rng(0).normal(size=(50, 3)).astype(np.float32) * 10
+    lp, pose4 = level(pts, T)
+    np.testing.assert_allclose(sensor_to_world(lp, pose4), pts @ T[:3, :3].T + T[:3, 3], atol=1e-4)
+    assert np.isclose(pose4[3], 0.7)
+
+
+def test_align_resamples_20hz_and_bounds_the_skew():
+    from somv2v.io.timeline import SensorFrame, align
+    pts = np.zeros((1, 3), np.float32)
+    a = [SensorFrame(k * 50_000_000, pts, np.eye(4)) for k in range(20)]                # 20 Hz
+    b = [SensorFrame(k * 100_000_000 + 8_000_000, pts, np.eye(4)) for k in range(10)]   # 10 Hz, 8 ms late
+    r = align({"A": a, "B": b}, 10.0, 0.010)
+    assert r.stamps_ns[:3] == [8_000_000, 108_000_000, 208_000_000] or r.stamps_ns[0] == 8_000_000
+    assert [f.stamp_ns for f in r.frames["B"]] == [k * 100_000_000 + 8_000_000 for k in range(len(r.stamps_ns))]
+    # A's nearest sweep to each tick: the 20 Hz sweep at 0, 100, 200 ms ... (8 ms away), never the 50 ms ones
+    assert all(f.stamp_ns % 100_000_000 == 0 for f in r.frames["A"])
+    with pytest.raises(LogFormatError, match="no common frame within 5 ms"):
+        align({"A": [SensorFrame(0, pts, np.eye(4))], "B": [SensorFrame(8_000_000, pts, np.eye(4))]}, 10.0, 0.005)
+
+
+# ---- round trips per format -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("version,storage,poses,layout", [
+    (2, "sqlite3", "odom", "velodyne"), (2, "mcap", "tf", "velodyne"), (1, "bag", "odom", "odd"), (1, "bag", "tf", "odd")])
+def test_rosbag_round_trip(tmp_path, native, version, storage, poses, layout):
+    path = tmp_path / ("in.bag" if version == 1 else f"in_{storage}")
+    fx.write_rosbag(path, native, version, storage, poses, fx.VELODYNE_LAYOUT if layout == "velodyne" else fx.ODD_LAYOUT)
+    opt = ImportOptions(topic_map=ROS_MAP)
+    if poses == "odom":
+        opt.odom_map, opt.mount = ODOM_MAP, "0.3,0,1.2"
+    out = tmp_path / "out.mcap"
+    r = import_log([str(path)], out, opt)
+    assert r["frames"] == FRAMES and r["vehicles"] == ["Car1", "Car2"]
+    assert_same_scans(imported(out), native)
+
+
+def test_kitti_raw_round_trip_with_first_pose_origin(tmp_path, native):
+    d = fx.write_kitti_raw(tmp_path, native["Car1"])
+    out = tmp_path / "out.mcap"
+    s0 = native["Car1"][0].pose
+    import_log([f"{d}=Car1"], out, ImportOptions(origin="first", sensor_height_m=float(s0[2])))
+    got = imported(out)
+    assert_same_scans(got, {"Car1": native["Car1"]}, t0_ns=got[0].header.stamp_ns, shift=(s0[0], s0[1], 0.0),
+                      atol_pose=1e-6, atol_vel=1e-9)
+    assert np.allclose(got[0].pose[:3], [0, 0, s0[2]])
+
+
+def test_kitti_odometry_round_trip(tmp_path, native):
+    seq, W0 = fx.write_kitti_odometry(tmp_path, native["Car1"])
+    out = tmp_path / "out.mcap"
+    import_log([f"{seq}=Car1"], out)
+    for m in imported(out):
+        s = native["Car1"][m.snapshot - 1]
+        want = sensor_to_world(s.points, s.pose) @ np.linalg.inv(W0)[:3, :3].T + np.linalg.inv(W0)[:3, 3]
+        np.testing.assert_allclose(sensor_to_world(m.points, m.pose), want, atol=1e-5)
+        assert m.header.stamp_ns == s.stamp_ns
+    # the world is the first LiDAR frame: the first pose is the origin
+    assert np.allclose(imported(out)[0].pose, 0, atol=1e-9)
+
+
+def test_pcd_folder_round_trip(tmp_path, native):
+    d1, d2 = fx.write_pcd_folder(tmp_path / "c1", native["Car1"]), fx.write_pcd_folder(tmp_path / "c2", native["Car2"])
+    out = tmp_path / "out.mcap"
+    import_log([f"{d1}=Car1", f"{d2}=Car2"], out)
+    assert_same_scans(imported(out), native)
+
+
+def test_synthsom_ned_20hz_folder_round_trip(tmp_path, native):
+    d1 = fx.write_ned_folder(tmp_path / "c1", native["Car1"])
+    d2 = fx.write_ned_folder(tmp_path / "c2", native["Car2"])
+    assert len(list(d1.glob("*.ply"))) == 2 * FRAMES - 1
+    out = tmp_path / "out.mcap"
+    r = import_log([f"{d1}=Car1", f"{d2}=Car2"], out, ImportOptions(frame="ned"))
+    assert r["frames"] == FRAMES      # the 20 Hz in-between sweeps are left out on the 10 Hz clock
+    assert_same_scans(imported(out), native, atol_pose=1e-12, atol_vel=1e-12)
+
+
+def test_velodyne_pcap(tmp_path):
+    pytest.importorskip("velodyne_decoder")
+    p = fx.write_vlp16_pcap(tmp_path / "vlp16.pcap", revolutions=4.5)
+    out = tmp_path / "out.mcap"
+    r = import_log([f"{p}=Car1"], out, ImportOptions(fixed_pose="1,2,1.8,0.3", max_skew_ms=10))
+    got = imported(out)
+    assert r["frames"] == len(got) >= 3
+    for m in got:
+        rng = np.linalg.norm(m.points, axis=1)
+        assert np.all(np.abs(rng - 10.0) < 0.01)                       # the round wall at 10 m
+        el = np.degrees(np.arcsin(m.points[:, 2] / rng))
+        assert set(np.round(el).astype(int)) == set(fx.VLP16_ELEVATIONS_DEG)
+        assert len(m.points) > 16 * 1700                              # a whole revolution at 0.2 deg
+        np.testing.assert_allclose(m.pose, [1, 2, 1.8, 0.3])
+    st = [m.header.stamp_ns for m in got]
+    assert np.all(np.diff(st) == 100_000_000)
+
+
+# ---- the same channel ------------------------------------------------------------------------------------
+
+def channel_states(scans_by_stamp, links):
+    """The pipeline in-process (scar FramePipeline + channel ChannelBank, the nodes' own classes)."""
+    from nodes.channel import ChannelBank
+    from nodes.scar import FramePipeline
+    from nodes.scar_model import load_model
+    from somv2v.channel.api import ChannelParams
+    pipe = FramePipeline([(l, *l.split("-")) for l in links], load_model(None, 1), threads=1)
+    bank = ChannelBank(ChannelParams.load("high"))
+    out = {}
+    for stamp in sorted(scans_by_stamp):
+        for m in pipe.run(scans_by_stamp[stamp], stamp):
+            state, _ = bank.update(m)
+            out[(m.link, stamp)] = state
+    return out
+
+
+def by_stamp(scans, t0=0):
+    out = {}
+    for m in scans:
+        out.setdefault(m.header.stamp_ns - t0, {})[m.vehicle] = m
+    return out
+
+
+def native_msgs(native):
+    from nodes.lidar_sim import to_msg
+    return [to_msg(s, k) for v in native for k, s in enumerate(native[v])]
+
+
+def assert_same_states(a, b):
+    assert set(a) == set(b) and a
+    for k in a:
+        x, y = a[k], b[k]
+        assert len(x.delay_s) == len(y.delay_s) and np.array_equal(x.kind, y.kind), k
+        np.testing.assert_allclose(x.delay_s, y.delay_s, rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(x.gain, y.gain, rtol=1e-4, atol=1e-9)
+        np.testing.assert_allclose(x.doppler_hz, y.doppler_hz, rtol=1e-6, atol=1e-6)
+        for key in msgs.SUMMARY_KEYS:
+            assert np.isclose(x.summary[key], y.summary[key], rtol=1e-5, equal_nan=True), (k, key)
+
+
+@pytest.mark.parametrize("fmt", ["ros2-sqlite3", "ned-folder"])
+def test_imported_scans_give_the_native_channel_states(tmp_path, native, fmt):
+    out = tmp_path / "out.mcap"
+    if fmt == "ros2-sqlite3":
+        fx.write_rosbag(tmp_path / "in", native, 2, "sqlite3", "odom")
+        import_log([str(tmp_path / "in")], out, ImportOptions(topic_map=ROS_MAP, odom_map=ODOM_MAP, mount="0.3,0,1.2"))
+    else:
+        fx.write_ned_folder(tmp_path / "c1", native["Car1"])
+        fx.write_ned_folder(tmp_path / "c2", native["Car2"])
+        import_log([f"{tmp_path / 'c1'}=Car1", f"{tmp_path / 'c2'}=Car2"], out, ImportOptions(frame="ned"))
+    links = ["Car1-Car2", "Car2-Car1"]
+    assert_same_states(channel_states(by_stamp(imported(out)), links), channel_states(by_stamp(native_msgs(native)), links))
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_ros2_mcap_bag_through_the_full_graph_gives_the_native_channel_states(tmp_path, native):
+    """Import a ROS 2 (mcap) bag, replay it into scar + channel processes: the ChannelStates equal the native
+    scans' (computed in-process by the same classes)."""
+    from runtime.graph import GraphRun
+    fx.write_rosbag(tmp_path / "in", native, 2, "mcap", "tf")
+    out = tmp_path / "out.mcap"
+    rc = subprocess.run([sys.executable, "-m", "runtime.cli", "bag", "import", str(tmp_path / "in"), "-o", str(out),
+                         "--map", ROS_MAP], capture_output=True, text=True, timeout=120)
+    assert rc.returncode == 0, rc.stderr
+    links = ["Car1-Car2", "Car2-Car1"]
+    with GraphRun(links, channel_procs=1) as g:
+        g.wait_ready()
+        rp = g.replay(out, rate=0.5)
+        states, last, end = [], time.monotonic(), time.monotonic() + 120
+        while time.monotonic() < end:   # as GraphRun.collect, keeping the messages
+            r = g.sub.recv(0.1)
+            if r is not None:
+                states.append(r[1])
+                last = time.monotonic()
+            elif rp.poll() is not None and time.monotonic() - last > 2.0:
+                break
+        rp.wait(10)
+        log = g.log_text()
+    got = {(m.link, m.header.stamp_ns): m for m in states}
+    assert len(states) == len(got) == FRAMES * len(links), log[-2000:]
+    assert_same_states(got, channel_states(by_stamp(native_msgs(native)), links))
+
+
+# ---- bad input: one line, exit 2, nothing half-written ----------------------------------------------------
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "runtime.cli", "bag", "import", *map(str, args)],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_bad_inputs_stop_with_one_line(tmp_path, native):
+    fx.write_rosbag(tmp_path / "in", native, 2, "sqlite3", "odom")
+    (tmp_path / "junk.bag").write_bytes(b"#ROSBAG V2.0\nnot really")
+    folder = fx.write_pcd_folder(tmp_path / "pcd", native["Car1"])
+    lines = (folder / "poses.csv").read_text().splitlines()
+    (folder / "poses.csv").write_text("\n".join(lines[:-1]) + "\n")     # the last sweep has no pose
+    out = tmp_path / "out.mcap"
+    out.write_bytes(b"an older bag")
+    cases = [
+        ([tmp_path / "in", "-o", out, "--map", "/Car9/points=Car9", "--odom", ODOM_MAP], "topic /Car9/points is not in the bag"),
+        ([tmp_path / "in", "-o", out, "--map", "/Car1/odom=Car1"], "/Car1/odom is nav_msgs/msg/Odometry, not sensor_msgs/PointCloud2"),
+        ([tmp_path / "in", "-o", out, "--map", ROS_MAP], "no pose for Car1: no /tf in the bag and no --odom"),
+        ([tmp_path / "junk.bag", "-o", out, "--map", ROS_MAP], "not a readable ROS bag"),
+        ([f"{folder}=Car1", "-o", out], "no pose for 00004.pcd"),
+        ([tmp_path / "nothing", "-o", out], "no such file or folder"),
+        ([f"{folder}=Car1", "-o", out, "--origin", "here"], "origin 'here'"),
+    ]
+    for args, want in cases:
+        r = cli(*args)
+        assert r.returncode == 2, (args, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1 and want in r.stderr, (args, r.stderr)
+        assert "Traceback" not in r.stderr
+    assert out.read_bytes() == b"an older bag"                 # untouched
+    assert sorted(p.name for p in tmp_path.iterdir() if "partial" in p.name) == []
+
+
+def test_interrupted_import_leaves_no_bag(tmp_path, native, monkeypatch):
+    from somv2v.io import scans as scans_mod
+    fx.write_rosbag(tmp_path / "in", native, 2, "sqlite3", "odom")
+    real = scans_mod.records
+
+    def failing(*a, **k):
+        for i, r in enumerate(real(*a, **k)):
+            if i == 3:
+                raise LogFormatError("simulated failure halfway")
+            yield r
+    monkeypatch.setattr(scans_mod, "records", failing)
+    out = tmp_path / "out.mcap"
+    with pytest.raises(LogFormatError):
+        import_log([str(tmp_path / "in")], out, ImportOptions(topic_map=ROS_MAP, odom_map=ODOM_MAP))
+    assert not out.exists() and not [p for p in tmp_path.iterdir() if p.suffix == ".partial"]
