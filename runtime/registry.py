@@ -11,6 +11,7 @@ NODE_TYPES = {
     "channel": "nodes.channel:main",
     "recorder": "nodes.recorder:main",
     "monitor": "nodes.monitor:main",
+    "foxglove": "nodes.foxglove:main",
     # test and benchmark helpers
     "synthetic_lidar": "nodes.synthetic:lidar_main",
 }

@@ -1,0 +1,70 @@
+"""foxglove node: the live pipeline in Foxglove (a WebSocket server of foxglove-sdk, the `view` extra).
+
+Subscribes to /<vehicle>/lidar, /links/<link>/scatterers (or /density) and /links/<link>/channel,
+and serves them in Foxglove's well-known schemas (somv2v/view/publisher.py lists the topics).
+Open Foxglove, "Open connection", ws://127.0.0.1:8765, and import docs/foxglove/somv2v_layout.json.
+Parameters: host (127.0.0.1: loopback unless configured), port (8765), links ("all" or a list),
+scatterers (true: the channel node's sampled scatterers with class and cluster; false: the scar
+node's density maps only), max_points (30000 per cloud; 0 = every point), scenario (null = shipped).
+A message the view cannot build (non-finite pose, ...) is counted and skipped.
+"""
+from __future__ import annotations
+
+import logging
+
+from runtime.introspect import latency_ms
+from runtime.params import check_known, get
+from runtime.transport import Node
+
+log = logging.getLogger("foxglove")
+KNOWN = {"host", "port", "links", "scatterers", "max_points", "scenario"}
+
+
+def main(params, remaps, name, should_stop):
+    from somv2v.io.errors import need
+    from somv2v.world.scenario import load_scenario
+
+    from .scar import select_links
+    check_known(params, KNOWN, name)
+    foxglove = need("foxglove", "the foxglove node")
+    from somv2v.view.publisher import ViewPublisher
+    scenario = load_scenario(get(params, "scenario", None, str, name))
+    links = [l[0] for l in select_links(scenario, get(params, "links", "all", (str, list), name))]
+    vehicles = sorted({v for l in links for v in l.split("-", 1)})
+    host, port = get(params, "host", "127.0.0.1", str, name), get(params, "port", 8765, int, name)
+    use_scat = get(params, "scatterers", True, bool, name)
+    ctx = foxglove.Context()
+    server = foxglove.start_server(name="somv2v", host=host, port=port, context=ctx)
+    view = ViewPublisher(ctx, links, get(params, "max_points", 30000, int, name))
+    node = Node(name, remaps)
+    for v in vehicles:
+        node.subscribe(f"/{v}/lidar", "LidarScan", latest=True)
+    for l in links:
+        node.subscribe(f"/links/{l}/{'scatterers' if use_scat else 'density'}", "ScattererMap", latest=True)
+        node.subscribe(f"/links/{l}/channel", "ChannelState", latest=True)
+    log.info("Foxglove WebSocket on ws://%s:%d: %d vehicles, %d links", host, server.port, len(vehicles), len(links))
+    bad = 0
+    try:
+        while not should_stop():
+            items = node.poll(0.1)
+            scans = False
+            for topic, m, recv_ns in items:
+                try:
+                    kind = type(m).__name__
+                    if kind == "LidarScan":
+                        view.scan(m, recv_ns)
+                        scans = True
+                    elif kind == "ScattererMap":
+                        view.scatterers(m, recv_ns)
+                    else:
+                        view.channel(m, latency_ms(m, recv_ns), recv_ns)
+                except (ValueError, TypeError, OverflowError) as exc:
+                    bad += 1
+                    if bad <= 3 or bad % 100 == 0:
+                        log.warning("%s: skipped a message the view cannot show (#%d): %s", topic, bad, exc)
+            if scans:
+                view.frame_done(vehicles)
+    finally:
+        node.close()
+        view.close()
+        server.stop()

@@ -1,0 +1,82 @@
+"""Log somv2v messages to foxglove-sdk channels of one Context (a WebSocket server or an MCAP file sinks it).
+
+Topics (Foxglove side):
+  /tf                      foxglove.FrameTransforms   world -> each vehicle
+  /<vehicle>/points        foxglove.PointCloud        the scan, in the vehicle's frame
+  /scene/vehicles          foxglove.SceneUpdate       vehicles and link lines
+  /links/<link>/scene      foxglove.SceneUpdate       density grid, scatterers by class, clusters, VR, link
+  /links/<link>/summary    JSON (schema somv2v.LinkSummary)  K, delay spread, Doppler spread, path gain, latency
+"""
+from __future__ import annotations
+
+from . import scene
+
+SUMMARY_SCHEMA_NAME = "somv2v.LinkSummary"
+
+
+class ViewPublisher:
+    def __init__(self, context=None, links=(), max_points: int = 0):
+        import foxglove
+        from foxglove import channels as ch
+        self._fg, self._ch, self.context = foxglove, ch, context
+        self.links = list(links)
+        self.max_points = max_points
+        self._channels = {}
+        self.latest_scans = {}   # vehicle -> newest LidarScan
+        self._vehicles_stamp = None
+        self.counts = {"points": 0, "tf": 0, "vehicles": 0, "scene": 0, "summary": 0}
+
+    def _channel(self, topic, kind):
+        c = self._channels.get(topic)
+        if c is None:
+            kw = {"context": self.context} if self.context is not None else {}
+            if kind == "json":
+                schema = self._fg.Schema(name=SUMMARY_SCHEMA_NAME, encoding="jsonschema",
+                                         data=scene.summary_schema_bytes())
+                c = self._fg.Channel(topic, schema=schema, message_encoding="json", **kw)
+            else:
+                c = getattr(self._ch, kind)(topic, **kw)
+            self._channels[topic] = c
+        return c
+
+    def scan(self, msg, log_time_ns=None):
+        """A LidarScan: its cloud, its transform, and the vehicles scene."""
+        self.latest_scans[msg.vehicle] = msg
+        self._channel(f"/{msg.vehicle}/points", "PointCloudChannel").log(
+            scene.point_cloud(msg, self.max_points), log_time=log_time_ns)
+        self._channel("/tf", "FrameTransformsChannel").log(scene.frame_transforms([msg]), log_time=log_time_ns)
+        self.counts["points"] += 1
+        self.counts["tf"] += 1
+
+    def frame_done(self, vehicles, log_time_ns=None) -> bool:
+        """The vehicles and link lines, once per frame: when every vehicle's newest scan has the same, new stamp."""
+        scans = [self.latest_scans.get(v) for v in vehicles]
+        if not scans or any(s is None for s in scans):
+            return False
+        stamp = scans[0].header.stamp_ns
+        if any(s.header.stamp_ns != stamp for s in scans) or stamp == self._vehicles_stamp:
+            return False
+        self._vehicles_stamp = stamp
+        self._channel("/scene/vehicles", "SceneUpdateChannel").log(scene.vehicles_scene(scans, self.links),
+                                                                   log_time=log_time_ns)
+        self.counts["vehicles"] += 1
+        return True
+
+    def scatterers(self, smap, log_time_ns=None):
+        """A ScattererMap (with the channel node's sampled scatterers, or the scar node's density only)."""
+        self._channel(f"/links/{smap.link}/scene", "SceneUpdateChannel").log(scene.link_scene(smap),
+                                                                             log_time=log_time_ns)
+        self.counts["scene"] += 1
+
+    def channel(self, state, latency_ms=None, log_time_ns=None):
+        self._channel(f"/links/{state.link}/summary", "json").log(scene.summary(state, latency_ms),
+                                                                  log_time=log_time_ns)
+        self.counts["summary"] += 1
+
+    def close(self):
+        for c in self._channels.values():
+            try:
+                c.close()
+            except Exception:
+                pass
+        self._channels.clear()

@@ -1,0 +1,150 @@
+"""The live `foxglove` node, seen by a plain Foxglove WebSocket client (`websockets`, subprotocol
+foxglove.websocket.v1): advertisements, then PointCloud, SceneUpdate, FrameTransforms (protobuf, decoded
+from the advertised schemas) and the JSON link summaries, at the 10 Hz of the pipeline."""
+import base64
+import json
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("foxglove")
+websockets_sync = pytest.importorskip("websockets.sync.client")
+
+from runtime.graph import free_port  # noqa: E402
+from somv2v.view.decode import SchemaDecoder  # noqa: E402
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(180)]
+LINKS = ["Car1-Car2", "Car2-Car1"]
+SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
+
+
+@pytest.fixture()
+def live_graph(tmp_path):
+    port = free_port()
+    nodes = [{"node": "lidar_sim", "params": {"vtd": "high", "vehicles": ["Car1", "Car2"], "rate_hz": 10, "loop": True}},
+             {"node": "scar", "params": {"links": LINKS}},
+             {"node": "channel", "params": {"links": LINKS}},
+             {"node": "foxglove", "params": {"port": port, "links": LINKS, "max_points": 5000}}]
+    lf = tmp_path / "view.yaml"
+    lf.write_text(yaml.safe_dump({"master": "auto", "nodes": nodes}))
+    env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}", OMP_NUM_THREADS="1")
+    log = open(tmp_path / "launch.log", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "runtime.cli", "launch", str(lf)], env=env, stdout=log,
+                            stderr=subprocess.STDOUT)
+    try:
+        yield port, tmp_path / "launch.log"
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        log.close()
+
+
+def connect(port, timeout_s=60):
+    end = time.monotonic() + timeout_s
+    while True:
+        try:
+            # foxglove.websocket.v1 is the protocol's historical name; foxglove-sdk >= 0.2x serves it only as
+            # foxglove.sdk.v1 (same framing), so a client offers both
+            return websockets_sync.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS,
+                                           open_timeout=2, max_size=None)
+        except (OSError, TimeoutError):
+            if time.monotonic() > end:
+                raise
+            time.sleep(0.3)
+
+
+def test_websocket_client_decodes_the_live_view(live_graph):
+    port, log_path = live_graph
+    with connect(port) as ws:
+        got, channels = receive(ws, log_path)
+    check_view(got, channels)
+
+
+def receive(ws, log_path):
+    """Subscribe to every wanted channel as it is advertised; decode the messages of 3 s once all flow."""
+    assert ws.subprotocol in SUBPROTOCOLS
+    channels = {}
+    want = {"/tf", "/Car1/points", "/Car2/points", "/scene/vehicles"} | \
+        {f"/links/{l}/{k}" for l in LINKS for k in ("scene", "summary")}
+    subscribed = {}
+    dec = SchemaDecoder()
+    got = {}           # topic -> [(log_time, decoded)]
+    end = time.monotonic() + 90
+    window_end = None
+    while time.monotonic() < end:
+        try:
+            raw = ws.recv(timeout=1.0)
+        except TimeoutError:
+            continue
+        if isinstance(raw, str):
+            op = json.loads(raw)
+            if op["op"] == "advertise":
+                for c in op["channels"]:
+                    channels[c["id"]] = c
+                new = [c for c in op["channels"] if c["topic"] in want and c["id"] not in subscribed.values()]
+                subs = []
+                for c in new:
+                    sid = len(subscribed) + 1
+                    subscribed[c["topic"]] = c["id"]
+                    subs.append({"id": sid, "channelId": c["id"]})
+                    c["sub"] = sid
+                if subs:
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            continue
+        assert raw[0] == 0x01                                   # a message data frame
+        sid, log_time = struct.unpack_from("<IQ", raw, 1)
+        c = next(c for c in channels.values() if c.get("sub") == sid)
+        schema = base64.b64decode(c["schema"]) if c["encoding"] == "protobuf" else b""
+        msg = dec.decode(c["schemaName"], c["encoding"], schema, raw[13:])
+        got.setdefault(c["topic"], []).append((log_time, msg))
+        if window_end is None and set(got) >= want:
+            window_end = time.monotonic() + 3.0                 # every topic flows: count for 3 s more
+            for k in got:
+                got[k] = []
+        if window_end is not None and time.monotonic() > window_end:
+            break
+    assert window_end is not None, f"topics never seen: {sorted(want - set(got))}\n{log_path.read_text()[-2000:]}"
+    return got, channels
+
+
+def check_view(got, channels):
+    by_topic = {c["topic"]: c for c in channels.values()}
+    assert by_topic["/Car1/points"]["schemaName"] == "foxglove.PointCloud"
+    assert by_topic["/links/Car1-Car2/scene"]["schemaName"] == "foxglove.SceneUpdate"
+    assert by_topic["/tf"]["schemaName"] == "foxglove.FrameTransforms"
+    assert by_topic["/links/Car1-Car2/summary"]["encoding"] == "json"
+    assert json.loads(by_topic["/links/Car1-Car2/summary"]["schema"])["title"] == "somv2v.LinkSummary"
+    # the point cloud: float32 x, y, z in the vehicle's frame
+    pc = got["/Car1/points"][-1][1]
+    assert pc.frame_id == "Car1" and pc.point_stride == 12 and [f.name for f in pc.fields] == ["x", "y", "z"]
+    pts = np.frombuffer(pc.data, np.float32).reshape(-1, 3)
+    assert 1000 < len(pts) <= 5000 and np.isfinite(pts).all()
+    # the link scene: density grid, scatterers, clusters, VR ellipse
+    su = got["/links/Car1-Car2/scene"][-1][1]
+    ids = {e.id for e in su.entities}
+    assert ids == {f"Car1-Car2/{k}" for k in ("density", "scatterers", "clusters", "vr")}
+    vr = next(e for e in su.entities if e.id == "Car1-Car2/vr")
+    assert len(vr.lines[0].points) == 72
+    tf = got["/tf"][-1][1]
+    assert {t.child_frame_id for t in tf.transforms} <= {"Car1", "Car2"} and tf.transforms[0].parent_frame_id == "world"
+    s = got["/links/Car1-Car2/summary"][-1][1]
+    assert s["link"] == "Car1-Car2" and s["n_paths"] >= 1 and s["latency_ms"] > 0
+    for key in ("k_factor_db", "rms_delay_spread_ns", "doppler_spread_hz", "path_gain_db", "distance_m"):
+        assert key in s
+    # 10 Hz: 3 s of the window hold ~30 summaries per link (the simulator re-anchors if it falls behind)
+    rates = {t: len(v) / 3.0 for t, v in got.items()}
+    print("rates (Hz):", {t: round(r, 1) for t, r in sorted(rates.items())})
+    for l in LINKS:
+        assert rates[f"/links/{l}/summary"] >= 8.0, rates
+        assert rates[f"/links/{l}/scene"] >= 8.0, rates
+    assert rates["/Car1/points"] >= 8.0 and 8.0 <= rates["/scene/vehicles"] <= 11.0, rates
