@@ -29,6 +29,7 @@ def register(bsub):
                     help="with --origin first: the first sensor's height above the ground plane z = 0")
     im.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"])
     im.set_defaults(func=_import)
+    register_export(bsub)
 
 
 def _import(args):
@@ -38,4 +39,26 @@ def _import(args):
     print(f"wrote {r['scans']} scans ({r['frames']} frames x {', '.join(r['vehicles'])}; {r['dropped_ticks']} ticks "
           f"left out beyond {opt.max_skew_ms:g} ms skew) to {args.output} in {r['total_s']:.2f} s "
           f"({r['log_seconds'] / max(r['total_s'], 1e-9):.0f}x real time)")
+    return 0
+
+
+def register_export(bsub):
+    ex = bsub.add_parser("export", help="a somv2v bag -> a Foxglove MCAP (--foxglove) or a ROS 2 bag (--ros2)")
+    ex.add_argument("bag")
+    g = ex.add_mutually_exclusive_group(required=True)
+    g.add_argument("--foxglove", metavar="OUT.mcap", help="MCAP in Foxglove's well-known schemas (protobuf) + JSON summaries")
+    g.add_argument("--ros2", metavar="OUT_DIR", help="a ROS 2 bag: PointCloud2, Odometry, /tf, somv2v_msgs ChannelState / ScattererMap")
+    ex.add_argument("--storage", default="mcap", choices=["mcap", "sqlite3"], help="--ros2 storage plugin")
+    ex.add_argument("--max-points", type=int, default=0, help="--foxglove: at most this many points per cloud (0 = all)")
+    ex.set_defaults(func=_export)
+
+
+def _export(args):
+    from .bag_export import export_foxglove, export_ros2
+    if args.foxglove:
+        counts = export_foxglove(args.bag, args.foxglove, args.max_points)
+        print(f"wrote {args.foxglove}: " + ", ".join(f"{v} {k}" for k, v in counts.items() if v))
+    else:
+        counts = export_ros2(args.bag, args.ros2, args.storage)
+        print(f"wrote {args.ros2} ({args.storage}): {sum(counts.values())} messages on {len(counts)} topics")
     return 0

@@ -1,0 +1,91 @@
+"""`somv2v bag export`: a somv2v bag -> a Foxglove MCAP (well-known schemas) or a ROS 2 bag.
+
+Both are written beside the output under a temporary name and renamed once complete.
+Foxglove: the same topics and schemas as the live `foxglove` node (somv2v/view/publisher.py),
+log time = the message's publish time in the bag. A ChannelState's latency is written when
+the bag was recorded live (its log time is then the recorder's receive time).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import msgs
+from somv2v.io.errors import LogFormatError, need
+
+from .bag import read_bag
+
+
+def _messages(bag, topics=None):
+    """(topic, message, publish_time_ns, log_time_ns) of the somv2v messages of a bag, skipping malformed ones."""
+    bad = 0
+    for m in read_bag(bag, topics):
+        try:
+            yield m.topic, msgs.decode(m.payload), m.publish_time_ns, m.log_time_ns
+        except msgs.MessageError:
+            bad += 1
+
+
+def export_foxglove(bag, output, max_points: int = 0) -> dict:
+    foxglove = need("foxglove", "bag export --foxglove")
+    from somv2v.view.publisher import ViewPublisher
+    out = Path(output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rows = list(_messages(bag))
+    if not rows:
+        raise LogFormatError(f"bag {bag}: no somv2v messages to export")
+    vehicles = sorted({m.vehicle for _, m, _, _ in rows if type(m).__name__ == "LidarScan"})
+    links = sorted({m.link for _, m, _, _ in rows if type(m).__name__ != "LidarScan"})
+    sampled = {m.link for t, m, _, _ in rows if t.endswith("/scatterers")}
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent)
+    os.close(fd)
+    try:
+        ctx = foxglove.Context()
+        writer = foxglove.open_mcap(tmp, allow_overwrite=True, context=ctx)
+        view = ViewPublisher(ctx, links or _links_of(vehicles), max_points)
+        for topic, m, t_pub, t_log in rows:
+            kind = type(m).__name__
+            if kind == "LidarScan":
+                view.scan(m, t_pub)
+                view.frame_done(vehicles, t_pub)
+            elif kind == "ScattererMap":
+                # a link's sampled scatterers (channel node) when the bag has them, else ScaR's density map
+                if topic.endswith("/scatterers") or m.link not in sampled:
+                    view.scatterers(m, t_pub)
+            elif kind == "ChannelState":
+                first = min((s.pub_time_ns for s in m.sources), default=0)
+                live = first > 0 and t_log > first and t_log != t_pub
+                view.channel(m, (t_log - first) / 1e6 if live else None, t_pub)
+        counts = dict(view.counts)
+        view.close()
+        writer.close()
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return counts
+
+
+def _links_of(vehicles):
+    return [f"{a}-{b}" for a in vehicles for b in vehicles if a != b]
+
+
+def export_ros2(bag, output, storage: str = "mcap") -> dict:
+    from somv2v.io.ros2_export import write_ros2
+    out = Path(output)
+    if out.exists():
+        raise LogFormatError(f"{out}: exists (a ROS 2 bag is a new directory; remove it first)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmpdir = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        inner = tmpdir / out.name
+        counts = write_ros2(inner, ((t, m, tp) for t, m, tp, _ in _messages(bag)))
+        if not counts:
+            raise LogFormatError(f"bag {bag}: no somv2v messages to export")
+        # rosbag2 names its storage file after the directory: keep that name when moving it into place
+        os.replace(inner, out)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+    return counts
