@@ -72,6 +72,20 @@ def test_pointcloud2_layouts_decode_from_offsets():
     assert np.array_equal(got, pts[np.isfinite(pts).all(1)]) and len(rec)
 
 
+@pytest.mark.parametrize("ros1", [False, True])
+def test_header_read_without_deserializing_matches_rosbags(ros1):
+    """The importer's first pass reads only a cloud's stamp and frame from its bytes."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from somv2v.io.rosbag import _cloud_header
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    scan = fx.simulated(("Car1", "Car2"), FRAMES)["Car2"][3]
+    msg = fx.cloud_msg(ts, scan, "car2/velodyne", fx.VELODYNE_LAYOUT, ros1)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1_700_000_123, 456_789_012
+    raw = (ts.serialize_ros1 if ros1 else ts.serialize_cdr)(msg, "sensor_msgs/msg/PointCloud2")
+    assert _cloud_header(raw, ros1) == (1_700_000_123_456_789_012, "car2/velodyne")
+
+
 def test_pointcloud2_without_z_names_the_layout():
     from somv2v.io.pointcloud2 import xyz
     msg = {"fields": [{"name": "x", "offset": 0, "datatype": 7, "count": 1},

@@ -21,7 +21,7 @@ import numpy as np
 from .errors import LogFormatError, need
 from .frames import frd_points_to_flu, ned_pose_to_enu, ned_vector_to_enu, pose_matrix
 from .kitti import read_bin
-from .timeline import SensorFrame
+from .timeline import FileLoader, SensorFrame
 
 EXTENSIONS = (".pcd", ".ply", ".txt", ".xyz", ".bin")
 POSE_NAMES = ("poses.csv", "poses.txt", "pose.csv")
@@ -119,6 +119,8 @@ def read_folder(folder, poses=None, frame: str = "rep103", rate_in_hz: float | N
         rate = rate_in_hz or (20.0 if frame == "ned" else 10.0)
         stamps = np.round(np.arange(n) * 1e9 / rate).astype(np.int64)
     has_v = {"vx", "vy", "vz"} <= set(cols)
+    # the points are read only for the sweeps kept on the frame clock (and converted at the edge)
+    loader = FileLoader((lambda f: frd_points_to_flu(read_cloud(f))) if frame == "ned" else read_cloud)
     out = []
     for f, i in zip(files, rows):
         t = (cols["x"][i], cols["y"][i], cols["z"][i])
@@ -129,10 +131,9 @@ def read_folder(folder, poses=None, frame: str = "rep103", rate_in_hz: float | N
                 T = pose_matrix(t, (cols["qx"][i], cols["qy"][i], cols["qz"][i], cols["qw"][i]))
             except ValueError as exc:
                 raise LogFormatError(f"{pf}: row {i + 1}: {exc}") from None
-        pts = read_cloud(f)
         vel = np.array([cols["vx"][i], cols["vy"][i], cols["vz"][i]]) if has_v else None
         if frame == "ned":
-            T, pts = ned_pose_to_enu(T), frd_points_to_flu(pts)
+            T = ned_pose_to_enu(T)
             vel = ned_vector_to_enu(vel) if vel is not None else None
-        out.append(SensorFrame(int(stamps[i]), pts, T, vel, str(f)))
+        out.append(SensorFrame(int(stamps[i]), None, T, vel, str(f), loader, f))
     return out

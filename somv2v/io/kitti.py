@@ -19,7 +19,7 @@ import numpy as np
 
 from .errors import LogFormatError
 from .frames import pose_matrix
-from .timeline import SensorFrame
+from .timeline import FileLoader, SensorFrame
 
 EARTH_RADIUS_M = 6378137.0
 
@@ -107,8 +107,9 @@ def read_raw(seq_dir) -> list[SensorFrame]:
     velo_in_imu = np.linalg.inv(_rt(_calib_file(calib), calib)) if calib else np.eye(4)
     from .timeline import PoseTrack
     track = PoseTrack(o_stamps, imu, vel, name=f"{odir}")
-    return [SensorFrame(int(stamps[i]), read_bin(b), track.at(int(stamps[i])) @ velo_in_imu,
-                        track.velocity(int(stamps[i])), str(b)) for i, b in enumerate(bins)]
+    loader = FileLoader(read_bin)
+    return [SensorFrame(int(stamps[i]), None, track.at(int(stamps[i])) @ velo_in_imu,
+                        track.velocity(int(stamps[i])), str(b), loader, b) for i, b in enumerate(bins)]
 
 
 def read_odometry(seq_dir, poses_file=None) -> list[SensorFrame]:
@@ -135,9 +136,10 @@ def read_odometry(seq_dir, poses_file=None) -> list[SensorFrame]:
     if len(P) < len(bins) or len(times) < len(bins):
         raise LogFormatError(f"{d}: {len(bins)} scans but {len(P)} poses and {len(times)} times")
     Tr_inv = np.linalg.inv(Tr)
+    loader = FileLoader(read_bin)
     out = []
     for i, b in enumerate(bins):
         cam = np.vstack([P[i].reshape(3, 4), [0, 0, 0, 1]])
         # velo_0 <- cam_0 <- cam_i <- velo_i: the world is the first LiDAR frame (REP 103)
-        out.append(SensorFrame(int(round(times[i] * 1e9)), read_bin(b), Tr_inv @ cam @ Tr, None, str(b)))
+        out.append(SensorFrame(int(round(times[i] * 1e9)), None, Tr_inv @ cam @ Tr, None, str(b), loader, b))
     return out

@@ -12,9 +12,31 @@ import numpy as np
 from .errors import LogFormatError, need
 from .folder import read_pose_table
 from .frames import pose_matrix
-from .timeline import PoseTrack, SensorFrame, attach_poses
+from .timeline import Loader, PoseTrack, SensorFrame, attach_poses
 
 MODELS = ("VLP16", "PuckLite", "PuckHiRes", "HDL32E", "VLP32A", "VLP32B", "VLP32C", "VLS128", "AlphaPrime")
+
+
+class PcapLoader(Loader):
+    def __init__(self, path, cfg, model):
+        self.path, self.cfg, self.model = path, cfg, model
+
+    def sweeps(self):
+        import velodyne_decoder as vd
+        try:
+            for i, (stamp, pts) in enumerate(vd.read_pcap(str(self.path), self.cfg)):
+                xyz = np.ascontiguousarray(np.asarray(pts)[:, :3], np.float32)
+                t = getattr(stamp, "device", None) or getattr(stamp, "host", stamp)   # velodyne-decoder 3: TimePair
+                yield i, int(round(float(t) * 1e9)), xyz[np.isfinite(xyz).all(1)]
+        except Exception as exc:
+            raise LogFormatError(f"{self.path}: not a readable Velodyne {self.model} capture "
+                                 f"({type(exc).__name__}: {exc})") from None
+
+    def stream(self, keys):
+        want = set(keys)
+        for i, _, pts in self.sweeps():
+            if i in want:
+                yield i, pts
 
 
 def read(path, model: str = "VLP16", poses=None, fixed_pose=None, mount=None) -> list[SensorFrame]:
@@ -26,18 +48,15 @@ def read(path, model: str = "VLP16", poses=None, fixed_pose=None, mount=None) ->
         raise LogFormatError(f"Velodyne model {model!r}: use one of {', '.join(MODELS)}")
     m = getattr(vd.Model, model)
     cfg = vd.Config(model=m, calibration=vd.Calibration.default_calibs.get(m))
-    frames = []
-    try:
-        for stamp, pts in vd.read_pcap(str(p), cfg):
-            xyz = np.ascontiguousarray(np.asarray(pts)[:, :3], np.float32)
-            t = getattr(stamp, "device", None) or getattr(stamp, "host", stamp)   # velodyne-decoder 3: TimePair
-            frames.append(SensorFrame(int(round(float(t) * 1e9)), xyz[np.isfinite(xyz).all(1)], source=str(p)))
-    except Exception as exc:
-        raise LogFormatError(f"{p}: not a readable Velodyne {model} capture ({type(exc).__name__}: {exc})") from None
+    loader = PcapLoader(p, cfg, model)
+    frames, sizes = [], []
+    for i, stamp, pts in loader.sweeps():   # first pass: stamps and sizes only; points are read again if kept
+        frames.append(SensorFrame(stamp, None, source=str(p), loader=loader, key=i))
+        sizes.append(len(pts))
     if not frames:
         raise LogFormatError(f"{p}: no Velodyne {model} sweeps in the capture")
     # the decoder flushes the capture's last, unfinished revolution too: it is not a sweep
-    if len(frames) > 2 and len(frames[-1].points) < 0.9 * np.median([len(f.points) for f in frames[:-1]]):
+    if len(frames) > 2 and sizes[-1] < 0.9 * np.median(sizes[:-1]):
         frames.pop()
     if poses:
         cols = read_pose_table(poses)

@@ -48,15 +48,26 @@ def xyz(msg, where: str = "PointCloud2") -> np.ndarray:
             or row_step < width * step or len(buf) < row_step * (height - 1) + width * step:
         raise LogFormatError(f"{where}: inconsistent PointCloud2 layout (point_step {step}, row_step {row_step}, "
                              f"{width}x{height} points, {len(buf)} bytes)")
-    dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": step})
-    rows = []
-    for r in range(height):
-        rows.append(np.frombuffer(buf, dtype, count=width, offset=r * row_step))
-    a = rows[0] if height == 1 else np.concatenate(rows)
-    out = np.empty((len(a), 3), np.float32)
-    out[:, 0], out[:, 1], out[:, 2] = a["x"], a["y"], a["z"]
-    return out[np.isfinite(out).all(1)]
-
+    n_bytes = row_step * (height - 1) + width * step
+    if height > 1 and row_step != width * step:   # padded rows: drop the padding first
+        buf = np.ascontiguousarray(np.lib.stride_tricks.as_strided(buf, (height, width * step), (row_step, 1))).ravel()
+    else:
+        buf = buf[:n_bytes]
+    n = width * height
+    if formats == [endian + "f4"] * 3 and offsets[1] == offsets[0] + 4 and offsets[2] == offsets[0] + 8 \
+            and step % 4 == 0 and offsets[0] % 4 == 0:
+        # the common case (x, y, z float32 side by side): one strided copy out of a float32 view
+        f = np.frombuffer(buf, endian + "f4", count=n * step // 4).reshape(n, step // 4)
+        j = offsets[0] // 4
+        out = np.ascontiguousarray(f[:, j:j + 3], dtype=np.float32)
+    else:
+        dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": step})
+        a = np.frombuffer(buf, dtype, count=n)
+        out = np.empty((n, 3), np.float32)
+        out[:, 0], out[:, 1], out[:, 2] = a["x"], a["y"], a["z"]
+    # one pass to find non-finite points (a sum is non-finite iff a coordinate is); dense clouds skip the copy
+    ok = np.isfinite(out[:, 0] + out[:, 1] + out[:, 2])
+    return out if ok.all() else out[ok]
 
 def fields_xyz(extra: dict | None = None):
     """[(name, offset, datatype, count)] for float32 x, y, z then the extra {name: numpy dtype} fields."""

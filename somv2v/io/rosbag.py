@@ -18,7 +18,7 @@ import numpy as np
 from .errors import LogFormatError, need
 from .frames import pose_matrix
 from .pointcloud2 import xyz
-from .timeline import PoseTrack, SensorFrame, attach_poses
+from .timeline import Loader, PoseTrack, SensorFrame, attach_poses
 
 CLOUD = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/PointCloud2")
 ODOM = ("nav_msgs/msg/Odometry", "nav_msgs/Odometry")
@@ -73,6 +73,43 @@ class TfTree:
         return T
 
 
+def _cloud_header(raw, ros1: bool):
+    """(stamp_ns, frame_id) from the serialized bytes of a message that starts with std_msgs/Header,
+    without deserializing its (large) point data; None if the bytes do not look like one."""
+    import struct
+    b = memoryview(raw)
+    try:
+        if ros1:                      # seq, secs, nsecs, string (uint32 length, no NUL)
+            _, sec, nsec, n = struct.unpack_from("<IIII", b, 0)
+            return sec * 1_000_000_000 + nsec, bytes(b[16:16 + n]).decode()
+        if b[1] not in (0, 1):        # CDR encapsulation: 0x0000 big-endian, 0x0001 little-endian
+            return None
+        e = "<" if b[1] == 1 else ">"
+        sec, nsec, n = struct.unpack_from(e + "iII", b, 4)
+        return sec * 1_000_000_000 + nsec, bytes(b[16:16 + n]).rstrip(b"\0").decode()
+    except (struct.error, UnicodeDecodeError):
+        return None
+
+
+class RosCloudLoader(Loader):
+    """The second read of a bag: decode only the PointCloud2 messages the frame clock kept."""
+
+    def __init__(self, path, topics):
+        self.path, self.topics = path, set(topics)
+
+    def stream(self, keys):
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+        want = set(keys)
+        count = {}
+        with AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+            conns = [c for c in reader.connections if c.topic in self.topics]
+            for conn, _t, raw in reader.messages(connections=conns):
+                i = count[conn.topic] = count.get(conn.topic, -1) + 1
+                if (conn.topic, i) in want:
+                    yield (conn.topic, i), xyz(reader.deserialize(raw, conn.msgtype), f"{self.path}: {conn.topic}")
+
+
 def _parse_map(text_or_dict, what: str) -> dict:
     if isinstance(text_or_dict, dict):
         return dict(text_or_dict)
@@ -83,6 +120,18 @@ def _parse_map(text_or_dict, what: str) -> dict:
             raise LogFormatError(f"{what} {item!r}: use /topic=Vehicle[,/topic=Vehicle]")
         out[topic.strip()] = vehicle.strip()
     return out
+
+
+def _is_ros1(conn) -> bool:
+    # rosbags' connections of a ROS 1 bag carry a Ros1 extension (md5sum, callerid)
+    return type(conn.ext).__name__.startswith("ConnectionExtRosbag1")
+
+
+def _deserialize(reader, raw, conn, path):
+    try:
+        return reader.deserialize(raw, conn.msgtype)
+    except Exception as exc:
+        raise LogFormatError(f"{path}: {conn.topic}: undecodable message ({exc})") from None
 
 
 def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: np.ndarray | None = None):
@@ -116,20 +165,27 @@ def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: 
         want = set(clouds) | set(odoms) | set(tf_topics)
         frames = {v: [] for v in clouds.values()}
         cloud_frame = {}
+        count = {}
+        loader = RosCloudLoader(p, clouds)
         odom_rows = {v: ([], [], []) for v in odoms.values()}
         tf = TfTree()
         conns = [c for c in reader.connections if c.topic in want]
         for conn, _t, raw in reader.messages(connections=conns):
-            try:
-                msg = reader.deserialize(raw, conn.msgtype)
-            except Exception as exc:
-                raise LogFormatError(f"{path}: {conn.topic}: undecodable message ({exc})") from None
             if conn.topic in clouds:
+                # first pass: stamps only (the points are decoded in the second pass, for kept frames);
+                # the first cloud of a topic is decoded in full, to stop at a bad layout right away
                 v = clouds[conn.topic]
-                frames[v].append(SensorFrame(_stamp(msg.header), xyz(msg, f"{path}: {conn.topic}"),
-                                             source=conn.topic))
-                cloud_frame.setdefault(v, msg.header.frame_id.lstrip("/"))
-            elif conn.topic in odoms:
+                i = count[conn.topic] = count.get(conn.topic, -1) + 1
+                head = None if i == 0 else _cloud_header(raw, _is_ros1(conn))
+                if head is None:
+                    msg = _deserialize(reader, raw, conn, path)
+                    xyz(msg, f"{path}: {conn.topic}")
+                    head = (_stamp(msg.header), msg.header.frame_id)
+                frames[v].append(SensorFrame(head[0], None, source=conn.topic, loader=loader, key=(conn.topic, i)))
+                cloud_frame.setdefault(v, head[1].lstrip("/"))
+                continue
+            msg = _deserialize(reader, raw, conn, path)
+            if conn.topic in odoms:
                 st, po, ve = odom_rows[odoms[conn.topic]]
                 pp, tw = msg.pose.pose, msg.twist.twist
                 T = pose_matrix((pp.position.x, pp.position.y, pp.position.z),

@@ -1,6 +1,7 @@
 """Aligned sensor frames -> the fields of somv2v LidarScans (level points, x/y/z/yaw pose, velocity)."""
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +50,41 @@ def world_origin(aligned: Aligned, origin, sensor_height_m: float = DEFAULT_SENS
     return np.asarray(origin, float)
 
 
+class _LazyPoints:
+    """Points of the kept frames, read through their loaders in tick order; each kept only until its last use."""
+
+    def __init__(self, aligned: Aligned, vehicles):
+        self.keys, self.uses = {}, Counter()
+        for k in range(len(aligned.stamps_ns)):
+            for v in vehicles:
+                f = aligned.frames[v][k]
+                if f.points is None:
+                    self.keys.setdefault(id(f.loader), (f.loader, []))[1].append(f.key)
+                    self.uses[(id(f.loader), f.key)] += 1
+        self.streams, self.pending = {}, {}
+
+    def of(self, f):
+        if f.points is not None:
+            return f.points
+        lid = id(f.loader)
+        if lid not in self.streams:
+            loader, keys = self.keys[lid]
+            self.streams[lid] = loader.stream(keys)
+        while (lid, f.key) not in self.pending:
+            try:
+                key, pts = next(self.streams[lid])
+            except StopIteration:
+                raise LogFormatError(f"{f.source}: the frame at t = {f.stamp_ns / 1e9:.3f} s was not there "
+                                     "when read again") from None
+            if (lid, key) in self.uses:
+                self.pending[(lid, key)] = pts
+        pts = self.pending[(lid, f.key)]
+        self.uses[(lid, f.key)] -= 1
+        if self.uses[(lid, f.key)] == 0:
+            del self.pending[(lid, f.key)]
+        return pts
+
+
 def records(aligned: Aligned, origin=None, sensor_height_m: float = DEFAULT_SENSOR_HEIGHT_M):
     """Yield ScanRecords frame by frame (every vehicle of a tick, then the next tick)."""
     for v, fr in aligned.frames.items():
@@ -59,10 +95,11 @@ def records(aligned: Aligned, origin=None, sensor_height_m: float = DEFAULT_SENS
         velocities_from_poses(fr)
     o = world_origin(aligned, origin, sensor_height_m)
     vehicles = sorted(aligned.frames)
+    points = _LazyPoints(aligned, vehicles)
     for k, stamp in enumerate(aligned.stamps_ns):
         for v in vehicles:
             f = aligned.frames[v][k]
-            pts, pose4 = level(f.points, f.pose)
+            pts, pose4 = level(points.of(f), f.pose)
             pose4[:3] -= o
             if not np.isfinite(pose4).all() or not np.isfinite(f.velocity).all():
                 raise LogFormatError(f"vehicle {v}: pose or velocity is not finite at t = {f.stamp_ns / 1e9:.3f} s")

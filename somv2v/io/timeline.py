@@ -20,10 +20,31 @@ from .errors import LogFormatError
 @dataclass
 class SensorFrame:
     stamp_ns: int
-    points: np.ndarray          # float32 [N, 3], sensor frame (REP 103)
+    points: np.ndarray | None   # float32 [N, 3], sensor frame (REP 103); None = read later by `loader`
     pose: np.ndarray | None = None      # float64 4x4 sensor -> world, or None (from a PoseTrack)
     velocity: np.ndarray | None = None  # float64 [3] world frame m/s, or None (from poses)
     source: str = ""            # file / topic the frame came from (for messages)
+    loader: object = None       # a Loader that yields this frame's points by `key`, for frames kept on the clock
+    key: object = None
+
+
+class Loader:
+    """Reads the points of the frames that alignment kept, only then: a long log never sits in memory.
+
+    stream(keys) yields (key, points) for the keys given (in that order for files; in log order for a
+    bag that is read through once more)."""
+
+    def stream(self, keys):
+        raise NotImplementedError
+
+
+class FileLoader(Loader):
+    def __init__(self, read):
+        self.read = read
+
+    def stream(self, keys):
+        for k in dict.fromkeys(keys):   # each file once, in the order asked
+            yield k, self.read(k)
 
 
 @dataclass
