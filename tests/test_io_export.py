@@ -131,3 +131,10 @@ def test_export_bad_input_is_one_line(tmp_path, full_bag):
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and want in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "o.mcap").exists()
+
+
+def test_view_figure_renders_from_the_exported_mcap_alone(tmp_path, full_bag):
+    from somv2v.view.figure import render
+    export_foxglove(full_bag[0], tmp_path / "view.mcap")
+    out = render(tmp_path / "view.mcap", tmp_path / "view.png", "Car1-Car2")
+    assert out.stat().st_size > 20_000
