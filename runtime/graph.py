@@ -56,13 +56,14 @@ class Received:
 
 
 class GraphRun:
-    def __init__(self, links, model=None, channel_procs=2, scar_params=None, log_path=None):
+    def __init__(self, links, model=None, channel_procs=2, scar_params=None, log_path=None, extra_nodes=()):
         self.links = list(links)
         self.uri = f"tcp://127.0.0.1:{free_port()}"
         self.env = dict(os.environ, SOMV2V_MASTER_URI=self.uri, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
         chans = split(self.links, max(1, min(channel_procs, len(self.links))))
         nodes = [{"node": "scar", "params": {"links": self.links, "model": model, **(scar_params or {})}}]
         nodes += [{"node": "channel", "name": f"channel_{i}", "params": {"links": c}} for i, c in enumerate(chans)]
+        nodes += list(extra_nodes)   # launch-file entries started beside the graph (e.g. the foxglove view)
         self.tmp = tempfile.TemporaryDirectory(prefix="somv2v_graph_")
         self.launch_file = Path(self.tmp.name) / "graph.yaml"
         self.launch_file.write_text(yaml.safe_dump({"master": "auto", "nodes": nodes}))

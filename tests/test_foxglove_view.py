@@ -101,7 +101,8 @@ def receive(ws, log_path):
                 if subs:
                     ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
             continue
-        assert raw[0] == 0x01                                   # a message data frame
+        if raw[0] != 0x01:       # not a message data frame (the sdk.v1 protocol has other binary ops)
+            continue
         sid, log_time = struct.unpack_from("<IQ", raw, 1)
         c = next(c for c in channels.values() if c.get("sub") == sid)
         schema = base64.b64decode(c["schema"]) if c["encoding"] == "protobuf" else b""
