@@ -17,7 +17,9 @@ import numpy as np
 from .errors import LogFormatError, need
 from .pointcloud2 import pack_xyz
 
-MSG_DIR = Path(__file__).resolve().parents[2] / "msgs" / "ros2" / "somv2v_msgs" / "msg"
+import msgs as _msgs
+
+MSG_DIR = Path(_msgs.__file__).resolve().parent / "ros2" / "somv2v_msgs" / "msg"   # package data of msgs
 CUSTOM = ("Source", "ChannelState", "ScattererMap")
 
 

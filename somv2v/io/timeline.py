@@ -140,6 +140,10 @@ def align(per_vehicle: dict[str, list[SensorFrame]], rate_hz: float = 10.0, max_
             raise LogFormatError(f"vehicle {v}: no LiDAR frames in the input")
         fr.sort(key=lambda f: f.stamp_ns)
         stamps[v] = np.array([f.stamp_ns for f in fr], np.int64)
+        n_same = len(fr) - len(np.unique(stamps[v]))
+        if len(fr) > 1 and n_same * 2 >= len(fr):
+            raise LogFormatError(f"vehicle {v}: {n_same + 1} of {len(fr)} sweeps share a stamp "
+                                 f"({fr[0].source or 'its input'}: header stamps unset?)")
     period = int(round(1e9 / rate_hz))
     t0 = max(int(s[0]) for s in stamps.values()) if start_ns is None else int(start_ns)
     t_end = min(int(s[-1]) for s in stamps.values())
