@@ -39,6 +39,8 @@ VELODYNE_LAYOUT = {"names": ["x", "y", "z", "intensity", "ring", "time"],
 # another one: intensity first, x y z as float32 but big-endian and spread out
 ODD_LAYOUT = {"names": ["intensity", "x", "y", "z"], "formats": [">u1", ">f4", ">f4", ">f4"],
               "offsets": [0, 4, 12, 20], "itemsize": 28}
+# a range image's layout: no z (an unknown layout for somv2v)
+NO_Z_LAYOUT = {"names": ["x", "y", "range"], "formats": ["<f4", "<f4", "<f4"], "offsets": [0, 4, 8], "itemsize": 12}
 _DT = {"<f4": 7, ">f4": 7, "<u2": 4, ">u1": 2, "<f8": 8}
 
 
@@ -46,7 +48,8 @@ def cloud_msg(ts, scan, frame_id, layout=VELODYNE_LAYOUT, ros1=False):
     dt = np.dtype(layout)
     rec = np.zeros(len(scan.points), dt)
     for i, c in enumerate("xyz"):
-        rec[c] = scan.points[:, i]
+        if c in dt.names:
+            rec[c] = scan.points[:, i]
     if "ring" in dt.names:
         rec["ring"] = scan.ring
     PointField = ts.types["sensor_msgs/msg/PointField"]

@@ -149,3 +149,22 @@ def check_view(got, channels):
         assert rates[f"/links/{l}/summary"] >= 8.0, rates
         assert rates[f"/links/{l}/scene"] >= 8.0, rates
     assert rates["/Car1/points"] >= 8.0 and 8.0 <= rates["/scene/vehicles"] <= 11.0, rates
+
+
+def test_the_committed_layout_shows_what_the_view_publishes():
+    from pathlib import Path
+
+    from runtime.client import all_link_names
+    from somv2v.view.scene import SUMMARY_SCHEMA
+    layout = json.loads((Path(__file__).resolve().parents[1] / "docs/foxglove/somv2v_layout.json").read_text())
+    cfg = layout["configById"]
+    published = {"/scene/vehicles"} | {f"/Car{i}/points" for i in range(1, 7)} | \
+        {f"/links/{l}/scene" for l in all_link_names()}
+    three_d = next(v for k, v in cfg.items() if k.startswith("3D!"))
+    assert set(three_d["topics"]) <= published and three_d["followTf"] == "world"
+    plots = [v for k, v in cfg.items() if k.startswith("Plot!")]
+    assert len(plots) == 5
+    for p in plots:
+        for path in p["paths"]:
+            topic, field = path["value"].rsplit(".", 1)
+            assert topic.startswith("/links/") and topic.endswith("/summary") and field in SUMMARY_SCHEMA["properties"]
