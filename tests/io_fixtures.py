@@ -101,7 +101,7 @@ def tf_msg(ts, stamp_ns, parent, child, T, ros1=False):
 MOUNT = np.array([[1, 0, 0, 0.3], [0, 1, 0, 0.0], [0, 0, 1, 1.2], [0, 0, 0, 1.0]])  # body -> lidar
 
 
-def write_rosbag(path, scans, version=2, storage="sqlite3", poses="odom", layout=VELODYNE_LAYOUT):
+def write_rosbag(path, scans, version=2, storage="sqlite3", poses="odom", layout=VELODYNE_LAYOUT, zero_quat_at=None):
     """A ROS bag of /<v>/points (+ /<v>/odom or /tf with a static base->lidar on /tf_static)."""
     from rosbags.typesys import Stores, get_typestore
     ros1 = version == 1
@@ -134,7 +134,11 @@ def write_rosbag(path, scans, version=2, storage="sqlite3", poses="odom", layout
                 s = ss[k]
                 t = int(s.stamp_ns) + 1
                 if poses == "odom":
-                    put(f"/{v}/odom", "nav_msgs/msg/Odometry", odom_msg(ts, s, f"{v}/base_link", MOUNT, ros1), t)
+                    om = odom_msg(ts, s, f"{v}/base_link", MOUNT, ros1)
+                    if k == zero_quat_at:   # a broken pose: not a rotation
+                        q = om.pose.pose.orientation
+                        q.x = q.y = q.z = q.w = 0.0
+                    put(f"/{v}/odom", "nav_msgs/msg/Odometry", om, t)
                 else:
                     body = yaw_pose(*s.pose) @ np.linalg.inv(MOUNT)
                     put("/tf", "tf2_msgs/msg/TFMessage", tf_msg(ts, s.stamp_ns, "map", f"{v}/base_link", body, ros1), t)

@@ -312,6 +312,7 @@ def test_bad_inputs_stop_with_one_line(tmp_path, native):
     fx.write_rosbag(tmp_path / "in", native, 2, "sqlite3", "odom")
     (tmp_path / "junk.bag").write_bytes(b"#ROSBAG V2.0\nnot really")
     fx.write_rosbag(tmp_path / "noz", native, 2, "sqlite3", "odom", fx.NO_Z_LAYOUT)
+    fx.write_rosbag(tmp_path / "badq", native, 2, "sqlite3", "odom", zero_quat_at=2)
     folder = fx.write_pcd_folder(tmp_path / "pcd", native["Car1"])
     lines = (folder / "poses.csv").read_text().splitlines()
     (folder / "poses.csv").write_text("\n".join(lines[:-1]) + "\n")     # the last sweep has no pose
@@ -322,6 +323,7 @@ def test_bad_inputs_stop_with_one_line(tmp_path, native):
         ([tmp_path / "in", "-o", out, "--map", "/Car1/odom=Car1"], "/Car1/odom is nav_msgs/msg/Odometry, not sensor_msgs/PointCloud2"),
         ([tmp_path / "in", "-o", out, "--map", ROS_MAP], "no pose for Car1: no /tf in the bag and no --odom"),
         ([tmp_path / "junk.bag", "-o", out, "--map", ROS_MAP], "not a readable ROS bag"),
+        ([tmp_path / "badq", "-o", out, "--map", ROS_MAP, "--odom", ODOM_MAP], "/Car1/odom: quaternion [0.0, 0.0, 0.0, 0.0] is not a rotation"),
         ([tmp_path / "noz", "-o", out, "--map", ROS_MAP, "--odom", ODOM_MAP], "/Car1/points: no field z in the PointCloud2"),
         ([f"{folder}=Car1", "-o", out], "no pose for 00004.pcd"),
         ([tmp_path / "nothing", "-o", out], "no such file or folder"),

@@ -185,19 +185,31 @@ def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: 
                 cloud_frame.setdefault(v, head[1].lstrip("/"))
                 continue
             msg = _deserialize(reader, raw, conn, path)
-            if conn.topic in odoms:
-                st, po, ve = odom_rows[odoms[conn.topic]]
-                pp, tw = msg.pose.pose, msg.twist.twist
-                T = pose_matrix((pp.position.x, pp.position.y, pp.position.z),
-                                (pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w))
-                st.append(_stamp(msg.header))
-                po.append(T)
-                ve.append(T[:3, :3] @ np.array([tw.linear.x, tw.linear.y, tw.linear.z]))
-            else:
-                for ts in msg.transforms:
-                    tf.add(ts, conn.topic == "/tf_static")
+            try:
+                _add_pose(msg, conn, odoms, odom_rows, tf)
+            except ValueError as exc:   # a zero / NaN quaternion
+                raise LogFormatError(f"{path}: {conn.topic}: {exc}") from None
     finally:
         reader.close()
+    return _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount)
+
+
+def _add_pose(msg, conn, odoms, odom_rows, tf):
+    """An Odometry (world pose of the body, twist in the body frame) or a TFMessage."""
+    if conn.topic in odoms:
+        st, po, ve = odom_rows[odoms[conn.topic]]
+        pp, tw = msg.pose.pose, msg.twist.twist
+        T = pose_matrix((pp.position.x, pp.position.y, pp.position.z),
+                        (pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w))
+        st.append(_stamp(msg.header))
+        po.append(T)
+        ve.append(T[:3, :3] @ np.array([tw.linear.x, tw.linear.y, tw.linear.z]))
+    else:
+        for ts in msg.transforms:
+            tf.add(ts, conn.topic == "/tf_static")
+
+
+def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount):
     tf.finish()
     for v, fr in frames.items():
         if not fr:
