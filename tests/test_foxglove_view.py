@@ -168,3 +168,20 @@ def test_the_committed_layout_shows_what_the_view_publishes():
         for path in p["paths"]:
             topic, field = path["value"].rsplit(".", 1)
             assert topic.startswith("/links/") and topic.endswith("/summary") and field in SUMMARY_SCHEMA["properties"]
+
+
+def test_nothing_is_built_while_nobody_subscribes():
+    import foxglove
+
+    from msgs import examples
+    from somv2v.view.publisher import ViewPublisher
+    ctx = foxglove.Context()
+    server = foxglove.start_server(port=free_port(), context=ctx)
+    try:
+        view = ViewPublisher(ctx, ["A-B"])
+        view.scan(examples.lidar_scan("A"))
+        view.scatterers(examples.scatterer_map("A-B"))
+        view.channel(examples.channel_state("A-B"), 5.0)
+        assert view.counts == {"points": 0, "tf": 0, "vehicles": 0, "scene": 0, "summary": 0}
+    finally:
+        server.stop()

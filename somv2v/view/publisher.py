@@ -39,14 +39,23 @@ class ViewPublisher:
             self._channels[topic] = c
         return c
 
+    def _open(self, topic, kind):
+        """The channel, or None while nobody (no client subscription, no file) would receive it:
+        the message is then not even built (has_sinks follows the WebSocket subscriptions)."""
+        c = self._channel(topic, kind)
+        return c if c.has_sinks() else None
+
     def scan(self, msg, log_time_ns=None):
         """A LidarScan: its cloud, its transform, and the vehicles scene."""
         self.latest_scans[msg.vehicle] = msg
-        self._channel(f"/{msg.vehicle}/points", "PointCloudChannel").log(
-            scene.point_cloud(msg, self.max_points), log_time=log_time_ns)
-        self._channel("/tf", "FrameTransformsChannel").log(scene.frame_transforms([msg]), log_time=log_time_ns)
-        self.counts["points"] += 1
-        self.counts["tf"] += 1
+        c = self._open(f"/{msg.vehicle}/points", "PointCloudChannel")
+        if c is not None:
+            c.log(scene.point_cloud(msg, self.max_points), log_time=log_time_ns)
+            self.counts["points"] += 1
+        c = self._open("/tf", "FrameTransformsChannel")
+        if c is not None:
+            c.log(scene.frame_transforms([msg]), log_time=log_time_ns)
+            self.counts["tf"] += 1
 
     def frame_done(self, vehicles, log_time_ns=None) -> bool:
         """The vehicles and link lines, once per frame: when every vehicle's newest scan has the same, new stamp."""
@@ -57,21 +66,25 @@ class ViewPublisher:
         if any(s.header.stamp_ns != stamp for s in scans) or stamp == self._vehicles_stamp:
             return False
         self._vehicles_stamp = stamp
-        self._channel("/scene/vehicles", "SceneUpdateChannel").log(scene.vehicles_scene(scans, self.links),
-                                                                   log_time=log_time_ns)
+        c = self._open("/scene/vehicles", "SceneUpdateChannel")
+        if c is None:
+            return False
+        c.log(scene.vehicles_scene(scans, self.links), log_time=log_time_ns)
         self.counts["vehicles"] += 1
         return True
 
     def scatterers(self, smap, log_time_ns=None):
         """A ScattererMap (with the channel node's sampled scatterers, or the scar node's density only)."""
-        self._channel(f"/links/{smap.link}/scene", "SceneUpdateChannel").log(scene.link_scene(smap),
-                                                                             log_time=log_time_ns)
-        self.counts["scene"] += 1
+        c = self._open(f"/links/{smap.link}/scene", "SceneUpdateChannel")
+        if c is not None:
+            c.log(scene.link_scene(smap), log_time=log_time_ns)
+            self.counts["scene"] += 1
 
     def channel(self, state, latency_ms=None, log_time_ns=None):
-        self._channel(f"/links/{state.link}/summary", "json").log(scene.summary(state, latency_ms),
-                                                                  log_time=log_time_ns)
-        self.counts["summary"] += 1
+        c = self._open(f"/links/{state.link}/summary", "json")
+        if c is not None:
+            c.log(scene.summary(state, latency_ms), log_time=log_time_ns)
+            self.counts["summary"] += 1
 
     def close(self):
         for c in self._channels.values():
