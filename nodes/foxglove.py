@@ -6,11 +6,13 @@ Open Foxglove, "Open connection", ws://127.0.0.1:8765, and import docs/foxglove/
 Parameters: host (127.0.0.1: loopback unless configured), port (8765), links ("all" or a list),
 scatterers (true: the channel node's sampled scatterers with class and cluster; false: the scar
 node's density maps only), max_points (30000 per cloud; 0 = every point), scenario (null = shipped).
-A message the view cannot build (non-finite pose, ...) is counted and skipped.
+A message the view cannot build (non-finite pose, ...) is counted and skipped. A link's scatterers
+are subscribed to on the bus only once a Foxglove client watches its scene (and then kept).
 """
 from __future__ import annotations
 
 import logging
+import time
 
 from runtime.introspect import latency_ms
 from runtime.params import check_known, get
@@ -40,12 +42,23 @@ def main(params, remaps, name, should_stop):
     for v in vehicles:
         node.subscribe(f"/{v}/lidar", "LidarScan", latest=True)
     for l in links:
-        node.subscribe(f"/links/{l}/{'scatterers' if use_scat else 'density'}", "ScattererMap", latest=True)
         node.subscribe(f"/links/{l}/channel", "ChannelState", latest=True)
+    # A link's scene needs its ScattererMaps (~80 kB each, with the ScaR features), which the channel node
+    # encodes only while someone subscribes: subscribe on the bus once a Foxglove client watches that scene.
+    scene_topic = {l: f"/links/{l}/{'scatterers' if use_scat else 'density'}" for l in links}
+    watched = set()
     log.info("Foxglove WebSocket on ws://%s:%d: %d vehicles, %d links", host, server.port, len(vehicles), len(links))
     bad = 0
+    next_check = 0.0
     try:
         while not should_stop():
+            if time.monotonic() >= next_check:
+                next_check = time.monotonic() + 0.5
+                for l in view.watched_scenes(links):
+                    if l not in watched:
+                        watched.add(l)
+                        node.subscribe(scene_topic[l], "ScattererMap", latest=True)
+                        log.info("a client watches %s: subscribed to %s", l, scene_topic[l])
             items = node.poll(0.1)
             scans = False
             for topic, m, recv_ns in items:

@@ -45,6 +45,10 @@ class ViewPublisher:
         c = self._channel(topic, kind)
         return c if c.has_sinks() else None
 
+    def watched_scenes(self, links):
+        """Links whose scene channel a client subscribes to (the channels are advertised here, up front)."""
+        return [l for l in links if self._channel(f"/links/{l}/scene", "SceneUpdateChannel").has_sinks()]
+
     def scan(self, msg, log_time_ns=None):
         """A LidarScan: its cloud, its transform, and the vehicles scene."""
         self.latest_scans[msg.vehicle] = msg
