@@ -100,7 +100,8 @@ def run(bag, links, view: bool, topics=None):
             th.join(5)
     lat = percentiles([r.latency_ms for r in got])
     frames = max(1, len({r.stamp_ns for r in got}))
-    cpu = {n: (cpu1[n] - cpu0.get(n, 0.0)) / frames * 1e3 for n in cpu1 if n != "master"}
+    # nodes in both readings only (one missing from the first would count its whole life)
+    cpu = {n: (cpu1[n] - cpu0[n]) / frames * 1e3 for n in cpu1 if n in cpu0 and n != "master"}
     line = (f"{'with view' if view else 'no view  '}: {len(got)} ChannelStates, end-to-end p50 {lat['p50']:.1f} "
             f"p99 {lat['p99']:.1f} max {lat['max']:.1f} ms")
     if view and stats.get("t0"):
