@@ -353,3 +353,23 @@ def test_interrupted_import_leaves_no_bag(tmp_path, native, monkeypatch):
     with pytest.raises(LogFormatError):
         import_log([str(tmp_path / "in")], out, ImportOptions(topic_map=ROS_MAP, odom_map=ODOM_MAP))
     assert not out.exists() and not [p for p in tmp_path.iterdir() if p.suffix == ".partial"]
+
+
+def test_txt_folder_with_yaw_pose_table_round_trip(tmp_path, native):
+    """x y z columns (space-separated, extra columns ignored), a pose table with t and yaw, no velocities."""
+    d = tmp_path / "txt"
+    d.mkdir()
+    rows = ["t x y z yaw"]
+    for i, s in enumerate(native["Car1"]):
+        np.savetxt(d / f"{i:04d}.txt", np.c_[s.points, np.ones(len(s.points))], fmt="%.9g")
+        rows.append(" ".join(repr(float(v)) for v in (s.stamp_ns / 1e9, *s.pose)))
+    (d / "poses.txt").write_text("\n".join(rows) + "\n")
+    out = tmp_path / "out.mcap"
+    import_log([f"{d}=Car1"], out)
+    got = imported(out)
+    assert len(got) == FRAMES
+    for m in got:
+        s = native["Car1"][m.snapshot - 1]
+        assert m.header.stamp_ns == s.stamp_ns and np.array_equal(m.points, s.points)   # %.9g keeps float32
+        np.testing.assert_allclose(m.pose, s.pose, atol=1e-12)
+        np.testing.assert_allclose(m.velocity, s.velocity, atol=1e-6)   # differentiated: the cars move evenly
