@@ -16,7 +16,7 @@ pytest.importorskip("plyfile")
 
 import msgs  # noqa: E402
 from somv2v.io.errors import LogFormatError  # noqa: E402
-from somv2v.io.frames import ned_pose_to_enu, yaw_pose  # noqa: E402
+from somv2v.io.frames import ned_pose_to_enu  # noqa: E402
 from somv2v.world.lidar import sensor_to_world  # noqa: E402
 
 from runtime.bag import read_bag  # noqa: E402
@@ -62,14 +62,13 @@ def test_pointcloud2_layouts_decode_from_offsets():
     # two rows with row padding, and NaN points (a non-dense cloud) dropped
     pts = np.arange(24, dtype=np.float32).reshape(8, 3)
     pts[5] = np.nan
-    rec = np.zeros((2, 4 * 4 + 8), np.uint8)   # row_step = 24 bytes: 4 points of 4 bytes... built below
     rows = [pts[:4], pts[4:]]
     data = b"".join(r.astype("<f4").tobytes() + b"\0" * 8 for r in rows)   # 48 bytes of points + 8 of padding
     fields = [{"name": c, "offset": 4 * i, "datatype": 7, "count": 1} for i, c in enumerate("xyz")]
     msg = {"fields": fields, "is_bigendian": False, "point_step": 12, "row_step": 56, "width": 4, "height": 2,
            "data": data}
     got = xyz(msg)
-    assert np.array_equal(got, pts[np.isfinite(pts).all(1)]) and len(rec)
+    assert np.array_equal(got, pts[np.isfinite(pts).all(1)])
 
 
 @pytest.mark.parametrize("ros1", [False, True])
