@@ -49,6 +49,33 @@ def live_graph(tmp_path):
         log.close()
 
 
+@pytest.fixture()
+def imported_bag_view(tmp_path):
+    """The README's path: a ROS 2 bag -> `somv2v bag import` -> launch/bag_view.yaml (replay, scar, channel, view)."""
+    pytest.importorskip("rosbags")
+    from . import io_fixtures as fx
+    fx.write_rosbag(tmp_path / "my_ros2_bag", fx.simulated(("Car1", "Car2"), 10), 2, "mcap", "tf")
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "bag", "import", str(tmp_path / "my_ros2_bag"),
+                        "--map", "/Car1/points=Car1,/Car2/points=Car2", "--origin", "first", "-o",
+                        str(tmp_path / "mine.mcap")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    port = free_port()
+    env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}", OMP_NUM_THREADS="1")
+    log = open(tmp_path / "launch.log", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "runtime.cli", "launch", "launch/bag_view.yaml",
+                             f"replay.bag:={tmp_path / 'mine.mcap'}", "links:=[Car1-Car2,Car2-Car1]",
+                             f"foxglove.port:={port}"], env=env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        yield port, tmp_path / "launch.log"
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        log.close()
+
+
 def connect(port, timeout_s=60):
     end = time.monotonic() + timeout_s
     while True:
@@ -68,6 +95,13 @@ def test_websocket_client_decodes_the_live_view(live_graph):
     with connect(port) as ws:
         got, channels = receive(ws, log_path)
     check_view(got, channels)
+
+
+def test_readme_one_command_from_a_ros2_bag_to_a_live_channel(imported_bag_view):
+    port, log_path = imported_bag_view
+    with connect(port) as ws:
+        got, channels = receive(ws, log_path)
+    check_view(got, channels, max_points=30000)   # bag_view.yaml's
 
 
 def receive(ws, log_path):
@@ -118,7 +152,7 @@ def receive(ws, log_path):
     return got, channels
 
 
-def check_view(got, channels):
+def check_view(got, channels, max_points=5000):
     by_topic = {c["topic"]: c for c in channels.values()}
     assert by_topic["/Car1/points"]["schemaName"] == "foxglove.PointCloud"
     assert by_topic["/links/Car1-Car2/scene"]["schemaName"] == "foxglove.SceneUpdate"
@@ -129,7 +163,7 @@ def check_view(got, channels):
     pc = got["/Car1/points"][-1][1]
     assert pc.frame_id == "Car1" and pc.point_stride == 12 and [f.name for f in pc.fields] == ["x", "y", "z"]
     pts = np.frombuffer(pc.data, np.float32).reshape(-1, 3)
-    assert 1000 < len(pts) <= 5000 and np.isfinite(pts).all()
+    assert 1000 < len(pts) <= max_points and np.isfinite(pts).all()
     # the link scene: density grid, scatterers, clusters, VR ellipse
     su = got["/links/Car1-Car2/scene"][-1][1]
     ids = {e.id for e in su.entities}
@@ -148,7 +182,8 @@ def check_view(got, channels):
     for l in LINKS:
         assert rates[f"/links/{l}/summary"] >= 8.0, rates
         assert rates[f"/links/{l}/scene"] >= 8.0, rates
-    assert rates["/Car1/points"] >= 8.0 and 8.0 <= rates["/scene/vehicles"] <= 11.0, rates
+    # once per frame (10 Hz), not once per scan (20 Hz with two vehicles); the window may start on a backlog
+    assert rates["/Car1/points"] >= 8.0 and 8.0 <= rates["/scene/vehicles"] <= 13.0, rates
 
 
 def test_the_committed_layout_shows_what_the_view_publishes():
