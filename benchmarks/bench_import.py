@@ -51,7 +51,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--vehicles", default="1,6", help="bags of this many 16-channel LiDARs (comma-separated)")
-    ap.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"], help="of the output bag")
+    ap.add_argument("--compression", default="none", choices=["zstd", "lz4", "none"],
+                    help="of the output bag (default: the import's, none)")
     ap.add_argument("--formats", default="ros2-mcap,ros2-sqlite3,ros1,pcd,kitti")
     ap.add_argument("--repeat", type=int, default=2)
     args = ap.parse_args()

@@ -27,7 +27,10 @@ def register(bsub):
     im.add_argument("--origin", default="none", help="world origin: none, first (under the first pose) or X,Y,Z")
     im.add_argument("--sensor-height", dest="sensor_height_m", type=float, default=1.75,
                     help="with --origin first: the first sensor's height above the ground plane z = 0")
-    im.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"])
+    # LiDAR floats hardly compress: on simulated 16-channel scans zstd saved 10 % of the size for a third of
+    # the import's CPU, lz4 saved nothing
+    im.add_argument("--compression", default="none", choices=["zstd", "lz4", "none"],
+                    help="of the output bag (default none: zstd makes it ~10%% smaller and the import ~1.5x slower)")
     im.set_defaults(func=_import)
     register_export(bsub)
 
