@@ -85,6 +85,27 @@ def test_header_read_without_deserializing_matches_rosbags(ros1):
     assert _cloud_header(raw, ros1) == (1_700_000_123_456_789_012, "car2/velodyne")
 
 
+@pytest.mark.parametrize("ros1", [False, True])
+@pytest.mark.parametrize("layout", ["velodyne", "odd"])
+def test_pointcloud2_parsed_in_place_equals_rosbags(ros1, layout):
+    """The importer's second pass parses PointCloud2 bytes itself (no copy): same fields and points as rosbags."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from somv2v.io.pointcloud2 import xyz
+    from somv2v.io.rosbag import parse_pointcloud2
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    scan = fx.simulated(("Car1", "Car2"), FRAMES)["Car1"][2]
+    msg = fx.cloud_msg(ts, scan, "a/b", fx.VELODYNE_LAYOUT if layout == "velodyne" else fx.ODD_LAYOUT, ros1)
+    raw = (ts.serialize_ros1 if ros1 else ts.serialize_cdr)(msg, "sensor_msgs/msg/PointCloud2")
+    got = parse_pointcloud2(raw, ros1)
+    assert got["frame_id"] == "a/b" and got["width"] == msg.width and got["point_step"] == msg.point_step
+    assert [(f["name"], f["offset"], f["datatype"]) for f in got["fields"]] == \
+        [(f.name, f.offset, f.datatype) for f in msg.fields]
+    assert got["is_bigendian"] == msg.is_bigendian
+    assert np.array_equal(xyz(got), scan.points)
+    assert parse_pointcloud2(raw[:len(raw) // 2], ros1) is None     # truncated: rosbags takes over
+
+
 def test_pointcloud2_without_z_names_the_layout():
     from somv2v.io.pointcloud2 import xyz
     msg = {"fields": [{"name": "x", "offset": 0, "datatype": 7, "count": 1},

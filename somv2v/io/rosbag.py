@@ -91,6 +91,53 @@ def _cloud_header(raw, ros1: bool):
         return None
 
 
+def parse_pointcloud2(raw, ros1: bool):
+    """The fields of a serialized sensor_msgs/PointCloud2 as a dict, its data a view into `raw` (no copy,
+    no per-field objects); None if the bytes do not parse, and the caller falls back to rosbags."""
+    import struct
+    b = memoryview(raw).cast("B")
+    try:
+        if ros1:
+            e, o = "<", 4                      # after header.seq
+        else:
+            if b[0] != 0 or b[1] not in (0, 1):
+                return None
+            e, o = ("<" if b[1] == 1 else ">"), 4
+
+        def align(o, n):                       # CDR aligns to the size, counted after the 4-byte encapsulation
+            return o if ros1 else 4 + (o - 4 + n - 1) // n * n
+
+        def string(o):
+            o = align(o, 4)
+            (n,) = struct.unpack_from(e + "I", b, o)
+            return bytes(b[o + 4:o + 4 + n]).rstrip(b"\0").decode(), o + 4 + n
+        sec, nsec = struct.unpack_from(e + "iI" if not ros1 else "<II", b, o)
+        frame, o = string(o + 8)
+        o = align(o, 4)
+        height, width, nf = struct.unpack_from(e + "III", b, o)
+        o += 12
+        fields = []
+        for _ in range(nf):
+            name, o = string(o)
+            o = align(o, 4)
+            (off,) = struct.unpack_from(e + "I", b, o)
+            dt = b[o + 4]
+            o = align(o + 5, 4)
+            (cnt,) = struct.unpack_from(e + "I", b, o)
+            o += 4
+            fields.append({"name": name, "offset": off, "datatype": dt, "count": cnt})
+        big = b[o]
+        o = align(o + 1, 4)
+        step, row, n = struct.unpack_from(e + "III", b, o)
+        o += 12
+        if o + n > len(b) or nf > 1000:
+            return None
+    except (struct.error, UnicodeDecodeError, IndexError):
+        return None
+    return {"stamp_ns": sec * 1_000_000_000 + nsec, "frame_id": frame, "height": height, "width": width,
+            "fields": fields, "is_bigendian": bool(big), "point_step": step, "row_step": row, "data": b[o:o + n]}
+
+
 class RosCloudLoader(Loader):
     """The second read of a bag: decode only the PointCloud2 messages the frame clock kept."""
 
@@ -107,7 +154,9 @@ class RosCloudLoader(Loader):
             for conn, _t, raw in reader.messages(connections=conns):
                 i = count[conn.topic] = count.get(conn.topic, -1) + 1
                 if (conn.topic, i) in want:
-                    yield (conn.topic, i), xyz(reader.deserialize(raw, conn.msgtype), f"{self.path}: {conn.topic}")
+                    # the bytes parsed in place (a view of the data); rosbags' deserializer if they do not parse
+                    msg = parse_pointcloud2(raw, _is_ros1(conn)) or reader.deserialize(raw, conn.msgtype)
+                    yield (conn.topic, i), xyz(msg, f"{self.path}: {conn.topic}")
 
 
 def _parse_map(text_or_dict, what: str) -> dict:
