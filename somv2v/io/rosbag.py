@@ -1,0 +1,279 @@
+"""ROS 1 (.bag) and ROS 2 (sqlite3 or mcap storage) bags through `rosbags`' AnyReader.
+
+Clouds: sensor_msgs/PointCloud2 topics mapped to vehicles (`/car1/points=Car1`), decoded by
+somv2v.io.pointcloud2 (any field layout). Poses, per vehicle, from either
+  - a nav_msgs/Odometry topic (`/car1/odom=Car1`): pose of child_frame_id in the world,
+    twist (in child_frame_id, ROS convention) rotated into the world; or
+  - /tf and /tf_static: the chain from the world frame to the cloud's header.frame_id,
+    each edge interpolated at the cloud's stamp.
+A static mount (body -> sensor) is applied after the odometry pose (the tf chain already
+ends at the sensor frame, so there it is identity unless given).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import LogFormatError, need
+from .frames import pose_matrix
+from .pointcloud2 import xyz
+from .timeline import Loader, PoseTrack, SensorFrame, attach_poses
+
+CLOUD = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/PointCloud2")
+ODOM = ("nav_msgs/msg/Odometry", "nav_msgs/Odometry")
+TF = ("tf2_msgs/msg/TFMessage", "tf2_msgs/TFMessage")
+
+
+def _stamp(h) -> int:
+    return int(h.stamp.sec) * 1_000_000_000 + int(getattr(h.stamp, "nanosec", getattr(h.stamp, "nsec", 0)))
+
+
+def _T(tr) -> np.ndarray:
+    q = tr.rotation
+    return pose_matrix((tr.translation.x, tr.translation.y, tr.translation.z), (q.x, q.y, q.z, q.w))
+
+
+def _norm(msgtype: str) -> str:
+    return msgtype.replace("/msg/", "/")
+
+
+class TfTree:
+    """/tf and /tf_static edges: lookup(world, frame, t) composes the chain at time t."""
+
+    def __init__(self):
+        self.edges: dict[str, dict] = {}    # child -> {parent, stamps, poses, static}
+
+    def add(self, ts, static: bool):
+        child, parent = ts.child_frame_id.lstrip("/"), ts.header.frame_id.lstrip("/")
+        e = self.edges.setdefault(child, {"parent": parent, "stamps": [], "poses": [], "static": static})
+        e["stamps"].append(_stamp(ts.header))
+        e["poses"].append(_T(ts.transform))
+
+    def finish(self):
+        for child, e in self.edges.items():
+            e["track"] = PoseTrack(np.array(e["stamps"]), np.array(e["poses"]), name=f"/tf {e['parent']}->{child}")
+
+    def root(self, frame: str) -> str:
+        seen = set()
+        while frame in self.edges and frame not in seen:
+            seen.add(frame)
+            frame = self.edges[frame]["parent"]
+        return frame
+
+    def lookup(self, world: str, frame: str, stamp_ns: int) -> np.ndarray:
+        T, f, seen = np.eye(4), frame, set()
+        while f != world:
+            e = self.edges.get(f)
+            if e is None or f in seen:
+                raise LogFormatError(f"/tf: no transform from {world!r} to {frame!r} (the chain stops at {f!r})")
+            seen.add(f)
+            T = (e["track"].poses[0] if e["static"] else e["track"].at(stamp_ns)) @ T
+            f = e["parent"]
+        return T
+
+
+def _cloud_header(raw, ros1: bool):
+    """(stamp_ns, frame_id) from the serialized bytes of a message that starts with std_msgs/Header,
+    without deserializing its (large) point data; None if the bytes do not look like one."""
+    import struct
+    b = memoryview(raw)
+    try:
+        if ros1:                      # seq, secs, nsecs, string (uint32 length, no NUL)
+            _, sec, nsec, n = struct.unpack_from("<IIII", b, 0)
+            return sec * 1_000_000_000 + nsec, bytes(b[16:16 + n]).decode()
+        if b[1] not in (0, 1):        # CDR encapsulation: 0x0000 big-endian, 0x0001 little-endian
+            return None
+        e = "<" if b[1] == 1 else ">"
+        sec, nsec, n = struct.unpack_from(e + "iII", b, 4)
+        return sec * 1_000_000_000 + nsec, bytes(b[16:16 + n]).rstrip(b"\0").decode()
+    except (struct.error, UnicodeDecodeError):
+        return None
+
+
+def parse_pointcloud2(raw, ros1: bool):
+    """The fields of a serialized sensor_msgs/PointCloud2 as a dict, its data a view into `raw` (no copy,
+    no per-field objects); None if the bytes do not parse, and the caller falls back to rosbags."""
+    import struct
+    b = memoryview(raw).cast("B")
+    try:
+        if ros1:
+            e, o = "<", 4                      # after header.seq
+        else:
+            if b[0] != 0 or b[1] not in (0, 1):
+                return None
+            e, o = ("<" if b[1] == 1 else ">"), 4
+
+        def align(o, n):                       # CDR aligns to the size, counted after the 4-byte encapsulation
+            return o if ros1 else 4 + (o - 4 + n - 1) // n * n
+
+        def string(o):
+            o = align(o, 4)
+            (n,) = struct.unpack_from(e + "I", b, o)
+            return bytes(b[o + 4:o + 4 + n]).rstrip(b"\0").decode(), o + 4 + n
+        sec, nsec = struct.unpack_from(e + "iI" if not ros1 else "<II", b, o)
+        frame, o = string(o + 8)
+        o = align(o, 4)
+        height, width, nf = struct.unpack_from(e + "III", b, o)
+        o += 12
+        fields = []
+        for _ in range(nf):
+            name, o = string(o)
+            o = align(o, 4)
+            (off,) = struct.unpack_from(e + "I", b, o)
+            dt = b[o + 4]
+            o = align(o + 5, 4)
+            (cnt,) = struct.unpack_from(e + "I", b, o)
+            o += 4
+            fields.append({"name": name, "offset": off, "datatype": dt, "count": cnt})
+        big = b[o]
+        o = align(o + 1, 4)
+        step, row, n = struct.unpack_from(e + "III", b, o)
+        o += 12
+        if o + n > len(b) or nf > 1000:
+            return None
+    except (struct.error, UnicodeDecodeError, IndexError):
+        return None
+    return {"stamp_ns": sec * 1_000_000_000 + nsec, "frame_id": frame, "height": height, "width": width,
+            "fields": fields, "is_bigendian": bool(big), "point_step": step, "row_step": row, "data": b[o:o + n]}
+
+
+class RosCloudLoader(Loader):
+    """The second read of a bag: decode only the PointCloud2 messages the frame clock kept."""
+
+    def __init__(self, path, topics):
+        self.path, self.topics = path, set(topics)
+
+    def stream(self, keys):
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+        want = set(keys)
+        count = {}
+        with AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+            conns = [c for c in reader.connections if c.topic in self.topics]
+            for conn, _t, raw in reader.messages(connections=conns):
+                i = count[conn.topic] = count.get(conn.topic, -1) + 1
+                if (conn.topic, i) in want:
+                    # the bytes parsed in place (a view of the data); rosbags' deserializer if they do not parse
+                    msg = parse_pointcloud2(raw, _is_ros1(conn)) or reader.deserialize(raw, conn.msgtype)
+                    yield (conn.topic, i), xyz(msg, f"{self.path}: {conn.topic}")
+
+
+def _parse_map(text_or_dict, what: str) -> dict:
+    if isinstance(text_or_dict, dict):
+        return dict(text_or_dict)
+    out = {}
+    for item in filter(None, (text_or_dict or "").split(",")):
+        topic, sep, vehicle = item.partition("=")
+        if not sep or not topic or not vehicle:
+            raise LogFormatError(f"{what} {item!r}: use /topic=Vehicle[,/topic=Vehicle]")
+        out[topic.strip()] = vehicle.strip()
+    return out
+
+
+def _is_ros1(conn) -> bool:
+    # rosbags' connections of a ROS 1 bag carry a Ros1 extension (md5sum, callerid)
+    return type(conn.ext).__name__.startswith("ConnectionExtRosbag1")
+
+
+def _deserialize(reader, raw, conn, path):
+    try:
+        return reader.deserialize(raw, conn.msgtype)
+    except Exception as exc:
+        raise LogFormatError(f"{path}: {conn.topic}: undecodable message ({exc})") from None
+
+
+def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: np.ndarray | None = None):
+    """{vehicle: [SensorFrame]} with poses, from a ROS 1 or ROS 2 bag."""
+    rb = need("rosbags.highlevel", "ROS bag import")
+    from rosbags.typesys import Stores, get_typestore
+    clouds = _parse_map(topic_map, "--map")
+    odoms = _parse_map(odom_map, "--odom")
+    if not clouds:
+        raise LogFormatError("ROS bag import: --map /cloud/topic=Vehicle is required")
+    p = Path(path)
+    if not p.exists():
+        raise LogFormatError(f"{path}: no such bag")
+    try:
+        reader = rb.AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
+    except Exception as exc:  # rosbags raises its own AnyReaderError / ReaderError family
+        raise LogFormatError(f"{path}: not a readable ROS bag ({type(exc).__name__}: {exc})") from None
+    try:
+        have = {c.topic: c.msgtype for c in reader.connections}
+        for t in list(clouds) + list(odoms):
+            if t not in have:
+                raise LogFormatError(f"{path}: topic {t} is not in the bag (have {', '.join(sorted(have))})")
+        for t in clouds:
+            if have[t] not in CLOUD:
+                raise LogFormatError(f"{path}: topic {t} is {have[t]}, not sensor_msgs/PointCloud2")
+        for t in odoms:
+            if have[t] not in ODOM:
+                raise LogFormatError(f"{path}: topic {t} is {have[t]}, not nav_msgs/Odometry")
+        tf_topics = [t for t, ty in have.items() if ty in TF and t in ("/tf", "/tf_static")]
+        want = set(clouds) | set(odoms) | set(tf_topics)
+        frames = {v: [] for v in clouds.values()}
+        cloud_frame = {}
+        count = {}
+        loader = RosCloudLoader(p, clouds)
+        odom_rows = {v: ([], [], []) for v in odoms.values()}
+        tf = TfTree()
+        conns = [c for c in reader.connections if c.topic in want]
+        for conn, _t, raw in reader.messages(connections=conns):
+            if conn.topic in clouds:
+                # first pass: stamps only (the points are decoded in the second pass, for kept frames);
+                # the first cloud of a topic is decoded in full, to stop at a bad layout right away
+                v = clouds[conn.topic]
+                i = count[conn.topic] = count.get(conn.topic, -1) + 1
+                head = None if i == 0 else _cloud_header(raw, _is_ros1(conn))
+                if head is None:
+                    msg = _deserialize(reader, raw, conn, path)
+                    xyz(msg, f"{path}: {conn.topic}")
+                    head = (_stamp(msg.header), msg.header.frame_id)
+                frames[v].append(SensorFrame(head[0], None, source=conn.topic, loader=loader, key=(conn.topic, i)))
+                cloud_frame.setdefault(v, head[1].lstrip("/"))
+                continue
+            msg = _deserialize(reader, raw, conn, path)
+            try:
+                _add_pose(msg, conn, odoms, odom_rows, tf)
+            except ValueError as exc:   # a zero / NaN quaternion
+                raise LogFormatError(f"{path}: {conn.topic}: {exc}") from None
+    finally:
+        reader.close()
+    return _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount)
+
+
+def _add_pose(msg, conn, odoms, odom_rows, tf):
+    """An Odometry (world pose of the body, twist in the body frame) or a TFMessage."""
+    if conn.topic in odoms:
+        st, po, ve = odom_rows[odoms[conn.topic]]
+        pp, tw = msg.pose.pose, msg.twist.twist
+        T = pose_matrix((pp.position.x, pp.position.y, pp.position.z),
+                        (pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w))
+        st.append(_stamp(msg.header))
+        po.append(T)
+        ve.append(T[:3, :3] @ np.array([tw.linear.x, tw.linear.y, tw.linear.z]))
+    else:
+        for ts in msg.transforms:
+            tf.add(ts, conn.topic == "/tf_static")
+
+
+def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount):
+    tf.finish()
+    for v, fr in frames.items():
+        if not fr:
+            raise LogFormatError(f"{path}: no PointCloud2 messages for {v}")
+        if v in odom_rows:
+            st, po, ve = odom_rows[v]
+            if not st:
+                raise LogFormatError(f"{path}: no Odometry messages for {v}")
+            # the twist is of child_frame_id (the body); the mount's lever arm is ignored (its yaw-rate term)
+            attach_poses(fr, PoseTrack(np.array(st), np.array(po), np.array(ve), name=f"odometry of {v}"), mount)
+        else:
+            if not tf.edges:
+                raise LogFormatError(f"{path}: no pose for {v}: no /tf in the bag and no --odom topic for it")
+            world = world_frame or tf.root(cloud_frame[v])
+            M = np.eye(4) if mount is None else mount
+            for f in fr:
+                f.pose = tf.lookup(world, cloud_frame[v], f.stamp_ns) @ M
+    return frames

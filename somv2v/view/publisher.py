@@ -1,0 +1,99 @@
+"""Log somv2v messages to foxglove-sdk channels of one Context (a WebSocket server or an MCAP file sinks it).
+
+Topics (Foxglove side):
+  /tf                      foxglove.FrameTransforms   world -> each vehicle
+  /<vehicle>/points        foxglove.PointCloud        the scan, in the vehicle's frame
+  /scene/vehicles          foxglove.SceneUpdate       vehicles and link lines
+  /links/<link>/scene      foxglove.SceneUpdate       density grid, scatterers by class, clusters, VR, link
+  /links/<link>/summary    JSON (schema somv2v.LinkSummary)  K, delay spread, Doppler spread, path gain, latency
+"""
+from __future__ import annotations
+
+from . import scene
+
+SUMMARY_SCHEMA_NAME = "somv2v.LinkSummary"
+
+
+class ViewPublisher:
+    def __init__(self, context=None, links=(), max_points: int = 0):
+        import foxglove
+        from foxglove import channels as ch
+        self._fg, self._ch, self.context = foxglove, ch, context
+        self.links = list(links)
+        self.max_points = max_points
+        self._channels = {}
+        self.latest_scans = {}   # vehicle -> newest LidarScan
+        self._vehicles_stamp = None
+        self.counts = {"points": 0, "tf": 0, "vehicles": 0, "scene": 0, "summary": 0}
+
+    def _channel(self, topic, kind):
+        c = self._channels.get(topic)
+        if c is None:
+            kw = {"context": self.context} if self.context is not None else {}
+            if kind == "json":
+                schema = self._fg.Schema(name=SUMMARY_SCHEMA_NAME, encoding="jsonschema",
+                                         data=scene.summary_schema_bytes())
+                c = self._fg.Channel(topic, schema=schema, message_encoding="json", **kw)
+            else:
+                c = getattr(self._ch, kind)(topic, **kw)
+            self._channels[topic] = c
+        return c
+
+    def _open(self, topic, kind):
+        """The channel, or None while nobody (no client subscription, no file) would receive it:
+        the message is then not even built (has_sinks follows the WebSocket subscriptions)."""
+        c = self._channel(topic, kind)
+        return c if c.has_sinks() else None
+
+    def watched_scenes(self, links):
+        """Links whose scene channel a client subscribes to (the channels are advertised here, up front)."""
+        return [l for l in links if self._channel(f"/links/{l}/scene", "SceneUpdateChannel").has_sinks()]
+
+    def scan(self, msg, log_time_ns=None):
+        """A LidarScan: its cloud, its transform, and the vehicles scene."""
+        self.latest_scans[msg.vehicle] = msg
+        c = self._open(f"/{msg.vehicle}/points", "PointCloudChannel")
+        if c is not None:
+            c.log(scene.point_cloud(msg, self.max_points), log_time=log_time_ns)
+            self.counts["points"] += 1
+        c = self._open("/tf", "FrameTransformsChannel")
+        if c is not None:
+            c.log(scene.frame_transforms([msg]), log_time=log_time_ns)
+            self.counts["tf"] += 1
+
+    def frame_done(self, vehicles, log_time_ns=None) -> bool:
+        """The vehicles and link lines, once per frame: when every vehicle's newest scan has the same, new stamp."""
+        scans = [self.latest_scans.get(v) for v in vehicles]
+        if not scans or any(s is None for s in scans):
+            return False
+        stamp = scans[0].header.stamp_ns
+        if any(s.header.stamp_ns != stamp for s in scans) or stamp == self._vehicles_stamp:
+            return False
+        self._vehicles_stamp = stamp
+        c = self._open("/scene/vehicles", "SceneUpdateChannel")
+        if c is None:
+            return False
+        c.log(scene.vehicles_scene(scans, self.links), log_time=log_time_ns)
+        self.counts["vehicles"] += 1
+        return True
+
+    def scatterers(self, smap, log_time_ns=None):
+        """A ScattererMap (with the channel node's sampled scatterers, or the scar node's density only)."""
+        c = self._open(f"/links/{smap.link}/scene", "SceneUpdateChannel")
+        if c is not None:
+            c.log(scene.link_scene(smap), log_time=log_time_ns)
+            self.counts["scene"] += 1
+
+    def channel(self, state, latency_ms=None, log_time_ns=None):
+        c = self._open(f"/links/{state.link}/summary", "json")
+        if c is not None:
+            c.log(scene.summary(state, latency_ms), log_time=log_time_ns)
+            self.counts["summary"] += 1
+
+    def close(self):
+        for c in self._channels.values():
+            try:
+                c.close()
+            except Exception:
+                pass
+        self._channels.clear()
