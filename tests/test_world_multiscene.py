@@ -171,3 +171,16 @@ def test_scar_training_loader_reads_scenes_and_never_a_held_out_one_for_training
     assert all(TEST.stem not in str(p) for p in opened)
     te = load_split(root, ["low"], "test")
     assert TEST.stem in set(te["scene"]) and (te["scene"] == TEST.stem).sum() == 2 * 18
+
+
+def test_evaluate_pools_held_out_layouts_apart_from_seen_ones(multiscene):
+    from somv2v.scar.evaluate import evaluate, format_table
+    from somv2v.scar.infer import DEFAULT_MODEL
+    root, _, _ = multiscene
+    res = evaluate(DEFAULT_MODEL, root, ["low"], "test", threads=1)
+    lay = res["vtd"]["low"]["layouts"]
+    assert lay["held-out"]["model"]["samples"] == 2 * 18  # every snapshot of the test scene
+    seen = lay["seen"]
+    assert seen is None or seen["model"]["samples"] + lay["held-out"]["model"]["samples"] == \
+        res["vtd"]["low"]["model"]["samples"]
+    assert "held-out layouts (scenes never trained on)" in format_table(res)

@@ -27,7 +27,7 @@ from somv2v.scar.data import ARRAYS, load_split, reverse_links, select, static_l
 from somv2v.scar.features import POINT_LAYERS, stack_layers
 from somv2v.scar.infer import DEFAULT_MODEL, ScarModel
 from somv2v.scar.metrics import occupancy_density, occupancy_predictor, scar_metrics
-from somv2v.world.dataset import read_manifest
+from somv2v.world.dataset import is_multiscene, read_manifest, read_scenes
 
 PREDICTORS = ("model", "lidar-occupancy", "all-zero")
 SUBSETS = ("moving", "static")
@@ -104,6 +104,15 @@ def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", 
                              "tx": te["tx_pos"][i], "rx": te["rx_pos"][i], "snapshot": int(te["snapshot"][i]),
                              "link": man["links"][int(te["link"][i])]}
         row = _with_subsets(preds, te)
+        if is_multiscene(data_root):
+            # Held-out layouts (val/test scenes: never trained on) pooled, next to the training
+            # scenes' own held-out blocks (layouts the model has seen).
+            held = {sc["name"] for sc in read_scenes(data_root) if sc["role"] != "train"}
+            row["layouts"] = {}
+            for name, m in (("held-out", np.isin(te["scene"], list(held))),
+                            ("seen", ~np.isin(te["scene"], list(held)))):
+                row["layouts"][name] = _with_subsets({k: (None if p is None else p[m]) for k, p in preds.items()},
+                                                     select(te, m)) if m.any() else None
         scenes = sorted(set(te["scene"]))
         if len(scenes) > 1 or scenes != [""]:
             row["scenes"] = {}
@@ -155,6 +164,11 @@ def format_table(res: dict) -> str:
              HEADER]
     for vtd, r in res["vtd"].items():
         lines += _rows(vtd, r)
+    for vtd, r in res["vtd"].items():
+        for name, block in (r.get("layouts") or {}).items():
+            if block is not None:
+                lines.append(f"-- {name} layouts ({'scenes never trained on' if name == 'held-out' else 'test blocks of the training scenes'}), {vtd} VTD")
+                lines += _rows(vtd, block)
     for vtd, r in res["vtd"].items():
         for sc, block in r.get("scenes", {}).items():
             lines.append(f"-- scene {sc or '(unnamed)'}, {vtd} VTD")
