@@ -32,18 +32,18 @@ class ChannelBank:
         self.params, self.seed, self.consistent = params, seed, consistent
         self.links = {}
 
-    def _link(self, name):
-        from somv2v.channel.api import LinkChannel
+    def _link(self, name, tx="", rx=""):
+        from somv2v.channel.api import LinkChannel, pair_seed
         ch = self.links.get(name)
         if ch is None:
-            # a per-link seed that does not depend on arrival order
-            ch = self.links[name] = LinkChannel(self.params, seed=self.seed + zlib.crc32(name.encode()) % 100_000,
-                                                consistent=self.consistent)
+            # a seed per unordered pair (A->B and B->A share their draws), independent of arrival order
+            seed = pair_seed(self.seed, tx, rx) if tx and rx else self.seed + zlib.crc32(name.encode()) % 100_000
+            ch = self.links[name] = LinkChannel(self.params, seed=seed, consistent=self.consistent)
         return ch
 
     def update(self, m: msgs.ScattererMap):
         t0 = time.perf_counter()
-        ch = self._link(m.link)
+        ch = self._link(m.link, m.tx, m.rx)
         t_s = m.header.stamp_ns / 1e9
         if ch._t is not None and t_s < ch._t:  # the source looped or restarted: start the link afresh
             ch.reset()

@@ -98,11 +98,24 @@ def test_tf_cf_single_path_is_analytic():
     lags_t, lags_f = np.array([0, 5, 17, 40]), np.array([0, 1, 3, 9])
     L = stats.tf_cf(H, 200, lags_t, lags_f)
     P = abs(np.complex64(g)) ** 2
-    ana = P * np.exp(2j * np.pi * fd * lags_t[:, None] * dt) * np.exp(-2j * np.pi * lags_f[None, :] * df * tau)
+    # the path turns at fd * f / fc (its delay drifts inside the frame, issue 11):
+    # Lambda = P e^{-j 2 pi df tau} mean_{t', f'} e^{j 2 pi fd ((f'+df)(t'+dt) - f' t') / fc}
+    from somv2v import FC
+
+    def ana_at(lt, lf, n_t, f_set):
+        t1 = np.arange(n_t) * dt
+        ff = f_set[:, None]
+        ph = fd * ((ff + lf * df) * (t1[None, :] + lt * dt) - ff * t1[None, :]) / FC
+        return P * np.exp(-2j * np.pi * lf * df * tau) * np.mean(np.exp(2j * np.pi * ph))
+
+    n_wf = freqs.size - int(lags_f.max())
+    ana = np.array([[ana_at(lt, lf, 200, freqs[:n_wf]) for lf in lags_f] for lt in lags_t])
     np.testing.assert_allclose(L, ana, rtol=1e-5, atol=1e-9)
-    # TACF and FCF are its Delta f = 0 and Delta t = 0 cuts
-    np.testing.assert_allclose(stats.tacf(H, 200, 40)[lags_t], ana[:, 0], rtol=1e-5, atol=1e-9)
-    np.testing.assert_allclose(stats.fcf(H, 9)[lags_f], ana[0, :], rtol=1e-5, atol=1e-9)
+    # TACF and FCF are its Delta f = 0 and Delta t = 0 cuts (over their own averaging sets)
+    tac = np.array([ana_at(lt, 0, 200, freqs) for lt in lags_t])
+    np.testing.assert_allclose(stats.tacf(H, 200, 40)[lags_t], tac, rtol=1e-5, atol=1e-9)
+    fc_ = np.array([ana_at(0, lf, 300, freqs[:freqs.size - 9]) for lf in lags_f])
+    np.testing.assert_allclose(stats.fcf(H, 9)[lags_f], fc_, rtol=1e-5, atol=1e-9)
 
 
 def test_power_ratios_sum_to_one():

@@ -67,3 +67,23 @@ def test_moving_a_vehicle_moves_its_mesh_in_sionna(world_low, tracer):
     want = world_low.vehicle_mesh_at("Car5", 400).bounds.mean(axis=0)
     assert np.allclose(np.array(obj.position).ravel(), want, atol=1e-3)
     assert np.allclose(np.array(obj.velocity).ravel(), [0, -1.5, 0], atol=1e-6)
+
+
+def test_rt_phase_evolves_by_the_carrier_times_the_delay_change(world_low, tracer, solved):
+    """Issue 11: stored gains are baseband, a*exp(-j 2 pi fc tau): between snapshots the LoS phase
+    turns by -2 pi fc dtau (Sionna's passband ``a`` alone does not turn at all)."""
+    nxt = tracer.solve(121)
+    resid, power = [], []
+    for ln in world_low.scenario.links:
+        a, b = solved[ln.name], nxt[ln.name]
+        la, lb = np.flatnonzero((a.kind == 0).all(1)), np.flatnonzero((b.kind == 0).all(1))
+        if len(la) == 0 or len(lb) == 0:
+            continue
+        ga, gb = complex(a.gain[la[0]]), complex(b.gain[lb[0]])
+        dtau = b.delay[lb[0]] - a.delay[la[0]]
+        want = -2 * np.pi * FC * dtau
+        resid.append(abs(np.angle(gb / ga * np.exp(-1j * want))))
+        power.append(abs(np.angle(np.exp(1j * want))))    # how far the expected turn is from 0 mod 2 pi
+    assert len(resid) >= 6
+    assert max(resid) < 0.05
+    assert max(power) > 0.5   # the check has power: a frozen phase would miss by more than 0.5 rad

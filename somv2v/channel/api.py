@@ -18,6 +18,7 @@ Bad inputs (NaN, wrong shape, inverted box) raise ``ChannelInputError`` (a ``Som
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,14 +29,23 @@ from . import cir
 from .clusters import BlobTracker, cluster_labels, twin_paths
 from .errors import ChannelInputError
 from .params import ChannelParams
+from .clusters import _hash
 from .scatterers import (DYNAMIC, STATIC, cell_size, check_inputs, classify,
-                         counts_from_density, label_cell_of, los_blocked, sample_in_cells,
-                         sample_on_lidar)
+                         counts_from_density, fallback_scatterers, ground_blocked, label_cell_of,
+                         los_blocked, sample_in_cells, sample_on_lidar)
 
-__all__ = ["LinkChannel", "ChannelResult", "ChannelParams", "ChannelInputError",
+__all__ = ["LinkChannel", "ChannelResult", "ChannelParams", "ChannelInputError", "pair_seed",
            "KIND_LOS", "KIND_GROUND", "KIND_STATIC", "KIND_DYNAMIC"]
 
 KIND_LOS, KIND_GROUND, KIND_STATIC, KIND_DYNAMIC = cir.KIND_LOS, cir.KIND_GROUND, cir.KIND_STATIC, cir.KIND_DYNAMIC
+
+
+def pair_seed(base: int, a: str, b: str) -> int:
+    """Seed of the *unordered* pair {a, b}: A->B and B->A get the same draws (issue 11). The model is
+    reciprocal for equal inputs (LoS, ground, twin paths and Dopplers are symmetric in Tx/Rx), so
+    the two directions of a link give the same channel."""
+    lo, hi = sorted((str(a), str(b)))
+    return (int(base) + zlib.crc32(f"{lo}|{hi}".encode())) % (1 << 31)
 
 
 @dataclass
@@ -146,9 +156,8 @@ class LinkChannel:
             self.ids, self.phase0, self.rho_n, self.u_v, self.born = self._draw(n, t)
             self.pos = np.zeros((n, 3))
             self.vel = np.zeros((n, 3))
-            if not self.consistent:
-                self._los_phase0 = self.rng.uniform(0, 2 * np.pi)
-                self._gr_phase0 = self.rng.uniform(0, 2 * np.pi)
+            # consistent=False redraws the *scatterers* only: LoS and ground stay deterministic
+            # (their phase follows -2 pi fc tau), as in the no-consistency reference (Huang et al.)
             return xy, cells, np.zeros(n, bool)
         dt = t - self._t
         pred = self.pos[:, :2] + self.vel[:, :2] * (dt if 0 < dt <= 1.0 else 0.0)
@@ -202,9 +211,36 @@ class LinkChannel:
         self.tracker.update(t, fmaps, box)
         self._t = t
         blocked = bool(p.los_blockage and los_blocked(fmaps, box, tx, rx))
-        return self._paths(t, box, tx, rx, vt, vr, blocked)
+        return self._paths(t, box, tx, rx, vt, vr, blocked, fmaps)
 
-    def _paths(self, t, box, tx, rx, vt, vr, blocked=False) -> ChannelResult:
+    def _fallback(self, fmaps, box, tx, rx, vt, vr, dynamic, tau_l, lam):
+        """NLoS paths via LiDAR-seen surfaces of a class that has no recognised scatterer this frame.
+        Draws (phase, rho) come from a hash of (link seed, feature cell): stable while the cell is."""
+        p = self.params
+        z_ant = 0.5 * (tx[2] + rx[2])
+        pos, cid = fallback_scatterers(fmaps, box, tx, rx, p.h_th_m, z_ant, dynamic, p.fallback_scatterers)
+        if pos.shape[0] == 0:
+            return None
+        vel = np.zeros((pos.shape[0], 3))
+        if dynamic:
+            dx, dy = cell_size(box)
+            vel = self.tracker.velocity_at(pos[:, :2], max(dx, dy), p.v_dyn_default)
+        tau, fd = cir.nlos(tx, rx, vt, vr, pos, pos, vel, vel, np.zeros(pos.shape[0]), lam)
+        h = _hash(cid + (1 << 20) * int(dynamic), self.seed)
+        u1 = (h >> np.uint64(11)).astype(np.float64) / float(1 << 53)
+        tau, fd = self._causal(tau, fd, tau_l)
+        return pos, tau, fd, 2 * np.pi * u1
+
+    def _causal(self, tau, fd, tau_l):
+        """No path before the LoS. A clamped path's delay follows the LoS delay, so its Doppler is the
+        LoS Doppler: phase (from the delay) and Doppler stay consistent (issue 11)."""
+        late = tau < tau_l[0]
+        if np.any(late):
+            tau = np.where(late, tau_l[0], tau)
+            fd = np.where(late, tau_l[1], fd)
+        return tau, fd
+
+    def _paths(self, t, box, tx, rx, vt, vr, blocked=False, fmaps=None) -> ChannelResult:
         p = self.params
         lam, fc = self.lam, self.fc
         dx, dy = cell_size(box)
@@ -213,10 +249,11 @@ class LinkChannel:
         grp = np.where(self.cls == DYNAMIC, 1, np.where((self.cls == STATIC) | p.unknown_as_static, 0, -1))
         tau_l, f_l, dist = cir.los(tx, rx, vt, vr, lam)
         k_lin = p.k_factor_at(dist)
-        tau_g, f_g, _ = cir.ground(tx, rx, vt, vr, lam)
+        tau_g, f_g, g_pt = cir.ground(tx, rx, vt, vr, lam)
+        gr_blocked = bool(p.los_blockage and fmaps is not None and ground_blocked(fmaps, box, tx, rx, g_pt))
         clus = np.full(self.pos.shape[0], -1, np.int32)
         idx = np.flatnonzero(grp >= 0)
-        present = [True, False, False]
+        present = [not gr_blocked, False, False]
         if idx.size:
             pos = self.pos[idx]
             g = grp[idx]
@@ -239,7 +276,7 @@ class LinkChannel:
             pg = g[pr]
             tau_v = np.where(a == b, 0.0, p.tau_virtual_mean_s * self.u_v[idx[pr]])
             tau, fd = cir.nlos(tx, rx, vt, vr, pos[a], pos[b], self.vel[idx[a]], self.vel[idx[b]], tau_v, lam)
-            tau = np.maximum(tau, tau_l)      # causality: no path arrives before the LoS
+            tau, fd = self._causal(tau, fd, (tau_l, f_l))
             chi = np.where(pg == 1, p.chi_d, p.chi_s)
             nu = np.where(pg == 1, p.nu_d, p.nu_s)
             sig = np.where(pg == 1, p.sigma_rho_d_db, p.sigma_rho_s_db)
@@ -255,7 +292,30 @@ class LinkChannel:
             pg = rel = tau = fd = ph_n = born_n = np.zeros(0)
             pg = pg.astype(np.int64)
             kind_n = np.zeros(0, np.uint8)
-        w = cir.component_weights(0.0 if blocked else k_lin, p.thetas(dist, blocked), present)
+        thetas = p.thetas(dist, blocked)
+        if fmaps is not None and p.fallback_scatterers > 0:
+            # a class with a positive share but no recognised scatterer: fallback scatterers on the
+            # LiDAR's surfaces of that class carry its power (not the ground, issue 11)
+            for c in (0, 1):
+                if present[1 + c] or thetas[1 + c] <= 0:
+                    continue
+                fb = self._fallback(fmaps, box, tx, rx, vt, vr, c == 1, (tau_l, f_l), lam)
+                if fb is None:
+                    continue
+                _, tf, ff, phf = fb
+                chi, nu = (p.chi_d, p.nu_d) if c == 1 else (p.chi_s, p.nu_s)
+                pwf = cir.nlos_power(tf, 0.0, chi, nu)
+                if pwf.sum() <= 0:
+                    continue
+                pg = np.concatenate([pg, np.full(tf.size, c, np.int64)])
+                rel = np.concatenate([rel, pwf / pwf.sum()])
+                tau = np.concatenate([tau, tf])
+                fd = np.concatenate([fd, ff])
+                ph_n = np.concatenate([ph_n, phf])
+                born_n = np.concatenate([born_n, np.full(tf.size, -np.inf)])
+                kind_n = np.concatenate([kind_n, np.full(tf.size, cir.KIND_DYNAMIC if c == 1 else cir.KIND_STATIC, np.uint8)])
+                present[1 + c] = True
+        w = cir.component_weights(0.0 if blocked else k_lin, thetas, present)
         if blocked:
             g_db = p.pl_nlos_intercept_db - 10 * p.pl_nlos_exponent * math.log10(max(dist, 1.0))
         else:
@@ -268,12 +328,16 @@ class LinkChannel:
         gain = (np.sqrt(power) * np.exp(1j * phase)).astype(np.complex64)
         kind = np.concatenate([np.array([cir.KIND_LOS, cir.KIND_GROUND], np.uint8), kind_n])
         born = np.concatenate([[-np.inf, -np.inf], born_n])
-        if blocked:   # the LoS path dies (rectangular window R(t) = 0 while the LiDAR sees an obstacle)
-            delay, gain, dop, kind, born = delay[1:], gain[1:], dop[1:], kind[1:], born[1:]
+        drop = np.zeros(delay.size, bool)
+        drop[0] = blocked         # the LoS path dies (rectangular window R(t) = 0 while the LiDAR sees an obstacle)
+        drop[1] = gr_blocked      # so does the ground reflection when one of its legs is blocked
+        if drop.any():
+            delay, gain, dop, kind, born = delay[~drop], gain[~drop], dop[~drop], kind[~drop], born[~drop]
         summary = summarize(delay, gain, dop, kind, dist)
         summary["n_static"] = int(np.count_nonzero(kind == cir.KIND_STATIC))
         summary["n_dynamic"] = int(np.count_nonzero(kind == cir.KIND_DYNAMIC))
         summary["los_blocked"] = blocked
+        summary["ground_blocked"] = gr_blocked
         return ChannelResult(t_s=t, delay_s=delay, gain=gain, doppler_hz=dop.astype(np.float32), kind=kind,
                              summary=summary, born_s=born, fc_hz=fc, vartheta=p.vartheta,
                              scatterers=self.pos.astype(np.float32), scatterer_class=self.cls.copy(),

@@ -6,7 +6,8 @@
   and the oldest scatterer id of the cluster) and zipped, so a cluster that persists keeps its twin
   from frame to frame. Clusters left without a partner are their own twin (a single-bounce path).
 * Inside a twin pair (A, B) there are max(|A|, |B|) paths; path i goes Tx -> A[i mod |A|] ... virtual
-  link ... B[i mod |B|] -> Rx and takes its random draws from the member of the larger cluster.
+  link ... B[i mod |B|] -> Rx and takes its random draws from the member of the larger cluster
+  (of the older member when both clusters have the same size: symmetric in Tx and Rx).
 """
 from __future__ import annotations
 
@@ -87,7 +88,10 @@ def twin_paths(pos, ids, labels, tx, rx, seed, cluster_group=None):
     i = np.arange(pair.size) - off[pair]
     first = order[starts[A[pair]] + i % na[pair]]
     last = order[starts[B[pair]] + i % nbm[pair]]
-    prim = np.where(na[pair] >= nbm[pair], first, last)
+    # draws from the larger cluster's member; on a tie from the older (lower id) member, so that the
+    # reversed link (Tx and Rx swapped: A and B swap) picks the same draws (reciprocity, issue 11)
+    tie_first = ids[first] <= ids[last]
+    prim = np.where(na[pair] > nbm[pair], first, np.where(na[pair] < nbm[pair], last, np.where(tie_first, first, last)))
     return first, last, prim
 
 

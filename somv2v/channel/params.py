@@ -57,6 +57,7 @@ class ChannelParams:
     unknown_as_static: bool = True    # unknown scatterers join the static component (see docs/channel.md)
     placement: str = "uniform"       # "uniform" in the label cell (paper) or "lidar": on its occupied feature cells
     los_blockage: bool = True         # drop the LoS path when the LiDAR maps show an obstacle on the Tx-Rx line
+    fallback_scatterers: int = 4      # per class left empty by the map: LiDAR-surface scatterers carrying its share
     # Dynamic clusters: velocity when no LiDAR track exists yet (m/s, world frame)
     v_dyn_default: tuple = (0.0, 0.0, 0.0)
     v_track_max_mps: float = 40.0     # gate of the LiDAR blob tracker

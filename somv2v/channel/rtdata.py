@@ -1,7 +1,10 @@
 """Reading the ray-traced dataset (``somv2v dataset build``) for channel fitting and validation.
 
 Per VTD: ``<root>/<vtd>/manifest.json`` and ``snap_NNNNN.npz`` (snapshot n at t = (n-1)/rate_hz).
-Only the fields the channel model needs are read. Path classes (``path_class``: 0 LoS, 1 ground
+Only the fields the channel model needs are read. Path gains are baseband
+(``a * exp(-j 2 pi f_c tau)``, the channel model's convention); a shard written before the
+convention was recorded (no ``gain_convention``: Sionna's passband ``paths.a``) is converted on
+load, so model and reference always go through ``tvtf`` the same way (issue 11). Path classes (``path_class``: 0 LoS, 1 ground
 reflection, 2 static, 3 via a vehicle) use the same codes as ``ChannelResult.kind``.
 """
 from __future__ import annotations
@@ -75,6 +78,8 @@ class RTDataset:
         if not self.snapshots:
             raise ChannelDatasetError(f"{self.dir}: no snapshot files (snap_NNNNN.npz)")
         self._cache: dict[int, dict] = {}
+        self.fc_hz = FC
+        self.converted = 0    # legacy (passband) shards converted on load
 
     def split_of(self, snapshot: int) -> int:
         i = snapshot - 1
@@ -94,6 +99,11 @@ class RTDataset:
             return self._cache[snapshot]
         p = self.dir / shard_name(snapshot)
         d = load_shard(p)  # the dataset's own reader: a damaged file is named, not a traceback
+        if "path_gain" in d and "path_delay" in d:
+            from somv2v.world.relabel import convert_gains, shard_gain_convention
+            if shard_gain_convention(d) != "baseband":
+                d = convert_gains(d, self.fc_hz)
+                self.converted += 1
         for k in ("labels", "boxes", "features", "tx_pos", "rx_pos", "tx_vel", "rx_vel",
                   "path_offsets", "path_delay", "path_gain", "path_doppler"):
             if k not in d:

@@ -163,22 +163,65 @@ def classify(xy, cells, feature_maps, box, h_th, z_ant) -> tuple[np.ndarray, np.
     return cls, z
 
 
+def segment_blocked(feature_maps, box, a, b, clear_a_m: float = 3.0, clear_b_m: float = 3.0) -> bool:
+    """Is the segment a -> b blocked by the LiDAR? An occupied feature cell on it (farther than
+    ``clear_a_m`` / ``clear_b_m`` from the ends) whose max height reaches the segment's height there."""
+    dens, height = feature_maps[0], feature_maps[1]
+    fx = (box[2] - box[0]) / FEAT_N
+    fy = (box[3] - box[1]) / FEAT_N
+    d = b - a
+    L = float(np.hypot(d[0], d[1]))
+    if L <= clear_a_m + clear_b_m:
+        return False
+    n = int(np.ceil(L / (0.5 * min(fx, fy)))) + 1
+    s = np.linspace(clear_a_m / L, 1.0 - clear_b_m / L, n)
+    pts = a[None, :] + s[:, None] * d[None, :]
+    ia = np.floor((pts[:, 0] - box[0]) / fx).astype(np.int64)
+    ib = np.floor((pts[:, 1] - box[1]) / fy).astype(np.int64)
+    ok = (ia >= 0) & (ia < FEAT_N) & (ib >= 0) & (ib < FEAT_N)
+    ia, ib, z = ia[ok], ib[ok], pts[ok, 2]
+    return bool(np.any((dens[ia, ib] > 0) & (height[ia, ib] >= z)))
+
+
 def los_blocked(feature_maps, box, tx, rx, clear_m: float = 3.0) -> bool:
     """LoS blockage from LiDAR: an occupied feature cell on the Tx-Rx segment (farther than
     ``clear_m`` from both ends, which are the vehicles carrying the antennas) whose max height
     reaches the segment's height there. Cars lower than the antennas do not block."""
+    return segment_blocked(feature_maps, box, tx, rx, clear_m, clear_m)
+
+
+def ground_blocked(feature_maps, box, tx, rx, g, clear_m: float = 3.0) -> bool:
+    """Ground reflection blocked: either leg, Tx -> G or G -> Rx, crosses an obstacle the LiDAR sees
+    (issue 11: the ground path was never tested, and took all the power of a blocked link). Near
+    the reflection point the legs run close to the ground, so nothing is cleared there."""
+    return (segment_blocked(feature_maps, box, tx, g, clear_m, 0.0)
+            or segment_blocked(feature_maps, box, g, rx, 0.0, clear_m))
+
+
+def fallback_scatterers(feature_maps, box, tx, rx, h_th, z_ant, dynamic: bool, n: int = 4,
+                        clear_m: float = 3.0):
+    """Up to ``n`` scatterers of one class on surfaces the LiDAR saw, for a class the recognised map
+    left empty while its fitted power share is positive (issue 11: that power went to the ground).
+
+    Candidates: occupied feature cells of the class (max height >= h_th static, < h_th dynamic)
+    farther than ``clear_m`` from both antennas (their own vehicles); the ``n`` with the smallest
+    excess path length |Tx-s| + |s-Rx| - |Tx-Rx| (the likeliest first-order reflectors).
+    Returns (positions [k,3], flat feature-cell ids [k]); the ids keep the draws stable in time."""
     dens, height = feature_maps[0], feature_maps[1]
+    occ = dens > 0
+    cls = (height < h_th) if dynamic else (height >= h_th)
+    ia, ib = np.nonzero(occ & cls)
+    if ia.size == 0:
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
     fx = (box[2] - box[0]) / FEAT_N
     fy = (box[3] - box[1]) / FEAT_N
-    d = rx - tx
-    L = float(np.hypot(d[0], d[1]))
-    if L <= 2 * clear_m:
-        return False
-    n = int(np.ceil(L / (0.5 * min(fx, fy)))) + 1
-    s = np.linspace(clear_m / L, 1.0 - clear_m / L, n)
-    pts = tx[None, :] + s[:, None] * d[None, :]
-    a = np.floor((pts[:, 0] - box[0]) / fx).astype(np.int64)
-    b = np.floor((pts[:, 1] - box[1]) / fy).astype(np.int64)
-    ok = (a >= 0) & (a < FEAT_N) & (b >= 0) & (b < FEAT_N)
-    a, b, z = a[ok], b[ok], pts[ok, 2]
-    return bool(np.any((dens[a, b] > 0) & (height[a, b] >= z)))
+    xy = np.stack([box[0] + (ia + 0.5) * fx, box[1] + (ib + 0.5) * fy], 1)
+    dt = np.hypot(xy[:, 0] - tx[0], xy[:, 1] - tx[1])
+    dr = np.hypot(xy[:, 0] - rx[0], xy[:, 1] - rx[1])
+    keep = (dt > clear_m) & (dr > clear_m)
+    if not keep.any():
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    xy, ia, ib, dt, dr = xy[keep], ia[keep], ib[keep], dt[keep], dr[keep]
+    order = np.lexsort((ia * FEAT_N + ib, dt + dr))[:n]
+    z = np.maximum(np.minimum(height[ia[order], ib[order]].astype(np.float64), z_ant), 0.1)
+    return np.column_stack([xy[order], z]), (ia[order] * FEAT_N + ib[order]).astype(np.int64)

@@ -5,12 +5,16 @@ optionally ``vartheta``, ``fc_hz``): a model ``ChannelResult`` or a ray-traced s
 (``somv2v.channel.rtdata.RTFrame``). Both go through the same function, so model and ray-tracing
 statistics are computed identically.
 
-    H(t, f) = sum_p g_p w_p(f) exp(j 2 pi f_D,p (t - t_s)) exp(-j 2 pi (f - f_c) tau_p)
+    H(t, f) = sum_p g_p w_p(f) exp(j 2 pi f_D,p (t - t_s)) exp(-j 2 pi (f - f_c) tau_p(t)),
+    tau_p(t) = tau_p - f_D,p (t - t_s) / f_c
 
-with w_p(f) = 1 for the LoS path and (f/f_c)^vartheta otherwise. The delay drift within one frame
-(at most ~10 ns in 100 ms) is neglected (narrow-band Doppler approximation), which makes H a
-matrix product. A sequence of frames is joined by the rectangular window: frame n holds on
-[t_n, t_{n+1}).
+with w_p(f) = 1 for the LoS path and (f/f_c)^vartheta otherwise. ``g_p`` is the *baseband*
+gain at t_s (carrier phase exp(-j 2 pi f_c tau_p) included, for the ray tracer as for the model).
+The delay evolves inside the frame at the rate its Doppler implies (issue 11): at 1.5 m/s a path
+moves 0.5 ns per 100 ms frame, one full cycle across a 2 GHz band, so a frozen delay puts a
+phase jump into H at every frame boundary that is not in the channel. Combined, path p turns
+at f_D,p * f / f_c at frequency f. A sequence of frames is joined by the rectangular window:
+frame n holds on [t_n, t_{n+1}).
 """
 from __future__ import annotations
 
@@ -42,8 +46,17 @@ def tvtf(ps, freqs_hz, t_rel_s) -> np.ndarray:
     t_rel_s = np.asarray(t_rel_s, np.float64)
     if len(ps.delay_s) == 0:
         return np.zeros((t_rel_s.size, freqs_hz.size), np.complex128)
-    E = np.exp(2j * np.pi * t_rel_s[:, None] * np.asarray(ps.doppler_hz, np.float64)[None, :])
-    return E @ _freq_matrix(ps, freqs_hz)
+    fc = float(getattr(ps, "fc_hz", FC))
+    fd = np.asarray(ps.doppler_hz, np.float64)
+    B = _freq_matrix(ps, freqs_hz)                                   # [P, F]
+    # exp(j 2 pi f_D t f/fc) = exp(j 2 pi f_D t) * exp(j 2 pi f_D t (f - fc)/fc): the second factor
+    # is the within-frame delay drift (one [T, P] phase per frequency)
+    E = np.exp(2j * np.pi * t_rel_s[:, None] * fd[None, :])          # [T, P]
+    rel = (freqs_hz - fc) / fc                                       # [F]
+    if not np.any(rel):
+        return E @ B
+    D = np.exp(2j * np.pi * (t_rel_s[:, None, None] * rel[None, :, None]) * fd[None, None, :])   # [T, F, P]
+    return np.einsum("tp,tfp,pf->tf", E, D, B, optimize=True)
 
 
 def tvtf_series(frames, t_abs_s, freqs_hz) -> np.ndarray:

@@ -92,6 +92,7 @@ def _manifest(scenario: Scenario, vtd: str, cfg: BuildConfig, world: World) -> d
         "objects": world.object_names,
         "vehicles": list(world.vehicles),
         "config": asdict(cfg),
+        "gain_convention": "baseband",  # path_gain = a*exp(-j2pi f_c tau) (world.raytrace.GAIN_CONVENTION)
         "split": split_assignment(scenario.snapshots, cfg.split_block, cfg.split_guard, cfg.split_seed).tolist(),
     }
 
@@ -169,6 +170,7 @@ class SnapshotBuilder:
         arr["scat_object"] = np.concatenate([o for _, o in scat_parts]).astype(np.int32)
         arr["snapshot"] = np.int32(snapshot)
         arr["label_paths"] = np.str_(cfg.scat_paths)
+        arr["gain_convention"] = np.str_("baseband")  # see world.raytrace.GAIN_CONVENTION
         return arr
 
 

@@ -13,6 +13,14 @@ and diffuse paths, and it doubles the solve time here.
 
 Sionna RT runs on the CPU through Dr.Jit's LLVM backend, which crashes with Debian's
 libLLVM 15: we point Dr.Jit at libLLVM 19 when it is installed (scripts/setup.sh does).
+
+Gain convention (``GAIN_CONVENTION``): a stored gain is the complex *baseband* coefficient
+``a * exp(-j 2 pi f_c tau)``. Sionna's ``paths.a`` is the passband coefficient: its own ``cir()``
+applies the carrier term, and without it the phase of a path does not move between snapshots
+when its delay does (a LoS path shortening by 0.6 ns turns by f_c * dtau = -17 cycles; ``a``
+alone: 0 rad). The channel model (``somv2v.channel.cir``) uses the same baseband convention.
+Datasets built before this (manifest without ``gain_convention``) hold passband gains;
+``convert_gains`` turns them into baseband ones.
 """
 
 from __future__ import annotations
@@ -26,6 +34,18 @@ import numpy as np
 
 from somv2v.errors import SomError
 from somv2v.world.scene import World
+
+GAIN_CONVENTION = "baseband"      # stored path gains: a * exp(-j 2 pi f_c tau) (Sionna cir())
+LEGACY_GAIN_CONVENTION = "passband"   # Sionna paths.a as it is (datasets without the manifest field)
+
+
+def baseband_gain(a: np.ndarray, tau_s: np.ndarray, fc_hz: float) -> np.ndarray:
+    """Passband coefficient ``a`` (Sionna ``paths.a``) -> baseband ``a * exp(-j 2 pi f_c tau)``.
+
+    The carrier phase is taken modulo one cycle in float64 (f_c * tau is ~10^3 cycles)."""
+    cyc = np.mod(float(fc_hz) * np.asarray(tau_s, np.float64), 1.0)
+    return (np.asarray(a, np.complex128) * np.exp(-2j * np.pi * cyc)).astype(np.complex64)
+
 
 _LLVM_CANDIDATES = ("/usr/lib/x86_64-linux-gnu/libLLVM-19.so", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1",
                     "/usr/lib/aarch64-linux-gnu/libLLVM-19.so")
@@ -60,7 +80,7 @@ class RTConfig:
 class LinkPaths:
     """The ray-traced paths of one link at one snapshot (numpy, no Sionna types)."""
     delay: np.ndarray  # float64 [P], s
-    gain: np.ndarray  # complex64 [P]
+    gain: np.ndarray  # complex64 [P], baseband: a * exp(-j 2 pi f_c tau) (GAIN_CONVENTION)
     doppler: np.ndarray  # float32 [P], Hz
     kind: np.ndarray  # uint8 [P, D], Sionna InteractionType per interaction (0 none)
     vertices: np.ndarray  # float32 [P, D, 3]
@@ -189,11 +209,12 @@ class RayTracer:
         for ln in self.world.scenario.links:
             ri, ti = rx_names.index(f"rx_{ln.rx}"), tx_names.index(f"tx_{ln.tx}")
             ok = valid[ri, ti] & (np.abs(a[ri, ti]) > 0)
+            tau_l = tau[ri, ti][ok].astype(np.float64)
             k = inter[:, ri, ti][:, ok].T.astype(np.uint8)
             o = objs[:, ri, ti][:, ok].T
             o = np.where(k > 0, lookup(o) if o.size else o.astype(np.int32), -1).astype(np.int32)
             out[ln.name] = LinkPaths(
-                delay=tau[ri, ti][ok].astype(np.float64), gain=a[ri, ti][ok].astype(np.complex64),
+                delay=tau_l, gain=baseband_gain(a[ri, ti][ok], tau_l, self.world.scenario.frequency_hz),
                 doppler=dop[ri, ti][ok].astype(np.float32), kind=k,
                 vertices=np.transpose(vert[:, ri, ti][:, ok], (1, 0, 2)).astype(np.float32), obj=o)
         return out

@@ -10,6 +10,11 @@ its weakest stored path is still inside the 40 dB range; such links are counted 
 
 Resumable: each shard records ``label_paths``; shards already in the target definition are
 skipped, each rewrite is atomic, and the manifest switches to the new definition last.
+
+Gain convention (issue 11): a shard without ``gain_convention`` holds Sionna's passband
+``paths.a``; relabelling also converts its ``path_gain`` to the baseband convention
+(``a * exp(-j 2 pi f_c tau)``, ``world.raytrace.GAIN_CONVENTION``) and records it, and the manifest
+gets ``gain_convention`` last. A dataset whose labels are already current is still converted.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import numpy as np
 from somv2v.errors import DatasetError
 from somv2v.scar.features import FeatureConfig, scatterer_label
 from somv2v.world.dataset import load_shard, read_manifest, shard_paths, write_shard
-from somv2v.world.raytrace import LinkPaths
+from somv2v.world.raytrace import GAIN_CONVENTION, LEGACY_GAIN_CONVENTION, LinkPaths, baseband_gain
 from somv2v.world.scatterers import SCATTERER_PATHS, scatterers_from_paths
 
 
@@ -36,6 +41,21 @@ def truncation_may_hide(power: np.ndarray, store_paths: int, dynamic_range_db: f
 def shard_label_paths(z: dict) -> str:
     """The scatterer definition a shard's labels follow (shards before the field: "all")."""
     return str(z["label_paths"]) if "label_paths" in z else "all"
+
+
+def shard_gain_convention(z: dict) -> str:
+    """The convention of a shard's ``path_gain`` (shards before the field: Sionna's passband ``a``)."""
+    return str(z["gain_convention"]) if "gain_convention" in z else LEGACY_GAIN_CONVENTION
+
+
+def convert_gains(z: dict, fc_hz: float) -> dict:
+    """A shard's arrays with ``path_gain`` in the baseband convention (a copy; unchanged if already)."""
+    if shard_gain_convention(z) == GAIN_CONVENTION:
+        return z
+    out = dict(z)
+    out["path_gain"] = baseband_gain(z["path_gain"], z["path_delay"], fc_hz)
+    out["gain_convention"] = np.str_(GAIN_CONVENTION)
+    return out
 
 
 def relabel_arrays(z: dict, cfg: dict, ground_index: int, which: str) -> tuple[dict, int]:
@@ -66,13 +86,23 @@ def relabel_arrays(z: dict, cfg: dict, ground_index: int, which: str) -> tuple[d
 
 
 def _relabel_one(args) -> tuple[int, int]:
-    path, cfg, ground, which = args
+    path, cfg, ground, which, fc = args
     z = load_shard(Path(path))
-    if shard_label_paths(z) == which:
+    if shard_label_paths(z) == which and shard_gain_convention(z) == GAIN_CONVENTION:
         return 0, 0
-    arr, incomplete = relabel_arrays(z, cfg, ground, which)
+    arr, incomplete = relabel_arrays(convert_gains(z, fc), cfg, ground, which)
     write_shard(Path(path), arr)
     return 1, incomplete
+
+
+def _frequency_hz(man: dict) -> float:
+    """Carrier of a dataset: its scenario's ``frequency_hz`` when the file is readable, else 28 GHz."""
+    from somv2v import FC
+    try:
+        from somv2v.world.scenario import load_scenario
+        return float(load_scenario(man["scenario"]).frequency_hz)
+    except Exception:  # noqa: BLE001 - the scenario file moved: the project's only carrier
+        return FC
 
 
 def relabel_dataset(root: Path, vtds: list[str], which: str = "specular", workers: int = 2,
@@ -94,7 +124,8 @@ def relabel_dataset(root: Path, vtds: list[str], which: str = "specular", worker
         files = shard_paths(root, vtd)
         if not files:
             raise DatasetError(f"{Path(root) / vtd}: no shards to relabel")
-        jobs = [(str(f), cfg, ground, which) for f in files]
+        fc = _frequency_hz(man)
+        jobs = [(str(f), cfg, ground, which, fc) for f in files]
         done = inc = 0
         # fork is safe here (no Dr.Jit in this process); each worker rewrites whole shards
         with mp.get_context("fork").Pool(max(1, workers)) as pool:
@@ -103,6 +134,7 @@ def relabel_dataset(root: Path, vtds: list[str], which: str = "specular", worker
                 done += d
                 inc += i
         man["config"]["scat_paths"] = which
+        man["gain_convention"] = GAIN_CONVENTION
         mpath = Path(root) / vtd / "manifest.json"
         tmp = mpath.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(man))
