@@ -78,7 +78,7 @@ def _write_dataset(root, vtd="high", n=36, seed=0):
                  path_kind=np.array(pk, np.uint8), path_vertices=np.array(pv, np.float32),
                  path_object=np.array(po, np.int32), path_class=np.array(pc, np.uint8),
                  scat_offsets=np.array(soff, np.int64), scatterers=np.array(scat, np.float32),
-                 snapshot=np.int32(k))
+                 snapshot=np.int32(k), gain_convention=np.str_("baseband"))
 
 
 @pytest.fixture()
@@ -112,8 +112,13 @@ def test_fit_then_validate(dataset, tmp_path, capsys):
     for fig in ("fig11_fcf_bands.png", "fig12_tacf_vtd.png", "fig13_dpsd_vs_rt.png", "fig14_tacf_baselines.png"):
         assert (out / fig).stat().st_size > 1000
     table = json.loads((out / "error_table.json").read_text())
-    e = table["high"]["proposed"]["rmse_tacf"]
-    assert e is not None and 0 <= e < 1
+    for view in ("sub", "one"):
+        doc = table["sets"]["high"]["views"][view]
+        e = doc["proposed"]["rmse"]
+        assert e is not None and 0 <= e < 1
+        for key in ("rmse", "w1", "tacf20", "dspread", "npaths"):
+            assert key in doc["proposed"] and key + "_se" in doc["proposed"] and key in doc["rt"]
+        assert "d_rmse" in doc["no_consistency"] and "lowest_rmse" in doc["goals"]
 
 
 def test_validate_without_data_is_a_clean_error(tmp_path, capsys):

@@ -38,10 +38,14 @@ def register(subparsers, name: str = "channel") -> None:
     v.add_argument("--out", default="out/channel_validate", help="output folder for PNGs and tables (default: out/channel_validate)")
     v.add_argument("--split", default="test", choices=("test", "val"), help="held-out split (default: test)")
     v.add_argument("--windows", type=int, default=6, help="evaluation windows per VTD (x all links)")
-    v.add_argument("--no-3gpp", action="store_true", help="skip the TR 38.901 baseline (needs Sionna)")
+    v.add_argument("--no-3gpp", action="store_true", help="skip the TR 38.901 / TR 37.885 baselines (need Sionna)")
     v.add_argument("--density", default="scar", metavar="scar|label|MODEL.onnx",
                    help="density maps fed to the models: ScaR predictions of the shipped model (scar, default), "
-                        "of another ONNX model, or the ray-traced labels (label)")
+                        "of another ONNX model, or the ray-traced labels (label: an ORACLE mode, the maps come "
+                        "from the very ray tracing the models are compared with; not a result of the system)")
+    v.add_argument("--dt", type=float, default=None,
+                   help="sampling step in s (default: chosen for the speed, Nyquist >= 1.25 x the largest Doppler)")
+    v.add_argument("--no-fcf", action="store_true", help="skip Fig. 11 (FCF per band: 16 model seeds per link)")
     v.add_argument("--seed", type=int, default=0)
     v.set_defaults(func=cmd_validate)
 
@@ -114,17 +118,17 @@ def cmd_fit(args) -> int:
 def cmd_validate(args) -> int:
     import numpy as np
     from .rtdata import RTDataset
-    from .validate import (MODELS, ValidateConfig, error_table, evaluate_vtd, make_figures, street_table,
-                           trends_table)
+    from .validate import ValidateConfig, error_table, evaluate_vtd, make_figures, street_table, summarise
     root = Path(args.data)
-    cfg = ValidateConfig(split=args.split, windows=args.windows, seed=args.seed, with_3gpp=not args.no_3gpp)
+    cfg = ValidateConfig(split=args.split, windows=args.windows, seed=args.seed, with_3gpp=not args.no_3gpp,
+                         dt_s=args.dt)
     scar = None
     if args.density != "label":
         from somv2v.scar.infer import ScarModel
         scar = ScarModel.load(None if args.density == "scar" else args.density)
         print(f"density maps: ScaR predictions of {scar.path}")
     else:
-        print("density maps: ray-traced labels")
+        print("density maps: ray-traced labels (ORACLE mode: the maps come from the reference itself)")
     all_res, params = {}, {}
     for vtd in _vtds(root, args.vtd):
         t = time.time()
@@ -137,24 +141,27 @@ def cmd_validate(args) -> int:
         print(f"[{vtd}] {all_res[vtd]['n_pairs']} window-links from {len(all_res[vtd]['windows'])} {cfg.split} windows "
               f"({time.time() - t:.1f} s)")
     out = Path(args.out)
-    figs = make_figures(all_res, params, out, cfg)
-    table = error_table(all_res)
-    trends = trends_table(all_res)
+    figs = make_figures(all_res, params, out, cfg, fcf=not args.no_fcf)
+    summaries = {v: summarise(r, cfg.bootstrap) for v, r in all_res.items()}
+    table = error_table(summaries, "sub")
+    table1 = error_table(summaries, "one")
     streets = street_table(all_res)
     print()
-    print("Error to ray tracing (mean +- std over window-links; * = smallest TACF error):")
+    print(f"Error to ray tracing, {cfg.subband_hz / 1e6:.0f} MHz sub-band at fc (mean +- bootstrap SE by window x "
+          "unordered link; d = paired difference to proposed, > 0 = worse):")
     print(table)
     print()
-    print("RMSE |TACF| 0-50 ms by street type:")
-    print(streets)
+    print("Same at the single frequency fc:")
+    print(table1)
     print()
-    print("Trends (mean over window-links):")
-    print(trends)
-    (out / "error_table.txt").write_text(table + "\n\n" + streets + "\n\n" + trends + "\n")
-    summary = {v: {m: {"rmse_tacf": float(np.mean(r[m]["rmse"])) if r[m]["rmse"] else None,
-                       "w1_dpsd_hz": float(np.mean(r[m]["w1"])) if r[m]["w1"] else None,
-                       "pairs": len(r[m]["rmse"])} for m in MODELS} for v, r in all_res.items()}
-    (out / "error_table.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print("RMSE |TACF| 0-50 ms by street type (sub-band):")
+    print(streets)
+    (out / "error_table.txt").write_text(f"sub-band {cfg.subband_hz / 1e6:.0f} MHz at fc\n{table}\n\n"
+                                         f"single frequency fc\n{table1}\n\n{streets}\n")
+    doc = {"density": "label (oracle)" if args.density == "label" else str(getattr(scar, "path", args.density)),
+           "split": cfg.split, "params": str(args.params or PARAMS_PATH), "data": str(root),
+           "sets": summaries}
+    (out / "error_table.json").write_text(json.dumps(doc, indent=2) + "\n")
     print()
     for f in figs:
         print(f"figure: {f}")

@@ -2,10 +2,13 @@
 
 Per VTD, over the link-snapshots of the training split (``manifest["split"] == 0``):
 
-* Ricean factor K (dB): mean over link-snapshots *with* a LoS path of 10 log10(P_LoS / P_rest),
-  with the powers of all ray-traced paths (``link_power``); the LoS-blocked fraction is recorded.
+* Ricean factor K: linear mean over link-snapshots *with* a LoS path of P_LoS / P_rest (a mean of
+  dB values is biased low), stored in dB; the LoS-blocked fraction is recorded.
 * Theta_GR, Theta_s, Theta_d: mean over link-snapshots of each class's share of the non-LoS power
   (they sum to 1 by construction).
+  K and Theta use the *stored* paths (the 128 strongest), the same basis as the reference the
+  validation compares with (issue 11: on all paths the weak diffuse tail gave the dynamic class
+  ~3x the share it has in the reference).
 * chi, nu, sigma_rho (static / dynamic): ln P_k = -chi*tau_k - nu - rho_k ln(10)/10 fitted by least
   squares on the stored paths of each class, with P_k relative to the link's total received power;
   chi is the within-link slope (link fixed effects, so links of different length do not bias it),
@@ -58,6 +61,11 @@ def _class_regression(samples):
     return chi, nu, sigma_db, int(tt.size)
 
 
+def _mean_k_db(k_db: np.ndarray) -> float:
+    """dB of the linear mean of K (not the mean of dB values, which biases K low)."""
+    return float(10 * np.log10(np.mean(10 ** (np.asarray(k_db, np.float64) / 10))))
+
+
 def fit_vtd(ds: RTDataset, max_snapshots: int = 400, split: str = "train") -> tuple[ChannelParams, dict]:
     snaps = ds.snapshots_in(split)
     if not snaps:
@@ -75,9 +83,12 @@ def fit_vtd(ds: RTDataset, max_snapshots: int = 400, split: str = "train") -> tu
     for s in snaps:
         for li in range(len(ds.links)):
             ls = ds.link(s, li)
-            lp = ls.link_power
+            lp_all = ls.link_power
+            rt = ls.rt
+            p_st = np.abs(rt.gain.astype(np.complex128)) ** 2
+            lp = np.bincount(rt.kind.astype(np.int64), weights=p_st, minlength=4)[:4]   # stored-path basis
             rest = lp[1:].sum()
-            tot = lp.sum()
+            tot = lp_all.sum()
             d = float(np.linalg.norm(ls.rx_pos - ls.tx_pos))
             if tot > 0:
                 pl_d.append(d)
@@ -91,8 +102,7 @@ def fit_vtd(ds: RTDataset, max_snapshots: int = 400, split: str = "train") -> tu
                 blocked += 1
                 if rest > 0:
                     thetas_blk.append(lp[1:] / rest)
-            rt = ls.rt
-            p = np.abs(rt.gain.astype(np.complex128)) ** 2
+            p = p_st
             for c in (2, 3):
                 m = (rt.kind == c) & (p > 0)
                 if np.count_nonzero(m) >= 2 and tot > 0:
@@ -114,8 +124,9 @@ def fit_vtd(ds: RTDataset, max_snapshots: int = 400, split: str = "train") -> tu
     info: dict = {"split": split, "snapshots_used": len(snaps), "link_snapshots": len(snaps) * len(ds.links)}
     p = ChannelParams()
     if k_db:
-        p.k_factor_db = float(np.mean(k_db))
+        p.k_factor_db = _mean_k_db(np.asarray(k_db))
         info["k_factor_db_std"] = float(np.std(k_db))
+        info["k_factor_db_mean_of_db"] = float(np.mean(k_db))
     info["los_blocked_fraction"] = blocked / max(1, len(snaps) * len(ds.links))
     if thetas:
         th = np.mean(np.stack(thetas), axis=0)
@@ -129,7 +140,7 @@ def fit_vtd(ds: RTDataset, max_snapshots: int = 400, split: str = "train") -> tu
             m = (dd >= lo) & (dd < hi)
             if np.count_nonzero(m) >= 20:
                 cen.append(float(np.mean(dd[m])))
-                kt.append(float(np.mean(kd[m])))
+                kt.append(_mean_k_db(kd[m]))
                 t3 = tt[m].mean(axis=0)
                 tht.append([float(x) for x in t3 / t3.sum()])
         if len(cen) >= 2:
