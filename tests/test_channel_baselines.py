@@ -1,4 +1,4 @@
-"""Baselines of the validation: random scatterer positions, and TR 38.901 UMi through Sionna (slow, optional)."""
+"""Baselines of the validation: random scatterer positions (the 3GPP ones: tests/test_channel_validate.py)."""
 import numpy as np
 import pytest
 
@@ -22,15 +22,3 @@ def test_random_positions_ignore_the_density_map_and_persist():
     np.testing.assert_allclose(r1.scatterers, r2.scatterers)   # the same positions next frame
     b = RandomPositionsChannel(p, seed=4).update(0.0, d1, BOX, f, [-30, 0, 1.7], [30, 0, 1.7], [0, 0, 0], [0, 0, 0])
     assert b.scatterers.shape != r1.scatterers.shape or not np.allclose(b.scatterers, r1.scatterers)
-
-
-@pytest.mark.slow
-def test_tr38901_umi_drop_through_sionna():
-    pytest.importorskip("sionna.phy")
-    from somv2v.channel.baselines import tr38901_paths
-    g = {"tx_pos": np.array([-30.0, 0, 1.75]), "rx_pos": np.array([30.0, 0, 1.75]), "tx_vel": np.array([10.0, 0, 0]),
-         "rx_vel": np.array([-5.0, 0, 0]), "los": True, "t0": 0.0}
-    (sp,) = tr38901_paths([g], n_t=64, dt=5e-4, seed=1)
-    assert sp.a.shape[1] == 64 and sp.a.shape[0] == sp.tau.size >= 2
-    H = sp.tvtf(band(n=16), 64)
-    assert H.shape == (64, 16) and np.isfinite(H).all() and np.abs(H).max() > 0
