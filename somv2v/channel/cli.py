@@ -147,8 +147,7 @@ def cmd_validate(args) -> int:
     table1 = error_table(summaries, "one")
     streets = street_table(all_res)
     print()
-    print(f"Error to ray tracing, {cfg.subband_hz / 1e6:.0f} MHz sub-band at fc (mean +- bootstrap SE by window x "
-          "unordered link; d = paired difference to proposed, > 0 = worse):")
+    print(f"Error to ray tracing, {cfg.subband_hz / 1e6:.0f} MHz sub-band at fc (mean +- bootstrap SE by unordered link; d = paired difference to proposed, > 0 = worse):")
     print(table)
     print()
     print("Same at the single frequency fc:")

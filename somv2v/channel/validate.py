@@ -193,16 +193,19 @@ def evaluate_vtd(ds: RTDataset, params: ChannelParams, cfg: ValidateConfig, log=
                 r["rmse"].append(stats.rmse(a[: n_rmse + 1], ra[: n_rmse + 1]) if m != "rt" else 0.0)
                 r["w1"].append(stats.wasserstein1(fd, S, rS) if m != "rt" else 0.0)
     streets = ds.manifest.get("streets") or ["?"] * len(names)
-    clusters = {k: i for i, k in enumerate(keys)}
+    # bootstrap clusters = unordered link pairs (both directions, all windows): the directions share
+    # their inputs, and the windows of one pair follow each other within a few seconds
+    links_u = sorted({st["key"][1:] for st in store})
+    clusters = {k: i for i, k in enumerate(links_u)}
     return {"views": res, "models": models, "street": [streets[li] for _, li in pairs],
-            "cluster": np.array([clusters[st["key"]] for st in store]), "n_clusters": len(keys),
+            "cluster": np.array([clusters[st["key"][1:]] for st in store]), "n_clusters": len(links_u),
             "lags_s": np.arange(max_lag + 1) * dt, "doppler_hz": fd, "dt_s": dt, "windows": wins,
             "n_pairs": len(pairs), "n_rmse": n_rmse, "subband_hz": cfg.subband_hz, "n_freq": cfg.n_freq,
             "first_window_inputs": [[ds.link(s, li) for s in wins[0]] for li in range(len(names))]}
 
 
 def bootstrap_se(x: np.ndarray, cluster: np.ndarray, n_boot: int = 2000, seed: int = 0) -> float:
-    """Standard error of mean(x) by resampling whole clusters (window x unordered link pair): the two
+    """Standard error of mean(x) by resampling whole clusters (unordered link pairs): the two
     directions of a link see the same inputs, so they are one sample, not two (issue 11)."""
     x = np.asarray(x, np.float64)
     ids = np.unique(cluster)
@@ -384,7 +387,7 @@ def error_table(summaries: dict, view: str = "sub") -> str:
                      f"{g['lowest_w1']} (beyond SE {g['w1_beyond_se']}), |TACF|@20ms within 0.05 "
                      f"{g['tacf20_within_0.05']} ({doc['proposed']['tacf20_minus_rt']:+.3f}), RMS DS within 10 % "
                      f"{g['dspread_within_10pct']} ({100 * doc['proposed']['dspread_rel_rt']:+.1f} %)")
-        lines.append(f"{v:<14} ({s['n_window_links']} window-links, {s['n_clusters']} window x unordered-pair "
+        lines.append(f"{v:<14} ({s['n_window_links']} window-links, {s['n_clusters']} unordered-link "
                      f"clusters, dt {s['dt_s'] * 1e3:.3g} ms, {view})")
     return "\n".join(lines)
 
