@@ -327,7 +327,9 @@ def make_figures(all_res: dict, params: dict, outdir: Path, cfg: ValidateConfig,
     for ax, v in zip(axs[0], sets):
         r = all_res[v]
         f = r["doppler_hz"]
-        lim = max(200.0, 3 * max(np.mean(r["views"]["sub"]["rt"]["dspread"]), 1.0))
+        mean_rt = np.mean(r["views"]["sub"]["rt"]["dpsd"], axis=0)
+        cum = np.cumsum(mean_rt) / max(mean_rt.sum(), 1e-300)    # the range holding 99.5 % of the RT mass
+        lim = 1.15 * max(abs(f[np.searchsorted(cum, 0.0025)]), abs(f[min(np.searchsorted(cum, 0.9975), f.size - 1)]), 50.0)
         sel = np.abs(f) <= lim
         for m, ls_, c in (("rt", "-", "k"), ("proposed", "-", "C0"), ("3gpp_38901", "--", "C1"), ("3gpp_37885", "--", "C2")):
             if m in r["views"]["sub"] and r["views"]["sub"][m]["dpsd"]:
