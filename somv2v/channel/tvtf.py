@@ -49,14 +49,25 @@ def tvtf(ps, freqs_hz, t_rel_s) -> np.ndarray:
     fc = float(getattr(ps, "fc_hz", FC))
     fd = np.asarray(ps.doppler_hz, np.float64)
     B = _freq_matrix(ps, freqs_hz)                                   # [P, F]
-    # exp(j 2 pi f_D t f/fc) = exp(j 2 pi f_D t) * exp(j 2 pi f_D t (f - fc)/fc): the second factor
-    # is the within-frame delay drift (one [T, P] phase per frequency)
-    E = np.exp(2j * np.pi * t_rel_s[:, None] * fd[None, :])          # [T, P]
-    rel = (freqs_hz - fc) / fc                                       # [F]
-    if not np.any(rel):
-        return E @ B
-    D = np.exp(2j * np.pi * (t_rel_s[:, None, None] * rel[None, :, None]) * fd[None, None, :])   # [T, F, P]
-    return np.einsum("tp,tfp,pf->tf", E, D, B, optimize=True)
+    # path p turns at nu = f_D f / fc at frequency f: exp(j 2 pi f_D t) times the in-frame delay
+    # drift exp(j 2 pi f_D t (f - fc)/fc)
+    nu = fd[None, :] * (freqs_hz / fc)[:, None]                      # [F, P]
+    n = t_rel_s.size
+    step = np.diff(t_rel_s)
+    if n >= 16 and np.allclose(step, step[0], rtol=0, atol=1e-12):
+        # uniform times t = t0 + (k1*n2 + k2)*dt: exp(j 2 pi nu t) = e(t0) e(k1 n2 dt) e(k2 dt), so
+        # H[k, f] = sum_p ... is one batched matrix product per frequency ((n1 + n2) exps, not n)
+        dt = float(step[0])
+        n2 = int(np.ceil(np.sqrt(n)))
+        n1 = -(-n // n2)
+        w = 2j * np.pi * nu
+        C = np.exp(w * t_rel_s[0]) * B.T                             # [F, P]
+        P1 = np.exp(w[:, None, :] * (np.arange(n1) * n2 * dt)[None, :, None]) * C[:, None, :]   # [F, n1, P]
+        P2 = np.exp(w[:, :, None] * (np.arange(n2) * dt)[None, None, :])                         # [F, P, n2]
+        Hf = np.matmul(P1, P2).reshape(freqs_hz.size, n1 * n2)[:, :n]                           # [F, n]
+        return Hf.T
+    E = np.exp(2j * np.pi * t_rel_s[:, None, None] * nu[None, :, :])  # [T, F, P]
+    return np.einsum("tfp,pf->tf", E, B)
 
 
 def tvtf_series(frames, t_abs_s, freqs_hz) -> np.ndarray:
