@@ -3,14 +3,18 @@
 Evaluation windows are runs of consecutive snapshots of the *held-out* split (``test`` by default;
 the parameters were fitted on ``train``). A window has ``warmup`` frames (the model's velocity
 tracker and scatterer state settle) and then the frames covering the averaging window W plus the
-largest lag. For every window and link, the ray-traced paths and every model go through the same
-``tvtf_series`` and ``stats`` functions on the same time/frequency grid:
+largest lag. For every window and link, the ray tracer and every model (proposed, LiDAR placement,
+TR 38.901 UMi, TR 37.885 V2V, random positions, no consistency) give one path set per frame at the
+same instants; all go through the same ``tvtf_series`` and ``stats`` on the same grid (issue 11):
 
-* TACF: Lambda(dt) = mean over t' in [t0, t0+W) and over the 2 GHz band of H*(t', f) H(t'+dt, f);
-  |TACF| normalised by Lambda(0); error = RMSE of |TACF| over lags 0..50 ms.
+* TACF: Lambda(dt) = mean over t' in [t0, t0+W) and over a 200 MHz sub-band at fc (view "sub") or
+  at fc alone (view "one") of H*(t', f) H(t'+dt, f); |TACF| normalised by Lambda(0); error = RMSE
+  of |TACF| over lags 0..50 ms; also |TACF| at 20 ms.
 * DPSD: Fourier transform of the TACF over lags +-100 ms (Bartlett lag window), normalised to unit
-  mass; error = Wasserstein-1 (earth mover's) distance in Hz between model and ray-tracing DPSDs.
-Errors are averaged over all (window, link) pairs of a VTD.
+  mass; error = Wasserstein-1 (earth mover's) distance in Hz; also its RMS Doppler spread.
+* The time step is chosen for the speed (Nyquist >= 1.25 x the largest Doppler).
+Means with bootstrap standard errors over unordered link pairs (both directions share their seed
+and inputs, so they are one sample); paired differences to the proposed model likewise.
 """
 from __future__ import annotations
 
@@ -97,11 +101,11 @@ def rms_doppler_spread(f: np.ndarray, S: np.ndarray) -> float:
     return math.sqrt(max(float(np.dot(S, (f - mu) ** 2)), 0.0))
 
 
-def _stats_of(H, n_win, max_lag, dt, k20):
+def _stats_of(H, n_win, max_lag, dt):
+    """Normalised |TACF|, Doppler axis and unit-mass DPSD of one H (averaged over its frequencies)."""
     acf = stats.tacf(H, n_win, max_lag)
     fd, S = stats.dpsd(acf, dt)
-    a = stats.normalise(acf)
-    return a, fd, S
+    return stats.normalise(acf), fd, S
 
 
 def evaluate_vtd(ds: RTDataset, params: ChannelParams, cfg: ValidateConfig, log=print) -> dict:
@@ -180,7 +184,7 @@ def evaluate_vtd(ds: RTDataset, params: ChannelParams, cfg: ValidateConfig, log=
         for v in VIEWS:
             out = {}
             for m, H in Hs.items():
-                a, fd, S = _stats_of(H if v == "sub" else H[:, i_fc:i_fc + 1], n_win, max_lag, dt, k20)
+                a, fd, S = _stats_of(H if v == "sub" else H[:, i_fc:i_fc + 1], n_win, max_lag, dt)
                 out[m] = (a, S)
             ra, rS = out["rt"]
             for m, (a, S) in out.items():
