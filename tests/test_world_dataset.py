@@ -132,3 +132,33 @@ def test_relabel_switches_the_scatterer_definition_and_back_exactly(small_datase
     r = subprocess.run([sys.executable, "-m", "runtime.cli", "dataset", "relabel", "--data", str(root),
                         "--paths", "diffuse"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "--paths 'diffuse'" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_relabel_converts_a_legacy_passband_dataset(small_dataset, tmp_path):
+    """Issue 11: a dataset built before the gain convention holds Sionna's passband ``a``; relabel
+    converts its path gains to baseband and records the convention (shards, then manifest)."""
+    import json
+    import shutil
+
+    from somv2v import FC
+    from somv2v.world.dataset import write_shard
+    from somv2v.world.relabel import relabel_dataset
+    src, _ = small_dataset
+    root = tmp_path / "legacy"
+    shutil.copytree(src, root)
+    built = {s: load_shard(root / "low" / shard_name(s)) for s in range(1, 7)}
+    assert all(str(z["gain_convention"]) == "baseband" for z in built.values())
+    for s, z in built.items():   # make it look like an old build: passband gains, no field
+        old = {k: v for k, v in z.items() if k != "gain_convention"}
+        old["path_gain"] = (z["path_gain"] * np.exp(2j * np.pi * np.mod(FC * z["path_delay"], 1.0))).astype(np.complex64)
+        write_shard(root / "low" / shard_name(s), old)
+    m = json.loads((root / "low" / "manifest.json").read_text())
+    m.pop("gain_convention")
+    (root / "low" / "manifest.json").write_text(json.dumps(m))
+    r = relabel_dataset(root, ["low"], "specular", workers=1, progress=False)
+    assert r["rewritten"] == 6            # labels were current, the gains were not
+    assert read_manifest(root, "low")["gain_convention"] == "baseband"
+    for s, z in built.items():
+        back = load_shard(root / "low" / shard_name(s))
+        assert str(back["gain_convention"]) == "baseband"
+        np.testing.assert_allclose(back["path_gain"], z["path_gain"], rtol=0, atol=1e-6 * np.abs(z["path_gain"]).max())
