@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+import msgpack
 import msgs
 from msgs import examples
 from runtime import master
@@ -134,16 +135,26 @@ def test_recorder_skips_and_counts_a_message_it_cannot_write(tmp_path, bus):
         assert node.wait_for_subscribers(timeout_s=20)
         for seq in range(6):
             m = examples.lidar_scan("Car1", seq=seq, n_points=20)
-            m.header.pub_time_ns = -1 if seq == 2 else time.time_ns()  # decodes fine; MCAP cannot store it
-            pub.publish_raw(msgs.encode(m))
+            m.header.pub_time_ns = time.time_ns()
+            raw = msgs.encode(m)
+            if seq == 2:
+                # A peer that does not use our encoder sends pub_time_ns = -1, which the review's
+                # recorder decoded and then died on (MCAP times are u64). The codec now refuses
+                # negative times on both sides (issue 15), so the recorder counts it as malformed;
+                # its own write guard (skipped) stays for anything else MCAP cannot store.
+                d = msgpack.unpackb(raw, raw=False, strict_map_key=False)
+                d["header"]["pub_time_ns"] = -1
+                raw = msgpack.packb(d, use_bin_type=True)
+            pub.publish_raw(raw)
             node.spin_once(0.05)
         end = time.monotonic() + 3
         while time.monotonic() < end:
             node.spin_once(0.1)
         rep = master.request({"op": "list"}, env["SOMV2V_MASTER_URI"])
-        counters = {n["node"]: n.get("counters", {}) for n in rep["nodes"]}
+        recorder = next(n for n in rep["nodes"] if n["node"].startswith("recorder"))
     assert rec.poll() is None, rec.stdout.read()  # still recording
-    assert counters["recorder"]["skipped"] == 1
+    bad = recorder["subs"]["/Car1/lidar"]["malformed"] + recorder.get("counters", {}).get("skipped", 0)
+    assert bad == 1
     rec.send_signal(signal.SIGINT)
     assert rec.wait(5) == 0
     seqs = [msgs.decode(m.payload).header.seq for m in read_bag(out)]

@@ -5,12 +5,16 @@ optionally ``vartheta``, ``fc_hz``): a model ``ChannelResult`` or a ray-traced s
 (``somv2v.channel.rtdata.RTFrame``). Both go through the same function, so model and ray-tracing
 statistics are computed identically.
 
-    H(t, f) = sum_p g_p w_p(f) exp(j 2 pi f_D,p (t - t_s)) exp(-j 2 pi (f - f_c) tau_p)
+    H(t, f) = sum_p g_p w_p(f) exp(j 2 pi f_D,p (t - t_s)) exp(-j 2 pi (f - f_c) tau_p(t)),
+    tau_p(t) = tau_p - f_D,p (t - t_s) / f_c
 
-with w_p(f) = 1 for the LoS path and (f/f_c)^vartheta otherwise. The delay drift within one frame
-(at most ~10 ns in 100 ms) is neglected (narrow-band Doppler approximation), which makes H a
-matrix product. A sequence of frames is joined by the rectangular window: frame n holds on
-[t_n, t_{n+1}).
+with w_p(f) = 1 for the LoS path and (f/f_c)^vartheta otherwise. ``g_p`` is the *baseband*
+gain at t_s (carrier phase exp(-j 2 pi f_c tau_p) included, for the ray tracer as for the model).
+The delay evolves inside the frame at the rate its Doppler implies (issue 11): at 1.5 m/s a path
+moves 0.5 ns per 100 ms frame, one full cycle across a 2 GHz band, so a frozen delay puts a
+phase jump into H at every frame boundary that is not in the channel. Combined, path p turns
+at f_D,p * f / f_c at frequency f. A sequence of frames is joined by the rectangular window:
+frame n holds on [t_n, t_{n+1}).
 """
 from __future__ import annotations
 
@@ -42,8 +46,28 @@ def tvtf(ps, freqs_hz, t_rel_s) -> np.ndarray:
     t_rel_s = np.asarray(t_rel_s, np.float64)
     if len(ps.delay_s) == 0:
         return np.zeros((t_rel_s.size, freqs_hz.size), np.complex128)
-    E = np.exp(2j * np.pi * t_rel_s[:, None] * np.asarray(ps.doppler_hz, np.float64)[None, :])
-    return E @ _freq_matrix(ps, freqs_hz)
+    fc = float(getattr(ps, "fc_hz", FC))
+    fd = np.asarray(ps.doppler_hz, np.float64)
+    B = _freq_matrix(ps, freqs_hz)                                   # [P, F]
+    # path p turns at nu = f_D f / fc at frequency f: exp(j 2 pi f_D t) times the in-frame delay
+    # drift exp(j 2 pi f_D t (f - fc)/fc)
+    nu = fd[None, :] * (freqs_hz / fc)[:, None]                      # [F, P]
+    n = t_rel_s.size
+    step = np.diff(t_rel_s)
+    if n >= 16 and np.allclose(step, step[0], rtol=0, atol=1e-12):
+        # uniform times t = t0 + (k1*n2 + k2)*dt: exp(j 2 pi nu t) = e(t0) e(k1 n2 dt) e(k2 dt), so
+        # H[k, f] = sum_p ... is one batched matrix product per frequency ((n1 + n2) exps, not n)
+        dt = float(step[0])
+        n2 = int(np.ceil(np.sqrt(n)))
+        n1 = -(-n // n2)
+        w = 2j * np.pi * nu
+        C = np.exp(w * t_rel_s[0]) * B.T                             # [F, P]
+        P1 = np.exp(w[:, None, :] * (np.arange(n1) * n2 * dt)[None, :, None]) * C[:, None, :]   # [F, n1, P]
+        P2 = np.exp(w[:, :, None] * (np.arange(n2) * dt)[None, None, :])                         # [F, P, n2]
+        Hf = np.matmul(P1, P2).reshape(freqs_hz.size, n1 * n2)[:, :n]                           # [F, n]
+        return Hf.T
+    E = np.exp(2j * np.pi * t_rel_s[:, None, None] * nu[None, :, :])  # [T, F, P]
+    return np.einsum("tfp,pf->tf", E, B)
 
 
 def tvtf_series(frames, t_abs_s, freqs_hz) -> np.ndarray:

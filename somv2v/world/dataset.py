@@ -115,6 +115,7 @@ def _manifest(scenario: Scenario, vtd: str, cfg: BuildConfig, world: World, role
         "scene": scenario.name,
         "scene_kind": scenario.kind,
         "role": role,
+        "gain_convention": "baseband",  # path_gain = a*exp(-j2pi f_c tau) (world.raytrace.GAIN_CONVENTION)
         "split": role_split(scenario.snapshots, cfg, role).tolist(),
     }
 
@@ -194,6 +195,7 @@ class SnapshotBuilder:
         arr["scat_object"] = np.concatenate([o for _, o in scat_parts]).astype(np.int32)
         arr["snapshot"] = np.int32(snapshot)
         arr["label_paths"] = np.str_(cfg.scat_paths)
+        arr["gain_convention"] = np.str_("baseband")  # see world.raytrace.GAIN_CONVENTION
         return arr
 
 
