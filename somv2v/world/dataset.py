@@ -426,7 +426,11 @@ def run_tasks(tasks: list[BuildTask], cfg: BuildConfig, total: int, workers: int
                     kind, val = q.get(timeout=5)
                 except queue.Empty:
                     if not any(p.is_alive() for p in procs):
-                        raise DatasetError(f"the build workers stopped with {remaining} snapshots left")
+                        codes = sorted({p.exitcode for p in procs})
+                        why = ("killed by signal " + ", ".join(str(-c) for c in codes if c and c < 0)) \
+                            if any(c and c < 0 for c in codes) else f"exit codes {codes}"
+                        raise DatasetError(f"the build workers stopped with {remaining} snapshots left ({why}; "
+                                           f"rerun the same command to resume)")
                     continue
                 if kind == "error":
                     raise DatasetError(f"a build worker failed: {val}")
