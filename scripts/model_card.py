@@ -19,6 +19,38 @@ def _label(ev: dict) -> str:
     return ", ".join({"all": "strongest (any kind)"}.get(k, k) for k in kinds)
 
 
+def _dataset(ev: dict) -> str:
+    """What the model was evaluated (and trained) on, from the evaluation's scenes."""
+    scenes = sorted({sc for r in ev["vtd"].values() for sc in r.get("scenes", {})})
+    if not scenes or scenes == [""]:
+        return "somv2v's own crossroad"
+    return (f"somv2v's multi-scene reference dataset (`scenarios/reference/` + the crossroad; "
+            f"{len(scenes)} scenes in the test split)")
+
+
+def _layouts(ev: dict) -> list[str]:
+    """Held-out layouts (never trained on) next to the seen ones, when the evaluation has them."""
+    if not any(r.get("layouts") for r in ev["vtd"].values()):
+        return []
+    out = ["## Held-out layouts", "",
+           "Test scenes the model was never trained or selected on, against the test blocks of the training scenes.", "",
+           "| VTD | layouts | links | P_cla | all-zero P_cla | recall | false alarms | P_reg | samples |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for vtd, r in ev["vtd"].items():
+        for name, block in (r.get("layouts") or {}).items():
+            if block is None:
+                continue
+            for links, b in (("all", block), ("moving", block["subsets"].get("moving")),
+                             ("static", block["subsets"].get("static"))):
+                if b is None:
+                    continue
+                m, z = b["model"], b["all-zero"]
+                out.append(f"| {vtd} | {name} | {links} | {100 * m['p_cla']:.1f} % | {100 * z['p_cla']:.1f} % | "
+                           f"{100 * m['recall']:.1f} % | {100 * m['false_alarm']:.1f} % | {100 * m['p_reg']:.1f} % | "
+                           f"{m['samples']} |")
+    return out + [""]
+
+
 def _verdict(ev: dict) -> list[str]:
     """The comparison with the paper and the baselines, computed from the evaluation."""
     lines = []
@@ -65,7 +97,7 @@ def main():
                if meta.get("target") == "count" else "scatterer density (1/m^2)"),
             f"- ONNX (opset 18, dynamo exporter), {size:.2f} MiB", ""]
     out += ["## Data and training", "",
-            f"- dataset: somv2v's own crossroad ({', '.join(tc.get('vtds', []))} VTDs together), train split; "
+            f"- dataset: {_dataset(ev)} ({', '.join(tc.get('vtds', []))} VTDs together), train split; "
             f"stride {tc.get('stride')} over training snapshots; {meta.get('samples', {}).get('train', '?')} "
             f"training and {meta.get('samples', {}).get('val', '?')} validation samples",
             f"- schedule: batch {tc.get('batch')}, Adam, lr {tc.get('lr')} halved at epochs "
@@ -113,6 +145,7 @@ def main():
             ""] + _verdict(ev) + [
             "The paper configuration (29.5 M parameters) was not trained: this session had no GPU, and on "
             "2 CPU cores one of its training steps takes ~5 s.", ""]
+    out += _layouts(ev)
     out += ["## Inference time (ONNX Runtime, CPU)", "",
             f"{bench['threads']} threads, median over repeated runs, load average {bench['load']:.1f} during the run.", "",
             "| variant | params | GMAC/link | 1 link | 18 links |", "|---|---|---|---|---|"]
