@@ -60,8 +60,13 @@ def test_evaluate_runs_on_a_test_only_dataset_and_names_the_model(test_only, tmp
     assert "scar_default.onnx" in title and "None" not in title
     res = json.loads(out.read_text())
     row = res["vtd"]["low"]
-    # the shipped model records no occupancy density and there is no train split: said, not invented
-    assert row["lidar-occupancy"] is None and res["lidar_occupancy_density_from"].startswith("none")
+    # no train split: the occupancy baseline takes its density from the model's metadata, and a
+    # model without it (the default before the multi-scene model) gets none: said, not invented
+    from somv2v.scar.infer import DEFAULT_MODEL, ScarModel
+    if "occupancy_baseline_density" in ScarModel.load(DEFAULT_MODEL).metadata:
+        assert row["lidar-occupancy"] is not None and res["lidar_occupancy_density_from"] == "model metadata"
+    else:
+        assert row["lidar-occupancy"] is None and res["lidar_occupancy_density_from"].startswith("none")
     m = row["model"]
     for k in ("p_cla", "recall", "false_alarm", "p_reg", "p_reg_count", "p_reg_all"):
         assert k in m
