@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -31,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 from runtime import master  # noqa: E402
 from runtime.bench import percentiles  # noqa: E402
 from runtime.client import all_link_names  # noqa: E402
-from runtime.graph import free_port  # noqa: E402
+from runtime.graph import free_port, stop_process  # noqa: E402
 from runtime.introspect import topics_table  # noqa: E402
 from runtime.linkwatch import LinkWatcher  # noqa: E402
 
@@ -121,11 +120,7 @@ def main(argv=None) -> int:
                                         "--frames", "1000", "--seed", str(minute)], capture_output=True, timeout=60)
             nan = len(w.nan)
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_process(proc, 10)
         log.close()
     # RSS growth: the first minute after warm-up (samples in 60-120 s) against the last minute
     growth = {}

@@ -46,6 +46,17 @@ class GraphError(SomError):
     pass
 
 
+def stop_process(proc: subprocess.Popen, timeout_s: float = 10) -> None:
+    """SIGTERM (a launch then stops its nodes cleanly), SIGKILL if it is not gone in ``timeout_s``."""
+    if proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
 @dataclass
 class Received:
     link: str
@@ -151,11 +162,7 @@ class GraphRun:
     def __exit__(self, *exc):
         if self.sub is not None:
             self.sub.close()
-        if self.proc and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
+        if self.proc:
+            stop_process(self.proc, 5)
         self._log.close()
         self.tmp.cleanup()

@@ -13,5 +13,10 @@ class DatasetError(SomError):
     """A dataset directory is missing, incomplete or inconsistent."""
 
 
+class EmptySplitError(DatasetError):
+    """A dataset (or one scene of it) has no shards in the asked split: a multi-scene reader skips
+    that scene; a damaged shard is a plain DatasetError and is never skipped."""
+
+
 class ModelError(SomError):
     """A model file is missing or does not fit (for example, a wrong input shape)."""

@@ -15,7 +15,7 @@ import msgs
 from msgs import examples
 from runtime import master
 from runtime.bag import BagError, BagWriter, bag_info, read_bag
-from runtime.graph import free_port
+from runtime.graph import free_port, stop_process
 
 pytestmark = pytest.mark.timeout(120)
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,12 +40,7 @@ def bus(tmp_path):
         assert time.monotonic() < end
     yield env, procs
     for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_process(p, 5)
 
 
 def _write(path, frames=10, vehicles=("Car1",), period_ns=100_000_000, n_points=50, **kw):

@@ -29,7 +29,7 @@ import yaml
 from runtime import master
 from runtime.bag import bag_info, recover_bag
 from runtime.client import all_link_names
-from runtime.graph import free_port
+from runtime.graph import free_port, stop_process
 from runtime.linkwatch import LinkWatcher
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
@@ -85,12 +85,7 @@ def pipeline(tmp_path):
     p = subprocess.Popen([sys.executable, "-m", "runtime.cli", "launch", str(launch_file(tmp_path, rec_out))],
                          env=env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
     yield uri, env, p, tmp_path / "launch.log", rec_out
-    if p.poll() is None:
-        p.send_signal(signal.SIGTERM)
-        try:
-            p.wait(10)
-        except subprocess.TimeoutExpired:
-            p.kill()
+    stop_process(p, 10)
     log.close()
 
 

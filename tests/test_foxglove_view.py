@@ -4,7 +4,6 @@ from the advertised schemas) and the JSON link summaries, at the 10 Hz of the pi
 import base64
 import json
 import os
-import signal
 import struct
 import subprocess
 import sys
@@ -17,7 +16,7 @@ import yaml
 pytest.importorskip("foxglove")
 websockets_sync = pytest.importorskip("websockets.sync.client")
 
-from runtime.graph import free_port  # noqa: E402
+from runtime.graph import free_port, stop_process  # noqa: E402
 from somv2v.view.decode import SchemaDecoder  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(180)]
@@ -41,11 +40,7 @@ def live_graph(tmp_path):
     try:
         yield port, tmp_path / "launch.log"
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_process(proc, 10)
         log.close()
 
 
@@ -68,11 +63,7 @@ def imported_bag_view(tmp_path):
     try:
         yield port, tmp_path / "launch.log"
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_process(proc, 10)
         log.close()
 
 

@@ -184,3 +184,18 @@ def test_evaluate_pools_held_out_layouts_apart_from_seen_ones(multiscene):
     assert seen is None or seen["model"]["samples"] + lay["held-out"]["model"]["samples"] == \
         res["vtd"]["low"]["model"]["samples"]
     assert "held-out layouts (scenes never trained on)" in format_table(res)
+
+
+def test_a_damaged_shard_in_one_scene_is_an_error_not_a_skipped_scene(multiscene, tmp_path):
+    import shutil
+
+    from somv2v.scar.data import load_split
+    from somv2v.world.dataset import load_samples, shard_name
+    root, _, _ = multiscene
+    copy = tmp_path / "ms"
+    shutil.copytree(root, copy)
+    (copy / TEST.stem / "low" / shard_name(1001)).write_bytes(b"not a shard")
+    with pytest.raises(DatasetError, match="unreadable shard"):
+        load_samples(copy, "low", "test")
+    with pytest.raises(DatasetError, match="unreadable shard"):
+        load_split(copy, ["low"], "test")

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from somv2v.errors import DatasetError, SomError
-from somv2v.world.dataset import is_multiscene, read_manifest, read_scenes, shard_paths
+from somv2v.errors import DatasetError, EmptySplitError, SomError
+from somv2v.world.dataset import is_multiscene, per_scene, read_manifest, shard_paths
 from somv2v.world.split import SPLITS
 
 ARRAYS = ("features", "labels", "boxes", "tx_pos", "rx_pos", "tx_vel", "rx_vel")
@@ -59,22 +59,12 @@ def load_split(root: Path, vtds: list[str], split: str, stride: int = 1, keys=AR
     if split not in SPLITS:
         raise SomError(f"unknown split {split!r} (have {', '.join(SPLITS)})")
     if is_multiscene(root):  # ROOT/<scene>/<vtd>/...: each scene is a single-scene dataset
-        scenes = []
-        for sc in read_scenes(root):
-            d = Path(sc["root"])
-            if not all((d / v / "manifest.json").exists() for v in vtds):
-                continue
-            try:
-                z = load_split(d, vtds, split, stride, keys, opened)
-            except DatasetError as e:
-                if "no shards in split" in str(e):
-                    continue  # e.g. a held-out test scene asked for its train split
-                raise
+        parts = per_scene(root, vtds, lambda d: load_split(d, vtds, split, stride, keys, opened))
+        if not parts:
+            raise EmptySplitError(f"{root} ({', '.join(vtds)}): no shards in split {split}")
+        for _, sc, z in parts:
             z["scene"] = np.full(len(z["snapshot"]), sc["name"], dtype=object)
-            scenes.append(z)
-        if not scenes:
-            raise DatasetError(f"{root} ({', '.join(vtds)}): no shards in split {split}")
-        return {k: np.concatenate([z[k] for z in scenes]) for k in scenes[0]}
+        return {k: np.concatenate([z[k] for _, _, z in parts]) for k in parts[0][2]}
     want = SPLITS.index(split)
     parts = {k: [] for k in keys}
     meta = {"snapshot": [], "link": [], "vtd": [], "scene": [], "shard": []}
@@ -109,7 +99,7 @@ def load_split(root: Path, vtds: list[str], split: str, stride: int = 1, keys=AR
             meta["link"].append(np.arange(n_links))
             meta["vtd"].append(np.full(n_links, iv))
     if not meta["snapshot"]:
-        raise DatasetError(f"{root} ({', '.join(vtds)}): no shards in split {split}")
+        raise EmptySplitError(f"{root} ({', '.join(vtds)}): no shards in split {split}")
     out = {k: np.concatenate(v) for k, v in parts.items()}
     out.update({k: np.concatenate(v) for k, v in meta.items()})
     return out

@@ -80,6 +80,10 @@ def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", 
     model = ScarModel.load(model_path, threads=threads)
     dens, dens_src = _occupancy_density(model, data_root, vtds)
     occ = None if dens is None else occupancy_predictor(dens)
+    # Held-out layouts (val/test scenes: never trained on), pooled apart from the training scenes'
+    # own held-out blocks (layouts the model has seen).
+    held = ([sc["name"] for sc in read_scenes(data_root) if sc["role"] != "train"]
+            if is_multiscene(data_root) else None)
     rows = {}
     for vtd in vtds:
         man = read_manifest(data_root, vtd)
@@ -104,13 +108,9 @@ def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", 
                              "tx": te["tx_pos"][i], "rx": te["rx_pos"][i], "snapshot": int(te["snapshot"][i]),
                              "link": man["links"][int(te["link"][i])]}
         row = _with_subsets(preds, te)
-        if is_multiscene(data_root):
-            # Held-out layouts (val/test scenes: never trained on) pooled, next to the training
-            # scenes' own held-out blocks (layouts the model has seen).
-            held = {sc["name"] for sc in read_scenes(data_root) if sc["role"] != "train"}
+        if held is not None:
             row["layouts"] = {}
-            for name, m in (("held-out", np.isin(te["scene"], list(held))),
-                            ("seen", ~np.isin(te["scene"], list(held)))):
+            for name, m in (("held-out", np.isin(te["scene"], held)), ("seen", ~np.isin(te["scene"], held))):
                 row["layouts"][name] = _with_subsets({k: (None if p is None else p[m]) for k, p in preds.items()},
                                                      select(te, m)) if m.any() else None
         scenes = sorted(set(te["scene"]))

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from somv2v.errors import DatasetError
+from somv2v.errors import DatasetError, EmptySplitError
 from somv2v.scar.features import FeatureConfig, extract_features, scatterer_label
 from somv2v.world.lidar import LidarConfig, LidarSimulator, sensor_to_world
 from somv2v.world.scenario import Scenario, load_scenario
@@ -466,6 +466,22 @@ def read_scenes(root: Path) -> list[dict]:
     return [dict(sc, root=str(root / sc["name"])) for sc in index["scenes"]]
 
 
+def per_scene(root: Path, vtds: list[str], load) -> list[tuple[int, dict, dict]]:
+    """``load(scene_dir)`` for every scene of a multi-scene root that has all ``vtds``, as
+    (scene index, scene, result); a scene with nothing in the split (``EmptySplitError``, e.g. a
+    held-out test scene asked for training samples) is left out."""
+    out = []
+    for i, sc in enumerate(read_scenes(root)):
+        d = Path(sc["root"])
+        if not all((d / v / "manifest.json").exists() for v in vtds):
+            continue
+        try:
+            out.append((i, sc, load(d)))
+        except EmptySplitError:
+            continue
+    return out
+
+
 def read_manifest(root: Path, vtd: str) -> dict:
     """The manifest of ROOT/<vtd>; for a multi-scene root, the first scene's (all scenes share
     the build settings), with ``scenes`` listing every scene."""
@@ -505,20 +521,12 @@ def load_samples(root: Path, vtd: str, split: str | None = None, keys=("features
     A multi-scene root stacks its scenes (``scene``: the index into ``read_scenes``); held-out
     scenes contribute only to their own split."""
     if is_multiscene(root):
-        parts = []
-        for i, sc in enumerate(read_scenes(root)):
-            d = Path(sc["root"])
-            if not (d / vtd / "manifest.json").exists():
-                continue
-            try:
-                z = load_samples(d, vtd, split, keys)
-            except DatasetError:
-                continue  # this scene has nothing in the split
-            z["scene"] = np.full(len(z["snapshot"]), i)
-            parts.append(z)
+        parts = per_scene(root, [vtd], lambda d: load_samples(d, vtd, split, keys))
         if not parts:
-            raise DatasetError(f"{root}: no shards of VTD {vtd}{'' if split is None else ' in split ' + split}")
-        return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+            raise EmptySplitError(f"{root}: no shards of VTD {vtd}{'' if split is None else ' in split ' + split}")
+        for i, _, z in parts:
+            z["scene"] = np.full(len(z["snapshot"]), i)
+        return {k: np.concatenate([z[k] for _, _, z in parts]) for k in parts[0][2]}
     man = read_manifest(root, vtd)
     assign = np.asarray(man["split"])
     want = None if split is None else SPLITS.index(split)
@@ -533,7 +541,7 @@ def load_samples(root: Path, vtd: str, split: str | None = None, keys=("features
             parts[k].append(z[k])
         snaps.append(np.full(len(man["links"]), s))
     if not snaps:
-        raise DatasetError(f"{Path(root) / vtd}: no shards{'' if split is None else ' in split ' + split}")
+        raise EmptySplitError(f"{Path(root) / vtd}: no shards{'' if split is None else ' in split ' + split}")
     out = {k: np.concatenate(v) for k, v in parts.items()}
     out["snapshot"] = np.concatenate(snaps)
     out["link"] = np.tile(np.arange(len(man["links"])), len(snaps))

@@ -31,6 +31,8 @@ import numpy as np
 import yaml
 
 from somv2v.errors import ScenarioError
+from somv2v.world.scenario import lane_offsets
+from somv2v.world.validate import boxes_overlap
 
 KINDS = ("crossroad", "tjunction", "straight")
 HALF_WORLD = 150.0  # streets run to +-150 m; the ground is 320 m square like the crossroad's
@@ -104,10 +106,6 @@ class _Layout:
         return False
 
 
-def _overlaps(a, b) -> bool:
-    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
-
-
 def _buildings(rng, lay: _Layout) -> list[dict]:
     out: list[dict] = []
     lim = HALF_WORLD - 5.0
@@ -126,7 +124,7 @@ def _buildings(rng, lay: _Layout) -> list[dict]:
                 if a1 - a0 < 8 or p1 - p0 < 8 or a0 < -lim:
                     continue
                 fp = (a0, p0, a1, p1) if st["axis"] == "x" else (p0, a0, p1, a1)
-                if lay.in_corridors(fp, extra=0.5) or any(_overlaps(fp, b["footprint"]) for b in out):
+                if lay.in_corridors(fp, extra=0.5) or any(boxes_overlap(fp, b["footprint"]) for b in out):
                     continue
                 h = rng.uniform(8, 40) if rng.random() < 0.85 else rng.uniform(40, 60)
                 out.append({"name": f"b{len(out) + 1:02d}", "footprint": [_r(x, 1) for x in fp],
@@ -149,7 +147,7 @@ def _trees(rng, lay: _Layout, buildings) -> tuple[list, dict]:
                     box = (x - 0.3, y - 0.3, x + 0.3, y + 0.3)
                     # Not on any road (the sidewalk of another street is fine), not in a building.
                     if (not lay.in_corridors(box, extra=crown * 0.5, road_only=True)
-                            and not any(_overlaps(box, b["footprint"]) for b in buildings)
+                            and not any(boxes_overlap(box, b["footprint"]) for b in buildings)
                             and abs(x) < HALF_WORLD - 3 and abs(y) < HALF_WORLD - 3):
                         pos.append([_r(x), _r(y)])
                 t += spacing
@@ -177,7 +175,7 @@ class _Traffic:
 
     def _free(self, boxes) -> bool:
         for _, b in self.placed:
-            if (_overlap_np(boxes, b)).any():
+            if (boxes_overlap(boxes, b)).any():
                 return False
         return True
 
@@ -190,7 +188,7 @@ class _Traffic:
             lo = self.lay.road_half(self.lay.streets[0]) + self.lay.streets[0]["sidewalk"] + length / 2 + 2.0
         for _ in range(tries):
             direction = 1 if rng.random() < 0.5 else -1
-            lanes = _lane_offsets(st, direction)
+            lanes = lane_offsets(st["axis"], st["lanes"], st["lane_width"], direction)
             off = lanes[int(rng.integers(len(lanes)))]
             speed = rng.uniform(*(LINK_SPEED if link else BACKGROUND_SPEED))
             if link:
@@ -236,7 +234,7 @@ class _Traffic:
             start = (a, st["centre"] + side * r) if st["axis"] == "x" else (st["centre"] + side * r, a)
             boxes = self._boxes(start, (0.0, 0.0), (1, 1), (length, width, st["axis"]))
             box = boxes[0]
-            if any(_overlaps(box, self.lay.corridor(o)) for o in self.lay.streets if o is not st):
+            if any(boxes_overlap(box, self.lay.corridor(o)) for o in self.lay.streets if o is not st):
                 continue
             if not self._free(boxes):
                 continue
@@ -246,15 +244,6 @@ class _Traffic:
                                    "yaw_deg": 0.0 if st["axis"] == "x" else 90.0}
             return True
         return False
-
-
-def _overlap_np(a, b):
-    return (a[:, 0] < b[:, 2]) & (b[:, 0] < a[:, 2]) & (a[:, 1] < b[:, 3]) & (b[:, 1] < a[:, 3])
-
-
-def _lane_offsets(st: dict, direction: int) -> list[float]:
-    side = -1.0 if (direction > 0) == (st["axis"] == "x") else 1.0
-    return [side * (i + 0.5) * st["lane_width"] for i in range(st["lanes"])]
 
 
 def generate_scenario(seed: int, kind: str = "crossroad") -> dict:

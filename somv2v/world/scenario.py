@@ -128,8 +128,14 @@ class Street:
 
     def lane_offsets(self, direction: int) -> list[float]:
         """Signed offsets from the centre line of the lanes that drive toward +axis (1) or -axis (-1)."""
-        side = -1.0 if (direction > 0) == (self.axis == "x") else 1.0
-        return [side * (i + 0.5) * self.lane_width for i in range(self.lanes)]
+        return lane_offsets(self.axis, self.lanes, self.lane_width, direction)
+
+
+def lane_offsets(axis: str, lanes: int, lane_width: float, direction: int) -> list[float]:
+    """Right-hand traffic: the +x lanes of an x street lie at y < centre, the +y lanes of a y
+    street at x > centre; lane i (0 = innermost) at (i + 0.5) * lane_width from the centre line."""
+    side = -1.0 if (direction > 0) == (axis == "x") else 1.0
+    return [side * (i + 0.5) * lane_width for i in range(lanes)]
 
 
 @dataclass(frozen=True)

@@ -43,7 +43,9 @@ def footprint_boxes(sc: Scenario, names: list[str], snapshots: np.ndarray) -> np
     return out
 
 
-def _overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def boxes_overlap(a, b) -> np.ndarray:
+    """Do boxes (..., xmin, ymin, xmax, ymax) overlap (touching is not overlapping)? Broadcasts."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
     return (a[..., 0] < b[..., 2]) & (b[..., 0] < a[..., 2]) & (a[..., 1] < b[..., 3]) & (b[..., 1] < a[..., 3])
 
 
@@ -88,7 +90,7 @@ def scenario_problems(sc: Scenario, step: int = 1, limit: int = 20) -> list[str]
     for vtd, members in sc.vtd.items():
         ii = [idx[n] for n in members]
         b = boxes[ii]
-        ov = _overlap(b[:, None], b[None, :])  # [V, V, S]
+        ov = boxes_overlap(b[:, None], b[None, :])  # [V, V, S]
         for a, c in zip(*np.nonzero(np.triu(ov.any(2), 1))):
             pair = tuple(sorted((members[a], members[c])))
             if pair in seen:
@@ -98,7 +100,7 @@ def scenario_problems(sc: Scenario, step: int = 1, limit: int = 20) -> list[str]
             problems.append(f"vehicles {pair[0]} and {pair[1]} overlap at snapshot {s} (vtd {vtd})")
     gx, gy = sc.ground_size[0] / 2, sc.ground_size[1] / 2
     for name, fp in _static_boxes(sc):
-        hit = _overlap(boxes, fp[None, None, :])
+        hit = boxes_overlap(boxes, fp[None, None, :])
         for vi in np.flatnonzero(hit.any(1)):
             problems.append(f"vehicle {names[vi]} overlaps {name} at snapshot {int(snaps[np.argmax(hit[vi])])}")
     off = (boxes[..., 0] < -gx) | (boxes[..., 2] > gx) | (boxes[..., 1] < -gy) | (boxes[..., 3] > gy)
