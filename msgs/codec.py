@@ -76,7 +76,9 @@ def _encode_value(value, spec, where):
         return _encode_array(value, spec[1], where)
     if kind == "map":
         if dataclasses.is_dataclass(value):
-            value = dataclasses.asdict(value)
+            # getattr, not dataclasses.asdict: asdict deep-copies every field (arrays included), which was
+            # most of the encode time of a ChannelState (issue 13); the nested values are encoded below anyway
+            return {k: _encode_value(getattr(value, k), s, f"{where}.{k}") for k, s in spec[1].items()}
         return {k: _encode_value(value[k], s, f"{where}.{k}") for k, s in spec[1].items()}
     if kind == "list":
         value = list(value)

@@ -63,10 +63,10 @@ class FramePipeline:
         self.symmetry_checked = False
 
     def _features(self, world, scans, tx, rx):
-        from somv2v.scar.features import extract_features
+        from somv2v.scar.features import link_features
         # the extra input layers the model was trained with (ONNX metadata), by the same code as training
-        return extract_features(world[tx], world[rx], scans[tx].pose[:3], scans[rx].pose[:3], self.cfg,
-                                layers=getattr(self.model, "layers", ()))
+        return link_features(world[tx], world[rx], scans[tx].pose[:3], scans[rx].pose[:3], self.cfg,
+                             layers=getattr(self.model, "layers", ()), keep_points=False)
 
     def check_symmetry(self, world, scans) -> bool:
         """True if features(A, B) == features(B, A) on this frame; else reuse is switched off."""
@@ -81,15 +81,17 @@ class FramePipeline:
                 return same
         return False
 
-    def world_points(self, scan: msgs.LidarScan) -> np.ndarray:
+    def world_points(self, scan: msgs.LidarScan):
+        """The scan as a VehicleCloud: world frame, ground- and height-filtered, once per vehicle and frame."""
+        from somv2v.scar.features import VehicleCloud, height_limits_mask
         from somv2v.world.lidar import sensor_to_world
-        pts = sensor_to_world(scan.points, scan.pose)
-        if self.prefilter:
-            # the ground / height filter of extract_features, once per vehicle instead of once per link
-            # (idempotent: extract_features applies it again to what is left)
-            from somv2v.scar.features import height_filter
-            pts = height_filter(pts, self.cfg)
-        return pts
+        if not self.prefilter:
+            return VehicleCloud(sensor_to_world(scan.points, scan.pose), self.cfg)
+        # The filter before the transform: the pose turns about z only, so the world z of a point is exactly
+        # its sensor z + the pose's z (float64), and only the kept points (~1/3) are transformed.
+        pts = np.asarray(scan.points)
+        keep = height_limits_mask(pts[:, 2].astype(np.float64) + float(scan.pose[2]), self.cfg)
+        return VehicleCloud(sensor_to_world(pts[keep], scan.pose), self.cfg, filtered=True)
 
     def run(self, scans: dict, stamp_ns: int) -> list:
         t0 = time.perf_counter()

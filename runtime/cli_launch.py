@@ -4,7 +4,8 @@
 def register(sub, name="launch"):
     p = sub.add_parser(name, help="start the nodes of a YAML launch file",
                        description="Start each node of FILE as its own process. Overrides: NODE.key:=value, "
-                                   "key:=value (every node that sets key), /topic:=/other, NODE./topic:=/other. "
+                                   "key:=value (every node that sets key), /topic:=/other, NODE./topic:=/other; "
+                                   "NODE.workers:=N shares a scar or channel node's links among N processes. "
                                    "A bare name finds a shipped file: `somv2v launch crossroad`.")
     p.add_argument("file", nargs="?", default="launch/crossroad.yaml", help="launch file (default launch/crossroad.yaml)")
     p.add_argument("overrides", nargs="*", metavar="NODE.key:=value")
@@ -13,9 +14,9 @@ def register(sub, name="launch"):
 
 
 def _launch(args):
-    from .launch_file import apply_overrides, load_launch
+    from .launch_file import load_launch, resolve
     from .launcher import Launcher
-    spec = apply_overrides(load_launch(args.file), args.overrides)
+    spec = resolve(load_launch(args.file), args.overrides)
     if args.check:
         from .params import to_assignments
         for n in spec.nodes:

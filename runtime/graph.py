@@ -31,17 +31,6 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def split(items, n):
-    """n nearly equal consecutive chunks."""
-    k, r = divmod(len(items), n)
-    out, i = [], 0
-    for j in range(n):
-        m = k + (1 if j < r else 0)
-        out.append(items[i:i + m])
-        i += m
-    return [c for c in out if c]
-
-
 class GraphError(SomError):
     pass
 
@@ -67,17 +56,22 @@ class Received:
 
 
 class GraphRun:
-    def __init__(self, links, model=None, channel_procs=2, scar_params=None, log_path=None, extra_nodes=()):
+    def __init__(self, links, model=None, channel_procs=2, scar_params=None, log_path=None, extra_nodes=(),
+                 scar_workers=1, scenario=None, channel_params=None):
         self.links = list(links)
         self.uri = f"tcp://127.0.0.1:{free_port()}"
         self.env = dict(os.environ, SOMV2V_MASTER_URI=self.uri, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-        chans = split(self.links, max(1, min(channel_procs, len(self.links))))
-        nodes = [{"node": "scar", "params": {"links": self.links, "model": model, **(scar_params or {})}}]
-        nodes += [{"node": "channel", "name": f"channel_{i}", "params": {"links": c}} for i, c in enumerate(chans)]
+        # the launch file's own sharding (runtime/sharding.py): the links once, `workers: N` per node
+        common = {"scenario": str(scenario)} if scenario else {}
+        nodes = [{"node": "scar", "params": {"model": model, "workers": int(scar_workers), **common,
+                                             **(scar_params or {})}},
+                 {"node": "channel", "params": {"workers": max(1, min(channel_procs, len(self.links))), **common,
+                                                **(channel_params or {})}}]
         nodes += list(extra_nodes)   # launch-file entries started beside the graph (e.g. the foxglove view)
+        doc = {"master": "auto", "links": self.links, "nodes": nodes}
         self.tmp = tempfile.TemporaryDirectory(prefix="somv2v_graph_")
         self.launch_file = Path(self.tmp.name) / "graph.yaml"
-        self.launch_file.write_text(yaml.safe_dump({"master": "auto", "nodes": nodes}))
+        self.launch_file.write_text(yaml.safe_dump(doc))
         self.log_path = Path(log_path) if log_path else Path(self.tmp.name) / "launch.log"
         self.proc = None
         self.sub = None

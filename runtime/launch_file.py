@@ -2,6 +2,7 @@
 
     master: auto            # auto (default): start a master unless one answers; false: expect one
     env: {KEY: value}       # extra environment for every node
+    links: all              # the graph's links, once: given to every node that takes links and sets none
     nodes:
       - node: scar          # the node type (runtime/registry.py)
         name: scar          # unique; default = the node type
@@ -13,6 +14,8 @@
         respawn_max_delay: 30.0
         respawn_reset_s: 10.0  # a run at least this long resets the delay and the count
         required: false     # if it ends, the whole launch ends
+    A node's `workers: N` parameter (scar, channel) runs N processes sharing its links
+    (runtime/sharding.py), e.g. `somv2v launch crossroad channel.workers:=3`.
 """
 from __future__ import annotations
 
@@ -26,7 +29,7 @@ from somv2v.errors import SomError
 from .params import ParamError, parse_assignments
 from .registry import NODE_TYPES
 
-TOP_KEYS = {"master", "env", "nodes"}
+TOP_KEYS = {"master", "env", "nodes", "links"}
 NODE_KEYS = {"node", "name", "params", "remap", "respawn", "respawn_delay", "respawn_max", "respawn_max_delay",
              "respawn_reset_s", "required"}
 
@@ -55,6 +58,7 @@ class LaunchSpec:
     nodes: list
     master: str = "auto"
     env: dict = field(default_factory=dict)
+    links: object = None   # top-level `links:` (all or a list), or None
 
 
 def _fail(path, what):
@@ -81,6 +85,10 @@ def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
     env = doc.get("env") or {}
     if not isinstance(env, dict):
         _fail(path, "env: should be a mapping of NAME: value")
+    links = doc.get("links")
+    if links is not None and links != "all" and not (isinstance(links, list) and links
+                                                      and all(isinstance(x, str) for x in links)):
+        _fail(path, f"links: {links!r} should be all or a list of link names")
     nodes_doc = doc.get("nodes")
     if not isinstance(nodes_doc, list) or not nodes_doc:
         _fail(path, "nodes: should be a non-empty list")
@@ -123,7 +131,7 @@ def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
         nodes.append(NodeSpec(name, ntype, dict(params), dict(remap), nd.get("respawn", False),
                               numbers["respawn_delay"], nd.get("required", False), rmax,
                               numbers["respawn_max_delay"], numbers["respawn_reset_s"]))
-    return LaunchSpec(path, nodes, master, {str(k): str(v) for k, v in env.items()})
+    return LaunchSpec(path, nodes, master, {str(k): str(v) for k, v in env.items()}, links)
 
 
 def load_launch(path) -> LaunchSpec:
@@ -162,9 +170,23 @@ def apply_overrides(spec: LaunchSpec, args: list[str]) -> LaunchSpec:
         for k, v in params.items():
             # a bare key:=v sets that parameter on every node whose launch entry has it
             having = [n for n in spec.nodes if k in n.params]
+            if k == "links" and spec.links is not None:
+                spec.links = v   # the graph's links: every node that takes links and sets none follows
+                continue
             if not having:
                 raise LaunchError(f"override {arg!r}: no node in {spec.path} sets {k!r}; "
                                   f"use NODE.{k}:=value (nodes: {', '.join(by_name)})")
             for n in having:
                 n.params[k] = v
+    return spec
+
+
+def resolve(spec: LaunchSpec, args: list[str]) -> LaunchSpec:
+    """The spec as it runs: overrides applied, then the top-level links and `workers: N` expanded."""
+    from .sharding import expand
+    apply_overrides(spec, args)
+    try:
+        expand(spec)
+    except SomError as exc:
+        raise LaunchError(f"launch file {spec.path}: {exc}") from None
     return spec

@@ -163,12 +163,19 @@ def check_scan(points, pose, velocity, lim: Limits = LIMITS) -> str | None:
         return bad
     pts = np.asarray(points)
     if pts.size:
-        if not np.isfinite(pts).all():
+        # Whole-array min and max decide finiteness (a NaN propagates through both, an inf shows in one) and
+        # range; the extent is taken per column (1-D strided reductions). The element-wise isfinite/abs passes
+        # and the axis-0 reductions of [N, 3] cost ~0.7 ms a scan, on the scar node's critical path
+        # (issue 13). The slow count runs only for a rejected scan.
+        lo, hi = float(pts.min()), float(pts.max())
+        if not (np.isfinite(lo) and np.isfinite(hi)):
             return f"{int((~np.isfinite(pts).all(axis=1)).sum())} non-finite point(s)"
-        if float(np.abs(pts).max()) > lim.max_range_m:
+        if max(abs(lo), abs(hi)) > lim.max_range_m:
             return f"point(s) beyond {lim.max_range_m:g} m"
-        if len(pts) >= lim.degenerate_n and float((pts.max(0) - pts.min(0)).max()) < lim.min_extent_m:
-            return f"degenerate cloud: {len(pts)} points within {lim.min_extent_m * 100:g} cm"
+        if len(pts) >= lim.degenerate_n and pts.ndim == 2:
+            extent = max(float(pts[:, i].max() - pts[:, i].min()) for i in range(pts.shape[1]))
+            if extent < lim.min_extent_m:
+                return f"degenerate cloud: {len(pts)} points within {lim.min_extent_m * 100:g} cm"
     return None
 
 

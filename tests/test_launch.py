@@ -37,9 +37,11 @@ def test_bad_launch_files_name_the_problem(text, match):
 
 
 def test_shipped_launch_file_is_valid_and_has_18_links():
-    spec = load_launch(ROOT / "launch" / "crossroad.yaml")
+    from runtime.launch_file import resolve
+    spec = resolve(load_launch(ROOT / "launch" / "crossroad.yaml"), [])
     assert [n.node for n in spec.nodes][:2] == ["lidar_sim", "scar"]
     links = [l for n in spec.nodes if n.node == "channel" for l in n.params["links"]]
+    assert len([n for n in spec.nodes if n.node == "channel"]) == 2   # channel workers: 2
     from somv2v.world.scenario import load_scenario
     assert sorted(links) == sorted(ln.name for ln in load_scenario().links)
     assert spec.nodes[1].params["links"] == "all"

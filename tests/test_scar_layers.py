@@ -127,7 +127,7 @@ def test_the_scar_node_computes_the_layers_its_model_names():
     out = pipe.run(scans, 1)
     assert model.maps[0].shape == (2, 9, 80, 80)  # two unordered pairs: the reverse twin is reused
     world = {v: pipe.world_points(s) for v, s in scans.items()}
-    want = extract_features(world["Car1"], world["Car3"], scans["Car1"].pose[:3], scans["Car3"].pose[:3],
+    want = extract_features(world["Car1"].points, world["Car3"].points, scans["Car1"].pose[:3], scans["Car3"].pose[:3],
                             layers=LayeredModel.layers)
     assert np.array_equal(model.maps[0][1], want.maps)
     assert out[2].features.shape == (3, 80, 80) and np.array_equal(out[2].features, want.maps[:3])

@@ -114,10 +114,14 @@ def in_vr(points: np.ndarray, tx: np.ndarray, rx: np.ndarray, config: FeatureCon
     return st + sr <= vr_major_axis(d, config)
 
 
+def height_limits_mask(z: np.ndarray, config: FeatureConfig) -> np.ndarray:
+    """Steps 2-3 on world heights z: True for the points kept (H_g <= z <= H_h)."""
+    return (z >= config.h_ground_m) & (z <= config.h_max_m)
+
+
 def height_filter(points: np.ndarray, config: FeatureConfig) -> np.ndarray:
     """Steps 2-3: drop ground points (z < H_g) and tall points (z > H_h)."""
-    z = points[:, 2]
-    return points[(z >= config.h_ground_m) & (z <= config.h_max_m)]
+    return points[height_limits_mask(points[:, 2], config)]
 
 
 def valid_points(tx_points_world, rx_points_world, tx_pos, rx_pos, config: FeatureConfig) -> np.ndarray:
@@ -132,7 +136,14 @@ def bounding_box(points: np.ndarray, tx_pos, rx_pos, config: FeatureConfig) -> n
     """Box of the valid points; with too few points, the box of Tx and Rx (both padded)."""
     if len(points) >= 2:
         x, y = points[:, 0], points[:, 1]
-        lo, hi = np.array([x.min(), y.min()]), np.array([x.max(), y.max()])
+        return box_of_extent(len(points), (x.min(), y.min()), (x.max(), y.max()), tx_pos, rx_pos, config)
+    return box_of_extent(len(points), None, None, tx_pos, rx_pos, config)
+
+
+def box_of_extent(n, lo, hi, tx_pos, rx_pos, config: FeatureConfig) -> np.ndarray:
+    """``bounding_box`` from the extent (xmin, ymin), (xmax, ymax) of its ``n`` valid points."""
+    if n >= 2:
+        lo, hi = np.array(lo, np.float64), np.array(hi, np.float64)
     else:
         ends = np.stack([np.asarray(tx_pos, float)[:2], np.asarray(rx_pos, float)[:2]])
         lo, hi = ends.min(0), ends.max(0)
@@ -155,6 +166,59 @@ def cell_index(xy: np.ndarray, box: np.ndarray, n: int) -> tuple[np.ndarray, np.
     return ix, iy, inside
 
 
+class VehicleCloud:
+    """One vehicle's height-filtered world-frame cloud, prepared once per frame for all its links.
+
+    The live node has each vehicle in up to 2 (n - 1) links: transforming and filtering its cloud once,
+    and keeping the coordinates as contiguous float64 columns for the VR test, is what brings the
+    features of a frame near their floor (issue 13). ``link_features`` on two VehicleClouds gives
+    exactly what ``extract_features`` gives on the same clouds (a test compares them on real frames).
+    """
+
+    __slots__ = ("points", "x", "y", "z")
+
+    def __init__(self, points_world, config: FeatureConfig, filtered: bool = False):
+        pts = np.asarray(points_world, np.float64).reshape(-1, 3)
+        self.points = pts if filtered else height_filter(pts, config)
+        self.x, self.y, self.z = (np.ascontiguousarray(self.points[:, i]) for i in range(3))
+
+    def in_vr(self, tx, rx, major_axis: float) -> np.ndarray:
+        # the arithmetic of in_vr, element for element (so the same points are kept)
+        st = np.sqrt((self.x - tx[0]) ** 2 + (self.y - tx[1]) ** 2 + (self.z - tx[2]) ** 2)
+        sr = np.sqrt((self.x - rx[0]) ** 2 + (self.y - rx[1]) ** 2 + (self.z - rx[2]) ** 2)
+        return st + sr <= major_axis
+
+
+def link_features(tx_cloud: VehicleCloud, rx_cloud: VehicleCloud, tx_pos, rx_pos,
+                  config: FeatureConfig | None = None, layers=(), keep_points: bool = True) -> LinkFeatures:
+    """``extract_features`` of one link from two prepared clouds (the live node's path).
+
+    With numba (``features_kernel``) the points are visited in two fused, GIL-free passes; without
+    it, by numpy. ``keep_points=False`` skips gathering the valid points (``valid_points`` is then
+    empty) when no layer needs them: the node publishes only the maps and their count.
+    """
+    from somv2v.scar import features_kernel as fk
+    cfg = config or FeatureConfig()
+    layers = check_layers(layers)
+    tx_pos, rx_pos = np.asarray(tx_pos, float), np.asarray(rx_pos, float)
+    a = vr_major_axis(float(np.linalg.norm(rx_pos - tx_pos)), cfg)
+    keep_points = keep_points or any(x in POINT_LAYERS for x in layers)
+    if not fk.AVAILABLE:
+        pts = np.concatenate([tx_cloud.points[tx_cloud.in_vr(tx_pos, rx_pos, a)],
+                              rx_cloud.points[rx_cloud.in_vr(tx_pos, rx_pos, a)]])
+        return features_from_valid(pts, tx_pos, rx_pos, cfg, layers)
+    ma, na, *ea = fk.vr_box(tx_cloud, tx_pos, rx_pos, a)
+    mb, nb, *eb = fk.vr_box(rx_cloud, tx_pos, rx_pos, a)
+    n = na + nb
+    lo = (min(ea[0], eb[0]), min(ea[1], eb[1]))
+    hi = (max(ea[2], eb[2]), max(ea[3], eb[3]))
+    box = box_of_extent(n, lo, hi, tx_pos, rx_pos, cfg)
+    g = cfg.grid
+    counts, height = fk.bin_points(((tx_cloud, ma), (rx_cloud, mb)), box, g)
+    pts = (np.concatenate([tx_cloud.points[ma], rx_cloud.points[mb]]) if keep_points else np.zeros((0, 3)))
+    return _link_maps(counts.reshape(g, g), height.reshape(g, g), box, tx_pos, rx_pos, layers, pts, n)
+
+
 def extract_features(tx_points_world, rx_points_world, tx_pos, rx_pos,
                      config: FeatureConfig | None = None, layers=(), box=None) -> LinkFeatures:
     """The (3 + extra) x g x g ScaR input of one link (paper Sec. III-A, plus ``layers``).
@@ -163,23 +227,33 @@ def extract_features(tx_points_world, rx_points_world, tx_pos, rx_pos,
     box-jitter augmentation); points outside it are dropped.
     """
     cfg = config or FeatureConfig()
-    layers = check_layers(layers)
     tx_pos, rx_pos = np.asarray(tx_pos, float), np.asarray(rx_pos, float)
     pts = valid_points(tx_points_world, rx_points_world, tx_pos, rx_pos, cfg)
+    return features_from_valid(pts, tx_pos, rx_pos, cfg, layers, box)
+
+
+def features_from_valid(pts, tx_pos, rx_pos, cfg: FeatureConfig, layers=(), box=None) -> LinkFeatures:
+    """Steps 5 on: box, grid and maps from the valid points [M, 3] (float64, world frame)."""
+    layers = check_layers(layers)
     if box is None:
         box = bounding_box(pts, tx_pos, rx_pos, cfg)
     else:
         box = np.asarray(box, np.float64).reshape(4)
         pts = pts[cell_index(pts[:, :2], box, cfg.grid)[2]]
     g = cfg.grid
-    cw, ch = (box[2] - box[0]) / g, (box[3] - box[1]) / g
     ix, iy, _ = cell_index(pts[:, :2], box, g)
     flat = ix * g + iy
     counts = np.bincount(flat, minlength=g * g).reshape(g, g)
     height = np.zeros(g * g)
     if len(pts):
         np.maximum.at(height, flat, pts[:, 2])
-    height = height.reshape(g, g)
+    return _link_maps(counts, height.reshape(g, g), box, tx_pos, rx_pos, layers, pts, len(pts))
+
+
+def _link_maps(counts, height, box, tx_pos, rx_pos, layers, pts, n_valid) -> LinkFeatures:
+    """The maps from the binned points: counts [g, g], maximum height [g, g] (0 where empty)."""
+    g = counts.shape[0]
+    cw, ch = (box[2] - box[0]) / g, (box[3] - box[1]) / g
     cx = box[0] + (np.arange(g) + 0.5) * cw
     cy = box[1] + (np.arange(g) + 0.5) * ch
     gx, gy = np.meshgrid(cx, cy, indexing="ij")
@@ -190,7 +264,7 @@ def extract_features(tx_points_world, rx_points_world, tx_pos, rx_pos,
     maps = np.stack([counts / (cw * ch), height, pos_enc]).astype(np.float32)
     if layers:
         maps = np.concatenate([maps, extra_layers(maps[0], box, tx_pos, rx_pos, layers, pts)])
-    return LinkFeatures(maps=maps, box=box, valid_points=pts.astype(np.float32), n_valid=len(pts))
+    return LinkFeatures(maps=maps, box=box, valid_points=np.asarray(pts, np.float32), n_valid=int(n_valid))
 
 
 def _cell_centres(box: np.ndarray, g: int):

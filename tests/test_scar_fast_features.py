@@ -1,0 +1,66 @@
+"""The scar node's fast feature path (one prepared cloud per vehicle, filter before the transform,
+issue 13) gives exactly the features of the reference path (extract_features on each link's two
+whole world-frame clouds), on real simulated frames of the crossroad."""
+import numpy as np
+import pytest
+
+from nodes.lidar_sim import Sim, to_msg
+from nodes.scar import FramePipeline, select_links
+from somv2v.scar.features import FeatureConfig, extract_features
+from somv2v.world.lidar import sensor_to_world
+
+
+class Recorder:
+    layers = ()
+
+    def __init__(self):
+        self.maps = []
+
+    def predict(self, maps, boxes):
+        self.maps.append((maps, boxes))
+        return np.zeros((len(maps), 10, 10), np.float32)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return Sim(vtd="high")
+
+
+@pytest.mark.parametrize("kernel", [True, False], ids=["numba", "numpy"])
+@pytest.mark.parametrize("snapshot", [1, 400, 1200])
+def test_fast_features_equal_the_reference_path_on_real_frames(sim, snapshot, kernel, monkeypatch):
+    from somv2v.scar import features_kernel
+    if kernel and not features_kernel.AVAILABLE:
+        pytest.skip("numba is not installed")
+    monkeypatch.setattr(features_kernel, "AVAILABLE", kernel)
+    scans = {s.vehicle: to_msg(s, 0) for s in sim.scans(snapshot)}
+    links = select_links(sim.scenario, "all")
+    model = Recorder()
+    pipe = FramePipeline(links, model, reuse_reverse=False, threads=1)
+    out = pipe.run(scans, 1)
+    assert len(out) == len(links) == 18
+    world = {v: sensor_to_world(s.points, s.pose) for v, s in scans.items()}  # the whole clouds, unfiltered
+    for m in out:
+        want = extract_features(world[m.tx], world[m.rx], scans[m.tx].pose[:3], scans[m.rx].pose[:3], FeatureConfig())
+        assert np.array_equal(m.features, want.maps), m.link
+        assert np.array_equal(m.box, want.box) and m.n_valid == want.n_valid, m.link
+
+
+def test_prefilter_off_gives_the_same_features(sim):
+    scans = {s.vehicle: to_msg(s, 0) for s in sim.scans(50)}
+    links = select_links(sim.scenario, ["Car1-Car2", "Car3-Car6"])
+    a = FramePipeline(links, Recorder(), prefilter=True, threads=1).run(scans, 1)
+    b = FramePipeline(links, Recorder(), prefilter=False, threads=1).run(scans, 1)
+    for x, y in zip(a, b):
+        assert np.array_equal(x.features, y.features) and np.array_equal(x.box, y.box)
+
+
+def test_the_kernel_keeps_the_valid_points_when_asked(sim):
+    from somv2v.scar.features import VehicleCloud, link_features
+    scans = {s.vehicle: to_msg(s, 0) for s in sim.scans(400)}
+    cfg = FeatureConfig()
+    a, b = (VehicleCloud(sensor_to_world(scans[v].points, scans[v].pose), cfg) for v in ("Car1", "Car4"))
+    f = link_features(a, b, scans["Car1"].pose[:3], scans["Car4"].pose[:3], cfg)
+    want = extract_features(a.points, b.points, scans["Car1"].pose[:3], scans["Car4"].pose[:3], cfg)
+    assert f.n_valid == len(f.valid_points) == want.n_valid > 100
+    assert np.array_equal(f.valid_points, want.valid_points) and np.array_equal(f.maps, want.maps)
