@@ -126,8 +126,11 @@ class MapGate:
 
 
 def warm_up(cparams) -> None:
-    """One throwaway update before data arrives: the first call pays imports and first-use setup."""
+    """One throwaway update before data arrives: the first call pays imports and first-use setup
+    (and the compile of the map kernels, which the example map may not reach)."""
     from msgs import examples
+    from somv2v.channel import map_kernels
+    map_kernels.warm_up()
     bank = ChannelBank(cparams)
     for seq in range(2):
         m = examples.scatterer_map("WarmA-WarmB", seq=seq)

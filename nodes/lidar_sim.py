@@ -3,8 +3,12 @@
 Parameters: scenario (path; null = the shipped crossroad), vtd (high), vehicles ("links" =
 the vehicles of the links, "all" = every vehicle of the VTD, or a list), rate_hz (10 on the
 wall clock; 0 = as fast as possible), first_snapshot (1), frames (0 = to the end),
-loop (true), seed (0), wait_subscribers (false).
-All vehicles of a snapshot are scanned, then published together.
+loop (true), seed (0), wait_subscribers (false), nice (10).
+All vehicles of a snapshot are scanned ahead of their due time, then published together.
+The simulator stands in for the sensors, so it must not take the cores from the pipeline it
+feeds (issue 13): it scans the next frame right after publishing one, which is when scar and
+channel work on it, so it runs at a lower CPU priority (``nice``, added to the process's own;
+0 = unchanged) and the scheduler gives the pipeline the cores first.
 """
 from __future__ import annotations
 
@@ -17,7 +21,8 @@ from runtime.params import check_known, get
 from runtime.transport import Node
 
 log = logging.getLogger("lidar_sim")
-KNOWN = {"scenario", "vtd", "vehicles", "rate_hz", "first_snapshot", "frames", "loop", "seed", "wait_subscribers"}
+KNOWN = {"scenario", "vtd", "vehicles", "rate_hz", "first_snapshot", "frames", "loop", "seed", "wait_subscribers",
+         "nice"}
 
 
 def to_msg(scan, seq: int, stamp_shift_ns: int = 0) -> msgs.LidarScan:
@@ -75,7 +80,14 @@ def simulate_to_bag(output, seconds=12.0, vtd="high", scenario=None, vehicles=No
 
 
 def main(params, remaps, name, should_stop):
+    import os
     check_known(params, KNOWN, name)
+    niceness = get(params, "nice", 10, int, name)
+    if niceness:
+        from somv2v.errors import SomError
+        if not 0 <= niceness <= 19:
+            raise SomError(f"{name}: nice: {niceness} should be 0..19 (0 = the launcher's priority)")
+        os.nice(niceness)
     sim = Sim(get(params, "scenario", None, str, name), get(params, "vtd", "high", str, name),
               get(params, "vehicles", "links", (str, list), name), get(params, "seed", 0, int, name))
     rate = get(params, "rate_hz", sim.scenario.rate_hz, float, name)

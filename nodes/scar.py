@@ -236,6 +236,8 @@ def fake_scans(vehicles, n_points=2000, seed=0) -> dict:
 def warm_up(pipe: FramePipeline, vehicles) -> None:
     """Run the whole frame once before data arrives: the first call pays imports, allocations and
     ONNX Runtime's first-run setup (hundreds of ms), which would otherwise hit the first real frames."""
+    from somv2v.scar import features_kernel
+    features_kernel.warm_up()
     scans = fake_scans(vehicles)
     pipe.check_symmetry({v: pipe.world_points(s) for v, s in scans.items()}, scans)
     pipe.run(scans, 0)

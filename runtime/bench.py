@@ -1,8 +1,12 @@
-"""Latency benchmark of the full graph (separate processes) for 1, 6 and 18 links.
+"""Latency benchmark of the full graph (separate processes) for 1, 6, 18 and 72 links.
 
-For each link count: start scar + channel nodes, connect a client, replay a LiDAR bag at
-1x, collect every ChannelState; report per-stage and end-to-end latency percentiles and
-lost messages. Stages (ms, from the messages' own stamps and timings):
+For each link count: start scar + channel nodes (sharded by ``workers``, runtime/sharding.py),
+connect a client, replay a LiDAR bag at 1x, collect every ChannelState; report per-stage and
+end-to-end latency percentiles, lost messages, CPU per frame of each node, and the arithmetic
+floor of each stage beside the measurement (runtime/bench_floor.py). Up to 18 links run on the
+crossroad (links in scenario order), 72 on somv2v/data/crossroad_72.yaml (nine link vehicles).
+With ``repeats`` > 1 every figure is the median over the runs. Stages (ms, from the messages'
+own stamps and timings):
   scar.wait      first scan published -> scar starts the frame (transport, pairing, queue)
   scar.features  feature extraction of one unordered link pair (wall time of the frame / pairs)
   scar.features_frame  feature extraction of the whole frame (all pairs, 2 threads)
@@ -46,11 +50,17 @@ def summarize(received, n_links: int, n_frames: int) -> dict:
 
 
 def format_table(result: dict) -> str:
-    lines = [f"{result['links']} link(s): {result['received']}/{result['expected']} ChannelStates, "
-             f"{result['lost']} lost",
-             f"  {'stage':<14} {'p50':>8} {'p90':>8} {'p99':>8} {'max':>8}  (ms)"]
+    runs = result.get("runs", 1)
+    lost = f"{result['lost']} lost" + (f" (median of {runs} runs: {result['lost_each_run']})" if runs > 1 else "")
+    where = (f" [{result['scenario']}, scar workers {result['scar_workers']}, channel workers "
+             f"{result['channel_workers']}]" if "scenario" in result else "")
+    floors = result.get("floors_ms") or {}
+    lines = [f"{result['links']} link(s){where}: {result['received']}/{result['expected']} ChannelStates, {lost}",
+             f"  {'stage':<14} {'p50':>8} {'p90':>8} {'p99':>8} {'max':>8}  (ms)" + ("   floor" if floors else "")]
     for stage, p in result["stages"].items():
-        lines.append(f"  {stage:<14} " + " ".join(f"{p[k]:>8.1f}" for k in ("p50", "p90", "p99", "max")))
+        fl = floors.get(stage)
+        lines.append(f"  {stage:<14} " + " ".join(f"{p[k]:>8.1f}" for k in ("p50", "p90", "p99", "max"))
+                     + (f"  {fl:>6.2f}" if fl is not None else ""))
     cpu = result.get("cpu_ms_per_frame")
     if cpu:
         lines.append("  CPU per frame: " + ", ".join(f"{k} {v:.1f} ms" for k, v in sorted(cpu.items()))
@@ -58,7 +68,7 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def ensure_bag(path, seconds) -> Path:
+def ensure_bag(path, seconds, scenario=None) -> Path:
     from .bag import bag_info
     from nodes.lidar_sim import simulate_to_bag
     p = Path(path)
@@ -68,36 +78,84 @@ def ensure_bag(path, seconds) -> Path:
                 return p
         except Exception:
             pass
+    p.parent.mkdir(parents=True, exist_ok=True)
     print(f"simulating {seconds:g} s of LiDAR scans into {p} ...", flush=True)
-    simulate_to_bag(p, seconds=seconds)
+    simulate_to_bag(p, seconds=seconds, scenario=scenario)
     return p
 
 
+SCENARIO_72 = "crossroad_72"
 
 
-def run_bench(link_counts=(1, 6, 18), seconds=5.0, bag=None, model=None, channel_procs=2, out=print):
-    from .bag import bag_info
+def plan(n_links: int, scar_workers=None, channel_workers=None):
+    """(scenario, links, scar workers, channel workers) of one bench row."""
     from .client import all_link_names
+    scenario = None if n_links <= 18 else SCENARIO_72
+    names = all_link_names(scenario)
+    if not 1 <= n_links <= len(names) or (scenario and n_links != len(names)):
+        from somv2v.errors import SomError
+        raise SomError(f"--links {n_links}: 1..18 (the crossroad) or 72 (crossroad_72)")
+    pairs = len({tuple(sorted(l.split("-", 1))) for l in names[:n_links]})
+    sw = scar_workers or (1 if n_links <= 18 else 2)
+    cw = channel_workers or 2
+    return scenario, names[:n_links], max(1, min(sw, pairs)), max(1, min(cw, n_links))
+
+
+def _median_result(runs: list[dict]) -> dict:
+    """Per stage and percentile, the median over the runs; counts and CPU likewise."""
+    import statistics
+    out = dict(runs[0])
+    out["stages"] = {st: {k: statistics.median(r["stages"][st][k] for r in runs) for k in runs[0]["stages"][st]}
+                     for st in runs[0]["stages"]}
+    out["lost"] = int(statistics.median(r["lost"] for r in runs))
+    out["received"] = int(statistics.median(r["received"] for r in runs))
+    out["lost_each_run"] = [r["lost"] for r in runs]
+    out["cpu_ms_per_frame"] = {k: statistics.median(r["cpu_ms_per_frame"].get(k, 0.0) for r in runs)
+                               for k in runs[0]["cpu_ms_per_frame"]}
+    out["runs"] = len(runs)
+    return out
+
+
+def run_bench(link_counts=(1, 6, 18), seconds=5.0, bag=None, model=None, channel_procs=None, out=print,
+              scar_workers=None, repeats=1, floors=True):
+    from .bag import bag_info
     from .graph import GraphRun
-    bag = ensure_bag(bag or "bags/bench_crossroad.mcap", seconds)
-    frames = int(round(min(seconds, bag_info(bag)["duration_s"] + 0.1) * 10))
     from nodes.scar_model import load_model
     load_model(model)  # a missing or unfit model stops here with its name, before any process starts
-    names = all_link_names()
+    rows = [plan(n, scar_workers, channel_procs) for n in link_counts]
+    bags = {}
+    for scenario, *_ in rows:
+        if scenario not in bags:
+            default = "bags/bench_crossroad.mcap" if scenario is None else f"bags/bench_{scenario}.mcap"
+            bags[scenario] = ensure_bag(bag if (bag and scenario is None) else default, seconds, scenario)
+    peak = None
+    if floors:
+        from .bench_floor import machine_peak
+        peak = machine_peak()
+        out(f"machine: {peak['gflops']:.0f} GFLOP/s (float32 GEMM, all cores), {peak['copy_gbs']:.1f} GB/s memcpy")
     results = []
-    for n in link_counts:
-        links = names[:n]
-        with GraphRun(links, model=model, channel_procs=channel_procs) as g:
-            g.wait_ready()
-            cpu0 = g.cpu_seconds()
-            rp = g.replay(bag)
-            rec = g.collect(rp)
-            cpu1 = g.cpu_seconds()
-            rp.wait(5)
-        res = summarize(rec, n, frames)
-        # CPU per frame of each node: independent of how busy the machine is (2 cores = 200 ms per 100 ms frame)
-        res["cpu_ms_per_frame"] = {k: (cpu1[k] - cpu0[k]) * 1e3 / frames for k in cpu1
-                                   if k in cpu0 and not k.startswith("_")}
+    for (scenario, links, sw, cw) in rows:
+        bagp = bags[scenario]
+        frames = int(round(min(seconds, bag_info(bagp)["duration_s"] + 0.1) * 10))
+        runs = []
+        for _ in range(repeats):
+            with GraphRun(links, model=model, channel_procs=cw, scar_workers=sw, scenario=scenario) as g:
+                g.wait_ready()
+                cpu0 = g.cpu_seconds()
+                rp = g.replay(bagp)
+                rec = g.collect(rp)
+                cpu1 = g.cpu_seconds()
+                rp.wait(5)
+            res = summarize(rec, len(links), frames)
+            # CPU per frame of each node: independent of how busy the machine is (2 cores = 200 ms per 100 ms frame)
+            res["cpu_ms_per_frame"] = {k: (cpu1[k] - cpu0[k]) * 1e3 / frames for k in cpu1
+                                       if k in cpu0 and not k.startswith("_")}
+            runs.append(res)
+        res = _median_result(runs)
+        res.update(scar_workers=sw, channel_workers=cw, scenario=scenario or "crossroad")
+        if floors:
+            from .bench_floor import stage_floors
+            res["floors_ms"] = stage_floors(bagp, links, scenario, model, peak, sw, cw)
         results.append(res)
         out(format_table(res))
     return results

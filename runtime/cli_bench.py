@@ -1,23 +1,40 @@
-"""`somv2v bench`: per-stage and end-to-end latency for 1, 6 and 18 links (see runtime/bench.py)."""
+"""`somv2v bench`: per-stage and end-to-end latency for 1, 6, 18 and 72 links (see runtime/bench.py)."""
 
 
 def register(sub, name="bench"):
-    p = sub.add_parser(name, help="latency benchmark of the pipeline for 1, 6 and 18 links",
-                       description="Replays a LiDAR bag at 1x through scar and channel nodes (separate processes) "
-                                   "and prints latency percentiles per stage.")
-    p.add_argument("--links", type=int, nargs="+", default=[1, 6, 18])
+    p = sub.add_parser(name, help="latency benchmark of the pipeline for 1, 6, 18 and 72 links",
+                       description="Replays a LiDAR bag at 1x through scar and channel nodes (separate processes, "
+                                   "sharded by workers) and prints latency percentiles per stage, CPU per frame and "
+                                   "each stage's arithmetic floor. 1-18 links run on the crossroad, 72 on "
+                                   "crossroad_72 (nine link vehicles).")
+    p.add_argument("--links", type=int, nargs="+", default=[1, 6, 18], help="link counts: 1..18 or 72")
     p.add_argument("--seconds", type=float, default=5.0, help="bag length to replay")
-    p.add_argument("--bag", default=None, help="LiDAR bag (default: bags/bench_crossroad.mcap, simulated if absent)")
+    p.add_argument("--bag", default=None, help="LiDAR bag of the crossroad (default: bags/bench_crossroad.mcap, "
+                                               "simulated if absent)")
     p.add_argument("--model", default=None, help="ONNX model (default: the shipped one)")
-    p.add_argument("--channel-procs", type=int, default=2, help="channel node processes")
+    p.add_argument("--scar-workers", type=int, default=None, help="scar processes (default 1; 2 for 72 links)")
+    p.add_argument("--channel-workers", "--channel-procs", dest="channel_workers", type=int, default=None,
+                   help="channel processes (default 2)")
+    p.add_argument("--repeats", type=int, default=1, help="runs per link count; figures are their medians")
+    p.add_argument("--no-floors", action="store_true", help="do not measure the machine or print the floors")
+    p.add_argument("--json", default=None, help="also write the results here")
     p.set_defaults(func=_bench)
 
 
 def _bench(args):
+    from somv2v.errors import SomError
     from .bench import run_bench
-    bad = [n for n in args.links if not 1 <= n <= 18]
+    bad = [n for n in args.links if not (1 <= n <= 18 or n == 72)]
     if bad:
-        from somv2v.errors import SomError
-        raise SomError(f"--links {bad}: each must be 1..18")
-    run_bench(args.links, args.seconds, args.bag, args.model, args.channel_procs)
+        raise SomError(f"--links {bad}: each must be 1..18 or 72")
+    for flag, v in (("--scar-workers", args.scar_workers), ("--channel-workers", args.channel_workers),
+                    ("--repeats", args.repeats)):
+        if v is not None and v < 1:
+            raise SomError(f"{flag} {v}: must be >= 1")
+    res = run_bench(args.links, args.seconds, args.bag, args.model, args.channel_workers,
+                    scar_workers=args.scar_workers, repeats=args.repeats, floors=not args.no_floors)
+    if args.json:
+        import json
+        from pathlib import Path
+        Path(args.json).write_text(json.dumps(res, indent=1, default=float))
     return 0

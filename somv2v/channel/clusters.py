@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from . import map_kernels as _kernels
 from .dbscan import dbscan
 
 _MIX = np.uint64(0x9E3779B97F4A7C15)
@@ -119,18 +120,21 @@ class BlobTracker:
 
     def update(self, t: float, feature_maps: np.ndarray, box) -> None:
         dens, height = feature_maps[0], feature_maps[1]
-        mask = (dens > 0) & (height < self.h_th)
-        n = mask.shape[0]
-        fx = (box[2] - box[0]) / n
-        fy = (box[3] - box[1]) / mask.shape[1]
-        lab, k = ndimage.label(mask, structure=_STRUCT8)
+        fx = (box[2] - box[0]) / dens.shape[0]
+        fy = (box[3] - box[1]) / dens.shape[1]
+        if _kernels.AVAILABLE:   # the same blobs and sums, compiled (somv2v/channel/map_kernels.py)
+            k, sums = _kernels.blob_centroid_sums(dens, height, self.h_th)
+            cnt, si, sj = sums[:, 0], sums[:, 1], sums[:, 2]
+        else:
+            mask = (dens > 0) & (height < self.h_th)
+            lab, k = ndimage.label(mask, structure=_STRUCT8)
+            if k:
+                ii, jj = np.nonzero(mask)
+                l = lab[ii, jj] - 1
+                cnt = np.bincount(l, minlength=k)
+                si, sj = np.bincount(l, weights=ii, minlength=k), np.bincount(l, weights=jj, minlength=k)
         if k:
-            ii, jj = np.nonzero(mask)
-            l = lab[ii, jj] - 1
-            c = np.bincount(l, minlength=k)
-            cx = box[0] + (np.bincount(l, weights=ii, minlength=k) / c + 0.5) * fx
-            cy = box[1] + (np.bincount(l, weights=jj, minlength=k) / c + 0.5) * fy
-            cen = np.stack([cx, cy], 1)
+            cen = np.stack([box[0] + (si / cnt + 0.5) * fx, box[1] + (sj / cnt + 0.5) * fy], 1)
         else:
             cen = np.zeros((0, 2))
         dt = (t - self._t) if self._t is not None else None

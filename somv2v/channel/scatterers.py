@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import map_kernels as _kernels
 from .errors import ChannelInputError
 
 LABEL_N = 10
@@ -174,6 +175,8 @@ def segment_blocked(feature_maps, box, a, b, clear_a_m: float = 3.0, clear_b_m: 
     if L <= clear_a_m + clear_b_m:
         return False
     n = int(np.ceil(L / (0.5 * min(fx, fy)))) + 1
+    if _kernels.AVAILABLE:
+        return _kernels.segment_hits(dens, height, box, fx, fy, a, d, clear_a_m / L, 1.0 - clear_b_m / L, n)
     s = np.linspace(clear_a_m / L, 1.0 - clear_b_m / L, n)
     pts = a[None, :] + s[:, None] * d[None, :]
     ia = np.floor((pts[:, 0] - box[0]) / fx).astype(np.int64)
@@ -208,13 +211,19 @@ def fallback_scatterers(feature_maps, box, tx, rx, h_th, z_ant, dynamic: bool, n
     excess path length |Tx-s| + |s-Rx| - |Tx-Rx| (the likeliest first-order reflectors).
     Returns (positions [k,3], flat feature-cell ids [k]); the ids keep the draws stable in time."""
     dens, height = feature_maps[0], feature_maps[1]
+    fx = (box[2] - box[0]) / FEAT_N
+    fy = (box[3] - box[1]) / FEAT_N
+    if _kernels.AVAILABLE:
+        cid = _kernels.fallback_candidates(dens, height, box, fx, fy, tx, rx, h_th, dynamic, clear_m, n)
+        ia, ib = cid // FEAT_N, cid % FEAT_N
+        xy = np.stack([box[0] + (ia + 0.5) * fx, box[1] + (ib + 0.5) * fy], 1)
+        z = np.maximum(np.minimum(height[ia, ib].astype(np.float64), z_ant), 0.1)
+        return np.column_stack([xy, z]).reshape(-1, 3), cid
     occ = dens > 0
     cls = (height < h_th) if dynamic else (height >= h_th)
     ia, ib = np.nonzero(occ & cls)
     if ia.size == 0:
         return np.zeros((0, 3)), np.zeros(0, np.int64)
-    fx = (box[2] - box[0]) / FEAT_N
-    fy = (box[3] - box[1]) / FEAT_N
     xy = np.stack([box[0] + (ia + 0.5) * fx, box[1] + (ib + 0.5) * fy], 1)
     dt = np.hypot(xy[:, 0] - tx[0], xy[:, 1] - tx[1])
     dr = np.hypot(xy[:, 0] - rx[0], xy[:, 1] - rx[1])

@@ -20,7 +20,7 @@ except ImportError:  # the numpy path (features.link_features) is used instead
     numba = None
 
 
-def _vr_box(xs, ys, zs, tx, rx, major, mask):
+def _vr_box(xs, ys, zs, tx0, tx1, tx2, rx0, rx1, rx2, major, mask):
     """Pass 1 over one cloud: mask of the points in the VR ellipsoid; (n, xmin, ymin, xmax, ymax) of them."""
     n = 0
     xmin = np.inf
@@ -29,8 +29,8 @@ def _vr_box(xs, ys, zs, tx, rx, major, mask):
     ymax = -np.inf
     for i in range(xs.shape[0]):
         x, y, z = xs[i], ys[i], zs[i]
-        st = np.sqrt((x - tx[0]) ** 2 + (y - tx[1]) ** 2 + (z - tx[2]) ** 2)
-        sr = np.sqrt((x - rx[0]) ** 2 + (y - rx[1]) ** 2 + (z - rx[2]) ** 2)
+        st = np.sqrt((x - tx0) ** 2 + (y - tx1) ** 2 + (z - tx2) ** 2)
+        sr = np.sqrt((x - rx0) ** 2 + (y - rx1) ** 2 + (z - rx2) ** 2)
         inside = st + sr <= major
         mask[i] = inside
         if inside:
@@ -82,7 +82,9 @@ AVAILABLE = numba is not None
 
 def vr_box(cloud, tx, rx, major):
     mask = np.empty(cloud.x.shape[0], np.bool_)
-    n, x0, y0, x1, y1 = _vr_box(cloud.x, cloud.y, cloud.z, tx, rx, major, mask)
+    # scalars, not the pose arrays: a decoded message's arrays are read-only, another numba signature
+    n, x0, y0, x1, y1 = _vr_box(cloud.x, cloud.y, cloud.z, float(tx[0]), float(tx[1]), float(tx[2]),
+                                float(rx[0]), float(rx[1]), float(rx[2]), float(major), mask)
     return mask, n, x0, y0, x1, y1
 
 
@@ -93,3 +95,14 @@ def bin_points(clouds_masks, box, g):
     for cloud, mask in clouds_masks:
         _bin(cloud.x, cloud.y, cloud.z, mask, box, g, counts, height)
     return counts, height
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) both passes before data arrives (see map_kernels.warm_up)."""
+    if not AVAILABLE:
+        return
+    from somv2v.scar.features import FeatureConfig, VehicleCloud
+    c = VehicleCloud(np.array([[1.0, 2.0, 1.0], [3.0, 4.0, 2.0]]), FeatureConfig())
+    tx, rx = np.array([0.0, 0.0, 1.5]), np.array([5.0, 5.0, 1.5])
+    mask, *_ = vr_box(c, tx, rx, 30.0)
+    bin_points(((c, mask),), np.array([0.0, 0.0, 5.0, 5.0]), 80)

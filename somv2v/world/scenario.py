@@ -237,10 +237,15 @@ class _Ctx:
 
 
 def load_scenario(path: str | Path | None = None) -> Scenario:
-    """Read and validate a scenario file (``None``: the shipped crossroad)."""
+    """Read and validate a scenario file (``None``: the shipped crossroad). A bare name, or
+    somv2v/data/NAME.yaml from another directory, finds a shipped scenario (``crossroad_72``)."""
     path = Path(path) if path is not None else DEFAULT_SCENARIO
     if not path.is_file():
-        raise ScenarioError(f"{path}: no such scenario file")
+        shipped = DEFAULT_SCENARIO.parent / (path.name if path.suffix else path.name + ".yaml")
+        if path.parent in (Path("."), Path("somv2v/data")) and shipped.is_file():
+            path = shipped
+        else:
+            raise ScenarioError(f"{path}: no such scenario file")
     try:
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:

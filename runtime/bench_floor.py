@@ -1,0 +1,117 @@
+"""The arithmetic floor of each stage of `somv2v bench`, printed beside the measurement (issue 13).
+
+A floor is what the stage's arithmetic and data movement would cost at this machine's measured
+peak, with no overhead at all: a lower bound to compare against, not a target. Estimates:
+- machine: float32 GEMM GFLOP/s on all cores (numpy's BLAS) and memcpy GB/s, measured here;
+- scar.features: each prepared point of the pair's two clouds visited once for the VR test
+  (two distances and a compare, ~20 flops) and the kept ones binned (~10): 30 flops a point,
+  on one core (a pair is one task); scar.feat_frame: all pairs, on all cores;
+- scar.infer: 2 x the model's MACs per link x the frame's unique pairs, on all cores;
+- scar.wait: the frame's LidarScan bytes copied twice (send, receive);
+- channel.model: ~200 flops per path of a link, on one core (tens of paths: ~0);
+- channel.wait: the link's ScattererMap bytes copied twice, after the other links of its worker;
+- delivery: a ChannelState's bytes copied twice;
+- end_to_end: the critical path, scar.wait + scar.total + channel.wait + channel.model + delivery.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+FLOPS_PER_POINT = 30.0
+FLOPS_PER_PATH = 200.0
+
+
+def machine_peak(repeats: int = 5) -> dict:
+    """float32 GEMM GFLOP/s (all cores) and memcpy GB/s, best of ``repeats``."""
+    n = 1024
+    a = np.random.default_rng(0).random((n, n), np.float32)
+    b = a.copy()
+    a @ b
+    best = min(_timed(lambda: a @ b) for _ in range(repeats))
+    src = np.ones(32 * 2**20 // 8)
+    dst = np.empty_like(src)
+    np.copyto(dst, src)
+    best_copy = min(_timed(lambda: np.copyto(dst, src)) for _ in range(repeats))
+    return {"gflops": 2 * n**3 / best / 1e9, "copy_gbs": src.nbytes / best_copy / 1e9, "cores": os.cpu_count() or 1}
+
+
+def _timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
+def gmac_per_link(model=None) -> float | None:
+    """The model's GMAC per link: ONNX metadata ``gmac_per_link``, else the shipped bench table by variant."""
+    from nodes.scar_model import load_model
+    m = load_model(model, 1)
+    if "gmac_per_link" in m.metadata:
+        return float(m.metadata["gmac_per_link"])
+    cfg = m.metadata.get("config")
+    variant = cfg.get("name") if isinstance(cfg, dict) else None
+    table = Path(__file__).resolve().parent.parent / "somv2v" / "data" / "scar_bench.json"
+    try:
+        return float(json.loads(table.read_text())["rows"][variant]["gmac_per_link"])
+    except (OSError, KeyError, TypeError, ValueError):
+        return None
+
+
+def _frame_sizes(bag, links, scenario, frames: int = 5):
+    """Median per frame: prepared points visited by the features, scan bytes, and the pairs."""
+    import collections
+
+    import msgs
+    from nodes.scar import FramePipeline
+    from .bag import iter_bag
+    vehicles = sorted({v for l in links for v in l.split("-", 1)})
+    topics = [f"/{v}/lidar" for v in vehicles]
+    by_stamp = collections.defaultdict(dict)
+    nbytes = collections.defaultdict(int)
+    for m in iter_bag(bag, topics):
+        s = msgs.decode(m.payload)
+        by_stamp[s.header.stamp_ns][s.vehicle] = s
+        nbytes[s.header.stamp_ns] += len(m.payload)
+        if len(by_stamp) > frames:
+            break
+    pairs = sorted({tuple(sorted(l.split("-", 1))) for l in links})
+    pipe = FramePipeline([], None, threads=1)
+    visits, sizes = [], []
+    for stamp in sorted(by_stamp)[:frames]:
+        scans = by_stamp[stamp]
+        clouds = {v: pipe.world_points(s) for v, s in scans.items()}
+        visits.append(sum(len(clouds[a].points) + len(clouds[b].points) for a, b in pairs
+                          if a in clouds and b in clouds))
+        sizes.append(nbytes[stamp])
+    return float(np.median(visits)), float(np.median(sizes)), len(pairs)
+
+
+def stage_floors(bag, links, scenario, model, peak: dict, scar_workers: int, channel_workers: int) -> dict:
+    """Floor (ms) of each stage of the bench table, in that table's units."""
+    visits, scan_bytes, pairs = _frame_sizes(bag, links, scenario)
+    per_core = peak["gflops"] / peak["cores"] * 1e9    # flop/s of one core
+    all_cores = peak["gflops"] * 1e9
+    bw = peak["copy_gbs"] * 1e9
+    ms = 1e3
+    out = {"scar.wait": 2 * scan_bytes / bw * ms,
+           "scar.features": visits / pairs * FLOPS_PER_POINT / per_core * ms,
+           "scar.feat_frame": visits * FLOPS_PER_POINT / all_cores * ms}
+    gmac = gmac_per_link(model)
+    if gmac is not None:
+        out["scar.infer"] = 2 * gmac * 1e9 * pairs / all_cores * ms
+        out["scar.total"] = out["scar.feat_frame"] + out["scar.infer"]
+    paths = 10.0                                          # paths of a live link (2 + a few scatterers)
+    map_bytes = 3 * 80 * 80 * 4 + 2000                    # a ScattererMap with its feature maps
+    state_bytes = paths * 20 + 1500
+    out["channel.model"] = paths * FLOPS_PER_PATH / per_core * ms
+    per_worker = -(-len(links) // channel_workers)
+    out["channel.wait"] = 2 * map_bytes / bw * ms + (per_worker - 1) * out["channel.model"]
+    out["delivery"] = 2 * state_bytes / bw * ms
+    if "scar.total" in out:
+        out["end_to_end"] = (out["scar.wait"] + out["scar.total"] + out["channel.wait"] + out["channel.model"]
+                             + out["delivery"])
+    return out
