@@ -2,7 +2,8 @@
 
 Parameters: bag (path, required), rate (1.0 = original speed; 0 = as fast as possible),
 loop (false), start (seconds into the bag to begin at), topics (list; empty = all),
-wait_subscribers (false; true = wait until every topic has a subscriber before starting),
+wait_subscribers (false; true = wait until every topic has a subscriber before starting; a
+mapping {topic: n} = wait until those topics have n subscribers, e.g. every scar worker),
 wait_timeout (30 s).
 Timing follows the messages' publish_time. The bag is streamed chunk by chunk
 (runtime.bag.iter_bag): memory does not grow with its length. Each message is published
@@ -130,9 +131,10 @@ def main(params, remaps, name, should_stop):
         node._pub_sock.setsockopt(zmq.XPUB_NODROP, 1)  # block (below) instead of dropping at the high-water mark
         node._pub_sock.setsockopt(zmq.SNDTIMEO, 100)
     try:
-        if get(params, "wait_subscribers", False, bool, name) or lossless:
+        wait = get(params, "wait_subscribers", False, (bool, dict), name)
+        if wait or lossless:
             if not node.wait_for_subscribers(timeout_s=get(params, "wait_timeout", 30.0, float, name),
-                                             should_stop=should_stop):
+                                             should_stop=should_stop, counts=wait if isinstance(wait, dict) else None):
                 log.warning("not every topic has a subscriber; starting anyway")
         log.info("replaying %s (%d topics) at rate %g%s%s", bag, len(pubs), rate, f" from {start} s" if start else "",
                  " (loop)" if loop else "")

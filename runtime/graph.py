@@ -53,6 +53,7 @@ class Received:
     latency_ms: float        # receive time - earliest source scan publication
     delivery_ms: float       # receive time - ChannelState publication
     timings_ms: dict
+    state: object = None     # the ChannelState itself, with collect(keep=True)
 
 
 class GraphRun:
@@ -69,6 +70,8 @@ class GraphRun:
                                                 **(channel_params or {})}}]
         nodes += list(extra_nodes)   # launch-file entries started beside the graph (e.g. the foxglove view)
         doc = {"master": "auto", "links": self.links, "nodes": nodes}
+        from .sharding import PAIR_SHARDED, shard
+        self.scar_shards = shard(self.links, int(scar_workers), "scar" in PAIR_SHARDED)
         self.tmp = tempfile.TemporaryDirectory(prefix="somv2v_graph_")
         self.launch_file = Path(self.tmp.name) / "graph.yaml"
         self.launch_file.write_text(yaml.safe_dump(doc))
@@ -117,20 +120,24 @@ class GraphRun:
     def replay(self, bag, rate=1.0, start=0.0) -> subprocess.Popen:
         vehicles = sorted({v for l in self.links for v in l.split("-", 1)})
         topics = "[" + ",".join(f"/{v}/lidar" for v in vehicles) + "]"
+        # every scar worker that needs a vehicle must be connected before the first frame, or its links
+        # miss it (a sharded graph would then differ from the unsharded one by load, not by sharding)
+        need = {v: sum(1 for part in self.scar_shards if any(v in l.split("-", 1) for l in part)) for v in vehicles}
+        counts = "{" + ", ".join(f"/{v}/lidar: {max(1, n)}" for v, n in need.items()) + "}"
         return subprocess.Popen([sys.executable, "-m", "runtime.runner", "replay", f"bag:={bag}", f"rate:={rate}",
-                                 f"start:={start}", f"topics:={topics}", "wait_subscribers:=true",
+                                 f"start:={start}", f"topics:={topics}", f"wait_subscribers:={counts}",
                                  "__name:=replay"], env=dict(self.env, SOMV2V_LAUNCHED="1"),
                                 stdout=self._log, stderr=subprocess.STDOUT)
 
-    def collect(self, replay: subprocess.Popen, idle_s=2.0, timeout_s=120.0) -> list[Received]:
-        """ChannelStates until the replay has ended and nothing arrived for idle_s."""
+    def collect(self, replay: subprocess.Popen, idle_s=2.0, timeout_s=120.0, keep=False) -> list[Received]:
+        """ChannelStates until the replay has ended and nothing arrived for idle_s (keep: with the messages)."""
         out, last, end = [], time.monotonic(), time.monotonic() + timeout_s
         while time.monotonic() < end:
             r = self.sub.recv(0.1)
             if r is not None:
                 topic, m, recv_ns = r
                 out.append(Received(m.link, m.header.stamp_ns, latency_ms(m, recv_ns),
-                                    (recv_ns - m.header.pub_time_ns) / 1e6, m.timings_ms))
+                                    (recv_ns - m.header.pub_time_ns) / 1e6, m.timings_ms, m if keep else None))
                 last = time.monotonic()
             elif replay.poll() is not None and time.monotonic() - last > idle_s:
                 break

@@ -430,15 +430,22 @@ class Node:
         while not (self.stopped or should_stop()):
             self.spin_once(0.1)
 
-    def wait_for_subscribers(self, topics=None, timeout_s: float = 30.0, should_stop=lambda: False) -> bool:
-        """Block (spinning) until every published topic has a subscriber; False on timeout."""
+    def wait_for_subscribers(self, topics=None, timeout_s: float = 30.0, should_stop=lambda: False,
+                             counts: dict | None = None) -> bool:
+        """Block (spinning) until every published topic has a subscriber (``counts``: at least that many
+        for the topics it names, e.g. every scar worker that needs a vehicle's scans); False on timeout."""
         topics = [self.resolve(t) for t in topics] if topics else list(self.pubs)
+        need = {t: 1 for t in topics}
+        need.update({self.resolve(t): int(n) for t, n in (counts or {}).items() if self.resolve(t) in self.pubs})
+
+        def ok():
+            return all(self.pubs[t].subscribers >= n for t, n in need.items())
         end = time.monotonic() + timeout_s
         while time.monotonic() < end and not should_stop():
-            if all(self.pubs[t].subscribers > 0 for t in topics):
+            if ok():
                 return True
             self.spin_once(0.02)
-        return all(self.pubs[t].subscribers > 0 for t in topics)
+        return ok()
 
     def close(self) -> None:
         if self.stopped and self.ctx.closed:
