@@ -83,10 +83,10 @@ def main(params, remaps, name, should_stop):
     import os
     check_known(params, KNOWN, name)
     niceness = get(params, "nice", 10, int, name)
-    if niceness:
+    if not 0 <= niceness <= 19:
         from somv2v.errors import SomError
-        if not 0 <= niceness <= 19:
-            raise SomError(f"{name}: nice: {niceness} should be 0..19 (0 = the launcher's priority)")
+        raise SomError(f"{name}: nice: {niceness} should be 0..19 (0 = the launcher's priority)")
+    if niceness:
         os.nice(niceness)
     sim = Sim(get(params, "scenario", None, str, name), get(params, "vtd", "high", str, name),
               get(params, "vehicles", "links", (str, list), name), get(params, "seed", 0, int, name))

@@ -1,6 +1,8 @@
 """monitor node: a live per-link summary of the ChannelStates, printed every `period_s` seconds.
 
-Parameters: links (all = the scenario's), period_s (1.0), scenario (null).
+Parameters: links (all = the scenario's), period_s (1.0), scenario (null), nice (5).
+A display, not part of the pipeline: it runs at a lower CPU priority (``nice``, 0 = unchanged) so
+that its wake-ups for every ChannelState do not take a core from scar or channel (issue 13).
 Per link: rate, distance, K-factor, RMS delay spread, Doppler spread, path gain, number of
 paths and end-to-end latency (p50 / max over the period).
 """
@@ -13,7 +15,7 @@ from runtime.introspect import latency_ms
 from runtime.params import check_known, get
 from runtime.transport import Node
 
-KNOWN = {"links", "period_s", "scenario"}
+KNOWN = {"links", "period_s", "scenario", "nice"}
 
 
 def format_rows(rows: dict, period_s: float) -> str:
@@ -33,6 +35,13 @@ def format_rows(rows: dict, period_s: float) -> str:
 
 def main(params, remaps, name, should_stop):
     check_known(params, KNOWN, name)
+    niceness = get(params, "nice", 5, int, name)
+    if not 0 <= niceness <= 19:
+        from somv2v.errors import SomError
+        raise SomError(f"{name}: nice: {niceness} should be 0..19 (0 = the launcher's priority)")
+    if niceness:
+        import os
+        os.nice(niceness)
     links = get(params, "links", "all", (str, list), name)
     if links == "all":
         from somv2v.world.scenario import load_scenario

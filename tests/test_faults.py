@@ -116,7 +116,7 @@ def test_fuzzing_and_kill_9_of_each_node_recover_within_2s(pipeline):
         results.append(fuzz)
         counters = {n: r.get("counters", {}) for n, r in node_pids(uri).items()}
         # ---------------------------------------------------------------- 2. kill -9, each node in turn
-        for name in ("lidar_sim", "scar", "channel_a", "channel_b", "recorder"):
+        for name in ("lidar_sim", "scar", "channel_0", "channel_1", "recorder"):
             time.sleep(1.5)
             old = node_pids(uri)[name]["pid"]
             os.kill(old, signal.SIGKILL)
@@ -146,7 +146,7 @@ def test_fuzzing_and_kill_9_of_each_node_recover_within_2s(pipeline):
     assert not exits, exits
     assert launcher.poll() is None
     # the hostile frames were seen and counted where they landed
-    assert counters["scar"]["rejected"] > 0 and counters["channel_a"]["rejected"] + counters["channel_b"]["rejected"] > 0
+    assert counters["scar"]["rejected"] > 0 and counters["channel_0"]["rejected"] + counters["channel_1"]["rejected"] > 0
     # the SIGKILLed recorder's bag comes back; its successor did not overwrite it
     back = recover_bag(rec_out, rec_out.with_name("back.mcap"))
     assert back["messages"] > 100 and rec_out.with_name("rec-1.mcap").exists()
