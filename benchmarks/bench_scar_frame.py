@@ -67,6 +67,8 @@ def main():
     from somv2v.world.lidar import sensor_to_world
     from somv2v.world.scenario import load_scenario
 
+    from somv2v.scar import features_kernel
+    print(f"numba feature kernel: {'yes' if features_kernel.warm_up() else 'no (numpy path)'}")
     frames = frames_of(ensure_bag(args.bag, 5.0), args.frames)
     model = load_model(args.model, 1)
     links = select_links(load_scenario(None), "all")

@@ -130,7 +130,7 @@ def warm_up(cparams) -> None:
     (and the compile of the map kernels, which the example map may not reach)."""
     from msgs import examples
     from somv2v.channel import map_kernels
-    map_kernels.warm_up()
+    map_kernels.warm_up(background=True)   # numpy until the compiled kernels are loaded
     bank = ChannelBank(cparams)
     for seq in range(2):
         m = examples.scatterer_map("WarmA-WarmB", seq=seq)

@@ -237,7 +237,7 @@ def warm_up(pipe: FramePipeline, vehicles) -> None:
     """Run the whole frame once before data arrives: the first call pays imports, allocations and
     ONNX Runtime's first-run setup (hundreds of ms), which would otherwise hit the first real frames."""
     from somv2v.scar import features_kernel
-    features_kernel.warm_up()
+    features_kernel.warm_up(background=True)   # numpy until the compiled kernel is loaded
     scans = fake_scans(vehicles)
     pipe.check_symmetry({v: pipe.world_points(s) for v, s in scans.items()}, scans)
     pipe.run(scans, 0)

@@ -7,7 +7,7 @@ import pytest
 from somv2v.channel import map_kernels
 from somv2v.channel import scatterers as sc
 
-pytestmark = pytest.mark.skipif(not map_kernels.AVAILABLE, reason="numba is not installed")
+pytestmark = pytest.mark.skipif(not map_kernels.warm_up(), reason="numba is not installed")
 
 
 def random_maps(rng, fill=0.15):

@@ -30,7 +30,7 @@ def sim():
 @pytest.mark.parametrize("snapshot", [1, 400, 1200])
 def test_fast_features_equal_the_reference_path_on_real_frames(sim, snapshot, kernel, monkeypatch):
     from somv2v.scar import features_kernel
-    if kernel and not features_kernel.AVAILABLE:
+    if kernel and not features_kernel.warm_up():
         pytest.skip("numba is not installed")
     monkeypatch.setattr(features_kernel, "AVAILABLE", kernel)
     scans = {s.vehicle: to_msg(s, 0) for s in sim.scans(snapshot)}

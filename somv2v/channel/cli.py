@@ -65,6 +65,8 @@ def _vtds(root: Path, wanted):
 
 
 def cmd_fit(args) -> int:
+    from somv2v.channel import map_kernels
+    map_kernels.warm_up()   # compiled map tests (equal to numpy, faster); numpy without numba
     import numpy as np
     from .fit import fit_vtd, plot_fit
     from .rtdata import RTDataset
@@ -116,6 +118,8 @@ def cmd_fit(args) -> int:
 
 
 def cmd_validate(args) -> int:
+    from somv2v.channel import map_kernels
+    map_kernels.warm_up()   # compiled map tests (equal to numpy, faster); numpy without numba
     import numpy as np
     from .rtdata import RTDataset
     from .validate import ValidateConfig, error_table, evaluate_vtd, make_figures, street_table, summarise

@@ -6,19 +6,21 @@ Python overhead, called 3-4 times per link and frame: a third of the channel mod
 (issue 13). The kernels do the same arithmetic in the same order (no fastmath), so their results
 equal the numpy forms in scatterers.py exactly (tests/test_channel_kernels.py checks them on
 real and random maps). The scalar set-up (segment length, sample count) stays in Python.
+
+The kernels are used once ``warm_up()`` has compiled them (or loaded them from numba's cache):
+until then, and without numba, the callers use the numpy forms. A node calls
+``warm_up(background=True)`` so that it serves its first frames at once, on numpy, instead of
+waiting ~1 s for numba (a respawned node is back that much sooner).
 """
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 
-try:
-    import numba
-except ImportError:
-    numba = None
-
-AVAILABLE = numba is not None
+AVAILABLE = False   # True once warm_up() has the compiled kernels ready
+_LOCK = threading.Lock()
 
 
 def _segment_hits(dens, height, box0, box1, fx, fy, ax, ay, az, dx, dy, dz, start, stop, n):
@@ -90,10 +92,6 @@ def _fallback_candidates(dens, height, box0, box1, fx, fy, tx0, tx1, rx0, rx1, h
     return k
 
 
-if numba is not None:
-    _segment_hits = numba.njit(nogil=True, cache=True)(_segment_hits)
-    _fallback_candidates = numba.njit(nogil=True, cache=True)(_fallback_candidates)
-
 
 def segment_hits(dens, height, box, fx, fy, a, d, start, stop, n) -> bool:
     return bool(_segment_hits(dens, height, float(box[0]), float(box[1]), fx, fy, float(a[0]), float(a[1]),
@@ -148,9 +146,6 @@ def _blob_sums(dens, height, h_th, lab, stack, sums):
     return k
 
 
-if numba is not None:
-    _blob_sums = numba.njit(nogil=True, cache=True)(_blob_sums)
-
 
 def blob_centroid_sums(dens, height, h_th):
     """(k, sums [k, 3]: cell count, sum of row indices, sum of column indices) of the dynamic blobs."""
@@ -162,17 +157,32 @@ def blob_centroid_sums(dens, height, h_th):
     return k, sums[:k]
 
 
-def warm_up() -> None:
-    """Compile (or load from numba's cache) every kernel for the types the live node passes, before
-    data arrives: a first compile costs ~1 s, which the first frames would otherwise pay."""
-    if not AVAILABLE:
-        return
-    box = np.array([0.0, 0.0, 80.0, 80.0])
-    a, d = np.array([10.0, 10.0, 1.5]), np.array([60.0, 60.0, 0.0])
-    for writable in (True, False):   # maps decoded from a message are read-only: another signature
-        f = np.zeros((3, 80, 80), np.float32)
-        f[:2, 40, 40] = 1.0
-        f.setflags(write=writable)
-        segment_hits(f[0], f[1], box, 1.0, 1.0, a, d, 0.05, 0.95, 10)
-        fallback_candidates(f[0], f[1], box, 1.0, 1.0, a, a + d, 2.0, True, 3.0, 4)
-        blob_centroid_sums(f[0], f[1], 2.0)
+def warm_up(background: bool = False) -> bool:
+    """Compile (or load from numba's cache) every kernel for the types the nodes pass, then switch the
+    callers to them; False without numba. background: in a daemon thread (the callers use numpy meanwhile)."""
+    if background:
+        threading.Thread(target=warm_up, name="map-kernels-warm-up", daemon=True).start()
+        return True
+    global AVAILABLE, _segment_hits, _fallback_candidates, _blob_sums
+    with _LOCK:
+        if AVAILABLE:
+            return True
+        try:
+            import numba
+        except ImportError:
+            return False
+        # cache=True: the compiled code is kept beside the module (or in NUMBA_CACHE_DIR)
+        jit = numba.njit(nogil=True, cache=True)
+        seg, fb, blobs = jit(_segment_hits), jit(_fallback_candidates), jit(_blob_sums)
+        lab, stack, sums = np.zeros((80, 80), np.int64), np.empty((6400, 2), np.int64), np.zeros((3201, 3))
+        out = np.empty(4, np.int64)
+        for writable in (True, False):   # maps decoded from a message are read-only: another signature
+            f = np.zeros((3, 80, 80), np.float32)
+            f[:2, 40, 40] = 1.0
+            f.setflags(write=writable)
+            seg(f[0], f[1], 0.0, 0.0, 1.0, 1.0, 10.0, 10.0, 1.5, 60.0, 60.0, 0.0, 0.05, 0.95, 10)
+            fb(f[0], f[1], 0.0, 0.0, 1.0, 1.0, 10.0, 10.0, 70.0, 70.0, 2.0, True, 3.0, 4, out)
+            blobs(f[0], f[1], np.float32(2.0), lab, stack, sums)
+        _segment_hits, _fallback_candidates, _blob_sums = seg, fb, blobs
+        AVAILABLE = True
+        return True

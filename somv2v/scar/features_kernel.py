@@ -9,15 +9,18 @@ The arithmetic is the numpy path's, operation for operation and in float64 (no f
 FMA contraction or reassociation), so the maps are bit-identical to ``extract_features``
 (tests/test_scar_fast_features.py compares them on real frames). The per-cell layers (position
 encoding, extra layers) stay in numpy: they touch 6400 cells, not tens of thousands of points.
+
+As in somv2v/channel/map_kernels.py, the kernels are used once ``warm_up()`` has them ready;
+until then, and without numba, ``features.link_features`` takes the numpy path.
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # the numpy path (features.link_features) is used instead
-    numba = None
+AVAILABLE = False
+_LOCK = threading.Lock()
 
 
 def _vr_box(xs, ys, zs, tx0, tx1, tx2, rx0, rx1, rx2, major, mask):
@@ -71,14 +74,6 @@ def _bin(xs, ys, zs, mask, box, g, counts, height):
             height[k] = zs[i]
 
 
-if numba is not None:
-    # cache=True: the compiled code is kept beside the module (or in NUMBA_CACHE_DIR), so a respawned
-    # node does not pay the compile again
-    _vr_box = numba.njit(nogil=True, cache=True)(_vr_box)
-    _bin = numba.njit(nogil=True, cache=True)(_bin)
-
-AVAILABLE = numba is not None
-
 
 def vr_box(cloud, tx, rx, major):
     mask = np.empty(cloud.x.shape[0], np.bool_)
@@ -97,12 +92,28 @@ def bin_points(clouds_masks, box, g):
     return counts, height
 
 
-def warm_up() -> None:
-    """Compile (or load from numba's cache) both passes before data arrives (see map_kernels.warm_up)."""
-    if not AVAILABLE:
-        return
-    from somv2v.scar.features import FeatureConfig, VehicleCloud
-    c = VehicleCloud(np.array([[1.0, 2.0, 1.0], [3.0, 4.0, 2.0]]), FeatureConfig())
-    tx, rx = np.array([0.0, 0.0, 1.5]), np.array([5.0, 5.0, 1.5])
-    mask, *_ = vr_box(c, tx, rx, 30.0)
-    bin_points(((c, mask),), np.array([0.0, 0.0, 5.0, 5.0]), 80)
+def warm_up(background: bool = False) -> bool:
+    """Compile (or load from numba's cache) both passes, then switch link_features to them; False
+    without numba. background: in a daemon thread (numpy meanwhile)."""
+    if background:
+        threading.Thread(target=warm_up, name="features-kernel-warm-up", daemon=True).start()
+        return True
+    global AVAILABLE, _vr_box, _bin
+    with _LOCK:
+        if AVAILABLE:
+            return True
+        try:
+            import numba
+        except ImportError:
+            return False
+        # cache=True: the compiled code is kept beside the module (or in NUMBA_CACHE_DIR), so a respawned
+        # node loads it instead of compiling again
+        jit = numba.njit(nogil=True, cache=True)
+        vr, bn = jit(_vr_box), jit(_bin)
+        xs = np.array([1.0, 3.0])
+        mask = np.empty(2, np.bool_)
+        vr(xs, xs, xs, 0.0, 0.0, 1.5, 5.0, 5.0, 1.5, 30.0, mask)
+        bn(xs, xs, xs, mask, np.array([0.0, 0.0, 5.0, 5.0]), 80, np.zeros(6400, np.int64), np.zeros(6400))
+        _vr_box, _bin = vr, bn
+        AVAILABLE = True
+        return True
