@@ -126,11 +126,8 @@ class MapGate:
 
 
 def warm_up(cparams) -> None:
-    """One throwaway update before data arrives: the first call pays imports and first-use setup
-    (and the compile of the map kernels, which the example map may not reach)."""
+    """One throwaway update before data arrives: the first call pays imports and first-use setup."""
     from msgs import examples
-    from somv2v.channel import map_kernels
-    map_kernels.warm_up(background=True)   # numpy until the compiled kernels are loaded
     bank = ChannelBank(cparams)
     for seq in range(2):
         m = examples.scatterer_map("WarmA-WarmB", seq=seq)
@@ -149,6 +146,9 @@ def _asked_topic(remaps: dict, topic: str) -> str:
 
 
 def main(params, remaps, name, should_stop):
+    from somv2v.channel import map_kernels
+    # first thing: numba loads the compiled map tests while the node sets up (numpy until they are ready)
+    map_kernels.warm_up(background=True)
     from somv2v.channel.api import ChannelParams
     check_known(params, KNOWN, name)
     cparams = ChannelParams.load(get(params, "vtd", "high", str, name), get(params, "params_file", None, str, name))

@@ -236,8 +236,6 @@ def fake_scans(vehicles, n_points=2000, seed=0) -> dict:
 def warm_up(pipe: FramePipeline, vehicles) -> None:
     """Run the whole frame once before data arrives: the first call pays imports, allocations and
     ONNX Runtime's first-run setup (hundreds of ms), which would otherwise hit the first real frames."""
-    from somv2v.scar import features_kernel
-    features_kernel.warm_up(background=True)   # numpy until the compiled kernel is loaded
     scans = fake_scans(vehicles)
     pipe.check_symmetry({v: pipe.world_points(s) for v, s in scans.items()}, scans)
     pipe.run(scans, 0)
@@ -253,6 +251,9 @@ def node_topic_of(remaps: dict, topic: str) -> str:
 
 
 def main(params, remaps, name, should_stop):
+    from somv2v.scar import features_kernel
+    # first thing: numba loads the compiled kernel while the node loads its model (numpy until it is ready)
+    features_kernel.warm_up(background=True)
     from somv2v.world.scenario import load_scenario
 
     from .scar_model import load_model
