@@ -277,3 +277,14 @@ def test_dbscan_matches_scikit_learn_small_min_samples(min_samples):
     assert np.array_equal(ours < 0, ref < 0)
     pairs = {(a, b) for a, b in zip(ours[ours >= 0], ref[ref >= 0])}
     assert len(pairs) == len(set(ours[ours >= 0])) == len(set(ref[ref >= 0]))
+
+
+def test_scalar_interp_equals_numpy_interp():
+    from somv2v.channel.params import interp
+    rng = np.random.default_rng(0)
+    for _ in range(5000):
+        n = int(rng.integers(2, 12))
+        xp = sorted(rng.uniform(0, 200, n).tolist())
+        fp = rng.normal(0, 10, n).tolist()
+        x = float(xp[rng.integers(0, n)]) if rng.random() < 0.1 else float(rng.uniform(-10, 210))
+        assert interp(x, xp, fp) == float(np.interp(x, xp, fp))

@@ -93,3 +93,4 @@ def test_blobs_equal_scipy_label_on_random_masks():
                 assert np.array_equal(sums[:, 0], np.bincount(l, minlength=k))
                 assert np.array_equal(sums[:, 1], np.bincount(l, weights=ii, minlength=k))
                 assert np.array_equal(sums[:, 2], np.bincount(l, weights=jj, minlength=k))
+

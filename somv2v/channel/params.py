@@ -6,6 +6,7 @@ loaded block says whether it was fitted (``fitted``) and from what (``source``).
 """
 from __future__ import annotations
 
+import bisect
 import json
 import math
 
@@ -17,6 +18,20 @@ from .errors import ChannelParamsError
 
 PARAMS_PATH = Path(__file__).resolve().parent.parent / "data" / "channel_params.json"
 VTDS = ("high", "medium", "low")
+
+
+def interp(x: float, xp, fp) -> float:
+    """np.interp(x, xp, fp) for one float, in plain floats: the same formula and result (a test
+    compares them), ~1 us instead of ~35 us, once per link and frame (issue 13)."""
+    if x <= xp[0]:
+        return float(fp[0])
+    if x >= xp[-1]:
+        return float(fp[-1])
+    j = bisect.bisect_right(xp, x) - 1
+    if xp[j] == x:
+        return float(fp[j])
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    return float(slope * (x - xp[j]) + fp[j])
 
 
 @dataclass
@@ -101,7 +116,7 @@ class ChannelParams:
     def k_factor_at(self, distance_m: float | None = None) -> float:
         """Linear Ricean factor for a link of this length."""
         if distance_m is not None and self.k_factor_db_table and self.dist_table_m:
-            return 10.0 ** (float(np.interp(distance_m, self.dist_table_m, self.k_factor_db_table)) / 10.0)
+            return 10.0 ** (interp(float(distance_m), self.dist_table_m, self.k_factor_db_table) / 10.0)
         return self.k_factor
 
     def validate(self) -> None:
