@@ -52,8 +52,8 @@ class FramePipeline:
     def __init__(self, links, model, feature_config=None, prefilter=True, reuse_reverse=True, threads=1):
         from somv2v.scar.features import FeatureConfig
         self.links, self.model = links, model
-        # numpy releases the GIL in its loops: two threads put both cores on a frame's links while the
-        # channel processes wait for it
+        # the feature kernel runs with the GIL released (somv2v/scar/features_kernel.py): two threads put
+        # both cores on a frame's pairs while the channel processes wait for them
         self.pool = ThreadPoolExecutor(threads, thread_name_prefix="features") if threads > 1 else None
         self.cfg = feature_config or FeatureConfig()
         self.prefilter = prefilter
