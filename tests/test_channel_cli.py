@@ -160,3 +160,21 @@ def test_validate_feeds_scar_predictions_or_labels(dataset):
     want = model.predict(lab.features[None], lab.box[None])[0]
     assert np.allclose(pred.density, want, atol=1e-6)
     assert np.array_equal(lab.box, pred.box)
+
+
+def test_validate_runs_on_a_held_out_scene(tmp_path, capsys):
+    """A held-out world (`dataset build --role test`: every snapshot test) validates with no train
+    split of its own: its windows start at its first snapshot."""
+    from runtime.cli import main
+    from somv2v.world.dataset import BuildConfig, role_split
+    root = tmp_path / "data"
+    _write_dataset(root, n=9)
+    m = json.loads((root / "high" / "manifest.json").read_text())
+    m["split"] = role_split(9, BuildConfig(), "test").tolist()
+    m["role"] = "test"
+    (root / "high" / "manifest.json").write_text(json.dumps(m))
+    out = tmp_path / "v"
+    assert main(["channel", "validate", "--data", str(root), "--no-3gpp", "--no-fcf", "--windows", "4",
+                 "--out", str(out)]) == 0
+    assert "1 test windows" in capsys.readouterr().out
+    assert json.loads((out / "error_table.json").read_text())["sets"]["high"]["n_window_links"] == 2

@@ -162,3 +162,27 @@ def test_relabel_converts_a_legacy_passband_dataset(small_dataset, tmp_path):
         back = load_shard(root / "low" / shard_name(s))
         assert str(back["gain_convention"]) == "baseband"
         np.testing.assert_allclose(back["path_gain"], z["path_gain"], rtol=0, atol=1e-6 * np.abs(z["path_gain"]).max())
+
+
+def test_a_single_scene_build_can_hold_the_scene_out_whole(tmp_path, monkeypatch):
+    """`dataset build --role test` (issue 11, held-out worlds): a few windows of a held-out scene are
+    built as a single-scene dataset whose every snapshot is in the test split."""
+    import somv2v.world.dataset as ds
+    from runtime.cli import main
+    from somv2v.world.split import SPLITS
+    seen = {}
+
+    def fake_build(root, scenario, vtds, snapshots, cfg=None, workers=2, progress=True, ray_address=None,
+                   role="train"):
+        seen.update(role=role, snapshots=snapshots)
+        seen["split"] = ds.role_split(scenario.snapshots, cfg, role)
+        return {"wall_s": 0.0, "bytes": 0, "built": 0, "samples": 0}
+
+    monkeypatch.setattr(ds, "build_dataset", fake_build)
+    assert main(["dataset", "build", "--role", "test", "--vtd", "low", "--snapshots", "101:109",
+                 "--out", str(tmp_path / "d"), "--quiet"]) == 0
+    assert seen["role"] == "test" and seen["snapshots"] == list(range(101, 110))
+    assert set(seen["split"].tolist()) == {SPLITS.index("test")}
+    assert main(["dataset", "build", "--vtd", "low", "--snapshots", "1:3", "--out", str(tmp_path / "e"),
+                 "--quiet"]) == 0
+    assert seen["role"] == "train" and len(set(seen["split"].tolist())) > 1   # default: the block split

@@ -88,7 +88,7 @@ def cmd_build(args) -> int:
     vtds = _vtds(args.vtd, sc)
     snaps = parse_snapshots(args.snapshots or f"1:{sc.snapshots}", sc.snapshots)[::args.every]
     r = build_dataset(Path(args.out), sc, vtds, snaps, cfg, workers=args.workers, progress=not args.quiet,
-                      ray_address=args.ray)
+                      ray_address=args.ray, role=args.role)
     print(f"dataset: {r['samples']} samples ({len(vtds)} VTD x {len(snaps)} snapshots x {len(sc.links)} links), "
           f"{r['built']} snapshots built in {r['wall_s']:.1f} s, {r['bytes'] / 2**20:.1f} MiB in {args.out}")
     return 0
@@ -232,6 +232,9 @@ def register(sub, name="dataset"):
     b.add_argument("--split-block", type=int, default=None,
                    help="snapshots per split block (default 50; small builds need small blocks)")
     b.add_argument("--split-guard", type=int, default=None, help="snapshots dropped at block edges")
+    b.add_argument("--role", default="train", choices=("train", "val", "test"),
+                   help="single-scene build: train = block split into train/val/test; val/test = the scene is "
+                        "held out whole (every snapshot in that split, e.g. a few windows of a held-out world)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_build)
 
