@@ -7,10 +7,20 @@ as ray tracing and the proposed model, on the same time grid:
 
 * ``umi`` -- TR 38.901 UMi street canyon (Sionna's tables, spec 19.2), with the Tx vehicle in the
   BS role.
-* ``v2v`` -- TR 37.885 V2V urban: the same procedure with the V2V large-scale parameters of
-  TR 37.885 Table 6.2.3-1 (urban LoS/NLoS; ``V2V_URBAN_LOS`` / ``V2V_URBAN_NLOS`` below, the
-  keys Sionna's JSON tables use, mu = a*log10(b + f_GHz) + c). The values were transcribed for
-  this project without the document at hand: check them against the standard before citing.
+* ``v2v`` -- TR 37.885 V2V urban: the same procedure with the V2V large-scale and cluster
+  parameters of TR 37.885 Table 6.2.3-1 (urban LoS/NLoS; ``V2V_URBAN_LOS`` / ``V2V_URBAN_NLOS``
+  below, in the keys of Sionna's JSON tables, mu = a*log10(b + f_GHz) + c), and ZSD = ZSA with no
+  ZOD offset (both ends are vehicles). The document itself was not at hand. The values are checked
+  against two open implementations of the table (``tests/test_channel_tr37885.py`` pins them):
+  ns-3 ``src/spectrum/model/three-gpp-channel-model.cc``, scenario "V2V-Urban" (nsnam/ns-3-dev-git
+  0243367d), and QuaDRiGa ``quadriga_src/config/3GPP_37.885_Urban_{LOS,NLOS}.conf``
+  (fraunhoferhhi/QuaDRiGa 03ce921e; cites TR 37.885 V15.1.0 Table 6.2.3-1, refitted from
+  log10(1+fc) to log10(fc)). Where both agree the values follow them; the earlier transcription had
+  the NLoS ASD, the NLoS cluster ASD, the per-cluster shadowing and the ZSD wrong (it kept UMi's).
+  The one entry where they disagree is the NLoS delay spread: QuaDRiGa gives UMi NLoS's
+  (-0.24 log10(1+fc) - 6.83, sigma 0.16 log10(1+fc) + 0.28, kept here), ns-3 gives
+  -0.3 log10(1+fc) - 7.0, sigma 0.28. The NLOSv state (LoS blocked by a vehicle) is not modelled:
+  every blocked link takes the NLoS tables.
 
 Both use dual-mobility Doppler (TR 37.885 Sec. 6.2.3, replacing TR 38.901 eq. 7.5-25):
 ``f_D = (r_rx . v_R + r_tx . v_T) / lambda`` per ray, r the unit vectors of arrival at the Rx and
@@ -42,13 +52,14 @@ V2V_URBAN_LOS = {
     "muZSAa": -0.1, "muZSAb": 1.0, "muZSAc": 0.73, "sigmaZSAa": -0.04, "sigmaZSAb": 1.0, "sigmaZSAc": 0.34,
     "muK": 3.48, "sigmaK": 2.0, "numClusters": 12, "rTau": 3.0,
     "cDSa": 5.0, "cDSb": 0.0, "cDSc": 0.0, "cASD": 17.0, "cASA": 17.0, "cZSA": 7.0,
+    "zeta": 4.0,        # per-cluster shadowing std (dB); UMi's is 3
 }
 V2V_URBAN_NLOS = {
     "muDSa": -0.24, "muDSb": 1.0, "muDSc": -6.83, "sigmaDSa": 0.16, "sigmaDSb": 1.0, "sigmaDSc": 0.28,
-    "muASDa": -0.23, "muASDb": 1.0, "muASDc": 1.53, "sigmaASDa": 0.11, "sigmaASDb": 1.0, "sigmaASDc": 0.33,
+    "muASDa": -0.08, "muASDb": 1.0, "muASDc": 1.81, "sigmaASDa": 0.05, "sigmaASDb": 1.0, "sigmaASDc": 0.3,   # = ASA
     "muASAa": -0.08, "muASAb": 1.0, "muASAc": 1.81, "sigmaASAa": 0.05, "sigmaASAb": 1.0, "sigmaASAc": 0.3,
     "muZSAa": -0.04, "muZSAb": 1.0, "muZSAc": 0.92, "sigmaZSAa": -0.07, "sigmaZSAb": 1.0, "sigmaZSAc": 0.41,
-    "numClusters": 19, "rTau": 2.1, "cASD": 10.0, "cASA": 22.0, "cZSA": 7.0,
+    "numClusters": 19, "rTau": 2.1, "cASD": 22.0, "cASA": 22.0, "cZSA": 7.0, "zeta": 4.0,
 }
 MODELS = ("umi", "v2v")
 
@@ -127,6 +138,27 @@ def _v2v_param_dir() -> Path:
     return _PARAM_DIR
 
 
+def use_v2v_tables(scenario) -> None:
+    """Turn a Sionna UMi scenario into TR 37.885 V2V urban: the V2V tables, and ZSD drawn like ZSA
+    with no ZOD offset (TR 37.885 gives the same zenith spread at both ends of a V2V link; UMi's
+    ZSD depends on the BS height and, in NLoS, tilts departures by an offset)."""
+    pdir = _v2v_param_dir()
+    scenario._parameter_file = lambda name: pdir / name     # V2V tables, same procedure
+    scenario._load_params()
+    base = scenario._compute_lsp_log_mean_std
+
+    def zsd_as_zsa():
+        base()
+        mean, std = scenario._lsp_log_mean.clone(), scenario._lsp_log_std.clone()
+        mean[..., 6] = scenario.get_param("muZSA")       # LSP order: DS, ASD, ASA, SF, K, ZSA, ZSD
+        std[..., 6] = scenario.get_param("sigmaZSA")
+        scenario._update_attr("_lsp_log_mean", mean)
+        scenario._update_attr("_lsp_log_std", std)
+        scenario._update_attr("_zod_offset", scenario._zod_offset * 0.0)
+
+    scenario._compute_lsp_log_mean_std = zsd_as_zsa
+
+
 def draw_drops(geoms: list[dict], model: str = "umi", seed: int = 0, fc: float = FC) -> list[Drop]:
     """One drop per geometry dict(tx_pos, rx_pos, los, swapped[, seed]) at the window start."""
     if model not in MODELS:
@@ -151,9 +183,7 @@ def draw_drops(geoms: list[dict], model: str = "umi", seed: int = 0, fc: float =
     ch = UMi(carrier_frequency=fc, o2i_model="low", ut_array=arr(), bs_array=arr(), direction="downlink",
              enable_pathloss=False, enable_shadow_fading=False)
     if model == "v2v":
-        pdir = _v2v_param_dir()
-        ch._scenario._parameter_file = lambda name: pdir / name     # V2V tables, same procedure
-        ch._scenario._load_params()
+        use_v2v_tables(ch._scenario)
     # the drop is drawn in the canonical direction (A->B with A < B); geoms give it
     ut = torch.tensor(np.stack([g["rx_pos"] for g in geoms])[:, None, :], dtype=torch.float32)
     bs = torch.tensor(np.stack([g["tx_pos"] for g in geoms])[:, None, :], dtype=torch.float32)
