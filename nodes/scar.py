@@ -83,15 +83,11 @@ class FramePipeline:
 
     def world_points(self, scan: msgs.LidarScan):
         """The scan as a VehicleCloud: world frame, ground- and height-filtered, once per vehicle and frame."""
-        from somv2v.scar.features import VehicleCloud, height_limits_mask
-        from somv2v.world.lidar import sensor_to_world
+        from somv2v.scar.features import VehicleCloud
         if not self.prefilter:
+            from somv2v.world.lidar import sensor_to_world
             return VehicleCloud(sensor_to_world(scan.points, scan.pose), self.cfg)
-        # The filter before the transform: the pose turns about z only, so the world z of a point is exactly
-        # its sensor z + the pose's z (float64), and only the kept points (~1/3) are transformed.
-        pts = np.asarray(scan.points)
-        keep = height_limits_mask(pts[:, 2].astype(np.float64) + float(scan.pose[2]), self.cfg)
-        return VehicleCloud(sensor_to_world(pts[keep], scan.pose), self.cfg, filtered=True)
+        return VehicleCloud.from_scan(scan.points, scan.pose, self.cfg)
 
     def run(self, scans: dict, stamp_ns: int) -> list:
         t0 = time.perf_counter()

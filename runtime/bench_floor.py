@@ -84,7 +84,7 @@ def _frame_sizes(bag, links, scenario, frames: int = 5):
     for stamp in sorted(by_stamp)[:frames]:
         scans = by_stamp[stamp]
         clouds = {v: pipe.world_points(s) for v, s in scans.items()}
-        visits.append(sum(len(clouds[a].points) + len(clouds[b].points) for a, b in pairs
+        visits.append(sum(clouds[a].x.size + clouds[b].x.size for a, b in pairs
                           if a in clouds and b in clouds))
         sizes.append(nbytes[stamp])
     return float(np.median(visits)), float(np.median(sizes)), len(pairs)

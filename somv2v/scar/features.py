@@ -173,14 +173,40 @@ class VehicleCloud:
     and keeping the coordinates as contiguous float64 columns for the VR test, is what brings the
     features of a frame near their floor (issue 13). ``link_features`` on two VehicleClouds gives
     exactly what ``extract_features`` gives on the same clouds (a test compares them on real frames).
+    ``points`` [M, 3] is built from the columns only when asked for.
     """
 
-    __slots__ = ("points", "x", "y", "z")
+    __slots__ = ("x", "y", "z", "_points")
 
-    def __init__(self, points_world, config: FeatureConfig, filtered: bool = False):
+    def __init__(self, points_world=None, config: FeatureConfig | None = None, filtered: bool = False,
+                 columns=None):
+        if columns is not None:       # (x, y, z) already filtered (features_kernel.prepare)
+            self.x, self.y, self.z = columns
+            self._points = None
+            return
         pts = np.asarray(points_world, np.float64).reshape(-1, 3)
-        self.points = pts if filtered else height_filter(pts, config)
-        self.x, self.y, self.z = (np.ascontiguousarray(self.points[:, i]) for i in range(3))
+        self._points = pts if filtered else height_filter(pts, config or FeatureConfig())
+        self.x, self.y, self.z = (np.ascontiguousarray(self._points[:, i]) for i in range(3))
+
+    @classmethod
+    def from_scan(cls, points_sensor, pose, config: FeatureConfig):
+        """From a scan's sensor-frame points and pose: sensor_to_world then height_filter, in one
+        compiled pass where numba is ready (bit-identical; tests/test_scar_fast_features.py)."""
+        from somv2v.scar import features_kernel as fk
+        if fk.AVAILABLE:
+            return cls(columns=fk.prepare(points_sensor, pose, config.h_ground_m, config.h_max_m))
+        from somv2v.world.lidar import sensor_to_world
+        pts = np.asarray(points_sensor)
+        # the filter before the transform: the pose turns about z only, so a point's world z is exactly
+        # its sensor z + the pose's z, and only the kept points (~1/3) are transformed
+        keep = height_limits_mask(pts[:, 2].astype(np.float64) + float(pose[2]), config)
+        return cls(sensor_to_world(pts[keep], pose), config, filtered=True)
+
+    @property
+    def points(self) -> np.ndarray:
+        if self._points is None:
+            self._points = np.column_stack([self.x, self.y, self.z])
+        return self._points
 
     def in_vr(self, tx, rx, major_axis: float) -> np.ndarray:
         # the arithmetic of in_vr, element for element (so the same points are kept)
@@ -216,7 +242,10 @@ def link_features(tx_cloud: VehicleCloud, rx_cloud: VehicleCloud, tx_pos, rx_pos
     g = cfg.grid
     counts, height = fk.bin_points(((tx_cloud, ma), (rx_cloud, mb)), box, g)
     pts = (np.concatenate([tx_cloud.points[ma], rx_cloud.points[mb]]) if keep_points else np.zeros((0, 3)))
-    return _link_maps(counts.reshape(g, g), height.reshape(g, g), box, tx_pos, rx_pos, layers, pts, n)
+    maps = fk.maps3(counts, height, box, tx_pos, rx_pos, g)
+    if layers:
+        maps = np.concatenate([maps, extra_layers(maps[0], box, tx_pos, rx_pos, layers, pts)])
+    return LinkFeatures(maps=maps, box=box, valid_points=np.asarray(pts, np.float32), n_valid=int(n))
 
 
 def extract_features(tx_points_world, rx_points_world, tx_pos, rx_pos,

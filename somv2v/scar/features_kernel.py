@@ -92,13 +92,81 @@ def bin_points(clouds_masks, box, g):
     return counts, height
 
 
+def _prepare(pts, r00, r01, r02, r10, r11, r12, r20, r21, r22, t0, t1, t2, h_lo, h_hi, xs, ys, zs):
+    """One vehicle's scan (float32 [N, 3], sensor frame) to world-frame columns, keeping the points
+    with H_g <= z <= H_h: sensor_to_world's arithmetic, then height_filter's test. Returns the count."""
+    k = 0
+    for i in range(pts.shape[0]):
+        x = np.float64(pts[i, 0])
+        y = np.float64(pts[i, 1])
+        z = np.float64(pts[i, 2])
+        zw = ((x * r20 + y * r21) + z * r22) + t2
+        if not (zw >= h_lo and zw <= h_hi):
+            continue
+        xs[k] = ((x * r00 + y * r01) + z * r02) + t0
+        ys[k] = ((x * r10 + y * r11) + z * r12) + t1
+        zs[k] = zw
+        k += 1
+    return k
+
+
+def prepare(points, pose, h_lo, h_hi):
+    """(x, y, z) float64 columns of a scan's height-filtered world-frame points."""
+    from somv2v.world.lidar import yaw_rotation
+    r = yaw_rotation(float(pose[3]))
+    pts = np.asarray(points)
+    n = pts.shape[0]
+    xs, ys, zs = np.empty(n), np.empty(n), np.empty(n)
+    k = _prepare(pts, r[0, 0], r[0, 1], r[0, 2], r[1, 0], r[1, 1], r[1, 2], r[2, 0], r[2, 1], r[2, 2],
+                 float(pose[0]), float(pose[1]), float(pose[2]), float(h_lo), float(h_hi), xs, ys, zs)
+    return xs[:k], ys[:k], zs[:k]
+
+
+def _maps3(counts, height, box0, box1, cw, ch, tx0, tx1, rx0, rx1, g, out):
+    """The paper's three maps into out (float32 [3, g, g]): density (counts / cell area), maximum
+    height, position encoding (mean horizontal distance of the cell centre to Tx and Rx; empty cells
+    take the maximum over the occupied ones, or over all cells when none is occupied); the numpy
+    path's formulas (``features._link_maps``) in the same order."""
+    area = cw * ch
+    fill = -np.inf
+    fill_all = -np.inf
+    dist = np.empty(g * g)
+    for i in range(g):
+        x = box0 + (i + 0.5) * cw
+        for j in range(g):
+            y = box1 + (j + 0.5) * ch
+            k = i * g + j
+            d = 0.5 * (np.hypot(x - tx0, y - tx1) + np.hypot(x - rx0, y - rx1))
+            dist[k] = d
+            if d > fill_all:
+                fill_all = d
+            if counts[k] > 0 and d > fill:
+                fill = d
+    if fill == -np.inf:
+        fill = fill_all
+    for i in range(g):
+        for j in range(g):
+            k = i * g + j
+            out[0, i, j] = counts[k] / area
+            out[1, i, j] = height[k]
+            out[2, i, j] = dist[k] if counts[k] > 0 else fill
+
+
+def maps3(counts, height, box, tx, rx, g):
+    out = np.empty((3, g, g), np.float32)
+    cw, ch = (box[2] - box[0]) / g, (box[3] - box[1]) / g
+    _maps3(counts, height, float(box[0]), float(box[1]), float(cw), float(ch), float(tx[0]), float(tx[1]),
+           float(rx[0]), float(rx[1]), int(g), out)
+    return out
+
+
 def warm_up(background: bool = False) -> bool:
     """Compile (or load from numba's cache) both passes, then switch link_features to them; False
     without numba. background: in a daemon thread (numpy meanwhile)."""
     if background:
         threading.Thread(target=warm_up, name="features-kernel-warm-up", daemon=True).start()
         return True
-    global AVAILABLE, _vr_box, _bin
+    global AVAILABLE, _vr_box, _bin, _maps3, _prepare
     with _LOCK:
         if AVAILABLE:
             return True
@@ -109,11 +177,18 @@ def warm_up(background: bool = False) -> bool:
         # cache=True: the compiled code is kept beside the module (or in NUMBA_CACHE_DIR), so a respawned
         # node loads it instead of compiling again
         jit = numba.njit(nogil=True, cache=True)
-        vr, bn = jit(_vr_box), jit(_bin)
+        vr, bn, m3, pr = jit(_vr_box), jit(_bin), jit(_maps3), jit(_prepare)
         xs = np.array([1.0, 3.0])
         mask = np.empty(2, np.bool_)
         vr(xs, xs, xs, 0.0, 0.0, 1.5, 5.0, 5.0, 1.5, 30.0, mask)
         bn(xs, xs, xs, mask, np.array([0.0, 0.0, 5.0, 5.0]), 80, np.zeros(6400, np.int64), np.zeros(6400))
-        _vr_box, _bin = vr, bn
+        m3(np.zeros(6400, np.int64), np.zeros(6400), 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 5.0, 5.0, 80,
+           np.empty((3, 80, 80), np.float32))
+        o = np.empty(2)
+        for writable in (True, False):   # a decoded scan's points are read-only: another signature
+            p = np.zeros((2, 3), np.float32)
+            p.setflags(write=writable)
+            pr(p, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.8, 0.2, 8.0, o, o.copy(), o.copy())
+        _vr_box, _bin, _maps3, _prepare = vr, bn, m3, pr
         AVAILABLE = True
         return True

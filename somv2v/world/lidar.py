@@ -80,9 +80,19 @@ def yaw_rotation(yaw: float) -> np.ndarray:
 
 
 def sensor_to_world(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """Sensor-frame points (REP 103) to the world frame, given pose (x, y, z, yaw)."""
+    """Sensor-frame points (REP 103) to the world frame, given pose (x, y, z, yaw).
+
+    Written out per coordinate, ((x r_i0 + y r_i1) + z r_i2) + t_i, rather than as a matmul: BLAS
+    may fuse or reorder the products (its rounding differs between machines), and the scar node's
+    compiled kernel (somv2v/scar/features_kernel.py) must reproduce these coordinates bit for bit."""
     r = yaw_rotation(float(pose[3]))
-    return np.asarray(points, dtype=np.float64) @ r.T + np.asarray(pose[:3], dtype=np.float64)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    t = np.asarray(pose[:3], dtype=np.float64)
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    out = np.empty_like(p)
+    for i in range(3):
+        out[:, i] = ((x * r[i, 0] + y * r[i, 1]) + z * r[i, 2]) + t[i]
+    return out
 
 
 class LidarSimulator:
