@@ -53,3 +53,18 @@ def test_frozen_stretches_are_thinned_and_moving_snapshots_kept():
     assert sorted(set(out["snapshot"].tolist())) == [1, 2, 3, 5, 7, 8, 9, 10]
     assert dropped == 2 * 3
     assert thin_frozen(d, 1)[1] == 0
+
+
+def test_frozen_runs_follow_the_stored_snapshots_not_consecutive_numbers():
+    # A dataset built with --every 50 stores snapshots 50 apart. Before: a run needed snapshot
+    # numbers 1 apart, so each frozen snapshot was a run of one and --frozen-stride thinned
+    # nothing (0 of the reference dataset's 2160 frozen training samples).
+    snaps = tuple(range(1, 502, 50))  # 1, 51, ..., 501
+    speeds = {s: 0.0 for s in (101, 151, 201, 251, 401)}  # runs 101-251 and 401
+    d = _samples(snaps, speeds)
+    out, dropped = thin_frozen(d, 2)
+    assert sorted(set(out["snapshot"].tolist())) == [1, 51, 101, 201, 301, 351, 401, 451, 501]
+    assert dropped == 2 * 3
+    # a moving snapshot between two frozen ones ends the run
+    out, dropped = thin_frozen(_samples(snaps, {s: 0.0 for s in (101, 201)}), 2)
+    assert dropped == 0

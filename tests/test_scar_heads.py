@@ -111,3 +111,32 @@ def test_a_transpose_swaps_the_cell_width_and_height_layers():
     # transposed samples are those whose label cell (1, 2) now has its row in {2, 7} (flips give 1 or 8)
     row = ya.reshape(64, -1).argmax(1) // 10
     assert bool(torch.all(((row == 2) | (row == 7)) == swapped))
+
+
+def test_export_can_set_the_occ_count_threshold(tmp_path):
+    """`somv2v export --occ-threshold T`: the occupancy cut is not learnt, so it may be chosen on
+    validation data after training; the ONNX model and its metadata carry the new cut."""
+    import torch
+
+    from somv2v.errors import SomError
+    from somv2v.scar.cli import _export
+    from somv2v.scar.infer import ScarModel
+    m = _model("occ-count").eval()
+    with torch.no_grad():  # occupancy logit = log(0.3/0.7) everywhere: sigmoid 0.3
+        m.head_conv.weight[0].zero_()
+        m.head_conv.bias.copy_(torch.tensor([float(np.log(0.3 / 0.7)), 0.0]))
+    ck = tmp_path / "c.pt"
+    torch.save({"model": m.state_dict(), "config": m.config.to_dict(), "train_config": {"target": "count"},
+                "epoch": 1, "best_val": 0.0}, ck)
+    x = (np.random.default_rng(0).random((2, 3, 80, 80)) * 5).astype(np.float32)
+    boxes = np.array([[0.0, 0.0, 50.0, 50.0]] * 2)
+    nz = {}
+    for t in (None, 0.2):
+        out = tmp_path / f"m{t}.onnx"
+        assert _export(ck, out, None, "high", t) == 0
+        sm = ScarModel.load(out)
+        assert sm.metadata["config"]["occ_threshold"] == (0.5 if t is None else 0.2)
+        nz[t] = int((sm.predict_batched(x, boxes) > 0).sum())
+    assert nz[None] == 0 and nz[0.2] == 2 * 10 * 10  # every cell at p = 0.3: below 0.5, above 0.2
+    with pytest.raises(SomError, match="should be in"):
+        _export(ck, tmp_path / "bad.onnx", None, "high", 1.5)

@@ -175,3 +175,47 @@ def test_reverse_twins_have_identical_features_but_not_always_the_same_label(sma
         j = np.flatnonzero((d["snapshot"] == out["snapshot"][i]) & np.all(d["tx_pos"] == out["rx_pos"][i], 1)
                            & np.all(d["rx_pos"] == out["tx_pos"][i], 1))
         assert len(j) == 1 and np.all(out["labels"][i] >= d["labels"][j[0]])
+
+
+@pytest.fixture(scope="module")
+def two_scenes(small_dataset, tmp_path_factory):
+    """A multi-scene root: scene "seen" (role train: snapshots 1-4 train, 5-6 val) and scene
+    "unseen" (role val: every snapshot in the validation split, none in training)."""
+    root, _ = small_dataset
+    dst = tmp_path_factory.mktemp("ms2")
+    for name, split in (("seen", lambda s: 0 if s <= 4 else 1), ("unseen", lambda s: 1)):
+        shutil.copytree(root / "low", dst / name / "low")
+        man = json.loads((dst / name / "low" / "manifest.json").read_text())
+        man["split"] = [split(i + 1) for i in range(len(man["split"]))]
+        (dst / name / "low" / "manifest.json").write_text(json.dumps(man))
+    (dst / "scenes.json").write_text(json.dumps({"format_version": 1, "scenes": [
+        {"name": "seen", "scenario": None, "role": "train", "kind": "crossroad"},
+        {"name": "unseen", "scenario": None, "role": "val", "kind": "crossroad"}]}))
+    return dst
+
+
+@pytest.mark.skipif(not HAVE_TORCH, reason="needs PyTorch (the `train` extra)")
+def test_selection_on_held_out_validation_scenes_and_best_by_every_criterion(two_scenes, three_splits, tmp_path):
+    # Before: --select could only use the pooled validation split (the training scenes' own
+    # validation blocks included), and a selection ablation needed one training per criterion.
+    import torch
+
+    from somv2v.errors import ModelError
+    from somv2v.scar.train import SELECT, TrainConfig, train
+    cfg = TrainConfig(vtds=["low"], epochs=3, threads=1, target="count", select="heldout_p_reg", lr=3e-3)
+    best = train(cfg, two_scenes, tmp_path / "run", progress=False)
+    hist = json.loads((tmp_path / "run" / "history.json").read_text())
+    # 6 snapshots x 18 links of "unseen" are held out, 2 x 18 of "seen" are its validation blocks
+    assert all(h["val_heldout_samples"] == 6 * 18 for h in hist)
+    ck = torch.load(best, weights_only=False)
+    assert ck["select"] == "heldout_p_reg" and ck["samples"]["val"] == 8 * 18
+    assert ck["epoch"] == max(hist, key=lambda h: h["val_heldout_p_reg"])["epoch"]
+    # best_by/ holds the best checkpoint under every criterion, each labelled with its criterion
+    for c in SELECT:
+        b = torch.load(tmp_path / "run" / "best_by" / f"{c}.pt", weights_only=False)
+        key = (lambda h: -h["val_loss"]) if c == "loss" else (lambda h, c=c: h[f"val_{c}"])
+        assert b["select"] == c and b["epoch"] == max(hist, key=key)["epoch"]
+    # a dataset without held-out validation scenes: refused by name, not selected on nothing
+    with pytest.raises(ModelError, match="held-out validation scenes"):
+        train(TrainConfig(vtds=["low"], epochs=1, threads=1, select="heldout_p_cla"), three_splits,
+              tmp_path / "run1", progress=False)

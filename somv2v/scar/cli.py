@@ -70,7 +70,9 @@ def cmd_train(args) -> int:
     return 0
 
 
-def _export(ckpt: Path, out: Path, data: Path | None, vtd: str) -> int:
+def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: float | None = None) -> int:
+    import dataclasses
+
     import numpy as np
 
     from somv2v.scar.export import export_onnx, parity
@@ -78,7 +80,13 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str) -> int:
 
     model, ck = load_checkpoint(ckpt)
     tc = ck["train_config"]
-    meta = {"config": ck["config"], "train_config": tc, "epochs_done": ck["epoch"],
+    if occ_threshold is not None:  # the occ-count head's cut is not learnt: it may be set on validation data
+        if model.config.head != "occ-count":
+            raise SomError(f"--occ-threshold: {ckpt} has the {model.config.head} head, not occ-count")
+        if not 0 < occ_threshold < 1:
+            raise SomError(f"--occ-threshold {occ_threshold}: should be in (0, 1)")
+        model.config = dataclasses.replace(model.config, occ_threshold=occ_threshold)
+    meta = {"config": model.config.to_dict(), "train_config": tc, "epochs_done": ck["epoch"],
             "best_val_loss": ck["best_val"], "samples": ck.get("samples", {}),
             "target": tc.get("target", "density"), "select": ck.get("select", "loss"),
             "best_criterion": ck.get("best_criterion", -ck["best_val"]), "data": ck.get("data", {})}
@@ -108,7 +116,8 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str) -> int:
 
 def cmd_export(args) -> int:
     _need_torch()
-    return _export(Path(args.checkpoint), Path(args.out), Path(args.data) if args.data else None, args.vtd)
+    return _export(Path(args.checkpoint), Path(args.out), Path(args.data) if args.data else None, args.vtd,
+                   args.occ_threshold)
 
 
 def cmd_evaluate(args) -> int:
@@ -161,8 +170,10 @@ def register(sub, name):
                        help="occ-count head, on label-positive cells")
         p.add_argument("--occ-threshold", type=float, default=0.5, help="occ-count head: occupancy from which "
                        "a cell is non-zero at inference")
-        p.add_argument("--select", default="loss", choices=["loss", "p_reg", "p_cla", "p_reg_all", "p_reg_count"],
-                       help="validation figure that picks best.pt (never the test split)")
+        p.add_argument("--select", default="loss", choices=["loss", "p_reg", "p_cla", "p_reg_all", "p_reg_count",
+                                                            "heldout_p_reg", "heldout_p_cla"],
+                       help="validation figure that picks best.pt (never the test split); heldout_*: on the "
+                       "held-out validation scenes alone. OUT/best_by/ keeps the best under every criterion")
         p.add_argument("--reverse", default="keep", choices=["keep", "drop", "max", "mean"],
                        help="reverse-link twins (same features): keep, drop B->A, or merge labels (max/mean)")
         p.add_argument("--frozen-stride", type=int, default=1,
@@ -181,6 +192,8 @@ def register(sub, name):
         p.add_argument("--out", required=True)
         p.add_argument("--data", default="data", help="take parity inputs from this dataset's val split")
         p.add_argument("--vtd", default="high")
+        p.add_argument("--occ-threshold", type=float, default=None,
+                       help="occ-count head: export with this occupancy cut instead of the trained one")
         p.set_defaults(func=cmd_export)
     elif name == "evaluate":
         p = sub.add_parser("evaluate", help="P_cla / P_reg per VTD on the test split, with baselines")

@@ -176,7 +176,11 @@ def thin_frozen(data: dict, keep_every: int = 1, speed: float = STATIC_SPEED_MPS
     """Keep every ``keep_every``-th snapshot of each run of frozen snapshots (all vehicles standing).
 
     A frozen run repeats the same geometry with fresh LiDAR noise only, so it weighs in the
-    loss as many times as it lasts. Returns (data, samples dropped).
+    loss as many times as it lasts. A run is a sequence of frozen snapshots that follow each
+    other among the stored snapshots of a (VTD, scene): a dataset built with ``--every 50``
+    stores snapshots 1351, 1401, 1451, and three frozen ones there are one run (counting only
+    snapshot numbers 1 apart made every such run one snapshot long, so nothing was thinned).
+    Returns (data, samples dropped).
     """
     if keep_every < 1:
         raise SomError("the frozen-stretch stride must be >= 1")
@@ -187,12 +191,15 @@ def thin_frozen(data: dict, keep_every: int = 1, speed: float = STATIC_SPEED_MPS
     for v in np.unique(data["vtd"]):
         for sc in np.unique(data["scene"][data["vtd"] == v]):
             m = (data["vtd"] == v) & (data["scene"] == sc)
-            snaps = np.unique(data["snapshot"][m & frozen])
-            if not len(snaps):
+            snaps = np.unique(data["snapshot"][m])  # the stored snapshots, in order
+            is_frozen = np.isin(snaps, data["snapshot"][m & frozen])
+            if not is_frozen.any():
                 continue
-            # runs of consecutive snapshots; position within the run decides
-            run_start = np.r_[True, np.diff(snaps) > 1]
-            pos = np.arange(len(snaps)) - np.maximum.accumulate(np.where(run_start, np.arange(len(snaps)), 0))
-            dropped = snaps[pos % keep_every != 0]
+            # runs of frozen snapshots that follow each other in the stored order; the position
+            # within the run decides
+            run_start = is_frozen & ~np.r_[False, is_frozen[:-1]]
+            k = np.arange(len(snaps))
+            pos = k - np.maximum.accumulate(np.where(run_start, k, 0))
+            dropped = snaps[is_frozen & (pos % keep_every != 0)]
             keep &= ~(m & np.isin(data["snapshot"], dropped))
     return select(data, keep), int((~keep).sum())

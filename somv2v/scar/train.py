@@ -21,7 +21,12 @@ Issue 10 options (each recorded in the checkpoint and the ONNX metadata):
   gradient on every cell; ``occ-count`` trains an occupancy logit (``occ_loss``: focal or
   BCE) and, on the label-positive cells only, a count (``count_loss``: Poisson or L1);
 - ``select``: which validation figure picks ``best.pt``: ``loss``, or P_reg / P_cla /
-  P_reg_all / P_reg in counts of the validation split. The test split is never read;
+  P_reg_all / P_reg in counts of the validation split, or (``heldout_p_reg`` /
+  ``heldout_p_cla``) P_reg / P_cla of the held-out validation scenes alone (a multi-scene
+  dataset's scenes of role ``val``: layouts no training sample comes from; the pooled
+  validation split also holds the training scenes' own validation blocks). The test split
+  is never read. Whatever ``select`` says, ``best_by/<criterion>.pt`` keeps the best
+  checkpoint under every criterion, so one run gives the selection ablation at no extra cost;
 - ``reverse``: drop or merge the reverse-link twins (``somv2v.scar.data.reverse_links``),
   on the training and the validation split alike;
 - ``frozen_stride``: keep every k-th snapshot of each frozen stretch (all vehicles standing);
@@ -51,7 +56,8 @@ from somv2v.scar.segnet import HEADS, VARIANTS, build, variant_config
 LOSSES = ("mse", "l1", "poisson")  # single-map heads
 OCC_LOSSES = ("focal", "bce")
 COUNT_LOSSES = ("poisson", "l1")
-SELECT = ("loss", "p_reg", "p_cla", "p_reg_all", "p_reg_count")
+SELECT = ("loss", "p_reg", "p_cla", "p_reg_all", "p_reg_count", "heldout_p_reg", "heldout_p_cla")
+HELDOUT_SELECT = ("heldout_p_reg", "heldout_p_cla")  # need validation scenes that no training sample comes from
 
 
 @dataclass
@@ -208,8 +214,10 @@ def make_loss(cfg: "TrainConfig"):
 
 
 def validate(model, va: dict, y: np.ndarray, dens_label: np.ndarray, cfg: "TrainConfig", device, loss_fn, scale,
-             batch=256, points=None) -> dict:
-    """Validation loss and the metrics of the predictions (densities) on the validation split."""
+             batch=256, points=None, heldout: np.ndarray | None = None) -> dict:
+    """Validation loss and the metrics of the predictions (densities) on the validation split;
+    with ``heldout`` (a mask of the samples from held-out validation scenes), also P_reg, P_cla,
+    recall and false alarms of those samples alone (``val_heldout_*``)."""
     model.eval()
     tot, nb, preds = 0.0, 0, []
     with torch.no_grad():
@@ -225,14 +233,27 @@ def validate(model, va: dict, y: np.ndarray, dens_label: np.ndarray, cfg: "Train
     if cfg.target == "count":
         pred = pred / label_cell_area(va["boxes"], pred.shape[-1])[:, None, None]
     m = scar_metrics(pred, dens_label, va["boxes"])
-    return {"val_loss": tot / max(nb, 1), "val_p_reg": m["p_reg"], "val_p_cla": m["p_cla"],
-            "val_p_reg_all": m["p_reg_all"], "val_p_reg_count": m["p_reg_count"], "val_recall": m["recall"],
-            "val_false_alarm": m["false_alarm"]}
+    row = {"val_loss": tot / max(nb, 1), "val_p_reg": m["p_reg"], "val_p_cla": m["p_cla"],
+           "val_p_reg_all": m["p_reg_all"], "val_p_reg_count": m["p_reg_count"], "val_recall": m["recall"],
+           "val_false_alarm": m["false_alarm"]}
+    if heldout is not None and heldout.any():
+        h = scar_metrics(pred[heldout], dens_label[heldout], va["boxes"][heldout])
+        row.update({f"val_heldout_{k}": h[k] for k in ("p_reg", "p_cla", "recall", "false_alarm")})
+        row["val_heldout_samples"] = int(heldout.sum())
+    return row
+
+
+def heldout_mask(data_root: Path, va: dict) -> np.ndarray | None:
+    """Samples of ``va`` from scenes whose role is not ``train`` (None for a single-scene dataset)."""
+    from somv2v.world.dataset import is_multiscene, read_scenes
+    if not is_multiscene(data_root):
+        return None
+    return np.isin(va["scene"], [sc["name"] for sc in read_scenes(data_root) if sc["role"] != "train"])
 
 
 def _criterion(row: dict, select: str) -> float:
     """Larger is better: -loss, or the validation metric (NaN counts as worst)."""
-    v = -row["val_loss"] if select == "loss" else row[f"val_{select}"]
+    v = -row["val_loss"] if select == "loss" else row.get(f"val_{select}", np.nan)
     return float(v) if np.isfinite(v) else -np.inf
 
 
@@ -256,6 +277,10 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
     torch.manual_seed(cfg.seed)
     tr, tr_stats = prepare_split(data_root, cfg, "train", opened)
     va, va_stats = prepare_split(data_root, cfg, "val", opened)
+    heldout = heldout_mask(data_root, va)
+    if cfg.select in HELDOUT_SELECT and (heldout is None or not heldout.any()):
+        raise ModelError(f"--select {cfg.select}: {data_root} has no held-out validation scenes "
+                         "(a multi-scene dataset with scenes of role val)")
     occ_dens = occupancy_density(tr["features"], tr["labels"])
     va_density = va["labels"].astype(np.float64)
     scale = cfg.loss_scale
@@ -277,6 +302,10 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
     rng = np.random.default_rng(cfg.seed)
     start, history, best, best_row = 0, [], -np.inf, None
     last, best_path = out_dir / "last.pt", out_dir / "best.pt"
+    (out_dir / "best_by").mkdir(exist_ok=True)
+    # every criterion's best so far (what best_by/<criterion>.pt holds): the selection ablation for free
+    has_heldout = heldout is not None and bool(heldout.any())
+    best_by = {c: (-np.inf, None) for c in SELECT if has_heldout or c not in HELDOUT_SELECT}
     if resume and last.exists():
         ck = torch.load(last, map_location=device, weights_only=False)
         if not _same_settings(ck["train_config"], cfg):
@@ -285,9 +314,12 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
         opt.load_state_dict(ck["opt"])
         sched.load_state_dict(ck["sched"])
         start, history = ck["epoch"], ck["history"]
+        for c in best_by:
+            for h in history:  # first epoch wins ties, as when the run was not interrupted
+                if _criterion(h, c) > best_by[c][0] or best_by[c][1] is None:
+                    best_by[c] = (_criterion(h, c), h)
         if history:
-            best_row = max(history, key=lambda h: _criterion(h, cfg.select))
-            best = _criterion(best_row, cfg.select)
+            best, best_row = best_by[cfg.select]
         rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
     if not cfg.point_aug:
@@ -322,7 +354,8 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
                 bar.set_postfix(loss=f"{run:.4f}", lr=f"{sched.get_last_lr()[0]:.1e}")
         sched.step()
         row = {"epoch": epoch + 1, "train_loss": run,
-               **validate(model, va, va["labels"], va_density, cfg, device, loss_fn, scale, points=va_points),
+               **validate(model, va, va["labels"], va_density, cfg, device, loss_fn, scale, points=va_points,
+                           heldout=heldout),
                "lr": sched.get_last_lr()[0], "seconds": time.perf_counter() - t0}
         history.append(row)
         if progress:
@@ -333,6 +366,12 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
         improved = crit > best or best_row is None
         if improved:
             best, best_row = crit, row
+        better = []  # the criteria this epoch is the best under
+        for c in best_by:
+            v = _criterion(row, c)
+            if v > best_by[c][0] or best_by[c][1] is None:
+                best_by[c] = (v, row)
+                better.append(c)
         ck = {"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
               "epoch": epoch + 1, "config": model.config.to_dict(), "train_config": asdict(cfg),
               "history": history, "best_val": best_row["val_loss"], "best_epoch": best_row["epoch"],
@@ -341,6 +380,9 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
               "samples": {"train": n, "val": len(va["labels"])}, "data": {"train": tr_stats, "val": va_stats}}
         if improved:
             _save_atomic(ck, best_path)
+        for c in better:  # the same checkpoint, labelled with the criterion that picks it (export metadata)
+            _save_atomic({**ck, "select": c, "best_criterion": best_by[c][0], "best_val": row["val_loss"],
+                          "best_epoch": row["epoch"]}, out_dir / "best_by" / f"{c}.pt")
         _save_atomic(ck, last)
         (out_dir / "history.json").write_text(json.dumps(history, indent=1))
     return best_path

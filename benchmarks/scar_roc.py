@@ -1,0 +1,108 @@
+"""Recall of the non-zero cells at a fixed false-alarm rate, on the held-out scenes (issue 10).
+
+    .venv/bin/python benchmarks/scar_roc.py --checkpoint runs/X/best.pt --data DATA \
+        --json docs/scar/ablation/ROW_roc.json [--splits val,test] [--fa 0.005,0.01,0.02]
+
+Why: the paper's P_reg sums only over label non-zero cells, so it does not see false alarms,
+and a model that predicts more cells (a lower occupancy cut, a smeared regression) scores a
+higher P_reg at a worse P_cla. Rows of an ablation that sit at different false-alarm rates
+cannot be ranked by P_reg. This script ranks them by their scores instead: per cell, the
+predicted count (single-map heads) or the occupancy probability (``occ-count``), and reports,
+per VTD and split, the recall of the label non-zero cells (round(xi * area) >= 1) at the cut
+where the false-alarm rate among label-zero cells is at most each ``--fa``, and the area under
+the ROC curve. Held-out scenes only: a multi-scene dataset's scenes whose role is not train
+(the validation scenes for ``val``, the test scenes for ``test``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def recall_at_fa(score: np.ndarray, pos: np.ndarray, fas) -> dict:
+    """Recall of ``pos`` cells whose score is above the cut that keeps the false alarms <= fa."""
+    neg = np.sort(score[~pos])[::-1]
+    sp = score[pos]
+    out = {}
+    for fa in fas:
+        k = int(np.floor(fa * len(neg)))  # at most k negatives may lie above the cut
+        cut = neg[k] if k < len(neg) else -np.inf
+        out[f"{fa:g}"] = {"recall": float((sp > cut).mean()) if len(sp) else float("nan"),
+                          "false_alarm": float((neg > cut).mean()) if len(neg) else float("nan"), "cut": float(cut)}
+    return out
+
+
+def auc(score: np.ndarray, pos: np.ndarray) -> float:
+    """Area under the ROC curve (Mann-Whitney, ties counted half)."""
+    from scipy.stats import rankdata
+    r = rankdata(score)
+    n1, n0 = int(pos.sum()), int((~pos).sum())
+    if not n1 or not n0:
+        return float("nan")
+    return float((r[pos].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--checkpoint", required=True)
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--vtd", default="high,medium,low")
+    ap.add_argument("--splits", default="val,test")
+    ap.add_argument("--fa", default="0.005,0.01,0.02")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--json", required=True)
+    args = ap.parse_args()
+
+    import torch
+
+    from somv2v.scar.data import ARRAYS, load_split, select
+    from somv2v.scar.features import label_cell_area
+    from somv2v.scar.train import inputs, load_checkpoint
+    from somv2v.world.dataset import is_multiscene, read_scenes
+
+    torch.set_num_threads(args.threads)
+    root = Path(args.data)
+    if not is_multiscene(root):
+        raise SystemExit(f"{root}: not a multi-scene dataset (no held-out scenes)")
+    held = [sc["name"] for sc in read_scenes(root) if sc["role"] != "train"]
+    model, ck = load_checkpoint(Path(args.checkpoint))
+    layers, head = list(model.config.layers), model.config.head
+    fas = [float(x) for x in args.fa.split(",")]
+    res = {"checkpoint": args.checkpoint, "epoch": ck["epoch"], "head": head, "layers": layers,
+           "score": "occupancy probability" if head == "occ-count" else "predicted count", "splits": {}}
+    for split in args.splits.split(","):
+        res["splits"][split] = {}
+        for vtd in args.vtd.split(","):
+            d = load_split(root, [vtd], split, keys=ARRAYS)
+            d = select(d, np.isin(d["scene"], held))
+            tc = ck["train_config"].get("target", "density")
+            scores = []
+            with torch.no_grad():
+                for i in range(0, len(d["labels"]), 256):
+                    idx = np.arange(i, min(i + 256, len(d["labels"])))
+                    out = model.train_output(torch.from_numpy(inputs(d, idx, layers)))
+                    if head == "occ-count":
+                        scores.append(torch.sigmoid(out[:, 0]).numpy())
+                    else:
+                        p = model.predict_from(out).numpy().astype(np.float64)
+                        if tc != "count":  # a density model: its count per cell
+                            p = p * label_cell_area(d["boxes"][idx], p.shape[-1])[:, None, None]
+                        scores.append(p)
+            s = np.concatenate(scores).ravel()
+            area = label_cell_area(d["boxes"], d["labels"].shape[-1])[:, None, None]
+            pos = (np.rint(d["labels"] * area) >= 1).ravel()
+            res["splits"][split][vtd] = {"at_fa": recall_at_fa(s, pos, fas), "auc": auc(s, pos),
+                                         "samples": int(len(d["labels"])), "positives": int(pos.sum())}
+            r1 = res["splits"][split][vtd]["at_fa"]
+            print(f"{split} {vtd}: AUC {res['splits'][split][vtd]['auc']:.3f}  " + "  ".join(
+                f"recall@FA{100 * float(k):g}% {100 * v['recall']:.1f}" for k, v in r1.items()), flush=True)
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()
