@@ -123,8 +123,10 @@ def main():
     try:
         from somv2v.scar.segnet import build, count_macs
         gmac = count_macs(build(model.metadata.get("variant", "w8-d10"))) / 1e9
+        from runtime.bench_floor import machine_peak
+        peak = machine_peak()["gflops"]
         print(f"  floor of inference: {gmac:.3f} GMAC a link x {len(batch)} = {gmac * len(batch):.2f} GMAC "
-              f"= {gmac * len(batch) * 2 / 300 * 1e3:.1f} ms at 300 GFLOP/s")
+              f"= {gmac * len(batch) * 2 / peak * 1e3:.1f} ms at this machine's {peak:.0f} GFLOP/s (float32 GEMM)")
     except ImportError:
         print("  floor of inference: needs torch (the train extra) for the MAC count")
     print(f"  floor of features: ~{n_pts * 2 * 4:.0f} point-pair visits (each vehicle in ~{2 * len(pairs) / 6:.0f} pairs)")
