@@ -101,7 +101,8 @@ def receive(ws, log_path):
     channels = {}
     want = {"/tf", "/Car1/points", "/Car2/points", "/scene/vehicles"} | \
         {f"/links/{l}/{k}" for l in LINKS for k in ("scene", "summary")}
-    subscribed = {}
+    subscribed = {}    # topic -> channel id
+    by_sub = {}        # subscription id -> channel (a topic advertised again gets a new id and a new subscription)
     dec = SchemaDecoder()
     got = {}           # topic -> [(log_time, decoded)]
     end = time.monotonic() + 90
@@ -119,17 +120,21 @@ def receive(ws, log_path):
                 new = [c for c in op["channels"] if c["topic"] in want and c["id"] not in subscribed.values()]
                 subs = []
                 for c in new:
-                    sid = len(subscribed) + 1
+                    # a counter, not len(subscribed): a re-advertised topic replaces its entry there, and
+                    # the next id would collide with a live subscription (messages then land on the wrong topic)
+                    sid = len(by_sub) + 1
                     subscribed[c["topic"]] = c["id"]
+                    by_sub[sid] = c
                     subs.append({"id": sid, "channelId": c["id"]})
-                    c["sub"] = sid
                 if subs:
                     ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
             continue
         if raw[0] != 0x01:       # not a message data frame (the sdk.v1 protocol has other binary ops)
             continue
         sid, log_time = struct.unpack_from("<IQ", raw, 1)
-        c = next(c for c in channels.values() if c.get("sub") == sid)
+        c = by_sub.get(sid)
+        if c is None:
+            continue
         schema = base64.b64decode(c["schema"]) if c["encoding"] == "protobuf" else b""
         msg = dec.decode(c["schemaName"], c["encoding"], schema, raw[13:])
         got.setdefault(c["topic"], []).append((log_time, msg))
