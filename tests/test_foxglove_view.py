@@ -135,9 +135,10 @@ def receive(ws, log_path):
         c = by_sub.get(sid)
         if c is None:
             continue
-        schema = base64.b64decode(c["schema"]) if c["encoding"] == "protobuf" else b""
-        msg = dec.decode(c["schemaName"], c["encoding"], schema, raw[13:])
-        got.setdefault(c["topic"], []).append((log_time, msg))
+        # keep the raw frame; decode only the last one per topic at the end. Decoding every 400 kB cloud as
+        # it came made this client slower than the 10 Hz stream, and the server drops what a slow client
+        # cannot take: with one vehicle's cloud always queued first, the other's was dropped every frame
+        got.setdefault(c["topic"], []).append((log_time, raw, c))
         if window_end is None and set(got) >= want:
             window_end = time.monotonic() + 3.0                 # every topic flows: count for 3 s more
             for k in got:
@@ -145,7 +146,16 @@ def receive(ws, log_path):
         if window_end is not None and time.monotonic() > window_end:
             break
     assert window_end is not None, f"topics never seen: {sorted(want - set(got))}\n{log_path.read_text()[-2000:]}"
-    return got, channels
+    out = {}
+    for topic, items in got.items():
+        if not items:
+            out[topic] = []
+            continue
+        t, raw, c = items[-1]
+        schema = base64.b64decode(c["schema"]) if c["encoding"] == "protobuf" else b""
+        last = dec.decode(c["schemaName"], c["encoding"], schema, raw[13:])
+        out[topic] = [(x[0], None) for x in items[:-1]] + [(t, last)]
+    return out, channels
 
 
 def check_view(got, channels, max_points=5000):
