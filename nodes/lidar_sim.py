@@ -17,7 +17,7 @@ import time
 
 import msgs
 
-from runtime.params import check_known, get
+from runtime.params import apply_nice, check_known, get
 from runtime.transport import Node
 
 log = logging.getLogger("lidar_sim")
@@ -80,14 +80,8 @@ def simulate_to_bag(output, seconds=12.0, vtd="high", scenario=None, vehicles=No
 
 
 def main(params, remaps, name, should_stop):
-    import os
     check_known(params, KNOWN, name)
-    niceness = get(params, "nice", 10, int, name)
-    if not 0 <= niceness <= 19:
-        from somv2v.errors import SomError
-        raise SomError(f"{name}: nice: {niceness} should be 0..19 (0 = the launcher's priority)")
-    if niceness:
-        os.nice(niceness)
+    apply_nice(params, 10, name)
     sim = Sim(get(params, "scenario", None, str, name), get(params, "vtd", "high", str, name),
               get(params, "vehicles", "links", (str, list), name), get(params, "seed", 0, int, name))
     rate = get(params, "rate_hz", sim.scenario.rate_hz, float, name)

@@ -12,7 +12,7 @@ import sys
 import time
 
 from runtime.introspect import latency_ms
-from runtime.params import check_known, get
+from runtime.params import apply_nice, check_known, get
 from runtime.transport import Node
 
 KNOWN = {"links", "period_s", "scenario", "nice"}
@@ -35,13 +35,7 @@ def format_rows(rows: dict, period_s: float) -> str:
 
 def main(params, remaps, name, should_stop):
     check_known(params, KNOWN, name)
-    niceness = get(params, "nice", 5, int, name)
-    if not 0 <= niceness <= 19:
-        from somv2v.errors import SomError
-        raise SomError(f"{name}: nice: {niceness} should be 0..19 (0 = the launcher's priority)")
-    if niceness:
-        import os
-        os.nice(niceness)
+    apply_nice(params, 5, name)
     links = get(params, "links", "all", (str, list), name)
     if links == "all":
         from somv2v.world.scenario import load_scenario

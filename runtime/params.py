@@ -55,6 +55,18 @@ def get(params: dict, key: str, default, kind=None, node: str = "node"):
     return value
 
 
+def apply_nice(params: dict, default: int, node: str) -> int:
+    """The node's ``nice`` parameter (0..19, added to the process's priority; 0 = unchanged), applied.
+    For nodes that serve the pipeline but are not on its critical path (simulator, displays)."""
+    import os
+    niceness = get(params, "nice", default, int, node)
+    if not 0 <= niceness <= 19:
+        raise ParamError(f"{node}: nice: {niceness} should be 0..19 (0 = the launcher's priority)")
+    if niceness:
+        os.nice(niceness)
+    return niceness
+
+
 def check_known(params: dict, known, node: str) -> None:
     unknown = sorted(set(params) - set(known))
     if unknown:
