@@ -160,29 +160,21 @@ def blob_centroid_sums(dens, height, h_th):
 def warm_up(background: bool = False) -> bool:
     """Compile (or load from numba's cache) every kernel for the types the nodes pass, then switch the
     callers to them; False without numba. background: in a daemon thread (the callers use numpy meanwhile)."""
-    if background:
-        threading.Thread(target=warm_up, name="map-kernels-warm-up", daemon=True).start()
-        return True
+    from somv2v.jit import compile_once
+    return compile_once(_LOCK, lambda: AVAILABLE, _build, "map-kernels-warm-up", background)
+
+
+def _build(jit) -> None:
     global AVAILABLE, _segment_hits, _fallback_candidates, _blob_sums
-    with _LOCK:
-        if AVAILABLE:
-            return True
-        try:
-            import numba
-        except ImportError:
-            return False
-        # cache=True: the compiled code is kept beside the module (or in NUMBA_CACHE_DIR)
-        jit = numba.njit(nogil=True, cache=True)
-        seg, fb, blobs = jit(_segment_hits), jit(_fallback_candidates), jit(_blob_sums)
-        lab, stack, sums = np.zeros((80, 80), np.int64), np.empty((6400, 2), np.int64), np.zeros((3201, 3))
-        out = np.empty(4, np.int64)
-        for writable in (True, False):   # maps decoded from a message are read-only: another signature
-            f = np.zeros((3, 80, 80), np.float32)
-            f[:2, 40, 40] = 1.0
-            f.setflags(write=writable)
-            seg(f[0], f[1], 0.0, 0.0, 1.0, 1.0, 10.0, 10.0, 1.5, 60.0, 60.0, 0.0, 0.05, 0.95, 10)
-            fb(f[0], f[1], 0.0, 0.0, 1.0, 1.0, 10.0, 10.0, 70.0, 70.0, 2.0, True, 3.0, 4, out)
-            blobs(f[0], f[1], np.float32(2.0), lab, stack, sums)
-        _segment_hits, _fallback_candidates, _blob_sums = seg, fb, blobs
-        AVAILABLE = True
-        return True
+    seg, fb, blobs = jit(_segment_hits), jit(_fallback_candidates), jit(_blob_sums)
+    lab, stack, sums = np.zeros((80, 80), np.int64), np.empty((6400, 2), np.int64), np.zeros((3201, 3))
+    out = np.empty(4, np.int64)
+    for writable in (True, False):   # maps decoded from a message are read-only: another signature
+        f = np.zeros((3, 80, 80), np.float32)
+        f[:2, 40, 40] = 1.0
+        f.setflags(write=writable)
+        seg(f[0], f[1], 0.0, 0.0, 1.0, 1.0, 10.0, 10.0, 1.5, 60.0, 60.0, 0.0, 0.05, 0.95, 10)
+        fb(f[0], f[1], 0.0, 0.0, 1.0, 1.0, 10.0, 10.0, 70.0, 70.0, 2.0, True, 3.0, 4, out)
+        blobs(f[0], f[1], np.float32(2.0), lab, stack, sums)
+    _segment_hits, _fallback_candidates, _blob_sums = seg, fb, blobs
+    AVAILABLE = True

@@ -161,34 +161,25 @@ def maps3(counts, height, box, tx, rx, g):
 
 
 def warm_up(background: bool = False) -> bool:
-    """Compile (or load from numba's cache) both passes, then switch link_features to them; False
+    """Compile (or load from numba's cache) the passes, then switch link_features to them; False
     without numba. background: in a daemon thread (numpy meanwhile)."""
-    if background:
-        threading.Thread(target=warm_up, name="features-kernel-warm-up", daemon=True).start()
-        return True
+    from somv2v.jit import compile_once
+    return compile_once(_LOCK, lambda: AVAILABLE, _build, "features-kernel-warm-up", background)
+
+
+def _build(jit) -> None:
     global AVAILABLE, _vr_box, _bin, _maps3, _prepare
-    with _LOCK:
-        if AVAILABLE:
-            return True
-        try:
-            import numba
-        except ImportError:
-            return False
-        # cache=True: the compiled code is kept beside the module (or in NUMBA_CACHE_DIR), so a respawned
-        # node loads it instead of compiling again
-        jit = numba.njit(nogil=True, cache=True)
-        vr, bn, m3, pr = jit(_vr_box), jit(_bin), jit(_maps3), jit(_prepare)
-        xs = np.array([1.0, 3.0])
-        mask = np.empty(2, np.bool_)
-        vr(xs, xs, xs, 0.0, 0.0, 1.5, 5.0, 5.0, 1.5, 30.0, mask)
-        bn(xs, xs, xs, mask, np.array([0.0, 0.0, 5.0, 5.0]), 80, np.zeros(6400, np.int64), np.zeros(6400))
-        m3(np.zeros(6400, np.int64), np.zeros(6400), 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 5.0, 5.0, 80,
-           np.empty((3, 80, 80), np.float32))
-        o = np.empty(2)
-        for writable in (True, False):   # a decoded scan's points are read-only: another signature
-            p = np.zeros((2, 3), np.float32)
-            p.setflags(write=writable)
-            pr(p, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.8, 0.2, 8.0, o, o.copy(), o.copy())
-        _vr_box, _bin, _maps3, _prepare = vr, bn, m3, pr
-        AVAILABLE = True
-        return True
+    vr, bn, m3, pr = jit(_vr_box), jit(_bin), jit(_maps3), jit(_prepare)
+    xs = np.array([1.0, 3.0])
+    mask = np.empty(2, np.bool_)
+    vr(xs, xs, xs, 0.0, 0.0, 1.5, 5.0, 5.0, 1.5, 30.0, mask)
+    bn(xs, xs, xs, mask, np.array([0.0, 0.0, 5.0, 5.0]), 80, np.zeros(6400, np.int64), np.zeros(6400))
+    m3(np.zeros(6400, np.int64), np.zeros(6400), 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 5.0, 5.0, 80,
+       np.empty((3, 80, 80), np.float32))
+    o = np.empty(2)
+    for writable in (True, False):   # a decoded scan's points are read-only: another signature
+        p = np.zeros((2, 3), np.float32)
+        p.setflags(write=writable)
+        pr(p, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.8, 0.2, 8.0, o, o.copy(), o.copy())
+    _vr_box, _bin, _maps3, _prepare = vr, bn, m3, pr
+    AVAILABLE = True
