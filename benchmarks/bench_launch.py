@@ -26,26 +26,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from runtime import master  # noqa: E402
 from runtime.bench import percentiles  # noqa: E402
-from runtime.graph import free_port, stop_process  # noqa: E402
+from runtime.graph import free_port, node_cpu_seconds, stop_process  # noqa: E402
 from runtime.launch_file import load_launch, resolve  # noqa: E402
-from runtime.linkwatch import LinkWatcher  # noqa: E402
-
-
-def cpu_s(uri) -> dict:
-    rep = master.request({"op": "list"}, uri, 500) or {"nodes": []}
-    tick = os.sysconf("SC_CLK_TCK")
-    out = {}
-    for n in rep["nodes"]:
-        if n["node"].startswith("_"):
-            continue
-        try:
-            f = Path(f"/proc/{n['pid']}/stat").read_text().rsplit(")", 1)[1].split()
-            out[n["node"]] = (int(f[11]) + int(f[12])) / tick
-        except (OSError, KeyError, IndexError, ValueError):
-            pass
-    return out
+from runtime.linkwatch import LinkWatcher, lost_frames  # noqa: E402
 
 
 def graph_links(launch, overrides) -> list[str]:
@@ -71,18 +55,17 @@ def one_run(launch, overrides, seconds, log_path) -> dict:
                 if not w.wait_steady(time.monotonic(), 180):
                     raise SystemExit(f"the pipeline did not reach 10 Hz on every link; see {log_path}")
                 time.sleep(2.0)                        # past the start (first ONNX run, first clustering)
-                t0, c0 = time.monotonic(), cpu_s(uri)
+                t0, c0 = time.monotonic(), node_cpu_seconds(uri)
                 time.sleep(seconds)
-                t1, c1 = time.monotonic(), cpu_s(uri)
+                t1, c1 = time.monotonic(), node_cpu_seconds(uri)
                 lat = percentiles(w.latencies(t0, t1))
                 rates = w.rates(t0, t1)
-                stamps = {l: sorted({a[1] for a in w.arrivals[l] if t0 <= a[0] < t1}) for l in links}
+                lost = sum(lost_frames(list(w.arrivals[l]), t0, t1) for l in links)
         finally:
             stop_process(proc, 10)
     frames = seconds * 10
-    lost = sum(max(0, round((b - a) / 1e8) - 1) for s in stamps.values() for a, b in zip(s, s[1:]))
     return {"links": len(links), "latency_ms": lat, "min_hz": min(rates.values()), "lost": lost,
-            "cpu_ms_per_frame": {k: (c1[k] - c0[k]) * 1e3 / frames for k in c1 if k in c0}}
+            "cpu_ms_per_frame": {k: (c1[k] - c0[k]) * 1e3 / frames for k in c1 if k in c0 and not k.startswith("_")}}
 
 
 def main(argv=None) -> int:

@@ -32,7 +32,7 @@ from runtime.bench import percentiles  # noqa: E402
 from runtime.client import all_link_names  # noqa: E402
 from runtime.graph import free_port, stop_process  # noqa: E402
 from runtime.introspect import topics_table  # noqa: E402
-from runtime.linkwatch import LinkWatcher  # noqa: E402
+from runtime.linkwatch import LinkWatcher, lost_frames  # noqa: E402
 
 
 def rss_mib(pid: int) -> float | None:
@@ -43,13 +43,6 @@ def rss_mib(pid: int) -> float | None:
     except OSError:
         return None
     return None
-
-
-def lost_frames(arrivals, t0, t1, period_ns=100_000_000) -> int:
-    """Frames the simulator stamped but the link did not deliver: holes in the stamps received in [t0, t1).
-    (A simulator slower than 10 Hz on a busy machine stamps fewer frames; that is a low rate, not a loss.)"""
-    stamps = sorted({a[1] for a in arrivals if t0 <= a[0] < t1})
-    return sum(max(0, round((b - a) / period_ns) - 1) for a, b in zip(stamps, stamps[1:]))
 
 
 def main(argv=None) -> int:

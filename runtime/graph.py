@@ -31,6 +31,20 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def node_cpu_seconds(uri: str) -> dict:
+    """CPU time (user + system, s) used so far by each node registered at the master ``uri``, from /proc."""
+    rep = master.request({"op": "list"}, uri, 500)
+    out = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for n in (rep or {}).get("nodes", []):
+        try:
+            fields = Path(f"/proc/{n['pid']}/stat").read_text().rsplit(")", 1)[1].split()
+            out[n["node"]] = (int(fields[11]) + int(fields[12])) / tick
+        except (OSError, KeyError, IndexError, ValueError):
+            pass
+    return out
+
+
 class GraphError(SomError):
     pass
 
@@ -145,16 +159,7 @@ class GraphRun:
 
     def cpu_seconds(self) -> dict:
         """CPU time (user + system, s) used so far by each node of the graph, from /proc."""
-        rep = master.request({"op": "list"}, self.uri, 500)
-        out = {}
-        tick = os.sysconf("SC_CLK_TCK")
-        for n in (rep or {}).get("nodes", []):
-            try:
-                fields = Path(f"/proc/{n['pid']}/stat").read_text().rsplit(")", 1)[1].split()
-                out[n["node"]] = (int(fields[11]) + int(fields[12])) / tick
-            except (OSError, KeyError, IndexError, ValueError):
-                pass
-        return out
+        return node_cpu_seconds(self.uri)
 
     def topic_stats(self) -> dict:
         rep = master.request({"op": "list"}, self.uri, 500)

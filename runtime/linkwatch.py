@@ -41,6 +41,13 @@ class Recovery:
         return sum(self.lost.values())
 
 
+def lost_frames(arrivals, t0, t1, period_ns=100_000_000) -> int:
+    """Frames the simulator stamped but the link did not deliver: holes in the stamps received in [t0, t1).
+    (A simulator slower than 10 Hz on a busy machine stamps fewer frames; that is a low rate, not a loss.)"""
+    stamps = sorted({a[1] for a in arrivals if t0 <= a[0] < t1})
+    return sum(max(0, round((b - a) / period_ns) - 1) for a, b in zip(stamps, stamps[1:]))
+
+
 class LinkWatcher:
     def __init__(self, links, master_uri=None, period_s: float = 0.1):
         self.links = list(links)
