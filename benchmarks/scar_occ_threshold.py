@@ -37,7 +37,7 @@ def main():
     from somv2v.scar.data import ARRAYS, load_split, select
     from somv2v.scar.features import label_cell_area
     from somv2v.scar.metrics import scar_metrics
-    from somv2v.scar.train import inputs, load_checkpoint
+    from somv2v.scar.train import batched_outputs, load_checkpoint
     from somv2v.world.dataset import is_multiscene, read_scenes
 
     torch.set_num_threads(args.threads)
@@ -54,14 +54,8 @@ def main():
     for vtd in args.vtd.split(","):
         va = load_split(root, [vtd], "val", keys=ARRAYS)
         va = select(va, np.isin(va["scene"], held))
-        prob, cnt = [], []
-        with torch.no_grad():
-            for i in range(0, len(va["labels"]), 256):
-                idx = np.arange(i, min(i + 256, len(va["labels"])))
-                out = model.train_output(torch.from_numpy(inputs(va, idx, layers)))
-                prob.append(torch.sigmoid(out[:, 0]).numpy())
-                cnt.append(out[:, 1].numpy())
-        per_vtd[vtd] = (va, np.concatenate(prob), np.concatenate(cnt))
+        both = batched_outputs(model, va, layers, lambda out: torch.stack([torch.sigmoid(out[:, 0]), out[:, 1]], 1).numpy())
+        per_vtd[vtd] = (va, both[:, 0], both[:, 1])
     rows = []
     for c in cuts:
         row = {"cut": c, "vtd": {}}

@@ -61,7 +61,7 @@ def main():
 
     from somv2v.scar.data import ARRAYS, load_split, select
     from somv2v.scar.features import label_cell_area
-    from somv2v.scar.train import inputs, load_checkpoint
+    from somv2v.scar.train import batched_outputs, load_checkpoint
     from somv2v.world.dataset import is_multiscene, read_scenes
 
     torch.set_num_threads(args.threads)
@@ -80,19 +80,13 @@ def main():
             d = load_split(root, [vtd], split, keys=ARRAYS)
             d = select(d, np.isin(d["scene"], held))
             tc = ck["train_config"].get("target", "density")
-            scores = []
-            with torch.no_grad():
-                for i in range(0, len(d["labels"]), 256):
-                    idx = np.arange(i, min(i + 256, len(d["labels"])))
-                    out = model.train_output(torch.from_numpy(inputs(d, idx, layers)))
-                    if head == "occ-count":
-                        scores.append(torch.sigmoid(out[:, 0]).numpy())
-                    else:
-                        p = model.predict_from(out).numpy().astype(np.float64)
-                        if tc != "count":  # a density model: its count per cell
-                            p = p * label_cell_area(d["boxes"][idx], p.shape[-1])[:, None, None]
-                        scores.append(p)
-            s = np.concatenate(scores).ravel()
+            if head == "occ-count":
+                s = batched_outputs(model, d, layers, lambda out: torch.sigmoid(out[:, 0]).numpy())
+            else:
+                s = batched_outputs(model, d, layers, lambda out: model.predict_from(out).numpy().astype(np.float64))
+                if tc != "count":  # a density model: its count per cell
+                    s = s * label_cell_area(d["boxes"], s.shape[-1])[:, None, None]
+            s = s.ravel()
             area = label_cell_area(d["boxes"], d["labels"].shape[-1])[:, None, None]
             pos = (np.rint(d["labels"] * area) >= 1).ravel()
             res["splits"][split][vtd] = {"at_fa": recall_at_fa(s, pos, fas), "auc": auc(s, pos),

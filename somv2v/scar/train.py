@@ -243,6 +243,17 @@ def validate(model, va: dict, y: np.ndarray, dens_label: np.ndarray, cfg: "Train
     return row
 
 
+def batched_outputs(model, split: dict, layers, fn, batch: int = 256) -> np.ndarray:
+    """``fn(train_output)`` (a numpy array) for every sample of ``split``, in batches, without gradients."""
+    model.eval()
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(split["labels"]), batch):
+            idx = np.arange(i, min(i + batch, len(split["labels"])))
+            out.append(fn(model.train_output(torch.from_numpy(inputs(split, idx, layers)))))
+    return np.concatenate(out)
+
+
 def heldout_mask(data_root: Path, va: dict) -> np.ndarray | None:
     """Samples of ``va`` from scenes whose role is not ``train`` (None for a single-scene dataset)."""
     from somv2v.world.dataset import is_multiscene, read_scenes
