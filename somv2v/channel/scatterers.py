@@ -213,24 +213,24 @@ def fallback_scatterers(feature_maps, box, tx, rx, h_th, z_ant, dynamic: bool, n
     dens, height = feature_maps[0], feature_maps[1]
     fx = (box[2] - box[0]) / FEAT_N
     fy = (box[3] - box[1]) / FEAT_N
+    cid = _fallback_cells(dens, height, box, fx, fy, tx, rx, h_th, dynamic, n, clear_m)
+    ia, ib = cid // FEAT_N, cid % FEAT_N
+    xy = np.stack([box[0] + (ia + 0.5) * fx, box[1] + (ib + 0.5) * fy], 1)
+    z = np.maximum(np.minimum(height[ia, ib].astype(np.float64), z_ant), 0.1)
+    return np.column_stack([xy, z]).reshape(-1, 3), cid
+
+
+def _fallback_cells(dens, height, box, fx, fy, tx, rx, h_th, dynamic, n, clear_m) -> np.ndarray:
+    """Flat ids (int64) of the chosen fallback cells, in order: compiled where ready, else numpy."""
     if _kernels.AVAILABLE:
-        cid = _kernels.fallback_candidates(dens, height, box, fx, fy, tx, rx, h_th, dynamic, clear_m, n)
-        ia, ib = cid // FEAT_N, cid % FEAT_N
-        xy = np.stack([box[0] + (ia + 0.5) * fx, box[1] + (ib + 0.5) * fy], 1)
-        z = np.maximum(np.minimum(height[ia, ib].astype(np.float64), z_ant), 0.1)
-        return np.column_stack([xy, z]).reshape(-1, 3), cid
+        return _kernels.fallback_candidates(dens, height, box, fx, fy, tx, rx, h_th, dynamic, clear_m, n)
     occ = dens > 0
     cls = (height < h_th) if dynamic else (height >= h_th)
     ia, ib = np.nonzero(occ & cls)
-    if ia.size == 0:
-        return np.zeros((0, 3)), np.zeros(0, np.int64)
-    xy = np.stack([box[0] + (ia + 0.5) * fx, box[1] + (ib + 0.5) * fy], 1)
-    dt = np.hypot(xy[:, 0] - tx[0], xy[:, 1] - tx[1])
-    dr = np.hypot(xy[:, 0] - rx[0], xy[:, 1] - rx[1])
+    xc, yc = box[0] + (ia + 0.5) * fx, box[1] + (ib + 0.5) * fy
+    dt = np.hypot(xc - tx[0], yc - tx[1])
+    dr = np.hypot(xc - rx[0], yc - rx[1])
     keep = (dt > clear_m) & (dr > clear_m)
-    if not keep.any():
-        return np.zeros((0, 3)), np.zeros(0, np.int64)
-    xy, ia, ib, dt, dr = xy[keep], ia[keep], ib[keep], dt[keep], dr[keep]
+    ia, ib, dt, dr = ia[keep], ib[keep], dt[keep], dr[keep]
     order = np.lexsort((ia * FEAT_N + ib, dt + dr))[:n]
-    z = np.maximum(np.minimum(height[ia[order], ib[order]].astype(np.float64), z_ant), 0.1)
-    return np.column_stack([xy[order], z]), (ia[order] * FEAT_N + ib[order]).astype(np.int64)
+    return (ia[order] * FEAT_N + ib[order]).astype(np.int64)
