@@ -114,6 +114,13 @@ def receive(ws, log_path):
             continue
         if isinstance(raw, str):
             op = json.loads(raw)
+            if op["op"] == "unadvertise":
+                # the server withdrew these channels: forget them, so that advertising them again (the same id
+                # or a new one) subscribes again ("attempted to subscribe to unknown channel" otherwise)
+                for cid in op["channelIds"]:
+                    channels.pop(cid, None)
+                    for t in [t for t, i in subscribed.items() if i == cid]:
+                        del subscribed[t]
             if op["op"] == "advertise":
                 for c in op["channels"]:
                     channels[c["id"]] = c
