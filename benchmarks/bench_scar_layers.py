@@ -6,7 +6,7 @@ Runs the scar node's FramePipeline (features for the 18 links of the shipped cro
 reverse twins reused, ``--threads`` feature threads) on real simulated LiDAR scans of one
 snapshot, with a model stand-in that returns zeros, so only feature extraction is timed.
 Prints the median time per frame for the paper's 3 layers, for the layers that need no
-points, and for all of them (with the mirror residual), interleaved run by run so that
+points, for all of them (with the mirror residual), and for the specular layers, interleaved run by run so that
 background load hits all alike.
 """
 
@@ -48,7 +48,10 @@ def main():
         scans[v] = msgs.LidarScan(msgs.Header(0, 0, v, 0), v, 0, s.pose, s.velocity, s.points)
     links = select_links(sc, "all")
     sets = {"paper (3)": (), "antennas+excess+occupancy+cell_size": ("antennas", "excess", "occupancy", "cell_size"),
-            "all incl. mirror": ("antennas", "excess", "occupancy", "cell_size", "mirror")}
+            "all incl. mirror": ("antennas", "excess", "occupancy", "cell_size", "mirror"),
+            "specular+specular2+antennas+excess": ("specular", "specular2", "antennas", "excess")}
+    from somv2v.scar import specular
+    specular.warm_up()  # the node compiles it in the background at start
     pipes = {k: FramePipeline(links, ZeroModel(v), threads=args.threads) for k, v in sets.items()}
     times = {k: [] for k in sets}
     for p in pipes.values():

@@ -257,6 +257,9 @@ def main(params, remaps, name, should_stop):
     scenario = load_scenario(get(params, "scenario", None, str, name))
     links = select_links(scenario, get(params, "links", "all", (str, list), name))
     model = load_model(get(params, "model", None, str, name), get(params, "infer_threads", 2, int, name))
+    if "specular2" in getattr(model, "layers", ()):
+        from somv2v.scar import specular
+        specular.warm_up(background=True)  # the second-order march, compiled (Python until it is ready)
     pipe = FramePipeline(links, model, prefilter=get(params, "prefilter", True, bool, name),
                          reuse_reverse=get(params, "reuse_reverse", True, bool, name),
                          threads=get(params, "feature_threads", 2, int, name))

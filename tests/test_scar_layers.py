@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from somv2v.errors import SomError
-from somv2v.scar.features import (FEATURE_LAYERS, extract_features, extra_layers, mirror_residual, n_channels,
-                                  stack_layers)
+from somv2v.scar.features import (FEATURE_LAYERS, POINT_LAYERS, extract_features, extra_layers, mirror_residual,
+                                  n_channels, stack_layers)
 
 TX, RX = np.array([0.0, 0.0, 1.75]), np.array([40.0, 0.0, 1.75])
 ALL = tuple(FEATURE_LAYERS)
-NO_POINTS = tuple(x for x in ALL if x != "mirror")
+NO_POINTS = tuple(x for x in ALL if x not in POINT_LAYERS)
 
 
 def _clouds(seed=0, n=5000):
@@ -29,7 +29,7 @@ def test_the_paper_layers_are_bit_identical_to_before():
     assert hashlib.sha256(f.maps.tobytes()).hexdigest() == OLD_MAPS_SHA256
     assert hashlib.sha256(f.box.tobytes()).hexdigest() == OLD_BOX_SHA256
     g = extract_features(a, b, TX, RX, layers=ALL)
-    assert g.maps.shape == (n_channels(ALL), 80, 80) == (9, 80, 80)
+    assert g.maps.shape == (n_channels(ALL), 80, 80) == (11, 80, 80)
     assert np.array_equal(g.maps[:3], f.maps)
 
 

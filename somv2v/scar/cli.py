@@ -76,6 +76,7 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: f
     import numpy as np
 
     from somv2v.scar.export import export_onnx, parity
+    from somv2v.scar.features import POINT_LAYERS
     from somv2v.scar.train import load_checkpoint
 
     model, ck = load_checkpoint(ckpt)
@@ -95,7 +96,7 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: f
     export_onnx(model, out, meta)
     x = None
     layers = tuple(model.config.layers)
-    if data is not None and (data / vtd / "manifest.json").exists() and "mirror" not in layers:
+    if data is not None and (data / vtd / "manifest.json").exists() and not any(x in POINT_LAYERS for x in layers):
         from somv2v.scar.data import load_split
         from somv2v.scar.features import stack_layers
         v = load_split(data, [vtd], "val")
@@ -162,7 +163,7 @@ def register(sub, name):
         p.add_argument("--augment", action="store_true",
                        help="random flips/transposes of maps and labels (the problem's symmetries)")
         p.add_argument("--layers", default="", help="extra input layers, comma-separated: antennas, excess, "
-                       "occupancy, cell_size, mirror (docs/scar/README.md)")
+                       "occupancy, cell_size, mirror, specular, specular2 (docs/scar/README.md)")
         p.add_argument("--head", default="relu", choices=["relu", "softplus", "linear", "occ-count"])
         p.add_argument("--loss", default="mse", choices=["mse", "l1", "poisson"], help="for single-map heads")
         p.add_argument("--occ-loss", default="focal", choices=["focal", "bce"], help="occ-count head")

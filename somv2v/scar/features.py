@@ -31,6 +31,8 @@ evaluation (on the stored shards, whose box and antennas are float32) get the sa
   |sin| of the angle between the local surface normal (principal axis of the cell's points
   in x-y) and the bisector of the directions to Tx and Rx; 1 where fewer than 3 points.
   Needs the points, so stored shards can only give it with regenerated clouds.
+- ``specular`` / ``specular2``: the first- and second-order specular scores of the cell's LiDAR
+  surface, 0 where it has none (``somv2v.scar.specular``); they need the points too.
 
 The label: scatterers inside the VR and the box, counted on the s x s = 10 x 10 grid of the
 same box, divided by the label-cell area (density xi).
@@ -64,8 +66,10 @@ class FeatureConfig:
 
 
 # name -> number of channels it adds
-FEATURE_LAYERS = {"antennas": 1, "excess": 1, "occupancy": 1, "cell_size": 2, "mirror": 1}
-POINT_LAYERS = ("mirror",)  # need the valid points, not only the maps and the geometry
+FEATURE_LAYERS = {"antennas": 1, "excess": 1, "occupancy": 1, "cell_size": 2, "mirror": 1, "specular": 1,
+                  "specular2": 1}
+# need the valid points, not only the maps and the geometry
+POINT_LAYERS = ("mirror", "specular", "specular2")
 ANTENNA_SIGMA_CELLS = 1.5
 
 
@@ -318,6 +322,12 @@ def extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None) 
     gx, gy, cw, ch = _cell_centres(box, g)
     dt, dr = np.hypot(gx - tx[0], gy - tx[1]), np.hypot(gx - rx[0], gy - rx[1])
     out = []
+    spec = [x for x in layers if x in ("specular", "specular2")]
+    if spec:
+        if points is None:
+            raise SomError(f"the {'/'.join(spec)} feature layers need the LiDAR points (stored shards hold only the maps)")
+        from somv2v.scar.specular import specular_layers
+        spec = specular_layers(np.asarray(points, np.float32), box, tx, rx, g, spec)
     for name in layers:
         if name == "antennas":
             s2 = 2.0 * ANTENNA_SIGMA_CELLS**2
@@ -334,30 +344,16 @@ def extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None) 
                 raise SomError("the mirror feature layer needs the LiDAR points (stored shards hold only the maps)")
             # float32 points, as the point store keeps them (live and offline equal)
             out.append(mirror_residual(np.asarray(points, np.float32), box, tx, rx, g))
+        elif name in ("specular", "specular2"):
+            out.append(spec[name])
     return np.stack(out).astype(np.float32)
 
 
 def mirror_residual(points, box, tx, rx, g: int) -> np.ndarray:
     """|sin| of the angle between each cell's surface normal and the Tx/Rx bisector; 1 if < 3 points."""
-    pts = np.asarray(points, np.float64).reshape(-1, 3)
-    ix, iy, inside = cell_index(pts[:, :2], box, g)
-    flat = (ix * g + iy)[inside]
-    x, y = pts[inside, 0], pts[inside, 1]
-    bc = lambda w=None: np.bincount(flat, weights=w, minlength=g * g)  # noqa: E731
-    n = bc()
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mx, my = bc(x) / n, bc(y) / n
-        cxx, cyy, cxy = bc(x * x) / n - mx**2, bc(y * y) / n - my**2, bc(x * y) / n - mx * my
-    theta = 0.5 * np.arctan2(2 * cxy, cxx - cyy)  # direction of the surface in x-y
-    gx, gy, _, _ = _cell_centres(box, g)
-    px, py = gx.ravel(), gy.ravel()
-    ut = np.stack([tx[0] - px, tx[1] - py])
-    ur = np.stack([rx[0] - px, rx[1] - py])
-    b = ut / np.maximum(np.hypot(*ut), 1e-9) + ur / np.maximum(np.hypot(*ur), 1e-9)
-    b /= np.maximum(np.hypot(*b), 1e-9)
-    # the normal is perpendicular to the surface direction: |sin(normal, b)| = |cos(surface, b)|
-    res = np.abs(np.cos(theta) * b[0] + np.sin(theta) * b[1])
-    return np.where(n >= 3, np.nan_to_num(res, nan=1.0), 1.0).reshape(g, g)
+    from somv2v.scar.specular import first_order_residual, surface_stats
+    n, _, _, theta = surface_stats(points, box, g)
+    return first_order_residual(n, theta, box, tx, rx, g)
 
 
 def stack_layers(maps3: np.ndarray, boxes, tx_pos, rx_pos, layers, points=None) -> np.ndarray:

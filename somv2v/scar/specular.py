@@ -1,0 +1,175 @@
+"""Specular geometry of a link on its LiDAR surfaces: the ``specular`` and ``specular2`` layers.
+
+Why (issue 10): the label's scatterers are the vertices of specular paths, exact image-method
+solutions of the scene's geometry. A network that must rediscover that geometry from point
+densities learns which facades light up in its training worlds instead. These layers hand it
+the geometry, computed from the LiDAR alone, so they mean the same thing in every world:
+
+- ``specular``: first order. Each feature cell's LiDAR surface (the principal axis of its
+  points in x-y, as the ``mirror`` layer) is scored by how well its normal matches the bisector
+  of the directions to Tx and Rx: exp(-(r / SPECULAR_WIDTH)^2) with r = |sin| of their angle.
+- ``specular2``: second order, Tx -> p1 -> p2 -> Rx. From each surface cell p1 the ray from Tx
+  is reflected about p1's normal and marched over the grid to the first surface cells it meets
+  (at most ``SECOND_ORDER_HITS``); at each such p2 the mirror condition between p1 and Rx is
+  scored as above, and both p1 and p2 keep their best score. Both directions (from Tx and
+  from Rx) are marched, so A->B and B->A get the same layer (the label is reciprocal).
+
+Both are 0 on cells with fewer than 3 points (no surface), so max-pooling keeps "a good
+mirror somewhere in this block" (the ``mirror`` layer's residual is 1 there, which max-pooling
+would spread instead). All in 2-D: a ground bounce does not move a path's horizontal
+projection, and most of the label's vertices sit on vertical facades and vehicle sides.
+
+Measured before adding them (held-out validation scenes, high VTD; /work notes of issue 10):
+the share of label-positive cells with a first-order vertex is 23 %; a gradient-boosted
+classifier on per-cell counts of such scores reached AUC 0.95 where every SegNet row sat at 0.86.
+
+The second-order march is a loop, compiled by numba (nogil) once ``warm_up()`` has it; until
+then, and without numba, the same function runs as Python (same numbers, slower).
+"""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+SPECULAR_WIDTH = 0.15  # |sin| at which the score falls to 1/e (~8.6 deg)
+SECOND_ORDER_HITS = 2  # surface cells a reflected ray may meet before it stops (walls are thick)
+MIN_POINTS = 3          # a cell needs this many points for a surface direction
+
+AVAILABLE = False
+_LOCK = threading.Lock()
+_BACKGROUND = False  # a node compiles in the background and uses Python meanwhile
+
+
+def surface_stats(points, box, g: int):
+    """Per-cell point count, mean x, mean y and surface direction (rad) [g*g] of ``points``."""
+    from somv2v.scar.features import cell_index
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    ix, iy, inside = cell_index(pts[:, :2], box, g)
+    flat = (ix * g + iy)[inside]
+    x, y = pts[inside, 0], pts[inside, 1]
+    bc = lambda w=None: np.bincount(flat, weights=w, minlength=g * g)  # noqa: E731
+    n = bc()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mx, my = bc(x) / n, bc(y) / n
+        cxx, cyy, cxy = bc(x * x) / n - mx**2, bc(y * y) / n - my**2, bc(x * y) / n - mx * my
+    theta = 0.5 * np.arctan2(2 * cxy, cxx - cyy)  # direction of the surface in x-y
+    return n, mx, my, theta
+
+
+def first_order_residual(n, theta, box, tx, rx, g: int) -> np.ndarray:
+    """|sin| of the angle between each cell's normal and the Tx/Rx bisector [g, g]; 1 where < 3 points."""
+    from somv2v.scar.features import _cell_centres
+    gx, gy, _, _ = _cell_centres(box, g)
+    px, py = gx.ravel(), gy.ravel()
+    ut = np.stack([tx[0] - px, tx[1] - py])
+    ur = np.stack([rx[0] - px, rx[1] - py])
+    b = ut / np.maximum(np.hypot(*ut), 1e-9) + ur / np.maximum(np.hypot(*ur), 1e-9)
+    b /= np.maximum(np.hypot(*b), 1e-9)
+    # the normal is perpendicular to the surface direction: |sin(normal, b)| = |cos(surface, b)|
+    res = np.abs(np.cos(theta) * b[0] + np.sin(theta) * b[1])
+    return np.where(n >= MIN_POINTS, np.nan_to_num(res, nan=1.0), 1.0).reshape(g, g)
+
+
+def _second_order(n, mx, my, theta, box, tx0, tx1, rx0, rx1, max_hits, min_points, out):
+    """Best second-order mirror residual of every cell into ``out`` [g, g] (initialised to 1)."""
+    g = n.shape[0]
+    cw = (box[2] - box[0]) / g
+    ch = (box[3] - box[1]) / g
+    h = 0.5 * min(cw, ch)  # march step: half a cell, so no cell on the ray is skipped
+    for a in range(g):
+        for b in range(g):
+            if n[a, b] < min_points:
+                continue
+            px, py = mx[a, b], my[a, b]
+            nx, ny = -np.sin(theta[a, b]), np.cos(theta[a, b])  # normal of p1's surface
+            for src in range(2):  # Tx -> p1 -> p2 -> Rx, and Rx -> p1 -> p2 -> Tx
+                if src == 0:
+                    ax, ay, bx, by = tx0, tx1, rx0, rx1
+                else:
+                    ax, ay, bx, by = rx0, rx1, tx0, tx1
+                dx, dy = px - ax, py - ay
+                dn = np.sqrt(dx * dx + dy * dy)
+                if dn < 1e-9:
+                    continue
+                dx, dy = dx / dn, dy / dn
+                k = dx * nx + dy * ny
+                ox, oy = dx - 2.0 * k * nx, dy - 2.0 * k * ny  # reflected direction
+                hits = 0
+                la, lb = a, b
+                for s in range(1, 4 * g):
+                    ia = int(np.floor((px + s * h * ox - box[0]) / cw))
+                    ib = int(np.floor((py + s * h * oy - box[1]) / ch))
+                    if ia < 0 or ib < 0 or ia >= g or ib >= g:
+                        break
+                    if ia == la and ib == lb:
+                        continue
+                    la, lb = ia, ib
+                    if abs(ia - a) <= 1 and abs(ib - b) <= 1:
+                        continue  # p1's own surface
+                    if n[ia, ib] < min_points:
+                        continue
+                    hits += 1
+                    qx, qy = mx[ia, ib], my[ia, ib]
+                    ux, uy = px - qx, py - qy
+                    un = np.sqrt(ux * ux + uy * uy)
+                    vx, vy = bx - qx, by - qy
+                    vn = np.sqrt(vx * vx + vy * vy)
+                    if un > 1e-9 and vn > 1e-9:
+                        cx, cy = ux / un + vx / vn, uy / un + vy / vn
+                        cn = np.sqrt(cx * cx + cy * cy)
+                        if cn > 1e-9:
+                            r = abs(np.cos(theta[ia, ib]) * cx / cn + np.sin(theta[ia, ib]) * cy / cn)
+                            if r < out[a, b]:
+                                out[a, b] = r
+                            if r < out[ia, ib]:
+                                out[ia, ib] = r
+                    if hits >= max_hits:
+                        break
+
+
+def second_order_residual(n, mx, my, theta, box, tx, rx, g: int) -> np.ndarray:
+    """Best |sin| residual of a second-order specular path through each cell [g, g]; 1 where none."""
+    if not AVAILABLE and not _BACKGROUND:
+        warm_up()  # training and evaluation: compile (or load) once, before the first march
+    out = np.ones((g, g))
+    nn = np.ascontiguousarray(np.asarray(n, np.float64).reshape(g, g))
+    f = lambda a: np.ascontiguousarray(np.nan_to_num(np.asarray(a, np.float64)).reshape(g, g))  # noqa: E731
+    _second_order(nn, f(mx), f(my), f(theta), np.asarray(box, np.float64), float(tx[0]), float(tx[1]),
+                  float(rx[0]), float(rx[1]), SECOND_ORDER_HITS, float(MIN_POINTS), out)
+    return out
+
+
+def score(residual: np.ndarray, n, g: int) -> np.ndarray:
+    """exp(-(r / SPECULAR_WIDTH)^2) on cells with a surface, 0 elsewhere [g, g]."""
+    s = np.exp(-((np.asarray(residual, np.float64) / SPECULAR_WIDTH) ** 2))
+    return np.where(np.asarray(n).reshape(g, g) >= MIN_POINTS, s, 0.0)
+
+
+def specular_layers(points, box, tx, rx, g: int, which) -> dict:
+    """{name: [g, g] float64} for ``which`` among ``specular``, ``specular2`` (one surface pass)."""
+    n, mx, my, theta = surface_stats(points, box, g)
+    out = {}
+    if "specular" in which:
+        out["specular"] = score(first_order_residual(n, theta, box, tx, rx, g), n, g)
+    if "specular2" in which:
+        out["specular2"] = score(second_order_residual(n, mx, my, theta, box, tx, rx, g), n, g)
+    return out
+
+
+def warm_up(background: bool = False) -> bool:
+    """Compile (or load from numba's cache) the second-order march; False without numba.
+    background: in a daemon thread (the Python march meanwhile), as the scar node does."""
+    global _BACKGROUND
+    from somv2v.jit import compile_once
+    _BACKGROUND = _BACKGROUND or background
+    return compile_once(_LOCK, lambda: AVAILABLE, _build, "specular-kernel-warm-up", background)
+
+
+def _build(jit) -> None:
+    global AVAILABLE, _second_order
+    k = jit(_second_order)
+    z = np.zeros((4, 4))
+    k(z, z, z, z, np.array([0.0, 0.0, 4.0, 4.0]), 0.5, 0.5, 3.5, 3.5, 2, 3.0, np.ones((4, 4)))
+    _second_order = k
+    AVAILABLE = True
