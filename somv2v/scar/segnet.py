@@ -11,6 +11,13 @@ Configurations are named variants of this one code:
   the resolution the head needs (the full decoder climbs to 80 x 80 only to be interpolated
   down again, and most of its FLOPs sit in those full-resolution blocks). It keeps the
   decoder stages 5 and 4 (unpool 2->5, 5->10, six convs).
+- ``w4-d10-skip`` / ``w8-d10-skip``: as ``-d10``, plus one skip connection: the encoder's
+  features after its third pool (10 x 10: one position per label cell, seeing its 8 x 8 feature
+  cells) are concatenated with the decoder's output and mixed by one 3 x 3 conv before the
+  head. Why (issue 10): SegNet passes only pooling indices from encoder to decoder, so what
+  lies inside one label cell must survive the 5 x 5 and 2 x 2 bottleneck to reach the head;
+  measured, the ``-d10`` model fits its own training scenes no better than held-out ones
+  (``benchmarks/scar_fit_gap.py``).
 
 The input goes through a fixed, non-learned scaling first (log1p of the point density,
 height / H_h, distance / 100 m, and per extra layer the scale in ``LAYER_SCALE``) so that
@@ -42,7 +49,7 @@ from torch import nn
 HEADS = ("relu", "softplus", "linear", "occ-count")
 # fixed input scale of each extra layer's channels (raw units -> O(1))
 LAYER_SCALE = {"antennas": (1.0,), "excess": (1 / 20.0,), "occupancy": (1.0,), "cell_size": (1.0, 1.0),
-               "mirror": (1.0,)}
+               "mirror": (1.0,), "specular": (1.0,), "specular2": (1.0,)}
 VGG_STAGES = ((64, 64), (128, 128), (256, 256, 256), (512, 512, 512), (512, 512, 512))
 
 
@@ -59,6 +66,7 @@ class SegNetConfig:
     layers: tuple = ()  # extra feature layers (somv2v.scar.features.FEATURE_LAYERS), after the paper's 3
     head: str = "relu"
     occ_threshold: float = 0.5  # occ-count head: occupancy probability from which a cell is non-zero
+    skip: bool = False  # the encoder's features at the label resolution join the head (the ``-skip`` variants)
 
     def __post_init__(self):
         from somv2v.scar.features import check_layers, n_channels
@@ -81,6 +89,8 @@ VARIANTS = {
     "w8": SegNetConfig("w8", 8, 5),
     "w4-d10": SegNetConfig("w4-d10", 4, 2),
     "w8-d10": SegNetConfig("w8-d10", 8, 2),
+    "w4-d10-skip": SegNetConfig("w4-d10-skip", 4, 2, skip=True),
+    "w8-d10-skip": SegNetConfig("w8-d10-skip", 8, 2, skip=True),
 }
 
 
@@ -130,6 +140,11 @@ class ScarSegNet(nn.Module):
                 c_in = c
             dec.append(nn.Sequential(*layers))
         self.decoder = nn.ModuleList(dec)
+        if config.skip:
+            if config.grid // 8 != config.out_grid:
+                from somv2v.errors import ModelError
+                raise ModelError(f"skip: the third pool's grid {config.grid // 8} is not the label grid {config.out_grid}")
+            self.skip_conv = conv_bn_relu(c_in + stages[2][-1], c_in)
         if config.head == "occ-count":
             self.head_conv = nn.Conv2d(c_in, 2, 1)  # occupancy logit, count
             self.head_bn = nn.Identity()
@@ -142,11 +157,13 @@ class ScarSegNet(nn.Module):
     def head_raw(self, x):
         x = self.inp(x)
         indices, sizes = [], []
-        for stage in self.encoder:
+        for k, stage in enumerate(self.encoder):
             x = stage(x)
             sizes.append(x.shape[-2:])
             x, idx = F.max_pool2d(x, 2, 2, return_indices=True)
             indices.append(idx)
+            if k == 2:
+                at_label = x  # 80 / 8 = 10 x 10: the label grid
         for i, stage in enumerate(self.decoder):
             e = 4 - i
             x = F.max_unpool2d(x, indices[e], 2, 2, output_size=sizes[e])
@@ -154,6 +171,8 @@ class ScarSegNet(nn.Module):
         n = self.config.out_grid
         if x.shape[-1] != n:
             x = F.interpolate(x, size=(n, n), mode="bilinear", align_corners=False)
+        if self.config.skip:
+            x = self.skip_conv(torch.cat([x, at_label], dim=1))
         return self.head_bn(self.head_conv(x))
 
     def train_output(self, x):
