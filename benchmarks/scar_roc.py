@@ -60,7 +60,8 @@ def main():
     import torch
 
     from somv2v.scar.data import ARRAYS, load_split, select
-    from somv2v.scar.features import label_cell_area
+    from somv2v.scar.augment import PointStore
+    from somv2v.scar.features import POINT_LAYERS, label_cell_area
     from somv2v.scar.train import batched_outputs, load_checkpoint
     from somv2v.world.dataset import is_multiscene, read_scenes
 
@@ -80,10 +81,13 @@ def main():
             d = load_split(root, [vtd], split, keys=ARRAYS)
             d = select(d, np.isin(d["scene"], held))
             tc = ck["train_config"].get("target", "density")
+            # the shards hold no points: a layer that needs them gets the LiDAR regenerated
+            pts = PointStore.build(root, [vtd], d) if any(x in POINT_LAYERS for x in layers) else None
             if head == "occ-count":
-                s = batched_outputs(model, d, layers, lambda out: torch.sigmoid(out[:, 0]).numpy())
+                s = batched_outputs(model, d, layers, lambda out: torch.sigmoid(out[:, 0]).numpy(), points=pts)
             else:
-                s = batched_outputs(model, d, layers, lambda out: model.predict_from(out).numpy().astype(np.float64))
+                s = batched_outputs(model, d, layers, lambda out: model.predict_from(out).numpy().astype(np.float64),
+                                    points=pts)
                 if tc != "count":  # a density model: its count per cell
                     s = s * label_cell_area(d["boxes"], s.shape[-1])[:, None, None]
             s = s.ravel()

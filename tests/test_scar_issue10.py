@@ -99,6 +99,28 @@ def test_regenerated_lidar_gives_back_the_stored_maps(small_dataset):
 
 
 @pytest.mark.skipif(not HAVE_TORCH, reason="needs PyTorch (the `train` extra)")
+def test_training_inputs_with_point_layers_equal_stack_layers_and_are_kept(small_dataset):
+    """train.inputs keeps each sample's point layers (specular, specular2) once computed: the kept
+    rows equal stack_layers on the regenerated points, also the second time they are asked for."""
+    from somv2v.scar.augment import PointStore
+    from somv2v.scar.data import load_split
+    from somv2v.scar.features import stack_layers
+    from somv2v.scar.train import inputs
+    root, _ = small_dataset
+    d = load_split(root, ["low"], "train", keys=("features", "labels", "boxes", "tx_pos", "rx_pos"))
+    ps = PointStore.build(root, ["low"], d)
+    layers = ("specular", "specular2", "antennas")
+    idx = np.arange(0, len(d["labels"]), 5)
+    ref = stack_layers(d["features"][idx], d["boxes"][idx], d["tx_pos"][idx], d["rx_pos"][idx], layers,
+                       [ps.valid(i) for i in idx])
+    first = inputs(d, idx, layers, ps)
+    assert len(ps._extra) == len(idx)
+    np.testing.assert_array_equal(first, ref)
+    np.testing.assert_array_equal(inputs(d, idx, layers, ps), ref)
+    assert first[:, 3].max() > 0.5 and first[:, 4].max() > 0.0  # the layers are not empty
+
+
+@pytest.mark.skipif(not HAVE_TORCH, reason="needs PyTorch (the `train` extra)")
 def test_model_selection_never_reads_the_test_split(three_splits, tmp_path, monkeypatch):
     from somv2v.scar.train import TrainConfig, train
     read = []

@@ -149,11 +149,24 @@ class PointStore:
     def __init__(self, clouds: list, sample_clouds: list, scatterers: list, fcfg: FeatureConfig, split: dict):
         self.clouds, self.sample_clouds = clouds, sample_clouds  # [{vehicle: cloud}], per sample (group, tx, rx)
         self.scatterers, self.fcfg, self.split = scatterers, fcfg, split
+        self._extra = {}  # (sample, layers) -> extra layers: deterministic, so computed once
 
     def valid(self, i: int) -> np.ndarray:
         g, tx, rx = self.sample_clouds[i]
         c = self.clouds[g]
         return valid_points(c[tx], c[rx], self.split["tx_pos"][i], self.split["rx_pos"][i], self.fcfg)
+
+    def extra_layers(self, i: int, layers: tuple) -> np.ndarray:
+        """Sample i's extra layers [k, g, g] float32, as ``features.stack_layers`` gives them; kept."""
+        key = (i, layers)
+        x = self._extra.get(key)
+        if x is None:
+            from somv2v.scar.features import extra_layers
+            sp = self.split
+            x = extra_layers(np.asarray(sp["features"][i, 0], np.float32), sp["boxes"][i], sp["tx_pos"][i],
+                             sp["rx_pos"][i], layers, self.valid(i))
+            self._extra[key] = x
+        return x
 
     def nbytes(self) -> int:
         return sum(c.nbytes for cl in self.clouds for c in cl.values())

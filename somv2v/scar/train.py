@@ -48,7 +48,7 @@ import torch
 
 from somv2v.errors import ModelError
 from somv2v.scar import data as scar_data
-from somv2v.scar.features import FEATURE_LAYERS, check_layers, label_cell_area, stack_layers
+from somv2v.scar.features import FEATURE_LAYERS, POINT_LAYERS, check_layers, label_cell_area, stack_layers
 from somv2v.scar.infer import TARGETS
 from somv2v.scar.metrics import occupancy_density, scar_metrics
 from somv2v.scar.segnet import HEADS, VARIANTS, build, variant_config
@@ -142,11 +142,17 @@ def layer_channels(layers) -> dict[str, list[int]]:
 def inputs(split: dict, idx, layers, points=None) -> np.ndarray:
     """The network input of samples ``idx``: stored maps plus the extra layers, float32.
 
-    ``points`` (an ``augment.PointStore`` of the split) gives the clouds the mirror layer needs.
+    ``points`` (an ``augment.PointStore`` of the split) gives the clouds the point layers need;
+    it keeps each sample's extra layers once computed (they are deterministic), so an epoch after
+    the first does not march the specular rays again.
     """
-    pts = None if points is None or "mirror" not in layers else [points.valid(i) for i in np.atleast_1d(idx)]
-    return stack_layers(split["features"][idx], split["boxes"][idx], split["tx_pos"][idx], split["rx_pos"][idx],
-                        layers, pts)
+    if points is None or not any(x in POINT_LAYERS for x in layers):
+        return stack_layers(split["features"][idx], split["boxes"][idx], split["tx_pos"][idx], split["rx_pos"][idx],
+                            layers, None)
+    idx = np.atleast_1d(idx)
+    maps3 = np.asarray(split["features"][idx], np.float32)
+    extra = np.stack([points.extra_layers(int(i), tuple(layers)) for i in idx])
+    return np.concatenate([maps3, extra], axis=1)
 
 
 def target_counts(split: dict) -> np.ndarray:
@@ -243,14 +249,16 @@ def validate(model, va: dict, y: np.ndarray, dens_label: np.ndarray, cfg: "Train
     return row
 
 
-def batched_outputs(model, split: dict, layers, fn, batch: int = 256) -> np.ndarray:
-    """``fn(train_output)`` (a numpy array) for every sample of ``split``, in batches, without gradients."""
+def batched_outputs(model, split: dict, layers, fn, batch: int = 256, points=None) -> np.ndarray:
+    """``fn(train_output)`` (a numpy array) for every sample of ``split``, in batches, without gradients.
+
+    ``points`` (an ``augment.PointStore`` of ``split``) where a layer needs the LiDAR points."""
     model.eval()
     out = []
     with torch.no_grad():
         for i in range(0, len(split["labels"]), batch):
             idx = np.arange(i, min(i + batch, len(split["labels"])))
-            out.append(fn(model.train_output(torch.from_numpy(inputs(split, idx, layers)))))
+            out.append(fn(model.train_output(torch.from_numpy(inputs(split, idx, layers, points)))))
     return np.concatenate(out)
 
 
@@ -301,11 +309,11 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
     if cfg.loss != "mse" or cfg.head == "occ-count":
         scale = 1.0  # loss_scale only lifts the MSE of tiny densities away from float round-off
     points = va_points = None
-    if cfg.point_aug or "mirror" in cfg.layers:  # both need the LiDAR points, which the shards do not hold
+    if cfg.point_aug or any(x in POINT_LAYERS for x in cfg.layers):  # both need the LiDAR points, which the shards do not hold
         from somv2v.scar.augment import PointAugment, PointStore
         aug = PointAugment(**cfg.point_aug) if cfg.point_aug else None
         points = PointStore.build(data_root, cfg.vtds, tr, progress=progress)
-        if "mirror" in cfg.layers:
+        if any(x in POINT_LAYERS for x in cfg.layers):
             va_points = PointStore.build(data_root, cfg.vtds, va, progress=progress)
     model = build(variant_config(cfg.variant, cfg.layers, cfg.head, cfg.occ_threshold)).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
