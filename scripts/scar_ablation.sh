@@ -43,6 +43,18 @@ ROWS=(
   "r3-occ-count-t0.2|@r3-occ-count:best.pt --occ-threshold 0.2"
   "r3-occ-count-t0.1|@r3-occ-count:best.pt --occ-threshold 0.1"
   "r2-excess|--layers excess"
+  # the LiDAR's own surface normals against the Tx/Rx bisector (the clouds are regenerated)
+  "r7-mirror|--layers mirror"
+  "r7-mirror-seed1|--layers mirror --seed 1"
+  # a classification loss ranks the cells (the regression rows all sit near AUC 0.86), with the geometry
+  "r8-occ-mirror|--head occ-count --layers mirror,antennas,excess"
+  # the specular geometry of the LiDAR surfaces, first and second order (somv2v/scar/specular.py)
+  "r9-occ-specular|--head occ-count --layers specular,specular2,antennas,excess"
+  "r9-specular|--layers specular,specular2,antennas,excess"
+  # SegNet passes only pool indices to its decoder: the encoder's 10 x 10 features join the head
+  "r10-skip|--variant w8-d10-skip"
+  "r10-skip-seed1|--variant w8-d10-skip --seed 1"
+  "r11-skip-occ-specular|--variant w8-d10-skip --head occ-count --layers specular,specular2,antennas,excess"
   "r3-l1|--loss l1"
   "r5-w4-d10|--variant w4-d10"
 )
