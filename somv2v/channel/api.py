@@ -192,6 +192,12 @@ class LinkChannel:
 
     # ---- one frame -----------------------------------------------------------------------------
     def update(self, t_s, density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel) -> ChannelResult:
+        return self._paths(self._frame(t_s, density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel))
+
+    def _frame(self, t_s, density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel) -> "_Frame":
+        """The per-link, RNG-dependent part of a frame: check the inputs, move/birth/kill the scatterers,
+        classify them, track the LiDAR blobs, test the LoS and ground legs. The batched model
+        (somv2v/channel/batch.py) runs this same code per link and vectorises the rest."""
         p = self.params
         density, box, fmaps, tx, rx, vt, vr = check_inputs(density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel)
         t = float(t_s)
@@ -211,7 +217,19 @@ class LinkChannel:
         self.tracker.update(t, fmaps, box)
         self._t = t
         blocked = bool(p.los_blockage and los_blocked(fmaps, box, tx, rx))
-        return self._paths(t, box, tx, rx, vt, vr, blocked, fmaps)
+        return self._geometry(t, box, tx, rx, vt, vr, blocked, fmaps)
+
+    def _geometry(self, t, box, tx, rx, vt, vr, blocked=False, fmaps=None) -> "_Frame":
+        """The scalars of a frame: LoS and ground paths, the ground legs' blockage, DBSCAN's eps and
+        the scatterers' groups (0 static and unknown if so configured, 1 dynamic, -1 left out)."""
+        p = self.params
+        dx, dy = cell_size(box)
+        grp = np.where(self.cls == DYNAMIC, 1, np.where((self.cls == STATIC) | p.unknown_as_static, 0, -1))
+        tau_l, f_l, dist = cir.los(tx, rx, vt, vr, self.lam)
+        tau_g, f_g, g_pt = cir.ground(tx, rx, vt, vr, self.lam)
+        gr_blocked = bool(p.los_blockage and fmaps is not None and ground_blocked(fmaps, box, tx, rx, g_pt))
+        return _Frame(t, box, tx, rx, vt, vr, blocked, fmaps, dx, dy, p.dbscan_eps_cells * max(dx, dy), grp,
+                      tau_l, f_l, dist, p.k_factor_at(dist), tau_g, f_g, gr_blocked)
 
     def _fallback(self, fmaps, box, tx, rx, vt, vr, dynamic, tau_l, lam):
         """NLoS paths via LiDAR-seen surfaces of a class that has no recognised scatterer this frame.
@@ -240,17 +258,12 @@ class LinkChannel:
             fd = np.where(late, tau_l[1], fd)
         return tau, fd
 
-    def _paths(self, t, box, tx, rx, vt, vr, blocked=False, fmaps=None) -> ChannelResult:
+    def _paths(self, fr: "_Frame") -> ChannelResult:
         p = self.params
-        lam, fc = self.lam, self.fc
-        dx, dy = cell_size(box)
-        eps = p.dbscan_eps_cells * max(dx, dy)
-        # group 0: static (and unknown, if so configured), group 1: dynamic, -1: left out
-        grp = np.where(self.cls == DYNAMIC, 1, np.where((self.cls == STATIC) | p.unknown_as_static, 0, -1))
-        tau_l, f_l, dist = cir.los(tx, rx, vt, vr, lam)
-        k_lin = p.k_factor_at(dist)
-        tau_g, f_g, g_pt = cir.ground(tx, rx, vt, vr, lam)
-        gr_blocked = bool(p.los_blockage and fmaps is not None and ground_blocked(fmaps, box, tx, rx, g_pt))
+        lam = self.lam
+        t, box, tx, rx, vt, vr, blocked, fmaps = fr.t, fr.box, fr.tx, fr.rx, fr.vt, fr.vr, fr.blocked, fr.fmaps
+        dx, dy, eps, grp = fr.dx, fr.dy, fr.eps, fr.grp
+        tau_l, f_l, dist, tau_g, f_g, gr_blocked = fr.tau_l, fr.f_l, fr.dist, fr.tau_g, fr.f_g, fr.gr_blocked
         clus = np.full(self.pos.shape[0], -1, np.int32)
         idx = np.flatnonzero(grp >= 0)
         present = [not gr_blocked, False, False]
@@ -315,30 +328,65 @@ class LinkChannel:
                 born_n = np.concatenate([born_n, np.full(tf.size, -np.inf)])
                 kind_n = np.concatenate([kind_n, np.full(tf.size, cir.KIND_DYNAMIC if c == 1 else cir.KIND_STATIC, np.uint8)])
                 present[1 + c] = True
-        w = cir.component_weights(0.0 if blocked else k_lin, thetas, present)
-        if blocked:
-            g_db = p.pl_nlos_intercept_db - 10 * p.pl_nlos_exponent * math.log10(max(dist, 1.0))
-        else:
-            g_db = p.pl_intercept_db - 10 * p.pl_exponent * math.log10(max(dist, 1.0))
-        scale = 10 ** (g_db / 10)
+        w, scale = self._weights(fr, thetas, present)
         power = np.concatenate([[w[0], w[1]], rel * w[2 + pg]]) * scale
         delay = np.concatenate([[tau_l, tau_g], tau])
         dop = np.concatenate([[f_l, f_g], fd])
-        phase = cir.path_phase(np.concatenate([[self._los_phase0, self._gr_phase0], ph_n]), delay, fc)
+        phase = cir.path_phase(np.concatenate([[self._los_phase0, self._gr_phase0], ph_n]), delay, self.fc)
         gain = (np.sqrt(power) * np.exp(1j * phase)).astype(np.complex64)
         kind = np.concatenate([np.array([cir.KIND_LOS, cir.KIND_GROUND], np.uint8), kind_n])
         born = np.concatenate([[-np.inf, -np.inf], born_n])
-        drop = np.zeros(delay.size, bool)
-        drop[0] = blocked         # the LoS path dies (rectangular window R(t) = 0 while the LiDAR sees an obstacle)
-        drop[1] = gr_blocked      # so does the ground reflection when one of its legs is blocked
-        if drop.any():
-            delay, gain, dop, kind, born = delay[~drop], gain[~drop], dop[~drop], kind[~drop], born[~drop]
-        summary = summarize(delay, gain, dop, kind, dist)
+        return self._result(fr, delay, gain, dop, kind, born, clus)
+
+    def _weights(self, fr: "_Frame", thetas, present):
+        """Component powers (LoS, GR, static, dynamic) and the path gain (linear) of the frame."""
+        p = self.params
+        w = cir.component_weights(0.0 if fr.blocked else fr.k_lin, thetas, present)
+        if fr.blocked:
+            g_db = p.pl_nlos_intercept_db - 10 * p.pl_nlos_exponent * math.log10(max(fr.dist, 1.0))
+        else:
+            g_db = p.pl_intercept_db - 10 * p.pl_exponent * math.log10(max(fr.dist, 1.0))
+        return w, 10 ** (g_db / 10)
+
+    def _result(self, fr: "_Frame", delay, gain, dop, kind, born, clus) -> ChannelResult:
+        """Drop the blocked LoS / ground paths, summarise, and wrap the frame's paths and scatterers."""
+        if fr.blocked or fr.gr_blocked:
+            # the LoS path dies (rectangular window R(t) = 0 while the LiDAR sees an obstacle), and so
+            # does the ground reflection when one of its legs is blocked
+            keep = np.ones(delay.size, bool)
+            keep[0] = not fr.blocked
+            keep[1] = not fr.gr_blocked
+            delay, gain, dop, kind, born = delay[keep], gain[keep], dop[keep], kind[keep], born[keep]
+        summary = summarize(delay, gain, dop, kind, fr.dist)
         summary["n_static"] = int(np.count_nonzero(kind == cir.KIND_STATIC))
         summary["n_dynamic"] = int(np.count_nonzero(kind == cir.KIND_DYNAMIC))
-        summary["los_blocked"] = blocked
-        summary["ground_blocked"] = gr_blocked
-        return ChannelResult(t_s=t, delay_s=delay, gain=gain, doppler_hz=dop.astype(np.float32), kind=kind,
-                             summary=summary, born_s=born, fc_hz=fc, vartheta=p.vartheta,
+        summary["los_blocked"] = fr.blocked
+        summary["ground_blocked"] = fr.gr_blocked
+        return ChannelResult(t_s=fr.t, delay_s=delay, gain=gain, doppler_hz=dop.astype(np.float32), kind=kind,
+                             summary=summary, born_s=born, fc_hz=self.fc, vartheta=self.params.vartheta,
                              scatterers=self.pos.astype(np.float32), scatterer_class=self.cls.copy(),
                              scatterer_cluster=clus)
+
+
+@dataclass
+class _Frame:
+    """One link's frame after its per-link steps (LinkChannel._frame): what the path computation needs."""
+    t: float
+    box: np.ndarray
+    tx: np.ndarray
+    rx: np.ndarray
+    vt: np.ndarray
+    vr: np.ndarray
+    blocked: bool
+    fmaps: np.ndarray | None
+    dx: float
+    dy: float
+    eps: float          # DBSCAN radius (m)
+    grp: np.ndarray     # int [N] per scatterer: 0 static (and unknown if so configured), 1 dynamic, -1 left out
+    tau_l: float
+    f_l: float
+    dist: float
+    k_lin: float
+    tau_g: float
+    f_g: float
+    gr_blocked: bool
