@@ -1,7 +1,8 @@
 """channel node: ScattererMap (/links/<link>/density) -> ChannelState (/links/<link>/channel)
 and the sampled scatterers (/links/<link>/scatterers, a ScattererMap with class and cluster).
 
-One stateful somv2v.channel.api.LinkChannel per link (time-consistent scatterers).
+One stateful somv2v.channel.api.LinkChannel per link (time-consistent scatterers); the links whose
+maps arrived together are updated in one batched call (somv2v.channel.batch, the same results).
 Parameters: vtd (high: which fitted channel parameters), params_file (null = shipped),
 consistent (true), seed (0), links (all = whatever arrives; or a list), scatterers (true:
 also publish the sampled scatterers).
@@ -50,15 +51,51 @@ class ChannelBank:
             ch.reset()
 
     def update(self, m: msgs.ScattererMap):
-        t0 = time.perf_counter()
-        ch = self._link(m.link, m.tx, m.rx)
-        t_s = m.header.stamp_ns / 1e9
-        if ch._t is not None and t_s < ch._t:  # the source looped or restarted: start the link afresh
-            ch.reset()
-        r = ch.update(t_s, m.density, m.box, m.features, m.tx_pose[:3], m.rx_pose[:3], m.tx_velocity, m.rx_velocity)
-        dt = (time.perf_counter() - t0) * 1e3
+        """(ChannelState, sampled ScattererMap) of one map; a bad input raises ChannelInputError."""
+        r, = self.update_many([m])
+        if isinstance(r, Exception):
+            raise r
+        return r
+
+    def update_many(self, maps: list) -> list:
+        """Per map, in order: (ChannelState, sampled ScattererMap), or the ChannelInputError its input
+        raised (that link is reset; the other links go on). All links in one batched update; a link with
+        several maps gets them in successive rounds. channel.model is the batch's time (every link of the
+        batch waits for it)."""
+        from somv2v.channel.batch import update_links
+        from somv2v.channel.errors import ChannelInputError
+        out = [None] * len(maps)
+        pending = list(range(len(maps)))
+        while pending:
+            seen, now, later = set(), [], []
+            for i in pending:
+                (later if maps[i].link in seen else now).append(i)
+                seen.add(maps[i].link)
+            t0 = time.perf_counter()
+            items = []
+            for i in now:
+                m = maps[i]
+                ch = self._link(m.link, m.tx, m.rx)
+                t_s = m.header.stamp_ns / 1e9
+                if ch._t is not None and t_s < ch._t:  # the source looped or restarted: start the link afresh
+                    ch.reset()
+                items.append((ch, (t_s, m.density, m.box, m.features, m.tx_pose[:3], m.rx_pose[:3], m.tx_velocity,
+                                   m.rx_velocity)))
+            results = update_links(items)
+            dt = (time.perf_counter() - t0) * 1e3
+            for i, (ch, _), r in zip(now, items, results):
+                if isinstance(r, ChannelInputError):
+                    ch.reset()   # e.g. a link whose own time went back within the guard's window
+                    out[i] = r
+                else:
+                    out[i] = self._messages(maps[i], r, dt)
+            pending = later
+        return out
+
+    @staticmethod
+    def _messages(m: msgs.ScattererMap, r, dt_ms: float):
         timings = dict(m.timings_ms)
-        timings["channel.model"] = dt
+        timings["channel.model"] = dt_ms
         summary = {k: float(r.summary.get(k, np.nan)) for k in msgs.SUMMARY_KEYS}
         state = msgs.ChannelState(msgs.Header(m.header.stamp_ns, m.header.seq, "world", 0), m.link, m.tx, m.rx,
                                   r.delay_s, r.gain, r.doppler_hz, r.kind, summary, list(m.sources), timings)
@@ -88,34 +125,46 @@ class MapGate:
 
     def process(self, topic: str, m: msgs.ScattererMap) -> list:
         """[(ChannelState, sampled ScattererMap)] for this map (and maps held back that a time jump confirmed)."""
-        from somv2v.channel.errors import ChannelInputError
-        from somv2v.input_guard import JUMP, REJECT, check_channel_state, check_density_map
-        if topic != f"/links/{m.link}/density" or m.link != f"{m.tx}-{m.rx}":
-            self._reject(topic, f"map of link {m.link!r} ({m.tx} -> {m.rx}) on {topic}")
-            return []
-        bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity)
-        if bad:
-            self._reject(topic, bad)
-            return []
-        v = self.guard.check(m.link, m.header.stamp_ns, m)
-        if v.action == REJECT:
-            self._reject(topic, f"stamp {m.header.stamp_ns / 1e9:.3f} s {v.reason}")
-            return []
-        todo = [m]
-        if v.action == JUMP:
-            self.counters["time_jumps"] += 1
-            log.warning("time jumped %s by %.3f s (%s), resetting", "back" if v.jump_ns < 0 else "ahead",
-                        abs(v.jump_ns) / 1e9, v.reason)
-            self.bank.reset()
-            todo = list(v.replay) + todo
-        out = []
-        for mm in todo:
-            try:
-                state, scat = self.bank.update(mm)
-            except ChannelInputError as exc:  # e.g. a link whose own time went back within the guard's window
-                self.bank._link(mm.link).reset()
-                self._reject(topic, str(exc))
+        return self.process_many([(topic, m)])
+
+    def process_many(self, items: list) -> list:
+        """process() for [(topic, map)] that arrived together, in order: the accepted maps are updated
+        in one batch (a time jump first updates the maps before it, then resets every link)."""
+        from somv2v.input_guard import JUMP, REJECT, check_density_map
+        out, todo = [], []
+        for topic, m in items:
+            if topic != f"/links/{m.link}/density" or m.link != f"{m.tx}-{m.rx}":
+                self._reject(topic, f"map of link {m.link!r} ({m.tx} -> {m.rx}) on {topic}")
                 continue
+            bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity)
+            if bad:
+                self._reject(topic, bad)
+                continue
+            v = self.guard.check(m.link, m.header.stamp_ns, m)
+            if v.action == REJECT:
+                self._reject(topic, f"stamp {m.header.stamp_ns / 1e9:.3f} s {v.reason}")
+                continue
+            if v.action == JUMP:
+                out += self._run(todo)
+                todo = []
+                self.counters["time_jumps"] += 1
+                log.warning("time jumped %s by %.3f s (%s), resetting", "back" if v.jump_ns < 0 else "ahead",
+                            abs(v.jump_ns) / 1e9, v.reason)
+                self.bank.reset()
+                todo = [(topic, mm) for mm in v.replay]
+            todo.append((topic, m))
+        return out + self._run(todo)
+
+    def _run(self, todo: list) -> list:
+        from somv2v.input_guard import check_channel_state
+        out = []
+        if not todo:
+            return out
+        for (topic, _), r in zip(todo, self.bank.update_many([m for _, m in todo])):
+            if isinstance(r, Exception):   # a ChannelInputError: that link was reset, the others went on
+                self._reject(topic, str(r))
+                continue
+            state, scat = r
             bad = check_channel_state(state.delay_s, state.gain, state.doppler_hz, state.summary)
             if bad:
                 self.counters["withheld"] = self.counters.get("withheld", 0) + 1
@@ -171,13 +220,19 @@ def main(params, remaps, name, should_stop):
     log.info("%d links, channel parameters %s", len(links), "fitted" if getattr(cparams, "fitted", False) else "default")
     try:
         while not should_stop():
-            for topic, m, recv_ns in node.poll(0.1):
-                start_ns = time.time_ns()
-                for state, scat in gate.process(_asked_topic(remaps, topic), m):
-                    state.timings_ms["channel.wait"] = (start_ns - m.header.pub_time_ns) / 1e6  # transport + queue
-                    pub_state, pub_scat = out[state.link]
-                    pub_state.publish(state)
-                    if pub_scat is not None:
-                        pub_scat.publish(scat)
+            items = node.poll(0.1)
+            if not items:
+                continue
+            start_ns = time.time_ns()
+            pub_ns = {(m.link, m.header.stamp_ns): m.header.pub_time_ns for _, m, _ in items}
+            # every map that arrived together in one batched update (somv2v/channel/batch.py)
+            for state, scat in gate.process_many([(_asked_topic(remaps, topic), m) for topic, m, _ in items]):
+                # transport + queue (a map a time jump held back: since the last map's publication)
+                sent = pub_ns.get((state.link, state.header.stamp_ns), items[-1][1].header.pub_time_ns)
+                state.timings_ms["channel.wait"] = (start_ns - sent) / 1e6
+                pub_state, pub_scat = out[state.link]
+                pub_state.publish(state)
+                if pub_scat is not None:
+                    pub_scat.publish(scat)
     finally:
         node.close()
