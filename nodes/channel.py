@@ -51,11 +51,15 @@ class ChannelBank:
             ch.reset()
 
     def update(self, m: msgs.ScattererMap):
-        """(ChannelState, sampled ScattererMap) of one map; a bad input raises ChannelInputError."""
-        r, = self.update_many([m])
-        if isinstance(r, Exception):
-            raise r
-        return r
+        """(ChannelState, sampled ScattererMap) of one map, by the per-link model (update_many gives the
+        same); a bad input raises ChannelInputError."""
+        t0 = time.perf_counter()
+        ch = self._link(m.link, m.tx, m.rx)
+        t_s = m.header.stamp_ns / 1e9
+        if ch._t is not None and t_s < ch._t:  # the source looped or restarted: start the link afresh
+            ch.reset()
+        r = ch.update(t_s, m.density, m.box, m.features, m.tx_pose[:3], m.rx_pose[:3], m.tx_velocity, m.rx_velocity)
+        return self._messages(m, r, (time.perf_counter() - t0) * 1e3)
 
     def update_many(self, maps: list) -> list:
         """Per map, in order: (ChannelState, sampled ScattererMap), or the ChannelInputError its input
