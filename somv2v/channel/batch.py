@@ -22,14 +22,11 @@ per link), and the scalar steps are the per-link code. So the results are bit-id
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-
 from . import cir
 from .api import ChannelResult, LinkChannel
 from .clusters import cluster_labels
 from .errors import ChannelInputError
-from .scatterers import fallback_scatterers
+from .scatterers import FEAT_N, _fallback_cells
 
 _MIX = np.uint64(0x9E3779B97F4A7C15)
 
@@ -262,8 +259,17 @@ def _cluster_labels(xy, seg, n, eps, min_samples):
     nb = dx * dx + dy * dy <= e * e
     r, c = rows[nb], cols[nb]
     iso = np.bincount(r, minlength=N) < min_samples
-    # components numbered in order of their lowest point, as dbscan's np.unique over component ids
-    _, comp = connected_components(coo_matrix((np.ones(r.size, np.int8), (r, c)), shape=(N, N)), directed=False)
+    # component of each point = its lowest point (dbscan._components): the minimum over the neighbours,
+    # with pointer jumping, until nothing changes. Every point is its own neighbour (d2 = 0), so every
+    # row of the (row-sorted) pairs is there; scipy's connected_components cost ~0.8 ms in checks.
+    row_first = np.searchsorted(r, np.arange(N))
+    comp = np.arange(N)
+    while True:
+        new = np.minimum.reduceat(comp[c], row_first)
+        new = new[new]
+        if np.array_equal(new, comp):
+            break
+        comp = new
     lab = np.empty(N, np.int64)
     ni = ~iso
     kn = np.zeros(L, np.int64)
@@ -281,26 +287,37 @@ def _cluster_labels(xy, seg, n, eps, min_samples):
 
 
 def _velocity_at(trackers, xy, qlink, gates, fallback):
-    """BlobTracker.velocity_at for points xy [Q,2] of links qlink, each against its own link's tracks."""
+    """BlobTracker.velocity_at for points xy [Q,2] of links qlink, each against its own link's tracks:
+    the same distances (sqrt(dx*dx + dy*dy), as np.linalg.norm), the first nearest track, the gate."""
     out = np.tile(np.asarray(fallback, np.float64), (xy.shape[0], 1))
     if xy.shape[0] == 0:
         return out
-    cs, vs, ls = [], [], []
-    for l in np.unique(qlink):
+    links = np.unique(qlink)
+    cs, vs, nc = [], [], np.zeros(int(links[-1]) + 1, np.int64)
+    for l in links:
         tr = trackers[l]
         if tr.tracked.any():
             cs.append(tr.centroids[tr.tracked])
             vs.append(tr.velocities[tr.tracked])
-            ls.append(np.full(cs[-1].shape[0], l))
+            nc[l] = cs[-1].shape[0]
     if not cs:
         return out
-    c, v, cl = np.concatenate(cs), np.concatenate(vs), np.concatenate(ls)
-    d = np.linalg.norm(xy[:, None, :] - c[None, :, :], axis=2)
-    d[qlink[:, None] != cl[None, :]] = np.inf
-    j = d.argmin(axis=1)
-    ok = d[np.arange(xy.shape[0]), j] <= gates[qlink]
-    out[ok, :2] = v[j[ok]]
-    out[ok, 2] = 0.0
+    c, v = np.concatenate(cs), np.concatenate(vs)
+    c0 = _excl_cumsum(nc)
+    q = np.flatnonzero(nc[qlink] > 0)            # queries whose link has tracks (the others: fallback)
+    per = nc[qlink[q]]
+    rows = np.repeat(np.arange(q.size), per)
+    rs = _excl_cumsum(per)
+    cols = c0[qlink[q]][rows] + (np.arange(rows.size) - rs[:-1][rows])
+    dx = xy[q[rows], 0] - c[cols, 0]
+    dy = xy[q[rows], 1] - c[cols, 1]
+    d = np.sqrt(dx * dx + dy * dy)
+    dmin = np.minimum.reduceat(d, rs[:-1])
+    hit = np.flatnonzero(d == dmin[rows])
+    first = hit[np.r_[True, rows[hit[1:]] != rows[hit[:-1]]]]   # the first nearest track of each query
+    ok = dmin <= gates[qlink[q]]
+    out[q[ok], :2] = v[cols[first[ok]]]
+    out[q[ok], 2] = 0.0
     return out
 
 
@@ -356,23 +373,30 @@ def _fallback(chans, frs, thetas, present, trackers, TX, RX, VT, VR, TAUL, FL, s
     p = chans[0].params
     if p.fallback_scatterers <= 0:
         return None
-    pos, cid, fl, fcl = [], [], [], []
+    cid, fl, fcl, zs = [], [], [], []
     for l, f in enumerate(frs):
         if f.fmaps is None:
             continue
         for c in (0, 1):
             if present[l, 1 + c] or thetas[l][1 + c] <= 0:
                 continue
-            z_ant = 0.5 * (f.tx[2] + f.rx[2])
-            ps, ci = fallback_scatterers(f.fmaps, f.box, f.tx, f.rx, p.h_th_m, z_ant, c == 1, p.fallback_scatterers)
-            if ps.shape[0]:
-                pos.append(ps)
+            # scatterers.fallback_scatterers, whose positions are built below for all links at once
+            ci = _fallback_cells(f.fmaps[0], f.fmaps[1], f.box, (f.box[2] - f.box[0]) / FEAT_N,
+                                 (f.box[3] - f.box[1]) / FEAT_N, f.tx, f.rx, p.h_th_m, c == 1, p.fallback_scatterers, 3.0)
+            if ci.size:
                 cid.append(ci)
-                fl.append(np.full(ps.shape[0], l))
-                fcl.append(np.full(ps.shape[0], c, np.int64))
-    if not pos:
+                fl.append(np.full(ci.size, l))
+                fcl.append(np.full(ci.size, c, np.int64))
+                zs.append(f.fmaps[1][ci // FEAT_N, ci % FEAT_N])
+    if not cid:
         return None
-    pos, cid, fl, fcl = np.concatenate(pos), np.concatenate(cid), np.concatenate(fl), np.concatenate(fcl)
+    cid, fl, fcl = np.concatenate(cid), np.concatenate(fl), np.concatenate(fcl)
+    ia, ib = cid // FEAT_N, cid % FEAT_N
+    box = np.array([f.box for f in frs])[fl]
+    fx, fy = (box[:, 2] - box[:, 0]) / FEAT_N, (box[:, 3] - box[:, 1]) / FEAT_N
+    z_ant = 0.5 * (TX[fl, 2] + RX[fl, 2])
+    pos = np.column_stack([box[:, 0] + (ia + 0.5) * fx, box[:, 1] + (ib + 0.5) * fy,
+                           np.maximum(np.minimum(np.concatenate(zs).astype(np.float64), z_ant), 0.1)])
     vel = np.zeros((pos.shape[0], 3))
     dyn = fcl == 1
     if dyn.any():
