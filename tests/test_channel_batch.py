@@ -48,7 +48,8 @@ def channels(params, maps, consistent, seeds=None):
 
 def run_both(frames, params, consistent, events=True, density_scale=1.0):
     """Both models over the frames; with events: link 4 reset at frame 10, link 7 without a frame at
-    frames 5-7, a NaN density on link 2 at frame 12, link 9's time going back at frame 15."""
+    frames 5-7, a NaN density on link 2 at frame 12, link 9's time going back at frame 15, link 1's
+    LiDAR heights halved at frames 8-9 (its reverse link 0 keeps the scar maps)."""
     one = channels(params, frames[0], consistent)
     batch = ChannelBatch(channels(params, frames[0], consistent))
     stats = {"compared": 0, "blocked": 0, "fallback": 0, "births": 0, "deaths": 0, "errors": 0}
@@ -65,6 +66,10 @@ def run_both(frames, params, consistent, events=True, density_scale=1.0):
                 inputs[2] = (inputs[2][0], np.full((10, 10), np.nan), *inputs[2][2:])
             if k == 15:
                 inputs[9] = (inputs[9][0] - 0.5, *inputs[9][1:])
+            if k in (8, 9):   # Car2-Car1 sees other maps than Car1-Car2 (their trackers must part)
+                f = inputs[1][3].copy()
+                f[1] = np.where(f[1] > 0, f[1] * np.float32(0.5), 0)
+                inputs[1] = (*inputs[1][:3], f, *inputs[1][4:])
         got = batch.update(inputs)
         for i, (ch, x) in enumerate(zip(one, inputs)):
             if x is None:
@@ -87,6 +92,9 @@ def run_both(frames, params, consistent, events=True, density_scale=1.0):
             prev_ids[i] = ids
         for a, b in zip(one, batch.channels):   # and the states the next frame starts from
             assert np.array_equal(a.pos, b.pos) and np.array_equal(a.vel, b.vel) and np.array_equal(a.ids, b.ids)
+            ta, tb = a.tracker, b.tracker
+            assert np.array_equal(ta.centroids, tb.centroids) and np.array_equal(ta.velocities, tb.velocities)
+            assert np.array_equal(ta.tracked, tb.tracked) and ta._tracks == tb._tracks
     return stats
 
 

@@ -194,10 +194,11 @@ class LinkChannel:
     def update(self, t_s, density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel) -> ChannelResult:
         return self._paths(self._frame(t_s, density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel))
 
-    def _frame(self, t_s, density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel) -> "_Frame":
+    def _frame(self, t_s, density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel, track=True) -> "_Frame":
         """The per-link, RNG-dependent part of a frame: check the inputs, move/birth/kill the scatterers,
         classify them, track the LiDAR blobs, test the LoS and ground legs. The batched model
-        (somv2v/channel/batch.py) runs this same code per link and vectorises the rest."""
+        (somv2v/channel/batch.py) runs this same code per link and vectorises the rest; with
+        track=False it updates the tracker itself (nothing here reads it)."""
         p = self.params
         density, box, fmaps, tx, rx, vt, vr = check_inputs(density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel)
         t = float(t_s)
@@ -214,7 +215,8 @@ class LinkChannel:
         self.pos[:, :2] = xy
         self.pos[:, 2] = z
         self.cls = cls
-        self.tracker.update(t, fmaps, box)
+        if track:
+            self.tracker.update(t, fmaps, box)
         self._t = t
         blocked = bool(p.los_blockage and los_blocked(fmaps, box, tx, rx))
         return self._geometry(t, box, tx, rx, vt, vr, blocked, fmaps)

@@ -78,15 +78,32 @@ def _update_round(items) -> list:
     live, frames = [], []
     for i, (ch, args) in enumerate(items):
         try:
-            frames.append(ch._frame(*args))
+            frames.append(ch._frame(*args, track=False))
         except ChannelInputError as exc:   # that link's input only; its state is untouched
             out[i] = exc
             continue
         live.append(i)
+    _track([items[i][0].tracker for i in live], frames)
     if live:
         for i, r in zip(live, _paths([items[i][0] for i in live], frames)):
             out[i] = r
     return out
+
+
+def _track(trackers, frs) -> None:
+    """BlobTracker.update of every link. The two directions of a pair see the same LiDAR maps (scar
+    computes them once): a tracker in the same state (token) as one already updated this frame, with
+    equal time, box and maps, takes a copy of its new state instead of computing it again."""
+    done = {}
+    for tr, f in zip(trackers, frs):
+        key = (tr.token, tr.h_th, tr.v_max, tr.history_s, tr.min_frames, f.t, f.box.tobytes())
+        for other, fm in done.get(key, ()):
+            if np.array_equal(fm[0], f.fmaps[0]) and np.array_equal(fm[1], f.fmaps[1]):
+                tr.copy_from(other)
+                break
+        else:
+            tr.update(f.t, f.fmaps, f.box)
+            done.setdefault(key, []).append((tr, f.fmaps))
 
 
 def _excl_cumsum(n):

@@ -117,6 +117,10 @@ class BlobTracker:
         self.centroids = np.zeros((0, 2))
         self.velocities = np.zeros((0, 2))
         self.tracked = np.zeros(0, bool)
+        # names the state: None while fresh, a new token after each update, shared by copy_from. Two
+        # trackers with the same token and parameters are in the same state (somv2v/channel/batch.py
+        # updates one of them and copies it to the other when their inputs are equal too)
+        self.token = None
 
     def update(self, t: float, feature_maps: np.ndarray, box) -> None:
         dens, height = feature_maps[0], feature_maps[1]
@@ -187,6 +191,15 @@ class BlobTracker:
         self._tracks = new_tracks
         self._t = t
         self.centroids, self.velocities, self.tracked = cen, vel, tracked
+        self.token = object()
+
+    def copy_from(self, other: "BlobTracker") -> None:
+        """Take other's state (its arrays are replaced, never changed in place, by update: shared)."""
+        self._tracks = [{"t0": tr["t0"], "pts": list(tr["pts"]), "S": list(tr["S"]), "ty": tr["ty"]}
+                        for tr in other._tracks]
+        self._t = other._t
+        self.centroids, self.velocities, self.tracked = other.centroids, other.velocities, other.tracked
+        self.token = other.token
 
     def velocity_at(self, xy: np.ndarray, gate_m: float, fallback) -> np.ndarray:
         """Velocity [K,3] for cluster centroids xy [K,2]."""
