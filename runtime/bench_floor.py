@@ -8,8 +8,8 @@ peak, with no overhead at all: a lower bound to compare against, not a target. E
   on one core (a pair is one task); scar.feat_frame: all pairs, on all cores;
 - scar.infer: 2 x the model's MACs per link x the frame's unique pairs, on all cores;
 - scar.wait: the frame's LidarScan bytes copied twice (send, receive);
-- channel.model: ~200 flops per path of a link, on one core (tens of paths: ~0);
-- channel.wait: the link's ScattererMap bytes copied twice, after the other links of its worker;
+- channel.model: ~200 flops per path of each link of the worker (one batch), on one core (~0);
+- channel.wait: the link's ScattererMap bytes copied twice (the worker's links are one batch);
 - delivery: a ChannelState's bytes copied twice;
 - end_to_end: the critical path, scar.wait + scar.total + channel.wait + channel.model + delivery.
 """
@@ -107,9 +107,9 @@ def stage_floors(bag, links, scenario, model, peak: dict, scar_workers: int, cha
     paths = 10.0                                          # paths of a live link (2 + a few scatterers)
     map_bytes = 3 * 80 * 80 * 4 + 2000                    # a ScattererMap with its feature maps
     state_bytes = paths * 20 + 1500
-    out["channel.model"] = paths * FLOPS_PER_PATH / per_core * ms
     per_worker = -(-len(links) // channel_workers)
-    out["channel.wait"] = 2 * map_bytes / bw * ms + (per_worker - 1) * out["channel.model"]
+    out["channel.model"] = per_worker * paths * FLOPS_PER_PATH / per_core * ms   # the worker's batch
+    out["channel.wait"] = 2 * map_bytes / bw * ms
     out["delivery"] = 2 * state_bytes / bw * ms
     if "scar.total" in out:
         out["end_to_end"] = (out["scar.wait"] + out["scar.total"] + out["channel.wait"] + out["channel.model"]

@@ -197,29 +197,38 @@ class LinkChannel:
     def _frame(self, t_s, density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel, track=True) -> "_Frame":
         """The per-link, RNG-dependent part of a frame: check the inputs, move/birth/kill the scatterers,
         classify them, track the LiDAR blobs, test the LoS and ground legs. The batched model
-        (somv2v/channel/batch.py) runs this same code per link and vectorises the rest; with
-        track=False it updates the tracker itself (nothing here reads it)."""
-        p = self.params
+        (somv2v/channel/batch.py) runs the same code per link (classifying all links at once between
+        _start and _finish) and vectorises the rest; with track=False it updates the tracker itself."""
+        st = self._start(t_s, density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel)
+        cls, z = classify(st.xy, st.cells, st.fmaps, st.box, self.params.h_th_m, st.z_ant)
+        return self._finish(st, cls, z, track)
+
+    def _start(self, t_s, density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel) -> "_Start":
+        """Check the inputs; this frame's scatterer positions (births drawn from the link's rng)."""
         density, box, fmaps, tx, rx, vt, vr = check_inputs(density, box, feature_maps, tx_pos, rx_pos, tx_vel, rx_vel)
         t = float(t_s)
         if self._t is not None and t < self._t:
             raise ChannelInputError(f"time went backwards ({t} s after {self._t} s); call reset() first")
         counts = counts_from_density(density, box)
         xy, cells, persist = self._positions(t, counts, box, fmaps)
-        z_ant = 0.5 * (tx[2] + rx[2])
-        cls, z = classify(xy, cells, fmaps, box, p.h_th_m, z_ant)
+        return _Start(t, box, fmaps, tx, rx, vt, vr, xy, cells, persist, 0.5 * (tx[2] + rx[2]))
+
+    def _finish(self, st: "_Start", cls, z, track=True) -> "_Frame":
+        """Store the classified scatterers, track the LiDAR blobs, test the LoS and ground legs."""
+        p = self.params
+        persist = st.persist
         if persist.any():
             # a persisting scatterer keeps its height unless its class changed
             same = persist & (np.concatenate([self._old_cls, np.zeros(int((~persist).sum()), np.uint8)]) == cls)
             z = np.where(same, self.pos[:, 2], z)
-        self.pos[:, :2] = xy
+        self.pos[:, :2] = st.xy
         self.pos[:, 2] = z
         self.cls = cls
         if track:
-            self.tracker.update(t, fmaps, box)
-        self._t = t
-        blocked = bool(p.los_blockage and los_blocked(fmaps, box, tx, rx))
-        return self._geometry(t, box, tx, rx, vt, vr, blocked, fmaps)
+            self.tracker.update(st.t, st.fmaps, st.box)
+        self._t = st.t
+        blocked = bool(p.los_blockage and los_blocked(st.fmaps, st.box, st.tx, st.rx))
+        return self._geometry(st.t, st.box, st.tx, st.rx, st.vt, st.vr, blocked, st.fmaps)
 
     def _geometry(self, t, box, tx, rx, vt, vr, blocked=False, fmaps=None) -> "_Frame":
         """The scalars of a frame: LoS and ground paths, the ground legs' blockage, DBSCAN's eps and
@@ -368,6 +377,22 @@ class LinkChannel:
                              summary=summary, born_s=born, fc_hz=self.fc, vartheta=self.params.vartheta,
                              scatterers=self.pos.astype(np.float32), scatterer_class=self.cls.copy(),
                              scatterer_cluster=clus)
+
+
+@dataclass
+class _Start:
+    """One link's frame after its input checks and scatterer positions (LinkChannel._start)."""
+    t: float
+    box: np.ndarray
+    fmaps: np.ndarray
+    tx: np.ndarray
+    rx: np.ndarray
+    vt: np.ndarray
+    vr: np.ndarray
+    xy: np.ndarray        # [N, 2] this frame's scatterers, persisting ones first
+    cells: np.ndarray     # [N] their flat label cells
+    persist: np.ndarray   # [N] bool
+    z_ant: float
 
 
 @dataclass

@@ -26,7 +26,7 @@ from . import cir
 from .api import ChannelResult, LinkChannel
 from .clusters import cluster_labels
 from .errors import ChannelInputError
-from .scatterers import FEAT_N, _fallback_cells
+from .scatterers import BLOCK, DYNAMIC, FEAT_N, LABEL_N, STATIC, UNKNOWN, _SUB_A, _SUB_B, _fallback_cells
 
 _MIX = np.uint64(0x9E3779B97F4A7C15)
 
@@ -76,17 +76,68 @@ def update_links(items) -> list:
 def _update_round(items) -> list:
     out = [None] * len(items)
     live, frames = [], []
+    starts = []
     for i, (ch, args) in enumerate(items):
         try:
-            frames.append(ch._frame(*args, track=False))
+            starts.append(ch._start(*args))
         except ChannelInputError as exc:   # that link's input only; its state is untouched
             out[i] = exc
             continue
         live.append(i)
+    if live:
+        classes = _classify(starts, items[live[0]][0].params.h_th_m)
+        frames = [items[i][0]._finish(st, cls, z, track=False) for i, st, (cls, z) in zip(live, starts, classes)]
     _track([items[i][0].tracker for i in live], frames)
     if live:
         for i, r in zip(live, _paths([items[i][0] for i in live], frames)):
             out[i] = r
+    return out
+
+
+def _classify(sts, h_th) -> list:
+    """scatterers.classify of every link's scatterers at once: (class, height) per link."""
+    n = np.array([st.xy.shape[0] for st in sts], np.int64)
+    out = [(np.full(0, UNKNOWN, np.uint8), np.full(0, max(st.z_ant, 0.1))) for st in sts]
+    w = np.flatnonzero(n > 0)
+    if not w.size:
+        return out
+    seg = np.repeat(np.arange(w.size), n[w])
+    xy = np.concatenate([sts[l].xy for l in w])
+    cells = np.concatenate([sts[l].cells for l in w])
+    z_ant = np.array([sts[l].z_ant for l in w])[seg]
+    cls = np.full(xy.shape[0], UNKNOWN, np.uint8)
+    z = np.maximum(z_ant, 0.1)
+    occ = np.stack([sts[l].fmaps[0] for l in w]) > 0
+    block_occ = occ.reshape(w.size, LABEL_N, BLOCK, LABEL_N, BLOCK).any(axis=(2, 4)).reshape(w.size, -1)
+    known = block_occ[seg, cells]
+    if known.any():
+        box = np.array([sts[l].box for l in w])
+        fx = ((box[:, 2] - box[:, 0]) / FEAT_N)[seg]
+        fy = ((box[:, 3] - box[:, 1]) / FEAT_N)[seg]
+        a = np.minimum(np.maximum(((xy[:, 0] - box[seg, 0]) / fx).astype(np.int64), 0), FEAT_N - 1)
+        b = np.minimum(np.maximum(((xy[:, 1] - box[seg, 1]) / fy).astype(np.int64), 0), FEAT_N - 1)
+        empty_here = known & ~occ[seg, a, b]
+        if empty_here.any():
+            # nearest occupied feature cell of the same 8x8 block
+            e = np.flatnonzero(empty_here)
+            bi = (a[e] // BLOCK) * BLOCK
+            bj = (b[e] // BLOCK) * BLOCK
+            ga = bi[:, None] + _SUB_A[None, :]
+            gb = bj[:, None] + _SUB_B[None, :]
+            da = (ga - a[e, None]) * fx[e, None]
+            db = (gb - b[e, None]) * fy[e, None]
+            d2 = np.where(occ[seg[e, None], ga, gb], da * da + db * db, np.inf)
+            k = d2.argmin(axis=1)
+            rows = np.arange(e.size)
+            a, b = a.copy(), b.copy()
+            a[e] = ga[rows, k]
+            b[e] = gb[rows, k]
+        h = np.stack([sts[l].fmaps[1] for l in w])[seg, a, b].astype(np.float64)
+        cls[known] = np.where(h[known] < h_th, DYNAMIC, STATIC)
+        z[known] = np.maximum(np.minimum(h[known], z_ant[known]), 0.1)
+    bounds = _excl_cumsum(n[w])
+    for j, l in enumerate(w):
+        out[l] = (cls[bounds[j]:bounds[j + 1]].copy(), z[bounds[j]:bounds[j + 1]].copy())
     return out
 
 
