@@ -95,47 +95,51 @@ def _update_round(items) -> list:
 
 
 def _classify(sts, h_th) -> list:
-    """scatterers.classify of every link's scatterers at once: (class, height) per link."""
+    """scatterers.classify of every link's scatterers at once: (class, height) per link. Per link only
+    two gathers from its maps: per scatterer the 8x8 block of its label cell (is it known), its
+    feature cell, and the 8x8 block of that cell (its nearest occupied cell when it is empty)."""
     n = np.array([st.xy.shape[0] for st in sts], np.int64)
     out = [(np.full(0, UNKNOWN, np.uint8), np.full(0, max(st.z_ant, 0.1))) for st in sts]
     w = np.flatnonzero(n > 0)
     if not w.size:
         return out
+    bounds = _excl_cumsum(n[w])
     seg = np.repeat(np.arange(w.size), n[w])
     xy = np.concatenate([sts[l].xy for l in w])
     cells = np.concatenate([sts[l].cells for l in w])
     z_ant = np.array([sts[l].z_ant for l in w])[seg]
+    box = np.array([sts[l].box for l in w])
+    fx = ((box[:, 2] - box[:, 0]) / FEAT_N)[seg]
+    fy = ((box[:, 3] - box[:, 1]) / FEAT_N)[seg]
+    a = np.minimum(np.maximum(((xy[:, 0] - box[seg, 0]) / fx).astype(np.int64), 0), FEAT_N - 1)
+    b = np.minimum(np.maximum(((xy[:, 1] - box[seg, 1]) / fy).astype(np.int64), 0), FEAT_N - 1)
+    li, lj = (cells // LABEL_N) * BLOCK, (cells % LABEL_N) * BLOCK
+    bi, bj = (a // BLOCK) * BLOCK, (b // BLOCK) * BLOCK
+    ga, gb = bi[:, None] + _SUB_A[None, :], bj[:, None] + _SUB_B[None, :]
+    idx = np.concatenate([(li[:, None] + _SUB_A) * FEAT_N + (lj[:, None] + _SUB_B), (a * FEAT_N + b)[:, None],
+                          ga * FEAT_N + gb], 1)
+    D = np.empty(idx.shape, np.float32)
+    H = np.empty(idx.shape, np.float32)
+    for j, l in enumerate(w):
+        f = sts[l].fmaps
+        s = slice(bounds[j], bounds[j + 1])
+        D[s] = f[0].reshape(-1)[idx[s]]
+        H[s] = f[1].reshape(-1)[idx[s]]
+    nb = BLOCK * BLOCK
+    known = (D[:, :nb] > 0).any(axis=1)
     cls = np.full(xy.shape[0], UNKNOWN, np.uint8)
     z = np.maximum(z_ant, 0.1)
-    occ = np.stack([sts[l].fmaps[0] for l in w]) > 0
-    block_occ = occ.reshape(w.size, LABEL_N, BLOCK, LABEL_N, BLOCK).any(axis=(2, 4)).reshape(w.size, -1)
-    known = block_occ[seg, cells]
     if known.any():
-        box = np.array([sts[l].box for l in w])
-        fx = ((box[:, 2] - box[:, 0]) / FEAT_N)[seg]
-        fy = ((box[:, 3] - box[:, 1]) / FEAT_N)[seg]
-        a = np.minimum(np.maximum(((xy[:, 0] - box[seg, 0]) / fx).astype(np.int64), 0), FEAT_N - 1)
-        b = np.minimum(np.maximum(((xy[:, 1] - box[seg, 1]) / fy).astype(np.int64), 0), FEAT_N - 1)
-        empty_here = known & ~occ[seg, a, b]
-        if empty_here.any():
+        h = H[:, nb].astype(np.float64)
+        e = np.flatnonzero(known & ~(D[:, nb] > 0))
+        if e.size:
             # nearest occupied feature cell of the same 8x8 block
-            e = np.flatnonzero(empty_here)
-            bi = (a[e] // BLOCK) * BLOCK
-            bj = (b[e] // BLOCK) * BLOCK
-            ga = bi[:, None] + _SUB_A[None, :]
-            gb = bj[:, None] + _SUB_B[None, :]
-            da = (ga - a[e, None]) * fx[e, None]
-            db = (gb - b[e, None]) * fy[e, None]
-            d2 = np.where(occ[seg[e, None], ga, gb], da * da + db * db, np.inf)
-            k = d2.argmin(axis=1)
-            rows = np.arange(e.size)
-            a, b = a.copy(), b.copy()
-            a[e] = ga[rows, k]
-            b[e] = gb[rows, k]
-        h = np.stack([sts[l].fmaps[1] for l in w])[seg, a, b].astype(np.float64)
+            da = (ga[e] - a[e, None]) * fx[e, None]
+            db = (gb[e] - b[e, None]) * fy[e, None]
+            d2 = np.where(D[e, nb + 1:] > 0, da * da + db * db, np.inf)
+            h[e] = H[e, nb + 1 + d2.argmin(axis=1)]
         cls[known] = np.where(h[known] < h_th, DYNAMIC, STATIC)
         z[known] = np.maximum(np.minimum(h[known], z_ant[known]), 0.1)
-    bounds = _excl_cumsum(n[w])
     for j, l in enumerate(w):
         out[l] = (cls[bounds[j]:bounds[j + 1]].copy(), z[bounds[j]:bounds[j + 1]].copy())
     return out
