@@ -26,8 +26,11 @@ def process_scans(scans, links, model=None, vtd="high"):
     for stamp in sorted(frames):
         for v, s in sorted(frames[stamp].items()):
             yield f"/{v}/lidar", s
-        for m in pipe.run(frames[stamp], stamp):
-            state, scat = bank.update(m)
+        maps = pipe.run(frames[stamp], stamp)
+        for m, r in zip(maps, bank.update_many(maps)):   # the frame's links in one batch, as the node
+            if isinstance(r, Exception):
+                raise r
+            state, scat = r
             yield f"/links/{m.link}/density", m
             yield f"/links/{m.link}/scatterers", scat
             yield f"/links/{m.link}/channel", state

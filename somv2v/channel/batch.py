@@ -386,7 +386,7 @@ def _velocity_at(trackers, xy, qlink, gates, fallback):
     d = np.sqrt(dx * dx + dy * dy)
     dmin = np.minimum.reduceat(d, rs[:-1])
     hit = np.flatnonzero(d == dmin[rows])
-    first = hit[np.r_[True, rows[hit[1:]] != rows[hit[:-1]]]]   # the first nearest track of each query
+    first = hit[np.concatenate([[True], rows[hit[1:]] != rows[hit[:-1]]])]   # the first nearest track of each query
     ok = dmin <= gates[qlink[q]]
     out[q[ok], :2] = v[cols[first[ok]]]
     out[q[ok], 2] = 0.0
