@@ -167,3 +167,27 @@ def test_the_node_bank_batches_and_skips_only_the_bad_link(frames):
             s, sc = one.update(m)
             assert np.array_equal(s.delay_s, r[0].delay_s) and np.array_equal(s.gain, r[0].gain)
             assert np.array_equal(sc.scatterers, r[1].scatterers) and s.summary == r[0].summary
+
+
+def test_the_gate_skips_a_bad_map_of_one_link_and_batches_the_others(frames):
+    """The node's boundary (MapGate.process_many, all maps of a poll in one batch): a map with a NaN
+    density is counted and skipped, the other 17 links get exactly what map-by-map processing gives."""
+    import copy
+
+    import msgs
+    from nodes.channel import ChannelBank, MapGate
+    p = ChannelParams.load("high", None)
+    one, many = MapGate(ChannelBank(p), {}), MapGate(ChannelBank(p), {})
+    for k, maps in enumerate(frames[:4]):
+        maps = [msgs.decode(msgs.encode(m)) for m in maps]
+        if k == 2:
+            maps[5] = copy.deepcopy(maps[5])
+            maps[5].density[3, 3] = np.nan
+        items = [(f"/links/{m.link}/density", m) for m in maps]
+        got = many.process_many(items)
+        want = [r for t, m in items for r in one.process(t, m)]
+        assert len(got) == len(want) == (17 if k == 2 else 18)
+        for (s1, c1), (s2, c2) in zip(want, got):
+            assert s1.link == s2.link and np.array_equal(s1.delay_s, s2.delay_s) and np.array_equal(s1.gain, s2.gain)
+            assert s1.summary == s2.summary and np.array_equal(c1.scatterers, c2.scatterers)
+    assert many.counters["rejected"] == one.counters["rejected"] == 1
