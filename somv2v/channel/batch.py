@@ -200,9 +200,15 @@ def _paths(chans: list[LinkChannel], frs: list) -> list[ChannelResult]:
     present[:, 0] = [not f.gr_blocked for f in frs]
     labs = [None] * L
     if N:
-        pos = np.concatenate([ch.pos[i] for ch, i in zip(chans, idxs)])
-        g = np.concatenate([f.grp[i] for f, i in zip(frs, idxs)])
-        pid = np.concatenate([ch.ids[i] for ch, i in zip(chans, idxs)])
+        # every scatterer is grouped unless unknown ones are left out: then no gather is needed
+        whole = [i.size == f.grp.size for f, i in zip(frs, idxs)]
+
+        def gather(name):
+            return np.concatenate([getattr(ch, name) if w else getattr(ch, name)[i]
+                                   for ch, i, w in zip(chans, idxs, whole)])
+        pos = gather("pos")
+        g = np.concatenate([f.grp if w else f.grp[i] for f, i, w in zip(frs, idxs, whole)])
+        pid = gather("ids")
         # one DBSCAN for both classes of a link: the classes are moved 1e7 m apart as per link
         xy = pos[:, :2].copy()
         xy[:, 0] += 1e7 * g
@@ -229,8 +235,8 @@ def _paths(chans: list[LinkChannel], frs: list) -> list[ChannelResult]:
             labs[l] = lab[s0:s1]
         a, b, pr, plink = _twin_paths(pos, pid, G, clink, K, cgrp, TX, RX, seeds, L)
         pg = g[pr]
-        u_v = np.concatenate([ch.u_v[i] for ch, i in zip(chans, idxs)])
-        rho = np.concatenate([ch.rho_n[i] for ch, i in zip(chans, idxs)])
+        u_v = gather("u_v")
+        rho = gather("rho_n")
         tau_v = np.where(a == b, 0.0, p.tau_virtual_mean_s * u_v[pr])
         tau, fd = cir.nlos(TX[plink], RX[plink], VT[plink], VR[plink], pos[a], pos[b], vel[a], vel[b], tau_v, lam)
         tau, fd = _causal(tau, fd, TAUL[plink], FL[plink])
@@ -243,8 +249,8 @@ def _paths(chans: list[LinkChannel], frs: list) -> list[ChannelResult]:
         present[:, 1:] = tot.reshape(L, 2) > 0
         rel = pw / np.where(tot[cls_of] > 0, tot[cls_of], 1.0)
         kind_n = np.where(pg == 1, cir.KIND_DYNAMIC, cir.KIND_STATIC).astype(np.uint8)
-        ph_n = np.concatenate([ch.phase0[i] for ch, i in zip(chans, idxs)])[pr]
-        born_n = np.concatenate([ch.born[i] for ch, i in zip(chans, idxs)])[pr]
+        ph_n = gather("phase0")[pr]
+        born_n = gather("born")[pr]
     else:
         plink = pg = np.zeros(0, np.int64)
         rel = tau = fd = ph_n = born_n = np.zeros(0)
