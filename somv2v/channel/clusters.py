@@ -145,17 +145,19 @@ class BlobTracker:
         if dt is None or not (0 < dt <= 1.0):
             self._tracks = []
         tracks = self._tracks
-        assign = np.full(cen.shape[0], -1)
+        assign = [-1] * cen.shape[0]
         if tracks and cen.shape[0]:
             last = np.array([tr["pts"][-1][1:] for tr in tracks])
             dd = cen[:, None, :] - last[None, :, :]
             d = np.sqrt((dd * dd).sum(axis=2))
             gate = self.v_max * dt + max(fx, fy)
             used = set()
-            for flat in np.argsort(d, axis=None):
-                i, j = divmod(int(flat), d.shape[1])
-                if d[i, j] > gate:
+            # greedy, nearest first; plain Python values (the same floats) are cheaper to walk than numpy's
+            dl, ncol = d.ravel().tolist(), d.shape[1]
+            for flat in np.argsort(d, axis=None).tolist():
+                if dl[flat] > gate:
                     break
+                i, j = divmod(flat, ncol)
                 if assign[i] >= 0 or j in used:
                     continue
                 assign[i] = j
@@ -163,6 +165,7 @@ class BlobTracker:
         new_tracks = []
         vel = np.zeros_like(cen)
         tracked = np.zeros(cen.shape[0], bool)
+        rows, vals = [], []
         cl = cen.tolist()
         for i, c in enumerate(cl):
             if assign[i] >= 0:
@@ -185,9 +188,11 @@ class BlobTracker:
             if n_ >= self.min_frames:
                 den = n_ * stt - st * st
                 if den > 1e-12:
-                    vel[i, 0] = (n_ * stx - st * sx) / den
-                    vel[i, 1] = (n_ * tr["ty"] - st * sy) / den
-                    tracked[i] = True
+                    rows.append(i)
+                    vals.append(((n_ * stx - st * sx) / den, (n_ * tr["ty"] - st * sy) / den))
+        if rows:
+            vel[rows] = vals
+            tracked[rows] = True
         self._tracks = new_tracks
         self._t = t
         self.centroids, self.velocities, self.tracked = cen, vel, tracked
