@@ -191,3 +191,22 @@ def test_the_gate_skips_a_bad_map_of_one_link_and_batches_the_others(frames):
             assert s1.link == s2.link and np.array_equal(s1.delay_s, s2.delay_s) and np.array_equal(s1.gain, s2.gain)
             assert s1.summary == s2.summary and np.array_equal(c1.scatterers, c2.scatterers)
     assert many.counters["rejected"] == one.counters["rejected"] == 1
+
+
+def test_the_vectorised_los_and_ground_equal_cir_on_random_geometry():
+    """The batch's LoS / ground-reflection geometry (one numpy pass for all links) equals cir.los and
+    cir.ground bit for bit, antennas below the ground clamp and coincident antennas included."""
+    from types import SimpleNamespace
+
+    from somv2v.channel import cir
+    from somv2v.channel.batch import _los_ground
+    rng = np.random.default_rng(0)
+    lam = 299_792_458.0 / 28e9
+    sts = [SimpleNamespace(tx=rng.normal(0, 50, 3) * [1, 1, 0.05], rx=rng.normal(0, 50, 3) * [1, 1, 0.05],
+                           vt=rng.normal(0, 10, 3), vr=rng.normal(0, 10, 3)) for _ in range(3000)]
+    sts[0].rx = sts[0].tx.copy()
+    los, ground = _los_ground(sts, lam)
+    for st, lo, gr in zip(sts, los, ground):
+        assert tuple(cir.los(st.tx, st.rx, st.vt, st.vr, lam)) == lo
+        tau, fd, g = cir.ground(st.tx, st.rx, st.vt, st.vr, lam)
+        assert (tau, fd) == gr[:2] and np.array_equal(g, gr[2])

@@ -213,8 +213,9 @@ class LinkChannel:
         xy, cells, persist = self._positions(t, counts, box, fmaps)
         return _Start(t, box, fmaps, tx, rx, vt, vr, xy, cells, persist, 0.5 * (tx[2] + rx[2]))
 
-    def _finish(self, st: "_Start", cls, z, track=True) -> "_Frame":
-        """Store the classified scatterers, track the LiDAR blobs, test the LoS and ground legs."""
+    def _finish(self, st: "_Start", cls, z, track=True, los=None, ground=None) -> "_Frame":
+        """Store the classified scatterers, track the LiDAR blobs, test the LoS and ground legs
+        (los, ground: cir.los / cir.ground of this frame when the caller has them already)."""
         p = self.params
         persist = st.persist
         if persist.any():
@@ -228,16 +229,16 @@ class LinkChannel:
             self.tracker.update(st.t, st.fmaps, st.box)
         self._t = st.t
         blocked = bool(p.los_blockage and los_blocked(st.fmaps, st.box, st.tx, st.rx))
-        return self._geometry(st.t, st.box, st.tx, st.rx, st.vt, st.vr, blocked, st.fmaps)
+        return self._geometry(st.t, st.box, st.tx, st.rx, st.vt, st.vr, blocked, st.fmaps, los, ground)
 
-    def _geometry(self, t, box, tx, rx, vt, vr, blocked=False, fmaps=None) -> "_Frame":
+    def _geometry(self, t, box, tx, rx, vt, vr, blocked=False, fmaps=None, los=None, ground=None) -> "_Frame":
         """The scalars of a frame: LoS and ground paths, the ground legs' blockage, DBSCAN's eps and
         the scatterers' groups (0 static and unknown if so configured, 1 dynamic, -1 left out)."""
         p = self.params
         dx, dy = cell_size(box)
         grp = np.where(self.cls == DYNAMIC, 1, np.where((self.cls == STATIC) | p.unknown_as_static, 0, -1))
-        tau_l, f_l, dist = cir.los(tx, rx, vt, vr, self.lam)
-        tau_g, f_g, g_pt = cir.ground(tx, rx, vt, vr, self.lam)
+        tau_l, f_l, dist = cir.los(tx, rx, vt, vr, self.lam) if los is None else los
+        tau_g, f_g, g_pt = cir.ground(tx, rx, vt, vr, self.lam) if ground is None else ground
         gr_blocked = bool(p.los_blockage and fmaps is not None and ground_blocked(fmaps, box, tx, rx, g_pt))
         return _Frame(t, box, tx, rx, vt, vr, blocked, fmaps, dx, dy, p.dbscan_eps_cells * max(dx, dy), grp,
                       tau_l, f_l, dist, p.k_factor_at(dist), tau_g, f_g, gr_blocked)

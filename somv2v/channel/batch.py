@@ -22,6 +22,8 @@ per link), and the scalar steps are the per-link code. So the results are bit-id
 from __future__ import annotations
 
 import numpy as np
+from somv2v import C
+
 from . import cir
 from .api import ChannelResult, LinkChannel
 from .clusters import cluster_labels
@@ -86,12 +88,39 @@ def _update_round(items) -> list:
         live.append(i)
     if live:
         classes = _classify(starts, items[live[0]][0].params.h_th_m)
-        frames = [items[i][0]._finish(st, cls, z, track=False) for i, st, (cls, z) in zip(live, starts, classes)]
+        los, ground = _los_ground(starts, items[live[0]][0].lam)
+        frames = [items[i][0]._finish(st, cls, z, False, lo, gr)
+                  for i, st, (cls, z), lo, gr in zip(live, starts, classes, los, ground)]
     _track([items[i][0].tracker for i in live], frames)
     if live:
         for i, r in zip(live, _paths([items[i][0] for i in live], frames)):
             out[i] = r
     return out
+
+
+def _los_ground(sts, lam):
+    """cir.los and cir.ground of every link at once: the same operations in the same order (cir's
+    plain-float forms), as Python floats; the ground point as an array."""
+    tx, rx = np.array([st.tx for st in sts]), np.array([st.rx for st in sts])
+    vt, vr = np.array([st.vt for st in sts]), np.array([st.vr for st in sts])
+    d = rx - tx
+    v = vt - vr
+    dist = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+    proj = (d[:, 0] * v[:, 0] + d[:, 1] * v[:, 1] + d[:, 2] * v[:, 2]) / np.maximum(dist, 1e-9)
+    zt, zr = np.maximum(tx[:, 2], 1e-3), np.maximum(rx[:, 2], 1e-3)
+    s = zt / (zt + zr)
+    g = np.zeros_like(tx)
+    g[:, 0] = tx[:, 0] + (rx[:, 0] - tx[:, 0]) * s
+    g[:, 1] = tx[:, 1] + (rx[:, 1] - tx[:, 1]) * s
+    ends = []
+    for a, va in ((tx, vt), (rx, vr)):
+        e = np.stack([g[:, 0] - a[:, 0], g[:, 1] - a[:, 1], -a[:, 2]], 1)
+        n = np.sqrt(e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1] + e[:, 2] * e[:, 2])
+        ends.append(((e[:, 0] * va[:, 0] + e[:, 1] * va[:, 1] + e[:, 2] * va[:, 2]) / np.maximum(n, 1e-9), n))
+    (ft, lt), (fr, lr) = ends
+    los = zip((dist / C).tolist(), (proj / lam).tolist(), dist.tolist())
+    ground = zip(((lt + lr) / C).tolist(), ((ft + fr) / lam).tolist(), g)
+    return list(los), list(ground)
 
 
 def _classify(sts, h_th) -> list:
