@@ -179,16 +179,20 @@ class MapGate:
 
 
 def warm_up(cparams) -> None:
-    """One throwaway update before data arrives: the first call pays imports and first-use setup."""
+    """Throwaway updates before data arrives, on the node's path (a batch of two links): the first call
+    pays imports and first-use setup."""
     from msgs import examples
     bank = ChannelBank(cparams)
     for seq in range(2):
-        m = examples.scatterer_map("WarmA-WarmB", seq=seq)
-        m.tx_pose[:], m.rx_pose[:] = [-20.0, 0.0, 1.8, 0.0], [20.0, 0.0, 1.8, 0.0]
-        # a realistic density (a few scatterers per link, as ScaR predicts): the example's ~1000 made the
-        # warm-up's clustering cost 0.7 s, which a respawned node paid before its first frame
-        m.density = m.density * np.float32(0.01)
-        bank.update(m)
+        maps = []
+        for link, tx, rx in (("WarmA-WarmB", -20.0, 20.0), ("WarmB-WarmA", 20.0, -20.0)):
+            m = examples.scatterer_map(link, seq=seq)
+            m.tx_pose[:], m.rx_pose[:] = [tx, 0.0, 1.8, 0.0], [rx, 0.0, 1.8, 0.0]
+            # a realistic density (a few scatterers per link, as ScaR predicts): the example's ~1000 made
+            # the warm-up's clustering cost 0.7 s, which a respawned node paid before its first frame
+            m.density = m.density * np.float32(0.01)
+            maps.append(m)
+        bank.update_many(maps)
 
 
 def _asked_topic(remaps: dict, topic: str) -> str:
