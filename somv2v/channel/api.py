@@ -273,7 +273,7 @@ class LinkChannel:
     def _paths(self, fr: "_Frame") -> ChannelResult:
         p = self.params
         lam = self.lam
-        t, box, tx, rx, vt, vr, blocked, fmaps = fr.t, fr.box, fr.tx, fr.rx, fr.vt, fr.vr, fr.blocked, fr.fmaps
+        box, tx, rx, vt, vr, blocked, fmaps = fr.box, fr.tx, fr.rx, fr.vt, fr.vr, fr.blocked, fr.fmaps
         dx, dy, eps, grp = fr.dx, fr.dy, fr.eps, fr.grp
         tau_l, f_l, dist, tau_g, f_g, gr_blocked = fr.tau_l, fr.f_l, fr.dist, fr.tau_g, fr.f_g, fr.gr_blocked
         clus = np.full(self.pos.shape[0], -1, np.int32)

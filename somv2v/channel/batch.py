@@ -7,12 +7,14 @@
 Why: a link has a few scatterers and ~10 paths, so ``LinkChannel.update`` is ~150 small numpy calls,
 ~0.75 ms of Python per link and frame, none of them dominant. Here each step runs once for all links.
 
-What stays per link (``LinkChannel._frame``, the same code as the per-link model): the input checks,
-the scatterers' births and deaths with the draws from the link's own ``rng`` (``pair_seed``), the
-classification, the LiDAR blob tracker, the LoS and ground-leg blockage; then the fallback cells of a
-class left empty, the component weights and the summary. What runs once for all links: DBSCAN (pairs
-only inside a link), cluster centroids and tracked velocities, twin clusters and their paths, delays,
-Dopplers, powers and their normalisation, the fallback paths, phases and gains.
+What stays per link (``LinkChannel._start`` / ``_finish``, the same code as the per-link model): the
+input checks, the scatterers' births and deaths with the draws from the link's own ``rng``
+(``pair_seed``), the LiDAR blob tracker (shared by the two directions of a pair while their states and
+maps are equal), the LoS and ground-leg blockage; then the fallback cells of a class left empty, the
+component weights and the summary. What runs once for all links: the classification, the LoS and
+ground geometry, DBSCAN (pairs only inside a link), cluster centroids and tracked velocities, twin
+clusters and their paths, delays, Dopplers, powers and their normalisation, the fallback paths,
+phases and gains.
 
 Equality with the per-link model: every vectorised step does the per-link arithmetic element by
 element in the same order, the normalising sums are ``np.bincount`` (sequential in path order, as
@@ -22,6 +24,7 @@ per link), and the scalar steps are the per-link code. So the results are bit-id
 from __future__ import annotations
 
 import numpy as np
+
 from somv2v import C
 
 from . import cir
@@ -76,9 +79,9 @@ def update_links(items) -> list:
 
 
 def _update_round(items) -> list:
+    """One round: every channel at most once, all with the same parameters."""
     out = [None] * len(items)
-    live, frames = [], []
-    starts = []
+    live, frames, starts = [], [], []
     for i, (ch, args) in enumerate(items):
         try:
             starts.append(ch._start(*args))
