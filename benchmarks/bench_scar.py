@@ -23,7 +23,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=30)
-    ap.add_argument("--variants", default="paper,w4,w8,w4-d10,w8-d10")
+    ap.add_argument("--variants", default="paper,w4,w8,w4-d10,w8-d10,w8-d10-skip")
     ap.add_argument("--model", action="append", default=[], help="NAME=PATH: time this ONNX file as NAME")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()

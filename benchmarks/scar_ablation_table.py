@@ -59,11 +59,16 @@ ROWS = {
     "r4-select-p_reg": "selection: --select p_reg (pooled validation split)",
     "r4-select-heldout_p_reg": "selection: --select heldout_p_reg (held-out val scenes)",
 }
-CONTEXT = {  # full-budget runs of the previous session (8 epochs): scale, not ablation rows; (val, test, roc)
+CONTEXT = {  # full-budget runs (8 epochs): scale, not ablation rows; (val, test, roc)
     "A (8 epochs, shipped)": ("docs/scar/multiscene/A-data-only_val_eval.json", "somv2v/data/scar_default_eval.json",
                               "docs/scar/multiscene/A-data-only_roc.json"),
     "B (8 epochs, all options)": ("docs/scar/multiscene/B-options_val_eval.json",
                                   "docs/scar/multiscene/B-options_test_eval.json", "docs/scar/multiscene/B-options_roc.json"),
+    "skip (8 epochs: A + --variant w8-d10-skip)": ("docs/scar/skip/skip-8_val.json", "docs/scar/skip/skip-8_test.json",
+                                                 "docs/scar/skip/skip-8_roc.json"),
+    "skip + occ-count + specular (8 epochs)": ("docs/scar/skip/skip-occ-spec-8_val.json",
+                                               "docs/scar/skip/skip-occ-spec-8_test.json",
+                                               "docs/scar/skip/skip-occ-spec-8_roc.json"),
 }
 
 
@@ -92,6 +97,11 @@ def _hml(f, key, d=1):
     return " / ".join(f"{100 * f[v][key]:.{d}f}" for v in VTDS)
 
 
+def _auc(f) -> str:
+    """ROC AUC of the per-cell scores, h / m / l (threshold-free: rows at any false-alarm rate compare)."""
+    return "-" if not np.isfinite(mean(f, "auc")) else " / ".join(f"{f[v]['auc']:.3f}" for v in VTDS)
+
+
 def mean(f, key):
     return float(np.mean([f[v][key] for v in VTDS]))
 
@@ -104,7 +114,8 @@ def roc_figures(d: Path, name: str, meta: dict) -> dict | None:
     if not p.exists():
         return None
     r = json.loads(p.read_text())
-    return {sp: {v: r["splits"][sp][v]["at_fa"]["0.01"]["recall"] for v in VTDS} for sp in r["splits"]}
+    return {sp: {v: (r["splits"][sp][v]["at_fa"]["0.01"]["recall"], r["splits"][sp][v]["auc"]) for v in VTDS}
+            for sp in r["splits"]}
 
 
 def load_rows(d: Path) -> dict:
@@ -118,15 +129,16 @@ def load_rows(d: Path) -> dict:
             roc = roc_figures(d, name, meta)
             for sp in ("val", "test"):
                 for vtd in VTDS:
-                    rows[name][sp][vtd]["recall_at_fa1"] = roc[sp][vtd] if roc and sp in roc else float("nan")
+                    rows[name][sp][vtd]["recall_at_fa1"], rows[name][sp][vtd]["auc"] = (
+                        roc[sp][vtd] if roc and sp in roc else (float("nan"), float("nan")))
     return rows
 
 
 def table(rows: dict, split: str, ref: dict | None, spread: dict | None) -> list[str]:
     """``spread``: {metric: seed-to-seed difference of the reference's mean}, marks what lies within it."""
-    out = [f"| row | change | P_reg h / m / l | P_reg moving | Δ mean P_reg vs r0 | recall h / m / l | "
-           f"FA h / m / l | P_cla h / m / l (all-zero) | recall at FA 1 % | Δ mean vs r0 |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    out = ["| row | change | P_reg h / m / l | P_reg moving | Δ mean P_reg vs r0 | recall h / m / l | "
+           "FA h / m / l | P_cla h / m / l (all-zero) | recall at FA 1 % | Δ mean vs r0 | ROC AUC h / m / l |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, r in rows.items():
         f = r[split]
         delta = "" if ref is None or name == REF else f"{100 * (mean(f, 'p_reg') - mean(ref[split], 'p_reg')):+.1f}"
@@ -141,7 +153,7 @@ def table(rows: dict, split: str, ref: dict | None, spread: dict | None) -> list
                 d1 += " (within seed spread)"
         out.append(f"| {name} | {ROWS.get(name, r['meta'].get('options', ''))} | {_hml(f, 'p_reg')} | "
                    f"{_hml(f, 'p_reg_moving')} | {delta} | {_hml(f, 'recall')} | {_hml(f, 'fa')} | "
-                   f"{_hml(f, 'p_cla')} ({_hml(f, 'p_cla_zero')}) | {r1} | {d1} |")
+                   f"{_hml(f, 'p_cla')} ({_hml(f, 'p_cla_zero')}) | {r1} | {d1} | {_auc(f)} |")
     return out
 
 
@@ -154,7 +166,8 @@ def context_rows(root: Path) -> dict:
             rf = roc_figures((root / roc).parent, (root / roc).name[:-9], {})
             for sp in ("val", "test"):
                 for vtd in VTDS:
-                    out[name][sp][vtd]["recall_at_fa1"] = rf[sp][vtd] if rf else float("nan")
+                    out[name][sp][vtd]["recall_at_fa1"], out[name][sp][vtd]["auc"] = (
+                        rf[sp][vtd] if rf else (float("nan"), float("nan")))
     return out
 
 

@@ -124,3 +124,29 @@ def test_layers_need_points():
     from somv2v.scar.features import extra_layers
     with pytest.raises(SomError, match="need the LiDAR points"):
         extra_layers(np.zeros((G, G)), BOX, TX, RX, ("specular2",), None)
+
+
+def test_compiled_surface_sums_and_surface_cells_only_equal_the_whole_grid_numpy(monkeypatch):
+    """The compiled one-pass sums equal np.bincount's, and the first-order residual computed on the
+    surface cells only equals the whole-grid formula, bit for bit."""
+    from somv2v.scar.features import _cell_centres
+    rng = np.random.default_rng(5)
+    pts = np.r_[corner(5), np.c_[rng.uniform(-1, 41, 3000), rng.uniform(-1, 41, 3000), rng.uniform(0, 5, 3000)]]
+    pts = np.r_[pts, [[41.0, 41.0, 1.0], [-1.0, 20.0, 1.0]]].astype(np.float32)  # the box's edges
+    if not specular.warm_up():
+        pytest.skip("numba not installed")
+    compiled = specular.surface_stats(pts, BOX, G)
+    monkeypatch.setattr(specular, "AVAILABLE", False)
+    numpy_path = specular.surface_stats(pts, BOX, G)
+    for a, b in zip(compiled, numpy_path):
+        np.testing.assert_array_equal(a, b)
+    n, _, _, theta = compiled
+    assert (n >= 3).sum() > 100
+    # the whole-grid formula (as the mirror layer had it)
+    gx, gy, _, _ = _cell_centres(BOX, G)
+    px, py = gx.ravel(), gy.ravel()
+    ut, ur = np.stack([TX[0] - px, TX[1] - py]), np.stack([RX[0] - px, RX[1] - py])
+    b = ut / np.maximum(np.hypot(*ut), 1e-9) + ur / np.maximum(np.hypot(*ur), 1e-9)
+    b /= np.maximum(np.hypot(*b), 1e-9)
+    ref = np.where(n >= 3, np.nan_to_num(np.abs(np.cos(theta) * b[0] + np.sin(theta) * b[1]), nan=1.0), 1.0)
+    np.testing.assert_array_equal(specular.first_order_residual(n, theta, BOX, TX, RX, G), ref.reshape(G, G))

@@ -23,8 +23,9 @@ Measured before adding them (held-out validation scenes, high VTD; /work notes o
 the share of label-positive cells with a first-order vertex is 23 %; a gradient-boosted
 classifier on per-cell counts of such scores reached AUC 0.95 where every SegNet row sat at 0.86.
 
-The second-order march is a loop, compiled by numba (nogil) once ``warm_up()`` has it; until
-then, and without numba, the same function runs as Python (same numbers, slower).
+The second-order march and the per-cell point sums are loops, compiled by numba (nogil) once
+``warm_up()`` has them; until then, and without numba, the march runs as Python and the sums as
+``np.bincount`` (the same numbers, slower).
 """
 from __future__ import annotations
 
@@ -41,34 +42,68 @@ _LOCK = threading.Lock()
 _BACKGROUND = False  # a node compiles in the background and uses Python meanwhile
 
 
+def _surface_sums(xs, ys, box, g, n, sx, sy, sxx, syy, sxy):
+    """One pass over the points: per-cell count and sums of x, y, x^2, y^2, xy (in point order,
+    as ``np.bincount`` adds them, so the sums are the same floats); ``cell_index``'s rule."""
+    kx = g / (box[2] - box[0])
+    ky = g / (box[3] - box[1])
+    for i in range(xs.shape[0]):
+        x, y = xs[i], ys[i]
+        ux = (x - box[0]) * kx
+        uy = (y - box[1]) * ky
+        if ux >= 0 and ux <= g and uy >= 0 and uy <= g:
+            ix = min(int(ux), g - 1)
+            iy = min(int(uy), g - 1)
+            c = ix * g + iy
+            n[c] += 1.0
+            sx[c] += x
+            sy[c] += y
+            sxx[c] += x * x
+            syy[c] += y * y
+            sxy[c] += x * y
+
+
 def surface_stats(points, box, g: int):
     """Per-cell point count, mean x, mean y and surface direction (rad) [g*g] of ``points``."""
-    from somv2v.scar.features import cell_index
     pts = np.asarray(points, np.float64).reshape(-1, 3)
-    ix, iy, inside = cell_index(pts[:, :2], box, g)
-    flat = (ix * g + iy)[inside]
-    x, y = pts[inside, 0], pts[inside, 1]
-    bc = lambda w=None: np.bincount(flat, weights=w, minlength=g * g)  # noqa: E731
-    n = bc()
+    box = np.asarray(box, np.float64)
+    if AVAILABLE:
+        n, sx, sy, sxx, syy, sxy = (np.zeros(g * g) for _ in range(6))
+        _surface_sums(np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]), box, g, n, sx, sy, sxx,
+                      syy, sxy)
+    else:
+        from somv2v.scar.features import cell_index
+        ix, iy, inside = cell_index(pts[:, :2], box, g)
+        flat = (ix * g + iy)[inside]
+        x, y = pts[inside, 0], pts[inside, 1]
+        bc = lambda w=None: np.bincount(flat, weights=w, minlength=g * g)  # noqa: E731
+        n, sx, sy, sxx, syy, sxy = bc(), bc(x), bc(y), bc(x * x), bc(y * y), bc(x * y)
     with np.errstate(invalid="ignore", divide="ignore"):
-        mx, my = bc(x) / n, bc(y) / n
-        cxx, cyy, cxy = bc(x * x) / n - mx**2, bc(y * y) / n - my**2, bc(x * y) / n - mx * my
+        mx, my = sx / n, sy / n
+        cxx, cyy, cxy = sxx / n - mx**2, syy / n - my**2, sxy / n - mx * my
     theta = 0.5 * np.arctan2(2 * cxy, cxx - cyy)  # direction of the surface in x-y
     return n, mx, my, theta
 
 
 def first_order_residual(n, theta, box, tx, rx, g: int) -> np.ndarray:
-    """|sin| of the angle between each cell's normal and the Tx/Rx bisector [g, g]; 1 where < 3 points."""
-    from somv2v.scar.features import _cell_centres
-    gx, gy, _, _ = _cell_centres(box, g)
-    px, py = gx.ravel(), gy.ravel()
+    """|sin| of the angle between each cell's normal and the Tx/Rx bisector [g, g]; 1 where < 3 points.
+
+    Computed on the surface cells only (a few hundred of 6400); element by element, so each
+    value is what the whole-grid computation gives."""
+    n = np.asarray(n).reshape(-1)
+    cells = np.flatnonzero(n >= MIN_POINTS)
+    cw, ch = (box[2] - box[0]) / g, (box[3] - box[1]) / g
+    px = (box[0] + (np.arange(g) + 0.5) * cw)[cells // g]  # as features._cell_centres
+    py = (box[1] + (np.arange(g) + 0.5) * ch)[cells % g]
+    th = np.asarray(theta).reshape(-1)[cells]
     ut = np.stack([tx[0] - px, tx[1] - py])
     ur = np.stack([rx[0] - px, rx[1] - py])
     b = ut / np.maximum(np.hypot(*ut), 1e-9) + ur / np.maximum(np.hypot(*ur), 1e-9)
     b /= np.maximum(np.hypot(*b), 1e-9)
     # the normal is perpendicular to the surface direction: |sin(normal, b)| = |cos(surface, b)|
-    res = np.abs(np.cos(theta) * b[0] + np.sin(theta) * b[1])
-    return np.where(n >= MIN_POINTS, np.nan_to_num(res, nan=1.0), 1.0).reshape(g, g)
+    out = np.ones(g * g)
+    out[cells] = np.nan_to_num(np.abs(np.cos(th) * b[0] + np.sin(th) * b[1]), nan=1.0)
+    return out.reshape(g, g)
 
 
 def _second_order(n, mx, my, theta, box, tx0, tx1, rx0, rx1, max_hits, min_points, out):
@@ -167,9 +202,12 @@ def warm_up(background: bool = False) -> bool:
 
 
 def _build(jit) -> None:
-    global AVAILABLE, _second_order
-    k = jit(_second_order)
+    global AVAILABLE, _second_order, _surface_sums
+    k, ss = jit(_second_order), jit(_surface_sums)
     z = np.zeros((4, 4))
-    k(z, z, z, z, np.array([0.0, 0.0, 4.0, 4.0]), 0.5, 0.5, 3.5, 3.5, 2, 3.0, np.ones((4, 4)))
-    _second_order = k
+    box = np.array([0.0, 0.0, 4.0, 4.0])
+    k(z, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 2, 3.0, np.ones((4, 4)))
+    a = [np.zeros(16) for _ in range(6)]
+    ss(np.array([1.0, 2.0]), np.array([1.0, 3.0]), box, 4, *a)
+    _second_order, _surface_sums = k, ss
     AVAILABLE = True
