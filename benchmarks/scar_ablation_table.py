@@ -56,19 +56,23 @@ ROWS = {
     "r10-skip": "architecture: --variant w8-d10-skip (the encoder's 10 x 10 features join the head)",
     "r10-skip-seed1": "architecture: as r10-skip, seed 1 (compare with r0-seed1)",
     "r11-skip-occ-specular": "architecture+head+inputs: w8-d10-skip, occ-count, specular,specular2,antennas,excess",
+    "r12-skip-specular": "architecture+inputs: w8-d10-skip, specular,specular2,antennas,excess (ReLU count head)",
+    "r11-skip-occ-specular-seed1": "as r11-skip-occ-specular, seed 1",
     "r4-select-p_reg": "selection: --select p_reg (pooled validation split)",
     "r4-select-heldout_p_reg": "selection: --select heldout_p_reg (held-out val scenes)",
 }
 CONTEXT = {  # full-budget runs (8 epochs): scale, not ablation rows; (val, test, roc)
-    "A (8 epochs, shipped)": ("docs/scar/multiscene/A-data-only_val_eval.json", "somv2v/data/scar_default_eval.json",
+    "A (8 epochs, shipped until 2026-12-15)": ("docs/scar/multiscene/A-data-only_val_eval.json", "docs/scar/multiscene/A-data-only_test_eval.json",
                               "docs/scar/multiscene/A-data-only_roc.json"),
     "B (8 epochs, all options)": ("docs/scar/multiscene/B-options_val_eval.json",
                                   "docs/scar/multiscene/B-options_test_eval.json", "docs/scar/multiscene/B-options_roc.json"),
     "skip (8 epochs: A + --variant w8-d10-skip)": ("docs/scar/skip/skip-8_val.json", "docs/scar/skip/skip-8_test.json",
                                                  "docs/scar/skip/skip-8_roc.json"),
-    "skip + occ-count + specular (8 epochs)": ("docs/scar/skip/skip-occ-spec-8_val.json",
-                                               "docs/scar/skip/skip-occ-spec-8_test.json",
-                                               "docs/scar/skip/skip-occ-spec-8_roc.json"),
+    "skip + specular (8 epochs: A + -skip + specular,specular2,antennas,excess)": (
+        "docs/scar/skip/skip-spec-8_val.json", "docs/scar/skip/skip-spec-8_test.json", "docs/scar/skip/skip-spec-8_roc.json"),
+    "skip + occ-count + specular (8 epochs, cut 0.45 for FA <= 2 % on held-out val)": (
+        "docs/scar/skip/skip-occ-spec-8_val.json", "docs/scar/skip/skip-occ-spec-8_test.json",
+        "docs/scar/skip/skip-occ-spec-8_roc.json"),
 }
 
 

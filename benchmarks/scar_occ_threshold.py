@@ -35,7 +35,8 @@ def main():
     import torch
 
     from somv2v.scar.data import ARRAYS, load_split, select
-    from somv2v.scar.features import label_cell_area
+    from somv2v.scar.augment import PointStore
+    from somv2v.scar.features import POINT_LAYERS, label_cell_area
     from somv2v.scar.metrics import scar_metrics
     from somv2v.scar.train import batched_outputs, load_checkpoint
     from somv2v.world.dataset import is_multiscene, read_scenes
@@ -54,7 +55,10 @@ def main():
     for vtd in args.vtd.split(","):
         va = load_split(root, [vtd], "val", keys=ARRAYS)
         va = select(va, np.isin(va["scene"], held))
-        both = batched_outputs(model, va, layers, lambda out: torch.stack([torch.sigmoid(out[:, 0]), out[:, 1]], 1).numpy())
+        # the shards hold no points: a layer that needs them gets the LiDAR regenerated
+        pts = PointStore.build(root, [vtd], va) if any(x in POINT_LAYERS for x in layers) else None
+        both = batched_outputs(model, va, layers, lambda out: torch.stack([torch.sigmoid(out[:, 0]), out[:, 1]], 1).numpy(),
+                               points=pts)
         per_vtd[vtd] = (va, both[:, 0], both[:, 1])
     rows = []
     for c in cuts:

@@ -28,6 +28,32 @@ def _dataset(ev: dict) -> str:
             f"{len(scenes)} scenes in the test split)")
 
 
+def _scene_kinds(ev: dict, roles: dict) -> list[str]:
+    """The test split per scene kind (crossroad, T-junction, straight), held-out and seen scenes apart
+    (``roles``: scene -> role, from the dataset's scenes.json)."""
+    import re
+    if not roles or not any(r.get("scenes") for r in ev["vtd"].values()):
+        return []
+    out = ["## Per scene kind", "",
+           "The test split grouped by the scene's kind (its name without the seed suffix): held-out = the scene "
+           "never trained or selected on, seen = the test blocks of the training scenes of that kind. Pooled "
+           "over the scenes' samples.", "",
+           "| VTD | kind | scenes | P_cla | all-zero P_cla | recall | false alarms | P_reg | samples |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for vtd, r in ev["vtd"].items():
+        groups = {}
+        for name, b in (r.get("scenes") or {}).items():
+            kind = re.sub(r"_s\d+$", "", name)
+            role = "seen" if roles.get(name) == "train" else "held-out"
+            groups.setdefault((kind, role), []).append(b)
+        for (kind, role), bs in sorted(groups.items()):
+            n = sum(b["model"]["samples"] for b in bs)
+            w = lambda key, who="model": sum(b[who][key] * b[who]["samples"] for b in bs) / max(n, 1)  # noqa: E731
+            out.append(f"| {vtd} | {kind} | {role} ({len(bs)}) | {100 * w('p_cla'):.1f} % | {100 * w('p_cla', 'all-zero'):.1f} % | "
+                       f"{100 * w('recall'):.1f} % | {100 * w('false_alarm'):.1f} % | {100 * w('p_reg'):.1f} % | {n} |")
+    return out + ["", "P_reg pooled here is sample-weighted over the scenes' own P_reg, not recomputed over their cells.", ""]
+
+
 def _layouts(ev: dict) -> list[str]:
     """Held-out layouts (never trained on) next to the seen ones, when the evaluation has them."""
     if not any(r.get("layouts") for r in ev["vtd"].values()):
@@ -73,6 +99,7 @@ def main():
     ap.add_argument("--bench", required=True)
     ap.add_argument("--history", required=True)
     ap.add_argument("--command", action="append", default=[], help="a command that reproduces it (in order)")
+    ap.add_argument("--scenes", help="the dataset's scenes.json (scene roles), for the per-kind table")
     ap.add_argument("--extra-eval", action="append", default=[], help="LABEL=eval.json of another model")
     args = ap.parse_args()
 
@@ -92,7 +119,9 @@ def main():
             "(paper Sec. III-B; `somv2v/scar/segnet.py`).", ""]
     out += ["## Configuration", "",
             f"- variant `{name}`: width divider {cfg.get('width_div')}, decoder stages {cfg.get('decoder_stages')} "
-            f"of 5, input [B, 3, 80, 80] raw ScaR features, output [B, 10, 10] "
+            f"of 5{', skip connection at the label grid' if cfg.get('skip') else ''}, input "
+            f"[B, {cfg.get('in_channels', 3)}, 80, 80] raw ScaR features (the paper's 3"
+            f"{''.join(' + ' + x for x in cfg.get('layers', []))}), output [B, 10, 10] "
             + ("scatterers per label cell (`ScarModel.predict` divides by each link's cell area: densities, 1/m^2)"
                if meta.get("target") == "count" else "scatterer density (1/m^2)"),
             f"- ONNX (opset 18, dynamo exporter), {size:.2f} MiB", ""]
@@ -146,6 +175,10 @@ def main():
             "The paper configuration (29.5 M parameters) was not trained: this session had no GPU, and on "
             "2 CPU cores one of its training steps takes ~5 s.", ""]
     out += _layouts(ev)
+    roles = {}
+    if args.scenes:
+        roles = {sc["name"]: sc["role"] for sc in json.loads(Path(args.scenes).read_text())["scenes"]}
+    out += _scene_kinds(ev, roles)
     out += ["## Inference time (ONNX Runtime, CPU)", "",
             f"{bench['threads']} threads, median over repeated runs, load average {bench['load']:.1f} during the run.", "",
             "| variant | params | GMAC/link | 1 link | 18 links |", "|---|---|---|---|---|"]

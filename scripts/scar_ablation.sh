@@ -55,6 +55,8 @@ ROWS=(
   "r10-skip|--variant w8-d10-skip"
   "r10-skip-seed1|--variant w8-d10-skip --seed 1"
   "r11-skip-occ-specular|--variant w8-d10-skip --head occ-count --layers specular,specular2,antennas,excess"
+  "r12-skip-specular|--variant w8-d10-skip --layers specular,specular2,antennas,excess"
+  "r11-skip-occ-specular-seed1|--variant w8-d10-skip --head occ-count --layers specular,specular2,antennas,excess --seed 1"
   "r3-l1|--loss l1"
   "r5-w4-d10|--variant w4-d10"
 )
