@@ -1,10 +1,15 @@
 """`somv2v channel fit` / `validate` end to end on a small synthetic ray-traced dataset, and their errors."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from somv2v import C, FC
+
+# the previous default ScaR model (paper layers only): the synthetic shards below have no LiDAR that
+# the shipped model's point layers (specular...) could be computed from
+FAST = Path(__file__).resolve().parent.parent / "somv2v" / "data" / "scar_fast.onnx"
 
 LAM = C / FC
 
@@ -104,7 +109,7 @@ def test_fit_then_validate(dataset, tmp_path, capsys):
     assert p["k_factor_db"] > 0
     out = tmp_path / "val"
     rc = main(["channel", "validate", "--data", str(dataset), "--params", str(params), "--out", str(out),
-               "--windows", "1", "--no-3gpp"])
+               "--windows", "1", "--no-3gpp", "--density", str(FAST)])
     text = capsys.readouterr().out
     assert rc == 0
     for word in ("proposed", "random scatterer positions", "no time consistency", "RMSE"):
@@ -155,7 +160,7 @@ def test_validate_feeds_scar_predictions_or_labels(dataset):
     from somv2v.scar.infer import ScarModel
     s = RTDataset(dataset, "high").snapshots_in("test")[0]
     lab = RTDataset(dataset, "high").link(s, 0)
-    model = ScarModel.load()
+    model = ScarModel.load(FAST)  # the synthetic shards have no LiDAR to regenerate for point layers
     pred = RTDataset(dataset, "high", scar=model).link(s, 0)
     want = model.predict(lab.features[None], lab.box[None])[0]
     assert np.allclose(pred.density, want, atol=1e-6)
@@ -175,6 +180,18 @@ def test_validate_runs_on_a_held_out_scene(tmp_path, capsys):
     (root / "high" / "manifest.json").write_text(json.dumps(m))
     out = tmp_path / "v"
     assert main(["channel", "validate", "--data", str(root), "--no-3gpp", "--no-fcf", "--windows", "4",
-                 "--out", str(out)]) == 0
+                 "--out", str(out), "--density", str(FAST)]) == 0
     assert "1 test windows" in capsys.readouterr().out
     assert json.loads((out / "error_table.json").read_text())["sets"]["high"]["n_window_links"] == 2
+
+
+def test_validate_with_a_point_layer_model_on_shards_without_lidar_is_one_line(dataset, tmp_path, capsys):
+    """The shipped model needs the LiDAR points (specular layers); shards whose manifest cannot
+    regenerate them stop the command with one line that names the way out."""
+    from runtime.cli import main
+    from somv2v.scar.infer import ScarModel
+    if not any(x in ("specular", "specular2", "mirror") for x in ScarModel.load().layers):
+        pytest.skip("the shipped model has no point layers")
+    rc = main(["channel", "validate", "--data", str(dataset), "--no-3gpp", "--windows", "1", "--out", str(tmp_path / "v")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "need the LiDAR points" in err and "scar_fast.onnx" in err and "Traceback" not in err

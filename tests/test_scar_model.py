@@ -126,7 +126,7 @@ def test_inference_runs_without_torch(tmp_path):
         "import numpy as np\n"
         "from somv2v.scar.infer import ScarModel\n"
         "m = ScarModel.load()\n"
-        "y = m.predict(np.zeros((18, 3, 80, 80), np.float32), np.tile([0.0, 0.0, 60.0, 40.0], (18, 1)))\n"
+        "y = m.predict(np.zeros((18, m.channels, 80, 80), np.float32), np.tile([0.0, 0.0, 60.0, 40.0], (18, 1)))\n"
         "assert y.shape == (18, 10, 10), y.shape\n"
         "assert 'torch' not in [k for k, v in sys.modules.items() if v is not None]\n"
         "print('ok', m.metadata['config']['name'])\n")

@@ -109,11 +109,39 @@ class RTDataset:
             if k not in d:
                 raise ChannelDatasetError(f"{p}: missing array {k!r}")
         if self.scar is not None:
-            d["density_pred"] = self.scar.predict(d["features"].astype(np.float32), d["boxes"])
+            d["density_pred"] = self.scar.predict(self._scar_inputs(snapshot, d), d["boxes"])
         if len(self._cache) > 64:
             self._cache.clear()
         self._cache[snapshot] = d
         return d
+
+    def _scar_inputs(self, snapshot: int, d: dict) -> np.ndarray:
+        """The model's input for a shard: the stored paper maps plus the layers the model names
+        (``ScarModel.layers``), computed as the live node does; layers that need the LiDAR points
+        (``specular``...) get the snapshot's clouds regenerated from the dataset's scenario."""
+        from somv2v.scar.features import POINT_LAYERS, stack_layers, valid_points
+        x = d["features"].astype(np.float32)
+        layers = tuple(getattr(self.scar, "layers", ()))
+        if not layers:
+            return x
+        pts = None
+        if any(k in POINT_LAYERS for k in layers):
+            from somv2v.errors import SomError
+            from somv2v.scar.augment import CloudSource
+            try:
+                if getattr(self, "_clouds", None) is None:
+                    self._clouds = CloudSource(self.root, self.vtd)
+                src = self._clouds
+                clouds = src.clouds(snapshot)
+            except (KeyError, TypeError, SomError) as e:
+                need = [k for k in layers if k in POINT_LAYERS]
+                raise ChannelDatasetError(
+                    f"{self.dir}: the ScaR model's layers {need} need the LiDAR points, and this dataset cannot "
+                    f"regenerate them ({type(e).__name__}: {e}); use --density labels or a model without them "
+                    f"(somv2v/data/scar_fast.onnx)") from None
+            pts = [valid_points(clouds[tx], clouds[rx], d["tx_pos"][i], d["rx_pos"][i], src.features)
+                   for i, (tx, rx) in enumerate(src.links())]
+        return stack_layers(x, d["boxes"], d["tx_pos"], d["rx_pos"], layers, pts)
 
     def link(self, snapshot: int, li: int) -> LinkSnapshot:
         d = self.load(snapshot)
