@@ -203,6 +203,7 @@ def _asked_topic(remaps: dict, topic: str) -> str:
 
 
 def main(params, remaps, name, should_stop):
+    import numpy.random  # noqa: F401  in this thread first: numba imports it too, and two threads importing it at once can deadlock
     from somv2v.channel import map_kernels
     # first thing: numba loads the compiled map tests while the node sets up (numpy until they are ready)
     map_kernels.warm_up(background=True)

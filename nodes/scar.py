@@ -247,6 +247,7 @@ def node_topic_of(remaps: dict, topic: str) -> str:
 
 
 def main(params, remaps, name, should_stop):
+    import numpy.random  # noqa: F401  in this thread first: numba imports it too, and two threads importing it at once can deadlock
     from somv2v.scar import features_kernel
     # first thing: numba loads the compiled kernel while the node loads its model (numpy until it is ready)
     features_kernel.warm_up(background=True)
@@ -259,7 +260,9 @@ def main(params, remaps, name, should_stop):
     model = load_model(get(params, "model", None, str, name), get(params, "infer_threads", 2, int, name))
     if "specular2" in getattr(model, "layers", ()):
         from somv2v.scar import specular
-        specular.warm_up(background=True)  # the second-order march, compiled (Python until it is ready)
+        # the second-order march, compiled (Python until it is ready), after the feature kernel in the
+        # same order so that no two threads import numba at once
+        specular.warm_up(background=True, after=features_kernel.warm_up)
     pipe = FramePipeline(links, model, prefilter=get(params, "prefilter", True, bool, name),
                          reuse_reverse=get(params, "reuse_reverse", True, bool, name),
                          threads=get(params, "feature_threads", 2, int, name))
