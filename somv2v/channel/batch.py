@@ -29,11 +29,10 @@ from somv2v import C
 
 from . import cir
 from .api import ChannelResult, LinkChannel
-from .clusters import cluster_labels
+from .clusters import _hash, cluster_labels, expand_twins, zip_blocks
 from .errors import ChannelInputError
 from .scatterers import BLOCK, DYNAMIC, FEAT_N, LABEL_N, STATIC, UNKNOWN, _SUB_A, _SUB_B, _fallback_cells
 
-_MIX = np.uint64(0x9E3779B97F4A7C15)
 
 
 class ChannelBatch:
@@ -197,15 +196,6 @@ def _excl_cumsum(n):
     c = np.zeros(len(n) + 1, np.int64)
     np.cumsum(n, out=c[1:])
     return c
-
-
-def _hash(ids, seeds):
-    """clusters._hash with one seed per element."""
-    x = (ids.astype(np.uint64) + (np.asarray(seeds, np.int64) & 0xFFFFFFFF).astype(np.uint64)) * _MIX
-    x ^= x >> np.uint64(31)
-    x *= np.uint64(0xBF58476D1CE4E5B9)
-    x ^= x >> np.uint64(29)
-    return x
 
 
 def _paths(chans: list[LinkChannel], frs: list) -> list[ChannelResult]:
@@ -452,27 +442,10 @@ def _twin_paths(pos, ids, G, clink, K, cgrp, TX, RX, seeds, L):
     first_of = np.searchsorted(bs, np.arange(4 * L))
     cnt_b = np.bincount(blk, minlength=4 * L)
     rank = np.arange(K) - first_of[bs]
-    g_s = bs // 2
-    m = np.minimum(cnt_b[0::2], cnt_b[1::2])
-    is_tx = (bs % 2) == 0
-    paired_tx = is_tx & (rank < m[g_s])
-    A_p = srt[paired_tx]
-    B_p = srt[first_of[2 * g_s[paired_tx] + 1] + rank[paired_tx]]
-    single = srt[~paired_tx & (is_tx | (rank >= m[g_s]))]
-    A = np.concatenate([A_p, single])
-    B = np.concatenate([B_p, single])
+    A, B = zip_blocks(srt, bs, rank, cnt_b, first_of)
     o = np.argsort(clink[A], kind="stable")       # per link: its pairs, then its singles (as per link)
     A, B = A[o], B[o]
-    na = (ends - starts)[A]
-    nbm = (ends - starts)[B]
-    npath = np.where(A == B, na, np.maximum(na, nbm))
-    pair = np.repeat(np.arange(A.size), npath)
-    off = np.concatenate([[0], np.cumsum(npath)[:-1]])
-    i = np.arange(pair.size) - off[pair]
-    first = order[starts[A[pair]] + i % na[pair]]
-    last = order[starts[B[pair]] + i % nbm[pair]]
-    tie_first = ids[first] <= ids[last]
-    prim = np.where(na[pair] > nbm[pair], first, np.where(na[pair] < nbm[pair], last, np.where(tie_first, first, last)))
+    first, last, prim, pair = expand_twins(A, B, starts, ends, order, ids)
     return first, last, prim, clink[A[pair]]
 
 

@@ -21,8 +21,9 @@ _MIX = np.uint64(0x9E3779B97F4A7C15)
 _STRUCT8 = np.ones((3, 3), bool)
 
 
-def _hash(ids: np.ndarray, seed: int) -> np.ndarray:
-    x = (ids.astype(np.uint64) + np.uint64(seed & 0xFFFFFFFF)) * _MIX
+def _hash(ids: np.ndarray, seed) -> np.ndarray:
+    """Mix ``ids`` with ``seed`` (one int, or one per id: the batched model's links)."""
+    x = (ids.astype(np.uint64) + (np.asarray(seed, np.int64) & 0xFFFFFFFF).astype(np.uint64)) * _MIX
     x ^= x >> np.uint64(31)
     x *= np.uint64(0xBF58476D1CE4E5B9)
     x ^= x >> np.uint64(29)
@@ -72,6 +73,15 @@ def twin_paths(pos, ids, labels, tx, rx, seed, cluster_group=None):
     first_of = np.searchsorted(bs, np.arange(nblk + (nblk % 2)))
     cnt_b = np.bincount(blk, minlength=nblk + (nblk % 2))
     rank = np.arange(k) - first_of[bs]
+    A, B = zip_blocks(srt, bs, rank, cnt_b, first_of)
+    first, last, prim, _ = expand_twins(A, B, starts, ends, order, ids)
+    return first, last, prim
+
+
+def zip_blocks(srt, bs, rank, cnt_b, first_of):
+    """Twin clusters (A, B): block 2g's (a group's Tx side) i-th cluster with block 2g+1's (its Rx
+    side) i-th; the clusters left over are their own twin. ``srt`` the clusters sorted by block and
+    key, ``bs`` their blocks, ``rank`` their rank in it, ``cnt_b`` / ``first_of`` per block."""
     g_s = bs // 2
     m = np.minimum(cnt_b[0::2], cnt_b[1::2])           # pairs per group
     is_tx = (bs % 2) == 0
@@ -79,8 +89,13 @@ def twin_paths(pos, ids, labels, tx, rx, seed, cluster_group=None):
     A_p = srt[paired_tx]
     B_p = srt[first_of[2 * g_s[paired_tx] + 1] + rank[paired_tx]]
     single = srt[~paired_tx & (is_tx | (rank >= m[g_s]))]
-    A = np.concatenate([A_p, single])
-    B = np.concatenate([B_p, single])
+    return np.concatenate([A_p, single]), np.concatenate([B_p, single])
+
+
+def expand_twins(A, B, starts, ends, order, ids):
+    """The paths of twin clusters A[j], B[j]: max(|A|, |B|) of them (|A| for a self-twin), pairing
+    members cyclically. Returns (first, last, primary, j of each path); ``order[starts[c]:ends[c]]``
+    are cluster c's members."""
     na = (ends - starts)[A]
     nbm = (ends - starts)[B]
     npath = np.where(A == B, na, np.maximum(na, nbm))
@@ -93,7 +108,7 @@ def twin_paths(pos, ids, labels, tx, rx, seed, cluster_group=None):
     # reversed link (Tx and Rx swapped: A and B swap) picks the same draws (reciprocity, issue 11)
     tie_first = ids[first] <= ids[last]
     prim = np.where(na[pair] > nbm[pair], first, np.where(na[pair] < nbm[pair], last, np.where(tie_first, first, last)))
-    return first, last, prim
+    return first, last, prim, pair
 
 
 class BlobTracker:
