@@ -13,13 +13,17 @@ from typing import Callable
 
 
 def compile_once(lock: threading.Lock, ready: Callable[[], bool], build: Callable, thread_name: str,
-                 background: bool = False) -> bool:
+                 background: bool = False, after: Callable | None = None) -> bool:
     """Run ``build(jit)`` once under ``lock`` unless ``ready()``; jit = numba.njit(nogil=True, cache=True).
-    False without numba. background: in a daemon thread (returns True at once)."""
+    False without numba. background: in a daemon thread (returns True at once). after: run first
+    (another module's warm-up), so that two threads never import numba at once (concurrent imports
+    of numpy.random can deadlock)."""
     if background:
-        threading.Thread(target=compile_once, args=(lock, ready, build, thread_name), name=thread_name,
-                         daemon=True).start()
+        threading.Thread(target=compile_once, args=(lock, ready, build, thread_name, False, after),
+                         name=thread_name, daemon=True).start()
         return True
+    if after is not None:
+        after()
     with lock:
         if ready():
             return True

@@ -78,6 +78,7 @@ class RTDataset:
         if not self.snapshots:
             raise ChannelDatasetError(f"{self.dir}: no snapshot files (snap_NNNNN.npz)")
         self._cache: dict[int, dict] = {}
+        self._clouds = None  # CloudSource, once a ScaR model's point layers need the LiDAR
         self.fc_hz = FC
         self.converted = 0    # legacy (passband) shards converted on load
 
@@ -129,7 +130,7 @@ class RTDataset:
             from somv2v.errors import SomError
             from somv2v.scar.augment import CloudSource
             try:
-                if getattr(self, "_clouds", None) is None:
+                if self._clouds is None:
                     self._clouds = CloudSource(self.root, self.vtd)
                 src = self._clouds
                 clouds = src.clouds(snapshot)

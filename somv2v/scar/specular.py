@@ -194,21 +194,12 @@ def specular_layers(points, box, tx, rx, g: int, which) -> dict:
 
 def warm_up(background: bool = False, after=None) -> bool:
     """Compile (or load from numba's cache) the second-order march; False without numba.
-    background: in a daemon thread (the Python march meanwhile), as the scar node does; ``after``:
-    a callable that thread runs first (the node's other kernel warm-up), so that two threads never
-    import numba at once (concurrent imports of numpy.random can deadlock)."""
+    background: in a daemon thread (the Python march meanwhile), as the scar node does; after: what
+    that thread runs first (``somv2v.jit.compile_once``)."""
     global _BACKGROUND
     from somv2v.jit import compile_once
-    if background:
-        _BACKGROUND = True
-
-        def run():
-            if after is not None:
-                after()
-            compile_once(_LOCK, lambda: AVAILABLE, _build, "specular-kernel-warm-up", False)
-        threading.Thread(target=run, name="specular-kernel-warm-up", daemon=True).start()
-        return True
-    return compile_once(_LOCK, lambda: AVAILABLE, _build, "specular-kernel-warm-up", False)
+    _BACKGROUND = _BACKGROUND or background
+    return compile_once(_LOCK, lambda: AVAILABLE, _build, "specular-kernel-warm-up", background, after)
 
 
 def _build(jit) -> None:
