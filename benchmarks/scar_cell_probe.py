@@ -81,9 +81,7 @@ def main():
 
     from sklearn.ensemble import HistGradientBoostingClassifier
 
-    from scar_roc import auc, recall_at_fa
-    from somv2v.scar.augment import PointStore
-    from somv2v.scar.data import ARRAYS, load_split, select
+    from scar_roc import roc_row, scene_split
     from somv2v.world.dataset import is_multiscene, read_scenes
 
     root = Path(args.data)
@@ -91,12 +89,9 @@ def main():
         raise SystemExit(f"{root}: not a multi-scene dataset (no held-out scenes)")
 
     def get(split, role, n):
-        names = [sc["name"] for sc in read_scenes(root) if sc["role"] == role]
-        d = load_split(root, [args.vtd], split, keys=ARRAYS)
-        d = select(d, np.isin(d["scene"], names))
-        rng = np.random.default_rng(0)
-        d = select(d, np.sort(rng.choice(len(d["labels"]), min(n, len(d["labels"])), replace=False)))
-        return cell_features(d, PointStore.build(root, [args.vtd], d), progress=True)
+        d, store = scene_split(root, args.vtd, split, [sc["name"] for sc in read_scenes(root) if sc["role"] == role],
+                               n, points=True)
+        return cell_features(d, store, progress=True)
 
     Xt, Yt, group = get("train", "train", args.train)
     Xv, Yv, _ = get("val", "val", args.val)
@@ -109,10 +104,7 @@ def main():
                                              random_state=0).fit(Xt[:, cols], Yt)
         row = {}
         for part, X, Y in (("train", Xt, Yt), ("heldout_val", Xv, Yv)):
-            s = clf.predict_proba(X[:, cols])[:, 1]
-            at = recall_at_fa(s, Y, [0.01, 0.05])
-            row[part] = {"auc": auc(s, Y), "recall_at_fa_1pct": at["0.01"]["recall"],
-                         "recall_at_fa_5pct": at["0.05"]["recall"]}
+            row[part] = roc_row(clf.predict_proba(X[:, cols])[:, 1], Y)
         res["rows"][name] = row
         h, t = row["heldout_val"], row["train"]
         print(f"  {name:<11} held-out AUC {h['auc']:.3f}  recall@FA1% {100 * h['recall_at_fa_1pct']:5.1f}  "

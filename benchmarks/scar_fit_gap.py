@@ -36,11 +36,9 @@ def main():
 
     import torch
 
-    from scar_roc import auc, recall_at_fa
-    from somv2v.scar.augment import PointStore
-    from somv2v.scar.data import ARRAYS, load_split, select
+    from scar_roc import cell_scores, roc_row, scene_split
     from somv2v.scar.features import POINT_LAYERS, label_cell_area
-    from somv2v.scar.train import batched_outputs, load_checkpoint
+    from somv2v.scar.train import load_checkpoint
     from somv2v.world.dataset import is_multiscene, read_scenes
 
     torch.set_num_threads(args.threads)
@@ -52,24 +50,12 @@ def main():
     res = {"checkpoint": args.checkpoint, "vtd": args.vtd, "head": head, "layers": layers, "rows": {}}
     for split, role in (("train", "train"), ("val", "train"), ("val", "val")):
         names = [sc["name"] for sc in read_scenes(root) if sc["role"] == role]
-        d = load_split(root, [args.vtd], split, keys=ARRAYS)
-        d = select(d, np.isin(d["scene"], names))
-        rng = np.random.default_rng(0)
-        d = select(d, np.sort(rng.choice(len(d["labels"]), min(args.samples, len(d["labels"])), replace=False)))
-        pts = PointStore.build(root, [args.vtd], d) if any(x in POINT_LAYERS for x in layers) else None
-        if head == "occ-count":
-            s = batched_outputs(model, d, layers, lambda out: torch.sigmoid(out[:, 0]).numpy(), points=pts)
-        else:
-            s = batched_outputs(model, d, layers, lambda out: model.predict_from(out).numpy().astype(np.float64),
-                                points=pts)
+        d, pts = scene_split(root, args.vtd, split, names, args.samples, any(x in POINT_LAYERS for x in layers))
+        s = cell_scores(model, d, pts)
         area = label_cell_area(d["boxes"], d["labels"].shape[-1])[:, None, None]
         pos = (np.rint(d["labels"] * area) >= 1).ravel()
-        s = s.ravel()
-        at = recall_at_fa(s, pos, [0.01, 0.05])
         name = f"{split} split, {role} scenes"
-        res["rows"][name] = {"auc": auc(s, pos), "recall_at_fa_1pct": at["0.01"]["recall"],
-                             "recall_at_fa_5pct": at["0.05"]["recall"], "samples": int(len(d["labels"]))}
-        r = res["rows"][name]
+        res["rows"][name] = r = {**roc_row(s.ravel(), pos), "samples": int(len(d["labels"]))}
         print(f"{name:<28} AUC {r['auc']:.3f}  recall@FA1% {100 * r['recall_at_fa_1pct']:5.1f}  "
               f"recall@FA5% {100 * r['recall_at_fa_5pct']:5.1f}  ({r['samples']} samples)", flush=True)
     if args.json:

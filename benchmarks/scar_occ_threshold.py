@@ -16,9 +16,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def main():
@@ -34,8 +37,7 @@ def main():
 
     import torch
 
-    from somv2v.scar.data import ARRAYS, load_split, select
-    from somv2v.scar.augment import PointStore
+    from scar_roc import scene_split
     from somv2v.scar.features import POINT_LAYERS, label_cell_area
     from somv2v.scar.metrics import scar_metrics
     from somv2v.scar.train import batched_outputs, load_checkpoint
@@ -53,10 +55,8 @@ def main():
     cuts = [float(c) for c in args.cuts.split(",")]
     per_vtd = {}
     for vtd in args.vtd.split(","):
-        va = load_split(root, [vtd], "val", keys=ARRAYS)
-        va = select(va, np.isin(va["scene"], held))
         # the shards hold no points: a layer that needs them gets the LiDAR regenerated
-        pts = PointStore.build(root, [vtd], va) if any(x in POINT_LAYERS for x in layers) else None
+        va, pts = scene_split(root, vtd, "val", held, points=any(x in POINT_LAYERS for x in layers))
         both = batched_outputs(model, va, layers, lambda out: torch.stack([torch.sigmoid(out[:, 0]), out[:, 1]], 1).numpy(),
                                points=pts)
         per_vtd[vtd] = (va, both[:, 0], both[:, 1])

@@ -46,6 +46,38 @@ def auc(score: np.ndarray, pos: np.ndarray) -> float:
     return float((r[pos].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
 
 
+def roc_row(score: np.ndarray, pos: np.ndarray) -> dict:
+    """AUC and the recall at 1 % and 5 % false alarms of one set of per-cell scores."""
+    at = recall_at_fa(score, pos, [0.01, 0.05])
+    return {"auc": auc(score, pos), "recall_at_fa_1pct": at["0.01"]["recall"], "recall_at_fa_5pct": at["0.05"]["recall"]}
+
+
+def scene_split(root: Path, vtd: str, split: str, scenes, samples: int | None = None, points: bool = False):
+    """(samples of ``split`` from ``scenes`` for one VTD, their PointStore or None): all of them, or a
+    random ``samples`` (seed 0); the LiDAR regenerated when ``points`` (the shards hold none)."""
+    from somv2v.scar.augment import PointStore
+    from somv2v.scar.data import ARRAYS, load_split, select
+    d = load_split(root, [vtd], split, keys=ARRAYS)
+    d = select(d, np.isin(d["scene"], list(scenes)))
+    if samples is not None:
+        rng = np.random.default_rng(0)
+        d = select(d, np.sort(rng.choice(len(d["labels"]), min(samples, len(d["labels"])), replace=False)))
+    return d, (PointStore.build(root, [vtd], d) if points else None)
+
+
+def cell_scores(model, d: dict, points=None) -> np.ndarray:
+    """Per-cell scores [N, s, s] of a checkpoint's model: the occupancy probability (occ-count head) or
+    the predicted count per label cell (single-map heads, ``count`` target)."""
+    import torch
+
+    from somv2v.scar.train import batched_outputs
+    layers = list(model.config.layers)
+    if model.config.head == "occ-count":
+        return batched_outputs(model, d, layers, lambda out: torch.sigmoid(out[:, 0]).numpy(), points=points)
+    return batched_outputs(model, d, layers, lambda out: model.predict_from(out).numpy().astype(np.float64),
+                           points=points)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--checkpoint", required=True)
@@ -59,10 +91,8 @@ def main():
 
     import torch
 
-    from somv2v.scar.data import ARRAYS, load_split, select
-    from somv2v.scar.augment import PointStore
     from somv2v.scar.features import POINT_LAYERS, label_cell_area
-    from somv2v.scar.train import batched_outputs, load_checkpoint
+    from somv2v.scar.train import load_checkpoint
     from somv2v.world.dataset import is_multiscene, read_scenes
 
     torch.set_num_threads(args.threads)
@@ -78,18 +108,11 @@ def main():
     for split in args.splits.split(","):
         res["splits"][split] = {}
         for vtd in args.vtd.split(","):
-            d = load_split(root, [vtd], split, keys=ARRAYS)
-            d = select(d, np.isin(d["scene"], held))
+            d, pts = scene_split(root, vtd, split, held, points=any(x in POINT_LAYERS for x in layers))
             tc = ck["train_config"].get("target", "density")
-            # the shards hold no points: a layer that needs them gets the LiDAR regenerated
-            pts = PointStore.build(root, [vtd], d) if any(x in POINT_LAYERS for x in layers) else None
-            if head == "occ-count":
-                s = batched_outputs(model, d, layers, lambda out: torch.sigmoid(out[:, 0]).numpy(), points=pts)
-            else:
-                s = batched_outputs(model, d, layers, lambda out: model.predict_from(out).numpy().astype(np.float64),
-                                    points=pts)
-                if tc != "count":  # a density model: its count per cell
-                    s = s * label_cell_area(d["boxes"], s.shape[-1])[:, None, None]
+            s = cell_scores(model, d, pts)
+            if head != "occ-count" and tc != "count":  # a density model: its count per cell
+                s = s * label_cell_area(d["boxes"], s.shape[-1])[:, None, None]
             s = s.ravel()
             area = label_cell_area(d["boxes"], d["labels"].shape[-1])[:, None, None]
             pos = (np.rint(d["labels"] * area) >= 1).ravel()
