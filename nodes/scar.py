@@ -263,6 +263,11 @@ def main(params, remaps, name, should_stop):
         # the second-order march, compiled (Python until it is ready), after the feature kernel in the
         # same order so that no two threads import numba at once
         specular.warm_up(background=True, after=features_kernel.warm_up)
+    if "sbr" in getattr(model, "layers", ()):
+        from somv2v.scar import raylaunch
+        # the ray launch has no fast fallback (its Python twin takes seconds a link): load it before the
+        # first frame, after the feature kernel has imported numba (no two first imports at once)
+        raylaunch.warm_up(after=features_kernel.warm_up)
     pipe = FramePipeline(links, model, prefilter=get(params, "prefilter", True, bool, name),
                          reuse_reverse=get(params, "reuse_reverse", True, bool, name),
                          threads=get(params, "feature_threads", 2, int, name))

@@ -33,6 +33,9 @@ evaluation (on the stored shards, whose box and antennas are float32) get the sa
   Needs the points, so stored shards can only give it with regenerated clouds.
 - ``specular`` / ``specular2``: the first- and second-order specular scores of the cell's LiDAR
   surface, 0 where it has none (``somv2v.scar.specular``); they need the points too.
+- ``sbr``: the specular paths of depth <= 3 traced over the LiDAR surfaces by shooting and
+  bouncing rays from Tx and Rx; per cell, how closely a traced path through it reaches the
+  other antenna, summed over the depths (0 to 3; ``somv2v.scar.raylaunch``); needs the points.
 
 The label: scatterers inside the VR and the box, counted on the s x s = 10 x 10 grid of the
 same box, divided by the label-cell area (density xi).
@@ -67,9 +70,9 @@ class FeatureConfig:
 
 # name -> number of channels it adds
 FEATURE_LAYERS = {"antennas": 1, "excess": 1, "occupancy": 1, "cell_size": 2, "mirror": 1, "specular": 1,
-                  "specular2": 1}
+                  "specular2": 1, "sbr": 1}
 # need the valid points, not only the maps and the geometry
-POINT_LAYERS = ("mirror", "specular", "specular2")
+POINT_LAYERS = ("mirror", "specular", "specular2", "sbr")
 ANTENNA_SIGMA_CELLS = 1.5
 
 
@@ -346,6 +349,11 @@ def extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None) 
             out.append(mirror_residual(np.asarray(points, np.float32), box, tx, rx, g))
         elif name in ("specular", "specular2"):
             out.append(spec[name])
+        elif name == "sbr":
+            if points is None:
+                raise SomError("the sbr feature layer needs the LiDAR points (stored shards hold only the maps)")
+            from somv2v.scar.raylaunch import sbr_layer
+            out.append(sbr_layer(points, box, tx, rx, g))
     return np.stack(out).astype(np.float32)
 
 

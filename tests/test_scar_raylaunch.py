@@ -1,0 +1,114 @@
+"""The ``sbr`` feature layer: specular paths traced over the LiDAR surfaces (somv2v/scar/raylaunch.py).
+
+A corner of two walls has one first-order reflection point on each wall and one second-order
+path (image method): the traced layer must mark those and little else, ignore what lies below
+the antennas, stop at what stands in the way, be reciprocal in Tx/Rx, turn with the world, give
+the same numbers compiled and as Python, and reach the live scar node exactly as training gets it.
+"""
+import numpy as np
+import pytest
+
+from somv2v.scar import raylaunch
+from somv2v.scar.features import FeatureConfig, VehicleCloud, extract_features, link_features
+
+G = 80
+BOX = np.array([-1.0, -1.0, 41.0, 41.0])
+TX = np.array([10.0, 20.0, 1.5])
+RX = np.array([30.0, 12.0, 1.5])
+
+
+def wall(x0, y0, x1, y1, n=600, seed=0, top=5.0):
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(0, 1, n)
+    return np.c_[x0 + t * (x1 - x0) + rng.normal(0, 0.02, n), y0 + t * (y1 - y0) + rng.normal(0, 0.02, n),
+                 rng.uniform(0.5, top, n)]
+
+
+def corner(seed=0):
+    """Two facades, x = 0 and y = 0, 0.5 to 5 m high."""
+    return np.r_[wall(0, 0, 0, 40, seed=seed), wall(0, 0, 40, 0, seed=seed + 100)]
+
+
+def score_near(layer, x, y, r=1.5, box=BOX):
+    """Highest layer value among cells whose centre lies within r (m) of (x, y)."""
+    c = (np.arange(G) + 0.5) * (box[2] - box[0]) / G + box[0]
+    gx, gy = np.meshgrid(c, c, indexing="ij")
+    return float(layer[np.hypot(gx - x, gy - y) < r].max())
+
+
+def test_corner_marks_the_image_method_vertices():
+    L = raylaunch.sbr_layer(corner(), BOX, TX, RX, G)
+    # first order: (0, 18) on x = 0 and (22.5, 0) on y = 0; second order: (0, 12) and (15, 0)
+    # (the double image (-10, -20) to Rx crosses y = 0 at x = 15, then x = 0 at y = 12)
+    for x, y in ((0, 18), (22.5, 0), (0, 12), (15, 0)):
+        assert score_near(L, x, y) > 0.9, (x, y)
+    # far along the walls nothing is traced, and cells without points are 0
+    assert score_near(L, 0, 36, r=3) == 0 and score_near(L, 36, 0, r=3) == 0
+    assert L[40, 40] == 0
+    # the marked cells are few: a path, not a wall
+    assert (L > 0.5).sum() < 40
+
+
+def test_low_objects_are_transparent_and_tall_ones_block():
+    base = raylaunch.sbr_layer(corner(), BOX, TX, RX, G)
+    # a car body (top 1.2 m, under the 1.5 m antennas) across Tx's first-order ray to (0, 18)
+    car = wall(4, 16, 4, 21, n=300, seed=7, top=1.2)
+    low = raylaunch.sbr_layer(np.r_[corner(), car], BOX, TX, RX, G)
+    np.testing.assert_array_equal(low[np.abs(low - base) > 0], base[np.abs(low - base) > 0])  # nothing changed
+    assert score_near(low, 0, 18) > 0.9
+    # the same segment 4 m tall stands in the way of both rays of that path
+    tall = raylaunch.sbr_layer(np.r_[corner(), wall(4, 16, 4, 21, n=300, seed=7, top=4.0)], BOX, TX, RX, G)
+    assert score_near(tall, 0, 18) < 0.1
+    assert score_near(tall, 22.5, 0) > 0.9  # the other wall's path is untouched
+
+
+def test_reciprocal_bit_for_bit():
+    pts = np.r_[corner(1), wall(20, 30, 35, 25, seed=3)]
+    np.testing.assert_array_equal(raylaunch.sbr_layer(pts, BOX, TX, RX, G), raylaunch.sbr_layer(pts, BOX, RX, TX, G))
+
+
+def test_quarter_turn_of_the_world_turns_the_layer():
+    """(x, y) -> (40 - y, x) maps the box [0, 40]^2 onto itself and cell (a, b) onto (g - 1 - b, a)."""
+    box = np.array([0.0, 0.0, 40.0, 40.0])
+    pts = np.r_[wall(0.3, 0.3, 0.3, 39.7, seed=4), wall(0.3, 0.3, 39.7, 0.3, seed=5), wall(20, 30, 35, 25, seed=6)]
+    turn = lambda p: np.c_[40.0 - p[..., 1], p[..., 0], p[..., 2]]  # noqa: E731
+    a = raylaunch.sbr_layer(pts, box, TX, RX, G)
+    b = raylaunch.sbr_layer(turn(pts), box, turn(TX[None])[0], turn(RX[None])[0], G)
+    back = np.rot90(b, -1)  # b[g - 1 - j, i] -> [i, j]
+    assert (a > 0.5).sum() > 5
+    # the turned ray azimuths round differently (miss distances move by ~1e-4 m), and rays that graze a
+    # cell corner may fall either side: a few cells only
+    assert np.mean(np.abs(a - back) > 0.01) < 0.01
+    assert abs(a.sum() - back.sum()) < 0.05 * a.sum()
+
+
+def test_compiled_equals_python(monkeypatch):
+    if not raylaunch.warm_up():
+        pytest.skip("numba not installed")
+    monkeypatch.setattr(raylaunch, "SBR_RAYS", 120)  # the Python twin is slow
+    pts = np.r_[corner(2), wall(20, 30, 35, 25, seed=8)]
+    compiled = raylaunch.sbr_layer(pts, BOX, TX, RX, G)
+    monkeypatch.setattr(raylaunch, "_launch", raylaunch._launch.py_func)
+    monkeypatch.setattr(raylaunch, "_max_height", raylaunch._max_height.py_func)
+    python = raylaunch.sbr_layer(pts, BOX, TX, RX, G)
+    assert (compiled > 0).sum() > 10
+    np.testing.assert_array_equal(compiled, python)
+
+
+def test_live_features_equal_training_inputs():
+    cfg = FeatureConfig()
+    rng = np.random.default_rng(4)
+    car = np.c_[rng.normal(20, 1, 300), rng.normal(16, 1, 300), rng.uniform(0.3, 1.5, 300)]
+    layers = ("sbr", "specular", "antennas")
+    live = link_features(VehicleCloud(corner(4), cfg), VehicleCloud(car, cfg), TX, RX, cfg, layers)
+    offline = extract_features(corner(4), car, TX, RX, cfg, layers)
+    assert live.maps.shape == (3 + 3, cfg.grid, cfg.grid)
+    np.testing.assert_array_equal(live.maps, offline.maps)
+    assert live.maps[3].max() > 0.9
+
+
+def test_layer_needs_points():
+    from somv2v.errors import SomError
+    from somv2v.scar.features import extra_layers
+    with pytest.raises(SomError, match="need"):
+        extra_layers(np.zeros((G, G)), BOX, TX, RX, ("sbr",), None)
