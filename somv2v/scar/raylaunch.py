@@ -26,7 +26,7 @@ the depths of exp(-(miss / ``SBR_MISS_M``)^2): 0 to 3, 0 where no traced path ha
 Alone, as a per-cell score pooled to the label grid (sum over the 8 x 8 sub-cells), it reached
 ROC AUC 0.837 and recall 33.8 % at 1 % false alarms on those held-out scenes (200 links), where
 the ``specular`` layer's maximum reached 0.866 / 17.4 % and ``specular2``'s 0.875 / 3.8 %
-(the height rule alone moved the recall at 1 % from 18.4 to 33.8 %).
+(``benchmarks/layer_roc.py``; without the height rule a prototype reached 18.4 %).
 
 The launch loop is compiled by numba (nogil, so the scar node's feature threads overlap); numba is
 a base dependency, and the Python twin (``_launch.py_func`` once compiled) exists to check it.
