@@ -258,10 +258,10 @@ def main(params, remaps, name, should_stop):
     scenario = load_scenario(get(params, "scenario", None, str, name))
     links = select_links(scenario, get(params, "links", "all", (str, list), name))
     model = load_model(get(params, "model", None, str, name), get(params, "infer_threads", 2, int, name))
-    if "specular2" in getattr(model, "layers", ()):
-        from somv2v.scar import specular
-        # the second-order march, compiled (Python until it is ready), after the feature kernel in the
-        # same order so that no two threads import numba at once
+    from somv2v.scar import specular
+    if any(x in specular.FUSED_LAYERS for x in getattr(model, "layers", ())):
+        # the extra layers' one compiled pass (numpy until it is ready), after the feature kernel in
+        # the same thread so that no two threads import numba at once
         specular.warm_up(background=True, after=features_kernel.warm_up)
     pipe = FramePipeline(links, model, prefilter=get(params, "prefilter", True, bool, name),
                          reuse_reverse=get(params, "reuse_reverse", True, bool, name),

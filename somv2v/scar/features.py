@@ -223,16 +223,16 @@ def link_features(tx_cloud: VehicleCloud, rx_cloud: VehicleCloud, tx_pos, rx_pos
                   config: FeatureConfig | None = None, layers=(), keep_points: bool = True) -> LinkFeatures:
     """``extract_features`` of one link from two prepared clouds (the live node's path).
 
-    With numba (``features_kernel``) the points are visited in two fused, GIL-free passes; without
+    With numba (``features_kernel``) the points are visited in two fused, GIL-free passes, and the
+    extra layers in a third (``specular.link_layers``, on the clouds' columns and VR masks); without
     it, by numpy. ``keep_points=False`` skips gathering the valid points (``valid_points`` is then
-    empty) when no layer needs them: the node publishes only the maps and their count.
+    empty): the node publishes only the maps and their count.
     """
     from somv2v.scar import features_kernel as fk
     cfg = config or FeatureConfig()
     layers = check_layers(layers)
     tx_pos, rx_pos = np.asarray(tx_pos, float), np.asarray(rx_pos, float)
     a = vr_major_axis(float(np.linalg.norm(rx_pos - tx_pos)), cfg)
-    keep_points = keep_points or any(x in POINT_LAYERS for x in layers)
     if not fk.AVAILABLE:
         pts = np.concatenate([tx_cloud.points[tx_cloud.in_vr(tx_pos, rx_pos, a)],
                               rx_cloud.points[rx_cloud.in_vr(tx_pos, rx_pos, a)]])
@@ -246,9 +246,12 @@ def link_features(tx_cloud: VehicleCloud, rx_cloud: VehicleCloud, tx_pos, rx_pos
     g = cfg.grid
     counts, height = fk.bin_points(((tx_cloud, ma), (rx_cloud, mb)), box, g)
     pts = (np.concatenate([tx_cloud.points[ma], rx_cloud.points[mb]]) if keep_points else np.zeros((0, 3)))
-    maps = fk.maps3(counts, height, box, tx_pos, rx_pos, g)
+    maps = np.empty((n_channels(layers), g, g), np.float32)
+    fk.maps3(counts, height, box, tx_pos, rx_pos, g, out=maps[:3])
     if layers:
-        maps = np.concatenate([maps, extra_layers(maps[0], box, tx_pos, rx_pos, layers, pts)])
+        # the point layers straight from the two clouds' columns and VR masks: no gathered points
+        fill_extra_layers(maps[3:], maps[0], box, tx_pos, rx_pos, layers,
+                          ((tx_cloud.x, tx_cloud.y, ma), (rx_cloud.x, rx_cloud.y, mb)))
     return LinkFeatures(maps=maps, box=box, valid_points=np.asarray(pts, np.float32), n_valid=int(n))
 
 
@@ -313,7 +316,58 @@ def extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None) 
 
     ``density`` is the link's density map (only ``> 0`` is used); the geometry goes through
     float32 first, as the shards store it, so the live and the offline layers are equal.
+    ``points``: the link's valid points [M, 3] (Tx's, then Rx's), for the point layers.
     """
+    layers = check_layers(layers)
+    out = np.empty((n_channels(layers) - 3, density.shape[-1], density.shape[-1]), np.float32)
+    clouds = None
+    if points is not None:
+        p = np.asarray(points, np.float32).reshape(-1, 3)
+        clouds = ((p[:, 0].astype(np.float64), p[:, 1].astype(np.float64), np.ones(len(p), np.bool_)),)
+    fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds)
+    return out
+
+
+def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None) -> None:
+    """``extra_layers`` into ``out`` [k, g, g], the valid points given as one or two clouds
+    ((x, y, mask), ...): the masked points, cloud after cloud (the live node's VehicleCloud columns
+    and VR masks, so it gathers no points).
+
+    The layers in ``specular.FUSED_LAYERS`` (all the point layers) take one compiled pass
+    (``specular.link_layers``) once numba has it ready; the others, and all of them before then or
+    without numba, take ``numpy_extra_layers`` (the code the shipped model was trained with; the
+    two agree to float32 rounding, tests/test_scar_fused_layers.py). Offline, ``fused_ready``
+    compiles first, so training, evaluation and the live node take the same path bit for bit.
+    """
+    from somv2v.scar import specular
+    layers = check_layers(layers)
+    need = [x for x in layers if x in POINT_LAYERS]
+    if need and clouds is None:
+        raise SomError(f"the {'/'.join(need)} feature layers need the LiDAR points (stored shards hold only the maps)")
+    first, c = {}, 0
+    for name in layers:
+        first[name], c = c, c + FEATURE_LAYERS[name]
+    fused = [x for x in layers if x in specular.FUSED_LAYERS] if specular.fused_ready() else []
+    if fused:
+        specular.link_layers(clouds or (), box, tx_pos, rx_pos, {x: first[x] for x in fused}, out)
+    rest = [x for x in layers if x not in fused]
+    if rest:
+        pts = None
+        if clouds is not None and any(x in POINT_LAYERS for x in rest):
+            # the point layers use x and y only
+            xy = [np.concatenate([x[m] for x, _, m in clouds]), np.concatenate([y[m] for _, y, m in clouds])]
+            pts = np.column_stack(xy + [np.zeros_like(xy[0])]).astype(np.float32)
+        vals = numpy_extra_layers(density, box, tx_pos, rx_pos, rest, pts)
+        c = 0
+        for name in rest:
+            k = FEATURE_LAYERS[name]
+            out[first[name]:first[name] + k] = vals[c:c + k]
+            c += k
+
+
+def numpy_extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None) -> np.ndarray:
+    """``extra_layers`` by numpy (and specular's kernels), the numpy twin of ``specular.link_layers``:
+    the code that computed the shipped model's training inputs."""
     layers = check_layers(layers)
     g = density.shape[-1]
     box = np.asarray(box, np.float32).astype(np.float64)

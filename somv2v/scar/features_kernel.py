@@ -152,8 +152,9 @@ def _maps3(counts, height, box0, box1, cw, ch, tx0, tx1, rx0, rx1, g, out):
             out[2, i, j] = dist[k] if counts[k] > 0 else fill
 
 
-def maps3(counts, height, box, tx, rx, g):
-    out = np.empty((3, g, g), np.float32)
+def maps3(counts, height, box, tx, rx, g, out=None):
+    """The paper's three maps (float32 [3, g, g], into ``out`` if given)."""
+    out = np.empty((3, g, g), np.float32) if out is None else out
     cw, ch = (box[2] - box[0]) / g, (box[3] - box[1]) / g
     _maps3(counts, height, float(box[0]), float(box[1]), float(cw), float(ch), float(tx[0]), float(tx[1]),
            float(rx[0]), float(rx[1]), int(g), out)

@@ -26,9 +26,18 @@ classifier on per-cell counts of such scores reached AUC 0.95 where every SegNet
 The second-order march and the per-cell point sums are loops, compiled by numba (nogil) once
 ``warm_up()`` has them; until then, and without numba, the march runs as Python and the sums as
 ``np.bincount`` (the same numbers, slower).
+
+``link_layers`` (issue 13) computes a link's ``FUSED_LAYERS`` (these two, ``mirror``, and
+``antennas`` and ``excess`` of features.py) in ONE compiled, GIL-free call, straight from the two
+clouds' columns and VR masks: sums, surface statistics, first-order score, second-order march and
+score, antennas bump and excess path. The live node's two feature threads then overlap, and no
+valid points are gathered. ``features.fill_extra_layers`` uses it once ready, offline too, and
+otherwise ``features.numpy_extra_layers`` (the functions below, by numpy): the same numbers up to
+the last bit of numpy's SIMD exp / atan2 / cos / sin (tests/test_scar_fused_layers.py).
 """
 from __future__ import annotations
 
+import math
 import threading
 
 import numpy as np
@@ -40,15 +49,21 @@ MIN_POINTS = 3          # a cell needs this many points for a surface direction
 AVAILABLE = False
 _LOCK = threading.Lock()
 _BACKGROUND = False  # a node compiles in the background and uses Python meanwhile
+_SYNC_TRIED = False  # fused_ready's one synchronous warm-up
 
 
-def _surface_sums(xs, ys, box, g, n, sx, sy, sxx, syy, sxy):
-    """One pass over the points: per-cell count and sums of x, y, x^2, y^2, xy (in point order,
-    as ``np.bincount`` adds them, so the sums are the same floats); ``cell_index``'s rule."""
+def _surface_sums(xs, ys, mask, to32, box, g, n, sx, sy, sxx, syy, sxy):
+    """One pass over the points where ``mask``: per-cell count and sums of x, y, x^2, y^2, xy (in point
+    order, as ``np.bincount`` adds them, so the sums are the same floats); ``cell_index``'s rule.
+    to32: each coordinate through float32 first (the live node's float64 columns)."""
     kx = g / (box[2] - box[0])
     ky = g / (box[3] - box[1])
     for i in range(xs.shape[0]):
+        if not mask[i]:
+            continue
         x, y = xs[i], ys[i]
+        if to32:
+            x, y = np.float64(np.float32(x)), np.float64(np.float32(y))
         ux = (x - box[0]) * kx
         uy = (y - box[1]) * ky
         if ux >= 0 and ux <= g and uy >= 0 and uy <= g:
@@ -69,8 +84,8 @@ def surface_stats(points, box, g: int):
     box = np.asarray(box, np.float64)
     if AVAILABLE:
         n, sx, sy, sxx, syy, sxy = (np.zeros(g * g) for _ in range(6))
-        _surface_sums(np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]), box, g, n, sx, sy, sxx,
-                      syy, sxy)
+        _surface_sums(np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]), np.ones(len(pts), np.bool_),
+                      False, box, g, n, sx, sy, sxx, syy, sxy)
     else:
         from somv2v.scar.features import cell_index
         ix, iy, inside = cell_index(pts[:, :2], box, g)
@@ -192,6 +207,121 @@ def specular_layers(points, box, tx, rx, g: int, which) -> dict:
     return out
 
 
+# what link_layers computes in its one compiled pass (the order of its slots)
+FUSED_LAYERS = ("specular", "specular2", "antennas", "excess", "mirror")
+
+
+def _link_layers(xa, ya, ma, xb, yb, mb, box, tx0, tx1, rx0, rx1, s2, max_hits, slots, out):
+    """The FUSED_LAYERS of one link into ``out[slots[k]]`` (float32 [C, g, g]; slot -1: not asked for).
+
+    The valid points are the masked points of cloud a (Tx's), then of cloud b (Rx's), each coordinate
+    cast to float32 first: the float32 points that features.extra_layers gets, in the same order, so
+    the per-cell sums are the floats np.bincount gives. Then, element by element, the formulas of
+    surface_stats, first_order_residual, _second_order, score and extra_layers' antennas and excess.
+    exp / atan2 / cos / sin are libm's (math.*, also in the Python twin); numpy's SIMD loops can
+    differ from them in the last bit, which float32 rounding almost always hides."""
+    g = out.shape[1]
+    gg = g * g
+    n = np.zeros(gg)
+    sx, sy, sxx, syy, sxy = np.zeros(gg), np.zeros(gg), np.zeros(gg), np.zeros(gg), np.zeros(gg)
+    s_first, s_second, s_ant, s_exc, s_mirror = slots[0], slots[1], slots[2], slots[3], slots[4]
+    surfaces = s_first >= 0 or s_second >= 0 or s_mirror >= 0
+    if surfaces:
+        _surface_sums(xa, ya, ma, True, box, g, n, sx, sy, sxx, syy, sxy)
+        _surface_sums(xb, yb, mb, True, box, g, n, sx, sy, sxx, syy, sxy)
+    cw = (box[2] - box[0]) / g
+    ch = (box[3] - box[1]) / g
+    d = np.hypot(rx0 - tx0, rx1 - tx1)
+    nn = n.reshape((g, g))
+    mx, my, th = np.zeros((g, g)), np.zeros((g, g)), np.zeros((g, g))
+    for i in range(g):
+        px = box[0] + (i + 0.5) * cw
+        for j in range(g):
+            py = box[1] + (j + 0.5) * ch
+            k = i * g + j
+            if surfaces:
+                if n[k] >= MIN_POINTS:
+                    # surface_stats
+                    mxk, myk = sx[k] / n[k], sy[k] / n[k]
+                    cxx = sxx[k] / n[k] - mxk * mxk
+                    cyy = syy[k] / n[k] - myk * myk
+                    cxy = sxy[k] / n[k] - mxk * myk
+                    t = 0.5 * math.atan2(2 * cxy, cxx - cyy)
+                    mx[i, j], my[i, j], th[i, j] = mxk, myk, t
+                    # first_order_residual
+                    ut0, ut1, ur0, ur1 = tx0 - px, tx1 - py, rx0 - px, rx1 - py
+                    ht = max(np.hypot(ut0, ut1), 1e-9)
+                    hr = max(np.hypot(ur0, ur1), 1e-9)
+                    b0 = ut0 / ht + ur0 / hr
+                    b1 = ut1 / ht + ur1 / hr
+                    hb = max(np.hypot(b0, b1), 1e-9)
+                    r = abs(math.cos(t) * (b0 / hb) + math.sin(t) * (b1 / hb))
+                    if r != r:
+                        r = 1.0
+                    if s_mirror >= 0:
+                        out[s_mirror, i, j] = r
+                    if s_first >= 0:
+                        q = r / SPECULAR_WIDTH
+                        out[s_first, i, j] = math.exp(-(q * q))
+                else:
+                    if s_mirror >= 0:
+                        out[s_mirror, i, j] = 1.0
+                    if s_first >= 0:
+                        out[s_first, i, j] = 0.0
+            if s_ant >= 0:
+                a, b = (px - tx0) / cw, (py - tx1) / ch
+                et = (a * a + b * b) / s2
+                a, b = (px - rx0) / cw, (py - rx1) / ch
+                er = (a * a + b * b) / s2
+                # exp(-e) < 2^-150 for e > 104 rounds to float32 0 whatever it is: skip it (most cells far from both)
+                bump = 0.0
+                if et <= 104.0:
+                    bump = math.exp(-et)
+                if er <= 104.0:
+                    bump = max(bump, math.exp(-er))
+                out[s_ant, i, j] = bump
+            if s_exc >= 0:
+                out[s_exc, i, j] = np.hypot(px - tx0, py - tx1) + np.hypot(px - rx0, py - rx1) - d
+    if s_second >= 0:
+        res = np.ones((g, g))
+        _second_order(nn, mx, my, th, box, tx0, tx1, rx0, rx1, max_hits, float(MIN_POINTS), res)
+        for i in range(g):
+            for j in range(g):
+                q = res[i, j] / SPECULAR_WIDTH
+                out[s_second, i, j] = math.exp(-(q * q)) if nn[i, j] >= MIN_POINTS else 0.0
+
+
+_NO_POINTS = (np.zeros(0), np.zeros(0), np.zeros(0, np.bool_))
+
+
+def link_layers(clouds, box, tx, rx, channels: dict, out) -> None:
+    """Layers among FUSED_LAYERS of one link into ``out[channels[name]]`` (float32 [C, g, g]), in one
+    compiled, GIL-free pass (the Python twin where numba is not ready: slow, for tests).
+
+    clouds: one or two (x, y, mask) float64 columns and bool masks; the link's valid points are
+    the masked points, cloud after cloud (Tx's, then Rx's: the order of the concatenated points).
+    box, tx, rx go through float32 first, as extra_layers does."""
+    from somv2v.scar.features import ANTENNA_SIGMA_CELLS
+    clouds = tuple(clouds) + (_NO_POINTS,) * (2 - len(clouds))
+    (xa, ya, ma), (xb, yb, mb) = clouds
+    box = np.asarray(box, np.float32).astype(np.float64)
+    tx = np.asarray(tx, np.float32).astype(np.float64)
+    rx = np.asarray(rx, np.float32).astype(np.float64)
+    slots = np.array([channels.get(x, -1) for x in FUSED_LAYERS], np.int64)
+    _link_layers(xa, ya, ma, xb, yb, mb, box, float(tx[0]), float(tx[1]), float(rx[0]), float(rx[1]),
+                 2.0 * ANTENNA_SIGMA_CELLS**2, SECOND_ORDER_HITS, slots, out)
+
+
+def fused_ready() -> bool:
+    """True when link_layers runs compiled. Outside a node (training, evaluation, tests) it compiles
+    (or loads) first, once, so that every sample of a run takes the same path."""
+    global _SYNC_TRIED
+    if not AVAILABLE and not _BACKGROUND and not _SYNC_TRIED:
+        _SYNC_TRIED = True
+        warm_up()
+    return AVAILABLE
+
+
 def warm_up(background: bool = False, after=None) -> bool:
     """Compile (or load from numba's cache) the second-order march; False without numba.
     background: in a daemon thread (the Python march meanwhile), as the scar node does; after: what
@@ -203,12 +333,17 @@ def warm_up(background: bool = False, after=None) -> bool:
 
 
 def _build(jit) -> None:
-    global AVAILABLE, _second_order, _surface_sums
-    k, ss = jit(_second_order), jit(_surface_sums)
+    global AVAILABLE, _second_order, _surface_sums, _link_layers
+    k, ss, ll = jit(_second_order), jit(_surface_sums), jit(_link_layers)
     z = np.zeros((4, 4))
     box = np.array([0.0, 0.0, 4.0, 4.0])
     k(z, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 2, 3.0, np.ones((4, 4)))
     a = [np.zeros(16) for _ in range(6)]
-    ss(np.array([1.0, 2.0]), np.array([1.0, 3.0]), box, 4, *a)
+    ss(np.array([1.0, 2.0]), np.array([1.0, 3.0]), np.ones(2, np.bool_), False, box, 4, *a)
+    # before link_layers compiles: numba binds the compiled helpers into the kernels that call them
     _second_order, _surface_sums = k, ss
+    xs, m = np.array([1.0, 3.0]), np.ones(2, np.bool_)
+    ll(xs, xs, m, xs, xs, m, box, 0.5, 0.5, 3.5, 3.5, 4.5, 2, np.arange(5, dtype=np.int64),
+       np.zeros((5, 4, 4), np.float32))
+    _link_layers = ll
     AVAILABLE = True
