@@ -1,0 +1,164 @@
+"""The extra layers of one link in one compiled pass (specular.link_layers, issue 13).
+
+The shipped model was trained on the layers as ``numpy_extra_layers`` computes them (today's
+code: numpy plus specular's compiled sums and march); the live node now takes the fused kernel on
+the clouds' columns and VR masks. On real simulated frames of the crossroad the two must agree to
+float32 rounding (on the project machine: bit for bit), the live node's layers must equal the
+offline ones (extract_features / extra_layers on the PointStore's points) bit for bit, and the
+kernel's Python twin must give the compiled numbers.
+"""
+import itertools
+
+import numpy as np
+import pytest
+
+from nodes.lidar_sim import Sim, to_msg
+from nodes.scar import FramePipeline, select_links
+from somv2v.scar import features_kernel, specular
+from somv2v.scar.features import (FeatureConfig, VehicleCloud, extra_layers, extract_features, link_features,
+                                  numpy_extra_layers, vr_major_axis)
+from somv2v.world.lidar import sensor_to_world
+
+SHIPPED = ("specular", "specular2", "antennas", "excess")
+ALL_FUSED = SHIPPED + ("mirror",)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    if not (features_kernel.warm_up() and specular.warm_up()):
+        pytest.skip("numba is not installed")
+    return Sim(vtd="high")
+
+
+def frame(sim, snapshot):
+    cfg = FeatureConfig()
+    scans = {s.vehicle: to_msg(s, 0) for s in sim.scans(snapshot)}
+    clouds = {v: VehicleCloud.from_scan(s.points, s.pose, cfg) for v, s in scans.items()}
+    return scans, clouds, cfg
+
+
+def within_float32_rounding(a, b):
+    """|a - b| at most one float32 ulp of the larger, cell by cell (0 where both are 0)."""
+    a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)
+    return np.abs(a.astype(np.float64) - b) <= np.spacing(np.maximum(np.abs(a), np.abs(b)))
+
+
+@pytest.mark.parametrize("snapshot", [1, 400, 1200])
+def test_fused_layers_equal_the_layers_the_model_was_trained_on(sim, snapshot):
+    """Every pair of a real frame: the live node's fused layers against today's numpy_extra_layers on
+    the gathered valid points (float32, as the PointStore feeds training)."""
+    scans, clouds, cfg = frame(sim, snapshot)
+    surfaces = differ = 0
+    for a, b in itertools.combinations(sorted(scans), 2):
+        ta, tb = scans[a].pose[:3], scans[b].pose[:3]
+        f = link_features(clouds[a], clouds[b], ta, tb, cfg, ALL_FUSED)
+        today = numpy_extra_layers(f.maps[0], f.box, ta, tb, ALL_FUSED, f.valid_points)
+        ok = within_float32_rounding(f.maps[3:], today)
+        assert ok.all(), (a, b, [ALL_FUSED[k] for k in np.unique(np.nonzero(~ok)[0])])
+        differ += int((f.maps[3:] != today).sum())
+        surfaces += int((f.maps[3] > 0).sum())
+    assert surfaces > 1000  # the frames do hold LiDAR surfaces (not a test of empty maps)
+    # on the machine the model was trained on the two agree bit for bit; a CPU whose numpy exp / atan2 /
+    # cos / sin round otherwise may differ by an ulp in a few cells
+    assert differ <= 0.001 * 15 * len(ALL_FUSED) * 6400, differ
+
+
+@pytest.mark.parametrize("snapshot", [400, 1200])
+def test_live_layers_equal_the_offline_ones_bit_for_bit(sim, snapshot):
+    """The node (clouds + VR masks, no gathered points) against extract_features on the whole
+    world-frame clouds, and against extra_layers on the stored sample (float16 maps, float32 box and
+    antennas, float64 valid points, as PointStore.extra_layers gets them)."""
+    scans, clouds, cfg = frame(sim, snapshot)
+    links = select_links(sim.scenario, "all")
+
+    class Recorder:
+        layers = SHIPPED
+        maps = []
+
+        def predict(self, maps, boxes):
+            self.maps.append(maps)
+            return np.zeros((len(maps), 10, 10), np.float32)
+
+    out = FramePipeline(links, Recorder(), reuse_reverse=False, threads=2).run(scans, 1)
+    assert len(out) == 18
+    world = {v: sensor_to_world(s.points, s.pose) for v, s in scans.items()}
+    for m, maps in zip(out, Recorder.maps[0]):
+        ta, tb = scans[m.tx].pose[:3], scans[m.rx].pose[:3]
+        want = extract_features(world[m.tx], world[m.rx], ta, tb, cfg, SHIPPED)
+        assert np.array_equal(maps, want.maps), m.link
+        stored = extra_layers(want.maps[0].astype(np.float16), want.box.astype(np.float32), ta.astype(np.float32),
+                              tb.astype(np.float32), SHIPPED, want.valid_points.astype(np.float64))
+        assert np.array_equal(stored, maps[3:]), m.link
+
+
+def test_the_live_path_gathers_no_points_and_the_numpy_twin_gives_the_same_layers(sim, monkeypatch):
+    scans, clouds, cfg = frame(sim, 400)
+    ta, tb = scans["Car1"].pose[:3], scans["Car4"].pose[:3]
+    fused = link_features(clouds["Car1"], clouds["Car4"], ta, tb, cfg, SHIPPED + ("occupancy",), keep_points=False)
+    assert fused.valid_points.shape == (0, 3) and fused.n_valid > 1000
+    # before the kernel is compiled (a node's first frames) or without numba: numpy on gathered points
+    monkeypatch.setattr(specular, "fused_ready", lambda: False)
+    twin = link_features(clouds["Car1"], clouds["Car4"], ta, tb, cfg, SHIPPED + ("occupancy",), keep_points=False)
+    assert within_float32_rounding(fused.maps, twin.maps).all()
+    assert np.array_equal(fused.maps[:3], twin.maps[:3]) and np.array_equal(fused.maps[-1], twin.maps[-1])
+
+
+def test_layers_in_any_order_and_mixed_with_numpy_ones_land_in_their_channels(sim):
+    scans, clouds, cfg = frame(sim, 800)
+    ta, tb = scans["Car2"].pose[:3], scans["Car3"].pose[:3]
+    layers = ("cell_size", "excess", "occupancy", "mirror", "specular2", "antennas", "specular")
+    f = link_features(clouds["Car2"], clouds["Car3"], ta, tb, cfg, layers)
+    assert f.maps.shape == (3 + 8, 80, 80)
+    today = numpy_extra_layers(f.maps[0], f.box, ta, tb, layers, f.valid_points)
+    assert within_float32_rounding(f.maps[3:], today).all()
+    assert (f.maps[3 + 5] < 1).sum() > 50 and f.maps[3 + 6].max() > 0.5   # mirror and specular2 are not blank
+
+
+def test_compiled_kernel_equals_its_python_twin(sim):
+    """One real pair, every fused layer: the compiled kernel and its py_func (the per-cell formulas as
+    Python, with libm's exp / atan2 / cos / sin as in the compiled one; the sums and the march it calls
+    have their own twin tests in test_scar_specular.py). Held to float32 rounding, not bit equality
+    (equal bit for bit here): LLVM may call other libm entry points than CPython's math."""
+    scans, clouds, cfg = frame(sim, 400)
+    a, b = clouds["Car1"], clouds["Car2"]
+    ta, tb = scans["Car1"].pose[:3], scans["Car2"].pose[:3]
+    major = vr_major_axis(float(np.linalg.norm(tb - ta)), cfg)
+    ma, *_ = features_kernel.vr_box(a, ta, tb, major)
+    mb, *_ = features_kernel.vr_box(b, ta, tb, major)
+    box = link_features(a, b, ta, tb, cfg).box
+    args = ((a.x, a.y, ma), (b.x, b.y, mb))
+    outs = []
+    for kernel in (specular._link_layers, specular._link_layers.py_func):
+        out = np.full((5, 80, 80), np.nan, np.float32)
+        real = specular._link_layers
+        specular._link_layers = kernel
+        try:
+            specular.link_layers(args, box, ta, tb, {x: i for i, x in enumerate(ALL_FUSED)}, out)
+        finally:
+            specular._link_layers = real
+        outs.append(out)
+    assert not np.isnan(outs[0]).any() and (outs[0][0] > 0.5).sum() > 20
+    assert within_float32_rounding(outs[0], outs[1]).all()
+
+
+def test_the_point_order_and_the_float32_cast_are_the_training_inputs(sim):
+    """What the kernel must keep: Tx's points then Rx's, each coordinate through float32. The float64
+    coordinates, or Rx's points first, give other layers (so the equality tests above can fail)."""
+    # a pair where a few cells hold points of both clouds (the sum order shows in 3 cells of the 60 pairs of
+    # snapshots 1, 400, 800, 1200; this pair has 2 of them)
+    scans, clouds, cfg = frame(sim, 1200)
+    a, b = clouds["Car4"], clouds["Car6"]
+    ta, tb = scans["Car4"].pose[:3], scans["Car6"].pose[:3]
+    f = link_features(a, b, ta, tb, cfg, ("mirror",))
+    major = vr_major_axis(float(np.linalg.norm(tb - ta)), cfg)
+    ma, *_ = features_kernel.vr_box(a, ta, tb, major)
+    mb, *_ = features_kernel.vr_box(b, ta, tb, major)
+    valid64 = np.r_[a.points[ma], b.points[mb]]
+    assert np.array_equal(numpy_extra_layers(f.maps[0], f.box, ta, tb, ("mirror",), valid64)[0], f.maps[3])
+    f32 = lambda v: np.asarray(v, np.float32).astype(np.float64)  # noqa: E731
+    n, _, _, th = specular.surface_stats(valid64, f32(f.box), 80)
+    r64 = specular.first_order_residual(n, th, f32(f.box), f32(ta), f32(tb), 80).astype(np.float32)
+    assert not np.array_equal(r64, f.maps[3])   # float64 sums: not the training inputs
+    swapped = np.empty((1, 80, 80), np.float32)
+    specular.link_layers(((b.x, b.y, mb), (a.x, a.y, ma)), f.box, ta, tb, {"mirror": 0}, swapped)
+    assert not np.array_equal(swapped[0], f.maps[3])   # Rx's points first: other sums
