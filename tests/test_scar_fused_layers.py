@@ -162,3 +162,52 @@ def test_the_point_order_and_the_float32_cast_are_the_training_inputs(sim):
     swapped = np.empty((1, 80, 80), np.float32)
     specular.link_layers(((b.x, b.y, mb), (a.x, a.y, ma)), f.box, ta, tb, {"mirror": 0}, swapped)
     assert not np.array_equal(swapped[0], f.maps[3])   # Rx's points first: other sums
+
+
+NO_NUMBA = """
+import sys
+sys.modules["numba"] = None   # import numba raises ImportError
+import numpy as np
+from nodes.lidar_sim import Sim, to_msg
+from nodes.scar import FramePipeline, select_links
+from somv2v.scar import features_kernel, specular
+from somv2v.scar.features import FeatureConfig, VehicleCloud, link_features
+sim = Sim(vtd="high")
+scans = {s.vehicle: to_msg(s, 0) for s in sim.scans(400)}
+
+class Recorder:
+    layers = ("specular", "specular2", "antennas", "excess")
+    def predict(self, maps, boxes):
+        self.maps = maps
+        return np.zeros((len(maps), 10, 10), np.float32)
+
+model = Recorder()
+FramePipeline(select_links(sim.scenario, ["Car1-Car4", "Car2-Car3"]), model, threads=2).run(scans, 1)
+assert not features_kernel.AVAILABLE and not specular.AVAILABLE
+np.save(sys.argv[1], model.maps)
+"""
+
+
+def test_without_numba_the_node_gives_the_same_layers(sim, tmp_path):
+    """numba is optional: without it the node's layers come from numpy (and the march as Python)."""
+    import os
+    import subprocess
+    import sys
+    out = tmp_path / "maps.npy"
+    subprocess.run([sys.executable, "-c", NO_NUMBA, str(out)], check=True, timeout=300,
+                   env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    scans = {s.vehicle: to_msg(s, 0) for s in sim.scans(400)}
+
+    class Recorder:
+        layers = SHIPPED
+
+        def predict(self, maps, boxes):
+            self.maps = maps
+            return np.zeros((len(maps), 10, 10), np.float32)
+
+    model = Recorder()
+    FramePipeline(select_links(sim.scenario, ["Car1-Car4", "Car2-Car3"]), model, threads=2).run(scans, 1)
+    numpy_maps = np.load(out)
+    assert numpy_maps.shape == model.maps.shape == (2, 7, 80, 80)
+    assert within_float32_rounding(numpy_maps, model.maps).all()
+    assert np.array_equal(numpy_maps[:, :3], model.maps[:, :3])

@@ -49,7 +49,7 @@ MIN_POINTS = 3          # a cell needs this many points for a surface direction
 AVAILABLE = False
 _LOCK = threading.Lock()
 _BACKGROUND = False  # a node compiles in the background and uses Python meanwhile
-_SYNC_TRIED = False  # fused_ready's one synchronous warm-up
+_NO_NUMBA = False  # fused_ready found no numba: it does not try again
 
 
 def _surface_sums(xs, ys, mask, to32, box, g, n, sx, sy, sxx, syy, sxy):
@@ -315,10 +315,10 @@ def link_layers(clouds, box, tx, rx, channels: dict, out) -> None:
 def fused_ready() -> bool:
     """True when link_layers runs compiled. Outside a node (training, evaluation, tests) it compiles
     (or loads) first, once, so that every sample of a run takes the same path."""
-    global _SYNC_TRIED
-    if not AVAILABLE and not _BACKGROUND and not _SYNC_TRIED:
-        _SYNC_TRIED = True
-        warm_up()
+    global _NO_NUMBA
+    if not AVAILABLE and not _BACKGROUND and not _NO_NUMBA:
+        # a second thread that comes here meanwhile waits for the first one's build (compile_once's lock)
+        _NO_NUMBA = not warm_up()
     return AVAILABLE
 
 
