@@ -20,7 +20,7 @@ from somv2v.scar.features import (FeatureConfig, VehicleCloud, extra_layers, ext
 from somv2v.world.lidar import sensor_to_world
 
 SHIPPED = ("specular", "specular2", "antennas", "excess")
-ALL_FUSED = SHIPPED + ("mirror",)
+ALL_FUSED = SHIPPED + ("mirror", "occupancy", "cell_size")
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +60,7 @@ def test_fused_layers_equal_the_layers_the_model_was_trained_on(sim, snapshot):
     assert surfaces > 1000  # the frames do hold LiDAR surfaces (not a test of empty maps)
     # on the machine the model was trained on the two agree bit for bit; a CPU whose numpy exp / atan2 /
     # cos / sin round otherwise may differ by an ulp in a few cells
-    assert differ <= 0.001 * 15 * len(ALL_FUSED) * 6400, differ
+    assert differ <= 0.001 * 15 * 8 * 6400, differ
 
 
 @pytest.mark.parametrize("snapshot", [400, 1200])
@@ -129,11 +129,12 @@ def test_compiled_kernel_equals_its_python_twin(sim):
     args = ((a.x, a.y, ma), (b.x, b.y, mb))
     outs = []
     for kernel in (specular._link_layers, specular._link_layers.py_func):
-        out = np.full((5, 80, 80), np.nan, np.float32)
+        out = np.full((8, 80, 80), np.nan, np.float32)
         real = specular._link_layers
         specular._link_layers = kernel
         try:
-            specular.link_layers(args, box, ta, tb, {x: i for i, x in enumerate(ALL_FUSED)}, out)
+            specular.link_layers(args, box, ta, tb, {x: i for i, x in enumerate(ALL_FUSED)}, out,
+                                 link_features(a, b, ta, tb, cfg).maps[0])
         finally:
             specular._link_layers = real
         outs.append(out)

@@ -333,9 +333,8 @@ def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None) ->
     ((x, y, mask), ...): the masked points, cloud after cloud (the live node's VehicleCloud columns
     and VR masks, so it gathers no points).
 
-    The layers in ``specular.FUSED_LAYERS`` (all the point layers) take one compiled pass
-    (``specular.link_layers``) once numba has it ready; the others, and all of them before then or
-    without numba, take ``numpy_extra_layers`` (the code the shipped model was trained with; the
+    All the layers take one compiled pass (``specular.link_layers``) once numba has it ready; before
+    then, or without numba, ``numpy_extra_layers`` (the code the shipped model was trained with; the
     two agree to float32 rounding, tests/test_scar_fused_layers.py). Offline, ``fused_ready``
     compiles first, so training, evaluation and the live node take the same path bit for bit.
     """
@@ -349,7 +348,7 @@ def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None) ->
         first[name], c = c, c + FEATURE_LAYERS[name]
     fused = [x for x in layers if x in specular.FUSED_LAYERS] if specular.fused_ready() else []
     if fused:
-        specular.link_layers(clouds or (), box, tx_pos, rx_pos, {x: first[x] for x in fused}, out)
+        specular.link_layers(clouds or (), box, tx_pos, rx_pos, {x: first[x] for x in fused}, out, density)
     rest = [x for x in layers if x not in fused]
     if rest:
         pts = None

@@ -27,8 +27,8 @@ The second-order march and the per-cell point sums are loops, compiled by numba 
 ``warm_up()`` has them; until then, and without numba, the march runs as Python and the sums as
 ``np.bincount`` (the same numbers, slower).
 
-``link_layers`` (issue 13) computes a link's ``FUSED_LAYERS`` (these two, ``mirror``, and
-``antennas`` and ``excess`` of features.py) in ONE compiled, GIL-free call, straight from the two
+``link_layers`` (issue 13) computes a link's ``FUSED_LAYERS`` (these two, and every other extra
+layer of features.py) in ONE compiled, GIL-free call, straight from the two
 clouds' columns and VR masks: sums, surface statistics, first-order score, second-order march and
 score, antennas bump and excess path. The live node's two feature threads then overlap, and no
 valid points are gathered. ``features.fill_extra_layers`` uses it once ready, offline too, and
@@ -207,24 +207,26 @@ def specular_layers(points, box, tx, rx, g: int, which) -> dict:
     return out
 
 
-# what link_layers computes in its one compiled pass (the order of its slots)
-FUSED_LAYERS = ("specular", "specular2", "antennas", "excess", "mirror")
+# what link_layers computes in its one compiled pass (the order of its slots): every extra layer
+FUSED_LAYERS = ("specular", "specular2", "antennas", "excess", "mirror", "occupancy", "cell_size")
 
 
-def _link_layers(xa, ya, ma, xb, yb, mb, box, tx0, tx1, rx0, rx1, s2, max_hits, slots, out):
-    """The FUSED_LAYERS of one link into ``out[slots[k]]`` (float32 [C, g, g]; slot -1: not asked for).
+def _link_layers(xa, ya, ma, xb, yb, mb, occupied, box, tx0, tx1, rx0, rx1, s2, max_hits, slots, out):
+    """The FUSED_LAYERS of one link into ``out[slots[k]]`` (float32 [C, g, g]; slot -1: not asked for;
+    cell_size fills slots[6] and the channel after it). occupied: bool [g, g], density > 0.
 
     The valid points are the masked points of cloud a (Tx's), then of cloud b (Rx's), each coordinate
     cast to float32 first: the float32 points that features.extra_layers gets, in the same order, so
     the per-cell sums are the floats np.bincount gives. Then, element by element, the formulas of
-    surface_stats, first_order_residual, _second_order, score and extra_layers' antennas and excess.
+    surface_stats, first_order_residual, _second_order, score and extra_layers' other layers.
     exp / atan2 / cos / sin are libm's (math.*, also in the Python twin); numpy's SIMD loops can
     differ from them in the last bit, which float32 rounding almost always hides."""
     g = out.shape[1]
     gg = g * g
     n = np.zeros(gg)
     sx, sy, sxx, syy, sxy = np.zeros(gg), np.zeros(gg), np.zeros(gg), np.zeros(gg), np.zeros(gg)
-    s_first, s_second, s_ant, s_exc, s_mirror = slots[0], slots[1], slots[2], slots[3], slots[4]
+    s_first, s_second, s_ant, s_exc, s_mirror, s_occ, s_cell = slots[0], slots[1], slots[2], slots[3], slots[4], \
+        slots[5], slots[6]
     surfaces = s_first >= 0 or s_second >= 0 or s_mirror >= 0
     if surfaces:
         _surface_sums(xa, ya, ma, True, box, g, n, sx, sy, sxx, syy, sxy)
@@ -282,6 +284,11 @@ def _link_layers(xa, ya, ma, xb, yb, mb, box, tx0, tx1, rx0, rx1, s2, max_hits, 
                 out[s_ant, i, j] = bump
             if s_exc >= 0:
                 out[s_exc, i, j] = np.hypot(px - tx0, py - tx1) + np.hypot(px - rx0, py - rx1) - d
+            if s_occ >= 0:
+                out[s_occ, i, j] = 1.0 if occupied[i, j] else 0.0
+            if s_cell >= 0:
+                out[s_cell, i, j] = cw
+                out[s_cell + 1, i, j] = ch
     if s_second >= 0:
         res = np.ones((g, g))
         _second_order(nn, mx, my, th, box, tx0, tx1, rx0, rx1, max_hits, float(MIN_POINTS), res)
@@ -294,13 +301,14 @@ def _link_layers(xa, ya, ma, xb, yb, mb, box, tx0, tx1, rx0, rx1, s2, max_hits, 
 _NO_POINTS = (np.zeros(0), np.zeros(0), np.zeros(0, np.bool_))
 
 
-def link_layers(clouds, box, tx, rx, channels: dict, out) -> None:
+def link_layers(clouds, box, tx, rx, channels: dict, out, density=None) -> None:
     """Layers among FUSED_LAYERS of one link into ``out[channels[name]]`` (float32 [C, g, g]), in one
     compiled, GIL-free pass (the Python twin where numba is not ready: slow, for tests).
 
     clouds: one or two (x, y, mask) float64 columns and bool masks; the link's valid points are
     the masked points, cloud after cloud (Tx's, then Rx's: the order of the concatenated points).
-    box, tx, rx go through float32 first, as extra_layers does."""
+    box, tx, rx go through float32 first, as extra_layers does. density: the link's density map
+    (for occupancy)."""
     from somv2v.scar.features import ANTENNA_SIGMA_CELLS
     clouds = tuple(clouds) + (_NO_POINTS,) * (2 - len(clouds))
     (xa, ya, ma), (xb, yb, mb) = clouds
@@ -308,7 +316,10 @@ def link_layers(clouds, box, tx, rx, channels: dict, out) -> None:
     tx = np.asarray(tx, np.float32).astype(np.float64)
     rx = np.asarray(rx, np.float32).astype(np.float64)
     slots = np.array([channels.get(x, -1) for x in FUSED_LAYERS], np.int64)
-    _link_layers(xa, ya, ma, xb, yb, mb, box, float(tx[0]), float(tx[1]), float(rx[0]), float(rx[1]),
+    g = out.shape[-1]
+    occupied = (np.ascontiguousarray(np.asarray(density).reshape(g, g) > 0) if "occupancy" in channels
+                else np.zeros((g, g), np.bool_))
+    _link_layers(xa, ya, ma, xb, yb, mb, occupied, box, float(tx[0]), float(tx[1]), float(rx[0]), float(rx[1]),
                  2.0 * ANTENNA_SIGMA_CELLS**2, SECOND_ORDER_HITS, slots, out)
 
 
@@ -343,7 +354,7 @@ def _build(jit) -> None:
     # before link_layers compiles: numba binds the compiled helpers into the kernels that call them
     _second_order, _surface_sums = k, ss
     xs, m = np.array([1.0, 3.0]), np.ones(2, np.bool_)
-    ll(xs, xs, m, xs, xs, m, box, 0.5, 0.5, 3.5, 3.5, 4.5, 2, np.arange(5, dtype=np.int64),
-       np.zeros((5, 4, 4), np.float32))
+    ll(xs, xs, m, xs, xs, m, np.zeros((4, 4), np.bool_), box, 0.5, 0.5, 3.5, 3.5, 4.5, 2, np.arange(7, dtype=np.int64),
+       np.zeros((8, 4, 4), np.float32))
     _link_layers = ll
     AVAILABLE = True
