@@ -254,7 +254,7 @@ def link_features(tx_cloud: VehicleCloud, rx_cloud: VehicleCloud, tx_pos, rx_pos
     if layers:
         # the point layers straight from the two clouds' columns and VR masks: no gathered points
         fill_extra_layers(maps[3:], maps[0], box, tx_pos, rx_pos, layers,
-                          ((tx_cloud.x, tx_cloud.y, ma), (rx_cloud.x, rx_cloud.y, mb)))
+                          ((tx_cloud.x, tx_cloud.y, ma, tx_cloud.z), (rx_cloud.x, rx_cloud.y, mb, rx_cloud.z)))
     return LinkFeatures(maps=maps, box=box, valid_points=np.asarray(pts, np.float32), n_valid=int(n))
 
 
@@ -326,15 +326,16 @@ def extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None) 
     clouds = None
     if points is not None:
         p = np.asarray(points, np.float32).reshape(-1, 3)
-        clouds = ((p[:, 0].astype(np.float64), p[:, 1].astype(np.float64), np.ones(len(p), np.bool_)),)
+        clouds = ((p[:, 0].astype(np.float64), p[:, 1].astype(np.float64), np.ones(len(p), np.bool_),
+                   p[:, 2].astype(np.float64)),)
     fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds)
     return out
 
 
 def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None) -> None:
     """``extra_layers`` into ``out`` [k, g, g], the valid points given as one or two clouds
-    ((x, y, mask), ...): the masked points, cloud after cloud (the live node's VehicleCloud columns
-    and VR masks, so it gathers no points).
+    ((x, y, mask, z), ...): the masked points, cloud after cloud (the live node's VehicleCloud columns
+    and VR masks, so it gathers no points); z is read only by ``sbr`` (cells below the antennas).
 
     All the layers take one compiled pass (``specular.link_layers``) once numba has it ready; before
     then, or without numba, ``numpy_extra_layers`` (the code the shipped model was trained with; the
@@ -356,9 +357,8 @@ def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None) ->
     if rest:
         pts = None
         if clouds is not None and any(x in POINT_LAYERS for x in rest):
-            # the point layers use x and y only
-            xy = [np.concatenate([x[m] for x, _, m in clouds]), np.concatenate([y[m] for _, y, m in clouds])]
-            pts = np.column_stack(xy + [np.zeros_like(xy[0])]).astype(np.float32)
+            # x, y, and z for sbr (the other point layers use x and y only)
+            pts = np.column_stack([np.concatenate([c[k][c[2]] for c in clouds]) for k in (0, 1, 3)]).astype(np.float32)
         vals = numpy_extra_layers(density, box, tx_pos, rx_pos, rest, pts)
         c = 0
         for name in rest:

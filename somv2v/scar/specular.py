@@ -305,13 +305,13 @@ def link_layers(clouds, box, tx, rx, channels: dict, out, density=None) -> None:
     """Layers among FUSED_LAYERS of one link into ``out[channels[name]]`` (float32 [C, g, g]), in one
     compiled, GIL-free pass (the Python twin where numba is not ready: slow, for tests).
 
-    clouds: one or two (x, y, mask) float64 columns and bool masks; the link's valid points are
+    clouds: one or two (x, y, mask[, z]) float64 columns and bool masks; the link's valid points are
     the masked points, cloud after cloud (Tx's, then Rx's: the order of the concatenated points).
     box, tx, rx go through float32 first, as extra_layers does. density: the link's density map
     (for occupancy)."""
     from somv2v.scar.features import ANTENNA_SIGMA_CELLS
     clouds = tuple(clouds) + (_NO_POINTS,) * (2 - len(clouds))
-    (xa, ya, ma), (xb, yb, mb) = clouds
+    (xa, ya, ma), (xb, yb, mb) = (c[:3] for c in clouds)  # a cloud's z (4th) is for raylaunch only
     box = np.asarray(box, np.float32).astype(np.float64)
     tx = np.asarray(tx, np.float32).astype(np.float64)
     rx = np.asarray(rx, np.float32).astype(np.float64)
