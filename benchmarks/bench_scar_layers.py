@@ -6,7 +6,7 @@ Runs the scar node's FramePipeline (features for the 18 links of the shipped cro
 reverse twins reused, ``--threads`` feature threads) on real simulated LiDAR scans of one
 snapshot, with a model stand-in that returns zeros, so only feature extraction is timed.
 Prints the median time per frame for the paper's 3 layers, for the layers that need no
-points, for all of them (with the mirror residual), and for the specular layers, interleaved run by run so that
+points, for all of them (with the mirror residual), for the specular layers and for those with sbr, interleaved run by run so that
 background load hits all alike.
 
 Then the shipped model's layers (specular, specular2, antennas, excess) by today's node path
@@ -109,10 +109,12 @@ def main():
     links = select_links(sc, "all")
     sets = {"paper (3)": (), "antennas+excess+occupancy+cell_size": ("antennas", "excess", "occupancy", "cell_size"),
             "all incl. mirror": ("antennas", "excess", "occupancy", "cell_size", "mirror"),
-            "specular+specular2+antennas+excess": ("specular", "specular2", "antennas", "excess")}
-    from somv2v.scar import features_kernel, specular
-    features_kernel.warm_up()  # the node compiles both in the background at start
+            "specular+specular2+antennas+excess": ("specular", "specular2", "antennas", "excess"),
+            "specular+specular2+sbr+antennas+excess": ("specular", "specular2", "sbr", "antennas", "excess")}
+    from somv2v.scar import features_kernel, raylaunch, specular
+    features_kernel.warm_up()  # the node compiles these in the background at start (the ray launch before it)
     specular.warm_up()
+    raylaunch.warm_up()
     pipes = {k: FramePipeline(links, ZeroModel(v), threads=args.threads) for k, v in sets.items()}
     times = {k: [] for k in sets}
     for p in pipes.values():
