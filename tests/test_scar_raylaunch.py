@@ -90,6 +90,7 @@ def test_compiled_equals_python(monkeypatch):
     compiled = raylaunch.sbr_layer(pts, BOX, TX, RX, G)
     monkeypatch.setattr(raylaunch, "_launch", raylaunch._launch.py_func)
     monkeypatch.setattr(raylaunch, "_max_height", raylaunch._max_height.py_func)
+    monkeypatch.setattr(raylaunch, "_sbr_grid", raylaunch._sbr_grid.py_func)
     python = raylaunch.sbr_layer(pts, BOX, TX, RX, G)
     assert (compiled > 0).sum() > 10
     np.testing.assert_array_equal(compiled, python)

@@ -157,9 +157,29 @@ def _max_height(xs, ys, zs, box, g, hz):
                 hz[c] = zs[i]
 
 
+def _sbr_grid(n, hz, zthr, mx, my, theta, box, tx0, tx1, rx0, rx1, n_rays, max_depth, min_points, clear_src,
+              recv_m, miss_m, out):
+    """The layer into ``out`` [g, g]: rays from Tx and from Rx into one per-depth minimum miss distance
+    (a minimum does not depend on the order: A->B == B->A exactly), then the sum over the depths, in
+    depth order, of exp(-(miss / miss_m)^2). Cells with fewer than ``min_points`` points are never
+    read, so their NaN surface statistics need no cleaning."""
+    g = n.shape[0]
+    miss = np.full((max_depth, g, g), np.inf)
+    _launch(n, hz, zthr, mx, my, theta, box, tx0, tx1, rx0, rx1, n_rays, max_depth, min_points, clear_src, recv_m, miss)
+    _launch(n, hz, zthr, mx, my, theta, box, rx0, rx1, tx0, tx1, n_rays, max_depth, min_points, clear_src, recv_m, miss)
+    for i in range(g):
+        for j in range(g):
+            acc = 0.0
+            for d in range(max_depth):
+                q = miss[d, i, j] / miss_m
+                acc += math.exp(-(q * q))
+            out[i, j] = acc
+
+
 def sbr_layer(points, box, tx, rx, g: int, surface=None) -> np.ndarray:
     """The ``sbr`` layer [g, g] float64 of one link from its valid points (float32 as the point store
-    keeps them); ``surface``: ``specular.surface_stats`` of the same points, when already computed."""
+    keeps them); ``surface``: ``specular.surface_stats`` of the same points, when already computed.
+    Everything after the surface statistics is compiled and runs without the GIL."""
     from somv2v.scar.specular import surface_stats
     if not AVAILABLE:
         warm_up()
@@ -169,14 +189,12 @@ def sbr_layer(points, box, tx, rx, g: int, surface=None) -> np.ndarray:
     hz = np.full(g * g, -np.inf)
     _max_height(np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]), np.ascontiguousarray(pts[:, 2]),
                 box, g, hz)
-    f = lambda a: np.ascontiguousarray(np.nan_to_num(np.asarray(a, np.float64)).reshape(g, g))  # noqa: E731
-    nn, hz, mx, my, theta = f(n), hz.reshape(g, g), f(mx), f(my), f(theta)
-    zthr = SBR_HEIGHT_FRACTION * min(float(tx[2]), float(rx[2]))
-    miss = np.full((SBR_DEPTH, g, g), np.inf)
-    for a, b in ((tx, rx), (rx, tx)):  # a minimum does not depend on the order: A->B == B->A exactly
-        _launch(nn, hz, zthr, mx, my, theta, box, float(a[0]), float(a[1]), float(b[0]), float(b[1]), SBR_RAYS,
-                SBR_DEPTH, float(MIN_POINTS), SBR_SOURCE_CLEAR_M, SBR_RECEPTION_M, miss)
-    return np.exp(-((miss / SBR_MISS_M) ** 2)).sum(0)
+    c = lambda a: np.ascontiguousarray(np.asarray(a, np.float64).reshape(g, g))  # noqa: E731
+    out = np.empty((g, g))
+    _sbr_grid(c(n), hz.reshape(g, g), SBR_HEIGHT_FRACTION * min(float(tx[2]), float(rx[2])), c(mx), c(my), c(theta),
+              box, float(tx[0]), float(tx[1]), float(rx[0]), float(rx[1]), SBR_RAYS, SBR_DEPTH, float(MIN_POINTS),
+              SBR_SOURCE_CLEAR_M, SBR_RECEPTION_M, SBR_MISS_M, out)
+    return out
 
 
 def warm_up(background: bool = False, after=None) -> bool:
@@ -186,11 +204,14 @@ def warm_up(background: bool = False, after=None) -> bool:
 
 
 def _build(jit) -> None:
-    global AVAILABLE, _launch, _max_height
+    global AVAILABLE, _launch, _max_height, _sbr_grid
     k, mh = jit(_launch), jit(_max_height)
     z = np.zeros((4, 4))
     box = np.array([0.0, 0.0, 4.0, 4.0])
     k(z, z, 1.0, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 8, 3, 3.0, 2.5, 3.0, np.full((3, 4, 4), np.inf))
     mh(np.array([1.0]), np.array([1.0]), np.array([1.0]), box, 4, np.full(16, -np.inf))
-    _launch, _max_height = k, mh
+    _launch, _max_height = k, mh  # before jit(_sbr_grid): it binds the compiled _launch
+    sg = jit(_sbr_grid)
+    sg(z, z, 1.0, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 8, 3, 3.0, 2.5, 3.0, 1.0, np.zeros((4, 4)))
+    _sbr_grid = sg
     AVAILABLE = True
