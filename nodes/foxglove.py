@@ -36,8 +36,9 @@ def main(params, remaps, name, should_stop):
     host, port = get(params, "host", "127.0.0.1", str, name), get(params, "port", 8765, int, name)
     use_scat = get(params, "scatterers", True, bool, name)
     ctx = foxglove.Context()
-    server = foxglove.start_server(name="somv2v", host=host, port=port, context=ctx)
     view = ViewPublisher(ctx, links, get(params, "max_points", 30000, int, name))
+    view.advertise(vehicles)  # every channel exists before a client can connect (see ViewPublisher.advertise)
+    server = foxglove.start_server(name="somv2v", host=host, port=port, context=ctx)
     node = Node(name, remaps)
     for v in vehicles:
         node.subscribe(f"/{v}/lidar", "LidarScan", latest=True)

@@ -233,3 +233,32 @@ def test_nothing_is_built_while_nobody_subscribes():
         assert view.counts == {"points": 0, "tf": 0, "vehicles": 0, "scene": 0, "summary": 0}
     finally:
         server.stop()
+
+
+def test_every_channel_is_in_a_new_clients_first_advertisement():
+    """A channel created while a client is connected races that client's subscription ("attempted to
+    subscribe to unknown channel"; the live test lost /Car2/points that way), so the node creates
+    them all before a client can connect, and a client gets them in the server's first advertisement."""
+    import foxglove
+
+    from somv2v.view.publisher import ViewPublisher
+    ctx = foxglove.Context()
+    view = ViewPublisher(ctx, ["A-B", "B-A"])
+    topics = view.advertise(["A", "B"])
+    port = free_port()
+    server = foxglove.start_server(port=port, context=ctx)
+    try:
+        with websockets_sync.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS) as ws:
+            seen, end = set(), time.monotonic() + 10
+            while time.monotonic() < end and not seen >= set(topics):
+                try:
+                    raw = ws.recv(timeout=1.0)
+                except TimeoutError:
+                    continue
+                if isinstance(raw, str) and json.loads(raw)["op"] == "advertise":
+                    seen |= {c["topic"] for c in json.loads(raw)["channels"]}
+        assert set(topics) == {"/A/points", "/B/points", "/tf", "/scene/vehicles", "/links/A-B/scene",
+                               "/links/B-A/scene", "/links/A-B/summary", "/links/B-A/summary"}
+        assert seen >= set(topics), sorted(set(topics) - seen)
+    finally:
+        server.stop()

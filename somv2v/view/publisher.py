@@ -39,6 +39,21 @@ class ViewPublisher:
             self._channels[topic] = c
         return c
 
+    def advertise(self, vehicles) -> list:
+        """Create every channel of these vehicles and the links now, before a client connects: a client
+        then gets them all in the server's first advertisement. A channel created while a client is
+        connected is advertised to it at once, and a subscription that comes back before the server has
+        registered the channel is refused ("attempted to subscribe to unknown channel"), after which that
+        client never gets the topic (seen with /Car2/points and /links/Car1-Car2/summary)."""
+        for v in vehicles:
+            self._channel(f"/{v}/points", "PointCloudChannel")
+        self._channel("/tf", "FrameTransformsChannel")
+        self._channel("/scene/vehicles", "SceneUpdateChannel")
+        for l in self.links:
+            self._channel(f"/links/{l}/scene", "SceneUpdateChannel")
+            self._channel(f"/links/{l}/summary", "json")
+        return sorted(self._channels)
+
     def _open(self, topic, kind):
         """The channel, or None while nobody (no client subscription, no file) would receive it:
         the message is then not even built (has_sinks follows the WebSocket subscriptions)."""
