@@ -38,13 +38,14 @@ import threading
 
 import numpy as np
 
+from somv2v.scar.specular import MIN_POINTS, surface_stats  # a surface cell needs MIN_POINTS points
+
 SBR_RAYS = 1440             # azimuths per source: 0.25 deg apart
 SBR_DEPTH = 3               # reflections per path, as the label's ray tracing (rt_max_depth)
 SBR_RECEPTION_M = 3.0       # reception radius floor (m): LiDAR normals and wall offsets err by ~1 m at depth 3
 SBR_MISS_M = 1.0            # a vertex cell's score falls to 1/e at this miss distance (m)
 SBR_HEIGHT_FRACTION = 0.9   # a cell reflects or blocks when its top is above this share of the lower antenna
 SBR_SOURCE_CLEAR_M = 2.5    # the first segment ignores surfaces this close to its source (its own roof edge)
-MIN_POINTS = 3              # points a cell needs for a surface direction (as specular.MIN_POINTS)
 
 AVAILABLE = False
 _LOCK = threading.Lock()
@@ -180,7 +181,6 @@ def sbr_layer(points, box, tx, rx, g: int, surface=None) -> np.ndarray:
     """The ``sbr`` layer [g, g] float64 of one link from its valid points (float32 as the point store
     keeps them); ``surface``: ``specular.surface_stats`` of the same points, when already computed.
     Everything after the surface statistics is compiled and runs without the GIL."""
-    from somv2v.scar.specular import surface_stats
     if not AVAILABLE:
         warm_up()
     pts = np.asarray(points, np.float32).reshape(-1, 3).astype(np.float64)
