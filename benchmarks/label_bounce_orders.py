@@ -25,27 +25,25 @@ def main():
     args = ap.parse_args()
 
     from somv2v.scar.features import FeatureConfig, cell_index, in_vr
-    from somv2v.world.dataset import read_scenes
+    from somv2v.world.dataset import scene_names
     from somv2v.world.raytrace import LinkPaths
-    from somv2v.world.scatterers import strongest_paths
+    from somv2v.world.scatterers import scatterer_hits, strongest_paths
 
     cfg = FeatureConfig()
     root = Path(args.data)
-    names = [sc["name"] for sc in read_scenes(root) if sc["role"] == args.scenes]
+    names = scene_names(root, args.scenes)
     shards = sorted(p for n in names for p in (root / n / args.vtd).glob("snap_*.npz"))[::args.every]
     points, cells = {}, {"with a first-order point": 0, "higher orders only": 0}
     for f in shards:
         with np.load(f) as z:
             z = dict(z)
         for li in range(len(z["boxes"])):
-            a, b = z["path_offsets"][li], z["path_offsets"][li + 1]
-            kind, obj, vert = z["path_kind"][a:b], z["path_object"][a:b], z["path_vertices"][a:b]
-            paths = LinkPaths(delay=z["path_delay"][a:b], gain=z["path_gain"][a:b], doppler=z["path_doppler"][a:b],
-                              kind=kind, obj=obj, vertices=vert)
+            paths = LinkPaths.of_shard_link(z, li)
+            kind, obj, vert = paths.kind, paths.obj, paths.vertices
             box, tx, rx = (z[k][li].astype(float) for k in ("boxes", "tx_pos", "rx_pos"))
             lab = np.zeros(cfg.label_grid**2, int)
             for i in strongest_paths(paths):
-                sel = (kind[i] > 0) & (obj[i] != 0) & (obj[i] >= 0)  # ground hits are not scatterers
+                sel = scatterer_hits(kind[i], obj[i])  # ground hits are not scatterers
                 order = int(sel.sum())
                 if not order:
                     continue

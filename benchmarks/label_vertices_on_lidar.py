@@ -25,23 +25,22 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True)
     ap.add_argument("--vtd", default="high")
-    ap.add_argument("--scenes", default="val", help="scene role: train, val or test")
+    ap.add_argument("--scenes", default="val", choices=("train", "val", "test"), help="scene role")
     ap.add_argument("--samples", type=int, default=150)
     args = ap.parse_args()
 
     from scar_roc import scene_split
     from somv2v.scar.features import FeatureConfig, cell_index, in_vr
     from somv2v.scar.specular import MIN_POINTS, surface_stats
-    from somv2v.world.dataset import is_multiscene, read_scenes
+    from somv2v.world.dataset import is_multiscene, scene_names
     from somv2v.world.raytrace import LinkPaths
-    from somv2v.world.scatterers import strongest_paths
+    from somv2v.world.scatterers import scatterer_hits, strongest_paths
 
     root, cfg, g = Path(args.data), FeatureConfig(), FeatureConfig().grid
     if not is_multiscene(root):
         raise SystemExit(f"{root}: not a multi-scene dataset")
-    split = {"train": "train", "val": "val", "test": "test"}[args.scenes]
-    names = [sc["name"] for sc in read_scenes(root) if sc["role"] == args.scenes]
-    d, store = scene_split(root, args.vtd, split, names, args.samples, points=True)
+    # a scene of role val or test holds only that split; the train scenes' own train split
+    d, store = scene_split(root, args.vtd, args.scenes, scene_names(root, args.scenes), args.samples, points=True)
     stats = {o: {"n": 0, "on": 0, "near": 0, "res": []} for o in (1, 2, 3)}
     shards = {}
     for i in range(len(d["labels"])):
@@ -49,17 +48,15 @@ def main():
             with np.load(d["shard"][i]) as z:
                 shards = {d["shard"][i]: dict(z)}  # samples are sorted: one shard at a time
         z, li = shards[d["shard"][i]], int(d["link"][i])
-        a, b = z["path_offsets"][li], z["path_offsets"][li + 1]
-        kind, obj, vert = z["path_kind"][a:b], z["path_object"][a:b], z["path_vertices"][a:b]
-        paths = LinkPaths(delay=z["path_delay"][a:b], gain=z["path_gain"][a:b], doppler=z["path_doppler"][a:b],
-                          kind=kind, obj=obj, vertices=vert)
+        paths = LinkPaths.of_shard_link(z, li)
+        kind, obj, vert = paths.kind, paths.obj, paths.vertices
         box, tx, rx = (np.asarray(d[k][i], np.float64) for k in ("boxes", "tx_pos", "rx_pos"))
         n, _, _, th = surface_stats(np.asarray(store.valid(i), np.float32), box, g)
         n, th = n.reshape(g, g), th.reshape(g, g)
         pad = np.pad(n, 1)
         near = np.max([pad[1 + u:g + 1 + u, 1 + v:g + 1 + v] for u in (-1, 0, 1) for v in (-1, 0, 1)], 0)
         for p in strongest_paths(paths):
-            sel = (kind[p] > 0) & (obj[p] != 0) & (obj[p] >= 0)  # ground hits are not scatterers
+            sel = scatterer_hits(kind[p], obj[p])  # ground hits are not scatterers
             order = int(sel.sum())
             if not order:
                 continue

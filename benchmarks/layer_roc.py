@@ -35,7 +35,7 @@ def main():
     from scar_roc import roc_row, scene_split
     from somv2v.scar import raylaunch, specular
     from somv2v.scar.features import FeatureConfig, check_layers, extra_layers, label_cell_area
-    from somv2v.world.dataset import is_multiscene, read_scenes
+    from somv2v.world.dataset import is_multiscene, scene_names
 
     root, g, s = Path(args.data), FeatureConfig().grid, FeatureConfig().label_grid
     if not is_multiscene(root):
@@ -43,7 +43,7 @@ def main():
     layers = check_layers(args.layers.split(","))
     specular.warm_up()
     raylaunch.warm_up()
-    names = [sc["name"] for sc in read_scenes(root) if sc["role"] == "val"]
+    names = scene_names(root, "val")
     d, store = scene_split(root, args.vtd, "val", names, args.samples, points=True)
     k = g // s
     pooled = {(x, p): [] for x in layers for p in ("sum", "max")}

@@ -82,14 +82,14 @@ def main():
     from sklearn.ensemble import HistGradientBoostingClassifier
 
     from scar_roc import roc_row, scene_split
-    from somv2v.world.dataset import is_multiscene, read_scenes
+    from somv2v.world.dataset import is_multiscene, scene_names
 
     root = Path(args.data)
     if not is_multiscene(root):
         raise SystemExit(f"{root}: not a multi-scene dataset (no held-out scenes)")
 
     def get(split, role, n):
-        d, store = scene_split(root, args.vtd, split, [sc["name"] for sc in read_scenes(root) if sc["role"] == role],
+        d, store = scene_split(root, args.vtd, split, scene_names(root, role),
                                n, points=True)
         return cell_features(d, store, progress=True)
 

@@ -39,7 +39,7 @@ def main():
     from scar_roc import cell_scores, roc_row, scene_split
     from somv2v.scar.features import POINT_LAYERS, label_cell_area
     from somv2v.scar.train import load_checkpoint
-    from somv2v.world.dataset import is_multiscene, read_scenes
+    from somv2v.world.dataset import is_multiscene, scene_names
 
     torch.set_num_threads(args.threads)
     root = Path(args.data)
@@ -49,7 +49,7 @@ def main():
     layers, head = list(model.config.layers), model.config.head
     res = {"checkpoint": args.checkpoint, "vtd": args.vtd, "head": head, "layers": layers, "rows": {}}
     for split, role in (("train", "train"), ("val", "train"), ("val", "val")):
-        names = [sc["name"] for sc in read_scenes(root) if sc["role"] == role]
+        names = scene_names(root, role)
         d, pts = scene_split(root, args.vtd, split, names, args.samples, any(x in POINT_LAYERS for x in layers))
         s = cell_scores(model, d, pts)
         area = label_cell_area(d["boxes"], d["labels"].shape[-1])[:, None, None]

@@ -41,13 +41,13 @@ def main():
     from somv2v.scar.features import POINT_LAYERS, label_cell_area
     from somv2v.scar.metrics import scar_metrics
     from somv2v.scar.train import batched_outputs, load_checkpoint
-    from somv2v.world.dataset import is_multiscene, read_scenes
+    from somv2v.world.dataset import is_multiscene, scene_names
 
     torch.set_num_threads(args.threads)
     root = Path(args.data)
     if not is_multiscene(root):
         raise SystemExit(f"{root}: not a multi-scene dataset (no held-out validation scenes)")
-    held = [sc["name"] for sc in read_scenes(root) if sc["role"] == "val"]
+    held = scene_names(root, "val")
     model, ck = load_checkpoint(Path(args.checkpoint))
     if model.config.head != "occ-count":
         raise SystemExit(f"{args.checkpoint}: head {model.config.head}, not occ-count")

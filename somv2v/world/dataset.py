@@ -466,6 +466,11 @@ def read_scenes(root: Path) -> list[dict]:
     return [dict(sc, root=str(root / sc["name"])) for sc in index["scenes"]]
 
 
+def scene_names(root: Path, role: str) -> list[str]:
+    """The names of a multi-scene root's scenes of one role (train, val or test)."""
+    return [sc["name"] for sc in read_scenes(root) if sc["role"] == role]
+
+
 def per_scene(root: Path, vtds: list[str], load) -> list[tuple[int, dict, dict]]:
     """``load(scene_dir)`` for every scene of a multi-scene root that has all ``vtds``, as
     (scene index, scene, result); a scene with nothing in the split (``EmptySplitError``, e.g. a

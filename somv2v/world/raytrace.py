@@ -90,6 +90,13 @@ class LinkPaths:
     def power(self) -> np.ndarray:
         return np.abs(self.gain.astype(np.complex128)) ** 2
 
+    @classmethod
+    def of_shard_link(cls, z: dict, link: int) -> "LinkPaths":
+        """Link ``link``'s paths out of a dataset shard's arrays (``path_offsets`` delimit them)."""
+        sl = slice(int(z["path_offsets"][link]), int(z["path_offsets"][link + 1]))
+        return cls(delay=z["path_delay"][sl], gain=z["path_gain"][sl], doppler=z["path_doppler"][sl],
+                   kind=z["path_kind"][sl], vertices=z["path_vertices"][sl], obj=z["path_object"][sl])
+
 
 def _write_ply(path: Path, mesh) -> None:
     v = np.asarray(mesh.vertices, dtype="<f4")

@@ -61,12 +61,9 @@ def convert_gains(z: dict, fc_hz: float) -> dict:
 def relabel_arrays(z: dict, cfg: dict, ground_index: int, which: str) -> tuple[dict, int]:
     """New labels and scatterers of one shard; returns (arrays, possibly incomplete links)."""
     fcfg = FeatureConfig(**cfg["features"])
-    off = z["path_offsets"]
     labels, scats, objs, incomplete = [], [], [], 0
     for i in range(len(z["boxes"])):
-        sl = slice(off[i], off[i + 1])
-        lp = LinkPaths(delay=z["path_delay"][sl], gain=z["path_gain"][sl], doppler=z["path_doppler"][sl],
-                       kind=z["path_kind"][sl], vertices=z["path_vertices"][sl], obj=z["path_object"][sl])
+        lp = LinkPaths.of_shard_link(z, i)
         if which == "specular" and truncation_may_hide(lp.power, cfg["store_paths"], cfg["scat_dynamic_range_db"]):
             incomplete += 1
         pts, ob = scatterers_from_paths(lp, ground_index, cfg["scat_max_paths"], cfg["scat_dynamic_range_db"],

@@ -61,6 +61,11 @@ def strongest_paths(paths: LinkPaths, max_paths: int = 64, dynamic_range_db: flo
     return order[keep][:max_paths]
 
 
+def scatterer_hits(kind: np.ndarray, obj: np.ndarray, ground_index: int = 0) -> np.ndarray:
+    """Interactions [..., D] that count as scatterers: real ones, on an object, not on the ground plane."""
+    return (kind > 0) & (obj != ground_index) & (obj >= 0)
+
+
 def scatterers_from_paths(paths: LinkPaths, ground_index: int = 0, max_paths: int = 64,
                           dynamic_range_db: float = 40.0, return_objects: bool = False,
                           which: str = "specular"):
@@ -70,7 +75,7 @@ def scatterers_from_paths(paths: LinkPaths, ground_index: int = 0, max_paths: in
     """
     idx = strongest_paths(paths, max_paths, dynamic_range_db, which)
     kind, obj, vert = paths.kind[idx], paths.obj[idx], paths.vertices[idx]
-    sel = (kind > 0) & (obj != ground_index) & (obj >= 0)
+    sel = scatterer_hits(kind, obj, ground_index)
     pts = vert[sel].reshape(-1, 3).astype(np.float32)
     ob = obj[sel].astype(np.int32)
     if which == "specular+diffuse":
