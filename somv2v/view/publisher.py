@@ -12,6 +12,10 @@ from __future__ import annotations
 from . import scene
 
 SUMMARY_SCHEMA_NAME = "somv2v.LinkSummary"
+# each topic (a template over the vehicle or link name) and its foxglove channel kind, in one place
+POINTS, TF, VEHICLES, SCENE, SUMMARY = "/{}/points", "/tf", "/scene/vehicles", "/links/{}/scene", "/links/{}/summary"
+KINDS = {POINTS: "PointCloudChannel", TF: "FrameTransformsChannel", VEHICLES: "SceneUpdateChannel",
+         SCENE: "SceneUpdateChannel", SUMMARY: "json"}
 
 
 class ViewPublisher:
@@ -26,10 +30,12 @@ class ViewPublisher:
         self._vehicles_stamp = None
         self.counts = {"points": 0, "tf": 0, "vehicles": 0, "scene": 0, "summary": 0}
 
-    def _channel(self, topic, kind):
+    def _channel(self, template, name=""):
+        topic = template.format(name)
         c = self._channels.get(topic)
         if c is None:
             kw = {"context": self.context} if self.context is not None else {}
+            kind = KINDS[template]
             if kind == "json":
                 schema = self._fg.Schema(name=SUMMARY_SCHEMA_NAME, encoding="jsonschema",
                                          data=scene.summary_schema_bytes())
@@ -46,32 +52,32 @@ class ViewPublisher:
         registered the channel is refused ("attempted to subscribe to unknown channel"), after which that
         client never gets the topic (seen with /Car2/points and /links/Car1-Car2/summary)."""
         for v in vehicles:
-            self._channel(f"/{v}/points", "PointCloudChannel")
-        self._channel("/tf", "FrameTransformsChannel")
-        self._channel("/scene/vehicles", "SceneUpdateChannel")
+            self._channel(POINTS, v)
+        self._channel(TF)
+        self._channel(VEHICLES)
         for l in self.links:
-            self._channel(f"/links/{l}/scene", "SceneUpdateChannel")
-            self._channel(f"/links/{l}/summary", "json")
+            self._channel(SCENE, l)
+            self._channel(SUMMARY, l)
         return sorted(self._channels)
 
-    def _open(self, topic, kind):
+    def _open(self, template, name=""):
         """The channel, or None while nobody (no client subscription, no file) would receive it:
         the message is then not even built (has_sinks follows the WebSocket subscriptions)."""
-        c = self._channel(topic, kind)
+        c = self._channel(template, name)
         return c if c.has_sinks() else None
 
     def watched_scenes(self, links):
         """Links whose scene channel a client subscribes to (the channels are advertised here, up front)."""
-        return [l for l in links if self._channel(f"/links/{l}/scene", "SceneUpdateChannel").has_sinks()]
+        return [l for l in links if self._channel(SCENE, l).has_sinks()]
 
     def scan(self, msg, log_time_ns=None):
         """A LidarScan: its cloud, its transform, and the vehicles scene."""
         self.latest_scans[msg.vehicle] = msg
-        c = self._open(f"/{msg.vehicle}/points", "PointCloudChannel")
+        c = self._open(POINTS, msg.vehicle)
         if c is not None:
             c.log(scene.point_cloud(msg, self.max_points), log_time=log_time_ns)
             self.counts["points"] += 1
-        c = self._open("/tf", "FrameTransformsChannel")
+        c = self._open(TF)
         if c is not None:
             c.log(scene.frame_transforms([msg]), log_time=log_time_ns)
             self.counts["tf"] += 1
@@ -85,7 +91,7 @@ class ViewPublisher:
         if any(s.header.stamp_ns != stamp for s in scans) or stamp == self._vehicles_stamp:
             return False
         self._vehicles_stamp = stamp
-        c = self._open("/scene/vehicles", "SceneUpdateChannel")
+        c = self._open(VEHICLES)
         if c is None:
             return False
         c.log(scene.vehicles_scene(scans, self.links), log_time=log_time_ns)
@@ -94,13 +100,13 @@ class ViewPublisher:
 
     def scatterers(self, smap, log_time_ns=None):
         """A ScattererMap (with the channel node's sampled scatterers, or the scar node's density only)."""
-        c = self._open(f"/links/{smap.link}/scene", "SceneUpdateChannel")
+        c = self._open(SCENE, smap.link)
         if c is not None:
             c.log(scene.link_scene(smap), log_time=log_time_ns)
             self.counts["scene"] += 1
 
     def channel(self, state, latency_ms=None, log_time_ns=None):
-        c = self._open(f"/links/{state.link}/summary", "json")
+        c = self._open(SUMMARY, state.link)
         if c is not None:
             c.log(scene.summary(state, latency_ms), log_time=log_time_ns)
             self.counts["summary"] += 1
