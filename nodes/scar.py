@@ -263,7 +263,7 @@ def main(params, remaps, name, should_stop):
         # the extra layers' one compiled pass (numpy until it is ready), after the feature kernel in
         # the same thread so that no two threads import numba at once
         specular.warm_up(background=True, after=features_kernel.warm_up)
-    if "sbr" in getattr(model, "layers", ()):
+    if {"sbr", "sbr_image"} & set(getattr(model, "layers", ())):
         from somv2v.scar import raylaunch
         # the ray launch has no fast fallback (its Python twin takes seconds a link): load it before the
         # first frame, after the feature kernel has imported numba (no two first imports at once)

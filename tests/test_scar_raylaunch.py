@@ -4,6 +4,8 @@ A corner of two walls has one first-order reflection point on each wall and one 
 path (image method): the traced layer must mark those and little else, ignore what lies below
 the antennas, stop at what stands in the way, be reciprocal in Tx/Rx, turn with the world, give
 the same numbers compiled and as Python, and reach the live scar node exactly as training gets it.
+``sbr_image`` (the same launch's cell sequences solved by the image method) must keep those
+vertices and drop a near miss that the ``sbr`` layer's reception radius lets through.
 """
 import numpy as np
 import pytest
@@ -62,6 +64,22 @@ def test_low_objects_are_transparent_and_tall_ones_block():
     assert score_near(tall, 22.5, 0) > 0.9  # the other wall's path is untouched
 
 
+def test_a_tree_crown_over_the_antennas_is_transparent():
+    """Points from 3 to 6 m only (a crown over the 1.5 m antennas) across the path to (0, 18): the path
+    passes under it. The same crown on a trunk (points from the ground up) blocks."""
+    base = raylaunch.sbr_layers(corner(), BOX, TX, RX, G, ("sbr", "sbr_image"))
+    rng = np.random.default_rng(9)
+    crown = np.c_[rng.uniform(3.5, 4.5, 400), rng.uniform(16, 21, 400), rng.uniform(3.0, 6.0, 400)]
+    over = raylaunch.sbr_layers(np.r_[corner(), crown], BOX, TX, RX, G, ("sbr", "sbr_image"))
+    for x in base:
+        np.testing.assert_array_equal(over[x], base[x])
+    trunk = np.c_[rng.uniform(3.5, 4.5, 400), rng.uniform(16, 21, 400), rng.uniform(0.3, 6.0, 400)]
+    blocked = raylaunch.sbr_layers(np.r_[corner(), trunk], BOX, TX, RX, G, ("sbr", "sbr_image"))
+    assert score_near(blocked["sbr"], 0, 18) < 0.1
+    # (sbr_image re-solves the sequences of rays that passed beside the trunk and does not re-check the
+    # solved path's visibility: on held-out scenes a visibility check lost more true vertices than false)
+
+
 def test_reciprocal_bit_for_bit():
     pts = np.r_[corner(1), wall(20, 30, 35, 25, seed=3)]
     np.testing.assert_array_equal(raylaunch.sbr_layer(pts, BOX, TX, RX, G), raylaunch.sbr_layer(pts, BOX, RX, TX, G))
@@ -89,23 +107,71 @@ def test_compiled_equals_python(monkeypatch):
     pts = np.r_[corner(2), wall(20, 30, 35, 25, seed=8)]
     compiled = raylaunch.sbr_layer(pts, BOX, TX, RX, G)
     monkeypatch.setattr(raylaunch, "_launch", raylaunch._launch.py_func)
-    monkeypatch.setattr(raylaunch, "_max_height", raylaunch._max_height.py_func)
+    monkeypatch.setattr(raylaunch, "_heights", raylaunch._heights.py_func)
     monkeypatch.setattr(raylaunch, "_sbr_grid", raylaunch._sbr_grid.py_func)
     python = raylaunch.sbr_layer(pts, BOX, TX, RX, G)
     assert (compiled > 0).sum() > 10
     np.testing.assert_array_equal(compiled, python)
 
 
+def test_image_layer_compiled_equals_python(monkeypatch):
+    if not raylaunch.warm_up():
+        pytest.skip("numba not installed")
+    monkeypatch.setattr(raylaunch, "SBR_RAYS", 120)
+    pts = np.r_[corner(2), wall(20, 30, 35, 25, seed=8)]
+    both = ("sbr", "sbr_image")
+    compiled = raylaunch.sbr_layers(pts, BOX, TX, RX, G, both)
+    for f in ("_launch", "_heights", "_refine", "_sbr_grid"):
+        monkeypatch.setattr(raylaunch, f, getattr(raylaunch, f).py_func)
+    python = raylaunch.sbr_layers(pts, BOX, TX, RX, G, both)
+    assert compiled["sbr_image"].sum() > 5
+    for x in both:
+        np.testing.assert_array_equal(compiled[x], python[x])
+
+
+def test_image_layer_marks_the_corner_vertices_and_little_else():
+    L = raylaunch.sbr_layers(corner(), BOX, TX, RX, G, ("sbr_image",))["sbr_image"]
+    for x, y in ((0, 18), (22.5, 0), (0, 12), (15, 0)):
+        assert score_near(L, x, y, r=0.8) >= 3, (x, y)  # several traced sequences agree on each vertex
+    assert score_near(L, 0, 36, r=3) == 0 and score_near(L, 36, 0, r=3) == 0
+    assert L[40, 40] == 0
+    # only vertex cells, on the two walls (the lines x = 0 and y = 0 fall in cells 1 and 2)
+    a, b = np.nonzero(L)
+    assert np.all((a <= 2) | (b <= 2))
+    np.testing.assert_array_equal(L, np.rint(L))  # counts
+
+
+def test_image_layer_drops_a_near_miss_past_a_walls_end():
+    """Tx (4, 5), Rx (14, 5) over the wall y = 0: the mirror point is (9, 0). A wall that ends at x = 8
+    has no specular path; its end still passes a ray 1.6 m from Rx, which sbr (3 m radius) keeps."""
+    tx, rx = np.array([4.0, 5.0, 1.5]), np.array([14.0, 5.0, 1.5])
+    short = raylaunch.sbr_layers(wall(0, 0, 8, 0, seed=1), BOX, tx, rx, G, ("sbr", "sbr_image"))
+    assert score_near(short["sbr"], 8, 0, r=1.0) > 0.01
+    assert short["sbr_image"].sum() == 0
+    longer = raylaunch.sbr_layers(wall(0, 0, 12, 0, seed=1), BOX, tx, rx, G, ("sbr_image",))["sbr_image"]
+    assert score_near(longer, 9, 0, r=0.8) >= 3
+    assert score_near(longer, 9, 0, r=2.0) == longer.max()
+
+
+def test_image_layer_reciprocal_bit_for_bit():
+    pts = np.r_[corner(1), wall(20, 30, 35, 25, seed=3)]
+    for tx, rx in ((TX, RX), (np.array([10.0, 12.0, 1.5]), np.array([10.0, 30.0, 1.6]))):  # also a tie in x
+        a = raylaunch.sbr_layers(pts, BOX, tx, rx, G, ("sbr_image",))["sbr_image"]
+        b = raylaunch.sbr_layers(pts, BOX, rx, tx, G, ("sbr_image",))["sbr_image"]
+        assert a.sum() > 0
+        np.testing.assert_array_equal(a, b)
+
+
 def test_live_features_equal_training_inputs():
     cfg = FeatureConfig()
     rng = np.random.default_rng(4)
     car = np.c_[rng.normal(20, 1, 300), rng.normal(16, 1, 300), rng.uniform(0.3, 1.5, 300)]
-    layers = ("sbr", "specular", "antennas")
+    layers = ("sbr", "specular", "sbr_image", "antennas")
     live = link_features(VehicleCloud(corner(4), cfg), VehicleCloud(car, cfg), TX, RX, cfg, layers)
     offline = extract_features(corner(4), car, TX, RX, cfg, layers)
-    assert live.maps.shape == (3 + 3, cfg.grid, cfg.grid)
+    assert live.maps.shape == (3 + 4, cfg.grid, cfg.grid)
     np.testing.assert_array_equal(live.maps, offline.maps)
-    assert live.maps[3].max() > 0.9
+    assert live.maps[3].max() > 0.9 and live.maps[5].max() >= 3
 
 
 def test_layer_needs_points():
@@ -113,3 +179,5 @@ def test_layer_needs_points():
     from somv2v.scar.features import extra_layers
     with pytest.raises(SomError, match="need"):
         extra_layers(np.zeros((G, G)), BOX, TX, RX, ("sbr",), None)
+    with pytest.raises(SomError, match="need"):
+        extra_layers(np.zeros((G, G)), BOX, TX, RX, ("sbr_image",), None)

@@ -163,7 +163,7 @@ def register(sub, name):
         p.add_argument("--augment", action="store_true",
                        help="random flips/transposes of maps and labels (the problem's symmetries)")
         p.add_argument("--layers", default="", help="extra input layers, comma-separated: antennas, excess, "
-                       "occupancy, cell_size, mirror, specular, specular2, sbr (docs/scar/README.md)")
+                       "occupancy, cell_size, mirror, specular, specular2, sbr, sbr_image (docs/scar/README.md)")
         p.add_argument("--head", default="relu", choices=["relu", "softplus", "linear", "occ-count"])
         p.add_argument("--loss", default="mse", choices=["mse", "l1", "poisson"], help="for single-map heads")
         p.add_argument("--occ-loss", default="focal", choices=["focal", "bce"], help="occ-count head")

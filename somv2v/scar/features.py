@@ -36,6 +36,9 @@ evaluation (on the stored shards, whose box and antennas are float32) get the sa
 - ``sbr``: the specular paths of depth <= 3 traced over the LiDAR surfaces by shooting and
   bouncing rays from Tx and Rx; per cell, how closely a traced path through it reaches the
   other antenna, summed over the depths (0 to 3; ``somv2v.scar.raylaunch``); needs the points.
+- ``sbr_image``: the same launch's paths solved exactly by the image method on the cells' fitted
+  surface lines; per cell, how many distinct traced cell sequences have a vertex there whose
+  landing cell confirms it (a reflecting surface, turned as the line); needs the points.
 
 The label: scatterers inside the VR and the box, counted on the s x s = 10 x 10 grid of the
 same box, divided by the label-cell area (density xi).
@@ -70,9 +73,9 @@ class FeatureConfig:
 
 # name -> number of channels it adds
 FEATURE_LAYERS = {"antennas": 1, "excess": 1, "occupancy": 1, "cell_size": 2, "mirror": 1, "specular": 1,
-                  "specular2": 1, "sbr": 1}
+                  "specular2": 1, "sbr": 1, "sbr_image": 1}
 # need the valid points, not only the maps and the geometry
-POINT_LAYERS = ("mirror", "specular", "specular2", "sbr")
+POINT_LAYERS = ("mirror", "specular", "specular2", "sbr", "sbr_image")
 ANTENNA_SIGMA_CELLS = 1.5
 
 
@@ -335,14 +338,14 @@ def extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None) 
 def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None) -> None:
     """``extra_layers`` into ``out`` [k, g, g], the valid points given as one or two clouds
     ((x, y, mask, z), ...): the masked points, cloud after cloud (the live node's VehicleCloud columns
-    and VR masks, so it gathers no points); z is read only by ``sbr`` (cells below the antennas).
+    and VR masks, so it gathers no points); z is read only by ``sbr`` and ``sbr_image`` (cells below the antennas).
 
     All the layers take one compiled pass (``specular.link_layers``) once numba has it ready; before
     then, or without numba, ``numpy_extra_layers`` (the code the shipped model was trained with; the
     two agree to float32 rounding, tests/test_scar_fused_layers.py). Offline, ``fused_ready``
     compiles first, so training, evaluation and the live node take the same path bit for bit.
     """
-    from somv2v.scar import specular
+    from somv2v.scar import raylaunch, specular
     layers = check_layers(layers)
     need = [x for x in layers if x in POINT_LAYERS]
     if need and clouds is None:
@@ -350,14 +353,22 @@ def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None) ->
     first, c = {}, 0
     for name in layers:
         first[name], c = c, c + FEATURE_LAYERS[name]
-    fused = [x for x in layers if x in specular.FUSED_LAYERS] if specular.fused_ready() else []
-    if fused:
-        specular.link_layers(clouds or (), box, tx_pos, rx_pos, {x: first[x] for x in fused}, out, density)
-    rest = [x for x in layers if x not in fused]
+    ready = specular.fused_ready()
+    fused = [x for x in layers if x in specular.FUSED_LAYERS] if ready else []
+    # the ray layers take the surface sums from the same compiled pass, so no points are gathered
+    rays = [x for x in layers if x in raylaunch.RAY_LAYERS] if ready and clouds is not None else []
+    g = out.shape[-1]
+    sums = np.zeros((6, g * g)) if rays else None
+    if fused or rays:
+        specular.link_layers(clouds or (), box, tx_pos, rx_pos, {x: first[x] for x in fused}, out, density, sums)
+    if rays:
+        for name, v in raylaunch.sbr_layers_of_clouds(clouds, sums, box, tx_pos, rx_pos, g, rays).items():
+            out[first[name]] = v
+    rest = [x for x in layers if x not in fused and x not in rays]
     if rest:
         pts = None
         if clouds is not None and any(x in POINT_LAYERS for x in rest):
-            # x, y, and z for sbr (the other point layers use x and y only)
+            # x, y, and z for sbr and sbr_image (the other point layers use x and y only)
             pts = np.column_stack([np.concatenate([c[k][c[2]] for c in clouds]) for k in (0, 1, 3)]).astype(np.float32)
         vals = numpy_extra_layers(density, box, tx_pos, rx_pos, rest, pts)
         c = 0
@@ -378,6 +389,12 @@ def numpy_extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=
     gx, gy, cw, ch = _cell_centres(box, g)
     dt, dr = np.hypot(gx - tx[0], gy - tx[1]), np.hypot(gx - rx[0], gy - rx[1])
     out = []
+    rays = [x for x in layers if x in ("sbr", "sbr_image")]
+    if rays:
+        if points is None:
+            raise SomError(f"the {'/'.join(rays)} feature layers need the LiDAR points (stored shards hold only the maps)")
+        from somv2v.scar.raylaunch import sbr_layers
+        rays = sbr_layers(points, box, tx, rx, g, rays)  # one launch for both
     spec = [x for x in layers if x in ("specular", "specular2")]
     if spec:
         if points is None:
@@ -402,11 +419,8 @@ def numpy_extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=
             out.append(mirror_residual(np.asarray(points, np.float32), box, tx, rx, g))
         elif name in ("specular", "specular2"):
             out.append(spec[name])
-        elif name == "sbr":
-            if points is None:
-                raise SomError("the sbr feature layer needs the LiDAR points (stored shards hold only the maps)")
-            from somv2v.scar.raylaunch import sbr_layer
-            out.append(sbr_layer(points, box, tx, rx, g))
+        elif name in ("sbr", "sbr_image"):
+            out.append(rays[name])
     return np.stack(out).astype(np.float32)
 
 

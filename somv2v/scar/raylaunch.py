@@ -1,35 +1,59 @@
-"""Shoot-and-bounce rays over a link's LiDAR surfaces: the ``sbr`` feature layer (issue 10).
+"""Shoot-and-bounce rays over a link's LiDAR surfaces: the ``sbr`` and ``sbr_image`` feature layers (issue 10).
 
 Why: the label's scatterers are the vertices of the ray tracer's specular paths (depth <= 3,
 ``somv2v/world/scatterers.py``), and the LiDAR sees those surfaces. Measured on the reference
-dataset's held-out validation scenes (high VTD, 150 links; /work/scratch/label_vs_lidar.py of the
-session that added this layer): 91-97 % of the label's vertices fall on a LiDAR surface cell
-(>= 3 points), and that cell's fitted surface normal matches the true reflection geometry with a
-median |sin| residual of 0.007. The geometry is in the input; what the ``specular`` and
-``specular2`` layers lack is the *path*: they score a mirror condition cell by cell, so every
-far wall whose normal points near the Tx/Rx bisector lights up, and they stop at depth 2.
+dataset's held-out validation scenes (high VTD, 150 links; ``benchmarks/label_vertices_on_lidar.py``):
+91-97 % of the label's vertices fall on a LiDAR surface cell (>= 3 points), and that cell's fitted
+surface normal matches the true reflection geometry with a median |sin| residual of 0.007. The
+geometry is in the input; what the ``specular`` and ``specular2`` layers lack is the *path*: they
+score a mirror condition cell by cell, so every far wall whose normal points near the Tx/Rx
+bisector lights up, and they stop at depth 2.
 
-This layer traces the paths. In 2-D (a ground bounce does not move a path's horizontal
-projection), ``SBR_RAYS`` rays leave Tx evenly in azimuth and march cell by cell (Amanatides-Woo)
-over the feature grid. A ray reflects off the first surface cell whose fitted line (the
-principal axis of its points, as ``specular.surface_stats``) it crosses inside the cell, with the
-cell's normal, up to ``SBR_DEPTH`` times. Cells whose highest LiDAR point lies below
-``SBR_HEIGHT_FRACTION`` of the lower antenna are transparent: a car body under the roof-mounted
-antennas (the Tx's and Rx's own vehicles included, which the other vehicle's LiDAR sees) neither
-reflects nor blocks. After each bounce, if the segment passes Rx closer than the reception radius
-(max(``SBR_RECEPTION_M``, the ray spacing at that unfolded length)), the path is captured: each of
-its vertex cells keeps, per depth, the smallest miss distance of the paths through it. Rays are
-launched from Tx and from Rx into the same minimum (which does not depend on the order, so A->B
-and B->A get the same layer bit for bit, as the label is reciprocal). The layer is the sum over
-the depths of exp(-(miss / ``SBR_MISS_M``)^2): 0 to 3, 0 where no traced path has a vertex.
+``sbr`` traces the paths. In 2-D (a ground bounce does not move a path's horizontal projection),
+``SBR_RAYS`` rays leave Tx evenly in azimuth and march cell by cell (Amanatides-Woo) over the
+feature grid. A ray reflects off the first *solid* surface cell whose fitted line (the principal
+axis of its points, as ``specular.surface_stats``) it crosses inside the cell, with the cell's
+normal, up to ``SBR_DEPTH`` times. A cell is solid when its LiDAR points span the band of the
+antennas' heights: its highest point above ``SBR_HEIGHT_FRACTION`` of the lower antenna (a car
+body under the roof-mounted antennas, the Tx's and Rx's own vehicles included, is not) and its
+lowest below the higher antenna + ``SBR_BAND_TOP_M`` (a tree crown over the street is not: the
+ray tracer's paths pass under it). After each bounce, if the segment passes Rx closer than the
+reception radius (max(``SBR_RECEPTION_M``, the ray spacing at that unfolded length)), the path is
+captured: each of its vertex cells keeps, per depth, the smallest miss distance of the paths
+through it. Rays are launched from Tx and from Rx into the same minimum (which does not depend on
+the order, so A->B and B->A get the same layer bit for bit, as the label is reciprocal). The layer
+is the sum over the depths of exp(-(miss / ``SBR_MISS_M``)^2): 0 to 3, 0 where no traced path has
+a vertex.
 
-Alone, as a per-cell score pooled to the label grid (sum over the 8 x 8 sub-cells), it reached
-ROC AUC 0.837 and recall 33.8 % at 1 % false alarms on those held-out scenes (200 links), where
-the ``specular`` layer's maximum reached 0.866 / 17.4 % and ``specular2``'s 0.875 / 3.8 %
-(``benchmarks/layer_roc.py``; without the height rule a prototype reached 18.4 %).
+``sbr_image`` makes the captured paths exact. A miss of a few metres lets a whole wall light up;
+the ray tracer's paths are exact image-method solutions. Every distinct sequence of vertex cells
+that a ray brought within ``IMAGE_RECEPTION_M`` of the other antenna is solved by the image method
+on its cells' fitted lines (the source mirrored across each line in turn, then the vertices found
+back from the other antenna). The path is kept when each vertex lies on a solid cell of the 3 x 3
+around it, turned within 10 degrees of its sequence cell and within half a cell of that cell's
+line. Each kept vertex adds 1 at the cell that holds it: the layer counts how many traced sequences
+agree on a vertex there. The solved path's visibility is not checked again: on the held-out
+validation scenes a visibility check lost more true vertices than false ones (recall at 1 % false
+alarms 55.2 against 58.3 %). Sequences are solved from the lexicographically smaller antenna, so
+A->B and B->A stay equal bit for bit.
 
-The launch loop is compiled by numba (nogil, so the scar node's feature threads overlap); numba is
-a base dependency, and the Python twin (``_launch.py_func`` once compiled) exists to check it.
+Alone, as per-cell scores pooled to the label grid (sum over the 8 x 8 sub-cells), on 200 held-out
+validation links per VTD (``benchmarks/layer_roc.py``, JSON in ``docs/scar/diagnostics/``), recall
+at 1 % false alarms (high / medium / low VTD):
+
+- ``sbr_image``: 58.3 / 61.0 / 65.3 %;
+- ``sbr``: 52.3 / 52.6 / 54.9 %. With the height rule's lower bound only (no tree-crown rule),
+  33.8 / 33.1 % (high / medium). With no height rule, a prototype reached 18.4 % (high);
+- ``specular``: 24.0 / 24.8 / 24.5 %; ``specular2``: 8.1 / 8.8 / 10.0 %.
+
+Where the missing recall went, before the crown rule: of the label's first-order paths whose
+vertex lies on a solid LiDAR cell, 39 % were not captured by the launch, and 88 of those 92 were
+stopped by a cell 4-6 m tall that the true path passes under (the tree crowns).
+
+The kernels are compiled by numba (nogil, so the scar node's feature threads overlap); numba is a
+base dependency, and the Python twins (``py_func`` once compiled) exist to check them. On the live
+path the surface sums come from ``specular.link_layers``' pass and the heights from the clouds' own
+columns (``sbr_layers_of_clouds``): no points are gathered.
 """
 from __future__ import annotations
 
@@ -45,17 +69,27 @@ SBR_DEPTH = 3               # reflections per path, as the label's ray tracing (
 SBR_RECEPTION_M = 3.0       # reception radius floor (m): LiDAR normals and wall offsets err by ~1 m at depth 3
 SBR_MISS_M = 1.0            # a vertex cell's score falls to 1/e at this miss distance (m)
 SBR_HEIGHT_FRACTION = 0.9   # a cell reflects or blocks when its top is above this share of the lower antenna
+SBR_BAND_TOP_M = 0.5        # ... and its lowest point below the higher antenna + this (m): not a tree crown overhead
 SBR_SOURCE_CLEAR_M = 2.5    # the first segment ignores surfaces this close to its source (its own roof edge)
+# sbr_image: the launch's captured cell sequences solved exactly (image method) on the cells' surface lines
+IMAGE_RECEPTION_M = 10.0    # a sequence is a candidate when its ray passes this close (the refinement then decides)
+IMAGE_ANGLE_SIN = math.sin(math.radians(10.0))  # a vertex's landing cell is turned within 10 deg of its line's
+IMAGE_LINE_CELLS = 0.5      # ... and the vertex lies within half a cell (+ 0.1 m) of that cell's line
+RAY_LAYERS = ("sbr", "sbr_image")  # the layers this module makes (one launch gives both)
+KEY_BITS = 16               # bits per vertex cell in a sequence key (grids up to 255 x 255, 3 vertices)
 
 AVAILABLE = False
 _LOCK = threading.Lock()
 
 
-def _launch(n, hz, zthr, mx, my, theta, box, sx, sy, tx, ty, n_rays, max_depth, min_points, clear_src,
-            recv_m, out):
+def _launch(refl, nxs, nys, mx, my, box, sx, sy, tx, ty, n_rays, max_depth, clear_src,
+            recv_m, out, recv_key, rev, keys, nkeys):
     """Rays from (sx, sy) to the receiver (tx, ty): each captured path's miss distance (m) lowers
-    ``out`` [depth - 1, a, b] of its vertex cells (initialised high) where it is smaller."""
-    g = n.shape[0]
+    ``out`` [depth - 1, a, b] of its vertex cells (initialised high) where it is smaller. A path that
+    passes within ``recv_key`` (m) also appends its vertex cells to ``keys`` (``_path_key``; reversed
+    when ``rev``; ``nkeys[0]`` counts them, up to the buffer's size; a 0-size buffer records none).
+    refl: the cells that reflect and block; nxs, nys: their surface normals."""
+    g = refl.shape[0]
     cw = (box[2] - box[0]) / g
     ch = (box[3] - box[1]) / g
     va = np.zeros(max_depth, np.int64)
@@ -91,10 +125,9 @@ def _launch(n, hz, zthr, mx, my, theta, box, sx, sy, tx, ty, n_rays, max_depth, 
             tq = 0.0
             for _ in range(8 * g):
                 if ia >= 0 and ib >= 0 and ia < g and ib < g:
-                    if n[ia, ib] >= min_points and hz[ia, ib] >= zthr and (abs(ia - la) > 1 or abs(ib - lb) > 1):
-                        th = theta[ia, ib]
-                        nx = -math.sin(th)
-                        ny = math.cos(th)
+                    if refl[ia, ib] and (abs(ia - la) > 1 or abs(ib - lb) > 1):
+                        nx = nxs[ia, ib]
+                        ny = nys[ia, ib]
                         dn = dx * nx + dy * ny
                         if abs(dn) > 1e-3:
                             # where the ray crosses the cell's fitted surface line
@@ -123,15 +156,22 @@ def _launch(n, hz, zthr, mx, my, theta, box, sx, sy, tx, ty, n_rays, max_depth, 
                 tr = wx * dx + wy * dy
                 if tr > 0 and tr < seg:
                     e = abs(wx * dy - wy * dx)
-                    if e < max(recv_m, (plen + tr) * math.pi / n_rays):
+                    spread = (plen + tr) * math.pi / n_rays
+                    if e < max(recv_m, spread):
                         for v in range(depth):
                             if e < out[depth - 1, va[v], vb[v]]:
                                 out[depth - 1, va[v], vb[v]] = e
+                    if e < max(recv_key, spread) and nkeys[0] < keys.shape[0]:
+                        key = 0
+                        for v in range(depth):
+                            c = va[depth - 1 - v if rev else v] * g + vb[depth - 1 - v if rev else v]
+                            key += (c + 1) << (KEY_BITS * v)
+                        keys[nkeys[0]] = key
+                        nkeys[0] += 1
             if not hit or depth >= max_depth:
                 break
-            th = theta[ia, ib]
-            nx = -math.sin(th)
-            ny = math.cos(th)
+            nx = nxs[ia, ib]
+            ny = nys[ia, ib]
             kd = dx * nx + dy * ny
             dx = dx - 2.0 * kd * nx
             dy = dy - 2.0 * kd * ny
@@ -145,56 +185,206 @@ def _launch(n, hz, zthr, mx, my, theta, box, sx, sy, tx, ty, n_rays, max_depth, 
             lb = ib
 
 
-def _max_height(xs, ys, zs, box, g, hz):
-    """Per-cell highest z [g*g] (``features.cell_index``'s rule; cells without points keep -inf)."""
+def _heights(xs, ys, zs, mask, to32, box, g, top, bottom):
+    """Per-cell highest and lowest z [g*g] of the points where ``mask`` (``features.cell_index``'s
+    rule; cells without points keep -inf / +inf). to32: each coordinate through float32 first (the
+    live node's float64 columns), as ``specular._surface_sums``."""
     kx = g / (box[2] - box[0])
     ky = g / (box[3] - box[1])
     for i in range(xs.shape[0]):
-        ux = (xs[i] - box[0]) * kx
-        uy = (ys[i] - box[1]) * ky
+        if not mask[i]:
+            continue
+        x, y, z = xs[i], ys[i], zs[i]
+        if to32:
+            x, y, z = np.float64(np.float32(x)), np.float64(np.float32(y)), np.float64(np.float32(z))
+        ux = (x - box[0]) * kx
+        uy = (y - box[1]) * ky
         if ux >= 0 and ux <= g and uy >= 0 and uy <= g:
             c = min(int(ux), g - 1) * g + min(int(uy), g - 1)
-            if zs[i] > hz[c]:
-                hz[c] = zs[i]
+            if z > top[c]:
+                top[c] = z
+            if z < bottom[c]:
+                bottom[c] = z
+
+
+def _refine(refl, mx, my, theta, box, s0, s1, e0, e1, keys, ang_tol, line_tol, out):
+    """Each distinct vertex-cell sequence (``keys``, in source-to-end order) solved by the image method
+    on its cells' fitted surface lines, from (s0, s1) to (e0, e1): the path is kept when every vertex
+    lands, within ``line_tol`` cells (+ 0.1 m) of its line, on a reflecting cell of the 3 x 3 around it
+    whose normal is within ``ang_tol`` (|sin|) of the sequence cell's; each kept vertex adds 1 to
+    ``out`` [g, g] at the cell that holds it."""
+    g = refl.shape[0]
+    cw = (box[2] - box[0]) / g
+    ch = (box[3] - box[1]) / g
+    tol_m = line_tol * max(cw, ch) + 0.1
+    mask = (1 << KEY_BITS) - 1
+    ca = np.zeros(3, np.int64)
+    cb = np.zeros(3, np.int64)
+    imx = np.zeros(4)
+    imy = np.zeros(4)
+    vx = np.zeros(3)
+    vy = np.zeros(3)
+    for key in keys:
+        depth = 0
+        while depth < 3 and (key >> (KEY_BITS * depth)) & mask:
+            c = ((key >> (KEY_BITS * depth)) & mask) - 1
+            ca[depth] = c // g
+            cb[depth] = c % g
+            depth += 1
+        # images of the source across the lines, in order
+        imx[0] = s0
+        imy[0] = s1
+        for j in range(depth):
+            th = theta[ca[j], cb[j]]
+            nx = -math.sin(th)
+            ny = math.cos(th)
+            q = (imx[j] - mx[ca[j], cb[j]]) * nx + (imy[j] - my[ca[j], cb[j]]) * ny
+            imx[j + 1] = imx[j] - 2.0 * q * nx
+            imy[j + 1] = imy[j] - 2.0 * q * ny
+        # back from the end: each vertex where the segment to the current target crosses its line
+        px = e0
+        py = e1
+        good = True
+        for j in range(depth - 1, -1, -1):
+            th = theta[ca[j], cb[j]]
+            nx = -math.sin(th)
+            ny = math.cos(th)
+            dx = px - imx[j + 1]
+            dy = py - imy[j + 1]
+            den = dx * nx + dy * ny
+            if abs(den) < 1e-9:
+                good = False
+                break
+            u = ((mx[ca[j], cb[j]] - imx[j + 1]) * nx + (my[ca[j], cb[j]] - imy[j + 1]) * ny) / den
+            if not (u > 1e-6 and u < 1.0 - 1e-6):
+                good = False
+                break
+            px = imx[j + 1] + u * dx
+            py = imy[j + 1] + u * dy
+            vx[j] = px
+            vy[j] = py
+        if not good:
+            continue
+        # each vertex must sit on the LiDAR's surface, turned as the sequence cell it came from
+        for j in range(depth):
+            a = int(math.floor((vx[j] - box[0]) / cw))
+            b = int(math.floor((vy[j] - box[1]) / ch))
+            th = theta[ca[j], cb[j]]
+            found = False
+            for aa in range(a - 1, a + 2):
+                for bb in range(b - 1, b + 2):
+                    if aa >= 0 and bb >= 0 and aa < g and bb < g and refl[aa, bb]:
+                        t2 = theta[aa, bb]
+                        if abs(math.sin(t2 - th)) <= ang_tol:
+                            dl = abs(-(vx[j] - mx[aa, bb]) * math.sin(t2) + (vy[j] - my[aa, bb]) * math.cos(t2))
+                            if dl < tol_m:
+                                found = True
+            if not found:
+                good = False
+                break
+        if not good:
+            continue
+        for j in range(depth):
+            a = min(max(int(math.floor((vx[j] - box[0]) / cw)), 0), g - 1)
+            b = min(max(int(math.floor((vy[j] - box[1]) / ch)), 0), g - 1)
+            out[a, b] += 1.0
 
 
 def _sbr_grid(n, hz, zthr, mx, my, theta, box, tx0, tx1, rx0, rx1, n_rays, max_depth, min_points, clear_src,
-              recv_m, miss_m, out):
-    """The layer into ``out`` [g, g]: rays from Tx and from Rx into one per-depth minimum miss distance
-    (a minimum does not depend on the order: A->B == B->A exactly), then the sum over the depths, in
-    depth order, of exp(-(miss / miss_m)^2). Cells with fewer than ``min_points`` points are never
-    read, so their NaN surface statistics need no cleaning."""
+              recv_m, miss_m, out, recv_key, ang_tol, line_tol, img):
+    """The ``sbr`` layer into ``out`` [g, g]: rays from Tx and from Rx into one per-depth minimum miss
+    distance (a minimum does not depend on the order: A->B == B->A exactly), then the sum over the
+    depths, in depth order, of exp(-(miss / miss_m)^2). With ``img`` [g, g] (not 0-size), the
+    ``sbr_image`` layer into it: the distinct vertex-cell sequences of both launches, written from the
+    lexicographically smaller antenna (so A->B and B->A solve the same sequences the same way), refined
+    by ``_refine``. Cells with fewer than ``min_points`` points are never read, so their NaN surface
+    statistics need no cleaning."""
     g = n.shape[0]
+    # once per link: which cells reflect (and block), and their normals (the march reads them per step)
+    refl = np.zeros((g, g), np.bool_)
+    nxs = np.zeros((g, g))
+    nys = np.zeros((g, g))
+    for i in range(g):
+        for j in range(g):
+            if n[i, j] >= min_points and hz[i, j] >= zthr:
+                refl[i, j] = True
+                nxs[i, j] = -math.sin(theta[i, j])
+                nys[i, j] = math.cos(theta[i, j])
     miss = np.full((max_depth, g, g), np.inf)
-    _launch(n, hz, zthr, mx, my, theta, box, tx0, tx1, rx0, rx1, n_rays, max_depth, min_points, clear_src, recv_m, miss)
-    _launch(n, hz, zthr, mx, my, theta, box, rx0, rx1, tx0, tx1, n_rays, max_depth, min_points, clear_src, recv_m, miss)
+    want = img.shape[0] > 0
+    keys = np.zeros(2 * n_rays * max_depth if want else 0, np.int64)
+    nk = np.zeros(1, np.int64)
+    tx_first = tx0 < rx0 or (tx0 == rx0 and tx1 <= rx1)
+    _launch(refl, nxs, nys, mx, my, box, tx0, tx1, rx0, rx1, n_rays, max_depth, clear_src, recv_m,
+            miss, recv_key, not tx_first, keys, nk)
+    _launch(refl, nxs, nys, mx, my, box, rx0, rx1, tx0, tx1, n_rays, max_depth, clear_src, recv_m,
+            miss, recv_key, tx_first, keys, nk)
     for i in range(g):
         for j in range(g):
             acc = 0.0
             for d in range(max_depth):
-                q = miss[d, i, j] / miss_m
-                acc += math.exp(-(q * q))
+                if miss[d, i, j] < np.inf:  # exp(-inf) adds 0.0: skipped (most cells), the same sum
+                    q = miss[d, i, j] / miss_m
+                    acc += math.exp(-(q * q))
             out[i, j] = acc
+    if want:
+        img[:, :] = 0.0
+        u = np.unique(keys[:nk[0]])
+        if tx_first:
+            _refine(refl, mx, my, theta, box, tx0, tx1, rx0, rx1, u, ang_tol, line_tol, img)
+        else:
+            _refine(refl, mx, my, theta, box, rx0, rx1, tx0, tx1, u, ang_tol, line_tol, img)
+
+
+def sbr_layers(points, box, tx, rx, g: int, names=("sbr",), surface=None) -> dict:
+    """The ``sbr`` and/or ``sbr_image`` layers ({name: [g, g] float64}) of one link from its valid
+    points (float32 as the point store keeps them), from one launch; ``surface``:
+    ``specular.surface_stats`` of the same points, when already computed."""
+    pts = np.asarray(points, np.float32).reshape(-1, 3).astype(np.float64)
+    box = np.asarray(box, np.float64)
+    if not AVAILABLE:
+        warm_up()
+    top, bottom = np.full(g * g, -np.inf), np.full(g * g, np.inf)
+    _heights(np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]), np.ascontiguousarray(pts[:, 2]),
+             np.ones(len(pts), np.bool_), False, box, g, top, bottom)
+    return _layers(surface if surface is not None else surface_stats(pts, box, g), top, bottom, box, tx, rx, g, names)
+
+
+def sbr_layers_of_clouds(clouds, sums, box, tx, rx, g: int, names) -> dict:
+    """``sbr_layers`` of the masked points of ``clouds`` ((x, y, mask, z) float64 columns, as
+    ``specular.link_layers`` takes them), with the surface sums that ``link_layers`` already made:
+    no points are gathered, and the same floats come out as from the gathered float32 points."""
+    from somv2v.scar.specular import stats_from_sums
+    box = np.asarray(box, np.float32).astype(np.float64)
+    if not AVAILABLE:
+        warm_up()
+    top, bottom = np.full(g * g, -np.inf), np.full(g * g, np.inf)
+    for x, y, m, z in clouds:
+        _heights(x, y, z, m, True, box, g, top, bottom)
+    return _layers(stats_from_sums(*sums), top, bottom, box, np.asarray(tx, np.float32), np.asarray(rx, np.float32),
+                   g, names)
+
+
+def _layers(surface, top, bottom, box, tx, rx, g, names) -> dict:
+    """Everything after the surface statistics and heights: compiled, without the GIL."""
+    n, mx, my, theta = surface
+    lo = SBR_HEIGHT_FRACTION * min(float(tx[2]), float(rx[2]))
+    # a cell stands in the paths' way when its points reach from below the band of the antennas' heights
+    # to above it: a wall does, a car body under the antennas and a tree crown over them do not
+    solid = np.where(bottom <= max(float(tx[2]), float(rx[2])) + SBR_BAND_TOP_M, top, -np.inf)
+    c = lambda a: np.ascontiguousarray(np.asarray(a, np.float64).reshape(g, g))  # noqa: E731
+    out = np.empty((g, g))
+    img = np.empty((g, g) if "sbr_image" in names else (0, 0))
+    _sbr_grid(c(n), solid.reshape(g, g), lo, c(mx), c(my), c(theta),
+              box, float(tx[0]), float(tx[1]), float(rx[0]), float(rx[1]), SBR_RAYS, SBR_DEPTH, float(MIN_POINTS),
+              SBR_SOURCE_CLEAR_M, SBR_RECEPTION_M, SBR_MISS_M, out, IMAGE_RECEPTION_M, IMAGE_ANGLE_SIN,
+              IMAGE_LINE_CELLS, img)
+    return {x: (out if x == "sbr" else img) for x in names}
 
 
 def sbr_layer(points, box, tx, rx, g: int, surface=None) -> np.ndarray:
-    """The ``sbr`` layer [g, g] float64 of one link from its valid points (float32 as the point store
-    keeps them); ``surface``: ``specular.surface_stats`` of the same points, when already computed.
-    Everything after the surface statistics is compiled and runs without the GIL."""
-    if not AVAILABLE:
-        warm_up()
-    pts = np.asarray(points, np.float32).reshape(-1, 3).astype(np.float64)
-    box = np.asarray(box, np.float64)
-    n, mx, my, theta = surface if surface is not None else surface_stats(pts, box, g)
-    hz = np.full(g * g, -np.inf)
-    _max_height(np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]), np.ascontiguousarray(pts[:, 2]),
-                box, g, hz)
-    c = lambda a: np.ascontiguousarray(np.asarray(a, np.float64).reshape(g, g))  # noqa: E731
-    out = np.empty((g, g))
-    _sbr_grid(c(n), hz.reshape(g, g), SBR_HEIGHT_FRACTION * min(float(tx[2]), float(rx[2])), c(mx), c(my), c(theta),
-              box, float(tx[0]), float(tx[1]), float(rx[0]), float(rx[1]), SBR_RAYS, SBR_DEPTH, float(MIN_POINTS),
-              SBR_SOURCE_CLEAR_M, SBR_RECEPTION_M, SBR_MISS_M, out)
-    return out
+    """The ``sbr`` layer [g, g] float64 alone (``sbr_layers``)."""
+    return sbr_layers(points, box, tx, rx, g, ("sbr",), surface)["sbr"]
 
 
 def warm_up(background: bool = False, after=None) -> bool:
@@ -204,14 +394,22 @@ def warm_up(background: bool = False, after=None) -> bool:
 
 
 def _build(jit) -> None:
-    global AVAILABLE, _launch, _max_height, _sbr_grid
-    k, mh = jit(_launch), jit(_max_height)
+    global AVAILABLE, _launch, _heights, _refine, _sbr_grid
+    k, mh = jit(_launch), jit(_heights)
     z = np.zeros((4, 4))
     box = np.array([0.0, 0.0, 4.0, 4.0])
-    k(z, z, 1.0, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 8, 3, 3.0, 2.5, 3.0, np.full((3, 4, 4), np.inf))
-    mh(np.array([1.0]), np.array([1.0]), np.array([1.0]), box, 4, np.full(16, -np.inf))
-    _launch, _max_height = k, mh  # before jit(_sbr_grid): it binds the compiled _launch
+    keys = np.zeros(8, np.int64)
+    zb = np.zeros((4, 4), np.bool_)
+    k(zb, z, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 8, 3, 2.5, 3.0, np.full((3, 4, 4), np.inf), 3.0, False,
+      keys, np.zeros(1, np.int64))
+    for to32 in (False, True):
+        mh(np.array([1.0]), np.array([1.0]), np.array([1.0]), np.ones(1, np.bool_), to32, box, 4, np.full(16, -np.inf),
+           np.full(16, np.inf))
+    rf = jit(_refine)
+    rf(zb, z, z, z, box, 0.5, 0.5, 3.5, 3.5, keys[:0], 0.17, 0.5, np.zeros((4, 4)))
+    _launch, _heights, _refine = k, mh, rf  # before jit(_sbr_grid): it binds the compiled ones
     sg = jit(_sbr_grid)
-    sg(z, z, 1.0, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 8, 3, 3.0, 2.5, 3.0, 1.0, np.zeros((4, 4)))
+    for img in (np.zeros((0, 0)), np.zeros((4, 4))):
+        sg(z, z, 1.0, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 8, 3, 3.0, 2.5, 3.0, 1.0, np.zeros((4, 4)), 10.0, 0.17, 0.5, img)
     _sbr_grid = sg
     AVAILABLE = True

@@ -93,6 +93,12 @@ def surface_stats(points, box, g: int):
         x, y = pts[inside, 0], pts[inside, 1]
         bc = lambda w=None: np.bincount(flat, weights=w, minlength=g * g)  # noqa: E731
         n, sx, sy, sxx, syy, sxy = bc(), bc(x), bc(y), bc(x * x), bc(y * y), bc(x * y)
+    return stats_from_sums(n, sx, sy, sxx, syy, sxy)
+
+
+def stats_from_sums(n, sx, sy, sxx, syy, sxy):
+    """``surface_stats`` from the per-cell count and sums (``_surface_sums``): count, mean x, mean y,
+    surface direction (rad); NaN where a cell has no points."""
     with np.errstate(invalid="ignore", divide="ignore"):
         mx, my = sx / n, sy / n
         cxx, cyy, cxy = sxx / n - mx**2, syy / n - my**2, sxy / n - mx * my
@@ -211,9 +217,12 @@ def specular_layers(points, box, tx, rx, g: int, which) -> dict:
 FUSED_LAYERS = ("specular", "specular2", "antennas", "excess", "mirror", "occupancy", "cell_size")
 
 
-def _link_layers(xa, ya, ma, xb, yb, mb, occupied, box, tx0, tx1, rx0, rx1, s2, max_hits, slots, out):
+def _link_layers(xa, ya, ma, xb, yb, mb, occupied, box, tx0, tx1, rx0, rx1, s2, max_hits, slots, out, sums, want_sums):
     """The FUSED_LAYERS of one link into ``out[slots[k]]`` (float32 [C, g, g]; slot -1: not asked for;
     cell_size fills slots[6] and the channel after it). occupied: bool [g, g], density > 0.
+    sums: zeros [6, g*g], filled with the per-cell count and sums of ``_surface_sums`` whenever a
+    layer needs the surfaces or ``want_sums`` (the ray layers take them from here: one pass, no
+    gathered points).
 
     The valid points are the masked points of cloud a (Tx's), then of cloud b (Rx's), each coordinate
     cast to float32 first: the float32 points that features.extra_layers gets, in the same order, so
@@ -223,11 +232,10 @@ def _link_layers(xa, ya, ma, xb, yb, mb, occupied, box, tx0, tx1, rx0, rx1, s2, 
     differ from them in the last bit, which float32 rounding almost always hides."""
     g = out.shape[1]
     gg = g * g
-    n = np.zeros(gg)
-    sx, sy, sxx, syy, sxy = np.zeros(gg), np.zeros(gg), np.zeros(gg), np.zeros(gg), np.zeros(gg)
+    n, sx, sy, sxx, syy, sxy = sums[0], sums[1], sums[2], sums[3], sums[4], sums[5]
     s_first, s_second, s_ant, s_exc, s_mirror, s_occ, s_cell = slots[0], slots[1], slots[2], slots[3], slots[4], \
         slots[5], slots[6]
-    surfaces = s_first >= 0 or s_second >= 0 or s_mirror >= 0
+    surfaces = s_first >= 0 or s_second >= 0 or s_mirror >= 0 or want_sums
     if surfaces:
         _surface_sums(xa, ya, ma, True, box, g, n, sx, sy, sxx, syy, sxy)
         _surface_sums(xb, yb, mb, True, box, g, n, sx, sy, sxx, syy, sxy)
@@ -301,9 +309,10 @@ def _link_layers(xa, ya, ma, xb, yb, mb, occupied, box, tx0, tx1, rx0, rx1, s2, 
 _NO_POINTS = (np.zeros(0), np.zeros(0), np.zeros(0, np.bool_))
 
 
-def link_layers(clouds, box, tx, rx, channels: dict, out, density=None) -> None:
+def link_layers(clouds, box, tx, rx, channels: dict, out, density=None, sums=None) -> None:
     """Layers among FUSED_LAYERS of one link into ``out[channels[name]]`` (float32 [C, g, g]), in one
-    compiled, GIL-free pass (the Python twin where numba is not ready: slow, for tests).
+    compiled, GIL-free pass (the Python twin where numba is not ready: slow, for tests). ``sums``:
+    zeros [6, g*g] to receive the surface sums (``stats_from_sums`` turns them into surface_stats).
 
     clouds: one or two (x, y, mask[, z]) float64 columns and bool masks; the link's valid points are
     the masked points, cloud after cloud (Tx's, then Rx's: the order of the concatenated points).
@@ -319,8 +328,10 @@ def link_layers(clouds, box, tx, rx, channels: dict, out, density=None) -> None:
     g = out.shape[-1]
     occupied = (np.ascontiguousarray(np.asarray(density).reshape(g, g) > 0) if "occupancy" in channels
                 else np.zeros((g, g), np.bool_))
+    want = sums is not None
     _link_layers(xa, ya, ma, xb, yb, mb, occupied, box, float(tx[0]), float(tx[1]), float(rx[0]), float(rx[1]),
-                 2.0 * ANTENNA_SIGMA_CELLS**2, SECOND_ORDER_HITS, slots, out)
+                 2.0 * ANTENNA_SIGMA_CELLS**2, SECOND_ORDER_HITS, slots, out, sums if want else np.zeros((6, g * g)),
+                 want)
 
 
 def fused_ready() -> bool:
@@ -355,6 +366,6 @@ def _build(jit) -> None:
     _second_order, _surface_sums = k, ss
     xs, m = np.array([1.0, 3.0]), np.ones(2, np.bool_)
     ll(xs, xs, m, xs, xs, m, np.zeros((4, 4), np.bool_), box, 0.5, 0.5, 3.5, 3.5, 4.5, 2, np.arange(7, dtype=np.int64),
-       np.zeros((8, 4, 4), np.float32))
+       np.zeros((8, 4, 4), np.float32), np.zeros((6, 16)), False)
     _link_layers = ll
     AVAILABLE = True
