@@ -110,7 +110,10 @@ def main():
     sets = {"paper (3)": (), "antennas+excess+occupancy+cell_size": ("antennas", "excess", "occupancy", "cell_size"),
             "all incl. mirror": ("antennas", "excess", "occupancy", "cell_size", "mirror"),
             "specular+specular2+antennas+excess": ("specular", "specular2", "antennas", "excess"),
-            "specular+specular2+sbr+antennas+excess": ("specular", "specular2", "sbr", "antennas", "excess")}
+            "specular+specular2+sbr+antennas+excess": ("specular", "specular2", "sbr", "antennas", "excess"),
+            "specular+specular2+sbr+sbr_image+antennas+excess": ("specular", "specular2", "sbr", "sbr_image", "antennas",
+                                                                  "excess"),
+            "sbr+sbr_image+antennas+excess": ("sbr", "sbr_image", "antennas", "excess")}
     from somv2v.scar import features_kernel, raylaunch, specular
     features_kernel.warm_up()  # the node compiles these in the background at start (the ray launch before it)
     specular.warm_up()
@@ -132,7 +135,7 @@ def main():
     res = {}
     for k in sets:
         res[k] = float(np.median(times[k]))
-        print(f"  {k:<40} {res[k]:7.1f} ms / frame")
+        print(f"  {k:<50} {res[k]:7.1f} ms / frame")
     cmp, same = compare_paths(links, scans, args.repeats)
     load = os.getloadavg()
     print(f"load average at the end (1/5/15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")

@@ -195,3 +195,29 @@ def test_the_skip_variant_exports_and_rebuilds_from_its_metadata(tmp_path):
     with torch.no_grad():
         m.skip_conv[0].weight[:, 32:] = 0.0
         assert not torch.allclose(m.train_output(torch.from_numpy(x)), a)
+
+
+@torch_only
+def test_the_input_skip_variant_exports_and_its_pooled_inputs_reach_the_head(tmp_path):
+    """-skip-in: the scaled input maps, mean- and max-pooled to the label grid, join the head beside the
+    encoder's features; exported, rebuilt from the metadata, and live (zeroing their weights changes the
+    output)."""
+    import torch
+
+    from somv2v.scar.export import export_onnx, parity
+    from somv2v.scar.segnet import build, variant_config
+
+    torch.manual_seed(0)
+    m = _randomise_bn(build(variant_config("w8-d10-skip-in", layers=("specular",))))
+    assert m.config.skip and m.config.input_skip and m.config.in_channels == 4
+    assert m.skip_conv[0].in_channels == 32 + 32 + 2 * 4
+    x = np.concatenate([_realistic(3), np.random.default_rng(1).random((3, 1, 80, 80), np.float32)], axis=1)
+    out = export_onnx(m, tmp_path / "skip_in.onnx", {"config": m.config.to_dict()})
+    assert parity(m, out, x) < 1e-4
+    again = build(m.config.to_dict())
+    again.load_state_dict(m.state_dict())
+    with torch.no_grad():
+        a = m.eval().train_output(torch.from_numpy(x))
+        assert torch.equal(a, again.eval().train_output(torch.from_numpy(x)))
+        m.skip_conv[0].weight[:, 64:] = 0.0
+        assert not torch.allclose(m.train_output(torch.from_numpy(x)), a)

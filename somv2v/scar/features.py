@@ -338,7 +338,7 @@ def extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None) 
 def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None) -> None:
     """``extra_layers`` into ``out`` [k, g, g], the valid points given as one or two clouds
     ((x, y, mask, z), ...): the masked points, cloud after cloud (the live node's VehicleCloud columns
-    and VR masks, so it gathers no points); z is read only by ``sbr`` and ``sbr_image`` (cells below the antennas).
+    and VR masks, so it gathers no points); z is read only by ``sbr`` and ``sbr_image`` (the antennas' height band).
 
     All the layers take one compiled pass (``specular.link_layers``) once numba has it ready; before
     then, or without numba, ``numpy_extra_layers`` (the code the shipped model was trained with; the

@@ -68,6 +68,10 @@ class SegNetConfig:
     head: str = "relu"
     occ_threshold: float = 0.5  # occ-count head: occupancy probability from which a cell is non-zero
     skip: bool = False  # the encoder's features at the label resolution join the head (the ``-skip`` variants)
+    # the scaled input maps themselves, mean- and max-pooled to the label grid, join the head too (``-skip-in``):
+    # a per-label-cell sum of a traced-path layer is already a detector (sbr_image alone: recall 57-65 % at 1 %
+    # false alarms on held-out scenes), which the encoder's max-pools and 3 x 3 convs do not keep
+    input_skip: bool = False
 
     def __post_init__(self):
         from somv2v.scar.features import check_layers, n_channels
@@ -92,6 +96,7 @@ VARIANTS = {
     "w8-d10": SegNetConfig("w8-d10", 8, 2),
     "w4-d10-skip": SegNetConfig("w4-d10-skip", 4, 2, skip=True),
     "w8-d10-skip": SegNetConfig("w8-d10-skip", 8, 2, skip=True),
+    "w8-d10-skip-in": SegNetConfig("w8-d10-skip-in", 8, 2, skip=True, input_skip=True),
 }
 
 
@@ -145,7 +150,8 @@ class ScarSegNet(nn.Module):
             if config.grid // 8 != config.out_grid:
                 from somv2v.errors import ModelError
                 raise ModelError(f"skip: the third pool's grid {config.grid // 8} is not the label grid {config.out_grid}")
-            self.skip_conv = conv_bn_relu(c_in + stages[2][-1], c_in)
+            extra = 2 * config.in_channels if config.input_skip else 0
+            self.skip_conv = conv_bn_relu(c_in + stages[2][-1] + extra, c_in)
         if config.head == "occ-count":
             self.head_conv = nn.Conv2d(c_in, 2, 1)  # occupancy logit, count
             self.head_bn = nn.Identity()
@@ -157,6 +163,7 @@ class ScarSegNet(nn.Module):
 
     def head_raw(self, x):
         x = self.inp(x)
+        scaled = x
         indices, sizes = [], []
         for k, stage in enumerate(self.encoder):
             x = stage(x)
@@ -173,7 +180,11 @@ class ScarSegNet(nn.Module):
         if x.shape[-1] != n:
             x = F.interpolate(x, size=(n, n), mode="bilinear", align_corners=False)
         if self.config.skip:
-            x = self.skip_conv(torch.cat([x, at_label], dim=1))
+            parts = [x, at_label]
+            if self.config.input_skip:
+                k = self.config.grid // n
+                parts += [F.avg_pool2d(scaled, k, k), F.max_pool2d(scaled, k, k)]
+            x = self.skip_conv(torch.cat(parts, dim=1))
         return self.head_bn(self.head_conv(x))
 
     def train_output(self, x):

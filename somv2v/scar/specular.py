@@ -231,7 +231,6 @@ def _link_layers(xa, ya, ma, xb, yb, mb, occupied, box, tx0, tx1, rx0, rx1, s2, 
     exp / atan2 / cos / sin are libm's (math.*, also in the Python twin); numpy's SIMD loops can
     differ from them in the last bit, which float32 rounding almost always hides."""
     g = out.shape[1]
-    gg = g * g
     n, sx, sy, sxx, syy, sxy = sums[0], sums[1], sums[2], sums[3], sums[4], sums[5]
     s_first, s_second, s_ant, s_exc, s_mirror, s_occ, s_cell = slots[0], slots[1], slots[2], slots[3], slots[4], \
         slots[5], slots[6]
