@@ -65,9 +65,14 @@ def main():
         "link_features, + specular, specular2, antennas, excess": lambda p: link_features(
             clouds[p[0]], clouds[p[1]], poses[p[0]], poses[p[1]], cfg, ("specular", "specular2", "antennas", "excess"),
             keep_points=False),
-        "link_features, the default's layers (+ sbr)": lambda p: link_features(
+        "link_features, the afternoon's layers (+ sbr)": lambda p: link_features(
             clouds[p[0]], clouds[p[1]], poses[p[0]], poses[p[1]], cfg,
             ("specular", "specular2", "sbr", "antennas", "excess"), keep_points=False),
+        "link_features, the default's layers (+ sbr, sbr_image)": lambda p: link_features(
+            clouds[p[0]], clouds[p[1]], poses[p[0]], poses[p[1]], cfg,
+            ("specular", "specular2", "sbr", "sbr_image", "antennas", "excess"), keep_points=False),
+        "raylaunch.sbr_layers (sbr, sbr_image)": lambda p: raylaunch.sbr_layers(pts[p], box[p], poses[p[0]], poses[p[1]],
+                                                                              cfg.grid, ("sbr", "sbr_image")),
         "raylaunch.sbr_layer": lambda p: raylaunch.sbr_layer(pts[p], box[p], poses[p[0]], poses[p[1]], cfg.grid),
         "pure numba nogil loop (reference)": lambda p: spin(300_000),
     }
