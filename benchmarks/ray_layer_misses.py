@@ -40,8 +40,8 @@ def solid_cells(pts, box, tx, rx, g, sums):
     p = np.asarray(pts, np.float32).astype(np.float64)
     rl._heights(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), np.ascontiguousarray(p[:, 2]),
                 np.ones(len(p), np.bool_), False, box, g, top, bottom)
-    solid = np.where(bottom <= max(tx[2], rx[2]) + rl.SBR_BAND_TOP_M, top, -np.inf).reshape(g, g)
-    refl = (n >= MIN_POINTS) & (solid >= rl.SBR_HEIGHT_FRACTION * min(tx[2], rx[2]))
+    solid, lo = rl.solid_heights(top, bottom, tx, rx)
+    refl = (n >= MIN_POINTS) & (solid.reshape(g, g) >= lo)  # _sbr_grid's rule, as numpy
     nxs, nys = np.where(refl, -np.sin(th), 0.0), np.where(refl, np.cos(th), 0.0)
     return refl, nxs, nys, np.nan_to_num(mx), np.nan_to_num(my), th
 

@@ -170,27 +170,38 @@ def test_missing_or_broken_model_is_a_clear_error(tmp_path):
         ScarModel.load(bad)
 
 
-@torch_only
-def test_the_skip_variant_exports_and_rebuilds_from_its_metadata(tmp_path):
-    """-skip: the encoder's 10 x 10 features join the head; the exported model and a model rebuilt
-    from the metadata's config compute what the trained one does."""
+def _exported_and_rebuilt(m, path):
+    """Export ``m`` (its config in the metadata) and rebuild it from that config: ONNX Runtime and the
+    rebuilt model must compute what ``m`` does on a realistic input with one extra layer. Returns
+    (the input, m's train_output on it)."""
     import torch
 
     from somv2v.scar.export import export_onnx, parity
-    from somv2v.scar.segnet import build, variant_config
-
-    torch.manual_seed(0)
-    m = _randomise_bn(build(variant_config("w8-d10-skip", layers=("specular",), head="occ-count")))
-    assert m.config.skip and m.config.decoder_stages == 2 and m.config.in_channels == 4
-    assert m.skip_conv[0].in_channels == 32 + 32  # decoder output + encoder after the third pool (w8)
+    from somv2v.scar.segnet import build
     x = np.concatenate([_realistic(3), np.random.default_rng(1).random((3, 1, 80, 80), np.float32)], axis=1)
-    out = export_onnx(m, tmp_path / "skip.onnx", {"config": m.config.to_dict()})
+    out = export_onnx(m, path, {"config": m.config.to_dict()})
     assert parity(m, out, x) < 1e-4
     again = build(m.config.to_dict())
     again.load_state_dict(m.state_dict())
     with torch.no_grad():
         a, b = m.eval().train_output(torch.from_numpy(x)), again.eval().train_output(torch.from_numpy(x))
     assert torch.equal(a, b)
+    return x, a
+
+
+@torch_only
+def test_the_skip_variant_exports_and_rebuilds_from_its_metadata(tmp_path):
+    """-skip: the encoder's 10 x 10 features join the head; the exported model and a model rebuilt
+    from the metadata's config compute what the trained one does."""
+    import torch
+
+    from somv2v.scar.segnet import build, variant_config
+
+    torch.manual_seed(0)
+    m = _randomise_bn(build(variant_config("w8-d10-skip", layers=("specular",), head="occ-count")))
+    assert m.config.skip and m.config.decoder_stages == 2 and m.config.in_channels == 4
+    assert m.skip_conv[0].in_channels == 32 + 32  # decoder output + encoder after the third pool (w8)
+    x, a = _exported_and_rebuilt(m, tmp_path / "skip.onnx")
     # the skip path is live: without the encoder's features the output changes
     with torch.no_grad():
         m.skip_conv[0].weight[:, 32:] = 0.0
@@ -204,20 +215,13 @@ def test_the_input_skip_variant_exports_and_its_pooled_inputs_reach_the_head(tmp
     output)."""
     import torch
 
-    from somv2v.scar.export import export_onnx, parity
     from somv2v.scar.segnet import build, variant_config
 
     torch.manual_seed(0)
     m = _randomise_bn(build(variant_config("w8-d10-skip-in", layers=("specular",))))
     assert m.config.skip and m.config.input_skip and m.config.in_channels == 4
     assert m.skip_conv[0].in_channels == 32 + 32 + 2 * 4
-    x = np.concatenate([_realistic(3), np.random.default_rng(1).random((3, 1, 80, 80), np.float32)], axis=1)
-    out = export_onnx(m, tmp_path / "skip_in.onnx", {"config": m.config.to_dict()})
-    assert parity(m, out, x) < 1e-4
-    again = build(m.config.to_dict())
-    again.load_state_dict(m.state_dict())
+    x, a = _exported_and_rebuilt(m, tmp_path / "skip_in.onnx")
     with torch.no_grad():
-        a = m.eval().train_output(torch.from_numpy(x))
-        assert torch.equal(a, again.eval().train_output(torch.from_numpy(x)))
         m.skip_conv[0].weight[:, 64:] = 0.0
         assert not torch.allclose(m.train_output(torch.from_numpy(x)), a)

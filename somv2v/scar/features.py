@@ -389,11 +389,11 @@ def numpy_extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=
     gx, gy, cw, ch = _cell_centres(box, g)
     dt, dr = np.hypot(gx - tx[0], gy - tx[1]), np.hypot(gx - rx[0], gy - rx[1])
     out = []
-    rays = [x for x in layers if x in ("sbr", "sbr_image")]
+    from somv2v.scar.raylaunch import RAY_LAYERS, sbr_layers
+    rays = [x for x in layers if x in RAY_LAYERS]
     if rays:
         if points is None:
             raise SomError(f"the {'/'.join(rays)} feature layers need the LiDAR points (stored shards hold only the maps)")
-        from somv2v.scar.raylaunch import sbr_layers
         rays = sbr_layers(points, box, tx, rx, g, rays)  # one launch for both
     spec = [x for x in layers if x in ("specular", "specular2")]
     if spec:
@@ -419,7 +419,7 @@ def numpy_extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=
             out.append(mirror_residual(np.asarray(points, np.float32), box, tx, rx, g))
         elif name in ("specular", "specular2"):
             out.append(spec[name])
-        elif name in ("sbr", "sbr_image"):
+        elif name in RAY_LAYERS:
             out.append(rays[name])
     return np.stack(out).astype(np.float32)
 

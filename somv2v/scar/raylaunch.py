@@ -336,10 +336,9 @@ def _sbr_grid(n, hz, zthr, mx, my, theta, box, tx0, tx1, rx0, rx1, n_rays, max_d
             _refine(refl, mx, my, theta, box, rx0, rx1, tx0, tx1, u, ang_tol, line_tol, img)
 
 
-def sbr_layers(points, box, tx, rx, g: int, names=("sbr",), surface=None) -> dict:
+def sbr_layers(points, box, tx, rx, g: int, names=("sbr",)) -> dict:
     """The ``sbr`` and/or ``sbr_image`` layers ({name: [g, g] float64}) of one link from its valid
-    points (float32 as the point store keeps them), from one launch; ``surface``:
-    ``specular.surface_stats`` of the same points, when already computed."""
+    points (float32 as the point store keeps them), from one launch."""
     pts = np.asarray(points, np.float32).reshape(-1, 3).astype(np.float64)
     box = np.asarray(box, np.float64)
     if not AVAILABLE:
@@ -347,7 +346,7 @@ def sbr_layers(points, box, tx, rx, g: int, names=("sbr",), surface=None) -> dic
     top, bottom = np.full(g * g, -np.inf), np.full(g * g, np.inf)
     _heights(np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]), np.ascontiguousarray(pts[:, 2]),
              np.ones(len(pts), np.bool_), False, box, g, top, bottom)
-    return _layers(surface if surface is not None else surface_stats(pts, box, g), top, bottom, box, tx, rx, g, names)
+    return _layers(surface_stats(pts, box, g), top, bottom, box, tx, rx, g, names)
 
 
 def sbr_layers_of_clouds(clouds, sums, box, tx, rx, g: int, names) -> dict:
@@ -365,13 +364,18 @@ def sbr_layers_of_clouds(clouds, sums, box, tx, rx, g: int, names) -> dict:
                    g, names)
 
 
+def solid_heights(top, bottom, tx, rx):
+    """(per-cell top where the cell can stand in a path's way, else -inf; the height that top must
+    reach): a cell stands in the way when its points reach from below the band of the antennas'
+    heights to above it. A wall does; a car body under the antennas and a tree crown over them do not."""
+    lo = SBR_HEIGHT_FRACTION * min(float(tx[2]), float(rx[2]))
+    return np.where(bottom <= max(float(tx[2]), float(rx[2])) + SBR_BAND_TOP_M, top, -np.inf), lo
+
+
 def _layers(surface, top, bottom, box, tx, rx, g, names) -> dict:
     """Everything after the surface statistics and heights: compiled, without the GIL."""
     n, mx, my, theta = surface
-    lo = SBR_HEIGHT_FRACTION * min(float(tx[2]), float(rx[2]))
-    # a cell stands in the paths' way when its points reach from below the band of the antennas' heights
-    # to above it: a wall does, a car body under the antennas and a tree crown over them do not
-    solid = np.where(bottom <= max(float(tx[2]), float(rx[2])) + SBR_BAND_TOP_M, top, -np.inf)
+    solid, lo = solid_heights(top, bottom, tx, rx)
     c = lambda a: np.ascontiguousarray(np.asarray(a, np.float64).reshape(g, g))  # noqa: E731
     out = np.empty((g, g))
     img = np.empty((g, g) if "sbr_image" in names else (0, 0))
@@ -382,9 +386,9 @@ def _layers(surface, top, bottom, box, tx, rx, g, names) -> dict:
     return {x: (out if x == "sbr" else img) for x in names}
 
 
-def sbr_layer(points, box, tx, rx, g: int, surface=None) -> np.ndarray:
+def sbr_layer(points, box, tx, rx, g: int) -> np.ndarray:
     """The ``sbr`` layer [g, g] float64 alone (``sbr_layers``)."""
-    return sbr_layers(points, box, tx, rx, g, ("sbr",), surface)["sbr"]
+    return sbr_layers(points, box, tx, rx, g, ("sbr",))["sbr"]
 
 
 def warm_up(background: bool = False, after=None) -> bool:
