@@ -68,7 +68,8 @@ def captured_sequences(refl, nxs, nys, mx, my, box, tx, rx, g):
 
 
 def solve(cells, refl, mx, my, th, box, s, e, g):
-    """``raylaunch._refine`` for one sequence (from s to e): the vertices, or None when not kept."""
+    """``raylaunch._refine`` for one sequence (from s to e): (the vertices, whether every vertex passes
+    on its own cell), or None when not kept."""
     from somv2v.scar import raylaunch as rl
     cw, ch = (box[2] - box[0]) / g, (box[3] - box[1]) / g
     imgs = [np.asarray(s[:2], float)]
@@ -88,6 +89,7 @@ def solve(cells, refl, mx, my, th, box, s, e, g):
             return None
         target = verts[j] = imgs[j + 1] + u * dv
     tol = rl.IMAGE_LINE_CELLS * max(cw, ch) + 0.1
+    own = 0
     for v, c in zip(verts, cells):
         a, b = int(math.floor((v[0] - box[0]) / cw)), int(math.floor((v[1] - box[1]) / ch))
         ok = False
@@ -95,10 +97,12 @@ def solve(cells, refl, mx, my, th, box, s, e, g):
             for bb in range(b - 1, b + 2):
                 if 0 <= aa < g and 0 <= bb < g and refl[aa, bb] and abs(math.sin(th[aa, bb] - th[c])) <= rl.IMAGE_ANGLE_SIN:
                     t2 = th[aa, bb]
-                    ok |= abs(-(v[0] - mx[aa, bb]) * math.sin(t2) + (v[1] - my[aa, bb]) * math.cos(t2)) < tol
+                    hit = abs(-(v[0] - mx[aa, bb]) * math.sin(t2) + (v[1] - my[aa, bb]) * math.cos(t2)) < tol
+                    ok |= hit
+                    own += hit and (aa, bb) == (a, b)
         if not ok:
             return None
-    return verts
+    return verts, own == len(verts)
 
 
 def seg_hits_box(a, b, bx, shrink):
@@ -209,12 +213,13 @@ def main():
         tall = np.array(tall, float).reshape(-1, 4)
         for q in seqs:
             cells = q if first else q[::-1]
-            verts = solve(cells, refl, mx, my, th, box, a_, b_, g)
-            if verts is None:
+            solved = solve(cells, refl, mx, my, th, box, a_, b_, g)
+            if solved is None:
                 continue
+            verts, strict = solved
             for v in verts:
                 marks[min(max(int(math.floor((v[0] - box[0]) / cw)), 0), g - 1),
-                      min(max(int(math.floor((v[1] - box[1]) / ch)), 0), g - 1)] += 1
+                      min(max(int(math.floor((v[1] - box[1]) / ch)), 0), g - 1)] += 1 + raylaunch.IMAGE_OWN_CELL_BONUS * strict
             lc = [min(max(int((v[0] - box[0]) / (box[2] - box[0]) * s), 0), s - 1) * s
                   + min(max(int((v[1] - box[1]) / (box[3] - box[1]) * s), 0), s - 1) for v in verts]
             kind = "label non-zero" if all(lab[c] for c in lc) else "false alarm"

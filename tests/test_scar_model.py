@@ -159,6 +159,43 @@ def test_a_model_with_the_wrong_input_shape_is_refused(tmp_path):
     assert r.returncode == 2 and "does not match" in r.stderr and "Traceback" not in r.stderr
 
 
+def test_a_model_trained_on_another_version_of_a_layer_is_refused(tmp_path, monkeypatch):
+    """The layer versions in a model's metadata must be this code's (features.LAYER_VERSIONS): a model
+    without them is version 1 of every layer, so an old sbr_image model stops with one line naming the
+    layer, at load and from the CLI; the versions export writes load."""
+    onnx = pytest.importorskip("onnx")
+    import json
+
+    from somv2v.errors import ModelError
+    from somv2v.scar import features
+    from somv2v.scar.infer import ScarModel
+    assert features.LAYER_VERSIONS["sbr_image"] >= 2
+
+    def model(name, versions):
+        p = _onnx_with_input(tmp_path / name, ["batch", 5, 80, 80])
+        m = onnx.load(str(p))
+        meta = {"feature_layers": ["antennas", "sbr_image"]}
+        if versions is not None:
+            meta["layer_versions"] = versions
+        for k, v in meta.items():
+            q = m.metadata_props.add()
+            q.key, q.value = k, json.dumps(v)
+        onnx.save(m, str(p))
+        return p
+
+    old = model("old.onnx", None)
+    with pytest.raises(ModelError, match=r"version 1 of the 'sbr_image' layer, this code computes version 2"):
+        ScarModel.load(old)
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "evaluate", "--model", str(old), "--data", str(tmp_path)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "'sbr_image' layer" in r.stderr and "Traceback" not in r.stderr
+    current = model("current.onnx", features.layer_versions(["antennas", "sbr_image"]))
+    assert ScarModel.load(current).layers == ("antennas", "sbr_image")
+    monkeypatch.setitem(features.LAYER_VERSIONS, "sbr_image", 3)   # the layer changes again: refused again
+    with pytest.raises(ModelError, match="version 2 of the 'sbr_image' layer, this code computes version 3"):
+        ScarModel.load(current)
+
+
 def test_missing_or_broken_model_is_a_clear_error(tmp_path):
     from somv2v.errors import ModelError
     from somv2v.scar.infer import ScarModel
@@ -181,6 +218,9 @@ def _exported_and_rebuilt(m, path):
     x = np.concatenate([_realistic(3), np.random.default_rng(1).random((3, 1, 80, 80), np.float32)], axis=1)
     out = export_onnx(m, path, {"config": m.config.to_dict()})
     assert parity(m, out, x) < 1e-4
+    from somv2v.scar.features import layer_versions
+    from somv2v.scar.infer import ScarModel
+    assert ScarModel.load(out).metadata["layer_versions"] == layer_versions(m.config.layers)  # the versions it was trained on
     again = build(m.config.to_dict())
     again.load_state_dict(m.state_dict())
     with torch.no_grad():

@@ -153,6 +153,28 @@ def test_image_layer_drops_a_near_miss_past_a_walls_end():
     assert score_near(longer, 9, 0, r=2.0) == longer.max()
 
 
+def test_image_layer_weighs_a_vertex_past_a_walls_end_down(monkeypatch):
+    """A vertex that passes only on a neighbour cell (the mirror point (9, 0) lies 0.2 m past the wall's
+    end) keeps weight 1; on the whole wall every path passes on its own cell and counts 1 + the bonus.
+    Noise-free walls, so the fitted lines are exact."""
+    tx, rx = np.array([4.0, 5.0, 1.5]), np.array([14.0, 5.0, 1.5])
+    rng = np.random.default_rng(1)
+    bonus = raylaunch.IMAGE_OWN_CELL_BONUS
+    assert bonus > 0
+
+    def image(x1, bonus):
+        monkeypatch.setattr(raylaunch, "IMAGE_OWN_CELL_BONUS", bonus)
+        pts = np.c_[np.linspace(0.0, x1, 600), np.zeros(600), rng.uniform(0.5, 5.0, 600)]
+        return raylaunch.sbr_layers(pts, BOX, tx, rx, G, ("sbr_image",))["sbr_image"]
+
+    vertex = np.unravel_index(np.argmax(image(12.0, 0.0)), (G, G))
+    assert score_near(image(12.0, 0.0), 9, 0, r=0.6) > 0
+    for x1, gain in ((12.0, 1.0 + bonus), (8.8, 1.0)):
+        plain, weighed = image(x1, 0.0), image(x1, bonus)
+        assert plain[vertex] > 0, x1
+        np.testing.assert_array_equal(weighed, gain * plain)
+
+
 def test_image_layer_reciprocal_bit_for_bit():
     pts = np.r_[corner(1), wall(20, 30, 35, 25, seed=3)]
     for tx, rx in ((TX, RX), (np.array([10.0, 12.0, 1.5]), np.array([10.0, 30.0, 1.6]))):  # also a tie in x

@@ -25,7 +25,9 @@ def export_onnx(model: torch.nn.Module, out: Path, metadata: dict | None = None)
     c = model.config.in_channels
     x = torch.rand(2, c, 80, 80) * torch.tensor([50.0, 8.0, 100.0] + [1.0] * (c - 3)).view(1, c, 1, 1)
     # what ScarModel needs to feed and read the network: the layers it must compute, the head
-    metadata = {"feature_layers": list(model.config.layers), "head": model.config.head, **(metadata or {})}
+    from somv2v.scar.features import layer_versions
+    metadata = {"feature_layers": list(model.config.layers), "layer_versions": layer_versions(model.config.layers),
+                "head": model.config.head, **(metadata or {})}
     batch = torch.export.Dim("batch", min=1, max=4096)
     out.parent.mkdir(parents=True, exist_ok=True)
     prog = torch.onnx.export(model, (x,), dynamo=True, opset_version=18, input_names=["features"],

@@ -76,6 +76,20 @@ FEATURE_LAYERS = {"antennas": 1, "excess": 1, "occupancy": 1, "cell_size": 2, "m
                   "specular2": 1, "sbr": 1, "sbr_image": 1}
 # need the valid points, not only the maps and the geometry
 POINT_LAYERS = ("mirror", "specular", "specular2", "sbr", "sbr_image")
+# Why versions: a model is bound to the numbers its layers gave in training. Export writes each
+# layer's version into the model's metadata and ScarModel.load refuses a model whose versions are
+# not this code's, so a changed rule cannot silently feed an old model inputs it never saw. Bump a
+# layer's version whenever its numbers change; a layer not listed, or a model without the metadata,
+# is version 1.
+LAYER_VERSIONS = {
+    "sbr": 2,        # 2: the tree-crown rule (a cell is solid only if its points reach below the antennas' band top)
+    "sbr_image": 2,  # 2: a path whose every vertex passes on its own cell counts 1 + IMAGE_OWN_CELL_BONUS
+}
+
+
+def layer_versions(layers) -> dict:
+    """{layer: the version this code computes} for ``layers``."""
+    return {x: LAYER_VERSIONS.get(x, 1) for x in check_layers(layers)}
 ANTENNA_SIGMA_CELLS = 1.5
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from somv2v.errors import ModelError, SomError
-from somv2v.scar.features import check_layers, label_cell_area, n_channels
+from somv2v.scar.features import check_layers, label_cell_area, layer_versions, n_channels
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "data" / "scar_default.onnx"
 TARGETS = ("density", "count")  # what the network regresses (ONNX metadata "target")
@@ -50,6 +50,13 @@ class ScarModel:
             self.layers = check_layers(self.metadata.get("feature_layers", ()))
         except SomError as e:
             raise ModelError(f"{path}: {e}") from None
+        trained = self.metadata.get("layer_versions") or {}
+        for name, want in layer_versions(self.layers).items():
+            got = trained.get(name, 1) if isinstance(trained, dict) else None
+            if got != want:
+                raise ModelError(f"{path}: trained on version {got} of the {name!r} layer, this code computes "
+                                 f"version {want} (features.LAYER_VERSIONS): retrain it, or run the somv2v it was "
+                                 f"trained with")
         self.channels = n_channels(self.layers)
 
     @classmethod

@@ -31,8 +31,10 @@ that a ray brought within ``IMAGE_RECEPTION_M`` of the other antenna is solved b
 on its cells' fitted lines (the source mirrored across each line in turn, then the vertices found
 back from the other antenna). The path is kept when each vertex lies on a solid cell of the 3 x 3
 around it, turned within 10 degrees of its sequence cell and within half a cell of that cell's
-line. Each kept vertex adds 1 at the cell that holds it: the layer counts how many traced sequences
-agree on a vertex there. The solved path's visibility is not checked again: on the held-out
+line. Each kept path adds 1 at each vertex's cell, 1 + ``IMAGE_OWN_CELL_BONUS`` when every vertex
+passes on its own cell (a vertex just past a wall's end passes only on its neighbour, and the ray
+tracer has no such path): the layer counts how many traced sequences agree on a vertex there, and
+how well. The solved path's visibility is not checked again: on the held-out
 validation scenes a visibility check lost more true vertices than false ones (recall at 1 % false
 alarms 55.2 against 58.3 %). Sequences are solved from the lexicographically smaller antenna, so
 A->B and B->A stay equal bit for bit.
@@ -41,7 +43,7 @@ Alone, as per-cell scores pooled to the label grid (sum over the 8 x 8 sub-cells
 validation links per VTD (``benchmarks/layer_roc.py``, JSON in ``docs/scar/diagnostics/``), recall
 at 1 % false alarms (high / medium / low VTD):
 
-- ``sbr_image``: 58.3 / 61.0 / 65.3 %;
+- ``sbr_image``: 61.0 / 62.3 / 66.4 % (58.3 / 61.0 / 65.3 % with every kept vertex counting 1);
 - ``sbr``: 52.3 / 52.6 / 54.9 %. With the height rule's lower bound only (no tree-crown rule),
   33.8 / 33.1 % (high / medium). With no height rule, a prototype reached 18.4 % (high);
 - ``specular``: 24.0 / 24.8 / 24.5 %; ``specular2``: 8.1 / 8.8 / 10.0 %.
@@ -75,6 +77,7 @@ SBR_SOURCE_CLEAR_M = 2.5    # the first segment ignores surfaces this close to i
 IMAGE_RECEPTION_M = 10.0    # a sequence is a candidate when its ray passes this close (the refinement then decides)
 IMAGE_ANGLE_SIN = math.sin(math.radians(10.0))  # a vertex's landing cell is turned within 10 deg of its line's
 IMAGE_LINE_CELLS = 0.5      # ... and the vertex lies within half a cell (+ 0.1 m) of that cell's line
+IMAGE_OWN_CELL_BONUS = 3.0  # a path whose every vertex passes on its own cell counts 1 + this (chosen on validation)
 RAY_LAYERS = ("sbr", "sbr_image")  # the layers this module makes (one launch gives both)
 KEY_BITS = 16               # bits per vertex cell in a sequence key (grids up to 255 x 255, 3 vertices)
 
@@ -207,12 +210,13 @@ def _heights(xs, ys, zs, mask, to32, box, g, top, bottom):
                 bottom[c] = z
 
 
-def _refine(refl, mx, my, theta, box, s0, s1, e0, e1, keys, ang_tol, line_tol, out):
+def _refine(refl, mx, my, theta, box, s0, s1, e0, e1, keys, ang_tol, line_tol, own_bonus, out):
     """Each distinct vertex-cell sequence (``keys``, in source-to-end order) solved by the image method
     on its cells' fitted surface lines, from (s0, s1) to (e0, e1): the path is kept when every vertex
     lands, within ``line_tol`` cells (+ 0.1 m) of its line, on a reflecting cell of the 3 x 3 around it
     whose normal is within ``ang_tol`` (|sin|) of the sequence cell's; each kept vertex adds 1 to
-    ``out`` [g, g] at the cell that holds it."""
+    ``out`` [g, g] at the cell that holds it, and ``own_bonus`` more when every vertex of the path passes
+    on its own cell (not only on a neighbour's: a vertex just past a wall's end passes on the neighbour)."""
     g = refl.shape[0]
     cw = (box[2] - box[0]) / g
     ch = (box[3] - box[1]) / g
@@ -265,7 +269,9 @@ def _refine(refl, mx, my, theta, box, s0, s1, e0, e1, keys, ang_tol, line_tol, o
             vy[j] = py
         if not good:
             continue
-        # each vertex must sit on the LiDAR's surface, turned as the sequence cell it came from
+        # each vertex must sit on the LiDAR's surface, turned as the sequence cell it came from;
+        # ``own`` counts the vertices whose own cell passes (not only a neighbour's)
+        own = 0
         for j in range(depth):
             a = int(math.floor((vx[j] - box[0]) / cw))
             b = int(math.floor((vy[j] - box[1]) / ch))
@@ -279,19 +285,22 @@ def _refine(refl, mx, my, theta, box, s0, s1, e0, e1, keys, ang_tol, line_tol, o
                             dl = abs(-(vx[j] - mx[aa, bb]) * math.sin(t2) + (vy[j] - my[aa, bb]) * math.cos(t2))
                             if dl < tol_m:
                                 found = True
+                                if aa == a and bb == b:
+                                    own += 1
             if not found:
                 good = False
                 break
         if not good:
             continue
+        w = 1.0 + (own_bonus if own == depth else 0.0)
         for j in range(depth):
             a = min(max(int(math.floor((vx[j] - box[0]) / cw)), 0), g - 1)
             b = min(max(int(math.floor((vy[j] - box[1]) / ch)), 0), g - 1)
-            out[a, b] += 1.0
+            out[a, b] += w
 
 
 def _sbr_grid(n, hz, zthr, mx, my, theta, box, tx0, tx1, rx0, rx1, n_rays, max_depth, min_points, clear_src,
-              recv_m, miss_m, out, recv_key, ang_tol, line_tol, img):
+              recv_m, miss_m, out, recv_key, ang_tol, line_tol, own_bonus, img):
     """The ``sbr`` layer into ``out`` [g, g]: rays from Tx and from Rx into one per-depth minimum miss
     distance (a minimum does not depend on the order: A->B == B->A exactly), then the sum over the
     depths, in depth order, of exp(-(miss / miss_m)^2). With ``img`` [g, g] (not 0-size), the
@@ -331,9 +340,9 @@ def _sbr_grid(n, hz, zthr, mx, my, theta, box, tx0, tx1, rx0, rx1, n_rays, max_d
         img[:, :] = 0.0
         u = np.unique(keys[:nk[0]])
         if tx_first:
-            _refine(refl, mx, my, theta, box, tx0, tx1, rx0, rx1, u, ang_tol, line_tol, img)
+            _refine(refl, mx, my, theta, box, tx0, tx1, rx0, rx1, u, ang_tol, line_tol, own_bonus, img)
         else:
-            _refine(refl, mx, my, theta, box, rx0, rx1, tx0, tx1, u, ang_tol, line_tol, img)
+            _refine(refl, mx, my, theta, box, rx0, rx1, tx0, tx1, u, ang_tol, line_tol, own_bonus, img)
 
 
 def sbr_layers(points, box, tx, rx, g: int, names=("sbr",)) -> dict:
@@ -382,7 +391,7 @@ def _layers(surface, top, bottom, box, tx, rx, g, names) -> dict:
     _sbr_grid(c(n), solid.reshape(g, g), lo, c(mx), c(my), c(theta),
               box, float(tx[0]), float(tx[1]), float(rx[0]), float(rx[1]), SBR_RAYS, SBR_DEPTH, float(MIN_POINTS),
               SBR_SOURCE_CLEAR_M, SBR_RECEPTION_M, SBR_MISS_M, out, IMAGE_RECEPTION_M, IMAGE_ANGLE_SIN,
-              IMAGE_LINE_CELLS, img)
+              IMAGE_LINE_CELLS, IMAGE_OWN_CELL_BONUS, img)
     return {x: (out if x == "sbr" else img) for x in names}
 
 
@@ -410,10 +419,11 @@ def _build(jit) -> None:
         mh(np.array([1.0]), np.array([1.0]), np.array([1.0]), np.ones(1, np.bool_), to32, box, 4, np.full(16, -np.inf),
            np.full(16, np.inf))
     rf = jit(_refine)
-    rf(zb, z, z, z, box, 0.5, 0.5, 3.5, 3.5, keys[:0], 0.17, 0.5, np.zeros((4, 4)))
+    rf(zb, z, z, z, box, 0.5, 0.5, 3.5, 3.5, keys[:0], 0.17, 0.5, 3.0, np.zeros((4, 4)))
     _launch, _heights, _refine = k, mh, rf  # before jit(_sbr_grid): it binds the compiled ones
     sg = jit(_sbr_grid)
     for img in (np.zeros((0, 0)), np.zeros((4, 4))):
-        sg(z, z, 1.0, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 8, 3, 3.0, 2.5, 3.0, 1.0, np.zeros((4, 4)), 10.0, 0.17, 0.5, img)
+        sg(z, z, 1.0, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 8, 3, 3.0, 2.5, 3.0, 1.0, np.zeros((4, 4)), 10.0, 0.17, 0.5, 3.0,
+           img)
     _sbr_grid = sg
     AVAILABLE = True

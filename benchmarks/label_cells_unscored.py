@@ -1,0 +1,112 @@
+"""Which label cells does the sbr_image layer miss entirely, and on what do their scatterers lie? (issue 10)
+
+    .venv/bin/python benchmarks/label_cells_unscored.py --data DATA [--vtd high] [--samples 200] [--json OUT]
+
+On a random sample of held-out validation links (seed 0, as ``layer_roc.py``; the LiDAR
+regenerated), every label non-zero cell (round(xi * area) >= 1, 10 x 10 grid) is put in one class by
+the label scatterers it holds: the lowest bounce order among them, the object it lies on (a
+building, a tree, the Tx's or Rx's own vehicle, another vehicle taller than 0.9 x the lower antenna
+-- the launch's solid rule -- or a lower one) and whether that path also bounces on the ground.
+Printed per class: how many such cells, and how many of them get sbr_image score 0 (summed over the
+cell's 8 x 8 feature cells): what no ranking of that layer can recover. Also the recall at 1 % false
+alarms, and the share of the false alarms at that threshold that border a non-zero cell.
+A diagnostic, not a model: nothing is fitted.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--vtd", default="high")
+    ap.add_argument("--samples", type=int, default=200)
+    ap.add_argument("--json")
+    args = ap.parse_args()
+
+    from scipy import ndimage
+
+    from scar_roc import scene_split
+    from somv2v.scar import raylaunch
+    from somv2v.scar.features import FeatureConfig, label_cell_area
+    from somv2v.world.dataset import is_multiscene, scene_names
+    from somv2v.world.raytrace import LinkPaths
+    from somv2v.world.scatterers import scatterer_hits, strongest_paths
+    from somv2v.world.scenario import load_scenario
+    from somv2v.world.scene import World
+
+    root = Path(args.data)
+    if not is_multiscene(root):
+        raise SystemExit(f"{root}: not a multi-scene dataset (no held-out scenes)")
+    g, s = FeatureConfig().grid, FeatureConfig().label_grid
+    k = g // s
+    raylaunch.warm_up()
+    scen = {x["name"]: x["scenario"] for x in json.loads((root / "scenes.json").read_text())["scenes"]}
+    d, store = scene_split(root, args.vtd, "val", scene_names(root, "val"), args.samples, points=True)
+    cells, unscored = collections.Counter(), collections.Counter()
+    scores, positives, worlds = [], [], {}
+    for i in range(len(d["labels"])):
+        name = str(d["scene"][i])
+        if name not in worlds:
+            worlds[name] = World(load_scenario(scen[name]), args.vtd)
+        w = worlds[name]
+        box, tx, rx = (np.asarray(d[q][i], np.float64) for q in ("boxes", "tx_pos", "rx_pos"))
+        score = raylaunch.sbr_layers(store.valid(i), box, tx, rx, g, ("sbr_image",))["sbr_image"]
+        score = score.reshape(s, k, s, k).sum((1, 3))
+        pos = np.rint(d["labels"][i] * label_cell_area(box, s)) >= 1
+        scores.append(score)
+        positives.append(pos)
+        with np.load(d["shard"][i]) as z:
+            paths = LinkPaths.of_shard_link(dict(z), int(d["link"][i]))
+        held = collections.defaultdict(set)   # label cell -> {(order, no ground, object kind)}
+        for p in strongest_paths(paths):
+            hit = scatterer_hits(paths.kind[p], paths.obj[p])
+            ground = bool(((paths.kind[p] > 0) & (paths.obj[p] == 0)).any())
+            for o, v in zip(paths.obj[p][hit], paths.vertices[p][hit]):
+                a = int((v[0] - box[0]) / (box[2] - box[0]) * s)
+                b = int((v[1] - box[1]) / (box[3] - box[1]) * s)
+                if not (0 <= a < s and 0 <= b < s):
+                    continue
+                obj = w.object_names[o]
+                if obj.startswith(("building", "tree")):
+                    kind = obj.split("_")[0]
+                else:
+                    lo, hi = w.vehicle_mesh_at(obj, int(d["snapshot"][i])).bounds
+                    own = min(np.hypot(*(0.5 * (lo[:2] + hi[:2]) - q[:2])) for q in (tx, rx)) < 0.5
+                    tall = w.vehicles[obj].size[2] > raylaunch.SBR_HEIGHT_FRACTION * min(tx[2], rx[2])
+                    kind = "own vehicle" if own else ("tall vehicle" if tall else "low vehicle")
+                held[(a, b)].add((int(hit.sum()), ground, kind))
+        for (a, b), kinds in held.items():
+            if pos[a, b]:
+                order, ground, kind = min(kinds)   # the cell's lowest-order scatterer, a ground-free path first
+                key = f"{kind}, order {order}{', with a ground bounce' if ground else ''}"
+                cells[key] += 1
+                unscored[key] += int(score[a, b] == 0)
+    S, P = np.array(scores), np.array(positives)
+    thr = np.sort(S[~P])[-max(1, int(0.01 * (~P).sum()))]   # the 1 % false-alarm threshold
+    fa = (S >= thr) & ~P
+    border = np.array([ndimage.binary_dilation(p, np.ones((3, 3))) & ~p for p in P])
+    res = {"vtd": args.vtd, "samples": len(S), "positive_cells": int(P.sum()), "unscored_positive_cells": int((P & (S == 0)).sum()),
+           "recall_at_fa_1pct": float((S >= thr)[P].mean()), "false_alarms_bordering_a_positive": float((fa & border).sum() / max(fa.sum(), 1)),
+           "classes": {c: {"cells": n, "score 0": unscored[c]} for c, n in cells.most_common()}}
+    print(f"{args.vtd} VTD, {len(S)} held-out validation links: {res['positive_cells']} label non-zero cells, "
+          f"{res['unscored_positive_cells']} with sbr_image score 0; recall at 1 % false alarms "
+          f"{100 * res['recall_at_fa_1pct']:.1f} %, of those false alarms {100 * res['false_alarms_bordering_a_positive']:.0f} % "
+          f"border a non-zero cell")
+    for c, n in cells.most_common():
+        print(f"  {c:<44} {n:5d} cells, score 0: {unscored[c]:4d} ({100 * unscored[c] / n:3.0f} %)")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()
