@@ -2,10 +2,14 @@
 
 Pairs the Tx and Rx scans of each link by stamp; when every vehicle of a frame has
 arrived (or frame_timeout_ms after the first one) it extracts the features of every
-complete link and runs ONE batched ONNX Runtime inference for all of them.
+complete link and infers them batched on ONNX Runtime: by default each of the two feature
+threads takes every other pair through features and then one batched call (``infer_split``);
+with infer_split false, one batched call for all of them after the features.
 Parameters: scenario (null = shipped), links ("all" or a list of link names), model
 (null = shipped), frame_timeout_ms (60), prefilter (true), reuse_reverse (true),
-infer_threads (2; ONNX Runtime intra-op threads, never spinning), feature_threads (2),
+feature_threads (2), infer_split (true: each feature thread infers its own pairs as soon as their
+features are done, instead of one batched call after all of them), infer_threads (ONNX Runtime
+intra-op threads, never spinning; default 1 with infer_split, else 2),
 max_ahead_s (1.0: a scan stamped further ahead of the other vehicles' is rejected).
 Scans with an implausible stamp, non-finite or out-of-range content, or a vehicle that does
 not match their topic are rejected (counted per node, `somv2v topic list`); a confirmed jump
@@ -28,7 +32,7 @@ from runtime.transport import Node
 
 log = logging.getLogger("scar")
 KNOWN = {"scenario", "links", "model", "frame_timeout_ms", "prefilter", "reuse_reverse", "infer_threads",
-         "feature_threads", "max_ahead_s"}
+         "feature_threads", "infer_split", "max_ahead_s"}
 
 
 def select_links(scenario, links):
@@ -49,11 +53,17 @@ def select_links(scenario, links):
 class FramePipeline:
     """Pure: the scans of one frame -> ScattererMaps of its links (features + batched inference)."""
 
-    def __init__(self, links, model, feature_config=None, prefilter=True, reuse_reverse=True, threads=1):
+    def __init__(self, links, model, feature_config=None, prefilter=True, reuse_reverse=True, threads=1,
+                 split_infer=False):
         from somv2v.scar.features import FeatureConfig
         self.links, self.model = links, model
+        # split_infer: each feature thread runs its own share of the pairs to the end (features, then
+        # their inference in the same thread, ONNX Runtime releasing the GIL), so one thread's inference
+        # overlaps the other's features and no ONNX Runtime worker has to be woken for the frame
+        self.split_infer = split_infer and threads > 1
         # the feature kernel runs with the GIL released (somv2v/scar/features_kernel.py): two threads put
         # both cores on a frame's pairs while the channel processes wait for them
+        self.threads = threads
         self.pool = ThreadPoolExecutor(threads, thread_name_prefix="features") if threads > 1 else None
         self.cfg = feature_config or FeatureConfig()
         self.prefilter = prefilter
@@ -103,14 +113,17 @@ class FramePipeline:
                     unique[key] = len(jobs)
                     jobs.append((tx, rx))
                 done.append((name, tx, rx, unique[key]))
-        if self.pool is not None and len(jobs) > 1:
-            feats = list(self.pool.map(lambda j: self._features(world, scans, *j), jobs))
-        else:
-            feats = [self._features(world, scans, *j) for j in jobs]
-        t1 = time.perf_counter()
         if not done:
             return []
-        dens = self.model.predict(np.stack([f.maps for f in feats]), np.stack([f.box for f in feats]))
+        if self.split_infer and len(jobs) > 1:
+            feats, dens, t1 = self._split(world, scans, jobs)
+        else:
+            if self.pool is not None and len(jobs) > 1:
+                feats = list(self.pool.map(lambda j: self._features(world, scans, *j), jobs))
+            else:
+                feats = [self._features(world, scans, *j) for j in jobs]
+            t1 = time.perf_counter()
+            dens = self.model.predict(np.stack([f.maps for f in feats]), np.stack([f.box for f in feats]))
         t2 = time.perf_counter()
         out = []
         for name, tx, rx, i in done:
@@ -124,6 +137,24 @@ class FramePipeline:
                 timings_ms={"scar.features": (t1 - t0) * 1e3 / len(feats), "scar.features_frame": (t1 - t0) * 1e3,
                             "scar.infer_batch": (t2 - t1) * 1e3, "scar.batch_size": float(len(feats))}))
         return out
+
+    def _split(self, world, scans, jobs):
+        """(features, densities, the time the last feature map was done) with every pool thread taking
+        every n-th pair through features and inference. The densities equal the one batched call's (the
+        network treats each map of a batch on its own). With split inference, scar.infer_batch is what
+        inference adds after the last feature map, not the whole inference time."""
+        n = min(self.threads, len(jobs))
+
+        def share(k):
+            fs = [self._features(world, scans, *j) for j in jobs[k::n]]
+            t = time.perf_counter()
+            return fs, self.model.predict(np.stack([f.maps for f in fs]), np.stack([f.box for f in fs])), t
+
+        parts = list(self.pool.map(share, range(n)))
+        feats, dens = [None] * len(jobs), [None] * len(jobs)
+        for k, (fs, ds, _) in enumerate(parts):
+            feats[k::n], dens[k::n] = fs, list(ds)
+        return feats, np.stack(dens), max(t for _, _, t in parts)
 
 
 class FrameAssembler:
@@ -257,7 +288,8 @@ def main(params, remaps, name, should_stop):
     check_known(params, KNOWN, name)
     scenario = load_scenario(get(params, "scenario", None, str, name))
     links = select_links(scenario, get(params, "links", "all", (str, list), name))
-    model = load_model(get(params, "model", None, str, name), get(params, "infer_threads", 2, int, name))
+    split = get(params, "infer_split", True, bool, name)
+    model = load_model(get(params, "model", None, str, name), get(params, "infer_threads", 1 if split else 2, int, name))
     from somv2v.scar import specular
     if any(x in specular.FUSED_LAYERS for x in getattr(model, "layers", ())):
         # the extra layers' one compiled pass (numpy until it is ready), after the feature kernel in
@@ -270,7 +302,7 @@ def main(params, remaps, name, should_stop):
         raylaunch.warm_up(after=features_kernel.warm_up)
     pipe = FramePipeline(links, model, prefilter=get(params, "prefilter", True, bool, name),
                          reuse_reverse=get(params, "reuse_reverse", True, bool, name),
-                         threads=get(params, "feature_threads", 2, int, name))
+                         threads=get(params, "feature_threads", 2, int, name), split_infer=split)
     vehicles = sorted({v for _, tx, rx in links for v in (tx, rx)})
     from somv2v.input_guard import StampGuard, check_density_map
     max_ahead = get(params, "max_ahead_s", 1.0, float, name)

@@ -53,8 +53,9 @@ def summarize(received, n_links: int, n_frames: int) -> dict:
 def format_table(result: dict) -> str:
     runs = result.get("runs", 1)
     lost = f"{result['lost']} lost" + (f" (median of {runs} runs: {result['lost_each_run']})" if runs > 1 else "")
+    extra = "".join(f", {k}:={v}" for k, v in (result.get("scar_params") or {}).items())
     where = (f" [{result['scenario']}, scar workers {result['scar_workers']}, channel workers "
-             f"{result['channel_workers']}]" if "scenario" in result else "")
+             f"{result['channel_workers']}{extra}]" if "scenario" in result else "")
     floors = result.get("floors_ms") or {}
     lines = [f"{result['links']} link(s){where}: {result['received']}/{result['expected']} ChannelStates, {lost}",
              f"  {'stage':<14} {'p50':>8} {'p90':>8} {'p99':>8} {'max':>8}  (ms)" + ("   floor" if floors else "")]
@@ -118,7 +119,7 @@ def _median_result(runs: list[dict]) -> dict:
 
 
 def run_bench(link_counts=(1, 6, 18), seconds=5.0, bag=None, model=None, channel_procs=None, out=print,
-              scar_workers=None, repeats=1, floors=True):
+              scar_workers=None, repeats=1, floors=True, scar_params=None):
     from .bag import bag_info
     from .graph import GraphRun
     from nodes.scar_model import load_model
@@ -140,7 +141,8 @@ def run_bench(link_counts=(1, 6, 18), seconds=5.0, bag=None, model=None, channel
         frames = int(round(min(seconds, bag_info(bagp)["duration_s"] + 0.1) * 10))
         runs = []
         for _ in range(repeats):
-            with GraphRun(links, model=model, channel_procs=cw, scar_workers=sw, scenario=scenario) as g:
+            with GraphRun(links, model=model, channel_procs=cw, scar_workers=sw, scenario=scenario,
+                          scar_params=scar_params) as g:
                 g.wait_ready()
                 cpu0 = g.cpu_seconds()
                 rp = g.replay(bagp)
@@ -153,7 +155,7 @@ def run_bench(link_counts=(1, 6, 18), seconds=5.0, bag=None, model=None, channel
                                        if k in cpu0 and not k.startswith("_")}
             runs.append(res)
         res = _median_result(runs)
-        res.update(scar_workers=sw, channel_workers=cw, scenario=scenario or "crossroad")
+        res.update(scar_workers=sw, channel_workers=cw, scenario=scenario or "crossroad", scar_params=scar_params or {})
         if floors:
             from .bench_floor import stage_floors
             res["floors_ms"] = stage_floors(bagp, links, scenario, model, peak, sw, cw)

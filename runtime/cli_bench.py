@@ -16,6 +16,8 @@ def register(sub, name="bench"):
     p.add_argument("--channel-workers", "--channel-procs", dest="channel_workers", type=int, default=None,
                    help="channel processes (default 2)")
     p.add_argument("--repeats", type=int, default=1, help="runs per link count; figures are their medians")
+    p.add_argument("--scar", nargs="+", default=[], metavar="key:=value",
+                   help="scar node parameters for every run (e.g. infer_split:=false feature_threads:=1)")
     p.add_argument("--no-floors", action="store_true", help="do not measure the machine or print the floors")
     p.add_argument("--json", default=None, help="also write the results here")
     p.set_defaults(func=_bench)
@@ -31,8 +33,13 @@ def _bench(args):
                     ("--repeats", args.repeats)):
         if v is not None and v < 1:
             raise SomError(f"{flag} {v}: must be >= 1")
+    from .params import ParamError, parse_assignments
+    scar_params, remaps, _ = parse_assignments(args.scar, "--scar")
+    if remaps:
+        raise ParamError(f"--scar: {sorted(remaps)}: topic remaps are not scar parameters")
     res = run_bench(args.links, args.seconds, args.bag, args.model, args.channel_workers,
-                    scar_workers=args.scar_workers, repeats=args.repeats, floors=not args.no_floors)
+                    scar_workers=args.scar_workers, repeats=args.repeats, floors=not args.no_floors,
+                    scar_params=scar_params)
     if args.json:
         import json
         from pathlib import Path

@@ -64,3 +64,31 @@ def test_the_kernel_keeps_the_valid_points_when_asked(sim):
     want = extract_features(a.points, b.points, scans["Car1"].pose[:3], scans["Car4"].pose[:3], cfg)
     assert f.n_valid == len(f.valid_points) == want.n_valid > 100
     assert np.array_equal(f.valid_points, want.valid_points) and np.array_equal(f.maps, want.maps)
+
+
+@pytest.mark.parametrize("infer_threads", [1, 2])
+def test_split_inference_equals_the_one_batched_call(sim, infer_threads):
+    """infer_split (each feature thread infers its own pairs) publishes the same densities, features
+    and boxes as features for all pairs, then one batched inference, with the shipped model and its
+    layers, on real frames; and each of its threads really got a share of the pairs."""
+    from nodes.scar_model import load_model
+    model = load_model(None, infer_threads)
+    links = select_links(sim.scenario, "all")
+    batched = FramePipeline(links, model, threads=2, split_infer=False)
+    split = FramePipeline(links, model, threads=2, split_infer=True)
+    calls = []
+    real = model.predict
+    model.predict = lambda maps, boxes: (calls.append(len(maps)), real(maps, boxes))[1]
+    for snapshot in (1, 700):
+        scans = {s.vehicle: to_msg(s, 0) for s in sim.scans(snapshot)}
+        calls.clear()
+        a = batched.run(scans, 1)
+        assert calls == [9]
+        calls.clear()
+        b = split.run(scans, 1)
+        assert sorted(calls) == [4, 5]
+        assert [m.link for m in a] == [m.link for m in b] and len(a) == 18
+        for x, y in zip(a, b):
+            assert np.array_equal(x.density, y.density), x.link
+            assert np.array_equal(x.features, y.features) and np.array_equal(x.box, y.box), x.link
+        assert np.abs(np.stack([m.density for m in a])).sum() > 0
