@@ -4,7 +4,8 @@
 
 ``FramePipeline.run`` on real frames of a LiDAR bag (18 links, 9 unordered pairs, the shipped model),
 paced as the node is: 100 ms of sleep before each frame (a loop called back to back hides the cost of
-waking threads that the node pays every frame). Modes, interleaved frame by frame so that background
+waking threads that the node pays every frame; ``--gap-ms 0`` shows it, ``--gap spin-both`` keeps
+both cores busy through the gap instead). Modes, interleaved frame by frame so that background
 load hits them alike:
 - ``batched, infer 2 threads``: features in 2 threads, then one batched call, ONNX Runtime 2 threads
   (the node before infer_split);
@@ -26,12 +27,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
+def spin(ms):
+    end = time.perf_counter() + ms / 1e3
+    while time.perf_counter() < end:
+        pass
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bag", default="bags/bench_crossroad.mcap")
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--gap-ms", type=float, default=100.0)
+    ap.add_argument("--gap", choices=("sleep", "spin", "spin-both"), default="sleep",
+                    help="the gap before each frame: sleep (the machine idles, as the node waits), a busy loop "
+                         "in the main thread, or busy loops on both cores (in each mode's two pool threads)")
     ap.add_argument("--model", default=None)
     args = ap.parse_args()
     from bench_scar_frame import frames_of
@@ -59,7 +69,12 @@ def main():
         for scans in frames:
             ref = None
             for k, p in modes.items():
-                time.sleep(args.gap_ms / 1e3)
+                if args.gap == "sleep":
+                    time.sleep(args.gap_ms / 1e3)
+                elif args.gap == "spin":
+                    spin(args.gap_ms)
+                else:
+                    list(p.pool.map(spin, (args.gap_ms, args.gap_ms)))
                 c0, t0 = time.process_time(), time.perf_counter()
                 out = p.run(scans, 0)
                 wall[k].append((time.perf_counter() - t0) * 1e3)
@@ -69,7 +84,7 @@ def main():
                     ref = d
                 differ += not np.array_equal(d, ref)
     n = args.repeats * len(frames)
-    print(f"{len(frames)} frames x {args.repeats}, {len(links)} links, {args.gap_ms:.0f} ms gap before each frame; "
+    print(f"{len(frames)} frames x {args.repeats}, {len(links)} links, {args.gap_ms:.0f} ms gap ({args.gap}) before each frame; "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; frames whose densities differ "
           f"between modes: {differ}")
     print(f"  {'mode':<28} {'p50':>7} {'p90':>7} {'p99':>7} {'max':>7}  (ms wall)   CPU ms/frame")
