@@ -35,6 +35,14 @@ def frames_of(bag, n):
     return [frames[k] for k in sorted(frames)][:n]
 
 
+def node_kernels() -> None:
+    """Load the scar node's compiled kernels, as its main() does, or stop: without them the numpy twins
+    would be timed instead of what the node runs."""
+    from somv2v.scar import features_kernel, raylaunch, specular
+    if not (features_kernel.warm_up() and specular.warm_up() and raylaunch.warm_up()):
+        raise SystemExit("numba is not installed: the scar node's kernels cannot be timed")
+
+
 def sessions(path):
     import onnxruntime as ort
     out = {}

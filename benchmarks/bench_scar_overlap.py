@@ -28,14 +28,12 @@ def main():
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    from bench_scar_frame import frames_of
+    from bench_scar_frame import frames_of, node_kernels
     from nodes.scar import FramePipeline, select_links, warm_up
     from nodes.scar_model import load_model
     from runtime.bench import ensure_bag
-    from somv2v.scar import features_kernel, raylaunch, specular
     from somv2v.world.scenario import load_scenario
-    if not (features_kernel.warm_up() and specular.warm_up() and raylaunch.warm_up()):
-        raise SystemExit("numba is not installed: the scar node's kernels cannot be timed")
+    node_kernels()
     frames = frames_of(ensure_bag(args.bag, 5.0), args.frames)
     links = select_links(load_scenario(None), "all")
     model = load_model(None, 1)

@@ -44,16 +44,12 @@ def main():
                          "in the main thread, or busy loops on both cores (in each mode's two pool threads)")
     ap.add_argument("--model", default=None)
     args = ap.parse_args()
-    from bench_scar_frame import frames_of
+    from bench_scar_frame import frames_of, node_kernels
     from nodes.scar import FramePipeline, select_links, warm_up
     from nodes.scar_model import load_model
     from runtime.bench import ensure_bag
     from somv2v.world.scenario import load_scenario
-
-    from somv2v.scar import features_kernel, raylaunch, specular
-    # the node's compiled kernels, as its main() loads them (without them the numpy twins would be timed)
-    if not (features_kernel.warm_up() and specular.warm_up() and raylaunch.warm_up()):
-        raise SystemExit("numba is not installed: the scar node's kernels cannot be timed")
+    node_kernels()
     frames = frames_of(ensure_bag(args.bag, 5.0), args.frames)
     links = select_links(load_scenario(None), "all")
     vehicles = sorted({v for _, a, b in links for v in (a, b)})

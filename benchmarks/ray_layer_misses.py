@@ -140,7 +140,7 @@ def main():
     from scar_roc import scene_split
     from somv2v.scar import raylaunch, specular
     from somv2v.scar.features import FeatureConfig, label_cell_area
-    from somv2v.world.dataset import is_multiscene, scene_names
+    from somv2v.world.dataset import is_multiscene, read_scenes, scene_names
     from somv2v.world.raytrace import LinkPaths
     from somv2v.world.scenario import load_scenario
     from somv2v.world.scatterers import scatterer_hits, strongest_paths
@@ -152,7 +152,7 @@ def main():
     g, s = FeatureConfig().grid, FeatureConfig().label_grid
     specular.warm_up()
     raylaunch.warm_up()
-    scen = {x["name"]: x["scenario"] for x in json.loads((root / "scenes.json").read_text())["scenes"]}
+    scen = {x["name"]: x["scenario"] for x in read_scenes(root)}
     d, store = scene_split(root, args.vtd, "val", scene_names(root, "val"), args.samples, points=True)
     worlds, geo = {}, {}
     cap = {o: collections.Counter() for o in (1, 2, 3)}
