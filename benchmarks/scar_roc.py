@@ -10,7 +10,8 @@ cannot be ranked by P_reg. This script ranks them by their scores instead: per c
 predicted count (single-map heads) or the occupancy probability (``occ-count``), and reports,
 per VTD and split, the recall of the label non-zero cells (round(xi * area) >= 1) at the cut
 where the false-alarm rate among label-zero cells is at most each ``--fa``, and the area under
-the ROC curve. Held-out scenes only: a multi-scene dataset's scenes whose role is not train
+the ROC curve; for the ``occ-count`` head also the one occupancy cut that keeps every VTD at or under
+each rate (``somv2v export --occ-threshold`` takes it). Held-out scenes only: a multi-scene dataset's scenes whose role is not train
 (the validation scenes for ``val``, the test scenes for ``test``).
 """
 
@@ -121,6 +122,15 @@ def main():
             r1 = res["splits"][split][vtd]["at_fa"]
             print(f"{split} {vtd}: AUC {res['splits'][split][vtd]['auc']:.3f}  " + "  ".join(
                 f"recall@FA{100 * float(k):g}% {100 * v['recall']:.1f}" for k, v in r1.items()), flush=True)
+        if head == "occ-count":
+            # the occupancy cut that keeps each VTD's false alarms at or under each rate: what
+            # `somv2v export --occ-threshold` takes when the cut is chosen on the validation split
+            per = [res["splits"][split][v]["at_fa"] for v in args.vtd.split(",")]
+            cuts = {k: float(np.nextafter(np.float32(max(p[k]["cut"] for p in per)), np.float32(1)))
+                    for k in per[0]}
+            res["splits"][split + "_occ_cut"] = cuts
+            print(f"{split}: occupancy cut for every VTD's false alarms <= " + ", ".join(
+                f"{100 * float(k):g}%: {c:.6f}" for k, c in cuts.items()))
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(res, indent=1))
 

@@ -124,7 +124,13 @@ def main():
             f"{''.join(' + ' + x for x in cfg.get('layers', []))}), output [B, 10, 10] "
             + ("scatterers per label cell (`ScarModel.predict` divides by each link's cell area: densities, 1/m^2)"
                if meta.get("target") == "count" else "scatterer density (1/m^2)"),
-            f"- ONNX (opset 18, dynamo exporter), {size:.2f} MiB", ""]
+            f"- ONNX (opset 18, dynamo exporter), {size:.2f} MiB"]
+    if cfg.get("head") == "occ-count":
+        cut = meta.get("occ_threshold_set")
+        out += [f"- occupancy cut: a cell is non-zero when its occupancy probability is >= {cfg.get('occ_threshold'):.4f}"
+                + (f" (set after training, from {cut['from']:g}: {cut['why']}; `somv2v export MODEL.onnx "
+                   f"--occ-threshold`)" if cut else " (the trained one)")]
+    out += [""]
     out += ["## Data and training", "",
             f"- dataset: {_dataset(ev)} ({', '.join(tc.get('vtds', []))} VTDs together), train split; "
             f"stride {tc.get('stride')} over training snapshots; {meta.get('samples', {}).get('train', '?')} "

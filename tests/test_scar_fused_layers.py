@@ -91,17 +91,17 @@ def test_live_layers_equal_the_offline_ones_bit_for_bit(sim, snapshot):
         assert np.array_equal(stored, maps[3:]), m.link
 
 
-RAYS = ("sbr", "sbr_image")
+RAYS = ("sbr", "sbr_image", "sbr_low")
 
 
 @pytest.mark.parametrize("snapshot", [400, 1200])
 def test_ray_layers_from_the_fused_sums_equal_the_gathered_points_bit_for_bit(sim, snapshot, monkeypatch):
-    """sbr and sbr_image take the surface sums of link_layers' pass and the heights of the clouds' own
+    """The ray layers (sbr, sbr_image, sbr_low) take the surface sums of link_layers' pass and the heights of the clouds' own
     columns (no points gathered); training's path gathered the valid float32 points first."""
     from somv2v.scar import raylaunch
     scans, clouds, cfg = frame(sim, snapshot)
     layers = ("specular",) + RAYS
-    lit = 0
+    lit = low = 0
     for a, b in itertools.combinations(sorted(scans), 2):
         ta, tb = scans[a].pose[:3], scans[b].pose[:3]
         with monkeypatch.context() as m:
@@ -111,7 +111,8 @@ def test_ray_layers_from_the_fused_sums_equal_the_gathered_points_bit_for_bit(si
         today = numpy_extra_layers(g.maps[0], g.box, ta, tb, layers, g.valid_points)
         np.testing.assert_array_equal(f.maps[4:], today[1:], err_msg=f"{a}-{b}")
         lit += int((f.maps[5] > 0).sum())
-    assert lit > 100
+        low += int((f.maps[6] > 0).sum())
+    assert lit > 100 and low > 10
 
 
 def test_the_live_path_gathers_no_points_and_the_numpy_twin_gives_the_same_layers(sim, monkeypatch):

@@ -140,3 +140,48 @@ def test_export_can_set_the_occ_count_threshold(tmp_path):
     assert nz[None] == 0 and nz[0.2] == 2 * 10 * 10  # every cell at p = 0.3: below 0.5, above 0.2
     with pytest.raises(SomError, match="should be in"):
         _export(ck, tmp_path / "bad.onnx", None, "high", 1.5)
+
+
+def test_an_exported_model_takes_a_new_cut_without_its_checkpoint(tmp_path, capsys):
+    """`somv2v export MODEL.onnx --occ-threshold T` rewrites the graph's one cut (no torch, no
+    checkpoint): the cells called non-zero follow the new cut, their counts are the model's, and the
+    metadata says what was set and why. A model of another head has no cut to set and is refused."""
+    import torch
+
+    from runtime.cli import main
+    from somv2v.errors import SomError
+    from somv2v.scar.export import export_onnx
+    from somv2v.scar.infer import ScarModel
+    from somv2v.scar.recut import set_occ_threshold
+    m = _model("occ-count").eval()
+    with torch.no_grad():  # occupancy logit = log(0.3/0.7) everywhere: sigmoid 0.3
+        m.head_conv.weight[0].zero_()
+        m.head_conv.bias.copy_(torch.tensor([float(np.log(0.3 / 0.7)), 0.0]))
+    src = export_onnx(m, tmp_path / "m.onnx", {"config": m.config.to_dict()})
+    x = (np.random.default_rng(0).random((2, 3, 80, 80)) * 5).astype(np.float32)
+    with torch.no_grad():
+        count = m.train_output(torch.from_numpy(x))[:, 1].numpy()
+    got = {}
+    for cut in (0.2, 0.4):
+        out = tmp_path / f"cut{cut}.onnx"
+        assert main(["export", str(src), "--out", str(out), "--occ-threshold", f"{cut}", "--why", "val 1 % FA"]) == 0
+        sm = ScarModel.load(out)
+        assert sm.metadata["config"]["occ_threshold"] == pytest.approx(cut)
+        assert sm.metadata["occ_threshold_set"] == {"from": 0.5, "to": cut, "why": "val 1 % FA"}
+        got[cut] = sm.run(x)
+    assert not (ScarModel.load(src).run(x) > 0).any()          # the trained cut, 0.5: p = 0.3 is below it
+    np.testing.assert_allclose(got[0.2], count, rtol=1e-5)       # 0.2: every cell, with the model's counts
+    assert not (got[0.4] > 0).any()
+    assert main(["export", str(tmp_path / "cut0.2.onnx"), "--out", str(tmp_path / "back.onnx"),
+                 "--occ-threshold", "0.5"]) == 0                  # and back: the same as exported
+    np.testing.assert_array_equal(ScarModel.load(tmp_path / "back.onnx").run(x), ScarModel.load(src).run(x))
+    relu = _model("relu").eval()
+    plain = export_onnx(relu, tmp_path / "relu.onnx", {"config": relu.config.to_dict()})
+    with pytest.raises(SomError, match="not occ-count"):
+        set_occ_threshold(plain, tmp_path / "x.onnx", 0.3)
+    with pytest.raises(SomError, match="should be in"):
+        set_occ_threshold(src, tmp_path / "x.onnx", 1.5)
+    capsys.readouterr()
+    assert main(["export", str(src), "--out", str(tmp_path / "x.onnx")]) != 0   # one line, no traceback
+    err = capsys.readouterr().err
+    assert "only be re-exported with --occ-threshold" in err and "Traceback" not in err

@@ -6,6 +6,8 @@ the antennas, stop at what stands in the way, be reciprocal in Tx/Rx, turn with 
 the same numbers compiled and as Python, and reach the live scar node exactly as training gets it.
 ``sbr_image`` (the same launch's cell sequences solved by the image method) must keep those
 vertices and drop a near miss that the ``sbr`` layer's reception radius lets through.
+``sbr_low`` (a second launch in which the cells under the antennas reflect too) must mark a car
+side's reflection, which the first launch passes over, and nothing of a scene without low surfaces.
 """
 import numpy as np
 import pytest
@@ -118,13 +120,13 @@ def test_image_layer_compiled_equals_python(monkeypatch):
     if not raylaunch.warm_up():
         pytest.skip("numba not installed")
     monkeypatch.setattr(raylaunch, "SBR_RAYS", 120)
-    pts = np.r_[corner(2), wall(20, 30, 35, 25, seed=8)]
-    both = ("sbr", "sbr_image")
+    pts = np.r_[corner(2), wall(20, 30, 35, 25, seed=8), car_side()]
+    both = ("sbr", "sbr_image", "sbr_low")
     compiled = raylaunch.sbr_layers(pts, BOX, TX, RX, G, both)
     for f in ("_launch", "_heights", "_refine", "_sbr_grid"):
         monkeypatch.setattr(raylaunch, f, getattr(raylaunch, f).py_func)
     python = raylaunch.sbr_layers(pts, BOX, TX, RX, G, both)
-    assert compiled["sbr_image"].sum() > 5
+    assert compiled["sbr_image"].sum() > 5 and compiled["sbr_low"].sum() > 5
     for x in both:
         np.testing.assert_array_equal(compiled[x], python[x])
 
@@ -175,6 +177,37 @@ def test_image_layer_weighs_a_vertex_past_a_walls_end_down(monkeypatch):
         np.testing.assert_array_equal(weighed, gain * plain)
 
 
+def car_side():
+    """A car body's side (0.5 to 1.2 m, under the 1.5 m antennas) along y = 26 from x = 15 to 25:
+    Tx's image across it is (10, 32), whose line to Rx (30, 12) crosses y = 26 at x = 16."""
+    return wall(15, 26, 25, 26, n=300, seed=7, top=1.2)
+
+
+def test_low_layer_marks_a_car_sides_reflection_and_only_paths_through_low_cells():
+    both = raylaunch.sbr_layers(np.r_[corner(), car_side()], BOX, TX, RX, G, ("sbr_image", "sbr_low"))
+    assert score_near(both["sbr_low"], 16, 26, r=0.8) >= 3   # the car side's first-order vertex
+    assert score_near(both["sbr_image"], 16, 26, r=0.8) == 0  # the first launch passes over the car
+    # the walls' own first-order vertices are the first launch's, not this layer's
+    assert score_near(both["sbr_image"], 0, 18, r=0.8) >= 3 and score_near(both["sbr_low"], 0, 18, r=0.8) == 0
+    assert score_near(both["sbr_image"], 22.5, 0, r=0.8) >= 3 and score_near(both["sbr_low"], 22.5, 0, r=0.8) == 0
+    # the car changes nothing in the first launch's layer; with no low surface the layer is empty
+    walls = raylaunch.sbr_layers(corner(), BOX, TX, RX, G, ("sbr_image", "sbr_low"))
+    np.testing.assert_array_equal(walls["sbr_image"], both["sbr_image"])
+    assert walls["sbr_low"].sum() == 0
+    # raised above the antennas the same side is a wall: the first launch's, and no longer this layer's
+    tall = raylaunch.sbr_layers(np.r_[corner(), wall(15, 26, 25, 26, n=300, seed=7, top=4.0)], BOX, TX, RX, G,
+                                ("sbr_image", "sbr_low"))
+    assert score_near(tall["sbr_image"], 16, 26, r=0.8) >= 3 and score_near(tall["sbr_low"], 16, 26, r=0.8) == 0
+
+
+def test_low_layer_reciprocal_bit_for_bit():
+    pts = np.r_[corner(1), car_side(), wall(20, 30, 35, 25, seed=3)]
+    a = raylaunch.sbr_layers(pts, BOX, TX, RX, G, ("sbr_low",))["sbr_low"]
+    b = raylaunch.sbr_layers(pts, BOX, RX, TX, G, ("sbr_low",))["sbr_low"]
+    assert a.sum() > 0
+    np.testing.assert_array_equal(a, b)
+
+
 def test_image_layer_reciprocal_bit_for_bit():
     pts = np.r_[corner(1), wall(20, 30, 35, 25, seed=3)]
     for tx, rx in ((TX, RX), (np.array([10.0, 12.0, 1.5]), np.array([10.0, 30.0, 1.6]))):  # also a tie in x
@@ -188,12 +221,12 @@ def test_live_features_equal_training_inputs():
     cfg = FeatureConfig()
     rng = np.random.default_rng(4)
     car = np.c_[rng.normal(20, 1, 300), rng.normal(16, 1, 300), rng.uniform(0.3, 1.5, 300)]
-    layers = ("sbr", "specular", "sbr_image", "antennas")
-    live = link_features(VehicleCloud(corner(4), cfg), VehicleCloud(car, cfg), TX, RX, cfg, layers)
-    offline = extract_features(corner(4), car, TX, RX, cfg, layers)
-    assert live.maps.shape == (3 + 4, cfg.grid, cfg.grid)
+    layers = ("sbr", "specular", "sbr_image", "antennas", "sbr_low")
+    live = link_features(VehicleCloud(corner(4), cfg), VehicleCloud(np.r_[car, car_side()], cfg), TX, RX, cfg, layers)
+    offline = extract_features(corner(4), np.r_[car, car_side()], TX, RX, cfg, layers)
+    assert live.maps.shape == (3 + 5, cfg.grid, cfg.grid)
     np.testing.assert_array_equal(live.maps, offline.maps)
-    assert live.maps[3].max() > 0.9 and live.maps[5].max() >= 3
+    assert live.maps[3].max() > 0.9 and live.maps[5].max() >= 3 and live.maps[7].max() >= 3
 
 
 def test_layer_needs_points():
@@ -203,3 +236,5 @@ def test_layer_needs_points():
         extra_layers(np.zeros((G, G)), BOX, TX, RX, ("sbr",), None)
     with pytest.raises(SomError, match="need"):
         extra_layers(np.zeros((G, G)), BOX, TX, RX, ("sbr_image",), None)
+    with pytest.raises(SomError, match="need"):
+        extra_layers(np.zeros((G, G)), BOX, TX, RX, ("sbr_low",), None)

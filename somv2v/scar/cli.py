@@ -116,6 +116,13 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: f
 
 
 def cmd_export(args) -> int:
+    if str(args.checkpoint).endswith(".onnx"):  # an exported occ-count model: only its cut can change
+        from somv2v.scar.recut import set_occ_threshold
+        if args.occ_threshold is None:
+            raise SomError(f"{args.checkpoint}: an ONNX model can only be re-exported with --occ-threshold")
+        out = set_occ_threshold(Path(args.checkpoint), Path(args.out), args.occ_threshold, args.why or "")
+        print(f"export: wrote {out} with occupancy cut {args.occ_threshold:g}")
+        return 0
     _need_torch()
     return _export(Path(args.checkpoint), Path(args.out), Path(args.data) if args.data else None, args.vtd,
                    args.occ_threshold)
@@ -163,7 +170,7 @@ def register(sub, name):
         p.add_argument("--augment", action="store_true",
                        help="random flips/transposes of maps and labels (the problem's symmetries)")
         p.add_argument("--layers", default="", help="extra input layers, comma-separated: antennas, excess, "
-                       "occupancy, cell_size, mirror, specular, specular2, sbr, sbr_image (docs/scar/README.md)")
+                       "occupancy, cell_size, mirror, specular, specular2, sbr, sbr_image, sbr_low (docs/scar/README.md)")
         p.add_argument("--head", default="relu", choices=["relu", "softplus", "linear", "occ-count"])
         p.add_argument("--loss", default="mse", choices=["mse", "l1", "poisson"], help="for single-map heads")
         p.add_argument("--occ-loss", default="focal", choices=["focal", "bce"], help="occ-count head")
@@ -189,12 +196,14 @@ def register(sub, name):
         p.set_defaults(func=cmd_train)
     elif name == "export":
         p = sub.add_parser("export", help="export a checkpoint to ONNX and check parity with PyTorch")
-        p.add_argument("checkpoint")
+        p.add_argument("checkpoint", help="a training checkpoint (.pt), or an exported occ-count model (.onnx) "
+                       "whose cut --occ-threshold sets")
         p.add_argument("--out", required=True)
         p.add_argument("--data", default="data", help="take parity inputs from this dataset's val split")
         p.add_argument("--vtd", default="high")
         p.add_argument("--occ-threshold", type=float, default=None,
                        help="occ-count head: export with this occupancy cut instead of the trained one")
+        p.add_argument("--why", default=None, help="with an .onnx input: where the cut comes from (kept in the metadata)")
         p.set_defaults(func=cmd_export)
     elif name == "evaluate":
         p = sub.add_parser("evaluate", help="P_cla / P_reg per VTD on the test split, with baselines")

@@ -39,6 +39,9 @@ evaluation (on the stored shards, whose box and antennas are float32) get the sa
 - ``sbr_image``: the same launch's paths solved exactly by the image method on the cells' fitted
   surface lines; per cell, how many distinct traced cell sequences have a vertex there whose
   landing cell confirms it (a reflecting surface, turned as the line); needs the points.
+- ``sbr_low``: as ``sbr_image``, from a second launch in which the cells lower than the antennas
+  (car bodies, low walls: top >= ``raylaunch.LOW_TOP_M``) reflect too, keeping only the paths
+  with a vertex on such a cell: the label's car-side bounces, which the first launch passes over.
 
 The label: scatterers inside the VR and the box, counted on the s x s = 10 x 10 grid of the
 same box, divided by the label-cell area (density xi).
@@ -73,9 +76,9 @@ class FeatureConfig:
 
 # name -> number of channels it adds
 FEATURE_LAYERS = {"antennas": 1, "excess": 1, "occupancy": 1, "cell_size": 2, "mirror": 1, "specular": 1,
-                  "specular2": 1, "sbr": 1, "sbr_image": 1}
+                  "specular2": 1, "sbr": 1, "sbr_image": 1, "sbr_low": 1}
 # need the valid points, not only the maps and the geometry
-POINT_LAYERS = ("mirror", "specular", "specular2", "sbr", "sbr_image")
+POINT_LAYERS = ("mirror", "specular", "specular2", "sbr", "sbr_image", "sbr_low")
 # Why versions: a model is bound to the numbers its layers gave in training. Export writes each
 # layer's version into the model's metadata and ScarModel.load refuses a model whose versions are
 # not this code's, so a changed rule cannot silently feed an old model inputs it never saw. Bump a
@@ -352,7 +355,7 @@ def extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None) 
 def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None) -> None:
     """``extra_layers`` into ``out`` [k, g, g], the valid points given as one or two clouds
     ((x, y, mask, z), ...): the masked points, cloud after cloud (the live node's VehicleCloud columns
-    and VR masks, so it gathers no points); z is read only by ``sbr`` and ``sbr_image`` (the antennas' height band).
+    and VR masks, so it gathers no points); z is read only by the ray layers (the antennas' height band).
 
     All the layers take one compiled pass (``specular.link_layers``) once numba has it ready; before
     then, or without numba, ``numpy_extra_layers`` (the code the shipped model was trained with; the
@@ -382,7 +385,7 @@ def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None) ->
     if rest:
         pts = None
         if clouds is not None and any(x in POINT_LAYERS for x in rest):
-            # x, y, and z for sbr and sbr_image (the other point layers use x and y only)
+            # x, y, and z for the ray layers (the other point layers use x and y only)
             pts = np.column_stack([np.concatenate([c[k][c[2]] for c in clouds]) for k in (0, 1, 3)]).astype(np.float32)
         vals = numpy_extra_layers(density, box, tx_pos, rx_pos, rest, pts)
         c = 0

@@ -52,6 +52,13 @@ Where the missing recall went, before the crown rule: of the label's first-order
 vertex lies on a solid LiDAR cell, 39 % were not captured by the launch, and 88 of those 92 were
 stopped by a cell 4-6 m tall that the true path passes under (the tree crowns).
 
+``sbr_low`` is the same image-method layer from a second launch, in which a cell also reflects
+(and blocks) when its points reach ``LOW_TOP_M`` but not the first launch's height: car bodies and
+low walls under the roof-mounted antennas. Only the sequences with a vertex cell on such a low
+surface are solved, so the layer holds what the first launch passes over: the label's paths that
+bounce off a car's side (and the ground). Its own input channel: merged into ``sbr_image``, those
+paths ranked below the walls' (recall at 1 % false alarms 61.0 -> 60.0 %, ``docs/scar/README.md``).
+
 The kernels are compiled by numba (nogil, so the scar node's feature threads overlap); numba is a
 base dependency, and the Python twins (``py_func`` once compiled) exist to check them. On the live
 path the surface sums come from ``specular.link_layers``' pass and the heights from the clouds' own
@@ -78,7 +85,8 @@ IMAGE_RECEPTION_M = 10.0    # a sequence is a candidate when its ray passes this
 IMAGE_ANGLE_SIN = math.sin(math.radians(10.0))  # a vertex's landing cell is turned within 10 deg of its line's
 IMAGE_LINE_CELLS = 0.5      # ... and the vertex lies within half a cell (+ 0.1 m) of that cell's line
 IMAGE_OWN_CELL_BONUS = 3.0  # a path whose every vertex passes on its own cell counts 1 + this (chosen on validation)
-RAY_LAYERS = ("sbr", "sbr_image")  # the layers this module makes (one launch gives both)
+LOW_TOP_M = 0.5             # sbr_low: a cell whose points reach this high (m) reflects too (car bodies, low walls)
+RAY_LAYERS = ("sbr", "sbr_image", "sbr_low")  # the layers this module makes (one launch gives the first two)
 KEY_BITS = 16               # bits per vertex cell in a sequence key (grids up to 255 x 255, 3 vertices)
 
 AVAILABLE = False
@@ -210,14 +218,17 @@ def _heights(xs, ys, zs, mask, to32, box, g, top, bottom):
                 bottom[c] = z
 
 
-def _refine(refl, mx, my, theta, box, s0, s1, e0, e1, keys, ang_tol, line_tol, own_bonus, out):
+def _refine(refl, mx, my, theta, box, s0, s1, e0, e1, keys, ang_tol, line_tol, own_bonus, need, out):
     """Each distinct vertex-cell sequence (``keys``, in source-to-end order) solved by the image method
     on its cells' fitted surface lines, from (s0, s1) to (e0, e1): the path is kept when every vertex
     lands, within ``line_tol`` cells (+ 0.1 m) of its line, on a reflecting cell of the 3 x 3 around it
     whose normal is within ``ang_tol`` (|sin|) of the sequence cell's; each kept vertex adds 1 to
     ``out`` [g, g] at the cell that holds it, and ``own_bonus`` more when every vertex of the path passes
-    on its own cell (not only on a neighbour's: a vertex just past a wall's end passes on the neighbour)."""
+    on its own cell (not only on a neighbour's: a vertex just past a wall's end passes on the neighbour).
+    ``need`` [g, g] bool (not 0-size): only sequences with at least one cell in ``need`` are solved
+    (the ``sbr_low`` layer: paths that bounce off a surface lower than the antennas)."""
     g = refl.shape[0]
+    want_need = need.shape[0] > 0
     cw = (box[2] - box[0]) / g
     ch = (box[3] - box[1]) / g
     tol_m = line_tol * max(cw, ch) + 0.1
@@ -235,6 +246,13 @@ def _refine(refl, mx, my, theta, box, s0, s1, e0, e1, keys, ang_tol, line_tol, o
             ca[depth] = c // g
             cb[depth] = c % g
             depth += 1
+        if want_need:
+            hit = False
+            for j in range(depth):
+                if need[ca[j], cb[j]]:
+                    hit = True
+            if not hit:
+                continue
         # images of the source across the lines, in order
         imx[0] = s0
         imy[0] = s1
@@ -300,13 +318,13 @@ def _refine(refl, mx, my, theta, box, s0, s1, e0, e1, keys, ang_tol, line_tol, o
 
 
 def _sbr_grid(n, hz, zthr, mx, my, theta, box, tx0, tx1, rx0, rx1, n_rays, max_depth, min_points, clear_src,
-              recv_m, miss_m, out, recv_key, ang_tol, line_tol, own_bonus, img):
+              recv_m, miss_m, out, recv_key, ang_tol, line_tol, own_bonus, need, img):
     """The ``sbr`` layer into ``out`` [g, g]: rays from Tx and from Rx into one per-depth minimum miss
     distance (a minimum does not depend on the order: A->B == B->A exactly), then the sum over the
     depths, in depth order, of exp(-(miss / miss_m)^2). With ``img`` [g, g] (not 0-size), the
     ``sbr_image`` layer into it: the distinct vertex-cell sequences of both launches, written from the
     lexicographically smaller antenna (so A->B and B->A solve the same sequences the same way), refined
-    by ``_refine``. Cells with fewer than ``min_points`` points are never read, so their NaN surface
+    by ``_refine`` (with ``need``, as it says). Cells with fewer than ``min_points`` points are never read, so their NaN surface
     statistics need no cleaning."""
     g = n.shape[0]
     # once per link: which cells reflect (and block), and their normals (the march reads them per step)
@@ -340,9 +358,9 @@ def _sbr_grid(n, hz, zthr, mx, my, theta, box, tx0, tx1, rx0, rx1, n_rays, max_d
         img[:, :] = 0.0
         u = np.unique(keys[:nk[0]])
         if tx_first:
-            _refine(refl, mx, my, theta, box, tx0, tx1, rx0, rx1, u, ang_tol, line_tol, own_bonus, img)
+            _refine(refl, mx, my, theta, box, tx0, tx1, rx0, rx1, u, ang_tol, line_tol, own_bonus, need, img)
         else:
-            _refine(refl, mx, my, theta, box, rx0, rx1, tx0, tx1, u, ang_tol, line_tol, own_bonus, img)
+            _refine(refl, mx, my, theta, box, rx0, rx1, tx0, tx1, u, ang_tol, line_tol, own_bonus, need, img)
 
 
 def sbr_layers(points, box, tx, rx, g: int, names=("sbr",)) -> dict:
@@ -382,17 +400,33 @@ def solid_heights(top, bottom, tx, rx):
 
 
 def _layers(surface, top, bottom, box, tx, rx, g, names) -> dict:
-    """Everything after the surface statistics and heights: compiled, without the GIL."""
+    """Everything after the surface statistics and heights: compiled, without the GIL. One launch
+    gives ``sbr`` and ``sbr_image``; ``sbr_low`` takes a second one, in which the low cells reflect."""
     n, mx, my, theta = surface
     solid, lo = solid_heights(top, bottom, tx, rx)
     c = lambda a: np.ascontiguousarray(np.asarray(a, np.float64).reshape(g, g))  # noqa: E731
-    out = np.empty((g, g))
-    img = np.empty((g, g) if "sbr_image" in names else (0, 0))
-    _sbr_grid(c(n), solid.reshape(g, g), lo, c(mx), c(my), c(theta),
-              box, float(tx[0]), float(tx[1]), float(rx[0]), float(rx[1]), SBR_RAYS, SBR_DEPTH, float(MIN_POINTS),
-              SBR_SOURCE_CLEAR_M, SBR_RECEPTION_M, SBR_MISS_M, out, IMAGE_RECEPTION_M, IMAGE_ANGLE_SIN,
-              IMAGE_LINE_CELLS, IMAGE_OWN_CELL_BONUS, img)
-    return {x: (out if x == "sbr" else img) for x in names}
+    n, mx, my, theta, solid = c(n), c(mx), c(my), c(theta), solid.reshape(g, g)
+    geo = (box, float(tx[0]), float(tx[1]), float(rx[0]), float(rx[1]), SBR_RAYS, SBR_DEPTH, float(MIN_POINTS),
+           SBR_SOURCE_CLEAR_M, SBR_RECEPTION_M, SBR_MISS_M)
+    tol = (IMAGE_RECEPTION_M, IMAGE_ANGLE_SIN, IMAGE_LINE_CELLS, IMAGE_OWN_CELL_BONUS)
+    out = {}
+    if "sbr" in names or "sbr_image" in names:
+        sbr = np.empty((g, g))
+        img = np.empty((g, g) if "sbr_image" in names else (0, 0))
+        _sbr_grid(n, solid, lo, mx, my, theta, *geo, sbr, *tol, np.zeros((0, 0), np.bool_), img)
+        out.update(sbr=sbr, sbr_image=img)
+    if "sbr_low" in names:
+        # Why: the label's paths that bounce off a car's side (and the ground) have a vertex on a
+        # cell lower than the antennas, which the first launch lets rays pass over. This launch lets
+        # those cells reflect (and block) too, and keeps only the solved paths through one of them,
+        # so the layer adds what the first one cannot have. Its own channel, not merged into
+        # sbr_image: merged, they ranked below the walls' paths (docs/scar/README.md).
+        low = max(LOW_TOP_M, 0.0)
+        need = (n >= MIN_POINTS) & (solid >= low) & ~(solid >= lo)
+        img = np.empty((g, g))
+        _sbr_grid(n, solid, low, mx, my, theta, *geo, np.empty((g, g)), *tol, need, img)
+        out["sbr_low"] = img
+    return {x: out[x] for x in names}
 
 
 def sbr_layer(points, box, tx, rx, g: int) -> np.ndarray:
@@ -419,11 +453,13 @@ def _build(jit) -> None:
         mh(np.array([1.0]), np.array([1.0]), np.array([1.0]), np.ones(1, np.bool_), to32, box, 4, np.full(16, -np.inf),
            np.full(16, np.inf))
     rf = jit(_refine)
-    rf(zb, z, z, z, box, 0.5, 0.5, 3.5, 3.5, keys[:0], 0.17, 0.5, 3.0, np.zeros((4, 4)))
+    for need in (np.zeros((0, 0), np.bool_), zb):
+        rf(zb, z, z, z, box, 0.5, 0.5, 3.5, 3.5, keys[:0], 0.17, 0.5, 3.0, need, np.zeros((4, 4)))
     _launch, _heights, _refine = k, mh, rf  # before jit(_sbr_grid): it binds the compiled ones
     sg = jit(_sbr_grid)
-    for img in (np.zeros((0, 0)), np.zeros((4, 4))):
+    for img, need in ((np.zeros((0, 0)), np.zeros((0, 0), np.bool_)), (np.zeros((4, 4)), np.zeros((0, 0), np.bool_)),
+                      (np.zeros((4, 4)), zb)):
         sg(z, z, 1.0, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 8, 3, 3.0, 2.5, 3.0, 1.0, np.zeros((4, 4)), 10.0, 0.17, 0.5, 3.0,
-           img)
+           need, img)
     _sbr_grid = sg
     AVAILABLE = True
