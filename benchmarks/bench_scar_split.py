@@ -11,7 +11,8 @@ load hits them alike:
   (the node before infer_split);
 - ``batched, infer 1 thread``: the same with a 1-thread session;
 - ``split, infer 1 thread``: each of the 2 feature threads takes every other pair through features and
-  then their inference (``infer_split``, the node's default).
+  then their inference (``infer_split``, the node's default);
+- ``split, threads pinned``: the same with feature thread k pinned to CPU k (``pin_threads``).
 Printed per mode: wall time of the frame, median / p90 / p99 / max (ms), and the process CPU time per
 frame (ms). The densities of the modes are checked equal frame by frame.
 """
@@ -55,7 +56,9 @@ def main():
     vehicles = sorted({v for _, a, b in links for v in (a, b)})
     modes = {"batched, infer 2 threads": FramePipeline(links, load_model(args.model, 2), threads=2),
              "batched, infer 1 thread": FramePipeline(links, load_model(args.model, 1), threads=2),
-             "split, infer 1 thread": FramePipeline(links, load_model(args.model, 1), threads=2, split_infer=True)}
+             "split, infer 1 thread": FramePipeline(links, load_model(args.model, 1), threads=2, split_infer=True),
+             "split, threads pinned": FramePipeline(links, load_model(args.model, 1), threads=2, split_infer=True,
+                                                    pin_threads=True)}
     for p in modes.values():
         warm_up(p, vehicles)
     wall = {k: [] for k in modes}

@@ -9,7 +9,10 @@ Parameters: scenario (null = shipped), links ("all" or a list of link names), mo
 (null = shipped), frame_timeout_ms (60), prefilter (true), reuse_reverse (true),
 feature_threads (2), infer_split (true: each feature thread infers its own pairs as soon as their
 features are done, instead of one batched call after all of them), infer_threads (ONNX Runtime
-intra-op threads, never spinning; default 1 with infer_split, else 2),
+intra-op threads, never spinning; default 1 with infer_split, else 2), pin_threads (false; true: feature
+thread k stays on the k-th CPU of the process. On the 2-core machine a frame alone after an idle
+gap ran ~30 % shorter, `benchmarks/bench_scar_split.py`, but the whole graph's end-to-end latency
+did not change, `somv2v bench --scar pin_threads:=true`: docs/streaming.md),
 max_ahead_s (1.0: a scan stamped further ahead of the other vehicles' is rejected).
 Scans with an implausible stamp, non-finite or out-of-range content, or a vehicle that does
 not match their topic are rejected (counted per node, `somv2v topic list`); a confirmed jump
@@ -32,7 +35,7 @@ from runtime.transport import Node
 
 log = logging.getLogger("scar")
 KNOWN = {"scenario", "links", "model", "frame_timeout_ms", "prefilter", "reuse_reverse", "infer_threads",
-         "feature_threads", "infer_split", "max_ahead_s"}
+         "feature_threads", "infer_split", "pin_threads", "max_ahead_s"}
 
 
 def select_links(scenario, links):
@@ -50,11 +53,24 @@ def select_links(scenario, links):
     return [by_name[l] for l in links]
 
 
+def _cpu_counter():
+    import itertools
+    return itertools.count()
+
+
+def _pin_to_next_cpu(counter) -> None:
+    """Pin the calling thread (Linux affinity is per thread) to the next of the process's CPUs."""
+    import os
+    if hasattr(os, "sched_setaffinity"):
+        cpus = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpus[next(counter) % len(cpus)]})
+
+
 class FramePipeline:
     """Pure: the scans of one frame -> ScattererMaps of its links (features + batched inference)."""
 
     def __init__(self, links, model, feature_config=None, prefilter=True, reuse_reverse=True, threads=1,
-                 split_infer=False):
+                 split_infer=False, pin_threads=False):
         from somv2v.scar.features import FeatureConfig
         self.links, self.model = links, model
         # split_infer: each feature thread runs its own share of the pairs to the end (features, then
@@ -64,7 +80,12 @@ class FramePipeline:
         # the feature kernel runs with the GIL released (somv2v/scar/features_kernel.py): two threads put
         # both cores on a frame's pairs while the channel processes wait for them
         self.threads = threads
-        self.pool = ThreadPoolExecutor(threads, thread_name_prefix="features") if threads > 1 else None
+        # pin_threads: feature thread k stays on the k-th CPU this process may use (issue 13: after an idle
+        # gap the two threads were found not to overlap; pinning keeps them off one core)
+        self.pool = (ThreadPoolExecutor(threads, thread_name_prefix="features",
+                                        initializer=_pin_to_next_cpu if pin_threads else None,
+                                        initargs=(_cpu_counter(),) if pin_threads else ())
+                     if threads > 1 else None)
         self.cfg = feature_config or FeatureConfig()
         self.prefilter = prefilter
         # Tx->Rx and Rx->Tx merge the same two clouds with swapped foci: the ellipsoid, box and maps are the
@@ -295,14 +316,15 @@ def main(params, remaps, name, should_stop):
         # the extra layers' one compiled pass (numpy until it is ready), after the feature kernel in
         # the same thread so that no two threads import numba at once
         specular.warm_up(background=True, after=features_kernel.warm_up)
-    if {"sbr", "sbr_image"} & set(getattr(model, "layers", ())):
-        from somv2v.scar import raylaunch
+    from somv2v.scar import raylaunch
+    if set(raylaunch.RAY_LAYERS) & set(getattr(model, "layers", ())):
         # the ray launch has no fast fallback (its Python twin takes seconds a link): load it before the
         # first frame, after the feature kernel has imported numba (no two first imports at once)
         raylaunch.warm_up(after=features_kernel.warm_up)
     pipe = FramePipeline(links, model, prefilter=get(params, "prefilter", True, bool, name),
                          reuse_reverse=get(params, "reuse_reverse", True, bool, name),
-                         threads=get(params, "feature_threads", 2, int, name), split_infer=split)
+                         threads=get(params, "feature_threads", 2, int, name), split_infer=split,
+                         pin_threads=get(params, "pin_threads", False, bool, name))
     vehicles = sorted({v for _, tx, rx in links for v in (tx, rx)})
     from somv2v.input_guard import StampGuard, check_density_map
     max_ahead = get(params, "max_ahead_s", 1.0, float, name)

@@ -92,3 +92,26 @@ def test_split_inference_equals_the_one_batched_call(sim, infer_threads):
             assert np.array_equal(x.density, y.density), x.link
             assert np.array_equal(x.features, y.features) and np.array_equal(x.box, y.box), x.link
         assert np.abs(np.stack([m.density for m in a])).sum() > 0
+
+
+def test_pinned_feature_threads_each_keep_one_cpu_of_the_process():
+    """pin_threads: each pool thread is bound to one CPU of the process's set, the two on different
+    CPUs where the process has two; the main thread keeps its whole set."""
+    import os
+    import threading
+    if not hasattr(os, "sched_getaffinity"):
+        pytest.skip("no thread affinity on this OS")
+    mine = os.sched_getaffinity(0)
+    pipe = FramePipeline([], None, threads=2, pin_threads=True)
+    barrier = threading.Barrier(2)
+
+    def where(_):
+        barrier.wait(timeout=10)   # both pool threads at once, so each reports its own affinity
+        return frozenset(os.sched_getaffinity(0))
+
+    got = list(pipe.pool.map(where, range(2)))
+    assert all(len(c) == 1 and c <= mine for c in got)
+    assert len(set(got)) == min(2, len(mine))
+    assert os.sched_getaffinity(0) == mine
+    unpinned = FramePipeline([], None, threads=2)
+    assert unpinned.pool.submit(lambda: os.sched_getaffinity(0)).result() == mine
