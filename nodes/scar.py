@@ -22,6 +22,7 @@ Sensor topics keep only the newest scan: if the node falls behind it skips frame
 """
 from __future__ import annotations
 
+import itertools
 import logging
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -53,11 +54,6 @@ def select_links(scenario, links):
     return [by_name[l] for l in links]
 
 
-def _cpu_counter():
-    import itertools
-    return itertools.count()
-
-
 def _pin_to_next_cpu(counter) -> None:
     """Pin the calling thread (Linux affinity is per thread) to the next of the process's CPUs."""
     import os
@@ -81,10 +77,11 @@ class FramePipeline:
         # both cores on a frame's pairs while the channel processes wait for them
         self.threads = threads
         # pin_threads: feature thread k stays on the k-th CPU this process may use (issue 13: after an idle
-        # gap the two threads were found not to overlap; pinning keeps them off one core)
+        # gap the two threads were found not to overlap; pinned, a lone frame ran ~30 % shorter, the
+        # whole graph no faster, so it is off by default)
         self.pool = (ThreadPoolExecutor(threads, thread_name_prefix="features",
                                         initializer=_pin_to_next_cpu if pin_threads else None,
-                                        initargs=(_cpu_counter(),) if pin_threads else ())
+                                        initargs=(itertools.count(),) if pin_threads else ())
                      if threads > 1 else None)
         self.cfg = feature_config or FeatureConfig()
         self.prefilter = prefilter

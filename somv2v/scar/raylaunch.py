@@ -324,8 +324,8 @@ def _sbr_grid(n, hz, zthr, mx, my, theta, box, tx0, tx1, rx0, rx1, n_rays, max_d
     depths, in depth order, of exp(-(miss / miss_m)^2). With ``img`` [g, g] (not 0-size), the
     ``sbr_image`` layer into it: the distinct vertex-cell sequences of both launches, written from the
     lexicographically smaller antenna (so A->B and B->A solve the same sequences the same way), refined
-    by ``_refine`` (with ``need``, as it says). Cells with fewer than ``min_points`` points are never read, so their NaN surface
-    statistics need no cleaning."""
+    by ``_refine`` (with ``need``, as it says). Cells with fewer than ``min_points`` points are never
+    read, so their NaN surface statistics need no cleaning."""
     g = n.shape[0]
     # once per link: which cells reflect (and block), and their normals (the march reads them per step)
     refl = np.zeros((g, g), np.bool_)
@@ -421,10 +421,9 @@ def _layers(surface, top, bottom, box, tx, rx, g, names) -> dict:
         # those cells reflect (and block) too, and keeps only the solved paths through one of them,
         # so the layer adds what the first one cannot have. Its own channel, not merged into
         # sbr_image: merged, they ranked below the walls' paths (docs/scar/README.md).
-        low = max(LOW_TOP_M, 0.0)
-        need = (n >= MIN_POINTS) & (solid >= low) & ~(solid >= lo)
+        need = (n >= MIN_POINTS) & (solid >= LOW_TOP_M) & ~(solid >= lo)
         img = np.empty((g, g))
-        _sbr_grid(n, solid, low, mx, my, theta, *geo, np.empty((g, g)), *tol, need, img)
+        _sbr_grid(n, solid, LOW_TOP_M, mx, my, theta, *geo, np.empty((g, g)), *tol, need, img)
         out["sbr_low"] = img
     return {x: out[x] for x in names}
 
