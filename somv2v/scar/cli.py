@@ -84,8 +84,8 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: f
     if occ_threshold is not None:  # the occ-count head's cut is not learnt: it may be set on validation data
         if model.config.head != "occ-count":
             raise SomError(f"--occ-threshold: {ckpt} has the {model.config.head} head, not occ-count")
-        if not 0 < occ_threshold < 1:
-            raise SomError(f"--occ-threshold {occ_threshold}: should be in (0, 1)")
+        from somv2v.scar.recut import check_cut
+        check_cut(occ_threshold)
         model.config = dataclasses.replace(model.config, occ_threshold=occ_threshold)
     meta = {"config": model.config.to_dict(), "train_config": tc, "epochs_done": ck["epoch"],
             "best_val_loss": ck["best_val"], "samples": ck.get("samples", {}),

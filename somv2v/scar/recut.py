@@ -18,12 +18,18 @@ import numpy as np
 from somv2v.errors import ModelError
 
 
+def check_cut(cut: float) -> float:
+    """An occupancy cut, refused in one line unless it lies in (0, 1) (a probability's open range)."""
+    if not 0 < cut < 1:
+        raise ModelError(f"--occ-threshold {cut}: should be in (0, 1)")
+    return cut
+
+
 def set_occ_threshold(src: Path, dst: Path, cut: float, why: str = "") -> Path:
     """Write ``src`` with occupancy cut ``cut`` to ``dst``; ``why`` goes into the metadata."""
     import onnx
     from onnx import numpy_helper
-    if not 0 < cut < 1:
-        raise ModelError(f"--occ-threshold {cut}: should be in (0, 1)")
+    check_cut(cut)
     try:
         m = onnx.load(str(src))
     except Exception as e:  # noqa: BLE001 - any unreadable file is the user's input, not our bug
