@@ -38,6 +38,30 @@ def percentiles(values) -> dict:
     return {"p50": q(50), "p90": q(90), "p99": q(99), "max": v[-1]}
 
 
+def backlog(stamps_ns, latencies_ms, settle_s: float = 0.5) -> dict:
+    """Does the graph keep up with the stream? Per frame (stamp) its slowest state's latency, after the
+    first ``settle_s`` (warm-up); the least-squares slope of that latency against the stamp (ms per s of
+    stream) and the rise of its median from the first third of the frames to the last third (ms).
+
+    Why a slope and not a bound: a graph whose work per frame is shorter than the frame period holds a
+    flat latency however slow the machine, while one that is even 5 % too slow falls 5 ms further behind
+    every 100 ms frame (50 ms per s), and that growth shows in the slope long before a fixed latency bound,
+    which on its own also fails a fast graph on a slow machine."""
+    import numpy as np
+    worst: dict[int, float] = {}
+    for s, lat in zip(stamps_ns, latencies_ms):
+        worst[s] = max(lat, worst.get(s, -math.inf))
+    t0 = min(worst) if worst else 0
+    frames = sorted((s - t0, lat) for s, lat in worst.items() if s - t0 >= settle_s * 1e9)
+    if len(frames) < 9:
+        return {"frames": len(frames), "slope_ms_per_s": math.nan, "rise_ms": math.nan}
+    t = np.array([f[0] for f in frames]) / 1e9
+    lat = np.array([f[1] for f in frames])
+    third = len(frames) // 3
+    return {"frames": len(frames), "slope_ms_per_s": float(np.polyfit(t, lat, 1)[0]),
+            "rise_ms": float(np.median(lat[-third:]) - np.median(lat[:third]))}
+
+
 def summarize(received, n_links: int, n_frames: int) -> dict:
     rows = {}
     for label, key in STAGES:
