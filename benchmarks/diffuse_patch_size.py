@@ -39,7 +39,6 @@ for vtd in ["high"]:
                 for pm in (1.0, 2.0, 4.0, 8.0):
                     pts = np.concatenate([S.scatterers_from_paths(lp, g, 64, 40.0, which="specular"), S.diffuse_patches(lp, g, 40.0, pm)[0]])
                     res.setdefault((pm, run), []).append(scatterer_label(pts, box, tx, rx, base.features)[0])
-                    if run == "base":
         rt.close()
 boxes = np.stack([b for s in snaps for b, _, _ in geo[s]])
 print("non-LoS power: specular off objects, specular ground reflection, diffuse off objects, diffuse off the ground, other:", (brk[:5] / brk[5]).round(3))
