@@ -54,7 +54,7 @@ def main():
         pts = store.valid(i)
         for x in layers:
             t0 = time.perf_counter()
-            m = extra_layers(d["features"][i][0].astype(np.float32), box, tx, rx, (x,), pts)[0].astype(np.float64)
+            m = extra_layers(d["features"][i][0].astype(np.float32), box, tx, rx, (x,), pts, store.around(i))[0].astype(np.float64)
             secs[x] += time.perf_counter() - t0
             blocks = m.reshape(s, k, s, k)
             pooled[(x, "sum")].append(blocks.sum((1, 3)).ravel())

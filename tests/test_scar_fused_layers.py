@@ -236,3 +236,24 @@ def test_without_numba_the_node_gives_the_same_layers(sim, tmp_path):
     assert numpy_maps.shape == model.maps.shape == (2, 7, 80, 80)
     assert within_float32_rounding(numpy_maps, model.maps).all()
     assert np.array_equal(numpy_maps[:, :3], model.maps[:, :3])
+
+
+def test_the_wide_ray_layer_live_equals_the_point_stores_bit_for_bit(sim):
+    """sbr_wide on a real frame: the live node's clouds (VehicleCloud.from_scan) against what training
+    feeds it (PointStore: sensor_to_world, height_filter, float32), every pair."""
+    from somv2v.scar import raylaunch
+    from somv2v.scar.features import height_filter
+    if not raylaunch.warm_up():
+        pytest.skip("numba is not installed")
+    scans, clouds, cfg = frame(sim, 400)
+    stored = {v: height_filter(sensor_to_world(s.points, s.pose), cfg).astype(np.float32) for v, s in scans.items()}
+    lit = 0
+    for a, b in itertools.combinations(sorted(scans), 2):
+        ta, tb = scans[a].pose[:3], scans[b].pose[:3]
+        f = link_features(clouds[a], clouds[b], ta, tb, cfg, ("sbr_image", "sbr_wide"))
+        off = extra_layers(f.maps[0].astype(np.float16), f.box.astype(np.float32), ta.astype(np.float32),
+                           tb.astype(np.float32), ("sbr_image", "sbr_wide"), f.valid_points.astype(np.float64),
+                           (stored[a], stored[b]))
+        np.testing.assert_array_equal(f.maps[3:], off, err_msg=f"{a}-{b}")
+        lit += int((f.maps[4] > 0).sum())
+    assert lit > 50

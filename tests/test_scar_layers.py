@@ -29,7 +29,7 @@ def test_the_paper_layers_are_bit_identical_to_before():
     assert hashlib.sha256(f.maps.tobytes()).hexdigest() == OLD_MAPS_SHA256
     assert hashlib.sha256(f.box.tobytes()).hexdigest() == OLD_BOX_SHA256
     g = extract_features(a, b, TX, RX, layers=ALL)
-    assert g.maps.shape == (n_channels(ALL), 80, 80) == (14, 80, 80)
+    assert g.maps.shape == (n_channels(ALL), 80, 80) == (15, 80, 80)
     assert np.array_equal(g.maps[:3], f.maps)
 
 
@@ -131,3 +131,11 @@ def test_the_scar_node_computes_the_layers_its_model_names():
                             layers=LayeredModel.layers)
     assert np.array_equal(model.maps[0][1], want.maps)
     assert out[2].features.shape == (3, 80, 80) and np.array_equal(out[2].features, want.maps[:3])
+
+
+def test_every_layer_has_an_input_scale_per_channel():
+    # a layer without one trained for minutes, then failed when the network was built
+    from somv2v.scar.segnet import LAYER_SCALE
+    assert set(LAYER_SCALE) == set(FEATURE_LAYERS)
+    for name, k in FEATURE_LAYERS.items():
+        assert len(LAYER_SCALE[name]) == k, name

@@ -238,3 +238,60 @@ def test_layer_needs_points():
         extra_layers(np.zeros((G, G)), BOX, TX, RX, ("sbr_image",), None)
     with pytest.raises(SomError, match="need"):
         extra_layers(np.zeros((G, G)), BOX, TX, RX, ("sbr_low",), None)
+
+
+# ``sbr_wide``: the same image-method layer from a launch over the link's whole clouds in a box grown past
+# each side (raylaunch.wide_box), cropped back to the feature box.
+
+def floor_wall():
+    """A facade along y = -8, below BOX (y from -1): outside the feature box, inside the wide one."""
+    return wall(-5, -8, 45, -8, n=900, seed=11)
+
+
+def test_wide_layer_finds_the_path_whose_other_wall_lies_outside_the_box():
+    """Tx -> (0, 8) on x = 0 -> (13.3, -8) on y = -8 -> Rx: Tx's image across x = 0 is (-10, 20), across
+    y = -8 then (-10, -36), whose line to Rx (30, 12) crosses y = -8 at x = 13.3; back towards (-10, 20)
+    it crosses x = 0 at y = 8. Only the launch that has the points of y = -8 can find the vertex (0, 8)."""
+    inside = wall(0, 0, 0, 40, seed=2)
+    vr_only = raylaunch.sbr_layers(inside, BOX, TX, RX, G, ("sbr_image",))["sbr_image"]
+    wide = raylaunch.sbr_wide_layer((inside, floor_wall()), BOX, TX, RX, G)
+    assert wide.shape == (G, G)
+    assert score_near(vr_only, 0, 8, r=0.8) == 0
+    assert score_near(wide, 0, 8, r=0.8) >= 1
+    # the first-order vertex (0, 18) is in both
+    assert score_near(vr_only, 0, 18, r=0.8) >= 1 and score_near(wide, 0, 18, r=0.8) >= 1
+
+
+def test_wide_layer_equals_the_vr_layer_when_every_surface_is_inside_the_box():
+    pts = np.r_[corner(3), wall(20, 30, 35, 25, seed=3)]
+    vr_only = raylaunch.sbr_layers(pts, BOX, TX, RX, G, ("sbr_image",))["sbr_image"]
+    assert vr_only.sum() > 0
+    np.testing.assert_array_equal(raylaunch.sbr_wide_layer((pts[:500], pts[500:]), BOX, TX, RX, G), vr_only)
+
+
+def test_wide_layer_reciprocal_bit_for_bit():
+    clouds = (np.r_[corner(1), floor_wall()], wall(20, 30, 35, 25, seed=3))
+    a = raylaunch.sbr_wide_layer(clouds, BOX, TX, RX, G)
+    b = raylaunch.sbr_wide_layer(clouds[::-1], BOX, RX, TX, G)
+    assert a.sum() > 0
+    np.testing.assert_array_equal(a, b)
+
+
+def test_wide_box_keeps_the_cells_and_centres_the_box():
+    bw, m = raylaunch.wide_box(np.array([0.0, 10.0, 80.0, 50.0]), 80)
+    assert m == 40
+    np.testing.assert_allclose(bw, [-40.0, -10.0, 120.0, 70.0])   # cells stay 1 x 0.5 m
+
+
+def test_live_wide_layer_equals_training_inputs_and_needs_the_clouds():
+    from somv2v.errors import SomError
+    from somv2v.scar.features import extra_layers
+    cfg = FeatureConfig()
+    a, b = np.r_[corner(4), floor_wall()], wall(20, 30, 35, 25, seed=3)
+    layers = ("sbr_image", "sbr_wide", "antennas")
+    live = link_features(VehicleCloud(a, cfg), VehicleCloud(b, cfg), TX, RX, cfg, layers)
+    offline = extract_features(a, b, TX, RX, cfg, layers)
+    np.testing.assert_array_equal(live.maps, offline.maps)
+    assert live.maps[4].sum() > 0
+    with pytest.raises(SomError, match="whole LiDAR clouds"):
+        extra_layers(offline.maps[0], offline.box, TX, RX, ("sbr_wide",), offline.valid_points)

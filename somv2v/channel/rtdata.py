@@ -120,12 +120,12 @@ class RTDataset:
         """The model's input for a shard: the stored paper maps plus the layers the model names
         (``ScarModel.layers``), computed as the live node does; layers that need the LiDAR points
         (``specular``...) get the snapshot's clouds regenerated from the dataset's scenario."""
-        from somv2v.scar.features import POINT_LAYERS, stack_layers, valid_points
+        from somv2v.scar.features import POINT_LAYERS, height_filter, stack_layers, valid_points
         x = d["features"].astype(np.float32)
         layers = tuple(getattr(self.scar, "layers", ()))
         if not layers:
             return x
-        pts = None
+        pts = around = None
         if any(k in POINT_LAYERS for k in layers):
             from somv2v.errors import SomError
             from somv2v.scar.augment import CloudSource
@@ -142,7 +142,10 @@ class RTDataset:
                     f"(somv2v/data/scar_fast.onnx)") from None
             pts = [valid_points(clouds[tx], clouds[rx], d["tx_pos"][i], d["rx_pos"][i], src.features)
                    for i, (tx, rx) in enumerate(src.links())]
-        return stack_layers(x, d["boxes"], d["tx_pos"], d["rx_pos"], layers, pts)
+            # the whole height-filtered clouds, as the point store keeps them (the sbr_wide layer)
+            around = [tuple(height_filter(clouds[v], src.features).astype(np.float32) for v in (tx, rx))
+                      for tx, rx in src.links()]
+        return stack_layers(x, d["boxes"], d["tx_pos"], d["rx_pos"], layers, pts, around)
 
     def link(self, snapshot: int, li: int) -> LinkSnapshot:
         d = self.load(snapshot)

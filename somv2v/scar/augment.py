@@ -156,6 +156,11 @@ class PointStore:
         c = self.clouds[g]
         return valid_points(c[tx], c[rx], self.split["tx_pos"][i], self.split["rx_pos"][i], self.fcfg)
 
+    def around(self, i: int) -> tuple:
+        """Sample i's two whole height-filtered clouds (Tx's, Rx's), for the ``sbr_wide`` layer."""
+        g, tx, rx = self.sample_clouds[i]
+        return self.clouds[g][tx], self.clouds[g][rx]
+
     def extra_layers(self, i: int, layers: tuple) -> np.ndarray:
         """Sample i's extra layers [k, g, g] float32, as ``features.stack_layers`` gives them; kept."""
         key = (i, layers)
@@ -164,7 +169,7 @@ class PointStore:
             from somv2v.scar.features import extra_layers
             sp = self.split
             x = extra_layers(np.asarray(sp["features"][i, 0], np.float32), sp["boxes"][i], sp["tx_pos"][i],
-                             sp["rx_pos"][i], layers, self.valid(i))
+                             sp["rx_pos"][i], layers, self.valid(i), self.around(i))
             self._extra[key] = x
         return x
 

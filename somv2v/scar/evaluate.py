@@ -91,12 +91,13 @@ def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", 
         te, rstats = reverse_links(te, reverse)
         if len(te["labels"]) == 0:
             raise DatasetError(f"{data_root}/{vtd}: the {split} split is empty")
-        pts = None
+        pts = around = None
         if any(x in POINT_LAYERS for x in model.layers):  # the shards hold no points: regenerate the LiDAR
             from somv2v.scar.augment import PointStore
             store = PointStore.build(data_root, [vtd], te)
             pts = [store.valid(i) for i in range(len(te["labels"]))]
-        x = stack_layers(te["features"], te["boxes"], te["tx_pos"], te["rx_pos"], model.layers, pts)
+            around = [store.around(i) for i in range(len(te["labels"]))]
+        x = stack_layers(te["features"], te["boxes"], te["tx_pos"], te["rx_pos"], model.layers, pts, around)
         pred = model.predict_batched(x, te["boxes"])
         preds = {"model": pred, "lidar-occupancy": None if occ is None else occ(te["features"]),
                  "all-zero": np.zeros_like(te["labels"])}

@@ -42,6 +42,9 @@ evaluation (on the stored shards, whose box and antennas are float32) get the sa
 - ``sbr_low``: as ``sbr_image``, from a second launch in which the cells lower than the antennas
   (car bodies, low walls: top >= ``raylaunch.LOW_TOP_M``) reflect too, keeping only the paths
   with a vertex on such a cell: the label's car-side bounces, which the first launch passes over.
+- ``sbr_wide``: ``sbr_image`` from a launch over the link's two whole clouds (not only the VR's
+  points) in the box grown by ``raylaunch.WIDE_MARGIN`` past each side, cropped to the box: the
+  paths whose other vertices lie outside the VR (``raylaunch.sbr_wide_layer``); needs the clouds.
 
 The label: scatterers inside the VR and the box, counted on the s x s = 10 x 10 grid of the
 same box, divided by the label-cell area (density xi).
@@ -76,9 +79,10 @@ class FeatureConfig:
 
 # name -> number of channels it adds
 FEATURE_LAYERS = {"antennas": 1, "excess": 1, "occupancy": 1, "cell_size": 2, "mirror": 1, "specular": 1,
-                  "specular2": 1, "sbr": 1, "sbr_image": 1, "sbr_low": 1}
-# need the valid points, not only the maps and the geometry
-POINT_LAYERS = ("mirror", "specular", "specular2", "sbr", "sbr_image", "sbr_low")
+                  "specular2": 1, "sbr": 1, "sbr_image": 1, "sbr_low": 1, "sbr_wide": 1}
+# need the valid points, not only the maps and the geometry (sbr_wide: the link's whole clouds, ``around``)
+POINT_LAYERS = ("mirror", "specular", "specular2", "sbr", "sbr_image", "sbr_low", "sbr_wide")
+AROUND_LAYERS = ("sbr_wide",)
 # Why versions: a model is bound to the numbers its layers gave in training. Export writes each
 # layer's version into the model's metadata and ScarModel.load refuses a model whose versions are
 # not this code's, so a changed rule cannot silently feed an old model inputs it never saw. Bump a
@@ -259,7 +263,7 @@ def link_features(tx_cloud: VehicleCloud, rx_cloud: VehicleCloud, tx_pos, rx_pos
     if not fk.AVAILABLE:
         pts = np.concatenate([tx_cloud.points[tx_cloud.in_vr(tx_pos, rx_pos, a)],
                               rx_cloud.points[rx_cloud.in_vr(tx_pos, rx_pos, a)]])
-        return features_from_valid(pts, tx_pos, rx_pos, cfg, layers)
+        return features_from_valid(pts, tx_pos, rx_pos, cfg, layers, around=(tx_cloud.points, rx_cloud.points))
     ma, na, *ea = fk.vr_box(tx_cloud, tx_pos, rx_pos, a)
     mb, nb, *eb = fk.vr_box(rx_cloud, tx_pos, rx_pos, a)
     n = na + nb
@@ -274,7 +278,9 @@ def link_features(tx_cloud: VehicleCloud, rx_cloud: VehicleCloud, tx_pos, rx_pos
     if layers:
         # the point layers straight from the two clouds' columns and VR masks: no gathered points
         fill_extra_layers(maps[3:], maps[0], box, tx_pos, rx_pos, layers,
-                          ((tx_cloud.x, tx_cloud.y, ma, tx_cloud.z), (rx_cloud.x, rx_cloud.y, mb, rx_cloud.z)))
+                          ((tx_cloud.x, tx_cloud.y, ma, tx_cloud.z), (rx_cloud.x, rx_cloud.y, mb, rx_cloud.z)),
+                          around=(tx_cloud.points, rx_cloud.points) if any(x in AROUND_LAYERS for x in layers)
+                          else None)
     return LinkFeatures(maps=maps, box=box, valid_points=np.asarray(pts, np.float32), n_valid=int(n))
 
 
@@ -288,11 +294,16 @@ def extract_features(tx_points_world, rx_points_world, tx_pos, rx_pos,
     cfg = config or FeatureConfig()
     tx_pos, rx_pos = np.asarray(tx_pos, float), np.asarray(rx_pos, float)
     pts = valid_points(tx_points_world, rx_points_world, tx_pos, rx_pos, cfg)
-    return features_from_valid(pts, tx_pos, rx_pos, cfg, layers, box)
+    around = None
+    if any(x in AROUND_LAYERS for x in check_layers(layers)):
+        around = tuple(height_filter(np.asarray(c, np.float64).reshape(-1, 3), cfg)
+                       for c in (tx_points_world, rx_points_world))
+    return features_from_valid(pts, tx_pos, rx_pos, cfg, layers, box, around)
 
 
-def features_from_valid(pts, tx_pos, rx_pos, cfg: FeatureConfig, layers=(), box=None) -> LinkFeatures:
-    """Steps 5 on: box, grid and maps from the valid points [M, 3] (float64, world frame)."""
+def features_from_valid(pts, tx_pos, rx_pos, cfg: FeatureConfig, layers=(), box=None, around=None) -> LinkFeatures:
+    """Steps 5 on: box, grid and maps from the valid points [M, 3] (float64, world frame); ``around``: the
+    link's two whole height-filtered clouds, for the ``sbr_wide`` layer."""
     layers = check_layers(layers)
     if box is None:
         box = bounding_box(pts, tx_pos, rx_pos, cfg)
@@ -306,10 +317,10 @@ def features_from_valid(pts, tx_pos, rx_pos, cfg: FeatureConfig, layers=(), box=
     height = np.zeros(g * g)
     if len(pts):
         np.maximum.at(height, flat, pts[:, 2])
-    return _link_maps(counts, height.reshape(g, g), box, tx_pos, rx_pos, layers, pts, len(pts))
+    return _link_maps(counts, height.reshape(g, g), box, tx_pos, rx_pos, layers, pts, len(pts), around)
 
 
-def _link_maps(counts, height, box, tx_pos, rx_pos, layers, pts, n_valid) -> LinkFeatures:
+def _link_maps(counts, height, box, tx_pos, rx_pos, layers, pts, n_valid, around=None) -> LinkFeatures:
     """The maps from the binned points: counts [g, g], maximum height [g, g] (0 where empty)."""
     g = counts.shape[0]
     cw, ch = (box[2] - box[0]) / g, (box[3] - box[1]) / g
@@ -322,7 +333,7 @@ def _link_maps(counts, height, box, tx_pos, rx_pos, layers, pts, n_valid) -> Lin
     pos_enc = np.where(occupied, dist, fill)
     maps = np.stack([counts / (cw * ch), height, pos_enc]).astype(np.float32)
     if layers:
-        maps = np.concatenate([maps, extra_layers(maps[0], box, tx_pos, rx_pos, layers, pts)])
+        maps = np.concatenate([maps, extra_layers(maps[0], box, tx_pos, rx_pos, layers, pts, around)])
     return LinkFeatures(maps=maps, box=box, valid_points=np.asarray(pts, np.float32), n_valid=int(n_valid))
 
 
@@ -334,12 +345,13 @@ def _cell_centres(box: np.ndarray, g: int):
     return gx, gy, cw, ch
 
 
-def extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None) -> np.ndarray:
+def extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None, around=None) -> np.ndarray:
     """The extra layers [k, g, g] float32 of one link (see the module docstring).
 
     ``density`` is the link's density map (only ``> 0`` is used); the geometry goes through
     float32 first, as the shards store it, so the live and the offline layers are equal.
-    ``points``: the link's valid points [M, 3] (Tx's, then Rx's), for the point layers.
+    ``points``: the link's valid points [M, 3] (Tx's, then Rx's), for the point layers; ``around``: the
+    Tx's and the Rx's whole height-filtered clouds ([M, 3] each), for ``sbr_wide``.
     """
     layers = check_layers(layers)
     out = np.empty((n_channels(layers) - 3, density.shape[-1], density.shape[-1]), np.float32)
@@ -348,11 +360,11 @@ def extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=None) 
         p = np.asarray(points, np.float32).reshape(-1, 3)
         clouds = ((p[:, 0].astype(np.float64), p[:, 1].astype(np.float64), np.ones(len(p), np.bool_),
                    p[:, 2].astype(np.float64)),)
-    fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds)
+    fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds, around)
     return out
 
 
-def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None) -> None:
+def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None, around=None) -> None:
     """``extra_layers`` into ``out`` [k, g, g], the valid points given as one or two clouds
     ((x, y, mask, z), ...): the masked points, cloud after cloud (the live node's VehicleCloud columns
     and VR masks, so it gathers no points); z is read only by the ray layers (the antennas' height band).
@@ -381,7 +393,12 @@ def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None) ->
     if rays:
         for name, v in raylaunch.sbr_layers_of_clouds(clouds, sums, box, tx_pos, rx_pos, g, rays).items():
             out[first[name]] = v
-    rest = [x for x in layers if x not in fused and x not in rays]
+    for name in layers:
+        if name in AROUND_LAYERS:   # one function on both paths: live and offline equal by construction
+            if around is None:
+                raise SomError(f"the {name} feature layer needs the link's whole LiDAR clouds, not only the VR's points")
+            out[first[name]] = raylaunch.sbr_wide_layer(around, box, tx_pos, rx_pos, g)
+    rest = [x for x in layers if x not in fused and x not in rays and x not in AROUND_LAYERS]
     if rest:
         pts = None
         if clouds is not None and any(x in POINT_LAYERS for x in rest):
@@ -399,6 +416,8 @@ def numpy_extra_layers(density: np.ndarray, box, tx_pos, rx_pos, layers, points=
     """``extra_layers`` by numpy (and specular's kernels), the numpy twin of ``specular.link_layers``:
     the code that computed the shipped model's training inputs."""
     layers = check_layers(layers)
+    if any(x in AROUND_LAYERS for x in layers):
+        raise SomError(f"{[x for x in layers if x in AROUND_LAYERS]}: computed by extra_layers (it needs the whole clouds)")
     g = density.shape[-1]
     box = np.asarray(box, np.float32).astype(np.float64)
     tx = np.asarray(tx_pos, np.float32).astype(np.float64)
@@ -448,10 +467,11 @@ def mirror_residual(points, box, tx, rx, g: int) -> np.ndarray:
     return first_order_residual(n, theta, box, tx, rx, g)
 
 
-def stack_layers(maps3: np.ndarray, boxes, tx_pos, rx_pos, layers, points=None) -> np.ndarray:
+def stack_layers(maps3: np.ndarray, boxes, tx_pos, rx_pos, layers, points=None, around=None) -> np.ndarray:
     """The network input [N, 3 + extra, g, g] from the stored paper maps [N, 3, g, g] of a dataset.
 
-    ``points`` (a list of [M, 3] arrays, one per sample) only where a layer needs them.
+    ``points`` (a list of [M, 3] arrays, one per sample) only where a layer needs them; ``around`` (a
+    list of (Tx cloud, Rx cloud) pairs, one per sample) only for ``sbr_wide``.
     """
     layers = check_layers(layers)
     maps3 = np.asarray(maps3, np.float32)
@@ -461,7 +481,8 @@ def stack_layers(maps3: np.ndarray, boxes, tx_pos, rx_pos, layers, points=None) 
         raise SomError(f"feature layers {[x for x in layers if x in POINT_LAYERS]} need the LiDAR points; "
                        f"the dataset shards hold only the paper's maps")
     extra = [extra_layers(maps3[i, 0], boxes[i], tx_pos[i], rx_pos[i], layers,
-                          None if points is None else points[i]) for i in range(len(maps3))]
+                          None if points is None else points[i], None if around is None else around[i])
+             for i in range(len(maps3))]
     return np.concatenate([maps3, np.stack(extra)], axis=1)
 
 

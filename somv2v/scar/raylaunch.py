@@ -86,7 +86,9 @@ IMAGE_ANGLE_SIN = math.sin(math.radians(10.0))  # a vertex's landing cell is tur
 IMAGE_LINE_CELLS = 0.5      # ... and the vertex lies within half a cell (+ 0.1 m) of that cell's line
 IMAGE_OWN_CELL_BONUS = 3.0  # a path whose every vertex passes on its own cell counts 1 + this (chosen on validation)
 LOW_TOP_M = 0.5             # sbr_low: a cell whose points reach this high (m) reflects too (car bodies, low walls)
-RAY_LAYERS = ("sbr", "sbr_image", "sbr_low")  # the layers this module makes (one launch gives the first two)
+RAY_LAYERS = ("sbr", "sbr_image", "sbr_low")  # the layers of the VR's points (one launch gives the first two)
+WIDE_MARGIN = 0.5           # sbr_wide: the launch grid reaches this share of the box past each of its sides
+WIDE_LAYERS = ("sbr_wide",)  # the layer of the link's whole clouds around the box
 KEY_BITS = 16               # bits per vertex cell in a sequence key (grids up to 255 x 255, 3 vertices)
 
 AVAILABLE = False
@@ -426,6 +428,36 @@ def _layers(surface, top, bottom, box, tx, rx, g, names) -> dict:
         _sbr_grid(n, solid, LOW_TOP_M, mx, my, theta, *geo, np.empty((g, g)), *tol, need, img)
         out["sbr_low"] = img
     return {x: out[x] for x in names}
+
+
+def wide_box(box, g: int, margin: float = WIDE_MARGIN):
+    """(the box grown by ``margin`` of its size past each side, whole cells of the same size; the cells added
+    on each side): the ``sbr_wide`` launch grid is (g + 2 m) x (g + 2 m) with the box's g x g in its middle."""
+    box = np.asarray(box, np.float64)
+    m = int(round(margin * g))
+    cw, ch = (box[2] - box[0]) / g, (box[3] - box[1]) / g
+    return np.array([box[0] - m * cw, box[1] - m * ch, box[2] + m * cw, box[3] + m * ch]), m
+
+
+def sbr_wide_layer(around, box, tx, rx, g: int) -> np.ndarray:
+    """``sbr_wide`` [g, g] float64: ``sbr_image`` from a launch over the link's two whole (height-filtered)
+    clouds in ``wide_box``, cropped to the box.
+
+    Why: the features keep only the points inside the VR ellipse, and the label keeps the scatterers
+    inside it, but a path with one vertex inside may have its others outside. On 200 held-out validation
+    links (high VTD) 14 % of the label's non-zero cells held only such paths, and those were 39 % of the
+    cells ``sbr_image`` scores 0: the VR's launch cannot find a path whose other wall it has no points of.
+    ``around``: the two clouds ([M, 3] each, world frame; rounded to float32 here, as the point store
+    keeps them, so the live and the offline layers are equal)."""
+    box = np.asarray(box, np.float32).astype(np.float64)
+    bw, m = wide_box(box, g)
+    pts = []
+    for c in around:
+        c = np.asarray(c, np.float32).reshape(-1, 3)
+        pts.append(c[(c[:, 0] >= bw[0]) & (c[:, 0] <= bw[2]) & (c[:, 1] >= bw[1]) & (c[:, 1] <= bw[3])])
+    pts = np.concatenate(pts) if pts else np.zeros((0, 3), np.float32)
+    tx, rx = (np.asarray(q, np.float32).astype(np.float64) for q in (tx, rx))
+    return sbr_layers(pts, bw, tx, rx, g + 2 * m, ("sbr_image",))["sbr_image"][m:m + g, m:m + g]
 
 
 def sbr_layer(points, box, tx, rx, g: int) -> np.ndarray:

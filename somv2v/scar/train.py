@@ -309,6 +309,11 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
     if cfg.loss != "mse" or cfg.head == "occ-count":
         scale = 1.0  # loss_scale only lifts the MSE of tiny densities away from float round-off
     points = va_points = None
+    from somv2v.scar.features import AROUND_LAYERS
+    if cfg.point_aug and any(x in AROUND_LAYERS for x in cfg.layers):
+        # point augmentation transforms the VR's points only: sbr_wide would silently lose what it is for
+        raise ModelError(f"--point-aug with the {'/'.join(x for x in cfg.layers if x in AROUND_LAYERS)} layer: "
+                         "not supported (it needs the whole clouds, which point augmentation does not transform)")
     if cfg.point_aug or any(x in POINT_LAYERS for x in cfg.layers):  # both need the LiDAR points, which the shards do not hold
         from somv2v.scar.augment import PointAugment, PointStore
         aug = PointAugment(**cfg.point_aug) if cfg.point_aug else None
