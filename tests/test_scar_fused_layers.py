@@ -257,3 +257,17 @@ def test_the_wide_ray_layer_live_equals_the_point_stores_bit_for_bit(sim):
         np.testing.assert_array_equal(f.maps[3:], off, err_msg=f"{a}-{b}")
         lit += int((f.maps[4] > 0).sum())
     assert lit > 50
+
+
+def test_the_shipped_wide_model_runs_in_the_node_pipeline(sim):
+    """somv2v/data/scar_wide.onnx (the sbr_wide model shipped beside the default) on a real frame of all 18 links:
+    the node computes its layers (the whole clouds included) and predicts finite densities, some non-zero."""
+    from nodes.scar_model import SHIPPED as DEFAULT
+    from somv2v.scar.infer import ScarModel
+    path = DEFAULT.parent / "scar_wide.onnx"
+    model = ScarModel.load(str(path))
+    assert "sbr_wide" in model.layers and "sbr_image" not in model.layers
+    scans, _, _ = frame(sim, 400)
+    out = FramePipeline(select_links(sim.scenario, "all"), model, threads=2).run(scans, 1)
+    dens = np.stack([m.density for m in out])
+    assert len(out) == 18 and np.isfinite(dens).all() and (dens > 0).sum() > 18
