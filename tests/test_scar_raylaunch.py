@@ -295,3 +295,10 @@ def test_live_wide_layer_equals_training_inputs_and_needs_the_clouds():
     assert live.maps[4].sum() > 0
     with pytest.raises(SomError, match="whole LiDAR clouds"):
         extra_layers(offline.maps[0], offline.box, TX, RX, ("sbr_wide",), offline.valid_points)
+
+
+def test_wide_box_refuses_a_grid_the_launch_cannot_key():
+    from somv2v.errors import SomError
+    with pytest.raises(SomError, match="over the launch"):
+        raylaunch.wide_box(np.array([0.0, 0.0, 10.0, 10.0]), 128)   # 256 cells a side
+    assert raylaunch.wide_box(np.array([0.0, 0.0, 10.0, 10.0]), 120)[1] == 60   # 240: fine

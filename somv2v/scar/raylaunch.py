@@ -88,7 +88,6 @@ IMAGE_OWN_CELL_BONUS = 3.0  # a path whose every vertex passes on its own cell c
 LOW_TOP_M = 0.5             # sbr_low: a cell whose points reach this high (m) reflects too (car bodies, low walls)
 RAY_LAYERS = ("sbr", "sbr_image", "sbr_low")  # the layers of the VR's points (one launch gives the first two)
 WIDE_MARGIN = 0.5           # sbr_wide: the launch grid reaches this share of the box past each of its sides
-WIDE_LAYERS = ("sbr_wide",)  # the layer of the link's whole clouds around the box
 KEY_BITS = 16               # bits per vertex cell in a sequence key (grids up to 255 x 255, 3 vertices)
 
 AVAILABLE = False
@@ -435,6 +434,10 @@ def wide_box(box, g: int, margin: float = WIDE_MARGIN):
     on each side): the ``sbr_wide`` launch grid is (g + 2 m) x (g + 2 m) with the box's g x g in its middle."""
     box = np.asarray(box, np.float64)
     m = int(round(margin * g))
+    if g + 2 * m > (1 << (KEY_BITS // 2)) - 1:   # a sequence key holds a cell index in KEY_BITS bits
+        from somv2v.errors import SomError
+        raise SomError(f"sbr_wide: a {g} x {g} feature grid grows to {g + 2 * m} cells a side, over the launch's "
+                       f"{(1 << (KEY_BITS // 2)) - 1}")
     cw, ch = (box[2] - box[0]) / g, (box[3] - box[1]) / g
     return np.array([box[0] - m * cw, box[1] - m * ch, box[2] + m * cw, box[3] + m * ch]), m
 
