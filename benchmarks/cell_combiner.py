@@ -40,12 +40,13 @@ def cell_rows(d: dict, store, layers) -> tuple[np.ndarray, np.ndarray, list[str]
     from tqdm import tqdm
 
     from somv2v.scar.features import FEATURE_LAYERS, FeatureConfig, extra_layers, label_cell_area
+    from somv2v.scar.metrics import predicted_counts
     g, s = FeatureConfig().grid, FeatureConfig().label_grid
     k = g // s
     names = [f"{c}/{p}" for c in ("lidar0", "lidar1", "lidar2") for p in ("sum", "max")]
     names += [f"{x}{j}/{p}" for x in layers for j in range(FEATURE_LAYERS[x]) for p in ("sum", "max")]
     names += ["d_tx", "d_rx", "d_los", "link_d", "cell_area", "excess_m"]
-    rows, pos = [], []
+    rows = []
     for i in tqdm(range(len(d["labels"])), desc="layers", unit="link", leave=False):
         box, tx, rx = d["boxes"][i], d["tx_pos"][i], d["rx_pos"][i]
         maps3 = d["features"][i].astype(np.float32)
@@ -66,8 +67,8 @@ def cell_rows(d: dict, store, layers) -> tuple[np.ndarray, np.ndarray, list[str]
         geo = np.stack([d_tx, d_rx, d_los, np.full(s * s, link_d),
                         np.full(s * s, float(label_cell_area(box, s))), d_tx + d_rx - link_d])
         rows.append(np.concatenate([pooled, geo]).T)
-        pos.append((np.rint(d["labels"][i] * label_cell_area(box, s)) >= 1).ravel())
-    return np.concatenate(rows).astype(np.float32), np.concatenate(pos), names
+    pos = (predicted_counts(d["labels"], d["boxes"]) >= 1).reshape(-1)
+    return np.concatenate(rows).astype(np.float32), pos, names
 
 
 def at_cut(score: np.ndarray, pos: np.ndarray, links: int, s: int, jitter: np.ndarray, fa: float = 0.01) -> dict:
@@ -100,7 +101,7 @@ def main():
     from sklearn.ensemble import HistGradientBoostingClassifier
     from sklearn.inspection import permutation_importance
 
-    from scar_roc import cell_scores, roc_row, scene_split
+    from scar_roc import cell_scores, roc_row, roc_text, scene_split
     from somv2v.errors import SomError
     from somv2v.scar import raylaunch, specular
     from somv2v.scar.features import check_layers
@@ -170,8 +171,7 @@ def main():
         print(f"val {vtd}: {row['links']} links, {100 * y.mean():.2f} % non-zero cells")
         for k, r in row.items():
             if isinstance(r, dict) and "auc" in r:
-                print(f"  {k:<16} AUC {r['auc']:.3f}  recall@FA1% {100 * r['recall_at_fa_1pct']:5.1f}  "
-                      f"recall@FA5% {100 * r['recall_at_fa_5pct']:5.1f}")
+                print(f"  {k:<16} {roc_text(r)}")
         for k, c in row["at_cut"].items():
             if c:
                 print(f"  at the 1 % cut, {k:<16} {c['false_alarms_per_link']:.2f} false alarms a link, "

@@ -46,9 +46,10 @@ def main():
     args = ap.parse_args()
     from tqdm import tqdm
 
-    from scar_roc import roc_row, scene_split
+    from scar_roc import roc_row, roc_text, scene_split
     from somv2v.scar import raylaunch, specular
-    from somv2v.scar.features import FeatureConfig, extra_layers, label_cell_area
+    from somv2v.scar.features import FeatureConfig, extra_layers
+    from somv2v.scar.metrics import predicted_counts
     from somv2v.world.dataset import is_multiscene, scene_names
 
     root = Path(args.data)
@@ -62,8 +63,7 @@ def main():
     for vtd in args.vtd.split(","):
         d, store = scene_split(root, vtd, "val", scene_names(root, "val"), args.samples, points=True)
         pts = [store.valid(i) for i in range(len(d["labels"]))]
-        pos = np.concatenate([(np.rint(d["labels"][i] * label_cell_area(d["boxes"][i], s)) >= 1).ravel()
-                              for i in range(len(d["labels"]))])
+        pos = (predicted_counts(d["labels"], d["boxes"]) >= 1).reshape(-1)
         jitter = 1e-9 * np.random.default_rng(0).random(len(pos))
         print(f"{vtd} VTD: {len(pos) // (s * s)} held-out validation links, {100 * pos.mean():.2f} % non-zero cells")
         for name, change in tqdm(ROWS, desc=vtd, leave=False):
@@ -82,8 +82,7 @@ def main():
             r = roc_row(np.concatenate(score) + jitter, pos)
             r["ms_per_link"] = ms
             res["rows"].setdefault(name, {})[vtd] = r
-            tqdm.write(f"  {name:<26} AUC {r['auc']:.3f}  recall@FA1% {100 * r['recall_at_fa_1pct']:5.1f}  "
-                       f"recall@FA5% {100 * r['recall_at_fa_5pct']:5.1f}  ({ms:.2f} ms a link)")
+            tqdm.write(f"  {name:<26} {roc_text(r)}  ({ms:.2f} ms a link)")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(res, indent=1))

@@ -53,6 +53,12 @@ def roc_row(score: np.ndarray, pos: np.ndarray) -> dict:
     return {"auc": auc(score, pos), "recall_at_fa_1pct": at["0.01"]["recall"], "recall_at_fa_5pct": at["0.05"]["recall"]}
 
 
+def roc_text(r: dict) -> str:
+    """One ``roc_row`` as the benchmarks print it."""
+    return (f"AUC {r['auc']:.3f}  recall@FA1% {100 * r['recall_at_fa_1pct']:5.1f}  "
+            f"recall@FA5% {100 * r['recall_at_fa_5pct']:5.1f}")
+
+
 def scene_split(root: Path, vtd: str, split: str, scenes, samples: int | None = None, points: bool = False):
     """(samples of ``split`` from ``scenes`` for one VTD, their PointStore or None): all of them, or a
     random ``samples`` (seed 0); the LiDAR regenerated when ``points`` (the shards hold none)."""
