@@ -55,7 +55,8 @@ def captured_sequences(refl, nxs, nys, mx, my, box, tx, rx, g):
         keys, nk = np.zeros(rl.SBR_RAYS * rl.SBR_DEPTH, np.int64), np.zeros(1, np.int64)
         miss = np.full((rl.SBR_DEPTH, g, g), np.inf)
         rl._launch(refl, nxs, nys, mx, my, box, float(s[0]), float(s[1]), float(e[0]), float(e[1]), rl.SBR_RAYS,
-                   rl.SBR_DEPTH, rl.SBR_SOURCE_CLEAR_M, rl.SBR_RECEPTION_M, miss, rl.IMAGE_RECEPTION_M, rev, keys, nk)
+                   rl.SBR_DEPTH, rl.SBR_SOURCE_CLEAR_M, rl.SBR_RECEPTION_M, miss, rl.IMAGE_RECEPTION_M, rev, keys, nk,
+                   False)
         mask = (1 << rl.KEY_BITS) - 1
         for key in keys[:nk[0]]:
             cells, d = [], 0

@@ -259,6 +259,69 @@ def test_the_wide_ray_layer_live_equals_the_point_stores_bit_for_bit(sim):
     assert lit > 50
 
 
+@pytest.mark.parametrize("snapshot", [1, 400, 1200])
+def test_the_wide_layer_read_in_place_equals_the_gathered_points_bit_for_bit(sim, snapshot):
+    """raylaunch.sbr_wide_layer (one compiled pass per whole cloud, issue 13) against the path before it
+    (mask, gather, float32 cast, sbr_layers), every pair of a real frame, on the live node's float64
+    clouds and on the point store's float32 ones."""
+    from somv2v.scar import raylaunch
+    if not raylaunch.warm_up():
+        pytest.skip("numba is not installed")
+    scans, clouds, cfg = frame(sim, snapshot)
+    lit = 0
+    for a, b in itertools.combinations(sorted(scans), 2):
+        ta, tb = scans[a].pose[:3], scans[b].pose[:3]
+        box = link_features(clouds[a], clouds[b], ta, tb, cfg, (), keep_points=False).box
+        for around in ((clouds[a].points, clouds[b].points),
+                       (clouds[a].points.astype(np.float32), clouds[b].points.astype(np.float32))):
+            now = raylaunch.sbr_wide_layer(around, box, ta, tb, cfg.grid)
+            before = raylaunch.sbr_wide_layer_gathered(around, box, ta, tb, cfg.grid)
+            np.testing.assert_array_equal(now, before, err_msg=f"{a}-{b} {around[0].dtype}")
+        lit += int((now > 0).sum())
+    assert lit > 50  # the layer is not empty on these frames
+
+
+@pytest.mark.parametrize("snapshot", [1, 400, 1200])
+def test_the_launch_stopped_past_the_receiver_equals_the_whole_march(sim, snapshot):
+    """raylaunch._launch marches the segment after the last bounce only as far as it matters (issue 13);
+    on the VR's grid and on the wide one of every pair of a real frame, from Tx and from Rx, the
+    per-depth misses and the captured sequence keys equal the whole march's bit for bit."""
+    from somv2v.scar import raylaunch as rl
+    from somv2v.scar.specular import MIN_POINTS, surface_stats
+    if not rl.warm_up():
+        pytest.skip("numba is not installed")
+    scans, clouds, cfg = frame(sim, snapshot)
+    captured = 0
+    for a, b in itertools.combinations(sorted(scans), 2):
+        ta, tb = scans[a].pose[:3], scans[b].pose[:3]
+        f = link_features(clouds[a], clouds[b], ta, tb, cfg, ())
+        wide, m = rl.wide_box(f.box, cfg.grid)
+        for box, g, pts in ((f.box, cfg.grid, f.valid_points),
+                            (wide, cfg.grid + 2 * m, np.concatenate([clouds[a].points, clouds[b].points]))):
+            pts = np.asarray(pts, np.float32).astype(np.float64)
+            box = np.asarray(box, np.float64)
+            top, bottom = np.full(g * g, -np.inf), np.full(g * g, np.inf)
+            rl._heights(*(np.ascontiguousarray(pts[:, k]) for k in range(3)), np.ones(len(pts), np.bool_), False,
+                        box, g, top, bottom)
+            n, mx, my, th = (np.ascontiguousarray(np.asarray(x, np.float64).reshape(g, g))
+                             for x in surface_stats(pts, box, g))
+            solid, lo = rl.solid_heights(top, bottom, ta, tb)
+            refl, nxs, nys = rl._reflectors(n, np.ascontiguousarray(solid.reshape(g, g)), lo, th, float(MIN_POINTS))
+            for s, e in ((ta, tb), (tb, ta)):
+                out = []
+                for full in (True, False):
+                    miss = np.full((rl.SBR_DEPTH, g, g), np.inf)
+                    keys, nk = np.zeros(rl.SBR_RAYS * rl.SBR_DEPTH, np.int64), np.zeros(1, np.int64)
+                    rl._launch(refl, nxs, nys, mx, my, box, s[0], s[1], e[0], e[1], rl.SBR_RAYS, rl.SBR_DEPTH,
+                               rl.SBR_SOURCE_CLEAR_M, rl.SBR_RECEPTION_M, miss, rl.IMAGE_RECEPTION_M, False, keys, nk,
+                               full)
+                    out.append((miss, keys[:nk[0]]))
+                np.testing.assert_array_equal(out[0][0], out[1][0], err_msg=f"{a}-{b} misses, grid {g}")
+                np.testing.assert_array_equal(out[0][1], out[1][1], err_msg=f"{a}-{b} keys, grid {g}")
+                captured += int(np.isfinite(out[0][0][rl.SBR_DEPTH - 1]).sum())
+    assert captured > 50  # third-order paths were captured: the cut segment was exercised
+
+
 def test_the_shipped_wide_model_runs_in_the_node_pipeline(sim):
     """somv2v/data/scar_wide.onnx (the sbr_wide model shipped beside the default) on a real frame of all 18 links:
     the node computes its layers (the whole clouds included) and predicts finite densities, some non-zero."""

@@ -277,6 +277,27 @@ def test_wide_layer_reciprocal_bit_for_bit():
     np.testing.assert_array_equal(a, b)
 
 
+def test_wide_rays_layer_is_the_wide_launchs_sbr_and_comes_with_sbr_wide():
+    """sbr_wide_rays: the wide launch's miss-distance layer. With every surface inside the box it is the
+    VR's sbr bit for bit; asked together with sbr_wide, one launch gives both, each as asked alone;
+    A->B equals B->A; the path through the far wall (outside the box) shows in it as in sbr_wide."""
+    pts = np.r_[corner(3), wall(20, 30, 35, 25, seed=3)]
+    vr = raylaunch.sbr_layers(pts, BOX, TX, RX, G, ("sbr",))["sbr"]
+    assert vr.sum() > 0
+    np.testing.assert_array_equal(raylaunch.sbr_wide_layers((pts[:500], pts[500:]), BOX, TX, RX, G,
+                                                            ("sbr_wide_rays",))["sbr_wide_rays"], vr)
+    clouds = (np.r_[wall(0, 0, 0, 40, seed=2)], floor_wall())
+    both = raylaunch.sbr_wide_layers(clouds, BOX, TX, RX, G, ("sbr_wide", "sbr_wide_rays"))
+    assert list(both) == ["sbr_wide", "sbr_wide_rays"]
+    np.testing.assert_array_equal(both["sbr_wide"], raylaunch.sbr_wide_layer(clouds, BOX, TX, RX, G))
+    alone = raylaunch.sbr_wide_layers(clouds, BOX, TX, RX, G, ("sbr_wide_rays",))["sbr_wide_rays"]
+    np.testing.assert_array_equal(both["sbr_wide_rays"], alone)
+    np.testing.assert_array_equal(
+        raylaunch.sbr_wide_layers(clouds[::-1], BOX, RX, TX, G, ("sbr_wide_rays",))["sbr_wide_rays"], alone)
+    vr_only = raylaunch.sbr_layers(clouds[0], BOX, TX, RX, G, ("sbr",))["sbr"]
+    assert score_near(alone, 0, 8, r=0.8) > 0 and score_near(vr_only, 0, 8, r=0.8) == 0
+
+
 def test_wide_box_keeps_the_cells_and_centres_the_box():
     bw, m = raylaunch.wide_box(np.array([0.0, 10.0, 80.0, 50.0]), 80)
     assert m == 40
@@ -288,13 +309,14 @@ def test_live_wide_layer_equals_training_inputs_and_needs_the_clouds():
     from somv2v.scar.features import extra_layers
     cfg = FeatureConfig()
     a, b = np.r_[corner(4), floor_wall()], wall(20, 30, 35, 25, seed=3)
-    layers = ("sbr_image", "sbr_wide", "antennas")
+    layers = ("sbr_image", "sbr_wide", "antennas", "sbr_wide_rays")
     live = link_features(VehicleCloud(a, cfg), VehicleCloud(b, cfg), TX, RX, cfg, layers)
     offline = extract_features(a, b, TX, RX, cfg, layers)
     np.testing.assert_array_equal(live.maps, offline.maps)
-    assert live.maps[4].sum() > 0
-    with pytest.raises(SomError, match="whole LiDAR clouds"):
-        extra_layers(offline.maps[0], offline.box, TX, RX, ("sbr_wide",), offline.valid_points)
+    assert live.maps[4].sum() > 0 and live.maps[6].sum() > 0
+    for name in ("sbr_wide", "sbr_wide_rays"):
+        with pytest.raises(SomError, match="whole LiDAR clouds"):
+            extra_layers(offline.maps[0], offline.box, TX, RX, (name,), offline.valid_points)
 
 
 def test_wide_box_refuses_a_grid_the_launch_cannot_key():

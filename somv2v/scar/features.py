@@ -45,6 +45,8 @@ evaluation (on the stored shards, whose box and antennas are float32) get the sa
 - ``sbr_wide``: ``sbr_image`` from a launch over the link's two whole clouds (not only the VR's
   points) in the box grown by ``raylaunch.WIDE_MARGIN`` past each side, cropped to the box: the
   paths whose other vertices lie outside the VR (``raylaunch.sbr_wide_layer``); needs the clouds.
+- ``sbr_wide_rays``: the same wide launch's ``sbr`` (how closely its rays reach the other antenna),
+  cropped to the box; with ``sbr_wide`` it costs nothing more (one launch gives both).
 
 The label: scatterers inside the VR and the box, counted on the s x s = 10 x 10 grid of the
 same box, divided by the label-cell area (density xi).
@@ -79,10 +81,11 @@ class FeatureConfig:
 
 # name -> number of channels it adds
 FEATURE_LAYERS = {"antennas": 1, "excess": 1, "occupancy": 1, "cell_size": 2, "mirror": 1, "specular": 1,
-                  "specular2": 1, "sbr": 1, "sbr_image": 1, "sbr_low": 1, "sbr_wide": 1}
+                  "specular2": 1, "sbr": 1, "sbr_image": 1, "sbr_low": 1, "sbr_wide": 1,
+                  "sbr_wide_rays": 1}
 # need the valid points, not only the maps and the geometry (sbr_wide: the link's whole clouds, ``around``)
-POINT_LAYERS = ("mirror", "specular", "specular2", "sbr", "sbr_image", "sbr_low", "sbr_wide")
-AROUND_LAYERS = ("sbr_wide",)
+POINT_LAYERS = ("mirror", "specular", "specular2", "sbr", "sbr_image", "sbr_low", "sbr_wide", "sbr_wide_rays")
+AROUND_LAYERS = ("sbr_wide", "sbr_wide_rays")
 # Why versions: a model is bound to the numbers its layers gave in training. Export writes each
 # layer's version into the model's metadata and ScarModel.load refuses a model whose versions are
 # not this code's, so a changed rule cannot silently feed an old model inputs it never saw. Bump a
@@ -393,11 +396,13 @@ def fill_extra_layers(out, density, box, tx_pos, rx_pos, layers, clouds=None, ar
     if rays:
         for name, v in raylaunch.sbr_layers_of_clouds(clouds, sums, box, tx_pos, rx_pos, g, rays).items():
             out[first[name]] = v
-    for name in layers:
-        if name in AROUND_LAYERS:   # one function on both paths: live and offline equal by construction
-            if around is None:
-                raise SomError(f"the {name} feature layer needs the link's whole LiDAR clouds, not only the VR's points")
-            out[first[name]] = raylaunch.sbr_wide_layer(around, box, tx_pos, rx_pos, g)
+    wide = [x for x in layers if x in AROUND_LAYERS]
+    if wide:   # one launch for all of them, one function on both paths: live and offline equal by construction
+        if around is None:
+            raise SomError(f"the {'/'.join(wide)} feature layers need the link's whole LiDAR clouds, "
+                           "not only the VR's points")
+        for name, v in raylaunch.sbr_wide_layers(around, box, tx_pos, rx_pos, g, wide).items():
+            out[first[name]] = v
     rest = [x for x in layers if x not in fused and x not in rays and x not in AROUND_LAYERS]
     if rest:
         pts = None

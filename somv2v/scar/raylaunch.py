@@ -88,6 +88,7 @@ IMAGE_OWN_CELL_BONUS = 3.0  # a path whose every vertex passes on its own cell c
 LOW_TOP_M = 0.5             # sbr_low: a cell whose points reach this high (m) reflects too (car bodies, low walls)
 RAY_LAYERS = ("sbr", "sbr_image", "sbr_low")  # the layers of the VR's points (one launch gives the first two)
 WIDE_MARGIN = 0.5           # sbr_wide: the launch grid reaches this share of the box past each of its sides
+WIDE_LAYERS = {"sbr_wide": "sbr_image", "sbr_wide_rays": "sbr"}  # the wide launch's layers: what each is of it
 KEY_BITS = 16               # bits per vertex cell in a sequence key (grids up to 255 x 255, 3 vertices)
 
 AVAILABLE = False
@@ -95,15 +96,23 @@ _LOCK = threading.Lock()
 
 
 def _launch(refl, nxs, nys, mx, my, box, sx, sy, tx, ty, n_rays, max_depth, clear_src,
-            recv_m, out, recv_key, rev, keys, nkeys):
+            recv_m, out, recv_key, rev, keys, nkeys, full_march):
     """Rays from (sx, sy) to the receiver (tx, ty): each captured path's miss distance (m) lowers
     ``out`` [depth - 1, a, b] of its vertex cells (initialised high) where it is smaller. A path that
     passes within ``recv_key`` (m) also appends its vertex cells to ``keys`` (``_path_key``; reversed
     when ``rev``; ``nkeys[0]`` counts them, up to the buffer's size; a 0-size buffer records none).
-    refl: the cells that reflect and block; nxs, nys: their surface normals."""
+    refl: the cells that reflect and block; nxs, nys: their surface normals.
+
+    The segment after the last bounce is only marched as far as it matters (``full_march`` False; issue
+    13): its hit decides nothing but whether it blocks the way to the receiver, so it is not marched
+    when the path cannot be captured (the receiver behind it or out of reach), and it stops once the
+    cell it enters lies more than ``reach`` past the receiver's foot: a hit in a cell is a crossing
+    within the 2 x 2 cells around it, so no later hit can come before the foot. The same misses and
+    keys come out as with the whole march (``full_march`` True, kept for the test that says so)."""
     g = refl.shape[0]
     cw = (box[2] - box[0]) / g
     ch = (box[3] - box[1]) / g
+    reach = 2.0 * math.sqrt(cw * cw + ch * ch)
     va = np.zeros(max_depth, np.int64)
     vb = np.zeros(max_depth, np.int64)
     for k in range(n_rays):
@@ -117,6 +126,17 @@ def _launch(refl, nxs, nys, mx, my, box, sx, sy, tx, ty, n_rays, max_depth, clea
         la = -100
         lb = -100
         while True:
+            stop_at = 1e300
+            if depth >= max_depth and not full_march:
+                wx = tx - px
+                wy = ty - py
+                tr = wx * dx + wy * dy
+                e = abs(wx * dy - wy * dx)
+                spread = (plen + tr) * math.pi / n_rays
+                if tr <= 0 or not (e < max(recv_m, spread) or
+                                   (e < max(recv_key, spread) and nkeys[0] < keys.shape[0])):
+                    break  # this segment cannot be captured: what it hits changes nothing
+                stop_at = tr + reach
             ia = int(math.floor((px - box[0]) / cw))
             ib = int(math.floor((py - box[1]) / ch))
             stepa = 1 if dx > 0 else -1
@@ -135,7 +155,10 @@ def _launch(refl, nxs, nys, mx, my, box, sx, sy, tx, ty, n_rays, max_depth, clea
             qx = 0.0
             qy = 0.0
             tq = 0.0
+            t_in = 0.0  # where the ray entered the current cell
             for _ in range(8 * g):
+                if t_in > stop_at:
+                    break  # past the receiver's foot by more than a hit's reach: no hit before it
                 if ia >= 0 and ib >= 0 and ia < g and ib < g:
                     if refl[ia, ib] and (abs(ia - la) > 1 or abs(ib - lb) > 1):
                         nx = nxs[ia, ib]
@@ -156,9 +179,11 @@ def _launch(refl, nxs, nys, mx, my, box, sx, sy, tx, ty, n_rays, max_depth, clea
                 elif (ia < 0 and dx < 0) or (ia >= g and dx > 0) or (ib < 0 and dy < 0) or (ib >= g and dy > 0):
                     break  # outside the grid and leaving it
                 if tma < tmb:
+                    t_in = tma
                     tma += tda
                     ia += stepa
                 else:
+                    t_in = tmb
                     tmb += tdb
                     ib += stepb
             seg = tq if hit else 1e30
@@ -318,6 +343,21 @@ def _refine(refl, mx, my, theta, box, s0, s1, e0, e1, keys, ang_tol, line_tol, o
             out[a, b] += w
 
 
+def _reflectors(n, hz, zthr, theta, min_points):
+    """Once per link: which cells reflect (and block), and their normals (the march reads them per step)."""
+    g = n.shape[0]
+    refl = np.zeros((g, g), np.bool_)
+    nxs = np.zeros((g, g))
+    nys = np.zeros((g, g))
+    for i in range(g):
+        for j in range(g):
+            if n[i, j] >= min_points and hz[i, j] >= zthr:
+                refl[i, j] = True
+                nxs[i, j] = -math.sin(theta[i, j])
+                nys[i, j] = math.cos(theta[i, j])
+    return refl, nxs, nys
+
+
 def _sbr_grid(n, hz, zthr, mx, my, theta, box, tx0, tx1, rx0, rx1, n_rays, max_depth, min_points, clear_src,
               recv_m, miss_m, out, recv_key, ang_tol, line_tol, own_bonus, need, img):
     """The ``sbr`` layer into ``out`` [g, g]: rays from Tx and from Rx into one per-depth minimum miss
@@ -328,25 +368,16 @@ def _sbr_grid(n, hz, zthr, mx, my, theta, box, tx0, tx1, rx0, rx1, n_rays, max_d
     by ``_refine`` (with ``need``, as it says). Cells with fewer than ``min_points`` points are never
     read, so their NaN surface statistics need no cleaning."""
     g = n.shape[0]
-    # once per link: which cells reflect (and block), and their normals (the march reads them per step)
-    refl = np.zeros((g, g), np.bool_)
-    nxs = np.zeros((g, g))
-    nys = np.zeros((g, g))
-    for i in range(g):
-        for j in range(g):
-            if n[i, j] >= min_points and hz[i, j] >= zthr:
-                refl[i, j] = True
-                nxs[i, j] = -math.sin(theta[i, j])
-                nys[i, j] = math.cos(theta[i, j])
+    refl, nxs, nys = _reflectors(n, hz, zthr, theta, min_points)
     miss = np.full((max_depth, g, g), np.inf)
     want = img.shape[0] > 0
     keys = np.zeros(2 * n_rays * max_depth if want else 0, np.int64)
     nk = np.zeros(1, np.int64)
     tx_first = tx0 < rx0 or (tx0 == rx0 and tx1 <= rx1)
     _launch(refl, nxs, nys, mx, my, box, tx0, tx1, rx0, rx1, n_rays, max_depth, clear_src, recv_m,
-            miss, recv_key, not tx_first, keys, nk)
+            miss, recv_key, not tx_first, keys, nk, False)
     _launch(refl, nxs, nys, mx, my, box, rx0, rx1, tx0, tx1, n_rays, max_depth, clear_src, recv_m,
-            miss, recv_key, tx_first, keys, nk)
+            miss, recv_key, tx_first, keys, nk, False)
     for i in range(g):
         for j in range(g):
             acc = 0.0
@@ -381,15 +412,25 @@ def sbr_layers_of_clouds(clouds, sums, box, tx, rx, g: int, names) -> dict:
     """``sbr_layers`` of the masked points of ``clouds`` ((x, y, mask, z) float64 columns, as
     ``specular.link_layers`` takes them), with the surface sums that ``link_layers`` already made:
     no points are gathered, and the same floats come out as from the gathered float32 points."""
-    from somv2v.scar.specular import stats_from_sums
     box = np.asarray(box, np.float32).astype(np.float64)
     if not AVAILABLE:
         warm_up()
     top, bottom = np.full(g * g, -np.inf), np.full(g * g, np.inf)
     for x, y, m, z in clouds:
         _heights(x, y, z, m, True, box, g, top, bottom)
-    return _layers(stats_from_sums(*sums), top, bottom, box, np.asarray(tx, np.float32), np.asarray(rx, np.float32),
+    return _layers(surface_cells(*sums), top, bottom, box, np.asarray(tx, np.float32), np.asarray(rx, np.float32),
                    g, names)
+
+
+def surface_cells(n, sx, sy, sxx, syy, sxy):
+    """``specular.stats_from_sums`` on the cells with ``MIN_POINTS`` points, NaN on the others: the launch
+    and the refinement read only those (issue 13: on the wide grid, 6 % of its 25,600 cells). The same
+    numpy arithmetic on the same cells, so the same floats where they are read."""
+    from somv2v.scar.specular import stats_from_sums
+    k = np.flatnonzero(n >= MIN_POINTS)
+    mx, my, theta = np.full(n.shape, np.nan), np.full(n.shape, np.nan), np.full(n.shape, np.nan)
+    _, mx[k], my[k], theta[k] = stats_from_sums(n[k], sx[k], sy[k], sxx[k], syy[k], sxy[k])
+    return n, mx, my, theta
 
 
 def solid_heights(top, bottom, tx, rx):
@@ -442,16 +483,72 @@ def wide_box(box, g: int, margin: float = WIDE_MARGIN):
     return np.array([box[0] - m * cw, box[1] - m * ch, box[2] + m * cw, box[3] + m * ch]), m
 
 
-def sbr_wide_layer(around, box, tx, rx, g: int) -> np.ndarray:
-    """``sbr_wide`` [g, g] float64: ``sbr_image`` from a launch over the link's two whole (height-filtered)
-    clouds in ``wide_box``, cropped to the box.
+def _wide_sums(pts, bw, g, n, sx, sy, sxx, syy, sxy, top, bottom):
+    """One pass over a whole cloud ``pts`` [M, 3] for the ``sbr_wide`` launch grid ``bw``: each point rounded
+    to float32 (as the point store keeps them), kept when inside ``bw``, then ``specular._surface_sums``'
+    count and sums and ``_heights``' top and bottom, by their rules and in point order, so the floats are
+    those of the gathered points (issue 13: one pass instead of a mask, a gather, a cast and two passes)."""
+    kx = g / (bw[2] - bw[0])
+    ky = g / (bw[3] - bw[1])
+    for i in range(pts.shape[0]):
+        x = np.float64(np.float32(pts[i, 0]))
+        y = np.float64(np.float32(pts[i, 1]))
+        if not (x >= bw[0] and x <= bw[2] and y >= bw[1] and y <= bw[3]):
+            continue
+        z = np.float64(np.float32(pts[i, 2]))
+        ux = (x - bw[0]) * kx
+        uy = (y - bw[1]) * ky
+        if ux >= 0 and ux <= g and uy >= 0 and uy <= g:
+            c = min(int(ux), g - 1) * g + min(int(uy), g - 1)
+            n[c] += 1.0
+            sx[c] += x
+            sy[c] += y
+            sxx[c] += x * x
+            syy[c] += y * y
+            sxy[c] += x * y
+            if z > top[c]:
+                top[c] = z
+            if z < bottom[c]:
+                bottom[c] = z
+
+
+def sbr_wide_layers(around, box, tx, rx, g: int, names=("sbr_wide",)) -> dict:
+    """``sbr_wide`` and/or ``sbr_wide_rays`` ({name: [g, g] float64}) from one launch over the link's two
+    whole (height-filtered) clouds in ``wide_box``, cropped to the box: ``sbr_wide`` is its ``sbr_image``,
+    ``sbr_wide_rays`` its ``sbr`` (the miss-distance score the launch makes on the way, at no extra cost).
 
     Why: the features keep only the points inside the VR ellipse, and the label keeps the scatterers
     inside it, but a path with one vertex inside may have its others outside. On 200 held-out validation
     links (high VTD) 14 % of the label's non-zero cells held only such paths, and those were 39 % of the
     cells ``sbr_image`` scores 0: the VR's launch cannot find a path whose other wall it has no points of.
     ``around``: the two clouds ([M, 3] each, world frame; rounded to float32 here, as the point store
-    keeps them, so the live and the offline layers are equal)."""
+    keeps them, so the live and the offline layers are equal). The points are read in place by one
+    compiled pass per cloud (``_wide_sums``): equal, bit for bit, to ``sbr_wide_layer_gathered``."""
+    box = np.asarray(box, np.float32).astype(np.float64)
+    bw, m = wide_box(box, g)
+    big = g + 2 * m
+    if not AVAILABLE:
+        warm_up()
+    sums = np.zeros((6, big * big))
+    top, bottom = np.full(big * big, -np.inf), np.full(big * big, np.inf)
+    for c in around:
+        c = np.asarray(c)
+        if c.dtype not in (np.float32, np.float64):
+            c = c.astype(np.float64)
+        _wide_sums(np.ascontiguousarray(c.reshape(-1, 3)), bw, big, *sums, top, bottom)
+    tx, rx = (np.asarray(q, np.float32).astype(np.float64) for q in (tx, rx))
+    got = _layers(surface_cells(*sums), top, bottom, bw, tx, rx, big, tuple(WIDE_LAYERS[x] for x in names))
+    return {x: got[WIDE_LAYERS[x]][m:m + g, m:m + g] for x in names}
+
+
+def sbr_wide_layer(around, box, tx, rx, g: int) -> np.ndarray:
+    """The ``sbr_wide`` layer [g, g] float64 alone (``sbr_wide_layers``)."""
+    return sbr_wide_layers(around, box, tx, rx, g)["sbr_wide"]
+
+
+def sbr_wide_layer_gathered(around, box, tx, rx, g: int) -> np.ndarray:
+    """``sbr_wide_layer`` by the path before ``_wide_sums`` (mask, gather, cast, ``sbr_layers``): the
+    reference its test compares with, and the benchmark's "before"."""
     box = np.asarray(box, np.float32).astype(np.float64)
     bw, m = wide_box(box, g)
     pts = []
@@ -475,21 +572,27 @@ def warm_up(background: bool = False, after=None) -> bool:
 
 
 def _build(jit) -> None:
-    global AVAILABLE, _launch, _heights, _refine, _sbr_grid
-    k, mh = jit(_launch), jit(_heights)
+    global AVAILABLE, _launch, _heights, _refine, _sbr_grid, _wide_sums, _reflectors
+    k, mh, ws = jit(_launch), jit(_heights), jit(_wide_sums)
     z = np.zeros((4, 4))
     box = np.array([0.0, 0.0, 4.0, 4.0])
     keys = np.zeros(8, np.int64)
     zb = np.zeros((4, 4), np.bool_)
-    k(zb, z, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 8, 3, 2.5, 3.0, np.full((3, 4, 4), np.inf), 3.0, False,
-      keys, np.zeros(1, np.int64))
+    for full in (False, True):
+        k(zb, z, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 8, 3, 2.5, 3.0, np.full((3, 4, 4), np.inf), 3.0, False,
+          keys, np.zeros(1, np.int64), full)
+    rfl = jit(_reflectors)
+    rfl(z, z, 1.0, z, 3.0)
     for to32 in (False, True):
         mh(np.array([1.0]), np.array([1.0]), np.array([1.0]), np.ones(1, np.bool_), to32, box, 4, np.full(16, -np.inf),
            np.full(16, np.inf))
+    for dt in (np.float32, np.float64):  # the point store's float32 clouds and the live node's float64 ones
+        ws(np.ones((1, 3), dt), box, 4, *np.zeros((6, 16)), np.full(16, -np.inf), np.full(16, np.inf))
+    _wide_sums = ws
     rf = jit(_refine)
     for need in (np.zeros((0, 0), np.bool_), zb):
         rf(zb, z, z, z, box, 0.5, 0.5, 3.5, 3.5, keys[:0], 0.17, 0.5, 3.0, need, np.zeros((4, 4)))
-    _launch, _heights, _refine = k, mh, rf  # before jit(_sbr_grid): it binds the compiled ones
+    _launch, _heights, _refine, _reflectors = k, mh, rf, rfl  # before jit(_sbr_grid): it binds the compiled ones
     sg = jit(_sbr_grid)
     for img, need in ((np.zeros((0, 0)), np.zeros((0, 0), np.bool_)), (np.zeros((4, 4)), np.zeros((0, 0), np.bool_)),
                       (np.zeros((4, 4)), zb)):

@@ -1,0 +1,156 @@
+"""Benchmark: the cost of the ray layers' launch and of ``sbr_wide``'s inputs, before and after issue 13's cuts.
+
+    .venv/bin/python benchmarks/bench_wide_layer.py [--snapshots 1 400 1200] [--repeats 7] [--json F]
+
+On real simulated LiDAR frames of the shipped crossroad (high VTD, the 9 unordered pairs of its 18
+links, the live node's clouds), one thread, interleaved repeat by repeat so that background load hits
+all alike; medians of the per-frame sums (ms per frame of 9 pairs) and their ratios:
+
+- ``sbr_wide`` inputs: the whole clouds masked, gathered and cast, then the heights and the surface
+  statistics of every cell (``raylaunch.sbr_wide_layer_gathered``'s path) against one compiled pass per
+  cloud (``_wide_sums``) and the statistics of the cells the launch reads (``surface_cells``);
+- the launches from Tx and from Rx on the VR's grid (the default model's ``sbr``) and on the wide grid,
+  with the whole march of the last segment (``full_march``) against the march stopped past the receiver;
+- the whole ``sbr_wide`` layer by each path (the gathered one uses the cut launch too).
+
+The outputs are checked equal (bit for bit) before anything is timed.
+"""
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+
+def frames(snapshots):
+    """([(scans, clouds) per snapshot], config, the shipped launch's unordered link pairs)."""
+    from nodes.lidar_sim import Sim, to_msg
+    from nodes.scar import select_links
+    from somv2v.scar.features import FeatureConfig, VehicleCloud
+    sim, cfg = Sim(vtd="high"), FeatureConfig()
+    out = []
+    for snap in snapshots:
+        scans = {s.vehicle: to_msg(s, 0) for s in sim.scans(snap)}
+        out.append((scans, {v: VehicleCloud.from_scan(s.points, s.pose, cfg) for v, s in scans.items()}))
+    return out, cfg, sorted({tuple(sorted((t, r))) for _, t, r in select_links(sim.scenario, "all")})
+
+
+def launch_inputs(pts, box, g, ta, tb):
+    from somv2v.scar import raylaunch as rl
+    from somv2v.scar.specular import MIN_POINTS, surface_stats
+    pts = np.asarray(pts, np.float32).astype(np.float64)
+    box = np.asarray(box, np.float64)
+    top, bottom = np.full(g * g, -np.inf), np.full(g * g, np.inf)
+    rl._heights(*(np.ascontiguousarray(pts[:, k]) for k in range(3)), np.ones(len(pts), np.bool_), False, box, g,
+                top, bottom)
+    n, mx, my, th = (np.ascontiguousarray(np.asarray(x, np.float64).reshape(g, g)) for x in surface_stats(pts, box, g))
+    solid, lo = rl.solid_heights(top, bottom, ta, tb)
+    refl, nxs, nys = rl._reflectors(n, np.ascontiguousarray(solid.reshape(g, g)), lo, th, float(MIN_POINTS))
+    return refl, nxs, nys, mx, my, box, g
+
+
+def launches(inp, ta, tb, full):
+    from somv2v.scar import raylaunch as rl
+    refl, nxs, nys, mx, my, box, g = inp
+    res = []
+    for s, e in ((ta, tb), (tb, ta)):
+        miss = np.full((rl.SBR_DEPTH, g, g), np.inf)
+        keys, nk = np.zeros(rl.SBR_RAYS * rl.SBR_DEPTH, np.int64), np.zeros(1, np.int64)
+        rl._launch(refl, nxs, nys, mx, my, box, s[0], s[1], e[0], e[1], rl.SBR_RAYS, rl.SBR_DEPTH,
+                   rl.SBR_SOURCE_CLEAR_M, rl.SBR_RECEPTION_M, miss, rl.IMAGE_RECEPTION_M, False, keys, nk, full)
+        res.append((miss, keys[:nk[0]].copy()))
+    return res
+
+
+def wide_inputs_gathered(around, bw, big):
+    from somv2v.scar import raylaunch as rl
+    from somv2v.scar.specular import surface_stats
+    pts = []
+    for c in around:
+        c = np.asarray(c, np.float32).reshape(-1, 3)
+        pts.append(c[(c[:, 0] >= bw[0]) & (c[:, 0] <= bw[2]) & (c[:, 1] >= bw[1]) & (c[:, 1] <= bw[3])])
+    p = np.concatenate(pts).astype(np.float64)
+    top, bottom = np.full(big * big, -np.inf), np.full(big * big, np.inf)
+    rl._heights(*(np.ascontiguousarray(p[:, k]) for k in range(3)), np.ones(len(p), np.bool_), False, bw, big,
+                top, bottom)
+    return surface_stats(p, bw, big), top, bottom
+
+
+def wide_inputs_in_place(around, bw, big):
+    from somv2v.scar import raylaunch as rl
+    sums = np.zeros((6, big * big))
+    top, bottom = np.full(big * big, -np.inf), np.full(big * big, np.inf)
+    for c in around:
+        rl._wide_sums(np.ascontiguousarray(c), bw, big, *sums, top, bottom)
+    return rl.surface_cells(*sums), top, bottom
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--snapshots", type=int, nargs="+", default=[1, 400, 1200])
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    from somv2v.scar import raylaunch as rl
+    from somv2v.scar.features import link_features
+    if not rl.warm_up():
+        raise SystemExit("bench_wide_layer: this benchmark needs numba (the compiled launch)")
+    print("load average at the start (1/5/15 min):", " ".join(f"{x:.2f}" for x in os.getloadavg()))
+    fr, cfg, link_pairs = frames(args.snapshots)
+    g = cfg.grid
+    pairs = []
+    for scans, clouds in fr:
+        for a, b in link_pairs:
+            ta, tb = scans[a].pose[:3], scans[b].pose[:3]
+            f = link_features(clouds[a], clouds[b], ta, tb, cfg, ())
+            bw, m = rl.wide_box(np.asarray(f.box, np.float32).astype(np.float64), g)
+            around = (clouds[a].points, clouds[b].points)
+            pairs.append(dict(ta=ta, tb=tb, box=f.box, around=around, bw=bw, big=g + 2 * m,
+                              vr=launch_inputs(f.valid_points, f.box, g, ta, tb),
+                              wide=launch_inputs(np.concatenate(around), bw, g + 2 * m, ta, tb)))
+    # equal outputs first
+    for p in pairs:
+        for k in ("vr", "wide"):
+            for (m0, k0), (m1, k1) in zip(launches(p[k], p["ta"], p["tb"], True), launches(p[k], p["ta"], p["tb"], False)):
+                assert np.array_equal(m0, m1) and np.array_equal(k0, k1)
+        x, y = wide_inputs_gathered(p["around"], p["bw"], p["big"]), wide_inputs_in_place(p["around"], p["bw"], p["big"])
+        read = x[0][0] >= rl.MIN_POINTS   # the cells the launch reads (surface_cells leaves the others NaN)
+        for u, v in zip((*x[0], x[1], x[2]), (*y[0], y[1], y[2])):
+            assert np.array_equal(u[read], v[read])
+        assert np.array_equal(rl.sbr_wide_layer(p["around"], p["box"], p["ta"], p["tb"], g),
+                              rl.sbr_wide_layer_gathered(p["around"], p["box"], p["ta"], p["tb"], g))
+    cases = {
+        "sbr_wide inputs: gathered": lambda p: wide_inputs_gathered(p["around"], p["bw"], p["big"]),
+        "sbr_wide inputs: in place": lambda p: wide_inputs_in_place(p["around"], p["bw"], p["big"]),
+        "VR launches: whole march": lambda p: launches(p["vr"], p["ta"], p["tb"], True),
+        "VR launches: stopped past Rx": lambda p: launches(p["vr"], p["ta"], p["tb"], False),
+        "wide launches: whole march": lambda p: launches(p["wide"], p["ta"], p["tb"], True),
+        "wide launches: stopped past Rx": lambda p: launches(p["wide"], p["ta"], p["tb"], False),
+        "sbr_wide layer: gathered path": lambda p: rl.sbr_wide_layer_gathered(p["around"], p["box"], p["ta"], p["tb"], g),
+        "sbr_wide layer: in place": lambda p: rl.sbr_wide_layer(p["around"], p["box"], p["ta"], p["tb"], g),
+    }
+    times = {k: [] for k in cases}
+    n_frames = len(fr)
+    for _ in range(args.repeats):
+        for k, fn in cases.items():
+            t0 = time.perf_counter()
+            for p in pairs:
+                fn(p)
+            times[k].append((time.perf_counter() - t0) * 1e3 / n_frames)
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    print(f"{len(pairs)} pairs on {n_frames} frames (snapshots {args.snapshots}), 1 thread, median of {args.repeats}, "
+          f"ms per frame of {len(link_pairs)} pairs; outputs equal bit for bit")
+    names = list(cases)
+    for before, after in zip(names[::2], names[1::2]):
+        print(f"  {before:34s} {med[before]:7.2f}   {after.split(': ')[1]:18s} {med[after]:7.2f}   "
+              f"ratio {med[before] / med[after]:.2f}")
+    print("load average at the end (1/5/15 min):", " ".join(f"{x:.2f}" for x in os.getloadavg()))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"ms_per_frame": med, "runs": times, "snapshots": args.snapshots, "repeats": args.repeats}, fh,
+                      indent=1)
+
+
+if __name__ == "__main__":
+    main()
