@@ -1,6 +1,6 @@
 """Benchmark: the cost of the ray layers' launch and of ``sbr_wide``'s inputs, before and after issue 13's cuts.
 
-    .venv/bin/python benchmarks/bench_wide_layer.py [--snapshots 1 400 1200] [--repeats 7] [--json F]
+    .venv/bin/python benchmarks/bench_wide_layer.py [--snapshots 1 400 1200] [--repeats 7] [--json F] [--sweep]
 
 On real simulated LiDAR frames of the shipped crossroad (high VTD, the 9 unordered pairs of its 18
 links, the live node's clouds), one thread, interleaved repeat by repeat so that background load hits
@@ -14,6 +14,10 @@ all alike; medians of the per-frame sums (ms per frame of 9 pairs) and their rat
 - the whole ``sbr_wide`` layer by each path (the gathered one uses the cut launch too).
 
 The outputs are checked equal (bit for bit) before anything is timed.
+
+``--sweep``: instead, what the wide launches cost (both antennas, the cut march) with 1440 or 720 rays
+over a margin of half or a quarter of the box (``raylaunch.wide_box``), on the same pairs: what a
+cheaper wide layer would save (``sbr_wide_fast`` is 720 rays over a quarter).
 """
 import argparse
 import json
@@ -50,14 +54,15 @@ def launch_inputs(pts, box, g, ta, tb):
     return refl, nxs, nys, mx, my, box, g
 
 
-def launches(inp, ta, tb, full):
+def launches(inp, ta, tb, full, n_rays=None):
     from somv2v.scar import raylaunch as rl
     refl, nxs, nys, mx, my, box, g = inp
+    n_rays = n_rays or rl.SBR_RAYS
     res = []
     for s, e in ((ta, tb), (tb, ta)):
         miss = np.full((rl.SBR_DEPTH, g, g), np.inf)
-        keys, nk = np.zeros(rl.SBR_RAYS * rl.SBR_DEPTH, np.int64), np.zeros(1, np.int64)
-        rl._launch(refl, nxs, nys, mx, my, box, s[0], s[1], e[0], e[1], rl.SBR_RAYS, rl.SBR_DEPTH,
+        keys, nk = np.zeros(n_rays * rl.SBR_DEPTH, np.int64), np.zeros(1, np.int64)
+        rl._launch(refl, nxs, nys, mx, my, box, s[0], s[1], e[0], e[1], n_rays, rl.SBR_DEPTH,
                    rl.SBR_SOURCE_CLEAR_M, rl.SBR_RECEPTION_M, miss, rl.IMAGE_RECEPTION_M, False, keys, nk, full)
         res.append((miss, keys[:nk[0]].copy()))
     return res
@@ -91,6 +96,7 @@ def main():
     ap.add_argument("--snapshots", type=int, nargs="+", default=[1, 400, 1200])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--sweep", action="store_true", help="the wide launches' cost by ray count and margin")
     args = ap.parse_args()
     from somv2v.scar import raylaunch as rl
     from somv2v.scar.features import link_features
@@ -109,6 +115,8 @@ def main():
             pairs.append(dict(ta=ta, tb=tb, box=f.box, around=around, bw=bw, big=g + 2 * m,
                               vr=launch_inputs(f.valid_points, f.box, g, ta, tb),
                               wide=launch_inputs(np.concatenate(around), bw, g + 2 * m, ta, tb)))
+    if args.sweep:
+        return sweep(pairs, cfg, len(fr), len(link_pairs), args)
     # equal outputs first
     for p in pairs:
         for k in ("vr", "wide"):
@@ -150,6 +158,33 @@ def main():
         with open(args.json, "w") as fh:
             json.dump({"ms_per_frame": med, "runs": times, "snapshots": args.snapshots, "repeats": args.repeats}, fh,
                       indent=1)
+
+
+def sweep(pairs, cfg, n_frames, n_pairs, args):
+    from somv2v.scar import raylaunch as rl
+    g = cfg.grid
+    grids = {}
+    for p in pairs:
+        for margin in (0.5, 0.25):
+            bw, m = rl.wide_box(np.asarray(p["box"], np.float32).astype(np.float64), g, margin)
+            grids.setdefault(margin, []).append((p, launch_inputs(np.concatenate(p["around"]), bw, g + 2 * m, p["ta"],
+                                                                  p["tb"])))
+    cases = [(m, r) for m in (0.5, 0.25) for r in (rl.SBR_RAYS, rl.SBR_RAYS // 2)]
+    times = {c: [] for c in cases}
+    for _ in range(args.repeats):
+        for margin, rays in cases:
+            t0 = time.perf_counter()
+            for p, inp in grids[margin]:
+                launches(inp, p["ta"], p["tb"], False, rays)
+            times[(margin, rays)].append((time.perf_counter() - t0) * 1e3 / n_frames)
+    print(f"wide launches (both antennas), {n_pairs} pairs a frame on {n_frames} frames, 1 thread, median of "
+          f"{args.repeats}, ms per frame")
+    for (margin, rays), v in times.items():
+        print(f"  margin {margin:4.2f} of the box, {rays:5d} rays   {np.median(v):7.2f}")
+    print("load average at the end (1/5/15 min):", " ".join(f"{x:.2f}" for x in os.getloadavg()))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({f"margin {m} rays {r}": float(np.median(v)) for (m, r), v in times.items()}, fh, indent=1)
 
 
 if __name__ == "__main__":

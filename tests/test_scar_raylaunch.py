@@ -298,6 +298,22 @@ def test_wide_rays_layer_is_the_wide_launchs_sbr_and_comes_with_sbr_wide():
     assert score_near(alone, 0, 8, r=0.8) > 0 and score_near(vr_only, 0, 8, r=0.8) == 0
 
 
+def test_fast_wide_layer_finds_the_far_walls_path_with_half_the_rays_and_is_reciprocal():
+    """sbr_wide_fast: half the rays over half the margin; the path through the wall outside the box (within
+    a quarter of the box past its side) is still found, A->B equals B->A, and asked together with the
+    full-margin layers it comes from its own launch (the same as asked alone)."""
+    from somv2v.scar.features import FEATURE_LAYERS, POINT_LAYERS, AROUND_LAYERS
+    assert "sbr_wide_fast" in FEATURE_LAYERS and "sbr_wide_fast" in POINT_LAYERS and "sbr_wide_fast" in AROUND_LAYERS
+    clouds = (wall(0, 0, 0, 40, seed=2), floor_wall())
+    fast = raylaunch.sbr_wide_layers(clouds, BOX, TX, RX, G, ("sbr_wide_fast",))["sbr_wide_fast"]
+    assert score_near(fast, 0, 8, r=0.8) >= 1
+    np.testing.assert_array_equal(
+        raylaunch.sbr_wide_layers(clouds[::-1], BOX, RX, TX, G, ("sbr_wide_fast",))["sbr_wide_fast"], fast)
+    mixed = raylaunch.sbr_wide_layers(clouds, BOX, TX, RX, G, ("sbr_wide", "sbr_wide_fast"))
+    np.testing.assert_array_equal(mixed["sbr_wide_fast"], fast)
+    np.testing.assert_array_equal(mixed["sbr_wide"], raylaunch.sbr_wide_layer(clouds, BOX, TX, RX, G))
+
+
 def test_wide_box_keeps_the_cells_and_centres_the_box():
     bw, m = raylaunch.wide_box(np.array([0.0, 10.0, 80.0, 50.0]), 80)
     assert m == 40

@@ -88,7 +88,10 @@ IMAGE_OWN_CELL_BONUS = 3.0  # a path whose every vertex passes on its own cell c
 LOW_TOP_M = 0.5             # sbr_low: a cell whose points reach this high (m) reflects too (car bodies, low walls)
 RAY_LAYERS = ("sbr", "sbr_image", "sbr_low")  # the layers of the VR's points (one launch gives the first two)
 WIDE_MARGIN = 0.5           # sbr_wide: the launch grid reaches this share of the box past each of its sides
-WIDE_LAYERS = {"sbr_wide": "sbr_image", "sbr_wide_rays": "sbr"}  # the wide launch's layers: what each is of it
+# the wide launches' layers: (share of the box added past each side, rays per source, which layer of the launch)
+WIDE_LAYERS = {"sbr_wide": (WIDE_MARGIN, SBR_RAYS, "sbr_image"), "sbr_wide_rays": (WIDE_MARGIN, SBR_RAYS, "sbr"),
+               # issue 13: half the rays over half the margin, 2.4x cheaper to launch (benchmarks/bench_wide_layer.py)
+               "sbr_wide_fast": (0.25, SBR_RAYS // 2, "sbr_image")}
 KEY_BITS = 16               # bits per vertex cell in a sequence key (grids up to 255 x 255, 3 vertices)
 
 AVAILABLE = False
@@ -441,14 +444,14 @@ def solid_heights(top, bottom, tx, rx):
     return np.where(bottom <= max(float(tx[2]), float(rx[2])) + SBR_BAND_TOP_M, top, -np.inf), lo
 
 
-def _layers(surface, top, bottom, box, tx, rx, g, names) -> dict:
+def _layers(surface, top, bottom, box, tx, rx, g, names, n_rays=SBR_RAYS) -> dict:
     """Everything after the surface statistics and heights: compiled, without the GIL. One launch
     gives ``sbr`` and ``sbr_image``; ``sbr_low`` takes a second one, in which the low cells reflect."""
     n, mx, my, theta = surface
     solid, lo = solid_heights(top, bottom, tx, rx)
     c = lambda a: np.ascontiguousarray(np.asarray(a, np.float64).reshape(g, g))  # noqa: E731
     n, mx, my, theta, solid = c(n), c(mx), c(my), c(theta), solid.reshape(g, g)
-    geo = (box, float(tx[0]), float(tx[1]), float(rx[0]), float(rx[1]), SBR_RAYS, SBR_DEPTH, float(MIN_POINTS),
+    geo = (box, float(tx[0]), float(tx[1]), float(rx[0]), float(rx[1]), int(n_rays), SBR_DEPTH, float(MIN_POINTS),
            SBR_SOURCE_CLEAR_M, SBR_RECEPTION_M, SBR_MISS_M)
     tol = (IMAGE_RECEPTION_M, IMAGE_ANGLE_SIN, IMAGE_LINE_CELLS, IMAGE_OWN_CELL_BONUS)
     out = {}
@@ -513,9 +516,11 @@ def _wide_sums(pts, bw, g, n, sx, sy, sxx, syy, sxy, top, bottom):
 
 
 def sbr_wide_layers(around, box, tx, rx, g: int, names=("sbr_wide",)) -> dict:
-    """``sbr_wide`` and/or ``sbr_wide_rays`` ({name: [g, g] float64}) from one launch over the link's two
-    whole (height-filtered) clouds in ``wide_box``, cropped to the box: ``sbr_wide`` is its ``sbr_image``,
-    ``sbr_wide_rays`` its ``sbr`` (the miss-distance score the launch makes on the way, at no extra cost).
+    """The wide layers of ``names`` ({name: [g, g] float64}), each from a launch over the link's two whole
+    (height-filtered) clouds in ``wide_box``, cropped to the box: ``sbr_wide`` is its ``sbr_image``,
+    ``sbr_wide_rays`` its ``sbr`` (the miss-distance score the launch makes on the way, at no extra cost),
+    ``sbr_wide_fast`` the ``sbr_image`` of a launch with half the rays over half the margin. Layers of
+    the same launch settings (``WIDE_LAYERS``) share one launch.
 
     Why: the features keep only the points inside the VR ellipse, and the label keeps the scatterers
     inside it, but a path with one vertex inside may have its others outside. On 200 held-out validation
@@ -525,20 +530,25 @@ def sbr_wide_layers(around, box, tx, rx, g: int, names=("sbr_wide",)) -> dict:
     keeps them, so the live and the offline layers are equal). The points are read in place by one
     compiled pass per cloud (``_wide_sums``): equal, bit for bit, to ``sbr_wide_layer_gathered``."""
     box = np.asarray(box, np.float32).astype(np.float64)
-    bw, m = wide_box(box, g)
-    big = g + 2 * m
     if not AVAILABLE:
         warm_up()
-    sums = np.zeros((6, big * big))
-    top, bottom = np.full(big * big, -np.inf), np.full(big * big, np.inf)
-    for c in around:
-        c = np.asarray(c)
-        if c.dtype not in (np.float32, np.float64):
-            c = c.astype(np.float64)
-        _wide_sums(np.ascontiguousarray(c.reshape(-1, 3)), bw, big, *sums, top, bottom)
     tx, rx = (np.asarray(q, np.float32).astype(np.float64) for q in (tx, rx))
-    got = _layers(surface_cells(*sums), top, bottom, bw, tx, rx, big, tuple(WIDE_LAYERS[x] for x in names))
-    return {x: got[WIDE_LAYERS[x]][m:m + g, m:m + g] for x in names}
+    out = {}
+    for margin, n_rays in dict.fromkeys(WIDE_LAYERS[x][:2] for x in names):
+        mine = [x for x in names if WIDE_LAYERS[x][:2] == (margin, n_rays)]
+        bw, m = wide_box(box, g, margin)
+        big = g + 2 * m
+        sums = np.zeros((6, big * big))
+        top, bottom = np.full(big * big, -np.inf), np.full(big * big, np.inf)
+        for c in around:
+            c = np.asarray(c)
+            if c.dtype not in (np.float32, np.float64):
+                c = c.astype(np.float64)
+            _wide_sums(np.ascontiguousarray(c.reshape(-1, 3)), bw, big, *sums, top, bottom)
+        got = _layers(surface_cells(*sums), top, bottom, bw, tx, rx, big, tuple(WIDE_LAYERS[x][2] for x in mine),
+                      n_rays)
+        out.update({x: got[WIDE_LAYERS[x][2]][m:m + g, m:m + g] for x in mine})
+    return {x: out[x] for x in names}
 
 
 def sbr_wide_layer(around, box, tx, rx, g: int) -> np.ndarray:
