@@ -323,13 +323,16 @@ def test_the_launch_stopped_past_the_receiver_equals_the_whole_march(sim, snapsh
 
 
 def test_the_shipped_wide_model_runs_in_the_node_pipeline(sim):
-    """somv2v/data/scar_wide.onnx (the sbr_wide model shipped beside the default) on a real frame of all 18 links:
+    """somv2v/data/scar_wide.onnx (the sbr_wide model shipped beside the default, since the seventh session
+    without the VR's launch) on a real frame of all 18 links:
     the node computes its layers (the whole clouds included) and predicts finite densities, some non-zero."""
     from nodes.scar_model import SHIPPED as DEFAULT
     from somv2v.scar.infer import ScarModel
     path = DEFAULT.parent / "scar_wide.onnx"
     model = ScarModel.load(str(path))
     assert "sbr_wide" in model.layers and "sbr_image" not in model.layers
+    from somv2v.scar.raylaunch import RAY_LAYERS
+    assert not set(model.layers) & set(RAY_LAYERS)   # one launch, the wide one: no VR launch beside it
     scans, _, _ = frame(sim, 400)
     out = FramePipeline(select_links(sim.scenario, "all"), model, threads=2).run(scans, 1)
     dens = np.stack([m.density for m in out])
