@@ -90,7 +90,7 @@ RAY_LAYERS = ("sbr", "sbr_image", "sbr_low")  # the layers of the VR's points (o
 WIDE_MARGIN = 0.5           # sbr_wide: the launch grid reaches this share of the box past each of its sides
 # the wide launches' layers: (share of the box added past each side, rays per source, which layer of the launch)
 WIDE_LAYERS = {"sbr_wide": (WIDE_MARGIN, SBR_RAYS, "sbr_image"), "sbr_wide_rays": (WIDE_MARGIN, SBR_RAYS, "sbr"),
-               # issue 13: half the rays over half the margin, 2.4x cheaper to launch (benchmarks/bench_wide_layer.py)
+               # issue 13: half the rays over half the margin, 2.2x cheaper to launch (bench_wide_layer.py --sweep)
                "sbr_wide_fast": (0.25, SBR_RAYS // 2, "sbr_image")}
 KEY_BITS = 16               # bits per vertex cell in a sequence key (grids up to 255 x 255, 3 vertices)
 
