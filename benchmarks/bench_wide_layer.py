@@ -40,46 +40,15 @@ def frames(snapshots):
     return out, cfg, sorted({tuple(sorted((t, r))) for _, t, r in select_links(sim.scenario, "all")})
 
 
-def launch_inputs(pts, box, g, ta, tb):
+def launches(inp, box, ta, tb, full, n_rays=None):
+    """Both launches of a pair (from Tx, from Rx): [(misses, keys)] (``raylaunch.launch``)."""
     from somv2v.scar import raylaunch as rl
-    from somv2v.scar.specular import MIN_POINTS, surface_stats
-    pts = np.asarray(pts, np.float32).astype(np.float64)
-    box = np.asarray(box, np.float64)
-    top, bottom = np.full(g * g, -np.inf), np.full(g * g, np.inf)
-    rl._heights(*(np.ascontiguousarray(pts[:, k]) for k in range(3)), np.ones(len(pts), np.bool_), False, box, g,
-                top, bottom)
-    n, mx, my, th = (np.ascontiguousarray(np.asarray(x, np.float64).reshape(g, g)) for x in surface_stats(pts, box, g))
-    solid, lo = rl.solid_heights(top, bottom, ta, tb)
-    refl, nxs, nys = rl._reflectors(n, np.ascontiguousarray(solid.reshape(g, g)), lo, th, float(MIN_POINTS))
-    return refl, nxs, nys, mx, my, box, g
-
-
-def launches(inp, ta, tb, full, n_rays=None):
-    from somv2v.scar import raylaunch as rl
-    refl, nxs, nys, mx, my, box, g = inp
-    n_rays = n_rays or rl.SBR_RAYS
-    res = []
-    for s, e in ((ta, tb), (tb, ta)):
-        miss = np.full((rl.SBR_DEPTH, g, g), np.inf)
-        keys, nk = np.zeros(n_rays * rl.SBR_DEPTH, np.int64), np.zeros(1, np.int64)
-        rl._launch(refl, nxs, nys, mx, my, box, s[0], s[1], e[0], e[1], n_rays, rl.SBR_DEPTH,
-                   rl.SBR_SOURCE_CLEAR_M, rl.SBR_RECEPTION_M, miss, rl.IMAGE_RECEPTION_M, False, keys, nk, full)
-        res.append((miss, keys[:nk[0]].copy()))
-    return res
+    return [rl.launch(inp, box, s, e, full_march=full, n_rays=n_rays or rl.SBR_RAYS) for s, e in ((ta, tb), (tb, ta))]
 
 
 def wide_inputs_gathered(around, bw, big):
     from somv2v.scar import raylaunch as rl
-    from somv2v.scar.specular import surface_stats
-    pts = []
-    for c in around:
-        c = np.asarray(c, np.float32).reshape(-1, 3)
-        pts.append(c[(c[:, 0] >= bw[0]) & (c[:, 0] <= bw[2]) & (c[:, 1] >= bw[1]) & (c[:, 1] <= bw[3])])
-    p = np.concatenate(pts).astype(np.float64)
-    top, bottom = np.full(big * big, -np.inf), np.full(big * big, np.inf)
-    rl._heights(*(np.ascontiguousarray(p[:, k]) for k in range(3)), np.ones(len(p), np.bool_), False, bw, big,
-                top, bottom)
-    return surface_stats(p, bw, big), top, bottom
+    return rl._point_surfaces(rl.gathered_wide_points(around, bw), bw, big)
 
 
 def wide_inputs_in_place(around, bw, big):
@@ -113,14 +82,15 @@ def main():
             bw, m = rl.wide_box(np.asarray(f.box, np.float32).astype(np.float64), g)
             around = (clouds[a].points, clouds[b].points)
             pairs.append(dict(ta=ta, tb=tb, box=f.box, around=around, bw=bw, big=g + 2 * m,
-                              vr=launch_inputs(f.valid_points, f.box, g, ta, tb),
-                              wide=launch_inputs(np.concatenate(around), bw, g + 2 * m, ta, tb)))
+                              vr=rl.launch_inputs(f.valid_points, f.box, ta, tb, g),
+                              wide=rl.launch_inputs(np.concatenate(around), bw, ta, tb, g + 2 * m)))
     if args.sweep:
         return sweep(pairs, cfg, len(fr), len(link_pairs), args)
     # equal outputs first
     for p in pairs:
-        for k in ("vr", "wide"):
-            for (m0, k0), (m1, k1) in zip(launches(p[k], p["ta"], p["tb"], True), launches(p[k], p["ta"], p["tb"], False)):
+        for k, box in (("vr", p["box"]), ("wide", p["bw"])):
+            for (m0, k0), (m1, k1) in zip(launches(p[k], box, p["ta"], p["tb"], True),
+                                          launches(p[k], box, p["ta"], p["tb"], False)):
                 assert np.array_equal(m0, m1) and np.array_equal(k0, k1)
         x, y = wide_inputs_gathered(p["around"], p["bw"], p["big"]), wide_inputs_in_place(p["around"], p["bw"], p["big"])
         read = x[0][0] >= rl.MIN_POINTS   # the cells the launch reads (surface_cells leaves the others NaN)
@@ -131,10 +101,10 @@ def main():
     cases = {
         "sbr_wide inputs: gathered": lambda p: wide_inputs_gathered(p["around"], p["bw"], p["big"]),
         "sbr_wide inputs: in place": lambda p: wide_inputs_in_place(p["around"], p["bw"], p["big"]),
-        "VR launches: whole march": lambda p: launches(p["vr"], p["ta"], p["tb"], True),
-        "VR launches: stopped past Rx": lambda p: launches(p["vr"], p["ta"], p["tb"], False),
-        "wide launches: whole march": lambda p: launches(p["wide"], p["ta"], p["tb"], True),
-        "wide launches: stopped past Rx": lambda p: launches(p["wide"], p["ta"], p["tb"], False),
+        "VR launches: whole march": lambda p: launches(p["vr"], p["box"], p["ta"], p["tb"], True),
+        "VR launches: stopped past Rx": lambda p: launches(p["vr"], p["box"], p["ta"], p["tb"], False),
+        "wide launches: whole march": lambda p: launches(p["wide"], p["bw"], p["ta"], p["tb"], True),
+        "wide launches: stopped past Rx": lambda p: launches(p["wide"], p["bw"], p["ta"], p["tb"], False),
         "sbr_wide layer: gathered path": lambda p: rl.sbr_wide_layer_gathered(p["around"], p["box"], p["ta"], p["tb"], g),
         "sbr_wide layer: in place": lambda p: rl.sbr_wide_layer(p["around"], p["box"], p["ta"], p["tb"], g),
     }
@@ -167,15 +137,15 @@ def sweep(pairs, cfg, n_frames, n_pairs, args):
     for p in pairs:
         for margin in (0.5, 0.25):
             bw, m = rl.wide_box(np.asarray(p["box"], np.float32).astype(np.float64), g, margin)
-            grids.setdefault(margin, []).append((p, launch_inputs(np.concatenate(p["around"]), bw, g + 2 * m, p["ta"],
-                                                                  p["tb"])))
+            grids.setdefault(margin, []).append((p, bw, rl.launch_inputs(np.concatenate(p["around"]), bw, p["ta"],
+                                                                         p["tb"], g + 2 * m)))
     cases = [(m, r) for m in (0.5, 0.25) for r in (rl.SBR_RAYS, rl.SBR_RAYS // 2)]
     times = {c: [] for c in cases}
     for _ in range(args.repeats):
         for margin, rays in cases:
             t0 = time.perf_counter()
-            for p, inp in grids[margin]:
-                launches(inp, p["ta"], p["tb"], False, rays)
+            for p, bw, inp in grids[margin]:
+                launches(inp, bw, p["ta"], p["tb"], False, rays)
             times[(margin, rays)].append((time.perf_counter() - t0) * 1e3 / n_frames)
     print(f"wide launches (both antennas), {n_pairs} pairs a frame on {n_frames} frames, 1 thread, median of "
           f"{args.repeats}, ms per frame")

@@ -52,13 +52,9 @@ def captured_sequences(refl, nxs, nys, mx, my, box, tx, rx, g):
     from somv2v.scar import raylaunch as rl
     seqs = set()
     for (s, e, rev) in ((tx, rx, False), (rx, tx, True)):
-        keys, nk = np.zeros(rl.SBR_RAYS * rl.SBR_DEPTH, np.int64), np.zeros(1, np.int64)
-        miss = np.full((rl.SBR_DEPTH, g, g), np.inf)
-        rl._launch(refl, nxs, nys, mx, my, box, float(s[0]), float(s[1]), float(e[0]), float(e[1]), rl.SBR_RAYS,
-                   rl.SBR_DEPTH, rl.SBR_SOURCE_CLEAR_M, rl.SBR_RECEPTION_M, miss, rl.IMAGE_RECEPTION_M, rev, keys, nk,
-                   False)
+        _, keys = rl.launch((refl, nxs, nys, mx, my), box, s, e, rev=rev)
         mask = (1 << rl.KEY_BITS) - 1
-        for key in keys[:nk[0]]:
+        for key in keys:
             cells, d = [], 0
             while d < 3 and (int(key) >> (rl.KEY_BITS * d)) & mask:
                 c = ((int(key) >> (rl.KEY_BITS * d)) & mask) - 1

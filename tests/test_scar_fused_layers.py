@@ -287,7 +287,6 @@ def test_the_launch_stopped_past_the_receiver_equals_the_whole_march(sim, snapsh
     on the VR's grid and on the wide one of every pair of a real frame, from Tx and from Rx, the
     per-depth misses and the captured sequence keys equal the whole march's bit for bit."""
     from somv2v.scar import raylaunch as rl
-    from somv2v.scar.specular import MIN_POINTS, surface_stats
     if not rl.warm_up():
         pytest.skip("numba is not installed")
     scans, clouds, cfg = frame(sim, snapshot)
@@ -298,24 +297,9 @@ def test_the_launch_stopped_past_the_receiver_equals_the_whole_march(sim, snapsh
         wide, m = rl.wide_box(f.box, cfg.grid)
         for box, g, pts in ((f.box, cfg.grid, f.valid_points),
                             (wide, cfg.grid + 2 * m, np.concatenate([clouds[a].points, clouds[b].points]))):
-            pts = np.asarray(pts, np.float32).astype(np.float64)
-            box = np.asarray(box, np.float64)
-            top, bottom = np.full(g * g, -np.inf), np.full(g * g, np.inf)
-            rl._heights(*(np.ascontiguousarray(pts[:, k]) for k in range(3)), np.ones(len(pts), np.bool_), False,
-                        box, g, top, bottom)
-            n, mx, my, th = (np.ascontiguousarray(np.asarray(x, np.float64).reshape(g, g))
-                             for x in surface_stats(pts, box, g))
-            solid, lo = rl.solid_heights(top, bottom, ta, tb)
-            refl, nxs, nys = rl._reflectors(n, np.ascontiguousarray(solid.reshape(g, g)), lo, th, float(MIN_POINTS))
+            inputs = rl.launch_inputs(pts, box, ta, tb, g)
             for s, e in ((ta, tb), (tb, ta)):
-                out = []
-                for full in (True, False):
-                    miss = np.full((rl.SBR_DEPTH, g, g), np.inf)
-                    keys, nk = np.zeros(rl.SBR_RAYS * rl.SBR_DEPTH, np.int64), np.zeros(1, np.int64)
-                    rl._launch(refl, nxs, nys, mx, my, box, s[0], s[1], e[0], e[1], rl.SBR_RAYS, rl.SBR_DEPTH,
-                               rl.SBR_SOURCE_CLEAR_M, rl.SBR_RECEPTION_M, miss, rl.IMAGE_RECEPTION_M, False, keys, nk,
-                               full)
-                    out.append((miss, keys[:nk[0]]))
+                out = [rl.launch(inputs, box, s, e, full_march=full) for full in (True, False)]
                 np.testing.assert_array_equal(out[0][0], out[1][0], err_msg=f"{a}-{b} misses, grid {g}")
                 np.testing.assert_array_equal(out[0][1], out[1][1], err_msg=f"{a}-{b} keys, grid {g}")
                 captured += int(np.isfinite(out[0][0][rl.SBR_DEPTH - 1]).sum())

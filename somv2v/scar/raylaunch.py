@@ -401,14 +401,41 @@ def _sbr_grid(n, hz, zthr, mx, my, theta, box, tx0, tx1, rx0, rx1, n_rays, max_d
 def sbr_layers(points, box, tx, rx, g: int, names=("sbr",)) -> dict:
     """The ``sbr`` and/or ``sbr_image`` layers ({name: [g, g] float64}) of one link from its valid
     points (float32 as the point store keeps them), from one launch."""
-    pts = np.asarray(points, np.float32).reshape(-1, 3).astype(np.float64)
     box = np.asarray(box, np.float64)
+    return _layers(*_point_surfaces(points, box, g), box, tx, rx, g, names)
+
+
+def _point_surfaces(points, box, g: int):
+    """(surface statistics, per-cell top, per-cell bottom) of ``points`` [M, 3] (through float32, as the
+    point store keeps them) on the g x g grid of ``box`` (float64)."""
+    pts = np.asarray(points, np.float32).reshape(-1, 3).astype(np.float64)
     if not AVAILABLE:
         warm_up()
     top, bottom = np.full(g * g, -np.inf), np.full(g * g, np.inf)
     _heights(np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]), np.ascontiguousarray(pts[:, 2]),
              np.ones(len(pts), np.bool_), False, box, g, top, bottom)
-    return _layers(surface_stats(pts, box, g), top, bottom, box, tx, rx, g, names)
+    return surface_stats(pts, box, g), top, bottom
+
+
+def launch_inputs(points, box, tx, rx, g: int) -> tuple:
+    """(refl, nxs, nys, mx, my) [g, g]: what ``_launch`` reads for the first launch over ``points`` in ``box``,
+    made as ``sbr_layers`` makes them; for the tests and benchmarks that call the launch directly (``launch``)."""
+    box = np.asarray(box, np.float64)
+    n, mx, my, theta, solid, lo = _launch_grids(*_point_surfaces(points, box, g), tx, rx, g)
+    return (*_reflectors(n, solid, lo, theta, float(MIN_POINTS)), mx, my)
+
+
+def launch(inputs, box, source, target, full_march: bool = False, rev: bool = False, n_rays: int = SBR_RAYS):
+    """(per-depth miss distances [SBR_DEPTH, g, g], captured sequence keys) of one launch from ``source`` to
+    ``target`` on ``launch_inputs``: ``_launch`` as ``_sbr_grid`` calls it (``full_march``: the whole last segment)."""
+    refl, nxs, nys, mx, my = inputs
+    g = refl.shape[0]
+    miss = np.full((SBR_DEPTH, g, g), np.inf)
+    keys, nk = np.zeros(n_rays * SBR_DEPTH, np.int64), np.zeros(1, np.int64)
+    _launch(refl, nxs, nys, mx, my, np.asarray(box, np.float64), float(source[0]), float(source[1]),
+            float(target[0]), float(target[1]), n_rays, SBR_DEPTH, SBR_SOURCE_CLEAR_M, SBR_RECEPTION_M, miss,
+            IMAGE_RECEPTION_M, rev, keys, nk, full_march)
+    return miss, keys[:nk[0]].copy()
 
 
 def sbr_layers_of_clouds(clouds, sums, box, tx, rx, g: int, names) -> dict:
@@ -444,13 +471,19 @@ def solid_heights(top, bottom, tx, rx):
     return np.where(bottom <= max(float(tx[2]), float(rx[2])) + SBR_BAND_TOP_M, top, -np.inf), lo
 
 
-def _layers(surface, top, bottom, box, tx, rx, g, names, n_rays=SBR_RAYS) -> dict:
-    """Everything after the surface statistics and heights: compiled, without the GIL. One launch
-    gives ``sbr`` and ``sbr_image``; ``sbr_low`` takes a second one, in which the low cells reflect."""
+def _launch_grids(surface, top, bottom, tx, rx, g):
+    """(n, mx, my, theta, solid, lo): the launch's per-cell inputs as contiguous [g, g] float64, and the
+    height a solid cell's top must reach (``solid_heights``)."""
     n, mx, my, theta = surface
     solid, lo = solid_heights(top, bottom, tx, rx)
     c = lambda a: np.ascontiguousarray(np.asarray(a, np.float64).reshape(g, g))  # noqa: E731
-    n, mx, my, theta, solid = c(n), c(mx), c(my), c(theta), solid.reshape(g, g)
+    return c(n), c(mx), c(my), c(theta), solid.reshape(g, g), lo
+
+
+def _layers(surface, top, bottom, box, tx, rx, g, names, n_rays=SBR_RAYS) -> dict:
+    """Everything after the surface statistics and heights: compiled, without the GIL. One launch
+    gives ``sbr`` and ``sbr_image``; ``sbr_low`` takes a second one, in which the low cells reflect."""
+    n, mx, my, theta, solid, lo = _launch_grids(surface, top, bottom, tx, rx, g)
     geo = (box, float(tx[0]), float(tx[1]), float(rx[0]), float(rx[1]), int(n_rays), SBR_DEPTH, float(MIN_POINTS),
            SBR_SOURCE_CLEAR_M, SBR_RECEPTION_M, SBR_MISS_M)
     tol = (IMAGE_RECEPTION_M, IMAGE_ANGLE_SIN, IMAGE_LINE_CELLS, IMAGE_OWN_CELL_BONUS)
@@ -561,13 +594,19 @@ def sbr_wide_layer_gathered(around, box, tx, rx, g: int) -> np.ndarray:
     reference its test compares with, and the benchmark's "before"."""
     box = np.asarray(box, np.float32).astype(np.float64)
     bw, m = wide_box(box, g)
+    tx, rx = (np.asarray(q, np.float32).astype(np.float64) for q in (tx, rx))
+    img = sbr_layers(gathered_wide_points(around, bw), bw, tx, rx, g + 2 * m, ("sbr_image",))["sbr_image"]
+    return img[m:m + g, m:m + g]
+
+
+def gathered_wide_points(around, bw) -> np.ndarray:
+    """The points of the clouds ``around`` inside the wide box ``bw``, as float32 [M, 3], cloud after cloud
+    (the gathered path's input)."""
     pts = []
     for c in around:
         c = np.asarray(c, np.float32).reshape(-1, 3)
         pts.append(c[(c[:, 0] >= bw[0]) & (c[:, 0] <= bw[2]) & (c[:, 1] >= bw[1]) & (c[:, 1] <= bw[3])])
-    pts = np.concatenate(pts) if pts else np.zeros((0, 3), np.float32)
-    tx, rx = (np.asarray(q, np.float32).astype(np.float64) for q in (tx, rx))
-    return sbr_layers(pts, bw, tx, rx, g + 2 * m, ("sbr_image",))["sbr_image"][m:m + g, m:m + g]
+    return np.concatenate(pts) if pts else np.zeros((0, 3), np.float32)
 
 
 def sbr_layer(points, box, tx, rx, g: int) -> np.ndarray:
