@@ -3,6 +3,10 @@
 Sets up logging, turns SIGINT/SIGTERM into a clean stop, asks Linux to SIGTERM this
 process if the launcher dies (so no node outlives a killed launcher), and turns a
 SomError into one line on stderr with exit code 2.
+
+SOMV2V_PROFILE=DIR runs the node's main thread under cProfile, timed by that thread's CPU time (so
+waits in poll and on the GIL do not count), and writes DIR/<node name>.prof when it stops (read it with `python -m pstats`; the launcher passes the environment on, so
+`SOMV2V_PROFILE=/tmp/prof somv2v launch FILE` profiles every node of a graph).
 """
 from __future__ import annotations
 
@@ -50,7 +54,19 @@ def run(node_type: str, params: dict, remaps: dict, name: str | None = None) -> 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     main = load_node(node_type)
-    main(params, remaps, name, lambda: stop["flag"])
+    prof_dir = os.environ.get("SOMV2V_PROFILE")
+    if not prof_dir:
+        main(params, remaps, name, lambda: stop["flag"])
+        return 0
+    import cProfile
+    from pathlib import Path
+    import time
+    prof = cProfile.Profile(time.thread_time)
+    try:
+        prof.runcall(main, params, remaps, name, lambda: stop["flag"])
+    finally:  # also when the node fails: the profile says where it was
+        Path(prof_dir).mkdir(parents=True, exist_ok=True)
+        prof.dump_stats(str(Path(prof_dir) / f"{name.strip('/').replace('/', '_') or node_type}.prof"))
     return 0
 
 

@@ -273,3 +273,20 @@ def test_lidar_sim_node_publishes_each_vehicle_of_a_snapshot():
             if p.poll() is None:
                 p.terminate()
                 p.wait(5)
+
+
+def test_profile_env_writes_the_nodes_cprofile_on_a_clean_stop(tmp_path):
+    """SOMV2V_PROFILE=DIR: the node's main thread under cProfile, DIR/<name>.prof written when it stops."""
+    import pstats
+    import signal
+    env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}", SOMV2V_PROFILE=str(tmp_path / "prof"))
+    p = subprocess.Popen([sys.executable, "-m", "runtime.runner", "master"], env=env, cwd=ROOT)
+    try:
+        end = time.monotonic() + 10
+        while not master.is_running(env["SOMV2V_MASTER_URI"], 200):
+            assert time.monotonic() < end
+    finally:
+        p.send_signal(signal.SIGINT)
+        assert p.wait(10) == 0
+    stats = pstats.Stats(str(tmp_path / "prof" / "master.prof"))
+    assert any(f.endswith("master.py") for f, _, _ in stats.stats), "the node's own code is not in the profile"
