@@ -13,6 +13,10 @@ where the false-alarm rate among label-zero cells is at most each ``--fa``, and 
 the ROC curve; for the ``occ-count`` head also the one occupancy cut that keeps every VTD at or under
 each rate (``somv2v export --occ-threshold`` takes it). Held-out scenes only: a multi-scene dataset's scenes whose role is not train
 (the validation scenes for ``val``, the test scenes for ``test``).
+
+Several ``--checkpoint``s score their ensemble: the mean of their occupancy probabilities per cell
+(``occ-count`` heads only). That measures what averaging seeds would buy before paying for it in
+the live node (each member costs one more inference per link).
 """
 
 from __future__ import annotations
@@ -87,7 +91,8 @@ def cell_scores(model, d: dict, points=None) -> np.ndarray:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--checkpoint", required=True)
+    ap.add_argument("--checkpoint", required=True, action="append",
+                    help="a checkpoint; several: their ensemble (mean occupancy probability)")
     ap.add_argument("--data", required=True)
     ap.add_argument("--vtd", default="high,medium,low")
     ap.add_argument("--splits", default="val,test")
@@ -107,17 +112,23 @@ def main():
     if not is_multiscene(root):
         raise SystemExit(f"{root}: not a multi-scene dataset (no held-out scenes)")
     held = [sc["name"] for sc in read_scenes(root) if sc["role"] != "train"]
-    model, ck = load_checkpoint(Path(args.checkpoint))
+    members = [load_checkpoint(Path(c)) for c in args.checkpoint]
+    model, ck = members[0]
     layers, head = list(model.config.layers), model.config.head
+    if len(members) > 1 and any(m.config.head != "occ-count" for m, _ in members):
+        raise SystemExit("scar_roc: an ensemble needs occ-count checkpoints (it averages occupancy probabilities)")
     fas = [float(x) for x in args.fa.split(",")]
-    res = {"checkpoint": args.checkpoint, "epoch": ck["epoch"], "head": head, "layers": layers,
+    one = len(members) == 1
+    res = {"checkpoint": args.checkpoint[0] if one else args.checkpoint,
+           "epoch": ck["epoch"] if one else [c["epoch"] for _, c in members], "head": head, "layers": layers,
            "score": "occupancy probability" if head == "occ-count" else "predicted count", "splits": {}}
     for split in args.splits.split(","):
         res["splits"][split] = {}
         for vtd in args.vtd.split(","):
-            d, pts = scene_split(root, vtd, split, held, points=any(x in POINT_LAYERS for x in layers))
+            all_layers = {x for m, _ in members for x in m.config.layers}
+            d, pts = scene_split(root, vtd, split, held, points=any(x in POINT_LAYERS for x in all_layers))
             tc = ck["train_config"].get("target", "density")
-            s = cell_scores(model, d, pts)
+            s = np.mean([cell_scores(m, d, pts) for m, _ in members], axis=0)
             if head != "occ-count" and tc != "count":  # a density model: its count per cell
                 s = s * label_cell_area(d["boxes"], s.shape[-1])[:, None, None]
             s = s.ravel()

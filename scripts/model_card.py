@@ -147,6 +147,8 @@ def main():
             + (f", extra input layers {'+'.join(tc['layers'])}" if tc.get("layers") else "")
             + (f", reverse-link twins: {tc['reverse']}" if tc.get("reverse", "keep") != "keep" else "")
             + (f", point augmentation {tc['point_aug']}" if tc.get("point_aug") else "")
+            + (f", distilled from the mean occupancy of {len(tc['teachers'])} teacher(s) "
+               f"(`{'`, `'.join(tc['teachers'])}`, soft-target weight {tc['distill']:g})" if tc.get("teachers") else "")
             + f", seed {tc.get('seed')}",
             f"- label: scatterers from the ray-traced **{_label(ev)}** paths within 40 dB of the strongest "
             f"(`somv2v/world/scatterers.py`)",

@@ -185,3 +185,37 @@ def test_an_exported_model_takes_a_new_cut_without_its_checkpoint(tmp_path, caps
     assert main(["export", str(src), "--out", str(tmp_path / "x.onnx")]) != 0   # one line, no traceback
     err = capsys.readouterr().err
     assert "only be re-exported with --occ-threshold" in err and "Traceback" not in err
+
+
+def test_distillation_mixes_the_teachers_occupancy_into_the_bce_target():
+    """--teacher/--distill: at a label-zero cell the teachers call certain, the target is the weight
+    (0.5 here), so the loss is lowest at an occupancy of one half, not at zero."""
+    import torch
+
+    from somv2v.scar.train import TrainConfig, make_loss
+    cfg = TrainConfig(target="count", head="occ-count", occ_loss="bce", teachers=["t.pt"], distill=0.5)
+    cfg.check()
+    f = make_loss(cfg)
+    y = torch.zeros(1, 10, 10)
+    soft = torch.zeros(1, 10, 10)
+    soft[0, 4, 4] = 1.0
+
+    def loss_at(logit):
+        out = torch.stack([torch.full((1, 10, 10), -8.0), torch.ones(1, 10, 10)], 1)
+        out[0, 0, 4, 4] = logit
+        return float(f(out, y, soft))
+    assert loss_at(0.0) < loss_at(-8.0) and loss_at(0.0) < loss_at(8.0)
+    out = torch.stack([torch.full((1, 10, 10), -8.0), torch.ones(1, 10, 10)], 1)
+    assert float(f(out, y)) < float(f(out, y, soft))  # without soft: the label alone, as before
+
+
+def test_distillation_settings_that_cannot_work_are_refused():
+    from somv2v.errors import ModelError
+    from somv2v.scar.train import TrainConfig
+    base = dict(target="count", head="occ-count", occ_loss="bce")
+    for kw, msg in ((dict(teachers=["t.pt"], distill=0.0), "needs both"), (dict(distill=0.5), "needs both"),
+                    (dict(teachers=["t.pt"], distill=1.0), "should be in"),
+                    (dict(teachers=["t.pt"], distill=0.5, occ_loss="focal"), "occ-loss bce"),
+                    (dict(teachers=["t.pt"], distill=0.5, point_aug={"prob": 0.5}), "point-aug")):
+        with pytest.raises(ModelError, match=msg):
+            TrainConfig(**{**base, **kw}).check()

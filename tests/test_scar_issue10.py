@@ -180,6 +180,36 @@ def test_every_new_option_trains_exports_evaluates_and_runs_live(three_splits, t
     assert np.all(np.isfinite(maps[0].density))
 
 
+@pytest.mark.skipif(not HAVE_TORCH, reason="needs PyTorch (the `train` extra)")
+def test_a_student_trains_on_its_teachers_occupancy(three_splits, tmp_path):
+    """--teacher: the teachers' mean occupancy on the training samples is what teacher_targets
+    gives, the student trains with it and records it; a teacher with other layers is refused."""
+    import torch
+
+    from somv2v.errors import ModelError
+    from somv2v.scar.train import TrainConfig, batched_outputs, load_checkpoint, prepare_split, teacher_targets, train
+    base = dict(vtds=["low"], epochs=1, threads=1, target="count", head="occ-count", occ_loss="bce",
+                layers=["antennas"], augment=True)
+    t1 = train(TrainConfig(**base, seed=1), three_splits, tmp_path / "t1", progress=False)
+    t2 = train(TrainConfig(**base, seed=2), three_splits, tmp_path / "t2", progress=False)
+    cfg = TrainConfig(**base, teachers=[str(t1), str(t2)], distill=0.5)
+    tr, _ = prepare_split(three_splits, cfg, "train")
+    soft = teacher_targets(cfg, tr)
+    one = [batched_outputs(load_checkpoint(t)[0], tr, ["antennas"], lambda o: torch.sigmoid(o[:, 0]).numpy())
+           for t in (t1, t2)]
+    assert soft.shape == tr["labels"].shape and np.allclose(soft, (one[0] + one[1]) / 2, atol=1e-6)
+    assert not np.allclose(one[0], one[1])  # two seeds: the mean is not either teacher
+    best = train(cfg, three_splits, tmp_path / "student", progress=False)
+    ck = torch.load(best, weights_only=False)
+    assert ck["train_config"]["teachers"] == [str(t1), str(t2)] and ck["train_config"]["distill"] == 0.5
+    # the soft target reaches the gradient: the same seed without teachers ends elsewhere
+    plain = torch.load(train(TrainConfig(**base), three_splits, tmp_path / "plain", progress=False), weights_only=False)
+    assert any(not torch.equal(plain["model"][k], ck["model"][k]) for k in ck["model"])
+    with pytest.raises(ModelError, match="layers"):
+        train(TrainConfig(**{**base, "layers": ["excess"]}, teachers=[str(t1)], distill=0.5), three_splits,
+              tmp_path / "bad", progress=False)
+
+
 def test_reverse_twins_have_identical_features_but_not_always_the_same_label(small_dataset):
     """Review finding 3 on ray-traced data: A->B and B->A have bit-identical features, yet some
     labels differ (2 of 54 pairs in this build); --reverse max/mean makes the label reciprocal."""

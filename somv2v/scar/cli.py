@@ -61,7 +61,8 @@ def cmd_train(args) -> int:
                       layers=_layers(args.layers), head=args.head, loss=args.loss, occ_loss=args.occ_loss,
                       count_loss=args.count_loss, occ_threshold=args.occ_threshold, select=args.select,
                       reverse=args.reverse, frozen_stride=args.frozen_stride, weight_decay=args.weight_decay,
-                      point_aug=_point_aug(args.point_aug))
+                      point_aug=_point_aug(args.point_aug), teachers=list(args.teacher),
+                      distill=args.distill if args.teacher else 0.0)
     out = Path(args.out or f"runs/{args.variant}-{'+'.join(cfg.vtds)}")
     best = train(cfg, Path(args.data), out, resume=args.resume, progress=not args.quiet)
     print(f"train: best checkpoint {best}")
@@ -187,6 +188,11 @@ def register(sub, name):
         p.add_argument("--frozen-stride", type=int, default=1,
                        help="keep every N-th snapshot of a stretch where all vehicles stand")
         p.add_argument("--weight-decay", type=float, default=0.0)
+        p.add_argument("--teacher", action="append", default=[], help="occ-count head: a trained checkpoint with the "
+                       "same layers whose occupancy probability on the training samples is a soft target (repeat: "
+                       "their mean, an ensemble distilled into one model)")
+        p.add_argument("--distill", type=float, default=0.5, help="with --teacher: the soft target's weight in "
+                       "the occupancy BCE, in [0, 1) (0.5: half the label's, half the teachers')")
         p.add_argument("--point-aug", default=None, help="point-level augmentation on regenerated LiDAR, e.g. "
                        "'prob=0.5,yaw_deg=180,translate_m=20,box_jitter=0.1,dropout=0.3,noise_m=0.02' or 'on'")
         p.add_argument("--out", default=None, help="run directory (default runs/VARIANT-VTDS)")

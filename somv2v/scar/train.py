@@ -88,6 +88,8 @@ class TrainConfig:
     frozen_stride: int = 1  # keep every k-th snapshot of a frozen stretch
     weight_decay: float = 0.0
     point_aug: dict = field(default_factory=dict)  # augment.PointAugment fields; empty: off
+    teachers: list = field(default_factory=list)  # occ-count checkpoints: their mean occupancy is a soft target
+    distill: float = 0.0  # the soft target's weight in the occupancy BCE (0: the label alone)
 
     def check(self) -> None:
         """Refuse settings that cannot train, by name."""
@@ -109,6 +111,17 @@ class TrainConfig:
             raise ModelError(f"occ_threshold {self.occ_threshold}: should be in (0, 1)")
         if self.frozen_stride < 1:
             raise ModelError("frozen_stride should be >= 1")
+        if not 0 <= self.distill < 1:
+            raise ModelError(f"distill {self.distill}: should be in [0, 1)")
+        if self.teachers or self.distill:
+            if not (self.teachers and self.distill):
+                raise ModelError("distillation needs both teachers and a weight (--teacher CKPT --distill W)")
+            if self.head != "occ-count" or self.occ_loss != "bce":
+                raise ModelError("--teacher: the student needs the occ-count head with --occ-loss bce "
+                                 "(the soft target is an occupancy probability)")
+            if self.point_aug:
+                raise ModelError("--teacher with --point-aug: the teachers score the stored samples, not the "
+                                 "augmented clouds")
 
     def resolved_milestones(self) -> list[int]:
         if self.milestones:
@@ -193,14 +206,17 @@ def _save_atomic(obj, path: Path):
 
 
 def make_loss(cfg: "TrainConfig"):
-    """loss(train_output, target) -> scalar tensor, for the head and losses of ``cfg``."""
+    """loss(train_output, target[, soft]) -> scalar tensor, for the head and losses of ``cfg``. ``soft``
+    (occ-count, distillation): the teachers' occupancy probability per cell, mixed into the BCE's target
+    with weight ``cfg.distill``; the counts stay on the label's positive cells."""
     import torch.nn.functional as F
 
     if cfg.head == "occ-count":
-        def occ_count(out, y):
+        def occ_count(out, y, soft=None):
             logit, cnt = out[:, 0], out[:, 1]
             pos = (y > 0.5).to(out.dtype)  # counts: a non-zero cell holds >= 1 scatterer
-            ce = F.binary_cross_entropy_with_logits(logit, pos, reduction="none")
+            occ = pos if soft is None else (1 - cfg.distill) * pos + cfg.distill * soft
+            ce = F.binary_cross_entropy_with_logits(logit, occ, reduction="none")
             if cfg.occ_loss == "focal":
                 p = torch.sigmoid(logit)
                 pt = p * pos + (1 - p) * (1 - pos)
@@ -348,6 +364,7 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
         torch.set_rng_state(ck["torch_rng"])
     if not cfg.point_aug:
         aug = None
+    soft = teacher_targets(cfg, tr, points) if cfg.teachers else None
     loss_fn = make_loss(cfg)
     swap = [tuple(layer_channels(cfg.layers)["cell_size"])] if "cell_size" in cfg.layers else []
     n = len(tr["labels"])
@@ -366,9 +383,15 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
                 xn, yn = points.augment_batch(idx, xn, yn, rng, aug, cfg.layers, cfg.target)
             xb = torch.from_numpy(xn).to(device)
             yb = torch.from_numpy(np.ascontiguousarray(yn, np.float32)).to(device)
+            sb = None
+            if soft is not None:  # the soft target rides with the label through the flips (one more channel)
+                yb = torch.stack([yb, torch.from_numpy(soft[idx]).to(device)], 1)
             if cfg.augment:
                 xb, yb = dihedral_augment(xb, yb, rng, swap)
-            loss = loss_fn(model.train_output(xb), yb) * scale
+            if soft is not None:
+                yb, sb = yb[:, 0], yb[:, 1]
+            loss = (loss_fn(model.train_output(xb), yb, sb) if sb is not None else
+                    loss_fn(model.train_output(xb), yb)) * scale
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -410,6 +433,20 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
         _save_atomic(ck, last)
         (out_dir / "history.json").write_text(json.dumps(history, indent=1))
     return best_path
+
+
+def teacher_targets(cfg: "TrainConfig", tr: dict, points=None) -> np.ndarray:
+    """The mean occupancy probability of ``cfg.teachers`` on every training sample, float32 [N, s, s]
+    (the stored samples, before any flip: the flips are applied to it with the label). Each teacher
+    must have the occ-count head and the student's input layers."""
+    out = []
+    for path in cfg.teachers:
+        teacher, ck = load_checkpoint(Path(path))
+        if teacher.config.head != "occ-count" or list(teacher.config.layers) != list(cfg.layers):
+            raise ModelError(f"--teacher {path}: head {teacher.config.head}, layers {list(teacher.config.layers)}; "
+                             f"the student has the occ-count head and layers {list(cfg.layers)}")
+        out.append(batched_outputs(teacher, tr, cfg.layers, lambda o: torch.sigmoid(o[:, 0]).numpy(), points=points))
+    return np.mean(out, axis=0).astype(np.float32)
 
 
 def load_checkpoint(path: Path):
