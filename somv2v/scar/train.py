@@ -304,6 +304,9 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
     from tqdm import tqdm
 
     cfg.check()
+    for t in cfg.teachers:  # before the minutes of data preparation, not after
+        if not Path(t).is_file():
+            raise ModelError(f"--teacher {t}: no such checkpoint")
     out_dir.mkdir(parents=True, exist_ok=True)
     device = torch.device("cuda" if cfg.device == "auto" and torch.cuda.is_available() else
                           ("cpu" if cfg.device == "auto" else cfg.device))
