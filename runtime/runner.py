@@ -5,8 +5,9 @@ process if the launcher dies (so no node outlives a killed launcher), and turns 
 SomError into one line on stderr with exit code 2.
 
 SOMV2V_PROFILE=DIR runs the node's main thread under cProfile, timed by that thread's CPU time (so
-waits in poll and on the GIL do not count), and writes DIR/<node name>.prof when it stops (read it with `python -m pstats`; the launcher passes the environment on, so
-`SOMV2V_PROFILE=/tmp/prof somv2v launch FILE` profiles every node of a graph).
+waits in poll and on the GIL do not count), and writes DIR/<node name>.prof when it stops (read it
+with `python -m pstats`). The launcher passes the environment on, so
+`SOMV2V_PROFILE=/tmp/prof somv2v launch FILE` profiles every node of a graph.
 """
 from __future__ import annotations
 
