@@ -79,12 +79,10 @@ def scene_split(root: Path, vtd: str, split: str, scenes, samples: int | None = 
 def cell_scores(model, d: dict, points=None) -> np.ndarray:
     """Per-cell scores [N, s, s] of a checkpoint's model: the occupancy probability (occ-count head) or
     the predicted count per label cell (single-map heads, ``count`` target)."""
-    import torch
-
-    from somv2v.scar.train import batched_outputs
+    from somv2v.scar.train import batched_outputs, occupancy_probability
     layers = list(model.config.layers)
     if model.config.head == "occ-count":
-        return batched_outputs(model, d, layers, lambda out: torch.sigmoid(out[:, 0]).numpy(), points=points)
+        return occupancy_probability(model, d, points)
     return batched_outputs(model, d, layers, lambda out: model.predict_from(out).numpy().astype(np.float64),
                            points=points)
 
@@ -122,11 +120,11 @@ def main():
     res = {"checkpoint": args.checkpoint[0] if one else args.checkpoint,
            "epoch": ck["epoch"] if one else [c["epoch"] for _, c in members], "head": head, "layers": layers,
            "score": "occupancy probability" if head == "occ-count" else "predicted count", "splits": {}}
+    need_points = any(x in POINT_LAYERS for m, _ in members for x in m.config.layers)
     for split in args.splits.split(","):
         res["splits"][split] = {}
         for vtd in args.vtd.split(","):
-            all_layers = {x for m, _ in members for x in m.config.layers}
-            d, pts = scene_split(root, vtd, split, held, points=any(x in POINT_LAYERS for x in all_layers))
+            d, pts = scene_split(root, vtd, split, held, points=need_points)
             tc = ck["train_config"].get("target", "density")
             s = np.mean([cell_scores(m, d, pts) for m, _ in members], axis=0)
             if head != "occ-count" and tc != "count":  # a density model: its count per cell

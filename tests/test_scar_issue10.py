@@ -187,7 +187,8 @@ def test_a_student_trains_on_its_teachers_occupancy(three_splits, tmp_path):
     import torch
 
     from somv2v.errors import ModelError
-    from somv2v.scar.train import TrainConfig, batched_outputs, load_checkpoint, prepare_split, teacher_targets, train
+    from somv2v.scar.train import (TrainConfig, load_checkpoint, occupancy_probability, prepare_split,
+                                   teacher_targets, train)
     base = dict(vtds=["low"], epochs=1, threads=1, target="count", head="occ-count", occ_loss="bce",
                 layers=["antennas"], augment=True)
     t1 = train(TrainConfig(**base, seed=1), three_splits, tmp_path / "t1", progress=False)
@@ -195,8 +196,7 @@ def test_a_student_trains_on_its_teachers_occupancy(three_splits, tmp_path):
     cfg = TrainConfig(**base, teachers=[str(t1), str(t2)], distill=0.5)
     tr, _ = prepare_split(three_splits, cfg, "train")
     soft = teacher_targets(cfg, tr)
-    one = [batched_outputs(load_checkpoint(t)[0], tr, ["antennas"], lambda o: torch.sigmoid(o[:, 0]).numpy())
-           for t in (t1, t2)]
+    one = [occupancy_probability(load_checkpoint(t)[0], tr) for t in (t1, t2)]
     assert soft.shape == tr["labels"].shape and np.allclose(soft, (one[0] + one[1]) / 2, atol=1e-6)
     assert not np.allclose(one[0], one[1])  # two seeds: the mean is not either teacher
     best = train(cfg, three_splits, tmp_path / "student", progress=False)

@@ -393,8 +393,8 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
                 xb, yb = dihedral_augment(xb, yb, rng, swap)
             if soft is not None:
                 yb, sb = yb[:, 0], yb[:, 1]
-            loss = (loss_fn(model.train_output(xb), yb, sb) if sb is not None else
-                    loss_fn(model.train_output(xb), yb)) * scale
+            out = model.train_output(xb)
+            loss = (loss_fn(out, yb) if sb is None else loss_fn(out, yb, sb)) * scale
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -448,8 +448,15 @@ def teacher_targets(cfg: "TrainConfig", tr: dict, points=None) -> np.ndarray:
         if teacher.config.head != "occ-count" or list(teacher.config.layers) != list(cfg.layers):
             raise ModelError(f"--teacher {path}: head {teacher.config.head}, layers {list(teacher.config.layers)}; "
                              f"the student has the occ-count head and layers {list(cfg.layers)}")
-        out.append(batched_outputs(teacher, tr, cfg.layers, lambda o: torch.sigmoid(o[:, 0]).numpy(), points=points))
+        out.append(occupancy_probability(teacher, tr, points))
     return np.mean(out, axis=0).astype(np.float32)
+
+
+def occupancy_probability(model, split: dict, points=None) -> np.ndarray:
+    """An occ-count model's occupancy probability per label cell [N, s, s] on every sample of ``split``
+    (its own input layers; ``points`` where a layer needs the LiDAR points)."""
+    return batched_outputs(model, split, list(model.config.layers), lambda o: torch.sigmoid(o[:, 0]).numpy(),
+                           points=points)
 
 
 def load_checkpoint(path: Path):
