@@ -144,6 +144,9 @@ def main():
             + (", random flips/transposes of maps and label" if tc.get("augment") else "")
             + (f", head {tc['head']} (loss {tc.get('loss')}, occupancy {tc.get('occ_loss')}, counts "
                f"{tc.get('count_loss')})" if tc.get("head", "relu") != "relu" else "")
+            + "".join(f", {what} of the positive cells weighted by 1 / cell area (capped: `train.DENSITY_WEIGHT_MAX`)"
+                      for key, what in (("occ_weight", "occupancy loss"), ("count_weight", "count loss"))
+                      if tc.get(key, "cells") == "density")
             + (f", extra input layers {'+'.join(tc['layers'])}" if tc.get("layers") else "")
             + (f", reverse-link twins: {tc['reverse']}" if tc.get("reverse", "keep") != "keep" else "")
             + (f", point augmentation {tc['point_aug']}" if tc.get("point_aug") else "")

@@ -62,3 +62,28 @@ def test_the_table_is_regenerated_from_the_jsons(tmp_path):
     assert "| r2-layers |" in md and "+5.0" in md and "spread of the reference (r0-ref vs r0-seed1): 1.0 points" in md
     assert "+1.0 (within seed spread)" in md  # r0-seed1 itself sits at the spread
     assert (tmp_path / "a.png").stat().st_size > 0
+
+
+def test_p_reg_budget_splits_the_loss_into_missed_cells_and_count_errors():
+    """benchmarks/scar_preg_budget.py: P_reg = 1 - lost_missed - lost_count, each share computed by hand."""
+    from somv2v.scar.metrics import scar_metrics
+    b = _load("scar_preg_budget")
+    area = np.array([1.0, 4.0])  # label cell areas of two links
+    label = np.zeros((2, 10, 10))
+    label[0, 0, 0] = 2.0  # 2 scatterers in 1 m^2: found, predicted 3
+    label[0, 1, 1] = 1.0  # 1 in 1 m^2: missed
+    label[1, 2, 2] = 4 / 4.0  # 4 in 4 m^2: found, predicted exactly
+    raw = np.ones((2, 10, 10))
+    raw[0, 0, 0], raw[0, 1, 1], raw[1, 2, 2] = 3.0, 1.4, 4.0
+    pred = np.zeros_like(label)
+    pred[0, 0, 0], pred[1, 2, 2] = 3.0, 1.0
+    r = b.budget(pred, raw, label, area)
+    total = 2.0 + 1.0 + 1.0
+    assert abs(r["lost_missed"] - 1.0 / total) < 1e-12 and abs(r["lost_count"] - 1.0 / total) < 1e-12
+    boxes = np.array([[0, 0, 10, 10], [0, 0, 20, 20]], float)  # the same cell areas, for the metric itself
+    assert abs(r["p_reg"] - scar_metrics(pred, label, boxes)["p_reg"]) < 1e-12
+    assert abs(r["p_reg"] - (1 - r["lost_missed"] - r["lost_count"])) < 1e-12
+    assert r["recall"] == 2 / 3 and abs(r["recall_density"] - 3 / total) < 1e-12
+    assert abs(r["p_reg_all_found"] - (1 - (1.0 + 0.4) / total)) < 1e-12  # every cell at its uncut count
+    assert abs(r["p_reg_count1"] - (1 - (1.0 + 1.0 + 0.75) / total)) < 1e-12  # found cells at 1 scatterer
+    assert r["label_counts"]["1"]["recall"] == 0.0 and r["label_counts"]["2"]["recall"] == 1.0

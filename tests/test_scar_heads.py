@@ -72,12 +72,52 @@ def test_occ_count_loss_rewards_the_right_occupancy_and_count():
             assert float(f(good, y)) < float(f(bad, y))
 
 
+def test_density_count_weight_is_p_regs_weighting():
+    """--count-weight density: the count loss is the density error P_reg sums (a sample's cells weigh
+    1 / their area), so a miscount on a short link's small cells costs more than on a long link's."""
+    import numpy as np
+    import torch
+
+    from somv2v.scar.features import label_cell_area
+    from somv2v.scar.train import DENSITY_WEIGHT_MAX, TrainConfig, make_loss, sample_weights
+    cfg = TrainConfig(target="count", head="occ-count", occ_loss="bce", count_loss="l1", count_weight="density")
+    cfg.check()
+    boxes = np.array([[0, 0, 1, 1], [0, 0, 10, 10], [0, 0, 30, 30], [0, 0, 100, 100]], np.float64)
+    split = {"boxes": boxes, "labels": np.zeros((4, 10, 10), np.float32)}  # cells of 0.01, 1, 9 and 100 m^2
+    w = sample_weights(cfg, split)
+    area = label_cell_area(boxes, 10)
+    np.testing.assert_allclose(w[1:] * area[1:], w[1] * area[1], rtol=1e-6)  # weight x area is one constant
+    assert w[0] == DENSITY_WEIGHT_MAX  # but a tiny box's 500 medians are capped
+    assert sample_weights(TrainConfig(target="count", head="occ-count"), split) is None
+    w = w[[1, 3]]  # the 1 and the 100 m^2 cells
+    f = make_loss(cfg)
+    y = torch.zeros(2, 10, 10)
+    y[:, 3, 3] = 2.0
+    occ = torch.where(y > 0, 8.0, -8.0)
+    wrong_short = torch.stack([occ, torch.where(y > 0, torch.tensor([[[3.0]], [[2.0]]]), 1.0)], 1)
+    wrong_long = torch.stack([occ, torch.where(y > 0, torch.tensor([[[2.0]], [[3.0]]]), 1.0)], 1)
+    wt = torch.from_numpy(w)
+    assert float(f(wrong_short, y, None, wt)) > 10 * float(f(wrong_long, y, None, wt)) - 1e-3
+    assert abs(float(f(wrong_short, y)) - float(f(wrong_long, y))) < 1e-6  # unweighted: they cost the same
+    # --occ-weight density: missing the short link's positive cell costs more than the long link's
+    g = make_loss(TrainConfig(target="count", head="occ-count", occ_loss="bce", count_loss="l1", occ_weight="density"))
+    cnt = torch.where(y > 0, 2.0, 1.0)
+    miss = torch.where(y > 0, -4.0, -8.0)
+    miss_short = torch.stack([torch.stack([miss[0], occ[1]]), cnt], 1)
+    miss_long = torch.stack([torch.stack([occ[0], miss[1]]), cnt], 1)
+    assert float(g(miss_short, y, None, wt)) > 10 * float(g(miss_long, y, None, wt))
+    assert abs(float(f(miss_short, y)) - float(f(miss_long, y))) < 1e-6
+
+
 def test_settings_that_cannot_train_are_refused_by_name():
     from somv2v.errors import ModelError, SomError
     from somv2v.scar.train import TrainConfig
     for kw, msg in ((dict(head="occ-count"), "use --target count"), (dict(head="linear", loss="poisson"), "Poisson"),
                     (dict(select="test_p_reg"), "unknown select"), (dict(reverse="union"), "unknown reverse"),
-                    (dict(layers=["sonar"]), "unknown feature layers")):
+                    (dict(layers=["sonar"]), "unknown feature layers"),
+                    (dict(target="count", count_weight="density"), "only the occ-count head"),
+                    (dict(target="count", head="occ-count", count_weight="density", point_aug={"prob": 0.5}),
+                     "box jitter"), (dict(count_weight="area"), "unknown count_weight")):
         with pytest.raises((ModelError, SomError), match=msg):
             TrainConfig(**kw).check()
 

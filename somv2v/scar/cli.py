@@ -59,7 +59,8 @@ def cmd_train(args) -> int:
                       lr=args.lr, milestones=ms, stride=args.stride, seed=args.seed, device=args.device,
                       threads=args.threads, target=args.target, augment=args.augment,
                       layers=_layers(args.layers), head=args.head, loss=args.loss, occ_loss=args.occ_loss,
-                      count_loss=args.count_loss, occ_threshold=args.occ_threshold, select=args.select,
+                      count_loss=args.count_loss, count_weight=args.count_weight, occ_weight=args.occ_weight,
+                      occ_threshold=args.occ_threshold, select=args.select,
                       reverse=args.reverse, frozen_stride=args.frozen_stride, weight_decay=args.weight_decay,
                       point_aug=_point_aug(args.point_aug), teachers=list(args.teacher),
                       distill=args.distill if args.teacher else 0.0)
@@ -177,6 +178,11 @@ def register(sub, name):
         p.add_argument("--occ-loss", default="focal", choices=["focal", "bce"], help="occ-count head")
         p.add_argument("--count-loss", default="poisson", choices=["poisson", "l1"],
                        help="occ-count head, on label-positive cells")
+        p.add_argument("--count-weight", default="cells", choices=["cells", "density"],
+                       help="occ-count head: weigh each positive cell's count error alike (cells) or by 1 / its "
+                       "cell area (density: P_reg's own weighting)")
+        p.add_argument("--occ-weight", default="cells", choices=["cells", "density"],
+                       help="occ-count head: the same for the positive cells in the occupancy loss")
         p.add_argument("--occ-threshold", type=float, default=0.5, help="occ-count head: occupancy from which "
                        "a cell is non-zero at inference")
         p.add_argument("--select", default="loss", choices=["loss", "p_reg", "p_cla", "p_reg_all", "p_reg_count",

@@ -73,6 +73,19 @@ def _with_subsets(preds: dict, te: dict) -> dict:
     return row
 
 
+def model_inputs(model: ScarModel, data_root: Path, vtd: str, te: dict) -> np.ndarray:
+    """The maps [N, C, 80, 80] that ``model`` takes for the samples ``te`` of one VTD: the stored
+    paper maps plus the layers its metadata names (a layer that needs the LiDAR points gets them
+    regenerated: the shards hold none)."""
+    pts = around = None
+    if any(x in POINT_LAYERS for x in model.layers):
+        from somv2v.scar.augment import PointStore
+        store = PointStore.build(data_root, [vtd], te)
+        pts = [store.valid(i) for i in range(len(te["labels"]))]
+        around = [store.around(i) for i in range(len(te["labels"]))]
+    return stack_layers(te["features"], te["boxes"], te["tx_pos"], te["rx_pos"], model.layers, pts, around)
+
+
 def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", threads: int | None = None,
              examples: dict | None = None, reverse: str = "keep") -> dict:
     """Metrics per VTD. With ``examples`` (a dict), also fills it with one link per VTD for the
@@ -91,13 +104,7 @@ def evaluate(model_path, data_root: Path, vtds: list[str], split: str = "test", 
         te, rstats = reverse_links(te, reverse)
         if len(te["labels"]) == 0:
             raise DatasetError(f"{data_root}/{vtd}: the {split} split is empty")
-        pts = around = None
-        if any(x in POINT_LAYERS for x in model.layers):  # the shards hold no points: regenerate the LiDAR
-            from somv2v.scar.augment import PointStore
-            store = PointStore.build(data_root, [vtd], te)
-            pts = [store.valid(i) for i in range(len(te["labels"]))]
-            around = [store.around(i) for i in range(len(te["labels"]))]
-        x = stack_layers(te["features"], te["boxes"], te["tx_pos"], te["rx_pos"], model.layers, pts, around)
+        x = model_inputs(model, data_root, vtd, te)
         pred = model.predict_batched(x, te["boxes"])
         preds = {"model": pred, "lidar-occupancy": None if occ is None else occ(te["features"]),
                  "all-zero": np.zeros_like(te["labels"])}

@@ -56,6 +56,10 @@ from somv2v.scar.segnet import HEADS, VARIANTS, build, variant_config
 LOSSES = ("mse", "l1", "poisson")  # single-map heads
 OCC_LOSSES = ("focal", "bce")
 COUNT_LOSSES = ("poisson", "l1")
+COUNT_WEIGHTS = ("cells", "density")  # occ-count head: how the label-positive cells weigh in the count loss
+# the density weights' cap, in medians: on the reference dataset 1 % of the training links weigh 18-131
+# medians, and one of them would take a batch of 32 alone
+DENSITY_WEIGHT_MAX = 20.0
 SELECT = ("loss", "p_reg", "p_cla", "p_reg_all", "p_reg_count", "heldout_p_reg", "heldout_p_cla")
 HELDOUT_SELECT = ("heldout_p_reg", "heldout_p_cla")  # need validation scenes that no training sample comes from
 
@@ -82,6 +86,13 @@ class TrainConfig:
     occ_loss: str = "focal"  # occ-count head: focal or bce on the occupancy logit
     focal_gamma: float = 2.0
     count_loss: str = "poisson"  # occ-count head, on the label-positive cells: poisson or l1
+    # occ-count head: "cells" weighs every positive cell alike; "density" weighs a sample's cells by
+    # 1 / its label cell area, so that the count loss is P_reg's own error (densities: a short link's
+    # cell weighs up to ~400x a long one's) rather than an error in counts
+    count_weight: str = "cells"
+    # occ-count head: the same choice for the label-positive cells in the occupancy loss ("density":
+    # a missed cell costs P_reg its density, so a short link's positives weigh more; negatives weigh 1)
+    occ_weight: str = "cells"
     occ_threshold: float = 0.5
     select: str = "loss"  # what picks best.pt on the validation split (SELECT)
     reverse: str = "keep"  # reverse-link twins: keep, drop, max, mean (data.REVERSE)
@@ -99,6 +110,8 @@ class TrainConfig:
             raise ModelError(f"unknown configuration {self.variant!r} (have {', '.join(VARIANTS)})")
         for name, v, have in (("head", self.head, HEADS), ("loss", self.loss, LOSSES),
                               ("occ_loss", self.occ_loss, OCC_LOSSES), ("count_loss", self.count_loss, COUNT_LOSSES),
+                              ("count_weight", self.count_weight, COUNT_WEIGHTS),
+                              ("occ_weight", self.occ_weight, COUNT_WEIGHTS),
                               ("select", self.select, SELECT), ("reverse", self.reverse, scar_data.REVERSE)):
             if v not in have:
                 raise ModelError(f"unknown {name} {v!r} (have {', '.join(have)})")
@@ -107,6 +120,12 @@ class TrainConfig:
             raise ModelError("the occ-count head predicts scatterer counts: use --target count")
         if self.loss == "poisson" and self.head == "linear":
             raise ModelError("the Poisson loss needs a non-negative output: use the relu or softplus head")
+        weighted = [f"--{k.replace('_', '-')}" for k in ("count_weight", "occ_weight") if getattr(self, k) != "cells"]
+        if weighted and self.head != "occ-count":
+            raise ModelError(f"{' / '.join(weighted)}: only the occ-count head has a count and an occupancy loss")
+        if weighted and self.point_aug:
+            raise ModelError(f"{' / '.join(weighted)} density with --point-aug: the box jitter changes the cell "
+                             "areas that the weights come from")
         if not 0 < self.occ_threshold < 1:
             raise ModelError(f"occ_threshold {self.occ_threshold}: should be in (0, 1)")
         if self.frozen_stride < 1:
@@ -199,6 +218,17 @@ def dihedral_augment(x, y, rng: np.random.Generator, swap=()):
     return x, y
 
 
+def sample_weights(cfg: "TrainConfig", split: dict) -> np.ndarray | None:
+    """Each sample's weight for its positive cells in the occ-count head's losses [N] (None: every cell
+    alike): with ``count_weight`` or ``occ_weight`` "density", the split's median label cell area over
+    the sample's own, so a cell's count error (or its miss) weighs as its density does in P_reg (the
+    count loss normalises by the weights' sum: the median only keeps them near 1)."""
+    if cfg.count_weight == "cells" and cfg.occ_weight == "cells":
+        return None
+    area = label_cell_area(split["boxes"], split["labels"].shape[-1]).astype(np.float64)
+    return np.minimum(np.median(area) / area, DENSITY_WEIGHT_MAX).astype(np.float32)
+
+
 def _save_atomic(obj, path: Path):
     tmp = path.with_name(path.name + ".tmp")
     torch.save(obj, tmp)
@@ -206,13 +236,15 @@ def _save_atomic(obj, path: Path):
 
 
 def make_loss(cfg: "TrainConfig"):
-    """loss(train_output, target[, soft]) -> scalar tensor, for the head and losses of ``cfg``. ``soft``
-    (occ-count, distillation): the teachers' occupancy probability per cell, mixed into the BCE's target
-    with weight ``cfg.distill``; the counts stay on the label's positive cells."""
+    """loss(train_output, target[, soft[, weight]]) -> scalar tensor, for the head and losses of ``cfg``.
+    ``soft`` (occ-count, distillation): the teachers' occupancy probability per cell, mixed into the BCE's
+    target with weight ``cfg.distill``; the counts stay on the label's positive cells. ``weight``
+    (occ-count, [B]): each sample's weight (``sample_weights``) for its positive cells, in the count
+    loss (``count_weight``) and the occupancy loss (``occ_weight``); None: all 1."""
     import torch.nn.functional as F
 
     if cfg.head == "occ-count":
-        def occ_count(out, y, soft=None):
+        def occ_count(out, y, soft=None, weight=None):
             logit, cnt = out[:, 0], out[:, 1]
             pos = (y > 0.5).to(out.dtype)  # counts: a non-zero cell holds >= 1 scatterer
             occ = pos if soft is None else (1 - cfg.distill) * pos + cfg.distill * soft
@@ -221,11 +253,14 @@ def make_loss(cfg: "TrainConfig"):
                 p = torch.sigmoid(logit)
                 pt = p * pos + (1 - p) * (1 - pos)
                 ce = ce * (1 - pt) ** cfg.focal_gamma
-            npos = pos.sum().clamp(min=1.0)
+            if weight is not None and cfg.occ_weight == "density":  # positives weigh w, negatives 1
+                ce = ce * (1 + pos * (weight.to(out.dtype)[:, None, None] - 1))
+            wpos = pos if weight is None or cfg.count_weight == "cells" else pos * weight.to(out.dtype)[:, None, None]
+            npos = wpos.sum().clamp(min=1e-6 if weight is not None else 1.0)
             if cfg.count_loss == "l1":
-                cl = (torch.abs(cnt - y) * pos).sum() / npos
+                cl = (torch.abs(cnt - y) * wpos).sum() / npos
             else:
-                cl = ((cnt - y * torch.log(cnt)) * pos).sum() / npos  # Poisson NLL, cnt >= 1
+                cl = ((cnt - y * torch.log(cnt)) * wpos).sum() / npos  # Poisson NLL, cnt >= 1
             return ce.mean() + cl
         return occ_count
     if cfg.loss == "l1":
@@ -236,8 +271,9 @@ def make_loss(cfg: "TrainConfig"):
 
 
 def validate(model, va: dict, y: np.ndarray, dens_label: np.ndarray, cfg: "TrainConfig", device, loss_fn, scale,
-             batch=256, points=None, heldout: np.ndarray | None = None) -> dict:
-    """Validation loss and the metrics of the predictions (densities) on the validation split;
+             batch=256, points=None, heldout: np.ndarray | None = None, weights: np.ndarray | None = None) -> dict:
+    """Validation loss (``weights``: each sample's in the count loss) and the metrics of the predictions
+    (densities) on the validation split;
     with ``heldout`` (a mask of the samples from held-out validation scenes), also P_reg, P_cla,
     recall and false alarms of those samples alone (``val_heldout_*``)."""
     model.eval()
@@ -248,7 +284,8 @@ def validate(model, va: dict, y: np.ndarray, dens_label: np.ndarray, cfg: "Train
             xb = torch.from_numpy(inputs(va, idx, cfg.layers, points)).to(device)
             yb = torch.from_numpy(y[idx]).to(device)
             out = model.train_output(xb)
-            tot += float(loss_fn(out, yb)) * scale * len(idx)
+            wb = None if weights is None else torch.from_numpy(weights[idx]).to(device)
+            tot += float(loss_fn(out, yb) if wb is None else loss_fn(out, yb, None, wb)) * scale * len(idx)
             nb += len(idx)
             preds.append(model.predict_from(out).cpu().numpy())
     pred = np.concatenate(preds).astype(np.float64)
@@ -369,6 +406,7 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
         aug = None
     soft = teacher_targets(cfg, tr, points) if cfg.teachers else None
     loss_fn = make_loss(cfg)
+    tr_w, va_w = sample_weights(cfg, tr), sample_weights(cfg, va)
     swap = [tuple(layer_channels(cfg.layers)["cell_size"])] if "cell_size" in cfg.layers else []
     n = len(tr["labels"])
     steps = -(-n // cfg.batch)
@@ -394,7 +432,8 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
             if soft is not None:
                 yb, sb = yb[:, 0], yb[:, 1]
             out = model.train_output(xb)
-            loss = (loss_fn(out, yb) if sb is None else loss_fn(out, yb, sb)) * scale
+            wb = None if tr_w is None else torch.from_numpy(tr_w[idx]).to(device)  # flips keep a cell's area
+            loss = (loss_fn(out, yb) if sb is None and wb is None else loss_fn(out, yb, sb, wb)) * scale
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -405,7 +444,7 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
         sched.step()
         row = {"epoch": epoch + 1, "train_loss": run,
                **validate(model, va, va["labels"], va_density, cfg, device, loss_fn, scale, points=va_points,
-                           heldout=heldout),
+                           heldout=heldout, weights=va_w),
                "lr": sched.get_last_lr()[0], "seconds": time.perf_counter() - t0}
         history.append(row)
         if progress:
