@@ -53,7 +53,7 @@ def budget(pred: np.ndarray, raw: np.ndarray, label: np.ndarray, area: np.ndarra
                   "mean_count_found": float(raw[m & hit].mean()) if (m & hit).any() else float("nan"),
                   "recall": float((m & hit).sum() / max((m & gn).sum(), 1))} for k, m in bins.items()}
     return {
-        "p_reg": float(1 - np.abs(pred - label)[gn].sum() / total),
+        "p_reg": 1 - lost_missed - lost_count,  # the label's non-zero cells are the missed and the found ones
         "lost_missed": lost_missed, "lost_count": lost_count,
         "recall": float(hit.sum() / gn.sum()), "recall_density": float(label[hit].sum() / total),
         "p_reg_exact_counts": 1 - lost_missed,
@@ -141,10 +141,10 @@ def main():
         x = model_inputs(model, root, vtd, d)
         area = label_cell_area(d["boxes"], d["labels"].shape[-1])
         pred = model.predict_batched(x, d["boxes"]).astype(np.float64)
-        raw = uncut.run(x) if len(x) <= 256 else np.concatenate([uncut.run(x[i:i + 256]) for i in range(0, len(x), 256)])
-        r = res["vtd"][vtd] = budget(pred, raw.astype(np.float64), d["labels"].astype(np.float64), area)
+        raw = uncut.predict_batched(x, d["boxes"]).astype(np.float64) * area[:, None, None]  # counts
+        r = res["vtd"][vtd] = budget(pred, raw, d["labels"].astype(np.float64), area)
         mv = ~static_links(d)
-        r["p_reg_moving"] = budget(pred[mv], raw[mv].astype(np.float64), d["labels"][mv].astype(np.float64),
+        r["p_reg_moving"] = budget(pred[mv], raw[mv], d["labels"][mv].astype(np.float64),
                                    area[mv])["p_reg"] if mv.any() else float("nan")
         print(f"{args.split} {vtd} ({r['samples']} links, {r['cells']} non-zero cells): P_reg {100 * r['p_reg']:.1f} % = "
               f"100 - {100 * r['lost_missed']:.1f} (missed) - {100 * r['lost_count']:.1f} (counts of found cells); "

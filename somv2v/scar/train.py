@@ -253,9 +253,10 @@ def make_loss(cfg: "TrainConfig"):
                 p = torch.sigmoid(logit)
                 pt = p * pos + (1 - p) * (1 - pos)
                 ce = ce * (1 - pt) ** cfg.focal_gamma
-            if weight is not None and cfg.occ_weight == "density":  # positives weigh w, negatives 1
-                ce = ce * (1 + pos * (weight.to(out.dtype)[:, None, None] - 1))
-            wpos = pos if weight is None or cfg.count_weight == "cells" else pos * weight.to(out.dtype)[:, None, None]
+            w = None if weight is None else weight.to(out.dtype)[:, None, None]
+            if w is not None and cfg.occ_weight == "density":  # positives weigh w, negatives 1
+                ce = ce * (1 + pos * (w - 1))
+            wpos = pos if w is None or cfg.count_weight == "cells" else pos * w
             npos = wpos.sum().clamp(min=1e-6 if weight is not None else 1.0)
             if cfg.count_loss == "l1":
                 cl = (torch.abs(cnt - y) * wpos).sum() / npos
