@@ -3,9 +3,13 @@
     .venv/bin/python benchmarks/bench_scar_frame.py [--bag bags/bench_crossroad.mcap] [--frames 20] [--repeats 3]
 
 In one run, interleaved frame by frame (so background load hits every variant alike), medians in ms:
-- features of all links of a frame (9 unordered pairs of the crossroad):
+- features of all links of a frame (9 unordered pairs of the crossroad), with the model's input layers:
   ``reference``: extract_features on each pair's two whole world-frame clouds (the builder's path);
   ``node``: the scar node's path (one prepared cloud per vehicle, height filter before the transform);
+  then the node's path split by compiled stage (``--split``, a separate pass so that the timers do
+  not touch the two lines above): the vehicles' clouds, the VR and box (``vr_box``), the binning, the
+  paper's three maps, the fused extra layers (``specular.link_layers``), the wide ray launch
+  (``raylaunch.sbr_wide_layers``) and the Python around them;
 - ONNX Runtime inference of the frame's batch for session options: intra-op threads 1 / 2, graph
   optimisation basic / all, memory arena on / off, and IOBinding (output bound to a preallocated buffer);
 - the arithmetic floor beside them: points touched per frame and the model's GMAC per link
@@ -43,6 +47,56 @@ def node_kernels() -> None:
         raise SystemExit("numba is not installed: the scar node's kernels cannot be timed")
 
 
+# the node's compiled stages, timed where the feature code calls them (module attribute lookups at call time)
+STAGES = (("somv2v.scar.features_kernel", "vr_box", "VR test and extent (vr_box)"),
+          ("somv2v.scar.features_kernel", "bin_points", "binning (bin_points)"),
+          ("somv2v.scar.features_kernel", "maps3", "the paper's 3 maps (maps3)"),
+          ("somv2v.scar.specular", "link_layers", "fused extra layers (specular.link_layers)"),
+          ("somv2v.scar.raylaunch", "sbr_wide_layers", "wide ray launch (raylaunch.sbr_wide_layers)"))
+
+
+def stage_split(frames, pipe, pairs, repeats) -> dict:
+    """Median ms a frame of each of STAGES in the node's feature path, the clouds, and the rest (Python
+    between the stages), by wrapping the stage functions for this pass only."""
+    import importlib
+    acc = collections.Counter()
+    saved = []
+
+    def timed(fn, key):
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                acc[key] += time.perf_counter() - t0
+        return wrapper
+
+    for mod, name, label in STAGES:
+        m = importlib.import_module(mod)
+        saved.append((m, name, getattr(m, name)))
+        setattr(m, name, timed(getattr(m, name), label))
+    per = collections.defaultdict(list)
+    try:
+        for _ in range(repeats):
+            for scans in frames:
+                acc.clear()
+                t0 = time.perf_counter()
+                world = {v: pipe.world_points(s) for v, s in scans.items()}
+                t1 = time.perf_counter()
+                for a, b in pairs:
+                    pipe._features(world, scans, a, b)
+                t2 = time.perf_counter()
+                per["vehicle clouds (VehicleCloud.from_scan)"].append(t1 - t0)
+                for _, _, label in STAGES:
+                    per[label].append(acc[label])
+                per["rest (Python between the stages)"].append(t2 - t1 - sum(acc.values()))
+                per["all (clouds + pairs)"].append(t2 - t0)
+    finally:
+        for m, name, fn in saved:
+            setattr(m, name, fn)
+    return {k: float(np.median(v) * 1e3) for k, v in per.items()}
+
+
 def sessions(path):
     import onnxruntime as ort
     out = {}
@@ -75,8 +129,8 @@ def main():
     from somv2v.world.lidar import sensor_to_world
     from somv2v.world.scenario import load_scenario
 
-    from somv2v.scar import features_kernel
-    print(f"numba feature kernel: {'yes' if features_kernel.warm_up() else 'no (numpy path)'}")
+    node_kernels()
+    print("numba kernels: loaded (features, fused layers, ray launch)")
     frames = frames_of(ensure_bag(args.bag, 5.0), args.frames)
     model = load_model(args.model, 1)
     links = select_links(load_scenario(None), "all")
@@ -86,7 +140,8 @@ def main():
 
     def reference(scans):
         world = {v: sensor_to_world(s.points, s.pose) for v, s in scans.items()}
-        return [extract_features(world[a], world[b], scans[a].pose[:3], scans[b].pose[:3], cfg) for a, b in pairs]
+        return [extract_features(world[a], world[b], scans[a].pose[:3], scans[b].pose[:3], cfg, layers=model.layers)
+                for a, b in pairs]
 
     def node(scans):
         world = {v: pipe.world_points(s) for v, s in scans.items()}
@@ -123,14 +178,20 @@ def main():
                 t0 = time.perf_counter()
                 fn()
                 t["infer " + name].append(time.perf_counter() - t0)
+    split = stage_split(frames, pipe, pairs, args.repeats)
     n_pts = np.median([sum(len(s.points) for s in f.values()) for f in frames])
     print(f"{len(frames)} frames x {args.repeats}, {len(pairs)} unordered pairs, {len(batch)} maps a batch, "
           f"{n_pts:.0f} points a frame, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     for name, v in t.items():
         print(f"  {name:<44} {np.median(v) * 1e3:7.2f} ms")
+    print(f"  the node's features by stage (layers {'+'.join(model.layers) or 'none'}), ms a frame:")
+    for name, v in split.items():
+        print(f"    {name:<42} {v:7.2f}")
     try:
         from somv2v.scar.segnet import build, count_macs
-        gmac = count_macs(build(model.metadata.get("variant", "w8-d10"))) / 1e9
+        # the model's own network (its metadata's config: variant, input layers, head), not a default variant
+        config = model.metadata.get("config")
+        gmac = count_macs(build(config if isinstance(config, dict) else "w8-d10")) / 1e9
         from runtime.bench_floor import machine_peak
         peak = machine_peak()["gflops"]
         print(f"  floor of inference: {gmac:.3f} GMAC a link x {len(batch)} = {gmac * len(batch):.2f} GMAC "
