@@ -6,8 +6,8 @@ In one run, interleaved frame by frame (so background load hits every variant al
 - features of all links of a frame (9 unordered pairs of the crossroad), with the model's input layers:
   ``reference``: extract_features on each pair's two whole world-frame clouds (the builder's path);
   ``node``: the scar node's path (one prepared cloud per vehicle, height filter before the transform);
-  then the node's path split by compiled stage (``--split``, a separate pass so that the timers do
-  not touch the two lines above): the vehicles' clouds, the VR and box (``vr_box``), the binning, the
+  then the node's path split by compiled stage (``stage_split``, a separate pass, so that its timers
+  do not touch the two lines above; each stage's median, so the parts need not sum to the median of all): the vehicles' clouds, the VR and box (``vr_box``), the binning, the
   paper's three maps, the fused extra layers (``specular.link_layers``), the wide ray launch
   (``raylaunch.sbr_wide_layers``) and the Python around them;
 - ONNX Runtime inference of the frame's batch for session options: intra-op threads 1 / 2, graph
