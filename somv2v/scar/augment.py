@@ -108,6 +108,7 @@ class CloudSource:
         from somv2v.world.lidar import LidarConfig
         self.lidar_cfg = LidarConfig(**cfg["lidar"])
         self.lidar_seed = int(cfg.get("lidar_seed", 0))
+        self.background_ends = int(cfg.get("background_ends", 0))  # the training scenes' extra links
         self.features = FeatureConfig(**cfg["features"])
         self._sims: dict[str, tuple] = {}
 
@@ -120,11 +121,25 @@ class CloudSource:
             if not Path(path).is_file():
                 raise DatasetError(f"{path}: the dataset's scenario file is missing; point augmentation "
                                    f"regenerates the LiDAR from it")
-            sc = load_scenario(path)
+            from somv2v.world.background_links import dataset_scenario
+            sc = dataset_scenario(load_scenario(path), self.vtd, self.background_ends, self._role(scene))
+            man = read_manifest(self.root / scene, self.vtd) if scene else self.man
+            if man.get("links") and man["links"] != [ln.name for ln in sc.links]:
+                # The clouds would be regenerated for other links than the shards hold: refuse.
+                raise DatasetError(f"{self.root / scene / self.vtd}: the manifest's links differ from what its "
+                                   f"scenario file and build settings give (the scenario changed since the build?)")
             self._sims[scene] = (sc, LidarSimulator(World(sc, self.vtd), self.lidar_cfg, seed=self.lidar_seed))
         return self._sims[scene]
 
+    def _role(self, scene: str) -> str:
+        """The scene's role, as the build saw it (a training scene's links include background ones)."""
+        for v in self.man.get("scenes") or []:
+            if isinstance(v, dict) and v.get("name") == scene:
+                return v.get("role", "train")
+        return self.man.get("role", "train")
+
     def links(self, scene: str = "") -> list[tuple[str, str]]:
+        """(tx, rx) of each link of the scene's shards, in shard order."""
         sc, _ = self._sim(scene)
         return [(ln.tx, ln.rx) for ln in sc.links]
 

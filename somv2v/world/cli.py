@@ -63,7 +63,9 @@ def cmd_build(args) -> int:
         raise SomError(f"--workers must be >= 1, got {args.workers}")
     if args.every < 1:
         raise SomError(f"--every must be >= 1, got {args.every}")
-    cfg = BuildConfig()
+    if args.background_ends < 0:
+        raise SomError(f"--background-ends must be >= 0, got {args.background_ends}")
+    cfg = BuildConfig(background_ends=args.background_ends)
     if args.split_block:
         cfg.split_block = args.split_block
         cfg.split_guard = args.split_guard if args.split_guard is not None else max(0, args.split_block // 10)
@@ -89,7 +91,8 @@ def cmd_build(args) -> int:
     snaps = parse_snapshots(args.snapshots or f"1:{sc.snapshots}", sc.snapshots)[::args.every]
     r = build_dataset(Path(args.out), sc, vtds, snaps, cfg, workers=args.workers, progress=not args.quiet,
                       ray_address=args.ray, role=args.role)
-    print(f"dataset: {r['samples']} samples ({len(vtds)} VTD x {len(snaps)} snapshots x {len(sc.links)} links), "
+    print(f"dataset: {r['samples']} samples ({len(vtds)} VTD x {len(snaps)} snapshots, {len(sc.links)} links "
+          f"{'+ background links ' if cfg.background_ends and args.role == 'train' else ''}each), "
           f"{r['built']} snapshots built in {r['wall_s']:.1f} s, {r['bytes'] / 2**20:.1f} MiB in {args.out}")
     return 0
 
@@ -222,6 +225,10 @@ def register(sub, name="dataset"):
     b.add_argument("--test-scenarios", nargs="+", default=None, metavar="FILE_OR_DIR",
                    help="held-out test scenes (every snapshot in test; never trained or selected on)")
     b.add_argument("--every", type=int, default=1, help="keep every k-th snapshot (sub-sampling)")
+    b.add_argument("--background-ends", type=int, default=0, metavar="K",
+                   help="K background vehicles per VTD (the closest to the link vehicles) as extra link ends "
+                        "in the training scenes, linked to every link vehicle; held-out scenes keep their links "
+                        "(somv2v/world/background_links.py)")
     b.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
                    help="build on Ray: a local Ray, or join the cluster at ADDRESS (the `ray` extra)")
     b.add_argument("--vtd", default="high,medium,low", help="comma-separated traffic densities")

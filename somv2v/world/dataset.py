@@ -44,6 +44,7 @@ import numpy as np
 from somv2v.errors import DatasetError, EmptySplitError
 from somv2v.scar.features import FeatureConfig, extract_features, scatterer_label
 from somv2v.world.lidar import LidarConfig, LidarSimulator, sensor_to_world
+from somv2v.world.background_links import dataset_scenario
 from somv2v.world.scenario import Scenario, load_scenario
 from somv2v.world.scene import World
 from somv2v.world.split import SPLITS, split_assignment
@@ -67,6 +68,18 @@ class BuildConfig:
     split_guard: int = 5
     split_seed: int = 0
     lidar_seed: int = 0
+    # Background vehicles per VTD used as extra link ends in the training scenes
+    # (world.background_links); 0: each scene's own links only.
+    background_ends: int = 0
+
+
+def _config_dict(cfg: BuildConfig) -> dict:
+    """The manifest's ``config``. ``background_ends`` is written only when set, so that the
+    manifests of datasets built before it existed still match a rerun (resume)."""
+    d = asdict(cfg)
+    if not d["background_ends"]:
+        del d["background_ends"]
+    return d
 
 
 def shard_name(snapshot: int) -> str:
@@ -111,7 +124,7 @@ def _manifest(scenario: Scenario, vtd: str, cfg: BuildConfig, world: World, role
         "streets": [ln.street for ln in scenario.links],
         "objects": world.object_names,
         "vehicles": list(world.vehicles),
-        "config": asdict(cfg),
+        "config": _config_dict(cfg),
         "scene": scenario.name,
         "scene_kind": scenario.kind,
         "role": role,
@@ -126,8 +139,9 @@ _SETTINGS_KEYS = ("format_version", "scenario_sha256", "vtd", "snapshots", "link
 class SnapshotBuilder:
     """Everything needed to turn one snapshot of one VTD into a shard (one per worker)."""
 
-    def __init__(self, scenario: Scenario, vtd: str, cfg: BuildConfig):
+    def __init__(self, scenario: Scenario, vtd: str, cfg: BuildConfig, role: str = "train"):
         from somv2v.world.raytrace import RayTracer, RTConfig  # Sionna only where RT is needed
+        scenario = dataset_scenario(scenario, vtd, cfg.background_ends, role)
         self.scenario, self.vtd, self.cfg = scenario, vtd, cfg
         self.world = World(scenario, vtd)
         self.lidar = LidarSimulator(self.world, cfg.lidar, seed=cfg.lidar_seed)
@@ -218,6 +232,7 @@ def prepare_vtd_dir(root: Path, scenario: Scenario, vtd: str, cfg: BuildConfig, 
     """Create ROOT/<vtd> with its manifest, or check an existing one matches (resume)."""
     d = root / vtd
     d.mkdir(parents=True, exist_ok=True)
+    scenario = dataset_scenario(scenario, vtd, cfg.background_ends, role)
     man = _manifest(scenario, vtd, cfg, World(scenario, vtd), role)
     mpath = d / "manifest.json"
     if mpath.exists():
@@ -252,16 +267,17 @@ def build_dataset(root: Path, scenario: Scenario, vtds: list[str], snapshots: li
     for s in snapshots:
         scenario.check_snapshot(s)
     t0 = time.perf_counter()
-    tasks, dirs = [], []
+    tasks, dirs, samples = [], [], 0
     for vtd in vtds:
         scenario.vehicles_of(vtd)
         d = prepare_vtd_dir(root, scenario, vtd, cfg, role)
         dirs.append(d)
-        tasks += [BuildTask(str(scenario.path), vtd, s, str(d)) for s in snapshots if not (d / shard_name(s)).exists()]
+        samples += len(snapshots) * len(dataset_scenario(scenario, vtd, cfg.background_ends, role).links)
+        tasks += [BuildTask(str(scenario.path), vtd, s, str(d), role) for s in snapshots
+                  if not (d / shard_name(s)).exists()]
     run_tasks(tasks, cfg, len(vtds) * len(snapshots), workers, progress, ray_address)
     size = sum(f.stat().st_size for d in dirs for f in d.glob("snap_*.npz"))
-    return {"wall_s": time.perf_counter() - t0, "bytes": size, "built": len(tasks),
-            "samples": len(vtds) * len(snapshots) * len(scenario.links)}
+    return {"wall_s": time.perf_counter() - t0, "bytes": size, "built": len(tasks), "samples": samples}
 
 
 SCENES_FILE = "scenes.json"
@@ -315,8 +331,9 @@ def build_scenes(root: Path, scenes: list[dict], vtds: list[str], every: int = 1
             d = prepare_vtd_dir(root / sc_info["name"], sc, vtd, cfg, sc_info["role"])
             dirs.append(d)
             total += len(snaps)
-            samples += len(snaps) * len(sc.links)
-            tasks += [BuildTask(str(sc.path), vtd, s, str(d)) for s in snaps if not (d / shard_name(s)).exists()]
+            samples += len(snaps) * len(dataset_scenario(sc, vtd, cfg.background_ends, sc_info["role"]).links)
+            tasks += [BuildTask(str(sc.path), vtd, s, str(d), sc_info["role"]) for s in snaps
+                      if not (d / shard_name(s)).exists()]
     run_tasks(tasks, cfg, total, workers, progress, ray_address)
     size = sum(f.stat().st_size for d in dirs for f in d.glob("snap_*.npz"))
     return {"wall_s": time.perf_counter() - t0, "bytes": size, "built": len(tasks), "samples": samples,
@@ -337,10 +354,11 @@ class BuildTask:
     vtd: str
     snapshot: int
     out_dir: str
+    role: str = "train"  # a training scene's shards may hold background links (BuildConfig.background_ends)
 
     @property
-    def group(self) -> tuple[str, str]:
-        return (self.scenario, self.vtd)
+    def group(self) -> tuple[str, str, str]:
+        return (self.scenario, self.vtd, self.role)
 
 
 class BuilderCache:
@@ -356,7 +374,7 @@ class BuilderCache:
             while len(self._b) >= self.keep:
                 old = self._b.pop(next(iter(self._b)))
                 old.rt.close()
-            self._b[key] = SnapshotBuilder(load_scenario(task.scenario), task.vtd, self.cfg)
+            self._b[key] = SnapshotBuilder(load_scenario(task.scenario), task.vtd, self.cfg, task.role)
         return self._b[key]
 
 
