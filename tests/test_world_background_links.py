@@ -90,3 +90,9 @@ def test_a_background_link_is_built_and_regenerated_like_the_scenes_own(tmp_path
     np.testing.assert_allclose(z["tx_pos"][-1], World(scenario, "medium").vehicles[bg].mount_world(3), atol=1e-5)
     # the ray tracer solved it: the LoS or a reflection reaches the extra link too
     assert z["path_offsets"][-1] > z["path_offsets"][-2]
+    # `dataset show` draws a background link (it regenerates that link's clouds, not a scene link's)
+    from runtime.cli import main
+    png = tmp_path / "bg.png"
+    assert main(["dataset", "show", "--data", str(tmp_path), "--vtd", "medium", "--snapshot", "3",
+                 "--link", man["links"][-1], "--out", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -40,6 +40,7 @@ def show_link(root: Path, vtd: str, snapshot: int, link: str, out: Path, scenari
     from somv2v.scar.features import FeatureConfig, vr_major_axis, extract_features
     from somv2v.world.dataset import load_shard, read_manifest, shard_name
     from somv2v.world.lidar import LidarConfig, LidarSimulator, sensor_to_world
+    from somv2v.world.background_links import dataset_scenario
     from somv2v.world.scene import World
 
     man = read_manifest(root, vtd)
@@ -50,8 +51,10 @@ def show_link(root: Path, vtd: str, snapshot: int, link: str, out: Path, scenari
         raise DatasetError(f"{shard}: snapshot {snapshot} is not in the dataset")
     z = load_shard(shard)
     li = man["links"].index(link)
-    sc = _scenario_for(man, scenario)
     cfg = man["config"]
+    # the links the shard holds: a training scene's may include background ones (world.background_links)
+    sc = dataset_scenario(_scenario_for(man, scenario), vtd, int(cfg.get("background_ends", 0)),
+                          man.get("role", "train"))
     lcfg, fcfg = LidarConfig(**cfg["lidar"]), FeatureConfig(**cfg["features"])
     world = World(sc, vtd)
     sim = LidarSimulator(world, lcfg, seed=cfg["lidar_seed"])
