@@ -123,13 +123,21 @@ class CloudSource:
                                    f"regenerates the LiDAR from it")
             from somv2v.world.background_links import dataset_scenario
             sc = dataset_scenario(load_scenario(path), self.vtd, self.background_ends, self._role(scene))
-            man = read_manifest(self.root / scene, self.vtd) if scene else self.man
+            man, where = self._scene_manifest(scene)
             if man.get("links") and man["links"] != [ln.name for ln in sc.links]:
                 # The clouds would be regenerated for other links than the shards hold: refuse.
-                raise DatasetError(f"{self.root / scene / self.vtd}: the manifest's links differ from what its "
+                raise DatasetError(f"{where}: the manifest's links differ from what its "
                                    f"scenario file and build settings give (the scenario changed since the build?)")
             self._sims[scene] = (sc, LidarSimulator(World(sc, self.vtd), self.lidar_cfg, seed=self.lidar_seed))
         return self._sims[scene]
+
+    def _scene_manifest(self, scene: str) -> tuple[dict, Path]:
+        """The manifest that holds ``scene``'s shards, and its folder: the scene's own in a multi-scene
+        dataset; the dataset's in a single-scene one (whose shards may still name a scene)."""
+        for v in self.man.get("scenes") or []:
+            if isinstance(v, dict) and v.get("name") == scene and v.get("root"):
+                return read_manifest(Path(v["root"]), self.vtd), Path(v["root"]) / self.vtd
+        return self.man, self.root / self.vtd
 
     def _role(self, scene: str) -> str:
         """The scene's role, as the build saw it (a training scene's links include background ones)."""
