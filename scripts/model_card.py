@@ -19,13 +19,17 @@ def _label(ev: dict) -> str:
     return ", ".join({"all": "strongest (any kind)"}.get(k, k) for k in kinds)
 
 
-def _dataset(ev: dict) -> str:
-    """What the model was evaluated (and trained) on, from the evaluation's scenes."""
+def _dataset(ev: dict, listed: list | None = None) -> str:
+    """What the model was evaluated (and trained) on, from the evaluation's scenes; the scenario
+    folders from the dataset's scenes.json (``listed``) when it is given."""
     scenes = sorted({sc for r in ev["vtd"].values() for sc in r.get("scenes", {})})
     if not scenes or scenes == [""]:
         return "somv2v's own crossroad"
-    return (f"somv2v's multi-scene reference dataset (`scenarios/reference/` + the crossroad; "
-            f"{len(scenes)} scenes in the test split)")
+    where = "`scenarios/reference/` + the crossroad"
+    if listed:
+        dirs = sorted({str(Path(sc["scenario"]).parent) for sc in listed if "scenario" in sc})
+        where = " + ".join(f"`{d}/`" for d in dirs)
+    return f"somv2v's multi-scene dataset ({where}; {len(scenes)} scenes in the test split)"
 
 
 def _scene_kinds(ev: dict, roles: dict) -> list[str]:
@@ -100,6 +104,7 @@ def main():
     ap.add_argument("--history", required=True)
     ap.add_argument("--command", action="append", default=[], help="a command that reproduces it (in order)")
     ap.add_argument("--scenes", help="the dataset's scenes.json (scene roles), for the per-kind table")
+    ap.add_argument("--intro", help="a paragraph on why this model is the default (its figures cite their files)")
     ap.add_argument("--extra-eval", action="append", default=[], help="LABEL=eval.json of another model")
     args = ap.parse_args()
 
@@ -108,6 +113,7 @@ def main():
     m = ScarModel.load(args.model)
     meta = m.metadata
     ev = json.loads(Path(args.eval).read_text())
+    listed = json.loads(Path(args.scenes).read_text())["scenes"] if args.scenes else None
     bench = json.loads(Path(args.bench).read_text())
     hist = json.loads(Path(args.history).read_text())
     tc = meta.get("train_config", {})
@@ -117,6 +123,8 @@ def main():
     out = [f"# ScaR default model: `{Path(args.model).name}`", ""]
     out += ["The SegNet scatterer-recognition network the live `scar` node runs by default "
             "(paper Sec. III-B; `somv2v/scar/segnet.py`).", ""]
+    if args.intro:
+        out += [args.intro, ""]
     out += ["## Configuration", "",
             f"- variant `{name}`: width divider {cfg.get('width_div')}, decoder stages {cfg.get('decoder_stages')} "
             f"of 5{', skip connection at the label grid' if cfg.get('skip') else ''}, input "
@@ -132,7 +140,7 @@ def main():
                    f"--occ-threshold`)" if cut else " (the trained one)")]
     out += [""]
     out += ["## Data and training", "",
-            f"- dataset: {_dataset(ev)} ({', '.join(tc.get('vtds', []))} VTDs together), train split; "
+            f"- dataset: {_dataset(ev, listed)} ({', '.join(tc.get('vtds', []))} VTDs together), train split; "
             f"stride {tc.get('stride')} over training snapshots; {meta.get('samples', {}).get('train', '?')} "
             f"training and {meta.get('samples', {}).get('val', '?')} validation samples",
             f"- schedule: batch {tc.get('batch')}, Adam, lr {tc.get('lr')} halved at epochs "
@@ -188,7 +196,7 @@ def main():
     out += _layouts(ev)
     roles = {}
     if args.scenes:
-        roles = {sc["name"]: sc["role"] for sc in json.loads(Path(args.scenes).read_text())["scenes"]}
+        roles = {sc["name"]: sc["role"] for sc in listed}
     out += _scene_kinds(ev, roles)
     out += ["## Inference time (ONNX Runtime, CPU)", "",
             f"{bench['threads']} threads, median over repeated runs, load average {bench['load']:.1f} during the run.", "",
