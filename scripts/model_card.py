@@ -194,9 +194,7 @@ def main():
             "The paper configuration (29.5 M parameters) was not trained: this session had no GPU, and on "
             "2 CPU cores one of its training steps takes ~5 s.", ""]
     out += _layouts(ev)
-    roles = {}
-    if args.scenes:
-        roles = {sc["name"]: sc["role"] for sc in listed}
+    roles = {sc["name"]: sc["role"] for sc in listed or []}
     out += _scene_kinds(ev, roles)
     out += ["## Inference time (ONNX Runtime, CPU)", "",
             f"{bench['threads']} threads, median over repeated runs, load average {bench['load']:.1f} during the run.", "",

@@ -7,7 +7,7 @@
 # The test split is not touched: it is scored once, for a model that is shipped.
 #
 #   scripts/scar_arm.sh RUN DATA OUT -- TRAIN OPTIONS...
-#   e.g. scripts/scar_arm.sh runs/plus-16-s1 data-plus docs/scar/layers -- --variant w8-d10-skip \
+#   e.g. scripts/scar_arm.sh runs/plus-16-s1 data-plus docs/scar/layouts -- --variant w8-d10-skip \
 #        --layers specular,specular2,sbr_wide_fast,antennas,excess --target count --head occ-count \
 #        --occ-loss bce --augment --epochs 16 --threads 2 --seed 1
 #

@@ -131,20 +131,25 @@ class CloudSource:
             self._sims[scene] = (sc, LidarSimulator(World(sc, self.vtd), self.lidar_cfg, seed=self.lidar_seed))
         return self._sims[scene]
 
+    def _scene_entry(self, scene: str) -> dict:
+        """``scene``'s entry in a multi-scene dataset's scene list; {} in a single-scene dataset."""
+        for v in self.man.get("scenes") or []:
+            if isinstance(v, dict) and v.get("name") == scene:
+                return v
+        return {}
+
     def _scene_manifest(self, scene: str) -> tuple[dict, Path]:
         """The manifest that holds ``scene``'s shards, and its folder: the scene's own in a multi-scene
         dataset; the dataset's in a single-scene one (whose shards may still name a scene)."""
-        for v in self.man.get("scenes") or []:
-            if isinstance(v, dict) and v.get("name") == scene and v.get("root"):
-                return read_manifest(Path(v["root"]), self.vtd), Path(v["root"]) / self.vtd
+        root = self._scene_entry(scene).get("root")
+        if root:
+            return read_manifest(Path(root), self.vtd), Path(root) / self.vtd
         return self.man, self.root / self.vtd
 
     def _role(self, scene: str) -> str:
         """The scene's role, as the build saw it (a training scene's links include background ones)."""
-        for v in self.man.get("scenes") or []:
-            if isinstance(v, dict) and v.get("name") == scene:
-                return v.get("role", "train")
-        return self.man.get("role", "train")
+        entry = self._scene_entry(scene)
+        return entry.get("role", "train") if entry else self.man.get("role", "train")
 
     def links(self, scene: str = "") -> list[tuple[str, str]]:
         """(tx, rx) of each link of the scene's shards, in shard order."""
