@@ -65,6 +65,38 @@ def test_rebuild_resumes_and_other_scenes_are_refused(multiscene):
         build_scenes(root, scenes, ["low"], every=500, cfg=_cfg(), workers=1, progress=False)
 
 
+def test_a_rerun_adds_scenes_and_equals_a_dataset_built_at_once(multiscene, tmp_path):
+    """Held-out test scenes are built after a model is chosen (issue 10): adding them to the
+    dataset the model was trained on must give what building all scenes at once gives, and must
+    not touch the scenes already there."""
+    from somv2v.world.dataset import build_scenes, load_shard, read_scenes, scene_list, shard_paths
+    root, _, _ = multiscene
+    out = tmp_path / "grown"
+    r = build_scenes(out, scene_list({"train": [TRAIN]}), ["low"], every=1000, cfg=_cfg(), workers=1,
+                     progress=False)
+    assert r["added"] == 0 and r["built"] == 2
+    first = {p: p.stat().st_mtime_ns for p in shard_paths(out / TRAIN.stem, "low")}
+    with pytest.raises(DatasetError, match="not given as before"):  # dropping the scene there: refused
+        build_scenes(out, scene_list({"test": [TEST]}), ["low"], every=1000, cfg=_cfg(), workers=1, progress=False)
+    with pytest.raises(DatasetError, match="other settings"):  # other build settings: refused, nothing added
+        build_scenes(out, scene_list({"train": [TRAIN], "test": [TEST]}), ["low"], every=1000,
+                     cfg=_cfg().__class__(rt_samples_per_src=5000, split_block=3, split_guard=0), workers=1,
+                     progress=False)
+    assert [s["name"] for s in read_scenes(out)] == [TRAIN.stem] and not (out / TEST.stem).exists()
+    r = build_scenes(out, scene_list({"train": [TRAIN], "test": [TEST]}), ["low"], every=1000, cfg=_cfg(),
+                     workers=1, progress=False)
+    assert r["added"] == 1 and r["built"] == 2 and r["scenes"] == 2
+    assert [(s["name"], s["role"]) for s in read_scenes(out)] == [(TRAIN.stem, "train"), (TEST.stem, "test")]
+    assert {p: p.stat().st_mtime_ns for p in shard_paths(out / TRAIN.stem, "low")} == first
+    for scene in (TRAIN.stem, TEST.stem):
+        for a, b in zip(shard_paths(out / scene, "low"), shard_paths(root / scene, "low"), strict=True):
+            za, zb = load_shard(a), load_shard(b)
+            assert sorted(za) == sorted(zb) and all(np.array_equal(za[k], zb[k]) for k in za), (scene, a.name)
+    r = build_scenes(out, scene_list({"test": [TEST], "train": [TRAIN]}), ["low"], every=1000, cfg=_cfg(),
+                     workers=1, progress=False)  # the same scenes, given in another order: a resume
+    assert r["added"] == 0 and r["built"] == 0
+
+
 def test_labels_of_a_generated_scene_keep_their_invariants(multiscene):
     import trimesh
 

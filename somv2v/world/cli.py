@@ -82,9 +82,10 @@ def cmd_build(args) -> int:
         r = build_scenes(Path(args.out), scenes, vtds, args.every, cfg, workers=args.workers,
                          progress=not args.quiet, ray_address=args.ray)
         roles = {k: sum(s["role"] == k for s in scenes) for k in ("train", "val", "test")}
-        print(f"dataset: {r['samples']} samples from {r['scenes']} scenes ({roles['train']} train, {roles['val']} val, "
-              f"{roles['test']} test held out) x {len(vtds)} VTD, {r['snapshots']} snapshots (every {args.every}th); "
-              f"{r['built']} built in {r['wall_s']:.1f} s, {r['bytes'] / 2**20:.1f} MiB in {args.out}")
+        added = f" ({r['added']} added to the {r['scenes'] - r['added']} already there)" if r["added"] else ""
+        print(f"dataset: {r['samples']} samples from {r['scenes']} scenes{added} ({roles['train']} train, "
+              f"{roles['val']} val, {roles['test']} test held out) x {len(vtds)} VTD, {r['snapshots']} snapshots "
+              f"(every {args.every}th); {r['built']} built in {r['wall_s']:.1f} s, {r['bytes'] / 2**20:.1f} MiB in {args.out}")
         return 0
     sc = load_scenario(args.scenario)
     vtds = _vtds(args.vtd, sc)
@@ -223,7 +224,8 @@ def register(sub, name="dataset"):
     b.add_argument("--val-scenarios", nargs="+", default=None, metavar="FILE_OR_DIR",
                    help="held-out validation scenes (every snapshot in val; never trained on)")
     b.add_argument("--test-scenarios", nargs="+", default=None, metavar="FILE_OR_DIR",
-                   help="held-out test scenes (every snapshot in test; never trained or selected on)")
+                   help="held-out test scenes (every snapshot in test; never trained or selected on). "
+                        "A rerun into an existing --out may add scenes: give the ones there again too")
     b.add_argument("--every", type=int, default=1, help="keep every k-th snapshot (sub-sampling)")
     b.add_argument("--background-ends", type=int, default=0, metavar="K",
                    help="K background vehicles per VTD (the closest to the link vehicles) as extra link ends "

@@ -304,7 +304,12 @@ def build_scenes(root: Path, scenes: list[dict], vtds: list[str], every: int = 1
                  cfg: BuildConfig | None = None, workers: int = 2, progress: bool = True,
                  ray_address: str | None = None) -> dict:
     """Build (or resume) a multi-scene dataset: a shard per scene, VTD and every ``every``-th
-    snapshot, one ``scenes.json``. A rerun with other scenes, roles or sub-sampling is refused."""
+    snapshot, one ``scenes.json``.
+
+    A rerun may add scenes (e.g. the held-out test scenes, built after a model was chosen): the
+    scenes already there must all be given again, unchanged, with the same VTDs, sub-sampling
+    and build settings; the new ones are appended to the scene list. Anything else (a scene
+    dropped, changed or given another role, other VTDs or ``every``) is refused."""
     cfg = cfg or BuildConfig()
     if every < 1:
         raise DatasetError(f"--every must be >= 1, got {every}")
@@ -312,15 +317,15 @@ def build_scenes(root: Path, scenes: list[dict], vtds: list[str], every: int = 1
     root.mkdir(parents=True, exist_ok=True)
     index = {"format_version": FORMAT_VERSION, "every": every, "vtds": list(vtds), "scenes": scenes}
     ipath = root / SCENES_FILE
+    added = 0
     if ipath.exists():
         old = json.loads(ipath.read_text())
-        if _index_key(old) != _index_key(json.loads(json.dumps(index))):
-            raise DatasetError(f"{root}: was built with other scenes, roles, VTDs or --every; "
-                               f"use another --out, or delete it to rebuild")
-    else:
+        index, added = _extended_index(root, old, json.loads(json.dumps(index)), cfg)
+    if added or not ipath.exists():
         tmp = ipath.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(index, indent=1))
         os.replace(tmp, ipath)
+    scenes = index["scenes"]
     t0 = time.perf_counter()
     tasks, dirs, total, samples = [], [], 0, 0
     for sc_info in scenes:
@@ -337,14 +342,45 @@ def build_scenes(root: Path, scenes: list[dict], vtds: list[str], every: int = 1
     run_tasks(tasks, cfg, total, workers, progress, ray_address)
     size = sum(f.stat().st_size for d in dirs for f in d.glob("snap_*.npz"))
     return {"wall_s": time.perf_counter() - t0, "bytes": size, "built": len(tasks), "samples": samples,
-            "snapshots": total, "scenes": len(scenes)}
+            "snapshots": total, "scenes": len(scenes), "added": added}
+
+
+def _scene_key(sc: dict) -> tuple[str, str, str]:
+    """A scene by name, role and content (not by the path it was given with)."""
+    return sc["name"], sc["role"], sc["scenario_sha256"]
 
 
 def _index_key(index: dict):
-    """What must match for a resume: scenes by name, role and content (not by the path they
-    were given with), the VTDs and the sub-sampling."""
-    scenes = sorted((sc["name"], sc["role"], sc["scenario_sha256"]) for sc in index["scenes"])
+    """What must match for a resume: the scenes, the VTDs and the sub-sampling."""
+    scenes = sorted(_scene_key(sc) for sc in index["scenes"])
     return index["format_version"], index["every"], sorted(index["vtds"]), scenes
+
+
+def _extended_index(root: Path, old: dict, new: dict, cfg: BuildConfig) -> tuple[dict, int]:
+    """The scene list a rerun builds: ``old``'s scenes in their order, then those ``new`` adds.
+    Refuses a rerun that drops or changes a scene, or changes the VTDs, ``every`` or the build
+    settings (the last checked on the existing scenes' manifests before anything is written)."""
+    if _index_key(old) == _index_key(new):
+        return old, 0
+    what = f"{root}: was built with other scenes, roles, VTDs or --every"
+    if _index_key(old)[:3] != _index_key(new)[:3]:
+        raise DatasetError(f"{what} (VTDs {old['vtds']}, every {old['every']}); use another --out, "
+                           f"or delete it to rebuild")
+    given = {_scene_key(sc): sc for sc in new["scenes"]}
+    missing = [sc["name"] for sc in old["scenes"] if _scene_key(sc) not in given]
+    if missing:
+        raise DatasetError(f"{what}: {', '.join(missing)} {'is' if len(missing) == 1 else 'are'} there but not "
+                           f"given as before (same file, same role); scenes can be added to a dataset, not "
+                           f"dropped or changed: give them too, use another --out, or delete it to rebuild")
+    names = {sc["name"] for sc in old["scenes"]}  # a changed scene of the same name was refused above
+    for sc_info in old["scenes"]:  # the build settings: the existing manifests must agree
+        sc = load_scenario(given[_scene_key(sc_info)]["scenario"])
+        for vtd in old["vtds"]:
+            if (root / sc_info["name"] / vtd / "manifest.json").exists():
+                prepare_vtd_dir(root / sc_info["name"], sc, vtd, cfg, sc_info["role"])
+    kept = [given[_scene_key(sc)] for sc in old["scenes"]]  # the paths as given now
+    extra = [sc for sc in new["scenes"] if sc["name"] not in names]
+    return {**old, "scenes": kept + extra}, len(extra)
 
 
 @dataclass(frozen=True)
