@@ -82,7 +82,7 @@ def cmd_build(args) -> int:
         r = build_scenes(Path(args.out), scenes, vtds, args.every, cfg, workers=args.workers,
                          progress=not args.quiet, ray_address=args.ray)
         roles = {k: sum(s["role"] == k for s in scenes) for k in ("train", "val", "test")}
-        added = f" ({r['added']} added to the {r['scenes'] - r['added']} already there)" if r["added"] else ""
+        added = f", {r['added']} of them added to the dataset," if r["added"] else ""
         print(f"dataset: {r['samples']} samples from {r['scenes']} scenes{added} ({roles['train']} train, "
               f"{roles['val']} val, {roles['test']} test held out) x {len(vtds)} VTD, {r['snapshots']} snapshots "
               f"(every {args.every}th); {r['built']} built in {r['wall_s']:.1f} s, {r['bytes'] / 2**20:.1f} MiB in {args.out}")
