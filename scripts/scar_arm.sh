@@ -56,7 +56,10 @@ roc, budget = (json.load(open(p)) for p in sys.argv[1:3])
 vtds = list(budget["vtd"])
 rec = [roc["splits"]["val"][v]["at_fa"]["0.01"]["recall"] for v in vtds]
 preg = [budget["vtd"][v]["p_reg"] for v in vtds]
+# the counts rounded, as the channel places them: the figure to compare count losses on
+rnd = [budget["vtd"][v]["p_reg_round"] for v in vtds]
 print("held-out val (" + " / ".join(vtds) + "): recall at 1 % FA",
       " / ".join(f"{100 * r:.1f}" for r in rec), f"(mean {100 * sum(rec) / len(rec):.1f}), P_reg",
-      " / ".join(f"{100 * p:.1f}" for p in preg), f"(mean {100 * sum(preg) / len(preg):.1f})")
+      " / ".join(f"{100 * p:.1f}" for p in preg), f"(mean {100 * sum(preg) / len(preg):.1f}), rounded counts",
+      " / ".join(f"{100 * p:.1f}" for p in rnd), f"(mean {100 * sum(rnd) / len(rnd):.1f})")
 EOF
