@@ -69,7 +69,7 @@ def test_a_rerun_adds_scenes_and_equals_a_dataset_built_at_once(multiscene, tmp_
     """Held-out test scenes are built after a model is chosen (issue 10): adding them to the
     dataset the model was trained on must give what building all scenes at once gives, and must
     not touch the scenes already there."""
-    from somv2v.world.dataset import build_scenes, load_shard, read_scenes, scene_list, shard_paths
+    from somv2v.world.dataset import BuildConfig, build_scenes, load_shard, read_scenes, scene_list, shard_paths
     root, _, _ = multiscene
     out = tmp_path / "grown"
     r = build_scenes(out, scene_list({"train": [TRAIN]}), ["low"], every=1000, cfg=_cfg(), workers=1,
@@ -80,7 +80,7 @@ def test_a_rerun_adds_scenes_and_equals_a_dataset_built_at_once(multiscene, tmp_
         build_scenes(out, scene_list({"test": [TEST]}), ["low"], every=1000, cfg=_cfg(), workers=1, progress=False)
     with pytest.raises(DatasetError, match="other settings"):  # other build settings: refused, nothing added
         build_scenes(out, scene_list({"train": [TRAIN], "test": [TEST]}), ["low"], every=1000,
-                     cfg=_cfg().__class__(rt_samples_per_src=5000, split_block=3, split_guard=0), workers=1,
+                     cfg=BuildConfig(rt_samples_per_src=5000, split_block=3, split_guard=0), workers=1,
                      progress=False)
     assert [s["name"] for s in read_scenes(out)] == [TRAIN.stem] and not (out / TEST.stem).exists()
     r = build_scenes(out, scene_list({"train": [TRAIN], "test": [TEST]}), ["low"], every=1000, cfg=_cfg(),

@@ -319,15 +319,12 @@ def build_scenes(root: Path, scenes: list[dict], vtds: list[str], every: int = 1
     ipath = root / SCENES_FILE
     added = 0
     if ipath.exists():
-        old = json.loads(ipath.read_text())
-        index, added = _extended_index(root, old, json.loads(json.dumps(index)), cfg)
-    if added or not ipath.exists():
-        tmp = ipath.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(index, indent=1))
-        os.replace(tmp, ipath)
+        index, added = _extended_index(root, json.loads(ipath.read_text()), json.loads(json.dumps(index)))
     scenes = index["scenes"]
     t0 = time.perf_counter()
     tasks, dirs, total, samples = [], [], 0, 0
+    # The scenes already there come first, so prepare_vtd_dir refuses other build settings
+    # before a new scene's directory is made or the scene list is written.
     for sc_info in scenes:
         sc = load_scenario(sc_info["scenario"])
         snaps = list(range(1, sc.snapshots + 1, every))
@@ -339,6 +336,10 @@ def build_scenes(root: Path, scenes: list[dict], vtds: list[str], every: int = 1
             samples += len(snaps) * len(dataset_scenario(sc, vtd, cfg.background_ends, sc_info["role"]).links)
             tasks += [BuildTask(str(sc.path), vtd, s, str(d), sc_info["role"]) for s in snaps
                       if not (d / shard_name(s)).exists()]
+    if added or not ipath.exists():
+        tmp = ipath.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(index, indent=1))
+        os.replace(tmp, ipath)
     run_tasks(tasks, cfg, total, workers, progress, ray_address)
     size = sum(f.stat().st_size for d in dirs for f in d.glob("snap_*.npz"))
     return {"wall_s": time.perf_counter() - t0, "bytes": size, "built": len(tasks), "samples": samples,
@@ -356,10 +357,10 @@ def _index_key(index: dict):
     return index["format_version"], index["every"], sorted(index["vtds"]), scenes
 
 
-def _extended_index(root: Path, old: dict, new: dict, cfg: BuildConfig) -> tuple[dict, int]:
+def _extended_index(root: Path, old: dict, new: dict) -> tuple[dict, int]:
     """The scene list a rerun builds: ``old``'s scenes in their order, then those ``new`` adds.
-    Refuses a rerun that drops or changes a scene, or changes the VTDs, ``every`` or the build
-    settings (the last checked on the existing scenes' manifests before anything is written)."""
+    Refuses a rerun that drops or changes a scene, or changes the VTDs or ``every`` (the build
+    settings are checked on each scene's manifests by ``prepare_vtd_dir``)."""
     if _index_key(old) == _index_key(new):
         return old, 0
     what = f"{root}: was built with other scenes, roles, VTDs or --every"
@@ -373,11 +374,6 @@ def _extended_index(root: Path, old: dict, new: dict, cfg: BuildConfig) -> tuple
                            f"given as before (same file, same role); scenes can be added to a dataset, not "
                            f"dropped or changed: give them too, use another --out, or delete it to rebuild")
     names = {sc["name"] for sc in old["scenes"]}  # a changed scene of the same name was refused above
-    for sc_info in old["scenes"]:  # the build settings: the existing manifests must agree
-        sc = load_scenario(given[_scene_key(sc_info)]["scenario"])
-        for vtd in old["vtds"]:
-            if (root / sc_info["name"] / vtd / "manifest.json").exists():
-                prepare_vtd_dir(root / sc_info["name"], sc, vtd, cfg, sc_info["role"])
     kept = [given[_scene_key(sc)] for sc in old["scenes"]]  # the paths as given now
     extra = [sc for sc in new["scenes"] if sc["name"] not in names]
     return {**old, "scenes": kept + extra}, len(extra)
