@@ -152,7 +152,7 @@ def test_every_new_option_trains_exports_evaluates_and_runs_live(three_splits, t
     cmd = [sys.executable, "-m", "runtime.cli", "train", "--data", str(three_splits), "--vtd", "low",
            "--epochs", "2", "--threads", "1", "--target", "count", "--head", "occ-count",
            "--layers", "antennas,excess,occupancy,cell_size,mirror", "--select", "p_reg_all", "--reverse", "mean",
-           "--frozen-stride", "3", "--augment", "--weight-decay", "1e-4",
+           "--frozen-stride", "3", "--augment", "--weight-decay", "1e-4", "--ema", "0.99",
            "--point-aug", "prob=0.5,yaw_deg=180,translate_m=5,box_jitter=0.1,dropout=0.3,noise_m=0.02",
            "--out", str(run), "--export", str(onnx), "--quiet"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
@@ -161,7 +161,7 @@ def test_every_new_option_trains_exports_evaluates_and_runs_live(three_splits, t
     m = ScarModel.load(onnx)
     assert m.layers == ("antennas", "excess", "occupancy", "cell_size", "mirror") and m.channels == 9
     assert m.metadata["head"] == "occ-count" and m.metadata["select"] == "p_reg_all"
-    assert m.metadata["train_config"]["point_aug"]["yaw_deg"] == 180
+    assert m.metadata["train_config"]["point_aug"]["yaw_deg"] == 180 and m.metadata["train_config"]["ema"] == 0.99
     assert m.metadata["occupancy_baseline_density"] > 0
     out = tmp_path / "e.json"
     r = _evaluate(three_splits, "--model", str(onnx), "--reverse", "mean", "--json", str(out))

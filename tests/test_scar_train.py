@@ -48,3 +48,45 @@ def test_train_export_evaluate_with_the_count_target(small_dataset, tmp_path):
     assert res["label_paths"] == "specular"
     for png in ("scar_breakdown.png", "scar_example_low.png"):
         assert (tmp_path / "fig" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_ema_weights_are_validated_exported_and_resumed(small_dataset, tmp_path, monkeypatch):
+    """--ema: best.pt holds the moving average (not the trained weights, which raw_best.pt and last.pt
+    keep), each history row scores both, and a run killed after its first epoch and resumed ends bit
+    for bit where the uninterrupted run ends, average included."""
+    import torch
+
+    import somv2v.scar.train as T
+    from somv2v.errors import ModelError
+    root, _ = small_dataset
+    cfg = T.TrainConfig(vtds=["low"], epochs=2, threads=1, target="count", head="occ-count", occ_loss="bce", seed=3,
+                        ema=0.9)
+    best = T.train(cfg, root, tmp_path / "a", progress=False)
+    hist = json.loads((tmp_path / "a" / "history.json").read_text())
+    assert all(np.isfinite(h["raw_val_loss"]) and h["raw_val_loss"] != h["val_loss"] for h in hist)
+    ck, last, raw = (torch.load(tmp_path / "a" / f, weights_only=False) for f in ("best.pt", "last.pt", "raw_best.pt"))
+    assert raw["best_val"] == min(h["raw_val_loss"] for h in hist)
+    avg = {k[len("module."):]: v for k, v in last["ema"].items() if k.startswith("module.")}
+    assert set(avg) == set(last["model"]) and any(not torch.equal(avg[k], last["model"][k]) for k in avg)
+    if ck["best_epoch"] == 2:   # best.pt is the average of the last step, not the trained weights
+        assert all(torch.equal(ck["model"][k], avg[k]) for k in avg)
+    # killed right after epoch 1's checkpoint, then resumed
+    real = T._save_atomic
+
+    def kill(obj, path):
+        real(obj, path)
+        if path.name == "last.pt" and obj["epoch"] == 1:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(T, "_save_atomic", kill)
+    with pytest.raises(KeyboardInterrupt):
+        T.train(cfg, root, tmp_path / "b", progress=False)
+    monkeypatch.setattr(T, "_save_atomic", real)
+    T.train(cfg, root, tmp_path / "b", resume=True, progress=False)
+    lb = torch.load(tmp_path / "b" / "last.pt", weights_only=False)
+    for part in ("model", "ema"):
+        for k in last[part]:
+            assert torch.equal(lb[part][k], last[part][k]), (part, k)
+    assert json.loads((tmp_path / "b" / "history.json").read_text())[1]["raw_val_loss"] == hist[1]["raw_val_loss"]
+    with pytest.raises(ModelError, match="ema"):
+        T.TrainConfig(ema=1.0).check()

@@ -63,7 +63,7 @@ def cmd_train(args) -> int:
                       occ_threshold=args.occ_threshold, select=args.select,
                       reverse=args.reverse, frozen_stride=args.frozen_stride, weight_decay=args.weight_decay,
                       point_aug=_point_aug(args.point_aug), teachers=list(args.teacher),
-                      distill=args.distill if args.teacher else 0.0)
+                      distill=args.distill if args.teacher else 0.0, ema=args.ema)
     out = Path(args.out or f"runs/{args.variant}-{'+'.join(cfg.vtds)}")
     best = train(cfg, Path(args.data), out, resume=args.resume, progress=not args.quiet)
     print(f"train: best checkpoint {best}")
@@ -194,6 +194,9 @@ def register(sub, name):
         p.add_argument("--frozen-stride", type=int, default=1,
                        help="keep every N-th snapshot of a stretch where all vehicles stand")
         p.add_argument("--weight-decay", type=float, default=0.0)
+        p.add_argument("--ema", type=float, default=0.0, help="decay per step of an exponential moving average of "
+                       "the weights, which validation, best.pt and the export hold (0: off; e.g. 0.999); "
+                       "OUT/raw_best.pt keeps the trained weights' own best")
         p.add_argument("--teacher", action="append", default=[], help="occ-count head: a trained checkpoint with the "
                        "same layers whose occupancy probability on the training samples is a soft target (repeat: "
                        "their mean, an ensemble distilled into one model)")

@@ -32,7 +32,11 @@ Issue 10 options (each recorded in the checkpoint and the ONNX metadata):
 - ``frozen_stride``: keep every k-th snapshot of each frozen stretch (all vehicles standing);
 - ``point_aug``: point-level augmentation (``somv2v.scar.augment``), on LiDAR clouds
   regenerated from the dataset's scenario (the shards do not store points);
-- ``weight_decay``: Adam's L2 regularisation.
+- ``weight_decay``: Adam's L2 regularisation;
+- ``ema``: an exponential moving average of the weights (and BatchNorm statistics), updated every
+  step (``torch.optim.swa_utils.AveragedModel``): validation, ``best.pt`` and ``best_by/`` hold the
+  averaged model; ``raw_best.pt`` keeps the trained weights' own best (by the validation loss), so
+  one run compares the two on the same data and seed.
 """
 
 from __future__ import annotations
@@ -101,6 +105,7 @@ class TrainConfig:
     point_aug: dict = field(default_factory=dict)  # augment.PointAugment fields; empty: off
     teachers: list = field(default_factory=list)  # occ-count checkpoints: their mean occupancy is a soft target
     distill: float = 0.0  # the soft target's weight in the occupancy BCE (0: the label alone)
+    ema: float = 0.0  # decay of the weights' moving average per step (0: off; 0.999: ~1000 steps)
 
     def check(self) -> None:
         """Refuse settings that cannot train, by name."""
@@ -132,6 +137,8 @@ class TrainConfig:
             raise ModelError("frozen_stride should be >= 1")
         if not 0 <= self.distill < 1:
             raise ModelError(f"distill {self.distill}: should be in [0, 1)")
+        if not 0 <= self.ema < 1:
+            raise ModelError(f"ema {self.ema}: should be in [0, 1) (0: off)")
         if self.teachers or self.distill:
             if not (self.teachers and self.distill):
                 raise ModelError("distillation needs both teachers and a weight (--teacher CKPT --distill W)")
@@ -379,6 +386,13 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
             va_points = PointStore.build(data_root, cfg.vtds, va, progress=progress)
     model = build(variant_config(cfg.variant, cfg.layers, cfg.head, cfg.occ_threshold)).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    ema = None
+    if cfg.ema:
+        from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+        # use_buffers: BatchNorm's running statistics are averaged too, so the averaged model needs no
+        # extra pass over the data to re-estimate them
+        ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(cfg.ema), use_buffers=True)
+    raw_best = -np.inf   # with ema: the trained weights' own best validation loss (raw_best.pt)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=cfg.resolved_milestones(), gamma=cfg.gamma)
     rng = np.random.default_rng(cfg.seed)
     start, history, best, best_row = 0, [], -np.inf, None
@@ -395,6 +409,9 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
         opt.load_state_dict(ck["opt"])
         sched.load_state_dict(ck["sched"])
         start, history = ck["epoch"], ck["history"]
+        if ema is not None:
+            ema.load_state_dict(ck["ema"])
+            raw_best = max((-h["raw_val_loss"] for h in history), default=-np.inf)
         for c in best_by:
             for h in history:  # first epoch wins ties, as when the run was not interrupted
                 if _criterion(h, c) > best_by[c][0] or best_by[c][1] is None:
@@ -438,15 +455,23 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+            if ema is not None:
+                ema.update_parameters(model)
             lv = loss.item()
             run = 0.98 * run + 0.02 * lv if k else lv
             if k % 20 == 0:
                 bar.set_postfix(loss=f"{run:.4f}", lr=f"{sched.get_last_lr()[0]:.1e}")
         sched.step()
+        scored = model if ema is None else ema.module   # what validation, best.pt and best_by/ hold
         row = {"epoch": epoch + 1, "train_loss": run,
-               **validate(model, va, va["labels"], va_density, cfg, device, loss_fn, scale, points=va_points,
+               **validate(scored, va, va["labels"], va_density, cfg, device, loss_fn, scale, points=va_points,
                            heldout=heldout, weights=va_w),
-               "lr": sched.get_last_lr()[0], "seconds": time.perf_counter() - t0}
+               "lr": sched.get_last_lr()[0]}
+        if ema is not None:
+            raw = validate(model, va, va["labels"], va_density, cfg, device, loss_fn, scale, points=va_points,
+                           heldout=heldout, weights=va_w)
+            row.update({f"raw_{k}": v for k, v in raw.items()})
+        row["seconds"] = time.perf_counter() - t0
         history.append(row)
         if progress:
             print(f"epoch {epoch + 1}/{cfg.epochs}: train {run:.5f}  val {row['val_loss']:.5f}  "
@@ -462,7 +487,7 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
             if v > best_by[c][0] or best_by[c][1] is None:
                 best_by[c] = (v, row)
                 better.append(c)
-        ck = {"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
+        ck = {"model": scored.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
               "epoch": epoch + 1, "config": model.config.to_dict(), "train_config": asdict(cfg),
               "history": history, "best_val": best_row["val_loss"], "best_epoch": best_row["epoch"],
               "best_criterion": best, "select": cfg.select, "rng": rng.bit_generator.state,
@@ -473,6 +498,13 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
         for c in better:  # the same checkpoint, labelled with the criterion that picks it (export metadata)
             _save_atomic({**ck, "select": c, "best_criterion": best_by[c][0], "best_val": row["val_loss"],
                           "best_epoch": row["epoch"]}, out_dir / "best_by" / f"{c}.pt")
+        if ema is not None:
+            if -row["raw_val_loss"] > raw_best:
+                raw_best = -row["raw_val_loss"]
+                _save_atomic({**ck, "model": model.state_dict(), "select": "raw loss", "best_val": row["raw_val_loss"],
+                              "best_criterion": raw_best, "best_epoch": row["epoch"]}, out_dir / "raw_best.pt")
+            # resume continues the trained weights and their average
+            ck = {**ck, "model": model.state_dict(), "ema": ema.state_dict()}
         _save_atomic(ck, last)
         (out_dir / "history.json").write_text(json.dumps(history, indent=1))
     return best_path
