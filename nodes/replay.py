@@ -1,7 +1,9 @@
 """replay node: an MCAP bag -> its topics, with the original timing.
 
 Parameters: bag (path, required), rate (1.0 = original speed; 0 = as fast as possible),
-loop (false), start (seconds into the bag to begin at), topics (list; empty = all),
+loop (false), start (seconds into the bag to begin at), duration (0 = to the end; else the
+seconds of the bag to play from start, as ros2 bag play's --playback-duration: a message
+published that long or more after the played span's first is not played), topics (list; empty = all),
 wait_subscribers (false; true = wait until every topic has a subscriber before starting; a
 mapping {topic: n} = wait until those topics have n subscribers, e.g. every scar worker),
 wait_timeout (30 s).
@@ -30,7 +32,7 @@ from runtime.params import check_known, get
 from runtime.transport import Node
 
 log = logging.getLogger("replay")
-KNOWN = {"bag", "rate", "loop", "start", "topics", "wait_subscribers", "wait_timeout"}
+KNOWN = {"bag", "rate", "loop", "start", "duration", "topics", "wait_subscribers", "wait_timeout"}
 DEFAULT_PERIOD_NS = 100_000_000
 
 
@@ -118,6 +120,9 @@ def main(params, remaps, name, should_stop):
     start = get(params, "start", 0.0, float, name)
     if start < 0:
         raise SomError(f"{name}: start {start} must be >= 0")
+    duration = get(params, "duration", 0.0, float, name)
+    if not duration >= 0:   # NaN too
+        raise SomError(f"{name}: duration {duration} must be >= 0 (0: to the end of the bag)")
     topics = get(params, "topics", [], list, name)
     types = bag_topics(bag, topics or None)
     if not types:
@@ -144,6 +149,8 @@ def main(params, remaps, name, should_stop):
             for pub_ns, topic, msg in messages(bag, topics, start):
                 if should_stop():
                     break
+                if duration and this.first_pub is not None and pub_ns - this.first_pub >= duration * 1e9:
+                    break   # the played span ends here (a loop repeats this span)
                 stamp = msg.header.stamp_ns
                 this.add(pub_ns, stamp)
                 t_rel = (pub_ns - this.first_pub) / 1e9

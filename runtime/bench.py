@@ -169,7 +169,8 @@ def run_bench(link_counts=(1, 6, 18), seconds=5.0, bag=None, model=None, channel
                           scar_params=scar_params) as g:
                 g.wait_ready()
                 cpu0 = g.cpu_seconds()
-                rp = g.replay(bagp)
+                # a longer bag (a --seconds of an earlier run) plays only the frames counted here
+                rp = g.replay(bagp, duration=frames / 10)
                 rec = g.collect(rp)
                 cpu1 = g.cpu_seconds()
                 rp.wait(5)

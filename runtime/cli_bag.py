@@ -15,6 +15,8 @@ def register(sub, name="bag"):
     pl.add_argument("-r", "--rate", type=float, default=1.0, help="speed factor (0 = as fast as possible: waits for subscribers, delivers every message)")
     pl.add_argument("-l", "--loop", action="store_true")
     pl.add_argument("-s", "--start", type=float, default=0.0, help="start S seconds into the bag")
+    pl.add_argument("-d", "--duration", type=float, default=0.0,
+                    help="play D seconds of the bag from the start (0: to the end; with --loop, that span repeats)")
     pl.add_argument("--topics", nargs="*", default=[])
     pl.add_argument("--wait-subscribers", action="store_true", help="start once every topic has a subscriber")
     pl.set_defaults(func=_play)
@@ -54,7 +56,7 @@ def _record(args):
 def _play(args):
     from .runner import run
     return run("replay", {"bag": args.bag, "rate": args.rate, "loop": args.loop, "start": args.start,
-                          "topics": args.topics, "wait_subscribers": args.wait_subscribers}, {},
+                          "duration": args.duration, "topics": args.topics, "wait_subscribers": args.wait_subscribers}, {},
                cli_node_name("replay"))
 
 

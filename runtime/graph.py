@@ -131,7 +131,7 @@ class GraphRun:
                     return
         raise GraphError(f"graph not connected after {timeout_s} s:\n{self.log_text()[-3000:]}")
 
-    def replay(self, bag, rate=1.0, start=0.0) -> subprocess.Popen:
+    def replay(self, bag, rate=1.0, start=0.0, duration=0.0) -> subprocess.Popen:
         vehicles = sorted({v for l in self.links for v in l.split("-", 1)})
         topics = "[" + ",".join(f"/{v}/lidar" for v in vehicles) + "]"
         # every scar worker that needs a vehicle must be connected before the first frame, or its links
@@ -139,7 +139,7 @@ class GraphRun:
         need = {v: sum(1 for part in self.scar_shards if any(v in l.split("-", 1) for l in part)) for v in vehicles}
         counts = "{" + ", ".join(f"/{v}/lidar: {max(1, n)}" for v, n in need.items()) + "}"
         return subprocess.Popen([sys.executable, "-m", "runtime.runner", "replay", f"bag:={bag}", f"rate:={rate}",
-                                 f"start:={start}", f"topics:={topics}", f"wait_subscribers:={counts}",
+                                 f"start:={start}", f"duration:={duration}", f"topics:={topics}", f"wait_subscribers:={counts}",
                                  "__name:=replay"], env=dict(self.env, SOMV2V_LAUNCHED="1"),
                                 stdout=self._log, stderr=subprocess.STDOUT)
 

@@ -205,6 +205,36 @@ def test_loop_keeps_the_period_and_continuous_stamps_also_with_start(tmp_path, b
     assert all(0.05 < g < 0.16 for g in gaps), gaps
 
 
+def test_duration_plays_that_span_of_the_bag_and_loops_it(tmp_path, bus):
+    """duration (ros2 bag play's --playback-duration): from start, the messages published less than
+    duration after the played span's first; with loop that span repeats, stamps continuing. A bad
+    duration stops the node with one line."""
+    from runtime.client import Subscriber
+    env, procs = bus
+    p = _write(tmp_path / "a.mcap", frames=5, period_ns=200_000_000)  # stamps 0.0 .. 0.8 s, 5 Hz
+    with Subscriber(["/Car1/lidar"], "LidarScan", master_uri=env["SOMV2V_MASTER_URI"]) as sub:
+        for extra, n_want in ((["duration:=0.4"], 2), (["duration:=0.4", "start:=0.2", "loop:=true"], 6),
+                              (["duration:=0"], 5)):
+            rp = _spawn("replay", f"bag:={p}", "rate:=4", "wait_subscribers:=true", *extra, env=env)
+            procs.append(rp)
+            got, end = [], time.monotonic() + 20
+            while time.monotonic() < end and len(got) < n_want + 2:
+                r = sub.recv(0.2)
+                if r:
+                    got.append(r[1].header.stamp_ns)
+                elif rp.poll() is not None:
+                    break
+            if "loop:=true" in extra:
+                rp.send_signal(signal.SIGTERM)
+                got = got[:n_want]
+            assert rp.wait(5) == 0
+            start = 200_000_000 if "start:=0.2" in extra else 0
+            assert got == [start + i * 200_000_000 for i in range(n_want)], (extra, got)
+    r = subprocess.run([sys.executable, "-m", "runtime.runner", "replay", f"bag:={p}", "duration:=-1"],
+                       capture_output=True, text=True, timeout=60, env=env)
+    assert r.returncode != 0 and "duration -1.0 must be >= 0" in r.stderr and "Traceback" not in r.stderr
+
+
 def test_replay_streams_the_bag_in_bounded_memory(tmp_path):
     from nodes.replay import messages
     p = _write(tmp_path / "big.mcap", frames=600, n_points=2000, compression="none")  # 24 kB per message

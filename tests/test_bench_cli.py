@@ -1,0 +1,19 @@
+"""`somv2v bench` end to end on a bag longer than --seconds: it plays and counts those seconds only
+(a bag kept from a longer run was replayed whole: "4500/900 ChannelStates, -3600 lost", and the CPU
+per frame divided by the shorter count)."""
+import json
+import subprocess
+import sys
+
+
+def test_bench_on_a_longer_bag_counts_and_plays_the_seconds_asked_for(tmp_path):
+    bag, out = tmp_path / "long.mcap", tmp_path / "b.json"
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "bag", "sim", str(bag), "--seconds", "3"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "bench", "--links", "1", "--seconds", "1", "--bag", str(bag),
+                        "--no-floors", "--json", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(out.read_text())
+    row = res[0] if isinstance(res, list) else res["results"][0]
+    assert row["expected"] == 10 and row["received"] == 10 and row["lost"] == 0, row
