@@ -1,6 +1,6 @@
 # The default pipeline: simulated LiDAR of the six link vehicles (high VTD world) at 10 Hz
-# -> ScaR on the shipped ONNX model (two threads, each taking its share of the pairs through features
-# and one batched inference) -> channel
+# -> ScaR on the shipped ONNX model (two feature threads, each taking its share of the pairs through
+# features and one batched inference; pinned one to each CPU on a 2-core machine) -> channel
 # model, for the 18 links of the crossroad; `monitor` prints a live per-link summary.
 # The links are listed once (`links: all`); `workers: N` shares a node's links among N processes
 # (runtime/sharding.py): two channel processes, so that both cores work on a frame at once.

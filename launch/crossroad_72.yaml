@@ -5,6 +5,10 @@
 #   somv2v launch launch/crossroad_72.yaml
 #   somv2v launch launch/crossroad_72.yaml scar.workers:=1 channel.workers:=3
 #   somv2v bench --links 72       # the latency and CPU of this graph on a replayed bag
+# pin_threads false: here the simulator's sweeps of nine vehicles share the cores with the frame, and
+# four feature threads pinned to two CPUs could not move away from it (fifteenth session, this
+# launch: p99 124 ms pinned against 94 unpinned; on a replayed bag pinned is the faster, 75 against 131;
+# docs/streaming.md)
 master: auto
 links: all
 nodes:
@@ -13,7 +17,7 @@ nodes:
     respawn: true
     respawn_delay: 0.2
   - node: scar
-    params: {scenario: crossroad_72, model: null, workers: 2}
+    params: {scenario: crossroad_72, model: null, workers: 2, pin_threads: false}
     respawn: true
     respawn_delay: 0.2
   - node: channel

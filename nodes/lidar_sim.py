@@ -3,26 +3,42 @@
 Parameters: scenario (path; null = the shipped crossroad), vtd (high), vehicles ("links" =
 the vehicles of the links, "all" = every vehicle of the VTD, or a list), rate_hz (10 on the
 wall clock; 0 = as fast as possible), first_snapshot (1), frames (0 = to the end),
-loop (true), seed (0), wait_subscribers (false), nice (10).
+loop (true), seed (0), wait_subscribers (false), nice (10), lead_ms (0 = auto).
 All vehicles of a snapshot are scanned ahead of their due time, then published together.
 The simulator stands in for the sensors, so it must not take the cores from the pipeline it
-feeds (issue 13): it scans the next frame right after publishing one, which is when scar and
-channel work on it, so it runs at a lower CPU priority (``nice``, added to the process's own;
-0 = unchanged) and the scheduler gives the pipeline the cores first.
+feeds (issue 13). Scar and channel work on a frame right after it is published, so the
+simulator scans the next one as late as it safely can: it starts ``lead_ms`` before the frame
+is due (auto: twice the slowest of its last 10 sweeps + 10 ms, at most one period; the first
+sweep at once), and it runs at a lower CPU priority (``nice``, added to the process's own;
+0 = unchanged) so that the scheduler gives the pipeline the cores first where they still meet.
 """
 from __future__ import annotations
 
+import collections
 import logging
 import time
 
 import msgs
+from somv2v.errors import SomError
 
 from runtime.params import apply_nice, check_known, get
 from runtime.transport import Node
 
 log = logging.getLogger("lidar_sim")
 KNOWN = {"scenario", "vtd", "vehicles", "rate_hz", "first_snapshot", "frames", "loop", "seed", "wait_subscribers",
-         "nice"}
+         "nice", "lead_ms"}
+
+
+def scan_lead(recent_s, rate_hz: float, lead_ms: float = 0.0) -> float:
+    """Seconds before a frame's due time at which its sweep starts: ``lead_ms`` if given, else twice the
+    slowest recent sweep + 10 ms (a sweep slowed by the pipeline still ends in time), never more than
+    one period (then the sweep follows the last publication at once, as with no recent sweep)."""
+    period = 1.0 / rate_hz
+    if lead_ms > 0:
+        return min(lead_ms / 1e3, period)
+    if not recent_s:
+        return period
+    return min(period, 2.0 * max(recent_s) + 0.010)
 
 
 def to_msg(scan, seq: int, stamp_shift_ns: int = 0) -> msgs.LidarScan:
@@ -87,6 +103,9 @@ def main(params, remaps, name, should_stop):
     rate = get(params, "rate_hz", sim.scenario.rate_hz, float, name)
     first = get(params, "first_snapshot", 1, int, name)
     frames = get(params, "frames", 0, int, name)
+    lead_ms = get(params, "lead_ms", 0.0, float, name)
+    if not lead_ms >= 0:
+        raise SomError(f"{name}: lead_ms {lead_ms} must be >= 0 (0: auto)")
     loop = get(params, "loop", True, bool, name)
     last = sim.scenario.snapshots if frames <= 0 else min(sim.scenario.snapshots, first + frames - 1)
     sim.scenario.check_snapshot(first)
@@ -99,11 +118,18 @@ def main(params, remaps, name, should_stop):
         log.info("%d vehicles at %s Hz, snapshots %d..%d%s", len(sim.vehicles), rate or "max", first, last,
                  " (loop)" if loop else "")
         seq, shift, t0, late = 0, 0, time.monotonic(), 0
+        recent = collections.deque(maxlen=10)   # wall seconds of the last sweeps
         while not should_stop():
             for snap in range(first, last + 1):
                 if should_stop():
                     break
+                if rate > 0:   # while the pipeline works on the frame just published, wait
+                    start = t0 + seq / rate - scan_lead(recent, rate, lead_ms)
+                    while not should_stop() and time.monotonic() < start:
+                        node.spin_once(start - time.monotonic())
+                s0 = time.monotonic()
                 out = [to_msg(s, seq, shift) for s in sim.scans(snap)]
+                recent.append(time.monotonic() - s0)
                 if rate > 0:
                     due = t0 + seq / rate
                     if time.monotonic() > due + 0.5 / rate:

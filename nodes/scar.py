@@ -9,10 +9,12 @@ Parameters: scenario (null = shipped), links ("all" or a list of link names), mo
 (null = shipped), frame_timeout_ms (60), prefilter (true), reuse_reverse (true),
 feature_threads (2), infer_split (true: each feature thread infers its own pairs as soon as their
 features are done, instead of one batched call after all of them), infer_threads (ONNX Runtime
-intra-op threads, never spinning; default 1 with infer_split, else 2), pin_threads (false; true: feature
-thread k stays on the k-th CPU of the process. On the 2-core machine a frame alone after an idle
-gap ran ~30 % shorter, `benchmarks/bench_scar_split.py`, but the whole graph's end-to-end latency
-did not change, `somv2v bench --scar pin_threads:=true`: docs/streaming.md),
+intra-op threads, never spinning; default 1 with infer_split, else 2), pin_threads (auto; true: feature
+thread k stays on the k-th CPU of the process; auto: true where the process may use no more CPUs
+than it has feature threads, as on the project's 2-core machine. Unpinned, after the idle gap
+between frames the scheduler kept both threads on one CPU: a frame of 18 links took 19 ms there
+against 11-12 pinned, `benchmarks/bench_scar_split.py`; with more CPUs than threads they are left
+to the scheduler. docs/streaming.md, fifteenth session),
 max_ahead_s (1.0: a scan stamped further ahead of the other vehicles' is rejected).
 Scans with an implausible stamp, non-finite or out-of-range content, or a vehicle that does
 not match their topic are rejected (counted per node, `somv2v topic list`); a confirmed jump
@@ -54,6 +56,17 @@ def select_links(scenario, links):
     return [by_name[l] for l in links]
 
 
+def resolve_pin_threads(value, threads: int, cpus: int | None = None) -> bool:
+    """The pin_threads parameter as a bool: "auto" pins where the process may use no more CPUs than it
+    has feature threads (each thread then has a CPU of its own, and a frame needs them all)."""
+    import os
+    if value != "auto":
+        return bool(value)
+    if cpus is None:
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return threads > 1 and cpus <= threads
+
+
 def _pin_to_next_cpu(counter) -> None:
     """Pin the calling thread (Linux affinity is per thread) to the next of the process's CPUs."""
     import os
@@ -76,9 +89,9 @@ class FramePipeline:
         # the feature kernel runs with the GIL released (somv2v/scar/features_kernel.py): two threads put
         # both cores on a frame's pairs while the channel processes wait for them
         self.threads = threads
-        # pin_threads: feature thread k stays on the k-th CPU this process may use (issue 13: after an idle
-        # gap the two threads were found not to overlap; pinned, a lone frame ran ~30 % shorter, the
-        # whole graph no faster, so it is off by default)
+        # pin_threads: feature thread k stays on the k-th CPU this process may use (issue 13: after the
+        # idle gap between frames the two threads were found on one CPU; the node pins them where it
+        # has no more CPUs than threads, resolve_pin_threads)
         self.pool = (ThreadPoolExecutor(threads, thread_name_prefix="features",
                                         initializer=_pin_to_next_cpu if pin_threads else None,
                                         initargs=(itertools.count(),) if pin_threads else ())
@@ -318,10 +331,14 @@ def main(params, remaps, name, should_stop):
         # the ray launch has no fast fallback (its Python twin takes seconds a link): load it before the
         # first frame, after the feature kernel has imported numba (no two first imports at once)
         raylaunch.warm_up(after=features_kernel.warm_up)
+    threads = get(params, "feature_threads", 2, int, name)
+    pin = get(params, "pin_threads", "auto", (bool, str), name)
+    if pin not in (True, False, "auto"):
+        from runtime.params import ParamError
+        raise ParamError(f"{name}: pin_threads {pin!r} should be true, false or auto")
     pipe = FramePipeline(links, model, prefilter=get(params, "prefilter", True, bool, name),
                          reuse_reverse=get(params, "reuse_reverse", True, bool, name),
-                         threads=get(params, "feature_threads", 2, int, name), split_infer=split,
-                         pin_threads=get(params, "pin_threads", False, bool, name))
+                         threads=threads, split_infer=split, pin_threads=resolve_pin_threads(pin, threads))
     vehicles = sorted({v for _, tx, rx in links for v in (tx, rx)})
     from somv2v.input_guard import StampGuard, check_density_map
     max_ahead = get(params, "max_ahead_s", 1.0, float, name)

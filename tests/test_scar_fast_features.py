@@ -115,3 +115,18 @@ def test_pinned_feature_threads_each_keep_one_cpu_of_the_process():
     assert os.sched_getaffinity(0) == mine
     unpinned = FramePipeline([], None, threads=2)
     assert unpinned.pool.submit(lambda: os.sched_getaffinity(0)).result() == mine
+
+
+def test_pin_threads_auto_pins_where_the_process_has_no_more_cpus_than_feature_threads():
+    from nodes.scar import resolve_pin_threads
+    assert resolve_pin_threads("auto", 2, cpus=2) and resolve_pin_threads("auto", 2, cpus=1)
+    assert not resolve_pin_threads("auto", 2, cpus=16) and not resolve_pin_threads("auto", 1, cpus=1)
+    assert resolve_pin_threads(True, 2, cpus=16) and not resolve_pin_threads(False, 2, cpus=2)
+
+
+def test_the_simulator_scans_as_late_as_its_recent_sweeps_allow():
+    from nodes.lidar_sim import scan_lead
+    assert scan_lead([], 10.0) == pytest.approx(0.1)                  # no sweep yet: right after the last frame
+    assert scan_lead([0.020, 0.025], 10.0) == pytest.approx(0.060)    # twice the slowest + 10 ms
+    assert scan_lead([0.060], 10.0) == pytest.approx(0.1)             # never more than a period
+    assert scan_lead([0.020], 10.0, lead_ms=30) == pytest.approx(0.030)
