@@ -212,9 +212,10 @@ def test_duration_plays_that_span_of_the_bag_and_loops_it(tmp_path, bus):
     from runtime.client import Subscriber
     env, procs = bus
     p = _write(tmp_path / "a.mcap", frames=5, period_ns=200_000_000)  # stamps 0.0 .. 0.8 s, 5 Hz
-    with Subscriber(["/Car1/lidar"], "LidarScan", master_uri=env["SOMV2V_MASTER_URI"]) as sub:
-        for extra, n_want in ((["duration:=0.4"], 2), (["duration:=0.4", "start:=0.2", "loop:=true"], 6),
-                              (["duration:=0"], 5)):
+    for extra, n_want in ((["duration:=0.4"], 2), (["duration:=0.4", "start:=0.2", "loop:=true"], 6),
+                          (["duration:=0"], 5)):
+        # a subscriber of its own per case: none of a looping replay's late messages reach the next case
+        with Subscriber(["/Car1/lidar"], "LidarScan", master_uri=env["SOMV2V_MASTER_URI"]) as sub:
             rp = _spawn("replay", f"bag:={p}", "rate:=4", "wait_subscribers:=true", *extra, env=env)
             procs.append(rp)
             got, end = [], time.monotonic() + 20
@@ -228,8 +229,8 @@ def test_duration_plays_that_span_of_the_bag_and_loops_it(tmp_path, bus):
                 rp.send_signal(signal.SIGTERM)
                 got = got[:n_want]
             assert rp.wait(5) == 0
-            start = 200_000_000 if "start:=0.2" in extra else 0
-            assert got == [start + i * 200_000_000 for i in range(n_want)], (extra, got)
+        start = 200_000_000 if "start:=0.2" in extra else 0
+        assert got == [start + i * 200_000_000 for i in range(n_want)], (extra, got)
     r = subprocess.run([sys.executable, "-m", "runtime.runner", "replay", f"bag:={p}", "duration:=-1"],
                        capture_output=True, text=True, timeout=60, env=env)
     assert r.returncode != 0 and "duration -1.0 must be >= 0" in r.stderr and "Traceback" not in r.stderr
