@@ -41,6 +41,12 @@ def scan_lead(recent_s, rate_hz: float, lead_ms: float = 0.0) -> float:
     return min(period, 2.0 * max(recent_s) + 0.010)
 
 
+def _spin_until(node, t: float, should_stop) -> None:
+    """Serve the node (heartbeats, subscriptions) until the monotonic time t or a stop."""
+    while not should_stop() and time.monotonic() < t:
+        node.spin_once(t - time.monotonic())
+
+
 def to_msg(scan, seq: int, stamp_shift_ns: int = 0) -> msgs.LidarScan:
     """somv2v.world.lidar.LidarScan -> the wire message."""
     return msgs.LidarScan(msgs.Header(int(scan.stamp_ns) + stamp_shift_ns, seq, scan.vehicle, 0), scan.vehicle,
@@ -124,9 +130,7 @@ def main(params, remaps, name, should_stop):
                 if should_stop():
                     break
                 if rate > 0:   # while the pipeline works on the frame just published, wait
-                    start = t0 + seq / rate - scan_lead(recent, rate, lead_ms)
-                    while not should_stop() and time.monotonic() < start:
-                        node.spin_once(start - time.monotonic())
+                    _spin_until(node, t0 + seq / rate - scan_lead(recent, rate, lead_ms), should_stop)
                 s0 = time.monotonic()
                 out = [to_msg(s, seq, shift) for s in sim.scans(snap)]
                 recent.append(time.monotonic() - s0)
@@ -137,8 +141,7 @@ def main(params, remaps, name, should_stop):
                         if late in (1, 10) or late % 100 == 0:
                             log.warning("simulation is slower than %s Hz (%d late frames)", rate, late)
                         t0 = time.monotonic() - seq / rate  # re-anchor instead of bursting to catch up
-                    while not should_stop() and time.monotonic() < due:
-                        node.spin_once(due - time.monotonic())
+                    _spin_until(node, due, should_stop)
                 for m in out:
                     pubs[m.vehicle].publish(m)
                 node.spin_once(0)

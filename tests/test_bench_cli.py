@@ -14,6 +14,5 @@ def test_bench_on_a_longer_bag_counts_and_plays_the_seconds_asked_for(tmp_path):
     r = subprocess.run([sys.executable, "-m", "runtime.cli", "bench", "--links", "1", "--seconds", "1", "--bag", str(bag),
                         "--no-floors", "--json", str(out)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    res = json.loads(out.read_text())
-    row = res[0] if isinstance(res, list) else res["results"][0]
+    row, = json.loads(out.read_text())   # one row per link count
     assert row["expected"] == 10 and row["received"] == 10 and row["lost"] == 0, row

@@ -463,14 +463,14 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
                 bar.set_postfix(loss=f"{run:.4f}", lr=f"{sched.get_last_lr()[0]:.1e}")
         sched.step()
         scored = model if ema is None else ema.module   # what validation, best.pt and best_by/ hold
-        row = {"epoch": epoch + 1, "train_loss": run,
-               **validate(scored, va, va["labels"], va_density, cfg, device, loss_fn, scale, points=va_points,
-                           heldout=heldout, weights=va_w),
-               "lr": sched.get_last_lr()[0]}
+
+        def score(m):
+            return validate(m, va, va["labels"], va_density, cfg, device, loss_fn, scale, points=va_points,
+                            heldout=heldout, weights=va_w)
+
+        row = {"epoch": epoch + 1, "train_loss": run, **score(scored), "lr": sched.get_last_lr()[0]}
         if ema is not None:
-            raw = validate(model, va, va["labels"], va_density, cfg, device, loss_fn, scale, points=va_points,
-                           heldout=heldout, weights=va_w)
-            row.update({f"raw_{k}": v for k, v in raw.items()})
+            row.update({f"raw_{k}": v for k, v in score(model).items()})
         row["seconds"] = time.perf_counter() - t0
         history.append(row)
         if progress:
