@@ -8,6 +8,9 @@ consistent (true), seed (0), links (all = whatever arrives; or a list), scattere
 also publish the sampled scatterers).
 All density maps that arrived are processed in one go, newest frame per link only (a
 link that falls behind skips frames instead of queueing them; counted as dropped).
+gather_ms (2.0; 0 = off): after a poll, the maps of the newest frame still missing are waited for
+while they keep coming (each within gather_ms of the last): scar publishes a frame's maps back to back,
+and one batched update of all of them ends sooner than two or three of its parts.
 max_ahead_s (1.0): a map stamped further ahead of the other links' maps is rejected.
 A map with an implausible stamp or content (non-finite, out of range, link not matching
 its topic) is rejected (counted per node, `somv2v topic list`); a confirmed jump back in
@@ -27,7 +30,7 @@ from runtime.params import check_known, get
 from runtime.transport import Node
 
 log = logging.getLogger("channel")
-KNOWN = {"vtd", "params_file", "consistent", "seed", "links", "scatterers", "scenario", "max_ahead_s"}
+KNOWN = {"vtd", "params_file", "consistent", "seed", "links", "scatterers", "scenario", "max_ahead_s", "gather_ms"}
 
 
 class ChannelBank:
@@ -59,7 +62,7 @@ class ChannelBank:
         if ch._t is not None and t_s < ch._t:  # the source looped or restarted: start the link afresh
             ch.reset()
         r = ch.update(t_s, m.density, m.box, m.features, m.tx_pose[:3], m.rx_pose[:3], m.tx_velocity, m.rx_velocity)
-        return self._messages(m, r, (time.perf_counter() - t0) * 1e3)
+        return self._messages(m, r, (time.perf_counter() - t0) * 1e3, 1)
 
     def update_many(self, maps: list) -> list:
         """Per map, in order: (ChannelState, sampled ScattererMap), or the ChannelInputError its input
@@ -92,14 +95,15 @@ class ChannelBank:
                     ch.reset()   # e.g. a link whose own time went back within the guard's window
                     out[i] = r
                 else:
-                    out[i] = self._messages(maps[i], r, dt)
+                    out[i] = self._messages(maps[i], r, dt, len(now))
             pending = later
         return out
 
     @staticmethod
-    def _messages(m: msgs.ScattererMap, r, dt_ms: float):
+    def _messages(m: msgs.ScattererMap, r, dt_ms: float, batch: int):
         timings = dict(m.timings_ms)
         timings["channel.model"] = dt_ms
+        timings["channel.batch_size"] = float(batch)   # links in this update: maps split over polls show here
         summary = {k: float(r.summary.get(k, np.nan)) for k in msgs.SUMMARY_KEYS}
         state = msgs.ChannelState(msgs.Header(m.header.stamp_ns, m.header.seq, "world", 0), m.link, m.tx, m.rx,
                                   r.delay_s, r.gain, r.doppler_hz, r.kind, summary, list(m.sources), timings)
@@ -178,6 +182,23 @@ class MapGate:
         return out
 
 
+def gather_frame(items: list, poll, n_links: int, gather_s: float) -> list:
+    """items ([(topic, map, recv_ns)] of one poll) and what poll(timeout) brings while the newest frame has
+    fewer than n_links maps and each poll brings more within gather_s. Nothing is dropped: a link whose
+    map never comes costs one gather_s of waiting, and an older or newer map that arrives meanwhile is
+    kept (the batch gives a link with several maps each in turn)."""
+    items = list(items)
+    while gather_s > 0 and items:
+        newest = max(m.header.stamp_ns for _, m, _ in items)
+        if len({m.link for _, m, _ in items if m.header.stamp_ns == newest}) >= n_links:
+            break
+        more = poll(gather_s)
+        if not more:
+            break
+        items += more
+    return items
+
+
 def warm_up(cparams) -> None:
     """Throwaway updates before data arrives, on the node's path (a batch of two links): the first call
     pays imports and first-use setup."""
@@ -219,6 +240,10 @@ def main(params, remaps, name, should_stop):
     node = Node(name, remaps)
     from somv2v.input_guard import StampGuard
     max_ahead = get(params, "max_ahead_s", 1.0, float, name)
+    gather_ms = get(params, "gather_ms", 2.0, float, name)
+    if not 0 <= gather_ms <= 100:
+        from runtime.params import ParamError
+        raise ParamError(f"{name}: gather_ms {gather_ms} should be between 0 (off) and 100")
     gate = MapGate(bank, node.counters, StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead))
     out = {}
     for link in links:
@@ -232,6 +257,7 @@ def main(params, remaps, name, should_stop):
             items = node.poll(0.1)
             if not items:
                 continue
+            items = gather_frame(items, node.poll, len(links), gather_ms / 1e3)
             start_ns = time.time_ns()
             pub_ns = {(m.link, m.header.stamp_ns): m.header.pub_time_ns for _, m, _ in items}
             # every map that arrived together in one batched update (somv2v/channel/batch.py)

@@ -6,9 +6,12 @@ seconds of the bag to play from start, as ros2 bag play's --playback-duration: a
 published that long or more after the played span's first is not played), topics (list; empty = all),
 wait_subscribers (false; true = wait until every topic has a subscriber before starting; a
 mapping {topic: n} = wait until those topics have n subscribers, e.g. every scar worker),
-wait_timeout (30 s).
+wait_timeout (30 s), lead_ms (0 = auto: twice the slowest of the last reads + 10 ms).
 Timing follows the messages' publish_time. The bag is streamed chunk by chunk
-(runtime.bag.iter_bag): memory does not grow with its length. Each message is published
+(runtime.bag.iter_bag): memory does not grow with its length. The messages due together (a frame's
+scans) are read and decoded ``lead_ms`` before they are due and then published back to back: the
+reading falls before the frame, not between its scans or during the pipeline's work on the frame
+before (play_pass). Each message is published
 with a fresh header.pub_time_ns and its original stamp. With loop, the played span (from
 `start` to the end) repeats with its period kept: the first message of a loop comes one
 period after the last of the one before, and stamps are shifted by one played span per
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 
 import zmq
 
@@ -32,7 +36,7 @@ from runtime.params import check_known, get
 from runtime.transport import Node
 
 log = logging.getLogger("replay")
-KNOWN = {"bag", "rate", "loop", "start", "duration", "topics", "wait_subscribers", "wait_timeout"}
+KNOWN = {"bag", "rate", "loop", "start", "duration", "topics", "wait_subscribers", "wait_timeout", "lead_ms"}
 DEFAULT_PERIOD_NS = 100_000_000
 
 
@@ -108,6 +112,69 @@ def _publish(node, pub, msg, lossless, should_stop) -> None:
                 return
 
 
+READS_KEPT = 10   # reads the automatic lead looks back on
+
+
+def read_lead(recent_s, lead_ms: float = 0.0) -> float:
+    """Seconds before a batch's due time at which reading it starts: ``lead_ms`` if given, else twice the
+    slowest recent read + 10 ms (a read slowed by the pipeline still ends in time)."""
+    if lead_ms > 0:
+        return lead_ms / 1e3
+    return 2.0 * max(recent_s, default=0.0) + 0.010
+
+
+class ReadAhead:
+    """Pure: (publish_time_ns, topic, msg) from an iterator in batches. A batch is the head (read with the
+    batch before) and every message published within ``window_ns`` of it; the message after the batch is
+    read with it and becomes the next head. So reading a batch (decompressing its chunk, decoding) is
+    done before its first message is due, and no read falls between its publications: a frame's scans
+    leave back to back, and the reading falls before the frame, not during the pipeline's work on it."""
+
+    def __init__(self, src):
+        self.src = iter(src)
+        self.head = next(self.src, None)
+
+    def batch(self, window_ns: int) -> list:
+        if self.head is None:
+            return []
+        out, self.head = [self.head], None
+        for item in self.src:
+            if item[0] - out[0][0] <= window_ns:
+                out.append(item)
+            else:
+                self.head = item
+                break
+        return out
+
+
+def play_pass(src, publish, wait_until, clock, wall0: float, rate: float, duration_s: float = 0.0,
+              lead_ms: float = 0.0, should_stop=lambda: False, reads=None) -> "Span":
+    """One pass over the bag (pure: transport, clock and waiting come in): publish(topic, msg) each message
+    at wall0 + its time into the pass / rate (rate 0: at once), with its original stamp. Each batch
+    (ReadAhead) is read ``read_lead`` before its head is due; messages due within that lead are read
+    with it. ``duration_s``: a message that far or further after the pass's first is not played.
+    Returns the pass's Span; ``reads`` (a deque) keeps the recent read times across passes."""
+    from collections import deque
+    reads = reads if reads is not None else deque(maxlen=READS_KEPT)
+    this, ahead = Span(), ReadAhead(src)
+    first = ahead.head[0] if ahead.head is not None else None
+    while ahead.head is not None and not should_stop():
+        lead = read_lead(reads, lead_ms) if rate > 0 else 0.0
+        if rate > 0:
+            wait_until(wall0 + (ahead.head[0] - first) / 1e9 / rate - lead)
+        t0 = clock()
+        batch = ahead.batch(int(lead * rate * 1e9))
+        reads.append(clock() - t0)
+        for pub_ns, topic, msg in batch:
+            if should_stop() or (duration_s and pub_ns - first >= duration_s * 1e9):
+                return this   # the played span ends here (a loop repeats this span)
+            this.add(pub_ns, msg.header.stamp_ns)
+            if rate > 0:
+                wait_until(wall0 + (pub_ns - first) / 1e9 / rate)
+            publish(topic, msg)
+    return this
+
+
 def main(params, remaps, name, should_stop):
     check_known(params, KNOWN, name)
     bag = get(params, "bag", None, str, name)
@@ -123,6 +190,9 @@ def main(params, remaps, name, should_stop):
     duration = get(params, "duration", 0.0, float, name)
     if not duration >= 0:   # NaN too
         raise SomError(f"{name}: duration {duration} must be >= 0 (0: to the end of the bag)")
+    lead_ms = get(params, "lead_ms", 0.0, float, name)
+    if not lead_ms >= 0:
+        raise SomError(f"{name}: lead_ms {lead_ms} must be >= 0 (0: auto)")
     topics = get(params, "topics", [], list, name)
     types = bag_topics(bag, topics or None)
     if not types:
@@ -144,28 +214,26 @@ def main(params, remaps, name, should_stop):
         log.info("replaying %s (%d topics) at rate %g%s%s", bag, len(pubs), rate, f" from {start} s" if start else "",
                  " (loop)" if loop else "")
         k, span, wall0, stamp_shift, total = 0, None, time.monotonic(), 0, 0
+        reads = deque(maxlen=READS_KEPT)
+
+        def wait_until(t):
+            while not should_stop():
+                left = t - time.monotonic()
+                if left <= 0:
+                    return
+                node.spin_once(min(left, 0.1))
+
+        def publish(topic, msg):
+            nonlocal total
+            msg.header.stamp_ns += stamp_shift
+            if topic in pubs:
+                _publish(node, pubs[topic], msg, lossless, should_stop)
+                total += 1
+            node.spin_once(0)  # heartbeats and subscription events, also at rate 0
+
         while not should_stop():
-            this = Span()
-            for pub_ns, topic, msg in messages(bag, topics, start):
-                if should_stop():
-                    break
-                if duration and this.first_pub is not None and pub_ns - this.first_pub >= duration * 1e9:
-                    break   # the played span ends here (a loop repeats this span)
-                stamp = msg.header.stamp_ns
-                this.add(pub_ns, stamp)
-                t_rel = (pub_ns - this.first_pub) / 1e9
-                if rate > 0:
-                    due = wall0 + t_rel / rate
-                    while not should_stop():
-                        left = due - time.monotonic()
-                        if left <= 0:
-                            break
-                        node.spin_once(min(left, 0.1))
-                msg.header.stamp_ns = stamp + stamp_shift
-                if topic in pubs:
-                    _publish(node, pubs[topic], msg, lossless, should_stop)
-                    total += 1
-                node.spin_once(0)  # heartbeats and subscription events, also at rate 0
+            this = play_pass(messages(bag, topics, start), publish, wait_until, time.monotonic, wall0, rate,
+                             duration, lead_ms, should_stop, reads)
             if this.count == 0:
                 if k == 0:
                     raise SomError(f"bag {bag}: nothing to play from {start} s on (past the end?)")

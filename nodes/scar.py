@@ -364,10 +364,15 @@ def main(params, remaps, name, should_stop):
             start_ns = time.time_ns()
             maps = pipe.run(scans, stamp)
             total_ms = (time.time_ns() - start_ns) / 1e6
+            # with reuse_reverse, A->B and B->A carry the same maps with the poses swapped: one check a pair
+            passed = set()
             for m in maps:
-                bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity,
-                                        m.rx_velocity)
-                if bad:  # never publish what the channel model would turn into NaN
+                pair = frozenset((m.tx, m.rx)) if pipe.reuse_reverse else (m.tx, m.rx)
+                bad = None if pair in passed else check_density_map(
+                    m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity)
+                if not bad:
+                    passed.add(pair)
+                else:  # never publish what the channel model would turn into NaN
                     if node.count("withheld") <= 3:
                         log.warning("%s: not publishing a density map: %s", m.link, bad)
                     continue

@@ -1,0 +1,47 @@
+"""The channel node gathers a frame's maps into one batch (nodes/channel.py gather_frame), with a fake poll.
+
+Issue 13: a worker's nine maps came in several polls (batches of 1-9 links, median 7-8 over a bench
+run), and every later part of a frame waited for the parts before it."""
+from msgs import examples
+from nodes.channel import gather_frame
+
+LINKS = ["Car1-Car2", "Car2-Car1", "Car1-Car3"]
+
+
+def _item(link, seq):
+    m = examples.scatterer_map(link, seq=seq)
+    return (f"/links/{link}/density", m, 0)
+
+
+class Poll:
+    def __init__(self, *batches):
+        self.batches, self.timeouts = list(batches), []
+
+    def __call__(self, timeout_s):
+        self.timeouts.append(timeout_s)
+        return self.batches.pop(0) if self.batches else []
+
+
+def test_the_rest_of_the_frame_is_waited_for_while_it_keeps_coming():
+    poll = Poll([_item(LINKS[1], 3)], [_item(LINKS[2], 3)], [_item("Car9-Car8", 3)])
+    got = gather_frame([_item(LINKS[0], 3)], poll, len(LINKS), 0.002)
+    assert [m.link for _, m, _ in got] == LINKS        # complete: the fourth poll result is not taken
+    assert poll.timeouts == [0.002, 0.002] and len(poll.batches) == 1
+
+
+def test_a_missing_map_costs_one_wait_and_nothing_is_dropped():
+    poll = Poll([_item(LINKS[1], 3)], [])
+    got = gather_frame([_item(LINKS[0], 3)], poll, len(LINKS), 0.002)
+    assert [m.link for _, m, _ in got] == LINKS[:2] and poll.timeouts == [0.002, 0.002]
+    # maps of another frame are kept too (the bank gives a link with two maps each in turn)
+    poll = Poll([_item(LINKS[0], 4)], [])
+    got = gather_frame([_item(LINKS[0], 3)], poll, len(LINKS), 0.002)
+    assert [(m.link, m.header.seq) for _, m, _ in got] == [(LINKS[0], 3), (LINKS[0], 4)]
+
+
+def test_off_or_complete_means_no_wait():
+    poll = Poll([_item(LINKS[1], 3)])
+    assert len(gather_frame([_item(LINKS[0], 3)], poll, len(LINKS), 0.0)) == 1 and poll.timeouts == []
+    full = [_item(link, 3) for link in LINKS]
+    assert gather_frame(full, poll, len(LINKS), 0.002) == full and poll.timeouts == []
+
