@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -173,19 +174,41 @@ class FramePipeline:
         """(features, densities, the time the last feature map was done) with every pool thread taking
         every n-th pair through features and inference. The densities equal the one batched call's (the
         network treats each map of a batch on its own). With split inference, scar.infer_batch is what
-        inference adds after the last feature map, not the whole inference time."""
+        inference adds after the last feature map, not the whole inference time.
+
+        Pairs that do not share evenly (9 pairs on 2 threads: 5 and 4) leave a thread idle while another
+        infers its extra row; so a thread with one pair more hands its last map to a thread with one
+        less, which infers it after its own rows (issue 13: the frame ends ~0.6 ms sooner)."""
         n = min(self.threads, len(jobs))
+        q, r = divmod(len(jobs), n)
+        # the last job of thread i < r is inferred by thread r + i where there is one (else by thread i)
+        handed = {i: r + i for i in range(r) if r + i < n}
+        feats, dens = [None] * len(jobs), [None] * len(jobs)
+        ready = {i: threading.Event() for i in handed}
+
+        def infer(idx):
+            ds = self.model.predict(np.stack([feats[j].maps for j in idx]), np.stack([feats[j].box for j in idx]))
+            for j, d in zip(idx, ds):
+                dens[j] = d
 
         def share(k):
-            fs = [self._features(world, scans, *j) for j in jobs[k::n]]
+            mine = list(range(k, len(jobs), n))
+            try:
+                for j in mine:
+                    feats[j] = self._features(world, scans, *jobs[j])
+            finally:   # a failed map must not leave its taker waiting (it fails on the missing map instead)
+                if k in ready:
+                    ready[k].set()
             t = time.perf_counter()
-            return fs, self.model.predict(np.stack([f.maps for f in fs]), np.stack([f.box for f in fs])), t
+            infer(mine[:-1] if k in handed else mine)
+            for i, taker in handed.items():
+                if taker == k:
+                    ready[i].wait()
+                    infer([i + n * q])   # thread i's last job
+            return t
 
-        parts = list(self.pool.map(share, range(n)))
-        feats, dens = [None] * len(jobs), [None] * len(jobs)
-        for k, (fs, ds, _) in enumerate(parts):
-            feats[k::n], dens[k::n] = fs, list(ds)
-        return feats, np.stack(dens), max(t for _, _, t in parts)
+        done = list(self.pool.map(share, range(n)))
+        return feats, np.stack(dens), max(done)
 
 
 class FrameAssembler:

@@ -70,7 +70,8 @@ def test_the_kernel_keeps_the_valid_points_when_asked(sim):
 def test_split_inference_equals_the_one_batched_call(sim, infer_threads):
     """infer_split (each feature thread infers its own pairs) publishes the same densities, features
     and boxes as features for all pairs, then one batched inference, with the shipped model and its
-    layers, on real frames; and each of its threads really got a share of the pairs."""
+    layers, on real frames; and each of its threads really got a share of the pairs (the odd pair's
+    row inferred by the thread with fewer pairs)."""
     from nodes.scar_model import load_model
     model = load_model(None, infer_threads)
     links = select_links(sim.scenario, "all")
@@ -86,7 +87,8 @@ def test_split_inference_equals_the_one_batched_call(sim, infer_threads):
         assert calls == [9]
         calls.clear()
         b = split.run(scans, 1)
-        assert sorted(calls) == [4, 5]
+        # 9 pairs on 2 threads: 5 and 4 features, 4 + 4 rows inferred, the fifth handed to the other thread
+        assert sorted(calls) == [1, 4, 4]
         assert [m.link for m in a] == [m.link for m in b] and len(a) == 18
         for x, y in zip(a, b):
             assert np.array_equal(x.density, y.density), x.link
