@@ -91,6 +91,9 @@ def format_table(result: dict) -> str:
     if cpu:
         lines.append("  CPU per frame: " + ", ".join(f"{k} {v:.1f} ms" for k, v in sorted(cpu.items()))
                      + f" (total {sum(cpu.values()):.1f} ms of 200 ms on 2 cores)")
+    each = result.get("end_to_end_each_run")
+    if each and len(each) > 1:
+        lines.append("  end_to_end p99 of each run: " + ", ".join(f"{e['p99']:.1f}" for e in each) + " ms")
     return "\n".join(lines)
 
 
@@ -136,6 +139,8 @@ def _median_result(runs: list[dict]) -> dict:
     out["lost"] = int(statistics.median(r["lost"] for r in runs))
     out["received"] = int(statistics.median(r["received"] for r in runs))
     out["lost_each_run"] = [r["lost"] for r in runs]
+    # each run's end-to-end percentiles: how far apart the runs behind the median are
+    out["end_to_end_each_run"] = [r["stages"]["end_to_end"] for r in runs]
     out["cpu_ms_per_frame"] = {k: statistics.median(r["cpu_ms_per_frame"].get(k, 0.0) for r in runs)
                                for k in runs[0]["cpu_ms_per_frame"]}
     out["runs"] = len(runs)
