@@ -154,7 +154,6 @@ def play_pass(src, publish, wait_until, clock, wall0: float, rate: float, durati
     (ReadAhead) is read ``read_lead`` before its head is due; messages due within that lead are read
     with it. ``duration_s``: a message that far or further after the pass's first is not played.
     Returns the pass's Span; ``reads`` (a deque) keeps the recent read times across passes."""
-    from collections import deque
     reads = reads if reads is not None else deque(maxlen=READS_KEPT)
     this, ahead = Span(), ReadAhead(src)
     first = ahead.head[0] if ahead.head is not None else None
