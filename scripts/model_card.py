@@ -106,6 +106,9 @@ def main():
     ap.add_argument("--scenes", help="the dataset's scenes.json (scene roles), for the per-kind table")
     ap.add_argument("--intro", help="a paragraph on why this model is the default (its figures cite their files)")
     ap.add_argument("--extra-eval", action="append", default=[], help="LABEL=eval.json of another model")
+    ap.add_argument("--title", help="the card's heading (default: ScaR default model: `FILE`)")
+    ap.add_argument("--role", help="the sentence after the heading (default: the network the live scar node runs "
+                    "by default)")
     args = ap.parse_args()
 
     from somv2v.scar.infer import ScarModel
@@ -120,9 +123,9 @@ def main():
     cfg = meta.get("config", {})
     name = cfg.get("name", "?")
     size = Path(args.model).stat().st_size / 2**20
-    out = [f"# ScaR default model: `{Path(args.model).name}`", ""]
-    out += ["The SegNet scatterer-recognition network the live `scar` node runs by default "
-            "(paper Sec. III-B; `somv2v/scar/segnet.py`).", ""]
+    out = [f"# {args.title or f'ScaR default model: `{Path(args.model).name}`'}", ""]
+    out += [args.role or ("The SegNet scatterer-recognition network the live `scar` node runs by default "
+                          "(paper Sec. III-B; `somv2v/scar/segnet.py`)."), ""]
     if args.intro:
         out += [args.intro, ""]
     out += ["## Configuration", "",

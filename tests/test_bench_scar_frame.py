@@ -15,7 +15,7 @@ from nodes.scar import FramePipeline, select_links
 from somv2v.scar import features_kernel, raylaunch, specular
 
 ROOT = Path(__file__).resolve().parent.parent
-LAYERS = ("specular", "specular2", "sbr_wide_fast", "antennas", "excess")  # the shipped model's
+LAYERS = ("specular", "specular2", "sbr_wide_fast", "antennas", "excess")  # the shipped default's
 
 
 def load_bench():
