@@ -340,3 +340,24 @@ def test_wide_box_refuses_a_grid_the_launch_cannot_key():
     with pytest.raises(SomError, match="over the launch"):
         raylaunch.wide_box(np.array([0.0, 0.0, 10.0, 10.0]), 128)   # 256 cells a side
     assert raylaunch.wide_box(np.array([0.0, 0.0, 10.0, 10.0]), 120)[1] == 60   # 240: fine
+
+
+def test_halfrays_wide_layer_reaches_past_the_fast_layers_margin_and_is_reciprocal():
+    """sbr_wide_halfrays: half the rays over sbr_wide's margin (half the box past each side). A facade
+    beyond the fast layer's quarter (y = -16 here; the quarter ends at y = -11.5, the half at -22) adds
+    paths to it and none to sbr_wide_fast, which cannot see it; A->B equals B->A; asked with the other
+    wide layers it comes from its own launch (the same as asked alone)."""
+    from somv2v.scar.features import AROUND_LAYERS, FEATURE_LAYERS, POINT_LAYERS
+    assert all("sbr_wide_halfrays" in x for x in (FEATURE_LAYERS, POINT_LAYERS, AROUND_LAYERS))
+    near, far = wall(0, 0, 0, 40, seed=2), wall(-10, -16, 50, -16, n=1200, seed=12)
+
+    def layer(name, clouds, tx=TX, rx=RX):
+        return raylaunch.sbr_wide_layers(clouds, BOX, tx, rx, G, (name,))[name]
+
+    half, half_near = layer("sbr_wide_halfrays", (near, far)), layer("sbr_wide_halfrays", (near, near[:0]))
+    assert half.sum() > half_near.sum() > 0   # the far facade's paths, seen through the near wall's cells
+    np.testing.assert_array_equal(layer("sbr_wide_fast", (near, far)), layer("sbr_wide_fast", (near, near[:0])))
+    np.testing.assert_array_equal(layer("sbr_wide_halfrays", (far, near), RX, TX), half)
+    mixed = raylaunch.sbr_wide_layers((near, far), BOX, TX, RX, G, ("sbr_wide", "sbr_wide_fast", "sbr_wide_halfrays"))
+    np.testing.assert_array_equal(mixed["sbr_wide_halfrays"], half)
+    np.testing.assert_array_equal(mixed["sbr_wide"], layer("sbr_wide", (near, far)))

@@ -91,7 +91,10 @@ WIDE_MARGIN = 0.5           # sbr_wide: the launch grid reaches this share of th
 # the wide launches' layers: (share of the box added past each side, rays per source, which layer of the launch)
 WIDE_LAYERS = {"sbr_wide": (WIDE_MARGIN, SBR_RAYS, "sbr_image"), "sbr_wide_rays": (WIDE_MARGIN, SBR_RAYS, "sbr"),
                # issue 13: half the rays over half the margin, 2.2x cheaper to launch (bench_wide_layer.py --sweep)
-               "sbr_wide_fast": (0.25, SBR_RAYS // 2, "sbr_image")}
+               "sbr_wide_fast": (0.25, SBR_RAYS // 2, "sbr_image"),
+               # issue 10: sbr_wide's margin (what it gained over sbr_wide_fast: walls outside the quarter) with
+               # half its rays; the launch costs 6.6 against 12.2 and 5.6 ms a frame (bench_wide_layer_sweep.txt)
+               "sbr_wide_halfrays": (WIDE_MARGIN, SBR_RAYS // 2, "sbr_image")}
 KEY_BITS = 16               # bits per vertex cell in a sequence key (grids up to 255 x 255, 3 vertices)
 
 AVAILABLE = False
@@ -552,7 +555,8 @@ def sbr_wide_layers(around, box, tx, rx, g: int, names=("sbr_wide",)) -> dict:
     """The wide layers of ``names`` ({name: [g, g] float64}), each from a launch over the link's two whole
     (height-filtered) clouds in ``wide_box``, cropped to the box: ``sbr_wide`` is its ``sbr_image``,
     ``sbr_wide_rays`` its ``sbr`` (the miss-distance score the launch makes on the way, at no extra cost),
-    ``sbr_wide_fast`` the ``sbr_image`` of a launch with half the rays over half the margin. Layers of
+    ``sbr_wide_fast`` the ``sbr_image`` of a launch with half the rays over half the margin,
+    ``sbr_wide_halfrays`` that of a launch with half the rays over the whole margin. Layers of
     the same launch settings (``WIDE_LAYERS``) share one launch.
 
     Why: the features keep only the points inside the VR ellipse, and the label keeps the scatterers
