@@ -237,13 +237,13 @@ def main(params, remaps, name, should_stop):
         from somv2v.world.scenario import load_scenario
         links = [ln.name for ln in load_scenario(get(params, "scenario", None, str, name)).links]
     publish_scatterers = get(params, "scatterers", True, bool, name)
-    node = Node(name, remaps)
-    from somv2v.input_guard import StampGuard
-    max_ahead = get(params, "max_ahead_s", 1.0, float, name)
     gather_ms = get(params, "gather_ms", 2.0, float, name)
     if not 0 <= gather_ms <= 100:
         from runtime.params import ParamError
         raise ParamError(f"{name}: gather_ms {gather_ms} should be between 0 (off) and 100")
+    node = Node(name, remaps)
+    from somv2v.input_guard import StampGuard
+    max_ahead = get(params, "max_ahead_s", 1.0, float, name)
     gate = MapGate(bank, node.counters, StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead))
     out = {}
     for link in links:

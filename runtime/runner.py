@@ -82,7 +82,8 @@ def main(argv=None) -> int:
         params, remaps, name = parse_assignments(argv[1:])
         return run(argv[0], params, remaps, name)
     except SomError as exc:
-        print(f"{argv[0]}: {exc}", file=sys.stderr)
+        msg = str(exc)   # nodes name themselves in their errors ("scar: ..."): no second "scar: " in front
+        print(msg if msg.startswith(f"{argv[0]}: ") else f"{argv[0]}: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 0

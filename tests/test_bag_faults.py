@@ -234,6 +234,9 @@ def test_duration_plays_that_span_of_the_bag_and_loops_it(tmp_path, bus):
     r = subprocess.run([sys.executable, "-m", "runtime.runner", "replay", f"bag:={p}", "duration:=-1"],
                        capture_output=True, text=True, timeout=60, env=env)
     assert r.returncode != 0 and "duration -1.0 must be >= 0" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, "-m", "runtime.runner", "replay", f"bag:={p}", "lead_ms:=-5"],
+                       capture_output=True, text=True, timeout=60, env=env)
+    assert r.returncode != 0 and "lead_ms -5.0 must be >= 0" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_replay_streams_the_bag_in_bounded_memory(tmp_path):

@@ -45,3 +45,12 @@ def test_off_or_complete_means_no_wait():
     full = [_item(link, 3) for link in LINKS]
     assert gather_frame(full, poll, len(LINKS), 0.002) == full and poll.timeouts == []
 
+
+
+def test_a_gather_out_of_range_stops_the_node_with_one_line():
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "runtime.runner", "channel", "gather_ms:=500"], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode != 0 and "gather_ms 500.0 should be between 0 (off) and 100" in r.stderr
+    assert "Traceback" not in r.stderr
