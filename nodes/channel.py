@@ -8,7 +8,7 @@ consistent (true), seed (0), links (all = whatever arrives; or a list), scattere
 also publish the sampled scatterers).
 All density maps that arrived are processed in one go, newest frame per link only (a
 link that falls behind skips frames instead of queueing them; counted as dropped).
-gather_ms (2.0; 0 = off): after a poll, the maps of the newest frame still missing are waited for
+gather_ms (2.0; 0 = off, else 1-100): after a poll, the maps of the newest frame still missing are waited for
 while they keep coming (each within gather_ms of the last): scar publishes a frame's maps back to back,
 and one batched update of all of them ends sooner than two or three of its parts.
 max_ahead_s (1.0): a map stamped further ahead of the other links' maps is rejected.
@@ -182,13 +182,20 @@ class MapGate:
         return out
 
 
+GATHER_MAX_POLLS = 10   # a gather lasts at most this many gather_ms
+
+
 def gather_frame(items: list, poll, n_links: int, gather_s: float) -> list:
     """items ([(topic, map, recv_ns)] of one poll) and what poll(timeout) brings while the newest frame has
-    fewer than n_links maps and each poll brings more within gather_s. Nothing is dropped: a link whose
-    map never comes costs one gather_s of waiting, and an older or newer map that arrives meanwhile is
-    kept (the batch gives a link with several maps each in turn)."""
+    fewer than n_links maps and each poll brings more within gather_s, for at most GATHER_MAX_POLLS
+    gather_s in all. Nothing is dropped: a link whose map never comes costs one gather_s of waiting, and
+    an older or newer map that arrives meanwhile is kept (the batch gives a link with several maps each
+    in turn)."""
     items = list(items)
-    while gather_s > 0 and items:
+    # a deadline too: maps of frame after frame coming less than gather_s apart (a backlog, scar workers
+    # out of phase) while one link never completes must not hold the maps already here
+    end = time.monotonic() + GATHER_MAX_POLLS * gather_s
+    while gather_s > 0 and items and time.monotonic() < end:
         newest = max(m.header.stamp_ns for _, m, _ in items)
         if len({m.link for _, m, _ in items if m.header.stamp_ns == newest}) >= n_links:
             break
@@ -238,9 +245,9 @@ def main(params, remaps, name, should_stop):
         links = [ln.name for ln in load_scenario(get(params, "scenario", None, str, name)).links]
     publish_scatterers = get(params, "scatterers", True, bool, name)
     gather_ms = get(params, "gather_ms", 2.0, float, name)
-    if not 0 <= gather_ms <= 100:
+    if not (gather_ms == 0 or 1 <= gather_ms <= 100):   # the node's poll waits whole milliseconds
         from runtime.params import ParamError
-        raise ParamError(f"{name}: gather_ms {gather_ms} should be between 0 (off) and 100")
+        raise ParamError(f"{name}: gather_ms {gather_ms} should be 0 (off) or between 1 and 100")
     node = Node(name, remaps)
     from somv2v.input_guard import StampGuard
     max_ahead = get(params, "max_ahead_s", 1.0, float, name)

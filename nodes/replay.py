@@ -6,7 +6,7 @@ seconds of the bag to play from start, as ros2 bag play's --playback-duration: a
 published that long or more after the played span's first is not played), topics (list; empty = all),
 wait_subscribers (false; true = wait until every topic has a subscriber before starting; a
 mapping {topic: n} = wait until those topics have n subscribers, e.g. every scar worker),
-wait_timeout (30 s), lead_ms (0 = auto: twice the slowest of the last reads + 10 ms).
+wait_timeout (30 s), lead_ms (0 = auto: twice the slowest of the last reads + 10 ms; at most 500 ms).
 Timing follows the messages' publish_time. The bag is streamed chunk by chunk
 (runtime.bag.iter_bag): memory does not grow with its length. The messages due together (a frame's
 scans) are read and decoded ``lead_ms`` before they are due and then published back to back: the
@@ -112,15 +112,21 @@ def _publish(node, pub, msg, lossless, should_stop) -> None:
                 return
 
 
-READS_KEPT = 10   # reads the automatic lead looks back on
+READS_KEPT = 10       # reads the automatic lead looks back on
+TOGETHER_NS = 1_000_000   # messages published within 1 ms of each other in the bag are read as one batch
+MAX_LEAD_S = 0.5      # the lead never reaches further ahead than this
 
 
 def read_lead(recent_s, lead_ms: float = 0.0) -> float:
     """Seconds before a batch's due time at which reading it starts: ``lead_ms`` if given, else twice the
-    slowest recent read + 10 ms (a read slowed by the pipeline still ends in time)."""
+    slowest recent read + 10 ms (a read slowed by the pipeline still ends in time), or, with no read
+    yet to go by, MAX_LEAD_S (at once, as a pass's first batch is read before anything runs); at most
+    MAX_LEAD_S."""
     if lead_ms > 0:
-        return lead_ms / 1e3
-    return 2.0 * max(recent_s, default=0.0) + 0.010
+        return min(lead_ms / 1e3, MAX_LEAD_S)
+    if not recent_s:
+        return MAX_LEAD_S
+    return min(2.0 * max(recent_s) + 0.010, MAX_LEAD_S)
 
 
 class ReadAhead:
@@ -151,19 +157,26 @@ def play_pass(src, publish, wait_until, clock, wall0: float, rate: float, durati
               lead_ms: float = 0.0, should_stop=lambda: False, reads=None) -> "Span":
     """One pass over the bag (pure: transport, clock and waiting come in): publish(topic, msg) each message
     at wall0 + its time into the pass / rate (rate 0: at once), with its original stamp. Each batch
-    (ReadAhead) is read ``read_lead`` before its head is due; messages due within that lead are read
-    with it. ``duration_s``: a message that far or further after the pass's first is not played.
+    (ReadAhead: the messages published within TOGETHER_NS of its head, as a frame's scans) is read
+    ``read_lead`` before its head is due; so is the pass's first message (a loop's next pass is opened
+    before it is due, not right after the last pass). The batch window is fixed, not the lead: a lead
+    grown by one slow read must not make the next batch, its read and the lead after it grow in turn.
+    ``duration_s``: a message that far or further after the pass's first is not played.
     Returns the pass's Span; ``reads`` (a deque) keeps the recent read times across passes."""
     reads = reads if reads is not None else deque(maxlen=READS_KEPT)
+    if rate > 0:
+        wait_until(wall0 - read_lead(reads, lead_ms))
+    t0 = clock()
     this, ahead = Span(), ReadAhead(src)
     first = ahead.head[0] if ahead.head is not None else None
+    opened = clock() - t0   # opening the bag and reading its first message: part of the first batch's read
     while ahead.head is not None and not should_stop():
-        lead = read_lead(reads, lead_ms) if rate > 0 else 0.0
         if rate > 0:
-            wait_until(wall0 + (ahead.head[0] - first) / 1e9 / rate - lead)
+            wait_until(wall0 + (ahead.head[0] - first) / 1e9 / rate - read_lead(reads, lead_ms))
         t0 = clock()
-        batch = ahead.batch(int(lead * rate * 1e9))
-        reads.append(clock() - t0)
+        batch = ahead.batch(TOGETHER_NS)
+        reads.append(clock() - t0 + opened)
+        opened = 0.0
         for pub_ns, topic, msg in batch:
             if should_stop() or (duration_s and pub_ns - first >= duration_s * 1e9):
                 return this   # the played span ends here (a loop repeats this span)

@@ -52,5 +52,21 @@ def test_a_gather_out_of_range_stops_the_node_with_one_line():
     import sys
     r = subprocess.run([sys.executable, "-m", "runtime.runner", "channel", "gather_ms:=500"], capture_output=True,
                        text=True, timeout=120)
-    assert r.returncode != 0 and "gather_ms 500.0 should be between 0 (off) and 100" in r.stderr
+    assert r.returncode != 0 and "gather_ms 500.0 should be 0 (off) or between 1 and 100" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_a_frame_that_never_completes_does_not_hold_the_maps_past_the_deadline():
+    """Found in review: maps of frame after frame, each within gather_ms of the last (a backlog, two scar
+    workers out of phase), with one link that never comes, kept the gather going and the maps waiting."""
+    import time
+    seq = iter(range(1, 10_000))
+
+    def poll(timeout_s):
+        time.sleep(timeout_s / 2)   # the next frame's map comes within the gather window, every time
+        return [_item(LINKS[0], next(seq))]
+
+    t0 = time.monotonic()
+    got = gather_frame([_item(LINKS[0], 0)], poll, len(LINKS), 0.002)
+    took = time.monotonic() - t0
+    assert took < 0.1 and 2 <= len(got) <= 25, (took, len(got))   # at most GATHER_MAX_POLLS x 2 ms (+ sleep slack)

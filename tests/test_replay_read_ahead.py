@@ -46,10 +46,11 @@ def test_read_ahead_batches_what_is_due_together_and_reads_the_next_head():
     assert ra.batch(0) == [(300, "e", 5)] and ra.head is None and ra.batch(0) == []
 
 
-def test_lead_is_twice_the_slowest_recent_read_plus_10_ms_unless_given():
-    assert read_lead([]) == 0.010
+def test_lead_is_twice_the_slowest_recent_read_plus_10_ms_unless_given_and_capped():
+    assert read_lead([]) == 0.5                 # nothing read yet: at once (capped)
     assert abs(read_lead([0.002, 0.005, 0.001]) - 0.020) < 1e-12
     assert read_lead([0.5], lead_ms=7.0) == 0.007
+    assert read_lead([0.4]) == 0.5 and read_lead([], lead_ms=1e6) == 0.5   # never more than 0.5 s ahead
 
 
 def test_a_frames_scans_are_read_before_it_is_due_and_leave_back_to_back():
@@ -67,10 +68,11 @@ def test_a_frames_scans_are_read_before_it_is_due_and_leave_back_to_back():
     for f in range(5):
         idx = [i for i, e in enumerate(clock.log) if e[0] == "pub" and e[2] == f]
         assert idx == list(range(idx[0], idx[0] + 3)), clock.log
-    # and late: the reads of frame f (after the first) start no earlier than its lead before it is due
+    # and late: the reads of frame f (after the first) start no earlier than its lead before it is due:
+    # 2 x the slowest batch read + 10 ms = 34 ms (the first batch's 12 ms: the opening read and three more)
     for kind, v, f, t in clock.log:
         if kind == "read" and f >= 2 and v == "Car2":
-            assert t >= 1.0 + f * 0.1 - 0.03, (v, f, t)
+            assert t >= 1.0 + f * 0.1 - 0.034 - 1e-9, (v, f, t)
 
 
 def test_staggered_messages_keep_their_own_times_and_the_duration_cuts_the_span():
@@ -91,3 +93,28 @@ def test_rate_0_publishes_everything_at_once_in_order():
     span = play_pass(clock.source(frames=3), clock.publish, waits.append, clock, wall0=0.0, rate=0.0)
     assert span.count == 9 and not waits
     assert [(v, f) for k, v, f, _ in clock.log if k == "pub"] == [(v, f) for f in range(3) for v in ("Car1", "Car2", "Car3")]
+
+
+def test_a_fast_replay_keeps_time_and_its_batches_stay_one_frame():
+    """At rate 4 a frame of six 3 ms reads (18 ms) fits its 25 ms period. Found in review: with the batch
+    window grown with the lead, one long read made the next batch bigger, its read longer and the lead
+    longer again, until batches of 35 frames were read at once and published up to 0.6 s late."""
+    vehicles = tuple(f"Car{k}" for k in range(1, 7))
+    clock = Clock(read_s=0.003)
+    sizes = []
+    real_batch = ReadAhead.batch
+
+    def spy(self, window_ns):
+        out = real_batch(self, window_ns)
+        sizes.append(len(out))
+        return out
+
+    ReadAhead.batch = spy
+    try:
+        play_pass(clock.source(frames=120, vehicles=vehicles), clock.publish, clock.wait_until, clock,
+                  wall0=1.0, rate=4.0)
+    finally:
+        ReadAhead.batch = real_batch
+    late = [t - (1.0 + f * 0.1 / 4.0) for kind, _, f, t in clock.log if kind == "pub"]
+    assert len(late) == 720 and max(sizes) == 6
+    assert max(late) < 0.005, max(late)   # on time, give or take a read

@@ -171,8 +171,9 @@ def register(sub, name):
                        help="regress the density (paper) or the scatterers per label cell")
         p.add_argument("--augment", action="store_true",
                        help="random flips/transposes of maps and labels (the problem's symmetries)")
-        p.add_argument("--layers", default="", help="extra input layers, comma-separated: antennas, excess, "
-                       "occupancy, cell_size, mirror, specular, specular2, sbr, sbr_image, sbr_low (docs/scar/README.md)")
+        from somv2v.scar.features import FEATURE_LAYERS
+        p.add_argument("--layers", default="", help="extra input layers, comma-separated: "
+                       + ", ".join(FEATURE_LAYERS) + " (docs/scar/README.md)")
         p.add_argument("--head", default="relu", choices=["relu", "softplus", "linear", "occ-count"])
         p.add_argument("--loss", default="mse", choices=["mse", "l1", "poisson"], help="for single-map heads")
         p.add_argument("--occ-loss", default="focal", choices=["focal", "bce"], help="occ-count head")
