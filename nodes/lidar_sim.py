@@ -19,8 +19,8 @@ import logging
 import time
 
 import msgs
-from somv2v.errors import SomError
 
+from runtime.pacing import lead_param, lead_s, spin_until
 from runtime.params import apply_nice, check_known, get
 from runtime.transport import Node
 
@@ -30,21 +30,9 @@ KNOWN = {"scenario", "vtd", "vehicles", "rate_hz", "first_snapshot", "frames", "
 
 
 def scan_lead(recent_s, rate_hz: float, lead_ms: float = 0.0) -> float:
-    """Seconds before a frame's due time at which its sweep starts: ``lead_ms`` if given, else twice the
-    slowest recent sweep + 10 ms (a sweep slowed by the pipeline still ends in time), never more than
-    one period (then the sweep follows the last publication at once, as with no recent sweep)."""
-    period = 1.0 / rate_hz
-    if lead_ms > 0:
-        return min(lead_ms / 1e3, period)
-    if not recent_s:
-        return period
-    return min(period, 2.0 * max(recent_s) + 0.010)
-
-
-def _spin_until(node, t: float, should_stop) -> None:
-    """Serve the node (heartbeats, subscriptions) until the monotonic time t or a stop."""
-    while not should_stop() and time.monotonic() < t:
-        node.spin_once(t - time.monotonic())
+    """Seconds before a frame's due time at which its sweep starts (runtime.pacing.lead_s): never more
+    than one period (then the sweep follows the last publication at once, as with no recent sweep)."""
+    return lead_s(recent_s, 1.0 / rate_hz, lead_ms)
 
 
 def to_msg(scan, seq: int, stamp_shift_ns: int = 0) -> msgs.LidarScan:
@@ -109,9 +97,7 @@ def main(params, remaps, name, should_stop):
     rate = get(params, "rate_hz", sim.scenario.rate_hz, float, name)
     first = get(params, "first_snapshot", 1, int, name)
     frames = get(params, "frames", 0, int, name)
-    lead_ms = get(params, "lead_ms", 0.0, float, name)
-    if not lead_ms >= 0:
-        raise SomError(f"{name}: lead_ms {lead_ms} must be >= 0 (0: auto)")
+    lead_ms = lead_param(params, name)
     loop = get(params, "loop", True, bool, name)
     last = sim.scenario.snapshots if frames <= 0 else min(sim.scenario.snapshots, first + frames - 1)
     sim.scenario.check_snapshot(first)
@@ -130,7 +116,7 @@ def main(params, remaps, name, should_stop):
                 if should_stop():
                     break
                 if rate > 0:   # while the pipeline works on the frame just published, wait
-                    _spin_until(node, t0 + seq / rate - scan_lead(recent, rate, lead_ms), should_stop)
+                    spin_until(node, t0 + seq / rate - scan_lead(recent, rate, lead_ms), should_stop)
                 s0 = time.monotonic()
                 out = [to_msg(s, seq, shift) for s in sim.scans(snap)]
                 recent.append(time.monotonic() - s0)
@@ -141,7 +127,7 @@ def main(params, remaps, name, should_stop):
                         if late in (1, 10) or late % 100 == 0:
                             log.warning("simulation is slower than %s Hz (%d late frames)", rate, late)
                         t0 = time.monotonic() - seq / rate  # re-anchor instead of bursting to catch up
-                    _spin_until(node, due, should_stop)
+                    spin_until(node, due, should_stop)
                 for m in out:
                     pubs[m.vehicle].publish(m)
                 node.spin_once(0)

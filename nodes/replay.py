@@ -32,6 +32,7 @@ import msgs
 from somv2v.errors import SomError
 
 from runtime.bag import bag_topics, iter_bag
+from runtime.pacing import lead_param, lead_s, spin_until
 from runtime.params import check_known, get
 from runtime.transport import Node
 
@@ -118,15 +119,10 @@ MAX_LEAD_S = 0.5      # the lead never reaches further ahead than this
 
 
 def read_lead(recent_s, lead_ms: float = 0.0) -> float:
-    """Seconds before a batch's due time at which reading it starts: ``lead_ms`` if given, else twice the
-    slowest recent read + 10 ms (a read slowed by the pipeline still ends in time), or, with no read
-    yet to go by, MAX_LEAD_S (at once, as a pass's first batch is read before anything runs); at most
-    MAX_LEAD_S."""
-    if lead_ms > 0:
-        return min(lead_ms / 1e3, MAX_LEAD_S)
-    if not recent_s:
-        return MAX_LEAD_S
-    return min(2.0 * max(recent_s) + 0.010, MAX_LEAD_S)
+    """Seconds before a batch's due time at which reading it starts (runtime.pacing.lead_s): at most
+    MAX_LEAD_S, and that (at once) with no read yet to go by, as a pass's first batch is read before
+    anything runs."""
+    return lead_s(recent_s, MAX_LEAD_S, lead_ms)
 
 
 class ReadAhead:
@@ -202,9 +198,7 @@ def main(params, remaps, name, should_stop):
     duration = get(params, "duration", 0.0, float, name)
     if not duration >= 0:   # NaN too
         raise SomError(f"{name}: duration {duration} must be >= 0 (0: to the end of the bag)")
-    lead_ms = get(params, "lead_ms", 0.0, float, name)
-    if not lead_ms >= 0:
-        raise SomError(f"{name}: lead_ms {lead_ms} must be >= 0 (0: auto)")
+    lead_ms = lead_param(params, name)
     topics = get(params, "topics", [], list, name)
     types = bag_topics(bag, topics or None)
     if not types:
@@ -229,11 +223,7 @@ def main(params, remaps, name, should_stop):
         reads = deque(maxlen=READS_KEPT)
 
         def wait_until(t):
-            while not should_stop():
-                left = t - time.monotonic()
-                if left <= 0:
-                    return
-                node.spin_once(min(left, 0.1))
+            spin_until(node, t, should_stop)
 
         def publish(topic, msg):
             nonlocal total
