@@ -29,7 +29,7 @@ def test_the_paper_layers_are_bit_identical_to_before():
     assert hashlib.sha256(f.maps.tobytes()).hexdigest() == OLD_MAPS_SHA256
     assert hashlib.sha256(f.box.tobytes()).hexdigest() == OLD_BOX_SHA256
     g = extract_features(a, b, TX, RX, layers=ALL)
-    assert g.maps.shape == (n_channels(ALL), 80, 80) == (18, 80, 80)   # the paper's 3 + 15 channels of the 14 layers (cell_size has 2)
+    assert g.maps.shape == (n_channels(ALL), 80, 80) == (20, 80, 80)   # the paper's 3 + 17 channels of the 16 layers (cell_size has 2)
     assert np.array_equal(g.maps[:3], f.maps)
 
 

@@ -361,3 +361,25 @@ def test_halfrays_wide_layer_reaches_past_the_fast_layers_margin_and_is_reciproc
     mixed = raylaunch.sbr_wide_layers((near, far), BOX, TX, RX, G, ("sbr_wide", "sbr_wide_fast", "sbr_wide_halfrays"))
     np.testing.assert_array_equal(mixed["sbr_wide_halfrays"], half)
     np.testing.assert_array_equal(mixed["sbr_wide"], layer("sbr_wide", (near, far)))
+
+
+@pytest.mark.parametrize("name", ["sbr_wide_coarse", "sbr_wide_coarse_fast"])
+def test_coarse_wide_layers_reach_the_whole_margin_on_cells_of_two_by_two(name):
+    """sbr_wide_coarse(_fast): sbr_wide's margin launched on cells of 2 x 2 feature cells, each launch
+    cell's score repeated over its four. The facade beyond the fast layer's quarter adds paths; the layer
+    is constant on each 2 x 2 block, reciprocal, and refuses a grid that does not split into such cells."""
+    from somv2v.errors import SomError
+    from somv2v.scar.features import AROUND_LAYERS, FEATURE_LAYERS, POINT_LAYERS
+    assert all(name in x for x in (FEATURE_LAYERS, POINT_LAYERS, AROUND_LAYERS))
+    near, far = wall(0, 0, 0, 40, seed=2), wall(-10, -16, 50, -16, n=1200, seed=12)
+
+    def layer(clouds, tx=TX, rx=RX, g=G):
+        return raylaunch.sbr_wide_layers(clouds, BOX, tx, rx, g, (name,))[name]
+
+    both, near_only = layer((near, far)), layer((near, near[:0]))
+    assert both.shape == (G, G) and both.sum() > near_only.sum() > 0
+    blocks = both.reshape(G // 2, 2, G // 2, 2)
+    assert (blocks == blocks[:, :1, :, :1]).all()   # each launch cell's score on its four feature cells
+    np.testing.assert_array_equal(layer((far, near), RX, TX), both)
+    with pytest.raises(SomError, match="does not split into launch cells of 2 x 2"):
+        layer((near, far), g=G + 1)

@@ -51,6 +51,9 @@ evaluation (on the stored shards, whose box and antennas are float32) get the sa
   its size past each side (not half): the cheaper wide layer (issue 13).
 - ``sbr_wide_halfrays``: ``sbr_wide`` from a launch of half the rays over the same margin (half the
   box past each side): ``sbr_wide``'s reach at about ``sbr_wide_fast``'s launch cost.
+- ``sbr_wide_coarse`` (``sbr_wide_coarse_fast``: half the rays): ``sbr_wide`` from a launch over the same
+  margin on cells of 2 x 2 feature cells (a quarter as many cells, each crossed by a ray in half the
+  steps), each launch cell's score repeated over its four feature cells.
 
 The label: scatterers inside the VR and the box, counted on the s x s = 10 x 10 grid of the
 same box, divided by the label-cell area (density xi).
@@ -86,11 +89,13 @@ class FeatureConfig:
 # name -> number of channels it adds
 FEATURE_LAYERS = {"antennas": 1, "excess": 1, "occupancy": 1, "cell_size": 2, "mirror": 1, "specular": 1,
                   "specular2": 1, "sbr": 1, "sbr_image": 1, "sbr_low": 1, "sbr_wide": 1,
-                  "sbr_wide_rays": 1, "sbr_wide_fast": 1, "sbr_wide_halfrays": 1}
+                  "sbr_wide_rays": 1, "sbr_wide_fast": 1, "sbr_wide_halfrays": 1, "sbr_wide_coarse": 1,
+                  "sbr_wide_coarse_fast": 1}
 # need the valid points, not only the maps and the geometry (sbr_wide: the link's whole clouds, ``around``)
 POINT_LAYERS = ("mirror", "specular", "specular2", "sbr", "sbr_image", "sbr_low", "sbr_wide", "sbr_wide_rays",
-                "sbr_wide_fast", "sbr_wide_halfrays")
-AROUND_LAYERS = ("sbr_wide", "sbr_wide_rays", "sbr_wide_fast", "sbr_wide_halfrays")
+                "sbr_wide_fast", "sbr_wide_halfrays", "sbr_wide_coarse", "sbr_wide_coarse_fast")
+AROUND_LAYERS = ("sbr_wide", "sbr_wide_rays", "sbr_wide_fast", "sbr_wide_halfrays", "sbr_wide_coarse",
+                 "sbr_wide_coarse_fast")
 # Why versions: a model is bound to the numbers its layers gave in training. Export writes each
 # layer's version into the model's metadata and ScarModel.load refuses a model whose versions are
 # not this code's, so a changed rule cannot silently feed an old model inputs it never saw. Bump a

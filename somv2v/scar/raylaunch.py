@@ -88,13 +88,19 @@ IMAGE_OWN_CELL_BONUS = 3.0  # a path whose every vertex passes on its own cell c
 LOW_TOP_M = 0.5             # sbr_low: a cell whose points reach this high (m) reflects too (car bodies, low walls)
 RAY_LAYERS = ("sbr", "sbr_image", "sbr_low")  # the layers of the VR's points (one launch gives the first two)
 WIDE_MARGIN = 0.5           # sbr_wide: the launch grid reaches this share of the box past each of its sides
-# the wide launches' layers: (share of the box added past each side, rays per source, which layer of the launch)
-WIDE_LAYERS = {"sbr_wide": (WIDE_MARGIN, SBR_RAYS, "sbr_image"), "sbr_wide_rays": (WIDE_MARGIN, SBR_RAYS, "sbr"),
+# the wide launches' layers: (share of the box added past each side, rays per source, which layer of the launch,
+# feature cells a side per launch cell)
+WIDE_LAYERS = {"sbr_wide": (WIDE_MARGIN, SBR_RAYS, "sbr_image", 1), "sbr_wide_rays": (WIDE_MARGIN, SBR_RAYS, "sbr", 1),
                # issue 13: half the rays over half the margin, 2.2x cheaper to launch (bench_wide_layer.py --sweep)
-               "sbr_wide_fast": (0.25, SBR_RAYS // 2, "sbr_image"),
+               "sbr_wide_fast": (0.25, SBR_RAYS // 2, "sbr_image", 1),
                # issue 10: sbr_wide's margin (what it gained over sbr_wide_fast: walls outside the quarter) with
                # half its rays; the launch costs 6.6 against 12.2 and 5.6 ms a frame (bench_wide_layer_sweep.txt)
-               "sbr_wide_halfrays": (WIDE_MARGIN, SBR_RAYS // 2, "sbr_image")}
+               "sbr_wide_halfrays": (WIDE_MARGIN, SBR_RAYS // 2, "sbr_image", 1),
+               # issue 10: sbr_wide's margin on cells twice as long a side (a quarter as many): the launch's cost
+               # goes with the cells a ray crosses and the cells' statistics with their number, so the half-box
+               # reach costs less than sbr_wide_fast's quarter; each launch cell's score is its 2 x 2 feature cells'
+               "sbr_wide_coarse": (WIDE_MARGIN, SBR_RAYS, "sbr_image", 2),
+               "sbr_wide_coarse_fast": (WIDE_MARGIN, SBR_RAYS // 2, "sbr_image", 2)}
 KEY_BITS = 16               # bits per vertex cell in a sequence key (grids up to 255 x 255, 3 vertices)
 
 AVAILABLE = False
@@ -556,7 +562,9 @@ def sbr_wide_layers(around, box, tx, rx, g: int, names=("sbr_wide",)) -> dict:
     (height-filtered) clouds in ``wide_box``, cropped to the box: ``sbr_wide`` is its ``sbr_image``,
     ``sbr_wide_rays`` its ``sbr`` (the miss-distance score the launch makes on the way, at no extra cost),
     ``sbr_wide_fast`` the ``sbr_image`` of a launch with half the rays over half the margin,
-    ``sbr_wide_halfrays`` that of a launch with half the rays over the whole margin. Layers of
+    ``sbr_wide_halfrays`` that of a launch with half the rays over the whole margin,
+    ``sbr_wide_coarse`` (``_fast``: half the rays) that of a launch over the whole margin on cells of
+    2 x 2 feature cells, each launch cell's score repeated over its feature cells. Layers of
     the same launch settings (``WIDE_LAYERS``) share one launch.
 
     Why: the features keep only the points inside the VR ellipse, and the label keeps the scatterers
@@ -571,10 +579,16 @@ def sbr_wide_layers(around, box, tx, rx, g: int, names=("sbr_wide",)) -> dict:
         warm_up()
     tx, rx = (np.asarray(q, np.float32).astype(np.float64) for q in (tx, rx))
     out = {}
-    for margin, n_rays in dict.fromkeys(WIDE_LAYERS[x][:2] for x in names):
-        mine = [x for x in names if WIDE_LAYERS[x][:2] == (margin, n_rays)]
-        bw, m = wide_box(box, g, margin)
-        big = g + 2 * m
+    launch_of = {x: WIDE_LAYERS[x][:2] + WIDE_LAYERS[x][3:] for x in names}   # (margin, rays, cells per launch cell)
+    for key in dict.fromkeys(launch_of.values()):
+        margin, n_rays, k = key
+        mine = [x for x in names if launch_of[x] == key]
+        if g % k:
+            from somv2v.errors import SomError
+            raise SomError(f"{mine[0]}: a {g} x {g} feature grid does not split into launch cells of {k} x {k}")
+        gk = g // k
+        bw, m = wide_box(box, gk, margin)
+        big = gk + 2 * m
         sums = np.zeros((6, big * big))
         top, bottom = np.full(big * big, -np.inf), np.full(big * big, np.inf)
         for c in around:
@@ -584,7 +598,9 @@ def sbr_wide_layers(around, box, tx, rx, g: int, names=("sbr_wide",)) -> dict:
             _wide_sums(np.ascontiguousarray(c.reshape(-1, 3)), bw, big, *sums, top, bottom)
         got = _layers(surface_cells(*sums), top, bottom, bw, tx, rx, big, tuple(WIDE_LAYERS[x][2] for x in mine),
                       n_rays)
-        out.update({x: got[WIDE_LAYERS[x][2]][m:m + g, m:m + g] for x in mine})
+        for x in mine:
+            crop = got[WIDE_LAYERS[x][2]][m:m + gk, m:m + gk]
+            out[x] = crop if k == 1 else np.ascontiguousarray(np.repeat(np.repeat(crop, k, 0), k, 1))
     return {x: out[x] for x in names}
 
 

@@ -51,7 +51,8 @@ HEADS = ("relu", "softplus", "linear", "occ-count")
 LAYER_SCALE = {"antennas": (1.0,), "excess": (1 / 20.0,), "occupancy": (1.0,), "cell_size": (1.0, 1.0),
                "mirror": (1.0,), "specular": (1.0,), "specular2": (1.0,), "sbr": (1.0,),
                "sbr_image": (1 / 4.0,), "sbr_low": (1 / 4.0,), "sbr_wide": (1 / 4.0,),
-               "sbr_wide_rays": (1.0,), "sbr_wide_fast": (1 / 4.0,), "sbr_wide_halfrays": (1 / 4.0,)}
+               "sbr_wide_rays": (1.0,), "sbr_wide_fast": (1 / 4.0,), "sbr_wide_halfrays": (1 / 4.0,),
+               "sbr_wide_coarse": (1 / 4.0,), "sbr_wide_coarse_fast": (1 / 4.0,)}
 VGG_STAGES = ((64, 64), (128, 128), (256, 256, 256), (512, 512, 512), (512, 512, 512))
 
 
