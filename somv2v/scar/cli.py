@@ -118,13 +118,22 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: f
 
 
 def cmd_export(args) -> int:
-    if str(args.checkpoint).endswith(".onnx"):  # an exported occ-count model: only its cut can change
+    if str(args.checkpoint).endswith(".onnx"):  # an exported model: only its cut and its rounding can change
         from somv2v.scar.recut import set_occ_threshold
-        if args.occ_threshold is None:
-            raise SomError(f"{args.checkpoint}: an ONNX model can only be re-exported with --occ-threshold")
-        out = set_occ_threshold(Path(args.checkpoint), Path(args.out), args.occ_threshold, args.why or "")
-        print(f"export: wrote {out} with occupancy cut {args.occ_threshold:g}")
+        from somv2v.scar.round_counts import set_round_counts
+        if args.occ_threshold is None and not args.round_counts:
+            raise SomError(f"{args.checkpoint}: an ONNX model can only be re-exported with --occ-threshold "
+                           f"or --round-counts")
+        src = Path(args.checkpoint)
+        if args.occ_threshold is not None:
+            src = set_occ_threshold(src, Path(args.out), args.occ_threshold, args.why or "")
+            print(f"export: wrote {src} with occupancy cut {args.occ_threshold:g}")
+        if args.round_counts:
+            out = set_round_counts(src, Path(args.out), args.why or "")
+            print(f"export: wrote {out} with its counts rounded to whole scatterers")
         return 0
+    if args.round_counts:
+        raise SomError("--round-counts: export the checkpoint first, then round the exported .onnx")
     _need_torch()
     return _export(Path(args.checkpoint), Path(args.out), Path(args.data) if args.data else None, args.vtd,
                    args.occ_threshold)
@@ -212,14 +221,18 @@ def register(sub, name):
         p.set_defaults(func=cmd_train)
     elif name == "export":
         p = sub.add_parser("export", help="export a checkpoint to ONNX and check parity with PyTorch")
-        p.add_argument("checkpoint", help="a training checkpoint (.pt), or an exported occ-count model (.onnx) "
-                       "whose cut --occ-threshold sets")
+        p.add_argument("checkpoint", help="a training checkpoint (.pt), or an exported model (.onnx) whose "
+                       "occupancy cut --occ-threshold sets or whose counts --round-counts rounds")
         p.add_argument("--out", required=True)
         p.add_argument("--data", default="data", help="take parity inputs from this dataset's val split")
         p.add_argument("--vtd", default="high")
         p.add_argument("--occ-threshold", type=float, default=None,
                        help="occ-count head: export with this occupancy cut instead of the trained one")
-        p.add_argument("--why", default=None, help="with an .onnx input: where the cut comes from (kept in the metadata)")
+        p.add_argument("--round-counts", action="store_true",
+                       help="with an .onnx count model: round its output to whole scatterers per cell "
+                       "(somv2v/scar/round_counts.py)")
+        p.add_argument("--why", default=None, help="with an .onnx input: where the cut or the rounding comes from "
+                       "(kept in the metadata)")
         p.set_defaults(func=cmd_export)
     elif name == "evaluate":
         p = sub.add_parser("evaluate", help="P_cla / P_reg per VTD on the test split, with baselines")
