@@ -17,6 +17,8 @@ ranking, the cut) or the count head is the lever. Per VTD, on the held-out scene
   rounded to whole scatterers (``p_reg_round``: the channel model places round(xi * area)), or all
   1 (``p_reg_count1``), and with every cell found (the count head alone, ``p_reg_all_found``);
 - ``short_link_share``: the share of sum d_g held by the quarter of links with the smallest cells;
+- with ``--round-at TAU ...``: ``p_reg_round_at``, P_reg with each found cell's count rounded up from the
+  fractional part TAU (floor(raw + 1 - TAU); 0.5 is ``p_reg_round`` but for exact halves);
 - the label's counts in the non-zero cells and the model's mean count for each.
 """
 
@@ -106,6 +108,8 @@ def main():
     ap.add_argument("--split", default="val")
     ap.add_argument("--samples", type=int, default=None, help="a random subset of links per VTD (seed 0)")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--round-at", type=float, nargs="+", default=None, metavar="TAU",
+                    help="also P_reg with each found cell's count rounded up from the fractional part TAU")
     ap.add_argument("--json")
     args = ap.parse_args()
     if args.plot:
@@ -134,7 +138,11 @@ def main():
     if model.metadata.get("head") != "occ-count":
         raise SystemExit(f"{path}: not an occ-count model")
     with tempfile.TemporaryDirectory() as tmp:  # the same weights with no cut: every cell's count
-        uncut = ScarModel.load(set_occ_threshold(path, Path(tmp) / "uncut.onnx", 1e-9), threads=args.threads)
+        from somv2v.scar.round_counts import is_rounded, strip_round_counts
+        src = path
+        if is_rounded(model.metadata):   # the head's raw counts, not the shipped model's whole ones
+            src = strip_round_counts(path, Path(tmp) / "unrounded.onnx")
+        uncut = ScarModel.load(set_occ_threshold(src, Path(tmp) / "uncut.onnx", 1e-9), threads=args.threads)
     res = {"model": str(path), "split": args.split, "scenes": held, "vtd": {}}
     for vtd in args.vtd.split(","):
         d, _ = scene_split(root, vtd, args.split, held, samples=args.samples)
@@ -144,6 +152,16 @@ def main():
         raw = uncut.predict_batched(x, d["boxes"]).astype(np.float64) * area[:, None, None]  # counts
         r = res["vtd"][vtd] = budget(pred, raw, d["labels"].astype(np.float64), area)
         mv = ~static_links(d)
+        if args.round_at:   # a count rounded up from its fractional part tau: floor(raw + 1 - tau)
+            gn = np.rint(d["labels"] * area[:, None, None]) >= 1
+            hit = gn & (np.rint(pred * area[:, None, None]) >= 1)
+            lab = d["labels"].astype(np.float64)
+            tot = lab[gn].sum()
+            r["p_reg_round_at"] = {f"{t:.2f}": float(1 - np.abs(np.where(hit, np.floor(raw + 1 - t) / area[:, None, None],
+                                                                         pred) - lab)[gn].sum() / tot)
+                                   for t in args.round_at}
+            print(f"{args.split} {vtd}: P_reg with counts rounded up from tau: " +
+                  ", ".join(f"{k} {100 * v:.2f}" for k, v in r["p_reg_round_at"].items()), flush=True)
         r["p_reg_moving"] = budget(pred[mv], raw[mv], d["labels"][mv].astype(np.float64),
                                    area[mv])["p_reg"] if mv.any() else float("nan")
         print(f"{args.split} {vtd} ({r['samples']} links, {r['cells']} non-zero cells): P_reg {100 * r['p_reg']:.1f} % = "

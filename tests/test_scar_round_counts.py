@@ -66,11 +66,13 @@ def test_the_channel_model_places_the_same_scatterers_from_rounded_counts(tmp_pa
 
 
 def test_the_shipped_count_models_are_rounded():
+    from somv2v.scar.evaluate import model_name
     from somv2v.scar.infer import DEFAULT_MODEL, ScarModel
     from somv2v.scar.round_counts import is_rounded
     for path in (DEFAULT_MODEL, DEFAULT_MODEL.parent / "scar_wide.onnx"):
         m = ScarModel.load(path)
         assert m.target == "count" and is_rounded(m.metadata), path.name
+        assert "counts rounded" in model_name(m)   # the evaluation's table says so
         y = m.run(np.random.default_rng(3).random((2, m.channels, 80, 80)).astype(np.float32) * 5)
         assert np.array_equal(y, np.rint(y))
 
@@ -83,3 +85,17 @@ def test_export_rounds_an_onnx_model_and_refuses_a_checkpoint_in_one_line(tmp_pa
     r = subprocess.run([sys.executable, "-m", "runtime.cli", "export", str(tmp_path / "r.onnx"), "--out",
                         str(tmp_path / "rr.onnx"), "--round-counts"], capture_output=True, text=True, timeout=120)
     assert r.returncode != 0 and "rounded already" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_stripping_the_rounding_gives_back_the_raw_counts(tmp_path):
+    """What the P_reg budget splits (benchmarks/scar_preg_budget.py) is the head's raw output, also for a
+    shipped rounded model: strip_round_counts undoes set_round_counts exactly."""
+    from somv2v.scar.infer import ScarModel
+    from somv2v.scar.round_counts import is_rounded, set_round_counts, strip_round_counts
+    src = _count_model(tmp_path / "m.onnx")
+    back = strip_round_counts(set_round_counts(src, tmp_path / "r.onnx"), tmp_path / "b.onnx")
+    x = np.random.default_rng(4).random((3, 3, 80, 80)).astype(np.float32) * 1.8
+    a, b = ScarModel.load(src), ScarModel.load(back)
+    assert np.array_equal(a.run(x), b.run(x)) and not is_rounded(b.metadata)
+    with pytest.raises(ModelError, match="no rounding"):
+        strip_round_counts(src, tmp_path / "x.onnx")

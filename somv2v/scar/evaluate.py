@@ -43,6 +43,9 @@ def model_name(model: ScarModel) -> str:
             desc.append(f"head {cfg['head']}")
     if model.layers:
         desc.append("layers " + "+".join(model.layers))
+    from somv2v.scar.round_counts import is_rounded
+    if is_rounded(model.metadata):
+        desc.append("counts rounded")
     name = model.path.name + (" shipped default" if model.path.resolve() == DEFAULT_MODEL.resolve() else "")
     return name + (f" [{', '.join(desc)}]" if desc else "")
 

@@ -63,3 +63,25 @@ def set_round_counts(src: Path, dst: Path, why: str = "") -> Path:
     Path(dst).parent.mkdir(parents=True, exist_ok=True)
     onnx.save(m, str(dst))
     return Path(dst)
+
+
+def strip_round_counts(src: Path, dst: Path) -> Path:
+    """``src`` without its rounding (the head's raw counts, as before ``set_round_counts``), to ``dst``: what
+    the P_reg budget splits into missed cells and counts (benchmarks/scar_preg_budget.py)."""
+    import onnx
+    m = onnx.load(str(src))
+    nodes = [n for n in m.graph.node if n.op_type == "Round" and n.name == "round_counts"]
+    if len(nodes) != 1:
+        raise ModelError(f"{src}: no rounding of its counts to strip")
+    node = nodes[0]
+    raw, out = node.input[0], node.output[0]
+    m.graph.node.remove(node)
+    for n in m.graph.node:
+        n.output[:] = [out if x == raw else x for x in n.output]
+        n.input[:] = [out if x == raw else x for x in n.input]
+    keep = [p for p in m.metadata_props if p.key != META_KEY]
+    del m.metadata_props[:]
+    m.metadata_props.extend(keep)
+    onnx.checker.check_model(m)
+    onnx.save(m, str(dst))
+    return Path(dst)
