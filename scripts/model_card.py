@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 from somv2v.scar.figures import PAPER_P_REG
+from somv2v.scar.round_counts import is_rounded
 
 
 def _label(ev: dict) -> str:
@@ -133,7 +134,9 @@ def main():
             f"of 5{', skip connection at the label grid' if cfg.get('skip') else ''}, input "
             f"[B, {cfg.get('in_channels', 3)}, 80, 80] raw ScaR features (the paper's 3"
             f"{''.join(' + ' + x for x in cfg.get('layers', []))}), output [B, 10, 10] "
-            + ("scatterers per label cell (`ScarModel.predict` divides by each link's cell area: densities, 1/m^2)"
+            + ("scatterers per label cell" + (", rounded to whole scatterers (`somv2v export MODEL.onnx --out MODEL.onnx "
+                                              "--round-counts`)" if is_rounded(meta) else "")
+               + " (`ScarModel.predict` divides by each link's cell area: densities, 1/m^2)"
                if meta.get("target") == "count" else "scatterer density (1/m^2)"),
             f"- ONNX (opset 18, dynamo exporter), {size:.2f} MiB"]
     if cfg.get("head") == "occ-count":

@@ -11,6 +11,8 @@
 #        --layers specular,specular2,sbr_wide_fast,antennas,excess --target count --head occ-count \
 #        --occ-loss bce --augment --epochs 16 --threads 2 --seed 1
 #
+# The arm's model is exported unrounded: its P_reg is the head's raw counts, "rounded counts" is what
+# `somv2v export MODEL.onnx --out MODEL.onnx --round-counts` would score (the shipped models are rounded).
 # Resumable: training resumes from RUN/last.pt (somv2v train --resume), and a step whose output
 # exists is skipped. Writes OUT/NAME_{history,roc_val,budget_val}.json (NAME: RUN's basename).
 # Env: PY (python), SOMV2V (somv2v), THREADS (evaluation threads, 2).
@@ -59,7 +61,7 @@ preg = [budget["vtd"][v]["p_reg"] for v in vtds]
 # the counts rounded, as the channel places them: the figure to compare count losses on
 rnd = [budget["vtd"][v]["p_reg_round"] for v in vtds]
 print("held-out val (" + " / ".join(vtds) + "): recall at 1 % FA",
-      " / ".join(f"{100 * r:.1f}" for r in rec), f"(mean {100 * sum(rec) / len(rec):.1f}), P_reg",
+      " / ".join(f"{100 * r:.1f}" for r in rec), f"(mean {100 * sum(rec) / len(rec):.1f}), P_reg (the head's raw counts)",
       " / ".join(f"{100 * p:.1f}" for p in preg), f"(mean {100 * sum(preg) / len(preg):.1f}), rounded counts",
       " / ".join(f"{100 * p:.1f}" for p in rnd), f"(mean {100 * sum(rnd) / len(rnd):.1f})")
 EOF

@@ -8,7 +8,7 @@ import pytest
 from somv2v.errors import ModelError
 
 
-def _count_model(path, target="count", channels=3):
+def _count_model(path, target="count", channels=3, head="occ-count"):
     """A tiny ONNX model of the ScaR interface: features [B, C, 80, 80] -> counts [B, 10, 10]
     (twice the first channel's 8 x 8 mean), with the metadata a count model carries."""
     import onnx
@@ -22,7 +22,7 @@ def _count_model(path, target="count", channels=3):
     inits = [helper.make_tensor("s0", TensorProto.INT64, [1], [0]), helper.make_tensor("s1", TensorProto.INT64, [1], [1]),
              helper.make_tensor("ax", TensorProto.INT64, [1], [1]), helper.make_tensor("k", TensorProto.FLOAT, [], [2.0])]
     m = helper.make_model(helper.make_graph(nodes, "g", [x], [y], inits), opset_imports=[helper.make_opsetid("", 18)])
-    for k, v in (("target", target), ("feature_layers", "[]")):
+    for k, v in (("target", target), ("feature_layers", "[]"), ("head", head)):
         p = m.metadata_props.add()
         p.key, p.value = k, v
     onnx.save(m, str(path))
@@ -45,6 +45,8 @@ def test_the_rounded_model_outputs_the_rint_of_the_counts_and_the_same_non_zero_
         set_round_counts(dst, tmp_path / "rr.onnx")
     with pytest.raises(ModelError, match="not scatterers per cell"):
         set_round_counts(_count_model(tmp_path / "d.onnx", target="density"), tmp_path / "dd.onnx")
+    with pytest.raises(ModelError, match="rounding would change which cells are non-zero"):
+        set_round_counts(_count_model(tmp_path / "relu.onnx", head="relu"), tmp_path / "rr2.onnx")
 
 
 def test_the_channel_model_places_the_same_scatterers_from_rounded_counts(tmp_path):
@@ -63,6 +65,25 @@ def test_the_channel_model_places_the_same_scatterers_from_rounded_counts(tmp_pa
     assert not np.array_equal(da, db)
     for i in range(len(x)):
         assert np.array_equal(counts_from_density(da[i], boxes[i]), counts_from_density(db[i], boxes[i]))
+
+
+def test_the_shipped_default_gives_the_channel_the_counts_its_raw_output_gave(tmp_path):
+    """On the shipped default itself (its rounding stripped for the raw counts): the same non-zero cells and
+    the same counts_from_density, link by link, on plausible feature maps of many box sizes."""
+    from somv2v.channel.scatterers import counts_from_density
+    from somv2v.scar.infer import DEFAULT_MODEL, ScarModel
+    from somv2v.scar.round_counts import strip_round_counts
+    shipped = ScarModel.load(DEFAULT_MODEL)
+    raw = ScarModel.load(strip_round_counts(DEFAULT_MODEL, tmp_path / "raw.onnx"))
+    rng = np.random.default_rng(5)
+    x = (rng.random((32, shipped.channels, 80, 80)) * np.array([50.0, 8.0, 100.0] + [1.0] * (shipped.channels - 3))
+         [None, :, None, None]).astype(np.float32)
+    boxes = np.c_[rng.uniform(-50, 0, (32, 2)), rng.uniform(5, 140, (32, 2))]
+    boxes[:, 2:] += boxes[:, :2]
+    a, b = raw.predict(x, boxes), shipped.predict(x, boxes)
+    assert (b > 0).sum() > 20 and np.array_equal(a > 0, b > 0) and not np.array_equal(a, b)
+    for i in range(len(x)):
+        assert np.array_equal(counts_from_density(a[i], boxes[i]), counts_from_density(b[i], boxes[i]))
 
 
 def test_the_shipped_count_models_are_rounded():
@@ -85,6 +106,12 @@ def test_export_rounds_an_onnx_model_and_refuses_a_checkpoint_in_one_line(tmp_pa
     r = subprocess.run([sys.executable, "-m", "runtime.cli", "export", str(tmp_path / "r.onnx"), "--out",
                         str(tmp_path / "rr.onnx"), "--round-counts"], capture_output=True, text=True, timeout=120)
     assert r.returncode != 0 and "rounded already" in r.stderr and "Traceback" not in r.stderr
+    # both flags on a rounded model, --out the input: refused before anything is written
+    before = (tmp_path / "r.onnx").read_bytes()
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "export", str(tmp_path / "r.onnx"), "--out",
+                        str(tmp_path / "r.onnx"), "--occ-threshold", "0.4", "--round-counts"], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode != 0 and "rounded already" in r.stderr and (tmp_path / "r.onnx").read_bytes() == before
 
 
 def test_stripping_the_rounding_gives_back_the_raw_counts(tmp_path):

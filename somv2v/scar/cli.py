@@ -124,12 +124,23 @@ def cmd_export(args) -> int:
         if args.occ_threshold is None and not args.round_counts:
             raise SomError(f"{args.checkpoint}: an ONNX model can only be re-exported with --occ-threshold "
                            f"or --round-counts")
-        src = Path(args.checkpoint)
-        if args.occ_threshold is not None:
-            src = set_occ_threshold(src, Path(args.out), args.occ_threshold, args.why or "")
-            print(f"export: wrote {src} with occupancy cut {args.occ_threshold:g}")
+        import os
+        import tempfile
+        from somv2v.scar.round_counts import check_roundable
+        src, out = Path(args.checkpoint), Path(args.out)
         if args.round_counts:
-            out = set_round_counts(src, Path(args.out), args.why or "")
+            check_roundable(src)   # before anything is written (--out may be the input)
+        with tempfile.TemporaryDirectory(dir=out.parent if out.parent.is_dir() else None) as tmp:
+            cur = src
+            if args.occ_threshold is not None:
+                cur = set_occ_threshold(cur, Path(tmp) / "cut.onnx", args.occ_threshold, args.why or "")
+            if args.round_counts:
+                cur = set_round_counts(cur, Path(tmp) / "rounded.onnx", args.why or "")
+            out.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(cur, out)   # only a complete model replaces --out
+        if args.occ_threshold is not None:
+            print(f"export: wrote {out} with occupancy cut {args.occ_threshold:g}")
+        if args.round_counts:
             print(f"export: wrote {out} with its counts rounded to whole scatterers")
         return 0
     if args.round_counts:

@@ -10,7 +10,8 @@ receives does not change: the density map the scar node publishes now says what 
 
 One ``Round`` node (round half to even, as ``numpy.rint``) is appended to the graph's output; every
 weight, the occupancy cut, and so which cells are non-zero, stay as they were: an ``occ-count`` head
-outputs 1 + softplus (>= 1) on the cells over its cut, which round to >= 1.
+outputs 1 + softplus (>= 1) on the cells over its cut, which round to >= 1. Other heads are refused (a
+ReLU count below 0.5 would round to 0).
 """
 from __future__ import annotations
 
@@ -23,23 +24,46 @@ META_KEY = "round_counts"
 
 
 def is_rounded(metadata: dict) -> bool:
+    """True when the model's metadata (a ScarModel's parsed map, or ONNX's raw strings) says its counts
+    are rounded."""
     v = metadata.get(META_KEY)
+    if isinstance(v, str):
+        try:
+            v = json.loads(v)
+        except ValueError:
+            return False
     return bool(v.get("rounded")) if isinstance(v, dict) else False
+
+
+def _load(src: Path):
+    import onnx
+    try:
+        return onnx.load(str(src))
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the user's input, not our bug
+        raise ModelError(f"{src}: not an ONNX model ({type(e).__name__})") from None
+
+
+def check_roundable(src: Path) -> None:
+    """Refuse, in one line and before anything is written, a model that set_round_counts cannot round."""
+    m = _load(src)
+    meta = {p.key: p.value for p in m.metadata_props}
+    if meta.get("target") != "count":
+        raise ModelError(f"{src}: predicts {meta.get('target', 'density')}, not scatterers per cell: nothing to round")
+    if meta.get("head") != "occ-count":
+        # a ReLU count head's counts below 0.5 would round to 0: its non-zero cells (the paper's xi > 0 rule)
+        # would change, which this rounding promises not to do
+        raise ModelError(f"{src}: has the {meta.get('head', 'relu')} head, not occ-count: rounding would change "
+                         f"which cells are non-zero")
+    if is_rounded(meta) or any(n.op_type == "Round" and n.name == "round_counts" for n in m.graph.node):
+        raise ModelError(f"{src}: its counts are rounded already")
 
 
 def set_round_counts(src: Path, dst: Path, why: str = "") -> Path:
     """Write ``src`` (an exported count model) with its output rounded to whole counts to ``dst``."""
     import onnx
     from onnx import helper
-    try:
-        m = onnx.load(str(src))
-    except Exception as e:  # noqa: BLE001 - any unreadable file is the user's input, not our bug
-        raise ModelError(f"{src}: not an ONNX model ({type(e).__name__})") from None
-    meta = {p.key: p.value for p in m.metadata_props}
-    if meta.get("target") != "count":
-        raise ModelError(f"{src}: predicts {meta.get('target', 'density')}, not scatterers per cell: nothing to round")
-    if META_KEY in meta and json.loads(meta[META_KEY]).get("rounded"):
-        raise ModelError(f"{src}: its counts are rounded already")
+    check_roundable(src)
+    m = _load(src)
     if len(m.graph.output) != 1:
         raise ModelError(f"{src}: expected one graph output, found {len(m.graph.output)}")
     out = m.graph.output[0].name
@@ -69,7 +93,7 @@ def strip_round_counts(src: Path, dst: Path) -> Path:
     """``src`` without its rounding (the head's raw counts, as before ``set_round_counts``), to ``dst``: what
     the P_reg budget splits into missed cells and counts (benchmarks/scar_preg_budget.py)."""
     import onnx
-    m = onnx.load(str(src))
+    m = _load(src)
     nodes = [n for n in m.graph.node if n.op_type == "Round" and n.name == "round_counts"]
     if len(nodes) != 1:
         raise ModelError(f"{src}: no rounding of its counts to strip")
@@ -83,5 +107,6 @@ def strip_round_counts(src: Path, dst: Path) -> Path:
     del m.metadata_props[:]
     m.metadata_props.extend(keep)
     onnx.checker.check_model(m)
+    Path(dst).parent.mkdir(parents=True, exist_ok=True)
     onnx.save(m, str(dst))
     return Path(dst)
