@@ -17,9 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
-
-import numpy as np
 
 DEFAULT = ("specular", "specular2", "sbr_wide_fast", "antennas", "excess")
 SETS = {"default (sbr_wide_fast)": DEFAULT,
@@ -30,39 +27,21 @@ SETS = {"default (sbr_wide_fast)": DEFAULT,
         "default without specular2": ("specular", "sbr_wide_fast", "antennas", "excess")}
 
 
-class ZeroModel:
-    def __init__(self, layers):
-        self.layers = tuple(layers)
-
-    def predict(self, maps, boxes):
-        return np.zeros((len(maps), 10, 10), np.float32)
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    from nodes.lidar_sim import Sim, to_msg
-    from nodes.scar import FramePipeline, resolve_pin_threads, select_links
+    from bench_scar_layers import ZeroModel   # this script's folder is on sys.path
+    from bench_scar_models import crossroad_frames, time_pipelines
+    from nodes.scar import FramePipeline, resolve_pin_threads
     from somv2v.scar import features_kernel, raylaunch, specular
     features_kernel.warm_up(), specular.warm_up(), raylaunch.warm_up()
     print("load average at the start (1/5/15 min):", " ".join(f"{x:.2f}" for x in os.getloadavg()))
-    sim = Sim(vtd="high")
-    frames = [{s.vehicle: to_msg(s, 0) for s in sim.scans(k)} for k in (1, 400, 800, 1200)]
-    links = select_links(sim.scenario, "all")
+    frames, links = crossroad_frames()
     pin = resolve_pin_threads("auto", 2)
     pipes = {k: FramePipeline(links, ZeroModel(v), threads=2, split_infer=True, pin_threads=pin) for k, v in SETS.items()}
-    for p in pipes.values():
-        p.run(frames[0], 0)   # warm-up (the symmetry check)
-    res = {k: [] for k in pipes}
-    for _ in range(args.repeats):
-        for k, p in pipes.items():
-            w0, c0 = time.perf_counter(), time.process_time()
-            for f in frames:
-                p.run(f, 0)
-            res[k].append(((time.perf_counter() - w0) * 1e3 / len(frames), (time.process_time() - c0) * 1e3 / len(frames)))
-    med = {k: (float(np.median([r[0] for r in v])), float(np.median([r[1] for r in v]))) for k, v in res.items()}
+    med, runs = time_pipelines(pipes, frames, args.repeats)
     base = med["default (sbr_wide_fast)"]
     print(f"scar features of 18 links (9 pairs), 2 feature threads (pinned: {pin}), split inference, {len(frames)} real "
           f"frames, a zero model, median of {args.repeats} (ms per frame)")
@@ -71,7 +50,7 @@ def main():
     print("load average at the end (1/5/15 min):", " ".join(f"{x:.2f}" for x in os.getloadavg()))
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"ms_per_frame": {k: {"wall": w, "cpu": c} for k, (w, c) in med.items()}, "runs": res,
+            json.dump({"ms_per_frame": {k: {"wall": w, "cpu": c} for k, (w, c) in med.items()}, "runs": runs,
                        "pinned": pin, "repeats": args.repeats}, fh, indent=1)
 
 

@@ -32,9 +32,10 @@ from pathlib import Path
 import numpy as np
 
 
-def budget(pred: np.ndarray, raw: np.ndarray, label: np.ndarray, area: np.ndarray) -> dict:
+def budget(pred: np.ndarray, raw: np.ndarray, label: np.ndarray, area: np.ndarray, round_at=()) -> dict:
     """The P_reg budget from densities at the cut (``pred``), counts without the cut (``raw``), the
-    label's densities and each sample's label cell area [N]."""
+    label's densities and each sample's label cell area [N]; with ``round_at`` (fractional parts tau),
+    ``p_reg_round_at``: P_reg with each found cell's count rounded up from tau, floor(raw + 1 - tau)."""
     a = area[:, None, None]
     gc = np.rint(label * a)
     gn = gc >= 1
@@ -64,6 +65,8 @@ def budget(pred: np.ndarray, raw: np.ndarray, label: np.ndarray, area: np.ndarra
         "p_reg_all_found": float(1 - np.abs(raw / a - label)[gn].sum() / total),
         "short_link_share": float(per_link[small].sum() / per_link.sum()),
         "label_counts": counts, "cells": int(gn.sum()), "samples": int(len(label)),
+        **({"p_reg_round_at": {f"{t:.2f}": p_reg_with(np.floor(raw + 1 - t) / a) for t in round_at}}
+           if round_at else {}),
     }
 
 
@@ -150,16 +153,9 @@ def main():
         area = label_cell_area(d["boxes"], d["labels"].shape[-1])
         pred = model.predict_batched(x, d["boxes"]).astype(np.float64)
         raw = uncut.predict_batched(x, d["boxes"]).astype(np.float64) * area[:, None, None]  # counts
-        r = res["vtd"][vtd] = budget(pred, raw, d["labels"].astype(np.float64), area)
+        r = res["vtd"][vtd] = budget(pred, raw, d["labels"].astype(np.float64), area, args.round_at or ())
         mv = ~static_links(d)
-        if args.round_at:   # a count rounded up from its fractional part tau: floor(raw + 1 - tau)
-            gn = np.rint(d["labels"] * area[:, None, None]) >= 1
-            hit = gn & (np.rint(pred * area[:, None, None]) >= 1)
-            lab = d["labels"].astype(np.float64)
-            tot = lab[gn].sum()
-            r["p_reg_round_at"] = {f"{t:.2f}": float(1 - np.abs(np.where(hit, np.floor(raw + 1 - t) / area[:, None, None],
-                                                                         pred) - lab)[gn].sum() / tot)
-                                   for t in args.round_at}
+        if args.round_at:
             print(f"{args.split} {vtd}: P_reg with counts rounded up from tau: " +
                   ", ".join(f"{k} {100 * v:.2f}" for k, v in r["p_reg_round_at"].items()), flush=True)
         r["p_reg_moving"] = budget(pred[mv], raw[mv], d["labels"][mv].astype(np.float64),

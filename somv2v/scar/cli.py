@@ -119,14 +119,14 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: f
 
 def cmd_export(args) -> int:
     if str(args.checkpoint).endswith(".onnx"):  # an exported model: only its cut and its rounding can change
+        import os
+        import tempfile
+
         from somv2v.scar.recut import set_occ_threshold
-        from somv2v.scar.round_counts import set_round_counts
+        from somv2v.scar.round_counts import check_roundable, set_round_counts
         if args.occ_threshold is None and not args.round_counts:
             raise SomError(f"{args.checkpoint}: an ONNX model can only be re-exported with --occ-threshold "
                            f"or --round-counts")
-        import os
-        import tempfile
-        from somv2v.scar.round_counts import check_roundable
         src, out = Path(args.checkpoint), Path(args.out)
         if args.round_counts:
             check_roundable(src)   # before anything is written (--out may be the input)

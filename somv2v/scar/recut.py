@@ -25,15 +25,21 @@ def check_cut(cut: float) -> float:
     return cut
 
 
+def load_onnx(src: Path):
+    """The ONNX ModelProto of ``src``, or a one-line ModelError for a file that is not one."""
+    import onnx
+    try:
+        return onnx.load(str(src))
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the user's input, not our bug
+        raise ModelError(f"{src}: not an ONNX model ({type(e).__name__})") from None
+
+
 def set_occ_threshold(src: Path, dst: Path, cut: float, why: str = "") -> Path:
     """Write ``src`` with occupancy cut ``cut`` to ``dst``; ``why`` goes into the metadata."""
     import onnx
     from onnx import numpy_helper
     check_cut(cut)
-    try:
-        m = onnx.load(str(src))
-    except Exception as e:  # noqa: BLE001 - any unreadable file is the user's input, not our bug
-        raise ModelError(f"{src}: not an ONNX model ({type(e).__name__})") from None
+    m = load_onnx(src)
     meta = {p.key: p.value for p in m.metadata_props}
     if meta.get("head") != "occ-count":
         raise ModelError(f"{src}: has the {meta.get('head', 'relu')} head, not occ-count: no cut to set")

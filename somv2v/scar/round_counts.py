@@ -19,6 +19,7 @@ import json
 from pathlib import Path
 
 from somv2v.errors import ModelError
+from somv2v.scar.recut import load_onnx
 
 META_KEY = "round_counts"
 
@@ -35,17 +36,10 @@ def is_rounded(metadata: dict) -> bool:
     return bool(v.get("rounded")) if isinstance(v, dict) else False
 
 
-def _load(src: Path):
-    import onnx
-    try:
-        return onnx.load(str(src))
-    except Exception as e:  # noqa: BLE001 - any unreadable file is the user's input, not our bug
-        raise ModelError(f"{src}: not an ONNX model ({type(e).__name__})") from None
-
-
-def check_roundable(src: Path) -> None:
-    """Refuse, in one line and before anything is written, a model that set_round_counts cannot round."""
-    m = _load(src)
+def check_roundable(src: Path):
+    """Refuse, in one line and before anything is written, a model that set_round_counts cannot round;
+    returns its ModelProto."""
+    m = load_onnx(src)
     meta = {p.key: p.value for p in m.metadata_props}
     if meta.get("target") != "count":
         raise ModelError(f"{src}: predicts {meta.get('target', 'density')}, not scatterers per cell: nothing to round")
@@ -56,14 +50,14 @@ def check_roundable(src: Path) -> None:
                          f"which cells are non-zero")
     if is_rounded(meta) or any(n.op_type == "Round" and n.name == "round_counts" for n in m.graph.node):
         raise ModelError(f"{src}: its counts are rounded already")
+    return m
 
 
 def set_round_counts(src: Path, dst: Path, why: str = "") -> Path:
     """Write ``src`` (an exported count model) with its output rounded to whole counts to ``dst``."""
     import onnx
     from onnx import helper
-    check_roundable(src)
-    m = _load(src)
+    m = check_roundable(src)
     if len(m.graph.output) != 1:
         raise ModelError(f"{src}: expected one graph output, found {len(m.graph.output)}")
     out = m.graph.output[0].name
@@ -93,7 +87,7 @@ def strip_round_counts(src: Path, dst: Path) -> Path:
     """``src`` without its rounding (the head's raw counts, as before ``set_round_counts``), to ``dst``: what
     the P_reg budget splits into missed cells and counts (benchmarks/scar_preg_budget.py)."""
     import onnx
-    m = _load(src)
+    m = load_onnx(src)
     nodes = [n for n in m.graph.node if n.op_type == "Round" and n.name == "round_counts"]
     if len(nodes) != 1:
         raise ModelError(f"{src}: no rounding of its counts to strip")
