@@ -12,7 +12,9 @@ load hits them alike:
 - ``batched, infer 1 thread``: the same with a 1-thread session;
 - ``split, infer 1 thread``: each of the 2 feature threads takes every other pair through features and
   then their inference (``infer_split``, the node's default);
-- ``split, threads pinned``: the same with feature thread k pinned to CPU k (``pin_threads``).
+- ``split, threads pinned``: the same with feature thread k pinned to CPU k (``pin_threads``);
+- ``split, pinned, balanced``: the same with the pairs taken from one queue, longest first by their
+  time in the previous frame (``FramePipeline._balanced``, the node's default since the eighteenth session).
 Printed per mode: wall time of the frame, median / p90 / p99 / max (ms), and the process CPU time per
 frame (ms). The densities of the modes are checked equal frame by frame.
 """
@@ -56,9 +58,12 @@ def main():
     vehicles = sorted({v for _, a, b in links for v in (a, b)})
     modes = {"batched, infer 2 threads": FramePipeline(links, load_model(args.model, 2), threads=2),
              "batched, infer 1 thread": FramePipeline(links, load_model(args.model, 1), threads=2),
-             "split, infer 1 thread": FramePipeline(links, load_model(args.model, 1), threads=2, split_infer=True),
+             "split, infer 1 thread": FramePipeline(links, load_model(args.model, 1), threads=2, split_infer=True,
+                                                    balance=False),
              "split, threads pinned": FramePipeline(links, load_model(args.model, 1), threads=2, split_infer=True,
-                                                    pin_threads=True)}
+                                                    pin_threads=True, balance=False),
+             "split, pinned, balanced": FramePipeline(links, load_model(args.model, 1), threads=2,
+                                                      split_infer=True, pin_threads=True)}
     for p in modes.values():
         warm_up(p, vehicles)
     wall = {k: [] for k in modes}

@@ -15,6 +15,8 @@ than it has feature threads, as on the project's 2-core machine. Unpinned, after
 between frames the scheduler kept both threads on one CPU: a frame of 18 links took 19 ms there
 against 11-12 pinned, `benchmarks/bench_scar_split.py`; with more CPUs than threads they are left
 to the scheduler. docs/streaming.md, fifteenth session),
+balance (true: with infer_split, the feature threads take the pairs from one queue, longest first by
+their time in the previous frame; false: every n-th pair, as before the eighteenth session),
 max_ahead_s (1.0: a scan stamped further ahead of the other vehicles' is rejected).
 Scans with an implausible stamp, non-finite or out-of-range content, or a vehicle that does
 not match their topic are rejected (counted per node, `somv2v topic list`); a confirmed jump
@@ -39,7 +41,7 @@ from runtime.transport import Node
 
 log = logging.getLogger("scar")
 KNOWN = {"scenario", "links", "model", "frame_timeout_ms", "prefilter", "reuse_reverse", "infer_threads",
-         "feature_threads", "infer_split", "pin_threads", "max_ahead_s"}
+         "feature_threads", "infer_split", "pin_threads", "max_ahead_s", "balance"}
 
 
 def select_links(scenario, links):
@@ -80,13 +82,17 @@ class FramePipeline:
     """Pure: the scans of one frame -> ScattererMaps of its links (features + batched inference)."""
 
     def __init__(self, links, model, feature_config=None, prefilter=True, reuse_reverse=True, threads=1,
-                 split_infer=False, pin_threads=False):
+                 split_infer=False, pin_threads=False, balance=True):
         from somv2v.scar.features import FeatureConfig
         self.links, self.model = links, model
         # split_infer: each feature thread runs its own share of the pairs to the end (features, then
         # their inference in the same thread, ONNX Runtime releasing the GIL), so one thread's inference
         # overlaps the other's features and no ONNX Runtime worker has to be woken for the frame
         self.split_infer = split_infer and threads > 1
+        # balance (with split_infer): the threads take the pairs from one queue, longest first by the
+        # pair's feature time in the previous frame, instead of every n-th pair; each pair's seconds
+        self.balance = balance
+        self.pair_seconds: dict[tuple, float] = {}
         # the feature kernel runs with the GIL released (somv2v/scar/features_kernel.py): two threads put
         # both cores on a frame's pairs while the channel processes wait for them
         self.threads = threads
@@ -148,7 +154,7 @@ class FramePipeline:
         if not done:
             return []
         if self.split_infer and len(jobs) > 1:
-            feats, dens, t1 = self._split(world, scans, jobs)
+            feats, dens, t1 = (self._balanced if self.balance else self._split)(world, scans, jobs)
         else:
             if self.pool is not None and len(jobs) > 1:
                 feats = list(self.pool.map(lambda j: self._features(world, scans, *j), jobs))
@@ -205,6 +211,48 @@ class FramePipeline:
                 if taker == k:
                     ready[i].wait()
                     infer([i + n * q])   # thread i's last job
+            return t
+
+        done = list(self.pool.map(share, range(n)))
+        return feats, np.stack(dens), max(done)
+
+
+    def _balanced(self, world, scans, jobs):
+        """``_split``'s result with the pairs shared by cost: every thread takes the next pair from one
+        queue, ordered longest first by the pair's feature time in the previous frame (a pair not timed
+        yet first, in link order), then infers the rows it made in one call.
+
+        Why (issue 13): a frame's pairs differ in cost (more points in the VR, more bounces), and every
+        n-th pair to each thread left one thread idle while the other finished (in one in-process run,
+        13.0 against 15.8 ms of a median frame's work), so the frame waited for the slower thread.
+        Longest first keeps the last pairs short, so the threads' features end within one short pair.
+        (Each row inferred on its own as soon as its features were done balanced the inference too,
+        but cost 1.07x the frame: a row alone takes 0.74 ms against 0.68 in a batch, and the features
+        between the rows evict the network's weights.) The densities are the batched call's (the
+        network treats each map of a batch on its own)."""
+        n = min(self.threads, len(jobs))
+        cost = self.pair_seconds
+        order = sorted(range(len(jobs)), key=lambda j: -cost.get(jobs[j], float("inf")))
+        queue = iter(order)
+        lock = threading.Lock()
+        feats, dens = [None] * len(jobs), [None] * len(jobs)
+
+        def share(_):
+            mine = []
+            while True:
+                with lock:
+                    j = next(queue, None)
+                if j is None:
+                    break
+                t = time.perf_counter()
+                feats[j] = self._features(world, scans, *jobs[j])
+                cost[jobs[j]] = time.perf_counter() - t
+                mine.append(j)
+            t = time.perf_counter()
+            if mine:
+                ds = self.model.predict(np.stack([feats[j].maps for j in mine]), np.stack([feats[j].box for j in mine]))
+                for j, d in zip(mine, ds):
+                    dens[j] = d
             return t
 
         done = list(self.pool.map(share, range(n)))
@@ -361,7 +409,8 @@ def main(params, remaps, name, should_stop):
         raise ParamError(f"{name}: pin_threads {pin!r} should be true, false or auto")
     pipe = FramePipeline(links, model, prefilter=get(params, "prefilter", True, bool, name),
                          reuse_reverse=get(params, "reuse_reverse", True, bool, name),
-                         threads=threads, split_infer=split, pin_threads=resolve_pin_threads(pin, threads))
+                         threads=threads, split_infer=split, pin_threads=resolve_pin_threads(pin, threads),
+                         balance=get(params, "balance", True, bool, name))
     vehicles = sorted({v for _, tx, rx in links for v in (tx, rx)})
     from somv2v.input_guard import StampGuard, check_density_map
     max_ahead = get(params, "max_ahead_s", 1.0, float, name)

@@ -76,11 +76,12 @@ def test_split_inference_equals_the_one_batched_call(sim, infer_threads):
     model = load_model(None, infer_threads)
     links = select_links(sim.scenario, "all")
     batched = FramePipeline(links, model, threads=2, split_infer=False)
-    split = FramePipeline(links, model, threads=2, split_infer=True)
+    split = FramePipeline(links, model, threads=2, split_infer=True, balance=False)
+    balanced = FramePipeline(links, model, threads=2, split_infer=True)
     calls = []
     real = model.predict
     model.predict = lambda maps, boxes: (calls.append(len(maps)), real(maps, boxes))[1]
-    for snapshot in (1, 700):
+    for snapshot in (1, 700, 701):
         scans = {s.vehicle: to_msg(s, 0) for s in sim.scans(snapshot)}
         calls.clear()
         a = batched.run(scans, 1)
@@ -89,11 +90,49 @@ def test_split_inference_equals_the_one_batched_call(sim, infer_threads):
         b = split.run(scans, 1)
         # 9 pairs on 2 threads: 5 and 4 features, 4 + 4 rows inferred, the fifth handed to the other thread
         assert sorted(calls) == [1, 4, 4]
-        assert [m.link for m in a] == [m.link for m in b] and len(a) == 18
-        for x, y in zip(a, b):
-            assert np.array_equal(x.density, y.density), x.link
+        calls.clear()
+        c = balanced.run(scans, 1)
+        # one queue: each thread infers the rows it made, in one call; both threads got pairs
+        assert len(calls) == 2 and sum(calls) == 9 and min(calls) >= 1
+        assert [m.link for m in a] == [m.link for m in b] == [m.link for m in c] and len(a) == 18
+        for x, y, z in zip(a, b, c):
+            assert np.array_equal(x.density, y.density) and np.array_equal(x.density, z.density), x.link
             assert np.array_equal(x.features, y.features) and np.array_equal(x.box, y.box), x.link
+            assert np.array_equal(x.features, z.features) and np.array_equal(x.box, z.box), x.link
         assert np.abs(np.stack([m.density for m in a])).sum() > 0
+    assert len(balanced.pair_seconds) == 9 and all(t > 0 for t in balanced.pair_seconds.values())
+
+
+def test_balanced_threads_take_the_longest_pair_first_and_share_the_rest(sim):
+    """balance: from the second frame on, the pair that took longest goes first, and the other thread
+    takes the short pairs meanwhile (every n-th pair would have given the long pair's thread 4 more).
+    The pairs' costs are made by sleeping in the feature call, 80 ms for one pair and 5 ms for the others."""
+    import threading
+    import time as _time
+    links = select_links(sim.scenario, "all")
+    pipe = FramePipeline(links, Recorder(), threads=2, split_infer=True)
+    real = pipe._features
+    slow = ("Car3", "Car6")
+    taken = []
+
+    def features(world, scans, tx, rx):
+        taken.append((threading.get_ident(), tuple(sorted((tx, rx)))))
+        _time.sleep(0.08 if tuple(sorted((tx, rx))) == slow else 0.005)
+        return real(world, scans, tx, rx)
+
+    pipe._features = features
+    scans = {s.vehicle: to_msg(s, 0) for s in sim.scans(400)}
+    pipe.run(scans, 1)      # the first frame times the pairs
+    assert max(pipe.pair_seconds, key=pipe.pair_seconds.get) == slow
+    taken.clear()
+    out = pipe.run(scans, 2)
+    assert len(out) == 18 and len(taken) == 9
+    assert taken[0][1] == slow
+    by_thread = {}
+    for ident, pair in taken:
+        by_thread.setdefault(ident, []).append(pair)
+    assert sorted(len(v) for v in by_thread.values()) == [1, 8]
+    assert [slow] in by_thread.values()
 
 
 def test_pinned_feature_threads_each_keep_one_cpu_of_the_process():
