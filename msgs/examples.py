@@ -17,8 +17,14 @@ def lidar_scan(vehicle="Car1", seq=0, n_points=1000, stamp_ns=None, seed=0) -> L
 def scatterer_map(link="Car1-Car2", seq=0, grid=80, cells=10, n_scat=5, seed=0) -> ScattererMap:
     rng = np.random.default_rng(seed + seq)
     tx, rx = link.split("-", 1)
+    box = np.array([-50.0, -10.0, 50.0, 10.0])
+    # sparse, as ScaR's maps are: one scatterer in ~5 % of the cells, two in ~1 % (a uniform 0-1 / m^2 asked
+    # the channel model for ~1,000, which the node's input check now refuses)
+    u = rng.random((cells, cells), dtype=np.float32)
+    area = (box[2] - box[0]) / cells * (box[3] - box[1]) / cells
+    density = (((u > 0.95).astype(np.float32) + (u > 0.99)) / np.float32(area)).astype(np.float32)
     return ScattererMap(Header(seq * 100_000_000, seq, "world", 0), link, tx, rx,
-                        rng.random((cells, cells), dtype=np.float32), np.array([-50.0, -10.0, 50.0, 10.0]),
+                        density, box,
                         rng.random((3, grid, grid), dtype=np.float32), 1234,
                         np.array([0.0, 0.0, 1.8, 0.0]), np.array([20.0, 0.0, 1.8, 0.0]),
                         np.array([10.0, 0.0, 0.0]), np.array([-10.0, 0.0, 0.0]),

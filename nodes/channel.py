@@ -216,9 +216,8 @@ def warm_up(cparams) -> None:
         for link, tx, rx in (("WarmA-WarmB", -20.0, 20.0), ("WarmB-WarmA", 20.0, -20.0)):
             m = examples.scatterer_map(link, seq=seq)
             m.tx_pose[:], m.rx_pose[:] = [tx, 0.0, 1.8, 0.0], [rx, 0.0, 1.8, 0.0]
-            # a realistic density (a few scatterers per link, as ScaR predicts): the example's ~1000 made
-            # the warm-up's clustering cost 0.7 s, which a respawned node paid before its first frame
-            m.density = m.density * np.float32(0.01)
+            # the example's density is sparse, a few scatterers a link as ScaR predicts (a dense one made the
+            # warm-up's clustering cost 0.7 s, which a respawned node paid before its first frame)
             maps.append(m)
         bank.update_many(maps)
 

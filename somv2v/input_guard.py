@@ -3,8 +3,11 @@
 A node on a live bus lives with sensors that restart, clocks that jump and neighbours that
 send garbage. Two things decide whether a well-formed message is used:
 
-``StampGuard`` (time). The node keeps one *present*: the newest stamp it accepted, from any
-source (vehicle or link). For each new stamp t from source s:
+``StampGuard`` (time). The node keeps one *present*: the lower median of the newest stamps its
+live sources (vehicles or links; those accepted within ``resync_s``) sent, so that no single source
+moves it. (It was the newest stamp from any source: one link whose stamps each ran 0.9 s ahead of
+the last, always within ``max_ahead_s``, walked the present away from every other link, whose maps
+were then all rejected as behind it.) For each new stamp t from source s:
 
 - t more than ``max_ahead_s`` ahead of the present (or, when stamps are wall-clock times,
   of the wall clock) is *rejected*, never adopted: one scan from another clock must not
@@ -53,7 +56,8 @@ class StampGuard:
         self.jump_quiet_s = jump_quiet_s
         self.clock, self.wall_ns = clock, wall_ns
         self.last: dict[str, int] = {}      # source -> last accepted stamp
-        self.present: int | None = None
+        self.seen_at: dict[str, float] = {}  # source -> clock time of its last accepted stamp
+        self.present: int | None = None     # the newest accepted stamp (jump_ns is measured from it)
         self.accepted_at = 0.0
         self.pending = None                 # (stamp, source, item): a held backward-jump candidate
         self.rejected = 0
@@ -62,11 +66,23 @@ class StampGuard:
 
     def reset(self) -> None:
         self.last.clear()
+        self.seen_at.clear()
         self.present = None
         self.pending = None
 
+    def median_present(self, now: float) -> int:
+        """The lower median of the live sources' newest stamps (every source's when none is live): the
+        present that the ahead / behind tests measure from. One source cannot move it while another
+        is live; with one source it is that source's newest stamp."""
+        live = [t for src, t in self.last.items() if now - self.seen_at[src] <= self.resync_s]
+        if not live:
+            return self.present
+        live.sort()
+        return live[(len(live) - 1) // 2]
+
     def _accept(self, source, t, now) -> None:
         self.last[source] = max(t, self.last.get(source, t))
+        self.seen_at[source] = now
         self.present = t if self.present is None else max(self.present, t)
         self.accepted_at = now
         self.pending = None
@@ -99,8 +115,9 @@ class StampGuard:
         if self._too_far_ahead_of_wall(t):
             return self._reject("ahead of the wall clock")
         last = self.last.get(source)
-        backward = (last is not None and t < last) or t < self.present - self.max_behind
-        ahead = t > self.present + self.max_ahead
+        present = self.median_present(now)
+        backward = (last is not None and t < last) or t < present - self.max_behind
+        ahead = t > present + self.max_ahead
         if not backward and not ahead:
             if last is not None and t == last:
                 return self._reject("repeated stamp")
@@ -134,6 +151,12 @@ class Limits:
     min_extent_m: float = 0.01      # a cloud of >= degenerate_n points inside 1 cm is a broken driver, not a scene
     degenerate_n: int = 10
     max_density: float = 1e4        # scatterers per m^2
+    # scatterers a map may ask the channel model for (round(density x cell area), summed): the label holds
+    # at most 3 vertices of 64 paths (192), ScaR's maps ~4 a link. The model's clustering grows with the
+    # square of the count (1.4 ms for 100 scatterers, 36 ms for 1,000, 4.8 s for 10,000 on the project's
+    # CPU), so a map of 9,999 / m^2, or of 1 / m^2 over a 20 km box, stalled the node (issue: hostile input)
+    max_scatterers: int = 512
+    max_box_m: float = 2e3          # a box side: the VR of two vehicles, 7-136 m in the data
 
 
 LIMITS = Limits()
@@ -191,6 +214,13 @@ def check_density_map(density, box, features, tx_pose, rx_pose, tx_vel, rx_vel, 
     b = np.asarray(box, np.float64).reshape(-1)
     if b.size != 4 or not _finite_within(b, lim.max_coord_m) or not (b[2] > b[0] and b[3] > b[1]):
         return "box not finite, beyond range or empty"
+    if max(b[2] - b[0], b[3] - b[1]) > lim.max_box_m:
+        return f"box side over {lim.max_box_m:g} m"
+    if d.ndim == 2:
+        # the channel model's own count: round(density x cell area) per cell (scatterers.counts_from_density)
+        n = float(np.rint(d * ((b[2] - b[0]) / d.shape[0]) * ((b[3] - b[1]) / d.shape[1])).sum())
+        if n > lim.max_scatterers:
+            return f"{n:.0f} scatterers asked for, at most {lim.max_scatterers}"
     f = np.asarray(features)
     if f.size == 0 or not np.isfinite(f).all() or float(np.abs(f).max()) > 1e9:
         return "features not finite or huge"

@@ -9,7 +9,8 @@ It registers with the master (heartbeat op), publishes on an XPUB socket of its 
 nodes subscribe, and then sends --frames fuzzed frames, about half malformed (random bytes,
 truncated, bit flips, wrong version, wrong type, wrong frame count) and half well-formed but
 hostile: stamps far in the future or the past, NaN / inf / 1e30 points and poses, empty,
-sparse and degenerate clouds, a scan on another vehicle's topic, NaN density maps. It learns
+sparse and degenerate clouds, a scan on another vehicle's topic, NaN density maps, maps asking
+for millions of scatterers, one link's stamps walking ahead 0.9 s a map. It learns
 the present stamp by subscribing to /Car1/lidar. It prints one JSON line with what it sent.
 """
 from __future__ import annotations
@@ -54,12 +55,14 @@ def lidar_scan(vehicle, stamp, seq, points, pose=None, velocity=None) -> dict:
             "points": arr(np.asarray(points, "<f4").reshape(-1, 3))}
 
 
-def density_map(link, stamp, seq, density) -> dict:
+def density_map(link, stamp, seq, density, box=(-50.0, -10.0, 50.0, 10.0)) -> dict:
+    """A well-formed ScattererMap: the shapes the channel node takes (80 x 80 feature maps), so that what
+    it rejects is the content or the stamp under test (3 x 4 x 4 maps were all rejected for their shape)."""
     tx, rx = link.split("-")
     src = [{"vehicle": v, "stamp_ns": int(stamp), "seq": int(seq), "pub_time_ns": time.time_ns()} for v in (tx, rx)]
     return {"_schema": "somv2v", "_v": 1, "_type": "ScattererMap", "header": header(stamp, seq, "world"),
             "link": link, "tx": tx, "rx": rx, "density": arr(np.asarray(density, "<f4").reshape(10, 10)),
-            "box": arr(np.array([-50.0, -10.0, 50.0, 10.0])), "features": arr(np.zeros((3, 4, 4), "<f4")),
+            "box": arr(np.array(box, "<f8")), "features": arr(np.zeros((3, 80, 80), "<f4")),
             "n_valid": 10, "tx_pose": arr(np.array([-20.0, 0.0, 1.8, 0.0])),
             "rx_pose": arr(np.array([20.0, 0.0, 1.8, 0.0])), "tx_velocity": arr(np.zeros(3)),
             "rx_velocity": arr(np.zeros(3)), "scatterers": arr(np.zeros((0, 3), "<f4")),
@@ -89,6 +92,7 @@ class Injector:
         self.id = f"fault_injector-{os.getpid()}"
         self.counts: dict[str, int] = {}
         self.next_hb = 0.0
+        self.walk = 0   # the stamp of the walking link's last map (density_walk)
 
     def heartbeat(self):
         req = {"op": "heartbeat", "id": self.id, "node": "fault_injector", "pid": os.getpid(),
@@ -143,7 +147,7 @@ class Injector:
         link = links()[int(r.integers(18))]
         now = self.present or 0
         pts = r.normal(0, 10, (int(r.integers(0, 300)), 3))
-        choice = int(r.integers(22))
+        choice = int(r.integers(25))
         lt, dt = f"/{v}/lidar", f"/links/{link}/density"
         good = msgpack.packb(lidar_scan(v, now, seq, pts), use_bin_type=True)
         if choice == 0:
@@ -207,6 +211,19 @@ class Injector:
             d = r.random((10, 10))
             d[3, 3] = np.nan if r.random() < 0.5 else -1.0
             self.send(dt, [msgpack.packb(density_map(link, now, seq, d), use_bin_type=True)], "bad_density")
+        elif choice == 22:
+            # plausible values, too many scatterers for the channel model: 9,999 / m^2, or 1 / m^2 over a 20 km box
+            if r.random() < 0.5:
+                m = density_map(link, now, seq, np.full((10, 10), 9999.0))
+            else:
+                m = density_map(link, now, seq, np.ones((10, 10)), box=(-9999.0, -9999.0, 9999.0, 9999.0))
+            self.send(dt, [msgpack.packb(m, use_bin_type=True)], "too_many_scatterers")
+        elif choice == 23:
+            # one link's maps, each stamped 0.9 s after the one before: within max_ahead_s of the newest stamp
+            self.walk = max(self.walk, now) + 9 * S // 10
+            self.send("/links/Car1-Car2/density",
+                      [msgpack.packb(density_map("Car1-Car2", self.walk, seq, np.zeros((10, 10))), use_bin_type=True)],
+                      "density_walk")
         else:
             stamp = now + 10**5 * S if r.random() < 0.5 else max(0, now - 10**4 * S)
             self.send(dt, [msgpack.packb(density_map(link, stamp, seq, r.random((10, 10)) * 1e-3),

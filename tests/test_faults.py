@@ -145,6 +145,13 @@ def test_fuzzing_and_kill_9_of_each_node_recover_within_2s(pipeline):
     assert not nan, nan[:5]
     assert not exits, exits
     assert launcher.poll() is None
+    # one link's walking stamps (density_walk) may deny that link, never the others (review, eighteenth
+    # session: they walked the channel node's present away and every link stopped during the fuzz)
+    others = min(v for k, v in fuzz_during.items() if k != "Car1-Car2")
+    print(f"during the fuzz: the slowest link other than the walked Car1-Car2 {others:.1f} Hz, "
+          f"Car1-Car2 {fuzz_during['Car1-Car2']:.1f} Hz")
+    if held_10hz:
+        assert others >= 5.0, fuzz_during
     # the hostile frames were seen and counted where they landed
     assert counters["scar"]["rejected"] > 0 and counters["channel_0"]["rejected"] + counters["channel_1"]["rejected"] > 0
     # the SIGKILLed recorder's bag comes back; its successor did not overwrite it

@@ -256,3 +256,77 @@ def test_topic_list_shows_rejected_and_time_jumps_per_node():
     finally:
         m.terminate()
         m.wait(5)
+
+
+@pytest.mark.parametrize("density, box, why", [
+    (9999.0, [-50.0, -10.0, 50.0, 10.0], "scatterers asked for"),   # each value under max_density (1e4 / m^2)
+    (1.0, [-9999.0, -9999.0, 9999.0, 9999.0], "box side"),           # each coordinate under max_coord_m
+    (0.3, [-50.0, -10.0, 50.0, 10.0], "scatterers asked for"),       # 600 scatterers: plausible values, too many
+])
+def test_a_map_asking_for_too_many_scatterers_is_rejected_and_the_node_goes_on(density, box, why):
+    """Review (hostile-input probe, eighteenth session): a map of 9,999 scatterers / m^2, or of 1 / m^2 over a
+    20 km box, passed every per-value check; the channel node then sampled millions of scatterers, stuck in
+    its clustering at 13 GB, and every link stopped. The count the model would sample is bounded now."""
+    from nodes.channel import ChannelBank, MapGate
+    from somv2v.channel.api import ChannelParams
+    from somv2v.input_guard import check_density_map
+    counters = {}
+    gate = MapGate(ChannelBank(ChannelParams.load("high")), counters)
+    m = examples.scatterer_map("Car1-Car2", seq=1)
+    m.tx_pose[:], m.rx_pose[:] = [-20.0, 0.0, 1.8, 0.0], [20.0, 0.0, 1.8, 0.0]
+    m.density = np.full((10, 10), density, np.float32)
+    m.box = np.array(box)
+    bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity)
+    assert bad is not None and why in bad
+    assert gate.process("/links/Car1-Car2/density", m) == [] and counters["rejected"] == 1
+    good = examples.scatterer_map("Car1-Car2", seq=2)
+    good.tx_pose[:], good.rx_pose[:] = [-20.0, 0.0, 1.8, 0.0], [20.0, 0.0, 1.8, 0.0]
+    (state, _), = gate.process("/links/Car1-Car2/density", good)
+    _finite_everywhere(state)
+
+
+def test_one_source_stepping_its_stamps_ahead_cannot_walk_the_present_away_from_the_others():
+    """Review (hostile-input probe, eighteenth session): maps on one link's topic, each stamped 0.9 s after the
+    one before (every one within max_ahead_s of the newest stamp), moved the channel node's present 9 s a second;
+    the real maps of every other link were then rejected as behind it, and all links stopped for as long as
+    the attack went on. The present is the lower median of the live sources' stamps now: one source cannot
+    move it, so the others go on and the walking source is rejected."""
+    clock = FakeClock()
+    g = StampGuard(clock=clock)
+    links = ["Car1-Car2", "Car2-Car1", "Car1-Car3", "Car3-Car1"]
+    for i in range(10):
+        clock.t += 0.1
+        for ln in links:
+            assert g.check(ln, 100 * S + i * S // 10).action == OK
+    hostile = 100 * S + 9 * S // 10
+    verdicts = []
+    for i in range(10, 90):    # 8 s of attack at 10 Hz, beside the live links
+        clock.t += 0.1
+        hostile += 9 * S // 10
+        verdicts.append(g.check("Car1-Car2", hostile).action)
+        for ln in links[1:]:
+            assert g.check(ln, 100 * S + i * S // 10).action == OK, (i, ln)
+    assert verdicts[0] == OK and set(verdicts[1:]) == {REJECT}   # the first step is within max_ahead
+    assert g.time_jumps == 0
+    # the walked link's own real maps: behind its own (hostile) last stamp, so held as a jump candidate at
+    # first; the other links stay live, so its timeline comes back only by a confirmed jump (its own restart)
+    for i in range(90, 95):
+        clock.t += 0.1
+        for ln in links[1:]:
+            assert g.check(ln, 100 * S + i * S // 10).action == OK
+
+
+def test_a_lone_source_still_moves_the_present_and_a_stopped_majority_does_not_hold_it_back():
+    """The lower median is over the sources heard within resync_s: links that stopped do not pin the present
+    at their old stamps (the live ones would be rejected as ahead of it)."""
+    clock = FakeClock()
+    g = StampGuard(clock=clock)
+    for i in range(5):
+        clock.t += 0.1
+        for ln in ("A", "B", "C"):
+            assert g.check(ln, i * S // 10).action == OK
+    for i in range(5, 40):   # B and C stop; A goes on alone for 3.5 s
+        clock.t += 0.1
+        assert g.check("A", i * S // 10).action == OK, i
+    clock.t += 0.1
+    assert g.check("B", 40 * S // 10).action == OK   # B comes back on the live timeline
