@@ -124,14 +124,14 @@ def main():
     args = ap.parse_args()
     from nodes.scar import FramePipeline, select_links
     from nodes.scar_model import load_model
-    from runtime.bench import ensure_bag
+    from runtime.bench import BENCH_BAG, ensure_bag
     from somv2v.scar.features import FeatureConfig, extract_features
     from somv2v.world.lidar import sensor_to_world
     from somv2v.world.scenario import load_scenario
 
     node_kernels()
     print("numba kernels: loaded (features, fused layers, ray launch)")
-    frames = frames_of(ensure_bag(args.bag, 5.0), args.frames)
+    frames = frames_of(ensure_bag(args.bag, 5.0, simulate_over=args.bag == BENCH_BAG), args.frames)
     model = load_model(args.model, 1)
     links = select_links(load_scenario(None), "all")
     pipe = FramePipeline(links, model, threads=1)

@@ -31,10 +31,10 @@ def main():
     from bench_scar_frame import frames_of, node_kernels
     from nodes.scar import FramePipeline, select_links, warm_up
     from nodes.scar_model import load_model
-    from runtime.bench import ensure_bag
+    from runtime.bench import BENCH_BAG, ensure_bag
     from somv2v.world.scenario import load_scenario
     node_kernels()
-    frames = frames_of(ensure_bag(args.bag, 5.0), args.frames)
+    frames = frames_of(ensure_bag(args.bag, 5.0, simulate_over=args.bag == BENCH_BAG), args.frames)
     links = select_links(load_scenario(None), "all")
     model = load_model(None, 1)
     pipe = FramePipeline(links, model, threads=1)

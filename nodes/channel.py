@@ -145,6 +145,8 @@ class MapGate:
                 self._reject(topic, f"map of link {m.link!r} ({m.tx} -> {m.rx}) on {topic}")
                 continue
             bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity)
+            if not bad and m.n_valid < 0:
+                bad = f"n_valid {m.n_valid} is negative"
             if bad:
                 self._reject(topic, bad)
                 continue
@@ -249,7 +251,7 @@ def main(params, remaps, name, should_stop):
         raise ParamError(f"{name}: gather_ms {gather_ms} should be 0 (off) or between 1 and 100")
     node = Node(name, remaps)
     from somv2v.input_guard import StampGuard
-    max_ahead = get(params, "max_ahead_s", 1.0, float, name)
+    max_ahead = get(params, "max_ahead_s", 1.0, float, name, above=0, hi=3600)
     gate = MapGate(bank, node.counters, StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead))
     out = {}
     for link in links:

@@ -94,7 +94,7 @@ def main(params, remaps, name, should_stop):
     apply_nice(params, 10, name)
     sim = Sim(get(params, "scenario", None, str, name), get(params, "vtd", "high", str, name),
               get(params, "vehicles", "links", (str, list), name), get(params, "seed", 0, int, name))
-    rate = get(params, "rate_hz", sim.scenario.rate_hz, float, name)
+    rate = get(params, "rate_hz", sim.scenario.rate_hz, float, name, lo=0, hi=1000)   # 0: as fast as possible
     first = get(params, "first_snapshot", 1, int, name)
     frames = get(params, "frames", 0, int, name)
     lead_ms = lead_param(params, name)

@@ -4,7 +4,10 @@ Parameters: links (all = the scenario's), period_s (1.0), scenario (null), nice 
 A display, not part of the pipeline: it runs at a lower CPU priority (``nice``, 0 = unchanged) so
 that its wake-ups for every ChannelState do not take a core from scar or channel (issue 13).
 Per link: rate, distance, K-factor, RMS delay spread, Doppler spread, path gain, number of
-paths and end-to-end latency (p50 / max over the period).
+paths and end-to-end latency (p50 / max over the period). A ChannelState for another link than its
+topic's, or not finite (``input_guard.check_channel_state``, as the channel node checks before it
+publishes), is counted as rejected and not shown (review, eighteenth session: a hostile publisher's
+NaN filled a link's row, and another link's states counted in its rate).
 """
 from __future__ import annotations
 
@@ -33,6 +36,11 @@ def format_rows(rows: dict, period_s: float) -> str:
     return "\n".join(lines)
 
 
+def shown(link: str, m, check) -> bool:
+    """Is ChannelState ``m``, received on ``link``'s topic, one for the table: that link's, and finite?"""
+    return m.link == link and not check(m.delay_s, m.gain, m.doppler_hz, m.summary)
+
+
 def main(params, remaps, name, should_stop):
     check_known(params, KNOWN, name)
     apply_nice(params, 5, name)
@@ -40,15 +48,21 @@ def main(params, remaps, name, should_stop):
     if links == "all":
         from somv2v.world.scenario import load_scenario
         links = [ln.name for ln in load_scenario(get(params, "scenario", None, str, name)).links]
-    period = get(params, "period_s", 1.0, float, name)
+    period = get(params, "period_s", 1.0, float, name, above=0, hi=3600)
+    from somv2v.input_guard import check_channel_state
     node = Node(name, remaps)
+    node.counters.setdefault("rejected", 0)
     rows = {l: {"last": None, "lat": []} for l in links}
     by_topic = {node.subscribe(f"/links/{l}/channel", "ChannelState"): l for l in links}
     try:
         next_print = time.monotonic() + period
         while not should_stop():
             for topic, m, recv_ns in node.poll(max(0.0, next_print - time.monotonic())):
-                r = rows[by_topic[topic]]
+                link = by_topic[topic]
+                if not shown(link, m, check_channel_state):
+                    node.count("rejected")
+                    continue
+                r = rows[link]
                 r["last"] = m
                 r["lat"].append(latency_ms(m, recv_ns))
             if time.monotonic() >= next_print:

@@ -391,7 +391,7 @@ def main(params, remaps, name, should_stop):
     scenario = load_scenario(get(params, "scenario", None, str, name))
     links = select_links(scenario, get(params, "links", "all", (str, list), name))
     split = get(params, "infer_split", True, bool, name)
-    model = load_model(get(params, "model", None, str, name), get(params, "infer_threads", 1 if split else 2, int, name))
+    model = load_model(get(params, "model", None, str, name), get(params, "infer_threads", 1 if split else 2, int, name, lo=1, hi=256))
     from somv2v.scar import specular
     if any(x in specular.FUSED_LAYERS for x in getattr(model, "layers", ())):
         # the extra layers' one compiled pass (numpy until it is ready), after the feature kernel in
@@ -402,7 +402,7 @@ def main(params, remaps, name, should_stop):
         # the ray launch has no fast fallback (its Python twin takes seconds a link): load it before the
         # first frame, after the feature kernel has imported numba (no two first imports at once)
         raylaunch.warm_up(after=features_kernel.warm_up)
-    threads = get(params, "feature_threads", 2, int, name)
+    threads = get(params, "feature_threads", 2, int, name, lo=1, hi=256)
     pin = get(params, "pin_threads", "auto", (bool, str), name)
     if pin not in (True, False, "auto"):
         from runtime.params import ParamError
@@ -413,8 +413,8 @@ def main(params, remaps, name, should_stop):
                          balance=get(params, "balance", True, bool, name))
     vehicles = sorted({v for _, tx, rx in links for v in (tx, rx)})
     from somv2v.input_guard import StampGuard, check_density_map
-    max_ahead = get(params, "max_ahead_s", 1.0, float, name)
-    asm = FrameAssembler(vehicles, get(params, "frame_timeout_ms", 60.0, float, name) / 1e3,
+    max_ahead = get(params, "max_ahead_s", 1.0, float, name, above=0, hi=3600)
+    asm = FrameAssembler(vehicles, get(params, "frame_timeout_ms", 60.0, float, name, above=0, hi=60_000) / 1e3,
                          StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead))
     node = Node(name, remaps)
     gate = ScanGate(asm, node.counters)

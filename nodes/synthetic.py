@@ -19,7 +19,7 @@ KNOWN = {"vehicles", "rate_hz", "n_points", "frames", "wait_subscribers", "crash
 def lidar_main(params, remaps, name, should_stop):
     check_known(params, KNOWN, name)
     vehicles = get(params, "vehicles", ["Car1", "Car2"], list, name)
-    rate = get(params, "rate_hz", 10.0, float, name)
+    rate = get(params, "rate_hz", 10.0, float, name, lo=0, hi=100_000)   # 0: as fast as possible
     n_points = get(params, "n_points", 1000, int, name)
     frames = get(params, "frames", 0, int, name)
     crash_after = get(params, "crash_after", 0, int, name)

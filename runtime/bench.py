@@ -97,16 +97,34 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def ensure_bag(path, seconds, scenario=None) -> Path:
+BENCH_BAG = "bags/bench_crossroad.mcap"   # the benchmarks' own bag: simulated (again) when too short
+
+
+def ensure_bag(path, seconds, scenario=None, simulate_over=False) -> Path:
+    """The bag at ``path`` if it holds ``seconds`` of scans; else one simulated there, but only where no file
+    is (or where ``simulate_over``: the benchmarks' own default bag). A user's bag that is too short or
+    unreadable is refused, never replaced (review, eighteenth session: `somv2v bench --bag MY.mcap` overwrote
+    a short bag, and an unrecovered killed recording, with a simulated one)."""
+    from somv2v.errors import SomError
+
     from .bag import bag_info
     from nodes.lidar_sim import simulate_to_bag
     p = Path(path)
+    if p.exists() and not p.is_file():
+        raise SomError(f"{p}: not a file")
     if p.is_file():
         try:
-            if bag_info(p)["duration_s"] >= seconds - 0.15:
-                return p
-        except Exception:
-            pass
+            have = bag_info(p)["duration_s"]
+        except Exception as exc:   # BagError and whatever mcap raises on a damaged file
+            if not simulate_over:
+                raise SomError(f"{p}: cannot read it as a bag ({exc}); `somv2v bag recover` a killed recording, "
+                               f"or give another --bag") from None
+            have = None
+        if have is not None and have >= seconds - 0.15:
+            return p
+        if not simulate_over:
+            raise SomError(f"{p}: holds {have:.2f} s of scans, the run needs {seconds:g} s (left as it is; give "
+                           f"a longer bag, fewer --seconds, or no --bag to simulate one)")
     p.parent.mkdir(parents=True, exist_ok=True)
     print(f"simulating {seconds:g} s of LiDAR scans into {p} ...", flush=True)
     simulate_to_bag(p, seconds=seconds, scenario=scenario)
@@ -157,8 +175,9 @@ def run_bench(link_counts=(1, 6, 18), seconds=5.0, bag=None, model=None, channel
     bags = {}
     for scenario, *_ in rows:
         if scenario not in bags:
-            default = "bags/bench_crossroad.mcap" if scenario is None else f"bags/bench_{scenario}.mcap"
-            bags[scenario] = ensure_bag(bag if (bag and scenario is None) else default, seconds, scenario)
+            default = BENCH_BAG if scenario is None else f"bags/bench_{scenario}.mcap"
+            mine = bag if (bag and scenario is None) else None   # the user's bag is never simulated over
+            bags[scenario] = ensure_bag(mine or default, seconds, scenario, simulate_over=mine is None)
     peak = None
     if floors:
         from .bench_floor import machine_peak

@@ -92,6 +92,14 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def os_error_line(exc: BaseException) -> str:
+    """One line for an OSError / UnicodeDecodeError: what went wrong and with which path."""
+    if isinstance(exc, OSError) and exc.strerror:
+        names = [str(f) for f in (exc.filename, exc.filename2) if f is not None]
+        return f"{' -> '.join(names)}: {exc.strerror}" if names else exc.strerror
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
 def main(argv: list[str] | None = None) -> int:
     from somv2v.errors import SomError
 
@@ -108,6 +116,11 @@ def main(argv: list[str] | None = None) -> int:
         rc = func(args)
     except SomError as exc:
         print(f"somv2v {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except (OSError, UnicodeDecodeError) as exc:
+        # a path the command could not read or write (a directory, no permission, a full disk, not text):
+        # the user's file, so one line that names it, not a traceback
+        print(f"somv2v {args.command}: {os_error_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

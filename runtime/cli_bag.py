@@ -88,6 +88,9 @@ def _recover(args):
 
 def _sim(args):
     from nodes.lidar_sim import simulate_to_bag
+    from somv2v.errors import SomError
+    if not args.seconds > 0:
+        raise SomError(f"sim: --seconds {args.seconds}: must be > 0")
     n = simulate_to_bag(args.output, seconds=args.seconds, vtd=args.vtd, scenario=args.scenario,
                         vehicles=args.vehicles, first_snapshot=args.first_snapshot, progress=True)
     print(f"wrote {n} scans to {args.output}")

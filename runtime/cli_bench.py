@@ -29,6 +29,8 @@ def _bench(args):
     bad = [n for n in args.links if not (1 <= n <= 18 or n == 72)]
     if bad:
         raise SomError(f"--links {bad}: each must be 1..18 or 72")
+    if not 0 < args.seconds <= 3600:
+        raise SomError(f"--seconds {args.seconds}: must be > 0 and at most 3600")
     for flag, v in (("--scar-workers", args.scar_workers), ("--channel-workers", args.channel_workers),
                     ("--repeats", args.repeats)):
         if v is not None and v < 1:

@@ -67,8 +67,12 @@ def _topic_type(topic: str, nodes) -> str | None:
 
 
 def _echo(args):
+    from somv2v.errors import SomError
+
     from .introspect import describe
     from .transport import Node
+    if args.count < 0:
+        raise SomError(f"echo: -n {args.count}: must be >= 0 (0 = until Ctrl-C)")
     nodes = _nodes()
     with Node(f"_echo_{os.getpid()}") as node:
         node.subscribe(args.topic, _topic_type(args.topic, nodes))

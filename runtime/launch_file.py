@@ -143,7 +143,11 @@ def load_launch(path) -> LaunchSpec:
             p = shipped
         else:
             raise LaunchError(f"launch file {path}: no such file")
-    return parse_launch(p.read_text(), str(p))
+    try:
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as exc:   # unreadable, or not text
+        raise LaunchError(f"launch file {p}: cannot read it as text: {exc}") from None
+    return parse_launch(text, str(p))
 
 
 def apply_overrides(spec: LaunchSpec, args: list[str]) -> LaunchSpec:

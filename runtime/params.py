@@ -44,14 +44,25 @@ def to_assignments(params: dict, remaps: dict, name: str | None = None) -> list[
     return out
 
 
-def get(params: dict, key: str, default, kind=None, node: str = "node"):
-    """A parameter with a type check that names the node and the key."""
+def get(params: dict, key: str, default, kind=None, node: str = "node", lo=None, hi=None, above=None):
+    """A parameter with a type check that names the node and the key. A float is never NaN; ``lo`` / ``hi``
+    bound it inclusively, ``above`` exclusively (a bound also refuses +-inf)."""
     value = params.get(key, default)
     if kind is not None and value is not None and not isinstance(value, kind):
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            return float(value)
-        names = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
-        raise ParamError(f"{node}: parameter {key!r} = {value!r} should be {names}")
+            value = float(value)
+        else:
+            names = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
+            raise ParamError(f"{node}: parameter {key!r} = {value!r} should be {names}")
+    if isinstance(value, float) and value != value:
+        raise ParamError(f"{node}: parameter {key!r} is NaN; it should be a number")
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if (lo is not None and not value >= lo) or (hi is not None and not value <= hi) or \
+                (above is not None and not value > above):
+            want = " and ".join(t for t in (f"> {above:g}" if above is not None else "",
+                                           f">= {lo:g}" if lo is not None else "",
+                                           f"<= {hi:g}" if hi is not None else "") if t)
+            raise ParamError(f"{node}: parameter {key!r} = {value!r} should be {want}")
     return value
 
 

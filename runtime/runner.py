@@ -85,6 +85,10 @@ def main(argv=None) -> int:
         msg = str(exc)   # nodes name themselves in their errors ("scar: ..."): no second "scar: " in front
         print(msg if msg.startswith(f"{argv[0]}: ") else f"{argv[0]}: {msg}", file=sys.stderr)
         return 2
+    except (OSError, UnicodeDecodeError) as exc:   # a file the node was given (output path, input file)
+        from runtime.cli import os_error_line
+        print(f"{argv[0]}: {os_error_line(exc)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 0
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 import bisect
 import json
 import math
+import numbers
+import reprlib
 
 import numpy as np
 from dataclasses import asdict, dataclass, field, fields
@@ -82,8 +84,48 @@ class ChannelParams:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
+        self._coerce()
         self.v_dyn_default = tuple(float(v) for v in self.v_dyn_default)
         self.validate()
+
+    def _coerce(self) -> None:
+        """Each field to its declared kind, or ChannelParamsError naming it: a parameter file's "x", 10**400 or
+        [1, "a"] otherwise surfaced as a numpy or overflow error at the first map (review, eighteenth session)."""
+        def number(name, v):
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+                raise ChannelParamsError(f"channel parameter {name} = {reprlib.repr(v)} should be a number")
+            try:
+                x = float(v)
+            except OverflowError:
+                raise ChannelParamsError(f"channel parameter {name} = {reprlib.repr(v)} is out of range") from None
+            if not math.isfinite(x):
+                raise ChannelParamsError(f"channel parameter {name} is not finite ({v})")
+            return x
+
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.type in ("float", float):
+                setattr(self, f.name, number(f.name, v))
+            elif f.type in ("int", int):
+                if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
+                    raise ChannelParamsError(f"channel parameter {f.name} = {reprlib.repr(v)} should be an integer")
+            elif f.type in ("bool", bool):
+                if not isinstance(v, (bool, np.bool_)):
+                    raise ChannelParamsError(f"channel parameter {f.name} = {reprlib.repr(v)} should be true or false")
+            elif f.type in ("str", str):
+                if not isinstance(v, str):
+                    raise ChannelParamsError(f"channel parameter {f.name} = {reprlib.repr(v)} should be a string")
+            elif f.type in ("list", list, "tuple", tuple):
+                if not isinstance(v, (list, tuple)):
+                    raise ChannelParamsError(f"channel parameter {f.name} = {reprlib.repr(v)} should be a list")
+                rows = [list(r) if isinstance(r, (list, tuple)) else r for r in v]
+                setattr(self, f.name, type(v)(
+                    [number(f.name, x) for x in r] if isinstance(r, list) else number(f.name, r) for r in rows))
+            elif f.type in ("dict", dict) and not isinstance(v, dict):
+                raise ChannelParamsError(f"channel parameter {f.name} = {reprlib.repr(v)} should be a map")
+        d = self.dist_table_m
+        if any(b <= a for a, b in zip(d, d[1:])):
+            raise ChannelParamsError("dist_table_m must be strictly increasing")
 
     # ---- derived ---------------------------------------------------------------------------
     @property
@@ -126,6 +168,8 @@ class ChannelParams:
                 raise ChannelParamsError(f"channel parameter {f.name} is not finite ({v})")
         if min(self.theta_gr, self.theta_s, self.theta_d) < 0 or (self.theta_gr + self.theta_s + self.theta_d) <= 0:
             raise ChannelParamsError("power ratios theta_gr/theta_s/theta_d must be >= 0 with a positive sum")
+        if self.chi_s < 0 or self.chi_d < 0:   # exp(-chi tau): a path's power cannot grow with its delay
+            raise ChannelParamsError("chi_s and chi_d must be >= 0")
         if self.tau_virtual_mean_s < 0:
             raise ChannelParamsError("tau_virtual_mean_s must be >= 0")
         if self.sigma_rho_s_db < 0 or self.sigma_rho_d_db < 0:
@@ -169,12 +213,19 @@ class ChannelParams:
             return cls()
         try:
             doc = json.loads(p.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+        except (OSError, ValueError) as exc:   # ValueError: JSONDecodeError, UnicodeDecodeError (not text)
             raise ChannelParamsError(f"{p}: cannot read channel parameters: {exc}") from None
-        blocks = doc.get("vtd", {})
+        blocks = doc.get("vtd", {}) if isinstance(doc, dict) else None
+        if not isinstance(blocks, dict):
+            raise ChannelParamsError(f"{p}: not a channel parameter file (a map with a \"vtd\" map of blocks)")
         if vtd not in blocks:
-            raise ChannelParamsError(f"{p}: no parameters for VTD {vtd!r} (have {sorted(blocks)})")
-        return cls.from_dict(blocks[vtd])
+            raise ChannelParamsError(f"{p}: no parameters for VTD {vtd!r} (have {sorted(map(str, blocks))})")
+        if not isinstance(blocks[vtd], dict):
+            raise ChannelParamsError(f"{p}: the {vtd!r} block is not a map")
+        try:
+            return cls.from_dict(blocks[vtd])
+        except ChannelParamsError as exc:
+            raise ChannelParamsError(f"{p} ({vtd}): {exc}") from None
 
 
 def save_params(blocks: dict[str, ChannelParams], path: str | Path = PARAMS_PATH, meta: dict | None = None) -> Path:

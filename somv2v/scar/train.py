@@ -402,7 +402,7 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
     has_heldout = heldout is not None and bool(heldout.any())
     best_by = {c: (-np.inf, None) for c in SELECT if has_heldout or c not in HELDOUT_SELECT}
     if resume and last.exists():
-        ck = torch.load(last, map_location=device, weights_only=False)
+        ck = _read_checkpoint(last, device)
         if not _same_settings(ck["train_config"], cfg):
             raise ModelError(f"{last}: was trained with other settings; use another --out or drop --resume")
         model.load_state_dict(ck["model"])
@@ -534,8 +534,25 @@ def occupancy_probability(model, split: dict, points=None) -> np.ndarray:
 def load_checkpoint(path: Path):
     if not Path(path).is_file():
         raise ModelError(f"{path}: no such checkpoint")
-    ck = torch.load(path, map_location="cpu", weights_only=False)
-    model = build(ck["config"])
-    model.load_state_dict(ck["model"])
+    ck = _read_checkpoint(path, "cpu")
+    try:
+        model = build(ck["config"])
+        model.load_state_dict(ck["model"])
+    except (KeyError, TypeError, RuntimeError, ValueError) as exc:   # a torch file, not one of ours
+        raise ModelError(f"{path}: not a ScaR checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") \
+            from None
     model.eval()
     return model, ck
+
+
+def _read_checkpoint(path, device) -> dict:
+    """torch.load of a checkpoint, or ModelError naming the file (a truncated or foreign file raised pickle's
+    own errors as a traceback: review, eighteenth session)."""
+    try:
+        ck = torch.load(path, map_location=device, weights_only=False)
+    except Exception as exc:   # pickle, zip and torch raise several unrelated types on a file that is not one
+        raise ModelError(f"{path}: cannot read the checkpoint ({type(exc).__name__}: "
+                         f"{str(exc).splitlines()[0][:200] if str(exc) else ''})") from None
+    if not isinstance(ck, dict):
+        raise ModelError(f"{path}: not a ScaR checkpoint (a {type(ck).__name__})")
+    return ck

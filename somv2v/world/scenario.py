@@ -248,9 +248,18 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
             raise ScenarioError(f"{path}: no such scenario file")
     try:
         raw = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError) as e:   # unreadable, or not text
+        raise ScenarioError(f"{path}: cannot read it as text: {e}") from None
     except yaml.YAMLError as e:
-        raise ScenarioError(f"{path}: not valid YAML: {e}") from None
+        # one line: where, and what (PyYAML's own message spans several lines with the offending source)
+        mark = getattr(e, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+        what = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise ScenarioError(f"{path}: not valid YAML{where}: {what}") from None
     return parse_scenario(raw, path)
+
+
+MAX_SNAPSHOTS = 10_000_000
 
 
 def parse_scenario(raw: dict, path: Path) -> Scenario:
@@ -261,6 +270,8 @@ def parse_scenario(raw: dict, path: Path) -> Scenario:
     snapshots = c.get(raw, "snapshots", "", kind="int")
     if snapshots < 1:
         c.fail("snapshots", f"must be >= 1, got {snapshots}")
+    if snapshots > MAX_SNAPSHOTS:   # the trajectories are one array per vehicle: 10^12 snapshots asked for 7 TiB
+        c.fail("snapshots", f"{snapshots} is more than {MAX_SNAPSHOTS} ({MAX_SNAPSHOTS // 36_000} hours at 10 Hz)")
     rate = c.get(raw, "rate_hz", "", kind="pos")
     freq = c.get(raw, "frequency_hz", "", 28e9, kind="pos")
     bw = c.get(raw, "bandwidth_hz", "", 2e9, kind="pos")

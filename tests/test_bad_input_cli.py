@@ -1,0 +1,152 @@
+"""Bad files and parameters stop a command with one line; hostile states are kept out of the monitor's table;
+a user's bag is never replaced (review: a hostile-input probe of the CLI and the live graph, eighteenth session).
+Each case below was a traceback, a silent acceptance or an overwrite before."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from msgs import examples
+from runtime.cli import main as cli_main
+
+
+def one_line_error(capsys, argv, *needles):
+    rc = cli_main(argv)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "Traceback" not in err and len(err.splitlines()) == 1, err
+    for n in needles:
+        assert n in err, err
+    return err
+
+
+@pytest.fixture
+def binary(tmp_path):
+    p = tmp_path / "binary.yaml"
+    p.write_bytes(b"\xff\xfe\x00bad")
+    return p
+
+
+def test_files_that_are_not_text_stop_with_one_line(capsys, binary):
+    one_line_error(capsys, ["launch", "--check", str(binary)], str(binary), "cannot read it as text")
+    one_line_error(capsys, ["scenario", "validate", str(binary)], str(binary), "cannot read it as text")
+
+
+def test_a_scenario_that_is_not_yaml_or_asks_for_too_many_snapshots_stops_with_one_line(capsys, tmp_path):
+    p = tmp_path / "s.yaml"
+    p.write_text("name: x\nsnapshots: [1, 2\n")
+    one_line_error(capsys, ["scenario", "validate", str(p)], "not valid YAML (line")
+    from somv2v.world.scenario import DEFAULT_SCENARIO
+    text = DEFAULT_SCENARIO.read_text()
+    import re
+    big = tmp_path / "big.yaml"
+    big.write_text(re.sub(r"(?m)^snapshots:.*$", "snapshots: 1000000000000", text, count=1))
+    one_line_error(capsys, ["scenario", "validate", str(big)], "snapshots", "more than")
+
+
+def test_paths_the_command_cannot_write_stop_with_one_line(capsys, tmp_path):
+    d = tmp_path / "adir.mcap"
+    d.mkdir()
+    one_line_error(capsys, ["bag", "sim", str(d), "--seconds", "0.2"], str(d), "Is a directory")
+    one_line_error(capsys, ["bag", "sim", str(tmp_path / "x.mcap"), "--seconds", "-1"], "--seconds")
+
+
+def test_a_checkpoint_that_is_not_one_stops_export_with_one_line(capsys, tmp_path):
+    pytest.importorskip("torch")
+    junk = tmp_path / "junk.pt"
+    junk.write_text("junk\n")
+    one_line_error(capsys, ["export", str(junk), "--out", str(tmp_path / "x.onnx")], str(junk), "checkpoint")
+
+
+def test_export_refuses_to_replace_the_bag_it_reads(capsys, tmp_path):
+    from runtime.bag import BagWriter
+    bag = tmp_path / "b.mcap"
+    with BagWriter(bag) as w:
+        pass
+    before = bag.read_bytes()
+    one_line_error(capsys, ["bag", "export", str(bag), "--foxglove", str(bag)], "must not be the input")
+    assert bag.read_bytes() == before
+
+
+def test_bench_never_simulates_over_a_users_bag(capsys, tmp_path):
+    from runtime.bench import ensure_bag
+    from somv2v.errors import SomError
+    bad = tmp_path / "killed.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 40)   # an unfinished recording: recover it, do not replace it
+    before = bad.read_bytes()
+    with pytest.raises(SomError, match="bag recover"):
+        ensure_bag(bad, 1.0)
+    assert bad.read_bytes() == before
+    one_line_error(capsys, ["bench", "--bag", str(bad), "--links", "1", "--seconds", "1", "--no-floors"],
+                   "cannot read it as a bag")
+    assert bad.read_bytes() == before
+    one_line_error(capsys, ["bench", "--seconds", "-1"], "--seconds")
+
+
+def test_node_parameters_out_of_range_or_nan_are_refused():
+    from runtime.params import ParamError, get
+    for v in (math.nan, math.inf, -1.0, 0.0):
+        with pytest.raises(ParamError, match="max_ahead_s"):
+            get({"max_ahead_s": v}, "max_ahead_s", 1.0, float, "scar", above=0, hi=3600)
+    with pytest.raises(ParamError, match="NaN"):
+        get({"x": math.nan}, "x", 1.0, float, "n")      # NaN is never a value, bounds or not
+    with pytest.raises(ParamError, match=">= 1"):
+        get({"feature_threads": 0}, "feature_threads", 2, int, "scar", lo=1)
+    assert get({"x": 3}, "x", 1.0, float, "n", above=0) == 3.0 and get({}, "x", 2, int, "n", lo=1) == 2
+
+
+@pytest.mark.parametrize("node, assignment, needle", [
+    ("scar", "max_ahead_s:=.nan", "NaN"), ("scar", "max_ahead_s:=.inf", "max_ahead_s"),
+    ("channel", "max_ahead_s:=-1", "max_ahead_s"), ("lidar_sim", "rate_hz:=-5", "rate_hz"),
+    ("scar", "feature_threads:=0", "feature_threads"), ("scar", "frame_timeout_ms:=-1", "frame_timeout_ms"),
+])
+def test_somv2v_run_refuses_bad_parameters_in_one_line(capsys, node, assignment, needle):
+    one_line_error(capsys, ["run", node, assignment], needle)
+
+
+@pytest.mark.parametrize("block, needle", [
+    ({"chi_s": "x"}, "chi_s"), ({"chi_s": 10**400}, "out of range"), ({"dist_table_m": [math.nan] * 9}, "finite"),
+    ({"k_factor_db_table": [math.nan] * 9}, "finite"), ({"chi_s": -5.0}, "chi_s"), ({"theta_table": 5}, "list"),
+])
+def test_a_bad_channel_parameter_file_stops_with_one_line_naming_the_field(tmp_path, block, needle):
+    from somv2v.channel.errors import ChannelParamsError
+    from somv2v.channel.params import PARAMS_PATH, ChannelParams
+    doc = json.loads(PARAMS_PATH.read_text())
+    doc["vtd"]["high"].update(block)
+    p = tmp_path / "p.json"
+    p.write_text(json.dumps(doc))
+    with pytest.raises(ChannelParamsError, match=needle) as e:
+        ChannelParams.load("high", p)
+    assert str(p) in str(e.value) and "\n" not in str(e.value)
+    for text in ("[1, 2]", '{"vtd": [1]}', '{"vtd": {"high": "x"}}'):
+        p.write_text(text)
+        with pytest.raises(ChannelParamsError, match=str(p)):
+            ChannelParams.load("high", p)
+    p.write_bytes(b"\xff\xfe")
+    with pytest.raises(ChannelParamsError, match="cannot read"):
+        ChannelParams.load("high", p)
+
+
+def test_the_monitor_shows_only_finite_states_of_its_own_link():
+    from nodes.monitor import shown
+    from somv2v.input_guard import check_channel_state
+    good = examples.channel_state("Car1-Car2")
+    assert shown("Car1-Car2", good, check_channel_state)
+    assert not shown("Car2-Car1", good, check_channel_state)          # another link's state on this topic
+    bad = examples.channel_state("Car1-Car2")
+    bad.summary["rms_delay_spread_s"] = math.nan
+    assert not shown("Car1-Car2", bad, check_channel_state)
+    bad = examples.channel_state("Car1-Car2")
+    bad.gain = np.full_like(bad.gain, np.nan)
+    assert not shown("Car1-Car2", bad, check_channel_state)
+
+
+def test_the_channel_node_rejects_a_map_with_a_negative_point_count():
+    from nodes.channel import ChannelBank, MapGate
+    from somv2v.channel.api import ChannelParams
+    counters = {}
+    gate = MapGate(ChannelBank(ChannelParams.load("high")), counters)
+    m = examples.scatterer_map("Car1-Car2", seq=1)
+    m.tx_pose[:], m.rx_pose[:] = [-20.0, 0.0, 1.8, 0.0], [20.0, 0.0, 1.8, 0.0]
+    m.n_valid = -5
+    assert gate.process("/links/Car1-Car2/density", m) == [] and counters["rejected"] == 1
