@@ -197,17 +197,53 @@ def bag_topics(path, topics=None) -> dict:
 
 
 def recover_bag(src, dst, compression: str = "zstd") -> dict:
-    """Copy every complete message of a damaged bag (a killed recording: no summary, a cut-off chunk) into a
-    finished one. Reads the records in order and stops at the first one that is cut off or corrupt."""
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
+    """Copy every complete message of a damaged bag (a killed recording: no summary, a cut-off chunk; flipped
+    bits) into a finished one. Reads the records in order: a chunk whose CRC or compression is broken is
+    skipped and the next record read (its length still says where that is); the walk stops at a record that
+    is cut off or whose length runs past the file. (Review, eighteenth session: the walk stopped at the
+    first bad chunk, so a bag with a few flipped bits gave back nothing of what followed them, while
+    `bag info` and `bag play` read it all.)"""
+    import io
+
+    from mcap.records import Channel, Chunk, Message, Schema
+    from mcap.stream_reader import breakup_chunk, read_magic
+    from mcap.data_stream import ReadDataStream
+    from mcap.opcode import Opcode
     p = _open(src)
     if Path(dst).resolve() == p.resolve():
         raise BagError(f"bag recover: the output {dst} must not be the input")
-    schemas, channels, n, stopped = {}, {}, 0, "end of file"
+    schemas, channels, n, stopped, bad_chunks = {}, {}, 0, "end of file", 0
+    size = p.stat().st_size
+    parsers = {Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read}
+
+    def records(stream):
+        nonlocal bad_chunks
+        read_magic(stream)
+        while True:
+            opcode = stream.read1()
+            length = stream.read8()
+            if length > size:
+                raise BagError(f"a record of {length} bytes in a file of {size}")
+            body = stream.read(length)
+            if len(body) < length:
+                raise EOFError("cut off")
+            if opcode == Opcode.FOOTER:
+                return
+            if opcode == Opcode.CHUNK:
+                try:
+                    got = breakup_chunk(Chunk.read(ReadDataStream(io.BytesIO(body))), validate_crc=True)
+                except Exception:   # a broken CRC, compression or inner record: this chunk only
+                    bad_chunks += 1
+                    continue
+                yield from got
+            elif opcode == Opcode.MESSAGE:
+                yield Message.read(ReadDataStream(io.BytesIO(body)), length)
+            elif opcode in parsers:
+                yield parsers[opcode](ReadDataStream(io.BytesIO(body)))
+
     with open(p, "rb") as f, BagWriter(dst, compression) as w:
         try:
-            for rec in StreamReader(f, validate_crcs=True, record_size_limit=1 << 30).records:
+            for rec in records(ReadDataStream(f)):
                 if isinstance(rec, Schema):
                     schemas[rec.id] = rec
                 elif isinstance(rec, Channel):
@@ -226,9 +262,10 @@ def recover_bag(src, dst, compression: str = "zstd") -> dict:
             stopped = f"{type(exc).__name__}: {exc}"
     if n == 0:
         Path(dst).unlink(missing_ok=True)
-        raise BagError(f"bag {src}: no complete somv2v message could be recovered ({stopped})")
+        raise BagError(f"bag {src}: no complete somv2v message could be recovered ({stopped}"
+                       f"{f'; {bad_chunks} damaged chunk(s) skipped' if bad_chunks else ''})")
     return {"messages": n, "topics": sorted({c.topic for c in channels.values()}), "stopped": stopped,
-            "output": str(dst)}
+            "bad_chunks": bad_chunks, "output": str(dst)}
 
 
 def bag_info(path) -> dict:

@@ -81,8 +81,9 @@ def _recover(args):
     from .bag import recover_bag
     out = args.output or str(Path(args.bag).with_suffix("")) + ".recovered.mcap"
     r = recover_bag(args.bag, out)
+    skipped = f"; {r['bad_chunks']} damaged chunk(s) skipped" if r.get("bad_chunks") else ""
     print(f"recovered {r['messages']} messages on {len(r['topics'])} topics into {r['output']} "
-          f"(read up to: {r['stopped']})")
+          f"(read up to: {r['stopped']}{skipped})")
     return 0
 
 

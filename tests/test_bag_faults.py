@@ -284,3 +284,35 @@ def test_streamed_reading_puts_a_recorded_bag_into_publish_time_order(tmp_path):
     assert len(pubs) == 80 and pubs == sorted(pubs)
     later = [m.publish_time_ns for m in iter_bag(p, start_offset_ns=2_000_000_000)]
     assert later == pubs[40:]
+
+
+def test_recover_skips_a_damaged_chunk_and_keeps_the_chunks_after_it(tmp_path):
+    """Review (hostile-input probe, eighteenth session): a bag with a few flipped bits in one chunk gave 0
+    messages from `bag recover`, which stopped at the first bad CRC, while `bag info`, `play` and `export`
+    read it. The damaged chunk is skipped now and the walk goes on with the next record."""
+    full = _write(tmp_path / "full.mcap", frames=300, n_points=400, chunk_size=1 << 16)
+    data = bytearray(full.read_bytes())
+    from mcap.data_stream import ReadDataStream
+    from mcap.reader import breakup_chunk, make_reader
+    from mcap.records import Chunk, Message
+    with open(full, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    per_chunk = []
+    with open(full, "rb") as f:
+        for c in chunks:
+            f.seek(c.chunk_start_offset + 1 + 8)
+            per_chunk.append(sum(isinstance(r, Message) for r in breakup_chunk(Chunk.read(ReadDataStream(f)))))
+    assert len(chunks) >= 4
+    k = len(chunks) // 2                       # flip bits in the compressed data of a middle chunk
+    c = chunks[k]
+    for off in (c.chunk_start_offset + c.chunk_length - 200, c.chunk_start_offset + c.chunk_length - 900):
+        data[off] ^= 0x5A
+    (tmp_path / "flipped.mcap").write_bytes(bytes(data[: len(data) * 9 // 10]))   # and cut off, as a killed recording
+    from runtime.bag import recover_bag
+    r = recover_bag(tmp_path / "flipped.mcap", tmp_path / "back.mcap")
+    cut = len(data) * 9 // 10
+    whole_after = sum(m for i, (ch, m) in enumerate(zip(chunks, per_chunk))
+                      if i > k and ch.chunk_start_offset + ch.chunk_length <= cut)
+    assert r["bad_chunks"] == 1
+    assert r["messages"] == sum(per_chunk[:k]) + whole_after
+    assert whole_after > 0 and bag_info(tmp_path / "back.mcap")["messages"] == r["messages"]
