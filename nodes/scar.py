@@ -4,12 +4,13 @@ Pairs the Tx and Rx scans of each link by stamp; when every vehicle of a frame h
 arrived (or frame_timeout_ms after the first one) it extracts the features of every
 complete link and infers them batched on ONNX Runtime: by default each of the two feature
 threads takes every other pair through features and then one batched call (``infer_split``);
-with infer_split false, one batched call for all of them after the features.
+with infer_split false, one batched call for all of them after the features. With ``balance`` (the
+default) the threads take the pairs from one queue, longest first, instead of every other pair.
 Parameters: scenario (null = shipped), links ("all" or a list of link names), model
 (null = shipped), frame_timeout_ms (60), prefilter (true), reuse_reverse (true),
 feature_threads (2), infer_split (true: each feature thread infers its own pairs as soon as their
 features are done, instead of one batched call after all of them), infer_threads (ONNX Runtime
-intra-op threads, never spinning; default 1 with infer_split, else 2), pin_threads (auto; true: feature
+intra-op threads, never spinning; default 1 with infer_split, else 2; 0 = ONNX Runtime's own default), pin_threads (auto; true: feature
 thread k stays on the k-th CPU of the process; auto: true where the process may use no more CPUs
 than it has feature threads, as on the project's 2-core machine. Unpinned, after the idle gap
 between frames the scheduler kept both threads on one CPU: a frame of 18 links took 19 ms there
@@ -391,7 +392,7 @@ def main(params, remaps, name, should_stop):
     scenario = load_scenario(get(params, "scenario", None, str, name))
     links = select_links(scenario, get(params, "links", "all", (str, list), name))
     split = get(params, "infer_split", True, bool, name)
-    model = load_model(get(params, "model", None, str, name), get(params, "infer_threads", 1 if split else 2, int, name, lo=1, hi=256))
+    model = load_model(get(params, "model", None, str, name), get(params, "infer_threads", 1 if split else 2, int, name, lo=0, hi=256))
     from somv2v.scar import specular
     if any(x in specular.FUSED_LAYERS for x in getattr(model, "layers", ())):
         # the extra layers' one compiled pass (numpy until it is ready), after the feature kernel in

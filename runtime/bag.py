@@ -206,6 +206,7 @@ def recover_bag(src, dst, compression: str = "zstd") -> dict:
     import io
 
     from mcap.records import Channel, Chunk, Message, Schema
+    from mcap.exceptions import UnsupportedCompressionError
     from mcap.stream_reader import breakup_chunk, read_magic
     from mcap.data_stream import ReadDataStream
     from mcap.opcode import Opcode
@@ -216,7 +217,7 @@ def recover_bag(src, dst, compression: str = "zstd") -> dict:
     size = p.stat().st_size
     parsers = {Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read}
 
-    def records(stream):
+    def records(stream, count_bad=True):
         nonlocal bad_chunks
         read_magic(stream)
         while True:
@@ -232,8 +233,10 @@ def recover_bag(src, dst, compression: str = "zstd") -> dict:
             if opcode == Opcode.CHUNK:
                 try:
                     got = breakup_chunk(Chunk.read(ReadDataStream(io.BytesIO(body))), validate_crc=True)
+                except UnsupportedCompressionError:   # not damage: this machine lacks the codec
+                    raise
                 except Exception:   # a broken CRC, compression or inner record: this chunk only
-                    bad_chunks += 1
+                    bad_chunks += count_bad
                     continue
                 yield from got
             elif opcode == Opcode.MESSAGE:
@@ -241,14 +244,24 @@ def recover_bag(src, dst, compression: str = "zstd") -> dict:
             elif opcode in parsers:
                 yield parsers[opcode](ReadDataStream(io.BytesIO(body)))
 
-    with open(p, "rb") as f, BagWriter(dst, compression) as w:
+    # first the schemas and channels of the whole file: the writer puts each once, in the chunk open when it
+    # was registered (or in the summary of a finished file), so a damaged chunk must not take with it every
+    # later message of a channel it happened to define
+    with open(p, "rb") as f:
         try:
-            for rec in records(ReadDataStream(f)):
+            for rec in records(ReadDataStream(f), count_bad=False):
                 if isinstance(rec, Schema):
                     schemas[rec.id] = rec
                 elif isinstance(rec, Channel):
                     channels[rec.id] = rec
-                elif isinstance(rec, Message):
+        except UnsupportedCompressionError as exc:
+            raise BagError(f"bag {src}: {exc}") from None
+        except Exception:   # cut off: what came before it is known
+            pass
+    with open(p, "rb") as f, BagWriter(dst, compression) as w:
+        try:
+            for rec in records(ReadDataStream(f)):
+                if isinstance(rec, Message):
                     ch = channels.get(rec.channel_id)
                     if ch is None or ch.message_encoding != MESSAGE_ENCODING:
                         continue

@@ -117,16 +117,16 @@ def main(argv: list[str] | None = None) -> int:
     except SomError as exc:
         print(f"somv2v {args.command}: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:  # `somv2v topic list | head` (an OSError: before the clause below)
+        sys.stderr.close()
+        return 0
     except (OSError, UnicodeDecodeError) as exc:
         # a path the command could not read or write (a directory, no permission, a full disk, not text):
         # the user's file, so one line that names it, not a traceback
         print(f"somv2v {args.command}: {os_error_line(exc)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        return 130
-    except BrokenPipeError:  # `somv2v topic list | head`
-        sys.stderr.close()
-        return 0
     return int(rc or 0)
 
 

@@ -88,7 +88,9 @@ def main(argv=None) -> int:
     except (OSError, UnicodeDecodeError) as exc:   # a file the node was given (output path, input file)
         from runtime.cli import os_error_line
         print(f"{argv[0]}: {os_error_line(exc)}", file=sys.stderr)
-        return 2
+        # 1, not 2: the launcher stops the whole launch on 2 (a configuration error) but respawns a node
+        # that exits 1, and an OSError may be passing (a full disk, a file being replaced)
+        return 1
     except KeyboardInterrupt:
         return 0
 

@@ -3,17 +3,24 @@
 A node on a live bus lives with sensors that restart, clocks that jump and neighbours that
 send garbage. Two things decide whether a well-formed message is used:
 
-``StampGuard`` (time). The node keeps one *present*: the lower median of the newest stamps its
-live sources (vehicles or links; those accepted within ``resync_s``) sent, so that no single source
-moves it. (It was the newest stamp from any source: one link whose stamps each ran 0.9 s ahead of
-the last, always within ``max_ahead_s``, walked the present away from every other link, whose maps
-were then all rejected as behind it.) For each new stamp t from source s:
+``StampGuard`` (time). The node's *present* is the lower median of the newest stamps of its live
+sources (vehicles or links): a source is live while it keeps its own pace, heard within 2.5 of its
+mean arrival intervals (``resync_s`` before it has one, and never longer). For each new stamp t
+from source s:
 
 - t more than ``max_ahead_s`` ahead of the present (or, when stamps are wall-clock times,
   of the wall clock) is *rejected*, never adopted: one scan from another clock must not
   become "now" for the whole pipeline.
 - t before the source's own last stamp, or more than ``max_behind_s`` behind the present, is
-  a backward jump candidate. One such stamp alone is rejected (a stale message); a second
+  a backward jump candidate.
+
+Why a median of live sources (review, eighteenth session): the present was the newest stamp of any
+source, and one link whose maps each ran 0.9 s ahead of the last (always within ``max_ahead_s``)
+walked it away from every other link, whose maps were then all rejected as behind it. No one source
+moves the median while the others keep arriving, so such a walk is rejected after its first step and
+the others go on. Liveness is judged on each source's own pace, not a fixed second: a source that
+stops leaves the median within a few of its intervals, so a stream that goes on alone at a replay
+rate of 5x (its stamps 0.5 s a tenth of a second) is not held back by it. One such stamp alone is rejected (a stale message); a second
   one that agrees with it (within ``max_ahead_s``) confirms a *time jump* (a restarted
   source, a looped or new bag) if the old timeline has also gone quiet for ``jump_quiet_s``
   (a few frame periods): a live stream is never thrown away for stale stamps sent beside
@@ -57,6 +64,7 @@ class StampGuard:
         self.clock, self.wall_ns = clock, wall_ns
         self.last: dict[str, int] = {}      # source -> last accepted stamp
         self.seen_at: dict[str, float] = {}  # source -> clock time of its last accepted stamp
+        self.interval: dict[str, float] = {}  # source -> its mean time between accepted stamps (clock, s)
         self.present: int | None = None     # the newest accepted stamp (jump_ns is measured from it)
         self.accepted_at = 0.0
         self.pending = None                 # (stamp, source, item): a held backward-jump candidate
@@ -67,14 +75,22 @@ class StampGuard:
     def reset(self) -> None:
         self.last.clear()
         self.seen_at.clear()
+        self.interval.clear()
         self.present = None
         self.pending = None
 
+    LIVE_INTERVALS = 2.5   # a source is live while heard within this many of its own mean intervals
+
     def median_present(self, now: float) -> int:
-        """The lower median of the live sources' newest stamps (every source's when none is live): the
-        present that the ahead / behind tests measure from. One source cannot move it while another
-        is live; with one source it is that source's newest stamp."""
-        live = [t for src, t in self.last.items() if now - self.seen_at[src] <= self.resync_s]
+        """The lower median of the live sources' newest stamps (the newest stamp when none is live): what
+        ahead and behind are measured from. One source cannot move it while others keep arriving; with
+        one source it is that source's newest stamp."""
+        live = []
+        for src, t in self.last.items():
+            iv = self.interval.get(src)
+            window = self.resync_s if iv is None else min(self.resync_s, self.LIVE_INTERVALS * iv)
+            if now - self.seen_at[src] <= window:
+                live.append(t)
         if not live:
             return self.present
         live.sort()
@@ -82,6 +98,10 @@ class StampGuard:
 
     def _accept(self, source, t, now) -> None:
         self.last[source] = max(t, self.last.get(source, t))
+        prev = self.seen_at.get(source)
+        if prev is not None and now > prev:
+            iv = self.interval.get(source)
+            self.interval[source] = now - prev if iv is None else 0.8 * iv + 0.2 * (now - prev)
         self.seen_at[source] = now
         self.present = t if self.present is None else max(self.present, t)
         self.accepted_at = now

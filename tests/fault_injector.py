@@ -147,7 +147,7 @@ class Injector:
         link = links()[int(r.integers(18))]
         now = self.present or 0
         pts = r.normal(0, 10, (int(r.integers(0, 300)), 3))
-        choice = int(r.integers(25))
+        choice = int(r.integers(24))
         lt, dt = f"/{v}/lidar", f"/links/{link}/density"
         good = msgpack.packb(lidar_scan(v, now, seq, pts), use_bin_type=True)
         if choice == 0:

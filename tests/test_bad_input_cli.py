@@ -150,3 +150,36 @@ def test_the_channel_node_rejects_a_map_with_a_negative_point_count():
     m.tx_pose[:], m.rx_pose[:] = [-20.0, 0.0, 1.8, 0.0], [20.0, 0.0, 1.8, 0.0]
     m.n_valid = -5
     assert gate.process("/links/Car1-Car2/density", m) == [] and counters["rejected"] == 1
+
+
+def test_a_closed_pipe_still_ends_a_command_quietly(monkeypatch):
+    """`somv2v topic list | head`: BrokenPipeError is an OSError; the one-line OSError clause must not take it."""
+    import io
+    import sys
+
+    import runtime.cli_topic as ct
+
+    class Err(io.StringIO):
+        def close(self):   # the CLI closes stderr on a broken pipe: keep what was written readable
+            self.closed_by_cli = True
+    err = Err()
+    monkeypatch.setattr(sys, "stderr", err)
+
+    def closed(args):
+        raise BrokenPipeError(32, "Broken pipe")
+    monkeypatch.setattr(ct, "_list", closed)
+    assert cli_main(["topic", "list"]) == 0
+    assert err.getvalue() == "" and err.closed_by_cli
+
+
+def test_a_node_stopped_by_an_os_error_exits_1_so_the_launcher_respawns_it(capsys, monkeypatch):
+    """The launcher stops the whole launch on exit 2 (a configuration error) and respawns on 1: a full disk or a
+    file being replaced must not take every node down."""
+    import runtime.runner as rr
+
+    def full(*a, **k):
+        raise OSError(28, "No space left on device", "/data/rec.mcap")
+    monkeypatch.setattr(rr, "run", full)
+    assert rr.main(["recorder"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == "recorder: /data/rec.mcap: No space left on device"

@@ -316,3 +316,29 @@ def test_recover_skips_a_damaged_chunk_and_keeps_the_chunks_after_it(tmp_path):
     assert r["bad_chunks"] == 1
     assert r["messages"] == sum(per_chunk[:k]) + whole_after
     assert whole_after > 0 and bag_info(tmp_path / "back.mcap")["messages"] == r["messages"]
+
+
+def test_recover_keeps_a_channel_whose_definition_sat_in_the_damaged_chunk(tmp_path):
+    """Review (eighteenth session): the writer defines a channel once, in the chunk open when its first message
+    came; with that chunk damaged, every later message of the channel was dropped, though a finished file
+    repeats the channel in its summary. Recovery reads the schemas and channels of the whole file first."""
+    from mcap.reader import make_reader
+    p = tmp_path / "late.mcap"
+    with BagWriter(p, chunk_size=1 << 16) as w:
+        for seq in range(200):
+            for v in ("Car1",) if seq < 100 else ("Car1", "Car2"):   # Car2's channel first comes in a later chunk
+                w.write_message(f"/{v}/lidar", examples.lidar_scan(v, seq=seq, n_points=400, stamp_ns=seq * 10**8))
+    with open(p, "rb") as f:
+        summary = make_reader(f).get_summary()
+    car2 = next(cid for cid, ch in summary.channels.items() if ch.topic == "/Car2/lidar")
+    chunks = summary.chunk_indexes
+    k = next(i for i, c in enumerate(chunks) if car2 in c.message_index_offsets)
+    data = bytearray(p.read_bytes())
+    c = chunks[k]
+    data[c.chunk_start_offset + c.chunk_length - 200] ^= 0x5A
+    (tmp_path / "flipped.mcap").write_bytes(bytes(data))
+    from runtime.bag import recover_bag
+    r = recover_bag(tmp_path / "flipped.mcap", tmp_path / "back.mcap")
+    back = bag_info(tmp_path / "back.mcap")
+    assert r["bad_chunks"] == 1 and back["topics"]["/Car2/lidar"]["count"] > 50
+    assert back["messages"] > bag_info(p)["messages"] - 40   # only the damaged chunk's messages are gone

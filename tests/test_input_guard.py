@@ -290,7 +290,8 @@ def test_one_source_stepping_its_stamps_ahead_cannot_walk_the_present_away_from_
     one before (every one within max_ahead_s of the newest stamp), moved the channel node's present 9 s a second;
     the real maps of every other link were then rejected as behind it, and all links stopped for as long as
     the attack went on. The present is the lower median of the live sources' stamps now: one source cannot
-    move it, so the others go on and the walking source is rejected."""
+    move it, so every other link goes on, the walk is rejected after its first step, and the walked link's
+    own maps are taken again once they pass that one step (0.9 s)."""
     clock = FakeClock()
     g = StampGuard(clock=clock)
     links = ["Car1-Car2", "Car2-Car1", "Car1-Car3", "Car3-Car1"]
@@ -299,21 +300,17 @@ def test_one_source_stepping_its_stamps_ahead_cannot_walk_the_present_away_from_
         for ln in links:
             assert g.check(ln, 100 * S + i * S // 10).action == OK
     hostile = 100 * S + 9 * S // 10
-    verdicts = []
+    verdicts, own = [], []
     for i in range(10, 90):    # 8 s of attack at 10 Hz, beside the live links
         clock.t += 0.1
         hostile += 9 * S // 10
         verdicts.append(g.check("Car1-Car2", hostile).action)
+        own.append(g.check("Car1-Car2", 100 * S + i * S // 10 + 1).action)   # the link's real map
         for ln in links[1:]:
             assert g.check(ln, 100 * S + i * S // 10).action == OK, (i, ln)
     assert verdicts[0] == OK and set(verdicts[1:]) == {REJECT}   # the first step is within max_ahead
+    assert set(own[10:]) == {OK}     # the walked link's own maps: back within one step of 0.9 s
     assert g.time_jumps == 0
-    # the walked link's own real maps: behind its own (hostile) last stamp, so held as a jump candidate at
-    # first; the other links stay live, so its timeline comes back only by a confirmed jump (its own restart)
-    for i in range(90, 95):
-        clock.t += 0.1
-        for ln in links[1:]:
-            assert g.check(ln, 100 * S + i * S // 10).action == OK
 
 
 def test_a_lone_source_still_moves_the_present_and_a_stopped_majority_does_not_hold_it_back():
@@ -330,3 +327,17 @@ def test_a_lone_source_still_moves_the_present_and_a_stopped_majority_does_not_h
         assert g.check("A", i * S // 10).action == OK, i
     clock.t += 0.1
     assert g.check("B", 40 * S // 10).action == OK   # B comes back on the live timeline
+
+
+@pytest.mark.parametrize("rate, max_ahead_s", [(1, 1.0), (2, 1.0), (5, 1.0), (1, 0.3)])
+def test_a_stopped_source_never_holds_back_the_one_that_goes_on(rate, max_ahead_s):
+    """Review of the median (eighteenth session): with two sources and one stopping, stamps that run faster
+    than the clock (a replay at 2x, 5x) or a max_ahead_s under resync_s must not get the live source's
+    stamps rejected or a time jump made up, as a median that the stopped source pinned did."""
+    clock = FakeClock()
+    g = StampGuard(max_ahead_s=max_ahead_s, max_behind_s=max_ahead_s, clock=clock)
+    for i in range(100):
+        clock.t += 0.1 / rate
+        for v in (("Car1", "Car2") if i < 50 else ("Car1",)):
+            assert g.check(v, i * S // 10).action == OK, (i, v)
+    assert g.rejected == 0 and g.time_jumps == 0

@@ -107,6 +107,10 @@ class ChannelParams:
             if f.type in ("float", float):
                 setattr(self, f.name, number(f.name, v))
             elif f.type in ("int", int):
+                if isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_, numbers.Integral)) \
+                        and math.isfinite(v) and float(v).is_integer():
+                    v = int(v)   # JSON's 2.0
+                    setattr(self, f.name, v)
                 if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
                     raise ChannelParamsError(f"channel parameter {f.name} = {reprlib.repr(v)} should be an integer")
             elif f.type in ("bool", bool):
@@ -116,6 +120,8 @@ class ChannelParams:
                 if not isinstance(v, str):
                     raise ChannelParamsError(f"channel parameter {f.name} = {reprlib.repr(v)} should be a string")
             elif f.type in ("list", list, "tuple", tuple):
+                if isinstance(v, np.ndarray):
+                    v = v.tolist() if f.type in ("list", list) else tuple(v.tolist())
                 if not isinstance(v, (list, tuple)):
                     raise ChannelParamsError(f"channel parameter {f.name} = {reprlib.repr(v)} should be a list")
                 rows = [list(r) if isinstance(r, (list, tuple)) else r for r in v]
