@@ -33,12 +33,16 @@ def main(params, remaps, name, should_stop):
     scenario = load_scenario(get(params, "scenario", None, str, name))
     links = [l[0] for l in select_links(scenario, get(params, "links", "all", (str, list), name))]
     vehicles = sorted({v for l in links for v in l.split("-", 1)})
-    host, port = get(params, "host", "127.0.0.1", str, name), get(params, "port", 8765, int, name)
+    host, port = get(params, "host", "127.0.0.1", str, name), get(params, "port", 8765, int, name, lo=0, hi=65535)
     use_scat = get(params, "scatterers", True, bool, name)
     ctx = foxglove.Context()
     view = ViewPublisher(ctx, links, get(params, "max_points", 30000, int, name))
     view.advertise(vehicles)  # every channel exists before a client can connect (see ViewPublisher.advertise)
-    server = foxglove.start_server(name="somv2v", host=host, port=port, context=ctx)
+    try:
+        server = foxglove.start_server(name="somv2v", host=host, port=port, context=ctx)
+    except RuntimeError as exc:   # FoxgloveError: the port is taken, the host is not this machine's
+        from somv2v.errors import SomError
+        raise SomError(f"{name}: cannot serve on {host}:{port}: {str(exc).splitlines()[0]}") from None
     node = Node(name, remaps)
     for v in vehicles:
         node.subscribe(f"/{v}/lidar", "LidarScan", latest=True)

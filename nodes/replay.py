@@ -189,12 +189,12 @@ def main(params, remaps, name, should_stop):
     if not bag:
         raise SomError(f"{name}: parameter 'bag' (an MCAP file) is required, e.g. bag:=bags/crossroad.mcap")
     rate = get(params, "rate", 1.0, float, name)
-    if rate < 0:
-        raise SomError(f"{name}: rate {rate} must be >= 0")
+    if not 0 <= rate < float("inf"):   # inf published everything at once, before anyone subscribed
+        raise SomError(f"{name}: rate {rate} must be >= 0 and finite (0: as fast as possible)")
     loop = get(params, "loop", False, bool, name)
     start = get(params, "start", 0.0, float, name)
-    if start < 0:
-        raise SomError(f"{name}: start {start} must be >= 0")
+    if not 0 <= start < 9.2e9:      # inf: an OverflowError in the stamp arithmetic
+        raise SomError(f"{name}: start {start} must be >= 0 and finite")
     duration = get(params, "duration", 0.0, float, name)
     if not duration >= 0:   # NaN too
         raise SomError(f"{name}: duration {duration} must be >= 0 (0: to the end of the bag)")

@@ -196,6 +196,25 @@ def bag_topics(path, topics=None) -> dict:
     return out
 
 
+def check_output_file(out) -> Path:
+    """``out`` as a Path, refused (BagError) when something other than a regular file is there: a command that
+    writes beside and renames over would replace a device node, a FIFO or a socket (as root, `-o /dev/null`
+    broke /dev/null for the machine: review, eighteenth session)."""
+    out = Path(out)
+    if out.exists() and not out.is_file():
+        raise BagError(f"{out}: exists and is not a regular file (a directory or a device): give a file path")
+    return out
+
+
+def finish_output(tmp, out) -> None:
+    """Move a finished temporary file over ``out`` with the permissions a new file gets (mkstemp's are 0600)."""
+    import os
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)
+    os.replace(tmp, out)
+
+
 def recover_bag(src, dst, compression: str = "zstd") -> dict:
     """Copy every complete message of a damaged bag (a killed recording: no summary, a cut-off chunk; flipped
     bits) into a finished one. Reads the records in order: a chunk whose CRC or compression is broken is

@@ -31,7 +31,9 @@ def _messages(bag, topics=None):
 def export_foxglove(bag, output, max_points: int = 0) -> dict:
     foxglove = need("foxglove", "bag export --foxglove")
     from somv2v.view.publisher import ViewPublisher
-    out = Path(output)
+
+    from .bag import check_output_file, finish_output
+    out = check_output_file(output)
     out.parent.mkdir(parents=True, exist_ok=True)
     rows = list(_messages(bag))
     if not rows:
@@ -61,7 +63,7 @@ def export_foxglove(bag, output, max_points: int = 0) -> dict:
         counts = dict(view.counts)
         view.close()
         writer.close()
-        os.replace(tmp, out)
+        finish_output(tmp, out)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

@@ -136,8 +136,9 @@ def import_log(sources: list[str], output, opt: ImportOptions | None = None) -> 
     from somv2v.io.scans import parse_origin, records
     from somv2v.io.timeline import align
 
-    from .bag import BagWriter
+    from .bag import BagWriter, check_output_file, finish_output
     opt = opt or ImportOptions()
+    check_output_file(output)
     t0 = time.perf_counter()
     origin = parse_origin(opt.origin)
     per_vehicle = read_sources(sources, opt)
@@ -155,7 +156,7 @@ def import_log(sources: list[str], output, opt: ImportOptions | None = None) -> 
                                    r.velocity, r.points)
                 w.write_message(f"/{r.vehicle}/lidar", m)
                 n += 1
-        os.replace(tmp, out)
+        finish_output(tmp, out)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

@@ -14,6 +14,8 @@ import collections
 import os
 import time
 
+import msgs
+
 from .transport import Node
 
 
@@ -30,7 +32,13 @@ class Subscriber:
     def __init__(self, topics, msg_type: str | None = None, latest: bool = False, name: str | None = None,
                  master_uri: str | None = None, prefix: bool = False):
         """prefix=True: each entry of topics is a prefix ("/links/", "" = everything), as in ZeroMQ."""
+        # a str is iterable: "/Car1/lidar" subscribed to eleven one-character topics (review, eighteenth session)
+        if isinstance(topics, (str, bytes)) or not all(isinstance(t, str) for t in topics):
+            raise TypeError(f"topics should be a list of topic names, got {topics!r}")
+        if msg_type is not None and msg_type not in msgs.types.MESSAGE_TYPES:
+            raise ValueError(f"msg_type {msg_type!r}: one of {', '.join(msgs.types.MESSAGE_TYPES)} (or None: any)")
         self.node = Node(name or f"_client_{os.getpid()}", master_uri=master_uri)
+        self._closed = False
         self.topics = [self.node.subscribe(t, msg_type, latest=latest, prefix=prefix) for t in topics]
         self._queue: collections.deque = collections.deque()
 
@@ -45,10 +53,14 @@ class Subscriber:
         return self.connected()
 
     def _fill(self, timeout_s):
+        if self._closed:
+            raise RuntimeError("this Subscriber is closed")
         self._queue.extend(self.node.poll(timeout_s))
 
     def recv(self, timeout_s: float | None = None):
         """(topic, msg, recv_time_ns), or None after timeout_s (None = wait forever)."""
+        if timeout_s is not None and not timeout_s == timeout_s:
+            raise ValueError("timeout_s is NaN: give seconds, or None to wait for ever")
         end = None if timeout_s is None else time.monotonic() + timeout_s
         while not self._queue:
             left = 0.1 if end is None else end - time.monotonic()
@@ -67,7 +79,9 @@ class Subscriber:
                 for t, s in self.node.subs.items()}
 
     def close(self):
-        self.node.close()
+        if not self._closed:
+            self._closed = True
+            self.node.close()
 
     def __enter__(self):
         return self

@@ -13,11 +13,13 @@ class ConfigError(SomError):
     pass
 
 
-def master_uri() -> str:
-    """SOMV2V_MASTER_URI: the one well-known endpoint every node and tool talks to."""
-    uri = os.environ.get("SOMV2V_MASTER_URI", DEFAULT_MASTER_URI)
-    if not uri.startswith(("tcp://", "ipc://")):
-        raise ConfigError(f"SOMV2V_MASTER_URI={uri!r}: expected tcp://HOST:PORT or ipc://PATH")
+def master_uri(uri: str | None = None) -> str:
+    """SOMV2V_MASTER_URI (or ``uri``, given in code): the one well-known endpoint every node and tool talks to."""
+    given = uri is not None
+    uri = uri if given else os.environ.get("SOMV2V_MASTER_URI", DEFAULT_MASTER_URI)
+    if not isinstance(uri, str) or not uri.startswith(("tcp://", "ipc://")):
+        what = "master_uri" if given else "SOMV2V_MASTER_URI"
+        raise ConfigError(f"{what}={uri!r}: expected tcp://HOST:PORT or ipc://PATH")
     return uri
 
 

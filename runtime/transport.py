@@ -126,7 +126,7 @@ class Node:
         self.name = name
         self.remaps = dict(remaps or {})
         self.id = f"{name}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
-        self.master_uri = master_uri or config.master_uri()
+        self.master_uri = config.master_uri(master_uri)   # a given URI is checked as the environment's is
         self.max_bytes = config.max_message_bytes()
         self.ctx = zmq.Context()
         self.keys = curve.load()  # None: no CURVE (the loopback default)

@@ -183,3 +183,40 @@ def test_a_node_stopped_by_an_os_error_exits_1_so_the_launcher_respawns_it(capsy
     assert rr.main(["recorder"]) == 1
     err = capsys.readouterr().err.strip()
     assert err == "recorder: /data/rec.mcap: No space left on device"
+
+
+def test_client_misuse_raises_a_clear_error_not_a_zmq_one():
+    """Review (second probe, eighteenth session): a str of topics subscribed to its characters, an unknown
+    type was accepted and every message counted malformed, a bad master URI, a NaN timeout and use after
+    close ended deep in zmq."""
+    from runtime.client import Subscriber
+    from runtime.config import ConfigError
+    with pytest.raises(TypeError, match="list of topic names"):
+        Subscriber("/Car1/lidar")
+    with pytest.raises(ValueError, match="msg_type 'NoSuchType'"):
+        Subscriber(["/Car1/lidar"], msg_type="NoSuchType")
+    for uri in ("garbage", "http://127.0.0.1:11511"):
+        with pytest.raises(ConfigError, match="expected tcp://HOST:PORT"):
+            Subscriber(["/Car1/lidar"], master_uri=uri)
+    sub = Subscriber(["/Car1/lidar"], "LidarScan", master_uri="tcp://127.0.0.1:1")   # nobody there
+    with pytest.raises(ValueError, match="NaN"):
+        sub.recv(float("nan"))
+    assert sub.recv(0.05) is None
+    sub.close()
+    sub.close()   # twice is fine
+    with pytest.raises(RuntimeError, match="closed"):
+        sub.recv(0.05)
+
+
+def test_replay_channel_fit_and_foxglove_refuse_values_that_crashed_or_misled(capsys, tmp_path):
+    from runtime.bag import BagWriter
+    bag = tmp_path / "b.mcap"
+    with BagWriter(bag) as w:
+        w.write_message("/Car1/lidar", examples.lidar_scan("Car1", seq=1, n_points=10))
+    one_line_error(capsys, ["bag", "play", str(bag), "--start", "inf"], "start")
+    one_line_error(capsys, ["bag", "play", str(bag), "-r", "inf"], "rate")
+    out = tmp_path / "params.json"
+    one_line_error(capsys, ["channel", "fit", "--data", str(tmp_path), "--max-snapshots", "0", "--out", str(out)],
+                   "--max-snapshots")
+    assert not out.exists()
+    one_line_error(capsys, ["run", "foxglove", "port:=99999"], "port")

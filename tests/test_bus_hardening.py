@@ -185,9 +185,9 @@ def test_slow_subscriber_drops_equal_the_seq_gaps(bus):
     """The review: a subscriber reading 2 ms per message got 2,000 of 6,000 and `dropped` stayed 0."""
     got = []
 
-    def slow(t, m, r):
+    def slow(t, m, r):   # 5 ms a message: slower than the flood even on a loaded machine (2 ms kept up there once)
         got.append(m.header.seq)
-        time.sleep(0.002)
+        time.sleep(0.005)
 
     with transport.Node("pub") as pn, transport.Node("sub") as sub:
         pub = pn.advertise("/links/A-B/density", "ScattererMap")

@@ -393,3 +393,62 @@ def test_txt_folder_with_yaw_pose_table_round_trip(tmp_path, native):
         assert m.header.stamp_ns == s.stamp_ns and np.array_equal(m.points, s.points)   # %.9g keeps float32
         np.testing.assert_allclose(m.pose, s.pose, atol=1e-12)
         np.testing.assert_allclose(m.velocity, s.velocity, atol=1e-6)   # differentiated: the cars move evenly
+
+
+def test_hostile_logs_stop_with_one_line_instead_of_hanging_or_parking_the_car(tmp_path, native):
+    """Review (a second hostile-input probe, eighteenth session): each case hung the import, wrote a wrong
+    bag with rc 0, replaced a device node or raised a traceback."""
+    import os
+    import re
+    folder = fx.write_pcd_folder(tmp_path / "pcd", native["Car1"])
+    poses = (folder / "poses.csv").read_text().splitlines()
+    zero = tmp_path / "zero"   # one sweep's stamp unset (0) among epoch stamps: the 10 Hz clock stepped 1.7e9 s
+    zero.mkdir()
+    for f in folder.iterdir():
+        (zero / f.name).write_bytes(f.read_bytes())
+    head, first, rest = poses[0], poses[1], poses[2:]
+    cols = head.split(",")
+    ti = cols.index("t") if "t" in cols else cols.index("stamp_ns")
+    shift = lambda row, k: ",".join(str(float(c) + k) if j == ti else c for j, c in enumerate(row.split(",")))  # noqa: E731
+    (zero / "poses.csv").write_text("\n".join([head, ",".join("0" if j == ti else c for j, c in enumerate(first.split(",")))]
+                                              + [shift(r, 1.7e9 if cols[ti] == "t" else 1.7e18) for r in rest]) + "\n")
+    nan = tmp_path / "nan"
+    nan.mkdir()
+    for f in folder.iterdir():
+        (nan / f.name).write_bytes(f.read_bytes())
+    (nan / "poses.csv").write_text("\n".join([head] + [",".join("nan" if j == ti and i == 1 else c
+                                                               for j, c in enumerate(r.split(",")))
+                                                      for i, r in enumerate(poses[1:])]) + "\n")
+    raw = fx.write_kitti_raw(tmp_path / "raw", native["Car1"])
+    ts = raw / "oxts" / "timestamps.txt"
+    ts.write_text("\n".join(ts.read_text().splitlines()[:2]) + "\n")   # fewer stamps than OXTS files
+    odo, _ = fx.write_kitti_odometry(tmp_path / "odo", native["Car1"])
+    calib = odo / "calib.txt"
+    calib.write_text(re.sub(r"(?m)^Tr:.*$", "Tr: " + " ".join(["0"] * 12), calib.read_text()))
+    out = tmp_path / "out.mcap"
+    cases = [
+        ([f"{zero}=Car1", "-o", out], "an unset or wrong stamp"),
+        ([f"{nan}=Car1", "-o", out], "is not a time"),
+        ([f"{folder}=Car1", "-o", out, "--rate", "inf"], "rate inf Hz"),
+        ([f"{folder}=Car1", "-o", out, "--rate", "1e12"], "rate"),
+        ([f"{folder}=Car1", "-o", out, "--max-skew-ms", "inf"], "max skew"),
+        ([f"{raw}=Car1", "-o", out], "2 stamps for"),
+        ([f"{odo}=Car1", "-o", out], "singular"),
+    ]
+    if hasattr(os, "mkfifo"):
+        fifo = tmp_path / "fifo.mcap"
+        os.mkfifo(fifo)
+        cases.append(([f"{folder}=Car1", "-o", fifo], "not a regular file"))
+    for args, want in cases:
+        r = subprocess.run([sys.executable, "-m", "runtime.cli", "bag", "import", *map(str, args)],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, (args, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1 and want in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+    if hasattr(os, "mkfifo"):
+        import stat
+        assert stat.S_ISFIFO(os.stat(tmp_path / "fifo.mcap").st_mode)    # not replaced by a file
+    good = tmp_path / "good.mcap"
+    import_log([f"{folder}=Car1"], good)
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (os.stat(good).st_mode & 0o777) == (0o666 & ~mask)   # a new file's mode, not mkstemp's 0600

@@ -65,6 +65,9 @@ def _vtds(root: Path, wanted):
 
 
 def cmd_fit(args) -> int:
+    if args.max_snapshots < 1:   # 0 wrote the defaults marked fitted over the shipped file; < 0 a traceback
+        from somv2v.errors import SomError
+        raise SomError(f"--max-snapshots {args.max_snapshots}: must be >= 1")
     from somv2v.channel import map_kernels
     map_kernels.warm_up()   # compiled map tests (equal to numpy, faster); numpy without numba
     import numpy as np

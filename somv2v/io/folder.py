@@ -61,7 +61,10 @@ def read_cloud(path) -> np.ndarray:
 
 def read_pose_table(path) -> dict[str, np.ndarray | list]:
     p = Path(path)
-    text = p.read_text().splitlines()
+    try:
+        text = p.read_text().splitlines()
+    except UnicodeDecodeError:
+        raise LogFormatError(f"{p}: not a text file") from None
     if not text:
         raise LogFormatError(f"{p}: empty pose file")
     delim = "," if "," in text[0] else None
@@ -111,10 +114,16 @@ def read_folder(folder, poses=None, frame: str = "rep103", rate_in_hz: float | N
         if n < len(files):
             raise LogFormatError(f"{pf}: {n} poses for {len(files)} point-cloud files (a missing pose)")
         rows = list(range(len(files)))
-    if "stamp_ns" in cols:
-        stamps = cols["stamp_ns"].astype(np.int64)
-    elif "t" in cols:
-        stamps = np.round(cols["t"] * 1e9).astype(np.int64)
+    if "stamp_ns" in cols or "t" in cols:
+        key = "stamp_ns" if "stamp_ns" in cols else "t"
+        secs = np.asarray(cols[key], float) / (1e9 if key == "stamp_ns" else 1.0)
+        # NaN, inf or 1e300 cast to int64 became INT64_MIN and, with the stamps' span, hung the import (review,
+        # eighteenth session): a time must be finite and within the int64 nanoseconds of the bag's stamps
+        bad = np.flatnonzero(~(np.isfinite(secs) & (secs >= 0) & (secs < 9.2e9)))
+        if bad.size:
+            raise LogFormatError(f"{pf}: row {int(bad[0]) + 1}: {key} = {cols[key][bad[0]]} is not a time "
+                                 f"(finite, 0 to 9.2e9 s)")
+        stamps = (cols[key].astype(np.int64) if key == "stamp_ns" else np.round(cols["t"] * 1e9).astype(np.int64))
     else:
         rate = rate_in_hz or (20.0 if frame == "ned" else 10.0)
         stamps = np.round(np.arange(n) * 1e9 / rate).astype(np.int64)

@@ -36,7 +36,7 @@ def _timestamps(path) -> np.ndarray:
     if not Path(path).is_file():
         raise LogFormatError(f"{path}: missing (KITTI raw timestamps)")
     out = []
-    for i, line in enumerate(Path(path).read_text().splitlines()):
+    for i, line in enumerate(_text(path).splitlines()):
         if not line.strip():
             continue
         try:
@@ -49,10 +49,47 @@ def _timestamps(path) -> np.ndarray:
     return np.array(out, np.int64)
 
 
+def _text(path) -> str:
+    """A KITTI text file's contents, or LogFormatError naming it when it is not text."""
+    try:
+        return Path(path).read_text()
+    except UnicodeDecodeError:
+        raise LogFormatError(f"{path}: not a text file") from None
+
+
+def _numbers(path) -> np.ndarray:
+    """The whitespace-separated numbers of a text file, or LogFormatError naming it (not numpy's ValueError)."""
+    try:
+        return np.array(_text(path).split(), float)
+    except ValueError as exc:   # UnicodeDecodeError too
+        raise LogFormatError(f"{path}: not a list of numbers ({str(exc).splitlines()[0][:120]})") from None
+
+
+def _table(path, ndmin: int) -> np.ndarray:
+    """np.loadtxt of a numeric KITTI file, or LogFormatError naming it (ragged rows, words, an empty file)."""
+    import warnings
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")   # numpy's "empty input file" warning: the error below says it
+            a = np.loadtxt(path, ndmin=ndmin)
+    except ValueError as exc:
+        raise LogFormatError(f"{path}: not a table of numbers ({str(exc).splitlines()[0][:120]})") from None
+    if a.size == 0:
+        raise LogFormatError(f"{path}: empty")
+    return a
+
+
+def _inverse(T: np.ndarray, path) -> np.ndarray:
+    """The inverse of a calibration transform, or LogFormatError naming its file (a zero rotation)."""
+    if not np.isfinite(T).all() or abs(np.linalg.det(T[:3, :3])) < 1e-6:
+        raise LogFormatError(f"{path}: the calibration's rotation is not finite or singular")
+    return np.linalg.inv(T)
+
+
 def _calib_file(path):
     """key: values dict of a KITTI calib file."""
     out = {}
-    for line in Path(path).read_text().splitlines():
+    for line in _text(path).splitlines():
         key, sep, rest = line.partition(":")
         if sep:
             try:
@@ -95,16 +132,19 @@ def read_raw(seq_dir) -> list[SensorFrame]:
     oxts_files = sorted((odir / "data").glob("*.txt"))
     rows = []
     for f in oxts_files:
-        v = np.array(f.read_text().split(), float)
+        v = _numbers(f)
         if v.size < 11:
             raise LogFormatError(f"{f}: {v.size} values, KITTI OXTS has 30")
         rows.append(v)
     if not rows:
         raise LogFormatError(f"{odir / 'data'}: no OXTS files (a missing pose)")
-    o_stamps = _timestamps(odir / "timestamps.txt")[:len(rows)]
+    o_stamps = _timestamps(odir / "timestamps.txt")
+    if len(o_stamps) < len(rows):   # the pose track would have used the first stamps only: a parked car
+        raise LogFormatError(f"{odir / 'timestamps.txt'}: {len(o_stamps)} stamps for {len(rows)} OXTS files")
+    o_stamps = o_stamps[:len(rows)]
     imu, vel = oxts_poses(np.array(rows))
     calib = next((p for p in (d / "calib_imu_to_velo.txt", d.parent / "calib_imu_to_velo.txt") if p.is_file()), None)
-    velo_in_imu = np.linalg.inv(_rt(_calib_file(calib), calib)) if calib else np.eye(4)
+    velo_in_imu = _inverse(_rt(_calib_file(calib), calib), calib) if calib else np.eye(4)
     from .timeline import PoseTrack
     track = PoseTrack(o_stamps, imu, vel, name=f"{odir}")
     loader = FileLoader(read_bin)
@@ -128,14 +168,19 @@ def read_odometry(seq_dir, poses_file=None) -> list[SensorFrame]:
     if "Tr" not in c or c["Tr"].size != 12:
         raise LogFormatError(f"{d / 'calib.txt'}: no Tr (12 values: velodyne -> cam0)")
     Tr = np.vstack([c["Tr"].reshape(3, 4), [0, 0, 0, 1]])
-    P = np.loadtxt(pf, ndmin=2)
+    P = _table(pf, 2)
     if P.shape[1] != 12:
         raise LogFormatError(f"{pf}: {P.shape[1]} values per line, KITTI poses have 12 (3x4)")
-    times = np.loadtxt(d / "times.txt", ndmin=1)
+    times = _table(d / "times.txt", 1)
     bins = sorted((d / "velodyne").glob("*.bin"))
     if len(P) < len(bins) or len(times) < len(bins):
         raise LogFormatError(f"{d}: {len(bins)} scans but {len(P)} poses and {len(times)} times")
-    Tr_inv = np.linalg.inv(Tr)
+    bad = np.flatnonzero(~(np.isfinite(times) & (times >= 0) & (times < 9.2e9)))
+    if bad.size:
+        raise LogFormatError(f"{d / 'times.txt'}:{int(bad[0]) + 1}: {times[bad[0]]} is not a time (finite, 0 to 9.2e9 s)")
+    if not np.isfinite(P).all():
+        raise LogFormatError(f"{pf}: a pose is not finite")
+    Tr_inv = _inverse(Tr, d / "calib.txt")
     loader = FileLoader(read_bin)
     out = []
     for i, b in enumerate(bins):

@@ -267,12 +267,23 @@ def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount):
             st, po, ve = odom_rows[v]
             if not st:
                 raise LogFormatError(f"{path}: no Odometry messages for {v}")
+            n_same = len(st) - len(set(st))
+            if len(st) > 1 and n_same * 2 >= len(st):   # as the clouds' check: unset header stamps
+                raise LogFormatError(f"{path}: {n_same + 1} of {len(st)} Odometry messages of {v} share a stamp "
+                                     f"(header stamps unset?)")
             # the twist is of child_frame_id (the body); the mount's lever arm is ignored (its yaw-rate term)
             attach_poses(fr, PoseTrack(np.array(st), np.array(po), np.array(ve), name=f"odometry of {v}"), mount)
         else:
             if not tf.edges:
                 raise LogFormatError(f"{path}: no pose for {v}: no /tf in the bag and no --odom topic for it")
             world = world_frame or tf.root(cloud_frame[v])
+            if world_frame is None and world == cloud_frame[v]:
+                # the cloud's frame has no parent on /tf (on no edge, or only in a loop): every scan would get the
+                # identity pose (the world = the sensor) and a velocity of 0, silently (review, eighteenth session)
+                frames_seen = sorted({f for e in tf.edges.items() for f in (e[0], e[1]["parent"])})
+                raise LogFormatError(f"{path}: no pose for {v}: its clouds' frame {cloud_frame[v]!r} has no parent "
+                                     f"on /tf (frames: {', '.join(frames_seen[:8])}{' ...' if len(frames_seen) > 8 else ''})"
+                                     f"; give --odom, --world-frame, or a bag whose /tf reaches it")
             M = np.eye(4) if mount is None else mount
             for f in fr:
                 f.pose = tf.lookup(world, cloud_frame[v], f.stamp_ns) @ M

@@ -9,6 +9,8 @@ pairs them); each keeps the pose measured at its own time of capture.
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -128,12 +130,16 @@ class Aligned:
     dropped: int                           # ticks left out (some vehicle beyond the skew)
 
 
+MIN_RATE_HZ, MAX_RATE_HZ = 1e-3, 1e4   # the output clock: a period between 0.1 ms and 1000 s
+MAX_TICKS = 10_000_000                  # 11.6 days of a 10 Hz clock
+
+
 def align(per_vehicle: dict[str, list[SensorFrame]], rate_hz: float = 10.0, max_skew_s: float = 0.02,
           start_ns: int | None = None) -> Aligned:
-    if rate_hz <= 0:
-        raise LogFormatError(f"rate {rate_hz} Hz: must be > 0")
-    if max_skew_s < 0:
-        raise LogFormatError(f"max skew {max_skew_s} s: must be >= 0")
+    if not (math.isfinite(rate_hz) and MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ):
+        raise LogFormatError(f"rate {rate_hz} Hz: must be between {MIN_RATE_HZ:g} and {MAX_RATE_HZ:g}")
+    if not (math.isfinite(max_skew_s) and max_skew_s >= 0):
+        raise LogFormatError(f"max skew {max_skew_s} s: must be a finite number >= 0")
     stamps = {}
     for v, fr in per_vehicle.items():
         if not fr:
@@ -147,6 +153,15 @@ def align(per_vehicle: dict[str, list[SensorFrame]], rate_hz: float = 10.0, max_
     period = int(round(1e9 / rate_hz))
     t0 = max(int(s[0]) for s in stamps.values()) if start_ns is None else int(start_ns)
     t_end = min(int(s[-1]) for s in stamps.values())
+    # one unset (0) or broken stamp among epoch times made the clock below step through 1.7e9 s at 10 Hz
+    # (review, eighteenth session: the import hung): a span of more ticks than a day of logs is refused
+    if (t_end - t0) / period > MAX_TICKS:
+        v, gap, i = max(((v, int(np.diff(s).max()) if len(s) > 1 else 0, int(np.diff(s).argmax()) if len(s) > 1 else 0)
+                         for v, s in stamps.items()), key=lambda x: x[1])
+        raise LogFormatError(f"the sweeps' stamps span {(t_end - t0) / 1e9:.4g} s, over {MAX_TICKS} ticks at "
+                             f"{rate_hz:g} Hz; vehicle {v}'s sweeps {i} and {i + 1} are {gap / 1e9:.4g} s apart "
+                             f"(at {stamps[v][i] / 1e9:.6g} and {stamps[v][i + 1] / 1e9:.6g} s): an unset or wrong "
+                             f"stamp? ({per_vehicle[v][0].source or 'its input'})")
     skew_ns = max_skew_s * 1e9
     out = Aligned([], {v: [] for v in per_vehicle}, 0)
     # a frame a little earlier than t0 may still be within the skew of the first tick
