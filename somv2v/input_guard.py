@@ -12,15 +12,7 @@ from source s:
   of the wall clock) is *rejected*, never adopted: one scan from another clock must not
   become "now" for the whole pipeline.
 - t before the source's own last stamp, or more than ``max_behind_s`` behind the present, is
-  a backward jump candidate.
-
-Why a median of live sources (review, eighteenth session): the present was the newest stamp of any
-source, and one link whose maps each ran 0.9 s ahead of the last (always within ``max_ahead_s``)
-walked it away from every other link, whose maps were then all rejected as behind it. No one source
-moves the median while the others keep arriving, so such a walk is rejected after its first step and
-the others go on. Liveness is judged on each source's own pace, not a fixed second: a source that
-stops leaves the median within a few of its intervals, so a stream that goes on alone at a replay
-rate of 5x (its stamps 0.5 s a tenth of a second) is not held back by it. One such stamp alone is rejected (a stale message); a second
+  a backward jump candidate. One such stamp alone is rejected (a stale message); a second
   one that agrees with it (within ``max_ahead_s``) confirms a *time jump* (a restarted
   source, a looped or new bag) if the old timeline has also gone quiet for ``jump_quiet_s``
   (a few frame periods): a live stream is never thrown away for stale stamps sent beside
@@ -29,6 +21,14 @@ rate of 5x (its stamps 0.5 s a tenth of a second) is not held back by it. One su
 - If no stamp was plausible for ``resync_s`` seconds while implausible ones keep arriving,
   the old timeline is gone (its source stopped): the guard adopts the new one (a jump too).
   While the real stream is alive a hostile stamp is therefore never adopted.
+
+Why a median of live sources (review, eighteenth session): the present was the newest stamp of any
+source, and one link whose maps each ran 0.9 s ahead of the last (always within ``max_ahead_s``)
+walked it away from every other link, whose maps were then all rejected as behind it. No one source
+moves the median while the others keep arriving, so such a walk is rejected after its first step and
+the others go on. Liveness is judged on each source's own pace, not a fixed second: a source that
+stops leaves the median within a few of its intervals, so a stream that goes on alone at a replay
+rate of 5x (its stamps 0.5 s a tenth of a second) is not held back by it.
 
 Content (``check_scan``, ``check_density_map``, ``check_channel_state``): non-finite or
 out-of-range numbers, degenerate clouds and mislabelled sources are reasons to reject;
