@@ -144,9 +144,8 @@ class MapGate:
             if topic != f"/links/{m.link}/density" or m.link != f"{m.tx}-{m.rx}":
                 self._reject(topic, f"map of link {m.link!r} ({m.tx} -> {m.rx}) on {topic}")
                 continue
-            bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity)
-            if not bad and m.n_valid < 0:
-                bad = f"n_valid {m.n_valid} is negative"
+            bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity,
+                                    m.n_valid)
             if bad:
                 self._reject(topic, bad)
                 continue

@@ -17,6 +17,7 @@ import time
 from runtime.introspect import latency_ms
 from runtime.params import apply_nice, check_known, get
 from runtime.transport import Node
+from somv2v.input_guard import check_channel_state
 
 KNOWN = {"links", "period_s", "scenario", "nice"}
 
@@ -36,9 +37,9 @@ def format_rows(rows: dict, period_s: float) -> str:
     return "\n".join(lines)
 
 
-def shown(link: str, m, check) -> bool:
+def shown(link: str, m) -> bool:
     """Is ChannelState ``m``, received on ``link``'s topic, one for the table: that link's, and finite?"""
-    return m.link == link and not check(m.delay_s, m.gain, m.doppler_hz, m.summary)
+    return m.link == link and not check_channel_state(m.delay_s, m.gain, m.doppler_hz, m.summary)
 
 
 def main(params, remaps, name, should_stop):
@@ -49,7 +50,6 @@ def main(params, remaps, name, should_stop):
         from somv2v.world.scenario import load_scenario
         links = [ln.name for ln in load_scenario(get(params, "scenario", None, str, name)).links]
     period = get(params, "period_s", 1.0, float, name, above=0, hi=3600)
-    from somv2v.input_guard import check_channel_state
     node = Node(name, remaps)
     node.counters.setdefault("rejected", 0)
     rows = {l: {"last": None, "lat": []} for l in links}
@@ -59,7 +59,7 @@ def main(params, remaps, name, should_stop):
         while not should_stop():
             for topic, m, recv_ns in node.poll(max(0.0, next_print - time.monotonic())):
                 link = by_topic[topic]
-                if not shown(link, m, check_channel_state):
+                if not shown(link, m):
                     node.count("rejected")
                     continue
                 r = rows[link]

@@ -194,9 +194,7 @@ class FramePipeline:
         ready = {i: threading.Event() for i in handed}
 
         def infer(idx):
-            ds = self.model.predict(np.stack([feats[j].maps for j in idx]), np.stack([feats[j].box for j in idx]))
-            for j, d in zip(idx, ds):
-                dens[j] = d
+            self._infer_rows(feats, dens, idx)
 
         def share(k):
             mine = list(range(k, len(jobs), n))
@@ -217,6 +215,11 @@ class FramePipeline:
         done = list(self.pool.map(share, range(n)))
         return feats, np.stack(dens), max(done)
 
+    def _infer_rows(self, feats, dens, idx) -> None:
+        """dens[j] for every j in idx: one batched call on their feature maps (the rows a thread made)."""
+        ds = self.model.predict(np.stack([feats[j].maps for j in idx]), np.stack([feats[j].box for j in idx]))
+        for j, d in zip(idx, ds):
+            dens[j] = d
 
     def _balanced(self, world, scans, jobs):
         """``_split``'s result with the pairs shared by cost: every thread takes the next pair from one
@@ -251,9 +254,7 @@ class FramePipeline:
                 mine.append(j)
             t = time.perf_counter()
             if mine:
-                ds = self.model.predict(np.stack([feats[j].maps for j in mine]), np.stack([feats[j].box for j in mine]))
-                for j, d in zip(mine, ds):
-                    dens[j] = d
+                self._infer_rows(feats, dens, mine)
             return t
 
         done = list(self.pool.map(share, range(n)))
@@ -442,7 +443,7 @@ def main(params, remaps, name, should_stop):
             for m in maps:
                 pair = frozenset((m.tx, m.rx)) if pipe.reuse_reverse else (m.tx, m.rx)
                 bad = None if pair in passed else check_density_map(
-                    m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity)
+                    m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity, m.n_valid)
                 if not bad:
                     passed.add(pair)
                 else:  # never publish what the channel model would turn into NaN

@@ -206,6 +206,12 @@ def check_output_file(out) -> Path:
     return out
 
 
+def refuse_same_file(out, src, command: str) -> None:
+    """BagError when ``out`` is the bag ``src`` that ``command`` reads (writing it would replace its input)."""
+    if Path(out).resolve() == Path(src).resolve():
+        raise BagError(f"{command}: the output {out} must not be the input")
+
+
 def finish_output(tmp, out) -> None:
     """Move a finished temporary file over ``out`` with the permissions a new file gets (mkstemp's are 0600)."""
     import os
@@ -230,8 +236,7 @@ def recover_bag(src, dst, compression: str = "zstd") -> dict:
     from mcap.data_stream import ReadDataStream
     from mcap.opcode import Opcode
     p = _open(src)
-    if Path(dst).resolve() == p.resolve():
-        raise BagError(f"bag recover: the output {dst} must not be the input")
+    refuse_same_file(dst, p, "bag recover")
     schemas, channels, n, stopped, bad_chunks = {}, {}, 0, "end of file", 0
     size = p.stat().st_size
     parsers = {Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read}

@@ -107,11 +107,9 @@ def ensure_bag(path, seconds, scenario=None, simulate_over=False) -> Path:
     a short bag, and an unrecovered killed recording, with a simulated one)."""
     from somv2v.errors import SomError
 
-    from .bag import bag_info
+    from .bag import bag_info, check_output_file
     from nodes.lidar_sim import simulate_to_bag
-    p = Path(path)
-    if p.exists() and not p.is_file():
-        raise SomError(f"{p}: not a file")
+    p = check_output_file(path)   # a directory or a device is never simulated over
     if p.is_file():
         try:
             have = bag_info(p)["duration_s"]

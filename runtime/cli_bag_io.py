@@ -57,14 +57,9 @@ def register_export(bsub):
 
 
 def _export(args):
-    from pathlib import Path
-
-    from somv2v.errors import SomError
-
+    from .bag import refuse_same_file
     from .bag_export import export_foxglove, export_ros2
-    out = args.foxglove or args.ros2
-    if Path(out).resolve() == Path(args.bag).resolve():   # it would replace the bag it reads (as recover refuses)
-        raise SomError(f"export: the output {out} must not be the input bag")
+    refuse_same_file(args.foxglove or args.ros2, args.bag, "export")
     if args.foxglove:
         counts = export_foxglove(args.bag, args.foxglove, args.max_points)
         print(f"wrote {args.foxglove}: " + ", ".join(f"{v} {k}" for k, v in counts.items() if v))

@@ -222,8 +222,11 @@ def check_scan(points, pose, velocity, lim: Limits = LIMITS) -> str | None:
     return None
 
 
-def check_density_map(density, box, features, tx_pose, rx_pose, tx_vel, rx_vel, lim: Limits = LIMITS) -> str | None:
+def check_density_map(density, box, features, tx_pose, rx_pose, tx_vel, rx_vel, n_valid: int = 0,
+                      lim: Limits = LIMITS) -> str | None:
     """None if a ScattererMap can drive the channel model, else why not."""
+    if n_valid < 0:
+        return f"n_valid {n_valid} is negative"
     for what, p, v in (("tx ", tx_pose, tx_vel), ("rx ", rx_pose, rx_vel)):
         bad = check_pose(p, v, lim, what)
         if bad:

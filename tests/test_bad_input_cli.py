@@ -129,16 +129,15 @@ def test_a_bad_channel_parameter_file_stops_with_one_line_naming_the_field(tmp_p
 
 def test_the_monitor_shows_only_finite_states_of_its_own_link():
     from nodes.monitor import shown
-    from somv2v.input_guard import check_channel_state
     good = examples.channel_state("Car1-Car2")
-    assert shown("Car1-Car2", good, check_channel_state)
-    assert not shown("Car2-Car1", good, check_channel_state)          # another link's state on this topic
+    assert shown("Car1-Car2", good)
+    assert not shown("Car2-Car1", good)          # another link's state on this topic
     bad = examples.channel_state("Car1-Car2")
     bad.summary["rms_delay_spread_s"] = math.nan
-    assert not shown("Car1-Car2", bad, check_channel_state)
+    assert not shown("Car1-Car2", bad)
     bad = examples.channel_state("Car1-Car2")
     bad.gain = np.full_like(bad.gain, np.nan)
-    assert not shown("Car1-Car2", bad, check_channel_state)
+    assert not shown("Car1-Car2", bad)
 
 
 def test_the_channel_node_rejects_a_map_with_a_negative_point_count():

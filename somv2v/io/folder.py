@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import LogFormatError, need
+from .errors import MAX_STAMP_S, LogFormatError, first_bad_time, need, read_text
 from .frames import frd_points_to_flu, ned_pose_to_enu, ned_vector_to_enu, pose_matrix
 from .kitti import read_bin
 from .timeline import FileLoader, SensorFrame
@@ -61,10 +61,7 @@ def read_cloud(path) -> np.ndarray:
 
 def read_pose_table(path) -> dict[str, np.ndarray | list]:
     p = Path(path)
-    try:
-        text = p.read_text().splitlines()
-    except UnicodeDecodeError:
-        raise LogFormatError(f"{p}: not a text file") from None
+    text = read_text(p).splitlines()
     if not text:
         raise LogFormatError(f"{p}: empty pose file")
     delim = "," if "," in text[0] else None
@@ -116,13 +113,10 @@ def read_folder(folder, poses=None, frame: str = "rep103", rate_in_hz: float | N
         rows = list(range(len(files)))
     if "stamp_ns" in cols or "t" in cols:
         key = "stamp_ns" if "stamp_ns" in cols else "t"
-        secs = np.asarray(cols[key], float) / (1e9 if key == "stamp_ns" else 1.0)
-        # NaN, inf or 1e300 cast to int64 became INT64_MIN and, with the stamps' span, hung the import (review,
-        # eighteenth session): a time must be finite and within the int64 nanoseconds of the bag's stamps
-        bad = np.flatnonzero(~(np.isfinite(secs) & (secs >= 0) & (secs < 9.2e9)))
-        if bad.size:
-            raise LogFormatError(f"{pf}: row {int(bad[0]) + 1}: {key} = {cols[key][bad[0]]} is not a time "
-                                 f"(finite, 0 to 9.2e9 s)")
+        bad = first_bad_time(np.asarray(cols[key], float) / (1e9 if key == "stamp_ns" else 1.0))
+        if bad is not None:
+            raise LogFormatError(f"{pf}: row {bad + 1}: {key} = {cols[key][bad]} is not a time "
+                                 f"(finite, 0 to {MAX_STAMP_S:g} s)")
         stamps = (cols[key].astype(np.int64) if key == "stamp_ns" else np.round(cols["t"] * 1e9).astype(np.int64))
     else:
         rate = rate_in_hz or (20.0 if frame == "ned" else 10.0)

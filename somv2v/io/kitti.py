@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import LogFormatError
+from .errors import MAX_STAMP_S, LogFormatError, first_bad_time, read_text
 from .frames import pose_matrix
 from .timeline import FileLoader, SensorFrame
 
@@ -36,7 +36,7 @@ def _timestamps(path) -> np.ndarray:
     if not Path(path).is_file():
         raise LogFormatError(f"{path}: missing (KITTI raw timestamps)")
     out = []
-    for i, line in enumerate(_text(path).splitlines()):
+    for i, line in enumerate(read_text(path).splitlines()):
         if not line.strip():
             continue
         try:
@@ -49,18 +49,10 @@ def _timestamps(path) -> np.ndarray:
     return np.array(out, np.int64)
 
 
-def _text(path) -> str:
-    """A KITTI text file's contents, or LogFormatError naming it when it is not text."""
-    try:
-        return Path(path).read_text()
-    except UnicodeDecodeError:
-        raise LogFormatError(f"{path}: not a text file") from None
-
-
 def _numbers(path) -> np.ndarray:
     """The whitespace-separated numbers of a text file, or LogFormatError naming it (not numpy's ValueError)."""
     try:
-        return np.array(_text(path).split(), float)
+        return np.array(read_text(path).split(), float)
     except ValueError as exc:   # UnicodeDecodeError too
         raise LogFormatError(f"{path}: not a list of numbers ({str(exc).splitlines()[0][:120]})") from None
 
@@ -89,7 +81,7 @@ def _inverse(T: np.ndarray, path) -> np.ndarray:
 def _calib_file(path):
     """key: values dict of a KITTI calib file."""
     out = {}
-    for line in _text(path).splitlines():
+    for line in read_text(path).splitlines():
         key, sep, rest = line.partition(":")
         if sep:
             try:
@@ -175,9 +167,9 @@ def read_odometry(seq_dir, poses_file=None) -> list[SensorFrame]:
     bins = sorted((d / "velodyne").glob("*.bin"))
     if len(P) < len(bins) or len(times) < len(bins):
         raise LogFormatError(f"{d}: {len(bins)} scans but {len(P)} poses and {len(times)} times")
-    bad = np.flatnonzero(~(np.isfinite(times) & (times >= 0) & (times < 9.2e9)))
-    if bad.size:
-        raise LogFormatError(f"{d / 'times.txt'}:{int(bad[0]) + 1}: {times[bad[0]]} is not a time (finite, 0 to 9.2e9 s)")
+    bad = first_bad_time(times)
+    if bad is not None:
+        raise LogFormatError(f"{d / 'times.txt'}:{bad + 1}: {times[bad]} is not a time (finite, 0 to {MAX_STAMP_S:g} s)")
     if not np.isfinite(P).all():
         raise LogFormatError(f"{pf}: a pose is not finite")
     Tr_inv = _inverse(Tr, d / "calib.txt")

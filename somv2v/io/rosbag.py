@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import LogFormatError, need
+from .errors import LogFormatError, need, shared_stamps
 from .frames import pose_matrix
 from .pointcloud2 import xyz
 from .timeline import Loader, PoseTrack, SensorFrame, attach_poses
@@ -267,8 +267,8 @@ def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount):
             st, po, ve = odom_rows[v]
             if not st:
                 raise LogFormatError(f"{path}: no Odometry messages for {v}")
-            n_same = len(st) - len(set(st))
-            if len(st) > 1 and n_same * 2 >= len(st):   # as the clouds' check: unset header stamps
+            n_same = shared_stamps(st)
+            if n_same:   # as the clouds' check (timeline.align): unset header stamps
                 raise LogFormatError(f"{path}: {n_same + 1} of {len(st)} Odometry messages of {v} share a stamp "
                                      f"(header stamps unset?)")
             # the twist is of child_frame_id (the body); the mount's lever arm is ignored (its yaw-rate term)

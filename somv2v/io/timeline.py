@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from .errors import LogFormatError
+from .errors import LogFormatError, shared_stamps
 
 
 @dataclass
@@ -146,8 +146,8 @@ def align(per_vehicle: dict[str, list[SensorFrame]], rate_hz: float = 10.0, max_
             raise LogFormatError(f"vehicle {v}: no LiDAR frames in the input")
         fr.sort(key=lambda f: f.stamp_ns)
         stamps[v] = np.array([f.stamp_ns for f in fr], np.int64)
-        n_same = len(fr) - len(np.unique(stamps[v]))
-        if len(fr) > 1 and n_same * 2 >= len(fr):
+        n_same = shared_stamps(stamps[v])
+        if n_same:
             raise LogFormatError(f"vehicle {v}: {n_same + 1} of {len(fr)} sweeps share a stamp "
                                  f"({fr[0].source or 'its input'}: header stamps unset?)")
     period = int(round(1e9 / rate_hz))
@@ -156,8 +156,11 @@ def align(per_vehicle: dict[str, list[SensorFrame]], rate_hz: float = 10.0, max_
     # one unset (0) or broken stamp among epoch times made the clock below step through 1.7e9 s at 10 Hz
     # (review, eighteenth session: the import hung): a span of more ticks than a day of logs is refused
     if (t_end - t0) / period > MAX_TICKS:
-        v, gap, i = max(((v, int(np.diff(s).max()) if len(s) > 1 else 0, int(np.diff(s).argmax()) if len(s) > 1 else 0)
-                         for v, s in stamps.items()), key=lambda x: x[1])
+        # the widest gap between two sweeps of one vehicle: where the wrong stamp sits (a span > 0 needs a
+        # vehicle of two sweeps or more)
+        v = max((v for v, s in stamps.items() if len(s) > 1), key=lambda v: np.diff(stamps[v]).max())
+        i = int(np.diff(stamps[v]).argmax())
+        gap = int(stamps[v][i + 1] - stamps[v][i])
         raise LogFormatError(f"the sweeps' stamps span {(t_end - t0) / 1e9:.4g} s, over {MAX_TICKS} ticks at "
                              f"{rate_hz:g} Hz; vehicle {v}'s sweeps {i} and {i + 1} are {gap / 1e9:.4g} s apart "
                              f"(at {stamps[v][i] / 1e9:.6g} and {stamps[v][i + 1] / 1e9:.6g} s): an unset or wrong "
