@@ -100,8 +100,20 @@ def test_node_parameters_out_of_range_or_nan_are_refused():
     ("channel", "max_ahead_s:=-1", "max_ahead_s"), ("lidar_sim", "rate_hz:=-5", "rate_hz"),
     ("scar", "feature_threads:=0", "feature_threads"), ("scar", "frame_timeout_ms:=-1", "frame_timeout_ms"),
 ])
-def test_somv2v_run_refuses_bad_parameters_in_one_line(capsys, node, assignment, needle):
-    one_line_error(capsys, ["run", node, assignment], needle)
+def test_somv2v_run_refuses_bad_parameters_in_one_line(node, assignment, needle):
+    # in a process of its own: a node starts its kernels' background loads before it reads its parameters,
+    # and such a thread left in the test process deadlocked a later test's fork (the relabel pool)
+    run_one_line_error(["run", node, assignment], needle)
+
+
+def run_one_line_error(argv, *needles):
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", *argv], capture_output=True, text=True, timeout=120)
+    err = r.stderr.strip()
+    assert r.returncode == 2 and "Traceback" not in err and len(err.splitlines()) == 1, err
+    for n in needles:
+        assert n in err, err
 
 
 @pytest.mark.parametrize("block, needle", [
@@ -218,4 +230,4 @@ def test_replay_channel_fit_and_foxglove_refuse_values_that_crashed_or_misled(ca
     one_line_error(capsys, ["channel", "fit", "--data", str(tmp_path), "--max-snapshots", "0", "--out", str(out)],
                    "--max-snapshots")
     assert not out.exists()
-    one_line_error(capsys, ["run", "foxglove", "port:=99999"], "port")
+    run_one_line_error(["run", "foxglove", "port:=99999"], "port")
