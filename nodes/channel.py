@@ -232,25 +232,31 @@ def _asked_topic(remaps: dict, topic: str) -> str:
 
 def main(params, remaps, name, should_stop):
     import numpy.random  # noqa: F401  in this thread first: numba imports it too, and two threads importing it at once can deadlock
-    from somv2v.channel import map_kernels
-    # first thing: numba loads the compiled map tests while the node sets up (numpy until they are ready)
-    map_kernels.warm_up(background=True)
-    from somv2v.channel.api import ChannelParams
+    # every parameter is checked before the background load starts (see nodes/scar.py's main)
     check_known(params, KNOWN, name)
-    cparams = ChannelParams.load(get(params, "vtd", "high", str, name), get(params, "params_file", None, str, name))
-    bank = ChannelBank(cparams, get(params, "seed", 0, int, name), get(params, "consistent", True, bool, name))
+    vtd = get(params, "vtd", "high", str, name)
+    params_file = get(params, "params_file", None, str, name)
+    seed = get(params, "seed", 0, int, name)
+    consistent = get(params, "consistent", True, bool, name)
     links = get(params, "links", "all", (str, list), name)
-    if links == "all":
-        from somv2v.world.scenario import load_scenario
-        links = [ln.name for ln in load_scenario(get(params, "scenario", None, str, name)).links]
+    scenario_file = get(params, "scenario", None, str, name)
     publish_scatterers = get(params, "scatterers", True, bool, name)
     gather_ms = get(params, "gather_ms", 2.0, float, name)
     if not (gather_ms == 0 or 1 <= gather_ms <= 100):   # the node's poll waits whole milliseconds
         from runtime.params import ParamError
         raise ParamError(f"{name}: gather_ms {gather_ms} should be 0 (off) or between 1 and 100")
+    max_ahead = get(params, "max_ahead_s", 1.0, float, name, above=0, hi=3600)
+    from somv2v.channel import map_kernels
+    # then first thing: numba loads the compiled map tests while the node sets up (numpy until they are ready)
+    map_kernels.warm_up(background=True)
+    from somv2v.channel.api import ChannelParams
+    cparams = ChannelParams.load(vtd, params_file)
+    bank = ChannelBank(cparams, seed, consistent)
+    if links == "all":
+        from somv2v.world.scenario import load_scenario
+        links = [ln.name for ln in load_scenario(scenario_file).links]
     node = Node(name, remaps)
     from somv2v.input_guard import StampGuard
-    max_ahead = get(params, "max_ahead_s", 1.0, float, name, above=0, hi=3600)
     gate = MapGate(bank, node.counters, StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead))
     out = {}
     for link in links:

@@ -383,17 +383,33 @@ def node_topic_of(remaps: dict, topic: str) -> str:
 
 def main(params, remaps, name, should_stop):
     import numpy.random  # noqa: F401  in this thread first: numba imports it too, and two threads importing it at once can deadlock
+    # every parameter is checked before anything starts in the background: a refused one stops the node with
+    # no numba thread left loading behind it (in a test process, such a thread held a lock a later fork needed)
+    check_known(params, KNOWN, name)
+    split = get(params, "infer_split", True, bool, name)
+    infer_threads = get(params, "infer_threads", 1 if split else 2, int, name, lo=0, hi=256)
+    threads = get(params, "feature_threads", 2, int, name, lo=1, hi=256)
+    pin = get(params, "pin_threads", "auto", (bool, str), name)
+    if pin not in (True, False, "auto"):
+        from runtime.params import ParamError
+        raise ParamError(f"{name}: pin_threads {pin!r} should be true, false or auto")
+    prefilter = get(params, "prefilter", True, bool, name)
+    reuse_reverse = get(params, "reuse_reverse", True, bool, name)
+    balance = get(params, "balance", True, bool, name)
+    max_ahead = get(params, "max_ahead_s", 1.0, float, name, above=0, hi=3600)
+    frame_timeout_s = get(params, "frame_timeout_ms", 60.0, float, name, above=0, hi=60_000) / 1e3
+    scenario_file = get(params, "scenario", None, str, name)
+    links_param = get(params, "links", "all", (str, list), name)
+    model_file = get(params, "model", None, str, name)
     from somv2v.scar import features_kernel
-    # first thing: numba loads the compiled kernel while the node loads its model (numpy until it is ready)
+    # then first thing: numba loads the compiled kernel while the node loads its model (numpy until it is ready)
     features_kernel.warm_up(background=True)
     from somv2v.world.scenario import load_scenario
 
     from .scar_model import load_model
-    check_known(params, KNOWN, name)
-    scenario = load_scenario(get(params, "scenario", None, str, name))
-    links = select_links(scenario, get(params, "links", "all", (str, list), name))
-    split = get(params, "infer_split", True, bool, name)
-    model = load_model(get(params, "model", None, str, name), get(params, "infer_threads", 1 if split else 2, int, name, lo=0, hi=256))
+    scenario = load_scenario(scenario_file)
+    links = select_links(scenario, links_param)
+    model = load_model(model_file, infer_threads)
     from somv2v.scar import specular
     if any(x in specular.FUSED_LAYERS for x in getattr(model, "layers", ())):
         # the extra layers' one compiled pass (numpy until it is ready), after the feature kernel in
@@ -404,20 +420,12 @@ def main(params, remaps, name, should_stop):
         # the ray launch has no fast fallback (its Python twin takes seconds a link): load it before the
         # first frame, after the feature kernel has imported numba (no two first imports at once)
         raylaunch.warm_up(after=features_kernel.warm_up)
-    threads = get(params, "feature_threads", 2, int, name, lo=1, hi=256)
-    pin = get(params, "pin_threads", "auto", (bool, str), name)
-    if pin not in (True, False, "auto"):
-        from runtime.params import ParamError
-        raise ParamError(f"{name}: pin_threads {pin!r} should be true, false or auto")
-    pipe = FramePipeline(links, model, prefilter=get(params, "prefilter", True, bool, name),
-                         reuse_reverse=get(params, "reuse_reverse", True, bool, name),
+    pipe = FramePipeline(links, model, prefilter=prefilter, reuse_reverse=reuse_reverse,
                          threads=threads, split_infer=split, pin_threads=resolve_pin_threads(pin, threads),
-                         balance=get(params, "balance", True, bool, name))
+                         balance=balance)
     vehicles = sorted({v for _, tx, rx in links for v in (tx, rx)})
     from somv2v.input_guard import StampGuard, check_density_map
-    max_ahead = get(params, "max_ahead_s", 1.0, float, name, above=0, hi=3600)
-    asm = FrameAssembler(vehicles, get(params, "frame_timeout_ms", 60.0, float, name, above=0, hi=60_000) / 1e3,
-                         StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead))
+    asm = FrameAssembler(vehicles, frame_timeout_s, StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead))
     node = Node(name, remaps)
     gate = ScanGate(asm, node.counters)
     pubs = {l[0]: node.advertise(f"/links/{l[0]}/density", "ScattererMap") for l in links}

@@ -148,10 +148,11 @@ def import_log(sources: list[str], output, opt: ImportOptions | None = None) -> 
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent)
     os.close(fd)
-    n = 0
+    n = empty = 0
     try:
         with BagWriter(tmp, compression=opt.compression) as w:
             for r in records(aligned, origin, opt.sensor_height_m):
+                empty += len(r.points) == 0   # kept (the tick happened), but told: a dead sensor looks like this
                 m = msgs.LidarScan(msgs.Header(r.stamp_ns, r.seq, r.vehicle, 0), r.vehicle, r.seq + 1, r.pose,
                                    r.velocity, r.points)
                 w.write_message(f"/{r.vehicle}/lidar", m)
@@ -161,6 +162,6 @@ def import_log(sources: list[str], output, opt: ImportOptions | None = None) -> 
         if os.path.exists(tmp):
             os.unlink(tmp)
     span = (aligned.stamps_ns[-1] - aligned.stamps_ns[0]) / 1e9 + 1.0 / opt.rate_hz
-    return {"scans": n, "frames": len(aligned.stamps_ns), "dropped_ticks": aligned.dropped,
+    return {"scans": n, "empty_scans": empty, "frames": len(aligned.stamps_ns), "dropped_ticks": aligned.dropped,
             "vehicles": sorted(aligned.frames), "log_seconds": span,
             "read_s": t_read - t0, "total_s": time.perf_counter() - t0}

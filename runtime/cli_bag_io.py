@@ -1,6 +1,8 @@
 """`somv2v bag import | export`: the doors to the ROS / KITTI / Foxglove world (the `io` and `view` extras)."""
 from __future__ import annotations
 
+import sys
+
 
 def register(bsub):
     im = bsub.add_parser("import", help="logged LiDAR (ROS 1/2 bag, KITTI, PCD/PLY folder, Velodyne PCAP) -> a somv2v bag")
@@ -42,6 +44,9 @@ def _import(args):
     print(f"wrote {r['scans']} scans ({r['frames']} frames x {', '.join(r['vehicles'])}; {r['dropped_ticks']} ticks "
           f"left out beyond {opt.max_skew_ms:g} ms skew) to {args.output} in {r['total_s']:.2f} s "
           f"({r['log_seconds'] / max(r['total_s'], 1e-9):.0f}x real time)")
+    if r["empty_scans"]:
+        print(f"warning: {r['empty_scans']} of the {r['scans']} scans have no finite point (a dead or covered "
+              "sensor, or a cloud of NaNs); scar sees nothing around that vehicle then", file=sys.stderr)
     return 0
 
 
@@ -60,6 +65,9 @@ def _export(args):
     from .bag import refuse_same_file
     from .bag_export import export_foxglove, export_ros2
     refuse_same_file(args.foxglove or args.ros2, args.bag, "export")
+    if args.max_points < 0:
+        from .bag import BagError
+        raise BagError(f"export: --max-points {args.max_points}: give 0 (every point) or a positive count")
     if args.foxglove:
         counts = export_foxglove(args.bag, args.foxglove, args.max_points)
         print(f"wrote {args.foxglove}: " + ", ".join(f"{v} {k}" for k, v in counts.items() if v))

@@ -39,7 +39,11 @@ class Subscriber:
             raise ValueError(f"msg_type {msg_type!r}: one of {', '.join(msgs.types.MESSAGE_TYPES)} (or None: any)")
         self.node = Node(name or f"_client_{os.getpid()}", master_uri=master_uri)
         self._closed = False
-        self.topics = [self.node.subscribe(t, msg_type, latest=latest, prefix=prefix) for t in topics]
+        try:
+            self.topics = [self.node.subscribe(t, msg_type, latest=latest, prefix=prefix) for t in topics]
+        except BaseException:
+            self.close()  # a refused topic (or no descriptor left) must not leak the node's sockets
+            raise
         self._queue: collections.deque = collections.deque()
 
     def connected(self) -> bool:

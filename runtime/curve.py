@@ -108,14 +108,15 @@ def client(sock, keys: Keys | None, server_key) -> None:
 def generate(directory, names) -> list[Path]:
     """Write NAME.key and NAME.key_secret for each name (a `master` pair too, if the directory has none)."""
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
     names = list(names)
+    for name in names:  # every name checked before anything is written (a refused one left an empty directory)
+        if not name or "/" in name or name.startswith("."):
+            raise ConfigError(f"key name {name!r}: use a plain word")
+    directory.mkdir(parents=True, exist_ok=True)
     if not (directory / f"{MASTER_NAME}.key_secret").exists() and MASTER_NAME not in names:
         names.insert(0, MASTER_NAME)
     out = []
     for name in names:
-        if not name or "/" in name or name.startswith("."):
-            raise ConfigError(f"key name {name!r}: use a plain word")
         if (directory / f"{name}.key_secret").exists():
             raise ConfigError(f"{directory / name}.key_secret exists; not overwriting it")
         public, secret = zmq.auth.create_certificates(directory, name)

@@ -27,9 +27,11 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import errno
 import logging
 import os
 import socket
+import threading
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -119,6 +121,48 @@ class Publisher:
         return True
 
 
+class _SharedContext:
+    """One ZeroMQ context per process and CURVE key directory, shared by its Nodes (rclpy has one default context
+    too). A context costs an I/O thread and ~4 file descriptors: a program that opened one per Subscriber hit the
+    default 1024-descriptor limit at ~145 of them, and libzmq then aborted the whole process (epoll.cpp). The CURVE
+    authenticator (ZAP handler) belongs to the context, so it is shared with it. Keyed by pid as well: a context
+    does not survive fork(). Destroyed when its last Node closes, so a closed program leaves no I/O thread."""
+    _lock = threading.Lock()
+    _entries: dict = {}   # (pid, key directory or None) -> [context, authenticator, nodes using it]
+
+    @classmethod
+    def acquire(cls, keys):
+        key = (os.getpid(), str(keys.directory) if keys else None)
+        with cls._lock:
+            entry = cls._entries.get(key)
+            if entry is None or entry[0].closed:
+                ctx = zmq.Context()
+                entry = cls._entries[key] = [ctx, curve.start_authenticator(ctx, keys), 0]
+            entry[2] += 1
+            return key, entry[0]
+
+    @classmethod
+    def release(cls, key) -> None:
+        with cls._lock:
+            entry = cls._entries.get(key)
+            if entry is None:
+                return
+            entry[2] -= 1
+            if entry[2] > 0:
+                return
+            del cls._entries[key]
+        if entry[1] is not None:
+            entry[1].stop()
+        entry[0].destroy(linger=0)
+
+
+def _out_of_descriptors(e: zmq.ZMQError) -> config.ConfigError:
+    import resource
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    return config.ConfigError(f"cannot open another ZeroMQ socket: too many open files (limit {soft}, hard {hard}; "
+                              f"close unused Subscribers/Nodes, or raise it with `ulimit -n`): {e}")
+
+
 class Node:
     """One participant on the bus. Create publishers and subscriptions, then spin()."""
 
@@ -128,9 +172,9 @@ class Node:
         self.id = f"{name}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.master_uri = config.master_uri(master_uri)   # a given URI is checked as the environment's is
         self.max_bytes = config.max_message_bytes()
-        self.ctx = zmq.Context()
         self.keys = curve.load()  # None: no CURVE (the loopback default)
-        self._auth = curve.start_authenticator(self.ctx, self.keys)
+        self._ctx_key, self.ctx = _SharedContext.acquire(self.keys)
+        self._sockets: list = []  # every socket this node opened on the shared context: closed by close()
         self.pubs: dict[str, PubStats] = {}
         self.subs: dict[str, SubStats] = {}
         self.endpoint: str | None = None
@@ -142,7 +186,12 @@ class Node:
         self._key_of: dict[str, str | None] = {}  # received topic -> the subscription key it belongs to
         self.master_started_ns = None  # the master's start time: a change means it restarted
         self.master_errors = 0         # heartbeats the master refused
-        self._master = self._master_socket()
+        try:
+            self._master = self._master_socket()
+        except BaseException:
+            key, self._ctx_key = self._ctx_key, None
+            _SharedContext.release(key)
+            raise
         self._poller = zmq.Poller()
         self._poller.register(self._master, zmq.POLLIN)
         self._timers: list[list] = []  # [period_s, next_due, fn]
@@ -158,8 +207,18 @@ class Node:
     def resolve(self, topic: str) -> str:
         return self.remaps.get(topic, topic)
 
+    def _socket(self, kind):
+        try:
+            s = self.ctx.socket(kind)
+        except zmq.ZMQError as e:
+            if e.errno == errno.EMFILE:
+                raise _out_of_descriptors(e) from None
+            raise
+        self._sockets.append(s)
+        return s
+
     def _master_socket(self):
-        s = self.ctx.socket(zmq.DEALER)
+        s = self._socket(zmq.DEALER)
         s.setsockopt(zmq.LINGER, 0)
         s.setsockopt(zmq.SNDHWM, 4)  # heartbeats to a dead master must not pile up
         curve.client(s, self.keys, curve.master_public(self.keys))
@@ -174,7 +233,7 @@ class Node:
         if self._pub_sock is not None and hwm > self._pub_sock.getsockopt(zmq.SNDHWM):
             self._pub_sock.setsockopt(zmq.SNDHWM, hwm)  # a derived topic too: connections from now on get more
         if self._pub_sock is None:
-            s = self.ctx.socket(zmq.XPUB)
+            s = self._socket(zmq.XPUB)
             s.setsockopt(zmq.LINGER, 0)
             s.setsockopt(zmq.XPUB_VERBOSER, 1)  # every (un)subscribe reaches us: count subscribers per topic
             s.setsockopt(zmq.SNDHWM, hwm)
@@ -193,7 +252,7 @@ class Node:
     def _sub_socket(self, latest: bool):
         s = self._latest_sock if latest else self._sub_sock
         if s is None:
-            s = self.ctx.socket(zmq.SUB)
+            s = self._socket(zmq.SUB)
             s.setsockopt(zmq.LINGER, 0)
             s.setsockopt(zmq.MAXMSGSIZE, self.max_bytes + 4096)
             s.setsockopt(zmq.RCVHWM, LATEST_HWM if latest else RELIABLE_HWM)
@@ -448,7 +507,7 @@ class Node:
         return ok()
 
     def close(self) -> None:
-        if self.stopped and self.ctx.closed:
+        if self._ctx_key is None:
             return
         self.stopped = True
         if self._pub_sock is not None:
@@ -458,9 +517,11 @@ class Node:
             self._master.close(linger=100)  # let the bye leave; bounded if the master is gone
         except zmq.ZMQError:
             pass
-        if self._auth is not None:
-            self._auth.stop()
-        self.ctx.destroy(linger=0)
+        for s in self._sockets:
+            if not s.closed:
+                s.close(linger=0)
+        key, self._ctx_key = self._ctx_key, None
+        _SharedContext.release(key)  # the context goes with the process's last node
 
     def __enter__(self):
         return self

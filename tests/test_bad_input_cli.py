@@ -101,9 +101,22 @@ def test_node_parameters_out_of_range_or_nan_are_refused():
     ("scar", "feature_threads:=0", "feature_threads"), ("scar", "frame_timeout_ms:=-1", "frame_timeout_ms"),
 ])
 def test_somv2v_run_refuses_bad_parameters_in_one_line(node, assignment, needle):
-    # in a process of its own: a node starts its kernels' background loads before it reads its parameters,
-    # and such a thread left in the test process deadlocked a later test's fork (the relabel pool)
+    # in a process of its own: a node that started its kernels' background loads before reading its parameters
+    # left such a thread in the test process, and it deadlocked a later test's fork (the relabel pool)
     run_one_line_error(["run", node, assignment], needle)
+
+
+@pytest.mark.parametrize("node, params", [("scar", {"feature_threads": 0}), ("scar", {"model": 3}),
+                                          ("channel", {"gather_ms": 500}), ("channel", {"seed": "x"})])
+def test_a_refused_parameter_leaves_no_background_thread(node, params):
+    import subprocess
+    import sys
+    child = (f"import threading, nodes.{node} as n\nfrom runtime.params import ParamError\n"
+             f"try:\n    n.main({params!r}, {{}}, 'x', lambda: True)\nexcept ParamError as e:\n    print('refused', e)\n"
+             "print(sorted(t.name for t in threading.enumerate()))")
+    r = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.startswith("refused"), r.stdout + r.stderr
+    assert r.stdout.splitlines()[-1] == "['MainThread']", r.stdout
 
 
 def run_one_line_error(argv, *needles):
@@ -231,3 +244,14 @@ def test_replay_channel_fit_and_foxglove_refuse_values_that_crashed_or_misled(ca
                    "--max-snapshots")
     assert not out.exists()
     run_one_line_error(["run", "foxglove", "port:=99999"], "port")
+
+
+def test_refused_arguments_write_nothing(tmp_path):
+    # review, eighteenth session: each of these was accepted, or refused only after creating a folder
+    run_one_line_error(["keys", "generate", str(tmp_path / "k"), "../evil"], "plain word")
+    assert not (tmp_path / "k").exists()
+    run_one_line_error(["scenario", "generate", "--count", "2", "--out", str(tmp_path / "s6.yaml")], "give a folder")
+    assert not (tmp_path / "s6.yaml").exists()
+    run_one_line_error(["bag", "export", str(tmp_path / "in.mcap"), "--foxglove", str(tmp_path / "o.mcap"),
+                        "--max-points", "-1"], "--max-points -1")
+    assert list(tmp_path.iterdir()) == []

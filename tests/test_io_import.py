@@ -452,3 +452,29 @@ def test_hostile_logs_stop_with_one_line_instead_of_hanging_or_parking_the_car(t
     mask = os.umask(0)
     os.umask(mask)
     assert (os.stat(good).st_mode & 0o777) == (0o666 & ~mask)   # a new file's mode, not mkstemp's 0600
+
+
+def test_overlapping_pointcloud2_fields_are_refused():
+    # review, eighteenth session: float64 x, y, z 4 bytes apart decoded to garbage coordinates without a word
+    from somv2v.io.pointcloud2 import FLOAT64, xyz
+    msg = {"fields": [{"name": c, "offset": 4 * i, "datatype": FLOAT64, "count": 1} for i, c in enumerate("xyz")],
+           "is_bigendian": False, "point_step": 24, "row_step": 24, "width": 1, "height": 1, "data": bytes(24)}
+    with pytest.raises(LogFormatError, match="fields x and y overlap"):
+        xyz(msg, "/car1/points")
+    for i, f in enumerate(msg["fields"]):
+        f["offset"] = 8 * i     # side by side: read
+    assert xyz(msg).shape == (1, 3)
+
+
+def test_scans_without_a_finite_point_are_kept_and_warned_about(tmp_path, native):
+    import copy
+    scans = [copy.copy(s) for s in native["Car1"]]
+    for s in scans[1:3]:
+        s.points = np.full((50, 3), np.nan, np.float32)   # a covered sensor: a cloud of NaNs
+    folder = fx.write_pcd_folder(tmp_path / "pcd", scans)
+    out = tmp_path / "out.mcap"
+    r = cli(f"{folder}=Car1", "-o", out)
+    assert r.returncode == 0, r.stderr
+    assert f"warning: 2 of the {len(scans)} scans have no finite point" in r.stderr
+    got = imported(out)
+    assert len(got) == len(scans) and sum(len(s.points) == 0 for s in got) == 2

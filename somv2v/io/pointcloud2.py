@@ -37,6 +37,11 @@ def xyz(msg, where: str = "PointCloud2") -> np.ndarray:
         names.append(c)
         formats.append(endian + _DTYPES[dt])
         offsets.append(int(_get(f, "offset")))
+    spans = sorted((o, o + np.dtype(f).itemsize, c) for o, f, c in zip(offsets, formats, names))
+    for (_, end, a), (start, _, b) in zip(spans, spans[1:]):
+        if start < end:   # e.g. float64 x, y, z 4 bytes apart: numpy would read overlapping garbage
+            raise LogFormatError(f"{where}: fields {a} and {b} overlap in the PointCloud2 layout "
+                                 f"({a} ends at byte {end}, {b} starts at {start})")
     step, width, height = int(_get(msg, "point_step")), int(_get(msg, "width")), int(_get(msg, "height"))
     row_step = int(_get(msg, "row_step")) or width * step
     data = _get(msg, "data")

@@ -13,6 +13,8 @@ def cmd_generate(args) -> int:
 
     if args.count < 1:
         raise SomError(f"--count must be >= 1, got {args.count}")
+    if args.count > 1 and Path(args.out).suffix in (".yaml", ".yml"):  # it made a folder named s6.yaml
+        raise SomError(f"--out {args.out}: --count {args.count} writes several files; give a folder")
     outs = []
     for i in range(args.count):
         seed = args.seed + i

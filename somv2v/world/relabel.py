@@ -127,12 +127,22 @@ def relabel_dataset(root: Path, vtds: list[str], which: str = "specular", worker
         fc = _frequency_hz(man)
         jobs = [(str(f), cfg, ground, which, fc) for f in files]
         done = inc = 0
-        # fork is safe here (no Dr.Jit in this process); each worker rewrites whole shards
-        with mp.get_context("fork").Pool(max(1, workers)) as pool:
-            for d, i in tqdm(pool.imap_unordered(_relabel_one, jobs, chunksize=8), total=len(jobs),
-                             desc=f"relabel {vtd}", unit="snap", disable=not progress):
+        # spawned, not forked: the calling process may hold threads (numba's background loads, a test runner's
+        # watchdog), and a forked child inherits their locks held (it deadlocked a CI run); one worker runs here
+        pool = mp.get_context("spawn").Pool(workers) if workers > 1 else None
+        try:
+            results = pool.imap_unordered(_relabel_one, jobs, chunksize=8) if pool else map(_relabel_one, jobs)
+            for d, i in tqdm(results, total=len(jobs), desc=f"relabel {vtd}", unit="snap", disable=not progress):
                 done += d
                 inc += i
+        except BaseException:
+            if pool is not None:
+                pool.terminate()  # Ctrl-C or a bad shard: do not wait for the other workers' shards
+            raise
+        finally:
+            if pool is not None:
+                pool.close()
+                pool.join()
         man["config"]["scat_paths"] = which
         man["gain_convention"] = GAIN_CONVENTION
         mpath = Path(root) / vtd / "manifest.json"
