@@ -123,8 +123,31 @@ class MapGate:
         from somv2v.input_guard import StampGuard
         self.bank, self.counters, self.log_every = bank, counters, log_every
         self.guard = guard or StampGuard()
-        for k in ("rejected", "time_jumps"):
+        self.last_ends: dict = {}   # link -> (stamp s, tx pose, tx velocity, rx pose, rx velocity) of its last map
+        for k in ("rejected", "time_jumps", "pose_jumps"):
             self.counters.setdefault(k, 0)
+
+    def _moved_too_far(self, topic, m) -> bool:
+        """True when the link's Tx or Rx moved farther since its last map than their speeds allow (a
+        relocalisation): the link then starts afresh, as its time-consistent scatterers belong to the old pose (review, nineteenth session: a
+        1 km pose jump went on as a 900 m link with the 100 m link's scatterers). Counted and logged; the map
+        is used (the new pose may be the corrected one)."""
+        from somv2v.input_guard import implausible_motion
+        t = m.header.stamp_ns / 1e9
+        last = self.last_ends.get(m.link)
+        self.last_ends[m.link] = (t, m.tx_pose, m.tx_velocity, m.rx_pose, m.rx_velocity)
+        if last is None or t <= last[0]:
+            return False
+        for end, p0, v0, p1, v1 in (("tx", last[1], last[2], m.tx_pose, m.tx_velocity),
+                                    ("rx", last[3], last[4], m.rx_pose, m.rx_velocity)):
+            d = implausible_motion(p0, v0, last[0], p1, v1, t)
+            if d is not None:
+                n = self.counters["pose_jumps"] = self.counters["pose_jumps"] + 1
+                if n <= 3 or n % self.log_every == 0:
+                    log.warning("%s: %s (%s) moved %.1f m in %.2f s, more than its speed allows: pose jump #%d, "
+                                "link reset", topic, end, m.tx if end == "tx" else m.rx, d, t - last[0], n)
+                return True
+        return False
 
     def _reject(self, topic, why) -> None:
         n = self.counters["rejected"] = self.counters["rejected"] + 1
@@ -160,7 +183,15 @@ class MapGate:
                 log.warning("time jumped %s by %.3f s (%s), resetting", "back" if v.jump_ns < 0 else "ahead",
                             abs(v.jump_ns) / 1e9, v.reason)
                 self.bank.reset()
+                self.last_ends.clear()
                 todo = [(topic, mm) for mm in v.replay]
+            if self._moved_too_far(topic, m):
+                if any(mm.link == m.link for _, mm in todo):
+                    out += self._run(todo)   # this link's earlier map of the batch first: the reset falls between
+                    todo = []
+                ch = self.bank.links.get(m.link)
+                if ch is not None:
+                    ch.reset()
             todo.append((topic, m))
         return out + self._run(todo)
 

@@ -74,7 +74,15 @@ def main(params, remaps, name, should_stop):
                     n = node.count("skipped")
                     if n <= 3 or n % 100 == 0:
                         log.warning("skipped message #%d: %s", n, exc)
+    except OSError as exc:
+        if exc.filename is None:   # a write or flush (a full disk): say which file, as the runner prints it
+            raise OSError(exc.errno, exc.strerror, output) from None
+        raise
     finally:
-        writer.close()
+        try:
+            writer.close()
+        except OSError as exc:
+            log.error("could not finish %s: %s (recover what it holds with `somv2v bag recover %s -o ...`)",
+                      output, exc.strerror or exc, output)
         node.close()
         log.info("wrote %d messages to %s (%d skipped)", writer.count, output, node.counters["skipped"])

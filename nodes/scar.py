@@ -268,13 +268,17 @@ class FrameAssembler:
     rejected (it must not make every later scan look "late"), and a confirmed jump back (a
     restarted simulator, a looped or new bag) empties the assembler and starts afresh."""
 
-    def __init__(self, vehicles, timeout_s, guard=None):
+    def __init__(self, vehicles, timeout_s, guard=None, links=None):
         from somv2v.input_guard import StampGuard
         self.vehicles, self.timeout_s = set(vehicles), timeout_s
         self.guard = guard or StampGuard()
+        # the (tx, rx) pairs a frame can form; None: any two vehicles
+        self.pairs = None if links is None else [(tx, rx) for _, tx, rx in links]
         self.frames: dict[int, dict] = {}   # stamp -> {vehicle: scan}
         self.first_seen: dict[int, float] = {}
         self.last_done = -1
+        self.unlinked = 0   # timed-out frames that formed no link, dropped on their own
+        self.late = 0       # scans of a frame already processed (or passed over), dropped
 
     def reset(self) -> None:
         self.frames.clear()
@@ -299,15 +303,32 @@ class FrameAssembler:
     def _put(self, scan, now) -> None:
         stamp = scan.header.stamp_ns
         if stamp <= self.last_done:   # a straggler of a frame already processed
+            self.late += 1
             return
         self.frames.setdefault(stamp, {})[scan.vehicle] = scan
         self.first_seen.setdefault(stamp, now)
 
+    def _links_any(self, scans) -> bool:
+        if self.pairs is None:
+            return len(scans) >= 2
+        return any(tx in scans and rx in scans for tx, rx in self.pairs)
+
     def ready(self, now: float):
-        """(stamp, scans) of the newest frame that is complete or timed out; older frames are discarded."""
+        """(stamp, scans) of the newest frame that is complete or timed out; older frames are discarded.
+
+        A timed-out frame that forms no link is dropped on its own (counted in ``unlinked``): one vehicle's
+        scan stamped ahead of the others (a glitch, a duplicate driver's clock) formed a frame of that vehicle
+        alone, and as the newest ready frame it discarded every older one and made the next scans of all
+        vehicles stragglers (review, nineteenth session: one such scan 0.5 s ahead blanked all 18 links)."""
         for stamp in sorted(self.frames, reverse=True):
             scans = self.frames[stamp]
-            if len(scans) == len(self.vehicles) or now - self.first_seen[stamp] >= self.timeout_s:
+            complete = len(scans) == len(self.vehicles)
+            if not complete and now - self.first_seen[stamp] >= self.timeout_s and not self._links_any(scans):
+                del self.frames[stamp]
+                del self.first_seen[stamp]
+                self.unlinked += 1
+                continue
+            if complete or now - self.first_seen[stamp] >= self.timeout_s:
                 for s in [s for s in self.frames if s <= stamp]:
                     del self.frames[s]
                     del self.first_seen[s]
@@ -343,6 +364,8 @@ class ScanGate:
             self._reject(topic, bad)
             return False
         v = self.asm.add(scan, now)
+        # the assembler's own drops, shown by `somv2v topic list` beside `rejected`
+        self.counters["late"], self.counters["unlinked_frames"] = self.asm.late, self.asm.unlinked
         if v.action == REJECT:
             self._reject(topic, f"stamp {scan.header.stamp_ns / 1e9:.3f} s {v.reason}")
             return False
@@ -425,7 +448,8 @@ def main(params, remaps, name, should_stop):
                          balance=balance)
     vehicles = sorted({v for _, tx, rx in links for v in (tx, rx)})
     from somv2v.input_guard import StampGuard, check_density_map
-    asm = FrameAssembler(vehicles, frame_timeout_s, StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead))
+    asm = FrameAssembler(vehicles, frame_timeout_s, StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead),
+                         links=links)
     node = Node(name, remaps)
     gate = ScanGate(asm, node.counters)
     pubs = {l[0]: node.advertise(f"/links/{l[0]}/density", "ScattererMap") for l in links}

@@ -282,21 +282,37 @@ def recover_bag(src, dst, compression: str = "zstd") -> dict:
             raise BagError(f"bag {src}: {exc}") from None
         except Exception:   # cut off: what came before it is known
             pass
-    with open(p, "rb") as f, BagWriter(dst, compression) as w:
-        try:
-            for rec in records(ReadDataStream(f)):
-                if isinstance(rec, Message):
-                    ch = channels.get(rec.channel_id)
-                    if ch is None or ch.message_encoding != MESSAGE_ENCODING:
-                        continue
-                    sch = schemas.get(ch.schema_id)
-                    mtype = ch.metadata.get("somv2v_type") or (sch.name.split("/", 1)[-1] if sch else "")
-                    if mtype not in msgs.types.MESSAGE_TYPES:
-                        continue
-                    w.write(ch.topic, mtype, rec.data, rec.log_time, rec.publish_time, rec.sequence)
-                    n += 1
-        except Exception as exc:  # whatever a cut-off or corrupt record raises, what came before it is kept
-            stopped = f"{type(exc).__name__}: {exc}"
+    class _WriteFailed(Exception):
+        pass
+
+    try:
+        with open(p, "rb") as f, BagWriter(dst, compression) as w:
+            try:
+                for rec in records(ReadDataStream(f)):
+                    if isinstance(rec, Message):
+                        ch = channels.get(rec.channel_id)
+                        if ch is None or ch.message_encoding != MESSAGE_ENCODING:
+                            continue
+                        sch = schemas.get(ch.schema_id)
+                        mtype = ch.metadata.get("somv2v_type") or (sch.name.split("/", 1)[-1] if sch else "")
+                        if mtype not in msgs.types.MESSAGE_TYPES:
+                            continue
+                        try:
+                            w.write(ch.topic, mtype, rec.data, rec.log_time, rec.publish_time, rec.sequence)
+                        except OSError as exc:   # the output side (a full disk): not damage in the input
+                            raise _WriteFailed(exc) from None
+                        n += 1
+            except _WriteFailed:
+                raise
+            except Exception as exc:  # whatever a cut-off or corrupt record raises, what came before it is kept
+                stopped = f"{type(exc).__name__}: {exc}"
+    except (_WriteFailed, OSError) as exc:
+        # review, nineteenth session: on a full disk (the default output sits beside the bag) this ended in
+        # "No space left on device" naming no file, and left an empty output behind
+        err = exc.args[0] if isinstance(exc, _WriteFailed) else exc
+        Path(dst).unlink(missing_ok=True)
+        raise BagError(f"bag recover: cannot write {dst}: {getattr(err, 'strerror', None) or err}; nothing was "
+                       "written (give another place with -o)") from None
     if n == 0:
         Path(dst).unlink(missing_ok=True)
         raise BagError(f"bag {src}: no complete somv2v message could be recovered ({stopped}"

@@ -10,7 +10,9 @@ parameter, missing model): respawning cannot fix that, so the launch stops with 
 Respawn backs off: the n-th crash in a row waits respawn_delay * 2**(n-1) (at most
 respawn_max_delay); after respawn_max crashes in a row the node is given up; a run of at
 least respawn_reset_s counts as stable and starts the series over. The launch ends when
-every node has finished, the master it started itself not counted.
+every node has finished, the master it started itself not counted. That master is respawned
+like a node (0.2 s, backing off to 2 s, without limit): the nodes' data does not go through it,
+and they register again with the new one.
 """
 from __future__ import annotations
 
@@ -118,7 +120,10 @@ class Launcher:
             env = self._env()
             uri = env["SOMV2V_MASTER_URI"]
             if self.spec.master == "auto" and not master.is_running(uri):
-                m = Child(NodeSpec("master", "master"), env)
+                # respawned like a node, without limit: the nodes keep their data flowing without it and
+                # re-register with a fresh one (review, nineteenth session: a SIGKILLed master stopped the launch)
+                m = Child(NodeSpec("master", "master", respawn=True, respawn_delay=0.2, respawn_max=0,
+                                   respawn_max_delay=2.0), env)
                 m.start()
                 self.children.append(m)
                 self.master_child = m
@@ -157,9 +162,7 @@ class Launcher:
                         c.restarts += 1
                         _say("launch", f"respawning {c.spec.name} (restart {c.restarts})")
                         c.start()
-                        running += 1
-                    else:
-                        running += 1
+                    running += 0 if is_master else 1
                     continue
                 if c.proc is None or getattr(c, "reported", False):
                     continue
@@ -177,7 +180,7 @@ class Launcher:
                         c.reported = False
                         c.respawn_at = now + wait
                         _say("launch", f"{c.spec.name}: restart in {wait:.2f} s (crash {c.policy.crashes} in a row)")
-                        running += 1
+                        running += 0 if is_master else 1
                         continue
                     _say("launch", f"{c.spec.name} crashed {c.policy.crashes} times in a row; giving up "
                                    f"(respawn_max {c.spec.respawn_max})")

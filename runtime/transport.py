@@ -80,10 +80,18 @@ class SubStats:
     last_seq: dict = field(default_factory=dict)           # topic -> seq of the last delivered message
     replaced: dict = field(default_factory=dict)           # topic -> latest frames replaced in this drain
     last_recv: float = 0.0   # monotonic time of the last message (0 = none yet)
+    several_since: float | None = None   # monotonic time since when an exact topic has had several publishers
+    several_warned: bool = False
+
+    def several_publishers(self) -> bool:
+        """An exact topic with more than one publisher (a duplicate driver, a bag played beside the live sensor):
+        its messages interleave two streams, so one arrival must not replace another's, nor seq gaps count."""
+        return not self.prefix and len(self.endpoints) > 1
 
 
 # fields of the stats that are bookkeeping, not counters for the heartbeat
-_NOT_SENT = {"callback", "endpoints", "last_seq", "replaced", "last_recv"}
+_NOT_SENT = {"callback", "endpoints", "last_seq", "replaced", "last_recv", "several_since", "several_warned"}
+SEVERAL_PUBLISHERS_WARN_S = 5.0   # a respawned publisher overlaps its dead self in the master's list for a while
 
 
 def _counters(stats) -> dict:
@@ -372,6 +380,20 @@ class Node:
                     self._connected[sock].add(ep)
             # bookkeeping only (`publishers` in topic list, fast heartbeats): the socket stays connected
             st.endpoints = set(want) if settled else st.endpoints | set(want)
+            self._watch_publishers(key, st)
+
+    def _watch_publishers(self, topic: str, st: SubStats) -> None:
+        if not st.several_publishers():
+            st.several_since = None
+            return
+        now = time.monotonic()
+        if st.several_since is None:
+            st.several_since = now
+        elif not st.several_warned and now - st.several_since >= SEVERAL_PUBLISHERS_WARN_S:
+            st.several_warned = True
+            log.warning("%s has %d publishers (%s): their messages interleave; every one is delivered%s",
+                        topic, len(st.endpoints), ", ".join(sorted(st.endpoints)),
+                        " (a latest-only topic keeps them all while this lasts)" if st.latest else "")
 
     # ------------------------------------------------------------ loop
     def _on_subscription_events(self) -> None:
@@ -415,7 +437,11 @@ class Node:
                 st.malformed += 1
                 self._log_malformed(topic, st, f"{len(frames)} frames, expected 2")
                 continue
-            if st.latest:
+            # a latest-only topic keeps its newest arrival, unless two publishers interleave on it: a stale
+            # duplicate's arrival then replaced the live sensor's scan (review, nineteenth session: a second
+            # /Car1/lidar publisher 30 s behind held Car1's links at 1.2 Hz); all are delivered, for the
+            # node's stamp checks to sort out
+            if st.latest and not st.several_publishers():
                 if topic in latest_at:
                     st.replaced[topic] = st.replaced.get(topic, 0) + 1
                     out[latest_at[topic]] = None
@@ -430,8 +456,8 @@ class Node:
         replaced = st.replaced.pop(topic, 0)
         seq = msg.header.seq
         last = st.last_seq.get(topic)
-        if last is not None and last < seq <= last + MAX_SEQ_GAP:
-            st.dropped += seq - last - 1
+        if last is not None and last < seq <= last + MAX_SEQ_GAP and not st.several_publishers():
+            st.dropped += seq - last - 1   # (two publishers' seqs interleave: their gaps are not losses)
         else:
             st.dropped += replaced
         if len(st.last_seq) < 10000 or topic in st.last_seq:

@@ -8,9 +8,10 @@ sources (vehicles or links): a source is live while it keeps its own pace, heard
 mean arrival intervals (``resync_s`` before it has one, and never longer). For each new stamp t
 from source s:
 
-- t more than ``max_ahead_s`` ahead of the present (or, when stamps are wall-clock times,
-  of the wall clock) is *rejected*, never adopted: one scan from another clock must not
-  become "now" for the whole pipeline.
+- t more than ``max_ahead_s`` ahead of the present, plus the clock time since the last accepted
+  stamp (stamps may move on as fast as time does: a source slower than 1 Hz), or, when stamps
+  are wall-clock times, ahead of the wall clock, is *rejected*, never adopted: one scan from
+  another clock must not become "now" for the whole pipeline.
 - t before the source's own last stamp, or more than ``max_behind_s`` behind the present, is
   a backward jump candidate. One such stamp alone is rejected (a stale message); a second
   one that agrees with it (within ``max_ahead_s``) confirms a *time jump* (a restarted
@@ -137,7 +138,11 @@ class StampGuard:
         last = self.last.get(source)
         present = self.median_present(now)
         backward = (last is not None and t < last) or t < present - self.max_behind
-        ahead = t > present + self.max_ahead
+        # the stamps may have moved on as far as the clock has since the last accepted one: sources slower
+        # than 1 / max_ahead_s (a 0.8 Hz sensor, a frame scar took 1.2 s over) are progress, not a jump
+        # (review, nineteenth session: each of their frames reset every link's channel state). While the
+        # others keep arriving that is a frame period, so a walking or hostile stamp gains no more than that.
+        ahead = t > present + self.max_ahead + int(max(0.0, now - self.accepted_at) * 1e9)
         if not backward and not ahead:
             if last is not None and t == last:
                 return self._reject("repeated stamp")
@@ -177,6 +182,10 @@ class Limits:
     # CPU), so a map of 9,999 / m^2, or of 1 / m^2 over a 20 km box, stalled the node (issue: hostile input)
     max_scatterers: int = 512
     max_box_m: float = 2e3          # a box side: the VR of two vehicles, 7-136 m in the data
+    # points in one sweep: a 128-beam sensor gives ~260k, the simulator ~50k. Scar's features cost goes with
+    # the points, so 2M-point scans from one vehicle at 10 Hz held every link at 0.9 Hz (review, nineteenth
+    # session); the message limit alone (64 MiB) lets 5.5M through
+    max_points: int = 1_000_000
 
 
 LIMITS = Limits()
@@ -199,12 +208,28 @@ def check_pose(pose, velocity, lim: Limits = LIMITS, what: str = "") -> str | No
     return None
 
 
+POSE_JUMP_MARGIN_M = 5.0     # localisation noise and a stopped car nudged: never a jump below this
+POSE_JUMP_SPEED_FACTOR = 1.5  # the faster of the two reported speeds, with room for acceleration
+
+
+def implausible_motion(p0, v0, t0_s: float, p1, v1, t1_s: float) -> float | None:
+    """The distance (m) a body's position moved between two stamps if its reported speeds cannot explain it
+    (a GNSS/SLAM relocalisation, a teleported pose), else None. The motion allowed is
+    POSE_JUMP_SPEED_FACTOR x the faster speed x the time between them, + POSE_JUMP_MARGIN_M."""
+    d = float(np.linalg.norm(np.subtract(np.asarray(p1, np.float64)[:3], np.asarray(p0, np.float64)[:3])))
+    speed = max(float(np.linalg.norm(v0)), float(np.linalg.norm(v1)))
+    allowed = POSE_JUMP_SPEED_FACTOR * speed * max(0.0, t1_s - t0_s) + POSE_JUMP_MARGIN_M
+    return d if d > allowed else None
+
+
 def check_scan(points, pose, velocity, lim: Limits = LIMITS) -> str | None:
     """None if a LiDAR scan is usable, else why not. Empty and sparse clouds are usable."""
     bad = check_pose(pose, velocity, lim)
     if bad:
         return bad
     pts = np.asarray(points)
+    if len(pts) > lim.max_points:
+        return f"{len(pts)} points, more than {lim.max_points} in one sweep"
     if pts.size:
         # Whole-array min and max decide finiteness (a NaN propagates through both, an inf shows in one) and
         # range; the extent is taken per column (1-D strided reductions). The element-wise isfinite/abs passes

@@ -342,3 +342,21 @@ def test_recover_keeps_a_channel_whose_definition_sat_in_the_damaged_chunk(tmp_p
     back = bag_info(tmp_path / "back.mcap")
     assert r["bad_chunks"] == 1 and back["topics"]["/Car2/lidar"]["count"] > 50
     assert back["messages"] > bag_info(p)["messages"] - 40   # only the damaged chunk's messages are gone
+
+
+def test_recover_onto_a_full_disk_names_the_output_and_leaves_nothing(tmp_path, monkeypatch):
+    """Review, nineteenth session: `bag recover` on a full disk (its default output sits beside the bag) ended
+    in "No space left on device" naming no file, and left an empty output."""
+    import errno
+
+    from runtime import bag
+    cut = tmp_path / "cut.mcap"
+    data = _write(tmp_path / "full.mcap", frames=50, n_points=400, chunk_size=1 << 14).read_bytes()
+    cut.write_bytes(data[:len(data) * 3 // 5])
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(bag.BagWriter, "write", full)
+    with pytest.raises(BagError, match=r"cannot write .*out\.mcap: No space left on device; nothing was written"):
+        bag.recover_bag(cut, tmp_path / "out.mcap")
+    assert not (tmp_path / "out.mcap").exists()

@@ -111,6 +111,9 @@ def test_stamps_ahead_of_the_wall_clock_are_rejected_in_live_mode():
     (lambda s: s.pose.__setitem__(1, 1e30), "pose"),
     (lambda s: s.velocity.__setitem__(2, np.inf), "velocity"),
     (lambda s: s.points.__setitem__(slice(None), 3.0), "degenerate"),
+    # review, nineteenth session: 2M-point sweeps from one vehicle held every link at 0.9 Hz
+    (lambda s: setattr(s, "points", np.random.default_rng(0).uniform(-50, 50, (1_000_001, 3)).astype(np.float32)),
+     "more than 1000000"),
 ])
 def test_hostile_scan_content_is_rejected_and_counted(mutate, why):
     from nodes.scar import ScanGate
@@ -122,6 +125,8 @@ def test_hostile_scan_content_is_rejected_and_counted(mutate, why):
     mutate(scan)
     assert not gate.offer("/Car1/lidar", scan, 0.0)
     assert counters == {"rejected": 1, "time_jumps": 0} and asm.frames == {}
+    from somv2v.input_guard import check_scan
+    assert why in check_scan(scan.points, scan.pose, scan.velocity)
     ok = examples.lidar_scan("Car1", seq=1, n_points=50)
     assert not gate.offer("/Car2/lidar", ok, 0.0)  # a scan on another vehicle's topic
     assert gate.offer("/Car1/lidar", ok, 0.0) and counters["rejected"] == 2
@@ -341,3 +346,81 @@ def test_a_stopped_source_never_holds_back_the_one_that_goes_on(rate, max_ahead_
         for v in (("Car1", "Car2") if i < 50 else ("Car1",)):
             assert g.check(v, i * S // 10).action == OK, (i, v)
     assert g.rejected == 0 and g.time_jumps == 0
+
+
+@pytest.mark.parametrize("hz", [0.95, 0.8, 0.5, 0.2])
+def test_sources_slower_than_one_hertz_make_no_time_jumps(hz):
+    """Review, nineteenth session: sensors at 0.95 Hz or slower (or frames that scar took over a second for)
+    stepped their stamps past max_ahead_s after resync_s of quiet, so every frame was a time jump that reset
+    every link's channel state. A step as long as the time that passed is progress."""
+    clock = FakeClock()
+    g = StampGuard(clock=clock)
+    for i in range(12):
+        clock.t = i / hz
+        for v in VEH:
+            assert g.check(v, int(i / hz * S)).action == OK, (i, v)
+    assert g.rejected == 0 and g.time_jumps == 0
+    # while the stream keeps its pace, a stamp 2 s ahead of it is still refused, and does not become the present
+    clock.t += 0.01
+    assert g.check("Car1", int(13 / hz * S) + 2 * S).action == REJECT
+
+
+def test_a_frame_of_one_vehicles_glitch_stamp_does_not_discard_the_others():
+    """Review, nineteenth session: one Car1 scan stamped 0.5 s ahead (within max_ahead_s) formed a frame of
+    Car1 alone; when it timed out it was the newest ready frame, so every older frame was discarded and the
+    next 0.5 s of every vehicle's scans were dropped as stragglers, uncounted: all 18 links blank."""
+    links = [("Car1-Car2", "Car1", "Car2"), ("Car2-Car3", "Car2", "Car3"), ("Car1-Car3", "Car1", "Car3")]
+    asm = FrameAssembler(VEH, timeout_s=0.05, links=links)
+    clock = FakeClock()
+    asm.guard.clock = clock
+    got = []
+    for k in range(1, 12):
+        clock.t = 0.1 * k
+        if k == 5:
+            asm.add(examples.lidar_scan("Car1", seq=99, n_points=20, stamp_ns=(k + 5) * S // 10), clock.t)
+        for v in VEH:
+            asm.add(examples.lidar_scan(v, seq=k, n_points=20, stamp_ns=k * S // 10), clock.t + 0.01)
+        for dt in (0.02, 0.08):
+            r = asm.ready(clock.t + dt)
+            if r is not None:
+                got.append((r[0] * 10 // S, tuple(sorted(r[1]))))
+    stamps = [k for k, _ in got]
+    assert stamps == list(range(1, 12)), got       # every frame processed, none of them skipped
+    # Car1's own scans between its glitch and the real stream's catching up are behind its last stamp: only
+    # Car1 misses them; its links are back once its real stamps pass the glitch
+    assert all(v == tuple(VEH) for k, v in got if k < 5 or k > 10), got
+    assert all(v == ("Car2", "Car3") for k, v in got if 5 <= k <= 10), got
+    assert asm.unlinked == 1 and asm.late == 0
+
+
+def test_a_pose_that_jumps_farther_than_its_speed_allows_resets_that_link_only():
+    """Review, nineteenth session: Car1's pose jumping 1 km (a relocalisation) for 2 s went on as a 900 m link
+    with the 100 m link's time-consistent scatterers, uncounted. Motion the speeds explain resets nothing."""
+    from nodes.channel import ChannelBank, MapGate
+    from somv2v.channel.api import ChannelParams
+    counters = {}
+    gate = MapGate(ChannelBank(ChannelParams.load("high")), counters)
+    resets = []
+
+    def maps(seq, jump=0.0):
+        out = []
+        for link in ("Car1-Car2", "Car3-Car4"):
+            m = examples.scatterer_map(link, seq=seq)
+            x = 1.0 * seq + (jump if link == "Car1-Car2" else 0.0)   # 10 m/s for 0.1 s a frame
+            m.tx_pose[:], m.rx_pose[:] = [x - 20.0, 0.0, 1.8, 0.0], [x + 20.0, 0.0, 1.8, 0.0]
+            m.tx_velocity[:], m.rx_velocity[:] = [10.0, 0, 0], [10.0, 0, 0]
+            out.append((f"/links/{link}/density", m))
+        return out
+
+    for seq in range(1, 6):
+        assert len(gate.process_many(maps(seq))) == 2
+        if seq == 1:
+            for name, ch in gate.bank.links.items():
+                ch.reset = (lambda n, f: lambda: (resets.append(n), f())[1])(name, ch.reset)
+    assert counters["pose_jumps"] == 0 and resets == []
+    assert len(gate.process_many(maps(6, jump=1000.0))) == 2     # used: the new pose may be the right one
+    assert counters["pose_jumps"] == 1 and resets == ["Car1-Car2"]
+    assert len(gate.process_many(maps(7, jump=1000.0))) == 2     # from there on it moves as its speed says
+    assert counters["pose_jumps"] == 1
+    gate.process_many(maps(8))                                    # and back
+    assert counters["pose_jumps"] == 2 and resets == ["Car1-Car2"] * 2

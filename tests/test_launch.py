@@ -174,3 +174,19 @@ def test_configuration_error_in_a_node_stops_the_launch(tmp_path):
     assert r.returncode == 2, r.stdout + r.stderr
     assert "/nonexistent/model.onnx" in r.stdout and "no such" in r.stdout
     assert "Traceback" not in r.stdout + r.stderr
+
+
+def test_a_killed_master_is_respawned_and_the_launch_goes_on(launched):
+    """Review, nineteenth session: SIGKILL of the master the launch had started stopped the whole launch
+    ("master is required; stopping"), though the data never goes through the master."""
+    p, uri, log = launched
+    first = _graph_pids(uri, ["steady"])
+    os.kill(first[0], signal.SIGKILL)
+    end = time.monotonic() + 20
+    while "respawning master" not in log.read_text():
+        assert p.poll() is None and time.monotonic() < end, log.read_text()
+        time.sleep(0.1)
+    again = _graph_pids(uri, ["steady"])   # a new master, and the node registered with it again
+    assert again[0] != first[0] and again[1] == first[1] and p.poll() is None, log.read_text()
+    p.send_signal(signal.SIGINT)
+    assert p.wait(5) == 0

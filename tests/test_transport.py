@@ -240,3 +240,30 @@ def test_subscriber_follows_a_respawned_publisher_to_its_new_port(bus):
                 if p is not None:
                     p.kill()
                     p.wait()
+
+
+def test_two_publishers_of_a_sensor_topic_are_both_delivered_and_not_counted_as_drops(bus, caplog, monkeypatch):
+    """Review, nineteenth session: a second /Car1/lidar publisher (a duplicate driver, a bag played beside the
+    live sensor) whose stale scan arrived right after each live one replaced it in the latest-only drain, so
+    the live stream was lost (the stale one was then rejected by its stamp), and the two publishers'
+    interleaved seqs counted thousands of drops."""
+    monkeypatch.setattr(transport, "SEVERAL_PUBLISHERS_WARN_S", 0.0)
+    got = []
+    with transport.Node("live") as a, transport.Node("stale") as b, transport.Node("sub") as sub:
+        pa, pb = a.advertise("/Car1/lidar", "LidarScan"), b.advertise("/Car1/lidar", "LidarScan")
+        sub.subscribe("/Car1/lidar", "LidarScan", lambda t, m, r: got.append(m.header.stamp_ns), latest=True)
+        assert spin_until([a, b, sub], lambda: pa.subscribers > 0 and pb.subscribers > 0
+                          and len(sub.subs["/Car1/lidar"].endpoints) == 2)
+        for k in range(20):
+            pa.publish(examples.lidar_scan("Car1", seq=1000 + k, n_points=10, stamp_ns=(100 + k) * 10**8))
+            pb.publish(examples.lidar_scan("Car1", seq=k, n_points=10, stamp_ns=k * 10**8))
+            time.sleep(0.02)     # both queued before the subscriber drains
+            for n in (a, b):
+                n.spin_once(0)
+            with caplog.at_level("WARNING", logger="transport"):
+                sub.spin_once(0.05)
+        spin_until([a, b, sub], lambda: len(got) >= 40, timeout=2)
+    live = [t for t in got if t >= 100 * 10**8]
+    assert len(live) == 20, got                         # before: most of them replaced by the stale copy
+    assert sub.subs["/Car1/lidar"].dropped == 0         # before: ~1000 a pair of messages
+    assert "/Car1/lidar has 2 publishers" in caplog.text
