@@ -310,8 +310,8 @@ def main(params, remaps, name, should_stop):
                 sent = pub_ns.get((state.link, state.header.stamp_ns), items[-1][1].header.pub_time_ns)
                 state.timings_ms["channel.wait"] = (start_ns - sent) / 1e6
                 pub_state, pub_scat = out[state.link]
-                pub_state.publish(state)
+                pub_state.publish(state, renumber=True)
                 if pub_scat is not None:
-                    pub_scat.publish(scat)
+                    pub_scat.publish(scat, renumber=True)
     finally:
         node.close()

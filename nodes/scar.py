@@ -485,6 +485,6 @@ def main(params, remaps, name, should_stop):
                 first_pub = min(s.pub_time_ns for s in m.sources)
                 m.timings_ms["scar.wait"] = (start_ns - first_pub) / 1e6  # transport + pairing
                 m.timings_ms["scar.total"] = total_ms
-                pubs[m.link].publish(m)
+                pubs[m.link].publish(m, renumber=True)
     finally:
         node.close()

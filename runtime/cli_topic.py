@@ -61,6 +61,12 @@ def _print_node_counters(nodes) -> None:
         print(f"{name:<{w}}  {c.get('rejected', 0):>8} {c.get('time_jumps', 0):>10}  {other}")
 
 
+def _seconds(what: str, v: float, positive: bool = False) -> None:
+    from somv2v.errors import SomError
+    if not (v > 0 if positive else v >= 0) or v == float("inf"):
+        raise SomError(f"{what} {v:g}: give seconds{', above 0' if positive else ' (0 = never)'}")
+
+
 def _topic_type(topic: str, nodes) -> str | None:
     from .introspect import topics_table
     return topics_table(nodes).get(topic, {}).get("type")
@@ -73,13 +79,21 @@ def _echo(args):
     from .transport import Node
     if args.count < 0:
         raise SomError(f"echo: -n {args.count}: must be >= 0 (0 = until Ctrl-C)")
+    _seconds("echo: --timeout", args.timeout)
     nodes = _nodes()
+    if args.topic not in {t for n in nodes for t in (n.get("pubs") or {})}:
+        # echo takes an exact name, as `ros2 topic echo` does; waiting in silence on "/links/" helped nobody
+        print(f"echo: no publisher of {args.topic} yet (echo takes an exact topic name: `somv2v topic list`); "
+              "waiting", file=sys.stderr)
     with Node(f"_echo_{os.getpid()}") as node:
         node.subscribe(args.topic, _topic_type(args.topic, nodes))
         n, end = 0, (time.monotonic() + args.timeout if args.timeout else None)
         while args.count == 0 or n < args.count:
             if end and time.monotonic() > end:
-                print(f"no more messages on {args.topic} after {args.timeout} s", file=sys.stderr)
+                # --timeout bounds the whole echo: with messages printed that is not a failure
+                if n:
+                    return 0
+                print(f"no message on {args.topic} in {args.timeout:g} s", file=sys.stderr)
                 return 1
             for topic, msg, recv_ns in node.poll(0.2):
                 print(f"--- {topic} ({type(msg).__name__})")
@@ -94,6 +108,9 @@ def _echo(args):
 def _hz(args):
     from .introspect import latency_ms
     from .transport import Node
+    for what, v in (("--window", args.window), ("--duration", args.duration)):
+        _seconds(f"hz: {what}", v, positive=what == "--window")
+    args.topics = list(dict.fromkeys(args.topics))   # `hz T T` printed T's rate, then 0 Hz for the second T
     nodes = _nodes()
     with Node(f"_hz_{os.getpid()}") as node:
         for t in args.topics:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import collections
 import os
+import threading
 import time
 
 import msgs
@@ -28,15 +29,29 @@ def all_link_names(scenario=None):
     return [ln.name for ln in load_scenario(scenario).links]
 
 
+class SubscriberClosed(RuntimeError):
+    """recv() on a Subscriber that is closed (also by another thread while recv() waited)."""
+
+
 class Subscriber:
+    """Topics of the bus, received in this process. Safe to share between threads: recv(), wait_connected()
+    and close() take turns on one lock (a ZeroMQ socket is not thread-safe: two threads in recv() corrupted
+    the heap and aborted the process; review, nineteenth session). Not across fork(): a child makes its own.
+
+    Its heartbeats to the master go out from recv() and wait_connected(): a process that calls neither for
+    over 3 s drops out of `somv2v topic list`, though its data keeps coming."""
+
     def __init__(self, topics, msg_type: str | None = None, latest: bool = False, name: str | None = None,
                  master_uri: str | None = None, prefix: bool = False):
-        """prefix=True: each entry of topics is a prefix ("/links/", "" = everything), as in ZeroMQ."""
+        """prefix=True: each entry of topics is a prefix ("/links/", "" = everything), as in ZeroMQ; with
+        msg_type, messages of other types under the prefix are skipped (counted as other_type)."""
         # a str is iterable: "/Car1/lidar" subscribed to eleven one-character topics (review, eighteenth session)
         if isinstance(topics, (str, bytes)) or not all(isinstance(t, str) for t in topics):
             raise TypeError(f"topics should be a list of topic names, got {topics!r}")
         if msg_type is not None and msg_type not in msgs.types.MESSAGE_TYPES:
             raise ValueError(f"msg_type {msg_type!r}: one of {', '.join(msgs.types.MESSAGE_TYPES)} (or None: any)")
+        self._lock = threading.RLock()
+        self._pid = os.getpid()
         self.node = Node(name or f"_client_{os.getpid()}", master_uri=master_uri)
         self._closed = False
         try:
@@ -52,30 +67,50 @@ class Subscriber:
 
     def wait_connected(self, timeout_s: float = 10.0) -> bool:
         end = time.monotonic() + timeout_s
-        while not self.connected() and time.monotonic() < end:
-            self._fill(0.05)
-        return self.connected()
+        while True:
+            with self._lock:
+                self._fill(0.05)
+                if self.connected():
+                    return True
+            if time.monotonic() >= end:
+                return False
+
+    def _check_usable(self) -> None:
+        if self._closed:
+            raise SubscriberClosed("this Subscriber is closed")
+        if os.getpid() != self._pid:
+            # its sockets belong to the parent's ZeroMQ context: polling them here hung for ever
+            raise RuntimeError("this Subscriber was made in the parent process (fork): make a new one in the child")
 
     def _fill(self, timeout_s):
-        if self._closed:
-            raise RuntimeError("this Subscriber is closed")
+        self._check_usable()
         self._queue.extend(self.node.poll(timeout_s))
 
     def recv(self, timeout_s: float | None = None):
-        """(topic, msg, recv_time_ns), or None after timeout_s (None = wait forever)."""
+        """(topic, msg, recv_time_ns), or None after timeout_s (None = wait forever). timeout_s 0 looks once
+        without waiting (it still drains what has arrived and heartbeats, as pyzmq's poll(0) or rclpy's
+        spin_once(timeout_sec=0)); a negative one is taken as 0."""
         if timeout_s is not None and not timeout_s == timeout_s:
             raise ValueError("timeout_s is NaN: give seconds, or None to wait for ever")
-        end = None if timeout_s is None else time.monotonic() + timeout_s
-        while not self._queue:
-            left = 0.1 if end is None else end - time.monotonic()
-            if left <= 0:
+        end = None if timeout_s is None else time.monotonic() + max(0.0, timeout_s)
+        while True:
+            with self._lock:
+                self._check_usable()
+                if not self._queue:
+                    # at least one look, then wait in slices of 0.1 s (another thread may want the lock)
+                    self._fill(0.1 if end is None else max(0.0, min(end - time.monotonic(), 0.1)))
+                if self._queue:
+                    return self._queue.popleft()
+            if end is not None and time.monotonic() >= end:
                 return None
-            self._fill(min(left, 0.1))
-        return self._queue.popleft()
 
     def __iter__(self):
+        """Messages as they come, until the Subscriber is closed (by another thread, say)."""
         while True:
-            yield self.recv()
+            try:
+                yield self.recv()
+            except SubscriberClosed:
+                return
 
     @property
     def stats(self) -> dict:
@@ -83,9 +118,11 @@ class Subscriber:
                 for t, s in self.node.subs.items()}
 
     def close(self):
-        if not self._closed:
-            self._closed = True
-            self.node.close()
+        with self._lock:   # waits for a recv() in another thread to finish its slice (<= 0.1 s)
+            if not self._closed:
+                self._closed = True
+                if os.getpid() == self._pid:
+                    self.node.close()
 
     def __enter__(self):
         return self

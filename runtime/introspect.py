@@ -6,6 +6,11 @@ import dataclasses
 import numpy as np
 
 
+def _n(v) -> int:
+    """A count from a node's heartbeat; 0 for anything else (the master checks them, an older one did not)."""
+    return v if isinstance(v, int) and not isinstance(v, bool) and v >= 0 else 0
+
+
 def topics_table(nodes: list[dict]) -> dict[str, dict]:
     """topic -> {type, publishers, subscribers, sent, received, dropped, malformed, oversize}."""
     out: dict[str, dict] = {}
@@ -17,16 +22,16 @@ def topics_table(nodes: list[dict]) -> dict[str, dict]:
     for n in nodes:
         for topic, p in (n.get("pubs") or {}).items():
             r = row(topic)
-            r["type"] = p.get("type") or r["type"]
+            r["type"] = (p.get("type") if isinstance(p.get("type"), str) else None) or r["type"]
             r["publishers"].append(n.get("node"))
-            r["sent"] += int(p.get("sent", 0))
-            r["oversize"] += int(p.get("oversize", 0))
+            r["sent"] += _n(p.get("sent", 0))
+            r["oversize"] += _n(p.get("oversize", 0))
         for topic, s in (n.get("subs") or {}).items():
             r = row(topic)
-            r["type"] = r["type"] or s.get("type")
+            r["type"] = r["type"] or (s.get("type") if isinstance(s.get("type"), str) else None)
             r["subscribers"].append(n.get("node"))
             for k in ("received", "dropped", "malformed"):
-                r[k] += int(s.get(k, 0))
+                r[k] += _n(s.get(k, 0))
     return dict(sorted(out.items()))
 
 

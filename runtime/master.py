@@ -54,6 +54,23 @@ def _word(value, what, required=True):
                              f"got {type(value).__name__}")
 
 
+def _count(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2 ** 63
+
+
+def _stats(info: dict, what: str) -> None:
+    """A topic's row: `type` a name (or None: any), flags bool, every other field a count (review, nineteenth
+    session: a heartbeat with "sent": null was accepted, and `somv2v topic list` then crashed for everyone)."""
+    for k, v in info.items():
+        if k == "type":
+            if v is not None:
+                _word(v, f"{what} type")
+        elif isinstance(v, bool):
+            continue
+        elif not _count(v):
+            raise HeartbeatError(f"{what} {k} should be a non-negative int, got {type(v).__name__}")
+
+
 def validate_heartbeat(req: dict) -> None:
     """Raise HeartbeatError naming the first field that is not what a node sends."""
     _word(req.get("id"), "id")
@@ -77,6 +94,15 @@ def validate_heartbeat(req: dict) -> None:
         for topic, info in table.items():
             if not isinstance(topic, str) or len(topic) > MAX_NAME or not isinstance(info, dict):
                 raise HeartbeatError(f"{field} should be a map of topic -> map")
+            _stats(info, f"{field}[{topic}]")
+    counters = req.get("counters")
+    if counters is not None:
+        if not isinstance(counters, dict) or len(counters) > MAX_TOPICS:
+            raise HeartbeatError("counters should be a map of name -> count")
+        for k, v in counters.items():
+            _word(k, "a counter's name")
+            if not _count(v):
+                raise HeartbeatError(f"counter {k} should be a non-negative int, got {type(v).__name__}")
     if req.get("pubs") and ep is None:
         raise HeartbeatError("a node that publishes needs an endpoint")
 

@@ -76,6 +76,7 @@ class SubStats:
     received: int = 0
     dropped: int = 0      # seq gaps between consecutive delivered messages of a topic
     malformed: int = 0
+    other_type: int = 0   # a prefix subscription with a type: messages of another type under the prefix, skipped
     endpoints: set = field(default_factory=set)           # publishers the master lists for it
     last_seq: dict = field(default_factory=dict)           # topic -> seq of the last delivered message
     replaced: dict = field(default_factory=dict)           # topic -> latest frames replaced in this drain
@@ -91,6 +92,7 @@ class SubStats:
 
 # fields of the stats that are bookkeeping, not counters for the heartbeat
 _NOT_SENT = {"callback", "endpoints", "last_seq", "replaced", "last_recv", "several_since", "several_warned"}
+DESCRIPTOR_RESERVE = 16   # file descriptors left free for the program itself when connecting (see _descriptor_left)
 SEVERAL_PUBLISHERS_WARN_S = 5.0   # a respawned publisher overlaps its dead self in the master's list for a while
 
 
@@ -103,14 +105,21 @@ class Publisher:
     def __init__(self, node: "Node", topic: str, msg_type: str):
         self.node, self.topic, self.msg_type = node, topic, msg_type
         self._topic_b = topic.encode()
+        self.next_seq = 0   # publish(renumber=True): this topic's own count, as msgs/README.md defines seq
 
     @property
     def subscribers(self) -> int:
         return self.node.pubs[self.topic].subscribers
 
-    def publish(self, msg) -> bool:
+    def publish(self, msg, renumber: bool = False) -> bool:
         """Stamp header.pub_time_ns, encode and send. False (and counted) if over the size limit.
-        With no subscriber the message is not even encoded (ZeroMQ would drop it anyway); counted as `unheard`."""
+        With no subscriber the message is not even encoded (ZeroMQ would drop it anyway); counted as `unheard`.
+        renumber=True: header.seq becomes this topic's count of published messages (0, 1, 2, ...), for a
+        derived topic whose messages carry their sources' seqs in `sources` (a seq copied from the scans
+        made every frame the node skipped look like a message the bus lost; review, nineteenth session)."""
+        if renumber:
+            msg.header.seq = self.next_seq
+            self.next_seq += 1
         msg.header.pub_time_ns = time.time_ns()
         if self.node.pubs[self.topic].subscribers <= 0:
             self.node.pubs[self.topic].unheard += 1
@@ -150,6 +159,13 @@ class _SharedContext:
             return key, entry[0]
 
     @classmethod
+    def nodes(cls) -> int:
+        """Nodes of this process on a shared context."""
+        pid = os.getpid()
+        with cls._lock:
+            return sum(e[2] for (p, _), e in cls._entries.items() if p == pid)
+
+    @classmethod
     def release(cls, key) -> None:
         with cls._lock:
             entry = cls._entries.get(key)
@@ -162,6 +178,39 @@ class _SharedContext:
         if entry[1] is not None:
             entry[1].stop()
         entry[0].destroy(linger=0)
+
+
+def _descriptors():
+    """(file descriptors open, soft limit) of this process, or None where that cannot be read (not Linux)."""
+    try:
+        import resource
+        soft = resource.getrlimit(resource.RLIMIT_NOFILE)[0]
+        if soft == resource.RLIM_INFINITY:
+            return None
+        return len(os.listdir("/proc/self/fd")), soft
+    except (OSError, ImportError, ValueError):
+        return None
+
+
+_LIMIT_RAISED = False
+
+
+def _raise_descriptor_limit() -> None:
+    """The soft limit on open files up to the hard one (at most 65,536), once per process, as Go's runtime and
+    Ray do: each Node takes ~3 descriptors and each publisher it hears one more, and the usual soft default
+    of 1,024 is a leftover of select(), which ZeroMQ does not use."""
+    global _LIMIT_RAISED
+    if _LIMIT_RAISED:
+        return
+    _LIMIT_RAISED = True
+    try:
+        import resource
+        soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+        want = 65536 if hard == resource.RLIM_INFINITY else min(hard, 65536)
+        if soft != resource.RLIM_INFINITY and soft < want:
+            resource.setrlimit(resource.RLIMIT_NOFILE, (want, hard))
+    except (ImportError, ValueError, OSError):
+        pass
 
 
 def _out_of_descriptors(e: zmq.ZMQError) -> config.ConfigError:
@@ -181,6 +230,13 @@ class Node:
         self.master_uri = config.master_uri(master_uri)   # a given URI is checked as the environment's is
         self.max_bytes = config.max_message_bytes()
         self.keys = curve.load()  # None: no CURVE (the loopback default)
+        self._created = time.monotonic()
+        _raise_descriptor_limit()
+        room = _descriptors()
+        if room is not None and room[1] - room[0] <= 2 * DESCRIPTOR_RESERVE + 2 * _SharedContext.nodes():
+            # its sockets would open, but their connections (opened later by ZeroMQ's I/O thread, as are those of
+            # the nodes made just before it: room for two each) would fail in silence
+            raise _out_of_descriptors(zmq.ZMQError(errno.EMFILE))
         self._ctx_key, self.ctx = _SharedContext.acquire(self.keys)
         self._sockets: list = []  # every socket this node opened on the shared context: closed by close()
         self.pubs: dict[str, PubStats] = {}
@@ -233,8 +289,19 @@ class Node:
         s.connect(self.master_uri)
         return s
 
+    def _check_topic(self, topic: str, table: dict, what: str) -> None:
+        """The master's limits, at the call: a topic it refuses made it refuse the node's whole heartbeat, so
+        the node's other topics got nothing either (review, nineteenth session)."""
+        from .master import MAX_NAME, MAX_TOPICS
+        if not isinstance(topic, str) or len(topic) > MAX_NAME:
+            raise config.ConfigError(f"cannot {what} {str(topic)[:60]!r}...: a topic name has at most {MAX_NAME} "
+                                     "characters")
+        if topic not in table and len(table) >= MAX_TOPICS:
+            raise config.ConfigError(f"cannot {what} {topic}: a node has at most {MAX_TOPICS} topics to {what}")
+
     def advertise(self, topic: str, msg_type: str) -> Publisher:
         topic = self.resolve(topic)
+        self._check_topic(topic, self.pubs, "advertise")
         if msg_type not in msgs.types.MESSAGE_TYPES:
             raise config.ConfigError(f"cannot publish {topic}: unknown message type {msg_type!r}")
         hwm = LATEST_HWM if msg_type in SENSOR_TYPES else RELIABLE_HWM
@@ -279,6 +346,7 @@ class Node:
         latest=True: sensor topic, only the newest message per spin is delivered, the rest counted as dropped.
         prefix=True: every topic that starts with `topic` ("" = all), as a raw ZeroMQ SUB would."""
         topic = topic if prefix else self.resolve(topic)
+        self._check_topic(topic, self.subs, "subscribe to")
         old = self.subs.get(topic)
         if old is not None and old.latest != latest:
             raise config.ConfigError(f"{topic}: subscribed twice, once with latest={old.latest}")
@@ -311,6 +379,13 @@ class Node:
 
     # ------------------------------------------------------------ master
     def _heartbeat(self) -> None:
+        if not self.master_seen and time.monotonic() - self._created > 3 * HEARTBEAT_S:
+            # no reply yet: with the descriptors used up, the connection to the master itself never opened
+            room = _descriptors()
+            if room is not None and room[1] - room[0] <= DESCRIPTOR_RESERVE and not self.counters.get("no_descriptors"):
+                self.count("no_descriptors")
+                log.error("no answer from the master at %s, and %d of the %d file descriptors are in use: close "
+                          "unused Subscribers/Nodes or raise `ulimit -n`", self.master_uri, room[0], room[1])
         req = {"op": "heartbeat", "id": self.id, "node": self.name, "pid": os.getpid(), "host": socket.gethostname(),
                "endpoint": self.endpoint,
                "pubs": {t: _counters(p) for t, p in self.pubs.items()},
@@ -348,7 +423,9 @@ class Node:
         if not rep.get("ok"):
             self.master_errors += 1
             if self.master_errors <= 3 or self.master_errors % MALFORMED_LOG_EVERY == 0:
-                log.warning("the master refused our heartbeat: %s", msgs.codec.short(rep.get("error")))
+                err = rep.get("error")   # the master's own sentence, whole (short() cut it mid-word), bounded
+                log.warning("the master refused our heartbeat: %s",
+                            err[:300] if isinstance(err, str) else msgs.codec.short(err))
             return
         if not self.master_seen:
             log.debug("master found at %s", self.master_uri)
@@ -371,6 +448,8 @@ class Node:
             sock = self._sub_socket(st.latest)
             for ep, key_z85 in want.items():
                 if ep not in self._connected[sock]:
+                    if not self._descriptor_left(key, ep):
+                        continue   # tried again with the master's next reply
                     try:
                         curve.client(sock, self.keys, key_z85)
                         sock.connect(ep)
@@ -381,6 +460,20 @@ class Node:
             # bookkeeping only (`publishers` in topic list, fast heartbeats): the socket stays connected
             st.endpoints = set(want) if settled else st.endpoints | set(want)
             self._watch_publishers(key, st)
+
+    def _descriptor_left(self, topic: str, ep: str) -> bool:
+        """Room for one more TCP connection? ZeroMQ opens it in its I/O thread, and there running out of file
+        descriptors only retries in silence: the Subscriber looked connected and received nothing (review,
+        nineteenth session: 52 of 70 Subscribers under ulimit -n 256). Counted (no_descriptors) and logged."""
+        room = _descriptors()
+        if room is None or room[1] - room[0] > DESCRIPTOR_RESERVE:
+            return True
+        used, soft = room
+        n = self.count("no_descriptors")
+        if n <= 3 or n % MALFORMED_LOG_EVERY == 0:
+            log.error("cannot connect to %s for %s: %d of the %d file descriptors in use; close unused "
+                      "Subscribers/Nodes or raise `ulimit -n` (#%d)", ep, topic, used, soft, n)
+        return False
 
     def _watch_publishers(self, topic: str, st: SubStats) -> None:
         if not st.several_publishers():
@@ -471,6 +564,14 @@ class Node:
         """Decode a payload of a subscribed topic; None (counted, logged) if malformed, whatever went wrong."""
         st = self.subs[key if key is not None else self._match(topic)]
         try:
+            if st.prefix and st.type is not None:
+                # a prefix with a type filters: "/links/" with ChannelState skips the ScattererMaps beside them
+                # (review, nineteenth session: they were counted malformed, a warning every 100th)
+                obj = msgs.codec.unpack(payload)
+                if isinstance(obj, dict) and obj.get("_type") != st.type and obj.get("_type") in msgs.types.MESSAGE_TYPES:
+                    st.other_type += 1
+                    return None
+                return msgs.codec.from_wire(obj, st.type)
             return msgs.decode(payload, st.type)
         except Exception as exc:  # MessageError, or anything the codec did not foresee: never kill the node
             st.malformed += 1

@@ -108,10 +108,14 @@ def test_frame_assembler_waits_for_all_vehicles_or_the_timeout():
     stamp, scans = asm.ready(0.02)
     assert stamp == 100_000_000 and set(scans) == {"Car1", "Car2", "Car3"}
     asm.add(examples.lidar_scan("Car1", seq=1), now=0.03)  # late duplicate of a done frame: ignored
+    assert asm.late == 0   # (the guard refused it as a repeated stamp before the assembler saw it)
     asm.add(examples.lidar_scan("Car1", seq=2), now=0.03)
+    asm.add(examples.lidar_scan("Car2", seq=2), now=0.03)
     assert asm.ready(0.04) is None
-    stamp, scans = asm.ready(0.09)  # timed out with one vehicle
-    assert stamp == 200_000_000 and set(scans) == {"Car1"}
+    stamp, scans = asm.ready(0.09)  # timed out with two vehicles: a link
+    assert stamp == 200_000_000 and set(scans) == {"Car1", "Car2"}
+    asm.add(examples.lidar_scan("Car3", seq=3), now=0.5)
+    assert asm.ready(0.6) is None and asm.unlinked == 1  # timed out alone: no link, dropped on its own
     # a newer complete frame wins over an older incomplete one, which is discarded
     asm.add(examples.lidar_scan("Car1", seq=3), now=1.0)
     for v in ("Car1", "Car2", "Car3"):

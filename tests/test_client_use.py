@@ -1,0 +1,243 @@
+"""runtime.client as users use it from their own process (a probe of the nineteenth session): threads sharing one
+Subscriber, recv(0) as a non-blocking look, close() from another thread, fork(), a prefix with a type, a topic
+name the master refuses, odd heartbeats from foreign clients, and the topic tools' options. Each case here
+failed before: a heap corruption (abort), nothing received, a raw ZMQError, a hang, warnings of "malformed"
+messages that were not, a whole node refused by the master, a traceback in `somv2v topic list`."""
+import os
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from msgs import examples
+from runtime import master, transport
+from runtime.client import Subscriber
+from runtime.config import ConfigError
+from runtime.graph import free_port
+
+ROOT = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.timeout(120)
+
+
+@pytest.fixture
+def bus(monkeypatch):
+    uri = f"tcp://127.0.0.1:{free_port()}"
+    monkeypatch.setenv("SOMV2V_MASTER_URI", uri)
+    stop = threading.Event()
+    th = threading.Thread(target=master.serve, kwargs={"uri": uri, "should_stop": stop.is_set}, daemon=True)
+    th.start()
+    end = time.monotonic() + 5
+    while not master.is_running(uri, 200):
+        assert time.monotonic() < end, "master did not start"
+    yield uri
+    stop.set()
+    th.join(5)
+
+
+class Source:
+    """A publisher node spun in a thread of its own: ChannelStates on /links/A-B/channel (and, with extra, a
+    ScattererMap beside each on /links/A-B/density)."""
+
+    def __init__(self, extra=False, period_s=0.002):
+        self.node = transport.Node("source")
+        self.pub = self.node.advertise("/links/A-B/channel", "ChannelState")
+        self.extra = self.node.advertise("/links/A-B/density", "ScattererMap") if extra else None
+        self.period_s, self.sent, self.stop = period_s, 0, threading.Event()
+        self.th = threading.Thread(target=self._run, daemon=True)
+        self.th.start()
+
+    def _run(self):
+        while not self.stop.is_set():
+            self.node.spin_once(0)
+            if self.pub.subscribers:
+                self.pub.publish(examples.channel_state(seq=self.sent))
+                if self.extra is not None:
+                    self.extra.publish(examples.scatterer_map(seq=self.sent))
+                self.sent += 1
+            time.sleep(self.period_s)
+
+    def close(self):
+        self.stop.set()
+        self.th.join(5)
+        self.node.close()
+
+
+def test_recv_0_looks_without_waiting_and_connects_on_its_own(bus):
+    src = Source()
+    try:
+        with Subscriber(["/links/A-B/channel"], "ChannelState") as sub:
+            got, end = 0, time.monotonic() + 10
+            while got < 20 and time.monotonic() < end:   # a game loop: recv(0) each tick, no wait_connected
+                t = time.monotonic()
+                got += sub.recv(0) is not None
+                assert time.monotonic() - t < 0.05     # never waits
+                time.sleep(0.005)
+            assert got >= 20 and sub.connected()       # before: 0, and never connected
+            assert sub.recv(-1) is not None or sub.recv(0.5) is not None   # negative = 0
+        with pytest.raises(RuntimeError, match="closed"):
+            sub.recv(0)                                   # before: None
+    finally:
+        src.close()
+
+
+def test_threads_sharing_one_subscriber_take_turns(bus):
+    """Before: three threads in recv() on one Subscriber corrupted the heap (malloc abort) within seconds; here in
+    a child process, so that such an abort fails the test instead of killing the test run."""
+    child = textwrap.dedent(f"""
+        import sys, threading, time
+        sys.path.insert(0, {str(ROOT)!r})
+        from tests.test_client_use import Source
+        from runtime.client import Subscriber
+        src = Source(period_s=0.0005)
+        sub = Subscriber(["/links/A-B/channel"], "ChannelState", master_uri={bus!r})
+        got, stop = [], time.monotonic() + 3
+        def reader():
+            while time.monotonic() < stop:
+                r = sub.recv(0.01)
+                if r is not None:
+                    got.append(r[1].header.seq)
+        ths = [threading.Thread(target=reader) for _ in range(3)]
+        [t.start() for t in ths]
+        [t.join() for t in ths]
+        src.close()
+        print(len(got), len(set(got)), sub.stats["/links/A-B/channel"]["dropped"])
+        sub.close()
+    """)
+    r = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, timeout=60,
+                       env=dict(os.environ, SOMV2V_MASTER_URI=bus))
+    assert r.returncode == 0, r.stderr[-3000:]
+    n, distinct, dropped = map(int, r.stdout.split())
+    assert n > 500 and distinct == n and dropped == 0, r.stdout   # every message once, to one of the threads
+
+
+def test_close_from_another_thread_ends_a_blocking_iteration_cleanly(bus):
+    sub = Subscriber(["/links/nobody/channel"], "ChannelState")
+    out = {}
+
+    def reader():
+        try:
+            out["items"] = list(sub)    # blocks: nothing is published
+        except Exception as exc:         # before: ZMQError('Socket operation on non-socket')
+            out["exc"] = exc
+    th = threading.Thread(target=reader)
+    th.start()
+    time.sleep(0.3)
+    sub.close()
+    th.join(5)
+    assert not th.is_alive() and out == {"items": []}, out
+
+
+def test_a_subscriber_inherited_across_fork_raises_instead_of_hanging(bus):
+    sub = Subscriber(["/links/A-B/channel"], "ChannelState")
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:   # the child: one line back through the pipe, then out without the parent's cleanup
+        import signal
+        signal.alarm(10)   # before the fix it hung in poll for ever: let it die, and the test fail, instead
+        try:
+            sub.recv(2)
+            msg = b"no error"
+        except RuntimeError as exc:
+            msg = str(exc).encode()
+        except BaseException as exc:  # noqa: BLE001
+            msg = repr(exc).encode()
+        os.write(w, msg[:500])
+        os._exit(0)
+    os.close(w)
+    _, status = os.waitpid(pid, 0)
+    text = os.read(r, 1000).decode()
+    os.close(r)
+    sub.close()
+    assert status == 0 and "fork" in text and "make a new one" in text, text
+
+
+def test_a_prefix_with_a_type_skips_the_other_types_without_calling_them_malformed(bus, caplog):
+    src = Source(extra=True)
+    try:
+        with caplog.at_level("WARNING", logger="transport"):
+            with Subscriber(["/links/"], "ChannelState", prefix=True) as sub:
+                got = [sub.recv(5) for _ in range(30)]
+                st = sub.node.subs["/links/"]
+                assert all(g is not None and type(g[1]).__name__ == "ChannelState" for g in got)
+                assert st.malformed == 0 and st.other_type > 0      # before: every ScattererMap malformed
+        assert "malformed" not in caplog.text
+    finally:
+        src.close()
+
+
+def test_a_topic_name_the_master_would_refuse_is_refused_at_the_call(bus):
+    with pytest.raises(ConfigError, match="at most 200 characters"):
+        Subscriber(["/links/A-B/channel", "/" + "x" * 200])   # before: the valid topic got nothing either
+    with transport.Node("n") as n:
+        with pytest.raises(ConfigError, match="at most 200"):
+            n.advertise("/" + "y" * 300, "ChannelState")
+
+
+def test_heartbeats_with_odd_counters_are_refused_and_topic_list_survives(bus):
+    """A foreign client's heartbeat with "sent": null was accepted and `somv2v topic list` then crashed for
+    everyone with a TypeError traceback."""
+    import msgpack
+    import zmq
+    from runtime.introspect import topics_table
+    base = {"op": "heartbeat", "id": "x-1", "node": "x", "pid": 1, "endpoint": "tcp://127.0.0.1:1"}
+    bad = [{"pubs": {"/foo": {"type": "ChannelState", "sent": None}}},
+           {"pubs": {"/foo": {"type": 5, "sent": 1}}},
+           {"subs": {"/foo": {"type": None, "received": -3}}},
+           {"counters": {"rejected": "many"}}]
+    ctx = zmq.Context.instance()
+    s = ctx.socket(zmq.DEALER)
+    s.setsockopt(zmq.LINGER, 0)
+    s.connect(bus)
+    try:
+        for extra in bad:
+            s.send_multipart([b"", msgpack.packb({**base, **extra})])
+            assert s.poll(3000)
+            rep = msgpack.unpackb(s.recv_multipart()[-1])
+            assert not rep.get("ok") and "should be" in rep.get("error", ""), (extra, rep)
+    finally:
+        s.close()
+    # an older master's table with such values: the table shows them as 0 instead of raising
+    table = topics_table([{"node": "x", "pubs": {"/foo": {"type": 5, "sent": None}},
+                           "subs": {"/foo": {"received": "3"}}}])
+    assert table["/foo"]["sent"] == 0 and table["/foo"]["type"] is None
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "topic", "list"], capture_output=True, text=True,
+                       cwd=ROOT, timeout=60, env=dict(os.environ, SOMV2V_MASTER_URI=bus))
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+
+
+def test_derived_topics_number_their_own_messages(bus):
+    """msgs/README.md: header.seq increases by one per message of a topic. Scar and channel copied the Tx scan's
+    seq, so each frame they skipped looked like a message the bus had lost (`dropped` of 125 on a link that lost
+    none); renumber=True is what they publish with now."""
+    with transport.Node("pub") as pn, transport.Node("sub") as sn:
+        pub = pn.advertise("/links/A-B/channel", "ChannelState")
+        got = []
+        sn.subscribe("/links/A-B/channel", "ChannelState", lambda t, m, r: got.append(m.header.seq))
+        end = time.monotonic() + 5
+        while not pub.subscribers and time.monotonic() < end:
+            pn.spin_once(0.01)
+            sn.spin_once(0.01)
+        for scan_seq in (7, 9, 15, 16):   # frames 8 and 10-14 skipped upstream
+            pub.publish(examples.channel_state(seq=scan_seq), renumber=True)
+        end = time.monotonic() + 5
+        while len(got) < 4 and time.monotonic() < end:
+            sn.spin_once(0.02)
+        assert got == [0, 1, 2, 3] and sn.subs["/links/A-B/channel"].dropped == 0
+    src = (ROOT / "nodes" / "scar.py").read_text() + (ROOT / "nodes" / "channel.py").read_text()
+    assert src.count("renumber=True") == 3    # scar's density maps, channel's states and sampled maps
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["topic", "echo", "/x", "--timeout", "-1"], "--timeout -1"),
+    (["topic", "hz", "/x", "--duration", "-1"], "--duration -1"),
+    (["topic", "hz", "/x", "--window", "0"], "--window 0"),
+])
+def test_topic_tools_refuse_negative_seconds(bus, argv, needle):
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", *argv], capture_output=True, text=True, cwd=ROOT,
+                       timeout=60, env=dict(os.environ, SOMV2V_MASTER_URI=bus))
+    err = r.stderr.strip()
+    assert r.returncode == 2 and needle in err and len(err.splitlines()) == 1, err
