@@ -61,6 +61,7 @@ def main(params, remaps, name, should_stop):
             log.info("recording %s (%s)", topic, row["type"])
 
     log.info("writing %s", output)
+    failed = False
     try:
         discover()
         node.timer(1.0, discover)
@@ -75,6 +76,7 @@ def main(params, remaps, name, should_stop):
                     if n <= 3 or n % 100 == 0:
                         log.warning("skipped message #%d: %s", n, exc)
     except OSError as exc:
+        failed = True
         if exc.filename is None:   # a write or flush (a full disk): say which file, as the runner prints it
             raise OSError(exc.errno, exc.strerror, output) from None
         raise
@@ -84,5 +86,8 @@ def main(params, remaps, name, should_stop):
         except OSError as exc:
             log.error("could not finish %s: %s (recover what it holds with `somv2v bag recover %s -o ...`)",
                       output, exc.strerror or exc, output)
+        if failed and writer.count == 0:
+            # nothing in it to recover: a recorder respawned onto a full disk left one empty rec-N.mcap a try
+            Path(output).unlink(missing_ok=True)
         node.close()
         log.info("wrote %d messages to %s (%d skipped)", writer.count, output, node.counters["skipped"])

@@ -360,3 +360,31 @@ def test_recover_onto_a_full_disk_names_the_output_and_leaves_nothing(tmp_path, 
     with pytest.raises(BagError, match=r"cannot write .*out\.mcap: No space left on device; nothing was written"):
         bag.recover_bag(cut, tmp_path / "out.mcap")
     assert not (tmp_path / "out.mcap").exists()
+
+
+def test_a_recorder_that_fails_before_writing_anything_names_its_file_and_leaves_none(tmp_path, monkeypatch):
+    """Review, nineteenth session: on a full disk the recorder exited with "No space left on device" naming no
+    file, and each respawn left another empty rec-N.mcap."""
+    import errno
+
+    import nodes.recorder as rec
+
+    class FullDiskNode:
+        def __init__(self, *a, **k):
+            self.counters, self.master_uri, self.keep_raw = {}, "tcp://127.0.0.1:1", False
+
+        def timer(self, *a):
+            pass
+
+        def poll(self, timeout_s):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        def close(self):
+            pass
+    monkeypatch.setattr(rec, "Node", FullDiskNode)
+    monkeypatch.setattr(rec.master, "request", lambda *a, **k: None)
+    out = tmp_path / "rec.mcap"
+    with pytest.raises(OSError) as info:
+        rec.main({"output": str(out)}, {}, "recorder", lambda: False)
+    assert info.value.filename == str(out) and info.value.errno == errno.ENOSPC
+    assert list(tmp_path.iterdir()) == []
