@@ -29,6 +29,9 @@ def all_link_names(scenario=None):
     return [ln.name for ln in load_scenario(scenario).links]
 
 
+SLICE_S = 0.02   # a waiting recv() holds the Subscriber's lock this long at a time
+
+
 class SubscriberClosed(RuntimeError):
     """recv() on a Subscriber that is closed (also by another thread while recv() waited)."""
 
@@ -68,19 +71,24 @@ class Subscriber:
     def wait_connected(self, timeout_s: float = 10.0) -> bool:
         end = time.monotonic() + timeout_s
         while True:
+            self._check_pid()
             with self._lock:
-                self._fill(0.05)
+                self._fill(SLICE_S)
                 if self.connected():
                     return True
             if time.monotonic() >= end:
                 return False
+            time.sleep(0)   # hand the GIL over: a thread waiting on the lock gets its turn
+
+    def _check_pid(self) -> None:
+        # before the lock: a parent thread that held it at fork() holds it in the child for ever (review)
+        if os.getpid() != self._pid:
+            raise RuntimeError("this Subscriber was made in the parent process (fork): make a new one in the child")
 
     def _check_usable(self) -> None:
         if self._closed:
             raise SubscriberClosed("this Subscriber is closed")
-        if os.getpid() != self._pid:
-            # its sockets belong to the parent's ZeroMQ context: polling them here hung for ever
-            raise RuntimeError("this Subscriber was made in the parent process (fork): make a new one in the child")
+        self._check_pid()   # its sockets belong to the parent's ZeroMQ context: polling them here hung for ever
 
     def _fill(self, timeout_s):
         self._check_usable()
@@ -94,15 +102,17 @@ class Subscriber:
             raise ValueError("timeout_s is NaN: give seconds, or None to wait for ever")
         end = None if timeout_s is None else time.monotonic() + max(0.0, timeout_s)
         while True:
+            self._check_pid()
             with self._lock:
                 self._check_usable()
                 if not self._queue:
-                    # at least one look, then wait in slices of 0.1 s (another thread may want the lock)
-                    self._fill(0.1 if end is None else max(0.0, min(end - time.monotonic(), 0.1)))
+                    # at least one look, then wait in short slices: another thread may want the lock
+                    self._fill(SLICE_S if end is None else max(0.0, min(end - time.monotonic(), SLICE_S)))
                 if self._queue:
                     return self._queue.popleft()
             if end is not None and time.monotonic() >= end:
                 return None
+            time.sleep(0)   # hand the GIL over, so that a waiting recv(0) or close() takes the lock now
 
     def __iter__(self):
         """Messages as they come, until the Subscriber is closed (by another thread, say)."""
@@ -118,11 +128,13 @@ class Subscriber:
                 for t, s in self.node.subs.items()}
 
     def close(self):
-        with self._lock:   # waits for a recv() in another thread to finish its slice (<= 0.1 s)
+        if os.getpid() != self._pid:
+            self._closed = True   # an inherited one: the parent's sockets are the parent's to close
+            return
+        with self._lock:   # waits for a recv() in another thread to finish its slice (SLICE_S)
             if not self._closed:
                 self._closed = True
-                if os.getpid() == self._pid:
-                    self.node.close()
+                self.node.close()
 
     def __enter__(self):
         return self

@@ -68,6 +68,7 @@ class Received:
     delivery_ms: float       # receive time - ChannelState publication
     timings_ms: dict
     state: object = None     # the ChannelState itself, with collect(keep=True)
+    seq: int = -1            # its header.seq: the channel worker's count of that link's states
 
 
 class GraphRun:
@@ -151,7 +152,8 @@ class GraphRun:
             if r is not None:
                 topic, m, recv_ns = r
                 out.append(Received(m.link, m.header.stamp_ns, latency_ms(m, recv_ns),
-                                    (recv_ns - m.header.pub_time_ns) / 1e6, m.timings_ms, m if keep else None))
+                                    (recv_ns - m.header.pub_time_ns) / 1e6, m.timings_ms, m if keep else None,
+                                    m.header.seq))
                 last = time.monotonic()
             elif replay.poll() is not None and time.monotonic() - last > idle_s:
                 break

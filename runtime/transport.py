@@ -34,6 +34,7 @@ import socket
 import threading
 import time
 import uuid
+import weakref
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -154,7 +155,16 @@ class _SharedContext:
             entry = cls._entries.get(key)
             if entry is None or entry[0].closed:
                 ctx = zmq.Context()
-                entry = cls._entries[key] = [ctx, curve.start_authenticator(ctx, keys), 0]
+                try:
+                    auth = curve.start_authenticator(ctx, keys)
+                except BaseException:
+                    ctx.destroy(linger=0)
+                    raise
+                entry = cls._entries[key] = [ctx, auth, 0]
+            elif entry[1] is not None:
+                # the allow-list read again, as each node's own authenticator did: a key added or removed
+                # since the context was made counts for the nodes made from now on (review, nineteenth session)
+                entry[1].configure_curve(domain="*", location=str(keys.directory))
             entry[2] += 1
             return key, entry[0]
 
@@ -231,6 +241,7 @@ class Node:
         self.max_bytes = config.max_message_bytes()
         self.keys = curve.load()  # None: no CURVE (the loopback default)
         self._created = time.monotonic()
+        self._fd_checked = False
         _raise_descriptor_limit()
         room = _descriptors()
         if room is not None and room[1] - room[0] <= 2 * DESCRIPTOR_RESERVE + 2 * _SharedContext.nodes():
@@ -238,6 +249,10 @@ class Node:
             # the nodes made just before it: room for two each) would fail in silence
             raise _out_of_descriptors(zmq.ZMQError(errno.EMFILE))
         self._ctx_key, self.ctx = _SharedContext.acquire(self.keys)
+        # a node dropped without close() gives its share of the context back when collected (its sockets close
+        # themselves): else the context, its I/O thread and the descriptor check's count outlived it
+        self._release = weakref.finalize(self, _SharedContext.release, self._ctx_key)
+        self._release.atexit = False   # at exit a daemon thread may still poll: no destroy() under it
         self._sockets: list = []  # every socket this node opened on the shared context: closed by close()
         self.pubs: dict[str, PubStats] = {}
         self.subs: dict[str, SubStats] = {}
@@ -253,8 +268,8 @@ class Node:
         try:
             self._master = self._master_socket()
         except BaseException:
-            key, self._ctx_key = self._ctx_key, None
-            _SharedContext.release(key)
+            self._ctx_key = None
+            self._release()
             raise
         self._poller = zmq.Poller()
         self._poller.register(self._master, zmq.POLLIN)
@@ -379,7 +394,8 @@ class Node:
 
     # ------------------------------------------------------------ master
     def _heartbeat(self) -> None:
-        if not self.master_seen and time.monotonic() - self._created > 3 * HEARTBEAT_S:
+        if not self.master_seen and not self._fd_checked and time.monotonic() - self._created > 3 * HEARTBEAT_S:
+            self._fd_checked = True   # once: fast heartbeats of many unanswered nodes must not list /proc each
             # no reply yet: with the descriptors used up, the connection to the master itself never opened
             room = _descriptors()
             if room is not None and room[1] - room[0] <= DESCRIPTOR_RESERVE and not self.counters.get("no_descriptors"):
@@ -457,8 +473,10 @@ class Node:
                         log.warning("cannot connect to %s: %s", ep, exc)
                         continue
                     self._connected[sock].add(ep)
-            # bookkeeping only (`publishers` in topic list, fast heartbeats): the socket stays connected
-            st.endpoints = set(want) if settled else st.endpoints | set(want)
+            # bookkeeping only (`publishers` in topic list, fast heartbeats): the socket stays connected. Only
+            # endpoints actually connected: one skipped for want of descriptors made connected() say True
+            have = {ep for ep in want if ep in self._connected[sock]}
+            st.endpoints = have if settled else st.endpoints | have
             self._watch_publishers(key, st)
 
     def _descriptor_left(self, topic: str, ep: str) -> bool:
@@ -647,8 +665,8 @@ class Node:
         for s in self._sockets:
             if not s.closed:
                 s.close(linger=0)
-        key, self._ctx_key = self._ctx_key, None
-        _SharedContext.release(key)  # the context goes with the process's last node
+        self._ctx_key = None
+        self._release()  # once (a finalizer runs at most once); the context goes with the process's last node
 
     def __enter__(self):
         return self

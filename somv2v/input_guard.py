@@ -5,22 +5,23 @@ send garbage. Two things decide whether a well-formed message is used:
 
 ``StampGuard`` (time). The node's *present* is the lower median of the newest stamps of its live
 sources (vehicles or links): a source is live while it keeps its own pace, heard within 2.5 of its
-mean arrival intervals (``resync_s`` before it has one, and never longer). For each new stamp t
+mean arrival intervals (``resync_s`` before it has one; at most 10 s). For each new stamp t
 from source s:
 
-- t more than ``max_ahead_s`` ahead of the present, plus the clock time since the last accepted
-  stamp (stamps may move on as fast as time does: a source slower than 1 Hz), or, when stamps
+- t more than ``max_ahead_s`` ahead of the present (or 1.5 x the clock time since the present's
+  source was heard, if that is more: stamps move on as time does, a source slower than 1 Hz), or, when stamps
   are wall-clock times, ahead of the wall clock, is *rejected*, never adopted: one scan from
   another clock must not become "now" for the whole pipeline.
 - t before the source's own last stamp, or more than ``max_behind_s`` behind the present, is
   a backward jump candidate. One such stamp alone is rejected (a stale message); a second
   one that agrees with it (within ``max_ahead_s``) confirms a *time jump* (a restarted
-  source, a looped or new bag) if the old timeline has also gone quiet for ``jump_quiet_s``
-  (a few frame periods): a live stream is never thrown away for stale stamps sent beside
-  it. The guard forgets the old timeline and says so once; the node resets its own state
+  source, a looped or new bag) if the old timeline has also gone quiet: nothing accepted for
+  ``jump_quiet_s`` (a few frame periods) and no source live by its own pace. A live stream is
+  never thrown away for stale stamps sent beside it, however slow its sensors. The guard forgets the old timeline and says so once; the node resets its own state
   and goes on with both messages.
-- If no stamp was plausible for ``resync_s`` seconds while implausible ones keep arriving,
-  the old timeline is gone (its source stopped): the guard adopts the new one (a jump too).
+- If no stamp was plausible for ``resync_s`` seconds, and no source is live by its own pace, while
+  implausible ones keep arriving, the old timeline is gone (its source stopped): the guard adopts
+  the new one (a jump too).
   While the real stream is alive a hostile stamp is therefore never adopted.
 
 Why a median of live sources (review, eighteenth session): the present was the newest stamp of any
@@ -81,21 +82,36 @@ class StampGuard:
         self.pending = None
 
     LIVE_INTERVALS = 2.5   # a source is live while heard within this many of its own mean intervals
+    SLOW_STEP = 1.5        # stamps may run ahead of the present by this much of the clock time since the last
+    MAX_LIVE_S = 10.0      # ... and a source is live for at most this long after it was last heard
 
     def median_present(self, now: float) -> int:
         """The lower median of the live sources' newest stamps (the newest stamp when none is live): what
         ahead and behind are measured from. One source cannot move it while others keep arriving; with
         one source it is that source's newest stamp."""
+        return self._median(now)[0]
+
+    def _median(self, now: float) -> tuple:
+        """(present, its age): the median stamp and the clock time since its source was heard (since the
+        last accepted stamp when no source is live)."""
+        live = self._live_stamps(now)
+        if not live:
+            return self.present, now - self.accepted_at
+        live.sort()
+        t, seen = live[(len(live) - 1) // 2]
+        return t, now - seen
+
+    def _live_stamps(self, now: float) -> list:
+        """(newest stamp, clock time heard) of the sources heard within LIVE_INTERVALS of their own mean interval."""
         live = []
         for src, t in self.last.items():
             iv = self.interval.get(src)
-            window = self.resync_s if iv is None else min(self.resync_s, self.LIVE_INTERVALS * iv)
+            # by its own pace: 2.5 of its intervals, so a 0.8 Hz sensor is live between its frames (capped
+            # at resync_s, they never were, and the resync rule below adopted a stale stream between them)
+            window = self.resync_s if iv is None else min(self.MAX_LIVE_S, self.LIVE_INTERVALS * iv)
             if now - self.seen_at[src] <= window:
-                live.append(t)
-        if not live:
-            return self.present
-        live.sort()
-        return live[(len(live) - 1) // 2]
+                live.append((t, self.seen_at[src]))
+        return live
 
     def _accept(self, source, t, now) -> None:
         self.last[source] = max(t, self.last.get(source, t))
@@ -136,25 +152,31 @@ class StampGuard:
         if self._too_far_ahead_of_wall(t):
             return self._reject("ahead of the wall clock")
         last = self.last.get(source)
-        present = self.median_present(now)
+        present, age = self._median(now)
         backward = (last is not None and t < last) or t < present - self.max_behind
-        # the stamps may have moved on as far as the clock has since the last accepted one: sources slower
-        # than 1 / max_ahead_s (a 0.8 Hz sensor, a frame scar took 1.2 s over) are progress, not a jump
-        # (review, nineteenth session: each of their frames reset every link's channel state). While the
-        # others keep arriving that is a frame period, so a walking or hostile stamp gains no more than that.
-        ahead = t > present + self.max_ahead + int(max(0.0, now - self.accepted_at) * 1e9)
+        # the stamps may have moved on about as far as the clock has since the present's source was heard: sources
+        # slower than 1 / max_ahead_s (a 0.8 Hz sensor, a frame scar took 1.2 s over) are progress, not a jump
+        # (review, nineteenth session: each of their frames reset every link's channel state). The larger of
+        # max_ahead and SLOW_STEP x that time, not their sum: after a 0.9 s stall of a 10 Hz stream a glitch
+        # 0.9 s ahead of the next frame must still be refused. While the others keep arriving that time is a
+        # frame period, so a walking or hostile stamp gains nothing.
+        ahead = t > present + max(self.max_ahead, int(self.SLOW_STEP * max(0.0, age) * 1e9))
         if not backward and not ahead:
             if last is not None and t == last:
                 return self._reject("repeated stamp")
             self._accept(source, t, now)
             return Verdict(OK)
-        if now - self.accepted_at >= self.resync_s:
-            # the old timeline has gone quiet: whatever arrives now is the stream
+        if now - self.accepted_at >= self.resync_s and not self._live_stamps(now):
+            # the old timeline has gone quiet (no source live by its own pace): whatever arrives now is the stream
             held = [self.pending] if self.pending and abs(self.pending[0] - t) <= self.max_ahead else []
             return self._jump(source, t, now, held, f"no plausible stamp for {self.resync_s:g} s")
         if backward:
             p = self.pending
-            quiet = now - self.accepted_at >= self.jump_quiet_s
+            # quiet: nothing accepted for jump_quiet_s, and no source is live by its own pace. The fixed time
+            # alone fell between every two frames of sensors at 2 Hz or slower, so two stamps of a stale
+            # duplicate stream beside them confirmed a jump back to it and the live scans were refused from
+            # then on (review, nineteenth session)
+            quiet = now - self.accepted_at >= self.jump_quiet_s and not self._live_stamps(now)
             if quiet and p is not None and abs(t - p[0]) <= self.max_ahead and (p[1] != source or t > p[0]):
                 return self._jump(source, t, now, [p], "confirmed by a second stamp")
             self.pending = (t, source, item)

@@ -227,8 +227,39 @@ def test_derived_topics_number_their_own_messages(bus):
         while len(got) < 4 and time.monotonic() < end:
             sn.spin_once(0.02)
         assert got == [0, 1, 2, 3] and sn.subs["/links/A-B/channel"].dropped == 0
-    src = (ROOT / "nodes" / "scar.py").read_text() + (ROOT / "nodes" / "channel.py").read_text()
-    assert src.count("renumber=True") == 3    # scar's density maps, channel's states and sampled maps
+
+
+def test_the_channel_node_numbers_its_states_whatever_the_maps_seqs(bus):
+    """The node itself, in a process of its own: maps of link Car1-Car2 whose seqs skip (frames scar passed
+    over) give ChannelStates numbered 0, 1, 2, ..."""
+    env = dict(os.environ, SOMV2V_MASTER_URI=bus)
+    p = subprocess.Popen([sys.executable, "-m", "runtime.runner", "channel", "links:=[Car1-Car2]",
+                          "scatterers:=false"], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    try:
+        with transport.Node("maps") as pn, transport.Node("sub") as sn:
+            pub = pn.advertise("/links/Car1-Car2/density", "ScattererMap")
+            got = []
+            sn.subscribe("/links/Car1-Car2/channel", "ChannelState", lambda t, m, r: got.append(m.header.seq))
+            end = time.monotonic() + 60
+            while not (pub.subscribers and sn.subs["/links/Car1-Car2/channel"].endpoints):
+                assert time.monotonic() < end and p.poll() is None, "the channel node did not come up"
+                pn.spin_once(0.02)
+                sn.spin_once(0.02)
+            for seq in (7, 9, 15, 16, 24):
+                m = examples.scatterer_map("Car1-Car2", seq=seq)
+                m.tx_pose[:], m.rx_pose[:] = [-20.0, 0.0, 1.8, 0.0], [20.0, 0.0, 1.8, 0.0]
+                m.tx_velocity[:], m.rx_velocity[:] = 0.0, 0.0
+                pub.publish(m)
+                end = time.monotonic() + 10
+                n = len(got)
+                while len(got) == n and time.monotonic() < end:
+                    pn.spin_once(0.01)
+                    sn.spin_once(0.01)
+        assert got == [0, 1, 2, 3, 4], got   # before: 7, 9, 15, 16, 24, and `dropped` 19 at the subscriber
+    finally:
+        p.terminate()
+        p.wait(10)
 
 
 @pytest.mark.parametrize("argv, needle", [
@@ -241,3 +272,78 @@ def test_topic_tools_refuse_negative_seconds(bus, argv, needle):
                        timeout=60, env=dict(os.environ, SOMV2V_MASTER_URI=bus))
     err = r.stderr.strip()
     assert r.returncode == 2 and needle in err and len(err.splitlines()) == 1, err
+
+
+def test_fork_while_another_thread_waits_in_recv_still_raises_in_the_child(bus):
+    """Review: the pid check ran under the lock, and a parent thread blocked in recv() holds it at fork(), so
+    the child waited on it for ever."""
+    sub = Subscriber(["/links/A-B/channel"], "ChannelState")
+    th = threading.Thread(target=lambda: list(sub), daemon=True)
+    th.start()
+    time.sleep(0.2)
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        import signal
+        signal.alarm(5)
+        try:
+            sub.recv(0.2)
+            msg = b"no error"
+        except RuntimeError as exc:
+            msg = str(exc).encode()
+        sub.close()
+        os.write(w, msg[:300])
+        os._exit(0)
+    os.close(w)
+    _, status = os.waitpid(pid, 0)
+    text = os.read(r, 1000).decode()
+    os.close(r)
+    sub.close()
+    th.join(5)
+    assert status == 0 and "fork" in text, (status, text)
+
+
+def test_subscribers_dropped_without_close_give_their_share_of_the_context_back(bus):
+    import gc
+    base = transport._SharedContext.nodes()
+    for _ in range(20):
+        s = Subscriber(["/links/A-B/channel"], "ChannelState")
+        del s
+    gc.collect()
+    assert transport._SharedContext.nodes() == base   # before: 20 more, and the descriptor check counted them
+
+
+def test_an_endpoint_not_connected_for_want_of_descriptors_is_not_reported_connected(bus, monkeypatch):
+    src = Source()
+    try:
+        with Subscriber(["/links/A-B/channel"], "ChannelState") as sub:
+            monkeypatch.setattr(transport, "_descriptors", lambda: (1010, 1024))   # 14 left: below the reserve
+            assert not sub.wait_connected(1.5)          # before: True, and nothing ever came
+            assert sub.node.counters.get("no_descriptors", 0) >= 1
+            monkeypatch.setattr(transport, "_descriptors", lambda: (20, 1024))
+            assert sub.wait_connected(5) and sub.recv(5) is not None   # tried again with the next reply
+    finally:
+        src.close()
+
+
+def test_a_node_made_later_reads_the_curve_allow_list_again(monkeypatch, tmp_path):
+    """Review: with one authenticator per shared context, a key added to the directory after the first Node
+    was made was never admitted by the process's later Nodes (each Node used to load the list itself)."""
+    calls = []
+
+    class FakeAuth:
+        def configure_curve(self, domain, location):
+            calls.append(location)
+
+        def stop(self):
+            pass
+
+    class Keys:
+        directory = tmp_path
+
+    monkeypatch.setattr(transport.curve, "start_authenticator", lambda ctx, keys: FakeAuth())
+    k1, _ = transport._SharedContext.acquire(Keys())
+    k2, _ = transport._SharedContext.acquire(Keys())
+    assert k1 == k2 and calls == [str(tmp_path)]   # the second acquire re-read the directory
+    transport._SharedContext.release(k1)
+    transport._SharedContext.release(k2)

@@ -360,9 +360,49 @@ def test_sources_slower_than_one_hertz_make_no_time_jumps(hz):
         for v in VEH:
             assert g.check(v, int(i / hz * S)).action == OK, (i, v)
     assert g.rejected == 0 and g.time_jumps == 0
-    # while the stream keeps its pace, a stamp 2 s ahead of it is still refused, and does not become the present
+    # while the stream keeps its pace, a stamp just past max_ahead_s is still refused: the room grows with the
+    # clock time since the last accepted stamp (here 0.01 s), not with the sensors' period
     clock.t += 0.01
-    assert g.check("Car1", int(13 / hz * S) + 2 * S).action == REJECT
+    assert g.check("Car1", int(11 / hz * S) + 11 * S // 10).action == REJECT
+
+
+def test_a_glitch_after_a_stall_is_still_refused():
+    """Review of the allowance: max_ahead plus the time since the last accepted stamp let a scan 0.9 s ahead of
+    the next frame through after a 0.9 s stall of a 10 Hz stream (and that vehicle's real scans were then
+    refused as behind it). The larger of the two, times 1.5, is the room."""
+    clock = FakeClock()
+    g = StampGuard(clock=clock)
+    for i in range(20):
+        clock.t = 0.1 * i
+        for v in VEH:
+            assert g.check(v, i * S // 10).action == OK
+    clock.t = 2.8                 # a 0.9 s stall of the graph; the sensors' stamps went on: next frame 2.8 s
+    assert g.check("Car1", 37 * S // 10).action == REJECT        # 0.9 s ahead of that frame
+    for v in VEH:
+        assert g.check(v, 28 * S // 10).action == OK
+
+
+@pytest.mark.parametrize("hz", [5, 2, 0.8])
+def test_a_stale_duplicate_stream_never_takes_over_slow_live_sensors(hz):
+    """Review, nineteenth session: with the live sensors at 2 Hz or slower, the fixed jump_quiet_s fell between
+    every two of their frames, so two stamps of a duplicate /Car1/lidar publisher 30 s behind (at 10 Hz)
+    confirmed a jump back to it, and every live scan was refused from then on."""
+    clock = FakeClock()
+    g = StampGuard(clock=clock)
+    live_ok = live_n = stale_ok = 0
+    # the duplicate starts once the live sensors have shown their pace (two frames: until then a source's pace
+    # is unknown and resync_s stands in for it)
+    events = sorted([(k / hz, "live", v) for k in range(int(8 * hz) + 3) for v in VEH] +
+                    [(2 / hz + 0.05 + k / 10, "stale", "Car1") for k in range(60)])
+    for t, kind, v in events:
+        clock.t = t
+        ok = g.check(v, int((t - (30 if kind == "stale" else 0) + 100) * S)).action == OK
+        if kind == "live":
+            live_n += 1
+            live_ok += ok
+        else:
+            stale_ok += ok
+    assert live_ok == live_n and stale_ok == 0 and g.time_jumps == 0, (live_ok, live_n, stale_ok)
 
 
 def test_a_frame_of_one_vehicles_glitch_stamp_does_not_discard_the_others():

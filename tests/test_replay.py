@@ -67,6 +67,10 @@ def test_18_links_at_1x_none_lost_and_no_backlog(lidar_bag, model):
     print("slowest:", ", ".join(f"{r.latency_ms:.0f} ms at {(r.stamp_ns - t0) / 1e9:.1f} s" for r in worst))
     assert not lost, report + "\n" + log[-3000:]
     assert not dups and set(got) == expected, report
+    # each link's ChannelStates are numbered by their topic, 0, 1, 2, ... (msgs/README.md), not by the scans
+    for l in links:
+        seqs = [r.seq for r in sorted((r for r in received if r.link == l), key=lambda r: r.stamp_ns)]
+        assert seqs == list(range(len(stamps))), (l, seqs[:12])
     # The graph keeps up: after the warm-up (the first 0.5 s: first ONNX Runtime run, first clustering),
     # a frame's slowest state is not later at the end of the replay than at its start. Noise on a shared
     # 2-core machine moves the slope by ~1 ms/s and the rise by ~10 ms; a graph 10 % too slow for the
