@@ -256,7 +256,9 @@ def test_the_channel_node_numbers_its_states_whatever_the_maps_seqs(bus):
                 while len(got) == n and time.monotonic() < end:
                     pn.spin_once(0.01)
                     sn.spin_once(0.01)
-        assert got == [0, 1, 2, 3, 4], got   # before: 7, 9, 15, 16, 24, and `dropped` 19 at the subscriber
+        # the first may be missed (the subscription can still be on its way: ZeroMQ's slow joiner); what comes
+        # is consecutive. Before: 7, 9, 15, 16, 24, and `dropped` 19 at the subscriber
+        assert len(got) >= 4 and got == list(range(got[0], got[0] + len(got))) and got[0] <= 1, got
     finally:
         p.terminate()
         p.wait(10)
