@@ -129,9 +129,9 @@ class MapGate:
 
     def _moved_too_far(self, topic, m) -> bool:
         """True when the link's Tx or Rx moved farther since its last map than their speeds allow (a
-        relocalisation): the link then starts afresh, as its time-consistent scatterers belong to the old pose (review, nineteenth session: a
-        1 km pose jump went on as a 900 m link with the 100 m link's scatterers). Counted and logged; the map
-        is used (the new pose may be the corrected one)."""
+        relocalisation): the link then starts afresh, as its time-consistent scatterers belong to the old
+        pose (review, nineteenth session: a 1 km pose jump went on as a 900 m link with the 100 m link's
+        scatterers). Counted and logged; the map is used (the new pose may be the corrected one)."""
         from somv2v.input_guard import implausible_motion
         t = m.header.stamp_ns / 1e9
         last = self.last_ends.get(m.link)

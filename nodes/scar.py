@@ -10,9 +10,9 @@ Parameters: scenario (null = shipped), links ("all" or a list of link names), mo
 (null = shipped), frame_timeout_ms (60), prefilter (true), reuse_reverse (true),
 feature_threads (2), infer_split (true: each feature thread infers its own pairs as soon as their
 features are done, instead of one batched call after all of them), infer_threads (ONNX Runtime
-intra-op threads, never spinning; default 1 with infer_split, else 2; 0 = ONNX Runtime's own default), pin_threads (auto; true: feature
-thread k stays on the k-th CPU of the process; auto: true where the process may use no more CPUs
-than it has feature threads, as on the project's 2-core machine. Unpinned, after the idle gap
+intra-op threads, never spinning; default 1 with infer_split, else 2; 0 = ONNX Runtime's own default),
+pin_threads (auto; true: feature thread k stays on the k-th CPU of the process; auto: true where the
+process may use no more CPUs than it has feature threads, as on the project's 2-core machine. Unpinned, after the idle gap
 between frames the scheduler kept both threads on one CPU: a frame of 18 links took 19 ms there
 against 11-12 pinned, `benchmarks/bench_scar_split.py`; with more CPUs than threads they are left
 to the scheduler. docs/streaming.md, fifteenth session),
@@ -323,12 +323,13 @@ class FrameAssembler:
         for stamp in sorted(self.frames, reverse=True):
             scans = self.frames[stamp]
             complete = len(scans) == len(self.vehicles)
-            if not complete and now - self.first_seen[stamp] >= self.timeout_s and not self._links_any(scans):
+            timed_out = now - self.first_seen[stamp] >= self.timeout_s
+            if not complete and timed_out and not self._links_any(scans):
                 del self.frames[stamp]
                 del self.first_seen[stamp]
                 self.unlinked += 1
                 continue
-            if complete or now - self.first_seen[stamp] >= self.timeout_s:
+            if complete or timed_out:
                 for s in [s for s in self.frames if s <= stamp]:
                     del self.frames[s]
                     del self.first_seen[s]

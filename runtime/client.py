@@ -81,17 +81,15 @@ class Subscriber:
             time.sleep(0)   # hand the GIL over: a thread waiting on the lock gets its turn
 
     def _check_pid(self) -> None:
+        # its sockets belong to the parent's ZeroMQ context: polling them in a child hung for ever. Checked
         # before the lock: a parent thread that held it at fork() holds it in the child for ever (review)
         if os.getpid() != self._pid:
             raise RuntimeError("this Subscriber was made in the parent process (fork): make a new one in the child")
 
-    def _check_usable(self) -> None:
+    def _fill(self, timeout_s):
+        """Under the lock, after _check_pid."""
         if self._closed:
             raise SubscriberClosed("this Subscriber is closed")
-        self._check_pid()   # its sockets belong to the parent's ZeroMQ context: polling them here hung for ever
-
-    def _fill(self, timeout_s):
-        self._check_usable()
         self._queue.extend(self.node.poll(timeout_s))
 
     def recv(self, timeout_s: float | None = None):
@@ -104,7 +102,8 @@ class Subscriber:
         while True:
             self._check_pid()
             with self._lock:
-                self._check_usable()
+                if self._closed:   # (also with messages still queued: use after close is an error)
+                    raise SubscriberClosed("this Subscriber is closed")
                 if not self._queue:
                     # at least one look, then wait in short slices: another thread may want the lock
                     self._fill(SLICE_S if end is None else max(0.0, min(end - time.monotonic(), SLICE_S)))

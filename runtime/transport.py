@@ -586,7 +586,8 @@ class Node:
                 # a prefix with a type filters: "/links/" with ChannelState skips the ScattererMaps beside them
                 # (review, nineteenth session: they were counted malformed, a warning every 100th)
                 obj = msgs.codec.unpack(payload)
-                if isinstance(obj, dict) and obj.get("_type") != st.type and obj.get("_type") in msgs.types.MESSAGE_TYPES:
+                kind = obj.get("_type") if isinstance(obj, dict) else None
+                if kind != st.type and kind in msgs.types.MESSAGE_TYPES:
                     st.other_type += 1
                     return None
                 return msgs.codec.from_wire(obj, st.type)

@@ -9,15 +9,16 @@ mean arrival intervals (``resync_s`` before it has one; at most 10 s). For each 
 from source s:
 
 - t more than ``max_ahead_s`` ahead of the present (or 1.5 x the clock time since the present's
-  source was heard, if that is more: stamps move on as time does, a source slower than 1 Hz), or, when stamps
-  are wall-clock times, ahead of the wall clock, is *rejected*, never adopted: one scan from
-  another clock must not become "now" for the whole pipeline.
+  source was heard, if that is more: stamps move on as time does, a source slower than 1 Hz),
+  or, when stamps are wall-clock times, ahead of the wall clock, is *rejected*, never adopted:
+  one scan from another clock must not become "now" for the whole pipeline.
 - t before the source's own last stamp, or more than ``max_behind_s`` behind the present, is
   a backward jump candidate. One such stamp alone is rejected (a stale message); a second
   one that agrees with it (within ``max_ahead_s``) confirms a *time jump* (a restarted
   source, a looped or new bag) if the old timeline has also gone quiet: nothing accepted for
   ``jump_quiet_s`` (a few frame periods) and no source live by its own pace. A live stream is
-  never thrown away for stale stamps sent beside it, however slow its sensors. The guard forgets the old timeline and says so once; the node resets its own state
+  never thrown away for stale stamps sent beside it, however slow its sensors. The guard
+  forgets the old timeline and says so once; the node resets its own state
   and goes on with both messages.
 - If no stamp was plausible for ``resync_s`` seconds, and no source is live by its own pace, while
   implausible ones keep arriving, the old timeline is gone (its source stopped): the guard adopts
@@ -89,20 +90,18 @@ class StampGuard:
         """The lower median of the live sources' newest stamps (the newest stamp when none is live): what
         ahead and behind are measured from. One source cannot move it while others keep arriving; with
         one source it is that source's newest stamp."""
-        return self._median(now)[0]
+        return self._median(now, self._live_stamps(now))[0]
 
-    def _median(self, now: float) -> tuple:
-        """(present, its age): the median stamp and the clock time since its source was heard (since the
-        last accepted stamp when no source is live)."""
-        live = self._live_stamps(now)
+    def _median(self, now: float, live: list) -> tuple:
+        """(present, its age) from _live_stamps(now): the median stamp and the clock time since its source was
+        heard (since the last accepted stamp when no source is live)."""
         if not live:
             return self.present, now - self.accepted_at
-        live.sort()
-        t, seen = live[(len(live) - 1) // 2]
+        t, seen = sorted(live)[(len(live) - 1) // 2]
         return t, now - seen
 
     def _live_stamps(self, now: float) -> list:
-        """(newest stamp, clock time heard) of the sources heard within LIVE_INTERVALS of their own mean interval."""
+        """(newest stamp, clock time heard) of the sources heard within LIVE_INTERVALS of their mean interval."""
         live = []
         for src, t in self.last.items():
             iv = self.interval.get(src)
@@ -152,10 +151,11 @@ class StampGuard:
         if self._too_far_ahead_of_wall(t):
             return self._reject("ahead of the wall clock")
         last = self.last.get(source)
-        present, age = self._median(now)
+        live = self._live_stamps(now)
+        present, age = self._median(now, live)
         backward = (last is not None and t < last) or t < present - self.max_behind
-        # the stamps may have moved on about as far as the clock has since the present's source was heard: sources
-        # slower than 1 / max_ahead_s (a 0.8 Hz sensor, a frame scar took 1.2 s over) are progress, not a jump
+        # the stamps may have moved on about as far as the clock has since the present's source was heard:
+        # sources slower than 1 / max_ahead_s (a 0.8 Hz sensor, a frame scar took 1.2 s over) are progress, not a jump
         # (review, nineteenth session: each of their frames reset every link's channel state). The larger of
         # max_ahead and SLOW_STEP x that time, not their sum: after a 0.9 s stall of a 10 Hz stream a glitch
         # 0.9 s ahead of the next frame must still be refused. While the others keep arriving that time is a
@@ -166,7 +166,7 @@ class StampGuard:
                 return self._reject("repeated stamp")
             self._accept(source, t, now)
             return Verdict(OK)
-        if now - self.accepted_at >= self.resync_s and not self._live_stamps(now):
+        if now - self.accepted_at >= self.resync_s and not live:
             # the old timeline has gone quiet (no source live by its own pace): whatever arrives now is the stream
             held = [self.pending] if self.pending and abs(self.pending[0] - t) <= self.max_ahead else []
             return self._jump(source, t, now, held, f"no plausible stamp for {self.resync_s:g} s")
@@ -176,7 +176,7 @@ class StampGuard:
             # alone fell between every two frames of sensors at 2 Hz or slower, so two stamps of a stale
             # duplicate stream beside them confirmed a jump back to it and the live scans were refused from
             # then on (review, nineteenth session)
-            quiet = now - self.accepted_at >= self.jump_quiet_s and not self._live_stamps(now)
+            quiet = now - self.accepted_at >= self.jump_quiet_s and not live
             if quiet and p is not None and abs(t - p[0]) <= self.max_ahead and (p[1] != source or t > p[0]):
                 return self._jump(source, t, now, [p], "confirmed by a second stamp")
             self.pending = (t, source, item)
