@@ -1,6 +1,8 @@
-"""Shared fixtures: the shipped scenario, its world, and a small dataset built once per run."""
+"""Shared fixtures: the shipped scenario, its world, a small dataset built once per run, and a master on a free port."""
 
 import importlib.util
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -31,3 +33,22 @@ def small_dataset(tmp_path_factory, scenario):
     cfg = BuildConfig(split_block=2, split_guard=0, rt_samples_per_src=20_000)
     build_dataset(root, scenario, ["low"], list(range(1, 7)), cfg, workers=1, progress=False)
     return Path(root), cfg
+
+
+@pytest.fixture
+def bus(monkeypatch):
+    """A master in a thread of the test process, on a free port (SOMV2V_MASTER_URI points at it); its URI.
+    Modules that need it in a process of its own define their own `bus`."""
+    from runtime import master
+    from runtime.graph import free_port
+    uri = f"tcp://127.0.0.1:{free_port()}"
+    monkeypatch.setenv("SOMV2V_MASTER_URI", uri)
+    stop = threading.Event()
+    th = threading.Thread(target=master.serve, kwargs={"uri": uri, "should_stop": stop.is_set}, daemon=True)
+    th.start()
+    end = time.monotonic() + 5
+    while not master.is_running(uri, 200):
+        assert time.monotonic() < end, "master did not start"
+    yield uri
+    stop.set()
+    th.join(5)

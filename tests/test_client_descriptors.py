@@ -73,31 +73,18 @@ CONNECT_CHILD = textwrap.dedent("""
 """)
 
 
-def test_a_subscriber_that_cannot_connect_for_want_of_descriptors_says_so(monkeypatch):
+def test_a_subscriber_that_cannot_connect_for_want_of_descriptors_says_so(bus):
     """Review, nineteenth session: the connections are opened by ZeroMQ's I/O thread, which only retries when
     it runs out of descriptors: under ulimit -n 256, 52 of 70 Subscribers looked connected and got nothing,
     with no word. Now each such connect is counted (no_descriptors) and logged instead. The master and the
     publisher live here; only the Subscribers' process is short of descriptors."""
-    import threading
-    import time
-
-    from runtime import master
     from tests.test_client_use import Source
-    uri = f"tcp://127.0.0.1:{free_port()}"
-    monkeypatch.setenv("SOMV2V_MASTER_URI", uri)
-    stop = threading.Event()
-    th = threading.Thread(target=master.serve, kwargs={"uri": uri, "should_stop": stop.is_set}, daemon=True)
-    th.start()
-    while not master.is_running(uri, 200):
-        pass
     src = Source(period_s=0.01)
     try:
-        r = subprocess.run([sys.executable, "-c", CONNECT_CHILD, uri], capture_output=True, text=True, cwd=ROOT,
+        r = subprocess.run([sys.executable, "-c", CONNECT_CHILD, bus], capture_output=True, text=True, cwd=ROOT,
                            env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=100)
     finally:
         src.close()
-        stop.set()
-        th.join(5)
     assert r.returncode == 0, r.stderr[-2000:]
     last = r.stdout.split("\n")[-2].split()
     n, receiving, told, silent = (int(last[i]) for i in (1, 3, 5, 7))

@@ -14,28 +14,12 @@ from pathlib import Path
 import pytest
 
 from msgs import examples
-from runtime import master, transport
+from runtime import transport
 from runtime.client import Subscriber
 from runtime.config import ConfigError
-from runtime.graph import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.timeout(120)
-
-
-@pytest.fixture
-def bus(monkeypatch):
-    uri = f"tcp://127.0.0.1:{free_port()}"
-    monkeypatch.setenv("SOMV2V_MASTER_URI", uri)
-    stop = threading.Event()
-    th = threading.Thread(target=master.serve, kwargs={"uri": uri, "should_stop": stop.is_set}, daemon=True)
-    th.start()
-    end = time.monotonic() + 5
-    while not master.is_running(uri, 200):
-        assert time.monotonic() < end, "master did not start"
-    yield uri
-    stop.set()
-    th.join(5)
 
 
 class Source:
@@ -133,26 +117,34 @@ def test_close_from_another_thread_ends_a_blocking_iteration_cleanly(bus):
 
 def test_a_subscriber_inherited_across_fork_raises_instead_of_hanging(bus):
     sub = Subscriber(["/links/A-B/channel"], "ChannelState")
+    status, text = _recv_in_forked_child(sub, 2)
+    sub.close()
+    assert status == 0 and "fork" in text and "make a new one" in text, text
+
+
+def _recv_in_forked_child(sub, timeout_s):
+    """(wait status, what sub.recv(timeout_s) raised or "no error") in a forked child, which also closes it.
+    The child has 5 s: before the fix it hung in poll for ever; then it dies, and the test fails, instead."""
     r, w = os.pipe()
     pid = os.fork()
     if pid == 0:   # the child: one line back through the pipe, then out without the parent's cleanup
         import signal
-        signal.alarm(10)   # before the fix it hung in poll for ever: let it die, and the test fail, instead
+        signal.alarm(5)
         try:
-            sub.recv(2)
+            sub.recv(timeout_s)
             msg = b"no error"
         except RuntimeError as exc:
             msg = str(exc).encode()
         except BaseException as exc:  # noqa: BLE001
             msg = repr(exc).encode()
+        sub.close()
         os.write(w, msg[:500])
         os._exit(0)
     os.close(w)
     _, status = os.waitpid(pid, 0)
     text = os.read(r, 1000).decode()
     os.close(r)
-    sub.close()
-    assert status == 0 and "fork" in text and "make a new one" in text, text
+    return status, text
 
 
 def test_a_prefix_with_a_type_skips_the_other_types_without_calling_them_malformed(bus, caplog):
@@ -283,23 +275,7 @@ def test_fork_while_another_thread_waits_in_recv_still_raises_in_the_child(bus):
     th = threading.Thread(target=lambda: list(sub), daemon=True)
     th.start()
     time.sleep(0.2)
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:
-        import signal
-        signal.alarm(5)
-        try:
-            sub.recv(0.2)
-            msg = b"no error"
-        except RuntimeError as exc:
-            msg = str(exc).encode()
-        sub.close()
-        os.write(w, msg[:300])
-        os._exit(0)
-    os.close(w)
-    _, status = os.waitpid(pid, 0)
-    text = os.read(r, 1000).decode()
-    os.close(r)
+    status, text = _recv_in_forked_child(sub, 0.2)
     sub.close()
     th.join(5)
     assert status == 0 and "fork" in text, (status, text)

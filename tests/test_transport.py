@@ -2,7 +2,6 @@
 import os
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -13,26 +12,10 @@ import zmq
 import msgs
 from msgs import examples
 from runtime import master, transport
-from runtime.graph import free_port
 from runtime.introspect import topics_table
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.timeout(120)  # every test here is bounded, even if a process hangs
-
-
-@pytest.fixture
-def bus(monkeypatch):
-    uri = f"tcp://127.0.0.1:{free_port()}"
-    monkeypatch.setenv("SOMV2V_MASTER_URI", uri)
-    stop = threading.Event()
-    th = threading.Thread(target=master.serve, kwargs={"uri": uri, "should_stop": stop.is_set}, daemon=True)
-    th.start()
-    end = time.monotonic() + 5
-    while not master.is_running(uri, 200):
-        assert time.monotonic() < end, "master did not start"
-    yield uri
-    stop.set()
-    th.join(5)
 
 
 def spin_until(nodes, cond, timeout=5.0):
