@@ -56,6 +56,10 @@ def _as_int(value, where, minimum=INT64_MIN):
 
 
 # ---------------------------------------------------------------- encode
+class _Fallback(Exception):
+    """The fast encoder or decoder met something it does not take: the checked one says what (or takes it)."""
+
+
 def _encode_array(arr, dtype: str, where: str):
     arr = np.asarray(arr)
     want = np.dtype(dtype)
@@ -111,14 +115,70 @@ def _encode_value(value, spec, where):
     raise AssertionError(kind)
 
 
+_FLOAT_TYPES = (float, int, np.float64, np.float32)
+
+
+def _fast_encode(value, spec):
+    """``_encode_value`` without the location text of every field (issue 13: most of a ChannelState's encode
+    time). Takes the common case only (numpy arrays, a real one of another dtype cast as the checked encoder
+    casts it; builtin or numpy float scalars, builtin ints, short strings) and raises _Fallback on anything
+    else, for the checked encoder to take the whole message: the same wire map, or its error text."""
+    kind = spec[0]
+    if kind == "array":
+        if type(value) is not np.ndarray:
+            raise _Fallback
+        if value.dtype.str == spec[1] and value.flags.c_contiguous:
+            return {"dtype": spec[1], "shape": list(value.shape), "data": memoryview(value).cast("B") if value.size
+                    else b""}
+        if value.dtype.kind == "c":   # refused or cast by the checked encoder, which words the error
+            raise _Fallback
+        return _encode_array(value, spec[1], "")
+    if kind == "map":
+        if type(value) is dict:
+            return {k: _fast_encode(value[k], s) for k, s in spec[1].items()}
+        if not dataclasses.is_dataclass(value):
+            raise _Fallback
+        return {k: _fast_encode(getattr(value, k), s) for k, s in spec[1].items()}
+    if kind == "list":
+        if type(value) is not list or len(value) != spec[2]:
+            raise _Fallback
+        return [_fast_encode(v, spec[1]) for v in value]
+    if kind == "floatmap":
+        if type(value) is not dict or len(value) > MAX_TIMINGS:
+            raise _Fallback
+        out = {}
+        for k, v in value.items():
+            if type(k) is not str or len(k) * 4 > MAX_STR_LEN or type(v) not in _FLOAT_TYPES:
+                raise _Fallback
+            out[k] = float(v)
+        return out
+    if kind == "int" or kind == "time":
+        if type(value) is not int or not (0 if kind == "time" else INT64_MIN) <= value <= INT64_MAX:
+            raise _Fallback
+        return value
+    if kind == "float":
+        if type(value) not in _FLOAT_TYPES:
+            raise _Fallback
+        return float(value)
+    if kind == "str":
+        if type(value) is not str or len(value) * 4 > MAX_STR_LEN:   # UTF-8 takes at most 4 bytes a character
+            raise _Fallback
+        return value
+    raise AssertionError(kind)
+
+
 def to_wire(msg) -> dict:
     """The msgpack-ready map of a message (arrays as memoryviews)."""
     name = type(msg).__name__
     if name not in FIELDS:
         raise MessageError(f"cannot encode {name}: not a message type (known: {', '.join(FIELDS)})")
     out = {"_schema": SCHEMA_NAME, "_v": SCHEMA_VERSION, "_type": name}
-    for key, spec in FIELDS[name].items():
-        out[key] = _encode_value(getattr(msg, key), spec, f"{name}.{key}")
+    try:
+        for key, spec in FIELDS[name].items():
+            out[key] = _fast_encode(getattr(msg, key), spec)
+    except _Fallback:
+        for key, spec in FIELDS[name].items():
+            out[key] = _encode_value(getattr(msg, key), spec, f"{name}.{key}")
     return out
 
 
@@ -201,6 +261,81 @@ def _decode_value(value, spec, where, dims):
     raise AssertionError(kind)
 
 
+_ITEMSIZE = {}   # dtype string -> itemsize
+
+
+def _fast_value(value, spec, dims):
+    """``_decode_value`` without building a location text or a message for every check (issue 13: those were
+    half the decode time of a ScattererMap). Accepts a subset of what the checked decoder accepts (exact
+    builtin types, as msgpack produces them) and raises _Fallback on anything else; the checked decoder then
+    runs from the start, so every error text is its own."""
+    kind = spec[0]
+    if kind == "array":
+        if type(value) is not dict or len(value) != 3:
+            raise _Fallback
+        try:
+            dtype, shape, data = value["dtype"], value["shape"], value["data"]
+        except KeyError:
+            raise _Fallback from None
+        want_shape = spec[2]
+        if dtype != spec[1] or type(shape) is not list or len(shape) != len(want_shape):
+            raise _Fallback
+        n = 1
+        for got, want in zip(shape, want_shape):
+            if type(got) is not int or not 0 <= got <= INT64_MAX:
+                raise _Fallback
+            if type(want) is int:
+                if got != want:
+                    raise _Fallback
+            elif dims.setdefault(want, got) != got:
+                raise _Fallback
+            n *= got
+        itemsize = _ITEMSIZE.get(dtype)
+        if itemsize is None:
+            itemsize = _ITEMSIZE[dtype] = np.dtype(dtype).itemsize
+        if n > MAX_ARRAY_ELEMENTS or type(data) not in (bytes, bytearray, memoryview) or len(data) != n * itemsize:
+            raise _Fallback
+        return np.frombuffer(data, dtype=dtype).reshape(shape)
+    if kind == "map":
+        fields = spec[1]
+        if type(value) is not dict or len(value) != len(fields):
+            raise _Fallback
+        try:
+            return {k: _fast_value(value[k], s, dims) for k, s in fields.items()}
+        except KeyError:
+            raise _Fallback from None
+    if kind == "list":
+        if type(value) is not list or len(value) != spec[2]:
+            raise _Fallback
+        return [_fast_value(v, spec[1], dims) for v in value]
+    if kind == "floatmap":
+        if type(value) is not dict or len(value) > MAX_TIMINGS:
+            raise _Fallback
+        out = {}
+        for k, v in value.items():
+            t = type(v)
+            if type(k) is not str or (t is not float and t is not int):
+                raise _Fallback
+            out[k] = float(v)
+        return out
+    if kind == "int" or kind == "time":
+        if type(value) is not int or not (0 if kind == "time" else INT64_MIN) <= value <= INT64_MAX:
+            raise _Fallback
+        return value
+    if kind == "float":
+        t = type(value)
+        if t is float:
+            return value
+        if t is int:
+            return float(value)
+        raise _Fallback
+    if kind == "str":
+        if type(value) is not str:
+            raise _Fallback
+        return value
+    raise AssertionError(kind)
+
+
 def from_wire(obj, expected_type: str | None = None):
     """Validate a decoded msgpack map and build the message dataclass."""
     _check(isinstance(obj, dict), "message", lambda: f"top level must be a map, got {type(obj).__name__}")
@@ -219,12 +354,20 @@ def from_wire(obj, expected_type: str | None = None):
     missing, extra = set(spec) - keys, keys - set(spec)
     _check(not missing, name, lambda: f"missing field(s) {sorted(missing)}")
     _check(not extra, name, lambda: f"unknown field(s) {short(sorted(map(str, extra)))}")
-    dims: dict = {}
-    values = {k: _decode_value(obj[k], s, f"{name}.{k}", dims) for k, s in spec.items()}
+    try:
+        values = _fast_fields(obj, spec)
+    except _Fallback:   # the checked decoder: its error text, or the value where the fast one was too strict
+        dims: dict = {}
+        values = {k: _decode_value(obj[k], s, f"{name}.{k}", dims) for k, s in spec.items()}
     values["header"] = Header(**values["header"])
     if "sources" in values:
         values["sources"] = [Source(**s) for s in values["sources"]]
     return MESSAGE_TYPES[name](**values)
+
+
+def _fast_fields(obj, spec) -> dict:
+    dims: dict = {}
+    return {k: _fast_value(obj[k], s, dims) for k, s in spec.items()}
 
 
 class _Limits:

@@ -9,8 +9,9 @@ also publish the sampled scatterers).
 All density maps that arrived are processed in one go, newest frame per link only (a
 link that falls behind skips frames instead of queueing them; counted as dropped).
 gather_ms (2.0; 0 = off, else 1-100): after a poll, the maps of the newest frame still missing are waited for
-while they keep coming (each within gather_ms of the last): scar publishes a frame's maps back to back,
-and one batched update of all of them ends sooner than two or three of its parts.
+(the links that came in one of the last two frames; through 3 gather_ms of silence, at most 10 gather_ms in
+all): scar publishes a frame's maps back to back, and one batched update of all of them ends sooner than
+two or three of its parts. The states are published before the sampled scatterers.
 max_ahead_s (1.0): a map stamped further ahead of the other links' maps is rejected.
 A map with an implausible stamp or content (non-finite, out of range, link not matching
 its topic) is rejected (counted per node, `somv2v topic list`); a confirmed jump back in
@@ -215,27 +216,52 @@ class MapGate:
 
 
 GATHER_MAX_POLLS = 10   # a gather lasts at most this many gather_ms
+# a frame still missing a link that came in the frame before is waited for through this many gather_ms of silence
+# (issue 13: on two cores the scar node is preempted while it publishes, by the channel worker that already has
+# its maps; a gap of 2-5 ms then split the other worker's frame in two, and the second part waited for the first
+# part's update: 4-6 ms more at the tail of a bench run)
+GATHER_SILENCE_POLLS = 3
 
 
-def gather_frame(items: list, poll, n_links: int, gather_s: float) -> list:
-    """items ([(topic, map, recv_ns)] of one poll) and what poll(timeout) brings while the newest frame has
-    fewer than n_links maps and each poll brings more within gather_s, for at most GATHER_MAX_POLLS
-    gather_s in all. Nothing is dropped: a link whose map never comes costs one gather_s of waiting, and
-    an older or newer map that arrives meanwhile is kept (the batch gives a link with several maps each
-    in turn)."""
+def gather_frame(items: list, poll, expected, gather_s: float) -> list:
+    """items ([(topic, map, recv_ns)] of one poll) and what poll(timeout) brings while the newest frame lacks
+    links of ``expected`` (a set of link names: ``ExpectedLinks``), for at most GATHER_MAX_POLLS gather_s in
+    all; the gather ends once GATHER_SILENCE_POLLS gather_s pass without a map. Nothing is dropped: a link
+    whose map never comes costs that wait, and an older or newer map that arrives meanwhile is kept (the batch
+    gives a link with several maps each in turn)."""
     items = list(items)
     # a deadline too: maps of frame after frame coming less than gather_s apart (a backlog, scar workers
     # out of phase) while one link never completes must not hold the maps already here
     end = time.monotonic() + GATHER_MAX_POLLS * gather_s
+    silent_since = time.monotonic()
     while gather_s > 0 and items and time.monotonic() < end:
         newest = max(m.header.stamp_ns for _, m, _ in items)
-        if len({m.link for _, m, _ in items if m.header.stamp_ns == newest}) >= n_links:
+        have = {m.link for _, m, _ in items if m.header.stamp_ns == newest}
+        if expected <= have:
             break
         more = poll(gather_s)
-        if not more:
+        if more:
+            items += more
+            silent_since = time.monotonic()
+        elif time.monotonic() - silent_since >= GATHER_SILENCE_POLLS * gather_s * 0.999:
             break
-        items += more
     return items
+
+
+class ExpectedLinks:
+    """Pure: the links the channel worker waits for in a frame (``gather_frame``): those that came in one of
+    the last two gathers (a frame's late maps, which come in the gather after it, count; a link that stopped
+    coming is waited for twice, then not until it comes again). At first, every link the worker serves."""
+
+    def __init__(self, links, keep: int = 2):
+        from collections import deque
+        self.recent = deque([set(links)], maxlen=keep)
+
+    def __call__(self) -> set:
+        return set().union(*self.recent)
+
+    def saw(self, items) -> None:
+        self.recent.append({m.link for _, m, _ in items})
 
 
 def warm_up(cparams) -> None:
@@ -287,6 +313,7 @@ def main(params, remaps, name, should_stop):
         from somv2v.world.scenario import load_scenario
         links = [ln.name for ln in load_scenario(scenario_file).links]
     node = Node(name, remaps)
+    expected = ExpectedLinks(links)
     from somv2v.input_guard import StampGuard
     gate = MapGate(bank, node.counters, StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead))
     out = {}
@@ -301,17 +328,24 @@ def main(params, remaps, name, should_stop):
             items = node.poll(0.1)
             if not items:
                 continue
-            items = gather_frame(items, node.poll, len(links), gather_ms / 1e3)
+            items = gather_frame(items, node.poll, expected(), gather_ms / 1e3)
+            expected.saw(items)
             start_ns = time.time_ns()
             pub_ns = {(m.link, m.header.stamp_ns): m.header.pub_time_ns for _, m, _ in items}
             # every map that arrived together in one batched update (somv2v/channel/batch.py)
-            for state, scat in gate.process_many([(_asked_topic(remaps, topic), m) for topic, m, _ in items]):
+            done = gate.process_many([(_asked_topic(remaps, topic), m) for topic, m, _ in items])
+            done_ns = time.time_ns()
+            for state, _ in done:
                 # transport + queue (a map a time jump held back: since the last map's publication)
                 sent = pub_ns.get((state.link, state.header.stamp_ns), items[-1][1].header.pub_time_ns)
                 state.timings_ms["channel.wait"] = (start_ns - sent) / 1e6
-                pub_state, pub_scat = out[state.link]
-                pub_state.publish(state, renumber=True)
-                if pub_scat is not None:
-                    pub_scat.publish(scat, renumber=True)
+                # from the batch's end to this state's publication: the states published before it
+                state.timings_ms["channel.publish"] = (time.time_ns() - done_ns) / 1e6
+                out[state.link][0].publish(state, renumber=True)
+            # the scatterers after every state: a scatterer map carries the feature maps (~78 kB to encode and send),
+            # and the states are what a hardware-in-the-loop subscriber waits for
+            for state, scat in done:
+                if out[state.link][1] is not None:
+                    out[state.link][1].publish(scat, renumber=True)
     finally:
         node.close()

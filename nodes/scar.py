@@ -472,20 +472,23 @@ def main(params, remaps, name, should_stop):
             maps = pipe.run(scans, stamp)
             total_ms = (time.time_ns() - start_ns) / 1e6
             # with reuse_reverse, A->B and B->A carry the same maps with the poses swapped: one check a pair
-            passed = set()
+            passed, ready = set(), []
             for m in maps:
                 pair = frozenset((m.tx, m.rx)) if pipe.reuse_reverse else (m.tx, m.rx)
                 bad = None if pair in passed else check_density_map(
                     m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity, m.n_valid)
                 if not bad:
                     passed.add(pair)
-                else:  # never publish what the channel model would turn into NaN
-                    if node.count("withheld") <= 3:
-                        log.warning("%s: not publishing a density map: %s", m.link, bad)
-                    continue
+                    ready.append(m)
+                elif node.count("withheld") <= 3:   # never publish what the channel model would turn into NaN
+                    log.warning("%s: not publishing a density map: %s", m.link, bad)
+            # every map checked first, then published back to back: a channel worker gathers a frame's maps
+            for m in ready:
                 first_pub = min(s.pub_time_ns for s in m.sources)
                 m.timings_ms["scar.wait"] = (start_ns - first_pub) / 1e6  # transport + pairing
                 m.timings_ms["scar.total"] = total_ms
+                # from the end of the frame's work to this map's publication: checks and the maps published before
+                m.timings_ms["scar.publish"] = (time.time_ns() - start_ns) / 1e6 - total_ms
                 pubs[m.link].publish(m, renumber=True)
     finally:
         node.close()

@@ -25,7 +25,8 @@ from pathlib import Path
 
 STAGES = [("scar.wait", "scar.wait"), ("scar.features", "scar.features"),
           ("scar.feat_frame", "scar.features_frame"), ("scar.infer", "scar.infer_batch"),
-          ("scar.total", "scar.total"), ("channel.wait", "channel.wait"), ("channel.model", "channel.model")]
+          ("scar.total", "scar.total"), ("scar.publish", "scar.publish"), ("channel.wait", "channel.wait"),
+          ("channel.model", "channel.model"), ("channel.publish", "channel.publish")]
 
 
 def percentiles(values) -> dict:

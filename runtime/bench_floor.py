@@ -111,7 +111,10 @@ def stage_floors(bag, links, scenario, model, peak: dict, scar_workers: int, cha
     out["channel.model"] = per_worker * paths * FLOPS_PER_PATH / per_core * ms   # the worker's batch
     out["channel.wait"] = 2 * map_bytes / bw * ms
     out["delivery"] = 2 * state_bytes / bw * ms
+    # the last message of a burst waits for the ones before it: each copied into its message, then into the socket
+    out["scar.publish"] = len(links) * 2 * map_bytes / bw * ms
+    out["channel.publish"] = per_worker * 2 * state_bytes / bw * ms
     if "scar.total" in out:
-        out["end_to_end"] = (out["scar.wait"] + out["scar.total"] + out["channel.wait"] + out["channel.model"]
-                             + out["delivery"])
+        out["end_to_end"] = (out["scar.wait"] + out["scar.total"] + out["scar.publish"] + out["channel.wait"]
+                             + out["channel.model"] + out["channel.publish"] + out["delivery"])
     return out

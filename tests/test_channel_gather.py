@@ -1,9 +1,12 @@
 """The channel node gathers a frame's maps into one batch (nodes/channel.py gather_frame), with a fake poll.
 
 Issue 13: a worker's nine maps came in several polls (batches of 1-9 links, median 7-8 over a bench
-run), and every later part of a frame waited for the parts before it."""
+run), and every later part of a frame waited for the parts before it. Twentieth session: the scar node,
+preempted while it publishes, left gaps of 2-5 ms between a frame's maps, and a gap of one gather_ms split
+the frame (1-6 % of a bench run's states came in a second batch, 4-6 ms late): an expected link is now
+waited for through GATHER_SILENCE_POLLS gather_ms of silence."""
 from msgs import examples
-from nodes.channel import gather_frame
+from nodes.channel import GATHER_SILENCE_POLLS, ExpectedLinks, gather_frame
 
 LINKS = ["Car1-Car2", "Car2-Car1", "Car1-Car3"]
 
@@ -24,26 +27,63 @@ class Poll:
 
 def test_the_rest_of_the_frame_is_waited_for_while_it_keeps_coming():
     poll = Poll([_item(LINKS[1], 3)], [_item(LINKS[2], 3)], [_item("Car9-Car8", 3)])
-    got = gather_frame([_item(LINKS[0], 3)], poll, len(LINKS), 0.002)
+    got = gather_frame([_item(LINKS[0], 3)], poll, set(LINKS), 0.002)
     assert [m.link for _, m, _ in got] == LINKS        # complete: the fourth poll result is not taken
     assert poll.timeouts == [0.002, 0.002] and len(poll.batches) == 1
 
 
-def test_a_missing_map_costs_one_wait_and_nothing_is_dropped():
-    poll = Poll([_item(LINKS[1], 3)], [])
-    got = gather_frame([_item(LINKS[0], 3)], poll, len(LINKS), 0.002)
-    assert [m.link for _, m, _ in got] == LINKS[:2] and poll.timeouts == [0.002, 0.002]
+def test_a_gap_in_the_frame_does_not_split_it():
+    """The reproduction: the third map comes after two silent polls (the publisher was preempted)."""
+    import time
+
+    class Late(Poll):
+        def __call__(self, timeout_s):
+            time.sleep(timeout_s)
+            return super().__call__(timeout_s)
+    poll = Late([_item(LINKS[1], 3)], [], [], [_item(LINKS[2], 3)])
+    got = gather_frame([_item(LINKS[0], 3)], poll, set(LINKS), 0.002)
+    assert [m.link for _, m, _ in got] == LINKS and poll.batches == []
+
+
+def test_a_missing_map_costs_the_silence_and_nothing_is_dropped():
+    import time
+
+    class Timed(Poll):
+        def __call__(self, timeout_s):
+            time.sleep(timeout_s)
+            return super().__call__(timeout_s)
+    poll = Timed([_item(LINKS[1], 3)])
+    t0 = time.monotonic()
+    got = gather_frame([_item(LINKS[0], 3)], poll, set(LINKS), 0.002)
+    took = time.monotonic() - t0
+    assert [m.link for _, m, _ in got] == LINKS[:2]
+    assert len(poll.timeouts) == 1 + GATHER_SILENCE_POLLS and took < 0.1
     # maps of another frame are kept too (the bank gives a link with two maps each in turn)
-    poll = Poll([_item(LINKS[0], 4)], [])
-    got = gather_frame([_item(LINKS[0], 3)], poll, len(LINKS), 0.002)
+    poll = Timed([_item(LINKS[0], 4)])
+    got = gather_frame([_item(LINKS[0], 3)], poll, set(LINKS), 0.002)
     assert [(m.link, m.header.seq) for _, m, _ in got] == [(LINKS[0], 3), (LINKS[0], 4)]
+
+
+def test_a_link_that_stopped_coming_is_not_waited_for_after_two_frames():
+    expected = ExpectedLinks(LINKS)
+    assert expected() == set(LINKS)
+    expected.saw([_item(LINKS[0], 1), _item(LINKS[1], 1)])              # LINKS[2] missing once
+    assert expected() == set(LINKS)
+    expected.saw([_item(LINKS[0], 2), _item(LINKS[1], 2)])              # and twice
+    assert expected() == set(LINKS[:2])
+    poll = Poll([_item(LINKS[1], 3)])
+    got = gather_frame([_item(LINKS[0], 3)], poll, expected(), 0.002)
+    assert len(got) == 2 and poll.timeouts == [0.002]                   # complete without it: no wait
+    expected.saw(got)
+    expected.saw([_item(LINKS[2], 3)])                                  # late, in the gather after: back
+    assert expected() == set(LINKS)
 
 
 def test_off_or_complete_means_no_wait():
     poll = Poll([_item(LINKS[1], 3)])
-    assert len(gather_frame([_item(LINKS[0], 3)], poll, len(LINKS), 0.0)) == 1 and poll.timeouts == []
+    assert len(gather_frame([_item(LINKS[0], 3)], poll, set(LINKS), 0.0)) == 1 and poll.timeouts == []
     full = [_item(link, 3) for link in LINKS]
-    assert gather_frame(full, poll, len(LINKS), 0.002) == full and poll.timeouts == []
+    assert gather_frame(full, poll, set(LINKS), 0.002) == full and poll.timeouts == []
 
 
 
@@ -67,6 +107,6 @@ def test_a_frame_that_never_completes_does_not_hold_the_maps_past_the_deadline()
         return [_item(LINKS[0], next(seq))]
 
     t0 = time.monotonic()
-    got = gather_frame([_item(LINKS[0], 0)], poll, len(LINKS), 0.002)
+    got = gather_frame([_item(LINKS[0], 0)], poll, set(LINKS), 0.002)
     took = time.monotonic() - t0
     assert took < 0.1 and 2 <= len(got) <= 25, (took, len(got))   # at most GATHER_MAX_POLLS x 2 ms (+ sleep slack)
