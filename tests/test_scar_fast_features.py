@@ -171,3 +171,41 @@ def test_the_simulator_scans_as_late_as_its_recent_sweeps_allow():
     assert scan_lead([0.020, 0.025], 10.0) == pytest.approx(0.060)    # twice the slowest + 10 ms
     assert scan_lead([0.060], 10.0) == pytest.approx(0.1)             # never more than a period
     assert scan_lead([0.020], 10.0, lead_ms=30) == pytest.approx(0.030)
+
+
+def test_each_threads_maps_are_emitted_as_soon_as_it_is_done(sim):
+    """emit (the scar node publishes there): with one pair 300 ms slow, the other thread's 16 maps are handed
+    over while the slow pair is still being computed, and the slow pair's two maps after it; the emitted maps
+    are the returned ones, and both directions of a pair come in one call. Without balance (or with one
+    thread) everything comes in one call at the end."""
+    import time as _time
+    links = select_links(sim.scenario, "all")
+    pipe = FramePipeline(links, Recorder(), threads=2, split_infer=True)
+    real = pipe._features
+    slow = ("Car3", "Car6")
+    finished = {}
+
+    def features(world, scans, tx, rx):
+        _time.sleep(0.3 if tuple(sorted((tx, rx))) == slow else 0.005)
+        out = real(world, scans, tx, rx)
+        finished[tuple(sorted((tx, rx)))] = _time.perf_counter()
+        return out
+
+    pipe._features = features
+    scans = {s.vehicle: to_msg(s, 0) for s in sim.scans(400)}
+    pipe.run(scans, 1)      # the first frame times the pairs: the slow pair goes first from now on
+    calls = []
+    out = pipe.run(scans, 2, emit=lambda maps: calls.append((_time.perf_counter(), list(maps))))
+    assert [len(maps) for _, maps in calls] == [16, 2]
+    first_at, first = calls[0]
+    assert first_at < finished[slow]                     # handed over before the slow pair was done
+    assert {tuple(sorted((m.tx, m.rx))) for m in calls[1][1]} == {slow}
+    emitted = {m.link: m for _, maps in calls for m in maps}
+    assert [m.link for m in out] == [name for name, *_ in links] and all(emitted[m.link] is m for m in out)
+    for batched in (FramePipeline(links, Recorder(), threads=2, split_infer=False),
+                    FramePipeline(links, Recorder(), threads=1)):
+        calls.clear()
+        ref = batched.run(scans, 2, emit=lambda maps: calls.append((0, list(maps))))
+        assert len(calls) == 1 and [m.link for m in calls[0][1]] == [m.link for m in ref]
+        for x, y in zip(ref, out):
+            assert np.array_equal(x.density, y.density) and np.array_equal(x.features, y.features), x.link
