@@ -17,9 +17,7 @@ between frames the scheduler kept both threads on one CPU: a frame of 18 links t
 against 11-12 pinned, `benchmarks/bench_scar_split.py`; with more CPUs than threads they are left
 to the scheduler. docs/streaming.md, fifteenth session),
 balance (true: with infer_split, the feature threads take the pairs from one queue, longest first by
-their time in the previous frame, and each thread's maps are checked and published as soon as it has
-inferred them, while the other thread still works; false: every n-th pair, as before the eighteenth
-session, all maps published after the frame),
+their time in the previous frame; false: every n-th pair, as before the eighteenth session),
 max_ahead_s (1.0: a scan stamped further ahead of the other vehicles' is rejected).
 Scans with an implausible stamp, non-finite or out-of-range content, or a vehicle that does
 not match their topic are rejected (counted per node, `somv2v topic list`); a confirmed jump
@@ -33,7 +31,7 @@ import itertools
 import logging
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -140,12 +138,7 @@ class FramePipeline:
             return VehicleCloud(sensor_to_world(scan.points, scan.pose), self.cfg)
         return VehicleCloud.from_scan(scan.points, scan.pose, self.cfg)
 
-    def run(self, scans: dict, stamp_ns: int, emit=None) -> list:
-        """The frame's ScattererMaps, in link order, also handed to ``emit`` in this thread if given: with split
-        inference and balance, each feature thread's maps as soon as that thread has inferred its rows, while
-        the other still works (issue 13: the node checks and publishes them there, off the frame's critical
-        path); else all of them at the end. The maps of one pair, A->B and B->A, come in one call, and the
-        maps are the same either way."""
+    def run(self, scans: dict, stamp_ns: int) -> list:
         t0 = time.perf_counter()
         world = {v: self.world_points(s) for v, s in scans.items()}
         if self.reuse_reverse and not self.symmetry_checked:
@@ -161,8 +154,6 @@ class FramePipeline:
                 done.append((name, tx, rx, unique[key]))
         if not done:
             return []
-        if emit is not None and self.split_infer and self.balance and len(jobs) > 1:
-            return self._balanced_emitting(world, scans, jobs, done, stamp_ns, t0, emit)
         if self.split_infer and len(jobs) > 1:
             feats, dens, t1 = (self._balanced if self.balance else self._split)(world, scans, jobs)
         else:
@@ -172,14 +163,7 @@ class FramePipeline:
                 feats = [self._features(world, scans, *j) for j in jobs]
             t1 = time.perf_counter()
             dens = self.model.predict(np.stack([f.maps for f in feats]), np.stack([f.box for f in feats]))
-        out = self._maps(done, feats, dens, scans, stamp_ns, t0, t1, time.perf_counter())
-        if emit is not None:
-            emit(out)
-        return out
-
-    @staticmethod
-    def _maps(done, feats, dens, scans, stamp_ns, t0, t1, t2) -> list:
-        """The ScattererMaps of the links in ``done`` [(name, tx, rx, pair index)]: features done at t1, inferred at t2."""
+        t2 = time.perf_counter()
         out = []
         for name, tx, rx, i in done:
             f, d = feats[i], dens[i]
@@ -192,22 +176,6 @@ class FramePipeline:
                 timings_ms={"scar.features": (t1 - t0) * 1e3 / len(feats), "scar.features_frame": (t1 - t0) * 1e3,
                             "scar.infer_batch": (t2 - t1) * 1e3, "scar.batch_size": float(len(feats))}))
         return out
-
-    def _balanced_emitting(self, world, scans, jobs, done, stamp_ns, t0, emit) -> list:
-        """``_balanced`` with each thread's maps handed to ``emit`` as soon as that thread has inferred them
-        (in the calling thread). A map's scar.features_frame is its own thread's features' end, and its
-        scar.infer_batch the time from there to its emission."""
-        feats, dens = [None] * len(jobs), [None] * len(jobs)
-        futures = self._balanced_shares(world, scans, jobs, feats, dens)
-        out = {}
-        for fut in as_completed(futures):
-            mine, t1 = fut.result()
-            maps = self._maps([d for d in done if d[3] in set(mine)], feats, dens, scans, stamp_ns, t0, t1,
-                              time.perf_counter())
-            if maps:
-                emit(maps)
-            out.update((m.link, m) for m in maps)
-        return [out[name] for name, *_ in done]
 
     def _split(self, world, scans, jobs):
         """(features, densities, the time the last feature map was done) with every pool thread taking
@@ -266,17 +234,12 @@ class FramePipeline:
         but cost 1.07x the frame: a row alone takes 0.74 ms against 0.68 in a batch, and the features
         between the rows evict the network's weights.) The densities are the batched call's (the
         network treats each map of a batch on its own)."""
-        feats, dens = [None] * len(jobs), [None] * len(jobs)
-        done = [f.result()[1] for f in self._balanced_shares(world, scans, jobs, feats, dens)]
-        return feats, np.stack(dens), max(done)
-
-    def _balanced_shares(self, world, scans, jobs, feats, dens) -> list:
-        """The pool's futures of ``_balanced``'s shares, each giving (its pair indices, when its features were done)."""
         n = min(self.threads, len(jobs))
         cost = self.pair_seconds
         order = sorted(range(len(jobs)), key=lambda j: -cost.get(jobs[j], float("inf")))
         queue = iter(order)
         lock = threading.Lock()
+        feats, dens = [None] * len(jobs), [None] * len(jobs)
 
         def share(_):
             mine = []
@@ -292,9 +255,10 @@ class FramePipeline:
             t = time.perf_counter()
             if mine:
                 self._infer_rows(feats, dens, mine)
-            return mine, t
+            return t
 
-        return [self.pool.submit(share, k) for k in range(n)]
+        done = list(self.pool.map(share, range(n)))
+        return feats, np.stack(dens), max(done)
 
 
 class FrameAssembler:
@@ -433,32 +397,6 @@ def warm_up(pipe: FramePipeline, vehicles) -> None:
     pipe.run(scans, 0)
 
 
-def _check_and_publish(maps, start_ns, passed, pipe, node, pubs) -> None:
-    """Check a part of a frame's maps, then publish them back to back (a channel worker gathers a frame's maps).
-    passed: the pairs of this frame already checked; with reuse_reverse, A->B and B->A carry the same maps with
-    the poses swapped, so one check a pair. A map that fails is withheld: never publish what the channel
-    model would turn into NaN."""
-    from somv2v.input_guard import check_density_map
-    total_ms = (time.time_ns() - start_ns) / 1e6
-    ready = []
-    for m in maps:
-        pair = frozenset((m.tx, m.rx)) if pipe.reuse_reverse else (m.tx, m.rx)
-        bad = None if pair in passed else check_density_map(
-            m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity, m.n_valid)
-        if not bad:
-            passed.add(pair)
-            ready.append(m)
-        elif node.count("withheld") <= 3:
-            log.warning("%s: not publishing a density map: %s", m.link, bad)
-    for m in ready:
-        first_pub = min(s.pub_time_ns for s in m.sources)
-        m.timings_ms["scar.wait"] = (start_ns - first_pub) / 1e6  # transport + pairing
-        m.timings_ms["scar.total"] = total_ms                      # the frame's work until this part was ready
-        # from then to this map's publication: the checks and the maps of the part published before it
-        m.timings_ms["scar.publish"] = (time.time_ns() - start_ns) / 1e6 - total_ms
-        pubs[m.link].publish(m, renumber=True)
-
-
 def node_topic_of(remaps: dict, topic: str) -> str:
     """The topic name the node asked for (before a remap): /<vehicle>/lidar."""
     for src, dst in remaps.items():
@@ -510,7 +448,7 @@ def main(params, remaps, name, should_stop):
                          threads=threads, split_infer=split, pin_threads=resolve_pin_threads(pin, threads),
                          balance=balance)
     vehicles = sorted({v for _, tx, rx in links for v in (tx, rx)})
-    from somv2v.input_guard import StampGuard
+    from somv2v.input_guard import StampGuard, check_density_map
     asm = FrameAssembler(vehicles, frame_timeout_s, StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead),
                          links=links)
     node = Node(name, remaps)
@@ -531,7 +469,26 @@ def main(params, remaps, name, should_stop):
                 continue
             stamp, scans = frame
             start_ns = time.time_ns()
-            passed: set = set()
-            pipe.run(scans, stamp, emit=lambda maps: _check_and_publish(maps, start_ns, passed, pipe, node, pubs))
+            maps = pipe.run(scans, stamp)
+            total_ms = (time.time_ns() - start_ns) / 1e6
+            # with reuse_reverse, A->B and B->A carry the same maps with the poses swapped: one check a pair
+            passed, ready = set(), []
+            for m in maps:
+                pair = frozenset((m.tx, m.rx)) if pipe.reuse_reverse else (m.tx, m.rx)
+                bad = None if pair in passed else check_density_map(
+                    m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity, m.n_valid)
+                if not bad:
+                    passed.add(pair)
+                    ready.append(m)
+                elif node.count("withheld") <= 3:   # never publish what the channel model would turn into NaN
+                    log.warning("%s: not publishing a density map: %s", m.link, bad)
+            # every map checked first, then published back to back: a channel worker gathers a frame's maps
+            for m in ready:
+                first_pub = min(s.pub_time_ns for s in m.sources)
+                m.timings_ms["scar.wait"] = (start_ns - first_pub) / 1e6  # transport + pairing
+                m.timings_ms["scar.total"] = total_ms
+                # from the end of the frame's work to this map's publication: checks and the maps published before
+                m.timings_ms["scar.publish"] = (time.time_ns() - start_ns) / 1e6 - total_ms
+                pubs[m.link].publish(m, renumber=True)
     finally:
         node.close()
