@@ -148,7 +148,7 @@ def _fast_encode(value, spec):
             raise _Fallback
         out = {}
         for k, v in value.items():
-            if type(k) is not str or len(k) * 4 > MAX_STR_LEN or type(v) not in _FLOAT_TYPES:
+            if type(k) is not str or not k.isascii() or len(k) > MAX_STR_LEN or type(v) not in _FLOAT_TYPES:
                 raise _Fallback
             out[k] = float(v)
         return out
@@ -161,7 +161,8 @@ def _fast_encode(value, spec):
             raise _Fallback
         return float(value)
     if kind == "str":
-        if type(value) is not str or len(value) * 4 > MAX_STR_LEN:   # UTF-8 takes at most 4 bytes a character
+        # ASCII only: one byte a character in UTF-8, and no lone surrogate, which UTF-8 cannot encode (review)
+        if type(value) is not str or not value.isascii() or len(value) > MAX_STR_LEN:
             raise _Fallback
         return value
     raise AssertionError(kind)
@@ -188,7 +189,7 @@ def encode(msg) -> bytes:
         return msgpack.packb(to_wire(msg), use_bin_type=True)
     except MessageError:
         raise
-    except (TypeError, ValueError, OverflowError, AttributeError, KeyError) as exc:
+    except (TypeError, ValueError, OverflowError, AttributeError, LookupError) as exc:   # IndexError: a numpy scalar
         raise MessageError(f"cannot encode {type(msg).__name__}: {type(exc).__name__}: {short(str(exc))}") from None
 
 

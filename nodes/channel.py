@@ -9,9 +9,10 @@ also publish the sampled scatterers).
 All density maps that arrived are processed in one go, newest frame per link only (a
 link that falls behind skips frames instead of queueing them; counted as dropped).
 gather_ms (2.0; 0 = off, else 1-100): after a poll, the maps of the newest frame still missing are waited for
-(the links that came in one of the last two frames; through 3 gather_ms of silence, at most 10 gather_ms in
-all): scar publishes a frame's maps back to back, and one batched update of all of them ends sooner than
-two or three of its parts. The states are published before the sampled scatterers.
+(those of the links that came with the first maps of one of the last two frames: ExpectedLinks), through 3
+gather_ms of silence, at most 10 gather_ms in all: scar publishes a frame's maps back to back, and one batched
+update of all of them ends sooner than two or three of its parts. The states are published before the
+sampled scatterers.
 max_ahead_s (1.0): a map stamped further ahead of the other links' maps is rejected.
 A map with an implausible stamp or content (non-finite, out of range, link not matching
 its topic) is rejected (counted per node, `somv2v topic list`); a confirmed jump back in
@@ -223,12 +224,12 @@ GATHER_MAX_POLLS = 10   # a gather lasts at most this many gather_ms
 GATHER_SILENCE_POLLS = 3
 
 
-def gather_frame(items: list, poll, expected, gather_s: float) -> list:
-    """items ([(topic, map, recv_ns)] of one poll) and what poll(timeout) brings while the newest frame lacks
-    links of ``expected`` (a set of link names: ``ExpectedLinks``), for at most GATHER_MAX_POLLS gather_s in
-    all; the gather ends once GATHER_SILENCE_POLLS gather_s pass without a map. Nothing is dropped: a link
-    whose map never comes costs that wait, and an older or newer map that arrives meanwhile is kept (the batch
-    gives a link with several maps each in turn)."""
+def gather_frame(items: list, poll, missing, gather_s: float) -> list:
+    """items ([(topic, map, recv_ns)] of one poll) and what poll(timeout) brings while the newest frame still
+    lacks links (``missing(newest stamp, links of it here)``: a set, ``ExpectedLinks.missing``), for at most
+    GATHER_MAX_POLLS gather_s in all; the gather ends once GATHER_SILENCE_POLLS gather_s pass without a map.
+    Nothing is dropped: a link whose map never comes costs that wait, and an older or newer map that arrives
+    meanwhile is kept (the batch gives a link with several maps each in turn)."""
     items = list(items)
     # a deadline too: maps of frame after frame coming less than gather_s apart (a backlog, scar workers
     # out of phase) while one link never completes must not hold the maps already here
@@ -236,8 +237,7 @@ def gather_frame(items: list, poll, expected, gather_s: float) -> list:
     silent_since = time.monotonic()
     while gather_s > 0 and items and time.monotonic() < end:
         newest = max(m.header.stamp_ns for _, m, _ in items)
-        have = {m.link for _, m, _ in items if m.header.stamp_ns == newest}
-        if expected <= have:
+        if not missing(newest, {m.link for _, m, _ in items if m.header.stamp_ns == newest}):
             break
         more = poll(gather_s)
         if more:
@@ -249,19 +249,50 @@ def gather_frame(items: list, poll, expected, gather_s: float) -> list:
 
 
 class ExpectedLinks:
-    """Pure: the links the channel worker waits for in a frame (``gather_frame``): those that came in one of
-    the last two gathers (a frame's late maps, which come in the gather after it, count; a link that stopped
-    coming is waited for twice, then not until it comes again). At first, every link the worker serves."""
+    """Pure: which of its links a channel worker waits for in a gather (``gather_frame``).
 
-    def __init__(self, links, keep: int = 2):
+    A frame's first gather waits for the links that came in the first gather of one of the last two frames:
+    a frame split once by a gap (a preempted publisher) is waited for whole again in the next frame, a link
+    that stopped coming is waited for twice, and links that come in a later part every frame (two scar workers
+    out of phase) are not waited for there. A later gather of the same frame waits for the links of the last
+    two frames that have not come in it yet. Only the worker's own links count: a map the gate will reject
+    (a link it does not serve) changes nothing."""
+
+    JUMP_NS = 1_000_000_000   # a map this far behind the newest frame starts the frame bookkeeping afresh
+
+    def __init__(self, links):
         from collections import deque
-        self.recent = deque([set(links)], maxlen=keep)
+        self.own = set(links)
+        self.first_parts = deque([set(self.own)], maxlen=2)   # the links of each recent frame's first gather
+        self.wholes = deque([set(self.own)], maxlen=2)        # the links of each recent frame, all its gathers
+        self.frame, self.frame_links = None, set()            # the newest frame so far and its links
 
-    def __call__(self) -> set:
-        return set().union(*self.recent)
+    def _older(self, stamp: int) -> bool:
+        """A late map of a frame before the newest one (not a jump back: that is more than JUMP_NS back)."""
+        return self.frame is not None and self.frame - self.JUMP_NS <= stamp < self.frame
+
+    def missing(self, newest: int, have: set) -> set:
+        if newest == self.frame:   # a later part of a frame already begun
+            return set().union(*self.wholes) - self.frame_links - have
+        if self._older(newest):    # late maps alone: their frame was updated already
+            return set()
+        return set().union(*self.first_parts) - have
 
     def saw(self, items) -> None:
-        self.recent.append({m.link for _, m, _ in items})
+        mine = [m for _, m, _ in items if m.link in self.own]
+        if not mine:
+            return
+        newest = max(m.header.stamp_ns for m in mine)
+        links = {m.link for m in mine if m.header.stamp_ns == newest}
+        if newest == self.frame:
+            self.frame_links |= links
+            return
+        if self._older(newest):
+            return
+        if self.frame is not None:   # a new frame (or a jump back in time) closes the one before
+            self.wholes.append(self.frame_links)
+        self.first_parts.append(links)
+        self.frame, self.frame_links = newest, set(links)
 
 
 def warm_up(cparams) -> None:
@@ -328,7 +359,7 @@ def main(params, remaps, name, should_stop):
             items = node.poll(0.1)
             if not items:
                 continue
-            items = gather_frame(items, node.poll, expected(), gather_ms / 1e3)
+            items = gather_frame(items, node.poll, expected.missing, gather_ms / 1e3)
             expected.saw(items)
             start_ns = time.time_ns()
             pub_ns = {(m.link, m.header.stamp_ns): m.header.pub_time_ns for _, m, _ in items}

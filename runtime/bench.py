@@ -12,9 +12,12 @@ own stamps and timings):
   scar.features_frame  feature extraction of the whole frame (all pairs, 2 threads)
   scar.infer     one batched ONNX Runtime inference for the whole frame
   scar.total     scar's work for the frame
+  scar.publish   scar's frame done -> this ScattererMap published (the checks, and the maps published
+                 before it)
   channel.wait   ScattererMap published -> channel model starts its batch (transport + queue)
   channel.model  the batched channel model of the link's batch (the worker's links whose maps arrived
                  together, somv2v/channel/batch.py): every link of the batch waits for all of it
+  channel.publish  the batch done -> this ChannelState published (the states published before it)
   delivery       ChannelState published -> client received it
   end_to_end     first scan published -> client received the ChannelState
 """

@@ -11,7 +11,10 @@ peak, with no overhead at all: a lower bound to compare against, not a target. E
 - channel.model: ~200 flops per path of each link of the worker (one batch), on one core (~0);
 - channel.wait: the link's ScattererMap bytes copied twice (the worker's links are one batch);
 - delivery: a ChannelState's bytes copied twice;
-- end_to_end: the critical path, scar.wait + scar.total + channel.wait + channel.model + delivery.
+- scar.publish: the last map of a scar worker's burst (its share of the links) waits for every map before
+  it, each copied twice (into its message, into the socket); channel.publish: the same for a worker's states;
+- end_to_end: the critical path, scar.wait + scar.total + scar.publish + channel.wait + channel.model +
+  channel.publish + delivery.
 """
 from __future__ import annotations
 
@@ -112,7 +115,7 @@ def stage_floors(bag, links, scenario, model, peak: dict, scar_workers: int, cha
     out["channel.wait"] = 2 * map_bytes / bw * ms
     out["delivery"] = 2 * state_bytes / bw * ms
     # the last message of a burst waits for the ones before it: each copied into its message, then into the socket
-    out["scar.publish"] = len(links) * 2 * map_bytes / bw * ms
+    out["scar.publish"] = -(-len(links) // scar_workers) * 2 * map_bytes / bw * ms
     out["channel.publish"] = per_worker * 2 * state_bytes / bw * ms
     if "scar.total" in out:
         out["end_to_end"] = (out["scar.wait"] + out["scar.total"] + out["scar.publish"] + out["channel.wait"]

@@ -16,6 +16,15 @@ def _item(link, seq):
     return (f"/links/{link}/density", m, 0)
 
 
+def S(k):
+    """The stamp (ns) of examples.scatterer_map(seq=k)."""
+    return k * 100_000_000
+
+
+def _all(newest, have):
+    return set(LINKS) - have
+
+
 class Poll:
     def __init__(self, *batches):
         self.batches, self.timeouts = list(batches), []
@@ -27,7 +36,7 @@ class Poll:
 
 def test_the_rest_of_the_frame_is_waited_for_while_it_keeps_coming():
     poll = Poll([_item(LINKS[1], 3)], [_item(LINKS[2], 3)], [_item("Car9-Car8", 3)])
-    got = gather_frame([_item(LINKS[0], 3)], poll, set(LINKS), 0.002)
+    got = gather_frame([_item(LINKS[0], 3)], poll, _all, 0.002)
     assert [m.link for _, m, _ in got] == LINKS        # complete: the fourth poll result is not taken
     assert poll.timeouts == [0.002, 0.002] and len(poll.batches) == 1
 
@@ -41,7 +50,7 @@ def test_a_gap_in_the_frame_does_not_split_it():
             time.sleep(timeout_s)
             return super().__call__(timeout_s)
     poll = Late([_item(LINKS[1], 3)], [], [], [_item(LINKS[2], 3)])
-    got = gather_frame([_item(LINKS[0], 3)], poll, set(LINKS), 0.002)
+    got = gather_frame([_item(LINKS[0], 3)], poll, _all, 0.002)
     assert [m.link for _, m, _ in got] == LINKS and poll.batches == []
 
 
@@ -54,36 +63,100 @@ def test_a_missing_map_costs_the_silence_and_nothing_is_dropped():
             return super().__call__(timeout_s)
     poll = Timed([_item(LINKS[1], 3)])
     t0 = time.monotonic()
-    got = gather_frame([_item(LINKS[0], 3)], poll, set(LINKS), 0.002)
+    got = gather_frame([_item(LINKS[0], 3)], poll, _all, 0.002)
     took = time.monotonic() - t0
     assert [m.link for _, m, _ in got] == LINKS[:2]
     assert len(poll.timeouts) == 1 + GATHER_SILENCE_POLLS and took < 0.1
     # maps of another frame are kept too (the bank gives a link with two maps each in turn)
     poll = Timed([_item(LINKS[0], 4)])
-    got = gather_frame([_item(LINKS[0], 3)], poll, set(LINKS), 0.002)
+    got = gather_frame([_item(LINKS[0], 3)], poll, _all, 0.002)
     assert [(m.link, m.header.seq) for _, m, _ in got] == [(LINKS[0], 3), (LINKS[0], 4)]
 
 
 def test_a_link_that_stopped_coming_is_not_waited_for_after_two_frames():
     expected = ExpectedLinks(LINKS)
-    assert expected() == set(LINKS)
+    assert expected.missing(S(1), set()) == set(LINKS)
     expected.saw([_item(LINKS[0], 1), _item(LINKS[1], 1)])              # LINKS[2] missing once
-    assert expected() == set(LINKS)
+    assert expected.missing(S(2), set()) == set(LINKS)
     expected.saw([_item(LINKS[0], 2), _item(LINKS[1], 2)])              # and twice
-    assert expected() == set(LINKS[:2])
+    assert expected.missing(S(3), set(LINKS[:2])) == set()
     poll = Poll([_item(LINKS[1], 3)])
-    got = gather_frame([_item(LINKS[0], 3)], poll, expected(), 0.002)
+    got = gather_frame([_item(LINKS[0], 3)], poll, expected.missing, 0.002)
     assert len(got) == 2 and poll.timeouts == [0.002]                   # complete without it: no wait
     expected.saw(got)
-    expected.saw([_item(LINKS[2], 3)])                                  # late, in the gather after: back
-    assert expected() == set(LINKS)
+    expected.saw([_item(LINKS[2], 4)])                                  # it comes again: waited for again
+    assert expected.missing(S(5), set()) == set(LINKS)
+
+
+def test_the_second_part_of_a_split_frame_does_not_wait_for_the_first_parts_links():
+    """Found in review: a frame whose maps came more than the silence apart is two gathers, and the second
+    waited the whole silence for the links the first had already brought."""
+    import time
+    expected = ExpectedLinks(LINKS)
+    for k in (1, 2):
+        expected.saw([_item(x, k) for x in LINKS])
+    expected.saw([_item(LINKS[0], 3)])                                  # frame 3, first part
+    poll = Poll()
+    t0 = time.monotonic()
+    got = gather_frame([_item(LINKS[1], 3), _item(LINKS[2], 3)], poll, expected.missing, 0.002)
+    assert len(got) == 2 and poll.timeouts == [] and time.monotonic() - t0 < 0.002
+    # and late maps of an older frame alone are not held either
+    expected.saw(got)
+    expected.saw([_item(x, 4) for x in LINKS])
+    assert expected.missing(S(3), {LINKS[0]}) == set()
+
+
+def test_links_that_come_in_a_later_part_every_frame_are_not_waited_for_in_the_first():
+    """Two scar workers out of phase (found in review): the worker's links from the second came 8 ms after the
+    first's, every frame, and each first part waited the whole silence for them. After two frames it does not."""
+    expected = ExpectedLinks(LINKS)
+    waits = []
+    for k in range(1, 6):
+        waits.append(bool(expected.missing(S(k), set(LINKS[:2]))))
+        expected.saw([_item(x, k) for x in LINKS[:2]])                  # first part
+        assert expected.missing(S(k), {LINKS[2]}) == set()                 # second part: complete at once
+        expected.saw([_item(LINKS[2], k)])
+    assert waits == [True, True, False, False, False]
+
+
+def test_a_split_once_is_waited_for_whole_in_the_next_frame():
+    expected = ExpectedLinks(LINKS)
+    for k in (1, 2):
+        expected.saw([_item(x, k) for x in LINKS])
+    expected.saw([_item(LINKS[0], 3)])                                  # frame 3 split by a gap
+    expected.saw([_item(LINKS[1], 3), _item(LINKS[2], 3)])
+    assert expected.missing(S(4), {LINKS[0]}) == set(LINKS[1:])            # frame 4: the whole frame again
+
+
+def test_a_rejected_link_is_never_waited_for():
+    """Found in review: a map the gate rejects (a link this worker does not serve) made every gather wait."""
+    expected = ExpectedLinks(LINKS)
+    for k in (1, 2, 3):
+        expected.saw([_item(x, k) for x in LINKS] + [_item("Car7-Car8", k)])
+    assert expected.missing(S(4), set(LINKS)) == set()
+
+
+def test_a_jump_back_in_time_starts_the_bookkeeping_afresh():
+    expected = ExpectedLinks(LINKS)
+    big = 50 * 1_000_000_000
+    for k in (1, 2):
+        expected.saw([_item_at(x, big + k * 100_000_000) for x in LINKS])
+    expected.saw([_item_at(LINKS[0], 100_000_000)])                     # a looped bag: 50 s back
+    assert expected.frame == 100_000_000
+    assert expected.missing(100_000_000, {LINKS[0]}) == set(LINKS[1:])  # its later part is waited for
+
+
+def _item_at(link, stamp_ns):
+    m = examples.scatterer_map(link, seq=0)
+    m.header.stamp_ns = stamp_ns
+    return (f"/links/{link}/density", m, 0)
 
 
 def test_off_or_complete_means_no_wait():
     poll = Poll([_item(LINKS[1], 3)])
-    assert len(gather_frame([_item(LINKS[0], 3)], poll, set(LINKS), 0.0)) == 1 and poll.timeouts == []
+    assert len(gather_frame([_item(LINKS[0], 3)], poll, _all, 0.0)) == 1 and poll.timeouts == []
     full = [_item(link, 3) for link in LINKS]
-    assert gather_frame(full, poll, set(LINKS), 0.002) == full and poll.timeouts == []
+    assert gather_frame(full, poll, _all, 0.002) == full and poll.timeouts == []
 
 
 
@@ -107,6 +180,6 @@ def test_a_frame_that_never_completes_does_not_hold_the_maps_past_the_deadline()
         return [_item(LINKS[0], next(seq))]
 
     t0 = time.monotonic()
-    got = gather_frame([_item(LINKS[0], 0)], poll, set(LINKS), 0.002)
+    got = gather_frame([_item(LINKS[0], 0)], poll, _all, 0.002)
     took = time.monotonic() - t0
     assert took < 0.1 and 2 <= len(got) <= 25, (took, len(got))   # at most GATHER_MAX_POLLS x 2 ms (+ sleep slack)

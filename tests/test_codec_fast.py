@@ -98,6 +98,8 @@ def test_odd_header_values_encode_as_the_checked_encoder_does(value):
     ("timings_ms", {str(i): 1.0 for i in range(200)}),
     ("sources", ()),
     ("sources", [None, None]),
+    ("header", np.float64(1.0)),                     # a numpy scalar where a map belongs: IndexError inside
+    ("summary", np.float64(1.0)),
 ])
 def test_odd_fields_encode_or_fail_as_the_checked_encoder_does(field, value):
     m = examples.channel_state(n_paths=8)
@@ -112,3 +114,19 @@ def test_hostile_payloads_decode_as_the_checked_decoder_does():
         assert _outcome(lambda: msgs.decode(payload)) == _checked_decode(payload), kind
         seen.add(kind)
     assert {"valid", "out_of_range", "confused", "bitflip", "truncated"} <= seen
+
+
+def test_a_lone_surrogate_fails_as_in_the_checked_encoder():
+    """Found in review: the fast path passed '\\ud800' on (UTF-8 cannot encode it), so a later bad field's error
+    text came out instead of the checked encoder's, and to_wire returned a map the checked code refuses."""
+    m = examples.channel_state(n_paths=8)
+    m.link = "\ud800"
+    m.delay_s = np.array(["a"] * 8, object)
+    assert _encoded(m) == _encoded(m, fast=False)
+    assert "UnicodeEncodeError" in _encoded(m)[1]
+    m = examples.channel_state(n_paths=8)
+    m.header.frame_id = "\udcff"
+    with pytest.raises(UnicodeEncodeError):
+        msgs.to_wire(m)
+    m.header.frame_id = "é" * 10                     # not ASCII, but fine: the checked encoder takes it
+    assert _encoded(m) == _encoded(m, fast=False) and _encoded(m)[0] == "ok"
