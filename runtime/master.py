@@ -17,7 +17,7 @@ and is counted in `stats` (ping and list show them).
 
 Protocol (ROUTER; clients use DEALER or REQ, one msgpack map per request):
   {"op": "heartbeat", "id", "node", "pid", "host", "endpoint", "pubs": {topic: {...}}, "subs": {topic: {...}}}
-      -> {"ok": true, "publishers": {topic: [{"node", "endpoint", "type", "key"}]}, "started_ns", ...}
+      -> {"ok": true, "publishers": {topic: [{"node", "endpoint", "type", "key", "largest"}]}, "started_ns", ...}
   {"op": "bye", "id"}       -> {"ok": true}
   {"op": "list"}            -> {"ok": true, "nodes": [heartbeat maps + "age_s"], "stats": {...}}
   {"op": "ping"}            -> {"ok": true, "pid": master pid, "stats": {...}}
@@ -143,6 +143,8 @@ class Registry:
         for rec in self.nodes.values():
             for topic, info in (rec.get("pubs") or {}).items():
                 entry = {"node": rec.get("node"), "endpoint": rec.get("endpoint"), "type": info.get("type")}
+                if info.get("largest"):   # its largest message (bytes): a subscriber with a lower limit warns
+                    entry["largest"] = info["largest"]
                 if rec.get("key"):
                     entry["key"] = rec["key"]
                 for key, is_prefix in keys.items():

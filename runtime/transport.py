@@ -46,6 +46,7 @@ from . import config, curve
 
 log = logging.getLogger("transport")
 ZERO_COPY_MIN = 64 * 1024
+SIZE_SLACK = 4096   # a subscriber's sockets take payloads up to the message limit + this (the topic frame, headroom)
 HEARTBEAT_S = 1.0
 HEARTBEAT_FAST_S = 0.1  # while some subscribed topic has no known publisher yet
 # ... or has gone quiet: its publisher may have died and respawned on another port, which the master's reply
@@ -66,6 +67,7 @@ class PubStats:
     oversize: int = 0
     unheard: int = 0      # published while nobody subscribed: not encoded, not sent
     subscribers: int = 0  # subscriptions (exact or prefix) that match this topic
+    largest: int = 0      # bytes of the largest payload sent: a subscriber with a lower limit can say so
 
 
 @dataclass
@@ -78,6 +80,7 @@ class SubStats:
     dropped: int = 0      # seq gaps between consecutive delivered messages of a topic
     malformed: int = 0
     other_type: int = 0   # a prefix subscription with a type: messages of another type under the prefix, skipped
+    too_large: int = 0    # publishers whose messages exceed this process's limit (ZeroMQ drops each connection)
     endpoints: set = field(default_factory=set)           # publishers the master lists for it
     last_seq: dict = field(default_factory=dict)           # topic -> seq of the last delivered message
     replaced: dict = field(default_factory=dict)           # topic -> latest frames replaced in this drain
@@ -136,6 +139,8 @@ class Publisher:
             return False
         self.node._pub_sock.send_multipart([self._topic_b, payload], copy=len(payload) < ZERO_COPY_MIN)
         stats.sent += 1
+        if len(payload) > stats.largest:
+            stats.largest = len(payload)
         return True
 
 
@@ -239,6 +244,7 @@ class Node:
         self.id = f"{name}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.master_uri = config.master_uri(master_uri)   # a given URI is checked as the environment's is
         self.max_bytes = config.max_message_bytes()
+        self._too_large: set = set()   # publisher endpoints already warned about (_check_size)
         self.keys = curve.load()  # None: no CURVE (the loopback default)
         self._created = time.monotonic()
         self._fd_checked = False
@@ -344,7 +350,7 @@ class Node:
         if s is None:
             s = self._socket(zmq.SUB)
             s.setsockopt(zmq.LINGER, 0)
-            s.setsockopt(zmq.MAXMSGSIZE, self.max_bytes + 4096)
+            s.setsockopt(zmq.MAXMSGSIZE, self.max_bytes + SIZE_SLACK)
             s.setsockopt(zmq.RCVHWM, LATEST_HWM if latest else RELIABLE_HWM)
             s.setsockopt(zmq.RECONNECT_IVL_MAX, RECONNECT_IVL_MAX_MS)
             self._connected[s] = set()
@@ -461,6 +467,7 @@ class Node:
                 ep = p.get("endpoint") if isinstance(p, dict) else None
                 if isinstance(ep, str) and ep.startswith(("tcp://", "ipc://")):
                     want[ep] = p.get("key")
+                    self._check_size(key, st, p, ep)
             sock = self._sub_socket(st.latest)
             for ep, key_z85 in want.items():
                 if ep not in self._connected[sock]:
@@ -478,6 +485,19 @@ class Node:
             have = {ep for ep in want if ep in self._connected[sock]}
             st.endpoints = have if settled else st.endpoints | have
             self._watch_publishers(key, st)
+
+    def _check_size(self, topic: str, st: SubStats, pub: dict, ep: str) -> None:
+        """Warn (once a publisher) when a publisher's largest message is over what this process's sockets take:
+        ZeroMQ drops the connection on each such message, so none of them arrives, and nothing else would say
+        so (review, nineteenth session)."""
+        largest = pub.get("largest")
+        if not (isinstance(largest, int) and largest > self.max_bytes + SIZE_SLACK) or ep in self._too_large:
+            return
+        self._too_large.add(ep)
+        st.too_large += 1
+        log.warning("%s: %s sends messages of up to %d bytes, over this process's limit of %d "
+                    "(SOMV2V_MAX_MESSAGE_BYTES): ZeroMQ drops the connection on each, so none of them arrives",
+                    topic, pub.get("node") or ep, largest, self.max_bytes)
 
     def _descriptor_left(self, topic: str, ep: str) -> bool:
         """Room for one more TCP connection? ZeroMQ opens it in its I/O thread, and there running out of file

@@ -325,3 +325,43 @@ def test_a_node_made_later_reads_the_curve_allow_list_again(monkeypatch, tmp_pat
     assert k1 == k2 and calls == [str(tmp_path)]   # the second acquire re-read the directory
     transport._SharedContext.release(k1)
     transport._SharedContext.release(k2)
+
+
+def test_a_client_whose_limit_is_below_a_publishers_messages_is_told(bus, monkeypatch, caplog):
+    """Left by the nineteenth session: a client with a lower SOMV2V_MAX_MESSAGE_BYTES than a publisher's messages
+    got none of them and said nothing (ZeroMQ drops the connection on each). Publishers now report their
+    largest message, and the subscriber warns once a publisher and counts it (too_large)."""
+    import logging
+    src = Source(extra=True)      # ScattererMaps of ~78 kB on /links/A-B/density, while its states are heard
+    anchor = Subscriber(["/links/A-B/channel"], "ChannelState")
+    try:
+        assert anchor.recv(10.0) is not None
+        monkeypatch.setenv("SOMV2V_MAX_MESSAGE_BYTES", "20000")
+        with caplog.at_level(logging.WARNING, logger="transport"):
+            small = Subscriber(["/links/A-B/density"], "ScattererMap")
+            try:
+                end, got = time.monotonic() + 15, []
+                while time.monotonic() < end and not small.node.subs["/links/A-B/density"].too_large:
+                    r = small.recv(0.1)
+                    if r is not None:
+                        got.append(r)
+                assert small.node.subs["/links/A-B/density"].too_large == 1
+                assert got == []                  # what ZeroMQ does with them: nothing arrives
+                for _ in range(20):                # told once, not every heartbeat
+                    small.recv(0.05)
+            finally:
+                small.close()
+        warned = [r for r in caplog.records if "SOMV2V_MAX_MESSAGE_BYTES" in r.getMessage()]
+        assert len(warned) == 1 and "source sends messages of up to" in warned[0].getMessage()
+        monkeypatch.delenv("SOMV2V_MAX_MESSAGE_BYTES")
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="transport"):
+            ok = Subscriber(["/links/A-B/density"], "ScattererMap")
+            try:
+                assert ok.recv(10.0) is not None and ok.node.subs["/links/A-B/density"].too_large == 0
+            finally:
+                ok.close()
+        assert not [r for r in caplog.records if "SOMV2V_MAX_MESSAGE_BYTES" in r.getMessage()]
+    finally:
+        anchor.close()
+        src.close()
