@@ -340,9 +340,11 @@ def main(params, remaps, name, should_stop):
     from somv2v.channel.api import ChannelParams
     cparams = ChannelParams.load(vtd, params_file)
     bank = ChannelBank(cparams, seed, consistent)
-    if links == "all":
-        from somv2v.world.scenario import load_scenario
-        links = [ln.name for ln in load_scenario(scenario_file).links]
+    from somv2v.world.scenario import load_scenario
+    from .scar import select_links
+    # the scenario's links, as scar checks them: "bogus" was taken as five links b, o, g, u, s (a probe, twentieth
+    # session), and [] as a node that serves nothing
+    links = [ln[0] for ln in select_links(load_scenario(scenario_file), links)]
     node = Node(name, remaps)
     expected = ExpectedLinks(links)
     from somv2v.input_guard import StampGuard

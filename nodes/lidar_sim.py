@@ -74,6 +74,7 @@ def simulate_to_bag(output, seconds=12.0, vtd="high", scenario=None, vehicles=No
     """Write a bag of simulated scans directly (publish_time = stamp): the input of replay tests."""
     from runtime.bag import BagWriter
     sim = Sim(scenario, vtd, vehicles or "links")
+    sim.scenario.check_snapshot(first_snapshot)   # past the end wrote an empty bag (a probe, twentieth session)
     n_snap = int(round(seconds * sim.scenario.rate_hz))
     last = min(sim.scenario.snapshots, first_snapshot + n_snap - 1)
     n = 0

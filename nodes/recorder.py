@@ -43,6 +43,9 @@ def main(params, remaps, name, should_stop):
     check_known(params, KNOWN, name)
     output = get(params, "output", time.strftime("bags/%Y%m%d-%H%M%S.mcap"), str, name)
     topics = get(params, "topics", [], list, name)
+    # a relative name is in the root namespace, as in ROS 2 (`Car1/lidar` is /Car1/lidar): recorded nothing, silently
+    topics = [t if not isinstance(t, str) or t.startswith("/") else "/" + t for t in topics]
+    told: set = set()
     output = free_name(output)
     writer = BagWriter(output, get(params, "compression", "zstd", str, name))
     node = Node(name, remaps)
@@ -59,6 +62,11 @@ def main(params, remaps, name, should_stop):
             types[topic] = row["type"]
             node.subscribe(topic, row["type"])
             log.info("recording %s (%s)", topic, row["type"])
+        for topic in topics:   # said once a topic: a typo records nothing forever otherwise (a probe, twentieth session)
+            if topic not in types and topic not in told:
+                told.add(topic)
+                log.warning("no publisher of %s yet: it is recorded once one appears (`somv2v topic list` shows "
+                            "what is published)", topic)
 
     log.info("writing %s", output)
     failed = False

@@ -83,7 +83,7 @@ def export_ros2(bag, output, storage: str = "mcap") -> dict:
     tmpdir = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
         inner = tmpdir / out.name
-        counts = write_ros2(inner, ((t, m, tp) for t, m, tp, _ in _messages(bag)))
+        counts = write_ros2(inner, ((t, m, tp) for t, m, tp, _ in _messages(bag)), storage)
         if not counts:
             raise LogFormatError(f"bag {bag}: no somv2v messages to export")
         # rosbag2 names its storage file after the directory: keep that name when moving it into place

@@ -1,6 +1,8 @@
 """`somv2v bag record | play | info | recover | sim | import | export`."""
 from __future__ import annotations
 
+import math
+
 
 def register(sub, name="bag"):
     p = sub.add_parser(name, help="record / play / info / recover / import / export of MCAP bags")
@@ -90,8 +92,8 @@ def _recover(args):
 def _sim(args):
     from nodes.lidar_sim import simulate_to_bag
     from somv2v.errors import SomError
-    if not args.seconds > 0:
-        raise SomError(f"sim: --seconds {args.seconds}: must be > 0")
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        raise SomError(f"sim: --seconds {args.seconds}: must be a finite number > 0")
     n = simulate_to_bag(args.output, seconds=args.seconds, vtd=args.vtd, scenario=args.scenario,
                         vehicles=args.vehicles, first_snapshot=args.first_snapshot, progress=True)
     print(f"wrote {n} scans to {args.output}")

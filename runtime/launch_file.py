@@ -19,6 +19,7 @@
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -122,8 +123,9 @@ def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
         numbers = {}
         for key, default in (("respawn_delay", 1.0), ("respawn_max_delay", 30.0), ("respawn_reset_s", 10.0)):
             v = nd.get(key, default)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or v < 0:
-                _fail(path, f"{where} ({name}): {key}: should be a number of seconds >= 0")
+            # finite: a delay of .nan printed "restart in nan s" and never restarted (a probe, twentieth session)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+                _fail(path, f"{where} ({name}): {key}: should be a finite number of seconds >= 0")
             numbers[key] = float(v)
         rmax = nd.get("respawn_max", 10)
         if not isinstance(rmax, int) or isinstance(rmax, bool) or rmax < 0:

@@ -31,7 +31,11 @@ def parse_assignments(args: list[str], where: str = "command line"):
             try:
                 params[key] = yaml.safe_load(value) if value != "" else ""
             except yaml.YAMLError as exc:
-                raise ParamError(f"{where}: value of {key!r} is not valid YAML: {exc}") from None
+                # one line: the problem and its column, not PyYAML's several-line report (a probe, twentieth session)
+                mark = getattr(exc, "problem_mark", None)
+                at = f" at column {mark.column + 1}" if mark is not None else ""
+                problem = " ".join(str(getattr(exc, "problem", None) or exc).split())
+                raise ParamError(f"{where}: value of {key!r} is not valid YAML{at}: {problem}") from None
     return params, remaps, name
 
 

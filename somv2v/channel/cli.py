@@ -121,6 +121,14 @@ def cmd_fit(args) -> int:
 
 
 def cmd_validate(args) -> int:
+    import math
+
+    from somv2v.errors import SomError
+    if args.windows < 1:
+        raise SomError(f"--windows {args.windows}: should be >= 1")
+    # a negative, huge or NaN step ended in a traceback deep in the statistics (a probe, twentieth session)
+    if args.dt is not None and not (math.isfinite(args.dt) and 0 < args.dt <= 1.0):
+        raise SomError(f"--dt {args.dt}: should be a sampling step in seconds, > 0 and at most 1")
     from somv2v.channel import map_kernels
     map_kernels.warm_up()   # compiled map tests (equal to numpy, faster); numpy without numba
     import numpy as np

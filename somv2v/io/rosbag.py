@@ -198,7 +198,8 @@ def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: 
         reader = rb.AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except Exception as exc:  # rosbags raises its own AnyReaderError / ReaderError family
-        raise LogFormatError(f"{path}: not a readable ROS bag ({type(exc).__name__}: {exc})") from None
+        first = (str(exc).strip().splitlines() or [""])[0]   # one line: a broken metadata.yaml reported five
+        raise LogFormatError(f"{path}: not a readable ROS bag ({type(exc).__name__}: {first})") from None
     try:
         have = {c.topic: c.msgtype for c in reader.connections}
         for t in list(clouds) + list(odoms):

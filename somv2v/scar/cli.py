@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from somv2v.errors import SomError
@@ -45,7 +46,41 @@ def _point_aug(text: str | None) -> dict:
             out[k] = float(v)
         except ValueError:
             raise SomError(f"--point-aug {item!r}: {v!r} is not a number") from None
+        share = k in ("prob", "dropout")
+        if not math.isfinite(out[k]) or out[k] < 0 or (share and out[k] > 1):
+            raise SomError(f"--point-aug {item!r}: should be finite and >= 0" + (", at most 1" if share else ""))
     return {**{f.name: f.default for f in fields(PointAugment)}, **out}
+
+
+def _check_train_numbers(args) -> None:
+    """The numbers torch would refuse with a traceback, refused here in one line (a probe, twentieth session)."""
+    import math
+    if not (math.isfinite(args.lr) and args.lr > 0):
+        raise SomError(f"--lr {args.lr}: should be a finite number > 0")
+    if not (math.isfinite(args.weight_decay) and args.weight_decay >= 0):
+        raise SomError(f"--weight-decay {args.weight_decay}: should be a finite number >= 0")
+    if args.threads < 0:
+        raise SomError(f"--threads {args.threads}: should be >= 0 (0: torch's default)")
+    if args.teacher and not (0 <= args.distill < 1):
+        raise SomError(f"--distill {args.distill}: should be in [0, 1)")
+    if args.device not in ("auto", "cpu", "cuda"):
+        raise SomError(f"--device {args.device!r}: should be auto, cpu or cuda")
+    if args.device == "cuda":
+        import torch
+        if not torch.cuda.is_available():
+            raise SomError("--device cuda: this torch has no CUDA device (use auto or cpu)")
+
+
+def _milestones(text: str | None) -> list | None:
+    if not text:
+        return None
+    try:
+        ms = [int(m) for m in text.split(",")]
+    except ValueError:
+        raise SomError(f"--milestones {text!r}: give epochs as integers, e.g. 8,12") from None
+    if any(m < 1 for m in ms):
+        raise SomError(f"--milestones {text!r}: epochs are >= 1")
+    return ms
 
 
 def cmd_train(args) -> int:
@@ -54,7 +89,8 @@ def cmd_train(args) -> int:
 
     if args.epochs < 1 or args.batch < 1 or args.stride < 1 or args.frozen_stride < 1:
         raise SomError("--epochs, --batch, --stride and --frozen-stride must be >= 1")
-    ms = [int(m) for m in args.milestones.split(",")] if args.milestones else None
+    _check_train_numbers(args)
+    ms = _milestones(args.milestones)
     cfg = TrainConfig(variant=args.variant, vtds=_vtds(args.vtd), epochs=args.epochs, batch=args.batch,
                       lr=args.lr, milestones=ms, stride=args.stride, seed=args.seed, device=args.device,
                       threads=args.threads, target=args.target, augment=args.augment,

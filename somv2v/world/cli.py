@@ -205,9 +205,9 @@ def cmd_relabel(args) -> int:
 
 
 def cmd_show(args) -> int:
-    from somv2v.world.show import show_link
+    from somv2v.world.show import figure_path, show_link
 
-    out = show_link(Path(args.data), args.vtd, args.snapshot, args.link, Path(args.out), scenario=args.scenario)
+    out = show_link(Path(args.data), args.vtd, args.snapshot, args.link, figure_path(args.out), scenario=args.scenario)
     print(f"dataset show: wrote {out}")
     return 0
 

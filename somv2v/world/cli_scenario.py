@@ -34,8 +34,9 @@ def cmd_show(args) -> int:
     from somv2v.world.scenario import load_scenario
     from somv2v.world.scenario_show import show_scenario
 
+    from somv2v.world.show import figure_path
     sc = load_scenario(args.file)
-    out = Path(args.out) if args.out else Path(args.file).with_suffix(".png")
+    out = figure_path(args.out) if args.out else Path(args.file).with_suffix(".png")
     show_scenario(sc, out, args.vtd, args.snapshot)
     print(f"scenario show: wrote {out}")
     return 0

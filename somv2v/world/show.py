@@ -30,6 +30,23 @@ def _scenario_for(manifest: dict, scenario_path):
     raise SomError(f"the scenario of this dataset ({manifest['scenario']}) is not here; pass --scenario FILE")
 
 
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff", ".webp")
+
+
+def figure_path(out) -> Path:
+    """The file a `show` command writes: a name without a suffix gets .png (and is printed with it); a directory or
+    a suffix matplotlib cannot write stops the command in one line (a probe, twentieth session: `--out plot.txt`
+    was a traceback, and `--out plot` printed a name that was not the file)."""
+    out = Path(out)
+    if out.is_dir():
+        raise SomError(f"--out {out}: is a directory; give a file name, e.g. {out / 'figure.png'}")
+    if not out.suffix:
+        return out.with_suffix(".png")
+    if out.suffix.lower() not in FIGURE_SUFFIXES:
+        raise SomError(f"--out {out}: a figure is written as {', '.join(FIGURE_SUFFIXES)}")
+    return out
+
+
 def show_link(root: Path, vtd: str, snapshot: int, link: str, out: Path, scenario=None) -> Path:
     import matplotlib
 
