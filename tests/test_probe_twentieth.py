@@ -7,17 +7,9 @@ from pathlib import Path
 import pytest
 
 from runtime.cli import main as cli_main
+from tests.test_bad_input_cli import one_line_error
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def one_line_error(capsys, argv, *needles):
-    rc = cli_main(argv)
-    err = capsys.readouterr().err.strip()
-    assert rc == 2 and "Traceback" not in err and len(err.splitlines()) == 1, err
-    for n in needles:
-        assert n in err, err
-    return err
 
 
 def test_a_parameter_that_is_not_yaml_is_one_line(capsys):
