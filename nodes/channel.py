@@ -28,7 +28,7 @@ import numpy as np
 
 import msgs
 
-from runtime.params import check_known, get
+from runtime.params import check_known, check_only, get, params_checked
 from runtime.transport import Node
 
 log = logging.getLogger("channel")
@@ -334,17 +334,20 @@ def main(params, remaps, name, should_stop):
         from runtime.params import ParamError
         raise ParamError(f"{name}: gather_ms {gather_ms} should be 0 (off) or between 1 and 100")
     max_ahead = get(params, "max_ahead_s", 1.0, float, name, above=0, hi=3600)
-    from somv2v.channel import map_kernels
-    # then first thing: numba loads the compiled map tests while the node sets up (numpy until they are ready)
-    map_kernels.warm_up(background=True)
     from somv2v.channel.api import ChannelParams
-    cparams = ChannelParams.load(vtd, params_file)
-    bank = ChannelBank(cparams, seed, consistent)
     from somv2v.world.scenario import load_scenario
     from .scar import select_links
     # the scenario's links, as scar checks them: "bogus" was taken as five links b, o, g, u, s (a probe, twentieth
     # session), and [] as a node that serves nothing
     links = [ln[0] for ln in select_links(load_scenario(scenario_file), links)]
+    if check_only():   # launch --check: the parameter file too; nothing starts in the background
+        ChannelParams.load(vtd, params_file)
+        params_checked()
+    from somv2v.channel import map_kernels
+    # then first thing: numba loads the compiled map tests while the node sets up (numpy until they are ready)
+    map_kernels.warm_up(background=True)
+    cparams = ChannelParams.load(vtd, params_file)
+    bank = ChannelBank(cparams, seed, consistent)
     node = Node(name, remaps)
     expected = ExpectedLinks(links)
     from somv2v.input_guard import StampGuard

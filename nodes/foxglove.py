@@ -15,7 +15,7 @@ import logging
 import time
 
 from runtime.introspect import latency_ms
-from runtime.params import check_known, get
+from runtime.params import check_known, get, params_checked
 from runtime.transport import Node
 
 log = logging.getLogger("foxglove")
@@ -35,8 +35,10 @@ def main(params, remaps, name, should_stop):
     vehicles = sorted({v for l in links for v in l.split("-", 1)})
     host, port = get(params, "host", "127.0.0.1", str, name), get(params, "port", 8765, int, name, lo=0, hi=65535)
     use_scat = get(params, "scatterers", True, bool, name)
+    max_points = get(params, "max_points", 30000, int, name)
+    params_checked()
     ctx = foxglove.Context()
-    view = ViewPublisher(ctx, links, get(params, "max_points", 30000, int, name))
+    view = ViewPublisher(ctx, links, max_points)
     view.advertise(vehicles)  # every channel exists before a client can connect (see ViewPublisher.advertise)
     try:
         server = foxglove.start_server(name="somv2v", host=host, port=port, context=ctx)

@@ -21,7 +21,7 @@ import time
 import msgs
 
 from runtime.pacing import lead_param, lead_s, spin_until
-from runtime.params import apply_nice, check_known, get
+from runtime.params import apply_nice, check_known, get, params_checked
 from runtime.transport import Node
 
 log = logging.getLogger("lidar_sim")
@@ -102,11 +102,13 @@ def main(params, remaps, name, should_stop):
     loop = get(params, "loop", True, bool, name)
     last = sim.scenario.snapshots if frames <= 0 else min(sim.scenario.snapshots, first + frames - 1)
     sim.scenario.check_snapshot(first)
+    wait = get(params, "wait_subscribers", False, bool, name)
+    params_checked()
     node = Node(name, remaps)
     pubs = {v: node.advertise(f"/{v}/lidar", "LidarScan") for v in sim.vehicles}
     length_ns = int(round((last - first + 1) * 1e9 / sim.scenario.rate_hz))
     try:
-        if get(params, "wait_subscribers", False, bool, name):
+        if wait:
             node.wait_for_subscribers(timeout_s=30, should_stop=should_stop)
         log.info("%d vehicles at %s Hz, snapshots %d..%d%s", len(sim.vehicles), rate or "max", first, last,
                  " (loop)" if loop else "")

@@ -15,7 +15,7 @@ import sys
 import time
 
 from runtime.introspect import latency_ms
-from runtime.params import apply_nice, check_known, get
+from runtime.params import apply_nice, check_known, get, params_checked
 from runtime.transport import Node
 from somv2v.input_guard import check_channel_state
 
@@ -50,6 +50,7 @@ def main(params, remaps, name, should_stop):
         from somv2v.world.scenario import load_scenario
         links = [ln.name for ln in load_scenario(get(params, "scenario", None, str, name)).links]
     period = get(params, "period_s", 1.0, float, name, above=0, hi=3600)
+    params_checked()
     node = Node(name, remaps)
     node.counters.setdefault("rejected", 0)
     rows = {l: {"last": None, "lat": []} for l in links}

@@ -18,9 +18,9 @@ import time
 from pathlib import Path
 
 from runtime import master
-from runtime.bag import BagError, BagWriter
+from runtime.bag import _COMPRESSION, BagError, BagWriter
 from runtime.introspect import topics_table
-from runtime.params import check_known, get
+from runtime.params import check_known, get, params_checked
 from runtime.transport import Node
 
 log = logging.getLogger("recorder")
@@ -46,8 +46,12 @@ def main(params, remaps, name, should_stop):
     # a relative name is in the root namespace, as in ROS 2 (`Car1/lidar` is /Car1/lidar): recorded nothing, silently
     topics = [t if not isinstance(t, str) or t.startswith("/") else "/" + t for t in topics]
     told: set = set()
+    compression = get(params, "compression", "zstd", str, name)
+    if compression not in _COMPRESSION:   # BagWriter says the same, but check mode stops before it opens the file
+        raise BagError(f"{name}: compression {compression!r}: use one of {', '.join(_COMPRESSION)}")
+    params_checked()
     output = free_name(output)
-    writer = BagWriter(output, get(params, "compression", "zstd", str, name))
+    writer = BagWriter(output, compression)
     node = Node(name, remaps)
     node.counters["skipped"] = 0
     types: dict[str, str] = {}

@@ -33,7 +33,7 @@ from somv2v.errors import SomError
 
 from runtime.bag import bag_topics, iter_bag
 from runtime.pacing import lead_param, lead_s, spin_until
-from runtime.params import check_known, get
+from runtime.params import check_known, get, params_checked
 from runtime.transport import Node
 
 log = logging.getLogger("replay")
@@ -203,18 +203,20 @@ def main(params, remaps, name, should_stop):
     types = bag_topics(bag, topics or None)
     if not types:
         raise SomError(f"bag {bag}: no somv2v messages" + (f" on {topics}" if topics else ""))
+    if not any(ty in msgs.types.MESSAGE_TYPES for ty in types.values()):
+        raise SomError(f"bag {bag}: none of its topics has a somv2v message type ({types})")
+    wait = get(params, "wait_subscribers", False, (bool, dict), name)
+    wait_timeout = get(params, "wait_timeout", 30.0, float, name)
+    params_checked()
     node = Node(name, remaps)
     pubs = {t: node.advertise(t, ty) for t, ty in types.items() if ty in msgs.types.MESSAGE_TYPES}
-    if not pubs:
-        raise SomError(f"bag {bag}: none of its topics has a somv2v message type ({types})")
     lossless = rate == 0
     if lossless:
         node._pub_sock.setsockopt(zmq.XPUB_NODROP, 1)  # block (below) instead of dropping at the high-water mark
         node._pub_sock.setsockopt(zmq.SNDTIMEO, 100)
     try:
-        wait = get(params, "wait_subscribers", False, (bool, dict), name)
         if wait or lossless:
-            if not node.wait_for_subscribers(timeout_s=get(params, "wait_timeout", 30.0, float, name),
+            if not node.wait_for_subscribers(timeout_s=wait_timeout,
                                              should_stop=should_stop, counts=wait if isinstance(wait, dict) else None):
                 log.warning("not every topic has a subscriber; starting anyway")
         log.info("replaying %s (%d topics) at rate %g%s%s", bag, len(pubs), rate, f" from {start} s" if start else "",

@@ -37,7 +37,7 @@ import numpy as np
 
 import msgs
 
-from runtime.params import check_known, get
+from runtime.params import check_known, check_only, get, params_checked
 from runtime.transport import Node
 
 log = logging.getLogger("scar")
@@ -425,14 +425,16 @@ def main(params, remaps, name, should_stop):
     scenario_file = get(params, "scenario", None, str, name)
     links_param = get(params, "links", "all", (str, list), name)
     model_file = get(params, "model", None, str, name)
-    from somv2v.scar import features_kernel
-    # then first thing: numba loads the compiled kernel while the node loads its model (numpy until it is ready)
-    features_kernel.warm_up(background=True)
     from somv2v.world.scenario import load_scenario
 
     from .scar_model import load_model
-    scenario = load_scenario(scenario_file)
-    links = select_links(scenario, links_param)
+    links = select_links(load_scenario(scenario_file), links_param)
+    if check_only():   # launch --check: the model file is a parameter too; nothing starts in the background
+        load_model(model_file, infer_threads)
+        params_checked()
+    from somv2v.scar import features_kernel
+    # then first thing: numba loads the compiled kernel while the node loads its model (numpy until it is ready)
+    features_kernel.warm_up(background=True)
     model = load_model(model_file, infer_threads)
     from somv2v.scar import specular
     if any(x in specular.FUSED_LAYERS for x in getattr(model, "layers", ())):

@@ -35,6 +35,19 @@ def _bench(args):
                     ("--repeats", args.repeats)):
         if v is not None and v < 1:
             raise SomError(f"{flag} {v}: must be >= 1")
+    if args.json:
+        from somv2v.outputs import check_output_file
+        check_output_file(args.json, "--json")
+    from .bench import plan
+    rows = [plan(n) for n in args.links]
+    # more workers than a row can use were quietly fewer (a probe, twentieth session: --scar-workers 99 ran 3)
+    most_pairs = max(len({tuple(sorted(l.split("-", 1))) for l in links}) for _, links, _, _ in rows)
+    most_links = max(len(links) for _, links, _, _ in rows)
+    if args.scar_workers is not None and args.scar_workers > most_pairs:
+        raise SomError(f"--scar-workers {args.scar_workers}: more than the {most_pairs} link pairs to share "
+                       f"(scar serves both directions of a pair)")
+    if args.channel_workers is not None and args.channel_workers > most_links:
+        raise SomError(f"--channel-workers {args.channel_workers}: more than the {most_links} links to share")
     from .params import ParamError, parse_assignments
     scar_params, remaps, _ = parse_assignments(args.scar, "--scar")
     if remaps:

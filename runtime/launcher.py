@@ -25,7 +25,7 @@ import time
 
 from . import config, master
 from .launch_file import LaunchError, LaunchSpec, NodeSpec
-from .params import to_assignments
+from .params import CHECK_ENV, to_assignments
 
 STOP_GRACE_S = 1.2
 _print_lock = threading.Lock()
@@ -63,11 +63,13 @@ class Child:
         self.started_at = 0.0
         self.policy = RespawnPolicy(spec.respawn_delay, spec.respawn_max, spec.respawn_max_delay, spec.respawn_reset_s)
 
+    def command(self) -> list[str]:
+        return [sys.executable, "-u", "-m", "runtime.runner", self.spec.node,
+                *to_assignments(self.spec.params, self.spec.remap, self.spec.name)]
+
     def start(self) -> None:
         self.started_at = time.monotonic()
-        cmd = [sys.executable, "-u", "-m", "runtime.runner", self.spec.node,
-               *to_assignments(self.spec.params, self.spec.remap, self.spec.name)]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+        self.proc = subprocess.Popen(self.command(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                      env=self.env, start_new_session=True, text=True, bufsize=1, errors="replace")
         self.pump = threading.Thread(target=self._pump, args=(self.proc,), daemon=True)
         self.pump.start()
@@ -213,3 +215,28 @@ class Launcher:
             except subprocess.TimeoutExpired:
                 pass
             c.drain()
+
+
+def check_nodes(spec: LaunchSpec, timeout_s: float = 120.0) -> list[tuple[str, str]]:
+    """Run every node of ``spec`` in check mode (runtime.params.CHECK_ENV), all at once: each reads and checks
+    its parameters and the files they name, then exits without touching the bus. -> [(node name, its error
+    line)] for the nodes that refused theirs (empty: every node would start)."""
+    env = Launcher(spec)._env()
+    env[CHECK_ENV] = "1"
+    env["SOMV2V_LOG_LEVEL"] = "WARNING"
+    procs = [(c.spec.name, subprocess.Popen(c.command(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                            stdin=subprocess.DEVNULL, env=env, text=True, errors="replace"))
+             for c in (Child(ns, env) for ns in spec.nodes)]
+    failed, end = [], time.monotonic() + timeout_s
+    for name, proc in procs:
+        try:
+            _, err = proc.communicate(timeout=max(0.1, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            failed.append((name, f"its check did not finish in {timeout_s:g} s"))
+            continue
+        if proc.returncode != 0:
+            lines = [ln for ln in err.splitlines() if ln.strip()]
+            failed.append((name, lines[-1] if lines else f"its check exited with {proc.returncode}"))
+    return failed

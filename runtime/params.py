@@ -14,6 +14,28 @@ class ParamError(SomError):
     pass
 
 
+# `somv2v launch --check` runs each node's main with this set: the node reads and checks its parameters
+# (and the files they name), then stops at params_checked() before it starts anything in the background or
+# on the bus. A node that never calls it stops when it creates its Node (runtime.transport), so a check never
+# starts a node for real.
+CHECK_ENV = "SOMV2V_CHECK_PARAMS"
+
+
+class ParamsChecked(Exception):
+    """Raised in check mode once a node's parameters have passed (runtime.runner returns 0 on it)."""
+
+
+def check_only() -> bool:
+    import os
+    return bool(os.environ.get(CHECK_ENV))
+
+
+def params_checked() -> None:
+    """A node's parameters are all read and checked: in check mode, stop here."""
+    if check_only():
+        raise ParamsChecked
+
+
 def parse_assignments(args: list[str], where: str = "command line"):
     """-> (params, remaps, name or None)."""
     params, remaps, name = {}, {}, None

@@ -20,7 +20,7 @@ import sys
 
 from somv2v.errors import SomError
 
-from .params import ParamError, parse_assignments
+from .params import ParamError, ParamsChecked, parse_assignments
 from .registry import NODE_TYPES
 
 
@@ -78,19 +78,23 @@ def main(argv=None) -> int:
     if not argv:
         print("usage: python -m runtime.runner NODE_TYPE [key:=value ...] [/topic:=/other ...]", file=sys.stderr)
         return 2
+    who = argv[0]   # the node's name once it is known (a launched node's __name), else its type
     try:
         params, remaps, name = parse_assignments(argv[1:])
+        who = name or who
         return run(argv[0], params, remaps, name)
     except SomError as exc:
         msg = str(exc)   # nodes name themselves in their errors ("scar: ..."): no second "scar: " in front
-        print(msg if msg.startswith(f"{argv[0]}: ") else f"{argv[0]}: {msg}", file=sys.stderr)
+        print(msg if msg.startswith((f"{who}: ", f"{argv[0]}: ")) else f"{who}: {msg}", file=sys.stderr)
         return 2
     except (OSError, UnicodeDecodeError) as exc:   # a file the node was given (output path, input file)
         from runtime.cli import os_error_line
-        print(f"{argv[0]}: {os_error_line(exc)}", file=sys.stderr)
+        print(f"{who}: {os_error_line(exc)}", file=sys.stderr)
         # 1, not 2: the launcher stops the whole launch on 2 (a configuration error) but respawns a node
         # that exits 1, and an OSError may be passing (a full disk, a file being replaced)
         return 1
+    except ParamsChecked:   # launch --check: the node's parameters passed (runtime.params.CHECK_ENV)
+        return 0
     except KeyboardInterrupt:
         return 0
 

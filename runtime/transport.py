@@ -239,6 +239,8 @@ class Node:
     """One participant on the bus. Create publishers and subscriptions, then spin()."""
 
     def __init__(self, name: str, remaps: dict | None = None, master_uri: str | None = None):
+        from .params import params_checked
+        params_checked()   # launch --check: a node that did not stop after its checks stops before the bus
         self.name = name
         self.remaps = dict(remaps or {})
         self.id = f"{name}-{os.getpid()}-{uuid.uuid4().hex[:6]}"

@@ -90,6 +90,9 @@ def cmd_train(args) -> int:
     if args.epochs < 1 or args.batch < 1 or args.stride < 1 or args.frozen_stride < 1:
         raise SomError("--epochs, --batch, --stride and --frozen-stride must be >= 1")
     _check_train_numbers(args)
+    if args.export:   # before the training, not after it (a probe, twentieth session)
+        from somv2v.outputs import check_output_file
+        check_output_file(args.export, "--export")
     ms = _milestones(args.milestones)
     cfg = TrainConfig(variant=args.variant, vtds=_vtds(args.vtd), epochs=args.epochs, batch=args.batch,
                       lr=args.lr, milestones=ms, stride=args.stride, seed=args.seed, device=args.device,
@@ -117,6 +120,9 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: f
     from somv2v.scar.features import POINT_LAYERS
     from somv2v.scar.train import load_checkpoint
 
+    if data is not None:   # a dataset that is not there stops the export before it writes anything
+        from somv2v.world.dataset import read_manifest
+        read_manifest(data, vtd)
     model, ck = load_checkpoint(ckpt)
     tc = ck["train_config"]
     if occ_threshold is not None:  # the occ-count head's cut is not learnt: it may be set on validation data
@@ -134,12 +140,15 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: f
     export_onnx(model, out, meta)
     x = None
     layers = tuple(model.config.layers)
-    if data is not None and (data / vtd / "manifest.json").exists() and not any(x in POINT_LAYERS for x in layers):
-        from somv2v.scar.data import load_split
+    if data is not None and not any(x in POINT_LAYERS for x in layers):
         from somv2v.scar.features import stack_layers
-        v = load_split(data, [vtd], "val")
-        k = slice(0, 64)
-        x = stack_layers(v["features"][k], v["boxes"][k], v["tx_pos"][k], v["rx_pos"][k], layers)
+        v = _parity_samples(data, vtd)
+        if v is None:
+            print(f"export: {data} has no {vtd} val samples; checking parity on random inputs")
+        else:
+            k = slice(0, 64)
+            x = stack_layers(v["features"][k], v["boxes"][k], v["tx_pos"][k], v["rx_pos"][k], layers)
+    on = f"{len(x)} val samples of {data}" if x is not None else "random inputs"
     if x is None:
         rng = np.random.default_rng(0)
         c = model.config.in_channels
@@ -147,13 +156,36 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: f
              ).astype(np.float32)
     rel = parity(model, out, x)
     size = out.stat().st_size
-    print(f"export: wrote {out} ({size / 2**20:.2f} MiB); ONNX Runtime vs PyTorch max relative error {rel:.2e}")
+    print(f"export: wrote {out} ({size / 2**20:.2f} MiB); ONNX Runtime vs PyTorch max relative error {rel:.2e} "
+          f"on {on}")
     if rel > 1e-4:
         raise SomError(f"ONNX parity {rel:.2e} exceeds 1e-4")
     return 0
 
 
+def _parity_samples(data: Path, vtd: str) -> dict | None:
+    """Some val samples of ``data`` for the export's parity check (None: it has no val split). A dataset that is
+    not there is one line: it fell back to random inputs without a word (a probe, twentieth session), and a
+    multi-scene dataset (no DATA/VTD/manifest.json) always took that path. Of a multi-scene dataset, the first
+    scene with val samples; of a scene, about 40 of its snapshots (not the whole split)."""
+    from somv2v.errors import EmptySplitError
+    from somv2v.scar.data import load_split
+    from somv2v.world.dataset import is_multiscene, read_manifest, read_scenes, shard_paths
+    read_manifest(data, vtd)
+    roots = [Path(sc["root"]) for sc in read_scenes(data)] if is_multiscene(data) else [data]
+    for root in roots:
+        if not (root / vtd / "manifest.json").exists():
+            continue
+        for stride in (max(1, len(shard_paths(root, vtd)) // 40), 1):
+            try:
+                return load_split(root, [vtd], "val", stride=stride)
+            except EmptySplitError:
+                continue
+    return None
+
+
 def cmd_export(args) -> int:
+    from somv2v.outputs import check_output_file
     if str(args.checkpoint).endswith(".onnx"):  # an exported model: only its cut and its rounding can change
         import os
         import tempfile
@@ -182,6 +214,7 @@ def cmd_export(args) -> int:
     if args.round_counts:
         raise SomError("--round-counts: export the checkpoint first, then round the exported .onnx")
     _need_torch()
+    check_output_file(args.out, "--out")
     return _export(Path(args.checkpoint), Path(args.out), Path(args.data) if args.data else None, args.vtd,
                    args.occ_threshold)
 
@@ -189,6 +222,13 @@ def cmd_export(args) -> int:
 def cmd_evaluate(args) -> int:
     from somv2v.scar.evaluate import evaluate, format_table, write_json
 
+    from somv2v.outputs import check_output_file
+    if args.threads is not None and args.threads < 0:   # -1 was taken as ONNX Runtime's default (a probe)
+        raise SomError(f"--threads {args.threads}: should be >= 0 (0: ONNX Runtime's default)")
+    if args.json:   # before the evaluation, not after it
+        check_output_file(args.json, "--json")
+    if args.figures and Path(args.figures).exists() and not Path(args.figures).is_dir():
+        raise SomError(f"--figures {args.figures}: is a file; give a folder for the PNGs")
     ex = {} if args.figures else None
     res = evaluate(args.model, Path(args.data), _vtds(args.vtd), args.split, threads=args.threads, examples=ex,
                    reverse=args.reverse)
@@ -271,7 +311,8 @@ def register(sub, name):
         p.add_argument("checkpoint", help="a training checkpoint (.pt), or an exported model (.onnx) whose "
                        "occupancy cut --occ-threshold sets or whose counts --round-counts rounds")
         p.add_argument("--out", required=True)
-        p.add_argument("--data", default="data", help="take parity inputs from this dataset's val split")
+        p.add_argument("--data", default=None, help="take parity inputs from this dataset's val split (default: "
+                                                    "random inputs)")
         p.add_argument("--vtd", default="high")
         p.add_argument("--occ-threshold", type=float, default=None,
                        help="occ-count head: export with this occupancy cut instead of the trained one")

@@ -66,9 +66,20 @@ def cmd_build(args) -> int:
     if args.background_ends < 0:
         raise SomError(f"--background-ends must be >= 0, got {args.background_ends}")
     cfg = BuildConfig(background_ends=args.background_ends)
-    if args.split_block:
+    # each flag on its own: --split-guard was ignored without --split-block, and --split-block -5 was a
+    # traceback (a probe, twentieth session)
+    if args.split_block is not None:
+        if args.split_block < 1:
+            raise SomError(f"--split-block must be >= 1 snapshot, got {args.split_block}")
         cfg.split_block = args.split_block
-        cfg.split_guard = args.split_guard if args.split_guard is not None else max(0, args.split_block // 10)
+        cfg.split_guard = max(0, args.split_block // 10)
+    if args.split_guard is not None:
+        cfg.split_guard = args.split_guard
+    if cfg.split_guard < 0:
+        raise SomError(f"--split-guard must be >= 0, got {cfg.split_guard}")
+    if cfg.split_guard >= (cfg.split_block + 1) // 2:
+        raise SomError(f"--split-guard {cfg.split_guard} drops every snapshot of a {cfg.split_block}-snapshot block "
+                       f"(it drops that many on each side of a block edge); use less than half --split-block")
     multi = args.scenarios or args.val_scenarios or args.test_scenarios
     if multi:
         if args.scenario or args.snapshots:
@@ -240,7 +251,8 @@ def register(sub, name="dataset"):
     b.add_argument("--workers", type=int, default=2, help="worker processes")
     b.add_argument("--split-block", type=int, default=None,
                    help="snapshots per split block (default 50; small builds need small blocks)")
-    b.add_argument("--split-guard", type=int, default=None, help="snapshots dropped at block edges")
+    b.add_argument("--split-guard", type=int, default=None, help="snapshots dropped on each side of a block edge (default: a tenth of --split-block, 5 for the default "
+                        "block)")
     b.add_argument("--role", default="train", choices=("train", "val", "test"),
                    help="single-scene build: train = block split into train/val/test; val/test = the scene is "
                         "held out whole (every snapshot in that split, e.g. a few windows of a held-out world)")

@@ -553,19 +553,58 @@ def read_manifest(root: Path, vtd: str) -> dict:
         raise DatasetError(f"{p.parent}: no dataset here (missing manifest.json); "
                            f"build one with `somv2v dataset build --out {root}`")
     try:
-        return json.loads(p.read_text())
+        man = json.loads(p.read_text())
     except json.JSONDecodeError as e:
         raise DatasetError(f"{p}: unreadable manifest ({e})") from None
+    check_manifest(man, p)
+    return man
+
+
+# what the readers of a manifest index without looking (a manifest of the wrong types was a traceback in
+# `dataset info`, a probe, twentieth session)
+_MANIFEST_FIELDS = {"snapshots": int, "links": list, "split": list, "config": dict, "scenario": str, "objects": list}
+
+
+def check_manifest(man, path) -> None:
+    """A manifest's fields have the types its readers take them to have, and ``split`` holds one split
+    (-1 dropped, 0 train, 1 val, 2 test) per snapshot."""
+    if not isinstance(man, dict):
+        raise DatasetError(f"{path}: not a dataset manifest (a JSON {type(man).__name__}, not an object)")
+    for key, kind in _MANIFEST_FIELDS.items():
+        if key not in man:
+            raise DatasetError(f"{path}: manifest has no {key!r}; rebuild the dataset")
+        if not isinstance(man[key], kind) or (kind is int and isinstance(man[key], bool)):
+            raise DatasetError(f"{path}: manifest field {key!r} is a {type(man[key]).__name__}, should be a "
+                               f"{kind.__name__}; rebuild the dataset")
+    split = man["split"]
+    if len(split) != man["snapshots"] or man["snapshots"] < 1:
+        raise DatasetError(f"{path}: manifest has {len(split)} split entries for {man['snapshots']} snapshots")
+    if any(isinstance(s, bool) or not isinstance(s, int) or not -1 <= s <= 2 for s in split):
+        bad = next(s for s in split if isinstance(s, bool) or not isinstance(s, int) or not -1 <= s <= 2)
+        raise DatasetError(f"{path}: manifest split entry {bad!r} is not -1 (dropped), 0, 1 or 2")
 
 
 def shard_paths(root: Path, vtd: str) -> list[Path]:
     return sorted((Path(root) / vtd).glob("snap_*.npz"))
 
 
+class Shard(dict):
+    """A shard's arrays by name; one it lacks is a DatasetError naming the file (a shard without ``n_valid``
+    was a KeyError traceback in `dataset info`, a probe, twentieth session)."""
+
+    def __init__(self, path, arrays):
+        super().__init__(arrays)
+        self.path = path
+
+    def __missing__(self, key):
+        raise DatasetError(f"{self.path}: shard has no {key!r} array (damaged, or written by another version); "
+                           "delete it and rerun the build to redo it")
+
+
 def load_shard(path: Path) -> dict:
     try:
         with np.load(path) as z:
-            return {k: z[k] for k in z.files}
+            return Shard(path, {k: z[k] for k in z.files})
     except Exception as e:  # a damaged file is named, not a traceback
         raise DatasetError(f"{path}: unreadable shard ({e}); delete it and rerun the build to redo it") from None
 

@@ -1,0 +1,31 @@
+"""Output files a command writes after its work, checked before that work starts.
+
+`somv2v train --export DIR` trained for an hour and then failed on the directory; `bench --json DIR` ran
+every benchmark first (a probe, twentieth session). A path is refused in one line when it is a directory or a
+device, when a part of its folder is a file, or when its folder cannot be written.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from somv2v.errors import SomError
+
+
+def check_output_file(path, flag: str) -> Path:
+    """``path`` as a Path, or a SomError naming ``flag`` when the file could not be written there later.
+    Nothing is created: the command makes the folder when it writes (as before)."""
+    p = Path(path)
+    if p.is_dir():
+        raise SomError(f"{flag} {p}: is a directory; give a file name, e.g. {p / ('out' + (p.suffix or '.json'))}")
+    if p.exists() and not p.is_file():
+        raise SomError(f"{flag} {p}: exists and is not a regular file (a device or a pipe): give a file path")
+    folder = p.absolute().parent
+    while not folder.exists():   # the first folder that exists must be one, and writable, to make the rest
+        folder = folder.parent
+    if not folder.is_dir():
+        raise SomError(f"{flag} {p}: {folder} is a file, not a folder")
+    target = p if p.exists() else folder
+    if not os.access(target, os.W_OK):
+        raise SomError(f"{flag} {p}: {target} is not writable")
+    return p

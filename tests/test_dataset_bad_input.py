@@ -1,0 +1,78 @@
+"""A damaged dataset or a bad build flag stops `somv2v dataset` with one line (left by the twentieth session's
+probe: each case was a traceback or a flag silently ignored)."""
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from somv2v.world.dataset import BuildConfig
+from tests.test_bad_input_cli import one_line_error
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--split-block", "-5"], "--split-block must be >= 1"),
+    (["--split-block", "0"], "--split-block must be >= 1"),
+    (["--split-guard", "-1"], "--split-guard must be >= 0"),
+    (["--split-block", "10", "--split-guard", "5"], "drops every snapshot of a 10-snapshot block"),
+])
+def test_bad_split_flags_are_one_line(capsys, tmp_path, argv, needle):
+    one_line_error(capsys, ["dataset", "build", "--out", str(tmp_path / "d"), "--snapshots", "1:2", "--quiet", *argv],
+                   needle)
+    assert not (tmp_path / "d").exists()
+
+
+def test_split_guard_counts_without_split_block(monkeypatch, tmp_path):
+    """--split-guard alone was ignored (the default block's guard of 5 was used)."""
+    import somv2v.world.dataset as dataset
+    seen = {}
+
+    def fake_build(out, sc, vtds, snaps, cfg, **kw):
+        seen["cfg"] = cfg
+        return {"samples": 0, "built": 0, "wall_s": 0.0, "bytes": 0}
+    monkeypatch.setattr(dataset, "build_dataset", fake_build)
+    from runtime.cli import main as cli_main
+    assert cli_main(["dataset", "build", "--out", str(tmp_path / "d"), "--snapshots", "1:2", "--quiet",
+                     "--split-guard", "2"]) == 0
+    assert seen["cfg"].split_guard == 2 and seen["cfg"].split_block == BuildConfig().split_block
+    assert cli_main(["dataset", "build", "--out", str(tmp_path / "d"), "--snapshots", "1:2", "--quiet",
+                     "--split-block", "20"]) == 0
+    assert seen["cfg"].split_guard == 2 and seen["cfg"].split_block == 20   # a tenth of the block, as before
+
+
+@pytest.fixture
+def copy_of(small_dataset, tmp_path):
+    root = tmp_path / "ds"
+    shutil.copytree(small_dataset[0], root)
+    return root
+
+
+@pytest.mark.parametrize("field,value,needle", [
+    ("split", "train", "'split' is a str, should be a list"),
+    ("links", 18, "'links' is a int, should be a list"),
+    ("snapshots", True, "'snapshots' is a bool, should be a int"),
+    ("split", [0, 1], "2 split entries for"),
+    ("split", None, "'split' is a NoneType"),
+])
+def test_a_manifest_of_the_wrong_types_is_one_line(capsys, copy_of, field, value, needle):
+    p = copy_of / "low" / "manifest.json"
+    man = json.loads(p.read_text())
+    man[field] = value
+    p.write_text(json.dumps(man))
+    one_line_error(capsys, ["dataset", "info", "--data", str(copy_of)], str(p), needle)
+
+
+def test_a_manifest_split_entry_out_of_range_is_one_line(capsys, copy_of):
+    p = copy_of / "low" / "manifest.json"
+    man = json.loads(p.read_text())
+    man["split"][0] = 7
+    p.write_text(json.dumps(man))
+    one_line_error(capsys, ["dataset", "info", "--data", str(copy_of)], "split entry 7")
+
+
+def test_a_shard_without_an_array_is_one_line_naming_it(capsys, copy_of):
+    shard = sorted((copy_of / "low").glob("snap_*.npz"))[0]
+    with np.load(shard) as z:
+        arrays = {k: z[k] for k in z.files if k != "n_valid"}
+    np.savez(shard, **arrays)
+    one_line_error(capsys, ["dataset", "info", "--data", str(copy_of)], str(shard), "no 'n_valid' array")
