@@ -3,6 +3,9 @@
     master: auto            # auto (default): start a master unless one answers; false: expect one
     env: {KEY: value}       # extra environment for every node
     links: all              # the graph's links, once: given to every node that takes links and sets none
+    scenario: FILE          # the graph's world, once: given to every node that takes a scenario and sets
+                            # none (null or absent: the shipped crossroad); `scenario:=FILE` on the command
+                            # line moves the whole graph to another layout
     nodes:
       - node: scar          # the node type (runtime/registry.py)
         name: scar          # unique; default = the node type
@@ -30,7 +33,7 @@ from somv2v.errors import SomError
 from .params import ParamError, parse_assignments
 from .registry import NODE_TYPES
 
-TOP_KEYS = {"master", "env", "nodes", "links"}
+TOP_KEYS = {"master", "env", "nodes", "links", "scenario"}
 NODE_KEYS = {"node", "name", "params", "remap", "respawn", "respawn_delay", "respawn_max", "respawn_max_delay",
              "respawn_reset_s", "required"}
 
@@ -60,6 +63,7 @@ class LaunchSpec:
     master: str = "auto"
     env: dict = field(default_factory=dict)
     links: object = None   # top-level `links:` (all or a list), or None
+    scenario: str | None = None   # top-level `scenario:` (a scenario file), or None
 
 
 def _fail(path, what):
@@ -90,6 +94,9 @@ def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
     if links is not None and links != "all" and not (isinstance(links, list) and links
                                                       and all(isinstance(x, str) for x in links)):
         _fail(path, f"links: {links!r} should be all or a list of link names")
+    scenario = doc.get("scenario")
+    if scenario is not None and (not isinstance(scenario, str) or not scenario):
+        _fail(path, f"scenario: {scenario!r} should be the path of a scenario file")
     nodes_doc = doc.get("nodes")
     if not isinstance(nodes_doc, list) or not nodes_doc:
         _fail(path, "nodes: should be a non-empty list")
@@ -133,7 +140,7 @@ def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
         nodes.append(NodeSpec(name, ntype, dict(params), dict(remap), nd.get("respawn", False),
                               numbers["respawn_delay"], nd.get("required", False), rmax,
                               numbers["respawn_max_delay"], numbers["respawn_reset_s"]))
-    return LaunchSpec(path, nodes, master, {str(k): str(v) for k, v in env.items()}, links)
+    return LaunchSpec(path, nodes, master, {str(k): str(v) for k, v in env.items()}, links, scenario)
 
 
 def load_launch(path) -> LaunchSpec:
@@ -178,6 +185,16 @@ def apply_overrides(spec: LaunchSpec, args: list[str]) -> LaunchSpec:
             having = [n for n in spec.nodes if k in n.params]
             if k == "links" and spec.links is not None:
                 spec.links = v   # the graph's links: every node that takes links and sets none follows
+                continue
+            if k == "scenario":
+                # the graph's world, whether or not the file names one (runtime.sharding.expand hands it to
+                # the nodes that take one), and every node that sets its own follows too: `scenario:=FILE`
+                # moves the whole graph (it was refused unless a node set it, so each needed NODE.scenario:=)
+                if v is not None and (not isinstance(v, str) or not v):
+                    raise LaunchError(f"override {arg!r}: scenario should be the path of a scenario file")
+                spec.scenario = v
+                for n in having:
+                    n.params[k] = v
                 continue
             if not having:
                 raise LaunchError(f"override {arg!r}: no node in {spec.path} sets {k!r}; "

@@ -8,7 +8,8 @@ share of the links (issue 13). Pure: no processes, no transport.
       - node: channel
         params: {workers: 2}    # -> channel_0, channel_1
 
-- Nodes that take links (scar, channel, monitor, foxglove) and set none get the top-level ``links``.
+- Nodes that take links (scar, channel, monitor, foxglove) and set none get the top-level ``links``; those
+  that take a scenario (the same and lidar_sim) and set none, the top-level ``scenario``.
 - ``scar`` shards by unordered pair: A->B and B->A stay in one process, which computes and infers
   their shared features once. Other nodes shard by link. Shards are contiguous in the scenario's
   link order and as even as the unit allows.
@@ -21,6 +22,7 @@ import copy
 from somv2v.errors import SomError
 
 LINK_NODES = {"scar", "channel", "monitor", "foxglove"}   # node types that take a `links` parameter
+SCENARIO_NODES = LINK_NODES | {"lidar_sim"}                # and those that take a `scenario`
 SHARDABLE = {"scar", "channel"}
 PAIR_SHARDED = {"scar"}
 
@@ -87,6 +89,8 @@ def expand(spec) -> None:
     """Apply the top-level ``links`` and expand every ``workers: N`` entry of a LaunchSpec, in place."""
     nodes = []
     for n in spec.nodes:
+        if n.node in SCENARIO_NODES and "scenario" not in n.params and getattr(spec, "scenario", None) is not None:
+            n.params["scenario"] = spec.scenario
         if n.node in LINK_NODES and "links" not in n.params and spec.links is not None:
             n.params["links"] = copy.deepcopy(spec.links)
         workers = n.params.pop("workers", 1)

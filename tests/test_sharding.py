@@ -73,3 +73,29 @@ def test_shard_balances_units_contiguously():
 def test_bad_top_level_links_is_refused():
     with pytest.raises(LaunchError, match="links:"):
         parse_launch("links: 3\nnodes: [{node: scar}]")
+
+
+def test_a_top_level_scenario_reaches_every_node_that_takes_one_and_its_links_shard():
+    """`scenario: FILE` once (or `scenario:=FILE` on the command line) moves the whole graph to another layout;
+    before, a bare `scenario:=` was refused unless a node set one, so each node needed NODE.scenario:=."""
+    doc = "scenario: crossroad_72\n" + DOC % (2, 2) + "  - {node: lidar_sim, params: {vtd: high}}\n" \
+          "  - {node: recorder, params: {output: x.mcap}}\n"
+    spec = resolve(parse_launch(doc), [])
+    by = {n.name: n.params for n in spec.nodes}
+    assert all(by[k]["scenario"] == "crossroad_72" for k in ("scar_0", "scar_1", "channel_0", "channel_1",
+                                                              "monitor", "lidar_sim"))
+    assert "scenario" not in by["recorder"]   # a node that takes none gets none
+    all72 = [ln.name for ln in load_scenario("crossroad_72").links]
+    assert sorted(by["channel_0"]["links"] + by["channel_1"]["links"]) == sorted(all72)   # its links, not the default's
+    # the command line: the whole graph, including a node that names its own
+    doc = DOC % (1, 2) + "  - {node: lidar_sim, params: {vtd: high, scenario: crossroad}}\n"
+    spec = resolve(parse_launch(doc), ["scenario:=crossroad_72"])
+    assert {n.params.get("scenario") for n in spec.nodes} == {"crossroad_72"}
+    assert sum(len(n.params["links"]) for n in spec.nodes if n.node == "channel") == 72
+
+
+@pytest.mark.parametrize("doc,override,why", [("scenario: [a]\n", [], "should be the path of a scenario file"),
+                                              ("", ["scenario:=3"], "should be the path of a scenario file")])
+def test_a_bad_top_level_scenario_is_refused(doc, override, why):
+    with pytest.raises(LaunchError, match=why):
+        resolve(parse_launch(doc + DOC % (1, 1)), override)
