@@ -67,6 +67,7 @@ class StampGuard:
         self.clock, self.wall_ns = clock, wall_ns
         self.last: dict[str, int] = {}      # source -> last accepted stamp
         self.seen_at: dict[str, float] = {}  # source -> clock time of its last accepted stamp
+        self.fresh_at: dict[str, float] = {}  # source -> clock time at which its last stamp was new (see _accept)
         self.interval: dict[str, float] = {}  # source -> its mean time between accepted stamps (clock, s)
         self.present: int | None = None     # the newest accepted stamp (jump_ns is measured from it)
         self.accepted_at = 0.0
@@ -78,6 +79,7 @@ class StampGuard:
     def reset(self) -> None:
         self.last.clear()
         self.seen_at.clear()
+        self.fresh_at.clear()
         self.interval.clear()
         self.present = None
         self.pending = None
@@ -93,8 +95,8 @@ class StampGuard:
         return self._median(now, self._live_stamps(now))[0]
 
     def _median(self, now: float, live: list) -> tuple:
-        """(present, its age) from _live_stamps(now): the median stamp and the clock time since its source was
-        heard (since the last accepted stamp when no source is live)."""
+        """(present, its age) from _live_stamps(now): the median stamp and the clock time since that stamp was
+        new (since the last accepted stamp when no source is live)."""
         if not live:
             return self.present, now - self.accepted_at
         t, seen = sorted(live)[(len(live) - 1) // 2]
@@ -109,10 +111,27 @@ class StampGuard:
             # at resync_s, they never were, and the resync rule below adopted a stale stream between them)
             window = self.resync_s if iv is None else min(self.MAX_LIVE_S, self.LIVE_INTERVALS * iv)
             if now - self.seen_at[src] <= window:
-                live.append((t, self.seen_at[src]))
+                live.append((t, self.fresh_at[src]))
         return live
 
     def _accept(self, source, t, now) -> None:
+        # When was this stamp new? A stamp that comes on its source's pace was new on arrival. One that comes
+        # late and moved on less (the backlog queued while this node was stopped, SIGSTOP or a long stall,
+        # read on waking) was new about as long after the source's previous stamp as the stamps moved on. So
+        # the time advances by the stamps' step plus the clock gap since the previous arrival, but by no more
+        # of that gap than the source's usual interval: a replay slower than real time (gaps longer than the
+        # stamps' steps, every time) stays new on arrival, while a stall's gap and a backlog's burst add only
+        # their stamps' steps. The ahead rule measures from this time: the arrival time there let each queued
+        # message make the live ones after it look a stall ahead, so after any stop over max_ahead_s the
+        # live stream was refused, then taken back as a time jump that reset every link (a fault probe,
+        # 21st session).
+        prev_t, prev_fresh, prev_seen = self.last.get(source), self.fresh_at.get(source), self.seen_at.get(source)
+        if prev_t is None or prev_fresh is None or t <= prev_t:
+            self.fresh_at[source] = now
+        else:
+            gap = max(0.0, now - prev_seen)
+            usual = self.interval.get(source, gap)   # before this arrival's gap enters the mean
+            self.fresh_at[source] = min(now, prev_fresh + (t - prev_t) / 1e9 + min(gap, usual))
         self.last[source] = max(t, self.last.get(source, t))
         prev = self.seen_at.get(source)
         if prev is not None and now > prev:

@@ -464,3 +464,44 @@ def test_a_pose_that_jumps_farther_than_its_speed_allows_resets_that_link_only()
     assert counters["pose_jumps"] == 1
     gate.process_many(maps(8))                                    # and back
     assert counters["pose_jumps"] == 2 and resets == ["Car1-Car2"] * 2
+
+
+@pytest.mark.parametrize("stall_s,backlog", [(1.5, 1), (2.5, 1), (5.0, 1), (5.0, 13)])
+def test_a_node_stopped_for_seconds_goes_on_with_the_live_stream_when_it_wakes(stall_s, backlog):
+    """A fault probe (21st session): a scar or channel node stopped for 2.5-5 s (SIGSTOP; a stall) first read
+    the messages queued before the stop, which were accepted (the clock had moved on), and their arrival
+    time then made the live messages after them look a stall ahead: refused for about a second, then taken
+    back as a time jump that reset every link's channel state. A queued message is as old as its stamp says."""
+    clock = FakeClock()
+    g = StampGuard(clock=clock)
+    for i in range(20):
+        clock.t = 0.1 * i
+        for v in VEH:
+            assert g.check(v, i * S // 10).action == OK
+    clock.t = 1.9 + stall_s   # the node wakes; its sockets still hold the frames due from 2.0 s on, read at once
+    for k in range(backlog):
+        clock.t += 0.001
+        for v in VEH:
+            assert g.check(v, (20 + k) * S // 10).action == OK
+    first_live = round((1.9 + stall_s) * 10) + 1
+    for i in range(first_live, first_live + 10):   # the sensors went on: the live frames after it
+        clock.t = 0.1 * i + 0.001
+        for v in VEH:
+            assert g.check(v, i * S // 10).action == OK, (i, v)
+    assert g.rejected == 0 and g.time_jumps == 0
+    # the room ahead is back to max_ahead_s once the stream keeps its pace again
+    clock.t += 0.01
+    assert g.check("Car1", (first_live + 9) * S // 10 + 11 * S // 10).action == REJECT
+
+
+def test_a_replay_slower_than_real_time_keeps_its_stamps_fresh():
+    """The stamp-paced freshness (above) at a 0.25x replay: stamps 0.1 s apart every 0.4 s of clock are new on
+    arrival, so a stamp 1.1 s ahead of the stream is still refused."""
+    clock = FakeClock()
+    g = StampGuard(clock=clock)
+    for i in range(40):
+        clock.t = 0.4 * i
+        for v in VEH:
+            assert g.check(v, i * S // 10).action == OK
+    clock.t += 0.01
+    assert g.check("Car1", 39 * S // 10 + 11 * S // 10).action == REJECT
