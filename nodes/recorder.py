@@ -64,8 +64,14 @@ def main(params, remaps, name, should_stop):
             if topic in types or not row["publishers"] or (topics and topic not in topics):
                 continue
             types[topic] = row["type"]
-            node.subscribe(topic, row["type"])
-            log.info("recording %s (%s)", topic, row["type"])
+            # any type: each message is written under its own (a publisher of another type on the topic, a rogue
+            # or a misconfigured node, made the recorder drop every real message on it: a fault probe, 21st
+            # session)
+            node.subscribe(topic, None)
+            if len(row["types"]) > 1:
+                log.warning("%s has publishers of different types (%s): recording each message under its own "
+                            "type", topic, ", ".join(f"{ty} from {n}" for n, ty in row["publisher_types"].items()))
+            log.info("recording %s (%s)", topic, row["type"] or "|".join(row["types"]) or "?")
         for topic in topics:   # said once a topic: a typo records nothing forever otherwise (a probe, twentieth session)
             if topic not in types and topic not in told:
                 told.add(topic)
@@ -102,4 +108,8 @@ def main(params, remaps, name, should_stop):
             # nothing in it to recover: a recorder respawned onto a full disk left one empty rec-N.mcap a try
             Path(output).unlink(missing_ok=True)
         node.close()
-        log.info("wrote %d messages to %s (%d skipped)", writer.count, output, node.counters["skipped"])
+        if failed:   # the count is of messages handed to the writer: the chunk being written when it failed is lost
+            log.info("%d messages were given to %s before the error (%d skipped); `somv2v bag recover` keeps those "
+                     "that reached the disk", writer.count, output, node.counters["skipped"])
+        else:
+            log.info("wrote %d messages to %s (%d skipped)", writer.count, output, node.counters["skipped"])

@@ -60,14 +60,16 @@ class BagWriter:
         for name, t in (("log_time", log_time_ns), ("publish_time", publish_time_ns)):
             if not isinstance(t, int) or not 0 <= t < U64:
                 raise BagError(f"{topic}: {name} {t!r} is not an unsigned 64-bit time in ns")
-        ch = self._channels.get(topic)
+        # one channel per topic and type: a message of a second type on a topic went into the first type's
+        # channel, under the wrong schema
+        ch = self._channels.get((topic, msg_type))
         if ch is None:
             sid = self._schemas.get(msg_type)
             if sid is None:
                 sid = self._w.register_schema(schema_name(msg_type), SCHEMA_ENCODING, json_schema_bytes(msg_type))
                 self._schemas[msg_type] = sid
             ch = self._w.register_channel(topic, MESSAGE_ENCODING, sid, {"somv2v_type": msg_type})
-            self._channels[topic] = ch
+            self._channels[(topic, msg_type)] = ch
         self._w.add_message(ch, log_time_ns, bytes(payload), publish_time_ns, seq & 0xFFFFFFFF)
         self.count += 1
 

@@ -40,10 +40,16 @@ def _list(args):
     w = max(len(t) for t in table)
     print(f"{'topic':<{w}}  {'type':<13} {'pub':>3} {'sub':>3} {'sent':>7} {'recv':>7} {'dropped':>7} {'malformed':>9}")
     for topic, r in table.items():
-        print(f"{topic:<{w}}  {r['type'] or '?':<13} {len(r['publishers']):>3} {len(r['subscribers']):>3} "
+        ty = r["type"] or ("|".join(r["types"]) if r["types"] else "?")
+        print(f"{topic:<{w}}  {ty:<13} {len(r['publishers']):>3} {len(r['subscribers']):>3} "
               f"{r['sent']:>7} {r['received']:>7} {r['dropped']:>7} {r['malformed']:>9}")
         if args.verbose:
             print(f"    publishers: {', '.join(r['publishers']) or '-'}; subscribers: {', '.join(r['subscribers']) or '-'}")
+    mixed = {t: r for t, r in table.items() if len(r["types"]) > 1}
+    for topic, r in mixed.items():
+        who = ", ".join(f"{ty} from {n}" for n, ty in r["publisher_types"].items())
+        print(f"\nwarning: {topic} has publishers of different types ({who}): a subscriber of one type counts "
+              f"the other's messages as malformed")
     _print_node_counters(nodes)
     return 0
 

@@ -12,23 +12,33 @@ def _n(v) -> int:
 
 
 def topics_table(nodes: list[dict]) -> dict[str, dict]:
-    """topic -> {type, publishers, subscribers, sent, received, dropped, malformed, oversize}."""
+    """topic -> {type, types, publisher_types, publishers, subscribers, sent, received, dropped, malformed,
+    oversize}. ``types``: the distinct types its publishers advertise; ``type``: that type when they agree (else
+    None: a rogue or misconfigured publisher of another type took the topic over, as the last one listed won,
+    and the recorder then dropped every real message on it: a fault probe, 21st session); with no publisher,
+    its subscribers' type."""
     out: dict[str, dict] = {}
 
     def row(topic):
-        return out.setdefault(topic, {"type": None, "publishers": [], "subscribers": [], "sent": 0, "received": 0,
-                                      "dropped": 0, "malformed": 0, "oversize": 0})
+        return out.setdefault(topic, {"type": None, "types": [], "publisher_types": {}, "publishers": [],
+                                      "subscribers": [], "sent": 0, "received": 0, "dropped": 0, "malformed": 0,
+                                      "oversize": 0})
 
     for n in nodes:
         for topic, p in (n.get("pubs") or {}).items():
             r = row(topic)
-            r["type"] = (p.get("type") if isinstance(p.get("type"), str) else None) or r["type"]
+            ty = p.get("type") if isinstance(p.get("type"), str) else None
+            if ty and ty not in r["types"]:
+                r["types"].append(ty)
+            r["publisher_types"][str(n.get("node"))] = ty
+            r["type"] = r["types"][0] if len(r["types"]) == 1 else None
             r["publishers"].append(n.get("node"))
             r["sent"] += _n(p.get("sent", 0))
             r["oversize"] += _n(p.get("oversize", 0))
         for topic, s in (n.get("subs") or {}).items():
             r = row(topic)
-            r["type"] = r["type"] or (s.get("type") if isinstance(s.get("type"), str) else None)
+            if not r["types"]:
+                r["type"] = r["type"] or (s.get("type") if isinstance(s.get("type"), str) else None)
             r["subscribers"].append(n.get("node"))
             for k in ("received", "dropped", "malformed"):
                 r[k] += _n(s.get(k, 0))

@@ -1,0 +1,57 @@
+"""A publisher of another type on a topic (a rogue or misconfigured node) no longer takes the topic over (a fault
+probe, 21st session): the topic table gave the topic the type of whichever publisher the master listed last,
+`topic list` said nothing, and the recorder, subscribed with that type, dropped every real message on it."""
+import threading
+import time
+
+from msgs import examples
+from runtime.introspect import topics_table
+
+TOPIC = "/links/Car1-Car2/channel"
+
+
+def test_the_topic_table_names_every_publisher_type_and_claims_none():
+    nodes = [{"node": "channel_0", "pubs": {TOPIC: {"type": "ChannelState"}}},
+             {"node": "rogue", "pubs": {TOPIC: {"type": "LidarScan"}}},
+             {"node": "monitor", "subs": {TOPIC: {"type": "ChannelState"}}}]
+    r = topics_table(nodes)[TOPIC]
+    assert r["type"] is None and r["types"] == ["ChannelState", "LidarScan"]
+    assert r["publisher_types"] == {"channel_0": "ChannelState", "rogue": "LidarScan"}
+    assert topics_table(nodes[:1] + nodes[2:])[TOPIC]["type"] == "ChannelState"   # agreeing: that type
+
+
+def test_the_recorder_keeps_the_real_messages_beside_a_rogue_types(bus, tmp_path, capsys):
+    from nodes import recorder
+    from runtime.bag import bag_info, iter_bag
+    from runtime.cli import main as cli_main
+    from runtime.transport import Node
+    real, rogue = Node("channel_0"), Node("rogue")
+    pubs = [real.advertise(TOPIC, "ChannelState"), rogue.advertise(TOPIC, "LidarScan")]
+    for _ in range(10):           # the master hears of both publishers first
+        real.spin_once(0.02), rogue.spin_once(0.02)
+    assert cli_main(["topic", "list"]) == 0
+    out = capsys.readouterr().out
+    assert "ChannelState|LidarScan" in out and "has publishers of different types" in out, out
+    stop = threading.Event()
+    bag = tmp_path / "r.mcap"
+    th = threading.Thread(target=recorder.main, args=({"output": str(bag), "topics": [TOPIC]}, {}, "rec", stop.is_set),
+                          daemon=True)
+    th.start()
+    sent = 0
+    try:
+        end = time.monotonic() + 20
+        while time.monotonic() < end and sent < 5:
+            real.spin_once(0.05), rogue.spin_once(0.0)
+            if all(p.subscribers for p in pubs):
+                pubs[0].publish(examples.channel_state(seq=sent))
+                pubs[1].publish(examples.lidar_scan(seq=sent, n_points=20))
+                sent += 1
+        time.sleep(0.5)
+    finally:
+        stop.set()
+        th.join(10)
+        real.close(), rogue.close()
+    got = [(m.topic, m.type) for m in iter_bag(bag)]
+    assert sent == 5
+    assert got.count((TOPIC, "ChannelState")) == 5 and got.count((TOPIC, "LidarScan")) == 5, got
+    bag_info(bag)   # a bag with two channels on one topic reads back
