@@ -60,8 +60,31 @@ class _Fallback(Exception):
     """The fast encoder or decoder met something it does not take: the checked one says what (or takes it)."""
 
 
-def _encode_array(arr, dtype: str, where: str):
+def _check_shape(shape, shape_spec, where: str, dims: dict) -> None:
+    """The decoder's shape rules, on the sending side: an (N, 4) cloud or a 4 x 4 pose was encoded and counted as
+    sent, then every subscriber dropped it as malformed (a client probe, 21st session)."""
+    if len(shape) != len(shape_spec):
+        raise MessageError(f"{where}: shape {list(shape)} has {len(shape)} dims, expected {len(shape_spec)} "
+                           f"({', '.join(map(str, shape_spec))})")
+    for i, (got, want) in enumerate(zip(shape, shape_spec)):
+        if isinstance(want, int):
+            if got != want:
+                raise MessageError(f"{where}: shape {list(shape)}: dim {i} is {got}, expected {want}")
+        else:
+            prev = dims.setdefault(want, (got, where))
+            if prev[0] != got:
+                raise MessageError(f"{where}: shape {list(shape)}: {want}={got} but {prev[1]} has {want}={prev[0]}")
+    n = math.prod(shape)
+    if n > MAX_ARRAY_ELEMENTS:
+        raise MessageError(f"{where}: {n} elements exceeds the limit {MAX_ARRAY_ELEMENTS}")
+
+
+def _encode_array(arr, dtype: str, where: str, shape_spec=None, dims=None):
+    if arr is None:   # np.asarray(None) is a 0-d object array, which then failed in the cast
+        raise MessageError(f"{where}: expected an array, got None")
     arr = np.asarray(arr)
+    if shape_spec is not None:
+        _check_shape(arr.shape, shape_spec, where, {} if dims is None else dims)
     want = np.dtype(dtype)
     if arr.dtype != want:
         # a cast is a copy, but only when the producer handed the wrong dtype
@@ -74,25 +97,27 @@ def _encode_array(arr, dtype: str, where: str):
     return {"dtype": dtype, "shape": list(arr.shape), "data": data}
 
 
-def _encode_value(value, spec, where):
+def _encode_value(value, spec, where, dims=None):
+    """One field, checked; ``dims``: the named array dimensions (N, M) met so far in this message."""
+    dims = {} if dims is None else dims
     kind = spec[0]
     if kind == "array":
-        return _encode_array(value, spec[1], where)
+        return _encode_array(value, spec[1], where, spec[2], dims)
     if kind == "map":
         if dataclasses.is_dataclass(value):
             # getattr, not dataclasses.asdict: asdict deep-copies every field (arrays included), which was
             # most of the encode time of a ChannelState (issue 13); the nested values are encoded below anyway
-            return {k: _encode_value(getattr(value, k), s, f"{where}.{k}") for k, s in spec[1].items()}
-        return {k: _encode_value(value[k], s, f"{where}.{k}") for k, s in spec[1].items()}
+            return {k: _encode_value(getattr(value, k), s, f"{where}.{k}", dims) for k, s in spec[1].items()}
+        return {k: _encode_value(value[k], s, f"{where}.{k}", dims) for k, s in spec[1].items()}
     if kind == "list":
         value = list(value)
         if len(value) != spec[2]:
             raise MessageError(f"{where}: {len(value)} entries, the spec says exactly {spec[2]}")
-        return [_encode_value(v, spec[1], f"{where}[{i}]") for i, v in enumerate(value)]
+        return [_encode_value(v, spec[1], f"{where}[{i}]", dims) for i, v in enumerate(value)]
     if kind == "floatmap":
         if len(value) > MAX_TIMINGS:
             raise MessageError(f"{where}: {len(value)} entries, at most {MAX_TIMINGS}")
-        return {_encode_value(k, ("str",), f"{where} key"): _encode_value(v, ("float",), f"{where}.{k}")
+        return {_encode_value(k, ("str",), f"{where} key", dims): _encode_value(v, ("float",), f"{where}.{k}", dims)
                 for k, v in value.items()}
     if kind == "int":
         return _as_int(value, where)
@@ -118,14 +143,28 @@ def _encode_value(value, spec, where):
 _FLOAT_TYPES = (float, int, np.float64, np.float32)
 
 
-def _fast_encode(value, spec):
+def _fast_encode(value, spec, dims=None):
     """``_encode_value`` without the location text of every field (issue 13: most of a ChannelState's encode
     time). Takes the common case only (numpy arrays, a real one of another dtype cast as the checked encoder
     casts it; builtin or numpy float scalars, builtin ints, short strings) and raises _Fallback on anything
     else, for the checked encoder to take the whole message: the same wire map, or its error text."""
+    dims = {} if dims is None else dims
     kind = spec[0]
     if kind == "array":
         if type(value) is not np.ndarray:
+            raise _Fallback
+        want_shape = spec[2]
+        if value.ndim != len(want_shape):
+            raise _Fallback
+        n = 1
+        for got, want in zip(value.shape, want_shape):
+            if type(want) is int:
+                if got != want:
+                    raise _Fallback
+            elif dims.setdefault(want, got) != got:
+                raise _Fallback
+            n *= got
+        if n > MAX_ARRAY_ELEMENTS:
             raise _Fallback
         if value.dtype.str == spec[1] and value.flags.c_contiguous:
             return {"dtype": spec[1], "shape": list(value.shape), "data": memoryview(value).cast("B") if value.size
@@ -135,14 +174,14 @@ def _fast_encode(value, spec):
         return _encode_array(value, spec[1], "")
     if kind == "map":
         if type(value) is dict:
-            return {k: _fast_encode(value[k], s) for k, s in spec[1].items()}
+            return {k: _fast_encode(value[k], s, dims) for k, s in spec[1].items()}
         if not dataclasses.is_dataclass(value):
             raise _Fallback
-        return {k: _fast_encode(getattr(value, k), s) for k, s in spec[1].items()}
+        return {k: _fast_encode(getattr(value, k), s, dims) for k, s in spec[1].items()}
     if kind == "list":
         if type(value) is not list or len(value) != spec[2]:
             raise _Fallback
-        return [_fast_encode(v, spec[1]) for v in value]
+        return [_fast_encode(v, spec[1], dims) for v in value]
     if kind == "floatmap":
         if type(value) is not dict or len(value) > MAX_TIMINGS:
             raise _Fallback
@@ -175,11 +214,13 @@ def to_wire(msg) -> dict:
         raise MessageError(f"cannot encode {name}: not a message type (known: {', '.join(FIELDS)})")
     out = {"_schema": SCHEMA_NAME, "_v": SCHEMA_VERSION, "_type": name}
     try:
+        dims: dict = {}
         for key, spec in FIELDS[name].items():
-            out[key] = _fast_encode(getattr(msg, key), spec)
+            out[key] = _fast_encode(getattr(msg, key), spec, dims)
     except _Fallback:
+        dims = {}
         for key, spec in FIELDS[name].items():
-            out[key] = _encode_value(getattr(msg, key), spec, f"{name}.{key}")
+            out[key] = _encode_value(getattr(msg, key), spec, f"{name}.{key}", dims)
     return out
 
 

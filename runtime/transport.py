@@ -616,7 +616,10 @@ class Node:
             return msgs.decode(payload, st.type)
         except Exception as exc:  # MessageError, or anything the codec did not foresee: never kill the node
             st.malformed += 1
-            self._log_malformed(topic, st, msgs.codec.short(str(exc)))
+            # the whole reason, up to a line: short() cut "LidarScan.points: shape [100, 4]: dim 1 is 4, expected 3"
+            # before the shape (a client probe, 21st session); the codec already bounds the values it quotes
+            why = str(exc)
+            self._log_malformed(topic, st, why if len(why) <= 300 else why[:297] + "...")
             return None
 
     def poll(self, timeout_s: float) -> list:

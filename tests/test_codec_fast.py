@@ -66,7 +66,7 @@ def _encoded(msg, fast=True):
     """msgs.encode's bytes or its error text, with the fast path or (fast=False) the checked encoder alone."""
     real = codec._fast_encode
     if not fast:
-        codec._fast_encode = lambda value, spec: (_ for _ in ()).throw(codec._Fallback())
+        codec._fast_encode = lambda value, spec, dims=None: (_ for _ in ()).throw(codec._Fallback())
     try:
         return ("ok", msgs.encode(msg))
     except msgs.MessageError as exc:
