@@ -48,9 +48,19 @@ class Subscriber:
                  master_uri: str | None = None, prefix: bool = False):
         """prefix=True: each entry of topics is a prefix ("/links/", "" = everything), as in ZeroMQ; with
         msg_type, messages of other types under the prefix are skipped (counted as other_type)."""
-        # a str is iterable: "/Car1/lidar" subscribed to eleven one-character topics (review, eighteenth session)
-        if isinstance(topics, (str, bytes)) or not all(isinstance(t, str) for t in topics):
+        # a str is iterable: "/Car1/lidar" subscribed to eleven one-character topics (review, eighteenth session);
+        # a generator was used up by the check and subscribed to nothing, which then counted as connected (a
+        # client probe, 21st session): any iterable of names is taken as a list, and it must name one at least
+        if isinstance(topics, (str, bytes)):
             raise TypeError(f"topics should be a list of topic names, got {topics!r}")
+        try:
+            topics = list(topics)
+        except TypeError:
+            raise TypeError(f"topics should be a list of topic names, got {topics!r}") from None
+        if not all(isinstance(t, str) for t in topics):
+            raise TypeError(f"topics should be a list of topic names, got {topics!r}")
+        if not topics:
+            raise ValueError("topics: give at least one topic name (or prefix=True with \"\" for every topic)")
         if msg_type is not None and msg_type not in msgs.types.MESSAGE_TYPES:
             raise ValueError(f"msg_type {msg_type!r}: one of {', '.join(msgs.types.MESSAGE_TYPES)} (or None: any)")
         self._lock = threading.RLock()
@@ -96,6 +106,9 @@ class Subscriber:
         """(topic, msg, recv_time_ns), or None after timeout_s (None = wait forever). timeout_s 0 looks once
         without waiting (it still drains what has arrived and heartbeats, as pyzmq's poll(0) or rclpy's
         spin_once(timeout_sec=0)); a negative one is taken as 0."""
+        if timeout_s is not None and (isinstance(timeout_s, bool) or not isinstance(timeout_s, (int, float))):
+            # recv("1") was a bare comparison TypeError deep inside (a client probe, 21st session)
+            raise TypeError(f"timeout_s should be seconds (a number) or None, got {timeout_s!r}")
         if timeout_s is not None and not timeout_s == timeout_s:
             raise ValueError("timeout_s is NaN: give seconds, or None to wait for ever")
         end = None if timeout_s is None else time.monotonic() + max(0.0, timeout_s)

@@ -292,6 +292,11 @@ class Node:
 
     # ------------------------------------------------------------ setup
     def resolve(self, topic: str) -> str:
+        """The topic's full name, then its remap. A relative name is in the root namespace, as in ROS 2 for a node
+        in "/": `Car1/lidar` is /Car1/lidar (a Subscriber of it never connected, and said nothing: a client probe,
+        21st session; the recorder already took it so)."""
+        if isinstance(topic, str) and topic and not topic.startswith("/"):
+            topic = "/" + topic
         return self.remaps.get(topic, topic)
 
     def _socket(self, kind):

@@ -365,3 +365,28 @@ def test_a_client_whose_limit_is_below_a_publishers_messages_is_told(bus, monkey
     finally:
         anchor.close()
         src.close()
+
+
+@pytest.mark.parametrize("make", [lambda: (t for t in ["/links/A-B/channel"]), lambda: ("/links/A-B/channel",),
+                                  lambda: ["links/A-B/channel"]], ids=["generator", "tuple", "relative"])
+def test_any_iterable_of_names_and_a_relative_name_subscribe(bus, make):
+    """A client probe (21st session): Subscriber(<generator>) was used up by its own type check, subscribed to
+    nothing and said it was connected; a relative name (no leading /) never connected, silently. A relative name
+    is in the root namespace, as in ROS 2."""
+    src = Source()
+    try:
+        with Subscriber(make(), "ChannelState") as sub:
+            assert sub.topics == ["/links/A-B/channel"]
+            assert sub.wait_connected(10) and sub.recv(5) is not None
+    finally:
+        src.close()
+
+
+def test_no_topics_and_a_timeout_that_is_not_a_number_are_refused_by_name(bus):
+    with pytest.raises(ValueError, match="at least one topic"):
+        Subscriber([])
+    with pytest.raises(TypeError, match="list of topic names"):
+        Subscriber(5)
+    with Subscriber(["/links/A-B/channel"]) as sub:
+        with pytest.raises(TypeError, match="timeout_s should be seconds"):
+            sub.recv("1")
