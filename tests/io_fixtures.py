@@ -101,8 +101,10 @@ def tf_msg(ts, stamp_ns, parent, child, T, ros1=False):
 MOUNT = np.array([[1, 0, 0, 0.3], [0, 1, 0, 0.0], [0, 0, 1, 1.2], [0, 0, 0, 1.0]])  # body -> lidar
 
 
-def write_rosbag(path, scans, version=2, storage="sqlite3", poses="odom", layout=VELODYNE_LAYOUT, zero_quat_at=None):
-    """A ROS bag of /<v>/points (+ /<v>/odom or /tf with a static base->lidar on /tf_static)."""
+def write_rosbag(path, scans, version=2, storage="sqlite3", poses="odom", layout=VELODYNE_LAYOUT, zero_quat_at=None,
+                 poses_from=0):
+    """A ROS bag of /<v>/points (+ /<v>/odom or /tf with a static base->lidar on /tf_static); the poses of the
+    first ``poses_from`` sweeps are left out (a localisation that starts after the LiDAR)."""
     from rosbags.typesys import Stores, get_typestore
     ros1 = version == 1
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
@@ -133,7 +135,9 @@ def write_rosbag(path, scans, version=2, storage="sqlite3", poses="odom", layout
             for v, ss in scans.items():
                 s = ss[k]
                 t = int(s.stamp_ns) + 1
-                if poses == "odom":
+                if k < poses_from:
+                    pass
+                elif poses == "odom":
                     om = odom_msg(ts, s, f"{v}/base_link", MOUNT, ros1)
                     if k == zero_quat_at:   # a broken pose: not a rotation
                         q = om.pose.pose.orientation

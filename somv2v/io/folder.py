@@ -6,7 +6,8 @@ comma- or space-separated. Columns, by name:
   x, y, z                       sensor position in the world (m)             required
   yaw [, roll, pitch]  (rad)  or  qx, qy, qz, qw                             one of them
   t (s) or stamp_ns             capture time; without it, row i is at i / rate_in
-  file                          the sweep's file name; without it, rows follow sorted file order
+  file                          the sweep's file name; without it, row i is the i-th file in name order
+                                (digits as numbers: 2.pcd before 10.pcd), and there must be one row a file
   vx, vy, vz                    world-frame velocity (m/s); without it, differentiated
 With frame="ned" (AirSim / SynthSoM: NED world, FRD sensor, 20 Hz) the poses, velocities
 and points are converted to REP 103 here, at the edge (somv2v.io.frames).
@@ -21,6 +22,7 @@ import numpy as np
 from .errors import MAX_STAMP_S, LogFormatError, first_bad_time, need, read_text
 from .frames import frd_points_to_flu, ned_pose_to_enu, ned_vector_to_enu, pose_matrix
 from .kitti import read_bin
+from .sequence import natural_sorted
 from .timeline import FileLoader, SensorFrame
 
 EXTENSIONS = (".pcd", ".ply", ".txt", ".xyz", ".bin")
@@ -93,7 +95,7 @@ def read_folder(folder, poses=None, frame: str = "rep103", rate_in_hz: float | N
         raise LogFormatError(f"{d}: no such folder")
     if frame not in ("rep103", "ned"):
         raise LogFormatError(f"frame {frame!r}: use rep103 or ned")
-    files = sorted(f for f in d.iterdir() if f.suffix.lower() in EXTENSIONS and f.name not in POSE_NAMES)
+    files = natural_sorted(f for f in d.iterdir() if f.suffix.lower() in EXTENSIONS and f.name not in POSE_NAMES)
     if not files:
         raise LogFormatError(f"{d}: no point-cloud files ({', '.join(EXTENSIONS)})")
     pf = Path(poses) if poses else next((d / n for n in POSE_NAMES if (d / n).is_file()), None)
@@ -108,8 +110,11 @@ def read_folder(folder, poses=None, frame: str = "rep103", rate_in_hz: float | N
             raise LogFormatError(f"{pf}: no pose for {missing[0]}" + (f" and {len(missing) - 1} more" if len(missing) > 1 else ""))
         rows = [index[f.name] for f in files]
     else:
-        if n < len(files):
-            raise LogFormatError(f"{pf}: {n} poses for {len(files)} point-cloud files (a missing pose)")
+        if n != len(files):
+            # more rows than files was taken: with one file missing, every later sweep got its neighbour's pose
+            raise LogFormatError(f"{pf}: {n} poses for {len(files)} point-cloud files ("
+                                 f"{'a missing pose' if n < len(files) else 'a missing file?'}); without a `file` "
+                                 f"column row i pairs with the i-th file, so add one to name each row's file")
         rows = list(range(len(files)))
     if "stamp_ns" in cols or "t" in cols:
         key = "stamp_ns" if "stamp_ns" in cols else "t"

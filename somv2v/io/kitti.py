@@ -19,6 +19,7 @@ import numpy as np
 
 from .errors import MAX_STAMP_S, LogFormatError, first_bad_time, read_text
 from .frames import pose_matrix
+from .sequence import kitti_rows, natural_sorted
 from .timeline import FileLoader, SensorFrame
 
 EARTH_RADIUS_M = 6378137.0
@@ -117,11 +118,12 @@ def read_raw(seq_dir) -> list[SensorFrame]:
         raise LogFormatError(f"{d}: no velodyne_points/data (not a KITTI raw sequence)")
     if not (odir / "data").is_dir():
         raise LogFormatError(f"{d}: no oxts/data: KITTI raw needs the OXTS poses")
-    bins = sorted((vdir / "data").glob("*.bin"))
+    bins = natural_sorted((vdir / "data").glob("*.bin"))
     stamps = _timestamps(vdir / "timestamps.txt")
     if len(stamps) < len(bins):
         raise LogFormatError(f"{vdir / 'timestamps.txt'}: {len(stamps)} stamps for {len(bins)} scans")
-    oxts_files = sorted((odir / "data").glob("*.txt"))
+    stamps = stamps[kitti_rows(bins, len(stamps), vdir / "timestamps.txt")]   # by each file's number
+    oxts_files = natural_sorted((odir / "data").glob("*.txt"))
     rows = []
     for f in oxts_files:
         v = _numbers(f)
@@ -133,7 +135,7 @@ def read_raw(seq_dir) -> list[SensorFrame]:
     o_stamps = _timestamps(odir / "timestamps.txt")
     if len(o_stamps) < len(rows):   # the pose track would have used the first stamps only: a parked car
         raise LogFormatError(f"{odir / 'timestamps.txt'}: {len(o_stamps)} stamps for {len(rows)} OXTS files")
-    o_stamps = o_stamps[:len(rows)]
+    o_stamps = o_stamps[kitti_rows(oxts_files, len(o_stamps), odir / "timestamps.txt")]
     imu, vel = oxts_poses(np.array(rows))
     calib = next((p for p in (d / "calib_imu_to_velo.txt", d.parent / "calib_imu_to_velo.txt") if p.is_file()), None)
     velo_in_imu = _inverse(_rt(_calib_file(calib), calib), calib) if calib else np.eye(4)
@@ -164,9 +166,10 @@ def read_odometry(seq_dir, poses_file=None) -> list[SensorFrame]:
     if P.shape[1] != 12:
         raise LogFormatError(f"{pf}: {P.shape[1]} values per line, KITTI poses have 12 (3x4)")
     times = _table(d / "times.txt", 1)
-    bins = sorted((d / "velodyne").glob("*.bin"))
+    bins = natural_sorted((d / "velodyne").glob("*.bin"))
     if len(P) < len(bins) or len(times) < len(bins):
         raise LogFormatError(f"{d}: {len(bins)} scans but {len(P)} poses and {len(times)} times")
+    rows = kitti_rows(bins, min(len(P), len(times)), f"{pf} or times.txt")   # by each file's number
     bad = first_bad_time(times)
     if bad is not None:
         raise LogFormatError(f"{d / 'times.txt'}:{bad + 1}: {times[bad]} is not a time (finite, 0 to {MAX_STAMP_S:g} s)")
@@ -175,7 +178,7 @@ def read_odometry(seq_dir, poses_file=None) -> list[SensorFrame]:
     Tr_inv = _inverse(Tr, d / "calib.txt")
     loader = FileLoader(read_bin)
     out = []
-    for i, b in enumerate(bins):
+    for i, b in zip(rows, bins):
         cam = np.vstack([P[i].reshape(3, 4), [0, 0, 0, 1]])
         # velo_0 <- cam_0 <- cam_i <- velo_i: the world is the first LiDAR frame (REP 103)
         out.append(SensorFrame(int(round(times[i] * 1e9)), None, Tr_inv @ cam @ Tr, None, str(b), loader, b))

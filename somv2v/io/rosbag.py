@@ -18,7 +18,7 @@ import numpy as np
 from .errors import LogFormatError, need, shared_stamps
 from .frames import pose_matrix
 from .pointcloud2 import xyz
-from .timeline import Loader, PoseTrack, SensorFrame, attach_poses
+from .timeline import Loader, PoseTrack, SensorFrame, attach_poses, pose_frames
 
 CLOUD = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/PointCloud2")
 ODOM = ("nav_msgs/msg/Odometry", "nav_msgs/Odometry")
@@ -286,6 +286,8 @@ def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount):
                                      f"on /tf (frames: {', '.join(frames_seen[:8])}{' ...' if len(frames_seen) > 8 else ''})"
                                      f"; give --odom, --world-frame, or a bag whose /tf reaches it")
             M = np.eye(4) if mount is None else mount
-            for f in fr:
+
+            def set_pose(f, v=v, M=M, world=world):
                 f.pose = tf.lookup(world, cloud_frame[v], f.stamp_ns) @ M
+            pose_frames(fr, set_pose, f"{path}: /tf for {v}")
     return frames

@@ -85,6 +85,23 @@ class _LazyPoints:
         return pts
 
 
+def _check_in_reach(vehicle, stamp_ns, pose4, velocity) -> None:
+    """The pose as the graph's input check (somv2v.input_guard.check_pose) will judge it: geo-referenced poses (UTM,
+    KITTI's Mercator metres, a ROS `map` frame in UTM) imported without an origin made a bag whose every scan the
+    scar node rejected, 'beyond 10000 m', after an import that had said nothing (a client probe, 21st session)."""
+    from somv2v.input_guard import LIMITS, check_pose
+    why = check_pose(pose4, velocity)
+    if why is None:
+        return
+    where = f"vehicle {vehicle} at t = {stamp_ns / 1e9:.3f} s"
+    far = float(np.abs(pose4[:3]).max())
+    if far > LIMITS.max_coord_m:
+        raise LogFormatError(f"{where}: the sensor is {far / 1e3:,.1f} km from the world origin, and the graph "
+                             f"refuses poses beyond {LIMITS.max_coord_m / 1e3:g} km: import with --origin first "
+                             f"(or --origin X,Y,Z near the log)")
+    raise LogFormatError(f"{where}: the graph would refuse this pose: {why}")
+
+
 def records(aligned: Aligned, origin=None, sensor_height_m: float = DEFAULT_SENSOR_HEIGHT_M):
     """Yield ScanRecords frame by frame (every vehicle of a tick, then the next tick)."""
     for v, fr in aligned.frames.items():
@@ -103,4 +120,5 @@ def records(aligned: Aligned, origin=None, sensor_height_m: float = DEFAULT_SENS
             pose4[:3] -= o
             if not np.isfinite(pose4).all() or not np.isfinite(f.velocity).all():
                 raise LogFormatError(f"vehicle {v}: pose or velocity is not finite at t = {f.stamp_ns / 1e9:.3f} s")
+            _check_in_reach(v, f.stamp_ns, pose4, f.velocity)
             yield ScanRecord(v, int(stamp), k, pose4, np.asarray(f.velocity, float), pts)

@@ -9,6 +9,7 @@ pairs them); each keeps the pose measured at its own time of capture.
 """
 from __future__ import annotations
 
+import logging
 import math
 
 from dataclasses import dataclass, field
@@ -17,6 +18,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from .errors import LogFormatError, shared_stamps
+
+log = logging.getLogger("somv2v.io")
 
 
 @dataclass
@@ -104,14 +107,42 @@ class PoseTrack:
         return (self.poses[hi][:3, 3] - self.poses[lo][:3, 3]) / ((s[hi] - s[lo]) / 1e9)
 
 
+def pose_frames(frames: list[SensorFrame], set_pose, what: str) -> None:
+    """``set_pose(frame)`` for each frame, which raises LogFormatError where its pose source has no pose. Sweeps
+    before the poses begin or after they end are dropped from ``frames`` (in place), with one warning: a LiDAR
+    driver that starts before the localisation (a /tf that begins a second after the first clouds) is common in
+    real logs, and stopped the whole import (a client probe, 21st session). A sweep without a pose between two
+    that have one, or a log with none posed, is still an error."""
+    bad = []
+    for i, f in enumerate(frames):
+        try:
+            set_pose(f)
+        except LogFormatError as exc:
+            bad.append((i, exc))
+    if not bad:
+        return
+    n, at = len(frames), {i for i, _ in bad}
+    lead = next(i for i in range(n + 1) if i == n or i not in at)
+    trail = next(k for k in range(n + 1) if k == n or (n - 1 - k) not in at)
+    if lead + trail < len(bad) or lead + trail >= n:
+        raise next(exc for i, exc in bad if lead <= i < n - trail) if lead + trail < len(bad) else bad[0][1]
+    kept = frames[lead:n - trail]
+    log.warning("%s: dropped %d sweep(s) before its first pose and %d after its last; kept %d (%.3f .. %.3f s)",
+                what, lead, trail, len(kept), kept[0].stamp_ns / 1e9, kept[-1].stamp_ns / 1e9)
+    frames[:] = kept
+
+
 def attach_poses(frames: list[SensorFrame], track: PoseTrack, mount: np.ndarray | None = None) -> None:
-    """Fill each frame's pose (and velocity) from a track, with a static mount (track body -> sensor)."""
+    """Fill each frame's pose (and velocity) from a track, with a static mount (track body -> sensor); sweeps
+    beyond either end of the track are dropped (pose_frames)."""
     M = np.eye(4) if mount is None else mount
-    for f in frames:
+
+    def set_pose(f):
         if f.pose is None:
             f.pose = track.at(f.stamp_ns) @ M
         if f.velocity is None:
             f.velocity = track.velocity(f.stamp_ns)
+    pose_frames(frames, set_pose, track.name)
 
 
 def velocities_from_poses(frames: list[SensorFrame]) -> None:
