@@ -22,7 +22,8 @@ import sys
 COMMANDS: list[tuple[str, str, str, str]] = [
     ("launch", "runtime.cli_launch:register", "start the nodes of a YAML launch file", "the somv2v runtime (pip install -e .)"),
     ("run", "runtime.cli_run:register", "run one node in the foreground", "the somv2v runtime (pip install -e .)"),
-    ("topic", "runtime.cli_topic:register", "list / echo / hz of live topics", "the somv2v runtime (pip install -e .)"),
+    ("topic", "runtime.cli_topic:register", "list / info / echo / hz of live topics", "the somv2v runtime (pip install -e .)"),
+    ("node", "runtime.cli_node:register", "list / info of live nodes", "the somv2v runtime (pip install -e .)"),
     ("bag", "runtime.cli_bag:register", "record / play / info of MCAP bags", "the somv2v runtime (pip install -e .)"),
     ("keys", "runtime.cli_keys:register", "CURVE keys for an authenticated bus across hosts", "the somv2v runtime (pip install -e .)"),
     ("bench", "runtime.cli_bench:register", "latency benchmark of the pipeline for 1, 6 and 18 links", "the somv2v runtime (pip install -e .)"),

@@ -47,7 +47,30 @@ def _import(args):
     if r["empty_scans"]:
         print(f"warning: {r['empty_scans']} of the {r['scans']} scans have no finite point (a dead or covered "
               "sensor, or a cloud of NaNs); scar sees nothing around that vehicle then", file=sys.stderr)
+    unknown = unknown_vehicles(r["vehicles"])
+    if unknown:   # `car1` was taken without a word, and then paired with no link (a client probe, 21st session)
+        print(f"warning: {', '.join(unknown)}: in no shipped scenario (their vehicles: {', '.join(shipped_vehicles())}"
+              f"; names are case-sensitive): these scans reach a link only with a scenario of your own that names "
+              f"them", file=sys.stderr)
     return 0
+
+
+def shipped_vehicles() -> list[str]:
+    """Every vehicle name of the shipped scenarios (somv2v/data/*.yaml), in natural order."""
+    from pathlib import Path
+
+    from somv2v.io.sequence import natural_key
+    from somv2v.world.scenario import load_scenario
+    names: set = set()
+    for f in (Path(__file__).resolve().parent.parent / "somv2v" / "data").glob("*.yaml"):
+        sc = load_scenario(f)
+        names |= {str(v) for vtd in sc.vtd for v in sc.vtd[vtd]}
+    return sorted(names, key=natural_key)
+
+
+def unknown_vehicles(vehicles) -> list[str]:
+    known = set(shipped_vehicles())
+    return [v for v in vehicles if v not in known]
 
 
 def register_export(bsub):

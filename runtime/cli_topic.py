@@ -1,4 +1,4 @@
-"""`somv2v topic list | echo | hz`: introspection of the live bus through the master."""
+"""`somv2v topic list | info | echo | hz`: introspection of the live bus through the master."""
 from __future__ import annotations
 
 import os
@@ -7,11 +7,14 @@ import time
 
 
 def register(sub, name="topic"):
-    p = sub.add_parser(name, help="list / echo / hz of live topics")
-    tsub = p.add_subparsers(dest="topic_cmd", metavar="list|echo|hz", required=True)
+    p = sub.add_parser(name, help="list / info / echo / hz of live topics")
+    tsub = p.add_subparsers(dest="topic_cmd", metavar="list|info|echo|hz", required=True)
     lp = tsub.add_parser("list", help="topics with type, publishers, subscribers and counters")
     lp.add_argument("-v", "--verbose", action="store_true", help="also the nodes on each topic")
     lp.set_defaults(func=_list)
+    ip = tsub.add_parser("info", help="one topic: its type(s), and each publisher and subscriber with its counters")
+    ip.add_argument("topic")
+    ip.set_defaults(func=_info)
     ep = tsub.add_parser("echo", help="print messages of a topic")
     ep.add_argument("topic")
     ep.add_argument("-n", "--count", type=int, default=0, help="stop after N messages")
@@ -51,6 +54,29 @@ def _list(args):
         print(f"\nwarning: {topic} has publishers of different types ({who}): a subscriber of one type counts "
               f"the other's messages as malformed")
     _print_node_counters(nodes)
+    return 0
+
+
+def _info(args):
+    """As `ros2 topic info -v`: the type, then each node on the topic and its counters."""
+    from somv2v.errors import SomError
+    topic = args.topic if args.topic.startswith("/") else "/" + args.topic   # relative: the root namespace
+    nodes = _nodes()
+    pubs = [(n, n["pubs"][topic]) for n in nodes if topic in (n.get("pubs") or {})]
+    subs = [(n, n["subs"][topic]) for n in nodes if topic in (n.get("subs") or {})]
+    if not pubs and not subs:
+        raise SomError(f"{topic}: no live node publishes or subscribes to it (`somv2v topic list` shows the topics)")
+    types = sorted({str(c.get("type")) for _, c in pubs + subs if c.get("type")})
+    print(f"{topic}\ntype: {' | '.join(types) or '?'}" + ("  (publishers disagree)" if len({str(c.get('type')) for _, c in pubs}) > 1 else ""))
+    print(f"publishers: {len(pubs)}")
+    for n, c in pubs:
+        print(f"  {n.get('node')} (pid {n.get('pid', '?')}): {c.get('type')}, sent {c.get('sent', 0)}, "
+              f"oversize {c.get('oversize', 0)}")
+    print(f"subscribers: {len(subs)}")
+    for n, c in subs:
+        print(f"  {n.get('node')} (pid {n.get('pid', '?')}): {c.get('type') or 'any type'}, received "
+              f"{c.get('received', 0)}, dropped {c.get('dropped', 0)}, malformed {c.get('malformed', 0)}, "
+              f"publishers known {c.get('publishers', '?')}")
     return 0
 
 

@@ -91,3 +91,14 @@ def test_sweeps_before_the_first_pose_are_dropped_with_a_warning(tmp_path, caplo
         bag2 = fx.write_rosbag(tmp_path / "none", scans, 2, "sqlite3", poses, poses_from=20)
         with pytest.raises(LogFormatError):
             import_log([str(bag2)], tmp_path / "o2.mcap", opt)
+
+
+def test_a_vehicle_name_in_no_shipped_scenario_is_warned_about(tmp_path, capsys):
+    """`bag import DIR=car1` was taken without a word, and its scans then paired with no link (Car1 is the name)."""
+    from runtime.cli import main as cli_main
+    d = _folder(tmp_path / "f", [f"{i:03d}.txt" for i in range(3)])
+    assert cli_main(["bag", "import", f"{d}=car1", "-o", str(tmp_path / "a.mcap")]) == 0
+    err = capsys.readouterr().err
+    assert "car1: in no shipped scenario" in err and "case-sensitive" in err, err
+    assert cli_main(["bag", "import", f"{d}=Car1", "-o", str(tmp_path / "b.mcap")]) == 0
+    assert "no shipped scenario" not in capsys.readouterr().err
