@@ -21,8 +21,9 @@ class ParamError(SomError):
 CHECK_ENV = "SOMV2V_CHECK_PARAMS"
 
 
-class ParamsChecked(Exception):
-    """Raised in check mode once a node's parameters have passed (runtime.runner returns 0 on it)."""
+class ParamsChecked(BaseException):
+    """Raised in check mode once a node's parameters have passed (runtime.runner returns 0 on it). A
+    BaseException, as SystemExit is: a node's `except Exception` around its set-up must not take it for an error."""
 
 
 def check_only() -> bool:
