@@ -28,6 +28,7 @@ from .launch_file import LaunchError, LaunchSpec, NodeSpec
 from .params import CHECK_ENV, to_assignments
 
 STOP_GRACE_S = 1.2
+MASTER_HUNG_S = 6.0    # a master the launcher started that answers no ping this long, while its process lives, is killed
 _print_lock = threading.Lock()
 
 
@@ -133,6 +134,7 @@ class Launcher:
                 while not master.is_running(uri, 200):
                     if not m.alive() or time.monotonic() > end or self.stop_requested:
                         raise LaunchError(f"the master did not start at {uri} (see [master] lines above)")
+                threading.Thread(target=self._watch_master, args=(m, uri), daemon=True).start()
             elif self.spec.master == "false" and not master.is_running(uri):
                 raise LaunchError(f"{self.spec.path} says master: false, but no master answers at {uri}")
             _say("launch", f"master {uri}; starting {', '.join(n.name for n in self.spec.nodes)}")
@@ -146,6 +148,23 @@ class Launcher:
             for s, h in old.items():
                 signal.signal(s, h)
         return self.exit_code
+
+    def _watch_master(self, m: "Child", uri: str) -> None:
+        """Kill the master this launch started when its process lives but has answered no ping for MASTER_HUNG_S
+        (then it is respawned as if it had crashed). A hung master (a fault probe, 21st session: SIGSTOP) was not
+        noticed, and a node respawned meanwhile found no publishers until it thawed."""
+        last_ok = time.monotonic()
+        while not self.stop_requested:
+            time.sleep(1.0)
+            if not m.alive():
+                last_ok = time.monotonic()   # dead or being respawned: the supervisor's business
+                continue
+            if master.is_running(uri, 500):
+                last_ok = time.monotonic()
+            elif time.monotonic() - last_ok > MASTER_HUNG_S and time.monotonic() - m.started_at > MASTER_HUNG_S:
+                _say("launch", f"the master at {uri} has answered nothing for {MASTER_HUNG_S:g} s; restarting it")
+                m.signal(signal.SIGKILL)
+                last_ok = time.monotonic()
 
     def _supervise(self) -> None:
         while not self.stop_requested:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from runtime import master
+from runtime import launcher, master
 from runtime.graph import free_port
 from runtime.launch_file import LaunchError, apply_overrides, load_launch, parse_launch
 
@@ -188,5 +188,24 @@ def test_a_killed_master_is_respawned_and_the_launch_goes_on(launched):
         time.sleep(0.1)
     again = _graph_pids(uri, ["steady"])   # a new master, and the node registered with it again
     assert again[0] != first[0] and again[1] == first[1] and p.poll() is None, log.read_text()
+    p.send_signal(signal.SIGINT)
+    assert p.wait(5) == 0
+
+
+def test_a_hung_master_is_restarted_and_the_nodes_register_again(launched):
+    """A fault probe (21st session): a master that lives but answers nothing (SIGSTOP here) was not noticed, and a
+    node respawned meanwhile found no publishers until it thawed. The launcher kills it after MASTER_HUNG_S of
+    silence and respawns it."""
+    p, uri, log = launched
+    first = _graph_pids(uri, ["steady"])
+    time.sleep(launcher.MASTER_HUNG_S)   # the master must have run that long before a silence counts
+    os.kill(first[0], signal.SIGSTOP)
+    end = time.monotonic() + launcher.MASTER_HUNG_S + 15
+    while "has answered nothing" not in log.read_text():
+        assert p.poll() is None and time.monotonic() < end, log.read_text()
+        time.sleep(0.2)
+    again = _graph_pids(uri, ["steady"])
+    assert again[0] != first[0] and again[1] == first[1] and p.poll() is None, log.read_text()
+    assert not _alive(first[0])
     p.send_signal(signal.SIGINT)
     assert p.wait(5) == 0
