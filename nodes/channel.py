@@ -174,7 +174,10 @@ class MapGate:
             if bad:
                 self._reject(topic, bad)
                 continue
-            v = self.guard.check(m.link, m.header.stamp_ns, m)
+            # when its data entered the graph: its scans' earliest publication (a map that a stalled scar node
+            # published late is as old as its scans)
+            sent = min((s.pub_time_ns for s in m.sources), default=m.header.pub_time_ns)
+            v = self.guard.check(m.link, m.header.stamp_ns, m, sent)
             if v.action == REJECT:
                 self._reject(topic, f"stamp {m.header.stamp_ns / 1e9:.3f} s {v.reason}")
                 continue

@@ -290,7 +290,7 @@ class FrameAssembler:
         from somv2v.input_guard import JUMP, OK, REJECT, Verdict
         if scan.vehicle not in self.vehicles:
             return Verdict(REJECT, f"vehicle {scan.vehicle!r} is not one of this node's")
-        v = self.guard.check(scan.vehicle, scan.header.stamp_ns, scan)
+        v = self.guard.check(scan.vehicle, scan.header.stamp_ns, scan, scan.header.pub_time_ns)
         if v.action == REJECT:
             return v
         if v.action == JUMP:

@@ -67,7 +67,8 @@ class StampGuard:
         self.clock, self.wall_ns = clock, wall_ns
         self.last: dict[str, int] = {}      # source -> last accepted stamp
         self.seen_at: dict[str, float] = {}  # source -> clock time of its last accepted stamp
-        self.fresh_at: dict[str, float] = {}  # source -> clock time at which its last stamp was new (see _accept)
+        self.fresh_at: dict[str, float] = {}  # source -> clock time at which its last stamp was sent (see _queued_s)
+        self.latency_floor: dict[str, int] = {}   # source -> its least publish-to-check latency lately (ns)
         self.interval: dict[str, float] = {}  # source -> its mean time between accepted stamps (clock, s)
         self.present: int | None = None     # the newest accepted stamp (jump_ns is measured from it)
         self.accepted_at = 0.0
@@ -114,24 +115,35 @@ class StampGuard:
                 live.append((t, self.fresh_at[src]))
         return live
 
-    def _accept(self, source, t, now) -> None:
-        # When was this stamp new? A stamp that comes on its source's pace was new on arrival. One that comes
-        # late and moved on less (the backlog queued while this node was stopped, SIGSTOP or a long stall,
-        # read on waking) was new about as long after the source's previous stamp as the stamps moved on. So
-        # the time advances by the stamps' step plus the clock gap since the previous arrival, but by no more
-        # of that gap than the source's usual interval: a replay slower than real time (gaps longer than the
-        # stamps' steps, every time) stays new on arrival, while a stall's gap and a backlog's burst add only
-        # their stamps' steps. The ahead rule measures from this time: the arrival time there let each queued
-        # message make the live ones after it look a stall ahead, so after any stop over max_ahead_s the
-        # live stream was refused, then taken back as a time jump that reset every link (a fault probe,
-        # 21st session).
-        prev_t, prev_fresh, prev_seen = self.last.get(source), self.fresh_at.get(source), self.seen_at.get(source)
-        if prev_t is None or prev_fresh is None or t <= prev_t:
-            self.fresh_at[source] = now
+    MAX_QUEUED_S = 10.0   # a message counts as queued for at most this long (a publisher's odd pub_time_ns is bounded)
+    FLOOR_CREEP = 0.02    # the latency floor rises toward a lasting higher latency (a clock step, a looped
+    FLOOR_CREEP_NS = 1_000_000   # bag of maps) by 2 % of the gap a message, at least 1 ms
+
+    def _queued_s(self, source, pub_ns) -> float:
+        """How long this message sat in a queue before this check: its latency from ``pub_ns`` (when its data was
+        sent into the graph: a scan's header.pub_time_ns; for a map, its scans' earliest, so the time a stalled
+        scar node held them counts too) to this host's wall clock, beyond the least that source has had lately, so
+        a clock offset between hosts or a slower path does not count.
+
+        Why (a fault probe, 21st session): a node stopped for seconds (SIGSTOP, a long stall) reads on waking the
+        backlog queued during the stop. Dated by its arrival, the backlog made the live messages after it look a
+        stall ahead: after any stop over max_ahead_s the live stream was refused, then taken back as a time
+        jump that reset every link. Dated by when it was sent, it keeps its age. A source that was late itself
+        (its stamps go on where they stopped) sends on arrival, so it is dated as before (review: a date from
+        the stamps' pace let a glitch after a source's own stall through)."""
+        if not isinstance(pub_ns, int) or isinstance(pub_ns, bool) or pub_ns <= 0:
+            return 0.0
+        lat = self.wall_ns() - pub_ns
+        floor = self.latency_floor.get(source)
+        if floor is not None and lat > floor:
+            floor = min(lat, floor + max(self.FLOOR_CREEP_NS, int(self.FLOOR_CREEP * (lat - floor))))
         else:
-            gap = max(0.0, now - prev_seen)
-            usual = self.interval.get(source, gap)   # before this arrival's gap enters the mean
-            self.fresh_at[source] = min(now, prev_fresh + (t - prev_t) / 1e9 + min(gap, usual))
+            floor = lat
+        self.latency_floor[source] = floor
+        return min(self.MAX_QUEUED_S, max(0.0, (lat - floor) / 1e9))
+
+    def _accept(self, source, t, now, queued_s: float = 0.0) -> None:
+        self.fresh_at[source] = now - queued_s
         self.last[source] = max(t, self.last.get(source, t))
         prev = self.seen_at.get(source)
         if prev is not None and now > prev:
@@ -157,15 +169,17 @@ class StampGuard:
         first = min([t] + [pt for pt, _, _ in replay])
         return Verdict(JUMP, why, (first - old) if old is not None else 0, tuple(item for _, _, item in replay))
 
-    def check(self, source: str, t: int, item=None) -> Verdict:
+    def check(self, source: str, t: int, item=None, pub_ns: int | None = None) -> Verdict:
         """Judge stamp t (ns) of `source`; `item` is handed back in Verdict.replay if this stamp is held and
-        later confirmed as the start of a new timeline."""
+        later confirmed as the start of a new timeline. ``pub_ns``: the message's header.pub_time_ns (when its
+        publisher sent it; wall clock), which tells a message read late from a queue (_queued_s)."""
         now = self.clock()
         t = int(t)
+        queued = self._queued_s(source, pub_ns)
         if self.present is None:
             if self._too_far_ahead_of_wall(t):
                 return self._reject("ahead of the wall clock")
-            self._accept(source, t, now)
+            self._accept(source, t, now, queued)
             return Verdict(OK)
         if self._too_far_ahead_of_wall(t):
             return self._reject("ahead of the wall clock")
@@ -183,7 +197,7 @@ class StampGuard:
         if not backward and not ahead:
             if last is not None and t == last:
                 return self._reject("repeated stamp")
-            self._accept(source, t, now)
+            self._accept(source, t, now, queued)
             return Verdict(OK)
         if now - self.accepted_at >= self.resync_s and not live:
             # the old timeline has gone quiet (no source live by its own pace): whatever arrives now is the stream

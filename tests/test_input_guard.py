@@ -466,42 +466,90 @@ def test_a_pose_that_jumps_farther_than_its_speed_allows_resets_that_link_only()
     assert counters["pose_jumps"] == 2 and resets == ["Car1-Car2"] * 2
 
 
+WALL0 = 1_000 * S   # the fake wall clock's epoch (publish times are wall-clock ns)
+
+
+def _guard(clock):
+    return StampGuard(clock=clock, wall_ns=lambda: WALL0 + int(clock.t * S))
+
+
 @pytest.mark.parametrize("stall_s,backlog", [(1.5, 1), (2.5, 1), (5.0, 1), (5.0, 13)])
 def test_a_node_stopped_for_seconds_goes_on_with_the_live_stream_when_it_wakes(stall_s, backlog):
     """A fault probe (21st session): a scar or channel node stopped for 2.5-5 s (SIGSTOP; a stall) first read
     the messages queued before the stop, which were accepted (the clock had moved on), and their arrival
     time then made the live messages after them look a stall ahead: refused for about a second, then taken
-    back as a time jump that reset every link's channel state. A queued message is as old as its stamp says."""
+    back as a time jump that reset every link's channel state. A queued message is dated by when it was sent
+    (its publish time), not by when it was read."""
     clock = FakeClock()
-    g = StampGuard(clock=clock)
+    g = _guard(clock)
     for i in range(20):
         clock.t = 0.1 * i
         for v in VEH:
-            assert g.check(v, i * S // 10).action == OK
-    clock.t = 1.9 + stall_s   # the node wakes; its sockets still hold the frames due from 2.0 s on, read at once
+            assert g.check(v, i * S // 10, None, WALL0 + i * S // 10).action == OK
+    clock.t = 1.9 + stall_s   # the node wakes; its sockets still hold the frames sent from 2.0 s on, read at once
     for k in range(backlog):
         clock.t += 0.001
         for v in VEH:
-            assert g.check(v, (20 + k) * S // 10).action == OK
+            assert g.check(v, (20 + k) * S // 10, None, WALL0 + (20 + k) * S // 10).action == OK
     first_live = round((1.9 + stall_s) * 10) + 1
     for i in range(first_live, first_live + 10):   # the sensors went on: the live frames after it
         clock.t = 0.1 * i + 0.001
         for v in VEH:
-            assert g.check(v, i * S // 10).action == OK, (i, v)
+            assert g.check(v, i * S // 10, None, WALL0 + i * S // 10).action == OK, (i, v)
     assert g.rejected == 0 and g.time_jumps == 0
     # the room ahead is back to max_ahead_s once the stream keeps its pace again
     clock.t += 0.01
-    assert g.check("Car1", (first_live + 9) * S // 10 + 11 * S // 10).action == REJECT
+    assert g.check("Car1", (first_live + 9) * S // 10 + 11 * S // 10, None, WALL0 + int(clock.t * S)).action == REJECT
 
 
-def test_a_replay_slower_than_real_time_keeps_its_stamps_fresh():
-    """The stamp-paced freshness (above) at a 0.25x replay: stamps 0.1 s apart every 0.4 s of clock are new on
-    arrival, so a stamp 1.1 s ahead of the stream is still refused."""
+def test_a_glitch_after_a_sources_own_stall_is_still_refused():
+    """Review of the first fix (it dated a stamp by the stamps' pace): a source that stalls itself (a late
+    simulator re-anchors, a driver pauses) goes on with stamps where they stopped, sent on arrival; a glitch 3 s
+    ahead a second later was let through and the source's next 30 scans refused as behind it."""
     clock = FakeClock()
-    g = StampGuard(clock=clock)
-    for i in range(40):
-        clock.t = 0.4 * i
+    g = _guard(clock)
+    for i in range(20):
+        clock.t = 0.1 * i
         for v in VEH:
-            assert g.check(v, i * S // 10).action == OK
+            assert g.check(v, i * S // 10, None, WALL0 + int(clock.t * S)).action == OK
+    for k in range(10):          # 5 s later, every sensor goes on where it stopped, sending on arrival
+        clock.t = 6.9 + 0.1 * k
+        for v in VEH:
+            assert g.check(v, (20 + k) * S // 10, None, WALL0 + int(clock.t * S)).action == OK
     clock.t += 0.01
-    assert g.check("Car1", 39 * S // 10 + 11 * S // 10).action == REJECT
+    assert g.check("Car1", 29 * S // 10 + 3 * S, None, WALL0 + int(clock.t * S)).action == REJECT
+    assert g.rejected == 1 and g.time_jumps == 0
+
+
+def test_a_map_published_late_by_a_stalled_scar_is_dated_by_its_scans():
+    """The channel's side of a stalled scar node: scar wakes, publishes the frame it held (its scans sent 5 s
+    ago), then the live one 5 s ahead; dated by the scans' publish time, the live maps are not refused."""
+    clock = FakeClock()
+    g = _guard(clock)
+    links = ["Car1-Car2", "Car2-Car1"]
+    for i in range(20):
+        clock.t = 0.1 * i + 0.02      # scar's 20 ms after the scans
+        for ln in links:
+            assert g.check(ln, i * S // 10, None, WALL0 + i * S // 10).action == OK
+    clock.t = 6.9                     # the held frame (stamp 2.0, its scans sent at 2.0 s) comes out now
+    for ln in links:
+        assert g.check(ln, 20 * S // 10, None, WALL0 + 20 * S // 10).action == OK
+    for i in range(69, 75):
+        clock.t = 0.1 * i + 0.02
+        for ln in links:
+            assert g.check(ln, i * S // 10, None, WALL0 + i * S // 10).action == OK, i
+    assert g.rejected == 0 and g.time_jumps == 0
+
+
+def test_a_publisher_clock_offset_is_not_taken_for_a_queue():
+    """The publish times are another host's wall clock: an offset of minutes, or a step, is the latency floor,
+    so it never widens the room ahead."""
+    clock = FakeClock()
+    g = _guard(clock)
+    for i in range(40):
+        clock.t = 0.1 * i
+        off = -300 * S if i < 20 else 200 * S      # the publisher's clock 5 min behind, then stepped 8 min on
+        for v in VEH:
+            g.check(v, i * S // 10, None, WALL0 + int(clock.t * S) + off)
+    clock.t += 0.01
+    assert g.check("Car1", 39 * S // 10 + 11 * S // 10, None, WALL0 + int(clock.t * S) + 200 * S).action == REJECT
