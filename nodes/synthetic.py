@@ -23,10 +23,11 @@ def lidar_main(params, remaps, name, should_stop):
     n_points = get(params, "n_points", 1000, int, name)
     frames = get(params, "frames", 0, int, name)
     crash_after = get(params, "crash_after", 0, int, name)
+    wait = get(params, "wait_subscribers", False, bool, name)   # before the Node: launch --check stops there
     node = Node(name, remaps)
     pubs = {v: node.advertise(f"/{v}/lidar", "LidarScan") for v in vehicles}
     try:
-        if get(params, "wait_subscribers", False, bool, name):
+        if wait:
             node.wait_for_subscribers(timeout_s=30, should_stop=should_stop)
         t0 = time.monotonic()
         seq = 0

@@ -189,12 +189,16 @@ def bag_topics(path, topics=None) -> dict:
             summary = _summary(make_reader(f), path)
     except (McapError, ValueError, OSError, EOFError) as exc:
         raise _unreadable(path, exc) from None
-    out = {}
-    for ch in summary.channels.values():
+    out, most = {}, {}
+    counts = summary.statistics.channel_message_counts if summary.statistics else {}
+    for cid, ch in summary.channels.items():
         if ch.message_encoding != MESSAGE_ENCODING or (topics and ch.topic not in topics):
             continue
         sch = summary.schemas.get(ch.schema_id)
-        out[ch.topic] = ch.metadata.get("somv2v_type") or (sch.name.split("/", 1)[-1] if sch else "")
+        n = counts.get(cid, 0)
+        if ch.topic not in most or n > most[ch.topic]:   # of a topic with a channel per type, the type of most of it
+            most[ch.topic] = n
+            out[ch.topic] = ch.metadata.get("somv2v_type") or (sch.name.split("/", 1)[-1] if sch else "")
     return out
 
 
@@ -332,8 +336,18 @@ def bag_info(path) -> dict:
             topics = {}
             for cid, ch in summary.channels.items():
                 sch = summary.schemas.get(ch.schema_id)
-                topics[ch.topic] = {"type": sch.name if sch else "", "encoding": ch.message_encoding,
-                                    "count": st.channel_message_counts.get(cid, 0)}
+                n = st.channel_message_counts.get(cid, 0)
+                row = topics.setdefault(ch.topic, {"type": "", "encoding": ch.message_encoding, "count": 0,
+                                                   "types": {}})
+                # a topic may have a channel per type (a recorder beside a publisher of another type): each
+                # counted, where the last channel hid the others (review, 21st session)
+                name = sch.name if sch else ""
+                row["types"][name] = row["types"].get(name, 0) + n
+                row["count"] += n
+                row["type"] = " | ".join(row["types"])
+            for row in topics.values():   # the per-type counts only where there are several
+                if len(row["types"]) == 1:
+                    del row["types"]
     except (McapError, ValueError, OSError, EOFError) as exc:
         raise _unreadable(path, exc) from None
     return {"path": str(p), "bytes": p.stat().st_size, "messages": st.message_count,

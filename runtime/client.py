@@ -11,6 +11,7 @@ No numpy/zmq knowledge needed beyond this; docs/streaming.md shows the raw pyzmq
 from __future__ import annotations
 
 import collections
+import numbers
 import os
 import threading
 import time
@@ -106,7 +107,7 @@ class Subscriber:
         """(topic, msg, recv_time_ns), or None after timeout_s (None = wait forever). timeout_s 0 looks once
         without waiting (it still drains what has arrived and heartbeats, as pyzmq's poll(0) or rclpy's
         spin_once(timeout_sec=0)); a negative one is taken as 0."""
-        if timeout_s is not None and (isinstance(timeout_s, bool) or not isinstance(timeout_s, (int, float))):
+        if timeout_s is not None and (isinstance(timeout_s, bool) or not isinstance(timeout_s, numbers.Real)):
             # recv("1") was a bare comparison TypeError deep inside (a client probe, 21st session)
             raise TypeError(f"timeout_s should be seconds (a number) or None, got {timeout_s!r}")
         if timeout_s is not None and not timeout_s == timeout_s:

@@ -243,6 +243,7 @@ def check_nodes(spec: LaunchSpec, timeout_s: float = 120.0) -> list[tuple[str, s
     env = Launcher(spec)._env()
     env[CHECK_ENV] = "1"
     env["SOMV2V_LOG_LEVEL"] = "WARNING"
+    env.pop("SOMV2V_PROFILE", None)   # a check's profile would replace a real run's (review)
     procs = [(c.spec.name, subprocess.Popen(c.command(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                             stdin=subprocess.DEVNULL, env=env, text=True, errors="replace"))
              for c in (Child(ns, env) for ns in spec.nodes)]

@@ -390,3 +390,10 @@ def test_no_topics_and_a_timeout_that_is_not_a_number_are_refused_by_name(bus):
     with Subscriber(["/links/A-B/channel"]) as sub:
         with pytest.raises(TypeError, match="timeout_s should be seconds"):
             sub.recv("1")
+
+
+def test_a_numpy_timeout_is_a_number(bus):
+    """Review: the timeout check took only int and float, so recv(np.float32(0.05)) became a TypeError."""
+    import numpy as np
+    with Subscriber(["/links/A-B/channel"]) as sub:
+        assert sub.recv(np.float32(0.05)) is None and sub.recv(np.int64(0)) is None

@@ -76,3 +76,11 @@ def test_a_shard_without_an_array_is_one_line_naming_it(capsys, copy_of):
         arrays = {k: z[k] for k in z.files if k != "n_valid"}
     np.savez(shard, **arrays)
     one_line_error(capsys, ["dataset", "info", "--data", str(copy_of)], str(shard), "no 'n_valid' array")
+
+
+def test_a_manifest_needs_only_what_every_reader_takes(tmp_path):
+    """Review: requiring config, scenario and objects refused the channel tools' datasets, which have none."""
+    from somv2v.world.dataset import check_manifest
+    check_manifest({"links": ["Car1-Car2"], "split": [0, 1, 2]}, tmp_path / "m.json")
+    with pytest.raises(Exception, match="no 'split'"):
+        check_manifest({"links": []}, tmp_path / "m.json")

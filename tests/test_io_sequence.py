@@ -102,3 +102,21 @@ def test_a_vehicle_name_in_no_shipped_scenario_is_warned_about(tmp_path, capsys)
     assert "car1: in no shipped scenario" in err and "case-sensitive" in err, err
     assert cli_main(["bag", "import", f"{d}=Car1", "-o", str(tmp_path / "b.mcap")]) == 0
     assert "no shipped scenario" not in capsys.readouterr().err
+
+
+def test_decimal_times_in_names_sort_as_decimals(tmp_path):
+    names = ["1700000000.5.pcd", "1700000000.25.pcd", "1700000000.0.pcd", "1700000001.1.pcd"]
+    assert [p.name for p in natural_sorted(tmp_path / n for n in names)] == \
+        ["1700000000.0.pcd", "1700000000.25.pcd", "1700000000.5.pcd", "1700000001.1.pcd"]
+
+
+def test_one_odd_pose_row_does_not_refuse_the_whole_log(tmp_path):
+    """Review: the reach check took the graph's speed limit too, so one GNSS row 40 m off (a differentiated speed
+    over 150 m/s) refused the whole import; that scan is scar's to reject."""
+    from runtime.bag_import import import_log
+    d = _folder(tmp_path / "f", [f"{i:03d}.txt" for i in range(6)])
+    rows = (d / "poses.csv").read_text().splitlines()
+    t, x, y, z, yaw = rows[3].split(",")
+    rows[3] = ",".join([t, str(float(x) + 40.0), y, z, yaw])
+    (d / "poses.csv").write_text("\n".join(rows) + "\n")
+    assert import_log([f"{d}=Car1"], tmp_path / "o.mcap")["scans"] == 6

@@ -46,3 +46,15 @@ def test_a_recorders_bad_compression_is_caught_before_it_opens_a_file(capsys, tm
     p.write_text(f"nodes:\n  - node: recorder\n    params: {{output: {tmp_path / 'r.mcap'}, compression: zip}}\n")
     one_line_error(capsys, ["launch", "--check", str(p)], "recorder:", "compression 'zip'")
     assert list(tmp_path.iterdir()) == [p]
+
+
+def test_a_check_writes_no_profile(capsys, tmp_path, monkeypatch):
+    """Review: with SOMV2V_PROFILE set, each check run wrote (and replaced) <node>.prof."""
+    prof = tmp_path / "prof"
+    monkeypatch.setenv("SOMV2V_PROFILE", str(prof))
+    p = tmp_path / "l.yaml"
+    p.write_text("nodes:\n  - node: synthetic_lidar\n    params: {rate_hz: 10, wait_subscribers: true}\n")
+    assert cli_main(["launch", "--check", str(p)]) == 0
+    assert not prof.exists()
+    p.write_text("nodes:\n  - node: synthetic_lidar\n    params: {wait_subscribers: 3}\n")
+    one_line_error(capsys, ["launch", "--check", str(p)], "wait_subscribers")   # read before its Node now

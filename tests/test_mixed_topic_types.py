@@ -55,3 +55,17 @@ def test_the_recorder_keeps_the_real_messages_beside_a_rogue_types(bus, tmp_path
     assert sent == 5
     assert got.count((TOPIC, "ChannelState")) == 5 and got.count((TOPIC, "LidarScan")) == 5, got
     bag_info(bag)   # a bag with two channels on one topic reads back
+
+
+def test_a_bag_with_two_types_on_a_topic_reads_back_whole(tmp_path):
+    """Review: bag info and the replay's topic table were keyed by topic, so the last channel hid the others
+    (30 scans on /Car1/lidar listed as 1 ChannelState, and replayed as a ChannelState topic)."""
+    from runtime.bag import BagWriter, bag_info, bag_topics
+    bag = tmp_path / "two.mcap"
+    with BagWriter(bag) as w:
+        for seq in range(30):
+            w.write_message("/Car1/lidar", examples.lidar_scan(seq=seq, n_points=10, stamp_ns=(seq + 1) * 10**8))
+        w.write_message("/Car1/lidar", examples.channel_state(seq=0))
+    info = bag_info(bag)["topics"]["/Car1/lidar"]
+    assert info["count"] == 31 and info["types"] == {"somv2v/LidarScan": 30, "somv2v/ChannelState": 1}, info
+    assert bag_topics(bag) == {"/Car1/lidar": "LidarScan"}

@@ -89,17 +89,15 @@ def _check_in_reach(vehicle, stamp_ns, pose4, velocity) -> None:
     """The pose as the graph's input check (somv2v.input_guard.check_pose) will judge it: geo-referenced poses (UTM,
     KITTI's Mercator metres, a ROS `map` frame in UTM) imported without an origin made a bag whose every scan the
     scar node rejected, 'beyond 10000 m', after an import that had said nothing (a client probe, 21st session)."""
-    from somv2v.input_guard import LIMITS, check_pose
-    why = check_pose(pose4, velocity)
-    if why is None:
-        return
-    where = f"vehicle {vehicle} at t = {stamp_ns / 1e9:.3f} s"
+    from somv2v.input_guard import LIMITS
     far = float(np.abs(pose4[:3]).max())
+    # the distance only: one odd GNSS row (a speed over the graph's limit) is scar's to reject, scan by scan,
+    # not a reason to refuse the whole log (review)
     if far > LIMITS.max_coord_m:
-        raise LogFormatError(f"{where}: the sensor is {far / 1e3:,.1f} km from the world origin, and the graph "
-                             f"refuses poses beyond {LIMITS.max_coord_m / 1e3:g} km: import with --origin first "
-                             f"(or --origin X,Y,Z near the log)")
-    raise LogFormatError(f"{where}: the graph would refuse this pose: {why}")
+        raise LogFormatError(f"vehicle {vehicle} at t = {stamp_ns / 1e9:.3f} s: the sensor is {far / 1e3:,.1f} km "
+                             f"from the world origin, and the graph refuses poses beyond "
+                             f"{LIMITS.max_coord_m / 1e3:g} km: import with --origin first (or --origin X,Y,Z near "
+                             f"the log)")
 
 
 def records(aligned: Aligned, origin=None, sensor_height_m: float = DEFAULT_SENSOR_HEIGHT_M):

@@ -9,18 +9,19 @@ from shifting every later sweep onto its neighbour's pose.
 from __future__ import annotations
 
 import re
+from decimal import Decimal
 from pathlib import Path
 
 from .errors import LogFormatError
 
-_CHUNKS = re.compile(r"(\d+)")
+_CHUNKS = re.compile(r"(\d+(?:\.\d+)?)")
 
 
 def natural_key(path) -> tuple:
-    """Sort key of a file name with its digit runs compared as numbers (`2.pcd` < `10.pcd`; padded names sort
-    as before)."""
+    """Sort key of a file name with its numbers compared as numbers: `2.pcd` < `10.pcd`, and a decimal time as a
+    decimal (`1700000000.5.pcd` < `1700000000.25.pcd` is wrong; review); padded names sort as before."""
     name = Path(path).name
-    return tuple((0, int(c), c) if c.isdigit() else (1, c.lower(), c) for c in _CHUNKS.split(name) if c)
+    return tuple((0, Decimal(c), c) if c[0].isdigit() else (1, c.lower(), c) for c in _CHUNKS.split(name) if c)
 
 
 def natural_sorted(paths) -> list[Path]:

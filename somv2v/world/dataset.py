@@ -560,9 +560,11 @@ def read_manifest(root: Path, vtd: str) -> dict:
     return man
 
 
-# what the readers of a manifest index without looking (a manifest of the wrong types was a traceback in
-# `dataset info`, a probe, twentieth session)
+# the types of the fields readers index without looking (a manifest of the wrong types was a traceback in
+# `dataset info`, a probe, twentieth session); every reader takes links and split, the others are checked when
+# there (review: requiring them all refused the channel tools' datasets, which need neither config nor scenario)
 _MANIFEST_FIELDS = {"snapshots": int, "links": list, "split": list, "config": dict, "scenario": str, "objects": list}
+_MANIFEST_REQUIRED = ("links", "split")
 
 
 def check_manifest(man, path) -> None:
@@ -572,12 +574,14 @@ def check_manifest(man, path) -> None:
         raise DatasetError(f"{path}: not a dataset manifest (a JSON {type(man).__name__}, not an object)")
     for key, kind in _MANIFEST_FIELDS.items():
         if key not in man:
-            raise DatasetError(f"{path}: manifest has no {key!r}; rebuild the dataset")
+            if key in _MANIFEST_REQUIRED:
+                raise DatasetError(f"{path}: manifest has no {key!r}; rebuild the dataset")
+            continue
         if not isinstance(man[key], kind) or (kind is int and isinstance(man[key], bool)):
             raise DatasetError(f"{path}: manifest field {key!r} is a {type(man[key]).__name__}, should be a "
                                f"{kind.__name__}; rebuild the dataset")
     split = man["split"]
-    if len(split) != man["snapshots"] or man["snapshots"] < 1:
+    if "snapshots" in man and (len(split) != man["snapshots"] or man["snapshots"] < 1):
         raise DatasetError(f"{path}: manifest has {len(split)} split entries for {man['snapshots']} snapshots")
     if any(isinstance(s, bool) or not isinstance(s, int) or not -1 <= s <= 2 for s in split):
         bad = next(s for s in split if isinstance(s, bool) or not isinstance(s, int) or not -1 <= s <= 2)
