@@ -279,6 +279,20 @@ class FrameAssembler:
         self.last_done = -1
         self.unlinked = 0   # timed-out frames that formed no link, dropped on their own
         self.late = 0       # scans of a frame already processed (or passed over), dropped
+        self.heard_at: dict[str, float] = {}   # vehicle -> clock time of its last scan taken
+        self.created: float | None = None       # clock time of the first scan taken
+
+    # A vehicle not heard this long while the node runs is absent: frames stop waiting for it. A vehicle that is
+    # never published (a scenario whose names differ from the sensors', a dead driver) held every frame for the
+    # whole frame_timeout (60 ms), so the other links ran at twice their latency, and no one said why (a probe
+    # of other layouts, 21st session).
+    ABSENT_S = 3.0
+
+    def absent(self, now: float) -> set:
+        """The vehicles not heard for ABSENT_S (none in the first ABSENT_S after the first scan)."""
+        if self.created is None or now - self.created < self.ABSENT_S:
+            return set()
+        return {v for v in self.vehicles if now - self.heard_at.get(v, self.created) >= self.ABSENT_S}
 
     def reset(self) -> None:
         self.frames.clear()
@@ -307,6 +321,9 @@ class FrameAssembler:
             return
         self.frames.setdefault(stamp, {})[scan.vehicle] = scan
         self.first_seen.setdefault(stamp, now)
+        self.heard_at[scan.vehicle] = now
+        if self.created is None:
+            self.created = now
 
     def _links_any(self, scans) -> bool:
         if self.pairs is None:
@@ -320,9 +337,13 @@ class FrameAssembler:
         scan stamped ahead of the others (a glitch, a duplicate driver's clock) formed a frame of that vehicle
         alone, and as the newest ready frame it discarded every older one and made the next scans of all
         vehicles stragglers (review, nineteenth session: one such scan 0.5 s ahead blanked all 18 links)."""
+        need = len(self.vehicles)
+        gone = self.absent(now) if self.frames else ()
         for stamp in sorted(self.frames, reverse=True):
             scans = self.frames[stamp]
-            complete = len(scans) == len(self.vehicles)
+            # complete: every vehicle that is not absent (an absent one's scan, if it comes back, still counts)
+            complete = len(scans) == need or (
+                bool(gone) and all(v in scans for v in self.vehicles - gone) and self._links_any(scans))
             timed_out = now - self.first_seen[stamp] >= self.timeout_s
             if not complete and timed_out and not self._links_any(scans):
                 del self.frames[stamp]
@@ -460,8 +481,21 @@ def main(params, remaps, name, should_stop):
         node.subscribe(f"/{v}/lidar", "LidarScan", latest=True)
     warm_up(pipe, vehicles)
     log.info("%d links, %d vehicles, model %s", len(links), len(vehicles), getattr(model, "path", "?"))
+    told_absent: set = set()
+    next_absent_check = time.monotonic() + 1.0
     try:
         while not should_stop():
+            if time.monotonic() >= next_absent_check:   # said once a vehicle, and again when it is back
+                next_absent_check = time.monotonic() + 1.0
+                gone = asm.absent(time.monotonic())
+                for v in sorted(gone - told_absent):
+                    log.warning("no scan from /%s/lidar for %.0f s while others arrive: its links get no maps, and "
+                                "frames no longer wait for it (`somv2v topic list` shows what is published)", v,
+                                asm.ABSENT_S)
+                for v in sorted(told_absent - gone):
+                    log.info("/%s/lidar is back", v)
+                told_absent = gone
+                node.counters["absent_vehicles"] = len(gone)
             deadline = asm.next_deadline()
             wait = 0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic()))
             for topic, scan, recv_ns in node.poll(wait):

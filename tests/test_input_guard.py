@@ -553,3 +553,24 @@ def test_a_publisher_clock_offset_is_not_taken_for_a_queue():
             g.check(v, i * S // 10, None, WALL0 + int(clock.t * S) + off)
     clock.t += 0.01
     assert g.check("Car1", 39 * S // 10 + 11 * S // 10, None, WALL0 + int(clock.t * S) + 200 * S).action == REJECT
+
+
+def test_frames_stop_waiting_for_a_vehicle_that_never_comes():
+    """A probe of other layouts (21st session): a scenario naming a vehicle the sensors do not publish (Alpha for
+    Car1) held every frame for the whole frame timeout, so the other links ran at twice their latency, silently.
+    After ABSENT_S without a scan the vehicle is absent: frames complete without it (and the node says so)."""
+    asm = FrameAssembler(VEH, timeout_s=0.06)
+    t = 0.0
+    waited = []
+    for seq in range(1, 60):          # Car3 never publishes; 10 Hz
+        t = 0.1 * seq
+        for v in ("Car1", "Car2"):
+            asm.add(examples.lidar_scan(v, seq=seq, n_points=20), t)
+        got = asm.ready(t)            # complete at once, or only at the timeout
+        waited.append(got is None)
+        if got is None:
+            assert asm.ready(t + 0.061) is not None
+    assert all(waited[:25]) and not any(waited[31:])   # waits while Car3 may still come, then no more
+    assert asm.absent(t) == {"Car3"}
+    asm.add(examples.lidar_scan("Car3", seq=60, n_points=20), 6.0)   # back: frames wait for it again
+    assert asm.absent(6.0) == set()
