@@ -14,7 +14,7 @@ master: auto
 links: all
 nodes:
   - node: lidar_sim
-    params: {vtd: high, vehicles: links, rate_hz: 10, loop: true}
+    params: {vtd: high, vehicles: links, loop: true}   # rate_hz: the scenario's (10 Hz here)
     respawn: true
     respawn_delay: 0.2
   - node: scar

@@ -13,7 +13,7 @@ master: auto
 links: all
 nodes:
   - node: lidar_sim
-    params: {scenario: crossroad_72, vtd: high, vehicles: links, rate_hz: 10, loop: true}
+    params: {scenario: crossroad_72, vtd: high, vehicles: links, loop: true}   # rate_hz: the scenario's
     respawn: true
     respawn_delay: 0.2
   - node: scar

@@ -8,7 +8,7 @@ master: auto
 links: all
 nodes:
   - node: lidar_sim
-    params: {vtd: high, vehicles: links, rate_hz: 10, loop: true}
+    params: {vtd: high, vehicles: links, loop: true}   # rate_hz: the scenario's (10 Hz here)
     respawn: true
   - node: scar
     params: {model: null, workers: 1}

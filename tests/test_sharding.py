@@ -99,3 +99,17 @@ def test_a_top_level_scenario_reaches_every_node_that_takes_one_and_its_links_sh
 def test_a_bad_top_level_scenario_is_refused(doc, override, why):
     with pytest.raises(LaunchError, match=why):
         resolve(parse_launch(doc + DOC % (1, 1)), override)
+
+
+@pytest.mark.parametrize("name", ["crossroad", "crossroad_view", "crossroad_72"])
+def test_the_shipped_launch_files_play_a_world_at_its_own_rate(name):
+    """A probe of other layouts: the launch files set lidar_sim's rate_hz: 10, so a 20 Hz scenario played at half
+    speed (and a 5 Hz one at double), with the monitor showing 10.0 Hz. The simulator's default is the
+    scenario's rate."""
+    from pathlib import Path
+
+    from runtime.launch_file import load_launch
+    root = Path(__file__).resolve().parent.parent
+    spec = resolve(load_launch(str(root / "launch" / f"{name}.yaml")), [])
+    sims = [n for n in spec.nodes if n.node == "lidar_sim"]
+    assert sims and all("rate_hz" not in n.params for n in sims)
