@@ -84,3 +84,14 @@ def test_a_manifest_needs_only_what_every_reader_takes(tmp_path):
     check_manifest({"links": ["Car1-Car2"], "split": [0, 1, 2]}, tmp_path / "m.json")
     with pytest.raises(Exception, match="no 'split'"):
         check_manifest({"links": []}, tmp_path / "m.json")
+
+
+def test_a_missing_vtd_names_the_ones_there_instead_of_a_whole_new_build(capsys, copy_of):
+    """A probe of other layouts: `evaluate` on a dataset built for one VTD said "no dataset here ... build one with
+    `somv2v dataset build --out DIR`", which starts a full three-VTD build; `dataset show` of a snapshot not
+    there did not say which are."""
+    err = one_line_error(capsys, ["dataset", "info", "--data", str(copy_of), "--vtd", "high"], "no high VTD",
+                         "it has low", "--vtd low")
+    assert "dataset build" not in err
+    one_line_error(capsys, ["dataset", "show", "--data", str(copy_of), "--vtd", "low", "--snapshot", "999",
+                            "--link", "Car1-Car2", "--out", str(copy_of / "x.png")], "snapshot 999", "it has 1, 2")

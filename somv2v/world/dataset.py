@@ -550,6 +550,11 @@ def read_manifest(root: Path, vtd: str) -> dict:
         return man
     p = Path(root) / vtd / "manifest.json"
     if not p.exists():
+        have = sorted(d.name for d in Path(root).iterdir() if (d / "manifest.json").is_file()) \
+            if Path(root).is_dir() else []
+        if have:   # another VTD's dataset: the build hint would have started a whole new build (a probe, 21st)
+            raise DatasetError(f"{root}: no {vtd} VTD in this dataset (it has {', '.join(have)}); "
+                               f"pass --vtd {','.join(have)}")
         raise DatasetError(f"{p.parent}: no dataset here (missing manifest.json); "
                            f"build one with `somv2v dataset build --out {root}`")
     try:

@@ -65,7 +65,11 @@ def show_link(root: Path, vtd: str, snapshot: int, link: str, out: Path, scenari
         raise SomError(f"--link {link!r}: not a link of this dataset (have {', '.join(man['links'])})")
     shard = Path(root) / vtd / shard_name(snapshot)
     if not shard.exists():
-        raise DatasetError(f"{shard}: snapshot {snapshot} is not in the dataset")
+        from somv2v.world.dataset import shard_paths
+        have = [int(q.stem.split("_")[-1]) for q in shard_paths(root, vtd)]
+        listed = ", ".join(map(str, have[:8])) + (f", ... ({len(have)} in all)" if len(have) > 8 else "")
+        raise DatasetError(f"{shard}: snapshot {snapshot} is not in the dataset (it has {listed or 'none'}); "
+                           f"pass --snapshot N")
     z = load_shard(shard)
     li = man["links"].index(link)
     cfg = man["config"]
