@@ -3,6 +3,9 @@
 # The vehicles must carry the scenario's names (Car1 ... Car6: --map /car1/points=Car1,...) and
 # `links` names the links among them:
 #   somv2v launch launch/bag_view.yaml replay.bag:=bags/mine.mcap links:=[Car1-Car2,Car2-Car1]
+# The links and vehicle names are the shipped crossroad's unless a scenario of your own names them:
+#   somv2v launch launch/bag_view.yaml replay.bag:=bags/mine.mcap scenario:=my_world.yaml
+# (scar says once when a link vehicle sends no scan, e.g. a name that differs from the bag's.)
 master: auto
 nodes:
   - node: replay

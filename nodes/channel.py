@@ -361,7 +361,14 @@ def main(params, remaps, name, should_stop):
         out[link] = (node.advertise(f"/links/{link}/channel", "ChannelState"),
                      node.advertise(f"/links/{link}/scatterers", "ScattererMap") if publish_scatterers else None)
     warm_up(cparams)
-    log.info("%d links, channel parameters %s", len(links), "fitted" if getattr(cparams, "fitted", False) else "default")
+    fit = "default"
+    if getattr(cparams, "fitted", False):
+        # where they come from and how far their distance tables reach (K is held at the last entry beyond):
+        # parameters fitted on the crossroad were applied to every layout without a word (a probe, 21st session)
+        table = list(getattr(cparams, "dist_table_m", None) or [])
+        reach = f", distance tables to {max(table):.0f} m (held beyond)" if table else ""
+        fit = f"fitted on {getattr(cparams, 'source', None) or 'an unnamed dataset'}{reach}"
+    log.info("%d links, channel parameters %s", len(links), fit)
     try:
         while not should_stop():
             items = node.poll(0.1)
