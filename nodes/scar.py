@@ -287,10 +287,14 @@ class FrameAssembler:
     # whole frame_timeout (60 ms), so the other links ran at twice their latency, and no one said why (a probe
     # of other layouts, 21st session).
     ABSENT_S = 3.0
+    ACTIVE_S = 1.0   # ... while another vehicle was heard this recently (no absence at the end of a bag)
 
     def absent(self, now: float) -> set:
-        """The vehicles not heard for ABSENT_S (none in the first ABSENT_S after the first scan)."""
+        """The vehicles not heard for ABSENT_S while another is (none in the first ABSENT_S after the first scan,
+        and none when every vehicle has gone quiet, as at the end of a bag: review)."""
         if self.created is None or now - self.created < self.ABSENT_S:
+            return set()
+        if not self.heard_at or now - max(self.heard_at.values()) > self.ACTIVE_S:
             return set()
         return {v for v in self.vehicles if now - self.heard_at.get(v, self.created) >= self.ABSENT_S}
 

@@ -415,6 +415,11 @@ class Node:
                 self.count("no_descriptors")
                 log.error("no answer from the master at %s, and %d of the %d file descriptors are in use: close "
                           "unused Subscribers/Nodes or raise `ulimit -n`", self.master_uri, room[0], room[1])
+            else:
+                # said once: `bag record` and `bag play` without a master ran on in silence and reported success
+                # with nothing recorded or heard (a probe, 21st session); it is found later if it starts
+                log.warning("no master answers at %s yet: nothing is connected until one does (start one with "
+                            "`somv2v launch FILE` or `somv2v run master`, or set SOMV2V_MASTER_URI)", self.master_uri)
         req = {"op": "heartbeat", "id": self.id, "node": self.name, "pid": os.getpid(), "host": socket.gethostname(),
                "endpoint": self.endpoint,
                "pubs": {t: _counters(p) for t, p in self.pubs.items()},

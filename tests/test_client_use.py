@@ -397,3 +397,20 @@ def test_a_numpy_timeout_is_a_number(bus):
     import numpy as np
     with Subscriber(["/links/A-B/channel"]) as sub:
         assert sub.recv(np.float32(0.05)) is None and sub.recv(np.int64(0)) is None
+
+
+def test_a_node_without_a_master_says_so_once(caplog, monkeypatch):
+    """A bag probe: `bag record` and `bag play` without a master ran on in silence and reported success."""
+    import logging
+
+    from runtime.graph import free_port
+    node = transport.Node("lonely", master_uri=f"tcp://127.0.0.1:{free_port()}")
+    try:
+        with caplog.at_level(logging.WARNING, logger="transport"):
+            end = time.monotonic() + 3 * transport.HEARTBEAT_S + 1.5
+            while time.monotonic() < end:
+                node.spin_once(0.05)
+    finally:
+        node.close()
+    said = [r for r in caplog.records if "no master answers" in r.getMessage()]
+    assert len(said) == 1, [r.getMessage() for r in caplog.records]

@@ -574,3 +574,14 @@ def test_frames_stop_waiting_for_a_vehicle_that_never_comes():
     assert asm.absent(t) == {"Car3"}
     asm.add(examples.lidar_scan("Car3", seq=60, n_points=20), 6.0)   # back: frames wait for it again
     assert asm.absent(6.0) == set()
+
+
+def test_no_vehicle_is_absent_when_all_have_gone_quiet():
+    """A bag-play probe: at the end of every `bag play`, scar said the vehicles whose scans had stopped a moment
+    first were absent "while others arrive", though nothing arrived at all."""
+    asm = FrameAssembler(VEH, timeout_s=0.06)
+    for seq in range(1, 50):
+        for v in (VEH if seq < 40 else VEH[:2]):    # Car3 ends first, then all
+            asm.add(examples.lidar_scan(v, seq=seq, n_points=20), 0.1 * seq)
+        asm.ready(0.1 * seq + 0.07)
+    assert asm.absent(4.9 + 2.0) == set() and asm.absent(4.9 + 10.0) == set()
