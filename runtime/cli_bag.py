@@ -28,6 +28,7 @@ def register(sub, name="bag"):
     rc = bsub.add_parser("recover", help="get the complete messages of a damaged bag (a killed recording) back")
     rc.add_argument("bag")
     rc.add_argument("-o", "--output", default=None, help="file (default <bag>.recovered.mcap)")
+    rc.add_argument("-f", "--force", action="store_true", help="replace an existing output file")
     rc.set_defaults(func=_recover)
     s = bsub.add_parser("sim", help="write a bag of simulated LiDAR scans (no bus needed)")
     s.add_argument("output")
@@ -81,7 +82,9 @@ def _recover(args):
     from pathlib import Path
 
     from .bag import recover_bag
+    from .cli_bag_io import refuse_existing
     out = args.output or str(Path(args.bag).with_suffix("")) + ".recovered.mcap"
+    refuse_existing(out, args.force, "-o")
     r = recover_bag(args.bag, out)
     skipped = f"; {r['bad_chunks']} damaged chunk(s) skipped" if r.get("bad_chunks") else ""
     print(f"recovered {r['messages']} messages on {len(r['topics'])} topics into {r['output']} "

@@ -81,7 +81,18 @@ def register_export(bsub):
     g.add_argument("--ros2", metavar="OUT_DIR", help="a ROS 2 bag: PointCloud2, Odometry, /tf, somv2v_msgs ChannelState / ScattererMap")
     ex.add_argument("--storage", default="mcap", choices=["mcap", "sqlite3"], help="--ros2 storage plugin")
     ex.add_argument("--max-points", type=int, default=0, help="--foxglove: at most this many points per cloud (0 = all)")
+    ex.add_argument("-f", "--force", action="store_true", help="--foxglove: replace an existing OUT.mcap")
     ex.set_defaults(func=_export)
+
+
+def refuse_existing(out, force: bool, flag: str) -> None:
+    """An output file that exists is replaced only with --force: `bag export --foxglove` replaced a somv2v bag
+    given by mistake as OUT, silently (a bag probe, 21st session; --ros2 already refused an existing folder)."""
+    from pathlib import Path
+
+    from .bag import BagError
+    if out and Path(out).exists() and not force:
+        raise BagError(f"{flag} {out}: exists; pass --force to replace it, or give another name")
 
 
 def _export(args):
@@ -92,6 +103,7 @@ def _export(args):
         from .bag import BagError
         raise BagError(f"export: --max-points {args.max_points}: give 0 (every point) or a positive count")
     if args.foxglove:
+        refuse_existing(args.foxglove, args.force, "--foxglove")
         counts = export_foxglove(args.bag, args.foxglove, args.max_points)
         print(f"wrote {args.foxglove}: " + ", ".join(f"{v} {k}" for k, v in counts.items() if v))
     else:

@@ -69,3 +69,20 @@ def test_a_bag_with_two_types_on_a_topic_reads_back_whole(tmp_path):
     info = bag_info(bag)["topics"]["/Car1/lidar"]
     assert info["count"] == 31 and info["types"] == {"somv2v/LidarScan": 30, "somv2v/ChannelState": 1}, info
     assert bag_topics(bag) == {"/Car1/lidar": "LidarScan"}
+
+
+def test_export_and_recover_replace_an_existing_file_only_with_force(tmp_path, capsys):
+    """A bag probe: `bag export BAG --foxglove OTHER.mcap` replaced OTHER (a somv2v bag given by mistake) silently."""
+    from runtime.bag import BagWriter
+    from runtime.cli import main as cli_main
+    from tests.test_bad_input_cli import one_line_error
+    src, other = tmp_path / "src.mcap", tmp_path / "other.mcap"
+    for p in (src, other):
+        with BagWriter(p) as w:
+            w.write_message("/Car1/lidar", examples.lidar_scan(n_points=10))
+    before = other.read_bytes()
+    one_line_error(capsys, ["bag", "export", str(src), "--foxglove", str(other)], "exists; pass --force")
+    one_line_error(capsys, ["bag", "recover", str(src), "-o", str(other)], "exists; pass --force")
+    assert other.read_bytes() == before
+    assert cli_main(["bag", "export", str(src), "--foxglove", str(other), "--force"]) == 0
+    assert other.read_bytes() != before
