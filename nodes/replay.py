@@ -200,6 +200,8 @@ def main(params, remaps, name, should_stop):
         raise SomError(f"{name}: duration {duration} must be >= 0 (0: to the end of the bag)")
     lead_ms = lead_param(params, name)
     topics = get(params, "topics", [], list, name)
+    # a relative name is in the root namespace, as the recorder and the client take it (a bag probe, 21st session)
+    topics = [t if not isinstance(t, str) or t.startswith("/") else "/" + t for t in topics]
     types = bag_topics(bag, topics or None)
     if not types:
         raise SomError(f"bag {bag}: no somv2v messages" + (f" on {topics}" if topics else ""))
