@@ -108,7 +108,13 @@ def main(argv: list[str] | None = None) -> int:
     command = next((a for a in argv if not a.startswith("-")), None)
     known = {c[0] for c in COMMANDS}
     parser = build_parser(command if command in known else None)
-    args = parser.parse_args(argv)
+    args, rest = parser.parse_known_args(argv)
+    if rest and isinstance(getattr(args, "overrides", None), list) and all(":=" in a for a in rest):
+        # `launch FILE --check NODE.key:=value`: the positional overrides were already taken (empty) when
+        # argparse met --check, so the ones after it came back unparsed (a README probe, 21st session)
+        args.overrides += rest
+    elif rest:
+        parser.parse_args(argv)   # argparse's own error for what is left (exit 2)
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help()

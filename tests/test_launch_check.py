@@ -58,3 +58,21 @@ def test_a_check_writes_no_profile(capsys, tmp_path, monkeypatch):
     assert not prof.exists()
     p.write_text("nodes:\n  - node: synthetic_lidar\n    params: {wait_subscribers: 3}\n")
     one_line_error(capsys, ["launch", "--check", str(p)], "wait_subscribers")   # read before its Node now
+
+
+def test_overrides_after_check_are_taken(capsys):
+    """A README probe: `somv2v launch crossroad --check lidar_sim.rate_hz:=5` (the README's own line) was
+    "unrecognized arguments": argparse had taken the empty overrides before it met --check."""
+    assert cli_main(["launch", "crossroad", "--check", "lidar_sim.rate_hz:=5"]) == 0
+    assert "rate_hz:=5" in capsys.readouterr().out
+    one_line_error(capsys, ["launch", "crossroad", "--check", "lidar_sim.rate_hz:=abc"], "should be float")
+
+
+def test_train_help_names_every_variant(capsys):
+    """A README probe: the help listed five variants; the shipped model is w8-d10-skip."""
+    pytest.importorskip("torch")
+    from somv2v.scar.segnet import VARIANTS
+    with pytest.raises(SystemExit):
+        cli_main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert all(v in text for v in VARIANTS), text

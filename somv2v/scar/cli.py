@@ -253,7 +253,8 @@ def register(sub, name):
         p = sub.add_parser("train", help="train the ScaR SegNet (Table III schedule)",
                            formatter_class=DefaultsOnceFormatter)
         p.add_argument("--data", default="data", help="dataset directory")
-        p.add_argument("--variant", default="w8-d10", help="paper, w4, w8, w4-d10, w8-d10")
+        p.add_argument("--variant", default="w8-d10", help="paper, w4, w8, w4-d10, w8-d10, w4-d10-skip, w8-d10-skip "
+                       "(the shipped default's), w8-d10-skip-in (somv2v/scar/segnet.py VARIANTS)")
         p.add_argument("--vtd", default="high,medium,low", help="train on these VTDs together")
         p.add_argument("--epochs", type=int, default=100)
         p.add_argument("--batch", type=int, default=32)
