@@ -60,23 +60,42 @@ class _Fallback(Exception):
     """The fast encoder or decoder met something it does not take: the checked one says what (or takes it)."""
 
 
-def _check_shape(shape, shape_spec, where: str, dims: dict) -> None:
-    """The decoder's shape rules, on the sending side: an (N, 4) cloud or a 4 x 4 pose was encoded and counted as
-    sent, then every subscriber dropped it as malformed (a client probe, 21st session)."""
-    if len(shape) != len(shape_spec):
-        raise MessageError(f"{where}: shape {list(shape)} has {len(shape)} dims, expected {len(shape_spec)} "
-                           f"({', '.join(map(str, shape_spec))})")
+def _check_shape(shape, shape_spec, where: str, dims: dict) -> int:
+    """An array's shape against its spec (fixed dims, named dims the same across the message's fields: ``dims``
+    maps a name to (size, where it was met), and the element limit), checked on both sides: the checked decoder
+    and the checked encoder. Without it on the sending side an (N, 4) cloud or a 4 x 4 pose was encoded and
+    counted as sent, then dropped as malformed by every subscriber (a client probe, 21st session)."""
+    shape = list(shape)
+    _check(len(shape) == len(shape_spec), where, lambda: f"shape {shape} has {len(shape)} dims, expected {len(shape_spec)}")
     for i, (got, want) in enumerate(zip(shape, shape_spec)):
         if isinstance(want, int):
-            if got != want:
-                raise MessageError(f"{where}: shape {list(shape)}: dim {i} is {got}, expected {want}")
+            _check(got == want, where, lambda: f"shape {shape}: dim {i} is {got}, expected {want}")
         else:
             prev = dims.setdefault(want, (got, where))
-            if prev[0] != got:
-                raise MessageError(f"{where}: shape {list(shape)}: {want}={got} but {prev[1]} has {want}={prev[0]}")
+            _check(prev[0] == got, where, lambda: f"shape {shape}: {want}={got} but {prev[1]} has {want}={prev[0]}")
     n = math.prod(shape)
+    _check(n <= MAX_ARRAY_ELEMENTS, where, lambda: f"{n} elements exceeds the limit {MAX_ARRAY_ELEMENTS}")
+    return n
+
+
+def _fast_shape(shape, want_shape, dims: dict) -> int:
+    """``_check_shape`` for the fast encoder and decoder: the element count of a shape (a tuple or the wire's list)
+    that meets its spec, else _Fallback (the checked code then words the error); ``dims`` maps a name to its size."""
+    if len(shape) != len(want_shape):
+        raise _Fallback
+    n = 1
+    for got, want in zip(shape, want_shape):
+        if type(got) is not int or not 0 <= got <= INT64_MAX:
+            raise _Fallback
+        if type(want) is int:
+            if got != want:
+                raise _Fallback
+        elif dims.setdefault(want, got) != got:
+            raise _Fallback
+        n *= got
     if n > MAX_ARRAY_ELEMENTS:
-        raise MessageError(f"{where}: {n} elements exceeds the limit {MAX_ARRAY_ELEMENTS}")
+        raise _Fallback
+    return n
 
 
 def _encode_array(arr, dtype: str, where: str, shape_spec=None, dims=None):
@@ -153,19 +172,7 @@ def _fast_encode(value, spec, dims=None):
     if kind == "array":
         if type(value) is not np.ndarray:
             raise _Fallback
-        want_shape = spec[2]
-        if value.ndim != len(want_shape):
-            raise _Fallback
-        n = 1
-        for got, want in zip(value.shape, want_shape):
-            if type(want) is int:
-                if got != want:
-                    raise _Fallback
-            elif dims.setdefault(want, got) != got:
-                raise _Fallback
-            n *= got
-        if n > MAX_ARRAY_ELEMENTS:
-            raise _Fallback
+        _fast_shape(value.shape, spec[2], dims)
         if value.dtype.str == spec[1] and value.flags.c_contiguous:
             return {"dtype": spec[1], "shape": list(value.shape), "data": memoryview(value).cast("B") if value.size
                     else b""}
@@ -251,15 +258,7 @@ def _decode_array(value, dtype: str, shape_spec, where, dims: dict):
     _check(isinstance(shape, list) and all(isinstance(d, int) and not isinstance(d, bool) and 0 <= d <= INT64_MAX
                                            for d in shape),
            where, lambda: f"shape must be a list of non-negative ints, got {short(shape)}")
-    _check(len(shape) == len(shape_spec), where, lambda: f"shape {shape} has {len(shape)} dims, expected {len(shape_spec)}")
-    for i, (got, want) in enumerate(zip(shape, shape_spec)):
-        if isinstance(want, int):
-            _check(got == want, where, lambda: f"shape {shape}: dim {i} is {got}, expected {want}")
-        else:
-            prev = dims.setdefault(want, (got, where))
-            _check(prev[0] == got, where, lambda: f"shape {shape}: {want}={got} but {prev[1]} has {want}={prev[0]}")
-    n = math.prod(shape)
-    _check(n <= MAX_ARRAY_ELEMENTS, where, lambda: f"{n} elements exceeds the limit {MAX_ARRAY_ELEMENTS}")
+    n = _check_shape(shape, shape_spec, where, dims)
     data = value["data"]
     _check(isinstance(data, (bytes, bytearray, memoryview)), where, lambda: f"data must be bin, got {type(data).__name__}")
     itemsize = np.dtype(dtype).itemsize
@@ -319,23 +318,13 @@ def _fast_value(value, spec, dims):
             dtype, shape, data = value["dtype"], value["shape"], value["data"]
         except KeyError:
             raise _Fallback from None
-        want_shape = spec[2]
-        if dtype != spec[1] or type(shape) is not list or len(shape) != len(want_shape):
+        if dtype != spec[1] or type(shape) is not list:
             raise _Fallback
-        n = 1
-        for got, want in zip(shape, want_shape):
-            if type(got) is not int or not 0 <= got <= INT64_MAX:
-                raise _Fallback
-            if type(want) is int:
-                if got != want:
-                    raise _Fallback
-            elif dims.setdefault(want, got) != got:
-                raise _Fallback
-            n *= got
+        n = _fast_shape(shape, spec[2], dims)
         itemsize = _ITEMSIZE.get(dtype)
         if itemsize is None:
             itemsize = _ITEMSIZE[dtype] = np.dtype(dtype).itemsize
-        if n > MAX_ARRAY_ELEMENTS or type(data) not in (bytes, bytearray, memoryview) or len(data) != n * itemsize:
+        if type(data) not in (bytes, bytearray, memoryview) or len(data) != n * itemsize:
             raise _Fallback
         return np.frombuffer(data, dtype=dtype).reshape(shape)
     if kind == "map":
