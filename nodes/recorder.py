@@ -21,7 +21,7 @@ from runtime import master
 from runtime.bag import _COMPRESSION, BagError, BagWriter
 from runtime.introspect import topics_table
 from runtime.params import check_known, get, params_checked
-from runtime.transport import Node
+from runtime.transport import Node, full_name
 
 log = logging.getLogger("recorder")
 KNOWN = {"output", "topics", "compression"}
@@ -44,7 +44,7 @@ def main(params, remaps, name, should_stop):
     output = get(params, "output", time.strftime("bags/%Y%m%d-%H%M%S.mcap"), str, name)
     topics = get(params, "topics", [], list, name)
     # a relative name is in the root namespace, as in ROS 2 (`Car1/lidar` is /Car1/lidar): recorded nothing, silently
-    topics = [t if not isinstance(t, str) or t.startswith("/") else "/" + t for t in topics]
+    topics = [full_name(t) for t in topics]
     told: set = set()
     compression = get(params, "compression", "zstd", str, name)
     if compression not in _COMPRESSION:   # BagWriter says the same, but check mode stops before it opens the file

@@ -34,7 +34,7 @@ from somv2v.errors import SomError
 from runtime.bag import bag_topics, iter_bag
 from runtime.pacing import lead_param, lead_s, spin_until
 from runtime.params import check_known, get, params_checked
-from runtime.transport import Node
+from runtime.transport import Node, full_name
 
 log = logging.getLogger("replay")
 KNOWN = {"bag", "rate", "loop", "start", "duration", "topics", "wait_subscribers", "wait_timeout", "lead_ms"}
@@ -201,7 +201,7 @@ def main(params, remaps, name, should_stop):
     lead_ms = lead_param(params, name)
     topics = get(params, "topics", [], list, name)
     # a relative name is in the root namespace, as the recorder and the client take it (a bag probe, 21st session)
-    topics = [t if not isinstance(t, str) or t.startswith("/") else "/" + t for t in topics]
+    topics = [full_name(t) for t in topics]
     types = bag_topics(bag, topics or None)
     if not types:
         raise SomError(f"bag {bag}: no somv2v messages" + (f" on {topics}" if topics else ""))

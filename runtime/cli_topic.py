@@ -60,7 +60,8 @@ def _list(args):
 def _info(args):
     """As `ros2 topic info -v`: the type, then each node on the topic and its counters."""
     from somv2v.errors import SomError
-    topic = args.topic if args.topic.startswith("/") else "/" + args.topic   # relative: the root namespace
+    from .transport import full_name
+    topic = full_name(args.topic)
     nodes = _nodes()
     pubs = [(n, n["pubs"][topic]) for n in nodes if topic in (n.get("pubs") or {})]
     subs = [(n, n["subs"][topic]) for n in nodes if topic in (n.get("subs") or {})]

@@ -105,6 +105,16 @@ def _counters(stats) -> dict:
     return {f.name: getattr(stats, f.name) for f in dataclasses.fields(stats) if f.name not in _NOT_SENT}
 
 
+def full_name(topic):
+    """A topic's full name: a relative one is in the root namespace, as in ROS 2 for a node in "/" (`Car1/lidar` is
+    /Car1/lidar). Anything but a non-empty str is returned as it is, for the caller's own check to refuse. The
+    recorder, replay, `topic info` and Node.resolve take names so (a Subscriber of a relative name never
+    connected, and said nothing: a client probe, 21st session)."""
+    if isinstance(topic, str) and topic and not topic.startswith("/"):
+        return "/" + topic
+    return topic
+
+
 class Publisher:
     def __init__(self, node: "Node", topic: str, msg_type: str):
         self.node, self.topic, self.msg_type = node, topic, msg_type
@@ -292,11 +302,8 @@ class Node:
 
     # ------------------------------------------------------------ setup
     def resolve(self, topic: str) -> str:
-        """The topic's full name, then its remap. A relative name is in the root namespace, as in ROS 2 for a node
-        in "/": `Car1/lidar` is /Car1/lidar (a Subscriber of it never connected, and said nothing: a client probe,
-        21st session; the recorder already took it so)."""
-        if isinstance(topic, str) and topic and not topic.startswith("/"):
-            topic = "/" + topic
+        """The topic's full name (full_name), then its remap."""
+        topic = full_name(topic)
         return self.remaps.get(topic, topic)
 
     def _socket(self, kind):
