@@ -47,9 +47,10 @@ def _import(args):
     if r["empty_scans"]:
         print(f"warning: {r['empty_scans']} of the {r['scans']} scans have no finite point (a dead or covered "
               "sensor, or a cloud of NaNs); scar sees nothing around that vehicle then", file=sys.stderr)
-    unknown = unknown_vehicles(r["vehicles"])
+    known = shipped_vehicles()
+    unknown = [v for v in r["vehicles"] if v not in known]
     if unknown:   # `car1` was taken without a word, and then paired with no link (a client probe, 21st session)
-        print(f"warning: {', '.join(unknown)}: in no shipped scenario (their vehicles: {', '.join(shipped_vehicles())}"
+        print(f"warning: {', '.join(unknown)}: in no shipped scenario (their vehicles: {', '.join(known)}"
               f"; names are case-sensitive): these scans reach a link only with a scenario of your own that names "
               f"them", file=sys.stderr)
     return 0
@@ -66,11 +67,6 @@ def shipped_vehicles() -> list[str]:
         sc = load_scenario(f)
         names |= {str(v) for vtd in sc.vtd for v in sc.vtd[vtd]}
     return sorted(names, key=natural_key)
-
-
-def unknown_vehicles(vehicles) -> list[str]:
-    known = set(shipped_vehicles())
-    return [v for v in vehicles if v not in known]
 
 
 def register_export(bsub):

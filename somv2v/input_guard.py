@@ -104,7 +104,8 @@ class StampGuard:
         return t, now - seen
 
     def _live_stamps(self, now: float) -> list:
-        """(newest stamp, clock time heard) of the sources heard within LIVE_INTERVALS of their mean interval."""
+        """(newest stamp, clock time it was sent: fresh_at) of the sources heard within LIVE_INTERVALS of their mean
+        interval."""
         live = []
         for src, t in self.last.items():
             iv = self.interval.get(src)
@@ -171,8 +172,9 @@ class StampGuard:
 
     def check(self, source: str, t: int, item=None, pub_ns: int | None = None) -> Verdict:
         """Judge stamp t (ns) of `source`; `item` is handed back in Verdict.replay if this stamp is held and
-        later confirmed as the start of a new timeline. ``pub_ns``: the message's header.pub_time_ns (when its
-        publisher sent it; wall clock), which tells a message read late from a queue (_queued_s)."""
+        later confirmed as the start of a new timeline. ``pub_ns``: when the message's data was sent (wall clock: a
+        scan's header.pub_time_ns, a map's scans' earliest), which tells a message read late from a queue
+        (_queued_s)."""
         now = self.clock()
         t = int(t)
         queued = self._queued_s(source, pub_ns)

@@ -85,8 +85,9 @@ class _LazyPoints:
         return pts
 
 
-def _check_in_reach(vehicle, stamp_ns, pose4, velocity) -> None:
-    """The pose as the graph's input check (somv2v.input_guard.check_pose) will judge it: geo-referenced poses (UTM,
+def _check_in_reach(vehicle, stamp_ns, pose4) -> None:
+    """The pose's distance from the origin against the graph's input limit (input_guard.LIMITS.max_coord_m, which
+    check_pose applies): geo-referenced poses (UTM,
     KITTI's Mercator metres, a ROS `map` frame in UTM) imported without an origin made a bag whose every scan the
     scar node rejected, 'beyond 10000 m', after an import that had said nothing (a client probe, 21st session)."""
     from somv2v.input_guard import LIMITS
@@ -118,5 +119,5 @@ def records(aligned: Aligned, origin=None, sensor_height_m: float = DEFAULT_SENS
             pose4[:3] -= o
             if not np.isfinite(pose4).all() or not np.isfinite(f.velocity).all():
                 raise LogFormatError(f"vehicle {v}: pose or velocity is not finite at t = {f.stamp_ns / 1e9:.3f} s")
-            _check_in_reach(v, f.stamp_ns, pose4, f.velocity)
+            _check_in_reach(v, f.stamp_ns, pose4)
             yield ScanRecord(v, int(stamp), k, pose4, np.asarray(f.velocity, float), pts)
