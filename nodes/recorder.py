@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from runtime import master
-from runtime.bag import _COMPRESSION, BagError, BagWriter
+from runtime.bag import BagError, BagWriter, check_compression
 from runtime.introspect import topics_table
 from runtime.params import check_known, get, params_checked
 from runtime.transport import Node, full_name
@@ -47,8 +47,7 @@ def main(params, remaps, name, should_stop):
     topics = [full_name(t) for t in topics]
     told: set = set()
     compression = get(params, "compression", "zstd", str, name)
-    if compression not in _COMPRESSION:   # BagWriter says the same, but check mode stops before it opens the file
-        raise BagError(f"{name}: compression {compression!r}: use one of {', '.join(_COMPRESSION)}")
+    check_compression(compression)   # BagWriter checks it too, but check mode stops before it opens the file
     params_checked()
     output = free_name(output)
     writer = BagWriter(output, compression)

@@ -41,10 +41,15 @@ class BagError(SomError):
     pass
 
 
+def check_compression(compression: str) -> None:
+    """BagError unless ``compression`` is one BagWriter writes (also for a caller that checks before it opens one)."""
+    if compression not in _COMPRESSION:
+        raise BagError(f"compression {compression!r}: use one of {', '.join(_COMPRESSION)}")
+
+
 class BagWriter:
     def __init__(self, path, compression: str = "zstd", chunk_size: int = 1 << 20):
-        if compression not in _COMPRESSION:
-            raise BagError(f"compression {compression!r}: use one of {', '.join(_COMPRESSION)}")
+        check_compression(compression)
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = open(self.path, "wb")
