@@ -37,6 +37,7 @@ def register(sub, name="bag"):
     s.add_argument("--scenario", default=None)
     s.add_argument("--vehicles", nargs="*", default=None, help="default: the link vehicles")
     s.add_argument("--first-snapshot", type=int, default=1)
+    s.add_argument("-f", "--force", action="store_true", help="replace an existing output file")
     s.set_defaults(func=_sim)
     from .cli_bag_io import register as register_io  # import / export (issue 12)
     register_io(bsub)
@@ -95,6 +96,9 @@ def _recover(args):
 def _sim(args):
     from nodes.lidar_sim import simulate_to_bag
     from somv2v.errors import SomError
+
+    from .cli_bag_io import refuse_existing
+    refuse_existing(args.output, args.force, "OUTPUT")
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         raise SomError(f"sim: --seconds {args.seconds}: must be a finite number > 0")
     n = simulate_to_bag(args.output, seconds=args.seconds, vtd=args.vtd, scenario=args.scenario,

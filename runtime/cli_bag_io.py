@@ -33,12 +33,14 @@ def register(bsub):
     # the import's CPU, lz4 saved nothing
     im.add_argument("--compression", default="none", choices=["zstd", "lz4", "none"],
                     help="of the output bag (default none: zstd makes it ~10%% smaller and the import ~1.5x slower)")
+    im.add_argument("-f", "--force", action="store_true", help="replace an existing output bag")
     im.set_defaults(func=_import)
     register_export(bsub)
 
 
 def _import(args):
     from .bag_import import ImportOptions, import_log
+    refuse_existing(args.output, args.force, "-o")
     opt = ImportOptions(**{k: getattr(args, k) for k in ImportOptions.__dataclass_fields__})
     r = import_log(args.inputs, args.output, opt)
     print(f"wrote {r['scans']} scans ({r['frames']} frames x {', '.join(r['vehicles'])}; {r['dropped_ticks']} ticks "
@@ -83,11 +85,14 @@ def register_export(bsub):
 
 def refuse_existing(out, force: bool, flag: str) -> None:
     """An output file that exists is replaced only with --force: `bag export --foxglove` replaced a somv2v bag
-    given by mistake as OUT, silently (a bag probe, 21st session; --ros2 already refused an existing folder)."""
+    given by mistake as OUT, silently (a bag probe, 21st session; --ros2 already refused an existing folder), and
+    `bag sim` / `bag import` replaced an earlier bag the same way (22nd session). ROS 2's `bag record -o` refuses
+    an existing output too."""
     from pathlib import Path
 
     from .bag import BagError
-    if out and Path(out).exists() and not force:
+    # a directory or a device is left to check_output_file, which says what it is
+    if out and Path(out).is_file() and not force:
         raise BagError(f"{flag} {out}: exists; pass --force to replace it, or give another name")
 
 

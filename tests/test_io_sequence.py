@@ -120,3 +120,21 @@ def test_one_odd_pose_row_does_not_refuse_the_whole_log(tmp_path):
     rows[3] = ",".join([t, str(float(x) + 40.0), y, z, yaw])
     (d / "poses.csv").write_text("\n".join(rows) + "\n")
     assert import_log([f"{d}=Car1"], tmp_path / "o.mcap")["scans"] == 6
+
+
+def test_sim_and_import_replace_an_existing_bag_only_with_force(tmp_path, capsys):
+    """`bag sim OUT` and `bag import ... -o OUT` replaced an earlier bag without a word (a bag probe, 21st session),
+    while `bag export --foxglove` and `bag recover` already asked for --force."""
+    from runtime.cli import main as cli_main
+    from tests.test_bad_input_cli import one_line_error
+    d = _folder(tmp_path / "f", [f"{i:03d}.txt" for i in range(3)])
+    out = tmp_path / "kept.mcap"
+    out.write_bytes(b"an earlier bag")
+    one_line_error(capsys, ["bag", "import", f"{d}=Car1", "-o", str(out)], "exists; pass --force")
+    one_line_error(capsys, ["bag", "sim", "--seconds", "0.2", str(out)], "exists; pass --force")
+    assert out.read_bytes() == b"an earlier bag"
+    assert cli_main(["bag", "import", f"{d}=Car1", "-o", str(out), "--force"]) == 0
+    first = out.read_bytes()
+    assert first != b"an earlier bag"
+    assert cli_main(["bag", "sim", "--seconds", "0.2", str(out), "--force"]) == 0
+    assert out.read_bytes() != first
