@@ -150,7 +150,7 @@ class ReadAhead:
 
 
 def play_pass(src, publish, wait_until, clock, wall0: float, rate: float, duration_s: float = 0.0,
-              lead_ms: float = 0.0, should_stop=lambda: False, reads=None) -> "Span":
+              lead_ms: float = 0.0, should_stop=lambda: False, reads=None, opens=None) -> "Span":
     """One pass over the bag (pure: transport, clock and waiting come in): publish(topic, msg) each message
     at wall0 + its time into the pass / rate (rate 0: at once), with its original stamp. Each batch
     (ReadAhead: the messages published within TOGETHER_NS of its head, as a frame's scans) is read
@@ -158,14 +158,19 @@ def play_pass(src, publish, wait_until, clock, wall0: float, rate: float, durati
     before it is due, not right after the last pass). The batch window is fixed, not the lead: a lead
     grown by one slow read must not make the next batch, its read and the lead after it grow in turn.
     ``duration_s``: a message that far or further after the pass's first is not played.
-    Returns the pass's Span; ``reads`` (a deque) keeps the recent read times across passes."""
+    Returns the pass's Span; ``reads`` (a deque) keeps the recent read times across passes, ``opens`` the
+    recent passes' opening times: a pass is opened that far ahead, not by the batches' reads (an opening
+    with --start seeks and reads the bag's first half second, 10-50 ms, while a batch takes 1-3 ms, so
+    each --loop --start pass's first frame left 8-57 ms late; a probe, 21st session)."""
     reads = reads if reads is not None else deque(maxlen=READS_KEPT)
+    opens = opens if opens is not None else deque(maxlen=READS_KEPT)
     if rate > 0:
-        wait_until(wall0 - read_lead(reads, lead_ms))
+        wait_until(wall0 - read_lead(opens, lead_ms))
     t0 = clock()
     this, ahead = Span(), ReadAhead(src)
     first = ahead.head[0] if ahead.head is not None else None
     opened = clock() - t0   # opening the bag and reading its first message: part of the first batch's read
+    opens.append(opened)
     while ahead.head is not None and not should_stop():
         if rate > 0:
             wait_until(wall0 + (ahead.head[0] - first) / 1e9 / rate - read_lead(reads, lead_ms))
@@ -224,7 +229,7 @@ def main(params, remaps, name, should_stop):
         log.info("replaying %s (%d topics) at rate %g%s%s", bag, len(pubs), rate, f" from {start} s" if start else "",
                  " (loop)" if loop else "")
         k, span, wall0, stamp_shift, total = 0, None, time.monotonic(), 0, 0
-        reads = deque(maxlen=READS_KEPT)
+        reads, opens = deque(maxlen=READS_KEPT), deque(maxlen=READS_KEPT)
 
         def wait_until(t):
             spin_until(node, t, should_stop)
@@ -239,7 +244,7 @@ def main(params, remaps, name, should_stop):
 
         while not should_stop():
             this = play_pass(messages(bag, topics, start), publish, wait_until, time.monotonic, wall0, rate,
-                             duration, lead_ms, should_stop, reads)
+                             duration, lead_ms, should_stop, reads, opens)
             if this.count == 0:
                 if k == 0:
                     raise SomError(f"bag {bag}: nothing to play from {start} s on (past the end?)")

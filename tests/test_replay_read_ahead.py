@@ -118,3 +118,27 @@ def test_a_fast_replay_keeps_time_and_its_batches_stay_one_frame():
     late = [t - (1.0 + f * 0.1 / 4.0) for kind, _, f, t in clock.log if kind == "pub"]
     assert len(late) == 720 and max(sizes) == 6
     assert max(late) < 0.005, max(late)   # on time, give or take a read
+
+
+def test_each_loop_pass_is_opened_ahead_by_its_own_opening_time_so_its_first_frame_is_on_time():
+    """A probe (21st session): with --loop --start each pass's first message left 8-57 ms late. A pass's
+    opening (seek, then the bag's first half second read to find where --start counts from) takes far longer
+    than a batch's read, and the next pass was opened only the batches' lead (2 x 1 ms + 10 ms) ahead."""
+    clock = Clock(read_s=0.001)
+    open_s = 0.040
+
+    def opened_source():
+        clock.t += open_s          # opening the bag and seeking: before the first message comes
+        yield from clock.source(frames=15)    # more batches than the reads kept: the opening is forgotten
+
+    reads, opens, wall0 = deque(maxlen=10), deque(maxlen=10), 1.0
+    for k in range(3):            # three passes of a loop, each 1.5 s long
+        span = play_pass(opened_source(), clock.publish, clock.wait_until, clock, wall0=wall0, rate=1.0,
+                         reads=reads, opens=opens)
+        wall0 += span.pub_length_ns / 1e9
+    pubs = [e for e in clock.log if e[0] == "pub"]
+    assert len(pubs) == 135
+    due = [1.0 + p * 1.5 + f * 0.1 for p in range(3) for f in range(15) for _ in range(3)]
+    late = [t - d for (_, _, _, t), d in zip(pubs, due)]
+    assert max(late) < 1e-9, [round(x * 1e3, 1) for x in late]   # every pass's first frame too
+    assert list(opens) and min(opens) >= open_s
