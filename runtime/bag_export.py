@@ -15,13 +15,14 @@ from pathlib import Path
 import msgs
 from somv2v.io.errors import LogFormatError, need
 
-from .bag import read_bag
+from .bag import iter_bag
 
 
 def _messages(bag, topics=None):
-    """(topic, message, publish_time_ns, log_time_ns) of the somv2v messages of a bag, skipping malformed ones."""
+    """(topic, message, publish_time_ns, log_time_ns) of the somv2v messages of a bag in publish-time order,
+    one at a time (iter_bag: chunk by chunk), skipping malformed ones."""
     bad = 0
-    for m in read_bag(bag, topics):
+    for m in iter_bag(bag, topics):
         try:
             yield m.topic, msgs.decode(m.payload), m.publish_time_ns, m.log_time_ns
         except msgs.MessageError:
@@ -35,19 +36,28 @@ def export_foxglove(bag, output, max_points: int = 0) -> dict:
     from .bag import check_output_file, finish_output
     out = check_output_file(output)
     out.parent.mkdir(parents=True, exist_ok=True)
-    rows = list(_messages(bag))
-    if not rows:
+    # Two passes, each streaming: the first for the vehicles and links the view is set up with, the second
+    # writes. The export held every decoded message in a list (about 3x the bag in memory; a 10-minute
+    # recording of six LiDARs is ~7 GB), for these three sets.
+    vehicles, links, sampled, n = set(), set(), set(), 0
+    for topic, m, _, _ in _messages(bag):
+        n += 1
+        if type(m).__name__ == "LidarScan":
+            vehicles.add(m.vehicle)
+        else:
+            links.add(m.link)
+            if topic.endswith("/scatterers"):
+                sampled.add(m.link)
+    if not n:
         raise LogFormatError(f"bag {bag}: no somv2v messages to export")
-    vehicles = sorted({m.vehicle for _, m, _, _ in rows if type(m).__name__ == "LidarScan"})
-    links = sorted({m.link for _, m, _, _ in rows if type(m).__name__ != "LidarScan"})
-    sampled = {m.link for t, m, _, _ in rows if t.endswith("/scatterers")}
+    vehicles, links = sorted(vehicles), sorted(links)
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent)
     os.close(fd)
     try:
         ctx = foxglove.Context()
         writer = foxglove.open_mcap(tmp, allow_overwrite=True, context=ctx)
         view = ViewPublisher(ctx, links or _links_of(vehicles), max_points)
-        for topic, m, t_pub, t_log in rows:
+        for topic, m, t_pub, t_log in _messages(bag):
             kind = type(m).__name__
             if kind == "LidarScan":
                 view.scan(m, t_pub)

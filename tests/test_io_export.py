@@ -10,6 +10,7 @@ pytest.importorskip("rosbags")
 pytest.importorskip("foxglove")
 
 import msgs  # noqa: E402
+from msgs import examples  # noqa: E402
 
 from runtime.bag import BagWriter, read_bag  # noqa: E402
 from runtime.bag_export import export_foxglove, export_ros2  # noqa: E402
@@ -138,3 +139,25 @@ def test_view_figure_renders_from_the_exported_mcap_alone(tmp_path, full_bag):
     export_foxglove(full_bag[0], tmp_path / "view.mcap")
     out = render(tmp_path / "view.mcap", tmp_path / "view.png", "Car1-Car2")
     assert out.stat().st_size > 20_000
+
+
+def test_foxglove_export_streams_the_bag_instead_of_holding_it(tmp_path):
+    """A probe (21st session): the export decoded every message of the bag into one list before writing (about
+    3x the bag in memory: a 10-minute recording of six LiDARs is ~7 GB). Now two streaming passes: the peak of
+    Python/numpy memory stays a small part of a 40 MB bag."""
+    import tracemalloc
+    bag = tmp_path / "big.mcap"
+    with BagWriter(bag, compression="none") as w:
+        for k in range(100):      # 100 scans of 30,000 points: 0.4 MB each
+            w.write_message("/Car1/lidar", examples.lidar_scan("Car1", seq=k, n_points=30_000,
+                                                                     stamp_ns=(k + 1) * 100_000_000))
+    size = bag.stat().st_size
+    assert size > 35e6
+    tracemalloc.start()
+    try:
+        counts = export_foxglove(bag, tmp_path / "view.mcap", max_points=1000)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert sum(counts.values()) > 0
+    assert peak < size / 4, f"peak {peak / 1e6:.1f} MB for a {size / 1e6:.1f} MB bag"
