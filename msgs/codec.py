@@ -373,7 +373,8 @@ def from_wire(obj, expected_type: str | None = None):
     _check(obj.get("_schema") == SCHEMA_NAME, "message",
            lambda: f"_schema is {short(obj.get('_schema'))}, expected {SCHEMA_NAME!r}")
     version = obj.get("_v")
-    _check(version == SCHEMA_VERSION, "message",
+    # an int, not a value equal to one: True and 1.0 passed `== 1` (a client probe, 22nd session)
+    _check(type(version) is int and version == SCHEMA_VERSION, "message",
            lambda: f"schema version {short(version)}, this decoder reads version {SCHEMA_VERSION}")
     name = obj.get("_type")
     _check(isinstance(name, str) and name in FIELDS, "message",

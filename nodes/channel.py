@@ -28,6 +28,7 @@ import numpy as np
 
 import msgs
 
+from runtime.log_limit import ReasonLog
 from runtime.params import check_known, check_only, get, params_checked
 from runtime.transport import Node
 
@@ -124,6 +125,7 @@ class MapGate:
     def __init__(self, bank: ChannelBank, counters: dict, guard=None, log_every: int = 100):
         from somv2v.input_guard import StampGuard
         self.bank, self.counters, self.log_every = bank, counters, log_every
+        self.reasons = ReasonLog(3, log_every)
         self.guard = guard or StampGuard()
         self.last_ends: dict = {}   # link -> (stamp s, tx pose, tx velocity, rx pose, rx velocity) of its last map
         for k in ("rejected", "time_jumps", "pose_jumps"):
@@ -153,7 +155,7 @@ class MapGate:
 
     def _reject(self, topic, why) -> None:
         n = self.counters["rejected"] = self.counters["rejected"] + 1
-        if n <= 3 or n % self.log_every == 0:
+        if self.reasons.should_log(n, why):   # the first of each kind of reason too
             log.warning("%s: rejected map #%d: %s", topic, n, why)
 
     def process(self, topic: str, m: msgs.ScattererMap) -> list:

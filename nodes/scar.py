@@ -37,6 +37,7 @@ import numpy as np
 
 import msgs
 
+from runtime.log_limit import ReasonLog
 from runtime.params import check_known, check_only, get, params_checked
 from runtime.transport import Node
 
@@ -368,16 +369,18 @@ class FrameAssembler:
 
 class ScanGate:
     """Pure: the node boundary of scar. A scan is used only if its topic, content and stamp are plausible;
-    otherwise it is counted as rejected (logged the first times, then every 100th). Time jumps are logged once."""
+    otherwise it is counted as rejected (logged the first times, the first of each kind of reason, then every
+    100th: runtime.log_limit). Time jumps are logged once."""
 
     def __init__(self, asm: FrameAssembler, counters: dict, log_every: int = 100):
         self.asm, self.counters, self.log_every = asm, counters, log_every
+        self.reasons = ReasonLog(3, log_every)
         self.counters.setdefault("rejected", 0)
         self.counters.setdefault("time_jumps", 0)
 
     def _reject(self, topic, why) -> None:
         n = self.counters["rejected"] = self.counters["rejected"] + 1
-        if n <= 3 or n % self.log_every == 0:
+        if self.reasons.should_log(n, why):   # the first of each kind of reason too
             log.warning("%s: rejected scan #%d: %s", topic, n, why)
 
     def offer(self, topic: str, scan: msgs.LidarScan, now: float) -> bool:

@@ -43,6 +43,7 @@ import zmq
 
 import msgs
 from . import config, curve
+from .log_limit import ReasonLog
 
 log = logging.getLogger("transport")
 ZERO_COPY_MIN = 64 * 1024
@@ -84,6 +85,8 @@ class SubStats:
     endpoints: set = field(default_factory=set)           # publishers the master lists for it
     last_seq: dict = field(default_factory=dict)           # topic -> seq of the last delivered message
     replaced: dict = field(default_factory=dict)           # topic -> latest frames replaced in this drain
+    skipped: dict = field(default_factory=dict)            # topic -> malformed messages since its last good one
+    reasons: ReasonLog = field(default_factory=lambda: ReasonLog(3, MALFORMED_LOG_EVERY))
     last_recv: float = 0.0   # monotonic time of the last message (0 = none yet)
     several_since: float | None = None   # monotonic time since when an exact topic has had several publishers
     several_warned: bool = False
@@ -95,7 +98,8 @@ class SubStats:
 
 
 # fields of the stats that are bookkeeping, not counters for the heartbeat
-_NOT_SENT = {"callback", "endpoints", "last_seq", "replaced", "last_recv", "several_since", "several_warned"}
+_NOT_SENT = {"callback", "endpoints", "last_seq", "replaced", "skipped", "reasons", "last_recv", "several_since",
+             "several_warned"}
 DESCRIPTOR_RESERVE = 16   # file descriptors left free for the program itself when connecting (see _descriptor_left)
 SEVERAL_PUBLISHERS_WARN_S = 5.0   # a respawned publisher overlaps its dead self in the master's list for a while
 
@@ -604,17 +608,21 @@ class Node:
         drain is part of that gap). A seq that does not increase is a restarted publisher: start over,
         counting only the frames replaced just now."""
         replaced = st.replaced.pop(topic, 0)
+        skipped = st.skipped.pop(topic, 0) if st.skipped else 0   # malformed ones in the gap: counted there
         seq = msg.header.seq
         last = st.last_seq.get(topic)
         if last is not None and last < seq <= last + MAX_SEQ_GAP and not st.several_publishers():
-            st.dropped += seq - last - 1   # (two publishers' seqs interleave: their gaps are not losses)
+            st.dropped += max(0, seq - last - 1 - skipped)   # (two publishers' seqs interleave: not losses)
         else:
             st.dropped += replaced
         if len(st.last_seq) < 10000 or topic in st.last_seq:
             st.last_seq[topic] = seq
 
     def _log_malformed(self, topic, st, why) -> None:
-        if st.malformed <= 3 or st.malformed % MALFORMED_LOG_EVERY == 0:
+        # a malformed message took a seq of its topic: the next good one's gap must not count it as lost too
+        # (a client probe, 22nd session: `dropped` rose by every malformed message)
+        st.skipped[topic] = st.skipped.get(topic, 0) + 1
+        if st.reasons.should_log(st.malformed, why):
             log.warning("%s: skipped malformed message #%d: %s", topic, st.malformed, why)
 
     def decode(self, topic: str, payload, key: str | None = None):

@@ -585,3 +585,23 @@ def test_no_vehicle_is_absent_when_all_have_gone_quiet():
             asm.add(examples.lidar_scan(v, seq=seq, n_points=20), 0.1 * seq)
         asm.ready(0.1 * seq + 0.07)
     assert asm.absent(4.9 + 2.0) == set() and asm.absent(4.9 + 10.0) == set()
+
+
+def test_scar_logs_the_first_rejection_of_each_kind_of_reason(caplog):
+    """A client probe (22nd session): 20 scans with NaN points were counted but never logged, because three
+    scans of an unknown vehicle came first and after them only every 100th rejection was."""
+    import logging
+
+    from nodes.scar import ScanGate
+    gate = ScanGate(FrameAssembler(VEH, timeout_s=0.05), {})
+    with caplog.at_level(logging.WARNING, logger="scar"):
+        for k in range(5):
+            gate.offer("/Car1/lidar", examples.lidar_scan("Car9", seq=k, n_points=50), 0.0)
+        for k in range(5):
+            s = examples.lidar_scan("Car1", seq=k, n_points=50)
+            s.points = s.points.copy()
+            s.points[k] = np.nan
+            gate.offer("/Car1/lidar", s, 0.0)
+    lines = [r.getMessage() for r in caplog.records if "rejected scan" in r.getMessage()]
+    assert len(lines) == 4, lines          # #1-3 of Car9, then the first NaN one
+    assert "non-finite point" in lines[-1], lines

@@ -131,3 +131,12 @@ def test_json_schema_covers_every_field():
         w = _wire({"LidarScan": examples.lidar_scan, "ScattererMap": examples.scatterer_map,
                    "ChannelState": examples.channel_state}[name]())
         assert set(s["required"]) == set(w)
+
+
+@pytest.mark.parametrize("version", [True, 1.0, 2, "1"])
+def test_the_schema_version_must_be_the_int_1(version):
+    """A client probe (22nd session): `_v: true` and `_v: 1.0` were read as version 1 (the spec: an int, 1)."""
+    o = msgpack.unpackb(msgs.encode(examples.lidar_scan(n_points=3)), raw=False)
+    o["_v"] = version
+    with pytest.raises(msgs.MessageError, match="schema version"):
+        msgs.decode(msgpack.packb(o, use_bin_type=True))

@@ -294,3 +294,36 @@ def test_profile_env_writes_the_nodes_cprofile_on_a_clean_stop(tmp_path):
         assert p.wait(10) == 0
     stats = pstats.Stats(str(tmp_path / "prof" / "master.prof"))
     assert any(f.endswith("master.py") for f, _, _ in stats.stats), "the node's own code is not in the profile"
+
+
+def test_the_raw_publisher_example_feeds_a_somv2v_subscriber(bus):
+    """A client probe (22nd session): how to register a publisher with the master was written nowhere (its op
+    was found by guessing). runtime/raw_publisher_example.py (pyzmq + msgpack only, docs/streaming.md) runs in
+    a process of its own; the project's Subscriber finds it through the master and decodes every scan."""
+    from runtime.client import Subscriber
+    from runtime.introspect import topics_table
+    from runtime import master as master_mod
+    proc = subprocess.Popen([sys.executable, str(ROOT / "runtime" / "raw_publisher_example.py"), "Car7", "5", "20"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, SOMV2V_MASTER_URI=bus))
+    try:
+        assert proc.stdout.readline().startswith("ready")
+        end = time.monotonic() + 10
+        table = {}
+        while "/Car7/lidar" not in table:
+            assert time.monotonic() < end, "the raw publisher never reached the master's list"
+            table = topics_table(master_mod.request({"op": "list"}, bus)["nodes"])
+            time.sleep(0.05)
+        assert table["/Car7/lidar"]["type"] == "LidarScan"
+        got = []
+        with Subscriber(["/Car7/lidar"]) as sub:
+            while len(got) < 5 and time.monotonic() < end + 10:
+                r = sub.recv(0.2)
+                if r is not None:
+                    got.append(r[1])
+        assert [m.header.seq for m in got] == [0, 1, 2, 3, 4]
+        assert all(m.vehicle == "Car7" and m.points.shape == (2000, 3) and m.points.dtype == np.float32 for m in got)
+        assert proc.wait(10) == 0 and "refused" not in proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()

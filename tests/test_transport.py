@@ -250,3 +250,52 @@ def test_two_publishers_of_a_sensor_topic_are_both_delivered_and_not_counted_as_
     assert len(live) == 20, got                         # before: most of them replaced by the stale copy
     assert sub.subs["/Car1/lidar"].dropped == 0         # before: ~1000 a pair of messages
     assert "/Car1/lidar has 2 publishers" in caplog.text
+
+
+def test_a_malformed_message_is_not_also_counted_as_dropped_and_each_kind_of_reason_is_logged(bus, caplog):
+    """A client probe (22nd session): every malformed message also showed as `dropped` (its seq was a gap before
+    the next good one), and past the first three only every 100th reason was logged, whatever its kind."""
+    import logging
+    got = []
+    ctx = zmq.Context()
+    raw = ctx.socket(zmq.XPUB)
+    raw.setsockopt(zmq.LINGER, 0)
+    raw.bind("tcp://127.0.0.1:0")
+    ep = raw.getsockopt_string(zmq.LAST_ENDPOINT)
+    master.request({"op": "heartbeat", "id": "raw-2", "node": "raw", "pid": 0, "endpoint": ep,
+                    "pubs": {"/Car1/lidar": {"type": "LidarScan"}}, "subs": {}}, bus)
+    try:
+        with transport.Node("sub") as sub, caplog.at_level(logging.WARNING, logger="transport"):
+            sub.subscribe("/Car1/lidar", "LidarScan", lambda t, m, r: got.append(m.header.seq))
+            assert spin_until([sub], lambda: raw.poll(0) != 0)
+            raw.recv()
+            time.sleep(0.05)
+            topic = b"/Car1/lidar"
+
+            def good(seq):
+                raw.send_multipart([topic, msgs.encode(examples.lidar_scan(seq=seq, n_points=5))])
+
+            def bad(seq, key, value):
+                o = msgpack.unpackb(msgs.encode(examples.lidar_scan(seq=seq, n_points=5)), raw=False)
+                o[key] = value
+                raw.send_multipart([topic, msgpack.packb(o, use_bin_type=True)])
+
+            good(0)
+            assert spin_until([sub], lambda: got == [0])
+            for s in (1, 2, 3, 4):           # four of one kind ...
+                bad(s, "extra", 1)
+            bad(5, "_v", 2)                  # ... then two of others
+            bad(6, "snapshot", "x")
+            good(7)
+            assert spin_until([sub], lambda: got == [0, 7])
+            good(9)                          # a real loss: seq 8 never sent
+            assert spin_until([sub], lambda: got == [0, 7, 9])
+            st = sub.subs["/Car1/lidar"]
+            assert st.malformed == 6
+            assert st.dropped == 1, st.dropped   # seq 8 only, not the six malformed ones
+            lines = [r.getMessage() for r in caplog.records if "skipped malformed" in r.getMessage()]
+            assert any("schema version" in x for x in lines), lines
+            assert any("snapshot" in x for x in lines), lines
+            assert len(lines) == 5, lines        # #1-3 (first kind), then the first of each other kind
+    finally:
+        ctx.destroy(0)

@@ -1,0 +1,31 @@
+"""How often a node logs a counted, skipped input: the first few, every Nth after, and the first of each kind.
+
+A plain "first 3, then every 100th" hid most reasons: a client sending six kinds of bad message saw three of the
+first kind logged and then one line per hundred, whatever its kind (a client probe, 22nd session). A reason's kind
+is its text with numbers and quoted values blanked, so "dtype '=f4'" and "dtype '>f4'" are one kind and
+"12 non-finite point(s)" and "3 non-finite point(s)" another.
+"""
+from __future__ import annotations
+
+import re
+
+_VALUES = re.compile(r"'[^']*'|\"[^\"]*\"|[-+]?\d[\d.,e+-]*")
+MAX_KINDS = 64     # a hostile sender cannot grow the set without bound: past this, only the count rule logs
+
+
+def reason_kind(why: str) -> str:
+    return _VALUES.sub("#", why)[:120]
+
+
+class ReasonLog:
+    """should_log(n, why): log the n-th skipped input (1-based) if n <= first, n % every == 0, or its kind is new."""
+
+    def __init__(self, first: int = 3, every: int = 100):
+        self.first, self.every, self.kinds = first, every, set()
+
+    def should_log(self, n: int, why: str) -> bool:
+        kind = reason_kind(why)
+        new = kind not in self.kinds and len(self.kinds) < MAX_KINDS
+        if new:
+            self.kinds.add(kind)
+        return new or n <= self.first or n % self.every == 0
