@@ -79,6 +79,11 @@ def detect_format(path: Path) -> str:
         return "folder"
     if not path.exists():
         raise LogFormatError(f"{path}: no such file or folder")
+    if path.suffix in (".mcap", ".db3"):
+        # "unsupported input" for a ROS 2 bag's storage file given alone (a logs probe, 22nd session)
+        raise LogFormatError(f"{path}: a {path.suffix} file without the metadata.yaml of its ROS 2 bag folder: give "
+                             f"the folder (`ros2 bag reindex FOLDER` rebuilds a lost metadata.yaml); a somv2v bag "
+                             f"needs no import (`somv2v bag play` / `bag info`)")
     raise LogFormatError(f"{path}: unsupported input (a ROS bag, KITTI sequence, point-cloud folder or .pcap)")
 
 

@@ -102,9 +102,11 @@ MOUNT = np.array([[1, 0, 0, 0.3], [0, 1, 0, 0.0], [0, 0, 1, 1.2], [0, 0, 0, 1.0]
 
 
 def write_rosbag(path, scans, version=2, storage="sqlite3", poses="odom", layout=VELODYNE_LAYOUT, zero_quat_at=None,
-                 poses_from=0):
+                 poses_from=0, odom_mount_on_tf=False, root_once_on_tf=False):
     """A ROS bag of /<v>/points (+ /<v>/odom or /tf with a static base->lidar on /tf_static); the poses of the
-    first ``poses_from`` sweeps are left out (a localisation that starts after the LiDAR)."""
+    first ``poses_from`` sweeps are left out (a localisation that starts after the LiDAR). ``odom_mount_on_tf``:
+    with odom poses, the base->lidar mount on /tf_static too (a real robot's bag); ``root_once_on_tf``: with tf
+    poses, an identity world->map edge published once, on /tf (not /tf_static)."""
     from rosbags.typesys import Stores, get_typestore
     ros1 = version == 1
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
@@ -127,7 +129,10 @@ def write_rosbag(path, scans, version=2, storage="sqlite3", poses="odom", layout
             if topic not in conns:
                 conns[topic] = w.add_connection(topic, msgtype, typestore=ts)
             w.write(conns[topic], t, ser(msg, msgtype))
-        if poses == "tf":
+        if poses == "tf" and root_once_on_tf:
+            put("/tf", "tf2_msgs/msg/TFMessage", tf_msg(ts, int(next(iter(scans.values()))[0].stamp_ns), "world",
+                                                         "map", np.eye(4), ros1), 1)
+        if poses == "tf" or odom_mount_on_tf:
             for v in scans:
                 put("/tf_static", "tf2_msgs/msg/TFMessage", tf_msg(ts, 0, f"{v}/base_link", f"{v}/lidar", MOUNT, ros1), 1)
         n = len(next(iter(scans.values())))

@@ -350,7 +350,7 @@ def test_bad_inputs_stop_with_one_line(tmp_path, native):
         ([f"{folder}=Car1", "-o", out, "--origin", "here"], "origin 'here'"),
     ]
     for args, want in cases:
-        r = cli(*args)
+        r = cli(*args, "--force")      # an import that fails leaves the bag it would replace as it was
         assert r.returncode == 2, (args, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1 and want in r.stderr, (args, r.stderr)
         assert "Traceback" not in r.stderr
@@ -478,3 +478,40 @@ def test_scans_without_a_finite_point_are_kept_and_warned_about(tmp_path, native
     assert f"warning: 2 of the {len(scans)} scans have no finite point" in r.stderr
     got = imported(out)
     assert len(got) == len(scans) and sum(len(s.points) == 0 for s in got) == 2
+
+
+# ---- a logs probe (22nd session): real robots' bag layouts ---------------------------------------------
+
+def test_odometry_poses_take_the_lidar_mount_from_tf_static_when_no_mount_is_given(tmp_path, native, caplog):
+    """Odometry of base_link, clouds in the lidar frame, the mount on /tf_static: the body's pose was taken as
+    the sensor's, every point off by the mount (1.7 m in the probe), a yawed mount mirrored."""
+    import logging
+    path = fx.write_rosbag(tmp_path / "robot", native, 2, "sqlite3", "odom", odom_mount_on_tf=True)
+    out = tmp_path / "out.mcap"
+    import_log([str(path)], out, ImportOptions(topic_map=ROS_MAP, odom_map=ODOM_MAP))
+    assert_same_scans(imported(out), native)
+    # without the mount anywhere: the sensor at the body's pose, said once
+    path2 = fx.write_rosbag(tmp_path / "bare", native, 2, "sqlite3", "odom")
+    with caplog.at_level(logging.WARNING, logger="somv2v.io"):
+        import_log([str(path2)], tmp_path / "o2.mcap", ImportOptions(topic_map=ROS_MAP, odom_map=ODOM_MAP))
+    assert "give --mount" in caplog.text and "Car1/base_link" in caplog.text
+
+
+def test_a_tf_edge_published_once_is_held_for_the_whole_log(tmp_path, native, caplog):
+    """A world->map edge sent once on /tf (not /tf_static) cut the import to the half second around it, with a
+    warning that blamed 'its last pose'."""
+    import logging
+    path = fx.write_rosbag(tmp_path / "once", native, 2, "mcap", "tf", root_once_on_tf=True)
+    out = tmp_path / "out.mcap"
+    with caplog.at_level(logging.WARNING, logger="somv2v.io"):
+        r = import_log([str(path)], out, ImportOptions(topic_map=ROS_MAP))
+    assert r["frames"] == FRAMES and "one transform in the whole bag" in caplog.text
+    assert_same_scans(imported(out), native)
+
+
+def test_two_lidar_topics_for_one_vehicle_are_refused(tmp_path, native):
+    """Two topics mapped to one vehicle were interleaved as one sensor's sweeps, posed with whichever frame came
+    first: half the sweeps dropped without a word, the rest up to 37 m off in the probe."""
+    path = fx.write_rosbag(tmp_path / "in", native, 2, "sqlite3", "tf")
+    with pytest.raises(LogFormatError, match="Car1 is given 2 LiDAR topics"):
+        import_log([str(path)], tmp_path / "o.mcap", ImportOptions(topic_map="/Car1/points=Car1,/Car2/points=Car1"))

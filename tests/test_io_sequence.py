@@ -138,3 +138,35 @@ def test_sim_and_import_replace_an_existing_bag_only_with_force(tmp_path, capsys
     assert first != b"an earlier bag"
     assert cli_main(["bag", "sim", "--seconds", "0.2", str(out), "--force"]) == 0
     assert out.read_bytes() != first
+
+
+def test_a_pose_table_with_an_unknown_time_column_stops_and_other_unknown_columns_are_warned_about(tmp_path, caplog):
+    """A logs probe (22nd session): a `timestamp` column (the usual name) was dropped without a word, so a 20 Hz
+    log was put at 10 Hz (velocities halved); `stamp_ns` was parsed as float64 (epoch ns rounded by ~256 ns)."""
+    import logging
+
+    from somv2v.io.errors import LogFormatError
+    from somv2v.io.folder import read_folder
+    d = _folder(tmp_path / "f", [f"{i:03d}.txt" for i in range(3)])
+    text = (d / "poses.csv").read_text()
+    (d / "poses.csv").write_text(text.replace("t,x,y,z,yaw", "timestamp,x,y,z,yaw"))
+    with pytest.raises(LogFormatError, match="'timestamp' looks like a time"):
+        read_folder(d)
+    (d / "poses.csv").write_text(text.replace("t,x,y,z,yaw", "t,x,y,z,yaw,speed").replace("\n", ",3\n")
+                                 .replace("yaw,speed,3", "yaw,speed"))
+    with caplog.at_level(logging.WARNING, logger="somv2v.io"):
+        assert len(read_folder(d)) == 3
+    assert "speed" in caplog.text and "not used" in caplog.text
+    base = 1_700_000_000_123_456_789
+    rows = ["stamp_ns,x,y,z,yaw"] + [f"{base + i * 100_000_001},{2.0 * i},0,1.8,0" for i in range(3)]
+    (d / "poses.csv").write_text("\n".join(rows) + "\n")
+    assert [f.stamp_ns for f in read_folder(d)] == [base + i * 100_000_001 for i in range(3)]
+
+
+def test_a_lone_mcap_without_its_metadata_yaml_is_named_for_what_it_is(tmp_path):
+    from runtime.bag_import import detect_format
+    from somv2v.io.errors import LogFormatError
+    f = tmp_path / "rosbag2_0.mcap"
+    f.write_bytes(b"\x89MCAP0\r\n")
+    with pytest.raises(LogFormatError, match="without the metadata.yaml"):
+        detect_format(f)

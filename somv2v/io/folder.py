@@ -9,12 +9,15 @@ comma- or space-separated. Columns, by name:
   file                          the sweep's file name; without it, row i is the i-th file in name order
                                 (digits as numbers: 2.pcd before 10.pcd), and there must be one row a file
   vx, vy, vz                    world-frame velocity (m/s); without it, differentiated
+Other columns are warned about and not used; a time-like one (timestamp, time, ...) without t or stamp_ns
+stops the import, as its unit cannot be told from its name.
 With frame="ned" (AirSim / SynthSoM: NED world, FRD sensor, 20 Hz) the poses, velocities
 and points are converted to REP 103 here, at the edge (somv2v.io.frames).
 """
 from __future__ import annotations
 
 import csv
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +29,10 @@ from .sequence import natural_sorted
 from .timeline import FileLoader, SensorFrame
 
 EXTENSIONS = (".pcd", ".ply", ".txt", ".xyz", ".bin")
+KNOWN_COLUMNS = ("x", "y", "z", "yaw", "roll", "pitch", "qx", "qy", "qz", "qw", "t", "stamp_ns", "file", "vx", "vy", "vz")
+TIME_ALIASES = ("time", "timestamp", "stamp", "sec", "secs", "seconds", "ts", "time_s", "t_s", "nsec", "ns")
 POSE_NAMES = ("poses.csv", "poses.txt", "pose.csv")
+log = logging.getLogger("somv2v.io")
 
 
 def read_cloud(path) -> np.ndarray:
@@ -71,11 +77,22 @@ def read_pose_table(path) -> dict[str, np.ndarray | list]:
     rows = list(csv.reader(text[1:], delimiter=delim or " ", skipinitialspace=True)) if delim else \
         [ln.split() for ln in text[1:]]
     rows = [r for r in rows if r and any(c.strip() for c in r)]
+    unknown = [h for h in head if h not in KNOWN_COLUMNS]
+    timelike = [h for h in unknown if h.lower() in TIME_ALIASES or "time" in h.lower() or "stamp" in h.lower()]
+    if timelike and not {"t", "stamp_ns"} & set(head):
+        # a `timestamp` column was dropped without a word and the sweeps put at 10 Hz (a logs probe, 22nd
+        # session); its unit cannot be told from its name, so it is not guessed
+        raise LogFormatError(f"{p}: column {timelike[0]!r} looks like a time, but the time columns are `t` (seconds) "
+                             f"or `stamp_ns` (integer nanoseconds): rename it to the one its unit is")
+    if unknown:
+        log.warning("%s: column(s) %s not used (known: %s)", p, ", ".join(unknown), ", ".join(KNOWN_COLUMNS))
     cols: dict = {}
     for j, h in enumerate(head):
         vals = [r[j].strip() if j < len(r) else "" for r in rows]
         if h == "file":
             cols[h] = vals
+        elif h == "stamp_ns" and all(v.lstrip("-").isdigit() for v in vals):
+            cols[h] = np.array([int(v) for v in vals], np.int64)   # exact: float64 rounds epoch ns by ~256 ns
         else:
             try:
                 cols[h] = np.array([float(v) for v in vals])

@@ -6,11 +6,14 @@ somv2v.io.pointcloud2 (any field layout). Poses, per vehicle, from either
     twist (in child_frame_id, ROS convention) rotated into the world; or
   - /tf and /tf_static: the chain from the world frame to the cloud's header.frame_id,
     each edge interpolated at the cloud's stamp.
-A static mount (body -> sensor) is applied after the odometry pose (the tf chain already
-ends at the sensor frame, so there it is identity unless given).
+A static mount (body -> sensor) is applied after the odometry pose: --mount if given, else the bag's
+/tf chain from the Odometry's child_frame_id to the clouds' frame where it has one (the tf chain of
+the /tf poses already ends at the sensor frame, so there it is identity unless given). A /tf edge
+with one transform in the whole bag is held as a static one. One LiDAR topic a vehicle.
 """
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +26,7 @@ from .timeline import Loader, PoseTrack, SensorFrame, attach_poses, pose_frames
 CLOUD = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/PointCloud2")
 ODOM = ("nav_msgs/msg/Odometry", "nav_msgs/Odometry")
 TF = ("tf2_msgs/msg/TFMessage", "tf2_msgs/TFMessage")
+log = logging.getLogger("somv2v.io")
 
 
 def _stamp(h) -> int:
@@ -53,6 +57,12 @@ class TfTree:
     def finish(self):
         for child, e in self.edges.items():
             e["track"] = PoseTrack(np.array(e["stamps"]), np.array(e["poses"]), name=f"/tf {e['parent']}->{child}")
+            if not e["static"] and len(e["stamps"]) == 1:
+                # one transform on /tf (a map->odom published once): held for the whole log, as if on /tf_static;
+                # it cut the import to the half second around it (a logs probe, 22nd session)
+                e["static"] = True
+                log.warning("/tf %s->%s: one transform in the whole bag; held for every sweep, as on /tf_static",
+                            e["parent"], child)
 
     def root(self, frame: str) -> str:
         seen = set()
@@ -191,6 +201,15 @@ def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: 
     odoms = _parse_map(odom_map, "--odom")
     if not clouds:
         raise LogFormatError("ROS bag import: --map /cloud/topic=Vehicle is required")
+    by_vehicle: dict = {}
+    for t, v in clouds.items():
+        by_vehicle.setdefault(v, []).append(t)
+    for v, ts in by_vehicle.items():
+        if len(ts) > 1:
+            # their sweeps were interleaved as one sensor's, posed with whichever frame came first: one LiDAR's
+            # sweeps dropped, the other's up to tens of metres off (a logs probe, 22nd session)
+            raise LogFormatError(f"--map: {v} is given {len(ts)} LiDAR topics ({', '.join(ts)}); a vehicle has one "
+                                 f"(merging sensors is not supported): map one of them, or each to a vehicle name")
     p = Path(path)
     if not p.exists():
         raise LogFormatError(f"{path}: no such bag")
@@ -217,7 +236,7 @@ def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: 
         cloud_frame = {}
         count = {}
         loader = RosCloudLoader(p, clouds)
-        odom_rows = {v: ([], [], []) for v in odoms.values()}
+        odom_rows = {v: ([], [], [], set()) for v in odoms.values()}
         tf = TfTree()
         conns = [c for c in reader.connections if c.topic in want]
         for conn, _t, raw in reader.messages(connections=conns):
@@ -232,7 +251,10 @@ def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: 
                     xyz(msg, f"{path}: {conn.topic}")
                     head = (_stamp(msg.header), msg.header.frame_id)
                 frames[v].append(SensorFrame(head[0], None, source=conn.topic, loader=loader, key=(conn.topic, i)))
-                cloud_frame.setdefault(v, head[1].lstrip("/"))
+                fid = head[1].lstrip("/")
+                if cloud_frame.setdefault(v, fid) != fid:
+                    raise LogFormatError(f"{path}: {conn.topic}: header.frame_id changes from {cloud_frame[v]!r} to "
+                                         f"{fid!r} (message {i}); every sweep is posed by its topic's one frame")
                 continue
             msg = _deserialize(reader, raw, conn, path)
             try:
@@ -247,7 +269,8 @@ def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: 
 def _add_pose(msg, conn, odoms, odom_rows, tf):
     """An Odometry (world pose of the body, twist in the body frame) or a TFMessage."""
     if conn.topic in odoms:
-        st, po, ve = odom_rows[odoms[conn.topic]]
+        st, po, ve, child = odom_rows[odoms[conn.topic]]
+        child.add(msg.child_frame_id.lstrip("/"))
         pp, tw = msg.pose.pose, msg.twist.twist
         T = pose_matrix((pp.position.x, pp.position.y, pp.position.z),
                         (pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w))
@@ -259,21 +282,44 @@ def _add_pose(msg, conn, odoms, odom_rows, tf):
             tf.add(ts, conn.topic == "/tf_static")
 
 
+def _odom_mount(path, v, child: set, cloud: str, tf: TfTree, stamp_ns: int):
+    """body -> sensor of an Odometry-posed vehicle without --mount: the bag's /tf chain from the odometry's
+    child_frame_id (the body) to the clouds' frame, where it has one. The body's pose was taken as the
+    sensor's (a logs probe, 22nd session: a base_link -> velodyne mount of 1.7 m on /tf_static ignored, every
+    point 1.7 m off; a rear-facing LiDAR would have been mirrored)."""
+    body = next(iter(child)) if len(child) == 1 else None
+    if len(child) > 1:
+        raise LogFormatError(f"{path}: the Odometry of {v} names several child frames ({', '.join(sorted(child))})")
+    if not body or body == cloud:
+        return None
+    try:
+        M = tf.lookup(body, cloud, stamp_ns)
+    except LogFormatError:
+        log.warning("%s: %s's clouds are in %r, its Odometry is of %r, and /tf does not link them: the sensor is "
+                    "taken at the body's pose; give --mount x,y,z[,yaw] if it is not", path, v, cloud, body)
+        return None
+    log.info("%s: %s's LiDAR mount from /tf: %s -> %s at (%.3f, %.3f, %.3f) m", path, v, body, cloud, *M[:3, 3])
+    return M
+
+
 def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount):
     tf.finish()
     for v, fr in frames.items():
         if not fr:
             raise LogFormatError(f"{path}: no PointCloud2 messages for {v}")
         if v in odom_rows:
-            st, po, ve = odom_rows[v]
+            st, po, ve, child = odom_rows[v]
             if not st:
                 raise LogFormatError(f"{path}: no Odometry messages for {v}")
             n_same = shared_stamps(st)
             if n_same:   # as the clouds' check (timeline.align): unset header stamps
                 raise LogFormatError(f"{path}: {n_same + 1} of {len(st)} Odometry messages of {v} share a stamp "
                                      f"(header stamps unset?)")
+            body_to_sensor = mount if mount is not None else _odom_mount(path, v, child, cloud_frame[v], tf,
+                                                                         fr[0].stamp_ns)
             # the twist is of child_frame_id (the body); the mount's lever arm is ignored (its yaw-rate term)
-            attach_poses(fr, PoseTrack(np.array(st), np.array(po), np.array(ve), name=f"odometry of {v}"), mount)
+            attach_poses(fr, PoseTrack(np.array(st), np.array(po), np.array(ve), name=f"odometry of {v}"),
+                         body_to_sensor)
         else:
             if not tf.edges:
                 raise LogFormatError(f"{path}: no pose for {v}: no /tf in the bag and no --odom topic for it")

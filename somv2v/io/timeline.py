@@ -127,8 +127,12 @@ def pose_frames(frames: list[SensorFrame], set_pose, what: str) -> None:
     if lead + trail < len(bad) or lead + trail >= n:
         raise next(exc for i, exc in bad if lead <= i < n - trail) if lead + trail < len(bad) else bad[0][1]
     kept = frames[lead:n - trail]
-    log.warning("%s: dropped %d sweep(s) before its first pose and %d after its last; kept %d (%.3f .. %.3f s)",
-                what, lead, trail, len(kept), kept[0].stamp_ns / 1e9, kept[-1].stamp_ns / 1e9)
+    # which pose source ran out: a chain of /tf edges has several, and "its last pose" blamed the whole chain
+    # when one edge of it ended (a logs probe, 22nd session)
+    why = str(bad[0][1] if lead else bad[-1][1]).split(": no pose near")[0]
+    log.warning("%s: dropped %d sweep(s) before its first pose and %d after its last (%s has none there); "
+                "kept %d (%.3f .. %.3f s)", what, lead, trail, why, len(kept), kept[0].stamp_ns / 1e9,
+                kept[-1].stamp_ns / 1e9)
     frames[:] = kept
 
 
