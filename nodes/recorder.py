@@ -8,7 +8,9 @@ pub_time_ns) is skipped and counted (`skipped`, `somv2v topic list`); the record
 Stopping (Ctrl-C/SIGTERM) finishes the file. The open chunk is flushed every second, so a
 SIGKILLed recorder loses about a second at most (`somv2v bag recover` reads the rest). An
 existing output file is never overwritten (a respawned recorder must not destroy the bag of
-the one that died): the new recording gets a numbered name beside it.
+the one that died): the new recording gets a numbered name beside it. A bag file removed while
+being recorded (or its folder) is written back, everything so far, and the recording goes on
+there (checked each second; an error line says so).
 """
 from __future__ import annotations
 
@@ -82,7 +84,13 @@ def main(params, remaps, name, should_stop):
     try:
         discover()
         node.timer(1.0, discover)
-        node.timer(1.0, writer.flush)
+        def flush():
+            writer.flush()
+            moved = writer.keep_linked(free_name)
+            if moved is not None:
+                log.error("%s was removed (or replaced) while recording: its %d messages so far are written back to "
+                          "%s, and the recording goes on there", output, writer.count, moved)
+        node.timer(1.0, flush)
         node.keep_raw = True  # poll() then returns the payload bytes alongside the decoded message
         while not should_stop():
             for topic, (msg, payload), recv_ns in node.poll(0.1):
@@ -111,4 +119,4 @@ def main(params, remaps, name, should_stop):
             log.info("%d messages were given to %s before the error (%d skipped); `somv2v bag recover` keeps those "
                      "that reached the disk", writer.count, output, node.counters["skipped"])
         else:
-            log.info("wrote %d messages to %s (%d skipped)", writer.count, output, node.counters["skipped"])
+            log.info("wrote %d messages to %s (%d skipped)", writer.count, writer.path, node.counters["skipped"])

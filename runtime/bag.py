@@ -17,6 +17,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import logging
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,12 +48,52 @@ def check_compression(compression: str) -> None:
         raise BagError(f"compression {compression!r}: use one of {', '.join(_COMPRESSION)}")
 
 
+class _Stream:
+    """The file under a BagWriter: what mcap's Writer calls (write, tell, flush, close), readable too, so that its
+    bytes can be copied to a new file if the path stops naming it (see BagWriter.keep_linked)."""
+
+    def __init__(self, path: Path):
+        self.f = open(path, "w+b")
+
+    def write(self, b):
+        return self.f.write(b)
+
+    def tell(self):
+        return self.f.tell()
+
+    def flush(self):
+        self.f.flush()
+
+    def close(self):
+        self.f.close()
+
+    def identity(self):
+        st = os.fstat(self.f.fileno())
+        return st.st_dev, st.st_ino
+
+    def move_to(self, path: Path) -> None:
+        """Copy every byte written so far into a new file at ``path`` and go on writing there (same offsets, so
+        the MCAP indexes written later stay right)."""
+        self.f.flush()
+        end, fd = self.f.tell(), self.f.fileno()
+        new = open(path, "w+b")
+        off = 0
+        while off < end:
+            chunk = os.pread(fd, min(1 << 22, end - off), off)
+            if not chunk:
+                raise OSError(f"{path}: could not read back the bag's bytes at {off} of {end}")
+            new.write(chunk)
+            off += len(chunk)
+        self.f.close()
+        self.f = new
+
+
 class BagWriter:
     def __init__(self, path, compression: str = "zstd", chunk_size: int = 1 << 20):
         check_compression(compression)
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "wb")
+        self._f = _Stream(self.path)
         self._w = Writer(self._f, chunk_size=chunk_size, compression=_COMPRESSION[compression])
         self._w.start(profile="", library="somv2v")
         self._schemas: dict[str, int] = {}
@@ -90,6 +131,29 @@ class BagWriter:
             if end_chunk is not None:
                 end_chunk()
             self._f.flush()  # to the OS: a SIGKILL of this process no longer loses it
+
+    def gone(self) -> bool:
+        """True when the path no longer names the file being written (removed, or replaced by another)."""
+        try:
+            st = os.stat(self.path)
+        except FileNotFoundError:
+            return True
+        return (st.st_dev, st.st_ino) != self._f.identity()
+
+    def keep_linked(self, fallback=None) -> Path | None:
+        """If the bag's file was removed (or its folder) while being written, write every byte so far back under
+        its path, or ``fallback(path)`` where another file took the path, and go on there. Returns the new path,
+        or None when nothing was wrong. A recording whose file was removed went on into the unlinked file and
+        ended with "wrote N messages", leaving nothing (a fault probe, 22nd session); ros2 bag record does so too."""
+        if self._f is None or not self.gone():
+            return None
+        to = self.path
+        if to.exists():
+            to = Path(fallback(to)) if fallback else to.with_name(to.stem + ".rescued" + to.suffix)
+        to.parent.mkdir(parents=True, exist_ok=True)
+        self._f.move_to(to)
+        self.path = to
+        return to
 
     def close(self):
         if self._f is not None:

@@ -54,6 +54,8 @@ HEARTBEAT_FAST_S = 0.1  # while some subscribed topic has no known publisher yet
 # to the next heartbeat tells us (a respawned node is back on the bus within 0.1 s, not within a second)
 QUIET_S = 0.3
 MALFORMED_LOG_EVERY = 100
+SUB_EVENTS_PER_POLL = 500    # XPUB subscription events handled a poll (a flood waits for the node's own work)
+MAX_PREFIXES = 10_000        # distinct subscription prefixes kept; a graph of 72 links has a few hundred
 RELIABLE_HWM = 1000     # messages queued per connection and side for derived topics
 LATEST_HWM = 100          # for sensor (latest-only) topics: 1.7 s of six vehicles at 10 Hz (~30 MB of scans)
 SENSOR_TYPES = {"LidarScan"}  # published with the small high-water mark
@@ -551,7 +553,14 @@ class Node:
 
     # ------------------------------------------------------------ loop
     def _on_subscription_events(self) -> None:
-        while True:
+        """Subscription events of our XPUB, at bounded cost: a fault probe (22nd session) froze channel_0 for good
+        with ~100k distinct subscriptions from one raw peer (each event recounted every topic over every prefix:
+        events x topics x prefixes, while the heartbeats stopped and the master dropped the node). Now an event
+        updates only the topics its prefix covers, at most SUB_EVENTS_PER_POLL are read a poll (the rest next
+        time, after the node's own work), and at most MAX_PREFIXES distinct prefixes are kept (more are counted
+        in `subscriptions_ignored` and not honoured: no real graph comes near)."""
+        topics = None
+        for _ in range(SUB_EVENTS_PER_POLL):
             try:
                 ev = self._pub_sock.recv(zmq.NOBLOCK)
             except zmq.Again:
@@ -559,12 +568,25 @@ class Node:
             if not ev or ev[0] not in (0, 1):
                 continue
             # ZeroMQ prefix semantics: a subscription to b"/links/" (or b"") covers every topic it starts
-            prefix = ev[1:]
-            self._subscriptions[prefix] += 1 if ev[0] == 1 else -1
-            if self._subscriptions[prefix] <= 0:
+            prefix, delta = ev[1:], (1 if ev[0] == 1 else -1)
+            n = self._subscriptions.get(prefix, 0)
+            if n == 0 and delta < 0:
+                continue      # the unsubscribe of one never counted (ignored at the cap, or forged)
+            if n == 0 and len(self._subscriptions) >= MAX_PREFIXES:
+                k = self.count("subscriptions_ignored")
+                if k == 1 or k % 10_000 == 0:
+                    log.warning("more than %d distinct subscriptions to this node's topics: ignoring the rest "
+                                "(#%d; a misbehaving or hostile peer?)", MAX_PREFIXES, k)
+                continue
+            if n + delta:
+                self._subscriptions[prefix] = n + delta
+            else:
                 del self._subscriptions[prefix]
-            for topic, p in self.pubs.items():
-                p.subscribers = self._matching_subscriptions(topic)
+            if topics is None:
+                topics = [(t.encode(), p) for t, p in self.pubs.items()]
+            for t, p in topics:
+                if t.startswith(prefix):
+                    p.subscribers += delta
 
     def _matching_subscriptions(self, topic: str) -> int:
         t = topic.encode()

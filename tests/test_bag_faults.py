@@ -388,3 +388,35 @@ def test_a_recorder_that_fails_before_writing_anything_names_its_file_and_leaves
         rec.main({"output": str(out)}, {}, "recorder", lambda: False)
     assert info.value.filename == str(out) and info.value.errno == errno.ENOSPC
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_bag_removed_while_being_written_is_written_back_whole(tmp_path):
+    """A fault probe (22nd session): `rm -rf` of the recording's folder mid-run, and the recorder went on into
+    the unlinked file and ended with "wrote 2865 messages to bags/sub/r.mcap", rc 0, leaving nothing."""
+    from msgs import examples
+    from runtime.bag import BagWriter
+    d = tmp_path / "sub"
+    out = d / "r.mcap"
+    w = BagWriter(out, compression="none", chunk_size=1 << 12)
+    for k in range(40):
+        w.write_message("/Car1/lidar", examples.lidar_scan("Car1", seq=k, n_points=50, stamp_ns=(k + 1) * 10**8))
+    w.flush()
+    assert w.keep_linked() is None          # nothing wrong yet
+    import shutil
+    shutil.rmtree(d)
+    assert w.gone()
+    assert w.keep_linked() == out and out.is_file()
+    for k in range(40, 60):
+        w.write_message("/Car1/lidar", examples.lidar_scan("Car1", seq=k, n_points=50, stamp_ns=(k + 1) * 10**8))
+    w.close()
+    assert [msgs.decode(m.payload).header.seq for m in read_bag(out)] == list(range(60))
+    # replaced by another file: written beside it, the other left alone
+    w = BagWriter(out.with_name("s.mcap"), compression="none")
+    w.write_message("/Car1/lidar", examples.lidar_scan("Car1", seq=0, n_points=5, stamp_ns=10**8))
+    w.flush()
+    w.path.unlink()
+    w.path.write_bytes(b"someone else's")
+    moved = w.keep_linked()
+    w.close()
+    assert moved.name == "s.rescued.mcap" and w.path == moved
+    assert (d / "s.mcap").read_bytes() == b"someone else's" and bag_info(moved)["messages"] == 1

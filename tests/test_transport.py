@@ -299,3 +299,48 @@ def test_a_malformed_message_is_not_also_counted_as_dropped_and_each_kind_of_rea
             assert len(lines) == 5, lines        # #1-3 (first kind), then the first of each other kind
     finally:
         ctx.destroy(0)
+
+
+def test_a_flood_of_distinct_subscriptions_costs_bounded_work_a_poll_and_bounded_memory(bus, monkeypatch):
+    """A fault probe (22nd session): ~100k distinct subscriptions from one raw peer froze channel_0 for good
+    (every event recounted every topic over every prefix; its heartbeats stopped, the master dropped it, the
+    launcher saw it alive). Now: at most SUB_EVENTS_PER_POLL events a poll, at most MAX_PREFIXES prefixes kept,
+    the real subscription still honoured, and the peer's disconnect undoes exactly what it did."""
+    monkeypatch.setattr(transport, "MAX_PREFIXES", 1000)
+    monkeypatch.setattr(transport, "SUB_EVENTS_PER_POLL", 500)
+    ctx = zmq.Context()
+    try:
+        with transport.Node("pub") as node:
+            chan = node.advertise("/links/A-B/channel", "ChannelState")
+            node.advertise("/Car1/lidar", "LidarScan")
+            raw = ctx.socket(zmq.XSUB)
+            raw.setsockopt(zmq.LINGER, 0)
+            raw.setsockopt(zmq.SNDHWM, 0)     # queue every subscription (the pipe's high-water mark drops them)
+            raw.connect(node.endpoint)
+            raw.send(b"\x01/links/")
+            seen = []
+
+            def spin():
+                before = len(node._subscriptions) + node.counters.get("subscriptions_ignored", 0)
+                node.spin_once(0.01)
+                seen.append(len(node._subscriptions) + node.counters.get("subscriptions_ignored", 0) - before)
+            for i in range(3000):
+                raw.send(b"\x01/zz/" + str(i).encode())
+                if i % 700 == 699:
+                    spin()
+            end = time.monotonic() + 20
+            while len(node._subscriptions) < 1000 or node.counters.get("subscriptions_ignored", 0) < 2001:
+                spin()
+                assert time.monotonic() < end, (len(node._subscriptions), node.counters)
+            assert max(seen) <= 500, max(seen)             # bounded work a poll
+            assert len(node._subscriptions) == 1000         # bounded memory; the rest counted
+            assert node.counters["subscriptions_ignored"] == 2001
+            assert chan.subscribers == 1 and node.pubs["/Car1/lidar"].subscribers == 0
+            raw.close()                                     # the peer goes: libzmq unsubscribes all it sent
+            end = time.monotonic() + 20
+            while node._subscriptions:
+                node.spin_once(0.05)
+                assert time.monotonic() < end, len(node._subscriptions)
+            assert chan.subscribers == 0
+    finally:
+        ctx.destroy(0)
