@@ -17,6 +17,8 @@
         respawn_max_delay: 30.0
         respawn_reset_s: 10.0  # a run at least this long resets the delay and the count
         required: false     # if it ends, the whole launch ends
+        stop_timeout: 1.2   # seconds from SIGTERM to SIGKILL at shutdown (ROS 2 launch's sigterm_timeout);
+                            # default 1.2 s, 10 s for a recorder (it finishes its bag)
     A node's `workers: N` parameter (scar, channel) runs N processes sharing its links
     (runtime/sharding.py), e.g. `somv2v launch crossroad channel.workers:=3`.
 """
@@ -35,7 +37,9 @@ from .registry import NODE_TYPES
 
 TOP_KEYS = {"master", "env", "nodes", "links", "scenario"}
 NODE_KEYS = {"node", "name", "params", "remap", "respawn", "respawn_delay", "respawn_max", "respawn_max_delay",
-             "respawn_reset_s", "required"}
+             "respawn_reset_s", "required", "stop_timeout"}
+STOP_TIMEOUT_S = {"recorder": 10.0}   # by node type; others DEFAULT_STOP_TIMEOUT_S
+DEFAULT_STOP_TIMEOUT_S = 1.2
 
 
 class LaunchError(SomError):
@@ -54,6 +58,7 @@ class NodeSpec:
     respawn_max: int = 10
     respawn_max_delay: float = 30.0
     respawn_reset_s: float = 10.0
+    stop_timeout: float = DEFAULT_STOP_TIMEOUT_S   # SIGTERM -> SIGKILL at shutdown
 
 
 @dataclass
@@ -128,7 +133,8 @@ def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
             if not isinstance(nd.get(key, False), bool):
                 _fail(path, f"{where} ({name}): {key}: should be true or false")
         numbers = {}
-        for key, default in (("respawn_delay", 1.0), ("respawn_max_delay", 30.0), ("respawn_reset_s", 10.0)):
+        for key, default in (("respawn_delay", 1.0), ("respawn_max_delay", 30.0), ("respawn_reset_s", 10.0),
+                             ("stop_timeout", STOP_TIMEOUT_S.get(ntype, DEFAULT_STOP_TIMEOUT_S))):
             v = nd.get(key, default)
             # finite: a delay of .nan printed "restart in nan s" and never restarted (a probe, twentieth session)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
@@ -139,7 +145,7 @@ def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
             _fail(path, f"{where} ({name}): respawn_max: should be an integer >= 0 (0 = no limit)")
         nodes.append(NodeSpec(name, ntype, dict(params), dict(remap), nd.get("respawn", False),
                               numbers["respawn_delay"], nd.get("required", False), rmax,
-                              numbers["respawn_max_delay"], numbers["respawn_reset_s"]))
+                              numbers["respawn_max_delay"], numbers["respawn_reset_s"], numbers["stop_timeout"]))
     return LaunchSpec(path, nodes, master, {str(k): str(v) for k, v in env.items()}, links, scenario)
 
 

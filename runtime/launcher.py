@@ -1,7 +1,8 @@
 """Run a LaunchSpec: one process per node, prefixed logs, respawn, clean shutdown.
 
 Shutdown (Ctrl-C, SIGTERM, or a required node ending): SIGTERM to every child's process
-group, SIGKILL to what is left after STOP_GRACE_S, so everything is gone within 2 s.
+group, SIGKILL to a child still there after its node's stop_timeout (1.2 s; a recorder 10 s),
+so every other node is gone within 2 s.
 Children run in their own sessions (a terminal's Ctrl-C reaches only the launcher, which
 then stops them in order) and get PR_SET_PDEATHSIG, so a SIGKILLed launcher leaves no
 orphans either. A node that exits with code 2 reported a configuration error (bad
@@ -214,6 +215,10 @@ class Launcher:
                 _say("launch", "all nodes have exited")
                 return
 
+    @staticmethod
+    def _grace(c) -> float:
+        return getattr(c.spec, "stop_timeout", STOP_GRACE_S)
+
     def shutdown(self) -> None:
         live = [c for c in self.children if c.alive()]
         if not live:
@@ -221,13 +226,21 @@ class Launcher:
         _say("launch", f"stopping {len(live)} process(es)")
         for c in live:
             c.signal(signal.SIGTERM)
-        end = time.monotonic() + STOP_GRACE_S
-        while time.monotonic() < end and any(c.alive() for c in live):
-            time.sleep(0.02)
-        for c in live:
-            if c.alive():
-                _say("launch", f"{c.spec.name} did not stop in {STOP_GRACE_S} s; killing it")
-                c.signal(signal.SIGKILL)
+        # each its own grace (the node's stop_timeout: a recorder 10 s to finish its bag, which a loaded machine
+        # could take past the others' 1.2 s; a fault probe, 22nd session); the others are not held up by it
+        t0 = time.monotonic()
+        waiting = list(live)
+        while waiting:
+            now = time.monotonic()
+            for c in list(waiting):
+                if not c.alive():
+                    waiting.remove(c)
+                elif now - t0 >= self._grace(c):
+                    _say("launch", f"{c.spec.name} did not stop in {self._grace(c):g} s; killing it")
+                    c.signal(signal.SIGKILL)
+                    waiting.remove(c)
+            if waiting:
+                time.sleep(0.02)
         for c in live:
             try:
                 c.proc.wait(0.5)

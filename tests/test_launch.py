@@ -209,3 +209,42 @@ def test_a_hung_master_is_restarted_and_the_nodes_register_again(launched):
     assert not _alive(first[0])
     p.send_signal(signal.SIGINT)
     assert p.wait(5) == 0
+
+
+def test_each_node_gets_its_own_stop_timeout_and_a_recorder_a_long_one():
+    """A fault probe (22nd session): Ctrl-C SIGKILLed every node still running after 1.2 s, a launched recorder
+    finishing a big bag on a loaded machine too (its bag then needed `bag recover`). stop_timeout per node
+    (ROS 2 launch's sigterm_timeout): 1.2 s by default, 10 s for a recorder; the others are not held up."""
+    import signal
+    import time
+
+    from runtime.launch_file import parse_launch
+    from runtime.launcher import Launcher
+    spec = parse_launch("nodes:\n  - node: lidar_sim\n  - node: recorder\n  - node: monitor\n    stop_timeout: 0.3\n")
+    assert [n.stop_timeout for n in spec.nodes] == [1.2, 10.0, 0.3]
+    with pytest.raises(LaunchError, match="stop_timeout"):
+        parse_launch("nodes:\n  - node: monitor\n    stop_timeout: -1\n")
+
+    class Fake:       # a child that stops `after` s after SIGTERM, or never
+        def __init__(self, name, grace, after):
+            self.spec = type("S", (), {"name": name, "stop_timeout": grace})()
+            self.after, self.t_term, self.killed_at = after, None, None
+            self.proc = type("P", (), {"wait": lambda self, t: 0})()
+
+        def alive(self):
+            return self.killed_at is None and (self.t_term is None or time.monotonic() - self.t_term < self.after)
+
+        def signal(self, sig):
+            if sig == signal.SIGTERM:
+                self.t_term = time.monotonic()
+            else:
+                self.killed_at = time.monotonic() - self.t_term
+
+        def drain(self):
+            pass
+    stuck, slow_bag = Fake("scar", 0.3, 1e9), Fake("recorder", 10.0, 0.8)
+    ln = Launcher(spec)
+    ln.children = [stuck, slow_bag]
+    ln.shutdown()
+    assert 0.3 <= stuck.killed_at < 0.6            # killed at its own timeout
+    assert slow_bag.killed_at is None               # left to finish its bag (0.8 s, past 0.3)
