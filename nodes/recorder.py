@@ -86,10 +86,18 @@ def main(params, remaps, name, should_stop):
         node.timer(1.0, discover)
         def flush():
             writer.flush()
-            moved = writer.keep_linked(free_name)
+            was = writer.path
+            try:
+                moved = writer.keep_linked(free_name)
+            except OSError as exc:   # the folder cannot be made again, a full disk: go on, try again in a second
+                n = node.count("relink_failures")
+                if n == 1 or n % 60 == 0:
+                    log.error("%s was removed while recording, and writing it back failed (%s); recording goes on "
+                              "into the removed file, trying again each second", was, exc.strerror or exc)
+                return
             if moved is not None:
                 log.error("%s was removed (or replaced) while recording: its %d messages so far are written back to "
-                          "%s, and the recording goes on there", output, writer.count, moved)
+                          "%s, and the recording goes on there", was, writer.count, moved)
         node.timer(1.0, flush)
         node.keep_raw = True  # poll() then returns the payload bytes alongside the decoded message
         while not should_stop():
@@ -103,20 +111,21 @@ def main(params, remaps, name, should_stop):
     except OSError as exc:
         failed = True
         if exc.filename is None:   # a write or flush (a full disk): say which file, as the runner prints it
-            raise OSError(exc.errno, exc.strerror, output) from None
+            raise OSError(exc.errno, exc.strerror or str(exc), str(writer.path)) from None
         raise
     finally:
         try:
             writer.close()
         except OSError as exc:
             log.error("could not finish %s: %s (recover what it holds with `somv2v bag recover %s -o ...`)",
-                      output, exc.strerror or exc, output)
-        if failed and writer.count == 0:
+                      writer.path, exc.strerror or exc, writer.path)
+        if failed and writer.count == 0 and not writer.gone():
             # nothing in it to recover: a recorder respawned onto a full disk left one empty rec-N.mcap a try
-            Path(output).unlink(missing_ok=True)
+            # (only if the path is still our file: after a move another file may hold the old name)
+            Path(writer.path).unlink(missing_ok=True)
         node.close()
         if failed:   # the count is of messages handed to the writer: the chunk being written when it failed is lost
             log.info("%d messages were given to %s before the error (%d skipped); `somv2v bag recover` keeps those "
-                     "that reached the disk", writer.count, output, node.counters["skipped"])
+                     "that reached the disk", writer.count, writer.path, node.counters["skipped"])
         else:
             log.info("wrote %d messages to %s (%d skipped)", writer.count, writer.path, node.counters["skipped"])

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import errno
 import logging
 import os
 from dataclasses import dataclass
@@ -76,14 +77,24 @@ class _Stream:
         the MCAP indexes written later stay right)."""
         self.f.flush()
         end, fd = self.f.tell(), self.f.fileno()
-        new = open(path, "w+b")
-        off = 0
-        while off < end:
-            chunk = os.pread(fd, min(1 << 22, end - off), off)
-            if not chunk:
-                raise OSError(f"{path}: could not read back the bag's bytes at {off} of {end}")
-            new.write(chunk)
-            off += len(chunk)
+        # into a temporary name beside it, renamed once whole: a copy that fails (a full disk) leaves nothing
+        # half-written at ``path`` and the bag goes on in its old file (review, 22nd session)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+        new = open(tmp, "w+b")
+        try:
+            off = 0
+            while off < end:
+                chunk = os.pread(fd, min(1 << 22, end - off), off)
+                if not chunk:
+                    raise OSError(errno.EIO, f"could not read the bag's bytes back at {off} of {end}", str(path))
+                new.write(chunk)
+                off += len(chunk)
+            new.flush()
+            os.replace(tmp, path)
+        except BaseException:
+            new.close()
+            tmp.unlink(missing_ok=True)
+            raise
         self.f.close()
         self.f = new
 
@@ -94,6 +105,7 @@ class BagWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = _Stream(self.path)
+        self._ident = self._f.identity()   # (device, inode) of the file being written: gone() compares the path's
         self._w = Writer(self._f, chunk_size=chunk_size, compression=_COMPRESSION[compression])
         self._w.start(profile="", library="somv2v")
         self._schemas: dict[str, int] = {}
@@ -138,7 +150,7 @@ class BagWriter:
             st = os.stat(self.path)
         except FileNotFoundError:
             return True
-        return (st.st_dev, st.st_ino) != self._f.identity()
+        return (st.st_dev, st.st_ino) != self._ident
 
     def keep_linked(self, fallback=None) -> Path | None:
         """If the bag's file was removed (or its folder) while being written, write every byte so far back under
@@ -152,7 +164,7 @@ class BagWriter:
             to = Path(fallback(to)) if fallback else to.with_name(to.stem + ".rescued" + to.suffix)
         to.parent.mkdir(parents=True, exist_ok=True)
         self._f.move_to(to)
-        self.path = to
+        self.path, self._ident = to, self._f.identity()
         return to
 
     def close(self):

@@ -2,7 +2,8 @@
 
 Shutdown (Ctrl-C, SIGTERM, or a required node ending): SIGTERM to every child's process
 group, SIGKILL to a child still there after its node's stop_timeout (1.2 s; a recorder 10 s),
-so every other node is gone within 2 s.
+or at once on a second Ctrl-C / SIGTERM; with the default timeouts every node but a recorder
+is gone within 2 s.
 Children run in their own sessions (a terminal's Ctrl-C reaches only the launcher, which
 then stops them in order) and get PR_SET_PDEATHSIG, so a SIGKILLed launcher leaves no
 orphans either. A node that exits with code 2 reported a configuration error (bad
@@ -116,6 +117,7 @@ class Launcher:
 
     def _on_signal(self, signum, _frame) -> None:
         self.stop_requested = True
+        self.signals = getattr(self, "signals", 0) + 1
 
     def run(self) -> int:
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -230,13 +232,16 @@ class Launcher:
         # could take past the others' 1.2 s; a fault probe, 22nd session); the others are not held up by it
         t0 = time.monotonic()
         waiting = list(live)
+        signals0 = getattr(self, "signals", 0)
         while waiting:
             now = time.monotonic()
+            hurry = getattr(self, "signals", 0) > signals0   # a second Ctrl-C: no more waiting, as ROS 2 launch
             for c in list(waiting):
                 if not c.alive():
                     waiting.remove(c)
-                elif now - t0 >= self._grace(c):
-                    _say("launch", f"{c.spec.name} did not stop in {self._grace(c):g} s; killing it")
+                elif hurry or now - t0 >= self._grace(c):
+                    _say("launch", f"{c.spec.name}: killing it (a second signal)" if hurry else
+                         f"{c.spec.name} did not stop in {self._grace(c):g} s; killing it")
                     c.signal(signal.SIGKILL)
                     waiting.remove(c)
             if waiting:

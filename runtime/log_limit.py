@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import re
 
-_VALUES = re.compile(r"'[^']*'|\"[^\"]*\"|[-+]?\d[\d.,e+-]*")
+# a quoted value has no space in it: an apostrophe in "scan's stamp isn't" is not a quote (review, 22nd session)
+_VALUES = re.compile(r"'[^'\s]{0,200}'|\"[^\"\s]{0,200}\"|[-+]?\d[\d.,e+-]*")
 MAX_KINDS = 64     # a hostile sender cannot grow the set without bound: past this, only the count rule logs
 
 

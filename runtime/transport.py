@@ -141,7 +141,7 @@ class Publisher:
             msg.header.seq = self.next_seq
             self.next_seq += 1
         msg.header.pub_time_ns = time.time_ns()
-        if self.node.pubs[self.topic].subscribers <= 0:
+        if self.node.pubs[self.topic].subscribers <= 0 and not self.node.subscriptions_unsure:
             self.node.pubs[self.topic].unheard += 1
             return False
         return self.publish_raw(msgs.encode(msg))
@@ -286,6 +286,9 @@ class Node:
         self._latest_sock = None  # sensor (latest-only) topics, small high-water mark
         self._connected: dict = {}  # socket -> endpoints it is connected to (never shrinks, see module doc)
         self._subscriptions: collections.Counter = collections.Counter()  # prefix bytes -> live subscriptions
+        # True once a subscription was ignored at the cap (_on_subscription_events): the counts may then miss a
+        # real subscriber, so messages are sent with a count of 0 too (libzmq still filters per connection)
+        self.subscriptions_unsure = False
         self._key_of: dict[str, str | None] = {}  # received topic -> the subscription key it belongs to
         self.master_started_ns = None  # the master's start time: a change means it restarted
         self.master_errors = 0         # heartbeats the master refused
@@ -556,9 +559,12 @@ class Node:
         """Subscription events of our XPUB, at bounded cost: a fault probe (22nd session) froze channel_0 for good
         with ~100k distinct subscriptions from one raw peer (each event recounted every topic over every prefix:
         events x topics x prefixes, while the heartbeats stopped and the master dropped the node). Now an event
-        updates only the topics its prefix covers, at most SUB_EVENTS_PER_POLL are read a poll (the rest next
-        time, after the node's own work), and at most MAX_PREFIXES distinct prefixes are kept (more are counted
-        in `subscriptions_ignored` and not honoured: no real graph comes near)."""
+        updates only the topics its prefix covers, and at most SUB_EVENTS_PER_POLL are read a poll (the rest next
+        time, after the node's own work). A prefix that covers one of our topics is always kept (there are at
+        most as many as the topics' names have characters); one that covers none matters only to a topic
+        advertised later, and past MAX_PREFIXES of those it is ignored, counted (`subscriptions_ignored`), and
+        the node stops trusting its counts (subscriptions_unsure: it then sends with a count of 0 too, so a
+        real subscriber that came during a flood is not starved; review, 22nd session)."""
         topics = None
         for _ in range(SUB_EVENTS_PER_POLL):
             try:
@@ -572,7 +578,10 @@ class Node:
             n = self._subscriptions.get(prefix, 0)
             if n == 0 and delta < 0:
                 continue      # the unsubscribe of one never counted (ignored at the cap, or forged)
-            if n == 0 and len(self._subscriptions) >= MAX_PREFIXES:
+            if topics is None:
+                topics = [(t.encode(), p) for t, p in self.pubs.items()]
+            if n == 0 and len(self._subscriptions) >= MAX_PREFIXES and not any(t.startswith(prefix) for t, _ in topics):
+                self.subscriptions_unsure = True
                 k = self.count("subscriptions_ignored")
                 if k == 1 or k % 10_000 == 0:
                     log.warning("more than %d distinct subscriptions to this node's topics: ignoring the rest "
@@ -582,8 +591,6 @@ class Node:
                 self._subscriptions[prefix] = n + delta
             else:
                 del self._subscriptions[prefix]
-            if topics is None:
-                topics = [(t.encode(), p) for t, p in self.pubs.items()]
             for t, p in topics:
                 if t.startswith(prefix):
                     p.subscribers += delta
@@ -643,7 +650,8 @@ class Node:
     def _log_malformed(self, topic, st, why) -> None:
         # a malformed message took a seq of its topic: the next good one's gap must not count it as lost too
         # (a client probe, 22nd session: `dropped` rose by every malformed message)
-        st.skipped[topic] = st.skipped.get(topic, 0) + 1
+        if len(st.skipped) < 10000 or topic in st.skipped:   # bounded, as last_seq: random topics on a prefix
+            st.skipped[topic] = st.skipped.get(topic, 0) + 1
         if st.reasons.should_log(st.malformed, why):
             log.warning("%s: skipped malformed message #%d: %s", topic, st.malformed, why)
 

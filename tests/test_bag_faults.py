@@ -420,3 +420,31 @@ def test_a_bag_removed_while_being_written_is_written_back_whole(tmp_path):
     w.close()
     assert moved.name == "s.rescued.mcap" and w.path == moved
     assert (d / "s.mcap").read_bytes() == b"someone else's" and bag_info(moved)["messages"] == 1
+
+
+def test_a_write_back_that_fails_leaves_nothing_half_written_and_the_bag_goes_on(tmp_path, monkeypatch):
+    """Review (22nd session): a copy that failed (a full disk) left a partial file at the path, an open
+    descriptor, and, in the recorder, ended the recording; now the bag goes on in its old file."""
+    import errno
+    import shutil
+
+    from msgs import examples
+    from runtime import bag as bag_mod
+    out = tmp_path / "sub" / "r.mcap"
+    w = bag_mod.BagWriter(out, compression="none")
+    w.write_message("/Car1/lidar", examples.lidar_scan("Car1", seq=0, n_points=50, stamp_ns=10**8))
+    w.flush()
+    shutil.rmtree(out.parent)
+    real = os.pread
+
+    def full(fd, n, off):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(bag_mod.os, "pread", full)
+    with pytest.raises(OSError):
+        w.keep_linked()
+    assert not out.exists() and list(out.parent.iterdir()) == []   # no partial file
+    monkeypatch.setattr(bag_mod.os, "pread", real)
+    w.write_message("/Car1/lidar", examples.lidar_scan("Car1", seq=1, n_points=50, stamp_ns=2 * 10**8))
+    assert w.keep_linked() == out           # the next try works, with both messages
+    w.close()
+    assert w.gone() is False and bag_info(out)["messages"] == 2

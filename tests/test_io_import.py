@@ -515,3 +515,28 @@ def test_two_lidar_topics_for_one_vehicle_are_refused(tmp_path, native):
     path = fx.write_rosbag(tmp_path / "in", native, 2, "sqlite3", "tf")
     with pytest.raises(LogFormatError, match="Car1 is given 2 LiDAR topics"):
         import_log([str(path)], tmp_path / "o.mcap", ImportOptions(topic_map="/Car1/points=Car1,/Car2/points=Car1"))
+
+
+def test_an_odometry_mount_on_tf_that_begins_after_the_first_sweep_is_still_found(caplog):
+    """Review (22nd session): the mount was looked up at the first sweep only; a base_link -> lidar edge sent on
+    /tf (constant, at 10 Hz) from a second later was then dropped, with a warning that /tf did not link them."""
+    import logging
+    from types import SimpleNamespace as NS
+
+    from somv2v.io.rosbag import TfTree, _odom_mount
+
+    def ts(t_s, parent, child, xyz):
+        h = NS(frame_id=parent, stamp=NS(sec=int(t_s), nanosec=int(round((t_s % 1) * 1e9))))
+        tr = NS(translation=NS(x=xyz[0], y=xyz[1], z=xyz[2]), rotation=NS(x=0.0, y=0.0, z=0.0, w=1.0))
+        return NS(child_frame_id=child, header=h, transform=tr)
+    tf = TfTree()
+    for k in range(20):
+        tf.add(ts(11.0 + 0.1 * k, "base_link", "velodyne", (0.3, 0.0, 1.7)), static=False)
+    tf.finish()
+    sweeps = [int((10.0 + 0.1 * k) * 1e9) for k in range(40)]    # the first second has no mount sample
+    M = _odom_mount("bag", "Car1", {"base_link"}, "velodyne", tf, sweeps)
+    assert M is not None and np.allclose(M[:3, 3], [0.3, 0.0, 1.7])
+    with caplog.at_level(logging.WARNING, logger="somv2v.io"):
+        assert _odom_mount("bag", "Car1", {""}, "velodyne", tf, sweeps) is None
+        assert _odom_mount("bag", "Car1", {"base_footprint"}, "velodyne", tf, sweeps) is None
+    assert "no child_frame_id" in caplog.text and "does not link them" in caplog.text

@@ -248,3 +248,10 @@ def test_each_node_gets_its_own_stop_timeout_and_a_recorder_a_long_one():
     ln.shutdown()
     assert 0.3 <= stuck.killed_at < 0.6            # killed at its own timeout
     assert slow_bag.killed_at is None               # left to finish its bag (0.8 s, past 0.3)
+    # a second Ctrl-C while it waits for the recorder: everything left is killed at once
+    slow_bag = Fake("recorder", 10.0, 1e9)
+    ln.children = [slow_bag]
+    import threading
+    threading.Timer(0.3, lambda: ln._on_signal(signal.SIGINT, None)).start()
+    ln.shutdown()
+    assert 0.25 <= slow_bag.killed_at < 1.0

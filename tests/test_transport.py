@@ -336,11 +336,29 @@ def test_a_flood_of_distinct_subscriptions_costs_bounded_work_a_poll_and_bounded
             assert len(node._subscriptions) == 1000         # bounded memory; the rest counted
             assert node.counters["subscriptions_ignored"] == 2001
             assert chan.subscribers == 1 and node.pubs["/Car1/lidar"].subscribers == 0
+            assert node.subscriptions_unsure
+            # a real subscriber that comes during the flood is counted (a prefix that covers one of our topics
+            # is always kept: review, 22nd session, it was ignored at the cap and starved for good) ...
+            real = ctx.socket(zmq.SUB)
+            real.setsockopt(zmq.LINGER, 0)
+            real.connect(node.endpoint)
+            real.setsockopt(zmq.SUBSCRIBE, b"/Car1/lidar")
+            real.setsockopt(zmq.SUBSCRIBE, b"/late/topic")   # ... and one for a topic not advertised yet is
+            end = time.monotonic() + 10                     # ignored, but then sent to anyway (unsure counts)
+            while node.pubs["/Car1/lidar"].subscribers < 1:
+                node.spin_once(0.01)
+                assert time.monotonic() < end
+            for _ in range(20):
+                node.spin_once(0.01)
+            late = node.advertise("/late/topic", "LidarScan")
+            assert late.subscribers == 0 and late.publish(examples.lidar_scan(n_points=5))
+            assert real.poll(5000) and real.recv_multipart()[0] == b"/late/topic"
+            real.close()
             raw.close()                                     # the peer goes: libzmq unsubscribes all it sent
             end = time.monotonic() + 20
             while node._subscriptions:
                 node.spin_once(0.05)
                 assert time.monotonic() < end, len(node._subscriptions)
-            assert chan.subscribers == 0
+            assert chan.subscribers == 0 and node.pubs["/Car1/lidar"].subscribers == 0
     finally:
         ctx.destroy(0)

@@ -30,7 +30,8 @@ from .timeline import FileLoader, SensorFrame
 
 EXTENSIONS = (".pcd", ".ply", ".txt", ".xyz", ".bin")
 KNOWN_COLUMNS = ("x", "y", "z", "yaw", "roll", "pitch", "qx", "qy", "qz", "qw", "t", "stamp_ns", "file", "vx", "vy", "vz")
-TIME_ALIASES = ("time", "timestamp", "stamp", "sec", "secs", "seconds", "ts", "time_s", "t_s", "nsec", "ns")
+TIME_ALIASES = ("time", "timestamp", "timestamps", "stamp", "sec", "secs", "seconds", "ts", "time_s", "t_s", "nsec",
+                "ns", "time_ns", "timestamp_ns", "timestamp_s", "stamp_s", "unix_time", "epoch")
 POSE_NAMES = ("poses.csv", "poses.txt", "pose.csv")
 log = logging.getLogger("somv2v.io")
 
@@ -78,7 +79,8 @@ def read_pose_table(path) -> dict[str, np.ndarray | list]:
         [ln.split() for ln in text[1:]]
     rows = [r for r in rows if r and any(c.strip() for c in r)]
     unknown = [h for h in head if h not in KNOWN_COLUMNS]
-    timelike = [h for h in unknown if h.lower() in TIME_ALIASES or "time" in h.lower() or "stamp" in h.lower()]
+    # the usual names only: `exposure_time` or `lifetime` are other quantities (review, 22nd session)
+    timelike = [h for h in unknown if h.lower() in TIME_ALIASES]
     if timelike and not {"t", "stamp_ns"} & set(head):
         # a `timestamp` column was dropped without a word and the sweeps put at 10 Hz (a logs probe, 22nd
         # session); its unit cannot be told from its name, so it is not guessed
@@ -91,7 +93,7 @@ def read_pose_table(path) -> dict[str, np.ndarray | list]:
         vals = [r[j].strip() if j < len(r) else "" for r in rows]
         if h == "file":
             cols[h] = vals
-        elif h == "stamp_ns" and all(v.lstrip("-").isdigit() for v in vals):
+        elif h == "stamp_ns" and all(v.lstrip("-").isascii() and v.lstrip("-").isdigit() for v in vals):
             cols[h] = np.array([int(v) for v in vals], np.int64)   # exact: float64 rounds epoch ns by ~256 ns
         else:
             try:

@@ -282,24 +282,40 @@ def _add_pose(msg, conn, odoms, odom_rows, tf):
             tf.add(ts, conn.topic == "/tf_static")
 
 
-def _odom_mount(path, v, child: set, cloud: str, tf: TfTree, stamp_ns: int):
+def _odom_mount(path, v, child: set, cloud: str, tf: TfTree, stamps_ns):
     """body -> sensor of an Odometry-posed vehicle without --mount: the bag's /tf chain from the odometry's
     child_frame_id (the body) to the clouds' frame, where it has one. The body's pose was taken as the
     sensor's (a logs probe, 22nd session: a base_link -> velodyne mount of 1.7 m on /tf_static ignored, every
     point 1.7 m off; a rear-facing LiDAR would have been mirrored)."""
-    body = next(iter(child)) if len(child) == 1 else None
     if len(child) > 1:
         raise LogFormatError(f"{path}: the Odometry of {v} names several child frames ({', '.join(sorted(child))})")
-    if not body or body == cloud:
+    body = next(iter(child), "")
+    if body == cloud:
         return None
-    try:
-        M = tf.lookup(body, cloud, stamp_ns)
-    except LogFormatError:
+    if not body:
+        log.warning("%s: %s's Odometry names no child_frame_id: the sensor is taken at the body's pose; give --mount "
+                    "x,y,z[,yaw] if it is not", path, v)
+        return None
+    f, seen = cloud, set()
+    while f != body and f in tf.edges and f not in seen:   # is there a chain at all (whatever its times)?
+        seen.add(f)
+        f = tf.edges[f]["parent"]
+    if f != body:
         log.warning("%s: %s's clouds are in %r, its Odometry is of %r, and /tf does not link them: the sensor is "
                     "taken at the body's pose; give --mount x,y,z[,yaw] if it is not", path, v, cloud, body)
         return None
-    log.info("%s: %s's LiDAR mount from /tf: %s -> %s at (%.3f, %.3f, %.3f) m", path, v, body, cloud, *M[:3, 3])
-    return M
+    # a mount edge on /tf (not /tf_static) may begin after the first sweep: the first sweep where the chain has
+    # a transform gives the mount (review, 22nd session: looked up at the first sweep only, it was dropped)
+    for t in stamps_ns:
+        try:
+            M = tf.lookup(body, cloud, t)
+        except LogFormatError:
+            continue
+        log.info("%s: %s's LiDAR mount from /tf: %s -> %s at (%.3f, %.3f, %.3f) m", path, v, body, cloud, *M[:3, 3])
+        return M
+    log.warning("%s: /tf links %s's Odometry frame %r to its clouds' %r, but with no transform near any sweep: the "
+                "sensor is taken at the body's pose; give --mount x,y,z[,yaw] if it is not", path, v, body, cloud)
+    return None
 
 
 def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount):
@@ -316,7 +332,7 @@ def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount):
                 raise LogFormatError(f"{path}: {n_same + 1} of {len(st)} Odometry messages of {v} share a stamp "
                                      f"(header stamps unset?)")
             body_to_sensor = mount if mount is not None else _odom_mount(path, v, child, cloud_frame[v], tf,
-                                                                         fr[0].stamp_ns)
+                                                                         [f.stamp_ns for f in fr])
             # the twist is of child_frame_id (the body); the mount's lever arm is ignored (its yaw-rate term)
             attach_poses(fr, PoseTrack(np.array(st), np.array(po), np.array(ve), name=f"odometry of {v}"),
                          body_to_sensor)
