@@ -101,3 +101,95 @@ def test_not_yaml_and_missing_file(tmp_path):
         load_scenario(p)
     with pytest.raises(ScenarioError, match="no such scenario file"):
         load_scenario(tmp_path / "nope.yaml")
+
+
+@pytest.mark.parametrize("mutate, field, hint", [
+    (lambda r: r.update(frequncy_hz=5.9e9), "frequncy_hz", "did you mean 'frequency_hz'"),
+    (lambda r: r["vehicles"]["Car1"].update(yaw_dg=90), "vehicles.Car1.yaw_dg", "did you mean 'yaw_deg'"),
+    (lambda r: r["ground"].update(sise=[1, 1]), "ground.sise", "did you mean 'size'"),
+    (lambda r: r["buildings"][2].update(hieght=3), "buildings[2].hieght", "did you mean 'height'"),
+    (lambda r: r["links"][0].update(strret="x"), "links[0].strret", "did you mean 'street'"),
+])
+def test_a_misspelt_field_is_named_not_left_to_its_default(tmp_path, mutate, field, hint):
+    """A layouts probe (22nd session): `frequncy_hz`, `streetz`, `yaw_dg` validated "ok" and fell back to their
+    defaults (28 GHz, no streets, the velocity's heading) without a word."""
+    p = _write(tmp_path, mutate)
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(p)
+    assert f"{field}: unknown field" in str(e.value) and hint in str(e.value), str(e.value)
+    q = _write(tmp_path, lambda r: r.update(x_note="mine", generator={"seed": 1}))   # the user's own, provenance
+    assert load_scenario(q).name
+
+
+@pytest.mark.parametrize("name", ["car-a", "car a", "Car/1", ""])
+def test_a_vehicle_name_that_cannot_name_a_topic_or_a_link_is_refused(tmp_path, name):
+    """`car-a` made the link `car-a-car-b` ambiguous, and the scar workers split its two directions apart."""
+    def rename(r):
+        r["vehicles"][name] = r["vehicles"].pop("Car1")
+        r["vtd"] = {k: [name if n == "Car1" else n for n in v] for k, v in r["vtd"].items()}
+        r["links"] = [{**ln, "tx": name if ln["tx"] == "Car1" else ln["tx"],
+                       "rx": name if ln["rx"] == "Car1" else ln["rx"]} for ln in r["links"]]
+    with pytest.raises(ScenarioError, match="letters, digits and _ only"):
+        load_scenario(_write(tmp_path, rename))
+
+
+def test_diagonal_traffic_is_judged_by_the_footprints_not_their_boxes():
+    """Two 4.5 x 1.8 m cars at 45 degrees, side by side 3.3 m apart (1.5 m clear): their axis-aligned boxes overlap,
+    and the validator refused the layout. Still caught: the same cars 1.2 m apart, side by side (0.6 m overlap)."""
+    import math
+
+    from somv2v.world.validate import oriented_overlap
+    yaw, half = math.pi / 4, (2.25, 0.9)
+    side = np.array([-math.sin(yaw), math.cos(yaw)])
+    assert not oriented_overlap(np.zeros(2), yaw, half, 3.3 * side, yaw, half)
+    assert oriented_overlap(np.zeros(2), yaw, half, 1.2 * side, yaw, half)
+    ahead = np.array([math.cos(yaw), math.sin(yaw)])
+    assert not oriented_overlap(np.zeros(2), yaw, half, 4.6 * ahead, yaw, half)
+    assert oriented_overlap(np.zeros(2), yaw, half, 4.4 * ahead, yaw, half)
+    # a rotated car beside an axis-aligned building corner: clear, though its box reaches in
+    assert not oriented_overlap(np.zeros(2), yaw, half, np.array([2.6, 2.6]), 0.0, (1.0, 1.0))
+
+
+def test_a_generated_layout_rotated_45_degrees_validates(tmp_path):
+    import math
+
+    from somv2v.world.generate import generate_scenario
+    from somv2v.world.scenario import parse_scenario
+    from somv2v.world.validate import scenario_problems
+    raw = generate_scenario(11, "straight")
+    raw.pop("streets", None)
+    raw["buildings"] = []
+    c, s = math.cos(math.pi / 4), math.sin(math.pi / 4)
+    for v in raw["vehicles"].values():
+        x, y = v["start"]
+        v["start"] = [c * x - s * y, s * x + c * y]
+        vx, vy, vz = v["velocity"]
+        v["velocity"] = [c * vx - s * vy, s * vx + c * vy, vz]
+    if raw.get("trees") and raw["trees"].get("positions"):
+        raw["trees"]["positions"] = [[c * x - s * y, s * x + c * y] for x, y in raw["trees"]["positions"]]
+    sc = parse_scenario(raw, tmp_path / "diag.yaml")
+    assert [p for p in scenario_problems(sc) if "overlap" in p] == []
+
+
+def test_a_world_far_from_the_origin_takes_a_ground_plane_centred_on_it(tmp_path):
+    """A layouts probe (22nd session): the ground plane was always centred on the origin, so a world at x = 5 km
+    needed 10 km of ground (and `scenario show` drew the streets as a sliver)."""
+    from somv2v.world.scene import World
+    from somv2v.world.validate import scenario_problems
+
+    def shift(r, centre):
+        for b in r["buildings"]:
+            b["footprint"] = [b["footprint"][0] + 5000, b["footprint"][1], b["footprint"][2] + 5000, b["footprint"][3]]
+        if r.get("trees") and r["trees"].get("positions"):
+            r["trees"]["positions"] = [[x + 5000, y] for x, y in r["trees"]["positions"]]
+        for v in r["vehicles"].values():
+            v["start"] = [v["start"][0] + 5000, v["start"][1]]
+        if centre:
+            r["ground"]["centre"] = [5000.0, 0.0]
+    far = load_scenario(_write(tmp_path, lambda r: shift(r, False)))
+    assert any("leaves the ground plane" in p for p in scenario_problems(far, step=50))
+    ok = load_scenario(_write(tmp_path, lambda r: shift(r, True)))
+    assert ok.ground_centre == (5000.0, 0.0)
+    assert not any("ground" in p for p in scenario_problems(ok, step=50))
+    ground = World(ok, "low").static[0].mesh
+    assert ground.bounds[0][0] == 5000.0 - 160.0 and ground.bounds[1][0] == 5000.0 + 160.0

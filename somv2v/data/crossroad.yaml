@@ -13,7 +13,7 @@ frequency_hz: 28.0e+9
 bandwidth_hz: 2.0e+9
 
 ground:
-  size: [320.0, 320.0]   # square, centred on the origin
+  size: [320.0, 320.0]   # square, centred on the origin (or on `centre: [x, y]`, optional)
   material: asphalt_concrete   # ITU ground materials are undefined at 28 GHz
 
 # Radio materials: Sionna RT ITU-R P.2040 names. scattering: the diffuse-scattering

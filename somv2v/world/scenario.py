@@ -11,6 +11,7 @@ Table I velocities are metres per snapshot; ``velocity_mps`` converts to m/s.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -165,6 +166,7 @@ class Scenario:
     streets: tuple[Street, ...] = ()
     kind: str = "crossroad"
     raw: dict = field(repr=False, compare=False, default_factory=dict)
+    ground_centre: tuple[float, float] = (0.0, 0.0)   # centre of the ground plane (x, y)
 
     def stamp_ns(self, snapshot: int) -> int:
         return int(round((snapshot - 1) * 1e9 / self.rate_hz))
@@ -195,13 +197,32 @@ class Scenario:
 class _Ctx:
     def __init__(self, path: Path):
         self.path = path
+        self.asked: dict[int, tuple[dict, str, set]] = {}   # id(mapping) -> (mapping, where, keys the parser read)
 
     def fail(self, where: str, msg: str):
         raise ScenarioError(f"{self.path}: {where}: {msg}")
 
+    def note(self, d: dict, key: str, where: str) -> None:
+        """The parser reads ``key`` of the mapping ``d`` (at ``where``): any key never noted is unknown."""
+        self.asked.setdefault(id(d), (d, where, set()))[2].add(key)
+
+    def check_unknown_keys(self) -> None:
+        """A misspelt optional field fell back to its default without a word (`frequncy_hz`, `streetz`, `yaw_dg`:
+        a layouts probe, 22nd session). Keys starting with `x_` are the user's own (notes, provenance)."""
+        import difflib
+        for d, where, keys in self.asked.values():
+            for k in d:
+                if k in keys or (isinstance(k, str) and k.startswith("x_")):
+                    continue
+                near = difflib.get_close_matches(str(k), sorted(keys), n=1)
+                self.fail(f"{where}.{k}" if where else str(k),
+                          "unknown field" + (f" (did you mean {near[0]!r}?)" if near else
+                                             f" (known here: {', '.join(sorted(keys))}; `x_...` for your own)"))
+
     def get(self, d: dict, key: str, where: str, default=..., kind=None):
         if not isinstance(d, dict):
             self.fail(where, f"expected a mapping, got {type(d).__name__}")
+        self.note(d, key, where)
         if key not in d:
             if default is ...:
                 self.fail(f"{where}.{key}" if where else key, "missing required field")
@@ -295,6 +316,9 @@ def parse_scenario(raw: dict, path: Path) -> Scenario:
 
     ground = c.get(raw, "ground", "")
     gsize = c.get(ground, "size", "ground", kind=("vec", 2))
+    # the plane's centre (default the origin): a world far from it needed a ground plane reaching back to (0, 0)
+    # (a layouts probe, 22nd session: 10 km of ground for streets at x = 5000 m)
+    gcentre = c.get(ground, "centre", "ground", (0.0, 0.0), kind=("vec", 2))
     gmat = material(c.get(ground, "material", "ground"), "ground.material")
 
     buildings = []
@@ -319,6 +343,7 @@ def parse_scenario(raw: dict, path: Path) -> Scenario:
         trunk = c.get(traw, "trunk", "trees")
         crown = c.get(traw, "crown", "trees")
         explicit = None
+        c.note(traw, "positions", "trees")
         if isinstance(traw, dict) and "positions" in traw:
             praw = traw["positions"]
             if not isinstance(praw, list):
@@ -360,6 +385,11 @@ def parse_scenario(raw: dict, path: Path) -> Scenario:
     vehicles = {}
     for vname, v in vraw.items():
         where = f"vehicles.{vname}"
+        # a name is a topic segment (/<vehicle>/lidar) and one side of a link name (<tx>-<rx>): `car-a` made
+        # `car-a-car-b` ambiguous, and the scar workers split its pairs apart (a layouts probe, 22nd session)
+        if not isinstance(vname, str) or not re.fullmatch(r"[A-Za-z0-9_]+", vname):
+            c.fail(where, "a vehicle name is letters, digits and _ only (it names topics, /<vehicle>/lidar, "
+                          "and links, <tx>-<rx>)")
         tname = c.get(v, "type", where, kind="str")
         if tname not in types:
             c.fail(f"{where}.type", f"unknown vehicle type {tname!r} (declared: {', '.join(types)})")
@@ -438,8 +468,10 @@ def parse_scenario(raw: dict, path: Path) -> Scenario:
             parking=c.get(st, "parking", where, 0.0, kind="num"),
             sidewalk=c.get(st, "sidewalk", where, kind="pos")))
     kind_ = str(c.get(raw, "kind", "", "crossroad", kind="str"))
+    c.note(raw, "generator", "")   # provenance of a generated file (somv2v.world.generate): free-form
+    c.check_unknown_keys()
 
     return Scenario(path=path, name=name, snapshots=snapshots, rate_hz=rate, frequency_hz=freq,
-                    bandwidth_hz=bw, ground_size=gsize, ground_material=gmat, materials=materials,
+                    bandwidth_hz=bw, ground_size=gsize, ground_material=gmat, materials=materials, ground_centre=gcentre,
                     buildings=tuple(buildings), trees=trees, vehicles=vehicles, vtd=vtd,
                     links=tuple(links), streets=tuple(streets), kind=kind_, raw=raw)

@@ -27,7 +27,8 @@ def show_scenario(sc: Scenario, out: Path, vtd: str = "high", snapshot: int = 1)
     members = sc.vehicles_of(vtd)
     fig, ax = plt.subplots(figsize=(9, 9))
     gx, gy = sc.ground_size[0] / 2, sc.ground_size[1] / 2
-    ax.add_patch(Rectangle((-gx, -gy), 2 * gx, 2 * gy, color="#f4f1e8", zorder=0))
+    ox, oy = sc.ground_centre
+    ax.add_patch(Rectangle((ox - gx, oy - gy), 2 * gx, 2 * gy, color="#f4f1e8", zorder=0))
     for st in sc.streets:
         h, r = st.corridor_half_width, st.road_half_width
         for half, col in ((h, "#dcdcdc"), (r, "#bdbdbd")):
@@ -68,8 +69,8 @@ def show_scenario(sc: Scenario, out: Path, vtd: str = "high", snapshot: int = 1)
     handles += [Patch(color="#2e7d32", alpha=0.6, label="trees"), Patch(color="#d62728", label="link vehicles"),
                 Patch(color="#1f4e79", label="other vehicles")]
     ax.legend(handles=handles, loc="upper right", fontsize=7)
-    ax.set_xlim(-gx, gx)
-    ax.set_ylim(-gy, gy)
+    ax.set_xlim(ox - gx, ox + gx)
+    ax.set_ylim(oy - gy, oy + gy)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m, east)")
     ax.set_ylabel("y (m, north)")

@@ -33,9 +33,11 @@ def box_mesh(xmin, ymin, zmin, xmax, ymax, zmax) -> trimesh.Trimesh:
     return trimesh.creation.box(extents=ext, transform=trimesh.transformations.translation_matrix(centre))
 
 
-def ground_mesh(size: tuple[float, float]) -> trimesh.Trimesh:
+def ground_mesh(size: tuple[float, float], centre: tuple[float, float] = (0.0, 0.0)) -> trimesh.Trimesh:
     sx, sy = size[0] / 2, size[1] / 2
     v = np.array([[-sx, -sy, 0], [sx, -sy, 0], [sx, sy, 0], [-sx, sy, 0]], dtype=float)
+    v[:, 0] += centre[0]
+    v[:, 1] += centre[1]
     f = np.array([[0, 1, 2], [0, 2, 3]])  # normal +z
     return trimesh.Trimesh(v, f, process=False)
 
@@ -70,7 +72,7 @@ class World:
         self.vtd = vtd
         self.vehicles = {v.name: v for v in scenario.vehicles_of(vtd)}
         self.static: list[SceneObject] = [
-            SceneObject("ground", ground_mesh(scenario.ground_size), scenario.ground_material)]
+            SceneObject("ground", ground_mesh(scenario.ground_size, scenario.ground_centre), scenario.ground_material)]
         for b in scenario.buildings:
             x0, y0, x1, y1 = b.footprint
             self.static.append(SceneObject(f"building_{b.name}", box_mesh(x0, y0, 0.0, x1, y1, b.height),

@@ -49,6 +49,29 @@ def boxes_overlap(a, b) -> np.ndarray:
     return (a[..., 0] < b[..., 2]) & (b[..., 0] < a[..., 2]) & (a[..., 1] < b[..., 3]) & (b[..., 1] < a[..., 3])
 
 
+def oriented_overlap(ca, yaw_a: float, half_a, cb, yaw_b: float, half_b) -> np.ndarray:
+    """Do two rotated rectangles overlap (separating axis test; touching is not overlapping)? ``ca``, ``cb``:
+    centres [..., 2]; ``half_*``: (half length, half width). The axis-aligned boxes of two cars at 45 degrees
+    overlapped in neighbouring lanes 1.5 m apart (a layouts probe, 22nd session), so the boxes only pre-filter."""
+    d = np.asarray(cb, float) - np.asarray(ca, float)
+    axes_a = np.array([[math.cos(yaw_a), math.sin(yaw_a)], [-math.sin(yaw_a), math.cos(yaw_a)]])
+    axes_b = np.array([[math.cos(yaw_b), math.sin(yaw_b)], [-math.sin(yaw_b), math.cos(yaw_b)]])
+    apart = np.zeros(d.shape[:-1], bool)
+    for ax in np.vstack([axes_a, axes_b]):
+        ra = half_a[0] * abs(axes_a[0] @ ax) + half_a[1] * abs(axes_a[1] @ ax)
+        rb = half_b[0] * abs(axes_b[0] @ ax) + half_b[1] * abs(axes_b[1] @ ax)
+        apart |= np.abs(d @ ax) >= ra + rb
+    return ~apart
+
+
+def _centres(boxes: np.ndarray) -> np.ndarray:
+    return np.stack([(boxes[..., 0] + boxes[..., 2]) / 2, (boxes[..., 1] + boxes[..., 3]) / 2], axis=-1)
+
+
+def _half(v: Vehicle) -> tuple[float, float]:
+    return v.size[0] / 2, v.size[1] / 2
+
+
 def _static_boxes(sc: Scenario) -> list[tuple[str, np.ndarray]]:
     out = [(f"building {b.name}", np.asarray(b.footprint, float)) for b in sc.buildings]
     if sc.trees is not None:
@@ -90,20 +113,32 @@ def scenario_problems(sc: Scenario, step: int = 1, limit: int = 20) -> list[str]
     for vtd, members in sc.vtd.items():
         ii = [idx[n] for n in members]
         b = boxes[ii]
-        ov = boxes_overlap(b[:, None], b[None, :])  # [V, V, S]
+        ov = boxes_overlap(b[:, None], b[None, :])  # [V, V, S]: the boxes around the footprints
         for a, c in zip(*np.nonzero(np.triu(ov.any(2), 1))):
             pair = tuple(sorted((members[a], members[c])))
             if pair in seen:
                 continue
+            va, vc = sc.vehicles[members[a]], sc.vehicles[members[c]]
+            if va.yaw % (math.pi / 2) or vc.yaw % (math.pi / 2):   # a rotated footprint: its box is wider than it
+                ov[a, c] &= oriented_overlap(_centres(b[a]), va.yaw, _half(va), _centres(b[c]), vc.yaw, _half(vc))
+                if not ov[a, c].any():
+                    continue
             seen.add(pair)
             s = int(snaps[np.argmax(ov[a, c])])
             problems.append(f"vehicles {pair[0]} and {pair[1]} overlap at snapshot {s} (vtd {vtd})")
     gx, gy = sc.ground_size[0] / 2, sc.ground_size[1] / 2
+    ox, oy = sc.ground_centre
     for name, fp in _static_boxes(sc):
         hit = boxes_overlap(boxes, fp[None, None, :])
         for vi in np.flatnonzero(hit.any(1)):
+            v = sc.vehicles[names[vi]]
+            if v.yaw % (math.pi / 2):
+                hit[vi] &= oriented_overlap(_centres(boxes[vi]), v.yaw, _half(v), _centres(fp), 0.0,
+                                            ((fp[2] - fp[0]) / 2, (fp[3] - fp[1]) / 2))
+                if not hit[vi].any():
+                    continue
             problems.append(f"vehicle {names[vi]} overlaps {name} at snapshot {int(snaps[np.argmax(hit[vi])])}")
-    off = (boxes[..., 0] < -gx) | (boxes[..., 2] > gx) | (boxes[..., 1] < -gy) | (boxes[..., 3] > gy)
+    off = (boxes[..., 0] < ox - gx) | (boxes[..., 2] > ox + gx) | (boxes[..., 1] < oy - gy) | (boxes[..., 3] > oy + gy)
     for vi in np.flatnonzero(off.any(1)):
         problems.append(f"vehicle {names[vi]} leaves the ground plane at snapshot {int(snaps[np.argmax(off[vi])])}")
     if sc.streets:
