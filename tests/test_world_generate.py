@@ -120,3 +120,20 @@ def test_generated_world_builds_meshes_with_its_trees(tmp_path):
     assert len(w.vehicles) == len(sc.vtd["high"])
     v, f, owner = w.arrays_at(500)
     assert len(f) == len(owner) and np.isfinite(v).all()
+
+
+def test_a_vehicle_that_leaves_its_street_is_named_with_the_snapshot_it_leaves_at():
+    """A layouts probe (22nd session): "not on a lane ... (start ...)" for a car that left its 500 m street at
+    snapshot 350, as if its start were wrong."""
+    raw = generate_scenario(11, "straight")
+    st = raw["streets"][0]
+    v = raw["vehicles"]["Car1"]
+    axis = 0 if st["axis"] == "x" else 1
+    speed = v["velocity"][axis]
+    assert speed != 0
+    # drive it to 20 m past the street's end at the last snapshot
+    end = st["extent"][1] if speed > 0 else st["extent"][0]
+    steps = v["move"][1] - v["move"][0]
+    v["velocity"][axis] = (end + (20 if speed > 0 else -20) - v["start"][axis]) / steps
+    probs = [p for p in scenario_problems(_parse(raw)) if "Car1 is not on a lane" in p]
+    assert probs and "from snapshot" in probs[0] and "at its start" not in probs[0], probs

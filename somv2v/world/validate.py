@@ -81,10 +81,10 @@ def _static_boxes(sc: Scenario) -> list[tuple[str, np.ndarray]]:
     return out
 
 
-def _on_lane(st: Street, v: Vehicle, x: np.ndarray, y: np.ndarray) -> bool:
+def _on_lane(st: Street, v: Vehicle, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """[S] bool: at each snapshot, is the vehicle on a lane (or, standing, a parking spot) of this street?"""
     along, across = (x, y) if st.axis == "x" else (y, x)
-    if along.min() < st.start - 1e-6 or along.max() > st.stop + 1e-6:
-        return False
+    inside = (along >= st.start - 1e-6) & (along <= st.stop + 1e-6)
     vel = v.velocity[0] if st.axis == "x" else v.velocity[1]
     other = v.velocity[1] if st.axis == "x" else v.velocity[0]
     off = across - st.centre
@@ -93,11 +93,11 @@ def _on_lane(st: Street, v: Vehicle, x: np.ndarray, y: np.ndarray) -> bool:
         if st.parking > 0:
             r = st.lanes * st.lane_width + st.parking / 2
             spots += [r, -r]
-        return bool(np.all(np.min(np.abs(off[:, None] - np.asarray(spots)[None]), axis=1) <= LANE_TOL_M))
+        return inside & (np.min(np.abs(off[:, None] - np.asarray(spots)[None]), axis=1) <= LANE_TOL_M)
     if other != 0:
-        return False
+        return np.zeros_like(inside)
     lanes = np.asarray(st.lane_offsets(1 if vel > 0 else -1))
-    return bool(np.all(np.min(np.abs(off[:, None] - lanes[None]), axis=1) <= LANE_TOL_M))
+    return inside & (np.min(np.abs(off[:, None] - lanes[None]), axis=1) <= LANE_TOL_M)
 
 
 def scenario_problems(sc: Scenario, step: int = 1, limit: int = 20) -> list[str]:
@@ -145,8 +145,14 @@ def scenario_problems(sc: Scenario, step: int = 1, limit: int = 20) -> list[str]
         for vi, n in enumerate(names):
             v = sc.vehicles[n]
             x, y = (boxes[vi, :, 0] + boxes[vi, :, 2]) / 2, (boxes[vi, :, 1] + boxes[vi, :, 3]) / 2
-            if not any(_on_lane(st, v, x, y) for st in sc.streets):
-                problems.append(f"vehicle {n} is not on a lane of any street (start {list(v.start)}, "
+            # one street for the whole run (a vehicle does not change streets); name where it leaves the best one
+            # (the start was named even for a car that left its street at snapshot 350: a layouts probe)
+            on = [_on_lane(st, v, x, y) for st in sc.streets]
+            if not any(o.all() for o in on):
+                best = max(on, key=lambda o: int(np.argmin(o)) if not o.all() else len(o))
+                k = int(np.argmin(best))
+                where = "at its start" if k == 0 else f"from snapshot {int(snaps[k])}"
+                problems.append(f"vehicle {n} is not on a lane of any street {where} (start {list(v.start)}, "
                                 f"velocity {list(v.velocity)})")
         for b in sc.buildings:
             x0, y0, x1, y1 = b.footprint
