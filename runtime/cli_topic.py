@@ -53,6 +53,12 @@ def _list(args):
         who = ", ".join(f"{ty} from {n}" for n, ty in r["publisher_types"].items())
         print(f"\nwarning: {topic} has publishers of different types ({who}): a subscriber of one type counts "
               f"the other's messages as malformed")
+    import msgs
+    unknown = {t: sorted(ty for ty in r["types"] if ty not in msgs.types.MESSAGE_TYPES) for t, r in table.items()}
+    for topic, tys in unknown.items():
+        if tys:   # a raw client's typo in its heartbeat: no somv2v node can read it (a client probe, 22nd session)
+            print(f"\nwarning: {topic} is published as {', '.join(tys)}, not a somv2v message type "
+                  f"({', '.join(msgs.types.MESSAGE_TYPES)}): somv2v subscribers of it count every message as malformed")
     _print_node_counters(nodes)
     return 0
 

@@ -86,3 +86,14 @@ def test_export_and_recover_replace_an_existing_file_only_with_force(tmp_path, c
     assert other.read_bytes() == before
     assert cli_main(["bag", "export", str(src), "--foxglove", str(other), "--force"]) == 0
     assert other.read_bytes() != before
+
+
+def test_topic_list_warns_of_a_type_no_somv2v_node_can_read(bus, capsys):
+    """A client probe (22nd session): a raw client's heartbeat with the type "Bogus" (a typo) was listed as is."""
+    from runtime import master
+    from runtime.cli import main as cli_main
+    master.request({"op": "heartbeat", "id": "raw-x", "node": "raw", "pid": 0, "endpoint": "tcp://127.0.0.1:1",
+                    "pubs": {"/weird/b": {"type": "LidarScna"}}, "subs": {}}, bus)
+    assert cli_main(["topic", "list"]) == 0
+    out = capsys.readouterr().out
+    assert "/weird/b is published as LidarScna, not a somv2v message type" in out, out
