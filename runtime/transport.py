@@ -54,6 +54,7 @@ HEARTBEAT_FAST_S = 0.1  # while some subscribed topic has no known publisher yet
 # to the next heartbeat tells us (a respawned node is back on the bus within 0.1 s, not within a second)
 QUIET_S = 0.3
 MALFORMED_LOG_EVERY = 100
+MASTER_LOST_S = 5.0      # a master that answered and has been silent this long is said to be gone (once)
 SUB_EVENTS_PER_POLL = 500    # XPUB subscription events handled a poll (a flood waits for the node's own work)
 MAX_PREFIXES = 10_000        # distinct subscription prefixes kept; a graph of 72 links has a few hundred
 RELIABLE_HWM = 1000     # messages queued per connection and side for derived topics
@@ -266,6 +267,8 @@ class Node:
         self.keys = curve.load()  # None: no CURVE (the loopback default)
         self._created = time.monotonic()
         self._fd_checked = False
+        self._first_beat, self._beats = None, 0          # heartbeats sent: "no master answers" counts these
+        self._last_reply, self._master_lost = 0.0, False  # the master's last answer: "stopped answering" (once)
         _raise_descriptor_limit()
         room = _descriptors()
         if room is not None and room[1] - room[0] <= 2 * DESCRIPTOR_RESERVE + 2 * _SharedContext.nodes():
@@ -423,7 +426,15 @@ class Node:
 
     # ------------------------------------------------------------ master
     def _heartbeat(self) -> None:
-        if not self.master_seen and not self._fd_checked and time.monotonic() - self._created > 3 * HEARTBEAT_S:
+        now0 = time.monotonic()
+        if self._first_beat is None:
+            self._first_beat = now0
+        self._beats += 1
+        # three heartbeats sent and 3 s since the first, not since the Node was made: scar makes its Node, then
+        # loads its model and compiles for up to 18 s before its first poll, and was told "no master answers"
+        # with the launcher's master up all along (a README probe, 22nd session)
+        if (not self.master_seen and not self._fd_checked and self._beats > 3
+                and now0 - self._first_beat > 3 * HEARTBEAT_S):
             self._fd_checked = True   # once: fast heartbeats of many unanswered nodes must not list /proc each
             # no reply yet: with the descriptors used up, the connection to the master itself never opened
             room = _descriptors()
@@ -436,6 +447,12 @@ class Node:
                 # with nothing recorded or heard (a probe, 21st session); it is found later if it starts
                 log.warning("no master answers at %s yet: nothing is connected until one does (start one with "
                             "`somv2v launch FILE` or `somv2v run master`, or set SOMV2V_MASTER_URI)", self.master_uri)
+        elif self.master_seen and not self._master_lost and now0 - self._last_reply > MASTER_LOST_S:
+            # said once: a master that went away (the launch that started it ended) left the others silent, their
+            # respawned nodes cut off (a fault probe, 22nd session); connections made stay
+            self._master_lost = True
+            log.warning("the master at %s has not answered for %.0f s: connections made stay, but new or respawned "
+                        "publishers are not found until it is back", self.master_uri, now0 - self._last_reply)
         req = {"op": "heartbeat", "id": self.id, "node": self.name, "pid": os.getpid(), "host": socket.gethostname(),
                "endpoint": self.endpoint,
                "pubs": {t: _counters(p) for t, p in self.pubs.items()},
@@ -470,6 +487,10 @@ class Node:
                 log.warning("ignored a bad reply from the master: %s", msgs.codec.short(exc))
 
     def _apply_master_reply(self, rep: dict) -> None:
+        self._last_reply = time.monotonic()
+        if self._master_lost:
+            self._master_lost = False
+            log.info("the master at %s answers again", self.master_uri)
         if not rep.get("ok"):
             self.master_errors += 1
             if self.master_errors <= 3 or self.master_errors % MALFORMED_LOG_EVERY == 0:

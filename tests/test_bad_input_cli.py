@@ -255,3 +255,24 @@ def test_refused_arguments_write_nothing(tmp_path):
     run_one_line_error(["bag", "export", str(tmp_path / "in.mcap"), "--foxglove", str(tmp_path / "o.mcap"),
                         "--max-points", "-1"], "--max-points -1")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_missing_optional_package_names_its_own_extra(monkeypatch):
+    """A README probe (22nd session): `bag export --foxglove` without foxglove-sdk said `pip install -e '.[io]'`,
+    which does not install it (it is in `view`, and its pip name is foxglove-sdk)."""
+    import builtins
+
+    from somv2v.io.errors import LogFormatError, need
+    real = builtins.__import__
+
+    def fake(name, *a, **k):
+        if name.split(".")[0] in ("foxglove", "rosbags"):
+            raise ImportError(f"No module named {name!r}")
+        return real(name, *a, **k)
+    monkeypatch.setattr(builtins, "__import__", fake)
+    import importlib
+    monkeypatch.setattr(importlib, "import_module", lambda n: fake(n))
+    with pytest.raises(LogFormatError, match=r"'foxglove-sdk', of the `view` extra .*\.\[view\]"):
+        need("foxglove", "bag export --foxglove")
+    with pytest.raises(LogFormatError, match=r"'rosbags', of the `io` extra"):
+        need("rosbags.highlevel", "ROS bag import")

@@ -414,3 +414,63 @@ def test_a_node_without_a_master_says_so_once(caplog, monkeypatch):
         node.close()
     said = [r for r in caplog.records if "no master answers" in r.getMessage()]
     assert len(said) == 1, [r.getMessage() for r in caplog.records]
+
+
+def test_a_node_busy_before_its_first_poll_is_not_told_there_is_no_master(bus, caplog, monkeypatch):
+    """A README probe (22nd session): scar makes its Node, then loads and compiles for up to 18 s; its first
+    heartbeat then found 3 s gone since the Node was made and said "no master answers" with the master up."""
+    import logging
+    monkeypatch.setattr(transport, "HEARTBEAT_S", 0.3)
+    node = transport.Node("slow_starter")
+    try:
+        time.sleep(1.5)            # > 3 heartbeat periods of work before the first poll
+        with caplog.at_level(logging.WARNING, logger="transport"):
+            end = time.monotonic() + 1.5
+            while time.monotonic() < end:
+                node.spin_once(0.05)
+        assert node.master_seen
+    finally:
+        node.close()
+    assert not [r for r in caplog.records if "no master answers" in r.getMessage()]
+
+
+def test_a_node_says_once_when_its_master_goes_and_when_it_is_back(caplog, monkeypatch):
+    """A fault probe (22nd session): the launch that had started the master ended; the other launch's nodes went on
+    in silence and its respawned scar was cut off without a word."""
+    import logging
+    import threading
+
+    from runtime import master
+    from runtime.graph import free_port
+    monkeypatch.setattr(transport, "MASTER_LOST_S", 1.0)
+    uri = f"tcp://127.0.0.1:{free_port()}"
+
+    def start():
+        stop = threading.Event()
+        th = threading.Thread(target=master.serve, kwargs={"uri": uri, "should_stop": stop.is_set}, daemon=True)
+        th.start()
+        return stop, th
+    stop, th = start()
+    node = transport.Node("survivor", master_uri=uri)
+    try:
+        with caplog.at_level(logging.INFO, logger="transport"):
+            end = time.monotonic() + 5
+            while not node.master_seen:
+                node.spin_once(0.05)
+                assert time.monotonic() < end
+            stop.set()
+            th.join(5)
+            end = time.monotonic() + 3
+            while time.monotonic() < end:
+                node.spin_once(0.05)
+            lost = [r for r in caplog.records if "has not answered" in r.getMessage()]
+            assert len(lost) == 1, [r.getMessage() for r in caplog.records]
+            stop, th = start()
+            end = time.monotonic() + 5
+            while not [r for r in caplog.records if "answers again" in r.getMessage()]:
+                node.spin_once(0.05)
+                assert time.monotonic() < end
+    finally:
+        node.close()
+        stop.set()
+        th.join(5)

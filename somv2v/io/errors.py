@@ -6,14 +6,23 @@ class LogFormatError(SomError):
     """A log that cannot be imported: unknown field layout, missing pose, absent topic, unreadable file."""
 
 
+# top-level module -> (its pip name, the extra that installs it): the hint named `.[io]` for foxglove too, which
+# is in `view` (and whose pip name is foxglove-sdk; a README probe, 22nd session)
+_EXTRAS = {"foxglove": ("foxglove-sdk", "view"), "websockets": ("websockets", "view"), "rosbags": ("rosbags", "io"),
+           "pypcd4": ("pypcd4", "io"), "plyfile": ("plyfile", "io"), "velodyne_decoder": ("velodyne-decoder", "io"),
+           "dpkt": ("dpkt", "io")}
+
+
 def need(module: str, fmt: str):
-    """Import an optional library of the `io`/`view` extras, or stop with one line naming it."""
+    """Import an optional library of the `io`/`view` extras, or stop with one line naming it and its extra."""
     import importlib
     try:
         return importlib.import_module(module)
     except ImportError as exc:
-        raise LogFormatError(f"{fmt} needs the python package {module.split('.')[0]!r} "
-                             f"(pip install -e '.[io]'): {exc}") from None
+        top = module.split(".")[0]
+        pip, extra = _EXTRAS.get(top, (top, "io"))
+        raise LogFormatError(f"{fmt} needs the python package {pip!r}, of the `{extra}` extra (bash scripts/setup.sh "
+                             f"{extra}, or pip install -e '.[{extra}]'): {exc}") from None
 
 
 MAX_STAMP_S = 9.2e9   # a log's times in seconds: the int64 nanoseconds of a bag's stamps reach 9.22e9 s
