@@ -125,21 +125,15 @@ class Launcher:
         try:
             env = self._env()
             uri = env["SOMV2V_MASTER_URI"]
+            self.uri, self.env = uri, env
             if self.spec.master == "auto" and not master.is_running(uri):
-                # respawned like a node, without limit: the nodes keep their data flowing without it and
-                # re-register with a fresh one (review, nineteenth session: a SIGKILLed master stopped the launch)
-                m = Child(NodeSpec("master", "master", respawn=True, respawn_delay=0.2, respawn_max=0,
-                                   respawn_max_delay=2.0), env)
-                m.start()
-                self.children.append(m)
-                self.master_child = m
-                end = time.monotonic() + 5
-                while not master.is_running(uri, 200):
-                    if not m.alive() or time.monotonic() > end or self.stop_requested:
-                        raise LaunchError(f"the master did not start at {uri} (see [master] lines above)")
-                threading.Thread(target=self._watch_master, args=(m, uri), daemon=True).start()
+                self._start_master()
             elif self.spec.master == "false" and not master.is_running(uri):
                 raise LaunchError(f"{self.spec.path} says master: false, but no master answers at {uri}")
+            else:
+                self._refuse_a_second_graph(uri)
+                if self.spec.master == "auto":   # someone else's master: take over if it goes
+                    threading.Thread(target=self._watch_foreign_master, args=(uri,), daemon=True).start()
             _say("launch", f"master {uri}; starting {', '.join(n.name for n in self.spec.nodes)}")
             for ns in self.spec.nodes:
                 c = Child(ns, env)
@@ -151,6 +145,49 @@ class Launcher:
             for s, h in old.items():
                 signal.signal(s, h)
         return self.exit_code
+
+    def _start_master(self) -> None:
+        # respawned like a node, without limit: the nodes keep their data flowing without it and
+        # re-register with a fresh one (review, nineteenth session: a SIGKILLed master stopped the launch)
+        m = Child(NodeSpec("master", "master", respawn=True, respawn_delay=0.2, respawn_max=0,
+                           respawn_max_delay=2.0), self.env)
+        m.start()
+        self.children.append(m)
+        self.master_child = m
+        end = time.monotonic() + 5
+        while not master.is_running(self.uri, 200):
+            if not m.alive() or time.monotonic() > end or self.stop_requested:
+                raise LaunchError(f"the master did not start at {self.uri} (see [master] lines above)")
+        threading.Thread(target=self._watch_master, args=(m, self.uri), daemon=True).start()
+
+    def _refuse_a_second_graph(self, uri: str) -> None:
+        """A second `somv2v launch crossroad` on a running graph's master started a duplicate of every node
+        under the same names, and the two graphs fed each other stale scans (hundreds of rejections, p50 384 ms)
+        until one stopped (a README probe and a fault probe, 22nd session). ROS 2 warns of duplicate names;
+        here the launch stops, with one line, before it starts anything."""
+        rep = master.request({"op": "list"}, uri, 1000) or {}
+        live = {n.get("node") for n in rep.get("nodes") or [] if isinstance(n, dict)}
+        clash = [ns.name for ns in self.spec.nodes if ns.name in live]
+        if clash:
+            raise LaunchError(f"{', '.join(clash)} already run on the master at {uri} (another launch of this graph?): "
+                              f"stop it first, rename these nodes, or give this launch its own master "
+                              f"(SOMV2V_MASTER_URI=tcp://127.0.0.1:PORT)")
+
+    def _watch_foreign_master(self, uri: str) -> None:
+        """A `master: auto` launch that found another's master starts its own when that one stops answering for
+        MASTER_HUNG_S (the launch that had started it ended): its nodes then find each other again. Before, they
+        went on unregistered, and a respawned node stayed cut off (a fault probe, 22nd session)."""
+        last_ok = time.monotonic()
+        while not self.stop_requested and self.master_child is None:
+            time.sleep(1.0)
+            if master.is_running(uri, 500):
+                last_ok = time.monotonic()
+            elif time.monotonic() - last_ok > MASTER_HUNG_S:
+                _say("launch", f"the master at {uri} has answered nothing for {MASTER_HUNG_S:g} s; starting one")
+                # started by the supervisor's (main) thread: PR_SET_PDEATHSIG fires when the creating *thread*
+                # ends, so a master started here died with this thread
+                self._need_master = True
+                return
 
     def _watch_master(self, m: "Child", uri: str) -> None:
         """Kill the master this launch started when its process lives but has answered no ping for MASTER_HUNG_S
@@ -172,6 +209,13 @@ class Launcher:
     def _supervise(self) -> None:
         while not self.stop_requested:
             time.sleep(0.05)
+            if getattr(self, "_need_master", False):
+                self._need_master = False
+                try:
+                    self._start_master()
+                except LaunchError as exc:   # another launch was quicker: its master serves us
+                    if not master.is_running(self.uri, 500):
+                        _say("launch", str(exc))
             now = time.monotonic()
             running = 0
             for c in self.children:
@@ -194,10 +238,22 @@ class Launcher:
                 c.drain()
                 rc = c.proc.returncode
                 _say("launch", f"{c.spec.name} exited with code {rc}")
-                if rc == 2:
+                if is_master and rc != 0 and master.is_running(self.uri, 500):
+                    # it could not bind: another launch's master took the port first; that one serves us
+                    _say("launch", f"another master answers at {self.uri}; using it")
+                    self.children.remove(c)
+                    self.master_child = None
+                    threading.Thread(target=self._watch_foreign_master, args=(self.uri,), daemon=True).start()
+                    return self._supervise()
+                if rc == 2 and not (c.restarts and c.spec.respawn):
                     _say("launch", f"{c.spec.name} reported a configuration error; stopping")
                     self.exit_code = 2
                     return
+                if rc == 2:
+                    # on a respawn the node ran before: a model or parameter file being rewritten, say; a crash of
+                    # this node (backed off, then given up), not the end of every other (a fault probe, 22nd session)
+                    _say("launch", f"{c.spec.name} reported a configuration error on restart {c.restarts}; "
+                                   f"treating it as a crash")
                 if c.spec.respawn and rc != 0:
                     wait = c.policy.on_crash(now - c.started_at)
                     if wait is not None:

@@ -255,3 +255,90 @@ def test_each_node_gets_its_own_stop_timeout_and_a_recorder_a_long_one():
     threading.Timer(0.3, lambda: ln._on_signal(signal.SIGINT, None)).start()
     ln.shutdown()
     assert 0.25 <= slow_bag.killed_at < 1.0
+
+
+def test_a_second_launch_of_a_running_graph_on_its_master_is_refused(bus):
+    """A README probe and a fault probe (22nd session): `somv2v launch crossroad` twice on one master ran two
+    of every node under the same names, feeding each other stale scans, without a word."""
+    from runtime import transport
+    with transport.Node("monitor") as live:
+        end = time.monotonic() + 5
+        while not live.master_seen:
+            live.spin_once(0.05)
+            assert time.monotonic() < end
+        ln = launcher.Launcher(parse_launch("nodes:\n  - node: monitor\n"))
+        with pytest.raises(LaunchError, match="monitor already run on the master .* stop it first"):
+            ln.run()
+        assert ln.children == []       # nothing was started
+
+
+def test_a_configuration_error_on_a_respawn_is_a_crash_of_that_node_not_the_end_of_the_launch():
+    """A fault probe (22nd session): scar's model file rewritten mid-run, scar SIGKILLed, its respawn exited 2
+    ("not a loadable ONNX model") and the launcher stopped every other node too."""
+    from runtime.launcher import RespawnPolicy
+
+    class Proc:
+        returncode = 2
+
+    class Fake:
+        def __init__(self, name, restarts):
+            self.spec = type("S", (), {"name": name, "respawn": True, "required": False, "respawn_max": 3,
+                                       "node": "scar"})()
+            self.proc, self.restarts, self.respawn_at, self.started_at = Proc(), restarts, None, 0.0
+            self.policy = RespawnPolicy(0.01, 3, 0.01, 10.0)
+
+        def alive(self):
+            return False
+
+        def drain(self):
+            pass
+
+        def start(self):
+            ln.stop_requested = True     # the restart is what we wanted to see
+    ln = launcher.Launcher(parse_launch("nodes:\n  - node: monitor\n"))
+    ln.uri, ln.master_child = "tcp://127.0.0.1:1", None
+    c = Fake("scar", restarts=1)
+    ln.children = [c]
+    ln._supervise()
+    assert ln.exit_code != 2 and c.policy.crashes == 1 and ln.stop_requested   # backed off and restarted
+    first = Fake("scar", restarts=0)                                           # on the first start: stop
+    ln = launcher.Launcher(parse_launch("nodes:\n  - node: monitor\n"))
+    ln.uri, ln.master_child, ln.children = "tcp://127.0.0.1:1", None, [first]
+    ln._supervise()
+    assert ln.exit_code == 2
+
+
+def test_a_launch_on_another_launchs_master_starts_its_own_when_that_one_goes(tmp_path):
+    """A fault probe (22nd session): the launch that had started the master ended; the second launch's nodes
+    went on unregistered and a respawned node of it stayed cut off, though its file said `master: auto`."""
+    uri = f"tcp://127.0.0.1:{free_port()}"
+    env = dict(os.environ, SOMV2V_MASTER_URI=uri)
+    procs = []
+    try:
+        for name, veh in (("a_src", "Car1"), ("b_src", "Car2")):
+            f = tmp_path / f"{name}.yaml"
+            f.write_text(f"nodes:\n  - node: synthetic_lidar\n    name: {name}\n"
+                         f"    params: {{vehicles: [{veh}], rate_hz: 2, n_points: 100}}\n")
+            log = open(tmp_path / f"{name}.log", "w+")
+            procs.append((subprocess.Popen([sys.executable, "-m", "runtime.cli", "launch", str(f)], env=env,
+                                           stdout=log, stderr=subprocess.STDOUT, cwd=ROOT), log))
+            _graph_pids(uri, [name])
+        procs[0][0].send_signal(signal.SIGINT)      # the launch that owns the master ends
+        procs[0][0].wait(10)
+        end = time.monotonic() + 20
+        while True:
+            rep = master.request({"op": "list"}, uri, 300)
+            if rep and any(n.get("node") == "b_src" for n in rep["nodes"]):
+                break
+            assert time.monotonic() < end, (tmp_path / "b_src.log").read_text()
+            time.sleep(0.3)
+        assert "starting one" in (tmp_path / "b_src.log").read_text()
+    finally:
+        for p, log in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+            log.close()
