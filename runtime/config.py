@@ -17,15 +17,27 @@ def master_uri(uri: str | None = None) -> str:
     """SOMV2V_MASTER_URI (or ``uri``, given in code): the one well-known endpoint every node and tool talks to."""
     given = uri is not None
     uri = uri if given else os.environ.get("SOMV2V_MASTER_URI", DEFAULT_MASTER_URI)
+    what = "master_uri" if given else "SOMV2V_MASTER_URI"
     if not isinstance(uri, str) or not uri.startswith(("tcp://", "ipc://")):
-        what = "master_uri" if given else "SOMV2V_MASTER_URI"
         raise ConfigError(f"{what}={uri!r}: expected tcp://HOST:PORT or ipc://PATH")
+    if uri.startswith("tcp://"):
+        # tcp://nohost was a ZMQError traceback in every tool, and port 99999 bound 34463 (mod 65536) while
+        # the clients looked at 99999 (a fault probe, 22nd session)
+        host, sep, port = uri[6:].rpartition(":")
+        if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+            raise ConfigError(f"{what}={uri!r}: expected tcp://HOST:PORT with a port from 1 to 65535")
+    elif len(uri) <= 6:
+        raise ConfigError(f"{what}={uri!r}: expected ipc://PATH")
     return uri
 
 
 def bind_host() -> str:
     """SOMV2V_BIND_HOST: interface publishers bind to. Loopback by default; 0.0.0.0 (or an IP) for other hosts."""
-    return os.environ.get("SOMV2V_BIND_HOST", "127.0.0.1")
+    host = os.environ.get("SOMV2V_BIND_HOST", "127.0.0.1")
+    if not host or any(c in host for c in " /:") and not host.startswith("["):
+        raise ConfigError(f"SOMV2V_BIND_HOST={host!r}: expected an interface address (127.0.0.1, 0.0.0.0, an IP "
+                          f"of this host, or an interface name)")
+    return host
 
 
 def advertise_host() -> str:

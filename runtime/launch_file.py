@@ -1,6 +1,7 @@
 """Launch files: parse and validate the YAML into NodeSpecs (pure; runtime/launcher.py runs them).
 
     master: auto            # auto (default): start a master unless one answers; false: expect one
+    x_anything: ...         # keys starting x_ are yours: YAML anchors shared by nodes (x_defaults: &d {...})
     env: {KEY: value}       # extra environment for every node
     links: all              # the graph's links, once: given to every node that takes links and sets none
     scenario: FILE          # the graph's world, once: given to every node that takes a scenario and sets
@@ -84,9 +85,12 @@ def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
         _fail(path, f"not valid YAML{where}: {getattr(exc, 'problem', exc)}")
     if not isinstance(doc, dict):
         _fail(path, "expected a mapping with a `nodes:` list at the top")
-    unknown = set(doc) - TOP_KEYS
+    # `x_...` keys are the user's own, as docker compose's `x-` fields: a place for YAML anchors shared by
+    # several nodes (`x_defaults: &d {...}`), which were refused (a fault probe, 22nd session)
+    unknown = {k for k in set(doc) - TOP_KEYS if not (isinstance(k, str) and k.startswith("x_"))}
     if unknown:
-        _fail(path, f"unknown top-level key(s) {sorted(map(str, unknown))}; allowed: {sorted(TOP_KEYS)}")
+        _fail(path, f"unknown top-level key(s) {sorted(map(str, unknown))}; allowed: {sorted(TOP_KEYS)} "
+                    f"(and x_... of your own)")
     master = doc.get("master", "auto")
     if master is False:
         master = "false"

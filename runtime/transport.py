@@ -361,7 +361,14 @@ class Node:
             s.setsockopt(zmq.SNDHWM, hwm)
             curve.server(s, self.keys)
             host = config.bind_host()
-            s.bind(f"tcp://{host}:0")
+            try:
+                s.bind(f"tcp://{host}:0")
+            except zmq.ZMQError as exc:
+                # a traceback (exit 1) that the launcher respawned forever, for a typo in the environment (a fault
+                # probe, 22nd session): a configuration error, said in one line
+                s.close(0)
+                raise config.ConfigError(f"SOMV2V_BIND_HOST={host!r}: cannot bind a publisher there ({exc}); give an "
+                                         f"address of this host (127.0.0.1, 0.0.0.0, ...)") from None
             port = s.getsockopt_string(zmq.LAST_ENDPOINT).rsplit(":", 1)[1]
             self.endpoint = f"tcp://{config.advertise_host()}:{port}"
             self._pub_sock = s

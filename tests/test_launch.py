@@ -342,3 +342,12 @@ def test_a_launch_on_another_launchs_master_starts_its_own_when_that_one_goes(tm
                 except subprocess.TimeoutExpired:
                     p.kill()
             log.close()
+
+
+def test_a_launch_file_may_keep_shared_anchors_under_an_x_key():
+    spec = parse_launch("x_defaults: &d {vehicles: [Car1], rate_hz: 2}\nnodes:\n"
+                        "  - node: synthetic_lidar\n    name: a\n    params: *d\n"
+                        "  - node: synthetic_lidar\n    name: b\n    params: {<<: *d, rate_hz: 5}\n")
+    assert [n.params["rate_hz"] for n in spec.nodes] == [2, 5]
+    with pytest.raises(LaunchError, match="unknown top-level"):
+        parse_launch("defaults: {}\nnodes:\n  - node: monitor\n")

@@ -362,3 +362,25 @@ def test_a_flood_of_distinct_subscriptions_costs_bounded_work_a_poll_and_bounded
             assert chan.subscribers == 0 and node.pubs["/Car1/lidar"].subscribers == 0
     finally:
         ctx.destroy(0)
+
+
+@pytest.mark.parametrize("uri", ["tcp://nohost", "tcp://127.0.0.1", "tcp://127.0.0.1:99999", "tcp://:5", "ipc://"])
+def test_a_master_uri_without_a_usable_port_is_one_line_not_a_traceback(monkeypatch, capsys, uri):
+    """A fault probe (22nd session): tcp://nohost was a ZMQError traceback in every tool; port 99999 bound 34463."""
+    from runtime import config
+    from tests.test_bad_input_cli import one_line_error
+    monkeypatch.setenv("SOMV2V_MASTER_URI", uri)
+    with pytest.raises(config.ConfigError, match="SOMV2V_MASTER_URI"):
+        config.master_uri()
+    one_line_error(capsys, ["node", "list"], "SOMV2V_MASTER_URI")
+
+
+@pytest.mark.parametrize("host", ["nohost", "", "10.255.255.1"])
+def test_a_bind_host_that_cannot_be_bound_is_a_configuration_error(monkeypatch, host):
+    """SOMV2V_BIND_HOST=nohost: every publisher died with a ZMQError traceback (exit 1), respawned forever."""
+    from runtime import config
+    monkeypatch.setenv("SOMV2V_BIND_HOST", host)
+    monkeypatch.setenv("SOMV2V_MASTER_URI", "tcp://127.0.0.1:1")
+    with transport.Node("pub") as node:
+        with pytest.raises(config.ConfigError, match="SOMV2V_BIND_HOST"):
+            node.advertise("/Car1/lidar", "LidarScan")
