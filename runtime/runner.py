@@ -99,5 +99,19 @@ def main(argv=None) -> int:
         return 0
 
 
+def _exit_now(rc: int) -> None:
+    """End a node process without the interpreter's teardown. The node's work is done by then (its files
+    closed, its sockets closed, its profile written), but unloading numba/llvmlite, numpy and ONNX Runtime took
+    0.5-0.9 s more, and on a loaded machine the launcher's stop grace ran out and it SIGKILLed scar and the
+    channel workers on every Ctrl-C (a README probe, 22nd session)."""
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(rc)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _exit_now(main() or 0)

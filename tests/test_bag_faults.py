@@ -448,3 +448,21 @@ def test_a_write_back_that_fails_leaves_nothing_half_written_and_the_bag_goes_on
     assert w.keep_linked() == out           # the next try works, with both messages
     w.close()
     assert w.gone() is False and bag_info(out)["messages"] == 2
+
+
+def test_a_stopped_node_ends_at_once_and_loses_neither_its_bag_nor_its_last_log_line(tmp_path, bus):
+    """A README probe (22nd session): on a loaded machine Ctrl-C SIGKILLed scar and the channel workers every
+    time, as the interpreter's teardown (numba, numpy, ONNX Runtime) took 0.5-0.9 s past the node's own stop.
+    A node process now ends right after its work (runtime.runner._exit_now): its files closed, its logs flushed."""
+    env, procs = bus
+    out = tmp_path / "r.mcap"
+    rec = _spawn("recorder", f"output:={out}", env=env)
+    procs.append(rec)
+    src = _spawn("synthetic_lidar", "vehicles:=[Car1]", "rate_hz:=20", "n_points:=500", "wait_subscribers:=true",
+                 env=env)
+    procs.append(src)
+    time.sleep(3.0)
+    rec.send_signal(signal.SIGTERM)
+    text, _ = rec.communicate(timeout=10)
+    assert rec.returncode == 0, text
+    assert "wrote" in text.splitlines()[-1] and bag_info(out)["messages"] > 10, text
