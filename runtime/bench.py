@@ -86,10 +86,10 @@ def format_table(result: dict) -> str:
              f"{result['channel_workers']}{extra}]" if "scenario" in result else "")
     floors = result.get("floors_ms") or {}
     lines = [f"{result['links']} link(s){where}: {result['received']}/{result['expected']} ChannelStates, {lost}",
-             f"  {'stage':<14} {'p50':>8} {'p90':>8} {'p99':>8} {'max':>8}  (ms)" + ("   floor" if floors else "")]
+             f"  {'stage':<15} {'p50':>8} {'p90':>8} {'p99':>8} {'max':>8}  (ms)" + ("   floor" if floors else "")]
     for stage, p in result["stages"].items():
         fl = floors.get(stage)
-        lines.append(f"  {stage:<14} " + " ".join(f"{p[k]:>8.1f}" for k in ("p50", "p90", "p99", "max"))
+        lines.append(f"  {stage:<15} " + " ".join(f"{p[k]:>8.1f}" for k in ("p50", "p90", "p99", "max"))
                      + (f"  {fl:>6.2f}" if fl is not None else ""))
     cpu = result.get("cpu_ms_per_frame")
     if cpu:
