@@ -165,8 +165,13 @@ class Launcher:
         under the same names, and the two graphs fed each other stale scans (hundreds of rejections, p50 384 ms)
         until one stopped (a README probe and a fault probe, 22nd session). ROS 2 warns of duplicate names;
         here the launch stops, with one line, before it starts anything."""
+        import socket as _socket
         rep = master.request({"op": "list"}, uri, 1000) or {}
-        live = {n.get("node") for n in rep.get("nodes") or [] if isinstance(n, dict)}
+        here = _socket.gethostname()
+        # a node of this host whose process is gone (a killed launch: no bye) is listed until it expires (3 s):
+        # it must not refuse a relaunch right after
+        live = {n.get("node") for n in rep.get("nodes") or [] if isinstance(n, dict)
+                and not (n.get("host") == here and isinstance(n.get("pid"), int) and not master.pid_alive(n["pid"]))}
         clash = [ns.name for ns in self.spec.nodes if ns.name in live]
         if clash:
             raise LaunchError(f"{', '.join(clash)} already run on the master at {uri} (another launch of this graph?): "

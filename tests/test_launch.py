@@ -351,3 +351,18 @@ def test_a_launch_file_may_keep_shared_anchors_under_an_x_key():
     assert [n.params["rate_hz"] for n in spec.nodes] == [2, 5]
     with pytest.raises(LaunchError, match="unknown top-level"):
         parse_launch("defaults: {}\nnodes:\n  - node: monitor\n")
+
+
+def test_a_relaunch_right_after_a_killed_graph_is_not_refused_for_its_dead_nodes(bus):
+    """A node killed without its bye stays listed for 3 s: its pid is gone, so the name is free."""
+    import socket
+    master.request({"op": "heartbeat", "id": "dead-1", "node": "monitor", "pid": _dead_pid_here(),
+                    "host": socket.gethostname(), "subs": {}, "pubs": {}}, bus)
+    ln = launcher.Launcher(parse_launch("nodes:\n  - node: monitor\n"))
+    ln._refuse_a_second_graph(bus)     # no LaunchError
+
+
+def _dead_pid_here():
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
