@@ -394,7 +394,7 @@ def recover_bag(src, dst, compression: str = "zstd") -> dict:
             except Exception as exc:  # whatever a cut-off or corrupt record raises, what came before it is kept
                 # "EndOfFile: " read as unfinished (a README probe): a record cut off by the kill, said so
                 stopped = ("a record cut off at the end (the recording was killed)" if type(exc).__name__ == "EndOfFile"
-                           or not str(exc) else f"{type(exc).__name__}: {exc}")
+                           else f"{type(exc).__name__}: {exc}")
     except (_WriteFailed, OSError) as exc:
         # review, nineteenth session: on a full disk (the default output sits beside the bag) this ended in
         # "No space left on device" naming no file, and left an empty output behind

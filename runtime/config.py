@@ -24,7 +24,7 @@ def master_uri(uri: str | None = None) -> str:
         # tcp://nohost was a ZMQError traceback in every tool, and port 99999 bound 34463 (mod 65536) while
         # the clients looked at 99999 (a fault probe, 22nd session)
         host, sep, port = uri[6:].rpartition(":")
-        if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        if not sep or not host or not (port.isascii() and port.isdecimal()) or not 1 <= int(port) <= 65535:
             raise ConfigError(f"{what}={uri!r}: expected tcp://HOST:PORT with a port from 1 to 65535")
     elif len(uri) <= 6:
         raise ConfigError(f"{what}={uri!r}: expected ipc://PATH")

@@ -132,7 +132,7 @@ class Launcher:
                 raise LaunchError(f"{self.spec.path} says master: false, but no master answers at {uri}")
             else:
                 self._refuse_a_second_graph(uri)
-                if self.spec.master == "auto":   # someone else's master: take over if it goes
+                if self.spec.master == "auto" and _local(uri):   # another launch's master here: take over if it goes
                     threading.Thread(target=self._watch_foreign_master, args=(uri,), daemon=True).start()
             _say("launch", f"master {uri}; starting {', '.join(n.name for n in self.spec.nodes)}")
             for ns in self.spec.nodes:
@@ -146,7 +146,7 @@ class Launcher:
                 signal.signal(s, h)
         return self.exit_code
 
-    def _start_master(self) -> None:
+    def _spawn_master(self) -> "Child":
         # respawned like a node, without limit: the nodes keep their data flowing without it and
         # re-register with a fresh one (review, nineteenth session: a SIGKILLed master stopped the launch)
         m = Child(NodeSpec("master", "master", respawn=True, respawn_delay=0.2, respawn_max=0,
@@ -154,11 +154,15 @@ class Launcher:
         m.start()
         self.children.append(m)
         self.master_child = m
+        threading.Thread(target=self._watch_master, args=(m, self.uri), daemon=True).start()
+        return m
+
+    def _start_master(self) -> None:
+        m = self._spawn_master()
         end = time.monotonic() + 5
         while not master.is_running(self.uri, 200):
             if not m.alive() or time.monotonic() > end or self.stop_requested:
                 raise LaunchError(f"the master did not start at {self.uri} (see [master] lines above)")
-        threading.Thread(target=self._watch_master, args=(m, self.uri), daemon=True).start()
 
     def _refuse_a_second_graph(self, uri: str) -> None:
         """A second `somv2v launch crossroad` on a running graph's master started a duplicate of every node
@@ -216,14 +220,11 @@ class Launcher:
             time.sleep(0.05)
             if getattr(self, "_need_master", False):
                 self._need_master = False
-                try:
-                    self._start_master()
-                except LaunchError as exc:   # another launch was quicker: its master serves us
-                    if not master.is_running(self.uri, 500):
-                        _say("launch", str(exc))
+                if not master.is_running(self.uri, 500):   # another launch may have been quicker
+                    self._spawn_master()
             now = time.monotonic()
             running = 0
-            for c in self.children:
+            for c in list(self.children):
                 # the master serves the nodes; it is not a node that keeps the launch going
                 is_master = c is self.master_child or c.spec.node == "master"
                 if c.alive():
@@ -249,7 +250,11 @@ class Launcher:
                     self.children.remove(c)
                     self.master_child = None
                     threading.Thread(target=self._watch_foreign_master, args=(self.uri,), daemon=True).start()
-                    return self._supervise()
+                    continue
+                if is_master and rc == 2:
+                    # the master is respawned whatever it said (a port held by a stopped master, say): the nodes'
+                    # data flows without it, and stopping every node for it would be worse (review, 22nd session)
+                    rc = 1
                 if rc == 2 and not (c.restarts and c.spec.respawn):
                     _say("launch", f"{c.spec.name} reported a configuration error; stopping")
                     self.exit_code = 2
@@ -313,6 +318,16 @@ class Launcher:
             except subprocess.TimeoutExpired:
                 pass
             c.drain()
+
+
+def _local(uri: str) -> bool:
+    """A master URI this host could bind (ipc, loopback, this host's name): only such a master is taken over when
+    it goes; a remote one is waited for (a blip of the network must not make us bind another host's address)."""
+    import socket
+    if uri.startswith("ipc://"):
+        return True
+    host = uri[6:].rpartition(":")[0].strip("[]")
+    return host in ("127.0.0.1", "localhost", "::1", "*", "0.0.0.0", socket.gethostname()) or host.startswith("127.")
 
 
 def check_nodes(spec: LaunchSpec, timeout_s: float = 120.0) -> list[tuple[str, str]]:

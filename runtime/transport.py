@@ -269,6 +269,7 @@ class Node:
         self._fd_checked = False
         self._first_beat, self._beats = None, 0          # heartbeats sent: "no master answers" counts these
         self._last_reply, self._master_lost = 0.0, False  # the master's last answer: "stopped answering" (once)
+        self._unanswered_since = None                     # when the oldest unanswered heartbeat was sent
         _raise_descriptor_limit()
         room = _descriptors()
         if room is not None and room[1] - room[0] <= 2 * DESCRIPTOR_RESERVE + 2 * _SharedContext.nodes():
@@ -365,7 +366,9 @@ class Node:
                 s.bind(f"tcp://{host}:0")
             except zmq.ZMQError as exc:
                 # a traceback (exit 1) that the launcher respawned forever, for a typo in the environment (a fault
-                # probe, 22nd session): a configuration error, said in one line
+                # probe, 22nd session): a configuration error, said in one line; others (EMFILE) stay errors
+                if exc.errno not in (errno.EADDRNOTAVAIL, errno.ENODEV, errno.EINVAL):
+                    raise
                 s.close(0)
                 raise config.ConfigError(f"SOMV2V_BIND_HOST={host!r}: cannot bind a publisher there ({exc}); give an "
                                          f"address of this host (127.0.0.1, 0.0.0.0, ...)") from None
@@ -433,6 +436,7 @@ class Node:
 
     # ------------------------------------------------------------ master
     def _heartbeat(self) -> None:
+        self._on_master_reply()   # replies that came while the node was busy: else a long frame looked like no master
         now0 = time.monotonic()
         if self._first_beat is None:
             self._first_beat = now0
@@ -454,12 +458,15 @@ class Node:
                 # with nothing recorded or heard (a probe, 21st session); it is found later if it starts
                 log.warning("no master answers at %s yet: nothing is connected until one does (start one with "
                             "`somv2v launch FILE` or `somv2v run master`, or set SOMV2V_MASTER_URI)", self.master_uri)
-        elif self.master_seen and not self._master_lost and now0 - self._last_reply > MASTER_LOST_S:
+        elif (self.master_seen and not self._master_lost and self._unanswered_since is not None
+              and now0 - self._unanswered_since > MASTER_LOST_S):
             # said once: a master that went away (the launch that started it ended) left the others silent, their
             # respawned nodes cut off (a fault probe, 22nd session); connections made stay
             self._master_lost = True
             log.warning("the master at %s has not answered for %.0f s: connections made stay, but new or respawned "
-                        "publishers are not found until it is back", self.master_uri, now0 - self._last_reply)
+                        "publishers are not found until it is back", self.master_uri, now0 - self._unanswered_since)
+        if self._unanswered_since is None:
+            self._unanswered_since = now0   # the oldest heartbeat not answered yet (a busy node sent none)
         req = {"op": "heartbeat", "id": self.id, "node": self.name, "pid": os.getpid(), "host": socket.gethostname(),
                "endpoint": self.endpoint,
                "pubs": {t: _counters(p) for t, p in self.pubs.items()},
@@ -494,7 +501,7 @@ class Node:
                 log.warning("ignored a bad reply from the master: %s", msgs.codec.short(exc))
 
     def _apply_master_reply(self, rep: dict) -> None:
-        self._last_reply = time.monotonic()
+        self._last_reply, self._unanswered_since = time.monotonic(), None
         if self._master_lost:
             self._master_lost = False
             log.info("the master at %s answers again", self.master_uri)

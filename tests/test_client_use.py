@@ -474,3 +474,26 @@ def test_a_node_says_once_when_its_master_goes_and_when_it_is_back(caplog, monke
         node.close()
         stop.set()
         th.join(5)
+
+
+def test_a_node_busy_for_a_while_is_not_told_its_master_has_gone(bus, caplog, monkeypatch):
+    """Review (22nd session): the heartbeat looked at the time since the last reply before reading the replies
+    that came while the node was busy, so any long frame said "the master has not answered"."""
+    import logging
+    monkeypatch.setattr(transport, "MASTER_LOST_S", 1.0)
+    node = transport.Node("busy")
+    try:
+        end = time.monotonic() + 5
+        while not node.master_seen:
+            node.spin_once(0.05)
+            assert time.monotonic() < end
+        with caplog.at_level(logging.WARNING, logger="transport"):
+            node._next_heartbeat = 0
+            node.spin_once(0.05)
+            time.sleep(0.3)        # its reply arrives while the node is busy ...
+            time.sleep(1.5)        # ... which lasts past MASTER_LOST_S
+            for _ in range(5):
+                node.spin_once(0.05)
+    finally:
+        node.close()
+    assert not [r for r in caplog.records if "has not answered" in r.getMessage()]

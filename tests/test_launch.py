@@ -366,3 +366,45 @@ def _dead_pid_here():
     p = subprocess.Popen([sys.executable, "-c", "pass"])
     p.wait()
     return p.pid
+
+
+def test_a_master_that_cannot_start_is_respawned_not_the_end_of_the_launch():
+    """Review (22nd session): the takeover's master could not bind (a port held by a stopped master; a remote
+    URI) and exited 2, and the launcher stopped every node as for a configuration error."""
+    from runtime.launcher import RespawnPolicy
+
+    class Proc:
+        returncode = 2
+
+    class FakeMaster:
+        def __init__(self):
+            self.spec = type("S", (), {"name": "master", "respawn": True, "required": False, "respawn_max": 0,
+                                       "node": "master"})()
+            self.proc, self.restarts, self.respawn_at, self.started_at = Proc(), 0, None, 0.0
+            self.policy = RespawnPolicy(0.01, 0, 0.01, 10.0)
+
+        def alive(self):
+            return False
+
+        def drain(self):
+            pass
+
+        def start(self):
+            ln.stop_requested = True
+    class Running:       # a node that keeps the launch going
+        spec = type("S", (), {"name": "monitor", "node": "monitor"})()
+        respawn_at = None
+
+        def alive(self):
+            return True
+    ln = launcher.Launcher(parse_launch("nodes:\n  - node: monitor\n"))
+    m = FakeMaster()
+    ln.uri, ln.master_child, ln.children = f"tcp://127.0.0.1:{free_port()}", m, [m, Running()]
+    ln._supervise()
+    assert ln.exit_code != 2 and m.policy.crashes == 1 and ln.stop_requested    # respawned
+
+
+def test_only_a_local_master_is_taken_over():
+    from runtime.launcher import _local
+    assert _local("tcp://127.0.0.1:11511") and _local("ipc:///tmp/m") and _local("tcp://localhost:5")
+    assert not _local("tcp://10.1.2.3:11511") and not _local("tcp://otherhost:11511")
