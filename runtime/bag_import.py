@@ -147,6 +147,11 @@ def import_log(sources: list[str], output, opt: ImportOptions | None = None) -> 
     t0 = time.perf_counter()
     origin = parse_origin(opt.origin)
     per_vehicle = read_sources(sources, opt)
+    from somv2v.world.scenario import valid_vehicle_name
+    bad = [v for v in per_vehicle if not valid_vehicle_name(v)]
+    if bad:   # the scenario parser's rule: `car-a` would make the link name `car-a-car-b` ambiguous
+        raise LogFormatError(f"vehicle name {bad[0]!r}: letters, digits and _ only (it names the topic /<vehicle>/lidar "
+                             f"and links <tx>-<rx>)")
     t_read = time.perf_counter()
     aligned = align(per_vehicle, opt.rate_hz, opt.max_skew_ms / 1e3)
     out = Path(output)

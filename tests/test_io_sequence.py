@@ -170,3 +170,9 @@ def test_a_lone_mcap_without_its_metadata_yaml_is_named_for_what_it_is(tmp_path)
     f.write_bytes(b"\x89MCAP0\r\n")
     with pytest.raises(LogFormatError, match="without the metadata.yaml"):
         detect_format(f)
+
+
+def test_an_imported_vehicle_name_follows_the_scenario_rule(tmp_path, capsys):
+    from tests.test_bad_input_cli import one_line_error
+    d = _folder(tmp_path / "f", [f"{i:03d}.txt" for i in range(3)])
+    one_line_error(capsys, ["bag", "import", f"{d}=car-a", "-o", str(tmp_path / "a.mcap")], "letters, digits and _")

@@ -257,6 +257,11 @@ class _Ctx:
         raise AssertionError(kind)
 
 
+def valid_vehicle_name(name) -> bool:
+    """Letters, digits and _: a vehicle names its topic (/<vehicle>/lidar) and one side of a link (<tx>-<rx>)."""
+    return isinstance(name, str) and re.fullmatch(r"[A-Za-z0-9_]+", name) is not None
+
+
 def load_scenario(path: str | Path | None = None) -> Scenario:
     """Read and validate a scenario file (``None``: the shipped crossroad). A bare name, or
     somv2v/data/NAME.yaml from another directory, finds a shipped scenario (``crossroad_72``)."""
@@ -387,7 +392,7 @@ def parse_scenario(raw: dict, path: Path) -> Scenario:
         where = f"vehicles.{vname}"
         # a name is a topic segment (/<vehicle>/lidar) and one side of a link name (<tx>-<rx>): `car-a` made
         # `car-a-car-b` ambiguous, and the scar workers split its pairs apart (a layouts probe, 22nd session)
-        if not isinstance(vname, str) or not re.fullmatch(r"[A-Za-z0-9_]+", vname):
+        if not valid_vehicle_name(vname):
             c.fail(where, "a vehicle name is letters, digits and _ only (it names topics, /<vehicle>/lidar, "
                           "and links, <tx>-<rx>)")
         tname = c.get(v, "type", where, kind="str")
