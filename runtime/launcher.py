@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -29,7 +30,6 @@ from . import config, master
 from .launch_file import LaunchError, LaunchSpec, NodeSpec
 from .params import CHECK_ENV, to_assignments
 
-STOP_GRACE_S = 1.2
 MASTER_HUNG_S = 6.0    # a master the launcher started that answers no ping this long, while its process lives, is killed
 _print_lock = threading.Lock()
 
@@ -103,6 +103,8 @@ class Launcher:
         self.children: list[Child] = []
         self.stop_requested = False
         self.exit_code = 0
+        self.signals = 0             # SIGINT/SIGTERM received: a second one during shutdown kills at once
+        self._need_master = False    # set by the foreign-master watcher; the supervisor starts one
 
     def _env(self) -> dict:
         env = dict(os.environ)
@@ -117,7 +119,7 @@ class Launcher:
 
     def _on_signal(self, signum, _frame) -> None:
         self.stop_requested = True
-        self.signals = getattr(self, "signals", 0) + 1
+        self.signals += 1
 
     def run(self) -> int:
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -169,9 +171,8 @@ class Launcher:
         under the same names, and the two graphs fed each other stale scans (hundreds of rejections, p50 384 ms)
         until one stopped (a README probe and a fault probe, 22nd session). ROS 2 warns of duplicate names;
         here the launch stops, with one line, before it starts anything."""
-        import socket as _socket
         rep = master.request({"op": "list"}, uri, 1000) or {}
-        here = _socket.gethostname()
+        here = socket.gethostname()
         # a node of this host whose process is gone (a killed launch: no bye) is listed until it expires (3 s):
         # it must not refuse a relaunch right after
         live = {n.get("node") for n in rep.get("nodes") or [] if isinstance(n, dict)
@@ -218,7 +219,7 @@ class Launcher:
     def _supervise(self) -> None:
         while not self.stop_requested:
             time.sleep(0.05)
-            if getattr(self, "_need_master", False):
+            if self._need_master:
                 self._need_master = False
                 if not master.is_running(self.uri, 500):   # another launch may have been quicker
                     self._spawn_master()
@@ -283,10 +284,6 @@ class Launcher:
                 _say("launch", "all nodes have exited")
                 return
 
-    @staticmethod
-    def _grace(c) -> float:
-        return getattr(c.spec, "stop_timeout", STOP_GRACE_S)
-
     def shutdown(self) -> None:
         live = [c for c in self.children if c.alive()]
         if not live:
@@ -298,16 +295,16 @@ class Launcher:
         # could take past the others' 1.2 s; a fault probe, 22nd session); the others are not held up by it
         t0 = time.monotonic()
         waiting = list(live)
-        signals0 = getattr(self, "signals", 0)
+        signals0 = self.signals
         while waiting:
             now = time.monotonic()
-            hurry = getattr(self, "signals", 0) > signals0   # a second Ctrl-C: no more waiting, as ROS 2 launch
+            hurry = self.signals > signals0   # a second Ctrl-C: no more waiting, as ROS 2 launch
             for c in list(waiting):
                 if not c.alive():
                     waiting.remove(c)
-                elif hurry or now - t0 >= self._grace(c):
+                elif hurry or now - t0 >= c.spec.stop_timeout:
                     _say("launch", f"{c.spec.name}: killing it (a second signal)" if hurry else
-                         f"{c.spec.name} did not stop in {self._grace(c):g} s; killing it")
+                         f"{c.spec.name} did not stop in {c.spec.stop_timeout:g} s; killing it")
                     c.signal(signal.SIGKILL)
                     waiting.remove(c)
             if waiting:
@@ -323,7 +320,6 @@ class Launcher:
 def _local(uri: str) -> bool:
     """A master URI this host could bind (ipc, loopback, this host's name): only such a master is taken over when
     it goes; a remote one is waited for (a blip of the network must not make us bind another host's address)."""
-    import socket
     if uri.startswith("ipc://"):
         return True
     host = uri[6:].rpartition(":")[0].strip("[]")

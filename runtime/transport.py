@@ -268,7 +268,7 @@ class Node:
         self._created = time.monotonic()
         self._fd_checked = False
         self._first_beat, self._beats = None, 0          # heartbeats sent: "no master answers" counts these
-        self._last_reply, self._master_lost = 0.0, False  # the master's last answer: "stopped answering" (once)
+        self._master_lost = False                         # "stopped answering" said (once, until it answers)
         self._unanswered_since = None                     # when the oldest unanswered heartbeat was sent
         _raise_descriptor_limit()
         room = _descriptors()
@@ -501,7 +501,7 @@ class Node:
                 log.warning("ignored a bad reply from the master: %s", msgs.codec.short(exc))
 
     def _apply_master_reply(self, rep: dict) -> None:
-        self._last_reply, self._unanswered_since = time.monotonic(), None
+        self._unanswered_since = None
         if self._master_lost:
             self._master_lost = False
             log.info("the master at %s answers again", self.master_uri)
