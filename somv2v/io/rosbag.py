@@ -64,12 +64,17 @@ class TfTree:
                 log.warning("/tf %s->%s: one transform in the whole bag; held for every sweep, as on /tf_static",
                             e["parent"], child)
 
-    def root(self, frame: str) -> str:
-        seen = set()
+    def chain(self, frame: str) -> list[str]:
+        """``frame`` and its parents up to the root of its tree (stopping at a loop), whatever the edges' times."""
+        out, seen = [frame], set()
         while frame in self.edges and frame not in seen:
             seen.add(frame)
             frame = self.edges[frame]["parent"]
-        return frame
+            out.append(frame)
+        return out
+
+    def root(self, frame: str) -> str:
+        return self.chain(frame)[-1]
 
     def lookup(self, world: str, frame: str, stamp_ns: int) -> np.ndarray:
         T, f, seen = np.eye(4), frame, set()
@@ -296,11 +301,7 @@ def _odom_mount(path, v, child: set, cloud: str, tf: TfTree, stamps_ns):
         log.warning("%s: %s's Odometry names no child_frame_id: the sensor is taken at the body's pose; give --mount "
                     "x,y,z[,yaw] if it is not", path, v)
         return None
-    f, seen = cloud, set()
-    while f != body and f in tf.edges and f not in seen:   # is there a chain at all (whatever its times)?
-        seen.add(f)
-        f = tf.edges[f]["parent"]
-    if f != body:
+    if body not in tf.chain(cloud):   # is there a chain at all (whatever its times)?
         log.warning("%s: %s's clouds are in %r, its Odometry is of %r, and /tf does not link them: the sensor is "
                     "taken at the body's pose; give --mount x,y,z[,yaw] if it is not", path, v, cloud, body)
         return None

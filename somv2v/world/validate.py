@@ -144,7 +144,7 @@ def scenario_problems(sc: Scenario, step: int = 1, limit: int = 20) -> list[str]
     if sc.streets:
         for vi, n in enumerate(names):
             v = sc.vehicles[n]
-            x, y = (boxes[vi, :, 0] + boxes[vi, :, 2]) / 2, (boxes[vi, :, 1] + boxes[vi, :, 3]) / 2
+            x, y = _centres(boxes[vi]).T
             # one street for the whole run (a vehicle does not change streets); name where it leaves the best one
             # (the start was named even for a car that left its street at snapshot 350: a layouts probe)
             on = [_on_lane(st, v, x, y) for st in sc.streets]
