@@ -275,34 +275,14 @@ def test_a_second_launch_of_a_running_graph_on_its_master_is_refused(bus):
 def test_a_configuration_error_on_a_respawn_is_a_crash_of_that_node_not_the_end_of_the_launch():
     """A fault probe (22nd session): scar's model file rewritten mid-run, scar SIGKILLed, its respawn exited 2
     ("not a loadable ONNX model") and the launcher stopped every other node too."""
-    from runtime.launcher import RespawnPolicy
-
-    class Proc:
-        returncode = 2
-
-    class Fake:
-        def __init__(self, name, restarts):
-            self.spec = type("S", (), {"name": name, "respawn": True, "required": False, "respawn_max": 3,
-                                       "node": "scar"})()
-            self.proc, self.restarts, self.respawn_at, self.started_at = Proc(), restarts, None, 0.0
-            self.policy = RespawnPolicy(0.01, 3, 0.01, 10.0)
-
-        def alive(self):
-            return False
-
-        def drain(self):
-            pass
-
-        def start(self):
-            ln.stop_requested = True     # the restart is what we wanted to see
     ln = launcher.Launcher(parse_launch("nodes:\n  - node: monitor\n"))
     ln.uri, ln.master_child = "tcp://127.0.0.1:1", None
-    c = Fake("scar", restarts=1)
+    c = _ExitedTwo(ln, "scar", restarts=1, respawn_max=3)
     ln.children = [c]
     ln._supervise()
     assert ln.exit_code != 2 and c.policy.crashes == 1 and ln.stop_requested   # backed off and restarted
-    first = Fake("scar", restarts=0)                                           # on the first start: stop
     ln = launcher.Launcher(parse_launch("nodes:\n  - node: monitor\n"))
+    first = _ExitedTwo(ln, "scar", restarts=0, respawn_max=3)                   # on the first start: stop
     ln.uri, ln.master_child, ln.children = "tcp://127.0.0.1:1", None, [first]
     ln._supervise()
     assert ln.exit_code == 2
@@ -371,26 +351,6 @@ def _dead_pid_here():
 def test_a_master_that_cannot_start_is_respawned_not_the_end_of_the_launch():
     """Review (22nd session): the takeover's master could not bind (a port held by a stopped master; a remote
     URI) and exited 2, and the launcher stopped every node as for a configuration error."""
-    from runtime.launcher import RespawnPolicy
-
-    class Proc:
-        returncode = 2
-
-    class FakeMaster:
-        def __init__(self):
-            self.spec = type("S", (), {"name": "master", "respawn": True, "required": False, "respawn_max": 0,
-                                       "node": "master"})()
-            self.proc, self.restarts, self.respawn_at, self.started_at = Proc(), 0, None, 0.0
-            self.policy = RespawnPolicy(0.01, 0, 0.01, 10.0)
-
-        def alive(self):
-            return False
-
-        def drain(self):
-            pass
-
-        def start(self):
-            ln.stop_requested = True
     class Running:       # a node that keeps the launch going
         spec = type("S", (), {"name": "monitor", "node": "monitor"})()
         respawn_at = None
@@ -398,7 +358,7 @@ def test_a_master_that_cannot_start_is_respawned_not_the_end_of_the_launch():
         def alive(self):
             return True
     ln = launcher.Launcher(parse_launch("nodes:\n  - node: monitor\n"))
-    m = FakeMaster()
+    m = _ExitedTwo(ln, "master", restarts=0, respawn_max=0, node="master")
     ln.uri, ln.master_child, ln.children = f"tcp://127.0.0.1:{free_port()}", m, [m, Running()]
     ln._supervise()
     assert ln.exit_code != 2 and m.policy.crashes == 1 and ln.stop_requested    # respawned
@@ -408,3 +368,28 @@ def test_only_a_local_master_is_taken_over():
     from runtime.launcher import _local
     assert _local("tcp://127.0.0.1:11511") and _local("ipc:///tmp/m") and _local("tcp://localhost:5")
     assert not _local("tcp://10.1.2.3:11511") and not _local("tcp://otherhost:11511")
+
+
+class _ExitedTwo:
+    """A launcher child that has exited with code 2 (a configuration error); restarting it ends the supervisor's
+    loop (`launcher.stop_requested`), since the restart is what the tests look for."""
+
+    class _Proc:
+        returncode = 2
+
+    def __init__(self, ln, name, restarts, respawn_max, node="scar"):
+        from runtime.launcher import RespawnPolicy
+        self.ln = ln
+        self.spec = type("S", (), {"name": name, "respawn": True, "required": False, "respawn_max": respawn_max,
+                                   "node": node})()
+        self.proc, self.restarts, self.respawn_at, self.started_at = self._Proc(), restarts, None, 0.0
+        self.policy = RespawnPolicy(0.01, respawn_max, 0.01, 10.0)
+
+    def alive(self):
+        return False
+
+    def drain(self):
+        pass
+
+    def start(self):
+        self.ln.stop_requested = True

@@ -74,16 +74,21 @@ def test_reliable_topic_delivers_everything_in_order(bus):
         assert got == list(range(20)) and sub.subs["/links/A-B/density"].dropped == 0
 
 
-def test_malformed_and_wrong_version_are_counted_skipped_and_visible(bus):
-    got = []
-    ctx = zmq.Context()
+def _raw_publisher(ctx, bus, node_id, topic, msg_type):
+    """A raw XPUB announced to the master like a node would: another client's publisher."""
     raw = ctx.socket(zmq.XPUB)
     raw.setsockopt(zmq.LINGER, 0)
     raw.bind("tcp://127.0.0.1:0")
-    ep = raw.getsockopt_string(zmq.LAST_ENDPOINT)
-    # announce the raw publisher to the master like a node would
-    master.request({"op": "heartbeat", "id": "raw-1", "node": "raw", "pid": 0, "endpoint": ep,
-                    "pubs": {"/links/A-B/channel": {"type": "ChannelState"}}, "subs": {}}, bus)
+    master.request({"op": "heartbeat", "id": node_id, "node": "raw", "pid": 0,
+                    "endpoint": raw.getsockopt_string(zmq.LAST_ENDPOINT),
+                    "pubs": {topic: {"type": msg_type}}, "subs": {}}, bus)
+    return raw
+
+
+def test_malformed_and_wrong_version_are_counted_skipped_and_visible(bus):
+    got = []
+    ctx = zmq.Context()
+    raw = _raw_publisher(ctx, bus, "raw-1", "/links/A-B/channel", "ChannelState")
     try:
         with transport.Node("sub") as sub:
             sub.subscribe("/links/A-B/channel", "ChannelState", lambda t, m, r: got.append(m.header.seq))
@@ -258,12 +263,7 @@ def test_a_malformed_message_is_not_also_counted_as_dropped_and_each_kind_of_rea
     import logging
     got = []
     ctx = zmq.Context()
-    raw = ctx.socket(zmq.XPUB)
-    raw.setsockopt(zmq.LINGER, 0)
-    raw.bind("tcp://127.0.0.1:0")
-    ep = raw.getsockopt_string(zmq.LAST_ENDPOINT)
-    master.request({"op": "heartbeat", "id": "raw-2", "node": "raw", "pid": 0, "endpoint": ep,
-                    "pubs": {"/Car1/lidar": {"type": "LidarScan"}}, "subs": {}}, bus)
+    raw = _raw_publisher(ctx, bus, "raw-2", "/Car1/lidar", "LidarScan")
     try:
         with transport.Node("sub") as sub, caplog.at_level(logging.WARNING, logger="transport"):
             sub.subscribe("/Car1/lidar", "LidarScan", lambda t, m, r: got.append(m.header.seq))
