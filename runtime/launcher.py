@@ -105,6 +105,7 @@ class Launcher:
         self.exit_code = 0
         self.signals = 0             # SIGINT/SIGTERM received: a second one during shutdown kills at once
         self._need_master = False    # set by the foreign-master watcher; the supervisor starts one
+        self._claim_id = None        # this launch's reservation of its node names on the master
 
     def _env(self) -> dict:
         env = dict(os.environ)
@@ -130,6 +131,9 @@ class Launcher:
             self.uri, self.env = uri, env
             if self.spec.master == "auto" and not master.is_running(uri):
                 self._start_master()
+                # the master that answers may be another launch's, started at the same instant (ours then fails to
+                # bind, and the supervisor says so): the reservation settles which graph runs
+                self._refuse_a_second_graph(uri)
             elif self.spec.master == "false" and not master.is_running(uri):
                 raise LaunchError(f"{self.spec.path} says master: false, but no master answers at {uri}")
             else:
@@ -143,6 +147,8 @@ class Launcher:
                 self.children.append(c)
             self._supervise()
         finally:
+            if self._claim_id:     # names its nodes never registered are free again at once
+                master.request({"op": "unclaim", "id": self._claim_id}, self.uri, 200)
             self.shutdown()
             for s, h in old.items():
                 signal.signal(s, h)
@@ -162,7 +168,17 @@ class Launcher:
     def _start_master(self) -> None:
         m = self._spawn_master()
         end = time.monotonic() + 5
-        while not master.is_running(self.uri, 200):
+        while True:
+            rep = master.request({"op": "ping"}, self.uri, 200) or {}
+            if rep.get("ok") and rep.get("pid") == m.proc.pid:
+                return
+            if not m.alive() and not rep.get("ok"):   # it may have died of another's bind; that one may be slow
+                rep = master.request({"op": "ping"}, self.uri, 1000) or {}
+            if rep.get("ok") and not m.alive():
+                # ours could not bind: another launch, started at the same instant, has the port. Let that one,
+                # whose master it is, reserve its names first; this one is then refused (Registry.claim)
+                time.sleep(1.0)
+                return
             if not m.alive() or time.monotonic() > end or self.stop_requested:
                 raise LaunchError(f"the master did not start at {self.uri} (see [master] lines above)")
 
@@ -170,17 +186,29 @@ class Launcher:
         """A second `somv2v launch crossroad` on a running graph's master started a duplicate of every node
         under the same names, and the two graphs fed each other stale scans (hundreds of rejections, p50 384 ms)
         until one stopped (a README probe and a fault probe, 22nd session). ROS 2 warns of duplicate names;
-        here the launch stops, with one line, before it starts anything."""
-        rep = master.request({"op": "list"}, uri, 1000) or {}
+        here the launch stops, with one line, before it starts anything. The names are reserved on the master
+        in one request (Registry.claim), so two launches started at the same instant cannot both pass: reading
+        the node list first let both through, neither having registered a node yet."""
         here = socket.gethostname()
-        # a node of this host whose process is gone (a killed launch: no bye) is listed until it expires (3 s):
-        # it must not refuse a relaunch right after
-        live = {n.get("node") for n in rep.get("nodes") or [] if isinstance(n, dict)
-                and not (n.get("host") == here and isinstance(n.get("pid"), int) and not master.pid_alive(n["pid"]))}
-        clash = [ns.name for ns in self.spec.nodes if ns.name in live]
+        self._claim_id = f"launch-{here}-{os.getpid()}-{time.monotonic_ns()}"
+        rep = master.request({"op": "claim", "id": self._claim_id, "names": [ns.name for ns in self.spec.nodes],
+                              "pid": os.getpid(), "host": here}, uri, 1000) or {}
+        if rep.get("ok"):
+            return
+        clash = rep.get("clash")
+        if not isinstance(clash, list):      # a master of an older somv2v (no claims): read its node list
+            self._claim_id = None
+            rep = master.request({"op": "list"}, uri, 1000) or {}
+            # a node of this host whose process is gone (a killed launch: no bye) is listed until it expires
+            # (3 s): it must not refuse a relaunch right after
+            live = {n.get("node") for n in rep.get("nodes") or [] if isinstance(n, dict)
+                    and not (n.get("host") == here and isinstance(n.get("pid"), int)
+                             and not master.pid_alive(n["pid"]))}
+            clash = [ns.name for ns in self.spec.nodes if ns.name in live]
         if clash:
-            raise LaunchError(f"{', '.join(clash)} already run on the master at {uri} (another launch of this graph?): "
-                              f"stop it first, rename these nodes, or give this launch its own master "
+            self._claim_id = None
+            raise LaunchError(f"{', '.join(map(str, clash))} already run on the master at {uri} (another launch of "
+                              f"this graph?): stop it first, rename these nodes, or give this launch its own master "
                               f"(SOMV2V_MASTER_URI=tcp://127.0.0.1:PORT)")
 
     def _watch_foreign_master(self, uri: str) -> None:

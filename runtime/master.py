@@ -21,6 +21,9 @@ Protocol (ROUTER; clients use DEALER or REQ, one msgpack map per request):
   {"op": "bye", "id"}       -> {"ok": true}
   {"op": "list"}            -> {"ok": true, "nodes": [heartbeat maps + "age_s"], "stats": {...}}
   {"op": "ping"}            -> {"ok": true, "pid": master pid, "stats": {...}}
+  {"op": "claim", "id", "names": [node names], "pid", "host"}
+      -> {"ok": true} or {"ok": false, "clash": [names], "error"}: a launch reserves its node names before it
+         starts them (Registry.claim); "unclaim" with the same id drops the reservation.
 """
 from __future__ import annotations
 
@@ -40,6 +43,7 @@ EXPIRY_S = 3.0
 GRACE_S = EXPIRY_S  # every live node heartbeats (1 s) well within this
 MAX_NAME = 200
 MAX_TOPICS = 4096
+CLAIM_S = 60.0      # a launch's reservation of its node names lasts until they have all registered, or this long
 
 
 class HeartbeatError(ValueError):
@@ -126,11 +130,41 @@ class Registry:
         self.started_ns = time.time_ns()
         self.host = host or socket.gethostname()
         self.stats: collections.Counter = collections.Counter()  # requests, rejected heartbeats, ... by kind
+        self.claims: dict[str, dict] = {}   # launch id -> {"names": set still to register, "pid", "host", "_at"}
 
     def expire(self, now: float) -> None:
         for nid in [n for n, rec in self.nodes.items() if now - rec["_seen"] > EXPIRY_S]:
             log.info("node %s (pid %s) timed out", self.nodes[nid].get("node"), self.nodes[nid].get("pid"))
             del self.nodes[nid]
+        for cid in [c for c, rec in self.claims.items() if now - rec["_at"] > CLAIM_S or not self._alive(rec)]:
+            del self.claims[cid]
+
+    def _alive(self, rec: dict) -> bool:
+        """False only for a record of this host whose process is provably gone (a killed launch or node)."""
+        return not (rec.get("host") == self.host and isinstance(rec.get("pid"), int) and not pid_alive(rec["pid"]))
+
+    def claim(self, req: dict, now: float) -> dict:
+        """Reserve a launch's node names, atomically (the master handles one request at a time). Two launches
+        started at the same instant both found no master, or no node of the other yet, and both ran their graph
+        on one master (a fault probe, 22nd session: the duplicate-name check read the node list before the other
+        launch's nodes had registered). A name clashes with a live node of another process and with another
+        live launch's reservation; a reservation ends when all its names have registered, when its launcher's
+        process is gone (this host), on "unclaim", or after CLAIM_S."""
+        cid, names = req.get("id"), req.get("names")
+        if not (isinstance(cid, str) and 0 < len(cid) <= MAX_NAME and isinstance(names, list) and len(names) <= 1024
+                and all(isinstance(n, str) and 0 < len(n) <= MAX_NAME for n in names)):
+            self.stats["bad_requests"] += 1
+            return {"ok": False, "error": "claim needs an id and a list of node names"}
+        self.expire(now)
+        live = {rec.get("node") for rec in self.nodes.values() if self._alive(rec)}
+        for other_id, other in self.claims.items():
+            if other_id != cid:
+                live |= other["names"]
+        clash = sorted(set(names) & live)
+        if clash:
+            return {"ok": False, "clash": clash, "error": f"{', '.join(clash)} already run or are being started"}
+        self.claims[cid] = {"names": set(names), "pid": req.get("pid"), "host": req.get("host"), "_at": now}
+        return {"ok": True}
 
     def publishers(self, subs) -> dict:
         """subscription key -> publishers. `subs` is a list of exact topics or the heartbeat's subs map,
@@ -180,6 +214,10 @@ class Registry:
                     log.info("node %s: pid %s is gone; replaced by pid %s", req["node"], self.nodes[old].get("pid"),
                              req.get("pid"))
                     del self.nodes[old]
+                for cid in list(self.claims):       # a reserved name has come: its reservation has served
+                    self.claims[cid]["names"].discard(req.get("node"))
+                    if not self.claims[cid]["names"]:
+                        del self.claims[cid]
             rec = dict(req)
             rec["_seen"] = now
             self.nodes[nid] = rec
@@ -196,6 +234,11 @@ class Registry:
                 r["age_s"] = now - rec["_seen"]
                 nodes.append(r)
             return {"ok": True, "nodes": nodes, "stats": dict(self.stats), **self._times(now)}
+        if op == "claim":
+            return self.claim(req, now)
+        if op == "unclaim":
+            self.claims.pop(str(req.get("id")), None)
+            return {"ok": True}
         if op == "ping":
             return {"ok": True, "pid": os.getpid(), "stats": dict(self.stats), **self._times(now)}
         self.stats["bad_requests"] += 1

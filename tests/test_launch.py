@@ -393,3 +393,64 @@ class _ExitedTwo:
 
     def start(self):
         self.ln.stop_requested = True
+
+
+def test_a_launchs_names_are_reserved_on_the_master_until_its_nodes_register():
+    """The master settles which of two launches runs a graph (Registry.claim), in one request each."""
+    import socket
+    reg = master.Registry(0.0, host=socket.gethostname())
+    me = {"pid": os.getpid(), "host": socket.gethostname()}
+    assert reg.handle({"op": "claim", "id": "a", "names": ["src", "mon"], **me}, 0.0)["ok"]
+    rep = reg.handle({"op": "claim", "id": "b", "names": ["mon", "other"], **me}, 0.1)
+    assert not rep["ok"] and rep["clash"] == ["mon"]
+    assert reg.handle({"op": "claim", "id": "c", "names": ["other"], **me}, 0.2)["ok"]   # no clash: allowed
+    for name in ("src", "mon"):      # a's nodes register: its reservation has served, the nodes now hold the names
+        reg.handle({"op": "heartbeat", "id": f"n-{name}", "node": name, "pid": os.getpid(), "host": me["host"],
+                    "subs": {}, "pubs": {}}, 0.3)
+    assert "a" not in reg.claims
+    assert reg.handle({"op": "claim", "id": "b", "names": ["mon"], **me}, 0.4)["clash"] == ["mon"]
+    # a reservation of a launcher that is gone (this host), dropped or too old no longer counts
+    reg.handle({"op": "claim", "id": "dead", "names": ["x"], "pid": _dead_pid_here(), "host": me["host"]}, 0.5)
+    assert reg.handle({"op": "claim", "id": "e", "names": ["x"], **me}, 0.6)["ok"]
+    reg.handle({"op": "unclaim", "id": "e"}, 0.7)
+    assert reg.handle({"op": "claim", "id": "f", "names": ["x"], **me}, 0.8)["ok"]
+    assert reg.handle({"op": "claim", "id": "g", "names": ["x"], **me}, 0.9 + master.CLAIM_S)["ok"]
+    assert not reg.handle({"op": "claim", "id": "h", "names": "x"}, 1.0)["ok"]         # malformed: refused
+
+
+def test_two_launches_of_one_graph_started_at_the_same_instant_do_not_both_run(tmp_path):
+    """A fault probe (22nd session), left open then: two `somv2v launch` on one free port both found no master,
+    both started one (the loser's failed to bind and it used the winner's) and both graphs ran, because the
+    duplicate-name check had read the node list before either had registered a node."""
+    f = tmp_path / "g.yaml"
+    f.write_text("nodes:\n  - node: synthetic_lidar\n    name: src\n"
+                 "    params: {vehicles: [Car1], rate_hz: 2, n_points: 100}\n")
+    for attempt in range(3):
+        uri = f"tcp://127.0.0.1:{free_port()}"
+        env = dict(os.environ, SOMV2V_MASTER_URI=uri)
+        logs = [open(tmp_path / f"l{attempt}_{i}.log", "w+") for i in range(2)]
+        procs = [subprocess.Popen([sys.executable, "-m", "runtime.cli", "launch", str(f)], env=env, stdout=log,
+                                  stderr=subprocess.STDOUT, cwd=ROOT) for log in logs]
+        try:
+            _graph_pids(uri, ["src"])
+            end = time.monotonic() + 15       # the loser stops by itself, with the one line
+            while all(p.poll() is None for p in procs) and time.monotonic() < end:
+                time.sleep(0.1)
+            time.sleep(1.0)
+            rep = master.request({"op": "list"}, uri, 500)
+            srcs = [n for n in rep["nodes"] if n.get("node") == "src"]
+            texts = [(tmp_path / f"l{attempt}_{i}.log").read_text() for i in range(2)]
+            assert sorted(p.poll() is None for p in procs) == [False, True], texts
+            assert len(srcs) == 1, texts
+            loser = texts[[p.poll() is None for p in procs].index(False)]
+            assert "already run on the master" in loser, loser
+        finally:
+            for p in procs:
+                if p.poll() is None:
+                    p.send_signal(signal.SIGINT)
+                    try:
+                        p.wait(5)
+                    except subprocess.TimeoutExpired:
+                        p.kill()
+            for log in logs:
+                log.close()
