@@ -283,14 +283,16 @@ def bag_topics(path, topics=None) -> dict:
     return out
 
 
-def check_output_file(out) -> Path:
-    """``out`` as a Path, refused (BagError) when something other than a regular file is there: a command that
-    writes beside and renames over would replace a device node, a FIFO or a socket (as root, `-o /dev/null`
-    broke /dev/null for the machine: review, eighteenth session)."""
-    out = Path(out)
-    if out.exists() and not out.is_file():
-        raise BagError(f"{out}: exists and is not a regular file (a directory or a device): give a file path")
-    return out
+def check_output_file(out, flag: str = "output") -> Path:
+    """``out`` as a Path, refused (BagError) when it could not be written: something other than a regular file is
+    there (a command that writes beside and renames over would replace a device node, a FIFO or a socket; as root,
+    `-o /dev/null` broke /dev/null for the machine: review, eighteenth session), or its folder cannot be made or
+    written. The rule is every output's (somv2v.outputs)."""
+    from somv2v.outputs import check_output_file as check
+    try:
+        return check(out, flag, example=".mcap")
+    except SomError as exc:
+        raise BagError(str(exc)) from None
 
 
 def refuse_same_file(out, src, command: str) -> None:

@@ -34,7 +34,7 @@ def export_foxglove(bag, output, max_points: int = 0) -> dict:
     from somv2v.view.publisher import ViewPublisher
 
     from .bag import check_output_file, finish_output
-    out = check_output_file(output)
+    out = check_output_file(output, "--foxglove")
     out.parent.mkdir(parents=True, exist_ok=True)
     # Two passes, each streaming: the first for the vehicles and links the view is set up with, the second
     # writes. The export held every decoded message in a list (about 3x the bag in memory; a 10-minute

@@ -143,7 +143,7 @@ def import_log(sources: list[str], output, opt: ImportOptions | None = None) -> 
 
     from .bag import BagWriter, check_output_file, finish_output
     opt = opt or ImportOptions()
-    check_output_file(output)
+    check_output_file(output, "-o")
     t0 = time.perf_counter()
     origin = parse_origin(opt.origin)
     per_vehicle = read_sources(sources, opt)

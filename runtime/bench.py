@@ -113,7 +113,7 @@ def ensure_bag(path, seconds, scenario=None, simulate_over=False) -> Path:
 
     from .bag import bag_info, check_output_file
     from nodes.lidar_sim import simulate_to_bag
-    p = check_output_file(path)   # a directory or a device is never simulated over
+    p = check_output_file(path, "--bag")   # a directory or a device is never simulated over
     if p.is_file():
         try:
             have = bag_info(p)["duration_s"]

@@ -87,13 +87,16 @@ def refuse_existing(out, force: bool, flag: str) -> None:
     """An output file that exists is replaced only with --force: `bag export --foxglove` replaced a somv2v bag
     given by mistake as OUT, silently (a bag probe, 21st session; --ros2 already refused an existing folder), and
     `bag sim` / `bag import` replaced an earlier bag the same way (22nd session). ROS 2's `bag record -o` refuses
-    an existing output too."""
+    an existing output too. One that could not be written (somv2v.outputs' rule) is refused here too, before the
+    work: `bag sim` under a path part that is a file simulated first, then failed on a bare "File exists"."""
     from pathlib import Path
 
-    from .bag import BagError
-    # a directory or a device is left to check_output_file, which says what it is
-    if out and Path(out).is_file() and not force:
+    from .bag import BagError, check_output_file
+    if not out:
+        return
+    if Path(out).is_file() and not force:
         raise BagError(f"{flag} {out}: exists; pass --force to replace it, or give another name")
+    check_output_file(out, flag)   # a directory, a device, a folder part that is a file: before any work
 
 
 def _export(args):

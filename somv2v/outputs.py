@@ -12,12 +12,12 @@ from pathlib import Path
 from somv2v.errors import SomError
 
 
-def check_output_file(path, flag: str) -> Path:
+def check_output_file(path, flag: str, example: str = ".json") -> Path:
     """``path`` as a Path, or a SomError naming ``flag`` when the file could not be written there later.
     Nothing is created: the command makes the folder when it writes (as before)."""
     p = Path(path)
     if p.is_dir():
-        raise SomError(f"{flag} {p}: is a directory; give a file name, e.g. {p / ('out' + (p.suffix or '.json'))}")
+        raise SomError(f"{flag} {p}: is a directory; give a file name, e.g. {p / ('out' + (p.suffix or example))}")
     if p.exists() and not p.is_file():
         raise SomError(f"{flag} {p}: exists and is not a regular file (a device or a pipe): give a file path")
     folder = p.absolute().parent

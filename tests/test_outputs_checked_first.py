@@ -3,6 +3,7 @@
 -1` and `bench --scar-workers 99` were taken, `export --data` of a missing dataset fell back to random inputs)."""
 import pytest
 
+from runtime.cli import main as cli_main
 from tests.test_bad_input_cli import one_line_error
 
 
@@ -58,3 +59,21 @@ def test_export_of_a_missing_dataset_is_one_line_and_writes_nothing(capsys, tmp_
     one_line_error(capsys, ["export", str(ck), "--out", str(tmp_path / "m.onnx"), "--data", str(tmp_path / "none")],
                    "no dataset here")
     assert not (tmp_path / "m.onnx").exists()
+
+
+def test_bag_outputs_under_a_file_are_refused_in_one_line_before_the_work(capsys, tmp_path):
+    """Every bag command's output follows the one rule of somv2v.outputs (bag import and export had only a
+    'not a regular file' check of their own: a folder part that is a file, or an unwritable folder, came out of
+    the writer after the reading)."""
+    from tests.io_fixtures import simulated, write_rosbag
+    (tmp_path / "f").write_text("x")
+    out = str(tmp_path / "f" / "o.mcap")
+    src = tmp_path / "ros2"
+    write_rosbag(src, simulated(frames=2))
+    one_line_error(capsys, ["bag", "import", str(src), "--map", "/Car1/points=Car1", "--odom", "/Car1/odom=Car1", "-o", out],
+                   "-o", "is a file, not a folder")
+    bag = tmp_path / "b.mcap"
+    assert cli_main(["bag", "sim", str(bag), "--seconds", "0.3"]) == 0
+    capsys.readouterr()
+    one_line_error(capsys, ["bag", "export", str(bag), "--foxglove", out], "--foxglove", "is a file, not a folder")
+    one_line_error(capsys, ["bag", "sim", out, "--seconds", "0.3"], "is a file, not a folder")
