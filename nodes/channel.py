@@ -28,7 +28,7 @@ import numpy as np
 
 import msgs
 
-from runtime.log_limit import ReasonLog
+from runtime.log_limit import ReasonLog, StaleRun
 from runtime.params import check_known, check_only, get, params_checked
 from runtime.transport import Node
 
@@ -126,6 +126,7 @@ class MapGate:
         from somv2v.input_guard import StampGuard
         self.bank, self.counters, self.log_every = bank, counters, log_every
         self.reasons = ReasonLog(3, log_every)
+        self.stale_run = StaleRun(log, "maps")
         self.guard = guard or StampGuard()
         self.last_ends: dict = {}   # link -> (stamp s, tx pose, tx velocity, rx pose, rx velocity) of its last map
         for k in ("rejected", "time_jumps", "pose_jumps"):
@@ -165,7 +166,7 @@ class MapGate:
     def process_many(self, items: list) -> list:
         """process() for [(topic, map)] that arrived together, in order: the accepted maps are updated
         in one batch (a time jump first updates the maps before it, then resets every link)."""
-        from somv2v.input_guard import JUMP, REJECT, check_density_map
+        from somv2v.input_guard import JUMP, REJECT, STALE, check_density_map
         out, todo = [], []
         for topic, m in items:
             if topic != f"/links/{m.link}/density" or m.link != f"{m.tx}-{m.rx}":
@@ -181,8 +182,12 @@ class MapGate:
             sent = min((s.pub_time_ns for s in m.sources), default=m.header.pub_time_ns)
             v = self.guard.check(m.link, m.header.stamp_ns, m, sent)
             if v.action == REJECT:
-                self._reject(topic, f"stamp {m.header.stamp_ns / 1e9:.3f} s {v.reason}")
+                if v.reason.startswith(STALE):
+                    self.counters["stale"] = self.counters.get("stale", 0) + 1
+                    self.stale_run.stale(v.queued_s)
+                self._reject(topic, f"stamp {m.header.stamp_ns / 1e9:.3f} s: {v.reason}")
                 continue
+            self.stale_run.fresh()
             if v.action == JUMP:
                 out += self._run(todo)
                 todo = []

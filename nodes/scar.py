@@ -37,7 +37,7 @@ import numpy as np
 
 import msgs
 
-from runtime.log_limit import ReasonLog
+from runtime.log_limit import ReasonLog, StaleRun
 from runtime.params import check_known, check_only, get, params_checked
 from runtime.transport import Node
 
@@ -280,6 +280,8 @@ class FrameAssembler:
         self.last_done = -1
         self.unlinked = 0   # timed-out frames that formed no link, dropped on their own
         self.late = 0       # scans of a frame already processed (or passed over), dropped
+        self.stale = 0      # frames that waited longer than STALE_S for their turn (a stopped node), dropped
+        self.late_by: dict[str, int] = {}       # vehicle -> its late scans (the node says which vehicle is late)
         self.heard_at: dict[str, float] = {}   # vehicle -> clock time of its last scan taken
         self.created: float | None = None       # clock time of the first scan taken
 
@@ -289,6 +291,7 @@ class FrameAssembler:
     # of other layouts, 21st session).
     ABSENT_S = 3.0
     ACTIVE_S = 1.0   # ... while another vehicle was heard this recently (no absence at the end of a bag)
+    STALE_S = 1.0    # a frame held this long (far past frame_timeout) was held by a stopped node: dropped
 
     def absent(self, now: float) -> set:
         """The vehicles not heard for ABSENT_S while another is (none in the first ABSENT_S after the first scan,
@@ -323,6 +326,11 @@ class FrameAssembler:
         stamp = scan.header.stamp_ns
         if stamp <= self.last_done:   # a straggler of a frame already processed
             self.late += 1
+            self.late_by[scan.vehicle] = self.late_by.get(scan.vehicle, 0) + 1
+            # ... but its vehicle is there: once absent, frames no longer waited for it, so a vehicle whose scans
+            # come a little after the others' stayed absent for good after a drop-out, every scan late (a restart
+            # probe, 23rd session: Car1 20 ms behind, silent 5 s, then 0 Hz for the rest of the run)
+            self.heard_at[scan.vehicle] = now
             return
         self.frames.setdefault(stamp, {})[scan.vehicle] = scan
         self.first_seen.setdefault(stamp, now)
@@ -344,6 +352,13 @@ class FrameAssembler:
         vehicles stragglers (review, nineteenth session: one such scan 0.5 s ahead blanked all 18 links)."""
         need = len(self.vehicles)
         gone = self.absent(now) if self.frames else ()
+        for stamp in [s for s in self.frames if now - self.first_seen[s] > self.STALE_S]:
+            # held past any timeout: this node was stopped (SIGSTOP, a long stall) with the frame half-built; it
+            # would go out seconds old as live (a restart probe, 23rd session), and the fresh scans are here
+            del self.frames[stamp]
+            del self.first_seen[stamp]
+            self.stale += 1
+            self.last_done = max(self.last_done, stamp)
         for stamp in sorted(self.frames, reverse=True):
             scans = self.frames[stamp]
             # complete: every vehicle that is not absent (an absent one's scan, if it comes back, still counts)
@@ -375,16 +390,30 @@ class ScanGate:
     def __init__(self, asm: FrameAssembler, counters: dict, log_every: int = 100):
         self.asm, self.counters, self.log_every = asm, counters, log_every
         self.reasons = ReasonLog(3, log_every)
+        self.stale_run = StaleRun(log, "scans")
+        self.last_rejected: dict[str, tuple] = {}   # topic -> (clock time, reason) of its last rejected scan
         self.counters.setdefault("rejected", 0)
         self.counters.setdefault("time_jumps", 0)
 
     def _reject(self, topic, why) -> None:
         n = self.counters["rejected"] = self.counters["rejected"] + 1
+        if len(self.last_rejected) < 1024 or topic in self.last_rejected:
+            self.last_rejected[topic] = (time.monotonic(), why)
         if self.reasons.should_log(n, why):   # the first of each kind of reason too
             log.warning("%s: rejected scan #%d: %s", topic, n, why)
 
+    def why_absent(self, topic: str, within_s: float) -> str:
+        """What to say of a vehicle not heard for within_s: its scans may arrive and all be refused (a source
+        whose clock restarted while the others' went on); the node said "no scan" (a restart probe, 23rd session)."""
+        at, why = self.last_rejected.get(topic, (None, ""))
+        if at is not None and time.monotonic() - at <= within_s:
+            hint = (" (its clock went back while the others' went on? its scans are used again once they agree "
+                    "with the others', or when every source restarts together)" if "behind" in why else "")
+            return f"scans on {topic} arrive but none was usable for {within_s:.0f} s; the last: {why}{hint}"
+        return f"no scan from {topic} for {within_s:.0f} s while others arrive"
+
     def offer(self, topic: str, scan: msgs.LidarScan, now: float) -> bool:
-        from somv2v.input_guard import JUMP, REJECT, check_scan
+        from somv2v.input_guard import JUMP, REJECT, STALE, check_scan
         if topic != f"/{scan.vehicle}/lidar":
             self._reject(topic, f"scan of {scan.vehicle!r} on {topic}")
             return False
@@ -395,9 +424,14 @@ class ScanGate:
         v = self.asm.add(scan, now)
         # the assembler's own drops, shown by `somv2v topic list` beside `rejected`
         self.counters["late"], self.counters["unlinked_frames"] = self.asm.late, self.asm.unlinked
+        self.counters["stale_frames"] = self.asm.stale
         if v.action == REJECT:
-            self._reject(topic, f"stamp {scan.header.stamp_ns / 1e9:.3f} s {v.reason}")
+            if v.reason.startswith(STALE):
+                self.counters["stale"] = self.counters.get("stale", 0) + 1
+                self.stale_run.stale(v.queued_s)
+            self._reject(topic, f"stamp {scan.header.stamp_ns / 1e9:.3f} s: {v.reason}")
             return False
+        self.stale_run.fresh()
         if v.action == JUMP:
             self.counters["time_jumps"] += 1
             direction = "back" if v.jump_ns < 0 else "ahead"
@@ -496,9 +530,8 @@ def main(params, remaps, name, should_stop):
                 next_absent_check = time.monotonic() + 1.0
                 gone = asm.absent(time.monotonic())
                 for v in sorted(gone - told_absent):
-                    log.warning("no scan from /%s/lidar for %.0f s while others arrive: its links get no maps, and "
-                                "frames no longer wait for it (`somv2v topic list` shows what is published)", v,
-                                asm.ABSENT_S)
+                    log.warning("%s: its links get no maps, and frames no longer wait for it (`somv2v topic list` "
+                                "shows what is published)", gate.why_absent(f"/{v}/lidar", asm.ABSENT_S))
                 for v in sorted(told_absent - gone):
                     log.info("/%s/lidar is back", v)
                 told_absent = gone

@@ -30,3 +30,22 @@ class ReasonLog:
         if new:
             self.kinds.add(kind)
         return new or n <= self.first or n % self.every == 0
+
+
+class StaleRun:
+    """One line when a run of stale inputs (queued too long: somv2v.input_guard's STALE) ends: how many were dropped
+    and the oldest's age. The first stale input of a node's life is logged by ReasonLog as a new kind, but a later
+    stop of the same node (a second SIGSTOP, a long swap) said nothing at all (a restart probe, 23rd session)."""
+
+    def __init__(self, log, what: str):
+        self.log, self.what, self.n, self.oldest_s = log, what, 0, 0.0
+
+    def stale(self, queued_s: float) -> None:
+        self.n += 1
+        self.oldest_s = max(self.oldest_s, queued_s)
+
+    def fresh(self) -> None:
+        if self.n:
+            self.log.warning("dropped %d stale %s (the oldest sent %.1f s before it was read: this node was stopped "
+                             "or starved); going on with the newest", self.n, self.what, self.oldest_s)
+            self.n, self.oldest_s = 0, 0.0

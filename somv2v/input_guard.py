@@ -40,6 +40,7 @@ empty or sparse clouds are valid.
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass
 
@@ -55,12 +56,21 @@ class Verdict:
     reason: str = ""
     jump_ns: int = 0          # JUMP: how far the present moved (negative = back)
     replay: tuple = ()        # JUMP: earlier held messages of the new timeline, oldest first
+    queued_s: float = 0.0     # how long the message sat in a queue beyond its source's usual latency (_queued_s)
+
+
+_NUMBERS = re.compile(r"[-+]?\d[\d.]*")
+STALE = "stale"   # the first word of the reason a stale message (queued too long) is refused with
 
 
 class StampGuard:
     def __init__(self, max_ahead_s: float = 1.0, max_behind_s: float = 1.0, resync_s: float = 1.0,
-                 jump_quiet_s: float = 0.25, clock=time.monotonic, wall_ns=time.time_ns):
+                 jump_quiet_s: float = 0.25, clock=time.monotonic, wall_ns=time.time_ns, max_queued_s: float = 1.0):
         self.max_ahead = int(max_ahead_s * 1e9)
+        # a message that sat longer than this in a queue (_queued_s) is stale: refused, so that a node woken from a
+        # stop or a long stall goes on with the newest data and does not publish seconds-old results as live (a
+        # restart probe, 23rd session: a channel worker SIGSTOPped 15 s sent 48-110 ChannelStates 7-14 s old). 0: off
+        self.max_queued_s = max_queued_s
         self.max_behind = int(max_behind_s * 1e9)
         self.resync_s = resync_s
         self.jump_quiet_s = jump_quiet_s
@@ -69,6 +79,7 @@ class StampGuard:
         self.seen_at: dict[str, float] = {}  # source -> clock time of its last accepted stamp
         self.fresh_at: dict[str, float] = {}  # source -> clock time at which its last stamp was sent (see _queued_s)
         self.latency_floor: dict[str, int] = {}   # source -> its least publish-to-check latency lately (ns)
+        self.stale_since: dict[str, float] = {}   # source -> clock time its run of stale messages began
         self.interval: dict[str, float] = {}  # source -> its mean time between accepted stamps (clock, s)
         self.present: int | None = None     # the newest accepted stamp (jump_ns is measured from it)
         self.accepted_at = 0.0
@@ -116,6 +127,7 @@ class StampGuard:
                 live.append((t, self.fresh_at[src]))
         return live
 
+    STALE_ADOPT_S = 3.0   # a source whose every message is stale this long has had its clock stepped: adopted
     MAX_QUEUED_S = 10.0   # a message counts as queued for at most this long (a publisher's odd pub_time_ns is bounded)
     FLOOR_CREEP = 0.02    # the latency floor rises toward a lasting higher latency (a clock step, a looped
     FLOOR_CREEP_NS = 1_000_000   # bag of maps) by 2 % of the gap a message, at least 1 ms
@@ -136,6 +148,14 @@ class StampGuard:
             return 0.0
         lat = self.wall_ns() - pub_ns
         floor = self.latency_floor.get(source)
+        if self.max_queued_s and floor is not None and lat - floor > self.max_queued_s * 1e9:
+            # stale: the floor does not creep toward a backlog (its last messages of a long one passed as fresh),
+            # unless every message has been stale for STALE_ADOPT_S: the sender's clock stepped, not a queue
+            since = self.stale_since.setdefault(source, self.clock())
+            if self.clock() - since < self.STALE_ADOPT_S:
+                return min(self.MAX_QUEUED_S, (lat - floor) / 1e9)
+            floor = lat
+        self.stale_since.pop(source, None)
         if floor is not None and lat > floor:
             floor = min(lat, floor + max(self.FLOOR_CREEP_NS, int(self.FLOOR_CREEP * (lat - floor))))
         else:
@@ -157,7 +177,8 @@ class StampGuard:
 
     def _reject(self, reason) -> Verdict:
         self.rejected += 1
-        self.reasons[reason] = self.reasons.get(reason, 0) + 1
+        kind = _NUMBERS.sub("#", reason)[:80]    # reasons carry their figures; counted by kind (a bounded set)
+        self.reasons[kind] = self.reasons.get(kind, 0) + 1
         return Verdict(REJECT, reason)
 
     def _jump(self, source, t, now, replay, why) -> Verdict:
@@ -178,6 +199,10 @@ class StampGuard:
         now = self.clock()
         t = int(t)
         queued = self._queued_s(source, pub_ns)
+        if self.max_queued_s and queued > self.max_queued_s:
+            v = self._reject(f"{STALE}: it was sent {queued:.1f} s before it was read (more than "
+                             f"{self.max_queued_s:g} s: this node was stopped or starved)")
+            return Verdict(v.action, v.reason, queued_s=queued)
         if self.present is None:
             if self._too_far_ahead_of_wall(t):
                 return self._reject("ahead of the wall clock")
@@ -215,8 +240,10 @@ class StampGuard:
             if quiet and p is not None and abs(t - p[0]) <= self.max_ahead and (p[1] != source or t > p[0]):
                 return self._jump(source, t, now, [p], "confirmed by a second stamp")
             self.pending = (t, source, item)
-            return self._reject("behind the present")
-        return self._reject("ahead of the present")
+            if last is not None and t < last:
+                return self._reject(f"{(last - t) / 1e9:.3f} s behind this source's last stamp")
+            return self._reject(f"{(present - t) / 1e9:.3f} s behind the present")
+        return self._reject(f"{(t - present) / 1e9:.3f} s ahead of the present")
 
     def _too_far_ahead_of_wall(self, t: int) -> bool:
         wall = self.wall_ns()

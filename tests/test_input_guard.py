@@ -8,7 +8,7 @@ import pytest
 import msgs
 from msgs import examples
 from nodes.scar import FrameAssembler, FramePipeline, fake_scans, select_links
-from somv2v.input_guard import JUMP, OK, REJECT, StampGuard, check_channel_state
+from somv2v.input_guard import JUMP, OK, REJECT, STALE, StampGuard, check_channel_state
 
 S = 1_000_000_000
 VEH = ["Car1", "Car2", "Car3"]
@@ -473,30 +473,41 @@ def _guard(clock):
     return StampGuard(clock=clock, wall_ns=lambda: WALL0 + int(clock.t * S))
 
 
+@pytest.mark.parametrize("max_queued_s", [1.0, 0.0])
 @pytest.mark.parametrize("stall_s,backlog", [(1.5, 1), (2.5, 1), (5.0, 1), (5.0, 13)])
-def test_a_node_stopped_for_seconds_goes_on_with_the_live_stream_when_it_wakes(stall_s, backlog):
+def test_a_node_stopped_for_seconds_goes_on_with_the_live_stream_when_it_wakes(stall_s, backlog, max_queued_s):
     """A fault probe (21st session): a scar or channel node stopped for 2.5-5 s (SIGSTOP; a stall) first read
     the messages queued before the stop, which were accepted (the clock had moved on), and their arrival
     time then made the live messages after them look a stall ahead: refused for about a second, then taken
     back as a time jump that reset every link's channel state. A queued message is dated by when it was sent
-    (its publish time), not by when it was read."""
+    (its publish time), not by when it was read. Since the 23rd session's restart probe a message queued over
+    max_queued_s is refused as stale (the node then published seconds-old results as live); with 0 it is used."""
     clock = FakeClock()
-    g = _guard(clock)
+    g = StampGuard(clock=clock, wall_ns=lambda: WALL0 + int(clock.t * S), max_queued_s=max_queued_s)
     for i in range(20):
         clock.t = 0.1 * i
         for v in VEH:
             assert g.check(v, i * S // 10, None, WALL0 + i * S // 10).action == OK
     clock.t = 1.9 + stall_s   # the node wakes; its sockets still hold the frames sent from 2.0 s on, read at once
+    stale = 0
     for k in range(backlog):
         clock.t += 0.001
         for v in VEH:
-            assert g.check(v, (20 + k) * S // 10, None, WALL0 + (20 + k) * S // 10).action == OK
+            queued = clock.t - (20 + k) / 10
+            verdict = g.check(v, (20 + k) * S // 10, None, WALL0 + (20 + k) * S // 10)
+            if max_queued_s and queued > max_queued_s:
+                assert verdict.action == REJECT and verdict.reason.startswith(STALE), verdict
+                assert verdict.queued_s == pytest.approx(queued, abs=0.01)
+                stale += 1
+            else:
+                assert verdict.action == OK, verdict
     first_live = round((1.9 + stall_s) * 10) + 1
     for i in range(first_live, first_live + 10):   # the sensors went on: the live frames after it
         clock.t = 0.1 * i + 0.001
         for v in VEH:
             assert g.check(v, i * S // 10, None, WALL0 + i * S // 10).action == OK, (i, v)
-    assert g.rejected == 0 and g.time_jumps == 0
+    assert g.rejected == stale and g.time_jumps == 0
+    assert stale == (len(VEH) * backlog if max_queued_s else 0)
     # the room ahead is back to max_ahead_s once the stream keeps its pace again
     clock.t += 0.01
     assert g.check("Car1", (first_live + 9) * S // 10 + 11 * S // 10, None, WALL0 + int(clock.t * S)).action == REJECT
@@ -523,7 +534,8 @@ def test_a_glitch_after_a_sources_own_stall_is_still_refused():
 
 def test_a_map_published_late_by_a_stalled_scar_is_dated_by_its_scans():
     """The channel's side of a stalled scar node: scar wakes, publishes the frame it held (its scans sent 5 s
-    ago), then the live one 5 s ahead; dated by the scans' publish time, the live maps are not refused."""
+    ago), then the live one 5 s ahead; dated by the scans' publish time, the held one is stale (refused since the
+    23rd session) and the live maps are not refused."""
     clock = FakeClock()
     g = _guard(clock)
     links = ["Car1-Car2", "Car2-Car1"]
@@ -533,12 +545,13 @@ def test_a_map_published_late_by_a_stalled_scar_is_dated_by_its_scans():
             assert g.check(ln, i * S // 10, None, WALL0 + i * S // 10).action == OK
     clock.t = 6.9                     # the held frame (stamp 2.0, its scans sent at 2.0 s) comes out now
     for ln in links:
-        assert g.check(ln, 20 * S // 10, None, WALL0 + 20 * S // 10).action == OK
+        v = g.check(ln, 20 * S // 10, None, WALL0 + 20 * S // 10)
+        assert v.action == REJECT and v.reason.startswith(STALE) and "4.9 s" in v.reason, v
     for i in range(69, 75):
         clock.t = 0.1 * i + 0.02
         for ln in links:
             assert g.check(ln, i * S // 10, None, WALL0 + i * S // 10).action == OK, i
-    assert g.rejected == 0 and g.time_jumps == 0
+    assert g.rejected == 2 and g.time_jumps == 0
 
 
 def test_a_publisher_clock_offset_is_not_taken_for_a_queue():
@@ -605,3 +618,80 @@ def test_scar_logs_the_first_rejection_of_each_kind_of_reason(caplog):
     lines = [r.getMessage() for r in caplog.records if "rejected scan" in r.getMessage()]
     assert len(lines) == 4, lines          # #1-3 of Car9, then the first NaN one
     assert "non-finite point" in lines[-1], lines
+
+
+def test_a_long_backlog_stays_stale_to_its_end_and_a_clock_step_is_adopted():
+    """A restart probe (23rd session): a channel worker SIGSTOPped 15 s read ~150 queued maps a link on waking;
+    the latency floor crept toward them (2 % a message), so the backlog's end would pass as fresh. A stale message
+    moves no floor; only a run of stale messages lasting STALE_ADOPT_S (the sender's clock stepped) is adopted."""
+    clock = FakeClock()
+    g = _guard(clock)
+    for i in range(20):
+        clock.t = 0.1 * i
+        assert g.check("Car1", i * S // 10, None, WALL0 + i * S // 10).action == OK
+    clock.t = 17.0                        # woken after 15 s: 150 queued scans, read within 0.15 s
+    for k in range(150):
+        clock.t += 0.001
+        v = g.check("Car1", (20 + k) * S // 10, None, WALL0 + (20 + k) * S // 10)
+        if clock.t - (20 + k) / 10 > 1.0 + 1e-6:       # sent more than max_queued_s before
+            assert v.action == REJECT and v.reason.startswith(STALE), (k, v)
+        else:
+            assert v.action == OK and k >= 140, (k, v)
+    for i in range(171, 181):             # the live stream
+        clock.t = 0.1 * i
+        assert g.check("Car1", i * S // 10, None, WALL0 + i * S // 10).action == OK, i
+    # the sender's wall clock steps back 5 s (its publish times look 5 s old): stale for STALE_ADOPT_S, then used
+    refused = 0
+    for i in range(181, 231):
+        clock.t = 0.1 * i
+        v = g.check("Car1", i * S // 10, None, WALL0 + i * S // 10 - 5 * S)
+        refused += v.action == REJECT
+        if i > 181 + 10 * StampGuard.STALE_ADOPT_S + 1:
+            assert v.action == OK, (i, v)
+    assert 10 * StampGuard.STALE_ADOPT_S - 1 <= refused <= 10 * StampGuard.STALE_ADOPT_S + 1
+
+
+def test_a_vehicle_that_comes_back_a_little_after_the_others_is_taken_again():
+    """A restart probe (23rd session): Car1 published 20 ms after Car2 and Car3 (inside the frame timeout) and
+    was silent 5 s. Absent, frames no longer waited for it, so each of its scans came after its frame had gone
+    out: late, never heard, absent for good (its links at 0 Hz while it sent at 10 Hz)."""
+    asm = FrameAssembler(VEH, timeout_s=0.06)
+    with_car1 = []
+    for seq in range(1, 151):            # 15 s at 10 Hz; Car1 silent from 5 s to 10 s
+        t = 0.1 * seq
+        for v in ("Car2", "Car3"):
+            asm.add(examples.lidar_scan(v, seq=seq, n_points=20), t)
+        got = asm.ready(t)
+        car1 = not (50 <= seq < 100)
+        if car1:
+            asm.add(examples.lidar_scan("Car1", seq=seq, n_points=20), t + 0.02)
+        got = got or asm.ready(t + 0.02) or asm.ready(t + 0.061)
+        with_car1.append("Car1" in got[1])
+    assert all(with_car1[:49]) and not any(with_car1[49:99])    # with_car1[i] is seq i + 1
+    assert all(with_car1[101:]), with_car1[99:]            # back within two frames
+    assert asm.absent(15.0) == set()
+
+
+def test_a_frame_held_by_a_stopped_node_is_dropped_not_published_seconds_old():
+    """A restart probe (23rd session): scar SIGSTOPped 15 s published, on waking, the frames it had half-built
+    (and the scans queued before the stop) as live, 14-15 s old."""
+    asm = FrameAssembler(VEH, timeout_s=0.06)
+    for v in VEH[:2]:
+        asm.add(examples.lidar_scan(v, seq=1, n_points=20), 0.0)
+    assert asm.ready(0.01) is None                 # waiting for Car3
+    assert asm.ready(15.0) is None and asm.stale == 1   # woken 15 s later: dropped
+    assert frame(asm, 2, 15.1)[0] == 2 * 100_000_000     # the next frame goes on
+
+
+def test_a_vehicle_whose_scans_are_all_refused_is_not_said_to_send_none():
+    """A restart probe (23rd session): Car1's stamps restarted while Car2 and Car3 went on; its scans, sent at
+    10 Hz, were all refused, and the node said "no scan from /Car1/lidar for 3 s"."""
+    from nodes.scar import ScanGate
+    gate = ScanGate(FrameAssembler(VEH, timeout_s=0.05), {})
+    for seq in range(50, 60):
+        for v in VEH:
+            gate.offer(f"/{v}/lidar", examples.lidar_scan(v, seq=seq, n_points=20), 0.1 * seq)
+    assert gate.why_absent("/Car1/lidar", 3.0).startswith("no scan from /Car1/lidar")
+    gate.offer("/Car1/lidar", examples.lidar_scan("Car1", seq=1, n_points=20), 6.0)   # its clock went back
+    why = gate.why_absent("/Car1/lidar", 3.0)
+    assert "arrive but none was usable" in why and " s behind " in why and "clock went back" in why, why
