@@ -14,9 +14,11 @@ Why these choices:
 - Drops are counted from `seq` gaps at the subscriber, per topic: whatever lost a message
   (a high-water mark on either side, a replaced latest frame) shows up as `dropped`.
 - A subscriber never disconnects an endpoint: libzmq aborts (`!_more`, fq.cpp) when a pipe
-  is terminated while a multipart message from it is half read, and the master's view
-  can be briefly wrong (a restart, a stalled heartbeat). An endpoint whose publisher is
-  gone costs a reconnect attempt every RECONNECT_IVL_MAX ms.
+  is terminated while a multipart message from it is half read. A publisher the master has
+  not listed for GONE_S (out of its grace period) is left by replacing the whole SUB socket
+  (connected again to the publishers still listed): its port, given by the OS to the next
+  process that asks, must not feed this graph another's data (a restart probe, 23rd session:
+  a scar node read a second graph's scans for minutes through a dead publisher's port).
 - Subscriptions use ZeroMQ prefix semantics end to end: `subscribe("/links/", prefix=True)`
   or a raw SUB with any prefix makes every matching publisher send.
 - Everything runs in one thread with a poll loop: no locks, and a slow callback delays
@@ -61,6 +63,9 @@ RELIABLE_HWM = 1000     # messages queued per connection and side for derived to
 LATEST_HWM = 100          # for sensor (latest-only) topics: 1.7 s of six vehicles at 10 Hz (~30 MB of scans)
 SENSOR_TYPES = {"LidarScan"}  # published with the small high-water mark
 RECONNECT_IVL_MAX_MS = 5000   # a vanished publisher's endpoint is retried at most this often
+# a connected publisher the settled master has not listed this long is left (see the module doc); as long as a DDS
+# participant's lease (Fast DDS 20 s): a node busy or stopped for seconds is not cut off for it
+GONE_S = 20.0
 MAX_SEQ_GAP = 1_000_000       # a larger jump is a restarted (or lying) publisher, not a million lost messages
 
 
@@ -156,6 +161,10 @@ class Publisher:
             return False
         self.node._pub_sock.send_multipart([self._topic_b, payload], copy=len(payload) < ZERO_COPY_MIN)
         stats.sent += 1
+        if time.monotonic() >= self.node._next_heartbeat:
+            # a program that only publishes (never polls) still heartbeats: else the master lets it expire, and
+            # its subscribers leave a publisher the master has not listed for GONE_S
+            self.node._heartbeat()
         if len(payload) > stats.largest:
             stats.largest = len(payload)
         return True
@@ -288,7 +297,9 @@ class Node:
         self._pub_sock = None
         self._sub_sock = None     # derived (reliable) topics
         self._latest_sock = None  # sensor (latest-only) topics, small high-water mark
-        self._connected: dict = {}  # socket -> endpoints it is connected to (never shrinks, see module doc)
+        self._connected: dict = {}  # socket -> endpoints it is connected to (left only with the socket, see above)
+        self._ep_seen: dict = {}    # endpoint -> clock time the master last listed it for one of our subscriptions
+        self._ep_key: dict = {}     # endpoint -> its CURVE public key (to connect a replacement socket)
         self._subscriptions: collections.Counter = collections.Counter()  # prefix bytes -> live subscriptions
         # True once a subscription was ignored at the cap (_on_subscription_events): the counts may then miss a
         # real subscriber, so messages are sent with a count of 0 too (libzmq still filters per connection)
@@ -543,11 +554,51 @@ class Node:
                         log.warning("cannot connect to %s: %s", ep, exc)
                         continue
                     self._connected[sock].add(ep)
+                    self._ep_key[ep] = key_z85
+                self._ep_seen[ep] = time.monotonic()
             # bookkeeping only (`publishers` in topic list, fast heartbeats): the socket stays connected. Only
             # endpoints actually connected: one skipped for want of descriptors made connected() say True
             have = {ep for ep in want if ep in self._connected[sock]}
             st.endpoints = have if settled else st.endpoints | have
             self._watch_publishers(key, st)
+        if settled:
+            self._leave_gone_publishers(time.monotonic())
+
+    def _leave_gone_publishers(self, now: float) -> None:
+        """Replace a SUB socket connected to a publisher the master has not listed for GONE_S by a fresh one
+        connected to the others (the module doc says why not disconnect). What the old socket still held is
+        lost, and counted from the seq gaps as dropped, as for any replaced connection."""
+        for latest in (True, False):
+            old = self._latest_sock if latest else self._sub_sock
+            if old is None:
+                continue
+            gone = {ep for ep in self._connected[old] if now - self._ep_seen.get(ep, now) > GONE_S}
+            if not gone:
+                continue
+            keep = self._connected.pop(old) - gone
+            self._poller.unregister(old)
+            old.close(linger=0)
+            self._sockets.remove(old)
+            if latest:
+                self._latest_sock = None
+            else:
+                self._sub_sock = None
+            new = self._sub_socket(latest)
+            for key, st in self.subs.items():
+                if st.latest == latest:
+                    new.setsockopt(zmq.SUBSCRIBE, key.encode())
+            for ep in keep:
+                try:
+                    curve.client(new, self.keys, self._ep_key.get(ep))
+                    new.connect(ep)
+                    self._connected[new].add(ep)
+                except (zmq.ZMQError, ValueError) as exc:   # found again with the master's next reply
+                    log.warning("cannot connect to %s: %s", ep, exc)
+            for ep in gone:
+                self._ep_seen.pop(ep, None)
+                self._ep_key.pop(ep, None)
+            log.info("left %s: not listed by the master for %g s (its publisher has gone; its port may be another "
+                     "process's next)", ", ".join(sorted(gone)), GONE_S)
 
     def _check_size(self, topic: str, st: SubStats, pub: dict, ep: str) -> None:
         """Warn (once a publisher) when a publisher's largest message is over what this process's sockets take:

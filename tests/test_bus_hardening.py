@@ -281,7 +281,10 @@ def test_a_publisher_with_stalled_heartbeats_is_not_cut_off(bus):
         pub = pn.advertise("/links/A-B/channel", "ChannelState")
         sub.subscribe("/links/A-B/channel", "ChannelState", lambda t, m, r: got.append(m))
         assert spin_until([pn, sub], lambda: pub.subscribers > 0 and sub.subs["/links/A-B/channel"].endpoints)
-        # the publisher keeps sending but sends no heartbeat for longer than the expiry
+        # the publisher keeps sending but sends no heartbeat for longer than the expiry (publish() heartbeats
+        # when one is due since the 23rd session: held off here, as a node whose heartbeats stall); within
+        # transport.GONE_S its subscribers stay
+        pn._next_heartbeat = float("inf")
         seq = _stream(pub, 0, int((master.EXPIRY_S + 1.5) / 0.02), period=0.02, spin=[sub])
         assert not [n for n in master.request({"op": "list"}, bus.uri)["nodes"] if n["node"] == "pub"], "not expired"
         assert spin_until([sub], lambda: len(got) == seq)

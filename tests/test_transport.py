@@ -384,3 +384,65 @@ def test_a_bind_host_that_cannot_be_bound_is_a_configuration_error(monkeypatch, 
     with transport.Node("pub") as node:
         with pytest.raises(config.ConfigError, match="SOMV2V_BIND_HOST"):
             node.advertise("/Car1/lidar", "LidarScan")
+
+
+@pytest.mark.parametrize("latest", [True, False])
+def test_a_dead_publishers_port_taken_by_another_process_does_not_feed_the_subscriber(bus, monkeypatch, latest):
+    """A restart probe (23rd session): a subscriber stayed connected to a publisher that had gone (by design:
+    libzmq may abort on a disconnect mid-message), and the OS gave its port to another graph's lidar_sim: scar
+    read that graph's scans for minutes, with `topic list` showing no publisher. A publisher not listed by the
+    master for GONE_S is now left, by replacing the SUB socket."""
+    monkeypatch.setattr(transport, "GONE_S", 1.0, raising=False)   # (raising: the test runs on the code before)
+    sub = transport.Node("s")
+    sub.subscribe("/Car1/lidar", "LidarScan", latest=latest)
+    sub.subscribe("/Car2/lidar", "LidarScan", latest=latest)
+    keep = transport.Node("keep")           # a publisher that stays: still heard after the socket is replaced
+    keep_pub = keep.advertise("/Car2/lidar", "LidarScan")
+    p1 = transport.Node("p1")
+    pub = p1.advertise("/Car1/lidar", "LidarScan")
+    port = int(p1.endpoint.rsplit(":", 1)[1])
+
+    def spin(seconds, send):
+        got = {"p1": 0, "intruder": 0, "keep": 0}
+        end = time.monotonic() + seconds
+        k = 0
+        while time.monotonic() < end:
+            k += 1
+            send(k)
+            s = examples.lidar_scan("Car2", seq=k, n_points=10)
+            keep_pub.publish(s)
+            keep.spin_once(0)
+            if p1 is not None and not p1.stopped:
+                p1.spin_once(0)
+            for topic, msg, _ in sub.poll(0.02):
+                got["keep" if topic == "/Car2/lidar" else "intruder" if msg.snapshot >= 10**6 else "p1"] += 1
+        return got
+
+    got = spin(3.0, lambda k: pub.publish(examples.lidar_scan("Car1", seq=k, n_points=10)))
+    assert got["p1"] > 0 and got["keep"] > 0
+    p1.close()                              # gone (its bye: the master lists it no more)
+    ctx = zmq.Context.instance()
+    x = ctx.socket(zmq.XPUB)
+    x.setsockopt(zmq.LINGER, 0)
+    end = time.monotonic() + 5
+    while True:                             # another process takes the port (once p1's socket has let it go)
+        try:
+            x.bind(f"tcp://127.0.0.1:{port}")
+            break
+        except zmq.ZMQError:
+            assert time.monotonic() < end
+            time.sleep(0.05)
+
+    def intrude(k):
+        s = examples.lidar_scan("Car1", seq=k, n_points=10)
+        s.snapshot = 10**6 + k
+        s.header.pub_time_ns = time.time_ns()
+        x.send_multipart([b"/Car1/lidar", msgs.encode(s)])
+    try:
+        spin(3.0, intrude)                  # the window: GONE_S and a heartbeat or two
+        after = spin(3.0, intrude)
+    finally:
+        x.close(0)
+        sub.close()
+        keep.close()
+    assert after["intruder"] == 0 and after["keep"] > 0, after
