@@ -94,10 +94,10 @@ def main(params, remaps, name, should_stop):
     check_known(params, KNOWN, name)
     apply_nice(params, 10, name)
     sim = Sim(get(params, "scenario", None, str, name), get(params, "vtd", "high", str, name),
-              get(params, "vehicles", "links", (str, list), name), get(params, "seed", 0, int, name))
+              get(params, "vehicles", "links", (str, list), name), get(params, "seed", 0, int, name, lo=0))
     rate = get(params, "rate_hz", sim.scenario.rate_hz, float, name, lo=0, hi=1000)   # 0: as fast as possible
     first = get(params, "first_snapshot", 1, int, name)
-    frames = get(params, "frames", 0, int, name)
+    frames = get(params, "frames", 0, int, name, lo=0)   # 0: to the end (-5 was taken as that too)
     lead_ms = lead_param(params, name)
     loop = get(params, "loop", True, bool, name)
     last = sim.scenario.snapshots if frames <= 0 else min(sim.scenario.snapshots, first + frames - 1)

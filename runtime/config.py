@@ -44,6 +44,11 @@ def advertise_host() -> str:
     """SOMV2V_ADVERTISE_HOST: the address other hosts use to reach this one (defaults to the bind host)."""
     host = os.environ.get("SOMV2V_ADVERTISE_HOST")
     if host:
+        # "bad host" registered, and only the subscribers said "cannot connect to tcp://bad host:PORT" (a CLI
+        # probe, 23rd session): a host name or an address, no spaces, slashes or scheme
+        if any(c.isspace() or c in "/@?#" for c in host) or "://" in host or (":" in host and not host.startswith("[")):
+            raise ConfigError(f"SOMV2V_ADVERTISE_HOST={host!r}: expected this host's name or address as others see "
+                              f"it (a host name, an IPv4 address, or [IPv6])")
         return host
     bind = bind_host()
     if bind in ("0.0.0.0", "*"):

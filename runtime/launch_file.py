@@ -31,6 +31,7 @@ from pathlib import Path
 
 import yaml
 
+from somv2v import yaml_load
 from somv2v.errors import SomError
 
 from .params import ParamError, parse_assignments
@@ -78,7 +79,7 @@ def _fail(path, what):
 
 def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml_load.load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

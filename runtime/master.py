@@ -322,4 +322,10 @@ def require_master(uri: str | None = None) -> dict:
 
 
 def main(params: dict, remaps: dict, name: str, should_stop) -> None:
-    serve(params.get("uri"), should_stop)
+    from .params import check_known, params_checked
+    check_known(params, {"uri"}, name)
+    # the URI checked as SOMV2V_MASTER_URI is (`uri:=5` ended in pyzmq's TypeError traceback: a CLI probe, 23rd
+    # session), and `launch --check` stops here: it started a real master, which the check then waited on for 120 s
+    uri = config.master_uri(params.get("uri"))
+    params_checked()
+    serve(uri, should_stop)

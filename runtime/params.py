@@ -5,6 +5,9 @@ Values are parsed as YAML scalars/lists (`rate_hz:=10`, `links:=[Car1-Car2]`, `m
 """
 from __future__ import annotations
 
+import re
+import reprlib
+
 import yaml
 
 from somv2v.errors import SomError
@@ -75,12 +78,16 @@ def get(params: dict, key: str, default, kind=None, node: str = "node", lo=None,
     """A parameter with a type check that names the node and the key. A float is never NaN; ``lo`` / ``hi``
     bound it inclusively, ``above`` exclusively (a bound also refuses +-inf)."""
     value = params.get(key, default)
+    if kind is float and isinstance(value, str) and _FLOAT_WORD.match(value.strip()):
+        # YAML 1.1 reads 1e12, nan and inf as strings: "'1e12' should be float" hid the real complaint (a CLI
+        # probe, 23rd session); as numbers they meet the checks below (NaN refused, the bounds)
+        value = float(value)
     if kind is not None and value is not None and not isinstance(value, kind):
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         else:
             names = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
-            raise ParamError(f"{node}: parameter {key!r} = {value!r} should be {names}")
+            raise ParamError(f"{node}: parameter {key!r} = {short_repr(value)} should be {names}")
     if isinstance(value, float) and value != value:
         raise ParamError(f"{node}: parameter {key!r} is NaN; it should be a number")
     if isinstance(value, (int, float)) and not isinstance(value, bool):
@@ -91,6 +98,17 @@ def get(params: dict, key: str, default, kind=None, node: str = "node", lo=None,
                                            f"<= {hi:g}" if hi is not None else "") if t)
             raise ParamError(f"{node}: parameter {key!r} = {value!r} should be {want}")
     return value
+
+
+_FLOAT_WORD = re.compile(r"^[-+]?((\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|nan|inf|infinity)$", re.IGNORECASE)
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother = 2, 6, 6, 80, 80
+
+
+def short_repr(value) -> str:
+    """repr() bounded in depth and length: a YAML anchor reused ("billion laughs") made a parameter of 387M
+    elements whose repr, for one error line, ran for minutes (a CLI probe, 23rd session)."""
+    return _REPR.repr(value)
 
 
 def apply_nice(params: dict, default: int, node: str) -> int:

@@ -20,6 +20,7 @@ import sys
 
 from somv2v.errors import SomError
 
+from .config import ConfigError
 from .params import ParamError, ParamsChecked, parse_assignments
 from .registry import NODE_TYPES
 
@@ -45,8 +46,12 @@ def load_node(node_type: str):
 
 def run(node_type: str, params: dict, remaps: dict, name: str | None = None) -> int:
     name = name or node_type
-    logging.basicConfig(level=os.environ.get("SOMV2V_LOG_LEVEL", "INFO"), stream=sys.stderr,
-                        format="%(levelname)s %(name)s: %(message)s")
+    level = os.environ.get("SOMV2V_LOG_LEVEL", "INFO").strip().upper()
+    if level not in ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"):
+        # LOUD was taken without a word (a CLI probe, 23rd session)
+        raise ConfigError(f"SOMV2V_LOG_LEVEL={os.environ['SOMV2V_LOG_LEVEL']!r}: expected DEBUG, INFO, WARNING, "
+                          f"ERROR or CRITICAL")
+    logging.basicConfig(level=level, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s")
     stop = {"flag": False}
 
     def on_signal(signum, _frame):

@@ -21,6 +21,8 @@ import copy
 
 from somv2v.errors import SomError
 
+from .params import short_repr
+
 LINK_NODES = {"scar", "channel", "monitor", "foxglove"}   # node types that take a `links` parameter
 SCENARIO_NODES = LINK_NODES | {"lidar_sim"}                # and those that take a `scenario`
 SHARDABLE = {"scar", "channel"}
@@ -38,12 +40,12 @@ def resolve_links(links, scenario=None) -> list[str]:
     if links == "all":
         return names
     if not isinstance(links, list) or not links or not all(isinstance(x, str) for x in links):
-        raise ShardError(f"links {links!r}: should be all or a non-empty list of link names")
+        raise ShardError(f"links {short_repr(links)}: should be all or a non-empty list of link names")
     unknown = [x for x in links if x not in names]
     if unknown:
-        raise ShardError(f"links {unknown} are not in the scenario (have {', '.join(names)})")
+        raise ShardError(f"links {short_repr(unknown)} are not in the scenario (have {', '.join(names)})")
     if len(set(links)) != len(links):
-        raise ShardError(f"links {links}: a link is listed twice")
+        raise ShardError(f"links {short_repr(links)}: a link is listed twice")
     return list(links)
 
 
@@ -93,6 +95,11 @@ def expand(spec) -> None:
             n.params["scenario"] = spec.scenario
         if n.node in LINK_NODES and "links" not in n.params and spec.links is not None:
             n.params["links"] = copy.deepcopy(spec.links)
+        if (n.node == "lidar_sim" and n.params.get("vehicles", "links") == "links" and isinstance(spec.links, list)
+                and all(isinstance(x, str) for x in spec.links)):
+            # `vehicles: links` meant the scenario's links, not the graph's: a launch of 4 links among 3 vehicles
+            # simulated (and recorded) all six (a restart probe, 23rd session)
+            n.params["vehicles"] = sorted({v for ln in spec.links for v in ln.split("-")})
         workers = n.params.pop("workers", 1)
         if n.node in LINK_NODES and isinstance(n.params.get("links"), list):
             resolve_links(n.params["links"], n.params.get("scenario"))   # refused here, not by a started node

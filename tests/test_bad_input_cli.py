@@ -47,7 +47,7 @@ def test_a_scenario_that_is_not_yaml_or_asks_for_too_many_snapshots_stops_with_o
 def test_paths_the_command_cannot_write_stop_with_one_line(capsys, tmp_path):
     d = tmp_path / "adir.mcap"
     d.mkdir()
-    one_line_error(capsys, ["bag", "sim", str(d), "--seconds", "0.2"], str(d), "Is a directory")
+    one_line_error(capsys, ["bag", "sim", str(d), "--seconds", "0.2"], str(d), "is a directory")   # checked before the work since the 23rd session
     one_line_error(capsys, ["bag", "sim", str(tmp_path / "x.mcap"), "--seconds", "-1"], "--seconds")
 
 

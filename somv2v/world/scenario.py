@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from somv2v import yaml_load
 from somv2v.errors import ScenarioError
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "data" / "crossroad.yaml"
@@ -273,7 +274,7 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
         else:
             raise ScenarioError(f"{path}: no such scenario file")
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = yaml_load.load(path.read_text())
     except (OSError, UnicodeDecodeError) as e:   # unreadable, or not text
         raise ScenarioError(f"{path}: cannot read it as text: {e}") from None
     except yaml.YAMLError as e:
