@@ -137,7 +137,10 @@ class Subscriber:
 
     @property
     def stats(self) -> dict:
-        return {t: {"received": s.received, "dropped": s.dropped, "malformed": s.malformed}
+        # other_type too: docs/streaming.md promised it for a prefix with a type, and stats left it out (a
+        # client probe, 23rd session)
+        return {t: {"received": s.received, "dropped": s.dropped, "malformed": s.malformed,
+                    "other_type": s.other_type}
                 for t, s in self.node.subs.items()}
 
     def close(self):

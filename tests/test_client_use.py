@@ -156,6 +156,8 @@ def test_a_prefix_with_a_type_skips_the_other_types_without_calling_them_malform
                 st = sub.node.subs["/links/"]
                 assert all(g is not None and type(g[1]).__name__ == "ChannelState" for g in got)
                 assert st.malformed == 0 and st.other_type > 0      # before: every ScattererMap malformed
+                # in the client's own stats too (before: received/dropped/malformed only; 23rd session)
+                assert sub.stats["/links/"]["other_type"] == st.other_type
         assert "malformed" not in caplog.text
     finally:
         src.close()
