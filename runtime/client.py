@@ -18,7 +18,7 @@ import time
 
 import msgs
 
-from .transport import Node
+from .transport import RELIABLE_HWM, Node
 
 
 def channel_topics(links):
@@ -31,6 +31,11 @@ def all_link_names(scenario=None):
 
 
 SLICE_S = 0.02   # a waiting recv() holds the Subscriber's lock this long at a time
+# messages a Subscriber holds, read from the bus and not yet returned by recv(): beyond that the oldest go, counted
+# as `dropped` of their subscription (ROS 2's KEEP_LAST history). Before, it moved everything that had arrived
+# into an unbounded queue: a reader sleeping 1 s a message read 139-s-old states, grew to 907 MB, and said
+# `dropped 0` (a client probe, 23rd session)
+MAX_QUEUED = RELIABLE_HWM
 
 
 class SubscriberClosed(RuntimeError):
@@ -43,7 +48,10 @@ class Subscriber:
     the heap and aborted the process; review, nineteenth session). Not across fork(): a child makes its own.
 
     Its heartbeats to the master go out from recv() and wait_connected(): a process that calls neither for
-    over 3 s drops out of `somv2v topic list`, though its data keeps coming."""
+    over 3 s drops out of `somv2v topic list`, though its data keeps coming.
+
+    It holds at most MAX_QUEUED messages not yet returned by recv(), the oldest dropped beyond that (counted in
+    `dropped`), and a latest=True subscription only the newest message of each topic."""
 
     def __init__(self, topics, msg_type: str | None = None, latest: bool = False, name: str | None = None,
                  master_uri: str | None = None, prefix: bool = False):
@@ -73,7 +81,9 @@ class Subscriber:
         except BaseException:
             self.close()  # a refused topic (or no descriptor left) must not leak the node's sockets
             raise
-        self._queue: collections.deque = collections.deque()
+        self._queue: collections.deque = collections.deque()   # ((topic, msg, recv_ns), subscription key)
+        self._queued: collections.Counter = collections.Counter()   # subscription key -> messages in _queue
+        self._read: collections.Counter = collections.Counter()     # subscription key -> returned by recv()
 
     def connected(self) -> bool:
         """True once every topic (prefix: at least one matching topic) has a known publisher endpoint."""
@@ -101,7 +111,39 @@ class Subscriber:
         """Under the lock, after _check_pid."""
         if self._closed:
             raise SubscriberClosed("this Subscriber is closed")
-        self._queue.extend(self.node.poll(timeout_s))
+        items = self.node.poll(timeout_s)
+        if not items:
+            return
+        subs, q = self.node.subs, self._queue
+        newer = set()   # latest-only topics that just got a newer message: an older one still queued goes
+        for item in items:
+            key = self.node._match(item[0])
+            q.append((item, key))
+            self._queued[key] += 1
+            if subs[key].latest and not subs[key].several_publishers():
+                newer.add(item[0])
+        if newer:
+            # the node keeps the newest of one drain; a reader still busy with the previous drain's got the
+            # older one as well (a client probe, 23rd session)
+            kept, seen = [], set()
+            for entry in reversed(q):
+                topic = entry[0][0]
+                if topic in newer:
+                    if topic in seen:
+                        self._drop(entry)
+                        continue
+                    seen.add(topic)
+                kept.append(entry)
+            kept.reverse()
+            self._queue = q = collections.deque(kept)
+        while len(q) > MAX_QUEUED:
+            self._drop(q.popleft())
+
+    def _drop(self, entry) -> None:
+        # a message that arrived and will not be delivered: a seq gap for the reader, so `dropped` (also in the
+        # node's heartbeat, so `somv2v topic list` shows it); `received` already counted its arrival
+        self._queued[entry[1]] -= 1
+        self.node.subs[entry[1]].dropped += 1
 
     def recv(self, timeout_s: float | None = None):
         """(topic, msg, recv_time_ns), or None after timeout_s (None = wait forever). timeout_s 0 looks once
@@ -121,8 +163,17 @@ class Subscriber:
                 if not self._queue:
                     # at least one look, then wait in short slices: another thread may want the lock
                     self._fill(SLICE_S if end is None else max(0.0, min(end - time.monotonic(), SLICE_S)))
+                elif time.monotonic() >= self.node._next_heartbeat:
+                    # a heartbeat is due while messages are still held: send it. Before, heartbeats went out only
+                    # on a refill, and a slow reader with a backlog vanished from `node list` / `topic info` (a
+                    # client probe, 23rd session). Only the heartbeat: what has not been read yet stays in
+                    # ZeroMQ's queues, whose high-water marks hold back a `bag play -r 0` (every message delivered)
+                    self.node._heartbeat()
                 if self._queue:
-                    return self._queue.popleft()
+                    item, key = self._queue.popleft()
+                    self._queued[key] -= 1
+                    self._read[key] += 1
+                    return item
             if end is not None and time.monotonic() >= end:
                 return None
             time.sleep(0)   # hand the GIL over, so that a waiting recv(0) or close() takes the lock now
@@ -137,11 +188,16 @@ class Subscriber:
 
     @property
     def stats(self) -> dict:
+        """Per subscription: received (arrived, as `topic list`), dropped (seq gaps, and messages this Subscriber
+        dropped past MAX_QUEUED or replaced by a newer latest one), malformed, other_type, read (returned by
+        recv()) and queued (held, not read yet). For a topic of one publisher: read + queued + dropped + malformed
+        = the messages published since the first one that arrived (other_type: those of other topics)."""
         # other_type too: docs/streaming.md promised it for a prefix with a type, and stats left it out (a
-        # client probe, 23rd session)
-        return {t: {"received": s.received, "dropped": s.dropped, "malformed": s.malformed,
-                    "other_type": s.other_type}
-                for t, s in self.node.subs.items()}
+        # client probe, 23rd session); read and queued: received counted what had arrived, not what was read
+        with self._lock:
+            return {t: {"received": s.received, "dropped": s.dropped, "malformed": s.malformed,
+                        "other_type": s.other_type, "read": self._read[t], "queued": self._queued[t]}
+                    for t, s in self.node.subs.items()}
 
     def close(self):
         if os.getpid() != self._pid:

@@ -499,3 +499,78 @@ def test_a_node_busy_for_a_while_is_not_told_its_master_has_gone(bus, caplog, mo
     finally:
         node.close()
     assert not [r for r in caplog.records if "has not answered" in r.getMessage()]
+
+
+def test_a_slow_reader_holds_a_bounded_queue_and_counts_what_it_drops(bus, monkeypatch):
+    # a client probe, 23rd session: a reader sleeping per message fell behind without bound (139-s-old states,
+    # 907 MB) and its stats said dropped 0
+    from runtime import client
+    monkeypatch.setattr(client, "MAX_QUEUED", 50, raising=False)
+    src = Source()   # ~500 ChannelStates/s
+    try:
+        with Subscriber(["/links/A-B/channel"], "ChannelState") as sub:
+            assert sub.wait_connected(10)
+            seqs, most = [], 0
+            end = time.monotonic() + 4
+            while time.monotonic() < end:
+                r = sub.recv(1)
+                if r is not None:
+                    seqs.append(r[1].header.seq)
+                most = max(most, len(sub._queue))
+                time.sleep(0.02)
+            src.close()
+            time.sleep(0.3)
+            while (r := sub.recv(0.5)) is not None:   # what is still held, then nothing
+                seqs.append(r[1].header.seq)
+            st = sub.stats["/links/A-B/channel"]
+        assert most <= 50                        # before: thousands
+        gaps = sum(b - a - 1 for a, b in zip([-1] + seqs, seqs))
+        assert st["dropped"] > 0 and st["dropped"] == gaps   # before: 0, with thousands never read
+        assert st["read"] == len(seqs) and st["queued"] == 0
+        assert st["read"] + st["dropped"] == seqs[-1] + 1   # every message published is read or counted
+    finally:
+        src.close()
+
+
+def test_a_slow_reader_with_messages_held_stays_listed(bus):
+    # heartbeats went out only when the queue was empty: a reader with a backlog vanished from `node list`
+    # (master: timed out / registered / timed out; a client probe, 23rd session)
+    import msgpack
+    import zmq
+    src = Source(period_s=0.004)
+    try:
+        with Subscriber(["/links/A-B/channel"], "ChannelState", name="slow_reader") as sub:
+            assert sub.wait_connected(10)
+            time.sleep(1)
+            assert sub.recv(1) is not None and len(sub._queue) > 20   # a backlog
+            end = time.monotonic() + 4.5                             # longer than the master's 3 s
+            while time.monotonic() < end:
+                assert sub.recv(1) is not None and sub._queue        # still held all along
+                time.sleep(0.25)
+            req = zmq.Context.instance().socket(zmq.REQ)
+            req.setsockopt(zmq.LINGER, 0)
+            req.connect(bus)
+            req.send(msgpack.packb({"op": "list"}))
+            assert req.poll(3000)
+            names = [n["node"] for n in msgpack.unpackb(req.recv(), raw=False)["nodes"]]
+            req.close()
+            assert "slow_reader" in names                             # before: timed out
+    finally:
+        src.close()
+
+
+def test_a_latest_subscription_holds_only_the_newest_message_of_each_topic(bus):
+    # every drain's newest was queued behind the last one (here through wait_connected() in a loop, as a UI
+    # checks its link): a latest reader read old ones (a client probe, 23rd session)
+    src = Source(extra=True)
+    try:
+        with Subscriber(["/links/"], prefix=True, latest=True) as sub:
+            end = time.monotonic() + 1
+            while time.monotonic() < end:
+                sub.wait_connected(1)
+                assert len(sub._queue) <= 2               # one per topic; before: one per drain
+            assert sub.stats["/links/"]["dropped"] > 0
+            got = {sub.recv(1)[0], sub.recv(1)[0]}
+            assert got == {"/links/A-B/channel", "/links/A-B/density"}
+    finally:
+        src.close()
