@@ -47,7 +47,9 @@ def _list(args):
         print(f"{topic:<{w}}  {ty:<13} {len(r['publishers']):>3} {len(r['subscribers']):>3} "
               f"{r['sent']:>7} {r['received']:>7} {r['dropped']:>7} {r['malformed']:>9}")
         if args.verbose:
-            print(f"    publishers: {', '.join(r['publishers']) or '-'}; subscribers: {', '.join(r['subscribers']) or '-'}")
+            subs = [f"{n} (prefix {r['prefix_subscribers'][str(n)]!r})" if str(n) in r["prefix_subscribers"] else str(n)
+                    for n in r["subscribers"]]
+            print(f"    publishers: {', '.join(r['publishers']) or '-'}; subscribers: {', '.join(subs) or '-'}")
     mixed = {t: r for t, r in table.items() if len(r["types"]) > 1}
     for topic, r in mixed.items():
         who = ", ".join(f"{ty} from {n}" for n, ty in r["publisher_types"].items())
@@ -73,17 +75,33 @@ def _info(args):
     subs = [(n, n["subs"][topic]) for n in nodes if topic in (n.get("subs") or {})]
     if not pubs and not subs:
         raise SomError(f"{topic}: no live node publishes or subscribes to it (`somv2v topic list` shows the topics)")
+    # nodes whose prefix subscription covers the topic are its subscribers too (they were left out, shown only
+    # in `node info`: a client probe, 23rd session); their counters are the whole prefix's
+    listed = {id(n) for n, _ in subs}
+    by_prefix = []
+    for n in nodes:
+        if id(n) in listed:
+            continue
+        keys = [k for k, c in (n.get("subs") or {}).items()
+                if isinstance(k, str) and isinstance(c, dict) and c.get("prefix") is True and topic.startswith(k)]
+        if keys:
+            k = max(keys, key=len)   # the one its messages are counted under (Node._match)
+            by_prefix.append((n, k, n["subs"][k]))
     types = sorted({str(c.get("type")) for _, c in pubs + subs if c.get("type")})
     print(f"{topic}\ntype: {' | '.join(types) or '?'}" + ("  (publishers disagree)" if len({str(c.get('type')) for _, c in pubs}) > 1 else ""))
     print(f"publishers: {len(pubs)}")
     for n, c in pubs:
         print(f"  {n.get('node')} (pid {n.get('pid', '?')}): {c.get('type')}, sent {c.get('sent', 0)}, "
               f"oversize {c.get('oversize', 0)}")
-    print(f"subscribers: {len(subs)}")
+    print(f"subscribers: {len(subs) + len(by_prefix)}")
     for n, c in subs:
         print(f"  {n.get('node')} (pid {n.get('pid', '?')}): {c.get('type') or 'any type'}, received "
               f"{c.get('received', 0)}, dropped {c.get('dropped', 0)}, malformed {c.get('malformed', 0)}, "
               f"publishers known {c.get('publishers', '?')}")
+    for n, k, c in by_prefix:
+        print(f"  {n.get('node')} (pid {n.get('pid', '?')}): prefix {k!r}, {c.get('type') or 'any type'}; for "
+              f"all of {k!r}: received {c.get('received', 0)}, dropped {c.get('dropped', 0)}, malformed "
+              f"{c.get('malformed', 0)}, publishers known {c.get('publishers', '?')}")
     return 0
 
 

@@ -16,13 +16,16 @@ def topics_table(nodes: list[dict]) -> dict[str, dict]:
     oversize}. ``types``: the distinct types its publishers advertise; ``type``: that type when they agree (else
     None: a rogue or misconfigured publisher of another type took the topic over, as the last one listed won,
     and the recorder then dropped every real message on it: a fault probe, 21st session); with no publisher,
-    its subscribers' type."""
+    its subscribers' type. ``subscribers`` includes the nodes whose prefix subscription covers the topic, also
+    named in ``prefix_subscribers`` (node -> prefix); their counters are the whole prefix's, on its own row."""
     out: dict[str, dict] = {}
+    prefixes = []   # (node, prefix) of every prefix subscription
+    real = set()    # topics published or subscribed by their exact name (a prefix's own row is not a topic)
 
     def row(topic):
         return out.setdefault(topic, {"type": None, "types": [], "publisher_types": {}, "publishers": [],
                                       "subscribers": [], "sent": 0, "received": 0, "dropped": 0, "malformed": 0,
-                                      "oversize": 0})
+                                      "oversize": 0, "prefix_subscribers": {}})
 
     for n in nodes:
         for topic, p in (n.get("pubs") or {}).items():
@@ -33,6 +36,7 @@ def topics_table(nodes: list[dict]) -> dict[str, dict]:
             r["publisher_types"][str(n.get("node"))] = ty
             r["type"] = r["types"][0] if len(r["types"]) == 1 else None
             r["publishers"].append(n.get("node"))
+            real.add(topic)
             r["sent"] += _n(p.get("sent", 0))
             r["oversize"] += _n(p.get("oversize", 0))
         for topic, s in (n.get("subs") or {}).items():
@@ -42,6 +46,18 @@ def topics_table(nodes: list[dict]) -> dict[str, dict]:
             r["subscribers"].append(n.get("node"))
             for k in ("received", "dropped", "malformed"):
                 r[k] += _n(s.get(k, 0))
+            if s.get("prefix") is True and isinstance(topic, str):
+                prefixes.append((n.get("node"), topic))
+            else:
+                real.add(topic)
+    # a prefix subscriber is a subscriber of every topic it covers: it was only on the prefix's own row, and
+    # `topic info` / the sub column of a topic it read said nobody (a client probe, 23rd session)
+    for name, prefix in prefixes:
+        for topic in real:
+            r = out[topic]
+            if topic.startswith(prefix) and name not in r["subscribers"]:
+                r["subscribers"].append(name)
+                r["prefix_subscribers"][str(name)] = prefix
     return dict(sorted(out.items()))
 
 

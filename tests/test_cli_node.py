@@ -48,3 +48,30 @@ def test_node_list_without_a_master_is_one_line(capsys, monkeypatch):
     from runtime.graph import free_port
     monkeypatch.setenv("SOMV2V_MASTER_URI", f"tcp://127.0.0.1:{free_port()}")
     one_line_error(capsys, ["node", "list"], "no master answers")
+
+
+def test_a_prefix_subscriber_is_listed_on_the_topics_it_covers(bus, capsys):
+    # a client probe, 23rd session: a `/links/` subscriber was missing from `topic info` and from `topic list`'s
+    # sub column of the topics it read (only `node info` showed it)
+    from runtime import master
+    from runtime.introspect import topics_table
+    pub, sub, other = Node("talker"), Node("wide_listener"), Node("scan_listener")
+    pub.advertise("/links/A-B/channel", "ChannelState")
+    sub.subscribe("/links/", "ChannelState", prefix=True)
+    other.subscribe("/Car1/", None, prefix=True)
+    _spin(pub, sub, other)
+    try:
+        table = topics_table(master.request({"op": "list"}, bus)["nodes"])
+        r = table["/links/A-B/channel"]
+        assert r["subscribers"] == ["wide_listener"] and r["prefix_subscribers"] == {"wide_listener": "/links/"}
+        assert cli_main(["topic", "list", "-v"]) == 0
+        out = capsys.readouterr().out
+        line = next(l for l in out.splitlines() if l.startswith("/links/A-B/channel"))
+        assert line.split()[2:4] == ["1", "1"], out                  # pub 1, sub 1 (before: sub 0)
+        assert "wide_listener (prefix '/links/')" in out, out
+        assert cli_main(["topic", "info", "/links/A-B/channel"]) == 0
+        out = capsys.readouterr().out
+        assert "subscribers: 1" in out and "wide_listener" in out and "prefix '/links/'" in out, out
+        assert "scan_listener" not in out, out                        # its prefix does not cover the topic
+    finally:
+        pub.close(), sub.close(), other.close()
