@@ -316,8 +316,13 @@ def require_master(uri: str | None = None) -> dict:
     uri = uri or config.master_uri()
     rep = request({"op": "list"}, uri)
     if rep is None:
+        # a master under CURVE does not answer a tool without keys or with a key it does not allow: the tool was
+        # told only to start one (a client probe, 23rd session)
+        hint = ("; if the master requires CURVE, set SOMV2V_CURVE_KEYS" if curve.key_dir() is None else
+                f"; if the master requires CURVE, check that SOMV2V_CURVE_KEYS={curve.key_dir()} holds its public "
+                f"key and a pair it allows (SOMV2V_CURVE_NAME, default node)")
         raise config.ConfigError(f"no master answers at {uri} (start one with `somv2v launch FILE` or "
-                                 f"`somv2v run master`, or set SOMV2V_MASTER_URI)")
+                                 f"`somv2v run master`, or set SOMV2V_MASTER_URI{hint})")
     return rep
 
 

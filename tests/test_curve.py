@@ -86,3 +86,33 @@ def test_curve_bus_delivers_to_allowed_nodes_and_refuses_a_keyless_one(tmp_path,
     finally:
         stop.set()
         th.join(5)
+
+
+def test_a_tool_refused_by_a_curve_master_is_told_about_the_keys(tmp_path, monkeypatch, capsys):
+    # a client probe, 23rd session: without keys, or with a key the master does not allow, `node list` said only
+    # "no master answers ... (start one with `somv2v launch FILE` ...)" with a CURVE master up
+    from runtime.cli import main as cli_main
+    from tests.test_bad_input_cli import one_line_error
+    curve.generate(tmp_path / "ok", ["node"])
+    curve.generate(tmp_path / "other", ["node"])   # another master's key and pair
+    uri = f"tcp://127.0.0.1:{free_port()}"
+    monkeypatch.setenv("SOMV2V_MASTER_URI", uri)
+    monkeypatch.setenv("SOMV2V_CURVE_KEYS", str(tmp_path / "ok"))
+    stop = threading.Event()
+    th = threading.Thread(target=master.serve, kwargs={"uri": uri, "should_stop": stop.is_set}, daemon=True)
+    th.start()
+    try:
+        end = time.monotonic() + 5
+        while not master.is_running(uri, 200):
+            assert time.monotonic() < end
+        assert cli_main(["node", "list"]) == 0
+        capsys.readouterr()
+        monkeypatch.delenv("SOMV2V_CURVE_KEYS")
+        one_line_error(capsys, ["node", "list"], "no master answers", "if the master requires CURVE, set "
+                       "SOMV2V_CURVE_KEYS")
+        monkeypatch.setenv("SOMV2V_CURVE_KEYS", str(tmp_path / "other"))
+        one_line_error(capsys, ["topic", "list"], "no master answers", "if the master requires CURVE, check that "
+                       f"SOMV2V_CURVE_KEYS={tmp_path / 'other'}")
+    finally:
+        stop.set()
+        th.join(5)
