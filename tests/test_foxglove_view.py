@@ -262,3 +262,17 @@ def test_every_channel_is_in_a_new_clients_first_advertisement():
         assert seen >= set(topics), sorted(set(topics) - seen)
     finally:
         server.stop()
+
+
+def test_the_summary_tells_a_blocked_los_from_los_only():
+    # a client probe, 23rd session: k_factor_db was null for -inf (LoS blocked) and +inf (LoS only) alike
+    from msgs import examples
+    from somv2v.view.scene import SUMMARY_SCHEMA, summary
+    got = {}
+    for k in (6.0, -np.inf, np.inf, np.nan):
+        st = examples.channel_state("A-B")
+        st.summary["k_factor_db"] = k
+        s = json.loads(json.dumps(summary(st, 5.0), allow_nan=False))   # plain JSON: no Infinity / NaN
+        got[str(k)] = (s["k_factor_db"], s["k_factor_inf"])
+    assert got == {"6.0": (6.0, None), "-inf": (None, "-inf"), "inf": (None, "+inf"), "nan": (None, None)}
+    assert set(SUMMARY_SCHEMA["properties"]["k_factor_inf"]["enum"]) == {"-inf", "+inf", None}

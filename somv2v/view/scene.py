@@ -25,7 +25,11 @@ SUMMARY_SCHEMA = {
         "link": {"type": "string"}, "tx": {"type": "string"}, "rx": {"type": "string"},
         "stamp_ns": {"type": "integer"},
         "distance_m": {"type": ["number", "null"]},
-        "k_factor_db": {"type": ["number", "null"], "description": "Ricean K; null when LoS is blocked (-inf dB)"},
+        "k_factor_db": {"type": ["number", "null"],
+                        "description": "Ricean K; null when not finite (k_factor_inf says which infinity)"},
+        "k_factor_inf": {"type": ["string", "null"], "enum": ["-inf", "+inf", None],
+                         "description": "-inf: the LoS is blocked; +inf: LoS only (no scattered power); "
+                                        "null: k_factor_db is finite (or unknown)"},
         "rms_delay_spread_ns": {"type": ["number", "null"]},
         "doppler_spread_hz": {"type": ["number", "null"]},
         "path_gain_db": {"type": ["number", "null"]},
@@ -188,12 +192,21 @@ def _num(v):
     return v if np.isfinite(v) else None
 
 
+def _inf(v):
+    v = float(v)
+    return None if not np.isinf(v) else "+inf" if v > 0 else "-inf"
+
+
 def summary(state, latency_ms: float | None = None) -> dict:
-    """The JSON link summary (SUMMARY_SCHEMA): numbers Plot panels can draw; -inf / NaN become null."""
+    """The JSON link summary (SUMMARY_SCHEMA): numbers Plot panels can draw; -inf / NaN become null, and
+    k_factor_inf tells a blocked LoS (-inf) from LoS only (+inf)."""
     s = state.summary
     rms = s.get("rms_delay_spread_s", np.nan)
+    k = s.get("k_factor_db", np.nan)
     return {"link": state.link, "tx": state.tx, "rx": state.rx, "stamp_ns": int(state.header.stamp_ns),
-            "distance_m": _num(s.get("distance_m", np.nan)), "k_factor_db": _num(s.get("k_factor_db", np.nan)),
+            "distance_m": _num(s.get("distance_m", np.nan)), "k_factor_db": _num(k),
+            # both infinities were null, a blocked LoS and LoS only alike (a client probe, 23rd session)
+            "k_factor_inf": _inf(k),
             "rms_delay_spread_ns": _num(rms * 1e9) if rms is not None else None,
             "doppler_spread_hz": _num(s.get("doppler_spread_hz", np.nan)),
             "path_gain_db": _num(s.get("path_gain_db", np.nan)), "n_paths": int(len(state.delay_s)),
