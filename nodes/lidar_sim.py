@@ -71,20 +71,35 @@ class Sim:
 
 def simulate_to_bag(output, seconds=12.0, vtd="high", scenario=None, vehicles=None, first_snapshot=1,
                     progress=False) -> int:
-    """Write a bag of simulated scans directly (publish_time = stamp): the input of replay tests."""
-    from runtime.bag import BagWriter
+    """Write a bag of simulated scans directly (publish_time = stamp): the input of replay tests. Written under a
+    temporary name beside ``output`` and moved over it when complete: Ctrl-C left a bag of the first 24 of 1000
+    snapshots that looked complete, and with --force the old bag was gone first (a CLI probe, 23rd session)."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    from runtime.bag import BagWriter, finish_output
     sim = Sim(scenario, vtd, vehicles or "links")
     sim.scenario.check_snapshot(first_snapshot)   # past the end wrote an empty bag (a probe, twentieth session)
     n_snap = int(round(seconds * sim.scenario.rate_hz))
     last = min(sim.scenario.snapshots, first_snapshot + n_snap - 1)
     n = 0
-    with BagWriter(output) as w:
-        for seq, snap in enumerate(range(first_snapshot, last + 1)):
-            for scan in sim.scans(snap):
-                w.write_message(f"/{scan.vehicle}/lidar", to_msg(scan, seq))
-                n += 1
-            if progress:
-                print(f"\rsnapshot {snap}/{last}", end="", flush=True)
+    out = Path(output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
+    os.close(fd)
+    try:
+        with BagWriter(tmp) as w:
+            for seq, snap in enumerate(range(first_snapshot, last + 1)):
+                for scan in sim.scans(snap):
+                    w.write_message(f"/{scan.vehicle}/lidar", to_msg(scan, seq))
+                    n += 1
+                if progress:
+                    print(f"\rsnapshot {snap}/{last}", end="", flush=True)
+        finish_output(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     if progress:
         print()
     return n

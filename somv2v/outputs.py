@@ -29,3 +29,20 @@ def check_output_file(path, flag: str, example: str = ".json") -> Path:
     if not os.access(target, os.W_OK):
         raise SomError(f"{flag} {p}: {target} is not writable")
     return p
+
+
+def refuse_input(out, flag: str, *inputs) -> None:
+    """SomError when writing ``out`` would replace something the command reads: one of ``inputs`` itself, or a file
+    already inside an input folder (a dataset's manifest or shards). `export --out` of the checkpoint it read turned
+    the checkpoint into ONNX, and `evaluate --json` / `channel fit --out` of a dataset's manifest.json broke the
+    dataset, each with rc 0 (a CLI probe, 23rd session); the bag commands already refused it."""
+    o = Path(out).resolve()
+    for given in inputs:
+        if given is None:
+            continue
+        i = Path(given).resolve()
+        if o == i:
+            raise SomError(f"{flag} {out}: is the input {given}; give another file name")
+        if i.is_dir() and o.is_relative_to(i) and o.exists():
+            raise SomError(f"{flag} {out}: is a file of the input folder {given} (the command reads it); "
+                           f"give a path outside it")

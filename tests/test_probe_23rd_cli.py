@@ -84,3 +84,39 @@ def test_lidar_sim_simulates_the_vehicles_of_the_graphs_links():
     assert spec.nodes[0].params["vehicles"] == ["Car1", "Car2", "Car3"]
     spec = resolve(parse_launch("links: all\nnodes:\n  - node: lidar_sim\n    params: {vehicles: all}\n"), [])
     assert spec.nodes[0].params["vehicles"] == "all"          # as given
+
+
+def test_an_output_that_is_an_input_is_refused(capsys, tmp_path):
+    """`export --out` of the checkpoint it read, `evaluate --json` / `channel fit --out` of a dataset's manifest:
+    each replaced its input, with rc 0."""
+    from somv2v.errors import SomError
+    from somv2v.outputs import refuse_input
+    ck = tmp_path / "best.pt"
+    ck.write_bytes(b"x")
+    with pytest.raises(SomError, match="is the input"):
+        refuse_input(ck, "--out", ck)
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "manifest.json").write_text("{}")
+    with pytest.raises(SomError, match="is a file of the input folder"):
+        refuse_input(tmp_path / "data" / "manifest.json", "--json", tmp_path / "data")
+    refuse_input(tmp_path / "data" / "new.json", "--json", tmp_path / "data")     # a new file there: allowed
+    refuse_input(tmp_path / "eval.json", "--json", tmp_path / "data", None)
+    one_line_error(capsys, ["channel", "fit", "--data", str(tmp_path / "data"), "--out",
+                            str(tmp_path / "data" / "manifest.json"), "--no-figures"], "is a file of the input folder")
+    assert (tmp_path / "data" / "manifest.json").read_text() == "{}"
+
+
+def test_an_interrupted_bag_sim_leaves_no_bag_that_looks_complete(tmp_path):
+    """Ctrl-C left a valid bag of the first 24 of 1000 snapshots under the name asked for."""
+    import signal
+    out = tmp_path / "int.mcap"
+    p = subprocess.Popen([sys.executable, "-m", "runtime.cli", "bag", "sim", str(out), "--seconds", "100"], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    end = time.monotonic() + 120
+    while not any(tmp_path.glob(".int.mcap.*")):          # writing has begun
+        assert p.poll() is None and time.monotonic() < end
+        time.sleep(0.05)
+    time.sleep(1.0)
+    p.send_signal(signal.SIGINT)
+    p.communicate(timeout=60)
+    assert not out.exists() and not list(tmp_path.iterdir()), list(tmp_path.iterdir())

@@ -75,6 +75,8 @@ def cmd_fit(args) -> int:
     from .rtdata import RTDataset
     root = Path(args.data)
     out = Path(args.out)
+    from somv2v.outputs import refuse_input
+    refuse_input(out, "--out", root)
     blocks = {}
     if out.exists():
         try:
