@@ -149,8 +149,11 @@ class ReadAhead:
         return out
 
 
+GAP_NS = 2_000_000_000   # a bag with no message this long (bag time) says so as it plays it
+
+
 def play_pass(src, publish, wait_until, clock, wall0: float, rate: float, duration_s: float = 0.0,
-              lead_ms: float = 0.0, should_stop=lambda: False, reads=None, opens=None) -> "Span":
+              lead_ms: float = 0.0, should_stop=lambda: False, reads=None, opens=None, say=None) -> "Span":
     """One pass over the bag (pure: transport, clock and waiting come in): publish(topic, msg) each message
     at wall0 + its time into the pass / rate (rate 0: at once), with its original stamp. Each batch
     (ReadAhead: the messages published within TOGETHER_NS of its head, as a frame's scans) is read
@@ -171,7 +174,14 @@ def play_pass(src, publish, wait_until, clock, wall0: float, rate: float, durati
     first = ahead.head[0] if ahead.head is not None else None
     opened = clock() - t0   # opening the bag and reading its first message: part of the first batch's read
     opens.append(opened)
+    prev = first
     while ahead.head is not None and not should_stop():
+        if say is not None and ahead.head[0] - prev > GAP_NS:
+            # a hole in the recording is played as one (the graph rides through it), but in silence it looked
+            # like a stalled replay (a restart probe, 23rd session)
+            say(f"the bag has no message for {(ahead.head[0] - prev) / 1e9:.1f} s from {(prev - first) / 1e9:.1f} s "
+                f"into this pass (a gap in the recording){'; waiting' if rate > 0 else ''}")
+        prev = ahead.head[0]
         if rate > 0:
             wait_until(wall0 + (ahead.head[0] - first) / 1e9 / rate - read_lead(reads, lead_ms))
         t0 = clock()
@@ -244,7 +254,7 @@ def main(params, remaps, name, should_stop):
 
         while not should_stop():
             this = play_pass(messages(bag, topics, start), publish, wait_until, time.monotonic, wall0, rate,
-                             duration, lead_ms, should_stop, reads, opens)
+                             duration, lead_ms, should_stop, reads, opens, say=log.info)
             if this.count == 0:
                 if k == 0:
                     raise SomError(f"bag {bag}: nothing to play from {start} s on (past the end?)")

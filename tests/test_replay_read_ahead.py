@@ -142,3 +142,14 @@ def test_each_loop_pass_is_opened_ahead_by_its_own_opening_time_so_its_first_fra
     late = [t - d for (_, _, _, t), d in zip(pubs, due)]
     assert max(late) < 1e-9, [round(x * 1e3, 1) for x in late]   # every pass's first frame too
     assert list(opens) and min(opens) >= open_s
+
+
+def test_a_gap_in_the_bag_is_said_as_it_is_played():
+    """A restart probe (23rd session): a bag with a 20 s hole played through it in silence."""
+    clock = Clock(read_s=0.001)
+    frames = [(f * PERIOD + (20_000_000_000 if f >= 3 else 0), "/Car1/lidar",
+               examples.lidar_scan("Car1", seq=f, n_points=10, stamp_ns=f * PERIOD)) for f in range(6)]
+    said = []
+    span = play_pass(iter(frames), clock.publish, clock.wait_until, clock, wall0=0.0, rate=1.0, say=said.append)
+    assert span.count == 6 and len(said) == 1, said
+    assert "no message for 20.1 s from 0.2 s into this pass" in said[0], said
