@@ -137,3 +137,25 @@ def test_a_vehicle_that_leaves_its_street_is_named_with_the_snapshot_it_leaves_a
     v["velocity"][axis] = (end + (20 if speed > 0 else -20) - v["start"][axis]) / steps
     probs = [p for p in scenario_problems(_parse(raw)) if "Car1 is not on a lane" in p]
     assert probs and "from snapshot" in probs[0] and "at its start" not in probs[0], probs
+
+
+def test_cli_generate_refuses_an_existing_file_and_a_non_yaml_name(tmp_path):
+    # it replaced somv2v/data/crossroad.yaml without a word, and `--out g.txt` made a folder g.txt/ (a CLI probe,
+    # 23rd session)
+    out = tmp_path / "w.yaml"
+    out.write_text("# mine\n")
+    r = _cli("scenario", "generate", "--seed", "1", "--kind", "straight", "--out", str(out))
+    assert r.returncode == 2 and "exists" in r.stderr and "--force" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and out.read_text() == "# mine\n"
+    r = _cli("scenario", "generate", "--seed", "1", "--kind", "straight", "--out", str(out), "--force")
+    assert r.returncode == 0, r.stderr
+    assert load_scenario(out).kind == "straight"
+    r = _cli("scenario", "generate", "--seed", "1", "--kind", "straight", "--out", str(tmp_path / "g.txt"))
+    assert r.returncode == 2 and "FILE.yaml" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "g.txt").exists()
+    many = tmp_path / "many"   # a folder: every file is checked before the first is written
+    many.mkdir()
+    (many / "straight_s2.yaml").write_text("# mine\n")
+    r = _cli("scenario", "generate", "--seed", "1", "--count", "2", "--kind", "straight", "--out", str(many))
+    assert r.returncode == 2 and "straight_s2.yaml: exists" in r.stderr, r.stderr
+    assert not (many / "straight_s1.yaml").exists()

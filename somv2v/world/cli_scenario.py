@@ -15,12 +15,23 @@ def cmd_generate(args) -> int:
         raise SomError(f"--count must be >= 1, got {args.count}")
     if args.count > 1 and Path(args.out).suffix in (".yaml", ".yml"):  # it made a folder named s6.yaml
         raise SomError(f"--out {args.out}: --count {args.count} writes several files; give a folder")
+    # --out is FILE.yaml or a folder; `--out g.txt` made a folder g.txt/ and wrote in it, and an existing file
+    # was replaced without a word (somv2v/data/crossroad.yaml, the default scenario, among them): a CLI probe,
+    # 23rd session. A name with another suffix is refused unless it is a folder already; a file that exists is
+    # replaced only with --force, as `bag sim` does.
+    base = Path(args.out)
+    if base.suffix not in ("", ".yaml", ".yml") and not base.is_dir():
+        raise SomError(f"--out {args.out}: give FILE.yaml (or .yml), or a folder (a name without a suffix)")
+    seeds = [args.seed + i for i in range(args.count)]
+    if args.count == 1 and base.suffix in (".yaml", ".yml"):
+        paths = [base]
+    else:
+        paths = [base / f"{args.kind}_s{seed}.yaml" for seed in seeds]
+    for out in paths:   # all of them, before the first is written
+        if out.is_file() and not args.force:
+            raise SomError(f"--out {out}: exists; pass --force to replace it, or give another name")
     outs = []
-    for i in range(args.count):
-        seed = args.seed + i
-        out = Path(args.out)
-        if args.count > 1 or out.suffix not in (".yaml", ".yml"):
-            out = out / f"{args.kind}_s{seed}.yaml"
+    for seed, out in zip(seeds, paths):
         raw = generate_scenario(seed, args.kind)
         write_scenario(raw, out)
         lo, hi = link_distance_range(raw)
@@ -64,7 +75,9 @@ def register(sub, name="scenario"):
     g.add_argument("--seed", type=int, default=0, help="random seed (the first one, with --count)")
     g.add_argument("--kind", default="crossroad", choices=KINDS, help="street layout")
     g.add_argument("--count", type=int, default=1, help="how many scenarios (seeds seed..seed+count-1)")
-    g.add_argument("--out", required=True, help="FILE.yaml, or a folder (with --count > 1)")
+    g.add_argument("--out", required=True,
+                   help="FILE.yaml, or a folder (always with --count > 1) that gets KIND_sSEED.yaml files")
+    g.add_argument("-f", "--force", action="store_true", help="replace existing scenario files")
     g.set_defaults(func=cmd_generate)
     s = ssub.add_parser("show", help="top-down PNG of a scenario", formatter_class=DefaultsOnceFormatter)
     s.add_argument("file", help="scenario YAML")
