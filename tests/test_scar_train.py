@@ -90,3 +90,15 @@ def test_ema_weights_are_validated_exported_and_resumed(small_dataset, tmp_path,
     assert json.loads((tmp_path / "b" / "history.json").read_text())[1]["raw_val_loss"] == hist[1]["raw_val_loss"]
     with pytest.raises(ModelError, match="ema"):
         T.TrainConfig(ema=1.0).check()
+
+
+def test_a_diverged_training_stops_in_one_line(small_dataset, tmp_path):
+    """`--lr 1e12`: val loss inf, P_reg -7e40 %, and rc 0 with "best checkpoint" (a CLI probe, 23rd session)."""
+    root, _ = small_dataset
+    run, onnx = tmp_path / "run", tmp_path / "m.onnx"
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "train", "--data", str(root), "--vtd", "low",
+                        "--epochs", "2", "--threads", "1", "--lr", "1e12", "--out", str(run), "--export", str(onnx),
+                        "--quiet"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "epoch 1:" in r.stderr and "--lr" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "best checkpoint" not in r.stdout
+    assert not (run / "best.pt").exists() and not onnx.exists()

@@ -477,6 +477,11 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
             print(f"epoch {epoch + 1}/{cfg.epochs}: train {run:.5f}  val {row['val_loss']:.5f}  "
                   f"P_reg {100 * row['val_p_reg']:.1f}%  P_cla {100 * row['val_p_cla']:.2f}%  "
                   f"recall {100 * row['val_recall']:.1f}%  ({row['seconds']:.0f} s)", flush=True)
+        bad = [k for k in ("val_loss", "raw_val_loss", "train_loss") if k in row and not np.isfinite(row[k])]
+        if bad:   # `--lr 1e12` diverged (val loss inf, P_reg -7e40 %) and was kept as the best checkpoint, rc 0
+            # (a CLI probe, 23rd session): nothing of this epoch is saved, best.pt holds an earlier one if any
+            raise ModelError(f"epoch {epoch + 1}: the {bad[0].replace('_', ' ')} is {row[bad[0]]}: the training "
+                             f"diverged; try a lower --lr (this run: {cfg.lr:g})")
         crit = _criterion(row, cfg.select)
         improved = crit > best or best_row is None
         if improved:
