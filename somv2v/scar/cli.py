@@ -52,6 +52,16 @@ def _point_aug(text: str | None) -> dict:
     return {**{f.name: f.default for f in fields(PointAugment)}, **out}
 
 
+# the most CPU threads --threads takes, as the scar node bounds its infer_threads / feature_threads:
+# `evaluate --threads 100000` hung starting ONNX Runtime's pool (a CLI probe, 23rd session)
+MAX_THREADS = 256
+
+
+def _check_threads(threads, default: str) -> None:
+    if threads is not None and not 0 <= threads <= MAX_THREADS:   # -1 was taken as the default (a probe)
+        raise SomError(f"--threads {threads}: should be in 0..{MAX_THREADS} (0: {default})")
+
+
 def _check_train_numbers(args) -> None:
     """The numbers torch would refuse with a traceback, refused here in one line (a probe, twentieth session)."""
     import math
@@ -59,8 +69,7 @@ def _check_train_numbers(args) -> None:
         raise SomError(f"--lr {args.lr}: should be a finite number > 0")
     if not (math.isfinite(args.weight_decay) and args.weight_decay >= 0):
         raise SomError(f"--weight-decay {args.weight_decay}: should be a finite number >= 0")
-    if args.threads < 0:
-        raise SomError(f"--threads {args.threads}: should be >= 0 (0: torch's default)")
+    _check_threads(args.threads, "torch's default")
     if args.teacher and not (0 <= args.distill < 1):
         raise SomError(f"--distill {args.distill}: should be in [0, 1)")
     if args.device not in ("auto", "cpu", "cuda"):
@@ -223,8 +232,7 @@ def cmd_evaluate(args) -> int:
     from somv2v.scar.evaluate import evaluate, format_table, write_json
 
     from somv2v.outputs import check_output_file
-    if args.threads is not None and args.threads < 0:   # -1 was taken as ONNX Runtime's default (a probe)
-        raise SomError(f"--threads {args.threads}: should be >= 0 (0: ONNX Runtime's default)")
+    _check_threads(args.threads, "ONNX Runtime's default")
     if args.json:   # before the evaluation, not after it
         check_output_file(args.json, "--json")
     if args.figures and Path(args.figures).exists() and not Path(args.figures).is_dir():
@@ -329,7 +337,8 @@ def register(sub, name):
         p.add_argument("--data", default="data")
         p.add_argument("--vtd", default="high,medium,low")
         p.add_argument("--split", default="test", choices=["train", "val", "test"])
-        p.add_argument("--threads", type=int, default=None)
+        p.add_argument("--threads", type=int, default=None, help=f"ONNX Runtime CPU threads, 0..{MAX_THREADS} "
+                       "(0 or none: its default)")
         p.add_argument("--reverse", default="keep", choices=["keep", "drop", "max", "mean"],
                        help="reverse-link twins: keep both, drop B->A, or merge their labels")
         p.add_argument("--json", default=None, help="also write the results here")
