@@ -95,3 +95,17 @@ def test_a_missing_vtd_names_the_ones_there_instead_of_a_whole_new_build(capsys,
     assert "dataset build" not in err
     one_line_error(capsys, ["dataset", "show", "--data", str(copy_of), "--vtd", "low", "--snapshot", "999",
                             "--link", "Car1-Car2", "--out", str(copy_of / "x.png")], "snapshot 999", "it has 1, 2")
+
+
+@pytest.mark.parametrize("snaps", ["", " ", "1,,3"])
+def test_an_empty_snapshot_list_is_refused(capsys, monkeypatch, tmp_path, snaps):
+    # --snapshots "" meant every one of the 1500 snapshots (a CLI probe, 23rd session)
+    import somv2v.world.dataset as dataset
+
+    def fake_build(out, sc, vtds, snaps, cfg, **kw):   # not hours of ray tracing where the refusal is missing
+        raise AssertionError(f"built {len(snaps)} snapshots")
+    monkeypatch.setattr(dataset, "build_dataset", fake_build)
+    one_line_error(capsys, ["dataset", "build", "--out", str(tmp_path / "d"), "--snapshots", snaps, "--quiet"],
+                   "--snapshots", "expected N, A:B")
+    assert not (tmp_path / "d").exists()
+

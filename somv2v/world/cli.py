@@ -82,7 +82,7 @@ def cmd_build(args) -> int:
                        f"(it drops that many on each side of a block edge); use less than half --split-block")
     multi = args.scenarios or args.val_scenarios or args.test_scenarios
     if multi:
-        if args.scenario or args.snapshots:
+        if args.scenario or args.snapshots is not None:
             raise SomError("--scenarios builds whole scenes (sub-sampled with --every); "
                            "--scenario and --snapshots are for a single-scene build")
         scenes = scene_list({"train": scenario_files(args.scenarios), "val": scenario_files(args.val_scenarios),
@@ -100,7 +100,9 @@ def cmd_build(args) -> int:
         return 0
     sc = load_scenario(args.scenario)
     vtds = _vtds(args.vtd, sc)
-    snaps = parse_snapshots(args.snapshots or f"1:{sc.snapshots}", sc.snapshots)[::args.every]
+    # an empty --snapshots "" meant all 1500 snapshots (a CLI probe, 23rd session): only a missing one does
+    text = f"1:{sc.snapshots}" if args.snapshots is None else args.snapshots
+    snaps = parse_snapshots(text, sc.snapshots)[::args.every]
     r = build_dataset(Path(args.out), sc, vtds, snaps, cfg, workers=args.workers, progress=not args.quiet,
                       ray_address=args.ray, role=args.role)
     print(f"dataset: {r['samples']} samples ({len(vtds)} VTD x {len(snaps)} snapshots, {len(sc.links)} links "
