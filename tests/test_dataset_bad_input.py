@@ -109,3 +109,27 @@ def test_an_empty_snapshot_list_is_refused(capsys, monkeypatch, tmp_path, snaps)
                    "--snapshots", "expected N, A:B")
     assert not (tmp_path / "d").exists()
 
+
+def test_ctrl_c_ends_a_build_in_one_line(tmp_path):
+    """Ctrl-C (SIGINT to the process group) printed a KeyboardInterrupt traceback from each build worker (a CLI
+    probe, 23rd session); the workers ignore it, the parent stops them and says the build resumes."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from tests.conftest import HAVE_SIONNA
+    if not HAVE_SIONNA:
+        pytest.skip("needs Sionna RT (the `rt` extra)")
+    out = tmp_path / "d"
+    p = subprocess.Popen([sys.executable, "-m", "runtime.cli", "dataset", "build", "--vtd", "low", "--snapshots",
+                          "1:12", "--split-block", "2", "--split-guard", "0", "--workers", "2", "--out", str(out)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    end = time.monotonic() + 240
+    while not list(out.glob("**/snap_*.npz")) and p.poll() is None and time.monotonic() < end:
+        time.sleep(0.2)   # a shard written: both workers are running and the parent waits on them
+    os.killpg(p.pid, signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130 and "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert "interrupted with" in err and "rerun the same command to resume" in err, err

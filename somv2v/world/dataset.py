@@ -31,10 +31,14 @@ deterministic.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import queue
+import signal
+import sys
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -415,6 +419,9 @@ def build_task(cache: BuilderCache, task: BuildTask) -> dict:
 
 
 def _pool_worker(cfg: BuildConfig, jobs, q) -> None:
+    # Ctrl-C reaches the whole process group: each worker printed a KeyboardInterrupt traceback (a CLI probe,
+    # 23rd session). The parent stops them (terminate) and says so in one line; the build resumes on a rerun.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     cache = BuilderCache(cfg)
     try:
         while True:
@@ -442,6 +449,19 @@ def chunk_tasks(tasks: list[BuildTask], workers: int) -> list[list[BuildTask]]:
     return chunks
 
 
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored in this process for the block (a process spawned in it inherits that), where it can be."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def run_tasks(tasks: list[BuildTask], cfg: BuildConfig, total: int, workers: int = 2, progress: bool = True,
               ray_address: str | None = None) -> None:
     """Build every task's shard, on a local process pool or on Ray; a tqdm bar over ``total``."""
@@ -467,8 +487,9 @@ def run_tasks(tasks: list[BuildTask], cfg: BuildConfig, total: int, workers: int
         for _ in range(n):
             jobs.put(None)
         procs = [ctx.Process(target=_pool_worker, args=(cfg, jobs, q), daemon=True) for _ in range(n)]
-        for p in procs:
-            p.start()
+        with _sigint_ignored():   # the imports of a spawned worker, before it ignores SIGINT itself
+            for p in procs:
+                p.start()
         remaining = len(tasks)
         try:
             while remaining:
@@ -486,6 +507,11 @@ def run_tasks(tasks: list[BuildTask], cfg: BuildConfig, total: int, workers: int
                     raise DatasetError(f"a build worker failed: {val}")
                 remaining -= 1
                 bar.update(1)
+        except KeyboardInterrupt:
+            bar.close()
+            print(f"dataset build: interrupted with {remaining} snapshots left; rerun the same command to resume",
+                  file=sys.stderr)
+            raise
         finally:
             for p in procs:
                 if p.is_alive() and remaining:
