@@ -16,3 +16,32 @@ def test_threads_are_bounded(capsys, tmp_path, cmd):
         pytest.importorskip("torch")
     one_line_error(capsys, [cmd, "--data", str(tmp_path), "--vtd", "low", "--threads", "100000"],
                    "--threads 100000", "0..256")
+
+
+@pytest.mark.parametrize("argv,needles", [
+    (["--occ-threshold", "0.3"], ("--occ-threshold", "occ-count head")),
+    (["--occ-loss", "bce"], ("--occ-loss", "occ-count head")),
+    (["--count-loss", "l1", "--head", "softplus"], ("--count-loss", "softplus head")),
+    (["--distill", "0.5"], ("--distill 0.5", "--teacher")),
+    (["--epochs", "2", "--milestones", "10"], ("--milestones", "last epoch is 2")),
+    (["--epochs", "2", "--milestones", "1,2"], ("after epoch 2",)),
+])
+def test_train_refuses_options_it_would_ignore(capsys, tmp_path, argv, needles):
+    pytest.importorskip("torch")
+    one_line_error(capsys, ["train", "--data", str(tmp_path), "--vtd", "low", *argv], *needles)
+
+
+def test_train_fills_in_the_occ_count_defaults(monkeypatch, tmp_path):
+    pytest.importorskip("torch")
+    import somv2v.scar.train as T
+    from runtime.cli import main as cli_main
+    seen = {}
+
+    def fake_train(cfg, *a, **kw):
+        seen["cfg"] = cfg
+        return tmp_path / "best.pt"
+    monkeypatch.setattr(T, "train", fake_train)
+    assert cli_main(["train", "--data", str(tmp_path), "--vtd", "low", "--head", "occ-count", "--target", "count",
+                     "--epochs", "3", "--milestones", "2", "--out", str(tmp_path / "run")]) == 0
+    c = seen["cfg"]
+    assert (c.occ_loss, c.count_loss, c.occ_threshold, c.distill, c.milestones) == ("focal", "poisson", 0.5, 0.0, [2])

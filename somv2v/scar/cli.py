@@ -80,7 +80,26 @@ def _check_train_numbers(args) -> None:
             raise SomError("--device cuda: this torch has no CUDA device (use auto or cpu)")
 
 
-def _milestones(text: str | None) -> list | None:
+# what --occ-loss, --count-loss, --occ-threshold and --distill are when not given (None: not given)
+OCC_DEFAULTS = {"occ_loss": "focal", "count_loss": "poisson", "occ_threshold": 0.5, "distill": 0.5}
+
+
+def _refuse_ignored_options(args) -> None:
+    """`--occ-threshold 0.3` or `--occ-loss bce` without `--head occ-count`, and `--distill 0.5` without
+    `--teacher`, were taken and ignored (a CLI probe, 23rd session): refused by name; the defaults filled in."""
+    given = [f"--{k.replace('_', '-')}" for k in ("occ_loss", "count_loss", "occ_threshold")
+             if getattr(args, k) is not None]
+    if given and args.head != "occ-count":
+        raise SomError(f"{' / '.join(given)}: only the occ-count head has them (--head occ-count --target count); "
+                       f"this run has the {args.head} head")
+    if args.distill is not None and not args.teacher:
+        raise SomError(f"--distill {args.distill}: the weight of the teachers' soft target; give --teacher CKPT")
+    for k, v in OCC_DEFAULTS.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
+
+
+def _milestones(text: str | None, epochs: int) -> list | None:
     if not text:
         return None
     try:
@@ -89,6 +108,10 @@ def _milestones(text: str | None) -> list | None:
         raise SomError(f"--milestones {text!r}: give epochs as integers, e.g. 8,12") from None
     if any(m < 1 for m in ms):
         raise SomError(f"--milestones {text!r}: epochs are >= 1")
+    late = [m for m in ms if m >= epochs]   # `--epochs 2 --milestones 10`: no lr change at all (a CLI probe,
+    if late:                                # 23rd session); the lr halves after epoch M, for epoch M + 1 on
+        raise SomError(f"--milestones {text!r}: the lr halves after epoch {late[0]}, and the last epoch is "
+                       f"{epochs} (--epochs): give milestones below {epochs}")
     return ms
 
 
@@ -98,11 +121,12 @@ def cmd_train(args) -> int:
 
     if args.epochs < 1 or args.batch < 1 or args.stride < 1 or args.frozen_stride < 1:
         raise SomError("--epochs, --batch, --stride and --frozen-stride must be >= 1")
+    _refuse_ignored_options(args)
     _check_train_numbers(args)
     if args.export:   # before the training, not after it (a probe, twentieth session)
         from somv2v.outputs import check_output_file
         check_output_file(args.export, "--export")
-    ms = _milestones(args.milestones)
+    ms = _milestones(args.milestones, args.epochs)
     cfg = TrainConfig(variant=args.variant, vtds=_vtds(args.vtd), epochs=args.epochs, batch=args.batch,
                       lr=args.lr, milestones=ms, stride=args.stride, seed=args.seed, device=args.device,
                       threads=args.threads, target=args.target, augment=args.augment,
@@ -281,16 +305,16 @@ def register(sub, name):
                        + ", ".join(FEATURE_LAYERS) + " (docs/scar/README.md)")
         p.add_argument("--head", default="relu", choices=["relu", "softplus", "linear", "occ-count"])
         p.add_argument("--loss", default="mse", choices=["mse", "l1", "poisson"], help="for single-map heads")
-        p.add_argument("--occ-loss", default="focal", choices=["focal", "bce"], help="occ-count head")
-        p.add_argument("--count-loss", default="poisson", choices=["poisson", "l1"],
-                       help="occ-count head, on label-positive cells")
+        p.add_argument("--occ-loss", default=None, choices=["focal", "bce"], help="occ-count head (default focal)")
+        p.add_argument("--count-loss", default=None, choices=["poisson", "l1"],
+                       help="occ-count head, on label-positive cells (default poisson)")
         p.add_argument("--count-weight", default="cells", choices=["cells", "density"],
                        help="occ-count head: weigh each positive cell's count error alike (cells) or by 1 / its "
                        "cell area (density: P_reg's own weighting)")
         p.add_argument("--occ-weight", default="cells", choices=["cells", "density"],
                        help="occ-count head: the same for the positive cells in the occupancy loss")
-        p.add_argument("--occ-threshold", type=float, default=0.5, help="occ-count head: occupancy from which "
-                       "a cell is non-zero at inference")
+        p.add_argument("--occ-threshold", type=float, default=None, help="occ-count head: occupancy from which "
+                       "a cell is non-zero at inference (default 0.5)")
         p.add_argument("--select", default="loss", choices=["loss", "p_reg", "p_cla", "p_reg_all", "p_reg_count",
                                                             "heldout_p_reg", "heldout_p_cla"],
                        help="validation figure that picks best.pt (never the test split); heldout_*: on the "
@@ -306,8 +330,8 @@ def register(sub, name):
         p.add_argument("--teacher", action="append", default=[], help="occ-count head: a trained checkpoint with the "
                        "same layers whose occupancy probability on the training samples is a soft target (repeat: "
                        "their mean, an ensemble distilled into one model)")
-        p.add_argument("--distill", type=float, default=0.5, help="with --teacher: the soft target's weight in "
-                       "the occupancy BCE, in [0, 1) (0.5: half the label's, half the teachers')")
+        p.add_argument("--distill", type=float, default=None, help="with --teacher: the soft target's weight in "
+                       "the occupancy BCE, in [0, 1) (default 0.5: half the label's, half the teachers')")
         p.add_argument("--point-aug", default=None, help="point-level augmentation on regenerated LiDAR, e.g. "
                        "'prob=0.5,yaw_deg=180,translate_m=20,box_jitter=0.1,dropout=0.3,noise_m=0.02' or 'on'")
         p.add_argument("--out", default=None, help="run directory (default runs/VARIANT-VTDS)")
