@@ -77,7 +77,7 @@ def register_export(bsub):
     g = ex.add_mutually_exclusive_group(required=True)
     g.add_argument("--foxglove", metavar="OUT.mcap", help="MCAP in Foxglove's well-known schemas (protobuf) + JSON summaries")
     g.add_argument("--ros2", metavar="OUT_DIR", help="a ROS 2 bag: PointCloud2, Odometry, /tf, somv2v_msgs ChannelState / ScattererMap")
-    ex.add_argument("--storage", default="mcap", choices=["mcap", "sqlite3"], help="--ros2 storage plugin")
+    ex.add_argument("--storage", default=None, choices=["mcap", "sqlite3"], help="--ros2 storage plugin (default mcap)")
     ex.add_argument("--max-points", type=int, default=0, help="--foxglove: at most this many points per cloud (0 = all)")
     ex.add_argument("-f", "--force", action="store_true", help="--foxglove: replace an existing OUT.mcap")
     ex.set_defaults(func=_export)
@@ -100,17 +100,23 @@ def refuse_existing(out, force: bool, flag: str) -> None:
 
 
 def _export(args):
-    from .bag import refuse_same_file
+    from .bag import BagError, refuse_same_file
     from .bag_export import export_foxglove, export_ros2
     refuse_same_file(args.foxglove or args.ros2, args.bag, "export")
+    if args.foxglove and args.storage:   # taken and ignored (a CLI probe, 23rd session), as the two below were
+        raise BagError(f"export: --storage {args.storage} is for --ros2; --foxglove writes MCAP")
+    if args.ros2 and args.max_points:
+        raise BagError(f"export: --max-points {args.max_points} is for --foxglove; --ros2 keeps every point")
+    if args.ros2 and args.force:
+        raise BagError("export: --force is for --foxglove; --ros2 does not replace an existing folder")
     if args.max_points < 0:
-        from .bag import BagError
         raise BagError(f"export: --max-points {args.max_points}: give 0 (every point) or a positive count")
     if args.foxglove:
         refuse_existing(args.foxglove, args.force, "--foxglove")
         counts = export_foxglove(args.bag, args.foxglove, args.max_points)
         print(f"wrote {args.foxglove}: " + ", ".join(f"{v} {k}" for k, v in counts.items() if v))
     else:
+        args.storage = args.storage or "mcap"
         counts = export_ros2(args.bag, args.ros2, args.storage)
         print(f"wrote {args.ros2} ({args.storage}): {sum(counts.values())} messages on {len(counts)} topics")
     return 0

@@ -45,3 +45,19 @@ def test_train_fills_in_the_occ_count_defaults(monkeypatch, tmp_path):
                      "--epochs", "3", "--milestones", "2", "--out", str(tmp_path / "run")]) == 0
     c = seen["cfg"]
     assert (c.occ_loss, c.count_loss, c.occ_threshold, c.distill, c.milestones) == ("focal", "poisson", 0.5, 0.0, [2])
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--foxglove", "OUT", "--storage", "sqlite3"], "--storage sqlite3 is for --ros2"),
+    (["--ros2", "OUT", "--max-points", "10"], "--max-points 10 is for --foxglove"),
+    (["--ros2", "OUT", "--force"], "--force is for --foxglove"),
+])
+def test_bag_export_refuses_the_other_formats_options(capsys, tmp_path, argv, needle):
+    from runtime.cli import main as cli_main
+    bag = tmp_path / "s.mcap"
+    assert cli_main(["bag", "sim", "--seconds", "0.1", str(bag)]) == 0
+    capsys.readouterr()
+    argv = [str(tmp_path / "out.mcap") if a == "OUT" else a for a in argv]
+    one_line_error(capsys, ["bag", "export", *argv, str(bag)], needle)
+    assert not (tmp_path / "out.mcap").exists()
+
