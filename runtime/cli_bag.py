@@ -101,7 +101,21 @@ def _sim(args):
     refuse_existing(args.output, args.force, "OUTPUT")
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         raise SomError(f"sim: --seconds {args.seconds}: must be a finite number > 0")
+    # --seconds 0.05 wrote 0 scans with rc 0, and 1e12 was cut at the scenario's end without a word (a CLI
+    # probe, 23rd session): simulate_to_bag's own count of frames, checked and reported here
+    from somv2v.world.scenario import load_scenario
+    sc = load_scenario(args.scenario)
+    frames = int(round(args.seconds * sc.rate_hz))
+    if frames < 1:
+        raise SomError(f"sim: --seconds {args.seconds}: shorter than one frame (the frame period is "
+                       f"{1 / sc.rate_hz:g} s, {sc.rate_hz:g} Hz)")
+    sc.check_snapshot(args.first_snapshot)
+    last = args.first_snapshot + frames - 1
+    cut = ""
+    if last > sc.snapshots:
+        cut = (f" (--seconds {args.seconds:g} cut at the scenario's end: snapshots {args.first_snapshot}.."
+               f"{sc.snapshots}, {(sc.snapshots - args.first_snapshot + 1) / sc.rate_hz:g} s)")
     n = simulate_to_bag(args.output, seconds=args.seconds, vtd=args.vtd, scenario=args.scenario,
                         vehicles=args.vehicles, first_snapshot=args.first_snapshot, progress=True)
-    print(f"wrote {n} scans to {args.output}")
+    print(f"wrote {n} scans to {args.output}{cut}")
     return 0

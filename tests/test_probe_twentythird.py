@@ -61,3 +61,12 @@ def test_bag_export_refuses_the_other_formats_options(capsys, tmp_path, argv, ne
     one_line_error(capsys, ["bag", "export", *argv, str(bag)], needle)
     assert not (tmp_path / "out.mcap").exists()
 
+
+def test_bag_sim_refuses_less_than_a_frame_and_says_where_it_cut(capsys, tmp_path):
+    from runtime.cli import main as cli_main
+    one_line_error(capsys, ["bag", "sim", "--seconds", "0.04", str(tmp_path / "a.mcap")],
+                   "shorter than one frame", "0.1 s")
+    assert not (tmp_path / "a.mcap").exists()
+    assert cli_main(["bag", "sim", "--seconds", "1e12", "--first-snapshot", "1499", str(tmp_path / "b.mcap")]) == 0
+    out = capsys.readouterr().out
+    assert "cut at the scenario's end: snapshots 1499..1500" in out, out
