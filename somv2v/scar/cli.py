@@ -248,6 +248,8 @@ def cmd_export(args) -> int:
         raise SomError("--round-counts: export the checkpoint first, then round the exported .onnx")
     _need_torch()
     check_output_file(args.out, "--out")
+    from somv2v.outputs import refuse_input
+    refuse_input(args.out, "--out", args.checkpoint, args.data)   # (an .onnx may be re-cut in place, above)
     return _export(Path(args.checkpoint), Path(args.out), Path(args.data) if args.data else None, args.vtd,
                    args.occ_threshold)
 
@@ -259,6 +261,8 @@ def cmd_evaluate(args) -> int:
     _check_threads(args.threads, "ONNX Runtime's default")
     if args.json:   # before the evaluation, not after it
         check_output_file(args.json, "--json")
+        from somv2v.outputs import refuse_input
+        refuse_input(args.json, "--json", args.data, getattr(args, "model", None))
     if args.figures and Path(args.figures).exists() and not Path(args.figures).is_dir():
         raise SomError(f"--figures {args.figures}: is a file; give a folder for the PNGs")
     ex = {} if args.figures else None

@@ -104,6 +104,12 @@ def test_an_output_that_is_an_input_is_refused(capsys, tmp_path):
     one_line_error(capsys, ["channel", "fit", "--data", str(tmp_path / "data"), "--out",
                             str(tmp_path / "data" / "manifest.json"), "--no-figures"], "is a file of the input folder")
     assert (tmp_path / "data" / "manifest.json").read_text() == "{}"
+    one_line_error(capsys, ["evaluate", "--data", str(tmp_path / "data"), "--json",
+                            str(tmp_path / "data" / "manifest.json")], "--json", "is a file of the input folder")
+    assert (tmp_path / "data" / "manifest.json").read_text() == "{}"
+    pytest.importorskip("torch")
+    one_line_error(capsys, ["export", str(ck), "--out", str(ck)], "--out", "is the input")
+    assert ck.read_bytes() == b"x"
 
 
 def test_an_interrupted_bag_sim_leaves_no_bag_that_looks_complete(tmp_path):
