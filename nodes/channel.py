@@ -180,7 +180,8 @@ class MapGate:
             # when its data entered the graph: its scans' earliest publication (a map that a stalled scar node
             # published late is as old as its scans)
             sent = min((s.pub_time_ns for s in m.sources), default=m.header.pub_time_ns)
-            v = self.guard.check(m.link, m.header.stamp_ns, m, sent)
+            # stale or not by this hop alone (the map's own publication): a frame scar was slow on is not stale
+            v = self.guard.check(m.link, m.header.stamp_ns, m, sent, hop_ns=m.header.pub_time_ns)
             if v.action == REJECT:
                 if v.reason.startswith(STALE):
                     self.counters["stale"] = self.counters.get("stale", 0) + 1

@@ -352,7 +352,9 @@ class FrameAssembler:
         vehicles stragglers (review, nineteenth session: one such scan 0.5 s ahead blanked all 18 links)."""
         need = len(self.vehicles)
         gone = self.absent(now) if self.frames else ()
-        for stamp in [s for s in self.frames if now - self.first_seen[s] > self.STALE_S]:
+        # (and past twice the frame timeout, which may be set longer: review, 23rd session)
+        held = max(self.STALE_S, 2 * self.timeout_s)
+        for stamp in [s for s in self.frames if now - self.first_seen[s] > held]:
             # held past any timeout: this node was stopped (SIGSTOP, a long stall) with the frame half-built; it
             # would go out seconds old as live (a restart probe, 23rd session), and the fresh scans are here
             del self.frames[stamp]

@@ -111,7 +111,10 @@ class Subscriber:
         """Under the lock, after _check_pid."""
         if self._closed:
             raise SubscriberClosed("this Subscriber is closed")
-        items = self.node.poll(timeout_s)
+        # no more than the queue has room for: the rest stays in ZeroMQ, whose high-water marks hold back a
+        # lossless `bag play -r 0` (the node's whole drain, up to 10,000, was cut to MAX_QUEUED here and most of a
+        # -r 0 replay dropped: review, 23rd session)
+        items = self.node.poll(timeout_s, max_items=max(1, MAX_QUEUED - len(self._queue)))
         if not items:
             return
         subs, q = self.node.subs, self._queue

@@ -207,9 +207,12 @@ class Launcher:
             clash = [ns.name for ns in self.spec.nodes if ns.name in live]
         if clash:
             self._claim_id = None
+            # the master's own words say whether a launch still starting holds them (a review, 23rd session)
+            why = rep.get("error") if isinstance(rep.get("error"), str) and "being started" in rep.get("error") else ""
             raise LaunchError(f"{', '.join(map(str, clash))} already run on the master at {uri} (another launch of "
                               f"this graph?): stop it first, rename these nodes, or give this launch its own master "
-                              f"(SOMV2V_MASTER_URI=tcp://127.0.0.1:PORT)")
+                              f"(SOMV2V_MASTER_URI=tcp://127.0.0.1:PORT)" + (f"; the master says: {why[:300]}" if why
+                                                                             else ""))
 
     def _watch_foreign_master(self, uri: str) -> None:
         """A `master: auto` launch that found another's master starts its own when that one stops answering for

@@ -157,12 +157,18 @@ class Registry:
             return {"ok": False, "error": "claim needs an id and a list of node names"}
         self.expire(now)
         live = {rec.get("node") for rec in self.nodes.values() if self._alive(rec)}
-        for other_id, other in self.claims.items():
-            if other_id != cid:
-                live |= other["names"]
         clash = sorted(set(names) & live)
+        reserved = []
+        for other_id, other in self.claims.items():
+            if other_id != cid and set(names) & other["names"]:
+                reserved.append(f"pid {other.get('pid')} on {other.get('host')}, for {CLAIM_S - (now - other['_at']):.0f} "
+                                f"s more unless its nodes register")
+                clash = sorted(set(clash) | (set(names) & other["names"]))
         if clash:
-            return {"ok": False, "clash": clash, "error": f"{', '.join(clash)} already run or are being started"}
+            why = f"{', '.join(clash)} already run"
+            if reserved:
+                why += f", or are being started by another launch ({'; '.join(reserved)})"
+            return {"ok": False, "clash": clash, "error": why}
         self.claims[cid] = {"names": set(names), "pid": req.get("pid"), "host": req.get("host"), "_at": now}
         return {"ok": True}
 

@@ -685,11 +685,12 @@ class Node:
         t = topic.encode()
         return sum(n for prefix, n in self._subscriptions.items() if t.startswith(prefix))
 
-    def _receive(self, sock) -> list:
-        """Drain one SUB socket. Returns [(topic, key, payload, recv_ns)] in arrival order, latest-topics collapsed."""
+    def _receive(self, sock, limit: int = 10000) -> list:
+        """Drain one SUB socket (at most ``limit`` messages). Returns [(topic, key, payload, recv_ns)] in arrival
+        order, latest-topics collapsed."""
         out: list = []
         latest_at: dict[str, int] = {}
-        for _ in range(10000):
+        for _ in range(max(1, limit)):
             try:
                 frames = sock.recv_multipart(zmq.NOBLOCK, copy=False)
             except zmq.Again:
@@ -763,8 +764,10 @@ class Node:
             self._log_malformed(topic, st, why if len(why) <= 300 else why[:297] + "...")
             return None
 
-    def poll(self, timeout_s: float) -> list:
-        """Wait up to timeout_s; return decoded [(topic, msg, recv_ns)]; also runs heartbeats and timers."""
+    def poll(self, timeout_s: float, max_items: int = 10000) -> list:
+        """Wait up to timeout_s; return decoded [(topic, msg, recv_ns)]; also runs heartbeats and timers.
+        ``max_items``: read at most that many from each socket, the rest left in ZeroMQ's queues (whose high-water
+        marks then hold back a lossless publisher, as `bag play -r 0`)."""
         now = time.monotonic()
         if now >= self._next_heartbeat:
             self._heartbeat()
@@ -779,7 +782,7 @@ class Node:
         for sock in (self._latest_sock, self._sub_sock):
             if sock is None or sock not in ready:
                 continue
-            for topic, key, payload, recv_ns in self._receive(sock):
+            for topic, key, payload, recv_ns in self._receive(sock, max_items):
                 msg = self.decode(topic, payload, key)
                 if msg is not None:
                     self._count_gap(topic, self.subs[key], msg)

@@ -67,9 +67,10 @@ class StampGuard:
     def __init__(self, max_ahead_s: float = 1.0, max_behind_s: float = 1.0, resync_s: float = 1.0,
                  jump_quiet_s: float = 0.25, clock=time.monotonic, wall_ns=time.time_ns, max_queued_s: float = 1.0):
         self.max_ahead = int(max_ahead_s * 1e9)
-        # a message that sat longer than this in a queue (_queued_s) is stale: refused, so that a node woken from a
-        # stop or a long stall goes on with the newest data and does not publish seconds-old results as live (a
-        # restart probe, 23rd session: a channel worker SIGSTOPped 15 s sent 48-110 ChannelStates 7-14 s old). 0: off
+        # after this node stalled (no check for longer than this), a message that sat longer than this in a queue is
+        # stale (_stale): refused, so that a node woken from a stop goes on with the newest data and does not publish
+        # seconds-old results as live (a restart probe, 23rd session: a channel worker SIGSTOPped 15 s sent 48-110
+        # ChannelStates 7-14 s old). 0: off
         self.max_queued_s = max_queued_s
         self.max_behind = int(max_behind_s * 1e9)
         self.resync_s = resync_s
@@ -80,6 +81,9 @@ class StampGuard:
         self.fresh_at: dict[str, float] = {}  # source -> clock time at which its last stamp was sent (see _queued_s)
         self.latency_floor: dict[str, int] = {}   # source -> its least publish-to-check latency lately (ns)
         self.stale_since: dict[str, float] = {}   # source -> clock time its run of stale messages began
+        self.hop_floor: dict[str, int] = {}       # source -> its least latency of this hop lately (ns): _stale
+        self.last_check_at: float | None = None  # clock time of the last check (a gap: this node stalled)
+        self.stalled, self.stall_s = False, 0.0  # since a gap over max_queued_s, until a fresh message
         self.interval: dict[str, float] = {}  # source -> its mean time between accepted stamps (clock, s)
         self.present: int | None = None     # the newest accepted stamp (jump_ns is measured from it)
         self.accepted_at = 0.0
@@ -144,24 +148,48 @@ class StampGuard:
         jump that reset every link. Dated by when it was sent, it keeps its age. A source that was late itself
         (its stamps go on where they stopped) sends on arrival, so it is dated as before (review: a date from
         the stamps' pace let a glitch after a source's own stall through)."""
+        return self._excess_s(self.latency_floor, source, pub_ns, creep=True)
+
+    def _excess_s(self, floors: dict, source, pub_ns, creep: bool) -> float:
+        """Latency from ``pub_ns`` to this host's wall clock beyond the least kept in ``floors`` for the source
+        (s, at most MAX_QUEUED_S). ``creep``: the floor rises toward a lasting higher latency (a clock step, a
+        looped bag of maps); else (a stalled node's backlog) it stays, or is set to this latency once the source's
+        every message has been over max_queued_s for STALE_ADOPT_S (its clock stepped: not a queue)."""
         if not isinstance(pub_ns, int) or isinstance(pub_ns, bool) or pub_ns <= 0:
             return 0.0
         lat = self.wall_ns() - pub_ns
-        floor = self.latency_floor.get(source)
-        if self.max_queued_s and floor is not None and lat - floor > self.max_queued_s * 1e9:
-            # stale: the floor does not creep toward a backlog (its last messages of a long one passed as fresh),
-            # unless every message has been stale for STALE_ADOPT_S: the sender's clock stepped, not a queue
+        floor = floors.get(source)
+        if not creep and floor is not None and lat - floor > self.max_queued_s * 1e9:
             since = self.stale_since.setdefault(source, self.clock())
             if self.clock() - since < self.STALE_ADOPT_S:
                 return min(self.MAX_QUEUED_S, (lat - floor) / 1e9)
             floor = lat
-        self.stale_since.pop(source, None)
+        if not creep:
+            self.stale_since.pop(source, None)
         if floor is not None and lat > floor:
             floor = min(lat, floor + max(self.FLOOR_CREEP_NS, int(self.FLOOR_CREEP * (lat - floor))))
         else:
             floor = lat
-        self.latency_floor[source] = floor
+        floors[source] = floor
         return min(self.MAX_QUEUED_S, max(0.0, (lat - floor) / 1e9))
+
+    def _stale(self, source, hop_ns, now: float):
+        """The seconds a message sat queued past max_queued_s when it is stale, else None. Stale only after this
+        node itself stalled: no check for over max_queued_s (SIGSTOP, a long pause), until a message as fresh as
+        its source's usual arrives. A slow upstream frame, a lossless `bag play -r 0` queueing behind a busy node,
+        or a looped replay of maps (their sources keep the recording's times) are not this node stalling: a rule
+        on age alone refused their good data (review, 23rd session)."""
+        last, self.last_check_at = self.last_check_at, now
+        if not self.max_queued_s:
+            return None
+        if last is not None and now - last > self.max_queued_s:
+            self.stalled, self.stall_s = True, now - last
+        excess = self._excess_s(self.hop_floor, source, hop_ns, creep=not self.stalled)
+        if self.stalled and excess > self.max_queued_s:
+            return excess
+        if excess <= self.max_queued_s:
+            self.stalled = False
+        return None
 
     def _accept(self, source, t, now, queued_s: float = 0.0) -> None:
         self.fresh_at[source] = now - queued_s
@@ -191,18 +219,21 @@ class StampGuard:
         first = min([t] + [pt for pt, _, _ in replay])
         return Verdict(JUMP, why, (first - old) if old is not None else 0, tuple(item for _, _, item in replay))
 
-    def check(self, source: str, t: int, item=None, pub_ns: int | None = None) -> Verdict:
+    def check(self, source: str, t: int, item=None, pub_ns: int | None = None, hop_ns: int | None = None) -> Verdict:
         """Judge stamp t (ns) of `source`; `item` is handed back in Verdict.replay if this stamp is held and
         later confirmed as the start of a new timeline. ``pub_ns``: when the message's data was sent (wall clock: a
         scan's header.pub_time_ns, a map's scans' earliest), which tells a message read late from a queue
-        (_queued_s)."""
+        (_queued_s). ``hop_ns``: when this message itself was sent (a map's header.pub_time_ns; default pub_ns),
+        for the stale rule (_stale)."""
         now = self.clock()
         t = int(t)
         queued = self._queued_s(source, pub_ns)
-        if self.max_queued_s and queued > self.max_queued_s:
-            v = self._reject(f"{STALE}: it was sent {queued:.1f} s before it was read (more than "
-                             f"{self.max_queued_s:g} s: this node was stopped or starved)")
-            return Verdict(v.action, v.reason, queued_s=queued)
+        stale = self._stale(source, pub_ns if hop_ns is None else hop_ns, now)
+        if stale is not None:
+            v = self._reject(f"{STALE}: it was sent {stale:.1f} s before it was read (more than "
+                             f"{self.max_queued_s:g} s, after this node had checked nothing for "
+                             f"{self.stall_s:.1f} s: it was stopped or starved)")
+            return Verdict(v.action, v.reason, queued_s=stale)
         if self.present is None:
             if self._too_far_ahead_of_wall(t):
                 return self._reject("ahead of the wall clock")

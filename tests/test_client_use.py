@@ -525,7 +525,10 @@ def test_a_slow_reader_holds_a_bounded_queue_and_counts_what_it_drops(bus, monke
             st = sub.stats["/links/A-B/channel"]
         assert most <= 50                        # before: thousands
         gaps = sum(b - a - 1 for a, b in zip([-1] + seqs, seqs))
-        assert st["dropped"] > 0 and st["dropped"] == gaps   # before: 0, with thousands never read
+        # what ZeroMQ's high-water marks (about 1000 on each side) could not hold is lost, and counted: before,
+        # `dropped` stayed 0 with thousands never read. (The Subscriber reads no more than it has room for, so
+        # a lossless publisher is held back instead: test_a_lossless_publisher_into_a_slow_reader_loses_nothing)
+        assert st["dropped"] == gaps
         assert st["read"] == len(seqs) and st["queued"] == 0
         assert st["read"] + st["dropped"] == seqs[-1] + 1   # every message published is read or counted
     finally:
@@ -574,3 +577,53 @@ def test_a_latest_subscription_holds_only_the_newest_message_of_each_topic(bus):
             assert got == {"/links/A-B/channel", "/links/A-B/density"}
     finally:
         src.close()
+
+
+def test_a_lossless_publisher_into_a_slow_reader_loses_nothing(bus):
+    """Review (23rd session) of the bounded queue: `bag play -r 0` (XPUB_NODROP: publish waits when a queue is
+    full) into a Subscriber reading a little slower: the node's whole drain (up to 10,000) was cut to MAX_QUEUED
+    and 4,901 of 6,000 messages were dropped. Read no more than the queue has room for; the rest waits in
+    ZeroMQ and holds the publisher back."""
+    import threading
+
+    import zmq
+    n = 4000
+    done = threading.Event()
+
+    def play():
+        node = transport.Node("play")
+        pub = node.advertise("/links/Car1-Car2/channel", "ChannelState")
+        node._pub_sock.setsockopt(zmq.XPUB_NODROP, 1)
+        node._pub_sock.setsockopt(zmq.SNDTIMEO, 100)
+        assert node.wait_for_subscribers(timeout_s=20)
+        msg = examples.channel_state()
+        for _ in range(n):
+            while True:
+                try:
+                    pub.publish(msg, renumber=True)
+                    break
+                except zmq.Again:
+                    node.spin_once(0)
+            node.spin_once(0)
+        end = time.monotonic() + 1
+        while time.monotonic() < end:
+            node.spin_once(0.05)
+        done.set()
+        node.close()
+    with Subscriber(["/links/Car1-Car2/channel"], "ChannelState") as sub:
+        th = threading.Thread(target=play)
+        th.start()
+        assert sub.wait_connected(10)
+        got = 0
+        while True:
+            r = sub.recv(0.5)
+            if r is None:
+                if done.is_set():
+                    break
+                continue
+            got += 1
+            if got % 50 == 0:
+                time.sleep(0.02)     # a little slower than the player
+        th.join()
+        st = sub.stats["/links/Car1-Car2/channel"]
+    assert got == n and st["dropped"] == 0, (got, st)

@@ -620,10 +620,10 @@ def test_scar_logs_the_first_rejection_of_each_kind_of_reason(caplog):
     assert "non-finite point" in lines[-1], lines
 
 
-def test_a_long_backlog_stays_stale_to_its_end_and_a_clock_step_is_adopted():
+def test_a_long_backlog_stays_stale_to_its_end_and_a_clock_step_is_not_a_stall():
     """A restart probe (23rd session): a channel worker SIGSTOPped 15 s read ~150 queued maps a link on waking;
-    the latency floor crept toward them (2 % a message), so the backlog's end would pass as fresh. A stale message
-    moves no floor; only a run of stale messages lasting STALE_ADOPT_S (the sender's clock stepped) is adopted."""
+    the latency floor crept toward them (2 % a message), so the backlog's end would pass as fresh. While the node
+    is stalled the floor stays. A sender's clock step with no stall of this node is not stale at all."""
     clock = FakeClock()
     g = _guard(clock)
     for i in range(20):
@@ -634,21 +634,38 @@ def test_a_long_backlog_stays_stale_to_its_end_and_a_clock_step_is_adopted():
         clock.t += 0.001
         v = g.check("Car1", (20 + k) * S // 10, None, WALL0 + (20 + k) * S // 10)
         if clock.t - (20 + k) / 10 > 1.0 + 1e-6:       # sent more than max_queued_s before
-            assert v.action == REJECT and v.reason.startswith(STALE), (k, v)
+            assert v.action == REJECT and v.reason.startswith(STALE) and "nothing for 15.1 s" in v.reason, (k, v)
         else:
             assert v.action == OK and k >= 140, (k, v)
     for i in range(171, 181):             # the live stream
         clock.t = 0.1 * i
         assert g.check("Car1", i * S // 10, None, WALL0 + i * S // 10).action == OK, i
-    # the sender's wall clock steps back 5 s (its publish times look 5 s old): stale for STALE_ADOPT_S, then used
-    refused = 0
+    # the sender's wall clock steps back 5 s (its publish times look 5 s old), this node checking all along
     for i in range(181, 231):
         clock.t = 0.1 * i
-        v = g.check("Car1", i * S // 10, None, WALL0 + i * S // 10 - 5 * S)
-        refused += v.action == REJECT
-        if i > 181 + 10 * StampGuard.STALE_ADOPT_S + 1:
-            assert v.action == OK, (i, v)
-    assert 10 * StampGuard.STALE_ADOPT_S - 1 <= refused <= 10 * StampGuard.STALE_ADOPT_S + 1
+        assert g.check("Car1", i * S // 10, None, WALL0 + i * S // 10 - 5 * S).action == OK, i
+
+
+def test_only_a_stall_of_this_node_makes_a_message_stale():
+    """Review of the stale rule (23rd session): by age alone it refused a map of a frame scar took 1.3 s over,
+    most of a looped replay of maps (their sources keep the recording's publish times), and a lossless
+    `bag play -r 0` queueing behind a busy node. None is this node stalling."""
+    clock = FakeClock()
+    g = _guard(clock)
+    for i in range(20):                   # maps: the scans sent at i/10, the map 20 ms later
+        clock.t = 0.1 * i + 0.02
+        assert g.check("L", i * S // 10, None, WALL0 + i * S // 10, WALL0 + int(clock.t * S)).action == OK
+    clock.t = 2.0 + 1.3                   # scar took 1.3 s over the next frame: its map is sent and read now
+    assert g.check("L", 20 * S // 10, None, WALL0 + 20 * S // 10, WALL0 + int(clock.t * S)).action == OK
+    for k in range(30):                   # a looped replay: the sources' times are 10 s old, the map is fresh
+        clock.t += 0.1
+        assert g.check("L", (21 + k) * S // 10, None, WALL0 + int(clock.t * S) - 10 * S,
+                       WALL0 + int(clock.t * S)).action == OK, k
+    for k in range(300):                  # -r 0: messages wait ever longer behind a busy node that checks on
+        clock.t += 0.05
+        assert g.check("L", (60 + k) * S // 10, None, WALL0 + (60 + k) * S // 100,
+                       WALL0 + (60 + k) * S // 100).action == OK, k
+    assert g.rejected == 0
 
 
 def test_a_vehicle_that_comes_back_a_little_after_the_others_is_taken_again():
@@ -695,3 +712,13 @@ def test_a_vehicle_whose_scans_are_all_refused_is_not_said_to_send_none():
     gate.offer("/Car1/lidar", examples.lidar_scan("Car1", seq=1, n_points=20), 6.0)   # its clock went back
     why = gate.why_absent("/Car1/lidar", 3.0)
     assert "arrive but none was usable" in why and " s behind " in why and "clock went back" in why, why
+
+
+def test_a_frame_timeout_over_a_second_is_kept():
+    """Review (23rd session): the 1 s drop of a held frame came before a frame_timeout_ms of 2000."""
+    asm = FrameAssembler(VEH, timeout_s=2.0)
+    for v in VEH[:2]:
+        asm.add(examples.lidar_scan(v, seq=1, n_points=20), 0.0)
+    assert asm.ready(1.5) is None
+    got = asm.ready(2.1)
+    assert got is not None and set(got[1]) == set(VEH[:2]) and asm.stale == 0
