@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import sys
 
 
 def register(sub, name="bag"):
@@ -115,7 +116,11 @@ def _sim(args):
     if last > sc.snapshots:
         cut = (f" (--seconds {args.seconds:g} cut at the scenario's end: snapshots {args.first_snapshot}.."
                f"{sc.snapshots}, {(sc.snapshots - args.first_snapshot + 1) / sc.rate_hz:g} s)")
-    n = simulate_to_bag(args.output, seconds=args.seconds, vtd=args.vtd, scenario=args.scenario,
-                        vehicles=args.vehicles, first_snapshot=args.first_snapshot, progress=True)
+    try:
+        n = simulate_to_bag(args.output, seconds=args.seconds, vtd=args.vtd, scenario=args.scenario,
+                            vehicles=args.vehicles, first_snapshot=args.first_snapshot, progress=True)
+    except KeyboardInterrupt:   # the bag goes under its name only when complete: say that nothing was written
+        print(f"\nsim: interrupted; {args.output} not written", file=sys.stderr)
+        return 130
     print(f"wrote {n} scans to {args.output}{cut}")
     return 0

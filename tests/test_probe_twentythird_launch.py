@@ -124,5 +124,6 @@ def test_an_interrupted_bag_sim_leaves_no_bag_that_looks_complete(tmp_path):
         time.sleep(0.05)
     time.sleep(1.0)
     p.send_signal(signal.SIGINT)
-    p.communicate(timeout=60)
+    text, _ = p.communicate(timeout=60)
     assert not out.exists() and not list(tmp_path.iterdir()), list(tmp_path.iterdir())
+    assert p.returncode == 130 and "interrupted;" in text and "not written" in text and "Traceback" not in text
