@@ -27,6 +27,7 @@ Sensor topics keep only the newest scan: if the node falls behind it skips frame
 """
 from __future__ import annotations
 
+import collections
 import itertools
 import logging
 import threading
@@ -384,6 +385,19 @@ class FrameAssembler:
         return min(self.first_seen.values()) + self.timeout_s if self.first_seen else None
 
 
+def stalled_in_frame(total_ms: float, recent_ms) -> bool:
+    """A frame's work took over STALL_MS and over STALL_FACTOR x the median of the recent frames: the node was
+    stopped in it. A node slow on every frame (a big graph on a slow host) keeps publishing."""
+    if total_ms <= STALL_MS:
+        return False
+    if not recent_ms:
+        return False      # nothing to judge by (the first frame after start pays its own setup)
+    return total_ms > STALL_FACTOR * sorted(recent_ms)[len(recent_ms) // 2]
+
+
+STALL_MS, STALL_FACTOR = 1000.0, 5.0
+
+
 class ScanGate:
     """Pure: the node boundary of scar. A scan is used only if its topic, content and stamp are plausible;
     otherwise it is counted as rejected (logged the first times, the first of each kind of reason, then every
@@ -428,9 +442,11 @@ class ScanGate:
         self.counters["late"], self.counters["unlinked_frames"] = self.asm.late, self.asm.unlinked
         self.counters["stale_frames"] = self.asm.stale
         if v.action == REJECT:
-            if v.reason.startswith(STALE):
+            if v.reason.startswith(STALE):   # said once for the episode, by stale_run (not a line each)
                 self.counters["stale"] = self.counters.get("stale", 0) + 1
+                self.counters["rejected"] += 1
                 self.stale_run.stale(v.queued_s)
+                return False
             self._reject(topic, f"stamp {scan.header.stamp_ns / 1e9:.3f} s: {v.reason}")
             return False
         self.stale_run.fresh()
@@ -525,6 +541,7 @@ def main(params, remaps, name, should_stop):
     warm_up(pipe, vehicles)
     log.info("%d links, %d vehicles, model %s", len(links), len(vehicles), getattr(model, "path", "?"))
     told_absent: set = set()
+    recent_ms = collections.deque(maxlen=50)   # the last frames' work (ms): a frame far over them was a stop
     next_absent_check = time.monotonic() + 1.0
     try:
         while not should_stop():
@@ -549,6 +566,14 @@ def main(params, remaps, name, should_stop):
             start_ns = time.time_ns()
             maps = pipe.run(scans, stamp)
             total_ms = (time.time_ns() - start_ns) / 1e6
+            if stalled_in_frame(total_ms, recent_ms):
+                # stopped (SIGSTOP) while it worked on this frame: its maps would go out as live, seconds old (a
+                # re-probe, 23rd session: one 15-s-old state a link after the queued scans had been refused)
+                node.count("stale_frames")
+                log.warning("the frame at %.3f s took %.1f s (this node was stopped or starved): not published",
+                            stamp / 1e9, total_ms / 1e3)
+                continue
+            recent_ms.append(total_ms)
             # with reuse_reverse, A->B and B->A carry the same maps with the poses swapped: one check a pair
             passed, ready = set(), []
             for m in maps:

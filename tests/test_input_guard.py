@@ -722,3 +722,42 @@ def test_a_frame_timeout_over_a_second_is_kept():
     assert asm.ready(1.5) is None
     got = asm.ready(2.1)
     assert got is not None and set(got[1]) == set(VEH[:2]) and asm.stale == 0
+
+
+def test_a_frame_scar_was_stopped_in_is_not_published_and_a_stop_is_said_once(caplog):
+    """A re-probe (23rd session): scar SIGSTOPped 15 s refused the queued scans, but the frame it was working on
+    went out as live, 15 s old; and the episode took four or five lines (three rejections, the hundredth, the
+    summary) where the docs promise one."""
+    import logging
+
+    from nodes.scar import ScanGate, stalled_in_frame
+    recent = [40.0] * 20
+    assert stalled_in_frame(15_040.0, recent)                 # stopped in the frame
+    assert not stalled_in_frame(900.0, recent)                # slow, not a second
+    assert not stalled_in_frame(1_300.0, [1_200.0] * 20)      # slow on every frame: still published
+    assert not stalled_in_frame(15_000.0, [])                 # nothing to judge by
+    clock = FakeClock()
+    asm = FrameAssembler(VEH, timeout_s=0.05, guard=StampGuard(clock=clock, wall_ns=lambda: WALL0 + int(clock.t * S)))
+    gate = ScanGate(asm, {})
+
+    def scan(v, i):
+        s = examples.lidar_scan(v, seq=i, n_points=20, stamp_ns=i * S // 10)
+        s.header.pub_time_ns = WALL0 + i * S // 10
+        return s
+    with caplog.at_level(logging.WARNING, logger="scar"):
+        for i in range(20):
+            clock.t = 0.1 * i
+            for v in VEH:
+                assert gate.offer(f"/{v}/lidar", scan(v, i), clock.t)
+        clock.t = 17.0                                        # woken: 150 frames queued
+        for i in range(20, 170):
+            clock.t += 0.0005
+            for v in VEH:
+                gate.offer(f"/{v}/lidar", scan(v, i), clock.t)
+        for i in range(171, 175):
+            clock.t = 0.1 * i
+            for v in VEH:
+                assert gate.offer(f"/{v}/lidar", scan(v, i), clock.t)
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 1 and lines[0].startswith("dropped ") and "stale scans" in lines[0], lines
+    assert gate.counters["stale"] == gate.counters["rejected"] > 300
