@@ -150,7 +150,7 @@ class StampGuard:
         the stamps' pace let a glitch after a source's own stall through)."""
         return self._excess_s(self.latency_floor, source, pub_ns, creep=True)
 
-    def _excess_s(self, floors: dict, source, pub_ns, creep: bool) -> float:
+    def _excess_s(self, floors: dict, source, pub_ns, creep: bool, cap: float | None = None) -> float:
         """Latency from ``pub_ns`` to this host's wall clock beyond the least kept in ``floors`` for the source
         (s, at most MAX_QUEUED_S). ``creep``: the floor rises toward a lasting higher latency (a clock step, a
         looped bag of maps); else (a stalled node's backlog) it stays, or is set to this latency once the source's
@@ -162,7 +162,7 @@ class StampGuard:
         if not creep and floor is not None and lat - floor > self.max_queued_s * 1e9:
             since = self.stale_since.setdefault(source, self.clock())
             if self.clock() - since < self.STALE_ADOPT_S:
-                return min(self.MAX_QUEUED_S, (lat - floor) / 1e9)
+                return min(cap or self.MAX_QUEUED_S, (lat - floor) / 1e9)
             floor = lat
         if not creep:
             self.stale_since.pop(source, None)
@@ -171,7 +171,7 @@ class StampGuard:
         else:
             floor = lat
         floors[source] = floor
-        return min(self.MAX_QUEUED_S, max(0.0, (lat - floor) / 1e9))
+        return min(cap or self.MAX_QUEUED_S, max(0.0, (lat - floor) / 1e9))
 
     def _stale(self, source, hop_ns, now: float):
         """The seconds a message sat queued past max_queued_s when it is stale, else None. Stale only after this
@@ -184,7 +184,8 @@ class StampGuard:
             return None
         if last is not None and now - last > self.max_queued_s:
             self.stalled, self.stall_s = True, now - last
-        excess = self._excess_s(self.hop_floor, source, hop_ns, creep=not self.stalled)
+        # not capped at MAX_QUEUED_S (a dating bound): a 15 s stop read "sent 10.0 s before" (a 1-hour cap)
+        excess = self._excess_s(self.hop_floor, source, hop_ns, creep=not self.stalled, cap=3600.0)
         if self.stalled and excess > self.max_queued_s:
             return excess
         if excess <= self.max_queued_s:

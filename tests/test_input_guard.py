@@ -635,6 +635,7 @@ def test_a_long_backlog_stays_stale_to_its_end_and_a_clock_step_is_not_a_stall()
         v = g.check("Car1", (20 + k) * S // 10, None, WALL0 + (20 + k) * S // 10)
         if clock.t - (20 + k) / 10 > 1.0 + 1e-6:       # sent more than max_queued_s before
             assert v.action == REJECT and v.reason.startswith(STALE) and "nothing for 15.1 s" in v.reason, (k, v)
+            assert v.queued_s == pytest.approx(clock.t - (20 + k) / 10, abs=0.01)   # not capped at 10 s
         else:
             assert v.action == OK and k >= 140, (k, v)
     for i in range(171, 181):             # the live stream
