@@ -202,8 +202,7 @@ class Launcher:
             # a node of this host whose process is gone (a killed launch: no bye) is listed until it expires
             # (3 s): it must not refuse a relaunch right after
             live = {n.get("node") for n in rep.get("nodes") or [] if isinstance(n, dict)
-                    and not (n.get("host") == here and isinstance(n.get("pid"), int)
-                             and not master.pid_alive(n["pid"]))}
+                    and not master.gone_here(n, here)}
             clash = [ns.name for ns in self.spec.nodes if ns.name in live]
         if clash:
             self._claim_id = None

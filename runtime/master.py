@@ -121,6 +121,11 @@ def pid_alive(pid) -> bool:
     return True
 
 
+def gone_here(rec: dict, host: str) -> bool:
+    """A node's or launch's record of ``host`` whose process is provably gone (a killed launch: no bye)."""
+    return rec.get("host") == host and isinstance(rec.get("pid"), int) and not pid_alive(rec["pid"])
+
+
 class Registry:
     """Pure state of the master: node records keyed by node id."""
 
@@ -141,7 +146,7 @@ class Registry:
 
     def _alive(self, rec: dict) -> bool:
         """False only for a record of this host whose process is provably gone (a killed launch or node)."""
-        return not (rec.get("host") == self.host and isinstance(rec.get("pid"), int) and not pid_alive(rec["pid"]))
+        return not gone_here(rec, self.host)
 
     def claim(self, req: dict, now: float) -> dict:
         """Reserve a launch's node names, atomically (the master handles one request at a time). Two launches

@@ -545,16 +545,8 @@ class Node:
             sock = self._sub_socket(st.latest)
             for ep, key_z85 in want.items():
                 if ep not in self._connected[sock]:
-                    if not self._descriptor_left(key, ep):
+                    if not self._descriptor_left(key, ep) or not self._connect(sock, ep, key_z85):
                         continue   # tried again with the master's next reply
-                    try:
-                        curve.client(sock, self.keys, key_z85)
-                        sock.connect(ep)
-                    except (zmq.ZMQError, ValueError) as exc:
-                        log.warning("cannot connect to %s: %s", ep, exc)
-                        continue
-                    self._connected[sock].add(ep)
-                    self._ep_key[ep] = key_z85
                 self._ep_seen[ep] = time.monotonic()
             # bookkeeping only (`publishers` in topic list, fast heartbeats): the socket stays connected. Only
             # endpoints actually connected: one skipped for want of descriptors made connected() say True
@@ -563,6 +555,18 @@ class Node:
             self._watch_publishers(key, st)
         if settled:
             self._leave_gone_publishers(time.monotonic())
+
+    def _connect(self, sock, ep: str, key_z85) -> bool:
+        """Connect a SUB socket to a publisher's endpoint (with its CURVE key); False, said, if it cannot."""
+        try:
+            curve.client(sock, self.keys, key_z85)
+            sock.connect(ep)
+        except (zmq.ZMQError, ValueError) as exc:
+            log.warning("cannot connect to %s: %s", ep, exc)
+            return False
+        self._connected[sock].add(ep)
+        self._ep_key[ep] = key_z85
+        return True
 
     def _leave_gone_publishers(self, now: float) -> None:
         """Replace a SUB socket connected to a publisher the master has not listed for GONE_S by a fresh one
@@ -588,12 +592,7 @@ class Node:
                 if st.latest == latest:
                     new.setsockopt(zmq.SUBSCRIBE, key.encode())
             for ep in keep:
-                try:
-                    curve.client(new, self.keys, self._ep_key.get(ep))
-                    new.connect(ep)
-                    self._connected[new].add(ep)
-                except (zmq.ZMQError, ValueError) as exc:   # found again with the master's next reply
-                    log.warning("cannot connect to %s: %s", ep, exc)
+                self._connect(new, ep, self._ep_key.get(ep))   # if not: found again with the master's next reply
             for ep in gone:
                 self._ep_seen.pop(ep, None)
                 self._ep_key.pop(ep, None)

@@ -315,12 +315,7 @@ def test_a_launch_on_another_launchs_master_starts_its_own_when_that_one_goes(tm
         assert "starting one" in (tmp_path / "b_src.log").read_text()
     finally:
         for p, log in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+            _stop_launch(p)
             log.close()
 
 
@@ -340,6 +335,16 @@ def test_a_relaunch_right_after_a_killed_graph_is_not_refused_for_its_dead_nodes
                     "host": socket.gethostname(), "subs": {}, "pubs": {}}, bus)
     ln = launcher.Launcher(parse_launch("nodes:\n  - node: monitor\n"))
     ln._refuse_a_second_graph(bus)     # no LaunchError
+
+
+def _stop_launch(p) -> None:
+    """Ctrl-C a launch still running; kill it if it has not stopped in 5 s."""
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(5)
+        except subprocess.TimeoutExpired:
+            p.kill()
 
 
 def _dead_pid_here():
@@ -446,11 +451,6 @@ def test_two_launches_of_one_graph_started_at_the_same_instant_do_not_both_run(t
             assert "already run on the master" in loser, loser
         finally:
             for p in procs:
-                if p.poll() is None:
-                    p.send_signal(signal.SIGINT)
-                    try:
-                        p.wait(5)
-                    except subprocess.TimeoutExpired:
-                        p.kill()
+                _stop_launch(p)
             for log in logs:
                 log.close()
