@@ -184,9 +184,7 @@ class MapGate:
             v = self.guard.check(m.link, m.header.stamp_ns, m, sent, hop_ns=m.header.pub_time_ns)
             if v.action == REJECT:
                 if v.reason.startswith(STALE):   # said once for the episode, by stale_run (not a line each)
-                    self.counters["stale"] = self.counters.get("stale", 0) + 1
-                    self.counters["rejected"] += 1
-                    self.stale_run.stale(v.queued_s)
+                    self.stale_run.stale(v.queued_s, self.counters)
                     continue
                 self._reject(topic, f"stamp {m.header.stamp_ns / 1e9:.3f} s: {v.reason}")
                 continue

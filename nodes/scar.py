@@ -282,7 +282,6 @@ class FrameAssembler:
         self.unlinked = 0   # timed-out frames that formed no link, dropped on their own
         self.late = 0       # scans of a frame already processed (or passed over), dropped
         self.stale = 0      # frames that waited longer than STALE_S for their turn (a stopped node), dropped
-        self.late_by: dict[str, int] = {}       # vehicle -> its late scans (the node says which vehicle is late)
         self.heard_at: dict[str, float] = {}   # vehicle -> clock time of its last scan taken
         self.created: float | None = None       # clock time of the first scan taken
 
@@ -327,7 +326,6 @@ class FrameAssembler:
         stamp = scan.header.stamp_ns
         if stamp <= self.last_done:   # a straggler of a frame already processed
             self.late += 1
-            self.late_by[scan.vehicle] = self.late_by.get(scan.vehicle, 0) + 1
             # ... but its vehicle is there: once absent, frames no longer waited for it, so a vehicle whose scans
             # come a little after the others' stayed absent for good after a drop-out, every scan late (a restart
             # probe, 23rd session: Car1 20 ms behind, silent 5 s, then 0 Hz for the rest of the run)
@@ -443,9 +441,7 @@ class ScanGate:
         self.counters["stale_frames"] = self.asm.stale
         if v.action == REJECT:
             if v.reason.startswith(STALE):   # said once for the episode, by stale_run (not a line each)
-                self.counters["stale"] = self.counters.get("stale", 0) + 1
-                self.counters["rejected"] += 1
-                self.stale_run.stale(v.queued_s)
+                self.stale_run.stale(v.queued_s, self.counters)
                 return False
             self._reject(topic, f"stamp {scan.header.stamp_ns / 1e9:.3f} s: {v.reason}")
             return False
@@ -569,7 +565,8 @@ def main(params, remaps, name, should_stop):
             if stalled_in_frame(total_ms, recent_ms):
                 # stopped (SIGSTOP) while it worked on this frame: its maps would go out as live, seconds old (a
                 # re-probe, 23rd session: one 15-s-old state a link after the queued scans had been refused)
-                node.count("stale_frames")
+                asm.stale += 1   # the gate shows asm.stale as `stale_frames` (a node.count here was overwritten)
+                node.counters["stale_frames"] = asm.stale
                 log.warning("the frame at %.3f s took %.1f s (this node was stopped or starved): not published",
                             stamp / 1e9, total_ms / 1e3)
                 continue

@@ -33,14 +33,17 @@ class ReasonLog:
 
 
 class StaleRun:
-    """One line when a run of stale inputs (queued too long: somv2v.input_guard's STALE) ends: how many were dropped
-    and the oldest's age. The first stale input of a node's life is logged by ReasonLog as a new kind, but a later
-    stop of the same node (a second SIGSTOP, a long swap) said nothing at all (a restart probe, 23rd session)."""
+    """A run of stale inputs (queued too long: somv2v.input_guard's STALE), counted as `stale` and `rejected` and
+    said in one line when the run ends: how many were dropped and the oldest's age. Logged per input, an episode
+    took four or five lines, and a second stop of the same node said nothing new (a restart probe and its re-probe,
+    23rd session)."""
 
     def __init__(self, log, what: str):
         self.log, self.what, self.n, self.oldest_s = log, what, 0, 0.0
 
-    def stale(self, queued_s: float) -> None:
+    def stale(self, queued_s: float, counters: dict) -> None:
+        counters["stale"] = counters.get("stale", 0) + 1
+        counters["rejected"] = counters.get("rejected", 0) + 1
         self.n += 1
         self.oldest_s = max(self.oldest_s, queued_s)
 
