@@ -18,6 +18,7 @@ and they register again with the new one.
 """
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -157,8 +158,11 @@ class Launcher:
     def _spawn_master(self) -> "Child":
         # respawned like a node, without limit: the nodes keep their data flowing without it and
         # re-register with a fresh one (review, nineteenth session: a SIGKILLed master stopped the launch)
+        # the master holds this launch's claim from its first answer (master._starter_claim): claimed after the
+        # ping, another launch that found the master up in between took the names (CI, 24th session)
         m = Child(NodeSpec("master", "master", respawn=True, respawn_delay=0.2, respawn_max=0,
-                           respawn_max_delay=2.0), self.env)
+                           respawn_max_delay=2.0), dict(self.env, **{master.STARTER_CLAIM_ENV: json.dumps(
+                               self._claim_request())}))
         m.start()
         self.children.append(m)
         self.master_child = m
@@ -175,12 +179,19 @@ class Launcher:
             if not m.alive() and not rep.get("ok"):   # it may have died of another's bind; that one may be slow
                 rep = master.request({"op": "ping"}, self.uri, 1000) or {}
             if rep.get("ok") and not m.alive():
-                # ours could not bind: another launch, started at the same instant, has the port. Let that one,
-                # whose master it is, reserve its names first; this one is then refused (Registry.claim)
-                time.sleep(1.0)
+                # ours could not bind: another launch, started at the same instant, has the port; its master
+                # holds that launch's names from its start, so this one's claim is refused (Registry.claim)
                 return
             if not m.alive() or time.monotonic() > end or self.stop_requested:
                 raise LaunchError(f"the master did not start at {self.uri} (see [master] lines above)")
+            time.sleep(0.02)     # another's master answering while ours still starts: do not spin on pings
+
+    def _claim_request(self) -> dict:
+        """The reservation of this launch's node names (Registry.claim); one id for the launch's life."""
+        if self._claim_id is None:
+            self._claim_id = f"launch-{socket.gethostname()}-{os.getpid()}-{time.monotonic_ns()}"
+        return {"op": "claim", "id": self._claim_id, "names": [ns.name for ns in self.spec.nodes],
+                "pid": os.getpid(), "host": socket.gethostname()}
 
     def _refuse_a_second_graph(self, uri: str) -> None:
         """A second `somv2v launch crossroad` on a running graph's master started a duplicate of every node
@@ -190,9 +201,7 @@ class Launcher:
         in one request (Registry.claim), so two launches started at the same instant cannot both pass: reading
         the node list first let both through, neither having registered a node yet."""
         here = socket.gethostname()
-        self._claim_id = f"launch-{here}-{os.getpid()}-{time.monotonic_ns()}"
-        rep = master.request({"op": "claim", "id": self._claim_id, "names": [ns.name for ns in self.spec.nodes],
-                              "pid": os.getpid(), "host": here}, uri, 1000) or {}
+        rep = master.request(self._claim_request(), uri, 1000) or {}
         if rep.get("ok"):
             return
         clash = rep.get("clash")

@@ -23,11 +23,13 @@ Protocol (ROUTER; clients use DEALER or REQ, one msgpack map per request):
   {"op": "ping"}            -> {"ok": true, "pid": master pid, "stats": {...}}
   {"op": "claim", "id", "names": [node names], "pid", "host"}
       -> {"ok": true} or {"ok": false, "clash": [names], "error"}: a launch reserves its node names before it
-         starts them (Registry.claim); "unclaim" with the same id drops the reservation.
+         starts them (Registry.claim); "unclaim" with the same id drops the reservation. A launch that starts
+         the master hands it its claim (SOMV2V_MASTER_CLAIM), held before the first request is answered.
 """
 from __future__ import annotations
 
 import collections
+import json
 import logging
 import os
 import socket
@@ -44,6 +46,7 @@ GRACE_S = EXPIRY_S  # every live node heartbeats (1 s) well within this
 MAX_NAME = 200
 MAX_TOPICS = 4096
 CLAIM_S = 60.0      # a launch's reservation of its node names lasts until they have all registered, or this long
+STARTER_CLAIM_ENV = "SOMV2V_MASTER_CLAIM"   # the claim of the launch that starts this master (_starter_claim)
 
 
 class HeartbeatError(ValueError):
@@ -256,6 +259,26 @@ class Registry:
         return {"ok": False, "error": f"unknown op {str(op)[:40]!r}"}
 
 
+def _starter_claim(reg: Registry) -> None:
+    """Reserve the names of the launch that started this master before the master answers anyone
+    (SOMV2V_MASTER_CLAIM, a claim request as JSON, set by the launcher on its master only).
+
+    Why: the launch that started the master claimed its names only once its ping was answered, and a
+    second launch of the graph that found the master up in that gap claimed first. The starter was then
+    refused, and its shutdown took the master the other graph was using (down 6 s until the other
+    launch started one: CI, 24th session, and a reproduction in tests/test_launch.py)."""
+    raw = os.environ.get(STARTER_CLAIM_ENV)
+    if not raw:
+        return
+    try:
+        req = json.loads(raw)
+        rep = reg.claim({**req, "op": "claim"}, time.monotonic()) if isinstance(req, dict) else {"ok": False}
+    except ValueError:
+        rep = {"ok": False}
+    if not rep.get("ok"):
+        log.warning("%s is not a claim of node names; ignored", STARTER_CLAIM_ENV)
+
+
 def serve(uri: str | None = None, should_stop=lambda: False) -> None:
     uri = uri or config.master_uri()
     keys = curve.load(curve.MASTER_NAME)
@@ -274,6 +297,7 @@ def serve(uri: str | None = None, should_stop=lambda: False) -> None:
         raise config.ConfigError(f"cannot bind the master at {uri}: {exc} (is another master running?)") from None
     log.info("master at %s (pid %d)%s", uri, os.getpid(), " with CURVE" if keys else "")
     reg = Registry(time.monotonic())
+    _starter_claim(reg)
     try:
         while not should_stop():
             if sock.poll(200):

@@ -1,6 +1,8 @@
 """Launch files and the launcher: validation, overrides, respawn, shutdown within 2 s, nothing left behind."""
+import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -437,7 +439,10 @@ def test_two_launches_of_one_graph_started_at_the_same_instant_do_not_both_run(t
         procs = [subprocess.Popen([sys.executable, "-m", "runtime.cli", "launch", str(f)], env=env, stdout=log,
                                   stderr=subprocess.STDOUT, cwd=ROOT) for log in logs]
         try:
-            _graph_pids(uri, ["src"])
+            try:
+                _graph_pids(uri, ["src"])
+            except AssertionError as exc:     # say what each launch said (CI showed only the assertion)
+                raise AssertionError(f"{exc}: {[(tmp_path / f'l{attempt}_{i}.log').read_text() for i in range(2)]}")
             end = time.monotonic() + 15       # the loser stops by itself, with the one line
             while all(p.poll() is None for p in procs) and time.monotonic() < end:
                 time.sleep(0.1)
@@ -454,3 +459,78 @@ def test_two_launches_of_one_graph_started_at_the_same_instant_do_not_both_run(t
                 _stop_launch(p)
             for log in logs:
                 log.close()
+
+
+# the launcher, slowed between its master answering and its claim (a loaded host)
+_SLOW_STARTER = """
+import sys, time
+from runtime import cli, launcher
+start = launcher.Launcher._start_master
+def slow(self):
+    start(self)
+    time.sleep(1.5)
+launcher.Launcher._start_master = slow
+sys.exit(cli.main(["launch", sys.argv[1]]))
+"""
+
+
+def test_a_launch_that_finds_a_starting_launchs_master_is_refused_and_the_master_stays_up(tmp_path):
+    """CI, 24th session: the launch that started the master claimed its names only once its master answered a
+    ping, so a second launch that found the master up in that gap claimed them first. The starter was then
+    refused, and its shutdown took down the master the second graph was using (no master for 6 s, until the
+    second launch started one). The master now holds its starter's claim before it answers anyone."""
+    f = tmp_path / "g.yaml"
+    f.write_text("nodes:\n  - node: synthetic_lidar\n    name: src\n"
+                 "    params: {vehicles: [Car1], rate_hz: 2, n_points: 100}\n")
+    uri = f"tcp://127.0.0.1:{free_port()}"
+    env = dict(os.environ, SOMV2V_MASTER_URI=uri)
+    logs = [open(tmp_path / f"{k}.log", "w+") for k in ("starter", "second")]
+    starter = subprocess.Popen([sys.executable, "-c", _SLOW_STARTER, str(f)], env=env, stdout=logs[0],
+                               stderr=subprocess.STDOUT, cwd=ROOT)
+    procs = [starter]
+    try:
+        end = time.monotonic() + 30
+        while not master.is_running(uri, 100):
+            assert time.monotonic() < end and starter.poll() is None, (tmp_path / "starter.log").read_text()
+            time.sleep(0.02)
+        first_pid = master.request({"op": "ping"}, uri, 500)["pid"]
+        second = subprocess.Popen([sys.executable, "-m", "runtime.cli", "launch", str(f)], env=env, stdout=logs[1],
+                                  stderr=subprocess.STDOUT, cwd=ROOT)
+        procs.append(second)
+        assert second.wait(30) == 2, (tmp_path / "second.log").read_text()
+        assert "already run on the master" in (tmp_path / "second.log").read_text()
+        _graph_pids(uri, ["src"])
+        time.sleep(1.0)
+        ping = master.request({"op": "ping"}, uri, 500)
+        assert starter.poll() is None, (tmp_path / "starter.log").read_text()
+        assert ping and ping["pid"] == first_pid          # the master never went down
+    finally:
+        for p in procs:
+            _stop_launch(p)
+        for log in logs:
+            log.close()
+
+
+def test_a_master_holds_its_starters_claim_before_it_answers(tmp_path):
+    """The claim a launcher hands its master (SOMV2V_MASTER_CLAIM) is held from the master's first answer; a
+    malformed one is ignored with one warning, and the master serves."""
+    uri = f"tcp://127.0.0.1:{free_port()}"
+    claim = {"id": "starter", "names": ["src"], "pid": os.getpid(), "host": socket.gethostname()}
+    for value, held in ((json.dumps(claim), True), ("{not json", False)):
+        env = dict(os.environ, SOMV2V_MASTER_URI=uri, **{master.STARTER_CLAIM_ENV: value})
+        proc = subprocess.Popen([sys.executable, "-m", "runtime.cli", "run", "master"], env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+        try:
+            end = time.monotonic() + 30
+            while not master.is_running(uri, 100):
+                assert time.monotonic() < end and proc.poll() is None
+            rep = master.request({"op": "claim", "id": "other", "names": ["src"], "pid": os.getpid(),
+                                  "host": socket.gethostname()}, uri, 500)
+            assert rep["ok"] is (not held), rep
+            if held:
+                assert rep["clash"] == ["src"] and "being started by another launch" in rep["error"]
+                assert master.request({**claim, "op": "claim"}, uri, 500)["ok"]   # its own id: still its own
+        finally:
+            proc.send_signal(signal.SIGINT)
+            out = proc.communicate(timeout=20)[0]
+        assert ("is not a claim of node names" in out) is (not held), out
