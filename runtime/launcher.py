@@ -171,7 +171,7 @@ class Launcher:
 
     def _start_master(self) -> None:
         m = self._spawn_master()
-        end = time.monotonic() + 5
+        end = time.monotonic() + 15   # it answers in 0.2 s on an idle host; a loaded CI host is far slower
         while True:
             rep = master.request({"op": "ping"}, self.uri, 200) or {}
             if rep.get("ok") and rep.get("pid") == m.proc.pid:
