@@ -69,6 +69,13 @@ class Sim:
         return [self.sim.scan(v, snapshot) for v in self.vehicles]
 
 
+def bag_span(scenario, seconds: float, first_snapshot: int) -> tuple[int, int]:
+    """(frames that ``seconds`` asks for at the scenario's rate, the last snapshot written from
+    ``first_snapshot``: cut at the scenario's end). `bag sim` checks and reports what simulate_to_bag writes."""
+    frames = int(round(seconds * scenario.rate_hz))
+    return frames, min(scenario.snapshots, first_snapshot + frames - 1)
+
+
 def simulate_to_bag(output, seconds=12.0, vtd="high", scenario=None, vehicles=None, first_snapshot=1,
                     progress=False) -> int:
     """Write a bag of simulated scans directly (publish_time = stamp): the input of replay tests. Written under a
@@ -81,8 +88,7 @@ def simulate_to_bag(output, seconds=12.0, vtd="high", scenario=None, vehicles=No
     from runtime.bag import BagWriter, finish_output
     sim = Sim(scenario, vtd, vehicles or "links")
     sim.scenario.check_snapshot(first_snapshot)   # past the end wrote an empty bag (a probe, twentieth session)
-    n_snap = int(round(seconds * sim.scenario.rate_hz))
-    last = min(sim.scenario.snapshots, first_snapshot + n_snap - 1)
+    _, last = bag_span(sim.scenario, seconds, first_snapshot)
     n = 0
     out = Path(output)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -95,7 +95,7 @@ def _recover(args):
 
 
 def _sim(args):
-    from nodes.lidar_sim import simulate_to_bag
+    from nodes.lidar_sim import bag_span, simulate_to_bag
     from somv2v.errors import SomError
 
     from .cli_bag_io import refuse_existing
@@ -103,19 +103,18 @@ def _sim(args):
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         raise SomError(f"sim: --seconds {args.seconds}: must be a finite number > 0")
     # --seconds 0.05 wrote 0 scans with rc 0, and 1e12 was cut at the scenario's end without a word (a CLI
-    # probe, 23rd session): simulate_to_bag's own count of frames, checked and reported here
+    # probe, 23rd session): simulate_to_bag's own count of frames (bag_span), checked and reported here
     from somv2v.world.scenario import load_scenario
     sc = load_scenario(args.scenario)
-    frames = int(round(args.seconds * sc.rate_hz))
+    frames, last = bag_span(sc, args.seconds, args.first_snapshot)
     if frames < 1:
         raise SomError(f"sim: --seconds {args.seconds}: shorter than one frame (the frame period is "
                        f"{1 / sc.rate_hz:g} s, {sc.rate_hz:g} Hz)")
     sc.check_snapshot(args.first_snapshot)
-    last = args.first_snapshot + frames - 1
     cut = ""
-    if last > sc.snapshots:
+    if args.first_snapshot + frames - 1 > last:
         cut = (f" (--seconds {args.seconds:g} cut at the scenario's end: snapshots {args.first_snapshot}.."
-               f"{sc.snapshots}, {(sc.snapshots - args.first_snapshot + 1) / sc.rate_hz:g} s)")
+               f"{last}, {(last - args.first_snapshot + 1) / sc.rate_hz:g} s)")
     try:
         n = simulate_to_bag(args.output, seconds=args.seconds, vtd=args.vtd, scenario=args.scenario,
                             vehicles=args.vehicles, first_snapshot=args.first_snapshot, progress=True)

@@ -68,6 +68,7 @@ def _list(args):
 def _info(args):
     """As `ros2 topic info -v`: the type, then each node on the topic and its counters."""
     from somv2v.errors import SomError
+    from .introspect import covering_prefix
     from .transport import full_name
     topic = full_name(args.topic)
     nodes = _nodes()
@@ -80,12 +81,8 @@ def _info(args):
     listed = {id(n) for n, _ in subs}
     by_prefix = []
     for n in nodes:
-        if id(n) in listed:
-            continue
-        keys = [k for k, c in (n.get("subs") or {}).items()
-                if isinstance(k, str) and isinstance(c, dict) and c.get("prefix") is True and topic.startswith(k)]
-        if keys:
-            k = max(keys, key=len)   # the one its messages are counted under (Node._match)
+        k = None if id(n) in listed else covering_prefix(n.get("subs"), topic)
+        if k is not None:
             by_prefix.append((n, k, n["subs"][k]))
     types = sorted({str(c.get("type")) for _, c in pubs + subs if c.get("type")})
     print(f"{topic}\ntype: {' | '.join(types) or '?'}" + ("  (publishers disagree)" if len({str(c.get('type')) for _, c in pubs}) > 1 else ""))

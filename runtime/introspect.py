@@ -19,7 +19,6 @@ def topics_table(nodes: list[dict]) -> dict[str, dict]:
     its subscribers' type. ``subscribers`` includes the nodes whose prefix subscription covers the topic, also
     named in ``prefix_subscribers`` (node -> prefix); their counters are the whole prefix's, on its own row."""
     out: dict[str, dict] = {}
-    prefixes = []   # (node, prefix) of every prefix subscription
     real = set()    # topics published or subscribed by their exact name (a prefix's own row is not a topic)
 
     def row(topic):
@@ -46,19 +45,27 @@ def topics_table(nodes: list[dict]) -> dict[str, dict]:
             r["subscribers"].append(n.get("node"))
             for k in ("received", "dropped", "malformed"):
                 r[k] += _n(s.get(k, 0))
-            if s.get("prefix") is True and isinstance(topic, str):
-                prefixes.append((n.get("node"), topic))
-            else:
+            if not (s.get("prefix") is True and isinstance(topic, str)):
                 real.add(topic)
     # a prefix subscriber is a subscriber of every topic it covers: it was only on the prefix's own row, and
     # `topic info` / the sub column of a topic it read said nobody (a client probe, 23rd session)
-    for name, prefix in prefixes:
+    for n in nodes:
+        name = n.get("node")
         for topic in real:
+            prefix = covering_prefix(n.get("subs"), topic)
             r = out[topic]
-            if topic.startswith(prefix) and name not in r["subscribers"]:
+            if prefix is not None and name not in r["subscribers"]:
                 r["subscribers"].append(name)
                 r["prefix_subscribers"][str(name)] = prefix
     return dict(sorted(out.items()))
+
+
+def covering_prefix(subs, topic: str) -> str | None:
+    """The prefix subscription in a node's heartbeat ``subs`` that covers ``topic``: the longest, the one the
+    node counts its messages under (transport.Node._match); None when none does."""
+    keys = [k for k, c in (subs or {}).items()
+            if isinstance(k, str) and isinstance(c, dict) and c.get("prefix") is True and topic.startswith(k)]
+    return max(keys, key=len) if keys else None
 
 
 def _fmt_array(a: np.ndarray, full: bool) -> str:

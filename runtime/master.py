@@ -165,14 +165,16 @@ class Registry:
             return {"ok": False, "error": "claim needs an id and a list of node names"}
         self.expire(now)
         live = {rec.get("node") for rec in self.nodes.values() if self._alive(rec)}
-        clash = sorted(set(names) & live)
+        clash = set(names) & live
         reserved = []
         for other_id, other in self.claims.items():
-            if other_id != cid and set(names) & other["names"]:
+            theirs = set(names) & other["names"] if other_id != cid else set()
+            if theirs:
                 reserved.append(f"pid {other.get('pid')} on {other.get('host')}, for {CLAIM_S - (now - other['_at']):.0f} "
                                 f"s more unless its nodes register")
-                clash = sorted(set(clash) | (set(names) & other["names"]))
+                clash |= theirs
         if clash:
+            clash = sorted(clash)
             why = f"{', '.join(clash)} already run"
             if reserved:
                 why += f", or are being started by another launch ({'; '.join(reserved)})"
