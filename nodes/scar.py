@@ -383,6 +383,9 @@ class FrameAssembler:
         return min(self.first_seen.values()) + self.timeout_s if self.first_seen else None
 
 
+STALL_MS, STALL_FACTOR = 1000.0, 5.0   # stalled_in_frame: over a second, and 5x the recent median
+
+
 def stalled_in_frame(total_ms: float, recent_ms) -> bool:
     """A frame's work took over STALL_MS and over STALL_FACTOR x the median of the recent frames: the node was
     stopped in it. A node slow on every frame (a big graph on a slow host) keeps publishing."""
@@ -391,9 +394,6 @@ def stalled_in_frame(total_ms: float, recent_ms) -> bool:
     if not recent_ms:
         return False      # nothing to judge by (the first frame after start pays its own setup)
     return total_ms > STALL_FACTOR * sorted(recent_ms)[len(recent_ms) // 2]
-
-
-STALL_MS, STALL_FACTOR = 1000.0, 5.0
 
 
 class ScanGate:

@@ -206,8 +206,8 @@ class Registry:
     def _replaces(self, old: dict, new: dict) -> bool:
         """A respawned node replaces its predecessor at once only when that one is provably dead: same name,
         same host as the master (else the pid cannot be checked), and no such process any more."""
-        return (old.get("node") == new.get("node") and old.get("host") == self.host == new.get("host")
-                and old.get("pid") != new.get("pid") and not pid_alive(old.get("pid")))
+        return (old.get("node") == new.get("node") and new.get("host") == self.host
+                and old.get("pid") != new.get("pid") and gone_here(old, self.host))
 
     def _times(self, now: float) -> dict:
         return {"started_ns": self.started_ns, "uptime_s": now - self.started, "grace_s": GRACE_S}
