@@ -306,6 +306,31 @@ def test_the_launch_stopped_past_the_receiver_equals_the_whole_march(sim, snapsh
     assert captured > 50  # third-order paths were captured: the cut segment was exercised
 
 
+@pytest.mark.parametrize("snapshot", [1, 400, 1200])
+def test_the_second_order_march_that_skips_empty_cells_equals_the_plain_march(sim, snapshot):
+    """specular._second_order skips the steps its chessboard-distance map says meet no surface cell
+    (issue 13); on every pair of a real frame its residuals equal, bit for bit, those of the plain
+    march that tests every step (an all-zero map), and some steps were skipped."""
+    scans, clouds, cfg = frame(sim, snapshot)
+    g, paths = cfg.grid, 0
+    for a, b in itertools.combinations(sorted(scans), 2):
+        ta, tb = scans[a].pose[:3], scans[b].pose[:3]
+        f = link_features(clouds[a], clouds[b], ta, tb, cfg, ())
+        n, mx, my, th = specular.surface_stats(f.valid_points, f.box, g)
+        grid = [np.ascontiguousarray(np.nan_to_num(np.asarray(v, np.float64)).reshape(g, g)) for v in (n, mx, my, th)]
+        skip = specular._chessboard(grid[0] >= specular.MIN_POINTS)
+        outs = []
+        for sk in (skip, np.zeros_like(skip)):
+            out = np.ones((g, g))
+            specular._second_order(*grid, np.asarray(f.box, np.float64), ta[0], ta[1], tb[0], tb[1],
+                                   specular.SECOND_ORDER_HITS, float(specular.MIN_POINTS), out, sk)
+            outs.append(out)
+        np.testing.assert_array_equal(outs[0], outs[1], err_msg=f"{a}-{b}")
+        assert (skip >= 2).mean() > 0.5   # most cells lie two or more from a surface: the skip was taken
+        paths += int((outs[0] < 1).sum())
+    assert paths > 500   # second-order paths were found (not a test of empty grids)
+
+
 def test_the_shipped_wide_model_runs_in_the_node_pipeline(sim):
     """somv2v/data/scar_wide.onnx (the sbr_wide model shipped beside the default, since the seventh session
     without the VR's launch) on a real frame of all 18 links:

@@ -10,6 +10,7 @@ import pytest
 
 from somv2v.scar import specular
 from somv2v.scar.features import FeatureConfig, VehicleCloud, extract_features, link_features
+from somv2v.scar.grid_skip import chessboard_distance
 
 G = 80
 BOX = np.array([-1.0, -1.0, 41.0, 41.0])
@@ -99,10 +100,27 @@ def test_compiled_equals_python():
     outs = []
     for k in (compiled, py):
         out = np.ones((G, G))
-        k(f(n), f(mx), f(my), f(th), BOX, TX[0], TX[1], RX[0], RX[1], 2, 3.0, out)
+        k(f(n), f(mx), f(my), f(th), BOX, TX[0], TX[1], RX[0], RX[1], 2, 3.0, out,
+          chessboard_distance(f(n) >= specular.MIN_POINTS))
         outs.append(out)
     assert (outs[0] < 1).sum() > 50
     np.testing.assert_array_equal(outs[0], outs[1])
+
+
+def test_chessboard_distance_is_the_brute_force_distance():
+    """grid_skip's two chamfer passes against the distance to every solid cell, on random grids of
+    several densities and shapes, compiled and as Python; a grid without solid cells is g0 + g1 away."""
+    compiled = specular._chessboard if specular.warm_up() else None
+    rng = np.random.default_rng(0)
+    for shape, p in (((17, 23), 0.02), ((30, 30), 0.1), ((9, 40), 0.3), ((12, 12), 0.0)):
+        solid = rng.random(shape) < p
+        a, b = np.nonzero(solid)
+        i, j = np.indices(shape)
+        want = (np.full(shape, sum(shape)) if not len(a) else
+                np.max(np.abs(np.stack([i[..., None] - a, j[..., None] - b])), axis=0).min(-1))
+        np.testing.assert_array_equal(chessboard_distance(solid), want)
+        if compiled is not None:
+            np.testing.assert_array_equal(compiled(solid), want)
 
 
 def test_live_features_equal_training_inputs():

@@ -42,6 +42,8 @@ import threading
 
 import numpy as np
 
+from somv2v.scar.grid_skip import chessboard_distance as _chessboard
+
 SPECULAR_WIDTH = 0.15  # |sin| at which the score falls to 1/e (~8.6 deg)
 SECOND_ORDER_HITS = 2  # surface cells a reflected ray may meet before it stops (walls are thick)
 MIN_POINTS = 3          # a cell needs this many points for a surface direction
@@ -127,8 +129,10 @@ def first_order_residual(n, theta, box, tx, rx, g: int) -> np.ndarray:
     return out.reshape(g, g)
 
 
-def _second_order(n, mx, my, theta, box, tx0, tx1, rx0, rx1, max_hits, min_points, out):
-    """Best second-order mirror residual of every cell into ``out`` [g, g] (initialised to 1)."""
+def _second_order(n, mx, my, theta, box, tx0, tx1, rx0, rx1, max_hits, min_points, out, skip):
+    """Best second-order mirror residual of every cell into ``out`` [g, g] (initialised to 1).
+    skip [g, g]: each cell's chessboard distance to the nearest surface cell (``grid_skip``; all 0: the
+    plain march, which tests every step)."""
     g = n.shape[0]
     cw = (box[2] - box[0]) / g
     ch = (box[3] - box[1]) / g
@@ -153,7 +157,9 @@ def _second_order(n, mx, my, theta, box, tx0, tx1, rx0, rx1, max_hits, min_point
                 ox, oy = dx - 2.0 * k * nx, dy - 2.0 * k * ny  # reflected direction
                 hits = 0
                 la, lb = a, b
-                for s in range(1, 4 * g):
+                s = 0
+                while s < 4 * g - 1:
+                    s += 1
                     ia = int(np.floor((px + s * h * ox - box[0]) / cw))
                     ib = int(np.floor((py + s * h * oy - box[1]) / ch))
                     if ia < 0 or ib < 0 or ia >= g or ib >= g:
@@ -161,6 +167,12 @@ def _second_order(n, mx, my, theta, box, tx0, tx1, rx0, rx1, max_hits, min_point
                     if ia == la and ib == lb:
                         continue
                     la, lb = ia, ib
+                    if skip[ia, ib] >= 2:
+                        # a half-cell step moves the cell by at most one in each axis (one more for
+                        # rounding): the next 2 D - 3 steps meet no surface cell, so they are not taken
+                        # (the position is computed from s, not accumulated: the same floats after)
+                        s += 2 * skip[ia, ib] - 3
+                        continue
                     if abs(ia - a) <= 1 and abs(ib - b) <= 1:
                         continue  # p1's own surface
                     if n[ia, ib] < min_points:
@@ -192,7 +204,8 @@ def second_order_residual(n, mx, my, theta, box, tx, rx, g: int) -> np.ndarray:
     nn = np.ascontiguousarray(np.asarray(n, np.float64).reshape(g, g))
     f = lambda a: np.ascontiguousarray(np.nan_to_num(np.asarray(a, np.float64)).reshape(g, g))  # noqa: E731
     _second_order(nn, f(mx), f(my), f(theta), np.asarray(box, np.float64), float(tx[0]), float(tx[1]),
-                  float(rx[0]), float(rx[1]), SECOND_ORDER_HITS, float(MIN_POINTS), out)
+                  float(rx[0]), float(rx[1]), SECOND_ORDER_HITS, float(MIN_POINTS), out,
+                  _chessboard(nn >= MIN_POINTS))
     return out
 
 
@@ -298,7 +311,8 @@ def _link_layers(xa, ya, ma, xb, yb, mb, occupied, box, tx0, tx1, rx0, rx1, s2, 
                 out[s_cell + 1, i, j] = ch
     if s_second >= 0:
         res = np.ones((g, g))
-        _second_order(nn, mx, my, th, box, tx0, tx1, rx0, rx1, max_hits, float(MIN_POINTS), res)
+        _second_order(nn, mx, my, th, box, tx0, tx1, rx0, rx1, max_hits, float(MIN_POINTS), res,
+                      _chessboard(nn >= MIN_POINTS))
         for i in range(g):
             for j in range(g):
                 q = res[i, j] / SPECULAR_WIDTH
@@ -354,15 +368,15 @@ def warm_up(background: bool = False, after=None) -> bool:
 
 
 def _build(jit) -> None:
-    global AVAILABLE, _second_order, _surface_sums, _link_layers
-    k, ss, ll = jit(_second_order), jit(_surface_sums), jit(_link_layers)
+    global AVAILABLE, _second_order, _surface_sums, _link_layers, _chessboard
+    k, ss, ll, cb = jit(_second_order), jit(_surface_sums), jit(_link_layers), jit(_chessboard)
     z = np.zeros((4, 4))
     box = np.array([0.0, 0.0, 4.0, 4.0])
-    k(z, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 2, 3.0, np.ones((4, 4)))
+    k(z, z, z, z, box, 0.5, 0.5, 3.5, 3.5, 2, 3.0, np.ones((4, 4)), cb(z >= 3.0))
     a = [np.zeros(16) for _ in range(6)]
     ss(np.array([1.0, 2.0]), np.array([1.0, 3.0]), np.ones(2, np.bool_), False, box, 4, *a)
     # before link_layers compiles: numba binds the compiled helpers into the kernels that call them
-    _second_order, _surface_sums = k, ss
+    _second_order, _surface_sums, _chessboard = k, ss, cb
     xs, m = np.array([1.0, 3.0]), np.ones(2, np.bool_)
     ll(xs, xs, m, xs, xs, m, np.zeros((4, 4), np.bool_), box, 0.5, 0.5, 3.5, 3.5, 4.5, 2, np.arange(7, dtype=np.int64),
        np.zeros((8, 4, 4), np.float32), np.zeros((6, 16)), False)
