@@ -1,16 +1,20 @@
-"""How far each cell of a grid lies from the nearest solid cell: the empty-space skip of the two grid
-marches (``specular._second_order``, ``raylaunch._launch``; issue 13).
+"""How far each cell of a grid lies from the nearest solid cell: the empty-space skip of the
+second-order march (``specular._second_order``, the ``specular2`` layer; issue 13).
 
-Why: both marches visit a ray's cells one by one to find the first cell that holds a LiDAR surface,
-and ~94 % of a link's cells hold none. A march step moves to a cell at most one cell away in each
-axis (the DDA of ``_launch`` steps into a side neighbour; ``_second_order`` steps half a cell), so
-from a cell whose chessboard distance to the nearest solid cell is D, the next D - 1 cells of a DDA
-(2 D - 3 half-cell steps) cannot be solid. The marches skip those cells' tests, and so visit the
-same solid cells in the same order: the layers are the same floats, bit for bit (the tests pass an
-all-zero distance map, which skips nothing, as the plain march).
+Why: the march visits a reflected ray's cells in half-cell steps to find the first cells that hold
+a LiDAR surface, and ~94 % of a link's cells hold none. A half-cell step moves the cell by at most
+one in each axis, so from a cell whose chessboard distance to the nearest surface cell is D, the
+next 2 D - 3 steps (one spare for rounding) cannot reach one: the march does not take them, and
+visits the same surface cells in the same order, so the layer is the same floats, bit for bit (the
+tests pass an all-zero map, which skips nothing, as the plain march). Measured on real frames:
+0.77x the march's time, the map included (``benchmarks/bench_second_order_skip.py``).
 
-Compiled by each caller's ``_build`` (numba, nogil) with its kernels; the Python function is the
-twin they use without numba.
+Not used by the ray launch (``raylaunch._launch``): its DDA must take every step to stay on the
+same float sums, and skipping only the steps' cell tests made it no faster (0.85 against 0.81 ms a
+pair with the map, 2026-12-25), so it stays the plain march.
+
+Compiled by specular's ``_build`` (numba, nogil) with its kernels; the Python function is the twin
+used without numba.
 """
 from __future__ import annotations
 
