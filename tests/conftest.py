@@ -2,10 +2,10 @@
 
 import importlib.util
 import threading
-import time
 from pathlib import Path
 
 import pytest
+from tests.master_wait import wait_for_master
 
 HAVE_SIONNA = importlib.util.find_spec("sionna") is not None
 HAVE_TORCH = importlib.util.find_spec("torch") is not None
@@ -46,9 +46,7 @@ def bus(monkeypatch):
     stop = threading.Event()
     th = threading.Thread(target=master.serve, kwargs={"uri": uri, "should_stop": stop.is_set}, daemon=True)
     th.start()
-    end = time.monotonic() + 5
-    while not master.is_running(uri, 200):
-        assert time.monotonic() < end, "master did not start"
+    wait_for_master(uri, 5)
     yield uri
     stop.set()
     th.join(5)

@@ -15,6 +15,7 @@ from msgs import examples
 from runtime.bag import BagError, BagWriter, bag_info, read_bag
 from runtime.graph import free_port
 from nodes.replay import load_schedule
+from tests.master_wait import wait_for_master
 
 pytestmark = pytest.mark.timeout(120)  # every test here is bounded, even if a process hangs
 
@@ -90,10 +91,7 @@ def env():
 
 
 def _wait_master(env):
-    from runtime import master
-    end = time.monotonic() + 10
-    while not master.is_running(env["SOMV2V_MASTER_URI"], 200):
-        assert time.monotonic() < end
+    wait_for_master(env["SOMV2V_MASTER_URI"])
 
 
 def test_recorder_interrupted_by_ctrl_c_leaves_a_complete_playable_bag(tmp_path, env):

@@ -16,6 +16,7 @@ from msgs import examples
 from runtime import master
 from runtime.bag import BagError, BagWriter, bag_info, read_bag
 from runtime.graph import free_port, stop_process
+from tests.master_wait import wait_for_master
 
 pytestmark = pytest.mark.timeout(120)
 ROOT = Path(__file__).resolve().parent.parent
@@ -35,9 +36,7 @@ def _cli(*args, env=None):
 def bus(tmp_path):
     env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}")
     procs = [_spawn("master", env=env)]
-    end = time.monotonic() + 10
-    while not master.is_running(env["SOMV2V_MASTER_URI"], 200):
-        assert time.monotonic() < end
+    wait_for_master(env["SOMV2V_MASTER_URI"], proc=procs[0])
     yield env, procs
     for p in procs:
         stop_process(p, 5)

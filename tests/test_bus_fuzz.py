@@ -20,6 +20,7 @@ from msgs import examples
 from msgs.fuzz import TOPIC, corpus
 from runtime import master
 from runtime.graph import free_port
+from tests.master_wait import wait_for_master
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.timeout(300)
@@ -78,9 +79,7 @@ def test_ten_thousand_hostile_frames_do_not_crash_a_subscriber(monkeypatch):
     ep = raw.getsockopt_string(zmq.LAST_ENDPOINT)
     sub = None
     try:
-        end = time.monotonic() + 10
-        while not master.is_running(uri, 200):
-            assert time.monotonic() < end
+        wait_for_master(uri)
         hb = {"op": "heartbeat", "id": "fuzzer-1", "node": "fuzzer", "pid": os.getpid(), "endpoint": ep,
               "pubs": {TOPIC.decode(): {"type": "ChannelState"}}, "subs": {}}
         assert master.request(hb, uri)["ok"]

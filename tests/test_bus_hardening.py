@@ -14,6 +14,7 @@ import msgs
 from msgs import examples
 from runtime import master, transport
 from runtime.graph import free_port
+from tests.master_wait import wait_for_master
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.timeout(120)
@@ -34,9 +35,7 @@ class Master:
         self.thread = threading.Thread(target=master.serve, kwargs={"uri": self.uri, "should_stop": self.stop.is_set},
                                        daemon=True)
         self.thread.start()
-        end = time.monotonic() + 5
-        while not master.is_running(self.uri, 200):
-            assert time.monotonic() < end, "master did not start"
+        wait_for_master(self.uri, 5)
 
     def halt(self):
         self.stop.set()

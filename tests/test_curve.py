@@ -11,6 +11,7 @@ import pytest
 from msgs import examples
 from runtime import curve, master, transport
 from runtime.graph import free_port
+from tests.master_wait import wait_for_master
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.timeout(120)
@@ -52,9 +53,7 @@ def test_curve_bus_delivers_to_allowed_nodes_and_refuses_a_keyless_one(tmp_path,
     th.start()
     got = []
     try:
-        end = time.monotonic() + 5
-        while not master.is_running(uri, 200):
-            assert time.monotonic() < end
+        wait_for_master(uri, 5)
         with transport.Node("pub") as pn, transport.Node("sub") as sub:
             pub = pn.advertise("/links/A-B/channel", "ChannelState")
             sub.subscribe("/links/A-B/channel", "ChannelState", lambda t, m, r: got.append(m.header.seq))
@@ -102,9 +101,7 @@ def test_a_tool_refused_by_a_curve_master_is_told_about_the_keys(tmp_path, monke
     th = threading.Thread(target=master.serve, kwargs={"uri": uri, "should_stop": stop.is_set}, daemon=True)
     th.start()
     try:
-        end = time.monotonic() + 5
-        while not master.is_running(uri, 200):
-            assert time.monotonic() < end
+        wait_for_master(uri, 5)
         assert cli_main(["node", "list"]) == 0
         capsys.readouterr()
         monkeypatch.delenv("SOMV2V_CURVE_KEYS")

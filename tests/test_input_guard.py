@@ -9,6 +9,7 @@ import msgs
 from msgs import examples
 from nodes.scar import FrameAssembler, FramePipeline, fake_scans, select_links
 from somv2v.input_guard import JUMP, OK, REJECT, STALE, StampGuard, check_channel_state
+from tests.master_wait import wait_for_master
 
 S = 1_000_000_000
 VEH = ["Car1", "Car2", "Car3"]
@@ -234,7 +235,6 @@ def test_topic_list_shows_rejected_and_time_jumps_per_node():
     import time
     from pathlib import Path
 
-    from runtime import master
     from runtime.graph import free_port
     from runtime.transport import Node
     root = Path(__file__).resolve().parent.parent
@@ -242,9 +242,7 @@ def test_topic_list_shows_rejected_and_time_jumps_per_node():
     env = dict(os.environ, SOMV2V_MASTER_URI=uri)
     m = subprocess.Popen([sys.executable, "-m", "runtime.runner", "master"], env=env, cwd=root)
     try:
-        end = time.monotonic() + 10
-        while not master.is_running(uri, 200):
-            assert time.monotonic() < end
+        wait_for_master(uri, proc=m)
         with Node("guarded", master_uri=uri) as node:
             node.advertise("/x/lidar", "LidarScan")
             node.count("rejected", 7)

@@ -13,6 +13,7 @@ import pytest
 from runtime import launcher, master
 from runtime.graph import free_port
 from runtime.launch_file import LaunchError, apply_overrides, load_launch, parse_launch
+from tests.master_wait import wait_for_master
 
 pytestmark = pytest.mark.timeout(120)  # every test here is bounded, even if a process hangs
 
@@ -489,10 +490,7 @@ def test_a_launch_that_finds_a_starting_launchs_master_is_refused_and_the_master
                                stderr=subprocess.STDOUT, cwd=ROOT)
     procs = [starter]
     try:
-        end = time.monotonic() + 30
-        while not master.is_running(uri, 100):
-            assert time.monotonic() < end and starter.poll() is None, (tmp_path / "starter.log").read_text()
-            time.sleep(0.02)
+        wait_for_master(uri, 30, proc=starter, log=lambda: (tmp_path / "starter.log").read_text())
         first_pid = master.request({"op": "ping"}, uri, 500)["pid"]
         second = subprocess.Popen([sys.executable, "-m", "runtime.cli", "launch", str(f)], env=env, stdout=logs[1],
                                   stderr=subprocess.STDOUT, cwd=ROOT)
@@ -521,9 +519,7 @@ def test_a_master_holds_its_starters_claim_before_it_answers(tmp_path):
         proc = subprocess.Popen([sys.executable, "-m", "runtime.cli", "run", "master"], env=env,
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
         try:
-            end = time.monotonic() + 30
-            while not master.is_running(uri, 100):
-                assert time.monotonic() < end and proc.poll() is None
+            wait_for_master(uri, 30, proc=proc)
             rep = master.request({"op": "claim", "id": "other", "names": ["src"], "pid": os.getpid(),
                                   "host": socket.gethostname()}, uri, 500)
             assert rep["ok"] is (not held), rep

@@ -16,6 +16,7 @@ from runtime import cli, master, transport
 from runtime.graph import free_port
 from runtime.params import ParamError, parse_assignments, to_assignments
 from nodes.scar import FrameAssembler, FramePipeline, fake_scans, select_links
+from tests.master_wait import wait_for_master
 
 pytestmark = pytest.mark.timeout(120)  # every test here is bounded, even if a process hangs
 
@@ -228,9 +229,7 @@ def test_topic_list_echo_hz_on_a_live_topic():
     env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}")
     procs = [subprocess.Popen([sys.executable, "-m", "runtime.runner", "master"], env=env, cwd=ROOT)]
     try:
-        end = time.monotonic() + 10
-        while not master.is_running(env["SOMV2V_MASTER_URI"], 200):
-            assert time.monotonic() < end
+        wait_for_master(env["SOMV2V_MASTER_URI"], proc=procs[0])
         procs.append(subprocess.Popen([sys.executable, "-m", "runtime.runner", "synthetic_lidar",
                                        "vehicles:=[Car1]", "rate_hz:=10", "n_points:=50"], env=env, cwd=ROOT))
         hz = subprocess.Popen([sys.executable, "-m", "runtime.cli", "topic", "hz", "/Car1/lidar", "--window", "1",
@@ -286,9 +285,7 @@ def test_profile_env_writes_the_nodes_cprofile_on_a_clean_stop(tmp_path):
     env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}", SOMV2V_PROFILE=str(tmp_path / "prof"))
     p = subprocess.Popen([sys.executable, "-m", "runtime.runner", "master"], env=env, cwd=ROOT)
     try:
-        end = time.monotonic() + 10
-        while not master.is_running(env["SOMV2V_MASTER_URI"], 200):
-            assert time.monotonic() < end
+        wait_for_master(env["SOMV2V_MASTER_URI"], proc=p)
     finally:
         p.send_signal(signal.SIGINT)
         assert p.wait(10) == 0
