@@ -135,6 +135,7 @@ class StampGuard:
     MAX_QUEUED_S = 10.0   # a message counts as queued for at most this long (a publisher's odd pub_time_ns is bounded)
     FLOOR_CREEP = 0.02    # the latency floor rises toward a lasting higher latency (a clock step, a looped
     FLOOR_CREEP_NS = 1_000_000   # bag of maps) by 2 % of the gap a message, at least 1 ms
+    STALE_CAP_S = 3600.0  # how long a stale message reads as queued at most (MAX_QUEUED_S dates; this reports)
 
     def _queued_s(self, source, pub_ns) -> float:
         """How long this message sat in a queue before this check: its latency from ``pub_ns`` (when its data was
@@ -184,8 +185,8 @@ class StampGuard:
             return None
         if last is not None and now - last > self.max_queued_s:
             self.stalled, self.stall_s = True, now - last
-        # not capped at MAX_QUEUED_S (a dating bound): a 15 s stop read "sent 10.0 s before" (a 1-hour cap)
-        excess = self._excess_s(self.hop_floor, source, hop_ns, creep=not self.stalled, cap=3600.0)
+        # not capped at MAX_QUEUED_S (a dating bound): a 15 s stop read "sent 10.0 s before"
+        excess = self._excess_s(self.hop_floor, source, hop_ns, creep=not self.stalled, cap=self.STALE_CAP_S)
         if self.stalled and excess > self.max_queued_s:
             return excess
         if excess <= self.max_queued_s:
