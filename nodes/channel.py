@@ -166,14 +166,14 @@ class MapGate:
     def process_many(self, items: list) -> list:
         """process() for [(topic, map)] that arrived together, in order: the accepted maps are updated
         in one batch (a time jump first updates the maps before it, then resets every link)."""
-        from somv2v.input_guard import JUMP, REJECT, STALE, check_density_map
+        from somv2v.input_guard import JUMP, REJECT, STALE, check_density_map, check_provenance
         out, todo = [], []
         for topic, m in items:
             if topic != f"/links/{m.link}/density" or m.link != f"{m.tx}-{m.rx}":
                 self._reject(topic, f"map of link {m.link!r} ({m.tx} -> {m.rx}) on {topic}")
                 continue
             bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity,
-                                    m.n_valid)
+                                    m.n_valid) or check_provenance(m.tx, m.rx, m.sources, m.timings_ms)
             if bad:
                 self._reject(topic, bad)
                 continue
@@ -218,7 +218,7 @@ class MapGate:
                 self._reject(topic, str(r))
                 continue
             state, scat = r
-            bad = check_channel_state(state.delay_s, state.gain, state.doppler_hz, state.summary)
+            bad = check_channel_state(state.delay_s, state.gain, state.doppler_hz, state.summary, state.timings_ms)
             if bad:
                 self.counters["withheld"] = self.counters.get("withheld", 0) + 1
                 self._reject(topic, f"output withheld: {bad}")

@@ -192,7 +192,9 @@ class BagMessage:
 def _open(path):
     p = Path(path)
     if not p.is_file():
-        raise BagError(f"bag {path}: no such file")
+        # a folder said "no such file" (a review, 30th session)
+        raise BagError(f"bag {path}: " + ("a folder, not a bag file" if p.is_dir() else
+                                          "not a regular file" if p.exists() else "no such file"))
     return p
 
 

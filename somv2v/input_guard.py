@@ -80,8 +80,10 @@ class StampGuard:
         self.seen_at: dict[str, float] = {}  # source -> clock time of its last accepted stamp
         self.fresh_at: dict[str, float] = {}  # source -> clock time at which its last stamp was sent (see _queued_s)
         self.latency_floor: dict[str, int] = {}   # source -> its least publish-to-check latency lately (ns)
-        self.stale_since: dict[str, float] = {}   # source -> clock time its run of stale messages began
         self.hop_floor: dict[str, int] = {}       # source -> its least latency of this hop lately (ns): _stale
+        # source -> ("early" or "late", clock time it began): its run of messages dated far off its floor (_excess_s)
+        self.latency_runs: dict[str, tuple] = {}
+        self.hop_runs: dict[str, tuple] = {}
         self.last_check_at: float | None = None  # clock time of the last check (a gap: this node stalled)
         self.stalled, self.stall_s = False, 0.0  # since a gap over max_queued_s, until a fresh message
         self.interval: dict[str, float] = {}  # source -> its mean time between accepted stamps (clock, s)
@@ -148,31 +150,60 @@ class StampGuard:
         stall ahead: after any stop over max_ahead_s the live stream was refused, then taken back as a time
         jump that reset every link. Dated by when it was sent, it keeps its age. A source that was late itself
         (its stamps go on where they stopped) sends on arrival, so it is dated as before (review: a date from
-        the stamps' pace let a glitch after a source's own stall through)."""
-        return self._excess_s(self.latency_floor, source, pub_ns, creep=True)
+        the stamps' pace let a glitch after a source's own stall through).
 
-    def _excess_s(self, floors: dict, source, pub_ns, creep: bool, cap: float | None = None) -> float:
-        """Latency from ``pub_ns`` to this host's wall clock beyond the least kept in ``floors`` for the source
-        (s, at most MAX_QUEUED_S). ``creep``: the floor rises toward a lasting higher latency (a clock step, a
-        looped bag of maps); else (a stalled node's backlog) it stays, or is set to this latency once the source's
-        every message has been over max_queued_s for STALE_ADOPT_S (its clock stepped: not a queue)."""
+        Returns (seconds, dating): ``dating`` is what the message teaches about its source's latency, kept
+        (``_keep``) only once the message is used. A refused message changes nothing (review, 30th session: a
+        refused repeat of Car2's scan dated an hour ahead set Car2's floor an hour back; every real Car2 scan
+        then read as queued 10 s, the present as 10 s old, and a Car1 scan 12 s ahead passed as progress:
+        Car1's real scans were refused as behind it for 12 s)."""
+        return self._excess_s(self.latency_floor, self.latency_runs, source, pub_ns, creep=True)
+
+    def _excess_s(self, floors: dict, runs: dict, source, pub_ns, creep: bool, cap: float | None = None) -> tuple:
+        """(latency from ``pub_ns`` to this host's wall clock beyond the least kept in ``floors`` for the source, in s
+        and at most ``cap`` or MAX_QUEUED_S; the (floor, run) to keep for the source, ``_keep``).
+
+        ``creep``: the floor rises toward a lasting higher latency (a clock step, a looped bag of maps); else (a
+        stalled node's backlog) it stays while the source's messages are over max_queued_s above it. A message
+        dated more than MAX_QUEUED_S ahead of the floor (a pub_ns from the future: a broken or hostile sender)
+        reads as not queued and leaves the floor: one such message set the floor that far back, and every later
+        one looked queued (review, 30th session). A run of such early (or, with creep, over MAX_QUEUED_S late)
+        messages that lasts STALE_ADOPT_S is the source's clock stepped, not a queue: the floor is set to its
+        latency. ``runs``: each source's current run, (kind, since)."""
         if not isinstance(pub_ns, int) or isinstance(pub_ns, bool) or pub_ns <= 0:
-            return 0.0
+            return 0.0, None
+        now, cap = self.clock(), cap or self.MAX_QUEUED_S
         lat = self.wall_ns() - pub_ns
         floor = floors.get(source)
-        if not creep and floor is not None and lat - floor > self.max_queued_s * 1e9:
-            since = self.stale_since.setdefault(source, self.clock())
-            if self.clock() - since < self.STALE_ADOPT_S:
-                return min(cap or self.MAX_QUEUED_S, (lat - floor) / 1e9)
-            floor = lat
-        if not creep:
-            self.stale_since.pop(source, None)
+        run = None
+        if floor is not None and floor - lat > self.MAX_QUEUED_S * 1e9:
+            run = "early"
+        elif floor is not None and lat - floor > (self.MAX_QUEUED_S if creep else self.max_queued_s) * 1e9:
+            run = "late"
+        kind, since = runs.get(source, (None, now))
+        since = since if kind == run else now
+        if run is not None and now - since >= self.STALE_ADOPT_S:
+            floor, run = lat, None          # the source's clock stepped: adopted
+        elif run == "early":
+            return 0.0, (floor, (run, since))
+        elif run == "late" and not creep:
+            return min(cap, (lat - floor) / 1e9), (floor, (run, since))
         if floor is not None and lat > floor:
             floor = min(lat, floor + max(self.FLOOR_CREEP_NS, int(self.FLOOR_CREEP * (lat - floor))))
         else:
             floor = lat
-        floors[source] = floor
-        return min(cap or self.MAX_QUEUED_S, max(0.0, (lat - floor) / 1e9))
+        return min(cap, max(0.0, (lat - floor) / 1e9)), (floor, None if run is None else (run, since))
+
+    @staticmethod
+    def _keep(floors: dict, runs: dict, source, dating) -> None:
+        """Store ``_excess_s``'s (floor, run) for the source (None: the message had no date)."""
+        if dating is None:
+            return
+        floors[source] = dating[0]
+        if dating[1] is None:
+            runs.pop(source, None)
+        else:
+            runs[source] = dating[1]
 
     def _stale(self, source, hop_ns, now: float):
         """The seconds a message sat queued past max_queued_s when it is stale, else None. Stale only after this
@@ -185,8 +216,11 @@ class StampGuard:
             return None
         if last is not None and now - last > self.max_queued_s:
             self.stalled, self.stall_s = True, now - last
-        # not capped at MAX_QUEUED_S (a dating bound): a 15 s stop read "sent 10.0 s before"
-        excess = self._excess_s(self.hop_floor, source, hop_ns, creep=not self.stalled, cap=self.STALE_CAP_S)
+        # not capped at MAX_QUEUED_S (a dating bound): a 15 s stop read "sent 10.0 s before". Kept whatever the
+        # verdict: the stale rule's refusals are what tell a stepped clock (a lasting run) from a backlog
+        excess, dating = self._excess_s(self.hop_floor, self.hop_runs, source, hop_ns, creep=not self.stalled,
+                                        cap=self.STALE_CAP_S)
+        self._keep(self.hop_floor, self.hop_runs, source, dating)
         if self.stalled and excess > self.max_queued_s:
             return excess
         if excess <= self.max_queued_s:
@@ -229,13 +263,20 @@ class StampGuard:
         for the stale rule (_stale)."""
         now = self.clock()
         t = int(t)
-        queued = self._queued_s(source, pub_ns)
+        queued, dating = self._queued_s(source, pub_ns)
         stale = self._stale(source, pub_ns if hop_ns is None else hop_ns, now)
         if stale is not None:
             v = self._reject(f"{STALE}: it was sent {stale:.1f} s before it was read (more than "
                              f"{self.max_queued_s:g} s, after this node had checked nothing for "
                              f"{self.stall_s:.1f} s: it was stopped or starved)")
             return Verdict(v.action, v.reason, queued_s=stale)
+        v = self._judge(source, t, item, now, queued)
+        if v.action != REJECT:   # only a message that is used teaches its source's latency
+            self._keep(self.latency_floor, self.latency_runs, source, dating)
+        return v
+
+    def _judge(self, source: str, t: int, item, now: float, queued: float) -> Verdict:
+        """``check``'s verdict on a message that is not stale."""
         if self.present is None:
             if self._too_far_ahead_of_wall(t):
                 return self._reject("ahead of the wall clock")
@@ -392,7 +433,22 @@ def check_density_map(density, box, features, tx_pose, rx_pose, tx_vel, rx_vel, 
     return None
 
 
-def check_channel_state(delay, gain, doppler, summary) -> str | None:
+def check_provenance(tx: str, rx: str, sources, timings) -> str | None:
+    """None if what a derived message says of where it came from may be passed on: its sources are its link's
+    scans (the Tx scan, then the Rx scan, as msgs/README.md says; none from a producer that keeps no record) and
+    every timing is a finite number. A review (30th session) sent maps with NaN / inf timings, and maps whose
+    sources were Car9 and Nobody on link Car1-Car2: channel passed both on in its ChannelStates, and a
+    subscriber's latency from the sources read other vehicles' scans."""
+    names = [s.vehicle for s in sources]
+    if names and names != [tx, rx]:
+        return f"sources are scans of {names}, not of its link's {tx} and {rx}"
+    for k, v in timings.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            return f"timings_ms[{k!r}] = {v!r}: not a finite number"
+    return None
+
+
+def check_channel_state(delay, gain, doppler, summary, timings=None) -> str | None:
     """None if a ChannelState may be published. Everything finite, except k_factor_db, whose
     -inf (no LoS power: the LiDAR sees the LoS blocked) and +inf (LoS only) are documented values."""
     for name, a in (("delay_s", delay), ("gain", gain), ("doppler_hz", doppler)):
@@ -401,4 +457,7 @@ def check_channel_state(delay, gain, doppler, summary) -> str | None:
     for k, v in summary.items():
         if math.isnan(v) or (math.isinf(v) and k != "k_factor_db"):
             return f"summary {k} = {v}"
+    for k, v in (timings or {}).items():
+        if not math.isfinite(v):
+            return f"timings_ms {k} = {v}"
     return None

@@ -63,6 +63,8 @@ def test_unreadable_bag_is_a_clear_error(tmp_path):
         read_bag(junk)
     with pytest.raises(BagError, match="no such file"):
         bag_info(tmp_path / "nope.mcap")
+    with pytest.raises(BagError, match="a folder, not a bag file"):   # it said "no such file" (review, 30th session)
+        bag_info(tmp_path)
     r = subprocess.run([sys.executable, "-m", "runtime.cli", "bag", "info", str(junk)], capture_output=True, text=True,
                        cwd=ROOT, timeout=30)
     assert r.returncode == 2 and "Traceback" not in r.stderr

@@ -196,6 +196,51 @@ def test_hostile_density_maps_are_rejected_and_no_nan_is_published(field, value)
     _finite_everywhere(state)
 
 
+@pytest.mark.parametrize("mutate, why", [
+    (lambda m: m.timings_ms.update(x=math.nan), "timings_ms['x'] = nan"),
+    (lambda m: m.timings_ms.update({"scar.total": math.inf}), "timings_ms['scar.total'] = inf"),
+    (lambda m: setattr(m, "sources", [msgs.Source("Car9", 1, 1, 1), msgs.Source("Nobody", 1, 1, 2)]),
+     "sources are scans of ['Car9', 'Nobody'], not of its link's Car1 and Car2"),
+    (lambda m: setattr(m, "sources", m.sources[::-1]), "sources are scans of ['Car2', 'Car1']"),
+    (lambda m: setattr(m, "sources", m.sources[:1]), "sources are scans of ['Car1']"),
+])
+def test_a_map_with_non_finite_timings_or_other_links_sources_is_rejected_and_its_state_never_published(mutate, why,
+                                                                                                         caplog):
+    """Review finding (30th session): channel copied a map's timings_ms into its ChannelState unchecked (NaN and
+    inf reached every subscriber each frame), and published the sources it was given (Car9, Nobody on
+    Car1-Car2), from which a subscriber computes latency. Such a map is counted and skipped; the next good one
+    of the link gives a state; a map without sources (a producer that keeps none) is still used."""
+    from nodes.channel import ChannelBank, MapGate
+    from somv2v.channel.api import ChannelParams
+    counters = {}
+    gate = MapGate(ChannelBank(ChannelParams.load("high")), counters)
+
+    def link_map(seq):
+        m = examples.scatterer_map("Car1-Car2", seq=seq)
+        m.tx_pose[:], m.rx_pose[:] = [-20.0, 0.0, 1.8, 0.0], [20.0, 0.0, 1.8, 0.0]
+        return m
+    bad = link_map(1)
+    mutate(bad)
+    assert gate.process("/links/Car1-Car2/density", bad) == [] and counters["rejected"] == 1
+    assert why in caplog.text   # the first rejection of its kind is logged, with the reason
+    (state, _), = gate.process("/links/Car1-Car2/density", link_map(2))
+    _finite_everywhere(state)
+    assert all(math.isfinite(v) for v in state.timings_ms.values())
+    bare = link_map(3)
+    bare.sources = []
+    assert len(gate.process("/links/Car1-Car2/density", bare)) == 1
+
+
+def test_the_provenance_rule_says_why():
+    from somv2v.input_guard import check_provenance
+    src = [msgs.Source("Car1", 1, 1, 1), msgs.Source("Car2", 1, 1, 2)]
+    assert check_provenance("Car1", "Car2", src, {"scar.total": 12.5, "n": 3}) is None
+    assert check_provenance("Car1", "Car2", [], {}) is None
+    assert "not of its link's Car1 and Car2" in check_provenance("Car1", "Car2", src[::-1], {})
+    assert "not a finite number" in check_provenance("Car1", "Car2", src, {"a": math.nan})
+    assert "not a finite number" in check_provenance("Car1", "Car2", src, {"a": True})
+
+
 def test_channel_gate_resets_every_link_on_a_jump_back():
     from nodes.channel import ChannelBank, MapGate
     from somv2v.channel.api import ChannelParams
@@ -760,3 +805,89 @@ def test_a_frame_scar_was_stopped_in_is_not_published_and_a_stop_is_said_once(ca
     lines = [r.getMessage() for r in caplog.records]
     assert len(lines) == 1 and lines[0].startswith("dropped ") and "stale scans" in lines[0], lines
     assert gate.counters["stale"] == gate.counters["rejected"] > 300
+
+
+class _TwoCars:
+    """Car1 and Car2 at 10 Hz, sim-time stamps (not wall-clock ones), each scan published 5 ms before it is
+    checked: the helper of the dating tests below (a hostile-input review, 30th session)."""
+
+    def __init__(self):
+        self.clock = FakeClock()
+        self.g = StampGuard(clock=self.clock, wall_ns=self.wall)
+        self.k = 0
+
+    def wall(self):
+        return 1_700_000_000 * S + int(self.clock.t * S)
+
+    def frame(self) -> dict:
+        r = {v: self.g.check(v, self.k * S // 10, None, self.wall() - 5_000_000).action for v in ("Car1", "Car2")}
+        self.k += 1
+        self.clock.t += 0.1
+        return r
+
+    def ahead_12_s(self):
+        return self.g.check("Car1", (self.k + 120) * S // 10, None, self.wall() - 5_000_000)
+
+
+@pytest.mark.parametrize("used", [False, True])
+def test_a_scan_dated_an_hour_ahead_does_not_open_the_present_to_a_stamp_12_s_ahead(used):
+    """Review finding (30th session): a refused repeat of Car2's scan with pub_time_ns an hour in the future set
+    Car2's latency floor an hour back; every real Car2 scan then read as queued 10 s, the present as 10 s old, and
+    one Car1 scan stamped 12 s ahead passed as progress: the next 30 real Car1 scans were all refused as behind it
+    (live: both links dark for 12 s). Refused (a repeated stamp) or used (the next stamp, raced ahead of the real
+    scan), the future-dated message must not move the floor."""
+    c = _TwoCars()
+    for _ in range(50):
+        c.frame()
+    stamp = (c.k - 1) * S // 10 + (S // 10 if used else 0)
+    v = c.g.check("Car2", stamp, None, c.wall() + 3600 * S)
+    assert v.action == (OK if used else REJECT) and v.queued_s == 0.0
+    for _ in range(3):
+        c.frame()
+    assert c.ahead_12_s().action == REJECT
+    got = [c.frame() for _ in range(30)]
+    assert all(r["Car1"] == OK for r in got)
+    assert sum(r["Car2"] == OK for r in got) >= 29   # (the raced stamp's real scan is a repeat)
+
+
+def test_a_refused_message_teaches_the_guard_nothing_about_its_sources_latency():
+    c = _TwoCars()
+    for _ in range(10):
+        c.frame()
+    floor = dict(c.g.latency_floor)
+    assert c.g.check("Car2", (c.k - 1) * S // 10, None, c.wall() - 3 * S).action == REJECT   # a repeat, 3 s late
+    assert c.g.check("Car2", (c.k + 300) * S // 10, None, c.wall() - 100 * S).action == REJECT   # 30 s ahead
+    assert c.g.latency_floor == floor
+
+
+def test_a_sources_clock_stepped_an_hour_on_for_good_is_followed_after_a_few_seconds():
+    """The other side of the rule: a sender whose clock really stepped forward (its every message dated an hour
+    ahead) is a clock step, not a hostile message: its messages read as not queued, are used all along, and after
+    STALE_ADOPT_S its floor follows, so a backlog is measured again."""
+    c = _TwoCars()
+    for _ in range(20):
+        c.frame()
+    for i in range(50):
+        stamp = c.k * S // 10
+        assert c.g.check("Car1", stamp, None, c.wall() + 3600 * S).action == OK
+        v = c.g.check("Car2", stamp, None, c.wall() - 5_000_000)
+        assert v.action == OK
+        c.k += 1
+        c.clock.t += 0.1
+    assert c.g.latency_floor["Car1"] == pytest.approx(-3600 * S, abs=0.1 * S)   # adopted
+    c.clock.t += 0.01
+    assert c.g._queued_s("Car1", c.wall() + 3600 * S - 4 * S)[0] == pytest.approx(4, abs=0.1)   # dated again
+
+
+def test_a_first_message_dated_an_hour_ahead_is_outlived_in_a_few_seconds():
+    """A source's floor starts at its first message's latency: a first message dated an hour ahead made every
+    later one look queued until the floor had crept back (~640 messages). A run of messages more than
+    MAX_QUEUED_S late that lasts STALE_ADOPT_S sets the floor to them: after that, a stamp 12 s ahead is refused."""
+    c = _TwoCars()
+    assert c.g.check("Car2", 0, None, c.wall() + 3600 * S).action == OK
+    c.k = 1
+    c.clock.t += 0.1
+    for _ in range(40):
+        assert c.frame() == {"Car1": OK, "Car2": OK}
+    assert c.ahead_12_s().action == REJECT
+    assert all(c.frame()["Car1"] == OK for _ in range(20))

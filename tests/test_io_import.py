@@ -454,6 +454,37 @@ def test_hostile_logs_stop_with_one_line_instead_of_hanging_or_parking_the_car(t
     assert (os.stat(good).st_mode & 0o777) == (0o666 & ~mask)   # a new file's mode, not mkstemp's 0600
 
 
+@pytest.mark.parametrize("stamp", ["99999999999999999999", "-99999999999999999999", "9223372036854775808"])
+def test_a_stamp_ns_past_int64_is_refused_in_one_line(tmp_path, stamp):
+    """Review finding (30th session): a poses.csv stamp_ns too large for int64 ended `bag import` with an
+    OverflowError traceback (read_pose_table's exact integer path), where -100 got the one-line refusal."""
+    d = tmp_path / "pcd"
+    d.mkdir()
+    for i in (0, 1):
+        (d / f"{i}.bin").write_bytes(np.array([[1, 2, 3, 0], [4, 5, 6, 0]], np.float32).tobytes())
+    (d / "poses.csv").write_text(f"x,y,z,yaw,stamp_ns\n0,0,0,0,0\n1,0,0,0,{stamp}\n")
+    out = tmp_path / "out.mcap"
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "bag", "import", f"{d}=Car1", "-o", str(out)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "row 2: stamp_ns" in r.stderr and "is not a time" in r.stderr
+    assert not out.exists()
+
+
+def test_a_pose_beyond_the_graphs_range_is_refused_in_one_short_line(tmp_path):
+    """Review finding (30th session): a pose of 1e300 m was refused in one line, but the line held the distance
+    as 300 digits of km."""
+    d = tmp_path / "pcd"
+    d.mkdir()
+    for i in (0, 1):
+        (d / f"{i}.bin").write_bytes(np.array([[1, 2, 3, 0], [4, 5, 6, 0]], np.float32).tobytes())
+    (d / "poses.csv").write_text("x,y,z,yaw,t\n1e300,0,0,0,0\n1e300,0,0,0,0.1\n")
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "bag", "import", f"{d}=Car1", "-o",
+                        str(tmp_path / "o.mcap")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "1e+297 km from the world origin" in r.stderr and len(r.stderr) < 400, r.stderr
+
+
 def test_overlapping_pointcloud2_fields_are_refused():
     # review, eighteenth session: float64 x, y, z 4 bytes apart decoded to garbage coordinates without a word
     from somv2v.io.pointcloud2 import FLOAT64, xyz

@@ -93,7 +93,8 @@ def read_pose_table(path) -> dict[str, np.ndarray | list]:
         vals = [r[j].strip() if j < len(r) else "" for r in rows]
         if h == "file":
             cols[h] = vals
-        elif h == "stamp_ns" and all(v.lstrip("-").isascii() and v.lstrip("-").isdigit() for v in vals):
+        elif h == "stamp_ns" and all(v.lstrip("-").isascii() and v.lstrip("-").isdigit() for v in vals) and \
+                all(-2**63 <= int(v) < 2**63 for v in vals):
             cols[h] = np.array([int(v) for v in vals], np.int64)   # exact: float64 rounds epoch ns by ~256 ns
         else:
             try:

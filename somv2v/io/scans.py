@@ -85,6 +85,13 @@ class _LazyPoints:
         return pts
 
 
+
+def _km(metres: float) -> str:
+    """A distance in km for a message: 1,234.5 up to a million km, then 1.2e+300 (a pose of 1e300 m printed 300
+    digits: review, 30th session)."""
+    km = metres / 1e3
+    return f"{km:,.1f}" if km < 1e6 else f"{km:.2g}"
+
 def _check_in_reach(vehicle, stamp_ns, pose4) -> None:
     """The pose's distance from the origin against the graph's input limit (input_guard.LIMITS.max_coord_m, which
     check_pose applies): geo-referenced poses (UTM,
@@ -95,7 +102,7 @@ def _check_in_reach(vehicle, stamp_ns, pose4) -> None:
     # the distance only: one odd GNSS row (a speed over the graph's limit) is scar's to reject, scan by scan,
     # not a reason to refuse the whole log (review)
     if far > LIMITS.max_coord_m:
-        raise LogFormatError(f"vehicle {vehicle} at t = {stamp_ns / 1e9:.3f} s: the sensor is {far / 1e3:,.1f} km "
+        raise LogFormatError(f"vehicle {vehicle} at t = {stamp_ns / 1e9:.3f} s: the sensor is {_km(far)} km "
                              f"from the world origin, and the graph refuses poses beyond "
                              f"{LIMITS.max_coord_m / 1e3:g} km: import with --origin first (or --origin X,Y,Z near "
                              f"the log)")
