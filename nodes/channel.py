@@ -20,6 +20,7 @@ time resets every link. A ChannelState that is not finite is never published.
 """
 from __future__ import annotations
 
+import collections
 import logging
 import time
 import zlib
@@ -329,6 +330,48 @@ def _asked_topic(remaps: dict, topic: str) -> str:
     return topic
 
 
+def publish_frame(done: list, out: dict, sent: dict, start_ns: int, done_ns: int, recent_ms, counters: dict,
+                  clock_ns=time.time_ns) -> int:
+    """Publish a frame's [(ChannelState, ScattererMap)]: every state, then the scatterer maps (``out``: link ->
+    (state publisher, scatterer publisher or None)). ``sent``: (link, stamp) -> when its map was published (None: the
+    fallback), for channel.wait. Returns the states published.
+
+    Once the frame's work since ``start_ns`` has taken far longer than the recent frames' (``recent_ms``, by scar's
+    ``stalled_in_frame``), the node was stopped (SIGSTOP) or starved in it: the rest is not published, and
+    ``stale_frames`` counts it. A fault review (30th session): a channel worker resumed after a 3.5 s stop published
+    a whole frame 3.6 s old as live; the stale-map rule (StampGuard) runs before the model, not after it."""
+    from .scar import stalled_in_frame
+
+    def stopped() -> bool:
+        work_ms = (clock_ns() - start_ns) / 1e6
+        if not stalled_in_frame(work_ms, recent_ms):
+            return False
+        counters["stale_frames"] = counters.get("stale_frames", 0) + 1
+        log.warning("the frame at %.3f s took %.1f s (this node was stopped or starved): the rest of it is not "
+                    "published", done[0][0].header.stamp_ns / 1e9, work_ms / 1e3)
+        return True
+    n = 0
+    for state, _ in done:
+        if stopped():
+            return n
+        # transport + queue (a map a time jump held back: since the last map's publication)
+        state.timings_ms["channel.wait"] = (start_ns - sent.get((state.link, state.header.stamp_ns), sent[None])) / 1e6
+        # from the batch's end to this state's publication: the states published before it
+        state.timings_ms["channel.publish"] = (clock_ns() - done_ns) / 1e6
+        out[state.link][0].publish(state, renumber=True)
+        n += 1
+    # the scatterers after every state: a scatterer map carries the feature maps (~78 kB to encode and send), and
+    # the states are what a hardware-in-the-loop subscriber waits for
+    for state, scat in done:
+        if out[state.link][1] is not None:
+            if stopped():
+                return n
+            out[state.link][1].publish(scat, renumber=True)
+    if done:
+        recent_ms.append((clock_ns() - start_ns) / 1e6)
+    return n
+
+
 def main(params, remaps, name, should_stop):
     import numpy.random  # noqa: F401  in this thread first: numba imports it too, and two threads importing it at once can deadlock
     # every parameter is checked before the background load starts (see nodes/scar.py's main)
@@ -377,6 +420,7 @@ def main(params, remaps, name, should_stop):
         reach = f", distance tables to {max(table):.0f} m (held beyond)" if table else ""
         fit = f"fitted on {getattr(cparams, 'source', None) or 'an unnamed dataset'}{reach}"
     log.info("%d links, channel parameters %s", len(links), fit)
+    recent_ms = collections.deque(maxlen=50)   # the last frames' work (ms): a frame far over them was a stop
     try:
         while not should_stop():
             items = node.poll(0.1)
@@ -385,21 +429,10 @@ def main(params, remaps, name, should_stop):
             items = gather_frame(items, node.poll, expected.missing, gather_ms / 1e3)
             expected.saw(items)
             start_ns = time.time_ns()
-            pub_ns = {(m.link, m.header.stamp_ns): m.header.pub_time_ns for _, m, _ in items}
+            sent = {(m.link, m.header.stamp_ns): m.header.pub_time_ns for _, m, _ in items}
+            sent[None] = items[-1][1].header.pub_time_ns   # a map a time jump held back: the last map's publication
             # every map that arrived together in one batched update (somv2v/channel/batch.py)
             done = gate.process_many([(_asked_topic(remaps, topic), m) for topic, m, _ in items])
-            done_ns = time.time_ns()
-            for state, _ in done:
-                # transport + queue (a map a time jump held back: since the last map's publication)
-                sent = pub_ns.get((state.link, state.header.stamp_ns), items[-1][1].header.pub_time_ns)
-                state.timings_ms["channel.wait"] = (start_ns - sent) / 1e6
-                # from the batch's end to this state's publication: the states published before it
-                state.timings_ms["channel.publish"] = (time.time_ns() - done_ns) / 1e6
-                out[state.link][0].publish(state, renumber=True)
-            # the scatterers after every state: a scatterer map carries the feature maps (~78 kB to encode and send),
-            # and the states are what a hardware-in-the-loop subscriber waits for
-            for state, scat in done:
-                if out[state.link][1] is not None:
-                    out[state.link][1].publish(scat, renumber=True)
+            publish_frame(done, out, sent, start_ns, time.time_ns(), recent_ms, node.counters)
     finally:
         node.close()

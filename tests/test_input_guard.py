@@ -891,3 +891,45 @@ def test_a_first_message_dated_an_hour_ahead_is_outlived_in_a_few_seconds():
         assert c.frame() == {"Car1": OK, "Car2": OK}
     assert c.ahead_12_s().action == REJECT
     assert all(c.frame()["Car1"] == OK for _ in range(20))
+
+
+def test_a_channel_worker_stopped_while_it_publishes_a_frame_withholds_the_rest_of_it():
+    """Fault review (30th session): a channel worker SIGSTOPped for 3.5 s, then resumed, published a whole frame
+    3.6 s old as live (its stale-map rule runs before the model, and the stop fell after it). publish_frame stops
+    once the frame's work has taken far longer than the recent frames' (scar's stalled_in_frame), and counts it."""
+    import collections
+    from nodes.channel import publish_frame
+
+    class Pub:
+        def __init__(self):
+            self.sent = []
+
+        def publish(self, m, renumber=False):
+            self.sent.append(m)
+            clock.t += step.pop(0) if step else 0.001
+
+    clock = FakeClock()
+    links = [f"Car1-Car{k}" for k in range(2, 8)]
+    out = {ln: (Pub(), Pub()) for ln in links}
+
+    def frame(stamp):
+        return [(examples.channel_state(ln, seq=stamp), examples.scatterer_map(ln, seq=stamp)) for ln in links]
+    recent, counters = collections.deque(maxlen=50), {}
+    now_ns = lambda: int(clock.t * S)   # noqa: E731
+    step = []
+    for k in range(1, 21):                 # twenty ordinary frames: ~12 ms of work each
+        start = now_ns()
+        assert publish_frame(frame(k), out, {None: start}, start, start, recent, counters, now_ns) == len(links)
+    assert counters.get("stale_frames", 0) == 0 and len(recent) == 20
+    step[:] = [0.001, 3.5]                 # stopped 3.5 s right after its second state went out
+    start = now_ns()
+    assert publish_frame(frame(21), out, {None: start}, start, start, recent, counters, now_ns) == 2
+    assert counters["stale_frames"] == 1
+    assert sum(m.header.seq == 21 for s, _ in out.values() for m in s.sent) == 2
+    assert sum(m.header.seq == 21 for _, sc in out.values() for m in sc.sent) == 0    # no scatterers of it either
+    start = now_ns()                       # the next frame goes out whole
+    assert publish_frame(frame(22), out, {None: start}, start, start, recent, counters, now_ns) == len(links)
+    slow = collections.deque([1_200.0] * 20)   # a node slow on every frame is not stopped: it keeps publishing
+    step[:] = [1.3]
+    start = now_ns()
+    assert publish_frame(frame(23), out, {None: start}, start, start, slow, counters, now_ns) == len(links)
