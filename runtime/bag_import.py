@@ -173,5 +173,6 @@ def import_log(sources: list[str], output, opt: ImportOptions | None = None) -> 
             os.unlink(tmp)
     span = (aligned.stamps_ns[-1] - aligned.stamps_ns[0]) / 1e9 + 1.0 / opt.rate_hz
     return {"scans": n, "empty_scans": empty, "frames": len(aligned.stamps_ns), "dropped_ticks": aligned.dropped,
+            "crowded_ticks": dict(aligned.crowded), "unused_sweeps": dict(aligned.unused),
             "vehicles": sorted(aligned.frames), "log_seconds": span,
             "read_s": t_read - t0, "total_s": time.perf_counter() - t0}

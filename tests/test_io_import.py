@@ -485,6 +485,30 @@ def test_a_pose_beyond_the_graphs_range_is_refused_in_one_short_line(tmp_path):
     assert "1e+297 km from the world origin" in r.stderr and len(r.stderr) < 400, r.stderr
 
 
+@pytest.mark.parametrize("restart", [True, False])
+def test_a_log_whose_stamps_begin_again_is_said_to_overlap_and_what_was_left_out_is_counted(tmp_path, restart):
+    """Fault review (30th session): a bag holding a sensor restart (Car1's stamps 0-5.9 s, then 0-1.9 s again)
+    exported to ROS 2 and imported back lost 20 of its 80 sweeps, and the import said "0 ticks left out". The
+    two runs interleave on the frame clock, one sweep a tick: the import now counts the sweeps on no tick and
+    warns, in one line a vehicle, that its stamps overlap."""
+    d = tmp_path / "pcd"
+    d.mkdir()
+    t = [i / 10 for i in range(60)] + ([i / 10 for i in range(20)] if restart else [6 + i / 10 for i in range(20)])
+    for i in range(len(t)):
+        (d / f"{i}.bin").write_bytes(np.array([[5, 2, 1, 0], [4, 5, 1, 0]], np.float32).tobytes())
+    (d / "poses.csv").write_text("x,y,z,yaw,t\n" + "".join(f"{0.1 * i},0,0,0,{ti}\n" for i, ti in enumerate(t)))
+    r = subprocess.run([sys.executable, "-m", "runtime.cli", "bag", "import", f"{d}=Car1", "-o",
+                        str(tmp_path / "o.mcap")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    warn = [ln for ln in r.stderr.splitlines() if "its stamps overlap" in ln]
+    if restart:
+        assert "(60 frames x Car1;" in r.stdout and "20 input sweeps on no frame tick" in r.stdout, r.stdout
+        assert len(warn) == 1 and "Car1: 20 frame ticks" in warn[0] and "20 of its sweeps left out" in warn[0]
+    else:
+        assert "(80 frames x Car1;" in r.stdout and "0 input sweeps on no frame tick" in r.stdout, r.stdout
+        assert not warn
+
+
 def test_overlapping_pointcloud2_fields_are_refused():
     # review, eighteenth session: float64 x, y, z 4 bytes apart decoded to garbage coordinates without a word
     from somv2v.io.pointcloud2 import FLOAT64, xyz

@@ -163,6 +163,11 @@ class Aligned:
     stamps_ns: list[int]
     frames: dict[str, list[SensorFrame]]   # vehicle -> one frame per kept tick
     dropped: int                           # ticks left out (some vehicle beyond the skew)
+    # vehicle -> kept ticks that had two or more of its sweeps within the skew (one was kept, the others left out):
+    # two runs of stamps overlapping, as a sensor restart's (a fault review, 30th session: an exported bag with a
+    # restart re-imported without 20 of its 80 sweeps, and said nothing)
+    crowded: dict = field(default_factory=dict)
+    unused: dict = field(default_factory=dict)   # vehicle -> its sweeps on no kept tick
 
 
 MIN_RATE_HZ, MAX_RATE_HZ = 1e-3, 1e4   # the output clock: a period between 0.1 ms and 1000 s
@@ -202,6 +207,7 @@ def align(per_vehicle: dict[str, list[SensorFrame]], rate_hz: float = 10.0, max_
                              f"stamp? ({per_vehicle[v][0].source or 'its input'})")
     skew_ns = max_skew_s * 1e9
     out = Aligned([], {v: [] for v in per_vehicle}, 0)
+    used: dict = {v: set() for v in per_vehicle}
     # a frame a little earlier than t0 may still be within the skew of the first tick
     tick = t0
     while tick <= t_end + skew_ns:
@@ -216,10 +222,16 @@ def align(per_vehicle: dict[str, list[SensorFrame]], rate_hz: float = 10.0, max_
             out.stamps_ns.append(tick)
             for v, j in picks.items():
                 out.frames[v].append(per_vehicle[v][j])
+                sv = stamps[v]
+                within = int(np.searchsorted(sv, tick + skew_ns, "right") - np.searchsorted(sv, tick - skew_ns, "left"))
+                if within > 1:
+                    out.crowded[v] = out.crowded.get(v, 0) + 1
+                used[v].add(j)
         else:
             out.dropped += 1
         tick += period
     if not out.stamps_ns:
         spans = ", ".join(f"{v} {s[0] / 1e9:.3f}..{s[-1] / 1e9:.3f} s" for v, s in stamps.items())
         raise LogFormatError(f"no common frame within {max_skew_s * 1e3:g} ms skew at {rate_hz:g} Hz ({spans})")
+    out.unused = {v: len(stamps[v]) - len(used[v]) for v in per_vehicle}
     return out
