@@ -15,7 +15,9 @@ def register(sub, name="bag"):
     r.set_defaults(func=_record)
     pl = bsub.add_parser("play", help="publish a bag's messages with their original timing")
     pl.add_argument("bag")
-    pl.add_argument("-r", "--rate", type=float, default=1.0, help="speed factor (0 = as fast as possible: waits for subscribers, delivers every message)")
+    pl.add_argument("-r", "--rate", type=float, default=1.0, help="speed factor (0 = as fast as possible: waits for subscribers, delivers every message; scar "
+                    "keeps each vehicle's newest scan and refuses one more than its max_ahead_s (1 s) past the "
+                    "last frame it had time for: give scar and channel max_ahead_s:=30 to follow such a replay)")
     pl.add_argument("-l", "--loop", action="store_true")
     pl.add_argument("-s", "--start", type=float, default=0.0, help="start S seconds into the bag")
     pl.add_argument("-d", "--duration", type=float, default=0.0,

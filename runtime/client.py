@@ -51,12 +51,20 @@ class Subscriber:
     over 3 s drops out of `somv2v topic list`, though its data keeps coming.
 
     It holds at most MAX_QUEUED messages not yet returned by recv(), the oldest dropped beyond that (counted in
-    `dropped`), and a latest=True subscription only the newest message of each topic."""
+    `dropped`), and a latest=True subscription only the newest message of each topic.
+
+    By default it reads the bus in order and no more than it has room for, so a lossless publisher (`bag play
+    -r 0`) is held back and loses nothing; a reader slower than a live stream then reads older and older
+    messages (ZeroMQ holds ~1000 a publisher and drops the newest, seen later as seq gaps). ``depth=N`` keeps
+    the newest N of each subscription instead, as ROS 2's KEEP_LAST history: every recv() drains what has
+    arrived, and the older ones are dropped (counted) at once (a fault review, 30th session: a reader sleeping
+    1 s a message read 39-s-old states with `dropped` 0)."""
 
     def __init__(self, topics, msg_type: str | None = None, latest: bool = False, name: str | None = None,
-                 master_uri: str | None = None, prefix: bool = False):
+                 master_uri: str | None = None, prefix: bool = False, depth: int | None = None):
         """prefix=True: each entry of topics is a prefix ("/links/", "" = everything), as in ZeroMQ; with
-        msg_type, messages of other types under the prefix are skipped (counted as other_type)."""
+        msg_type, messages of other types under the prefix are skipped (counted as other_type). depth: keep the
+        newest N messages of each subscription (None: every message, in order, as the bus holds them)."""
         # a str is iterable: "/Car1/lidar" subscribed to eleven one-character topics (review, eighteenth session);
         # a generator was used up by the check and subscribed to nothing, which then counted as connected (a
         # client probe, 21st session): any iterable of names is taken as a list, and it must name one at least
@@ -70,6 +78,10 @@ class Subscriber:
             raise TypeError(f"topics should be a list of topic names, got {topics!r}")
         if not topics:
             raise ValueError("topics: give at least one topic name (or prefix=True with \"\" for every topic)")
+        if depth is not None and (isinstance(depth, bool) or not isinstance(depth, numbers.Integral) or
+                                  not 1 <= depth <= MAX_QUEUED):
+            raise ValueError(f"depth {depth!r}: a whole number of messages from 1 to {MAX_QUEUED} (or None: all)")
+        self.depth = None if depth is None else int(depth)
         if msg_type is not None and msg_type not in msgs.types.MESSAGE_TYPES:
             raise ValueError(f"msg_type {msg_type!r}: one of {', '.join(msgs.types.MESSAGE_TYPES)} (or None: any)")
         self._lock = threading.RLock()
@@ -114,7 +126,8 @@ class Subscriber:
         # no more than the queue has room for: the rest stays in ZeroMQ, whose high-water marks hold back a
         # lossless `bag play -r 0` (the node's whole drain, up to 10,000, was cut to MAX_QUEUED here and most of a
         # -r 0 replay dropped: review, 23rd session)
-        items = self.node.poll(timeout_s, max_items=max(1, MAX_QUEUED - len(self._queue)))
+        room = MAX_QUEUED - len(self._queue) if self.depth is None else MAX_QUEUED   # depth: drain, keep the newest
+        items = self.node.poll(timeout_s, max_items=max(1, room))
         if not items:
             return
         subs, q = self.node.subs, self._queue
@@ -138,6 +151,16 @@ class Subscriber:
                     seen.add(topic)
                 kept.append(entry)
             kept.reverse()
+            self._queue = q = collections.deque(kept)
+        if self.depth is not None and any(n > self.depth for n in self._queued.values()):
+            over = {k: n - self.depth for k, n in self._queued.items() if n > self.depth}
+            kept = []
+            for entry in q:            # each subscription's oldest beyond its newest `depth`
+                if over.get(entry[1], 0) > 0:
+                    over[entry[1]] -= 1
+                    self._drop(entry)
+                    continue
+                kept.append(entry)
             self._queue = q = collections.deque(kept)
         while len(q) > MAX_QUEUED:
             self._drop(q.popleft())
@@ -166,6 +189,8 @@ class Subscriber:
                 if not self._queue:
                     # at least one look, then wait in short slices: another thread may want the lock
                     self._fill(SLICE_S if end is None else max(0.0, min(end - time.monotonic(), SLICE_S)))
+                elif self.depth is not None:
+                    self._fill(0)      # what has arrived since, so that the newest `depth` are what is read
                 elif time.monotonic() >= self.node._next_heartbeat:
                     # a heartbeat is due while messages are still held: send it. Before, heartbeats went out only
                     # on a refill, and a slow reader with a backlog vanished from `node list` / `topic info` (a

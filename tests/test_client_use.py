@@ -627,3 +627,31 @@ def test_a_lossless_publisher_into_a_slow_reader_loses_nothing(bus):
         th.join()
         st = sub.stats["/links/Car1-Car2/channel"]
     assert got == n and st["dropped"] == 0, (got, st)
+
+
+def test_a_slow_reader_with_a_depth_reads_the_newest_and_counts_the_rest_at_once(bus):
+    """Fault review (30th session): a reader sleeping per message read older and older states (39 s behind after
+    40 s) with `dropped` 0, ZeroMQ holding the oldest ~1000 and dropping the newest. depth=N keeps the newest N of
+    each subscription, as ROS 2's KEEP_LAST: what it reads stays fresh, and what it skips is counted as it goes.
+    The default (every message in order, a lossless publisher held back) is unchanged."""
+    src = Source(period_s=0.002)   # ~400 ChannelStates/s
+    try:
+        with Subscriber(["/links/A-B/channel"], "ChannelState", depth=5) as sub:
+            assert sub.wait_connected(10)
+            behind = []
+            end = time.monotonic() + 2.5
+            while time.monotonic() < end:
+                r = sub.recv(1)
+                assert r is not None and len(sub._queue) <= 5
+                behind.append(src.sent - 1 - r[1].header.seq)      # how many newer ones were published already
+                time.sleep(0.05)
+            st = sub.stats["/links/A-B/channel"]
+            assert st["dropped"] > 500                  # counted while reading, not minutes later
+            # fresh all along: never more than the depth plus what a 50 ms nap lets through behind the newest
+            assert max(behind[3:]) < 5 + 60, behind
+    finally:
+        src.close()
+    with pytest.raises(ValueError, match="depth"):
+        Subscriber(["/links/A-B/channel"], depth=0)
+    with pytest.raises(ValueError, match="depth"):
+        Subscriber(["/links/A-B/channel"], depth=True)
