@@ -139,7 +139,7 @@ class StampGuard:
     FLOOR_CREEP_NS = 1_000_000   # bag of maps) by 2 % of the gap a message, at least 1 ms
     STALE_CAP_S = 3600.0  # how long a stale message reads as queued at most (MAX_QUEUED_S dates; this reports)
 
-    def _queued_s(self, source, pub_ns) -> float:
+    def _queued_s(self, source, pub_ns) -> tuple:
         """How long this message sat in a queue before this check: its latency from ``pub_ns`` (when its data was
         sent into the graph: a scan's header.pub_time_ns; for a map, its scans' earliest, so the time a stalled
         scar node held them counts too) to this host's wall clock, beyond the least that source has had lately, so
