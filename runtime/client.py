@@ -141,29 +141,27 @@ class Subscriber:
         if newer:
             # the node keeps the newest of one drain; a reader still busy with the previous drain's got the
             # older one as well (a client probe, 23rd session)
-            kept, seen = [], set()
-            for entry in reversed(q):
-                topic = entry[0][0]
-                if topic in newer:
-                    if topic in seen:
-                        self._drop(entry)
-                        continue
-                    seen.add(topic)
-                kept.append(entry)
-            kept.reverse()
-            self._queue = q = collections.deque(kept)
-        if self.depth is not None and any(n > self.depth for n in self._queued.values()):
-            over = {k: n - self.depth for k, n in self._queued.items() if n > self.depth}
+            n_of = collections.Counter(e[0][0] for e in q if e[0][0] in newer)
+            q = self._drop_oldest({t: n - 1 for t, n in n_of.items()}, lambda e: e[0][0])
+        if self.depth is not None:   # each subscription's newest `depth`
+            q = self._drop_oldest({k: n - self.depth for k, n in self._queued.items()}, lambda e: e[1])
+        while len(q) > MAX_QUEUED:
+            self._drop(q.popleft())
+
+    def _drop_oldest(self, over: dict, group) -> collections.deque:
+        """Drop, oldest first, ``over[g]`` queued messages of each group g (``group(entry)``: its topic or its
+        subscription key; counted as dropped); the queue that is left."""
+        if any(n > 0 for n in over.values()):
             kept = []
-            for entry in q:            # each subscription's oldest beyond its newest `depth`
-                if over.get(entry[1], 0) > 0:
-                    over[entry[1]] -= 1
+            for entry in self._queue:
+                g = group(entry)
+                if over.get(g, 0) > 0:
+                    over[g] -= 1
                     self._drop(entry)
                     continue
                 kept.append(entry)
-            self._queue = q = collections.deque(kept)
-        while len(q) > MAX_QUEUED:
-            self._drop(q.popleft())
+            self._queue = collections.deque(kept)
+        return self._queue
 
     def _drop(self, entry) -> None:
         # a message that arrived and will not be delivered: a seq gap for the reader, so `dropped` (also in the

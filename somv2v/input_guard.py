@@ -442,7 +442,12 @@ def check_provenance(tx: str, rx: str, sources, timings) -> str | None:
     names = [s.vehicle for s in sources]
     if names and names != [tx, rx]:
         return f"sources are scans of {names}, not of its link's {tx} and {rx}"
-    for k, v in timings.items():
+    return _bad_timing(timings)
+
+
+def _bad_timing(timings) -> str | None:
+    """Why a timings_ms map may not be passed on (a value that is not a finite number), or None."""
+    for k, v in (timings or {}).items():
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             return f"timings_ms[{k!r}] = {v!r}: not a finite number"
     return None
@@ -457,7 +462,4 @@ def check_channel_state(delay, gain, doppler, summary, timings=None) -> str | No
     for k, v in summary.items():
         if math.isnan(v) or (math.isinf(v) and k != "k_factor_db"):
             return f"summary {k} = {v}"
-    for k, v in (timings or {}).items():
-        if not math.isfinite(v):
-            return f"timings_ms {k} = {v}"
-    return None
+    return _bad_timing(timings)

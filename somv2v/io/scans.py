@@ -85,12 +85,12 @@ class _LazyPoints:
         return pts
 
 
-
 def _km(metres: float) -> str:
     """A distance in km for a message: 1,234.5 up to a million km, then 1.2e+300 (a pose of 1e300 m printed 300
     digits: review, 30th session)."""
     km = metres / 1e3
     return f"{km:,.1f}" if km < 1e6 else f"{km:.2g}"
+
 
 def _check_in_reach(vehicle, stamp_ns, pose4) -> None:
     """The pose's distance from the origin against the graph's input limit (input_guard.LIMITS.max_coord_m, which

@@ -207,7 +207,6 @@ def align(per_vehicle: dict[str, list[SensorFrame]], rate_hz: float = 10.0, max_
                              f"stamp? ({per_vehicle[v][0].source or 'its input'})")
     skew_ns = max_skew_s * 1e9
     out = Aligned([], {v: [] for v in per_vehicle}, 0)
-    used: dict = {v: set() for v in per_vehicle}
     # a frame a little earlier than t0 may still be within the skew of the first tick
     tick = t0
     while tick <= t_end + skew_ns:
@@ -226,12 +225,11 @@ def align(per_vehicle: dict[str, list[SensorFrame]], rate_hz: float = 10.0, max_
                 within = int(np.searchsorted(sv, tick + skew_ns, "right") - np.searchsorted(sv, tick - skew_ns, "left"))
                 if within > 1:
                     out.crowded[v] = out.crowded.get(v, 0) + 1
-                used[v].add(j)
         else:
             out.dropped += 1
         tick += period
     if not out.stamps_ns:
         spans = ", ".join(f"{v} {s[0] / 1e9:.3f}..{s[-1] / 1e9:.3f} s" for v, s in stamps.items())
         raise LogFormatError(f"no common frame within {max_skew_s * 1e3:g} ms skew at {rate_hz:g} Hz ({spans})")
-    out.unused = {v: len(stamps[v]) - len(used[v]) for v in per_vehicle}
+    out.unused = {v: len(stamps[v]) - len({id(f) for f in out.frames[v]}) for v in per_vehicle}
     return out
