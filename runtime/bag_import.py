@@ -88,11 +88,12 @@ def detect_format(path: Path) -> str:
 
 
 def _split_source(text: str, default_vehicle: str):
-    # PATH=Vehicle (the vehicle of a per-sensor source); a ROS bag maps its topics with --map instead
+    """(path, vehicle, given): PATH=Vehicle names the vehicle of a per-sensor source, or of a ROS bag that one
+    vehicle recorded; a ROS bag without it maps its topics to vehicles with --map."""
     if "=" in text and not Path(text).exists():
         path, vehicle = text.rsplit("=", 1)
-        return Path(path), vehicle
-    return Path(text), default_vehicle
+        return Path(path), vehicle, True
+    return Path(text), default_vehicle, False
 
 
 def read_sources(sources: list[str], opt: ImportOptions) -> dict:
@@ -105,13 +106,15 @@ def read_sources(sources: list[str], opt: ImportOptions) -> dict:
     mount = mount_matrix(opt.mount)
     per_vehicle: dict = {}
     for k, src in enumerate(sources):
-        path, vehicle = _split_source(src, f"Car{k + 1}")
+        path, vehicle, given = _split_source(src, f"Car{k + 1}")
         fmt = detect_format(path) if opt.format == "auto" else opt.format
         if not path.exists():
             raise LogFormatError(f"{path}: no such file or folder")
         if fmt == "ros":
             bag = path.parent if path.is_file() and path.suffix in (".db3", ".mcap") else path
-            got = rosbag.read(bag, opt.topic_map, opt.odom_map, opt.world_frame, mount)
+            maps = rosbag.vehicle_maps(opt.topic_map, opt.odom_map, vehicle) if given else \
+                (opt.topic_map, opt.odom_map)
+            got = rosbag.read(bag, *maps, opt.world_frame, mount)
         else:
             if fmt == "kitti-raw":
                 fr = kitti.read_raw(path)

@@ -45,13 +45,14 @@ def _import(args):
     r = import_log(args.inputs, args.output, opt)
     unused = sum(r["unused_sweeps"].values())
     print(f"wrote {r['scans']} scans ({r['frames']} frames x {', '.join(r['vehicles'])}; {r['dropped_ticks']} ticks "
-          f"left out beyond {opt.max_skew_ms:g} ms skew; {unused} input sweeps on no frame tick) to {args.output} in "
+          f"left out, where a vehicle had no sweep within {opt.max_skew_ms:g} ms; {unused} input sweeps on no frame tick) to {args.output} in "
           f"{r['total_s']:.2f} s ({r['log_seconds'] / max(r['total_s'], 1e-9):.0f}x real time)")
     for v, n in sorted(r["crowded_ticks"].items()):
         # two runs of one sensor's stamps interleaved: each tick took one of them, so the bag mixes the two
         print(f"warning: {v}: {n} frame ticks had two or more of its sweeps within {opt.max_skew_ms:g} ms, one kept "
               f"each ({r['unused_sweeps'].get(v, 0)} of its sweeps left out): its stamps overlap, as after a sensor or "
-              f"driver restart that began its clock again; import the parts before and after it separately",
+              f"driver restart that began its clock again (import the parts before and after it separately), or "
+              f"a driver stamped some sweeps twice, a few ms apart",
               file=sys.stderr)
     if r["empty_scans"]:
         print(f"warning: {r['empty_scans']} of the {r['scans']} scans have no finite point (a dead or covered "

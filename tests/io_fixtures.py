@@ -79,14 +79,15 @@ def _vec(ts, v, name="geometry_msgs/msg/Vector3"):
     return ts.types[name](x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
-def odom_msg(ts, scan, child, mount, ros1=False):
-    """Odometry of the body (sensor pose @ inv(mount)), twist in the body frame."""
+def odom_msg(ts, scan, child, mount, ros1=False, frame="map", twist_scale=1.0):
+    """Odometry of the body (sensor pose @ inv(mount)) in ``frame``, twist in the body frame (times twist_scale)."""
     T = yaw_pose(*scan.pose) @ np.linalg.inv(mount)
     g = ts.types
     pose = g["geometry_msgs/msg/Pose"](position=_vec(ts, T[:3, 3], "geometry_msgs/msg/Point"), orientation=_quat(ts, T[:3, :3]))
-    twist = g["geometry_msgs/msg/Twist"](linear=_vec(ts, T[:3, :3].T @ scan.velocity), angular=_vec(ts, [0, 0, 0]))
+    twist = g["geometry_msgs/msg/Twist"](linear=_vec(ts, twist_scale * (T[:3, :3].T @ scan.velocity)),
+                                         angular=_vec(ts, [0, 0, 0]))
     return g["nav_msgs/msg/Odometry"](
-        header=_header(ts, scan.stamp_ns, "map", ros1), child_frame_id=child,
+        header=_header(ts, scan.stamp_ns, frame, ros1), child_frame_id=child,
         pose=g["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
         twist=g["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)))
 
@@ -102,11 +103,13 @@ MOUNT = np.array([[1, 0, 0, 0.3], [0, 1, 0, 0.0], [0, 0, 1, 1.2], [0, 0, 0, 1.0]
 
 
 def write_rosbag(path, scans, version=2, storage="sqlite3", poses="odom", layout=VELODYNE_LAYOUT, zero_quat_at=None,
-                 poses_from=0, odom_mount_on_tf=False, root_once_on_tf=False):
+                 poses_from=0, odom_mount_on_tf=False, root_once_on_tf=False, world="map", twist_scale=1.0):
     """A ROS bag of /<v>/points (+ /<v>/odom or /tf with a static base->lidar on /tf_static); the poses of the
     first ``poses_from`` sweeps are left out (a localisation that starts after the LiDAR). ``odom_mount_on_tf``:
     with odom poses, the base->lidar mount on /tf_static too (a real robot's bag); ``root_once_on_tf``: with tf
-    poses, an identity world->map edge published once, on /tf (not /tf_static)."""
+    poses, an identity world->map edge published once, on /tf (not /tf_static). ``world``: the frame the poses
+    are in (the Odometry's header, the root of /tf), formatted with {v}, the vehicle; ``twist_scale`` scales
+    the Odometry's twist (0: a localiser that publishes none)."""
     from rosbags.typesys import Stores, get_typestore
     ros1 = version == 1
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
@@ -143,14 +146,15 @@ def write_rosbag(path, scans, version=2, storage="sqlite3", poses="odom", layout
                 if k < poses_from:
                     pass
                 elif poses == "odom":
-                    om = odom_msg(ts, s, f"{v}/base_link", MOUNT, ros1)
+                    om = odom_msg(ts, s, f"{v}/base_link", MOUNT, ros1, world.format(v=v), twist_scale)
                     if k == zero_quat_at:   # a broken pose: not a rotation
                         q = om.pose.pose.orientation
                         q.x = q.y = q.z = q.w = 0.0
                     put(f"/{v}/odom", "nav_msgs/msg/Odometry", om, t)
                 else:
                     body = yaw_pose(*s.pose) @ np.linalg.inv(MOUNT)
-                    put("/tf", "tf2_msgs/msg/TFMessage", tf_msg(ts, s.stamp_ns, "map", f"{v}/base_link", body, ros1), t)
+                    put("/tf", "tf2_msgs/msg/TFMessage",
+                        tf_msg(ts, s.stamp_ns, world.format(v=v), f"{v}/base_link", body, ros1), t)
                 put(f"/{v}/points", T_cloud, cloud_msg(ts, s, f"{v}/lidar", layout, ros1), t)
     return Path(path)
 

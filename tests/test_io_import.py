@@ -150,14 +150,15 @@ def test_align_resamples_20hz_and_bounds_the_skew():
     a = [SensorFrame(k * 50_000_000, pts, np.eye(4)) for k in range(20)]                # 20 Hz
     b = [SensorFrame(k * 100_000_000 + 8_000_000, pts, np.eye(4)) for k in range(10)]   # 10 Hz, 8 ms late
     r = align({"A": a, "B": b}, 10.0, 0.010)
-    assert r.stamps_ns[:3] == [8_000_000, 108_000_000, 208_000_000] or r.stamps_ns[0] == 8_000_000
+    # the clock sits between the two sensors' phases (4 ms from each), where the summed skew is least
+    assert r.stamps_ns[:3] == [4_000_000, 104_000_000, 204_000_000]
     assert [f.stamp_ns for f in r.frames["B"]] == [k * 100_000_000 + 8_000_000 for k in range(len(r.stamps_ns))]
     # A's nearest sweep to each tick: the 20 Hz sweep at 0, 100, 200 ms ... (8 ms away), never the 50 ms ones
     assert all(f.stamp_ns % 100_000_000 == 0 for f in r.frames["A"])
     with pytest.raises(LogFormatError, match="A: 3 of 3 sweeps share a stamp"):
         align({"A": [SensorFrame(0, pts, np.eye(4)) for _ in range(3)], "B": b}, 10.0, 0.010)
     with pytest.raises(LogFormatError, match="no common frame within 5 ms"):
-        align({"A": [SensorFrame(0, pts, np.eye(4))], "B": [SensorFrame(8_000_000, pts, np.eye(4))]}, 10.0, 0.005)
+        align({"A": [SensorFrame(0, pts, np.eye(4))], "B": [SensorFrame(12_000_000, pts, np.eye(4))]}, 10.0, 0.005)
 
 
 # ---- round trips per format -----------------------------------------------------------------------------

@@ -21,6 +21,10 @@ def _get(o, name):
 
 def xyz(msg, where: str = "PointCloud2") -> np.ndarray:
     """float32 [N, 3] of the finite points of a PointCloud2 (a rosbags message or a dict of its fields)."""
+    if int(_get(msg, "width")) * int(_get(msg, "height")) == 0:
+        # before the layout: a driver's default-constructed empty cloud has no fields at all, and one such
+        # message stopped the whole import (a logs review, 31st session); it is an empty scan, as with fields
+        return np.zeros((0, 3), np.float32)
     fields = {_get(f, "name"): f for f in _get(msg, "fields")}
     missing = [c for c in "xyz" if c not in fields]
     if missing:
@@ -47,8 +51,6 @@ def xyz(msg, where: str = "PointCloud2") -> np.ndarray:
     data = _get(msg, "data")
     buf = np.frombuffer(memoryview(data).cast("B") if not isinstance(data, np.ndarray) else data.view(np.uint8),
                         np.uint8)
-    if width * height == 0:
-        return np.zeros((0, 3), np.float32)
     if step <= 0 or max(o + np.dtype(f).itemsize for o, f in zip(offsets, formats)) > step \
             or row_step < width * step or len(buf) < row_step * (height - 1) + width * step:
         raise LogFormatError(f"{where}: inconsistent PointCloud2 layout (point_step {step}, row_step {row_step}, "

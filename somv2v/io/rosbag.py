@@ -21,7 +21,7 @@ import numpy as np
 from .errors import LogFormatError, need, shared_stamps
 from .frames import pose_matrix
 from .pointcloud2 import xyz
-from .timeline import Loader, PoseTrack, SensorFrame, attach_poses, pose_frames
+from .timeline import Loader, PoseTrack, SensorFrame, attach_poses, diff_velocity, pose_frames
 
 CLOUD = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/PointCloud2")
 ODOM = ("nav_msgs/msg/Odometry", "nav_msgs/Odometry")
@@ -51,12 +51,23 @@ class TfTree:
     def add(self, ts, static: bool):
         child, parent = ts.child_frame_id.lstrip("/"), ts.header.frame_id.lstrip("/")
         e = self.edges.setdefault(child, {"parent": parent, "stamps": [], "poses": [], "static": static})
+        if e["parent"] != parent:
+            # tf2 would follow the newest parent; the first was kept for the whole log, 5 m off in a logs review
+            # (31st session): a tree that changes shape is two publishers of one frame, not a pose to guess at
+            raise LogFormatError(f"/tf: frame {child!r} has two parents, {e['parent']!r} and then {parent!r} (at t = "
+                                 f"{_stamp(ts.header) / 1e9:.3f} s): two nodes publish it? (one parent a frame)")
         e["stamps"].append(_stamp(ts.header))
         e["poses"].append(_T(ts.transform))
 
     def finish(self):
         for child, e in self.edges.items():
             e["track"] = PoseTrack(np.array(e["stamps"]), np.array(e["poses"]), name=f"/tf {e['parent']}->{child}")
+            # a static edge is the newest one sent, as tf2 latches it: a corrected mount re-published on
+            # /tf_static lost to the first, wrong one, 2 m off on every point (a logs review, 31st session)
+            e["static_pose"] = e["poses"][-1]
+            if e["static"] and any(not np.allclose(p, e["static_pose"], atol=1e-9) for p in e["poses"][:-1]):
+                log.warning("/tf_static %s->%s: sent %d times with different values; the last is used for the whole "
+                            "log (as tf2 does)", e["parent"], child, len(e["poses"]))
             if not e["static"] and len(e["stamps"]) == 1:
                 # one transform on /tf (a map->odom published once): held for the whole log, as if on /tf_static;
                 # it cut the import to the half second around it (a logs probe, 22nd session)
@@ -83,7 +94,7 @@ class TfTree:
             if e is None or f in seen:
                 raise LogFormatError(f"/tf: no transform from {world!r} to {frame!r} (the chain stops at {f!r})")
             seen.add(f)
-            T = (e["track"].poses[0] if e["static"] else e["track"].at(stamp_ns)) @ T
+            T = (e["static_pose"] if e["static"] else e["track"].at(stamp_ns)) @ T
             f = e["parent"]
         return T
 
@@ -174,15 +185,32 @@ class RosCloudLoader(Loader):
                     yield (conn.topic, i), xyz(msg, f"{self.path}: {conn.topic}")
 
 
-def _parse_map(text_or_dict, what: str) -> dict:
+def _parse_map(text_or_dict, what: str, bare: bool = False) -> dict:
+    """{topic: vehicle} of '/topic=Vehicle,...'; with ``bare``, a '/topic' alone maps to None (the topic of each
+    vehicle's own bag, BAG=Vehicle)."""
     if isinstance(text_or_dict, dict):
         return dict(text_or_dict)
     out = {}
     for item in filter(None, (text_or_dict or "").split(",")):
         topic, sep, vehicle = item.partition("=")
-        if not sep or not topic or not vehicle:
-            raise LogFormatError(f"{what} {item!r}: use /topic=Vehicle[,/topic=Vehicle]")
-        out[topic.strip()] = vehicle.strip()
+        if not topic or (sep and not vehicle) or (not sep and not bare):
+            raise LogFormatError(f"{what} {item!r}: use /topic=Vehicle[,/topic=Vehicle]"
+                                 + ("" if bare else " (a bare /topic is for one bag a vehicle: BAG=Vehicle)"))
+        out[topic.strip()] = vehicle.strip() if sep else None
+    return out
+
+
+def vehicle_maps(topic_map, odom_map, vehicle: str):
+    """--map and --odom for one vehicle's own bag (BAG=Vehicle, as each car records its own): its bare topics
+    and those mapped to it, all to ``vehicle``. Two per-car bags could not be combined: the =Vehicle of a bag
+    was ignored and --map applied to both (a logs review, 31st session)."""
+    out = []
+    for text, what in ((topic_map, "--map"), (odom_map, "--odom")):
+        m = _parse_map(text, what, bare=True)
+        out.append({t: vehicle for t, v in m.items() if v in (None, vehicle)})
+    if not out[0]:
+        raise LogFormatError(f"--map names no LiDAR topic for {vehicle}'s bag: give its topic (--map /points, the "
+                             f"same in each vehicle's bag, or /points={vehicle})")
     return out
 
 
@@ -196,6 +224,20 @@ def _deserialize(reader, raw, conn, path):
         return reader.deserialize(raw, conn.msgtype)
     except Exception as exc:
         raise LogFormatError(f"{path}: {conn.topic}: undecodable message ({exc})") from None
+
+
+def _unreadable_hint(p: Path, exc: Exception) -> str:
+    """What a user can do about a bag rosbags cannot open (a logs review, 31st session: the bare KeyError
+    'unknown' of a topic whose type the recorder lacked, and unfinished recordings, told nothing)."""
+    if isinstance(exc, KeyError) and exc.args == ("unknown",):
+        return ("; a topic's message type is stored as 'unknown' (rosbag2 does so for a type the recorder did not "
+                "have), and rosbags cannot open such a bag: rewrite it without that topic (`ros2 bag convert`) or "
+                "record with the type's package sourced")
+    if p.name.endswith(".active") or any(w in str(exc).lower() for w in ("index", "truncat", "unexpected end",
+                                                                        "chunk", "magic", "footer")):
+        tool = "ros2 bag reindex" if p.is_dir() else "rosbag reindex"
+        return f"; an unfinished recording? `{tool}` rebuilds a bag whose recorder was stopped"
+    return ""
 
 
 def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: np.ndarray | None = None):
@@ -223,7 +265,7 @@ def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: 
         reader.open()
     except Exception as exc:  # rosbags raises its own AnyReaderError / ReaderError family
         first = (str(exc).strip().splitlines() or [""])[0]   # one line: a broken metadata.yaml reported five
-        raise LogFormatError(f"{path}: not a readable ROS bag ({type(exc).__name__}: {first})") from None
+        raise LogFormatError(f"{path}: not a readable ROS bag ({type(exc).__name__}: {first}){_unreadable_hint(p, exc)}") from None
     try:
         have = {c.topic: c.msgtype for c in reader.connections}
         for t in list(clouds) + list(odoms):
@@ -241,7 +283,7 @@ def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: 
         cloud_frame = {}
         count = {}
         loader = RosCloudLoader(p, clouds)
-        odom_rows = {v: ([], [], [], set()) for v in odoms.values()}
+        odom_rows = {v: ([], [], [], set(), set()) for v in odoms.values()}   # stamps, poses, twists, child, frame
         tf = TfTree()
         conns = [c for c in reader.connections if c.topic in want]
         for conn, _t, raw in reader.messages(connections=conns):
@@ -274,8 +316,9 @@ def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: 
 def _add_pose(msg, conn, odoms, odom_rows, tf):
     """An Odometry (world pose of the body, twist in the body frame) or a TFMessage."""
     if conn.topic in odoms:
-        st, po, ve, child = odom_rows[odoms[conn.topic]]
+        st, po, ve, child, world = odom_rows[odoms[conn.topic]]
         child.add(msg.child_frame_id.lstrip("/"))
+        world.add(msg.header.frame_id.lstrip("/"))
         pp, tw = msg.pose.pose, msg.twist.twist
         T = pose_matrix((pp.position.x, pp.position.y, pp.position.z),
                         (pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w))
@@ -319,15 +362,55 @@ def _odom_mount(path, v, child: set, cloud: str, tf: TfTree, stamps_ns):
     return None
 
 
+def _one_world(path, worlds: dict) -> None:
+    """Every vehicle posed in one frame: Odometry in car1/odom and car2/odom (or /tf trees of two roots) put
+    both cars' points into one world whose origins are unrelated, without a word (a logs review, 31st
+    session). An unnamed frame ('') is not compared."""
+    named = {v: w for v, w in worlds.items() if w}
+    if len(set(named.values())) > 1:
+        raise LogFormatError(f"{path}: the vehicles are posed in different frames ("
+                             + ", ".join(f"{v} in {w!r}" for v, w in sorted(named.items()))
+                             + "): their points would share one world by accident; give poses in one frame "
+                               "(--world-frame F, when /tf links the trees)")
+
+
+def _check_twist(path, v, track: PoseTrack) -> None:
+    """An Odometry twist that disagrees with its own poses is left out (the velocity is then differentiated from
+    the poses), with a warning: localisers that publish an all-zero twist, or a twist in another frame, gave a
+    moving car the wrong velocity and so the wrong Doppler, silently (a logs review, 31st session). They
+    disagree when the median difference is over 0.5 m/s and a quarter of the median speed."""
+    s = track.stamps_ns
+    if len(s) < 3:
+        return
+    pos = track.poses[:, :3, 3]
+    diff = np.array([diff_velocity(s, pos, i) for i in range(len(s))])
+    off = float(np.median(np.linalg.norm(track.velocities - diff, axis=1)))
+    speed = float(np.median(np.linalg.norm(diff, axis=1)))
+    if off > max(0.5, 0.25 * speed):
+        log.warning("%s: the Odometry twist of %s disagrees with its poses (median difference %.2f m/s at a median "
+                    "speed of %.2f m/s from the poses): the velocity is taken from the poses", path, v, off, speed)
+        track.velocities = None
+
+
 def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount):
     tf.finish()
+    world_frame = world_frame.lstrip("/") if world_frame else world_frame   # tf frame ids are read without it
+    worlds = {}
     for v, fr in frames.items():
         if not fr:
             raise LogFormatError(f"{path}: no PointCloud2 messages for {v}")
         if v in odom_rows:
-            st, po, ve, child = odom_rows[v]
+            st, po, ve, child, odom_world = odom_rows[v]
             if not st:
                 raise LogFormatError(f"{path}: no Odometry messages for {v}")
+            if len(odom_world) > 1:
+                raise LogFormatError(f"{path}: the Odometry of {v} is in several frames "
+                                     f"({', '.join(sorted(odom_world))})")
+            worlds[v] = next(iter(odom_world))
+            if world_frame and worlds[v] and worlds[v] != world_frame:
+                # it was ignored: --world-frame picks the root of /tf lookups, an Odometry is in its own frame
+                raise LogFormatError(f"{path}: --world-frame {world_frame!r}, but the Odometry of {v} is in "
+                                     f"{worlds[v]!r} (Odometry poses are taken in their own frame)")
             n_same = shared_stamps(st)
             if n_same:   # as the clouds' check (timeline.align): unset header stamps
                 raise LogFormatError(f"{path}: {n_same + 1} of {len(st)} Odometry messages of {v} share a stamp "
@@ -335,12 +418,13 @@ def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount):
             body_to_sensor = mount if mount is not None else _odom_mount(path, v, child, cloud_frame[v], tf,
                                                                          [f.stamp_ns for f in fr])
             # the twist is of child_frame_id (the body); the mount's lever arm is ignored (its yaw-rate term)
-            attach_poses(fr, PoseTrack(np.array(st), np.array(po), np.array(ve), name=f"odometry of {v}"),
-                         body_to_sensor)
+            track = PoseTrack(np.array(st), np.array(po), np.array(ve), name=f"odometry of {v}")
+            _check_twist(path, v, track)
+            attach_poses(fr, track, body_to_sensor)
         else:
             if not tf.edges:
                 raise LogFormatError(f"{path}: no pose for {v}: no /tf in the bag and no --odom topic for it")
-            world = world_frame or tf.root(cloud_frame[v])
+            world = worlds[v] = world_frame or tf.root(cloud_frame[v])
             if world_frame is None and world == cloud_frame[v]:
                 # the cloud's frame has no parent on /tf (on no edge, or only in a loop): every scan would get the
                 # identity pose (the world = the sensor) and a velocity of 0, silently (review, eighteenth session)
@@ -353,4 +437,5 @@ def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount):
             def set_pose(f, v=v, M=M, world=world):
                 f.pose = tf.lookup(world, cloud_frame[v], f.stamp_ns) @ M
             pose_frames(fr, set_pose, f"{path}: /tf for {v}")
+    _one_world(path, worlds)
     return frames

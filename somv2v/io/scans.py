@@ -1,6 +1,7 @@
 """Aligned sensor frames -> the fields of somv2v LidarScans (level points, x/y/z/yaw pose, velocity)."""
 from __future__ import annotations
 
+import logging
 from collections import Counter
 from dataclasses import dataclass
 
@@ -9,6 +10,8 @@ import numpy as np
 from .errors import LogFormatError
 from .frames import level
 from .timeline import Aligned, velocities_from_poses
+
+log = logging.getLogger("somv2v.io")
 
 DEFAULT_SENSOR_HEIGHT_M = 1.75   # the car mount of the shipped crossroad scenario
 
@@ -119,12 +122,33 @@ def records(aligned: Aligned, origin=None, sensor_height_m: float = DEFAULT_SENS
     o = world_origin(aligned, origin, sensor_height_m)
     vehicles = sorted(aligned.frames)
     points = _LazyPoints(aligned, vehicles)
+    at_sensor = Counter()
     for k, stamp in enumerate(aligned.stamps_ns):
         for v in vehicles:
             f = aligned.frames[v][k]
-            pts, pose4 = level(points.of(f), f.pose)
+            raw = no_return_dropped(points.of(f), at_sensor, v)
+            pts, pose4 = level(raw, f.pose)
             pose4[:3] -= o
             if not np.isfinite(pose4).all() or not np.isfinite(f.velocity).all():
                 raise LogFormatError(f"vehicle {v}: pose or velocity is not finite at t = {f.stamp_ns / 1e9:.3f} s")
             _check_in_reach(v, f.stamp_ns, pose4)
             yield ScanRecord(v, int(stamp), k, pose4, np.asarray(f.velocity, float), pts)
+    for v, n in sorted(at_sensor.items()):
+        log.warning("vehicle %s: dropped %d point(s) within %g m of the sensor (a driver's no-return: ouster-ros "
+                    "and others write (0, 0, 0) where a beam saw nothing)", v, n, NO_RETURN_M)
+
+
+NO_RETURN_M = 0.01   # closer to the sensor than any LiDAR measures (their minimum range is tens of cm)
+
+
+def no_return_dropped(points: np.ndarray, counts: Counter, vehicle: str) -> np.ndarray:
+    """The points farther than NO_RETURN_M from the sensor; those dropped are counted in ``counts[vehicle]``.
+    Kept, they sat exactly on the vehicle's antenna, inside every filter of the features (a logs review, 31st
+    session: 100 of an Ouster scan's 500 points, all on the Tx)."""
+    if len(points) == 0:
+        return points
+    near = np.einsum("ij,ij->i", points, points) < NO_RETURN_M ** 2
+    if not near.any():
+        return points
+    counts[vehicle] += int(near.sum())
+    return points[~near]

@@ -21,6 +21,16 @@ from .errors import LogFormatError, shared_stamps
 
 log = logging.getLogger("somv2v.io")
 
+MAX_POSE_GAP_S = 0.5   # a sweep's pose comes from a pose at most this far (interpolated, or held at a track's end)
+
+
+class PoseGap(LogFormatError):
+    """No pose for a sweep inside a gap of a pose track (``gap``: the poses' stamps either side, ns)."""
+
+    def __init__(self, text, gap):
+        super().__init__(text)
+        self.gap = gap
+
 
 @dataclass
 class SensorFrame:
@@ -73,8 +83,11 @@ class PoseTrack:
     def _t(self, stamp_ns):
         return (np.asarray(stamp_ns, np.int64) - self.stamps_ns[0]) / 1e9
 
-    def at(self, stamp_ns: int, max_gap_s: float = 0.5) -> np.ndarray:
-        """Pose at a time: linear in position, slerp in rotation; beyond the ends by at most max_gap_s."""
+    def at(self, stamp_ns: int, max_gap_s: float = MAX_POSE_GAP_S) -> np.ndarray:
+        """Pose at a time: linear in position, slerp in rotation; beyond the ends by at most max_gap_s, and
+        between two poses at most 2 * max_gap_s apart (so a sweep is never over max_gap_s from a pose). A
+        localisation dropout of 1.5 s was bridged by a straight line while the car turned: sweeps in it 0.4-1.7 m
+        off, silently (a logs review, 31st session)."""
         s = self.stamps_ns
         if stamp_ns < s[0] - max_gap_s * 1e9 or stamp_ns > s[-1] + max_gap_s * 1e9:
             raise LogFormatError(f"{self.name}: no pose near t = {stamp_ns / 1e9:.3f} s "
@@ -86,6 +99,10 @@ class PoseTrack:
         i = int(np.searchsorted(s, stamp_ns))
         if s[i] == stamp_ns:
             return self.poses[i].copy()
+        if s[i] - s[i - 1] > 2 * max_gap_s * 1e9:
+            raise PoseGap(f"{self.name}: no pose near t = {stamp_ns / 1e9:.3f} s (a gap in the poses from "
+                          f"{s[i - 1] / 1e9:.3f} to {s[i] / 1e9:.3f} s, over the {2 * max_gap_s:g} s interpolated "
+                          f"across)", (int(s[i - 1]), int(s[i])))
         a = (stamp_ns - s[i - 1]) / (s[i] - s[i - 1])
         T = np.eye(4)
         T[:3, 3] = (1 - a) * self.poses[i - 1][:3, 3] + a * self.poses[i][:3, 3]
@@ -101,18 +118,28 @@ class PoseTrack:
             i -= 1
         if self.velocities is not None:
             return self.velocities[i].copy()
-        if len(s) < 2:
-            return np.zeros(3)
-        lo, hi = max(i - 1, 0), min(i + 1, len(s) - 1)
-        return (self.poses[hi][:3, 3] - self.poses[lo][:3, 3]) / ((s[hi] - s[lo]) / 1e9)
+        return diff_velocity(s, self.poses[:, :3, 3], i)
+
+
+def diff_velocity(stamps_ns, positions, i: int, max_gap_s: float = 2 * MAX_POSE_GAP_S) -> np.ndarray:
+    """Velocity at sample i from its neighbours' positions: the central difference, or the one-sided one where a
+    neighbour is over max_gap_s away (a clock jump or a log gap: the central difference across a 1-hour jump
+    gave 0 m/s to a car at 8 m/s, a logs review, 31st session); zero when neither neighbour is near."""
+    near = [j for j in (i - 1, i + 1)   # a neighbour of the same stamp (one sweep on two ticks) tells nothing
+            if 0 <= j < len(stamps_ns) and 0 < abs(int(stamps_ns[j]) - int(stamps_ns[i])) <= max_gap_s * 1e9]
+    if not near:
+        return np.zeros(3)
+    lo, hi = (near[0], near[-1]) if len(near) == 2 else tuple(sorted((i, near[0])))
+    return (np.asarray(positions[hi], float) - np.asarray(positions[lo], float)) / ((int(stamps_ns[hi]) - int(stamps_ns[lo])) / 1e9)
 
 
 def pose_frames(frames: list[SensorFrame], set_pose, what: str) -> None:
     """``set_pose(frame)`` for each frame, which raises LogFormatError where its pose source has no pose. Sweeps
-    before the poses begin or after they end are dropped from ``frames`` (in place), with one warning: a LiDAR
-    driver that starts before the localisation (a /tf that begins a second after the first clouds) is common in
-    real logs, and stopped the whole import (a client probe, 21st session). A sweep without a pose between two
-    that have one, or a log with none posed, is still an error."""
+    without a pose are dropped from ``frames`` (in place), with one warning: before the poses begin or after
+    they end (a LiDAR driver that starts before the localisation, a /tf that begins a second after the first
+    clouds, is common in real logs and stopped the whole import: a client probe, 21st session), and in a gap of
+    the poses (a localisation dropout: a logs review, 31st session, found it bridged by a straight line). A log
+    with no sweep posed is an error."""
     bad = []
     for i, f in enumerate(frames):
         try:
@@ -122,17 +149,23 @@ def pose_frames(frames: list[SensorFrame], set_pose, what: str) -> None:
     if not bad:
         return
     n, at = len(frames), {i for i, _ in bad}
-    lead = next(i for i in range(n + 1) if i == n or i not in at)
-    trail = next(k for k in range(n + 1) if k == n or (n - 1 - k) not in at)
-    if lead + trail < len(bad) or lead + trail >= n:
-        raise next(exc for i, exc in bad if lead <= i < n - trail) if lead + trail < len(bad) else bad[0][1]
-    kept = frames[lead:n - trail]
+    if len(at) == n:
+        raise bad[0][1]
+    lead = next(i for i in range(n) if i not in at)
+    trail = next(k for k in range(n) if (n - 1 - k) not in at)
+    inner = [(i, exc) for i, exc in bad if lead <= i < n - trail]
+    kept = [f for i, f in enumerate(frames) if i not in at]
     # which pose source ran out: a chain of /tf edges has several, and "its last pose" blamed the whole chain
     # when one edge of it ended (a logs probe, 22nd session)
     why = str(bad[0][1] if lead else bad[-1][1]).split(": no pose near")[0]
-    log.warning("%s: dropped %d sweep(s) before its first pose and %d after its last (%s has none there); "
-                "kept %d (%.3f .. %.3f s)", what, lead, trail, why, len(kept), kept[0].stamp_ns / 1e9,
-                kept[-1].stamp_ns / 1e9)
+    parts = [f"{lead} sweep(s) before its first pose"] * bool(lead) + [f"{trail} after its last"] * bool(trail)
+    if inner:
+        gaps = sorted({exc.gap for _, exc in inner if isinstance(exc, PoseGap)}, key=lambda g: g[0] - g[1])
+        longest = f", the longest {gaps[0][0] / 1e9:.3f} .. {gaps[0][1] / 1e9:.3f} s" if gaps else ""
+        parts.append(f"{len(inner)} in {len(gaps) or 'its'} gap(s) of the poses{longest}")
+        why = str(inner[0][1]).split(": no pose near")[0]
+    log.warning("%s: dropped %s (%s has none there); kept %d (%.3f .. %.3f s)", what, " and ".join(parts), why,
+                len(kept), kept[0].stamp_ns / 1e9, kept[-1].stamp_ns / 1e9)
     frames[:] = kept
 
 
@@ -150,12 +183,14 @@ def attach_poses(frames: list[SensorFrame], track: PoseTrack, mount: np.ndarray 
 
 
 def velocities_from_poses(frames: list[SensorFrame]) -> None:
-    """Velocity of frames that have a pose but no velocity: central difference of positions."""
+    """Velocity of frames that have a pose but no velocity: difference of positions (diff_velocity)."""
+    if all(f.velocity is not None for f in frames):
+        return
+    stamps = [f.stamp_ns for f in frames]
+    positions = [f.pose[:3, 3] for f in frames]
     for i, f in enumerate(frames):
         if f.velocity is None:
-            lo, hi = frames[max(i - 1, 0)], frames[min(i + 1, len(frames) - 1)]
-            dt = (hi.stamp_ns - lo.stamp_ns) / 1e9
-            f.velocity = (hi.pose[:3, 3] - lo.pose[:3, 3]) / dt if dt > 0 else np.zeros(3)
+            f.velocity = diff_velocity(stamps, positions, i)
 
 
 @dataclass
@@ -168,6 +203,34 @@ class Aligned:
     # restart re-imported without 20 of its 80 sweeps, and said nothing)
     crowded: dict = field(default_factory=dict)
     unused: dict = field(default_factory=dict)   # vehicle -> its sweeps on no kept tick
+
+
+PHASE_TICKS = 600   # the ticks (a minute at 10 Hz) a clock phase is judged on
+PHASE_STEPS = 100   # phases tried across one period
+
+
+def clock_phase(stamps: dict, t0: int, t_end: int, period: int, skew_ns: float) -> int:
+    """The offset from t0 (within half a period) of the frame clock that keeps the most ticks, then the smallest
+    summed skew, then the nearest to t0. The clock was laid on the phase of the sensor that started last, so two
+    free-running LiDARs 30-70 ms out of phase at 10 Hz had no tick within 25 ms of both: the whole import was
+    refused, where a tick between them keeps every pair (a logs review, 31st session). Sensors in phase (the
+    simulator's) keep t0."""
+    k = np.arange(max(1, min(PHASE_TICKS, (t_end - t0) // period + 1)), dtype=np.int64)
+    best, best_off = None, 0
+    for off in sorted(range(-period // 2, period // 2, max(1, period // PHASE_STEPS)), key=abs):
+        ticks = t0 + off + k * period
+        worst = np.zeros(len(ticks))
+        for s in stamps.values():
+            i = np.clip(np.searchsorted(s, ticks), 1, len(s) - 1) if len(s) > 1 else np.zeros(len(ticks), int)
+            d = np.abs(s[i] - ticks)
+            if len(s) > 1:
+                d = np.minimum(d, np.abs(s[i - 1] - ticks))
+            worst = np.maximum(worst, d)
+        kept = worst <= skew_ns
+        score = (int(kept.sum()), -float(worst[kept].sum()))
+        if best is None or score > best:   # sorted by |off|: a tie keeps the offset nearer t0
+            best, best_off = score, off
+    return int(best_off)
 
 
 MIN_RATE_HZ, MAX_RATE_HZ = 1e-3, 1e4   # the output clock: a period between 0.1 ms and 1000 s
@@ -208,7 +271,7 @@ def align(per_vehicle: dict[str, list[SensorFrame]], rate_hz: float = 10.0, max_
     skew_ns = max_skew_s * 1e9
     out = Aligned([], {v: [] for v in per_vehicle}, 0)
     # a frame a little earlier than t0 may still be within the skew of the first tick
-    tick = t0
+    tick = t0 if start_ns is not None else t0 + clock_phase(stamps, t0, t_end, period, skew_ns)
     while tick <= t_end + skew_ns:
         picks = {}
         for v, s in stamps.items():
@@ -230,6 +293,7 @@ def align(per_vehicle: dict[str, list[SensorFrame]], rate_hz: float = 10.0, max_
         tick += period
     if not out.stamps_ns:
         spans = ", ".join(f"{v} {s[0] / 1e9:.3f}..{s[-1] / 1e9:.3f} s" for v, s in stamps.items())
-        raise LogFormatError(f"no common frame within {max_skew_s * 1e3:g} ms skew at {rate_hz:g} Hz ({spans})")
+        raise LogFormatError(f"no common frame within {max_skew_s * 1e3:g} ms skew at {rate_hz:g} Hz ({spans}); "
+                             f"a wider skew: --max-skew-ms")
     out.unused = {v: len(stamps[v]) - len({id(f) for f in out.frames[v]}) for v in per_vehicle}
     return out
