@@ -18,7 +18,9 @@ against 11-12 pinned, `benchmarks/bench_scar_split.py`; with more CPUs than thre
 to the scheduler. docs/streaming.md, fifteenth session),
 balance (true: with infer_split, the feature threads take the pairs from one queue, longest first by
 their time in the previous frame; false: every n-th pair, as before the eighteenth session),
-max_ahead_s (1.0: a scan stamped further ahead of the other vehicles' is rejected).
+max_ahead_s (1.0: a scan stamped further ahead of the other vehicles' is rejected),
+sync_tolerance_ms (25: scans of different vehicles whose stamps are this close form one frame, keyed by the
+earliest; 0 = equal stamps only; keep it under half the sensors' period).
 Scans with an implausible stamp, non-finite or out-of-range content, or a vehicle that does
 not match their topic are rejected (counted per node, `somv2v topic list`); a confirmed jump
 back in time (restarted source, looped bag) resets the frame assembly (somv2v/input_guard.py).
@@ -44,7 +46,7 @@ from runtime.transport import Node
 
 log = logging.getLogger("scar")
 KNOWN = {"scenario", "links", "model", "frame_timeout_ms", "prefilter", "reuse_reverse", "infer_threads",
-         "feature_threads", "infer_split", "pin_threads", "max_ahead_s", "balance"}
+         "feature_threads", "infer_split", "pin_threads", "max_ahead_s", "balance", "sync_tolerance_ms"}
 
 
 def select_links(scenario, links):
@@ -270,9 +272,14 @@ class FrameAssembler:
     rejected (it must not make every later scan look "late"), and a confirmed jump back (a
     restarted simulator, a looped or new bag) empties the assembler and starts afresh."""
 
-    def __init__(self, vehicles, timeout_s, guard=None, links=None):
+    def __init__(self, vehicles, timeout_s, guard=None, links=None, sync_tolerance_s: float = 0.025):
         from somv2v.input_guard import StampGuard
         self.vehicles, self.timeout_s = set(vehicles), timeout_s
+        # scans of different vehicles whose stamps are this close belong to one frame (ROS message_filters'
+        # ApproximateTime): only exactly equal stamps paired, so two free-running sensors published as the docs
+        # said (each stamping its own sweep) never formed a frame, and no one said why (a client review, 31st
+        # session: sensors 7 ms apart, 0 ChannelStates). Below half the sensors' period.
+        self.tolerance_ns = int(round(sync_tolerance_s * 1e9))
         self.guard = guard or StampGuard()
         # the (tx, rx) pairs a frame can form; None: any two vehicles
         self.pairs = None if links is None else [(tx, rx) for _, tx, rx in links]
@@ -280,6 +287,7 @@ class FrameAssembler:
         self.first_seen: dict[int, float] = {}
         self.last_done = -1
         self.unlinked = 0   # timed-out frames that formed no link, dropped on their own
+        self.unlinked_alone: collections.Counter = collections.Counter()   # vehicle -> such frames it was alone in
         self.late = 0       # scans of a frame already processed (or passed over), dropped
         self.stale = 0      # frames that waited longer than STALE_S for their turn (a stopped node), dropped
         self.heard_at: dict[str, float] = {}   # vehicle -> clock time of its last scan taken
@@ -322,15 +330,32 @@ class FrameAssembler:
         self._put(scan, now)
         return v
 
+    def _frame_of(self, scan) -> int:
+        """The frame a scan joins: the one of its stamp, or the nearest within the tolerance that lacks its
+        vehicle (keyed, then, by the earliest stamp in it); else a new one."""
+        stamp = scan.header.stamp_ns
+        if stamp in self.frames or not self.tolerance_ns:
+            return stamp
+        near = [s for s in self.frames if abs(s - stamp) <= self.tolerance_ns and scan.vehicle not in self.frames[s]]
+        if not near:
+            return stamp
+        key = min(near, key=lambda s: (abs(s - stamp), s))
+        if stamp < key:   # re-keyed by its earliest stamp, so that a frame's stamp does not hang on arrival order
+            self.frames[stamp], self.first_seen[stamp] = self.frames.pop(key), self.first_seen.pop(key)
+            key = stamp
+        return key
+
     def _put(self, scan, now) -> None:
         stamp = scan.header.stamp_ns
-        if stamp <= self.last_done:   # a straggler of a frame already processed
+        # a straggler of a frame already processed (last_done is -1 before the first, and after a reset)
+        if stamp <= self.last_done or (self.last_done >= 0 and stamp - self.last_done <= self.tolerance_ns):
             self.late += 1
             # ... but its vehicle is there: once absent, frames no longer waited for it, so a vehicle whose scans
             # come a little after the others' stayed absent for good after a drop-out, every scan late (a restart
             # probe, 23rd session: Car1 20 ms behind, silent 5 s, then 0 Hz for the rest of the run)
             self.heard_at[scan.vehicle] = now
             return
+        stamp = self._frame_of(scan)
         self.frames.setdefault(stamp, {})[scan.vehicle] = scan
         self.first_seen.setdefault(stamp, now)
         self.heard_at[scan.vehicle] = now
@@ -370,6 +395,8 @@ class FrameAssembler:
                 del self.frames[stamp]
                 del self.first_seen[stamp]
                 self.unlinked += 1
+                if len(scans) == 1:
+                    self.unlinked_alone[next(iter(scans))] += 1
                 continue
             if complete or timed_out:
                 for s in [s for s in self.frames if s <= stamp]:
@@ -381,6 +408,24 @@ class FrameAssembler:
 
     def next_deadline(self):
         return min(self.first_seen.values()) + self.timeout_s if self.first_seen else None
+
+
+UNPAIRED_TELL = 10   # frames timed out with one vehicle alone before scar says why no map comes
+
+
+def tell_unpaired(asm: FrameAssembler, told: bool) -> bool:
+    """Say once (True from then on) that frames keep timing out with a single vehicle: its scans' stamps are not
+    within the tolerance of the others'. The count alone, `unlinked_frames`, was all a user publishing two
+    free-running sensors saw (a client review, 31st session)."""
+    n = sum(asm.unlinked_alone.values())
+    if told or n < UNPAIRED_TELL:
+        return told
+    who = ", ".join(f"{v} {k}" for v, k in sorted(asm.unlinked_alone.items()))
+    log.warning("%d frames timed out holding one vehicle's scan alone (%s): no other vehicle's scan was stamped "
+                "within sync_tolerance_ms = %g of it. A frame pairs the scans whose header.stamp_ns are that close: "
+                "stamp every vehicle's sweeps on one clock (docs/streaming.md, 'Publishing from your own process')",
+                n, who, asm.tolerance_ns / 1e6)
+    return True
 
 
 STALL_MS, STALL_FACTOR = 1000.0, 5.0   # stalled_in_frame: over a second, and 5x the recent median
@@ -498,6 +543,7 @@ def main(params, remaps, name, should_stop):
     balance = get(params, "balance", True, bool, name)
     max_ahead = get(params, "max_ahead_s", 1.0, float, name, above=0, hi=3600)
     frame_timeout_s = get(params, "frame_timeout_ms", 60.0, float, name, above=0, hi=60_000) / 1e3
+    sync_tolerance_s = get(params, "sync_tolerance_ms", 25.0, float, name, lo=0, hi=1000) / 1e3
     scenario_file = get(params, "scenario", None, str, name)
     links_param = get(params, "links", "all", (str, list), name)
     model_file = get(params, "model", None, str, name)
@@ -528,7 +574,7 @@ def main(params, remaps, name, should_stop):
     vehicles = sorted({v for _, tx, rx in links for v in (tx, rx)})
     from somv2v.input_guard import StampGuard, check_density_map
     asm = FrameAssembler(vehicles, frame_timeout_s, StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead),
-                         links=links)
+                         links=links, sync_tolerance_s=sync_tolerance_s)
     node = Node(name, remaps)
     gate = ScanGate(asm, node.counters)
     pubs = {l[0]: node.advertise(f"/links/{l[0]}/density", "ScattererMap") for l in links}
@@ -539,6 +585,7 @@ def main(params, remaps, name, should_stop):
     told_absent: set = set()
     recent_ms = collections.deque(maxlen=50)   # the last frames' work (ms): a frame far over them was a stop
     next_absent_check = time.monotonic() + 1.0
+    told_alone = False
     try:
         while not should_stop():
             if time.monotonic() >= next_absent_check:   # said once a vehicle, and again when it is back
@@ -556,6 +603,7 @@ def main(params, remaps, name, should_stop):
             for topic, scan, recv_ns in node.poll(wait):
                 gate.offer(node_topic_of(remaps, topic), scan, time.monotonic())
             frame = asm.ready(time.monotonic())
+            told_alone = tell_unpaired(asm, told_alone)
             if frame is None:
                 continue
             stamp, scans = frame

@@ -96,6 +96,7 @@ class Subscriber:
         self._queue: collections.deque = collections.deque()   # ((topic, msg, recv_ns), subscription key)
         self._queued: collections.Counter = collections.Counter()   # subscription key -> messages in _queue
         self._read: collections.Counter = collections.Counter()     # subscription key -> returned by recv()
+        self._turn = -1   # with a depth: the index in self.topics of the subscription read last (_pop_in_turn)
 
     def connected(self) -> bool:
         """True once every topic (prefix: at least one matching topic) has a known publisher endpoint."""
@@ -163,6 +164,23 @@ class Subscriber:
             self._queue = collections.deque(kept)
         return self._queue
 
+    def _pop_in_turn(self):
+        """With a depth: the oldest queued message of the next subscription in turn that has one (round robin,
+        as a ROS 2 executor serves its subscriptions). Oldest-first over the whole queue starved every topic but
+        one: each drain re-queued the newest of each subscription in arrival order, so the topic published first
+        in each frame was always at the head (a client review, 31st session: depth=1 over three links read one
+        66 times and the other two never)."""
+        keys = self.topics
+        for j in range(1, len(keys) + 1):
+            k = keys[(self._turn + j) % len(keys)]
+            if self._queued[k] > 0:
+                self._turn = (self._turn + j) % len(keys)
+                for i, entry in enumerate(self._queue):
+                    if entry[1] == k:
+                        del self._queue[i]
+                        return entry
+        return self._queue.popleft()   # (a key outside self.topics: not expected)
+
     def _drop(self, entry) -> None:
         # a message that arrived and will not be delivered: a seq gap for the reader, so `dropped` (also in the
         # node's heartbeat, so `somv2v topic list` shows it); `received` already counted its arrival
@@ -196,7 +214,7 @@ class Subscriber:
                     # ZeroMQ's queues, whose high-water marks hold back a `bag play -r 0` (every message delivered)
                     self.node._heartbeat()
                 if self._queue:
-                    item, key = self._queue.popleft()
+                    item, key = self._queue.popleft() if self.depth is None else self._pop_in_turn()
                     self._queued[key] -= 1
                     self._read[key] += 1
                     return item

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import re
 
 from somv2v.errors import SomError
 
@@ -40,13 +41,18 @@ def bind_host() -> str:
     return host
 
 
+# a host name or IPv4 address, or an [IPv6] address (with a %zone): what an endpoint tcp://HOST:PORT may name (the
+# master refuses a heartbeat whose endpoint does not match: runtime.master._endpoint_ok)
+HOST_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._\-]*|\[[0-9A-Za-z:.%]+\]")
+
+
 def advertise_host() -> str:
     """SOMV2V_ADVERTISE_HOST: the address other hosts use to reach this one (defaults to the bind host)."""
     host = os.environ.get("SOMV2V_ADVERTISE_HOST")
     if host:
         # "bad host" registered, and only the subscribers said "cannot connect to tcp://bad host:PORT" (a CLI
         # probe, 23rd session): a host name or an address, no spaces, slashes or scheme
-        if any(c.isspace() or c in "/@?#" for c in host) or "://" in host or (":" in host and not host.startswith("[")):
+        if not HOST_RE.fullmatch(host):
             raise ConfigError(f"SOMV2V_ADVERTISE_HOST={host!r}: expected this host's name or address as others see "
                               f"it (a host name, an IPv4 address, or [IPv6])")
         return host

@@ -49,6 +49,11 @@ class StaleRun:
 
     def fresh(self) -> None:
         if self.n:
-            self.log.warning("dropped %d stale %s (the oldest sent %.1f s before it was read: this node was stopped "
-                             "or starved); going on with the newest", self.n, self.what, self.oldest_s)
+            from somv2v.input_guard import StampGuard
+            # a queue time is reported up to the cap: an hour's clock offset read "3600.0 s" (a client review)
+            age = f"{self.oldest_s:.1f} s" if self.oldest_s < StampGuard.STALE_CAP_S else \
+                f"{StampGuard.STALE_CAP_S:.0f} s or more"
+            self.log.warning("dropped %d stale %s (the oldest sent %s before it was read: this node was stopped "
+                             "or starved, or its source's clock is behind); going on with the newest", self.n,
+                             self.what, age)
             self.n, self.oldest_s = 0, 0.0

@@ -28,10 +28,13 @@ Protocol (ROUTER; clients use DEALER or REQ, one msgpack map per request):
 """
 from __future__ import annotations
 
+import bisect
 import collections
+import itertools
 import json
 import logging
 import os
+import re
 import socket
 import time
 
@@ -78,17 +81,32 @@ def _stats(info: dict, what: str) -> None:
             raise HeartbeatError(f"{what} {k} should be a non-negative int, got {type(v).__name__}")
 
 
+_TCP = re.compile(rf"tcp://({config.HOST_RE.pattern}):([0-9]{{1,5}})")
+
+
+def _endpoint_ok(ep: str) -> bool:
+    """tcp://HOST:PORT with a host name, IPv4 or [IPv6] address and a port 1-65535, or ipc:// and a path without
+    control characters. "tcp://127.0.0.1:9;rm", "tcp://[::1" and port 99999 were taken, and every subscriber of
+    the topic then tried them, warning of extra publishers for 20 s (a client review, 31st session)."""
+    m = _TCP.fullmatch(ep)
+    if m:
+        return 1 <= int(m.group(2)) <= 65535
+    return ep.startswith("ipc://") and len(ep) > 6 and all(c.isprintable() for c in ep)
+
+
 def validate_heartbeat(req: dict) -> None:
     """Raise HeartbeatError naming the first field that is not what a node sends."""
     _word(req.get("id"), "id")
     _word(req.get("node"), "node")
     _word(req.get("host"), "host", required=False)
     pid = req.get("pid")
-    if pid is not None and (not isinstance(pid, int) or isinstance(pid, bool) or pid < 0):
-        raise HeartbeatError("pid should be a non-negative int")
+    if pid is not None and not _count(pid):
+        raise HeartbeatError("pid should be a non-negative int (below 2^63)")
     ep = req.get("endpoint")
-    if ep is not None and not (isinstance(ep, str) and ep.startswith(("tcp://", "ipc://")) and len(ep) <= MAX_NAME):
-        raise HeartbeatError(f"endpoint should be tcp://HOST:PORT or ipc://PATH, got {type(ep).__name__}")
+    if ep is not None and not (isinstance(ep, str) and len(ep) <= MAX_NAME and _endpoint_ok(ep)):
+        raise HeartbeatError(f"endpoint should be tcp://HOST:PORT (PORT 1-65535) or ipc://PATH, got "
+                             f"{ep[:60]!r}" if isinstance(ep, str) else f"endpoint should be a string, got "
+                             f"{type(ep).__name__}")
     key = req.get("key")
     if key is not None and not (isinstance(key, str) and len(key) == 40):
         raise HeartbeatError("key should be a 40-character z85 CURVE public key")
@@ -129,6 +147,16 @@ def gone_here(rec: dict, host: str) -> bool:
     return rec.get("host") == host and isinstance(rec.get("pid"), int) and not pid_alive(rec["pid"])
 
 
+def _publisher_entry(rec: dict, topic: str) -> dict:
+    info = rec["pubs"][topic]
+    entry = {"node": rec.get("node"), "endpoint": rec.get("endpoint"), "type": info.get("type")}
+    if info.get("largest"):   # its largest message (bytes): a subscriber with a lower limit warns
+        entry["largest"] = info["largest"]
+    if rec.get("key"):
+        entry["key"] = rec["key"]
+    return entry
+
+
 class Registry:
     """Pure state of the master: node records keyed by node id."""
 
@@ -139,11 +167,13 @@ class Registry:
         self.host = host or socket.gethostname()
         self.stats: collections.Counter = collections.Counter()  # requests, rejected heartbeats, ... by kind
         self.claims: dict[str, dict] = {}   # launch id -> {"names": set still to register, "pid", "host", "_at"}
+        self._index = None   # _topic_index's, until a node comes, goes or changes its topics
 
     def expire(self, now: float) -> None:
         for nid in [n for n, rec in self.nodes.items() if now - rec["_seen"] > EXPIRY_S]:
             log.info("node %s (pid %s) timed out", self.nodes[nid].get("node"), self.nodes[nid].get("pid"))
             del self.nodes[nid]
+            self._index = None
         for cid in [c for c, rec in self.claims.items() if now - rec["_at"] > CLAIM_S or not self._alive(rec)]:
             del self.claims[cid]
 
@@ -182,25 +212,41 @@ class Registry:
         self.claims[cid] = {"names": set(names), "pid": req.get("pid"), "host": req.get("host"), "_at": now}
         return {"ok": True}
 
+    def _topic_index(self) -> tuple[dict, list]:
+        """({topic: [(node position, topic position, node id)] in node order}, sorted topics), rebuilt only after
+        a node came, went or changed its topics. publishers() walked every published topic for every subscription
+        of every heartbeat: a few clients within the 4,096-topic limit stalled the master for seconds a heartbeat,
+        and the launcher killed it again and again (a client review, 31st session)."""
+        if self._index is None:
+            by_topic: dict[str, list] = {}
+            for n, (nid, rec) in enumerate(self.nodes.items()):
+                for k, topic in enumerate(rec.get("pubs") or {}):
+                    by_topic.setdefault(topic, []).append((n, k, nid))
+            self._index = (by_topic, sorted(by_topic))
+        return self._index
+
     def publishers(self, subs) -> dict:
         """subscription key -> publishers. `subs` is a list of exact topics or the heartbeat's subs map,
-        whose entries with "prefix": true match every topic that starts with the key (ZeroMQ semantics)."""
+        whose entries with "prefix": true match every topic that starts with the key (ZeroMQ semantics). Each
+        endpoint once a key, with the first of its matching topics in node order (and topic order in a node)."""
         if isinstance(subs, dict):
             keys = {t: bool(isinstance(i, dict) and i.get("prefix")) for t, i in subs.items()}
         else:
             keys = {t: False for t in subs}
+        by_topic, names = self._topic_index()
         out: dict[str, list] = {t: [] for t in keys}
-        for rec in self.nodes.values():
-            for topic, info in (rec.get("pubs") or {}).items():
-                entry = {"node": rec.get("node"), "endpoint": rec.get("endpoint"), "type": info.get("type")}
-                if info.get("largest"):   # its largest message (bytes): a subscriber with a lower limit warns
-                    entry["largest"] = info["largest"]
-                if rec.get("key"):
-                    entry["key"] = rec["key"]
-                for key, is_prefix in keys.items():
-                    if topic == key or (is_prefix and topic.startswith(key)):
-                        if not any(e["endpoint"] == entry["endpoint"] for e in out[key]):
-                            out[key].append(entry)
+        for key, is_prefix in keys.items():
+            if is_prefix:   # the topics that start with the key: one run of the sorted names
+                run = itertools.takewhile(lambda t: t.startswith(key), names[bisect.bisect_left(names, key):])
+                hits = sorted((n, k, nid, t) for t in run for n, k, nid in by_topic[t])
+            else:
+                hits = [(n, k, nid, key) for n, k, nid in by_topic.get(key, ())]
+            seen = set()
+            for _, _, nid, topic in hits:
+                rec = self.nodes[nid]
+                if rec.get("endpoint") not in seen:
+                    seen.add(rec.get("endpoint"))
+                    out[key].append(_publisher_entry(rec, topic))
         return out
 
     def _replaces(self, old: dict, new: dict) -> bool:
@@ -230,17 +276,22 @@ class Registry:
                     log.info("node %s: pid %s is gone; replaced by pid %s", req["node"], self.nodes[old].get("pid"),
                              req.get("pid"))
                     del self.nodes[old]
+                    self._index = None
                 for cid in list(self.claims):       # a reserved name has come: its reservation has served
                     self.claims[cid]["names"].discard(req.get("node"))
                     if not self.claims[cid]["names"]:
                         del self.claims[cid]
             rec = dict(req)
             rec["_seen"] = now
+            before = self.nodes.get(nid)
+            if before is None or list(before.get("pubs") or {}) != list(rec.get("pubs") or {}):
+                self._index = None
             self.nodes[nid] = rec
             return {"ok": True, "publishers": self.publishers(req.get("subs") or {}), **self._times(now)}
         if op == "bye":
             rec = self.nodes.pop(str(req.get("id")), None)
             if rec:
+                self._index = None
                 log.info("node %s (pid %s) left", rec.get("node"), rec.get("pid"))
             return {"ok": True}
         if op == "list":

@@ -77,19 +77,24 @@ def main():
                     endpoint, {topic: {"type": "LidarScan", "sent": 0}})
     angles = np.linspace(0, 2 * np.pi, 2000, endpoint=False)
     ring = np.c_[10 * np.cos(angles), 10 * np.sin(angles), np.full(angles.size, 0.5)]
-    subscribed, seq, t0 = False, 0, time.monotonic()
+    period_ns = int(round(1e9 / rate_hz))
+    subscribed, seq, last_tick = False, 0, None
     print("ready", endpoint, flush=True)
     try:
         while count == 0 or seq < count:
             master.maybe_beat({topic: seq})
             while pub.poll(0):                 # XPUB: subscription frames, b"\x01" + prefix
                 subscribed |= pub.recv()[:1] == b"\x01"
-            due = t0 + seq / rate_hz
-            if time.monotonic() < due or not subscribed:
+            # the sweep's stamp on the frame clock, the wall clock's multiple of the period: scar pairs the scans
+            # of different vehicles whose stamps are within sync_tolerance_ms (25), so sensors of one frame must
+            # be stamped on one clock (two of these, started at any time, share every tick)
+            tick = time.time_ns() // period_ns * period_ns
+            if tick == last_tick or not subscribed:
                 time.sleep(0.005)
                 continue
+            last_tick = tick
             x = 5.0 * seq / rate_hz           # driving east at 5 m/s
-            pub.send_multipart([topic.encode(), lidar_scan(vehicle, seq, time.time_ns(), [x, 0.0, 1.8, 0.0],
+            pub.send_multipart([topic.encode(), lidar_scan(vehicle, seq, tick, [x, 0.0, 1.8, 0.0],
                                                            [5.0, 0.0, 0.0], ring)])
             seq += 1
         master.maybe_beat({topic: seq})

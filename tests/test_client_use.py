@@ -3,6 +3,7 @@ Subscriber, recv(0) as a non-blocking look, close() from another thread, fork(),
 name the master refuses, odd heartbeats from foreign clients, and the topic tools' options. Each case here
 failed before: a heap corruption (abort), nothing received, a raw ZMQError, a hang, warnings of "malformed"
 messages that were not, a whole node refused by the master, a traceback in `somv2v topic list`."""
+import collections
 import os
 import subprocess
 import sys
@@ -655,3 +656,24 @@ def test_a_slow_reader_with_a_depth_reads_the_newest_and_counts_the_rest_at_once
         Subscriber(["/links/A-B/channel"], depth=0)
     with pytest.raises(ValueError, match="depth"):
         Subscriber(["/links/A-B/channel"], depth=True)
+
+
+def test_a_slow_reader_with_a_depth_reads_every_subscription_in_turn(bus):
+    """Client review (31st session): with depth=1 a slow reader of three links read one 66 times and the other two
+    never; each drain re-queued the newest of each subscription in arrival order, so the topic published first in
+    each frame was always at the head. Subscriptions are now read in turn, as a ROS 2 executor serves them."""
+    src = Source(extra=True, period_s=0.002)   # a channel state, then a density map, each period
+    try:
+        for depth in (1, 2):
+            with Subscriber(["/links/A-B/channel", "/links/A-B/density"], depth=depth) as sub:
+                assert sub.wait_connected(10)
+                got = collections.Counter()
+                end = time.monotonic() + 1.5
+                while time.monotonic() < end:
+                    r = sub.recv(1)
+                    assert r is not None
+                    got[r[0]] += 1
+                    time.sleep(0.03)
+            assert min(got.values()) >= 0.4 * sum(got.values()) and len(got) == 2, (depth, got)
+    finally:
+        src.close()
