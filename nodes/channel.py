@@ -14,6 +14,10 @@ gather_ms of silence, at most 10 gather_ms in all: scar publishes a frame's maps
 update of all of them ends sooner than two or three of its parts. The states are published before the
 sampled scatterers.
 max_ahead_s (1.0): a map stamped further ahead of the other links' maps is rejected.
+track_speed_mps (null = the fitted v_track_max_mps, 4.5 m/s on the crossroad's slow Table I traffic; 0.5-100):
+the LiDAR blob tracker's top speed (its gate, and the most a tracked velocity may be). Dynamic scatterers on
+objects faster than it are not tracked and take v_dyn_default (0 m/s): a world of faster traffic wants a
+higher one (a channel review, 31st session: at 20 m/s no blob was tracked).
 A map with an implausible stamp or content (non-finite, out of range, link not matching
 its topic) is rejected (counted per node, `somv2v topic list`); a confirmed jump back in
 time resets every link. A ChannelState that is not finite is never published.
@@ -34,7 +38,8 @@ from runtime.params import check_known, check_only, get, params_checked
 from runtime.transport import Node
 
 log = logging.getLogger("channel")
-KNOWN = {"vtd", "params_file", "consistent", "seed", "links", "scatterers", "scenario", "max_ahead_s", "gather_ms"}
+KNOWN = {"vtd", "params_file", "consistent", "seed", "links", "scatterers", "scenario", "max_ahead_s", "gather_ms",
+         "track_speed_mps"}
 
 
 class ChannelBank:
@@ -388,6 +393,7 @@ def main(params, remaps, name, should_stop):
         from runtime.params import ParamError
         raise ParamError(f"{name}: gather_ms {gather_ms} should be 0 (off) or between 1 and 100")
     max_ahead = get(params, "max_ahead_s", 1.0, float, name, above=0, hi=3600)
+    track_speed = get(params, "track_speed_mps", None, float, name, lo=0.5, hi=100)
     from somv2v.channel.api import ChannelParams
     from somv2v.world.scenario import load_scenario
     from .scar import select_links
@@ -401,6 +407,8 @@ def main(params, remaps, name, should_stop):
     # then first thing: numba loads the compiled map tests while the node sets up (numpy until they are ready)
     map_kernels.warm_up(background=True)
     cparams = ChannelParams.load(vtd, params_file)
+    if track_speed is not None:
+        cparams.v_track_max_mps = track_speed
     bank = ChannelBank(cparams, seed, consistent)
     node = Node(name, remaps)
     expected = ExpectedLinks(links)
@@ -419,7 +427,8 @@ def main(params, remaps, name, should_stop):
         table = list(getattr(cparams, "dist_table_m", None) or [])
         reach = f", distance tables to {max(table):.0f} m (held beyond)" if table else ""
         fit = f"fitted on {getattr(cparams, 'source', None) or 'an unnamed dataset'}{reach}"
-    log.info("%d links, channel parameters %s", len(links), fit)
+    log.info("%d links, channel parameters %s; blob tracker up to %g m/s%s", len(links), fit,
+             cparams.v_track_max_mps, "" if track_speed is not None else " (track_speed_mps sets it)")
     recent_ms = collections.deque(maxlen=50)   # the last frames' work (ms): a frame far over them was a stop
     try:
         while not should_stop():

@@ -410,6 +410,7 @@ class FrameAssembler:
         return min(self.first_seen.values()) + self.timeout_s if self.first_seen else None
 
 
+FAR_M = 1000.0   # a sensor farther from the world origin than this is told about once (float32 layers)
 UNPAIRED_TELL = 10   # frames timed out with one vehicle alone before scar says why no map comes
 
 
@@ -451,6 +452,7 @@ class ScanGate:
         self.reasons = ReasonLog(3, log_every)
         self.stale_run = StaleRun(log, "scans")
         self.last_rejected: dict[str, tuple] = {}   # topic -> (clock time, reason) of its last rejected scan
+        self.told_far = False   # said once: a sensor farther than FAR_M from the origin
         self.counters.setdefault("rejected", 0)
         self.counters.setdefault("time_jumps", 0)
 
@@ -480,6 +482,13 @@ class ScanGate:
         if bad:
             self._reject(topic, bad)
             return False
+        if not self.told_far and max(abs(float(scan.pose[0])), abs(float(scan.pose[1]))) > FAR_M:
+            self.told_far = True
+            log.warning("%s: the sensor is %.1f km from the world origin: ScaR's extra layers are computed in float32 "
+                        "world coordinates, which lose precision there (a channel review, 31st session: specular2 "
+                        "differed by up to 0.18 at 2 km and 0.82 at (9, -9) km from the same scene at the origin): put "
+                        "the world's origin near the vehicles (bag import --origin first)", topic,
+                        max(abs(float(scan.pose[0])), abs(float(scan.pose[1]))) / 1e3)
         v = self.asm.add(scan, now)
         # the assembler's own drops, shown by `somv2v topic list` beside `rejected`
         self.counters["late"], self.counters["unlinked_frames"] = self.asm.late, self.asm.unlinked

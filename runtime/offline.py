@@ -2,35 +2,71 @@
 every topic the live graph publishes (/links/<l>/density, /scatterers, /channel) beside the scans.
 
 For exports, figures and tests where the timing of separate processes does not matter. It uses the
-nodes' own classes (nodes.scar.FramePipeline, nodes.channel.ChannelBank), so the results are the
-live graph's when no frame is dropped.
+nodes' own classes (nodes.scar.FramePipeline, nodes.channel.ChannelBank) and content checks, so the results
+are the live graph's when no frame is dropped.
 """
 from __future__ import annotations
+
+import logging
 
 import msgs
 
 from .bag import BagWriter, read_bag
 
+log = logging.getLogger("offline")
 
-def process_scans(scans, links, model=None, vtd="high"):
-    """scans: LidarScan messages -> yields (topic, message) for the scans and every link result, frame by frame."""
+
+def process_scans(scans, links, model=None, vtd="high", counters: dict | None = None):
+    """scans: LidarScan messages -> yields (topic, message) for the scans and every link result, frame by frame.
+
+    The nodes' content checks apply, as live: a scan scar would reject, a map channel would reject, a link the
+    model fails on and a state that is not finite are counted in ``counters`` (``rejected``, ``withheld``) and
+    skipped, the rest goes on. A scan with a NaN velocity stopped the whole run, and one at 200 m/s (over the
+    live limit of 150) was modelled, with Dopplers of 18.8 kHz (a channel review, 31st session). The stamp rules
+    (StampGuard) do not apply: offline there is no clock to judge them by."""
     from nodes.channel import ChannelBank
     from nodes.scar import FramePipeline
     from nodes.scar_model import load_model
     from somv2v.channel.api import ChannelParams
+    from somv2v.input_guard import check_channel_state, check_density_map, check_provenance, check_scan
+    counters = {} if counters is None else counters
+    for k in ("rejected", "withheld"):
+        counters.setdefault(k, 0)
     pipe = FramePipeline([(l, *l.split("-", 1)) for l in links], load_model(model, 1), threads=1)
     bank = ChannelBank(ChannelParams.load(vtd))
+
+    def refuse(what, why):
+        counters["rejected"] += 1
+        if counters["rejected"] <= 3:
+            log.warning("rejected %s: %s", what, why)
     frames = {}
     for s in scans:
+        bad = check_scan(s.points, s.pose, s.velocity)
+        if bad:
+            refuse(f"the scan of {s.vehicle} at {s.header.stamp_ns / 1e9:.3f} s", bad)
+            continue
         frames.setdefault(s.header.stamp_ns, {})[s.vehicle] = s
     for stamp in sorted(frames):
         for v, s in sorted(frames[stamp].items()):
             yield f"/{v}/lidar", s
-        maps = pipe.run(frames[stamp], stamp)
+        maps = []
+        for m in pipe.run(frames[stamp], stamp):
+            bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity,
+                                    m.rx_velocity, m.n_valid) or check_provenance(m.tx, m.rx, m.sources, m.timings_ms)
+            if bad:
+                refuse(f"the map of {m.link} at {stamp / 1e9:.3f} s", bad)
+                continue
+            maps.append(m)
         for m, r in zip(maps, bank.update_many(maps)):   # the frame's links in one batch, as the node
-            if isinstance(r, Exception):
-                raise r
+            if isinstance(r, Exception):   # a ChannelInputError: that link was reset, the others go on
+                refuse(f"the map of {m.link} at {stamp / 1e9:.3f} s", r)
+                continue
             state, scat = r
+            bad = check_channel_state(state.delay_s, state.gain, state.doppler_hz, state.summary, state.timings_ms)
+            if bad:
+                counters["withheld"] += 1
+                refuse(f"the state of {m.link} at {stamp / 1e9:.3f} s", f"output withheld: {bad}")
+                continue
             yield f"/links/{m.link}/density", m
             yield f"/links/{m.link}/scatterers", scat
             yield f"/links/{m.link}/channel", state

@@ -98,6 +98,7 @@ def test_node_parameters_out_of_range_or_nan_are_refused():
 @pytest.mark.parametrize("node, assignment, needle", [
     ("scar", "max_ahead_s:=.nan", "NaN"), ("scar", "max_ahead_s:=.inf", "max_ahead_s"),
     ("channel", "max_ahead_s:=-1", "max_ahead_s"), ("lidar_sim", "rate_hz:=-5", "rate_hz"),
+    ("channel", "track_speed_mps:=0", "track_speed_mps"), ("scar", "sync_tolerance_ms:=-1", "sync_tolerance_ms"),
     ("scar", "feature_threads:=0", "feature_threads"), ("scar", "frame_timeout_ms:=-1", "frame_timeout_ms"),
 ])
 def test_somv2v_run_refuses_bad_parameters_in_one_line(node, assignment, needle):

@@ -267,6 +267,25 @@ def test_tracker_recovers_blob_velocity():
     assert tuple(tr.velocity_at(np.array([[5.0, 5.0]]), 5.0, (9.0, 9.0, 0.0))[0]) == (9.0, 9.0, 0.0)
 
 
+def test_a_tracked_velocity_is_never_over_the_gate_speed():
+    """A channel review (31st session): a parked car's blob growing by one feature cell a frame (coming out of
+    occlusion) was tracked at 6.25 m/s with a 4.5 m/s gate, 75 m/s on a 1.2 km box's 15 m cells."""
+    from somv2v.channel.clusters import BlobTracker
+    for cell, v_max in ((1.25, 4.5), (15.0, 4.5), (1.25, 40.0)):
+        tr = BlobTracker(h_th=1.5, v_max=v_max)
+        box = (0.0, 0.0, 80 * cell, 80 * cell)
+        for k in range(10):
+            f = np.zeros((3, 80, 80), np.float32)
+            f[0, 30:33 + k, 40:42] = 1.0      # one end still, the other a cell further each frame
+            f[1, 30:33 + k, 40:42] = 1.2
+            tr.update(0.1 * k, f, box)
+        sp = np.hypot(*tr.velocities[tr.tracked].T)
+        assert tr.tracked.any() and (sp <= v_max + 1e-9).all(), (cell, v_max, sp)
+        assert tr.velocities[tr.tracked][0, 0] > 0 and abs(tr.velocities[tr.tracked][0, 1]) < 1e-9   # direction kept
+        if v_max == 40.0:   # under the gate speed nothing is changed: half a cell a frame, 6.25 m/s
+            np.testing.assert_allclose(sp, 6.25, atol=1e-9)
+
+
 @pytest.mark.parametrize("min_samples", [1, 2, 4])
 def test_dbscan_matches_scikit_learn_small_min_samples(min_samples):
     from sklearn.cluster import DBSCAN

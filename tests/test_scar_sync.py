@@ -61,3 +61,21 @@ def test_scans_farther_apart_than_the_tolerance_are_said_once(caplog):
         assert tell_unpaired(asm, told)
     lines = [r.getMessage() for r in caplog.records if "timed out holding one vehicle's scan alone" in r.getMessage()]
     assert len(lines) == 1 and f"Car1 {half}, Car2 {half}" in lines[0] and "sync_tolerance_ms = 0" in lines[0]
+
+
+def test_a_sensor_far_from_the_origin_is_said_once(caplog):
+    """ScaR's extra layers are float32 world geometry: far from the origin they change (a channel review, 31st
+    session); scar says so once, and goes on."""
+    import numpy as np
+
+    from nodes.scar import ScanGate
+    asm = FrameAssembler(["Car1", "Car2"], timeout_s=0.05)
+    gate = ScanGate(asm, {})
+    with caplog.at_level(logging.WARNING, logger="scar"):
+        for seq in range(1, 4):
+            for v in ("Car1", "Car2"):
+                s = _scan(v, seq)
+                s.pose[:] = np.array([9000.0 + seq, -9000.0, 1.8, 0.0])
+                assert gate.offer(f"/{v}/lidar", s, float(seq))
+    lines = [r.getMessage() for r in caplog.records if "from the world origin" in r.getMessage()]
+    assert len(lines) == 1 and "9.0 km" in lines[0]

@@ -117,7 +117,7 @@ class BlobTracker:
     Dynamic LiDAR evidence = occupied feature cells with max height below h_th; its 8-connected
     blobs are matched frame to frame by nearest centroid (gate v_max*dt + one feature cell) into
     tracks. A track's velocity is the least-squares slope of its centroid over the last
-    ``history_s`` (at least ``min_frames`` frames): one 10 Hz step moves a 1 m/s car by 0.1 m,
+    ``history_s`` (at least ``min_frames`` frames), at most v_max: one 10 Hz step moves a 1 m/s car by 0.1 m,
     far less than a feature cell (~1-2 m), so a two-frame difference would be mostly noise.
     A dynamic scatterer cluster takes the velocity of the nearest tracked blob within ``gate_m`` of
     its centroid, else the fallback parameter (a new cluster)."""
@@ -207,6 +207,13 @@ class BlobTracker:
                     vals.append(((n_ * stx - st * sx) / den, (n_ * tr["ty"] - st * sy) / den))
         if rows:
             vel[rows] = vals
+            # no faster than the gate's v_max: a parked car's blob that grew by a cell a frame (out of occlusion)
+            # was tracked at 6.25 m/s with a 4.5 m/s gate, and at 75 m/s on the 15 m cells of a 1.2 km box (a
+            # channel review, 31st session); its direction is kept
+            sp = np.hypot(vel[rows, 0], vel[rows, 1])
+            fast = sp > self.v_max
+            if fast.any():
+                vel[np.asarray(rows)[fast]] *= (self.v_max / sp[fast])[:, None]
             tracked[rows] = True
         self._tracks = new_tracks
         self._t = t
