@@ -287,7 +287,9 @@ class FrameAssembler:
         self.first_seen: dict[int, float] = {}
         self.last_done = -1
         self.unlinked = 0   # timed-out frames that formed no link, dropped on their own
-        self.unlinked_alone: collections.Counter = collections.Counter()   # vehicle -> such frames it was alone in
+        # the current run of frames that timed out with one vehicle's scan alone while another vehicle was heard
+        # (vehicle -> frames); a frame that forms a link ends it (tell_unpaired)
+        self.unlinked_alone: collections.Counter = collections.Counter()
         self.late = 0       # scans of a frame already processed (or passed over), dropped
         self.stale = 0      # frames that waited longer than STALE_S for their turn (a stopped node), dropped
         self.heard_at: dict[str, float] = {}   # vehicle -> clock time of its last scan taken
@@ -395,14 +397,17 @@ class FrameAssembler:
                 del self.frames[stamp]
                 del self.first_seen[stamp]
                 self.unlinked += 1
-                if len(scans) == 1:
-                    self.unlinked_alone[next(iter(scans))] += 1
+                alone = next(iter(scans)) if len(scans) == 1 else None
+                # (a sensor started or stopped before the others is alone with no one else heard: not counted)
+                if alone and any(now - t <= self.ACTIVE_S for v, t in self.heard_at.items() if v != alone):
+                    self.unlinked_alone[alone] += 1
                 continue
             if complete or timed_out:
                 for s in [s for s in self.frames if s <= stamp]:
                     del self.frames[s]
                     del self.first_seen[s]
                 self.last_done = stamp
+                self.unlinked_alone.clear()
                 return stamp, scans
         return None
 
@@ -415,14 +420,14 @@ UNPAIRED_TELL = 10   # frames timed out with one vehicle alone before scar says 
 
 
 def tell_unpaired(asm: FrameAssembler, told: bool) -> bool:
-    """Say once (True from then on) that frames keep timing out with a single vehicle: its scans' stamps are not
-    within the tolerance of the others'. The count alone, `unlinked_frames`, was all a user publishing two
-    free-running sensors saw (a client review, 31st session)."""
+    """Say once (True from then on) that frames keep timing out with a single vehicle while others are heard,
+    UNPAIRED_TELL in a row: the vehicles' stamps are not within the tolerance of each other. The count alone,
+    `unlinked_frames`, was all a user publishing two free-running sensors saw (a client review, 31st session)."""
     n = sum(asm.unlinked_alone.values())
     if told or n < UNPAIRED_TELL:
         return told
     who = ", ".join(f"{v} {k}" for v, k in sorted(asm.unlinked_alone.items()))
-    log.warning("%d frames timed out holding one vehicle's scan alone (%s): no other vehicle's scan was stamped "
+    log.warning("%d frames in a row timed out holding one vehicle's scan alone (%s), while the others were heard: no other vehicle's scan was stamped "
                 "within sync_tolerance_ms = %g of it. A frame pairs the scans whose header.stamp_ns are that close: "
                 "stamp every vehicle's sweeps on one clock (docs/streaming.md, 'Publishing from your own process')",
                 n, who, asm.tolerance_ns / 1e6)

@@ -59,7 +59,7 @@ def test_scans_farther_apart_than_the_tolerance_are_said_once(caplog):
             told = tell_unpaired(asm, told)
             assert told == (2 * seq >= UNPAIRED_TELL)
         assert tell_unpaired(asm, told)
-    lines = [r.getMessage() for r in caplog.records if "timed out holding one vehicle's scan alone" in r.getMessage()]
+    lines = [r.getMessage() for r in caplog.records if "holding one vehicle's scan alone" in r.getMessage()]
     assert len(lines) == 1 and f"Car1 {half}, Car2 {half}" in lines[0] and "sync_tolerance_ms = 0" in lines[0]
 
 
@@ -79,3 +79,23 @@ def test_a_sensor_far_from_the_origin_is_said_once(caplog):
                 assert gate.offer(f"/{v}/lidar", s, float(seq))
     lines = [r.getMessage() for r in caplog.records if "from the world origin" in r.getMessage()]
     assert len(lines) == 1 and "9.0 km" in lines[0]
+
+
+def test_a_sensor_started_before_the_others_or_a_lone_late_frame_is_not_told():
+    """The first live check of the rule above: Car1 started 0.4 s before Car2, and stopped before it, and over
+    the run the frames alone at either end added up to the tell. Only a run of them while the others are heard,
+    not broken by a frame that forms a link, counts."""
+    asm = FrameAssembler(["Car1", "Car2"], timeout_s=0.05)
+    told = False
+    for seq in range(1, 40):                    # Car1 alone, Car2 not heard yet: not counted
+        asm.add(_scan("Car1", seq), now=seq * 0.1)
+        asm.ready(seq * 0.1 + 0.06)
+        told = tell_unpaired(asm, told)
+    assert not told and not asm.unlinked_alone and asm.unlinked == 39
+    for seq in range(40, 200):                  # every 8th frame Car2's scan is lost: a lone frame, then links
+        asm.add(_scan("Car1", seq), now=seq * 0.1)
+        if seq % 8:
+            asm.add(_scan("Car2", seq), now=seq * 0.1)
+        asm.ready(seq * 0.1 + 0.06)
+        told = tell_unpaired(asm, told)
+    assert not told and asm.unlinked > 39
