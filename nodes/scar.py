@@ -29,6 +29,7 @@ Sensor topics keep only the newest scan: if the node falls behind it skips frame
 """
 from __future__ import annotations
 
+import bisect
 import collections
 import itertools
 import logging
@@ -265,6 +266,28 @@ class FramePipeline:
         return feats, np.stack(dens), max(done)
 
 
+SYNC_TOLERANCE_S = 0.025   # scans of different vehicles this close in stamp form one frame (sync_tolerance_ms)
+
+
+def pair_frames(scans, tolerance_s: float = SYNC_TOLERANCE_S) -> dict:
+    """{stamp: {vehicle: scan}}: the frames FrameAssembler forms, for scans that are all there at once (offline):
+    in stamp order, a scan joins the newest frame that lacks its vehicle and whose every scan is within the
+    tolerance of it, else it opens a frame; a frame is keyed by its earliest stamp. A vehicle's later scan of
+    one stamp replaces the earlier, as live."""
+    tol = int(round(tolerance_s * 1e9))
+    frames: dict = {}
+    for s in sorted(scans, key=lambda s: s.header.stamp_ns):
+        t = s.header.stamp_ns
+        key = next(reversed(frames), None)
+        if key is not None and t in frames:
+            key = t
+        elif key is None or not (s.vehicle not in frames[key] and
+                                 all(abs(m.header.stamp_ns - t) <= tol for m in frames[key].values())):
+            key = t
+        frames.setdefault(key, {})[s.vehicle] = s
+    return frames
+
+
 class FrameAssembler:
     """Pure: collects scans by stamp; says when a frame is ready (all vehicles, or timed out).
 
@@ -272,24 +295,26 @@ class FrameAssembler:
     rejected (it must not make every later scan look "late"), and a confirmed jump back (a
     restarted simulator, a looped or new bag) empties the assembler and starts afresh."""
 
-    def __init__(self, vehicles, timeout_s, guard=None, links=None, sync_tolerance_s: float = 0.025):
+    def __init__(self, vehicles, timeout_s, guard=None, links=None, sync_tolerance_s: float = None):
         from somv2v.input_guard import StampGuard
         self.vehicles, self.timeout_s = set(vehicles), timeout_s
         # scans of different vehicles whose stamps are this close belong to one frame (ROS message_filters'
         # ApproximateTime): only exactly equal stamps paired, so two free-running sensors published as the docs
         # said (each stamping its own sweep) never formed a frame, and no one said why (a client review, 31st
         # session: sensors 7 ms apart, 0 ChannelStates). Below half the sensors' period.
-        self.tolerance_ns = int(round(sync_tolerance_s * 1e9))
+        self.tolerance_ns = int(round((SYNC_TOLERANCE_S if sync_tolerance_s is None else sync_tolerance_s) * 1e9))
         self.guard = guard or StampGuard()
         # the (tx, rx) pairs a frame can form; None: any two vehicles
         self.pairs = None if links is None else [(tx, rx) for _, tx, rx in links]
         self.frames: dict[int, dict] = {}   # stamp -> {vehicle: scan}
         self.first_seen: dict[int, float] = {}
+        self._keys: list[int] = []          # the frames' stamps, sorted (_frame_of looks only near a stamp)
         self.last_done = -1
+        self.last_done_vehicles: frozenset = frozenset()
         self.unlinked = 0   # timed-out frames that formed no link, dropped on their own
-        # the current run of frames that timed out with one vehicle's scan alone while another vehicle was heard
-        # (vehicle -> frames); a frame that forms a link ends it (tell_unpaired)
-        self.unlinked_alone: collections.Counter = collections.Counter()
+        # per vehicle, the run of frames that timed out holding its scan alone, not ended by a frame of it that was
+        # processed: [clock time of the first, frames] (tell_unpaired)
+        self.alone_run: dict[str, list] = {}
         self.late = 0       # scans of a frame already processed (or passed over), dropped
         self.stale = 0      # frames that waited longer than STALE_S for their turn (a stopped node), dropped
         self.heard_at: dict[str, float] = {}   # vehicle -> clock time of its last scan taken
@@ -315,7 +340,20 @@ class FrameAssembler:
     def reset(self) -> None:
         self.frames.clear()
         self.first_seen.clear()
+        self._keys.clear()
         self.last_done = -1
+        self.last_done_vehicles = frozenset()
+        self.alone_run.clear()
+
+    def _open(self, stamp: int, first_seen: float) -> None:
+        self.frames[stamp] = {}
+        self.first_seen[stamp] = first_seen
+        bisect.insort(self._keys, stamp)
+
+    def _close(self, stamp: int) -> dict:
+        del self.first_seen[stamp]
+        del self._keys[bisect.bisect_left(self._keys, stamp)]
+        return self.frames.pop(stamp)
 
     def add(self, scan: msgs.LidarScan, now: float):
         """Take one scan; returns the guard's Verdict (OK, REJECT, or JUMP after which the assembler was reset)."""
@@ -333,24 +371,38 @@ class FrameAssembler:
         return v
 
     def _frame_of(self, scan) -> int:
-        """The frame a scan joins: the one of its stamp, or the nearest within the tolerance that lacks its
-        vehicle (keyed, then, by the earliest stamp in it); else a new one."""
-        stamp = scan.header.stamp_ns
-        if stamp in self.frames or not self.tolerance_ns:
+        """The frame a scan joins: the one of its stamp, or the nearest whose every scan is within the tolerance
+        of it and lacks its vehicle (keyed, then, by the earliest stamp in it; so a frame spans at most the
+        tolerance, whatever the order the scans came in: the re-read of the change found three sensors 20 ms
+        apart in one frame or two by their arrival order); else a new one."""
+        stamp, tol = scan.header.stamp_ns, self.tolerance_ns
+        if stamp in self.frames or not tol:
             return stamp
-        near = [s for s in self.frames if abs(s - stamp) <= self.tolerance_ns and scan.vehicle not in self.frames[s]]
-        if not near:
+        best = None
+        keys = self._keys[bisect.bisect_left(self._keys, stamp - tol):bisect.bisect_right(self._keys, stamp + tol)]
+        for key in keys:
+            members = self.frames[key]
+            if scan.vehicle not in members and all(abs(m.header.stamp_ns - stamp) <= tol for m in members.values()):
+                if best is None or abs(key - stamp) < abs(best - stamp):
+                    best = key
+        if best is None:
             return stamp
-        key = min(near, key=lambda s: (abs(s - stamp), s))
-        if stamp < key:   # re-keyed by its earliest stamp, so that a frame's stamp does not hang on arrival order
-            self.frames[stamp], self.first_seen[stamp] = self.frames.pop(key), self.first_seen.pop(key)
-            key = stamp
-        return key
+        if stamp < best:   # re-keyed by its earliest stamp, so that a frame's stamp does not hang on arrival order
+            seen = self.first_seen[best]
+            members = self._close(best)
+            self._open(stamp, seen)
+            self.frames[stamp] = members
+            best = stamp
+        return best
 
     def _put(self, scan, now) -> None:
         stamp = scan.header.stamp_ns
-        # a straggler of a frame already processed (last_done is -1 before the first, and after a reset)
-        if stamp <= self.last_done or (self.last_done >= 0 and stamp - self.last_done <= self.tolerance_ns):
+        # a straggler of a frame already processed: its stamp, or within the tolerance after it for a vehicle the
+        # frame lacked (a vehicle it held is sending its next frame: at 40 Hz a sensor's frames are 25 ms apart,
+        # and every other one was dropped as late: the re-read of the change)
+        late = stamp <= self.last_done or (self.last_done >= 0 and stamp - self.last_done <= self.tolerance_ns
+                                           and scan.vehicle not in self.last_done_vehicles)
+        if late:
             self.late += 1
             # ... but its vehicle is there: once absent, frames no longer waited for it, so a vehicle whose scans
             # come a little after the others' stayed absent for good after a drop-out, every scan late (a restart
@@ -358,8 +410,9 @@ class FrameAssembler:
             self.heard_at[scan.vehicle] = now
             return
         stamp = self._frame_of(scan)
-        self.frames.setdefault(stamp, {})[scan.vehicle] = scan
-        self.first_seen.setdefault(stamp, now)
+        if stamp not in self.frames:
+            self._open(stamp, now)
+        self.frames[stamp][scan.vehicle] = scan
         self.heard_at[scan.vehicle] = now
         if self.created is None:
             self.created = now
@@ -383,8 +436,7 @@ class FrameAssembler:
         for stamp in [s for s in self.frames if now - self.first_seen[s] > held]:
             # held past any timeout: this node was stopped (SIGSTOP, a long stall) with the frame half-built; it
             # would go out seconds old as live (a restart probe, 23rd session), and the fresh scans are here
-            del self.frames[stamp]
-            del self.first_seen[stamp]
+            self._close(stamp)
             self.stale += 1
             self.last_done = max(self.last_done, stamp)
         for stamp in sorted(self.frames, reverse=True):
@@ -394,20 +446,19 @@ class FrameAssembler:
                 bool(gone) and all(v in scans for v in self.vehicles - gone) and self._links_any(scans))
             timed_out = now - self.first_seen[stamp] >= self.timeout_s
             if not complete and timed_out and not self._links_any(scans):
-                del self.frames[stamp]
-                del self.first_seen[stamp]
+                self._close(stamp)
                 self.unlinked += 1
-                alone = next(iter(scans)) if len(scans) == 1 else None
-                # (a sensor started or stopped before the others is alone with no one else heard: not counted)
-                if alone and any(now - t <= self.ACTIVE_S for v, t in self.heard_at.items() if v != alone):
-                    self.unlinked_alone[alone] += 1
+                if len(scans) == 1:
+                    run = self.alone_run.setdefault(next(iter(scans)), [now, 0])
+                    run[1] += 1
                 continue
             if complete or timed_out:
                 for s in [s for s in self.frames if s <= stamp]:
-                    del self.frames[s]
-                    del self.first_seen[s]
+                    self._close(s)
                 self.last_done = stamp
-                self.unlinked_alone.clear()
+                self.last_done_vehicles = frozenset(scans)
+                for v in scans:
+                    self.alone_run.pop(v, None)
                 return stamp, scans
         return None
 
@@ -416,21 +467,27 @@ class FrameAssembler:
 
 
 FAR_M = 1000.0   # a sensor farther from the world origin than this is told about once (float32 layers)
-UNPAIRED_TELL = 10   # frames timed out with one vehicle alone before scar says why no map comes
+UNPAIRED_S = 2.0   # a vehicle whose every frame timed out alone this long, while it and another are heard, is told
 
 
-def tell_unpaired(asm: FrameAssembler, told: bool) -> bool:
-    """Say once (True from then on) that frames keep timing out with a single vehicle while others are heard,
-    UNPAIRED_TELL in a row: the vehicles' stamps are not within the tolerance of each other. The count alone,
-    `unlinked_frames`, was all a user publishing two free-running sensors saw (a client review, 31st session)."""
-    n = sum(asm.unlinked_alone.values())
-    if told or n < UNPAIRED_TELL:
+def tell_unpaired(asm: FrameAssembler, told: bool, now: float) -> bool:
+    """Say once (True from then on) that a vehicle's frames have all timed out with its scan alone for UNPAIRED_S,
+    while it and another vehicle were heard in the last half second: its stamps are not within the tolerance of
+    the others'. The count alone, `unlinked_frames`, was all a user publishing two free-running sensors saw (a
+    client review, 31st session); a sensor that stopped (its partner then alone) is no longer heard, and is not
+    told of (the re-read of the change)."""
+    if told:
         return told
-    who = ", ".join(f"{v} {k}" for v, k in sorted(asm.unlinked_alone.items()))
-    log.warning("%d frames in a row timed out holding one vehicle's scan alone (%s), while the others were heard: no other vehicle's scan was stamped "
-                "within sync_tolerance_ms = %g of it. A frame pairs the scans whose header.stamp_ns are that close: "
-                "stamp every vehicle's sweeps on one clock (docs/streaming.md, 'Publishing from your own process')",
-                n, who, asm.tolerance_ns / 1e6)
+    live = {v for v, t in asm.heard_at.items() if now - t <= 0.5}
+    who = {v: run for v, run in asm.alone_run.items() if now - run[0] >= UNPAIRED_S and v in live and live - {v}}
+    if not who:
+        return told
+    log.warning("%s: every frame of the last %.0f s or more timed out holding that vehicle's scan alone, while the "
+                "others were heard: no other vehicle's scan was stamped within sync_tolerance_ms = %g of it. A frame "
+                "pairs the scans whose header.stamp_ns are that close: stamp every vehicle's sweeps on one clock "
+                "(docs/streaming.md, 'Publishing from your own process')",
+                ", ".join(f"{v} ({run[1]} frames)" for v, run in sorted(who.items())), UNPAIRED_S,
+                asm.tolerance_ns / 1e6)
     return True
 
 
@@ -617,7 +674,7 @@ def main(params, remaps, name, should_stop):
             for topic, scan, recv_ns in node.poll(wait):
                 gate.offer(node_topic_of(remaps, topic), scan, time.monotonic())
             frame = asm.ready(time.monotonic())
-            told_alone = tell_unpaired(asm, told_alone)
+            told_alone = tell_unpaired(asm, told_alone, time.monotonic())
             if frame is None:
                 continue
             stamp, scans = frame

@@ -105,6 +105,7 @@ def read_sources(sources: list[str], opt: ImportOptions) -> dict:
         raise LogFormatError(f"format {opt.format!r}: use one of {', '.join(FORMATS)}")
     mount = mount_matrix(opt.mount)
     per_vehicle: dict = {}
+    ros_worlds: dict = {}   # bag -> {vehicle: its world frame}
     for k, src in enumerate(sources):
         path, vehicle, given = _split_source(src, f"Car{k + 1}")
         fmt = detect_format(path) if opt.format == "auto" else opt.format
@@ -114,7 +115,7 @@ def read_sources(sources: list[str], opt: ImportOptions) -> dict:
             bag = path.parent if path.is_file() and path.suffix in (".db3", ".mcap") else path
             maps = rosbag.vehicle_maps(opt.topic_map, opt.odom_map, vehicle) if given else \
                 (opt.topic_map, opt.odom_map)
-            got = rosbag.read(bag, *maps, opt.world_frame, mount)
+            got = rosbag.read(bag, *maps, opt.world_frame, mount, worlds=ros_worlds.setdefault(str(bag), {}))
         else:
             if fmt == "kitti-raw":
                 fr = kitti.read_raw(path)
@@ -136,6 +137,15 @@ def read_sources(sources: list[str], opt: ImportOptions) -> dict:
             if v in per_vehicle:
                 raise LogFormatError(f"vehicle {v} comes from two inputs")
             per_vehicle[v] = fr
+    if len(ros_worlds) > 1:
+        # each bag was checked alone: two per-vehicle bags in car1/odom and car2/odom were overlaid (the re-read)
+        every = {v: w for ws in ros_worlds.values() for v, w in ws.items()}
+        rosbag.one_world(f"{len(ros_worlds)} bags", every)
+        import logging
+        logging.getLogger("somv2v.io").warning(
+            "%d bags: their vehicles' poses in %s are taken as one world; the bags' frames of that name must share "
+            "one origin (a per-robot odom frame does not)", len(ros_worlds),
+            ", ".join(sorted({repr(w) for w in every.values() if w})) or "unnamed frames")
     return per_vehicle
 
 

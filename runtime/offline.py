@@ -25,7 +25,7 @@ def process_scans(scans, links, model=None, vtd="high", counters: dict | None = 
     live limit of 150) was modelled, with Dopplers of 18.8 kHz (a channel review, 31st session). The stamp rules
     (StampGuard) do not apply: offline there is no clock to judge them by."""
     from nodes.channel import ChannelBank
-    from nodes.scar import FramePipeline
+    from nodes.scar import FramePipeline, pair_frames
     from nodes.scar_model import load_model
     from somv2v.channel.api import ChannelParams
     from somv2v.input_guard import check_channel_state, check_density_map, check_provenance, check_scan
@@ -39,13 +39,14 @@ def process_scans(scans, links, model=None, vtd="high", counters: dict | None = 
         counters["rejected"] += 1
         if counters["rejected"] <= 3:
             log.warning("rejected %s: %s", what, why)
-    frames = {}
+    ok = []
     for s in scans:
         bad = check_scan(s.points, s.pose, s.velocity)
         if bad:
             refuse(f"the scan of {s.vehicle} at {s.header.stamp_ns / 1e9:.3f} s", bad)
             continue
-        frames.setdefault(s.header.stamp_ns, {})[s.vehicle] = s
+        ok.append(s)
+    frames = pair_frames(ok)   # scar's pairing: the scans of a frame within sync_tolerance_ms
     for stamp in sorted(frames):
         for v, s in sorted(frames[stamp].items()):
             yield f"/{v}/lidar", s

@@ -115,8 +115,23 @@ def test_a_republished_tf_static_takes_the_newest_and_a_second_parent_is_refused
         tf.finish()
     assert np.allclose(tf.lookup("map", "lidar", int(0.5 * S))[:3, 3], [1.5, 0.0, 1.8])
     assert "sent 2 times with different values; the last is used" in caplog.text
+    tf2 = TfTree()
+    for k in range(10):
+        tf2.add(_ts(k / 10, "map", "base_link", (k / 10, 0.0, 0.0)), static=False)
+        tf2.add(_ts(k / 10, "base_link", "lidar", (1.0, 0.0, 1.8)), static=False)
+        tf2.add(_ts(k / 10, "map" if k < 5 else "odom", "camera", (0.0, 0.0, 0.0)), static=False)   # reparented
+    tf2.add(_ts(1.0, "odom", "base_link", (0.0, 0.0, 0.0)), static=False)
+    tf2.finish()
     with pytest.raises(LogFormatError, match="frame 'base_link' has two parents, 'map' and then 'odom'"):
-        tf.add(_ts(1.0, "odom", "base_link", (0.0, 0.0, 0.0)), static=False)
+        tf2.lookup("map", "lidar", int(0.5 * S))
+    # a frame off the sweep's chain with two parents (a camera) does not stop the import (the re-read)
+    tf3 = TfTree()
+    for k in range(10):
+        tf3.add(_ts(k / 10, "map", "base_link", (k / 10, 0.0, 0.0)), static=False)
+        tf3.add(_ts(k / 10, "map" if k < 5 else "odom", "camera", (0.0, 0.0, 0.0)), static=False)
+    tf3.add(_ts(0.0, "base_link", "lidar", (1.0, 0.0, 1.8)), static=True)
+    tf3.finish()
+    assert np.allclose(tf3.lookup("map", "lidar", int(0.5 * S))[:3, 3], [1.5, 0.0, 1.8])
 
 
 def test_free_running_lidars_out_of_phase_keep_their_frames():
@@ -242,7 +257,7 @@ def test_pcap_packets_cut_short_are_counted(tmp_path, caplog):
     assert f"{cut} of {len(packets)} data packets are shorter than a Velodyne packet" in caplog.text
 
 
-def test_each_vehicles_own_bag_is_imported_with_its_topics(tmp_path, native):
+def test_each_vehicles_own_bag_is_imported_with_its_topics(tmp_path, native, caplog):
     """Each car records its own bag, with the same topic names: `a.bag=Car1 b.bag=Car2` was refused ('vehicle
     Car1 comes from two inputs'), the =Vehicle of a bag ignored and --map applied to both."""
     from runtime.bag import read_bag
@@ -253,15 +268,46 @@ def test_each_vehicles_own_bag_is_imported_with_its_topics(tmp_path, native):
         b = fx.write_rosbag(tmp_path / f"b_{poses}", {"car": native["Car2"]}, 2, "sqlite3", poses,
                             odom_mount_on_tf=True)
         out = tmp_path / f"{poses}.mcap"
-        r = import_log([f"{a}=Car1", f"{b}=Car2"], out, ImportOptions(topic_map="/car/points", odom_map=odom))
+        with caplog.at_level(logging.WARNING, logger="somv2v.io"):
+            r = import_log([f"{a}=Car1", f"{b}=Car2"], out, ImportOptions(topic_map="/car/points", odom_map=odom))
         assert r["vehicles"] == ["Car1", "Car2"] and r["frames"] == 5
+        assert "2 bags: their vehicles' poses in 'map' are taken as one world" in caplog.text
         for m in (msgs.decode(x.payload) for x in read_bag(out)):
             s = native[m.vehicle][m.snapshot - 1]
             assert np.array_equal(m.points, s.points)
             np.testing.assert_allclose(m.pose[:3], s.pose[:3], atol=1e-9)
+    # the bags' frames must be one world too: each bag alone was checked, and car1/odom + car2/odom passed
+    a = fx.write_rosbag(tmp_path / "a_own", {"car": native["Car1"]}, 2, "mcap", "odom", odom_mount_on_tf=True,
+                        world="car1/odom")
+    b = fx.write_rosbag(tmp_path / "b_own", {"car": native["Car2"]}, 2, "mcap", "odom", odom_mount_on_tf=True,
+                        world="car2/odom")
+    with pytest.raises(LogFormatError, match=r"2 bags: the vehicles are posed in different frames \(Car1 in "
+                                             r"'car1/odom', Car2 in 'car2/odom'\)"):
+        import_log([f"{a}=Car1", f"{b}=Car2"], tmp_path / "x.mcap", ImportOptions(topic_map="/car/points",
+                                                                                 odom_map="/car/odom"))
     # a bare topic belongs to per-vehicle bags; a vehicle's bag needs a topic for it
     shared = fx.write_rosbag(tmp_path / "shared", native, 2, "mcap", "tf")
     with pytest.raises(LogFormatError, match="a bare /topic is for one bag a vehicle"):
         import_log([str(shared)], tmp_path / "x.mcap", ImportOptions(topic_map="/Car1/points"))
     with pytest.raises(LogFormatError, match="--map names no LiDAR topic for Car3's bag"):
         import_log([f"{shared}=Car3"], tmp_path / "x.mcap", ImportOptions(topic_map=ROS_MAP))
+
+
+def test_a_right_twist_of_a_jittery_high_rate_odometry_is_kept(caplog):
+    """The re-read of the change: a parked car at 100 Hz with 1 cm position jitter and a zero twist; sample to
+    sample the poses read 0.5-1 m/s, and the right twist was replaced by that noise."""
+    from somv2v.io.rosbag import _check_twist
+    rng = np.random.default_rng(0)
+    for rate, speed in ((100, 0.0), (50, 0.0), (100, 8.0), (10, 8.0)):
+        t = np.arange(0, 10, 1 / rate)
+        poses = np.tile(np.eye(4), (len(t), 1, 1))
+        poses[:, :3, 3] = rng.normal(0, 0.01, (len(t), 3))   # 1 cm of jitter on each axis
+        poses[:, 0, 3] += speed * t
+        vel = np.zeros((len(t), 3))
+        vel[:, 0] = speed
+        track = PoseTrack((t * S).round().astype(np.int64), poses, vel.copy())
+        _check_twist("bag", "Car1", track)
+        assert track.velocities is not None, (rate, speed)
+        zero = PoseTrack((t * S).round().astype(np.int64), poses, np.zeros((len(t), 3)))
+        _check_twist("bag", "Car1", zero)
+        assert (zero.velocities is None) == (speed > 0), (rate, speed)   # a zero twist of a moving car goes

@@ -6,7 +6,7 @@ sweep), two vehicles 7 ms apart never formed a frame: 0 ChannelStates, and only 
 import logging
 
 from msgs import examples
-from nodes.scar import UNPAIRED_TELL, FrameAssembler, tell_unpaired
+from nodes.scar import FrameAssembler, tell_unpaired
 
 MS = 1_000_000
 
@@ -48,19 +48,76 @@ def test_a_straggler_within_the_tolerance_of_a_done_frame_is_late():
     assert asm.late == 1 and not asm.frames
 
 
+def _run(asm, frames, told=False, period=0.1):
+    """Feed [(seq, {vehicle: offset ms})] at 10 Hz of clock; returns whether scar told of unpaired frames."""
+    for seq, who in frames:
+        now = seq * period
+        for v, off in who.items():
+            asm.add(_scan(v, seq, off), now=now)
+        asm.ready(now + 0.06)
+        asm.ready(now + 0.07)
+        told = tell_unpaired(asm, told, now + 0.07)
+    return told
+
+
 def test_scans_farther_apart_than_the_tolerance_are_said_once(caplog):
     asm = FrameAssembler(["Car1", "Car2"], timeout_s=0.05, sync_tolerance_s=0.0)   # equal stamps only
-    told, half = False, UNPAIRED_TELL // 2
     with caplog.at_level(logging.WARNING, logger="scar"):
-        for seq in range(1, half + 2):
-            asm.add(_scan("Car1", seq), now=seq)
-            asm.add(_scan("Car2", seq, 7.0), now=seq)
-            assert asm.ready(seq + 0.1) is None   # two frames of one vehicle each, dropped
-            told = tell_unpaired(asm, told)
-            assert told == (2 * seq >= UNPAIRED_TELL)
-        assert tell_unpaired(asm, told)
-    lines = [r.getMessage() for r in caplog.records if "holding one vehicle's scan alone" in r.getMessage()]
-    assert len(lines) == 1 and f"Car1 {half}, Car2 {half}" in lines[0] and "sync_tolerance_ms = 0" in lines[0]
+        assert not _run(asm, [(seq, {"Car1": 0.0, "Car2": 7.0}) for seq in range(1, 15)])   # 1.4 s: not yet
+        assert _run(asm, [(seq, {"Car1": 0.0, "Car2": 7.0}) for seq in range(15, 40)])
+        assert tell_unpaired(asm, True, 10.0)
+    lines = [r.getMessage() for r in caplog.records if "holding that vehicle's scan alone" in r.getMessage()]
+    assert len(lines) == 1 and "Car1 (" in lines[0] and "Car2 (" in lines[0] and "sync_tolerance_ms = 0" in lines[0]
+
+
+def test_a_third_vehicle_off_the_others_clock_is_told():
+    """The re-read of the change: Car1 and Car2 on one clock, Car3 50 ms off: Car3 got no map for 199 frames,
+    and each Car1-Car2 frame ended the run that would have told of it."""
+    asm = FrameAssembler(["Car1", "Car2", "Car3"], timeout_s=0.05)
+    assert _run(asm, [(seq, {"Car1": 0.0, "Car2": 0.0, "Car3": 50.0}) for seq in range(1, 40)])
+    assert set(asm.alone_run) == {"Car3"}
+
+
+def test_a_sensor_that_stops_or_starts_before_the_others_is_not_told():
+    """A sensor that stopped left its partner alone (20 Hz: 18 frames in its last second heard, over the first
+    rule's count), and one started before the others; neither is a clock problem."""
+    for rate in (10, 20):
+        asm = FrameAssembler(["Car1", "Car2"], timeout_s=0.04)
+        p = 1.0 / rate
+        frames = [(seq, {"Car1": 0.0}) for seq in range(1, 30)]                      # Car2 not started
+        frames += [(seq, {"Car1": 0.0, "Car2": 3.0}) for seq in range(30, 80)]      # both
+        frames += [(seq, {"Car1": 0.0}) for seq in range(80, 200)]                   # Car2 stopped
+        assert not _run(asm, frames, period=p), rate
+    # every 8th scan of Car2 lost: lone frames, each run ended by the next frame that forms the link
+    asm = FrameAssembler(["Car1", "Car2"], timeout_s=0.05)
+    assert not _run(asm, [(seq, {"Car1": 0.0, **({"Car2": 0.0} if seq % 8 else {})}) for seq in range(1, 200)])
+    assert asm.unlinked > 20
+
+
+def test_sensors_faster_than_twice_the_tolerance_lose_no_frame():
+    """The re-read of the change: at 40 Hz (frames 25 ms apart) every other frame was dropped as late, since a
+    new frame's scans fell within the tolerance after the frame just done."""
+    asm = FrameAssembler(["Car1", "Car2"], timeout_s=0.02)
+    done = 0
+    for k in range(1, 41):
+        stamp = k * 25 * MS
+        for v in ("Car1", "Car2"):
+            asm.add(examples.lidar_scan(v, seq=k, stamp_ns=stamp), now=k * 0.025)
+        done += asm.ready(k * 0.025) is not None
+    assert done == 40 and asm.late == 0
+
+
+def test_a_frame_never_spans_more_than_the_tolerance_whatever_the_arrival_order():
+    import itertools
+    offsets = {"Car1": 0.0, "Car2": 20.0, "Car3": 40.0}
+    for order in itertools.permutations(offsets):
+        asm = FrameAssembler(list(offsets), timeout_s=0.05)
+        for v in order:
+            asm.add(_scan(v, 1, offsets[v]), now=0.0)
+        for members in asm.frames.values():
+            stamps = [m.header.stamp_ns for m in members.values()]
+            assert max(stamps) - min(stamps) <= 25 * MS, (order, asm.frames)
+            assert min(stamps) in asm.frames and asm.frames[min(stamps)] is members   # keyed by the earliest
 
 
 def test_a_sensor_far_from_the_origin_is_said_once(caplog):
@@ -79,23 +136,3 @@ def test_a_sensor_far_from_the_origin_is_said_once(caplog):
                 assert gate.offer(f"/{v}/lidar", s, float(seq))
     lines = [r.getMessage() for r in caplog.records if "from the world origin" in r.getMessage()]
     assert len(lines) == 1 and "9.0 km" in lines[0]
-
-
-def test_a_sensor_started_before_the_others_or_a_lone_late_frame_is_not_told():
-    """The first live check of the rule above: Car1 started 0.4 s before Car2, and stopped before it, and over
-    the run the frames alone at either end added up to the tell. Only a run of them while the others are heard,
-    not broken by a frame that forms a link, counts."""
-    asm = FrameAssembler(["Car1", "Car2"], timeout_s=0.05)
-    told = False
-    for seq in range(1, 40):                    # Car1 alone, Car2 not heard yet: not counted
-        asm.add(_scan("Car1", seq), now=seq * 0.1)
-        asm.ready(seq * 0.1 + 0.06)
-        told = tell_unpaired(asm, told)
-    assert not told and not asm.unlinked_alone and asm.unlinked == 39
-    for seq in range(40, 200):                  # every 8th frame Car2's scan is lost: a lone frame, then links
-        asm.add(_scan("Car1", seq), now=seq * 0.1)
-        if seq % 8:
-            asm.add(_scan("Car2", seq), now=seq * 0.1)
-        asm.ready(seq * 0.1 + 0.06)
-        told = tell_unpaired(asm, told)
-    assert not told and asm.unlinked > 39

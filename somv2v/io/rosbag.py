@@ -42,6 +42,10 @@ def _norm(msgtype: str) -> str:
     return msgtype.replace("/msg/", "/")
 
 
+class TfConflict(LogFormatError):
+    """A frame on a sweep's chain has two parents: the import stops (pose_frames does not drop such sweeps)."""
+
+
 class TfTree:
     """/tf and /tf_static edges: lookup(world, frame, t) composes the chain at time t."""
 
@@ -53,9 +57,12 @@ class TfTree:
         e = self.edges.setdefault(child, {"parent": parent, "stamps": [], "poses": [], "static": static})
         if e["parent"] != parent:
             # tf2 would follow the newest parent; the first was kept for the whole log, 5 m off in a logs review
-            # (31st session): a tree that changes shape is two publishers of one frame, not a pose to guess at
-            raise LogFormatError(f"/tf: frame {child!r} has two parents, {e['parent']!r} and then {parent!r} (at t = "
-                                 f"{_stamp(ts.header) / 1e9:.3f} s): two nodes publish it? (one parent a frame)")
+            # (31st session): a tree that changes shape is two publishers of one frame, not a pose to guess at. It
+            # stops the import only if a sweep's chain goes through that frame (lookup): a camera frame reparented
+            # must not refuse a LiDAR whose chain is intact (the re-read of the change)
+            e.setdefault("conflict", f"/tf: frame {child!r} has two parents, {e['parent']!r} and then {parent!r} (at "
+                                     f"t = {_stamp(ts.header) / 1e9:.3f} s): two nodes publish it? (one parent a frame)")
+            return
         e["stamps"].append(_stamp(ts.header))
         e["poses"].append(_T(ts.transform))
 
@@ -93,6 +100,8 @@ class TfTree:
             e = self.edges.get(f)
             if e is None or f in seen:
                 raise LogFormatError(f"/tf: no transform from {world!r} to {frame!r} (the chain stops at {f!r})")
+            if "conflict" in e:
+                raise TfConflict(e["conflict"])
             seen.add(f)
             T = (e["static_pose"] if e["static"] else e["track"].at(stamp_ns)) @ T
             f = e["parent"]
@@ -195,7 +204,8 @@ def _parse_map(text_or_dict, what: str, bare: bool = False) -> dict:
         topic, sep, vehicle = item.partition("=")
         if not topic or (sep and not vehicle) or (not sep and not bare):
             raise LogFormatError(f"{what} {item!r}: use /topic=Vehicle[,/topic=Vehicle]"
-                                 + ("" if bare else " (a bare /topic is for one bag a vehicle: BAG=Vehicle)"))
+                                 + (" (a bare /topic is for one bag a vehicle: BAG=Vehicle)" if topic and not sep
+                                    else ""))
         out[topic.strip()] = vehicle.strip() if sep else None
     return out
 
@@ -240,8 +250,10 @@ def _unreadable_hint(p: Path, exc: Exception) -> str:
     return ""
 
 
-def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: np.ndarray | None = None):
-    """{vehicle: [SensorFrame]} with poses, from a ROS 1 or ROS 2 bag."""
+def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: np.ndarray | None = None,
+         worlds: dict | None = None):
+    """{vehicle: [SensorFrame]} with poses, from a ROS 1 or ROS 2 bag; ``worlds`` (if given) gets each vehicle's
+    world frame, for the check across several bags (one_world)."""
     rb = need("rosbags.highlevel", "ROS bag import")
     from rosbags.typesys import Stores, get_typestore
     clouds = _parse_map(topic_map, "--map")
@@ -310,7 +322,7 @@ def read(path, topic_map, odom_map=None, world_frame: str | None = None, mount: 
                 raise LogFormatError(f"{path}: {conn.topic}: {exc}") from None
     finally:
         reader.close()
-    return _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount)
+    return _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount, worlds)
 
 
 def _add_pose(msg, conn, odoms, odom_rows, tf):
@@ -362,7 +374,7 @@ def _odom_mount(path, v, child: set, cloud: str, tf: TfTree, stamps_ns):
     return None
 
 
-def _one_world(path, worlds: dict) -> None:
+def one_world(path, worlds: dict) -> None:
     """Every vehicle posed in one frame: Odometry in car1/odom and car2/odom (or /tf trees of two roots) put
     both cars' points into one world whose origins are unrelated, without a word (a logs review, 31st
     session). An unnamed frame ('') is not compared."""
@@ -374,6 +386,9 @@ def _one_world(path, worlds: dict) -> None:
                                "(--world-frame F, when /tf links the trees)")
 
 
+TWIST_WINDOW_NS = 200_000_000   # the twist and the poses' velocity are compared over this window
+
+
 def _check_twist(path, v, track: PoseTrack) -> None:
     """An Odometry twist that disagrees with its own poses is left out (the velocity is then differentiated from
     the poses), with a warning: localisers that publish an all-zero twist, or a twist in another frame, gave a
@@ -383,8 +398,19 @@ def _check_twist(path, v, track: PoseTrack) -> None:
     if len(s) < 3:
         return
     pos = track.poses[:, :3, 3]
-    diff = np.array([diff_velocity(s, pos, i) for i in range(len(s))])
-    off = float(np.median(np.linalg.norm(track.velocities - diff, axis=1)))
+    # both over a window of 0.2 s (at least the neighbours): at 50-100 Hz a parked car's 1 cm position jitter,
+    # differentiated sample to sample, read as 0.5-1 m/s and threw a right zero twist away (the re-read)
+    lo = np.minimum(np.searchsorted(s, s - TWIST_WINDOW_NS // 2, "left"), np.maximum(np.arange(len(s)) - 1, 0))
+    hi = np.maximum(np.searchsorted(s, s + TWIST_WINDOW_NS // 2, "right") - 1, np.minimum(np.arange(len(s)) + 1,
+                                                                                         len(s) - 1))
+    dt = (s[hi] - s[lo]) / 1e9
+    ok = dt > 0
+    if ok.sum() < 3:
+        return
+    diff = (pos[hi[ok]] - pos[lo[ok]]) / dt[ok, None]
+    cum = np.vstack([np.zeros(3), np.cumsum(track.velocities, axis=0)])
+    twist = (cum[hi[ok] + 1] - cum[lo[ok]]) / (hi[ok] - lo[ok] + 1)[:, None]   # its mean over the same window
+    off = float(np.median(np.linalg.norm(twist - diff, axis=1)))
     speed = float(np.median(np.linalg.norm(diff, axis=1)))
     if off > max(0.5, 0.25 * speed):
         log.warning("%s: the Odometry twist of %s disagrees with its poses (median difference %.2f m/s at a median "
@@ -392,7 +418,7 @@ def _check_twist(path, v, track: PoseTrack) -> None:
         track.velocities = None
 
 
-def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount):
+def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount, out_worlds=None):
     tf.finish()
     world_frame = world_frame.lstrip("/") if world_frame else world_frame   # tf frame ids are read without it
     worlds = {}
@@ -437,5 +463,7 @@ def _with_poses(path, frames, cloud_frame, odom_rows, tf, world_frame, mount):
             def set_pose(f, v=v, M=M, world=world):
                 f.pose = tf.lookup(world, cloud_frame[v], f.stamp_ns) @ M
             pose_frames(fr, set_pose, f"{path}: /tf for {v}")
-    _one_world(path, worlds)
+    one_world(path, worlds)
+    if out_worlds is not None:
+        out_worlds.update(worlds)
     return frames
