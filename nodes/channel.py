@@ -123,6 +123,20 @@ class ChannelBank:
         return state, scat
 
 
+def map_problem(m) -> str | None:
+    """Why channel refuses a ScattererMap's content (non-finite or out-of-range maps and poses, too many
+    scatterers, sources that are not its link's scans, bad timings), or None. MapGate's and runtime.offline's."""
+    from somv2v.input_guard import check_density_map, check_provenance
+    return check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity,
+                             m.n_valid) or check_provenance(m.tx, m.rx, m.sources, m.timings_ms)
+
+
+def state_problem(state) -> str | None:
+    """Why a ChannelState may not be published (not finite), or None. MapGate's and runtime.offline's."""
+    from somv2v.input_guard import check_channel_state
+    return check_channel_state(state.delay_s, state.gain, state.doppler_hz, state.summary, state.timings_ms)
+
+
 class MapGate:
     """Pure: the node boundary of channel. ScattererMap -> (ChannelState, ScattererMap) or None (rejected,
     counted). Implausible stamps and contents are rejected; a confirmed jump back resets every link; an
@@ -172,14 +186,13 @@ class MapGate:
     def process_many(self, items: list) -> list:
         """process() for [(topic, map)] that arrived together, in order: the accepted maps are updated
         in one batch (a time jump first updates the maps before it, then resets every link)."""
-        from somv2v.input_guard import JUMP, REJECT, STALE, check_density_map, check_provenance
+        from somv2v.input_guard import JUMP, REJECT, STALE
         out, todo = [], []
         for topic, m in items:
             if topic != f"/links/{m.link}/density" or m.link != f"{m.tx}-{m.rx}":
                 self._reject(topic, f"map of link {m.link!r} ({m.tx} -> {m.rx}) on {topic}")
                 continue
-            bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity,
-                                    m.n_valid) or check_provenance(m.tx, m.rx, m.sources, m.timings_ms)
+            bad = map_problem(m)
             if bad:
                 self._reject(topic, bad)
                 continue
@@ -215,7 +228,6 @@ class MapGate:
         return out + self._run(todo)
 
     def _run(self, todo: list) -> list:
-        from somv2v.input_guard import check_channel_state
         out = []
         if not todo:
             return out
@@ -224,7 +236,7 @@ class MapGate:
                 self._reject(topic, str(r))
                 continue
             state, scat = r
-            bad = check_channel_state(state.delay_s, state.gain, state.doppler_hz, state.summary, state.timings_ms)
+            bad = state_problem(state)
             if bad:
                 self.counters["withheld"] = self.counters.get("withheld", 0) + 1
                 self._reject(topic, f"output withheld: {bad}")

@@ -271,21 +271,11 @@ SYNC_TOLERANCE_S = 0.025   # scans of different vehicles this close in stamp for
 
 def pair_frames(scans, tolerance_s: float = SYNC_TOLERANCE_S) -> dict:
     """{stamp: {vehicle: scan}}: the frames FrameAssembler forms, for scans that are all there at once (offline):
-    in stamp order, a scan joins the newest frame that lacks its vehicle and whose every scan is within the
-    tolerance of it, else it opens a frame; a frame is keyed by its earliest stamp. A vehicle's later scan of
-    one stamp replaces the earlier, as live."""
-    tol = int(round(tolerance_s * 1e9))
-    frames: dict = {}
+    they are put into one in stamp order (no stamp guard, nothing processed), by its own rule (_frame_of)."""
+    asm = FrameAssembler((), 0.0, sync_tolerance_s=tolerance_s)
     for s in sorted(scans, key=lambda s: s.header.stamp_ns):
-        t = s.header.stamp_ns
-        key = next(reversed(frames), None)
-        if key is not None and t in frames:
-            key = t
-        elif key is None or not (s.vehicle not in frames[key] and
-                                 all(abs(m.header.stamp_ns - t) <= tol for m in frames[key].values())):
-            key = t
-        frames.setdefault(key, {})[s.vehicle] = s
-    return frames
+        asm._put(s, 0.0)
+    return asm.frames
 
 
 class FrameAssembler:
@@ -345,8 +335,8 @@ class FrameAssembler:
         self.last_done_vehicles = frozenset()
         self.alone_run.clear()
 
-    def _open(self, stamp: int, first_seen: float) -> None:
-        self.frames[stamp] = {}
+    def _open(self, stamp: int, first_seen: float, members: dict | None = None) -> None:
+        self.frames[stamp] = {} if members is None else members
         self.first_seen[stamp] = first_seen
         bisect.insort(self._keys, stamp)
 
@@ -389,9 +379,7 @@ class FrameAssembler:
             return stamp
         if stamp < best:   # re-keyed by its earliest stamp, so that a frame's stamp does not hang on arrival order
             seen = self.first_seen[best]
-            members = self._close(best)
-            self._open(stamp, seen)
-            self.frames[stamp] = members
+            self._open(stamp, seen, self._close(best))
             best = stamp
         return best
 
@@ -544,13 +532,13 @@ class ScanGate:
         if bad:
             self._reject(topic, bad)
             return False
-        if not self.told_far and max(abs(float(scan.pose[0])), abs(float(scan.pose[1]))) > FAR_M:
+        far = max(abs(float(scan.pose[0])), abs(float(scan.pose[1])))
+        if not self.told_far and far > FAR_M:
             self.told_far = True
             log.warning("%s: the sensor is %.1f km from the world origin: ScaR's extra layers are computed in float32 "
                         "world coordinates, which lose precision there (a channel review, 31st session: specular2 "
                         "differed by up to 0.18 at 2 km and 0.82 at (9, -9) km from the same scene at the origin): put "
-                        "the world's origin near the vehicles (bag import --origin first)", topic,
-                        max(abs(float(scan.pose[0])), abs(float(scan.pose[1]))) / 1e3)
+                        "the world's origin near the vehicles (bag import --origin first)", topic, far / 1e3)
         v = self.asm.add(scan, now)
         # the assembler's own drops, shown by `somv2v topic list` beside `rejected`
         self.counters["late"], self.counters["unlinked_frames"] = self.asm.late, self.asm.unlinked

@@ -8,6 +8,7 @@ no half-written bag (and an older bag of that name untouched).
 """
 from __future__ import annotations
 
+import logging
 import os
 import tempfile
 import time
@@ -19,6 +20,7 @@ import numpy as np
 import msgs
 from somv2v.io.errors import LogFormatError
 
+log = logging.getLogger("somv2v.io")
 FORMATS = ("auto", "ros", "kitti-raw", "kitti-odometry", "folder", "pcap")
 
 
@@ -141,8 +143,7 @@ def read_sources(sources: list[str], opt: ImportOptions) -> dict:
         # each bag was checked alone: two per-vehicle bags in car1/odom and car2/odom were overlaid (the re-read)
         every = {v: w for ws in ros_worlds.values() for v, w in ws.items()}
         rosbag.one_world(f"{len(ros_worlds)} bags", every)
-        import logging
-        logging.getLogger("somv2v.io").warning(
+        log.warning(
             "%d bags: their vehicles' poses in %s are taken as one world; the bags' frames of that name must share "
             "one origin (a per-robot odom frame does not)", len(ros_worlds),
             ", ".join(sorted({repr(w) for w in every.values() if w})) or "unnamed frames")

@@ -24,11 +24,11 @@ def process_scans(scans, links, model=None, vtd="high", counters: dict | None = 
     skipped, the rest goes on. A scan with a NaN velocity stopped the whole run, and one at 200 m/s (over the
     live limit of 150) was modelled, with Dopplers of 18.8 kHz (a channel review, 31st session). The stamp rules
     (StampGuard) do not apply: offline there is no clock to judge them by."""
-    from nodes.channel import ChannelBank
+    from nodes.channel import ChannelBank, map_problem, state_problem
     from nodes.scar import FramePipeline, pair_frames
     from nodes.scar_model import load_model
     from somv2v.channel.api import ChannelParams
-    from somv2v.input_guard import check_channel_state, check_density_map, check_provenance, check_scan
+    from somv2v.input_guard import check_scan
     counters = {} if counters is None else counters
     for k in ("rejected", "withheld"):
         counters.setdefault(k, 0)
@@ -52,8 +52,7 @@ def process_scans(scans, links, model=None, vtd="high", counters: dict | None = 
             yield f"/{v}/lidar", s
         maps = []
         for m in pipe.run(frames[stamp], stamp):
-            bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity,
-                                    m.rx_velocity, m.n_valid) or check_provenance(m.tx, m.rx, m.sources, m.timings_ms)
+            bad = map_problem(m)
             if bad:
                 refuse(f"the map of {m.link} at {stamp / 1e9:.3f} s", bad)
                 continue
@@ -63,7 +62,7 @@ def process_scans(scans, links, model=None, vtd="high", counters: dict | None = 
                 refuse(f"the map of {m.link} at {stamp / 1e9:.3f} s", r)
                 continue
             state, scat = r
-            bad = check_channel_state(state.delay_s, state.gain, state.doppler_hz, state.summary, state.timings_ms)
+            bad = state_problem(state)
             if bad:
                 counters["withheld"] += 1
                 refuse(f"the state of {m.link} at {stamp / 1e9:.3f} s", f"output withheld: {bad}")

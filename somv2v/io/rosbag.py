@@ -42,10 +42,6 @@ def _norm(msgtype: str) -> str:
     return msgtype.replace("/msg/", "/")
 
 
-class TfConflict(LogFormatError):
-    """A frame on a sweep's chain has two parents: the import stops (pose_frames does not drop such sweeps)."""
-
-
 class TfTree:
     """/tf and /tf_static edges: lookup(world, frame, t) composes the chain at time t."""
 
@@ -101,7 +97,7 @@ class TfTree:
             if e is None or f in seen:
                 raise LogFormatError(f"/tf: no transform from {world!r} to {frame!r} (the chain stops at {f!r})")
             if "conflict" in e:
-                raise TfConflict(e["conflict"])
+                raise LogFormatError(e["conflict"])   # on every sweep's chain: none is posed, the import stops
             seen.add(f)
             T = (e["static_pose"] if e["static"] else e["track"].at(stamp_ns)) @ T
             f = e["parent"]
