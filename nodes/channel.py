@@ -48,6 +48,8 @@ class ChannelBank:
     def __init__(self, params, seed=0, consistent=True):
         self.params, self.seed, self.consistent = params, seed, consistent
         self.links = {}
+        self.frames: dict[str, str] = {}   # link -> the frame id of its last map
+        self.frame_changes = 0
 
     def _link(self, name, tx="", rx=""):
         from somv2v.channel.api import LinkChannel, pair_seed
@@ -58,6 +60,22 @@ class ChannelBank:
             ch = self.links[name] = LinkChannel(self.params, seed=seed, consistent=self.consistent)
         return ch
 
+    def _open(self, m: msgs.ScattererMap):
+        """The link's model, started afresh where its source looped or restarted (time went back) or where its maps
+        come in another frame than before (scar turned its grid to the streets, msgs/frames.py: the link's
+        time-consistent scatterers and tracked blobs are in the old frame)."""
+        ch = self._link(m.link, m.tx, m.rx)
+        t_s = m.header.stamp_ns / 1e9
+        frame = m.header.frame_id
+        if ch._t is not None and (t_s < ch._t or self.frames.get(m.link, frame) != frame):
+            if self.frames.get(m.link, frame) != frame:
+                self.frame_changes += 1
+                log.info("%s: maps now in frame %s (were in %s): link started afresh", m.link, frame,
+                         self.frames[m.link])
+            ch.reset()
+        self.frames[m.link] = frame
+        return ch
+
     def reset(self) -> None:
         for ch in self.links.values():
             ch.reset()
@@ -66,11 +84,9 @@ class ChannelBank:
         """(ChannelState, sampled ScattererMap) of one map, by the per-link model (update_many gives the
         same); a bad input raises ChannelInputError."""
         t0 = time.perf_counter()
-        ch = self._link(m.link, m.tx, m.rx)
-        t_s = m.header.stamp_ns / 1e9
-        if ch._t is not None and t_s < ch._t:  # the source looped or restarted: start the link afresh
-            ch.reset()
-        r = ch.update(t_s, m.density, m.box, m.features, m.tx_pose[:3], m.rx_pose[:3], m.tx_velocity, m.rx_velocity)
+        ch = self._open(m)
+        r = ch.update(m.header.stamp_ns / 1e9, m.density, m.box, m.features, m.tx_pose[:3], m.rx_pose[:3],
+                      m.tx_velocity, m.rx_velocity)
         return self._messages(m, r, (time.perf_counter() - t0) * 1e3, 1)
 
     def update_many(self, maps: list) -> list:
@@ -91,10 +107,8 @@ class ChannelBank:
             items = []
             for i in now:
                 m = maps[i]
-                ch = self._link(m.link, m.tx, m.rx)
+                ch = self._open(m)
                 t_s = m.header.stamp_ns / 1e9
-                if ch._t is not None and t_s < ch._t:  # the source looped or restarted: start the link afresh
-                    ch.reset()
                 items.append((ch, (t_s, m.density, m.box, m.features, m.tx_pose[:3], m.rx_pose[:3], m.tx_velocity,
                                    m.rx_velocity)))
             results = update_links(items)
@@ -116,8 +130,9 @@ class ChannelBank:
         summary = {k: float(r.summary.get(k, np.nan)) for k in msgs.SUMMARY_KEYS}
         state = msgs.ChannelState(msgs.Header(m.header.stamp_ns, m.header.seq, "world", 0), m.link, m.tx, m.rx,
                                   r.delay_s, r.gain, r.doppler_hz, r.kind, summary, list(m.sources), timings)
-        scat = msgs.ScattererMap(msgs.Header(m.header.stamp_ns, m.header.seq, "world", 0), m.link, m.tx, m.rx,
-                                 m.density, m.box, m.features, m.n_valid, m.tx_pose, m.rx_pose, m.tx_velocity,
+        # the sampled scatterers are in the map's own frame (the world's, or the street-aligned one scar chose)
+        scat = msgs.ScattererMap(msgs.Header(m.header.stamp_ns, m.header.seq, m.header.frame_id, 0), m.link, m.tx,
+                                 m.rx, m.density, m.box, m.features, m.n_valid, m.tx_pose, m.rx_pose, m.tx_velocity,
                                  m.rx_velocity, r.scatterers, r.scatterer_class, r.scatterer_cluster,
                                  list(m.sources), timings)
         return state, scat
@@ -148,7 +163,8 @@ class MapGate:
         self.reasons = ReasonLog(3, log_every)
         self.stale_run = StaleRun(log, "maps")
         self.guard = guard or StampGuard()
-        self.last_ends: dict = {}   # link -> (stamp s, tx pose, tx velocity, rx pose, rx velocity) of its last map
+        # link -> (stamp s, tx pose, tx velocity, rx pose, rx velocity, frame id) of its last map
+        self.last_ends: dict = {}
         for k in ("rejected", "time_jumps", "pose_jumps"):
             self.counters.setdefault(k, 0)
 
@@ -160,7 +176,9 @@ class MapGate:
         from somv2v.input_guard import implausible_motion
         t = m.header.stamp_ns / 1e9
         last = self.last_ends.get(m.link)
-        self.last_ends[m.link] = (t, m.tx_pose, m.tx_velocity, m.rx_pose, m.rx_velocity)
+        self.last_ends[m.link] = (t, m.tx_pose, m.tx_velocity, m.rx_pose, m.rx_velocity, m.header.frame_id)
+        if last is not None and last[5] != m.header.frame_id:
+            return False   # poses in another frame are not a jump (ChannelBank starts the link afresh)
         if last is None or t <= last[0]:
             return False
         for end, p0, v0, p1, v1 in (("tx", last[1], last[2], m.tx_pose, m.tx_velocity),
@@ -225,7 +243,10 @@ class MapGate:
                 if ch is not None:
                     ch.reset()
             todo.append((topic, m))
-        return out + self._run(todo)
+        out += self._run(todo)
+        if self.bank.frame_changes:   # links started afresh in a new street frame (`somv2v topic list`)
+            self.counters["frame_changes"] = self.bank.frame_changes
+        return out
 
     def _run(self, todo: list) -> list:
         out = []

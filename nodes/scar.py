@@ -20,7 +20,11 @@ balance (true: with infer_split, the feature threads take the pairs from one que
 their time in the previous frame; false: every n-th pair, as before the eighteenth session),
 max_ahead_s (1.0: a scan stamped further ahead of the other vehicles' is rejected),
 sync_tolerance_ms (25: scans of different vehicles whose stamps are this close form one frame, keyed by the
-earliest; 0 = equal stamps only; keep it under half the sensors' period).
+earliest; 0 = equal stamps only; keep it under half the sensors' period),
+align ("streets": the maps are computed on a grid turned to the streets' direction, estimated from the facades
+the LiDARs see, as ScaR was trained on streets along its grid; the maps' header.frame_id then names that frame,
+msgs/frames.py; it stays "world" on axis-aligned worlds. "off": always the world frame. A number: that fixed
+yaw in degrees, e.g. from a map. somv2v/scar/street_frame.py).
 Scans with an implausible stamp, non-finite or out-of-range content, or a vehicle that does
 not match their topic are rejected (counted per node, `somv2v topic list`); a confirmed jump
 back in time (restarted source, looped bag) resets the frame assembly (somv2v/input_guard.py).
@@ -47,7 +51,7 @@ from runtime.transport import Node
 
 log = logging.getLogger("scar")
 KNOWN = {"scenario", "links", "model", "frame_timeout_ms", "prefilter", "reuse_reverse", "infer_threads",
-         "feature_threads", "infer_split", "pin_threads", "max_ahead_s", "balance", "sync_tolerance_ms"}
+         "feature_threads", "infer_split", "pin_threads", "max_ahead_s", "balance", "sync_tolerance_ms", "align"}
 
 
 def select_links(scenario, links):
@@ -88,9 +92,17 @@ class FramePipeline:
     """Pure: the scans of one frame -> ScattererMaps of its links (features + batched inference)."""
 
     def __init__(self, links, model, feature_config=None, prefilter=True, reuse_reverse=True, threads=1,
-                 split_infer=False, pin_threads=False, balance=True):
+                 split_infer=False, pin_threads=False, balance=True, align="streets"):
         from somv2v.scar.features import FeatureConfig
+        from somv2v.scar.street_frame import parse_align
         self.links, self.model = links, model
+        # each pair's maps are computed in the world turned so that the streets its two LiDARs see run along the
+        # grid, as in ScaR's training (somv2v/scar/street_frame.py; the world frame on axis-aligned worlds). Per
+        # pair, from its own two clouds: a sharded graph (each worker seeing other vehicles) computes the same maps
+        self.align = parse_align(align)
+        self.frames: dict[tuple, object] = {}   # pair key -> StreetFrame
+        self.deferred = None                    # (world clouds, [(frame, tx, rx)]): re-estimates for finish_frame
+        self.told_frame = False
         # split_infer: each feature thread runs its own share of the pairs to the end (features, then
         # their inference in the same thread, ONNX Runtime releasing the GIL), so one thread's inference
         # overlaps the other's features and no ONNX Runtime worker has to be woken for the frame
@@ -116,10 +128,48 @@ class FramePipeline:
         self.reuse_reverse = reuse_reverse
         self.symmetry_checked = False
 
+    def frame_of(self, tx, rx):
+        """The StreetFrame of the pair (tx, rx) (both directions share it: the same two clouds)."""
+        from somv2v.scar.street_frame import StreetFrame
+        key = tuple(sorted((tx, rx)))
+        fr = self.frames.get(key)
+        if fr is None:
+            # re-estimated every EVERY_FRAMES frames, the pairs in turn (one pair's ~2 ms on a frame, not all at once)
+            fr = self.frames[key] = StreetFrame(self.align, phase=len(self.frames))
+        return fr
+
+    def update_frames(self, world, jobs) -> None:
+        """Keep this frame's due street-frame estimates for ``finish_frame``: they run after the frame's maps are
+        out and take effect from the next frame (issue 13: ~2 ms a pair, never on a frame's critical path; a pair's
+        first estimate too, so a turned world's first frame is in the world frame)."""
+        self.finish_frame()   # what the last frame left, if no one called it
+        due = []
+        for tx, rx in dict.fromkeys(tuple(sorted(j)) for j in jobs):   # each pair once (reuse_reverse off)
+            fr = self.frame_of(tx, rx)
+            if fr.due():
+                due.append((fr, tx, rx))
+        self.deferred = (world, due) if due else None
+
+    def finish_frame(self) -> None:
+        """Run the re-estimates the last frame left (the node calls this once its maps are published)."""
+        if self.deferred is not None:
+            world, due = self.deferred
+            self.deferred = None
+            for fr, tx, rx in due:
+                self._estimate(fr, world, tx, rx)
+
+    def _estimate(self, fr, world, tx, rx) -> None:
+        if fr.update((world[tx], world[rx])) and not self.told_frame:
+            self.told_frame = True
+            log.info("%s-%s: the streets run at %.3f degrees: its maps in frame %s (each pair's maps are in the "
+                     "frame of its own streets, msgs/frames.py)", tx, rx, fr.yaw_deg, fr.frame_id)
+
     def _features(self, world, scans, tx, rx):
         from somv2v.scar.features import link_features
+        fr = self.frame_of(tx, rx)
+        a, b = fr.cloud(world[tx]), fr.cloud(world[rx])
         # the extra input layers the model was trained with (ONNX metadata), by the same code as training
-        return link_features(world[tx], world[rx], scans[tx].pose[:3], scans[rx].pose[:3], self.cfg,
+        return link_features(a, b, fr.pose(scans[tx].pose)[:3], fr.pose(scans[rx].pose)[:3], self.cfg,
                              layers=getattr(self.model, "layers", ()), keep_points=False)
 
     def check_symmetry(self, world, scans) -> bool:
@@ -159,6 +209,8 @@ class FramePipeline:
                 done.append((name, tx, rx, unique[key]))
         if not done:
             return []
+        if self.align == "streets":
+            self.update_frames(world, jobs)
         if self.split_infer and len(jobs) > 1:
             feats, dens, t1 = (self._balanced if self.balance else self._split)(world, scans, jobs)
         else:
@@ -173,9 +225,10 @@ class FramePipeline:
         for name, tx, rx, i in done:
             f, d = feats[i], dens[i]
             st, sr = scans[tx], scans[rx]
+            fr = self.frame_of(tx, rx)   # the whole map in the pair's frame (its header says which)
             out.append(msgs.ScattererMap(
-                msgs.Header(stamp_ns, st.header.seq, "world", 0), name, tx, rx, d, f.box, f.maps[:3], int(f.n_valid),
-                st.pose, sr.pose, st.velocity, sr.velocity,
+                msgs.Header(stamp_ns, st.header.seq, fr.frame_id, 0), name, tx, rx, d, f.box, f.maps[:3],
+                int(f.n_valid), fr.pose(st.pose), fr.pose(sr.pose), fr.vector(st.velocity), fr.vector(sr.velocity),
                 sources=[msgs.Source(tx, st.header.stamp_ns, st.header.seq, st.header.pub_time_ns),
                          msgs.Source(rx, sr.header.stamp_ns, sr.header.seq, sr.header.pub_time_ns)],
                 timings_ms={"scar.features": (t1 - t0) * 1e3 / len(feats), "scar.features_frame": (t1 - t0) * 1e3,
@@ -575,6 +628,8 @@ def warm_up(pipe: FramePipeline, vehicles) -> None:
     pipe.check_symmetry({v: pipe.world_points(s) for v, s in scans.items()}, scans)
     pipe.run(scans, 0)
     pipe.run(scans, 0)
+    pipe.frames.clear()   # the fake scans' frames are not the streets'
+    pipe.deferred, pipe.told_frame = None, False
 
 
 def node_topic_of(remaps: dict, topic: str) -> str:
@@ -603,6 +658,13 @@ def main(params, remaps, name, should_stop):
     max_ahead = get(params, "max_ahead_s", 1.0, float, name, above=0, hi=3600)
     frame_timeout_s = get(params, "frame_timeout_ms", 60.0, float, name, above=0, hi=60_000) / 1e3
     sync_tolerance_s = get(params, "sync_tolerance_ms", 25.0, float, name, lo=0, hi=1000) / 1e3
+    align = get(params, "align", "streets", (str, int, float), name)
+    from somv2v.scar.street_frame import parse_align
+    try:
+        parse_align(align)
+    except ValueError as exc:
+        from runtime.params import ParamError
+        raise ParamError(f"{name}: {exc}") from None
     scenario_file = get(params, "scenario", None, str, name)
     links_param = get(params, "links", "all", (str, list), name)
     model_file = get(params, "model", None, str, name)
@@ -622,6 +684,9 @@ def main(params, remaps, name, should_stop):
         # the extra layers' one compiled pass (numpy until it is ready), after the feature kernel in
         # the same thread so that no two threads import numba at once
         specular.warm_up(background=True, after=features_kernel.warm_up)
+    from somv2v.scar import street_frame
+    if align == "streets":   # the street-direction scores, compiled after the feature kernel (numpy meanwhile)
+        street_frame.warm_up(background=True, after=features_kernel.warm_up)
     from somv2v.scar import raylaunch
     if set(raylaunch.RAY_LAYERS) & set(getattr(model, "layers", ())):
         # the ray launch has no fast fallback (its Python twin takes seconds a link): load it before the
@@ -629,7 +694,7 @@ def main(params, remaps, name, should_stop):
         raylaunch.warm_up(after=features_kernel.warm_up)
     pipe = FramePipeline(links, model, prefilter=prefilter, reuse_reverse=reuse_reverse,
                          threads=threads, split_infer=split, pin_threads=resolve_pin_threads(pin, threads),
-                         balance=balance)
+                         balance=balance, align=align)
     vehicles = sorted({v for _, tx, rx in links for v in (tx, rx)})
     from somv2v.input_guard import StampGuard, check_density_map
     asm = FrameAssembler(vehicles, frame_timeout_s, StampGuard(max_ahead_s=max_ahead, max_behind_s=max_ahead),
@@ -697,5 +762,6 @@ def main(params, remaps, name, should_stop):
                 # from the end of the frame's work to this map's publication: checks and the maps published before
                 m.timings_ms["scar.publish"] = (time.time_ns() - start_ns) / 1e6 - total_ms
                 pubs[m.link].publish(m, renumber=True)
+            pipe.finish_frame()   # the street frames' re-estimates, after the maps are out (the next frame's)
     finally:
         node.close()

@@ -16,7 +16,7 @@ from .bag import BagWriter, read_bag
 log = logging.getLogger("offline")
 
 
-def process_scans(scans, links, model=None, vtd="high", counters: dict | None = None):
+def process_scans(scans, links, model=None, vtd="high", counters: dict | None = None, align="streets"):
     """scans: LidarScan messages -> yields (topic, message) for the scans and every link result, frame by frame.
 
     The nodes' content checks apply, as live: a scan scar would reject, a map channel would reject, a link the
@@ -32,7 +32,8 @@ def process_scans(scans, links, model=None, vtd="high", counters: dict | None = 
     counters = {} if counters is None else counters
     for k in ("rejected", "withheld"):
         counters.setdefault(k, 0)
-    pipe = FramePipeline([(l, *l.split("-", 1)) for l in links], load_model(model, 1), threads=1)
+    # align: scar's grid (the streets' frame by default; "off" or a fixed yaw in degrees, as the node's parameter)
+    pipe = FramePipeline([(l, *l.split("-", 1)) for l in links], load_model(model, 1), threads=1, align=align)
     bank = ChannelBank(ChannelParams.load(vtd))
 
     def refuse(what, why):
@@ -51,7 +52,9 @@ def process_scans(scans, links, model=None, vtd="high", counters: dict | None = 
         for v, s in sorted(frames[stamp].items()):
             yield f"/{v}/lidar", s
         maps = []
-        for m in pipe.run(frames[stamp], stamp):
+        out = pipe.run(frames[stamp], stamp)
+        pipe.finish_frame()   # as the node, after the frame's maps (the street frames' re-estimates)
+        for m in out:
             bad = map_problem(m)
             if bad:
                 refuse(f"the map of {m.link} at {stamp / 1e9:.3f} s", bad)

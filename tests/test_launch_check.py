@@ -17,6 +17,8 @@ CROSSROAD = str(ROOT / "launch/crossroad.yaml")
     ("scar.model:=/nonexistent/m.onnx", ("scar:", "no such model file")),
     ("monitor.period_s:=0", ("monitor:", "period_s")),
     ("lidar_sim.first_snapshot:=99999", ("lidar_sim:", "snapshot 99999 is outside")),
+    ("scar.align:=sideways", ("scar", "align 'sideways'", "streets, off or a yaw")),
+    ("scar.align:=1000", ("scar", "align 1000", "within +-360")),
 ])
 def test_a_bad_node_parameter_fails_the_check_in_one_line(capsys, override, needles):
     one_line_error(capsys, ["launch", "--check", CROSSROAD, override], *needles)

@@ -75,6 +75,19 @@ class Ros2Converter:
         return g["tf2_msgs/msg/TFMessage"](transforms=[g["geometry_msgs/msg/TransformStamped"](
             header=self._header(scan.header.stamp_ns, "world"), child_frame_id=scan.vehicle, transform=tr)])
 
+    def map_tf(self, m):
+        """world -> the map's street-aligned frame (msgs/frames.py), so that RViz and Foxglove place a map scar
+        computed on a turned grid; None for a map in the world frame (or a frame id this reader does not know)."""
+        from msgs.frames import frame_yaw_deg
+        yaw = frame_yaw_deg(m.header.frame_id)
+        if not yaw:
+            return None
+        g = self.t
+        tr = g["geometry_msgs/msg/Transform"](translation=self._vec((0.0, 0.0, 0.0)),
+                                              rotation=self._quat(np.radians(yaw)))
+        return g["tf2_msgs/msg/TFMessage"](transforms=[g["geometry_msgs/msg/TransformStamped"](
+            header=self._header(m.header.stamp_ns, "world"), child_frame_id=m.header.frame_id, transform=tr)])
+
     def odom(self, scan):
         g = self.t
         x, y, z, yaw = (float(v) for v in scan.pose)
@@ -137,6 +150,9 @@ def write_ros2(path, messages, storage: str = "mcap") -> dict:
                 put(f"/{m.vehicle}/odom", "nav_msgs/msg/Odometry", conv.odom(m), t)
                 put("/tf", "tf2_msgs/msg/TFMessage", conv.tf(m), t)
             elif kind == "ScattererMap":
+                tf = conv.map_tf(m)
+                if tf is not None:
+                    put("/tf", "tf2_msgs/msg/TFMessage", tf, t)
                 put(topic, "somv2v_msgs/msg/ScattererMap", conv.scatterer_map(m), t)
             elif kind == "ChannelState":
                 put(topic, "somv2v_msgs/msg/ChannelState", conv.channel_state(m), t)

@@ -27,7 +27,7 @@ def render(path, out, link=None, frame=-1):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Polygon, Rectangle
+    from matplotlib.patches import Polygon
     d = load(path)
     links = sorted(t.split("/")[2] for t in d if t.endswith("/scene") and t.startswith("/links/"))
     if not links:
@@ -56,26 +56,38 @@ def render(path, out, link=None, frame=-1):
         w = np.c_[c * p[:, 0] - s * p[:, 1] + x, s * p[:, 0] + c * p[:, 1] + y, p[:, 2] + z]
         ax.scatter(w[:, 0], w[:, 1], c=np.clip(w[:, 2], 0, 8), cmap="turbo", s=1.2, lw=0, alpha=0.9, vmin=0, vmax=8)
     ents = {e.id.split("/")[-1]: e for e in su.entities}
+    # the link's entities are in the map's frame: the world, or the street-aligned one scar chose (a transform
+    # world -> frame on /tf, msgs/frames.py)
+    fx, fy, _, fyaw = (0, 0, 0, 0) if ents["density"].frame_id == "world" else tf.get(ents["density"].frame_id,
+                                                                                          (0, 0, 0, 0))
+    fc, fs = np.cos(fyaw), np.sin(fyaw)
+
+    def world(q):
+        q = np.asarray(q, float).reshape(-1, 2)
+        return np.c_[fc * q[:, 0] - fs * q[:, 1] + fx, fs * q[:, 0] + fc * q[:, 1] + fy]
+
+    def cell(cube):   # the cube's footprint (axis-aligned in its frame) as world corners
+        x, y, hx, hy = cube.pose.position.x, cube.pose.position.y, cube.size.x / 2, cube.size.y / 2
+        return world([[x - hx, y - hy], [x + hx, y - hy], [x + hx, y + hy], [x - hx, y + hy]])
     for cube in ents["density"].cubes:
-        ax.add_patch(Rectangle((cube.pose.position.x - cube.size.x / 2, cube.pose.position.y - cube.size.y / 2),
-                               cube.size.x, cube.size.y, color=(cube.color.r, cube.color.g, cube.color.b),
-                               alpha=min(1.0, cube.color.a * 1.2), lw=0, zorder=3))
+        ax.add_patch(Polygon(cell(cube), closed=True, color=(cube.color.r, cube.color.g, cube.color.b),
+                             alpha=min(1.0, cube.color.a * 1.2), lw=0, zorder=3))
     for ln in ents["density"].lines:
-        q = np.array([[p.x, p.y] for p in ln.points])
+        q = world([[p.x, p.y] for p in ln.points])
         ax.add_patch(Polygon(q, closed=True, fill=False, ec="#ffd900", lw=0.8, ls="--", zorder=3))
     for ln in ents["vr"].lines:
-        q = np.array([[p.x, p.y] for p in ln.points])
+        q = world([[p.x, p.y] for p in ln.points])
         if len(q) > 2:
             ax.add_patch(Polygon(q, closed=True, fill=False, ec="#33e066", lw=1.5, zorder=4))
         else:
             ax.plot(q[:, 0], q[:, 1], color="white", lw=1.5, zorder=5)
     for cube in ents["clusters"].cubes:
-        ax.add_patch(Rectangle((cube.pose.position.x - cube.size.x / 2, cube.pose.position.y - cube.size.y / 2),
-                               cube.size.x, cube.size.y, fc=(0.6, 0.2, 1.0, 0.25), ec=(0.6, 0.2, 1.0, 1), lw=1, zorder=5))
+        ax.add_patch(Polygon(cell(cube), closed=True, fc=(0.6, 0.2, 1.0, 0.25), ec=(0.6, 0.2, 1.0, 1), lw=1,
+                             zorder=5))
     from .scene import CLASS_COLORS, CLASS_NAMES
     sp = ents["scatterers"].spheres
     if sp:
-        xy = np.array([[s.pose.position.x, s.pose.position.y] for s in sp])
+        xy = world([[s.pose.position.x, s.pose.position.y] for s in sp])
         col = np.array([[s.color.r, s.color.g, s.color.b] for s in sp])
         ax.scatter(xy[:, 0], xy[:, 1], c=col, s=36, edgecolors="black", lw=0.5, zorder=6)
     for k, rgba in CLASS_COLORS.items():
@@ -95,9 +107,10 @@ def render(path, out, link=None, frame=-1):
             for ln in e.lines:
                 q = np.array([[p.x, p.y] for p in ln.points])
                 ax.plot(q[:, 0], q[:, 1], color="#4dccff", lw=0.6, alpha=0.5, zorder=2)
-    tx = next(iter(ents["vr"].lines[-1].points))
-    ax.set_xlim(tx.x - 75, tx.x + 75)
-    ax.set_ylim(tx.y - 50, tx.y + 50)
+    p0 = next(iter(ents["vr"].lines[-1].points))
+    tx = world([[p0.x, p0.y]])[0]
+    ax.set_xlim(tx[0] - 75, tx[0] + 75)
+    ax.set_ylim(tx[1] - 50, tx[1] + 50)
     ax.set_aspect("equal")
     ax.tick_params(colors="#aaaaaa", labelsize=8)
     for s in ax.spines.values():

@@ -102,6 +102,11 @@ class ViewPublisher:
         """A ScattererMap (with the channel node's sampled scatterers, or the scar node's density only)."""
         c = self._open(SCENE, smap.link)
         if c is not None:
+            tf = scene.map_frame_transform(smap)
+            t = self._open(TF) if tf is not None else None
+            if t is not None:   # the map's street-aligned frame, before the scene drawn in it
+                t.log(tf, log_time=log_time_ns)
+                self.counts["tf"] += 1
             c.log(scene.link_scene(smap), log_time=log_time_ns)
             self.counts["scene"] += 1
 

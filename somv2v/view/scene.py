@@ -1,7 +1,8 @@
 """somv2v messages -> foxglove.PointCloud, SceneUpdate, FrameTransforms and the JSON link summary.
 
-Frames: "world" (somv2v's REP 103 world) and one frame per vehicle (its LiDAR, yaw-only),
-published as FrameTransforms world -> vehicle, so the clouds stay in the sensor frame.
+Frames: "world" (somv2v's REP 103 world), one frame per vehicle (its LiDAR, yaw-only), and a link map's
+street-aligned frame where scar turned its grid (msgs/frames.py), published as FrameTransforms world -> frame,
+so the clouds stay in the sensor frame and the maps in theirs.
 """
 from __future__ import annotations
 
@@ -74,6 +75,25 @@ def frame_transforms(scans) -> object:
     return m.FrameTransforms(transforms=out)
 
 
+def map_frame(smap) -> tuple[str, float]:
+    """(frame id, yaw in degrees against the world) of a ScattererMap's geometry: scar's street-aligned frame
+    (msgs/frames.py) or the world; a frame id this view does not know is drawn in the world, as before."""
+    from msgs.frames import WORLD, frame_yaw_deg
+    yaw = frame_yaw_deg(smap.header.frame_id)
+    return (WORLD, 0.0) if yaw is None or yaw == 0.0 else (smap.header.frame_id, yaw)
+
+
+def map_frame_transform(smap):
+    """world -> the map's street-aligned frame (a turn about z through the origin), or None for the world."""
+    frame, yaw = map_frame(smap)
+    if yaw == 0.0:
+        return None
+    m = _fx()
+    return m.FrameTransforms(transforms=[m.FrameTransform(
+        timestamp=timestamp(smap.header.stamp_ns), parent_frame_id="world", child_frame_id=frame,
+        translation=m.Vector3(x=0.0, y=0.0, z=0.0), rotation=_quat_yaw(np.radians(yaw)))])
+
+
 def point_cloud(scan, max_points: int = 0):
     """The scan as a foxglove.PointCloud in its vehicle's frame (float32 x, y, z; every k-th point above max_points)."""
     m = _fx()
@@ -108,6 +128,9 @@ def link_scene(smap) -> object:
     """One link: predicted density grid, sampled scatterers by class, clusters, VR ellipse, the link line."""
     m = _fx()
     ts = timestamp(smap.header.stamp_ns)
+    # the map's geometry is in its own frame (the streets' grid, msgs/frames.py): Foxglove places it by the
+    # transform ViewPublisher logs beside it
+    frame = map_frame(smap)[0]
     lifetime = m.Duration(sec=0, nsec=500_000_000)   # gone if the link stops updating
     link = smap.link
     ents = []
@@ -123,7 +146,7 @@ def link_scene(smap) -> object:
         cubes.append(m.CubePrimitive(pose=_pose(xmin + (ix + 0.5) * dx, ymin + (iy + 0.5) * dy, 0.02),
                                      size=m.Vector3(x=dx, y=dy, z=0.04), color=_color((1.0, 0.85, 0.0, a))))
     box = np.array([[xmin, ymin, 0.03], [xmax, ymin, 0.03], [xmax, ymax, 0.03], [xmin, ymax, 0.03]])
-    ents.append(m.SceneEntity(timestamp=ts, frame_id="world", id=f"{link}/density", lifetime=lifetime,
+    ents.append(m.SceneEntity(timestamp=ts, frame_id=frame, id=f"{link}/density", lifetime=lifetime,
                               cubes=cubes, lines=[m.LinePrimitive(type=m.LinePrimitiveLineType.LineLoop, pose=_pose(),
                                                                   thickness=0.1, points=_points(box),
                                                                   color=_color((1.0, 0.85, 0.0, 0.8)))],
@@ -134,7 +157,7 @@ def link_scene(smap) -> object:
     spheres = [m.SpherePrimitive(pose=_pose(*p), size=m.Vector3(x=0.6, y=0.6, z=0.6),
                                  color=_color(CLASS_COLORS.get(int(c), CLASS_COLORS[SCAT_UNKNOWN])))
                for p, c in zip(sc, cls)]
-    ents.append(m.SceneEntity(timestamp=ts, frame_id="world", id=f"{link}/scatterers", lifetime=lifetime,
+    ents.append(m.SceneEntity(timestamp=ts, frame_id=frame, id=f"{link}/scatterers", lifetime=lifetime,
                               spheres=spheres))
     # clusters: a translucent box around each cluster's members and its label
     cl = np.asarray(smap.scatterer_cluster)
@@ -147,7 +170,7 @@ def link_scene(smap) -> object:
                                      color=_color((0.6, 0.2, 1.0, 0.25))))
         texts.append(m.TextPrimitive(pose=_pose(c[0], c[1], hi[2] + 0.5), billboard=True, font_size=14.0,
                                      scale_invariant=True, color=_color((0.6, 0.2, 1.0, 1.0)), text=f"cluster {k}"))
-    ents.append(m.SceneEntity(timestamp=ts, frame_id="world", id=f"{link}/clusters", lifetime=lifetime,
+    ents.append(m.SceneEntity(timestamp=ts, frame_id=frame, id=f"{link}/clusters", lifetime=lifetime,
                               cubes=cubes, texts=texts))
     # the VR ellipse and the link line
     tx, rx = np.asarray(smap.tx_pose[:3], float), np.asarray(smap.rx_pose[:3], float)
@@ -155,7 +178,7 @@ def link_scene(smap) -> object:
                              points=_points(vr_ellipse(tx, rx)), color=_color((0.2, 0.9, 0.4, 0.9))),
              m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, pose=_pose(), thickness=0.1,
                              points=_points([tx, rx]), color=_color((1.0, 1.0, 1.0, 0.9)))]
-    ents.append(m.SceneEntity(timestamp=ts, frame_id="world", id=f"{link}/vr", lifetime=lifetime, lines=lines))
+    ents.append(m.SceneEntity(timestamp=ts, frame_id=frame, id=f"{link}/vr", lifetime=lifetime, lines=lines))
     return m.SceneUpdate(entities=ents)
 
 
