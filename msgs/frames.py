@@ -11,11 +11,13 @@ in any frame) and only a consumer that draws or compares positions in the world 
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
 WORLD = "world"
 _PREFIX = "world_yaw/"
+_DEGREES = re.compile(r"-?[0-9]+(\.[0-9]+)?")   # a plain decimal (float() would also take "1_0", " 37", "1e2")
 
 
 def rotated_frame_id(yaw_deg: float) -> str:
@@ -33,11 +35,11 @@ def frame_yaw_deg(frame_id: str) -> float | None:
         return 0.0
     if not isinstance(frame_id, str) or not frame_id.startswith(_PREFIX):
         return None
-    try:
-        yaw = float(frame_id[len(_PREFIX):])
-    except ValueError:
+    text = frame_id[len(_PREFIX):]
+    if not _DEGREES.fullmatch(text):
         return None
-    return yaw if math.isfinite(yaw) and abs(yaw) <= 360.0 else None
+    yaw = float(text)
+    return yaw if abs(yaw) <= 360.0 else None
 
 
 def to_world_xy(xy, yaw_deg: float) -> np.ndarray:

@@ -48,7 +48,7 @@ class ChannelBank:
     def __init__(self, params, seed=0, consistent=True):
         self.params, self.seed, self.consistent = params, seed, consistent
         self.links = {}
-        self.frames: dict[str, str] = {}   # link -> the frame id of its last map
+        self.frames: dict[str, object] = {}   # link -> the frame of its last map (its yaw, or an unknown frame's name)
         self.frame_changes = 0
 
     def _link(self, name, tx="", rx=""):
@@ -64,14 +64,19 @@ class ChannelBank:
         """The link's model, started afresh where its source looped or restarted (time went back) or where its maps
         come in another frame than before (scar turned its grid to the streets, msgs/frames.py: the link's
         time-consistent scatterers and tracked blobs are in the old frame)."""
+        from msgs.frames import frame_yaw_deg
         ch = self._link(m.link, m.tx, m.rx)
         t_s = m.header.stamp_ns / 1e9
-        frame = m.header.frame_id
-        if ch._t is not None and (t_s < ch._t or self.frames.get(m.link, frame) != frame):
-            if self.frames.get(m.link, frame) != frame:
+        # the frame as a yaw where it names one ("world" and "world_yaw/-0.000" are one frame: a review), else its name
+        yaw = frame_yaw_deg(m.header.frame_id)
+        frame = m.header.frame_id if yaw is None else yaw + 0.0
+        moved = self.frames.get(m.link, frame) != frame
+        if ch._t is not None and (t_s < ch._t or moved):
+            if moved:
                 self.frame_changes += 1
-                log.info("%s: maps now in frame %s (were in %s): link started afresh", m.link, frame,
-                         self.frames[m.link])
+                if self.frame_changes <= 3 or self.frame_changes % 100 == 0:   # a producer flipping frames: not a line each
+                    log.info("%s: maps now in frame %s: link started afresh (frame change #%d)", m.link,
+                             m.header.frame_id, self.frame_changes)
             ch.reset()
         self.frames[m.link] = frame
         return ch

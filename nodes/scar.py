@@ -39,6 +39,7 @@ import itertools
 import logging
 import threading
 import time
+import zlib
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -134,11 +135,18 @@ class FramePipeline:
         key = tuple(sorted((tx, rx)))
         fr = self.frames.get(key)
         if fr is None:
-            # re-estimated every EVERY_FRAMES frames, the pairs in turn (one pair's ~2 ms on a frame, not all at once)
-            fr = self.frames[key] = StreetFrame(self.align, phase=len(self.frames))
+            # re-estimated every EVERY_FRAMES frames, the pairs in turn (one pair's ~2 ms on a frame, not all at once);
+            # the turn from the pair's names alone, so a sharded worker re-estimates a pair on the frames one worker
+            # would (it had been the pair's place among the worker's own pairs: a review)
+            fr = self.frames[key] = StreetFrame(self.align, phase=zlib.crc32("|".join(key).encode()))
         return fr
 
-    def update_frames(self, world, jobs) -> None:
+    def reset_frames(self) -> None:
+        """Forget every pair's street frame (a time jump: a restarted source or a new bag may be another world)."""
+        self.frames.clear()
+        self.deferred, self.told_frame = None, False
+
+    def update_frames(self, world, scans, jobs) -> None:
         """Keep this frame's due street-frame estimates for ``finish_frame``: they run after the frame's maps are
         out and take effect from the next frame (issue 13: ~2 ms a pair, never on a frame's critical path; a pair's
         first estimate too, so a turned world's first frame is in the world frame)."""
@@ -148,17 +156,22 @@ class FramePipeline:
             fr = self.frame_of(tx, rx)
             if fr.due():
                 due.append((fr, tx, rx))
-        self.deferred = (world, due) if due else None
+        self.deferred = (world, {v: s.pose for v, s in scans.items()}, due) if due else None
 
     def finish_frame(self) -> None:
         """Run the re-estimates the last frame left (the node calls this once its maps are published)."""
         if self.deferred is not None:
-            world, due = self.deferred
+            world, poses, due = self.deferred
             self.deferred = None
             for fr, tx, rx in due:
-                self._estimate(fr, world, tx, rx)
+                self._estimate(fr, world, poses, tx, rx)
 
-    def _estimate(self, fr, world, tx, rx) -> None:
+    def _estimate(self, fr, world, poses, tx, rx) -> None:
+        from somv2v.scar.street_frame import MAX_TURN_M
+        if max(abs(float(poses[v][i])) for v in (tx, rx) for i in (0, 1)) > MAX_TURN_M:
+            # turned about the world origin, a coordinate grows by up to sqrt(2): beyond MAX_TURN_M the pair's poses
+            # and box could pass the maps' 10 km limit (a review); scar has already said to move the origin
+            return
         if fr.update((world[tx], world[rx])) and not self.told_frame:
             self.told_frame = True
             log.info("%s-%s: the streets run at %.3f degrees: its maps in frame %s (each pair's maps are in the "
@@ -210,7 +223,7 @@ class FramePipeline:
         if not done:
             return []
         if self.align == "streets":
-            self.update_frames(world, jobs)
+            self.update_frames(world, scans, jobs)
         if self.split_infer and len(jobs) > 1:
             feats, dens, t1 = (self._balanced if self.balance else self._split)(world, scans, jobs)
         else:
@@ -556,6 +569,7 @@ class ScanGate:
         self.stale_run = StaleRun(log, "scans")
         self.last_rejected: dict[str, tuple] = {}   # topic -> (clock time, reason) of its last rejected scan
         self.told_far = False   # said once: a sensor farther than FAR_M from the origin
+        self.on_jump = None     # called on a confirmed time jump (the node forgets its street frames: another world?)
         self.counters.setdefault("rejected", 0)
         self.counters.setdefault("time_jumps", 0)
 
@@ -607,6 +621,8 @@ class ScanGate:
             self.counters["time_jumps"] += 1
             direction = "back" if v.jump_ns < 0 else "ahead"
             log.warning("time jumped %s by %.3f s (%s), resetting", direction, abs(v.jump_ns) / 1e9, v.reason)
+            if self.on_jump is not None:
+                self.on_jump()
         return True
 
 
@@ -628,8 +644,7 @@ def warm_up(pipe: FramePipeline, vehicles) -> None:
     pipe.check_symmetry({v: pipe.world_points(s) for v, s in scans.items()}, scans)
     pipe.run(scans, 0)
     pipe.run(scans, 0)
-    pipe.frames.clear()   # the fake scans' frames are not the streets'
-    pipe.deferred, pipe.told_frame = None, False
+    pipe.reset_frames()   # the fake scans' frames are not the streets'
 
 
 def node_topic_of(remaps: dict, topic: str) -> str:
@@ -685,7 +700,7 @@ def main(params, remaps, name, should_stop):
         # the same thread so that no two threads import numba at once
         specular.warm_up(background=True, after=features_kernel.warm_up)
     from somv2v.scar import street_frame
-    if align == "streets":   # the street-direction scores, compiled after the feature kernel (numpy meanwhile)
+    if parse_align(align) == "streets":   # the street-direction scores, compiled after the feature kernel (numpy meanwhile)
         street_frame.warm_up(background=True, after=features_kernel.warm_up)
     from somv2v.scar import raylaunch
     if set(raylaunch.RAY_LAYERS) & set(getattr(model, "layers", ())):
@@ -701,6 +716,7 @@ def main(params, remaps, name, should_stop):
                          links=links, sync_tolerance_s=sync_tolerance_s)
     node = Node(name, remaps)
     gate = ScanGate(asm, node.counters)
+    gate.on_jump = pipe.reset_frames   # a restarted source or a new bag may be another world: its streets anew
     pubs = {l[0]: node.advertise(f"/links/{l[0]}/density", "ScattererMap") for l in links}
     for v in vehicles:
         node.subscribe(f"/{v}/lidar", "LidarScan", latest=True)

@@ -102,8 +102,10 @@ def test_the_compiled_scores_equal_numpys():
 def test_frame_ids_round_trip_and_odd_ones_are_not_guessed():
     assert rotated_frame_id(0.0) == "world" and frame_yaw_deg("world") == 0.0
     assert frame_yaw_deg(rotated_frame_id(-37.1234)) == -37.123
-    for odd in ("Car1", "world_yaw/", "world_yaw/abc", "world_yaw/nan", "world_yaw/1e9", "", "world_yaw/inf"):
-        assert frame_yaw_deg(odd) is None
+    for odd in ("Car1", "world_yaw/", "world_yaw/abc", "world_yaw/nan", "world_yaw/1e9", "", "world_yaw/inf",
+                "world_yaw/1e400", "world_yaw/1_0", "world_yaw/ 37", "world_yaw/400.0"):   # (float() took 1_0, " 37")
+        assert frame_yaw_deg(odd) is None, odd
+    assert frame_yaw_deg("world_yaw/-0.000") == 0.0 and frame_yaw_deg("world_yaw/12") == 12.0
     p = np.array([[10.0, -3.0, 2.0]])
     assert np.allclose(from_world_xy(to_world_xy(p, 37.0), 37.0), p)
     assert np.allclose(to_world_xy([[1.0, 0.0]], 90.0), [[0.0, 1.0]])
@@ -216,25 +218,37 @@ def test_the_channel_of_a_turned_crossroad_is_the_unturned_ones(crossroad):
     assert close.mean() >= 0.9, ds[~close]
 
 
-def test_channel_starts_a_link_afresh_when_its_maps_change_frame():
+def test_channel_starts_a_link_afresh_when_its_maps_change_frame(monkeypatch):
+    """A frame change resets the link (its time-consistent state is in the old frame) and is not a pose jump, though
+    the same place has other coordinates in the new frame; "world" and "world_yaw/-0.000" are one frame."""
     from nodes.channel import ChannelBank, MapGate
-    from somv2v.channel.api import ChannelParams
+    from somv2v.channel.api import ChannelParams, LinkChannel
+    resets = []
+    real_reset = LinkChannel.reset
+    monkeypatch.setattr(LinkChannel, "reset", lambda self: (resets.append(1), real_reset(self)))
     bank = ChannelBank(ChannelParams.load("high"))
     counters = {}
     gate = MapGate(bank, counters)
     from msgs.examples import scatterer_map
     m = scatterer_map()
+    m.tx_pose[:], m.rx_pose[:] = [400.0, 0.0, 1.8, 0.0], [420.0, 0.0, 1.8, 0.0]   # 400 m from the origin
     t0 = m.header.stamp_ns
     out = []
-    for k, frame in enumerate(("world", "world", "world_yaw/10.000", "world_yaw/10.000")):
+    frames = ("world", "world_yaw/-0.000", "world", "world_yaw/10.000", "world_yaw/10.000")
+    for k, frame in enumerate(frames):
         mk = copy.deepcopy(m)
         mk.header.stamp_ns = t0 + k * 100_000_000
         mk.header.frame_id = frame
+        yaw = frame_yaw_deg(frame)
+        for p in (mk.tx_pose, mk.rx_pose):   # the same places, in the map's frame: 70 m away in the turned one
+            p[:2] = from_world_xy(p[:2], yaw)
         mk.sources = [msgs.Source(mk.tx, mk.header.stamp_ns, k, 0), msgs.Source(mk.rx, mk.header.stamp_ns, k, 0)]
+        n = len(resets)
         out += gate.process(f"/links/{mk.link}/density", mk)
-    assert len(out) == 4
+        assert (len(resets) > n) == (k == 3), (k, frame)   # reset exactly when the frame changed
+    assert len(out) == len(frames)
     assert bank.frame_changes == 1 and counters["frame_changes"] == 1 and counters.get("pose_jumps", 0) == 0
-    assert [s.header.frame_id for _, s in out] == ["world", "world", "world_yaw/10.000", "world_yaw/10.000"]
+    assert [s.header.frame_id for _, s in out] == list(frames)
 
 
 def test_the_view_places_a_turned_map_by_its_frame(tmp_path, crossroad):
@@ -271,20 +285,32 @@ def test_the_view_places_a_turned_map_by_its_frame(tmp_path, crossroad):
                                                                                 scene_p.entities[0])]
     assert len(cubes[0]) == len(cubes[1]) > 0 and np.allclose(cubes[0], cubes[1], atol=1e-4)
     assert render(tmp_path / "turned_view.mcap", tmp_path / "turned.png", "Car1-Car2").stat().st_size > 20_000
+    # the figure's way back into the world, by the exported transform: the turned map's cells land where the
+    # unturned world's cells turned by 37 degrees are (a review: a sign error there passed every test)
+    from somv2v.view.figure import _quat_yaw, frame_to_world
+    tfd = {tr.child_frame_id: (tr.translation.x, tr.translation.y, tr.translation.z, _quat_yaw(tr.rotation))
+           for m in turned["/tf"] for tr in m.transforms}
+    assert np.allclose(frame_to_world(tfd, "world_yaw/37.000")(cubes[0]), to_world_xy(np.array(cubes[1]), 37.0),
+                       atol=1e-3)
+    assert np.allclose(frame_to_world(tfd, "world")(cubes[1]), cubes[1])
     # and the ROS 2 export carries the frame and its transform (RViz places the map by /tf)
     pytest.importorskip("rosbags")
     from rosbags.highlevel import AnyReader
 
     from runtime.bag_export import export_ros2
     export_ros2(tmp_path / "turned.mcap", tmp_path / "turned_ros2")
-    frames_tf, maps = [], []
+    frames_tf, maps, ros_yaws = [], [], []
     with AnyReader([tmp_path / "turned_ros2"]) as r:
         for c, _, raw in r.messages():
             if c.topic == "/tf":
-                frames_tf += [(tr.header.frame_id, tr.child_frame_id) for tr in r.deserialize(raw, c.msgtype).transforms]
+                trs = r.deserialize(raw, c.msgtype).transforms
+                frames_tf += [(tr.header.frame_id, tr.child_frame_id) for tr in trs]
+                ros_yaws += [2 * math.degrees(math.atan2(tr.transform.rotation.z, tr.transform.rotation.w))
+                             for tr in trs if tr.child_frame_id.startswith("world_yaw/")]
             elif c.topic == "/links/Car1-Car2/density":
                 maps.append(r.deserialize(raw, c.msgtype).header.frame_id)
     assert ("world", "world_yaw/37.000") in frames_tf and maps[1:] == ["world_yaw/37.000"] * (len(maps) - 1)
+    assert all(math.isclose(y, 37.0, abs_tol=1e-9) for y in ros_yaws)   # the turn's sign (a review: unchecked)
 
 
 def test_a_turned_worlds_first_frame_is_in_the_world_frame_and_the_next_in_its_streets(crossroad):
@@ -325,3 +351,63 @@ def test_a_pairs_frame_follows_its_streets_from_the_frame_after_a_re_estimate(cr
     switched = ids.index(next(i for i in ids if i != "world"))
     assert ids[:3] == ["world"] * 3 and 3 < switched <= EVERY_FRAMES + 1
     assert abs(frame_yaw_deg(ids[-1]) - 37.0) <= 0.3 and len(set(ids[switched:])) == 1
+
+
+def test_a_pairs_frame_is_the_same_in_a_sharded_worker(crossroad):
+    """The re-estimates' turn comes from the pair's names alone: a worker with fewer pairs re-estimates a pair on the
+    same frames as one worker with all of them (it had been the pair's place among the worker's pairs: a review)."""
+    from nodes.scar import FramePipeline
+    _, links, model = crossroad
+    one = FramePipeline(links, model, threads=1)
+    shard = FramePipeline([l for l in links if "Car3" in l[0]], model, threads=1)
+    one.frame_of("Car1", "Car2")   # one worker meets other pairs first
+    for tx, rx in (("Car1", "Car3"), ("Car6", "Car3")):
+        assert one.frame_of(tx, rx).phase == shard.frame_of(tx, rx).phase
+    assert {one.frame_of(*p).phase % sf.EVERY_FRAMES for p in (("Car1", "Car2"), ("Car4", "Car5"), ("Car2", "Car5"))} \
+        != {0}   # and the pairs do not all re-estimate on one frame
+
+
+def test_far_from_the_origin_a_pair_keeps_the_world_frame(crossroad):
+    """Turned about the origin, a coordinate grows by up to sqrt(2): a pair beyond MAX_TURN_M keeps the world frame
+    so that its poses and box stay within the maps' 10 km limit (a review: a pose at 8 km, turned by 44 degrees,
+    was 11.3 km out and the map withheld)."""
+    from nodes.scar import FramePipeline
+    frames, _, model = crossroad
+    f = {v: turn_scan(frames[0][v], 37.0) for v in ("Car1", "Car2")}
+    far = {}
+    for v, s in f.items():
+        far[v] = copy.deepcopy(s)
+        far[v].pose[:2] += [sf.MAX_TURN_M + 500.0, 0.0]
+    for scans, want in ((f, True), (far, False)):
+        pipe = FramePipeline([("Car1-Car2", "Car1", "Car2")], model, threads=1)
+        for k in range(2):
+            maps = pipe.run(scans, k + 1)
+            pipe.finish_frame()
+        assert (maps[0].header.frame_id != "world") == want
+    pipe.reset_frames()
+    assert pipe.frames == {} and pipe.deferred is None
+
+
+def test_a_time_jump_makes_scar_forget_its_street_frames():
+    """A restarted source or a new bag may be another world: the node's ScanGate calls on_jump (the node passes
+    FramePipeline.reset_frames) on a confirmed jump back. Before, a looped bag kept its frames (a review), so
+    each pass gave other maps (its first frame, and where the re-estimates fell)."""
+    from msgs import examples
+    from nodes.scar import FrameAssembler, ScanGate
+    from somv2v.input_guard import StampGuard
+    from tests.test_input_guard import FakeClock
+    clock = FakeClock()
+    asm = FrameAssembler(["Car1", "Car2"], 0.05, StampGuard(clock=clock))
+    gate = ScanGate(asm, {})
+    jumps = []
+    gate.on_jump = lambda: jumps.append(clock.t)
+    for seq in range(100, 104):
+        clock.t += 0.1
+        for v in ("Car1", "Car2"):
+            assert gate.offer(f"/{v}/lidar", examples.lidar_scan(v, seq=seq, n_points=20), clock.t)
+        asm.ready(clock.t)
+    assert jumps == []
+    clock.t += 0.3   # the bag looped: its stamps start again
+    for v in ("Car1", "Car2"):
+        gate.offer(f"/{v}/lidar", examples.lidar_scan(v, seq=0, n_points=20), clock.t)
+    assert len(jumps) == 1 and gate.counters["time_jumps"] == 1

@@ -78,9 +78,9 @@ class Ros2Converter:
     def map_tf(self, m):
         """world -> the map's street-aligned frame (msgs/frames.py), so that RViz and Foxglove place a map scar
         computed on a turned grid; None for a map in the world frame (or a frame id this reader does not know)."""
-        from msgs.frames import frame_yaw_deg
+        from msgs.frames import WORLD, frame_yaw_deg
         yaw = frame_yaw_deg(m.header.frame_id)
-        if not yaw:
+        if yaw is None or m.header.frame_id == WORLD:   # (world_yaw/0.000 too: the header keeps that name)
             return None
         g = self.t
         tr = g["geometry_msgs/msg/Transform"](translation=self._vec((0.0, 0.0, 0.0)),

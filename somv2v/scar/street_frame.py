@@ -43,6 +43,8 @@ MIN_PEAK_RATIO = 2.0     # best coarse score over their median: a scene with one
 # 1.26x), turned by 5 degrees at least 3.58x, by 37 at least 5.49x
 SWITCH_GAIN = 2.5
 MIN_SWITCH_DEG = 0.5     # ... and differ from it by this much (a smaller turn moves a 60 m facade by < 0.5 m)
+MAX_TURN_M = 7000.0      # a pair with a sensor farther from the origin in x or y keeps the world frame: turned, its
+                         # coordinates grow by up to sqrt(2), past the maps' 10 km limit (input_guard)
 EVERY_FRAMES = 50        # re-estimated every this many frames (5 s at 10 Hz: a new district, not a new lane), and
                          # after the first
 

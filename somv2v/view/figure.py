@@ -23,6 +23,18 @@ def load(path):
     return by_topic
 
 
+def frame_to_world(tf: dict, frame_id: str):
+    """xy [N, 2] in ``frame_id`` -> world, by the transforms ``tf`` (child -> (x, y, z, yaw) of world -> child);
+    the world frame, and a frame without a transform, as they are."""
+    fx, fy, _, fyaw = (0, 0, 0, 0) if frame_id == "world" else tf.get(frame_id, (0, 0, 0, 0))
+    fc, fs = np.cos(fyaw), np.sin(fyaw)
+
+    def world(q):
+        q = np.asarray(q, float).reshape(-1, 2)
+        return np.c_[fc * q[:, 0] - fs * q[:, 1] + fx, fs * q[:, 0] + fc * q[:, 1] + fy]
+    return world
+
+
 def render(path, out, link=None, frame=-1):
     import matplotlib
     matplotlib.use("Agg")
@@ -58,13 +70,7 @@ def render(path, out, link=None, frame=-1):
     ents = {e.id.split("/")[-1]: e for e in su.entities}
     # the link's entities are in the map's frame: the world, or the street-aligned one scar chose (a transform
     # world -> frame on /tf, msgs/frames.py)
-    fx, fy, _, fyaw = (0, 0, 0, 0) if ents["density"].frame_id == "world" else tf.get(ents["density"].frame_id,
-                                                                                          (0, 0, 0, 0))
-    fc, fs = np.cos(fyaw), np.sin(fyaw)
-
-    def world(q):
-        q = np.asarray(q, float).reshape(-1, 2)
-        return np.c_[fc * q[:, 0] - fs * q[:, 1] + fx, fs * q[:, 0] + fc * q[:, 1] + fy]
+    world = frame_to_world(tf, ents["density"].frame_id)
 
     def cell(cube):   # the cube's footprint (axis-aligned in its frame) as world corners
         x, y, hx, hy = cube.pose.position.x, cube.pose.position.y, cube.size.x / 2, cube.size.y / 2
