@@ -74,7 +74,8 @@ class ChannelBank:
         if ch._t is not None and (t_s < ch._t or moved):
             if moved:
                 self.frame_changes += 1
-                if self.frame_changes <= 3 or self.frame_changes % 100 == 0:   # a producer flipping frames: not a line each
+                # a producer flipping frames gets a line now and then, not one a map
+                if self.frame_changes <= 3 or self.frame_changes % 100 == 0:
                     log.info("%s: maps now in frame %s: link started afresh (frame change #%d)", m.link,
                              m.header.frame_id, self.frame_changes)
             ch.reset()

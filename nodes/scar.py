@@ -102,7 +102,7 @@ class FramePipeline:
         # pair, from its own two clouds: a sharded graph (each worker seeing other vehicles) computes the same maps
         self.align = parse_align(align)
         self.frames: dict[tuple, object] = {}   # pair key -> StreetFrame
-        self.deferred = None                    # (world clouds, [(frame, tx, rx)]): re-estimates for finish_frame
+        self.deferred = None                    # (world clouds, poses, [(frame, tx, rx)]): for finish_frame
         self.told_frame = False
         # split_infer: each feature thread runs its own share of the pairs to the end (features, then
         # their inference in the same thread, ONNX Runtime releasing the GIL), so one thread's inference
@@ -700,7 +700,7 @@ def main(params, remaps, name, should_stop):
         # the same thread so that no two threads import numba at once
         specular.warm_up(background=True, after=features_kernel.warm_up)
     from somv2v.scar import street_frame
-    if parse_align(align) == "streets":   # the street-direction scores, compiled after the feature kernel (numpy meanwhile)
+    if parse_align(align) == "streets":   # the street scores, compiled after the feature kernel (numpy meanwhile)
         street_frame.warm_up(background=True, after=features_kernel.warm_up)
     from somv2v.scar import raylaunch
     if set(raylaunch.RAY_LAYERS) & set(getattr(model, "layers", ())):
