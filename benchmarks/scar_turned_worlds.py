@@ -32,11 +32,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-class _Cloud:   # the x, y, z columns StreetFrame reads
-    def __init__(self, p):
-        self.x, self.y, self.z = (np.ascontiguousarray(p[:, i], np.float64) for i in range(3))
-
-
 def _turn(p, deg):
     from msgs.frames import to_world_xy
     return to_world_xy(np.asarray(p, np.float64), deg)
@@ -70,7 +65,7 @@ def run(data: Path, split: str, vtd: str, angles, every: int, model, progress: b
                     if key not in pair_yaw:   # as the node: per pair, from its two clouds
                         frame = StreetFrame()
                         if mode == "streets":
-                            frame.update([_Cloud(world[tx]), _Cloud(world[rx])])
+                            frame.update([VehicleCloud(world[v], store.fcfg, filtered=True) for v in (tx, rx)])
                         pair_yaw[key] = frame.yaw_deg
                         yaws.append(frame.yaw_deg)
                     back = -pair_yaw[key]

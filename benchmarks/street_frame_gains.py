@@ -26,11 +26,12 @@ def main(argv=None) -> int:
     ap.add_argument("--vtds", default="high,medium,low")
     ap.add_argument("--angles", default="0,5,10,37")
     a = ap.parse_args(argv)
-    from scar_turned_worlds import _Cloud, _turn
+    from scar_turned_worlds import _turn
 
     from somv2v.scar import street_frame as sf
     from somv2v.scar.augment import PointStore
     from somv2v.scar.data import load_split
+    from somv2v.scar.features import VehicleCloud
     sf.warm_up()
     print(f"{a.data} ({a.split}); switch rule: gain >= {sf.SWITCH_GAIN}, peak ratio >= {sf.MIN_PEAK_RATIO}, "
           f"turn >= {sf.MIN_SWITCH_DEG} deg")
@@ -41,7 +42,7 @@ def main(argv=None) -> int:
             rows = []
             for g, cl in enumerate(store.clouds):
                 for tx, rx in sorted({tuple(sorted(sc[1:])) for sc in store.sample_clouds if sc[0] == g}):
-                    e = sf.estimate(*sf.tall_points([_Cloud(_turn(cl[tx], deg)), _Cloud(_turn(cl[rx], deg))]))
+                    e = sf.estimate(*sf.tall_points([VehicleCloud(_turn(cl[v], deg), filtered=True) for v in (tx, rx)]))
                     if e is not None:
                         rows.append(e)
             r = np.array(rows)

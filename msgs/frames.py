@@ -42,14 +42,19 @@ def frame_yaw_deg(frame_id: str) -> float | None:
     return yaw if abs(yaw) <= 360.0 else None
 
 
+def turn_xy(x, y, yaw_deg: float):
+    """(x, y) turned by ``yaw_deg`` about the origin (counter-clockwise): coordinates in a frame turned by
+    ``yaw_deg`` -> the world; with -yaw_deg, world -> that frame. The one formula every converter uses."""
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    return c * x - s * y, s * x + c * y
+
+
 def to_world_xy(xy, yaw_deg: float) -> np.ndarray:
     """Points [..., 2 or 3] of a frame turned by ``yaw_deg`` -> world (z unchanged)."""
     p = np.array(xy, np.float64)
     if yaw_deg == 0.0:
         return p
-    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
-    x, y = p[..., 0].copy(), p[..., 1].copy()
-    p[..., 0], p[..., 1] = c * x - s * y, s * x + c * y
+    p[..., 0], p[..., 1] = turn_xy(p[..., 0].copy(), p[..., 1].copy(), yaw_deg)
     return p
 
 

@@ -676,7 +676,7 @@ def main(params, remaps, name, should_stop):
     align = get(params, "align", "streets", (str, int, float), name)
     from somv2v.scar.street_frame import parse_align
     try:
-        parse_align(align)
+        align = parse_align(align)
     except ValueError as exc:
         from runtime.params import ParamError
         raise ParamError(f"{name}: {exc}") from None
@@ -700,7 +700,7 @@ def main(params, remaps, name, should_stop):
         # the same thread so that no two threads import numba at once
         specular.warm_up(background=True, after=features_kernel.warm_up)
     from somv2v.scar import street_frame
-    if parse_align(align) == "streets":   # the street scores, compiled after the feature kernel (numpy meanwhile)
+    if align == "streets":   # the street scores, compiled after the feature kernel (numpy meanwhile)
         street_frame.warm_up(background=True, after=features_kernel.warm_up)
     from somv2v.scar import raylaunch
     if set(raylaunch.RAY_LAYERS) & set(getattr(model, "layers", ())):

@@ -29,12 +29,13 @@ def turn_scan(scan, deg: float):
     return s
 
 
-class _Cloud:
-    def __init__(self, p):
-        self.x, self.y, self.z = (np.ascontiguousarray(p[:, i], np.float64) for i in range(3))
+def _Cloud(p):
+    """A cloud of these points as StreetFrame reads them (the node's VehicleCloud, no height filter)."""
+    from somv2v.scar.features import VehicleCloud
+    return VehicleCloud(p, filtered=True)
 
 
-def manhattan(deg: float, seed: int = 0, clutter: int = 600) -> _Cloud:
+def manhattan(deg: float, seed: int = 0, clutter: int = 600):
     """Facades of a crossroad (walls along x and y, 3-8 m high) turned by ``deg``, with isotropic clutter."""
     rng = np.random.default_rng(seed)
     walls = []

@@ -217,24 +217,19 @@ class StreetFrame:
         self.changes += 1
         return True
 
-    def _cos_sin(self):
-        r = math.radians(self.yaw_deg)
-        return math.cos(r), math.sin(r)
-
     def cloud(self, vc):
         """A world-frame VehicleCloud in this frame (itself in the world frame): x, y turned by -yaw, z kept."""
         if self.yaw_deg == 0.0:
             return vc
+        from msgs.frames import turn_xy
         from somv2v.scar.features import VehicleCloud
-        c, s = self._cos_sin()
-        return VehicleCloud(columns=(c * vc.x + s * vc.y, c * vc.y - s * vc.x, vc.z))
+        return VehicleCloud(columns=(*turn_xy(vc.x, vc.y, -self.yaw_deg), vc.z))
 
     def _into(self, a) -> np.ndarray:
         """A copy of the world array ``a`` (x, y first) with x, y turned into this frame."""
-        c, s = self._cos_sin()
+        from msgs.frames import turn_xy
         out = np.array(a, np.float64)
-        x, y = out[0], out[1]
-        out[0], out[1] = c * x + s * y, c * y - s * x
+        out[0], out[1] = turn_xy(out[0], out[1], -self.yaw_deg)
         return out
 
     def pose(self, pose) -> np.ndarray:
