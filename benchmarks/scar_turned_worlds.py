@@ -14,8 +14,8 @@ scatterers) by each angle about the origin, then computes the maps and the label
 - ``streets``: each pair's grid turned to the direction ``StreetFrame`` estimates from the pair's two clouds,
   as the node does, started from the world frame each snapshot (live, the node also keeps it from frame to
   frame).
-The metrics are the paper's (somv2v/scar/metrics.py) at the shipped occupancy cut: P_cla, recall and false
-alarms of the non-zero cells, P_reg. The label is counted on each run's own box, so every row is scored
+The metrics are the paper's (somv2v/scar/metrics.py) at the shipped occupancy cut: P_cla (beside the all-zero
+predictor's on the same label), recall and false alarms of the non-zero cells, P_reg. The label is counted on each run's own box, so every row is scored
 against the ray-traced truth of its own grid.
 """
 from __future__ import annotations
@@ -82,7 +82,9 @@ def run(data: Path, split: str, vtd: str, angles, every: int, model, progress: b
             m = scar_metrics(pred, np.stack(labels), boxes)
             err = [abs((y - deg + 45.0) % 90.0 - 45.0) for y in yaws] if mode == "streets" else []
             out[f"{deg:g}/{mode}"] = {
-                "angle_deg": deg, "mode": mode, "samples": m["samples"], "p_cla": m["p_cla"], "recall": m["recall"],
+                "angle_deg": deg, "mode": mode, "samples": m["samples"], "p_cla": m["p_cla"],
+                # the all-zero predictor's P_cla on the same label (its zero cells' share of all cells)
+                "p_cla_all_zero": 1.0 - m["label_nonzero_fraction"], "recall": m["recall"],
                 "false_alarm": m["false_alarm"], "p_reg": m["p_reg"], "p_reg_count": m["p_reg_count"],
                 "scatterers_per_link_pred": float(np.rint(pred * (
                     (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]) / 100.0)[:, None, None]).sum() / len(pred)),
@@ -95,12 +97,13 @@ def run(data: Path, split: str, vtd: str, angles, every: int, model, progress: b
 
 
 def table(res: dict) -> str:
-    rows = ["| VTD | turn | grid | P_cla | recall | false alarms | P_reg | scatterers a link (label) | "
+    rows = ["| VTD | turn | grid | P_cla (all-zero) | recall | false alarms | P_reg | scatterers a link (label) | "
             "frame error max (deg) | samples |", "|---|---|---|---|---|---|---|---|---|---|"]
     for vtd, r in res.items():
         for v in r.values():
             fe = "" if v["frame_error_deg_max"] is None else f"{v['frame_error_deg_max']:.3f}"
-            rows.append(f"| {vtd} | {v['angle_deg']:g}° | {v['mode']} | {100 * v['p_cla']:.1f} % | "
+            zero = f" ({100 * v['p_cla_all_zero']:.1f} %)" if "p_cla_all_zero" in v else ""
+            rows.append(f"| {vtd} | {v['angle_deg']:g}° | {v['mode']} | {100 * v['p_cla']:.1f} %{zero} | "
                         f"{100 * v['recall']:.1f} % | {100 * v['false_alarm']:.2f} % | {100 * v['p_reg']:.1f} % | "
                         f"{v['scatterers_per_link_pred']:.2f} ({v['scatterers_per_link_label']:.2f}) | {fe} | "
                         f"{v['samples']} |")
