@@ -6,8 +6,10 @@ Open Foxglove, "Open connection", ws://127.0.0.1:8765, and import docs/foxglove/
 Parameters: host (127.0.0.1: loopback unless configured), port (8765), links ("all" or a list),
 scatterers (true: the channel node's sampled scatterers with class and cluster; false: the scar
 node's density maps only), max_points (30000 per cloud; 0 = every point), scenario (null = shipped).
-A message the view cannot build (non-finite pose, ...) is counted and skipped. A link's scatterers
-are subscribed to on the bus only once a Foxglove client watches its scene (and then kept).
+A message the view cannot build or should not show (non-finite pose, an empty grid, a vehicle or link name that
+is not its topic's or not this view's, a stamp past Foxglove's time range) is counted (`rejected`) and
+skipped. A link's scatterers are subscribed to on the bus only once a Foxglove client watches its scene (and then
+kept).
 """
 from __future__ import annotations
 
@@ -35,7 +37,7 @@ def main(params, remaps, name, should_stop):
     vehicles = sorted({v for l in links for v in l.split("-", 1)})
     host, port = get(params, "host", "127.0.0.1", str, name), get(params, "port", 8765, int, name, lo=0, hi=65535)
     use_scat = get(params, "scatterers", True, bool, name)
-    max_points = get(params, "max_points", 30000, int, name)
+    max_points = get(params, "max_points", 30000, int, name, lo=0)
     params_checked()
     ctx = foxglove.Context()
     view = ViewPublisher(ctx, links, max_points)
@@ -55,7 +57,12 @@ def main(params, remaps, name, should_stop):
     scene_topic = {l: f"/links/{l}/{'scatterers' if use_scat else 'density'}" for l in links}
     watched = set()
     log.info("Foxglove WebSocket on ws://%s:%d: %d vehicles, %d links", host, server.port, len(vehicles), len(links))
-    bad = 0
+    known = set(vehicles)
+
+    def skip(topic, why) -> None:
+        n = node.count("rejected")
+        if n <= 3 or n % 100 == 0:
+            log.warning("%s: skipped a message the view cannot show (#%d): %s", topic, n, why)
     next_check = 0.0
     try:
         while not should_stop():
@@ -69,6 +76,10 @@ def main(params, remaps, name, should_stop):
             items = node.poll(0.1)
             scans = False
             for topic, m, recv_ns in items:
+                why = view.accept(topic, m, known)
+                if why:
+                    skip(topic, why)
+                    continue
                 try:
                     kind = type(m).__name__
                     if kind == "LidarScan":
@@ -78,10 +89,8 @@ def main(params, remaps, name, should_stop):
                         view.scatterers(m, recv_ns)
                     else:
                         view.channel(m, latency_ms(m, recv_ns), recv_ns)
-                except (ValueError, TypeError, OverflowError) as exc:
-                    bad += 1
-                    if bad <= 3 or bad % 100 == 0:
-                        log.warning("%s: skipped a message the view cannot show (#%d): %s", topic, bad, exc)
+                except (ValueError, TypeError, ArithmeticError, IndexError) as exc:   # what accept did not foresee
+                    skip(topic, f"{type(exc).__name__}: {exc}")
             if scans:
                 view.frame_done(vehicles)
     finally:

@@ -8,8 +8,10 @@ the bag was recorded live (its log time is then the recorder's receive time).
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import tempfile
+from collections import Counter
 from pathlib import Path
 
 import msgs
@@ -18,20 +20,48 @@ from somv2v.io.errors import LogFormatError, need
 from .bag import iter_bag
 
 
-def _messages(bag, topics=None):
+def _messages(bag, left_out: Counter, problem=None, topics=None):
     """(topic, message, publish_time_ns, log_time_ns) of the somv2v messages of a bag in publish-time order,
-    one at a time (iter_bag: chunk by chunk), skipping malformed ones."""
-    bad = 0
+    one at a time (iter_bag: chunk by chunk). Malformed ones, and those `problem(topic, m)` gives a reason for
+    (what the target cannot hold), are left out and counted by reason in `left_out`: the command says so."""
     for m in iter_bag(bag, topics):
         try:
-            yield m.topic, msgs.decode(m.payload), m.publish_time_ns, m.log_time_ns
+            msg = msgs.decode(m.payload)
         except msgs.MessageError:
-            bad += 1
+            left_out["malformed"] += 1
+            continue
+        why = problem(m.topic, msg) if problem is not None else None
+        if why:
+            left_out[_reason_kind(why)] += 1
+            continue
+        yield m.topic, msg, m.publish_time_ns, m.log_time_ns
 
 
-def export_foxglove(bag, output, max_points: int = 0) -> dict:
+def _reason_kind(why: str) -> str:
+    """A reason without its numbers (a stamp, a count), so that one kind of problem is counted once."""
+    return re.sub(r"-?\d[\d.e+-]*", "N", why)
+
+
+def left_out_note(left_out: Counter, written: int | None = None) -> str | None:
+    """One line saying which messages an export left out (of how many, when `written` is known), or None."""
+    n = sum(left_out.values())
+    if not n:
+        return None
+    kinds = "; ".join(f"{k} x{v}" for k, v in left_out.most_common(5))
+    more = f"; {len(left_out) - 5} more kinds" if len(left_out) > 5 else ""
+    of = f" of {n + written}" if written is not None else ""
+    return f"left out {n}{of} messages: {kinds}{more}"
+
+
+def _nothing_left(bag, left_out: Counter) -> LogFormatError:
+    note = left_out_note(left_out)
+    return LogFormatError(f"bag {bag}: no somv2v messages to export" + (f" ({note})" if note else ""))
+
+
+def export_foxglove(bag, output, max_points: int = 0, left_out: Counter | None = None) -> dict:
+    """What was written per kind; what was left out is counted by reason into `left_out`."""
     foxglove = need("foxglove", "bag export --foxglove")
-    from somv2v.view.publisher import ViewPublisher
+    from somv2v.view.publisher import ViewPublisher, message_problem
 
     from .bag import check_output_file, finish_output
     out = check_output_file(output, "--foxglove")
@@ -40,7 +70,8 @@ def export_foxglove(bag, output, max_points: int = 0) -> dict:
     # writes. The export held every decoded message in a list (about 3x the bag in memory; a 10-minute
     # recording of six LiDARs is ~7 GB), for these three sets.
     vehicles, links, sampled, n = set(), set(), set(), 0
-    for topic, m, _, _ in _messages(bag):
+    left_out = Counter() if left_out is None else left_out
+    for topic, m, _, _ in _messages(bag, left_out, message_problem):
         n += 1
         if type(m).__name__ == "LidarScan":
             vehicles.add(m.vehicle)
@@ -49,7 +80,7 @@ def export_foxglove(bag, output, max_points: int = 0) -> dict:
             if topic.endswith("/scatterers"):
                 sampled.add(m.link)
     if not n:
-        raise LogFormatError(f"bag {bag}: no somv2v messages to export")
+        raise _nothing_left(bag, left_out)
     vehicles, links = sorted(vehicles), sorted(links)
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent)
     os.close(fd)
@@ -57,7 +88,7 @@ def export_foxglove(bag, output, max_points: int = 0) -> dict:
         ctx = foxglove.Context()
         writer = foxglove.open_mcap(tmp, allow_overwrite=True, context=ctx)
         view = ViewPublisher(ctx, links or _links_of(vehicles), max_points)
-        for topic, m, t_pub, t_log in _messages(bag):
+        for topic, m, t_pub, t_log in _messages(bag, Counter(), message_problem):   # counted in the first pass
             kind = type(m).__name__
             if kind == "LidarScan":
                 view.scan(m, t_pub)
@@ -70,6 +101,7 @@ def export_foxglove(bag, output, max_points: int = 0) -> dict:
                 first = min((s.pub_time_ns for s in m.sources), default=0)
                 live = first > 0 and t_log > first and t_log != t_pub
                 view.channel(m, (t_log - first) / 1e6 if live else None, t_pub)
+        view.flush(t_pub)   # the last frame, had a vehicle missed it
         counts = dict(view.counts)
         view.close()
         writer.close()
@@ -84,8 +116,9 @@ def _links_of(vehicles):
     return [f"{a}-{b}" for a in vehicles for b in vehicles if a != b]
 
 
-def export_ros2(bag, output, storage: str = "mcap") -> dict:
-    from somv2v.io.ros2_export import write_ros2
+def export_ros2(bag, output, storage: str = "mcap", left_out: Counter | None = None) -> dict:
+    """Messages written per topic; what was left out is counted by reason into `left_out`."""
+    from somv2v.io.ros2_export import ros2_problem, write_ros2
     out = Path(output)
     if out.exists():
         raise LogFormatError(f"{out}: exists (a ROS 2 bag is a new directory; remove it first)")
@@ -93,9 +126,10 @@ def export_ros2(bag, output, storage: str = "mcap") -> dict:
     tmpdir = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
         inner = tmpdir / out.name
-        counts = write_ros2(inner, ((t, m, tp) for t, m, tp, _ in _messages(bag)), storage)
+        left_out = Counter() if left_out is None else left_out
+        counts = write_ros2(inner, ((t, m, tp) for t, m, tp, _ in _messages(bag, left_out, ros2_problem)), storage)
         if not counts:
-            raise LogFormatError(f"bag {bag}: no somv2v messages to export")
+            raise _nothing_left(bag, left_out)
         # rosbag2 names its storage file after the directory: keep that name when moving it into place
         os.replace(inner, out)
     finally:

@@ -39,6 +39,28 @@ def msgdef(name: str) -> str:
     return (MSG_DIR / f"{name}.msg").read_text()
 
 
+# builtin_interfaces/Time: int32 sec (to January 2038), uint32 nanosec
+ROS2_MAX_STAMP_NS = (2**31 - 1) * 1_000_000_000 + 999_999_999
+UINT32_MAX = 2**32 - 1
+
+
+def ros2_problem(topic, m) -> str | None:
+    """Why a somv2v message cannot be written as its ROS 2 type, or None: a header stamp past int32 seconds,
+    an n_valid outside uint32 or a cluster id outside int32 (somv2v_msgs/msg/*.msg). The wire's ints are int64;
+    rosbags' serializer stopped the export with a struct.error traceback on them (a view review)."""
+    stamp = m.header.stamp_ns
+    if not 0 <= stamp <= ROS2_MAX_STAMP_NS:
+        return f"stamp {stamp} ns is past what ROS 2's builtin_interfaces/Time holds (int32 seconds, to 2038)"
+    kind = type(m).__name__
+    if kind == "ScattererMap":
+        if not 0 <= m.n_valid <= UINT32_MAX:
+            return f"n_valid {m.n_valid} outside uint32"
+        cl = np.asarray(m.scatterer_cluster, np.int64)
+        if cl.size and (cl.min() < -2**31 or cl.max() > 2**31 - 1):
+            return "a scatterer cluster id outside int32"
+    return None
+
+
 class Ros2Converter:
     def __init__(self, ts):
         self.ts, self.t = ts, ts.types

@@ -9,6 +9,8 @@ Topics (Foxglove side):
 """
 from __future__ import annotations
 
+import numpy as np
+
 from . import scene
 
 SUMMARY_SCHEMA_NAME = "somv2v.LinkSummary"
@@ -16,6 +18,40 @@ SUMMARY_SCHEMA_NAME = "somv2v.LinkSummary"
 POINTS, TF, VEHICLES, SCENE, SUMMARY = "/{}/points", "/tf", "/scene/vehicles", "/links/{}/scene", "/links/{}/summary"
 KINDS = {POINTS: "PointCloudChannel", TF: "FrameTransformsChannel", VEHICLES: "SceneUpdateChannel",
          SCENE: "SceneUpdateChannel", SUMMARY: "json"}
+
+
+# Scans of different vehicles this close in stamp are one frame of the vehicles scene: scar's default
+# sync_tolerance_ms (nodes/scar.py), so two free-running sensors a few ms apart are drawn together.
+SYNC_TOLERANCE_NS = 25_000_000
+# A vehicle heard within this long (by stamp) is expected in every frame; one not heard longer has left, and the
+# frames go on without it. A frame still missing an expected vehicle is drawn when the next frame begins.
+GONE_NS = 1_000_000_000
+
+
+def message_problem(topic: str | None, m) -> str | None:
+    """Why the view does not draw this decoded somv2v message, or None: the content checks of the nodes'
+    input guard (a scan with a non-finite pose, a map with an empty grid), a name that is not its topic's
+    (msgs/README.md: a scan's vehicle matches /<vehicle>/lidar, a link's messages are on /links/<link>/...), and
+    a stamp that Foxglove's Timestamp (uint32 seconds) cannot hold. Shared by the live node and bag export."""
+    from somv2v.input_guard import check_density_map, check_scan
+    stamp = m.header.stamp_ns
+    if not 0 <= stamp <= scene.MAX_STAMP_NS:
+        return f"stamp {stamp} ns is past what Foxglove's Timestamp holds (uint32 seconds, to 2106)"
+    kind = type(m).__name__
+    if kind == "LidarScan":
+        if topic is not None and topic != f"/{m.vehicle}/lidar":
+            return f"scan of {m.vehicle!r} on {topic}"
+        return check_scan(m.points, m.pose, m.velocity)
+    if topic is not None and not topic.startswith(f"/links/{m.link}/"):
+        return f"{kind} of link {m.link!r} on {topic}"
+    if kind == "ScattererMap":
+        bad = check_density_map(m.density, m.box, m.features, m.tx_pose, m.rx_pose, m.tx_velocity, m.rx_velocity,
+                                m.n_valid)
+        if bad:
+            return bad
+        if not np.isfinite(np.asarray(m.scatterers, np.float64)).all():
+            return "sampled scatterers not finite"
+    return None
 
 
 class ViewPublisher:
@@ -27,7 +63,8 @@ class ViewPublisher:
         self.max_points = max_points
         self._channels = {}
         self.latest_scans = {}   # vehicle -> newest LidarScan
-        self._vehicles_stamp = None
+        self._frame = {}         # the vehicles scene's frame being gathered: vehicle -> scan
+        self._frame_done = False
         self.counts = {"points": 0, "tf": 0, "vehicles": 0, "scene": 0, "summary": 0}
 
     def _channel(self, template, name=""):
@@ -70,9 +107,23 @@ class ViewPublisher:
         """Links whose scene channel a client subscribes to (the channels are advertised here, up front)."""
         return [l for l in links if self._channel(SCENE, l).has_sinks()]
 
+    def accept(self, topic: str | None, m, vehicles=None) -> str | None:
+        """Why this message is not drawn (message_problem, or a vehicle / link this view was not set up with:
+        a hostile publisher's names would each open, advertise and keep a channel), or None."""
+        bad = message_problem(topic, m)
+        if bad:
+            return bad
+        if type(m).__name__ == "LidarScan":
+            if vehicles is not None and m.vehicle not in vehicles:
+                return f"vehicle {m.vehicle!r} is not one of this view's"
+        elif m.link not in self.links:
+            return f"link {m.link!r} is not one of this view's"
+        return None
+
     def scan(self, msg, log_time_ns=None):
-        """A LidarScan: its cloud, its transform, and the vehicles scene."""
+        """A LidarScan: its cloud, its transform, and (through frame_done) the vehicles scene."""
         self.latest_scans[msg.vehicle] = msg
+        self._gather(msg, log_time_ns)
         c = self._open(POINTS, msg.vehicle)
         if c is not None:
             c.log(scene.point_cloud(msg, self.max_points), log_time=log_time_ns)
@@ -82,19 +133,45 @@ class ViewPublisher:
             c.log(scene.frame_transforms([msg]), log_time=log_time_ns)
             self.counts["tf"] += 1
 
+    def _gather(self, msg, log_time_ns) -> None:
+        """Add a scan to the frame being gathered; a scan stamped past the frame's tolerance starts the next
+        frame, and draws the last one first if it was never complete (a vehicle missed it)."""
+        t = msg.header.stamp_ns
+        if self._frame:
+            t0 = min(s.header.stamp_ns for s in self._frame.values())
+            if t < t0 - SYNC_TOLERANCE_NS:
+                return   # late: that frame is gone
+            if t - t0 <= SYNC_TOLERANCE_NS and msg.vehicle not in self._frame:
+                self._frame[msg.vehicle] = msg
+                return
+            if t - t0 <= SYNC_TOLERANCE_NS:
+                return   # a second scan of one vehicle within a frame: the first stays
+            self.flush(log_time_ns)
+        self._frame, self._frame_done = {msg.vehicle: msg}, False
+
     def frame_done(self, vehicles, log_time_ns=None) -> bool:
-        """The vehicles and link lines, once per frame: when every vehicle's newest scan has the same, new stamp."""
-        scans = [self.latest_scans.get(v) for v in vehicles]
-        if not scans or any(s is None for s in scans):
+        """The vehicles and link lines of the frame being gathered, once it holds every vehicle heard lately
+        (within GONE_NS): scans whose stamps lie within SYNC_TOLERANCE_NS are one frame, as scar pairs them,
+        and a vehicle gone quiet does not stop the others being drawn (its box only stops)."""
+        if not self._frame or self._frame_done:
             return False
-        stamp = scans[0].header.stamp_ns
-        if any(s.header.stamp_ns != stamp for s in scans) or stamp == self._vehicles_stamp:
+        t = max(s.header.stamp_ns for s in self._frame.values())
+        expected = {v for v in vehicles
+                    if v in self.latest_scans and t - self.latest_scans[v].header.stamp_ns <= GONE_NS}
+        if not expected <= set(self._frame):
             return False
-        self._vehicles_stamp = stamp
+        return self.flush(log_time_ns)
+
+    def flush(self, log_time_ns=None) -> bool:
+        """Draw the frame being gathered now, with the vehicles it has (an export's last frame, a frame a
+        vehicle missed)."""
+        if not self._frame or self._frame_done:
+            return False
+        self._frame_done = True
         c = self._open(VEHICLES)
         if c is None:
             return False
-        c.log(scene.vehicles_scene(scans, self.links), log_time=log_time_ns)
+        c.log(scene.vehicles_scene(list(self._frame.values()), self.links), log_time=log_time_ns)
         self.counts["vehicles"] += 1
         return True
 

@@ -46,6 +46,9 @@ def _fx():
     return m
 
 
+MAX_STAMP_NS = (2**32 - 1) * 1_000_000_000 + 999_999_999   # Foxglove's Timestamp: uint32 seconds
+
+
 def timestamp(ns: int):
     return _fx().Timestamp(sec=int(ns // 1_000_000_000), nsec=int(ns % 1_000_000_000))
 
