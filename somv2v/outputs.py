@@ -31,6 +31,23 @@ def check_output_file(path, flag: str, example: str = ".json") -> Path:
     return p
 
 
+def check_output_dir(path, flag: str) -> Path:
+    """``path`` as a Path, or a SomError naming ``flag`` when a folder could not be made or written there later:
+    it is a file, a part of it is a file, or the first folder that exists is not writable. `evaluate --figures
+    FILE/x` and `channel validate --out FILE/x` failed so after their whole run (a review)."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise SomError(f"{flag} {p}: is a file, not a folder; give a folder")
+    folder = p.absolute()
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir():
+        raise SomError(f"{flag} {p}: {folder} is a file, not a folder")
+    if not os.access(folder, os.W_OK):
+        raise SomError(f"{flag} {p}: {folder} is not writable")
+    return p
+
+
 def refuse_input(out, flag: str, *inputs) -> None:
     """SomError when writing ``out`` would replace something the command reads: one of ``inputs`` itself, or a file
     already inside an input folder (a dataset's manifest or shards). `export --out` of the checkpoint it read turned

@@ -51,7 +51,10 @@ def register(subparsers, name: str = "channel") -> None:
 
 
 def _vtds(root: Path, wanted):
+    from somv2v.world.dataset import refuse_multi_scene
+
     from .rtdata import available_vtds
+    refuse_multi_scene(root, "the channel tools (fit, validate)")
     have = available_vtds(root)
     if wanted:
         missing = [x for x in wanted if x not in have]
@@ -131,6 +134,8 @@ def cmd_validate(args) -> int:
     # a negative, huge or NaN step ended in a traceback deep in the statistics (a probe, twentieth session)
     if args.dt is not None and not (math.isfinite(args.dt) and 0 < args.dt <= 1.0):
         raise SomError(f"--dt {args.dt}: should be a sampling step in seconds, > 0 and at most 1")
+    from somv2v.outputs import check_output_dir
+    check_output_dir(args.out, "--out")   # before the validation, not after it
     from somv2v.channel import map_kernels
     map_kernels.warm_up()   # compiled map tests (equal to numpy, faster); numpy without numba
     import numpy as np

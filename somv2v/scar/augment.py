@@ -22,6 +22,8 @@ on the new box (``scatterer_label``), so rotating the world rotates the label.
 
 from __future__ import annotations
 
+import hashlib
+
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -124,6 +126,12 @@ class CloudSource:
             from somv2v.world.background_links import dataset_scenario
             sc = dataset_scenario(load_scenario(path), self.vtd, self.background_ends, self._role(scene))
             man, where = self._scene_manifest(scene)
+            built = man.get("scenario_sha256") or self._scene_entry(scene).get("scenario_sha256")
+            if built and hashlib.sha256(Path(path).read_bytes()).hexdigest() != built:
+                # an edited world gave other clouds than the shards' features and labels were built from, without
+                # a word (a review: the shipped model's held-out recall moved 77.4 -> 69.3 %); `dataset show` refused
+                raise DatasetError(f"{path}: is not the scenario {where} was built from (checksum differs): the "
+                                   f"LiDAR regenerated from it would not be the dataset's; restore it or rebuild")
             if man.get("links") and man["links"] != [ln.name for ln in sc.links]:
                 # The clouds would be regenerated for other links than the shards hold: refuse.
                 raise DatasetError(f"{where}: the manifest's links differ from what its "

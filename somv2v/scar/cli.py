@@ -70,6 +70,8 @@ def _check_train_numbers(args) -> None:
     if not (math.isfinite(args.weight_decay) and args.weight_decay >= 0):
         raise SomError(f"--weight-decay {args.weight_decay}: should be a finite number >= 0")
     _check_threads(args.threads, "torch's default")
+    if args.seed < 0:   # numpy's default_rng refused it with a traceback, after the data had loaded (a review)
+        raise SomError(f"--seed {args.seed}: should be an integer >= 0")
     if args.teacher and not (0 <= args.distill < 1):
         raise SomError(f"--distill {args.distill}: should be in [0, 1)")
     if args.device not in ("auto", "cpu", "cuda"):
@@ -147,10 +149,6 @@ def cmd_train(args) -> int:
 def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: float | None = None) -> int:
     import dataclasses
 
-    import numpy as np
-
-    from somv2v.scar.export import export_onnx, parity
-    from somv2v.scar.features import POINT_LAYERS
     from somv2v.scar.train import load_checkpoint
 
     if data is not None:   # a dataset that is not there stops the export before it writes anything
@@ -170,6 +168,32 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: f
             "best_criterion": ck.get("best_criterion", -ck["best_val"]), "data": ck.get("data", {})}
     if "occupancy_baseline_density" in ck:  # lets `evaluate` run on a dataset without a train split
         meta["occupancy_baseline_density"] = ck["occupancy_baseline_density"]
+    # written beside --out and moved there only once its parity holds: a model that failed the check had already
+    # replaced the one at --out (README's recipe exports over somv2v/data/scar_default.onnx; a review)
+    import os
+    import tempfile
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".partial.onnx", dir=out.parent)
+    os.close(fd)
+    tmp = Path(tmp)
+    try:
+        rel, on = _export_checked(model, tmp, meta, data, vtd)
+        if rel > 1e-4:
+            raise SomError(f"ONNX parity {rel:.2e} exceeds 1e-4 (on {on}); {out} left as it was")
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    print(f"export: wrote {out} ({out.stat().st_size / 2**20:.2f} MiB); ONNX Runtime vs PyTorch max relative error "
+          f"{rel:.2e} on {on}")
+    return 0
+
+
+def _export_checked(model, out: Path, meta: dict, data, vtd: str) -> tuple[float, str]:
+    """Export to `out` and measure its parity with PyTorch: (max relative error, on what inputs)."""
+    import numpy as np
+
+    from somv2v.scar.export import export_onnx, parity
+    from somv2v.scar.features import POINT_LAYERS
     export_onnx(model, out, meta)
     x = None
     layers = tuple(model.config.layers)
@@ -187,13 +211,7 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: f
         c = model.config.in_channels
         x = (rng.random((16, c, 80, 80)) * np.array([50.0, 8.0, 100.0] + [1.0] * (c - 3))[None, :, None, None]
              ).astype(np.float32)
-    rel = parity(model, out, x)
-    size = out.stat().st_size
-    print(f"export: wrote {out} ({size / 2**20:.2f} MiB); ONNX Runtime vs PyTorch max relative error {rel:.2e} "
-          f"on {on}")
-    if rel > 1e-4:
-        raise SomError(f"ONNX parity {rel:.2e} exceeds 1e-4")
-    return 0
+    return parity(model, out, x), on
 
 
 def _parity_samples(data: Path, vtd: str) -> dict | None:
@@ -263,8 +281,9 @@ def cmd_evaluate(args) -> int:
         check_output_file(args.json, "--json")
         from somv2v.outputs import refuse_input
         refuse_input(args.json, "--json", args.data, getattr(args, "model", None))
-    if args.figures and Path(args.figures).exists() and not Path(args.figures).is_dir():
-        raise SomError(f"--figures {args.figures}: is a file; give a folder for the PNGs")
+    if args.figures:
+        from somv2v.outputs import check_output_dir
+        check_output_dir(args.figures, "--figures")
     ex = {} if args.figures else None
     res = evaluate(args.model, Path(args.data), _vtds(args.vtd), args.split, threads=args.threads, examples=ex,
                    reverse=args.reverse)

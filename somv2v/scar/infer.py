@@ -23,6 +23,7 @@ from somv2v.scar.features import check_layers, label_cell_area, layer_versions, 
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "data" / "scar_default.onnx"
 TARGETS = ("density", "count")  # what the network regresses (ONNX metadata "target")
+OUT_GRID = 10   # the label's grid: the network predicts [B, 10, 10] (the wire's ScattererMap.density)
 
 
 def _json_or_text(v: str):
@@ -85,6 +86,11 @@ class ScarModel:
         if len(shape) != 4 or tuple(shape[1:]) != (model.channels, 80, 80):
             raise ModelError(f"{path}: model input shape {list(shape)} does not match the ScaR "
                              f"features [batch, {model.channels}, 80, 80] (layers: paper + {list(model.layers)})")
+        # the output too: a model of another output ran, and evaluate ended in a traceback, the node exited (a review)
+        out = tuple(sess.get_outputs()[0].shape)
+        if len(out) != 3 or any(isinstance(d, int) and d != OUT_GRID for d in out[1:]):
+            raise ModelError(f"{path}: model output shape {list(out)} is not the ScaR density grid "
+                             f"[batch, {OUT_GRID}, {OUT_GRID}]")
         return model
 
     def run(self, maps: np.ndarray) -> np.ndarray:
@@ -95,7 +101,10 @@ class ScarModel:
         if x.ndim != 4 or x.shape[1:] != (self.channels, 80, 80):
             raise ModelError(f"features of shape {list(x.shape)} do not match the model input "
                              f"[batch, {self.channels}, 80, 80] of {self.path.name}")
-        return self.session.run([self.output_name], {self.input_name: x})[0]
+        y = self.session.run([self.output_name], {self.input_name: x})[0]
+        if y.shape[1:] != (OUT_GRID, OUT_GRID):   # a symbolic output shape is only known now
+            raise ModelError(f"{self.path.name}: predicted shape {list(y.shape)}, not [batch, {OUT_GRID}, {OUT_GRID}]")
+        return y
 
     def predict(self, maps: np.ndarray, boxes: np.ndarray | None = None) -> np.ndarray:
         """Scatterer densities (1/m^2) [B, 10, 10]; ``boxes`` [B, 4] is needed by count models."""

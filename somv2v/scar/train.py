@@ -337,6 +337,18 @@ def _criterion(row: dict, select: str) -> float:
     return float(v) if np.isfinite(v) else -np.inf
 
 
+def data_fingerprint(root: Path, shards: list) -> str:
+    """The train and val shards a run read, by path under the dataset root and size: a resume on another
+    dataset (or a rebuilt one with other shards) is refused. `train --data B --resume` of a run begun on A
+    trained its later epochs on B and chose best.pt across two validation sets (a review). The root itself may
+    move."""
+    import hashlib
+    h = hashlib.sha256()
+    for p in sorted(f"{os.path.relpath(p, root)}:{os.path.getsize(p)}" for p in shards):
+        h.update(p.encode() + b"\n")
+    return h.hexdigest()
+
+
 def _same_settings(saved: dict, cfg: "TrainConfig") -> bool:
     # runs saved before an option existed trained with its default
     full = {**asdict(TrainConfig()), **saved}
@@ -358,8 +370,11 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
-    tr, tr_stats = prepare_split(data_root, cfg, "train", opened)
-    va, va_stats = prepare_split(data_root, cfg, "val", opened)
+    read = [] if opened is None else opened
+    first = len(read)
+    tr, tr_stats = prepare_split(data_root, cfg, "train", read)
+    va, va_stats = prepare_split(data_root, cfg, "val", read)
+    data_id = data_fingerprint(data_root, read[first:])
     heldout = heldout_mask(data_root, va)
     if cfg.select in HELDOUT_SELECT and (heldout is None or not heldout.any()):
         raise ModelError(f"--select {cfg.select}: {data_root} has no held-out validation scenes "
@@ -405,6 +420,9 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
         ck = _read_checkpoint(last, device)
         if not _same_settings(ck["train_config"], cfg):
             raise ModelError(f"{last}: was trained with other settings; use another --out or drop --resume")
+        if ck.get("data_id", data_id) != data_id:   # (runs saved before the check have none)
+            raise ModelError(f"{last}: was trained on other data than {data_root} (other shards or sizes); "
+                             "use another --out or drop --resume")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
         sched.load_state_dict(ck["sched"])
@@ -497,7 +515,8 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
               "history": history, "best_val": best_row["val_loss"], "best_epoch": best_row["epoch"],
               "best_criterion": best, "select": cfg.select, "rng": rng.bit_generator.state,
               "torch_rng": torch.get_rng_state(), "occupancy_baseline_density": occ_dens,
-              "samples": {"train": n, "val": len(va["labels"])}, "data": {"train": tr_stats, "val": va_stats}}
+              "samples": {"train": n, "val": len(va["labels"])}, "data": {"train": tr_stats, "val": va_stats},
+              "data_id": data_id}
         if improved:
             _save_atomic(ck, best_path)
         for c in better:  # the same checkpoint, labelled with the criterion that picks it (export metadata)

@@ -33,6 +33,8 @@ def parse_snapshots(text: str, n_max: int) -> list[int]:
 
 def _vtds(text: str, scenario) -> list[str]:
     vtds = [v.strip() for v in text.split(",") if v.strip()]
+    if not vtds:   # `--vtd ,` built nothing and wrote scenes.json with no VTD, refusing every later build (a review)
+        raise SomError(f"--vtd {text!r}: give at least one traffic density (e.g. high,medium,low)")
     for v in vtds:
         scenario.vehicles_of(v)  # raises with the list of known VTDs
     return vtds

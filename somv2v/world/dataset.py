@@ -268,6 +268,9 @@ def build_dataset(root: Path, scenario: Scenario, vtds: list[str], snapshots: li
     Ray, anything else joins that Ray cluster (``somv2v.world.build_ray``).
     """
     cfg = cfg or BuildConfig()
+    if (Path(root) / SCENES_FILE).exists():   # written beside the scenes, where no reader looks (a review)
+        raise DatasetError(f"{root}: holds a multi-scene dataset ({SCENES_FILE}: built with --scenarios); a "
+                           f"single-scene build needs another --out")
     for s in snapshots:
         scenario.check_snapshot(s)
     t0 = time.perf_counter()
@@ -287,9 +290,33 @@ def build_dataset(root: Path, scenario: Scenario, vtds: list[str], snapshots: li
 SCENES_FILE = "scenes.json"
 
 
+def refuse_multi_scene(root, what: str) -> None:
+    """DatasetError when ``root`` is a multi-scene dataset, for a command that reads one scene: it said "no
+    ray-traced dataset" or "snapshot N is not in the dataset (it has none)" of a root whose scenes hold them (a
+    review). The message names the scene folders to pass instead."""
+    ipath = Path(root) / SCENES_FILE
+    if not ipath.is_file():
+        return
+    try:
+        names = [sc["name"] for sc in json.loads(ipath.read_text())["scenes"]]
+    except (ValueError, KeyError, TypeError):
+        names = []
+    listed = ", ".join(names[:6]) + (f", ... ({len(names)} in all)" if len(names) > 6 else "")
+    raise DatasetError(f"{root}: a multi-scene dataset ({SCENES_FILE}); {what} reads one scene: pass --data "
+                       f"{Path(root) / (names[0] if names else '<scene>')}" + (f" (its scenes: {listed})" if listed else ""))
+
+
+def layout_key(sc: Scenario) -> tuple:
+    """What makes a layout: the building footprints and heights (to 1 cm), whatever the file's name, comments or
+    traffic. Two scenes with one key are one layout."""
+    return tuple(sorted((tuple(round(v, 2) for v in b.footprint), round(b.height, 2)) for b in sc.buildings))
+
+
 def scene_list(paths_by_role: dict[str, list[Path]]) -> list[dict]:
-    """[{name, scenario, role, kind}] for the scenario files of each role; names must be unique."""
-    out, seen = [], {}
+    """[{name, scenario, role, kind}] for the scenario files of each role; names must be unique, and a held-out
+    (val or test) scene may not have the layout of a scene of another role: the same world under another file
+    name was taken as "never trained on" (a review: only the stems were compared)."""
+    out, seen, layouts = [], {}, {}
     for role, paths in paths_by_role.items():
         for p in paths:
             sc = load_scenario(p)
@@ -297,6 +324,13 @@ def scene_list(paths_by_role: dict[str, list[Path]]) -> list[dict]:
             if name in seen:
                 raise DatasetError(f"two scenarios are both named {name!r} ({seen[name]} and {p}); rename one")
             seen[name] = p
+            key = layout_key(sc) if sc.buildings else None
+            if key is not None:
+                other = next(((n, r) for n, r in layouts.get(key, []) if r != role and "train" in (r, role)), None)
+                if other is not None:
+                    raise DatasetError(f"{p} ({role}) has the layout of {seen[other[0]]} ({other[1]}): the same "
+                                       f"buildings; a held-out scene must be a layout never trained on")
+                layouts.setdefault(key, []).append((name, role))
             out.append({"name": name, "scenario": str(p), "role": role, "kind": sc.kind,
                         "scenario_sha256": hashlib.sha256(Path(p).read_bytes()).hexdigest()})
     if not out:
@@ -318,6 +352,10 @@ def build_scenes(root: Path, scenes: list[dict], vtds: list[str], every: int = 1
     if every < 1:
         raise DatasetError(f"--every must be >= 1, got {every}")
     root = Path(root)
+    single = sorted(d.name for d in root.glob("*") if (d / "manifest.json").is_file()) if root.is_dir() else []
+    if single and not (root / SCENES_FILE).exists():   # it was taken, and the single-scene data vanished (a review)
+        raise DatasetError(f"{root}: holds a single-scene dataset ({', '.join(single)}: built with --scenario); "
+                           f"a multi-scene build needs another --out")
     root.mkdir(parents=True, exist_ok=True)
     index = {"format_version": FORMAT_VERSION, "every": every, "vtds": list(vtds), "scenes": scenes}
     ipath = root / SCENES_FILE

@@ -60,6 +60,8 @@ def show_link(root: Path, vtd: str, snapshot: int, link: str, out: Path, scenari
     from somv2v.world.background_links import dataset_scenario
     from somv2v.world.scene import World
 
+    from somv2v.world.dataset import refuse_multi_scene
+    refuse_multi_scene(root, "dataset show")
     man = read_manifest(root, vtd)
     if link not in man["links"]:
         raise SomError(f"--link {link!r}: not a link of this dataset (have {', '.join(man['links'])})")
