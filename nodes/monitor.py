@@ -45,10 +45,13 @@ def shown(link: str, m) -> bool:
 def main(params, remaps, name, should_stop):
     check_known(params, KNOWN, name)
     apply_nice(params, 5, name)
-    links = get(params, "links", "all", (str, list), name)
-    if links == "all":
-        from somv2v.world.scenario import load_scenario
-        links = [ln.name for ln in load_scenario(get(params, "scenario", None, str, name)).links]
+    from somv2v.world.scenario import load_scenario
+
+    from .scar import select_links
+    # the scenario's links, checked as scar and channel check them: `links: bogus` was five rows of one letter
+    # each, and unknown links rows that never got data (a launch review)
+    links = [l[0] for l in select_links(load_scenario(get(params, "scenario", None, str, name)),
+                                        get(params, "links", "all", (str, list), name))]
     period = get(params, "period_s", 1.0, float, name, above=0, hi=3600)
     params_checked()
     node = Node(name, remaps)

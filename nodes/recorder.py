@@ -15,6 +15,7 @@ there (checked each second; an error line says so).
 from __future__ import annotations
 
 import logging
+import os
 import time
 
 from pathlib import Path
@@ -39,6 +40,13 @@ def free_name(output: str) -> str:
     if i:
         log.warning("%s exists; recording to %s instead", output, p)
     return str(p)
+
+
+def _size(path) -> int:
+    try:
+        return os.path.getsize(path)
+    except OSError:
+        return 0
 
 
 def main(params, remaps, name, should_stop):
@@ -114,18 +122,30 @@ def main(params, remaps, name, should_stop):
             raise OSError(exc.errno, exc.strerror or str(exc), str(writer.path)) from None
         raise
     finally:
+        close_error = None
         try:
             writer.close()
         except OSError as exc:
+            close_error = exc
             log.error("could not finish %s: %s (recover what it holds with `somv2v bag recover %s -o ...`)",
                       writer.path, exc.strerror or exc, writer.path)
-        if failed and writer.count == 0 and not writer.gone():
-            # nothing in it to recover: a recorder respawned onto a full disk left one empty rec-N.mcap a try
+        broken = failed or close_error is not None
+        if broken and (writer.count == 0 or _size(writer.path) == 0) and not writer.gone():
+            # nothing in it to recover: a recorder respawned onto a full disk left one empty rec-N.mcap a try (the
+            # messages handed to the writer before its first flush failed never reached the disk: a bag review)
             # (only if the path is still our file: after a move another file may hold the old name)
             Path(writer.path).unlink(missing_ok=True)
+        dropped = sum(s.dropped for s in node.subs.values()) if hasattr(node, "subs") else 0
         node.close()
-        if failed:   # the count is of messages handed to the writer: the chunk being written when it failed is lost
+        if broken:   # the count is of messages handed to the writer: the chunk being written when it failed is lost
             log.info("%d messages were given to %s before the error (%d skipped); `somv2v bag recover` keeps those "
                      "that reached the disk", writer.count, writer.path, node.counters["skipped"])
         else:
             log.info("wrote %d messages to %s (%d skipped)", writer.count, writer.path, node.counters["skipped"])
+        if dropped:
+            # the bus lost them before the recorder got them (a slow disk, a paused process: the high-water marks
+            # drop the newest); `topic list` showed it while recording, and the bag's holes were said nowhere after
+            log.warning("%d messages were lost on the bus before they reached the recorder (seq gaps): %s has "
+                        "holes", dropped, writer.path)
+    if close_error is not None:   # a stop whose bag could not be finished is not a success (exit status 1)
+        raise OSError(close_error.errno, close_error.strerror or str(close_error), str(writer.path))

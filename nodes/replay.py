@@ -41,16 +41,19 @@ KNOWN = {"bag", "rate", "loop", "start", "duration", "topics", "wait_subscribers
 DEFAULT_PERIOD_NS = 100_000_000
 
 
-def messages(path, topics=None, start_s: float = 0.0):
-    """(publish_time_ns, topic, msg) from start_s on, decoded one at a time; malformed ones are skipped."""
-    bad = 0
+def messages(path, topics=None, start_s: float = 0.0, skipped: dict | None = None):
+    """(publish_time_ns, topic, msg) from start_s on, decoded one at a time; malformed ones are skipped and
+    counted in ``skipped["malformed"]``, kept across loops: the count was local to a pass, so a looped bag
+    warned three times a pass without end, and the total was said nowhere (a bag review)."""
+    skipped = {} if skipped is None else skipped
     for m in iter_bag(path, topics or None, int(start_s * 1e9)):
         try:
             yield m.publish_time_ns, m.topic, msgs.decode(m.payload)
         except msgs.MessageError as exc:
-            bad += 1
-            if bad <= 3:
-                log.warning("%s: skipping a malformed message in the bag: %s", m.topic, exc)
+            n = skipped["malformed"] = skipped.get("malformed", 0) + 1
+            if n <= 3:
+                log.warning("%s: skipping a malformed message in the bag: %s%s", m.topic, exc,
+                            " (further ones are counted, not logged)" if n == 3 else "")
 
 
 class Span:
@@ -252,8 +255,9 @@ def main(params, remaps, name, should_stop):
                 total += 1
             node.spin_once(0)  # heartbeats and subscription events, also at rate 0
 
+        skipped = node.counters   # "malformed": shown by `somv2v topic list` with the node's heartbeat
         while not should_stop():
-            this = play_pass(messages(bag, topics, start), publish, wait_until, time.monotonic, wall0, rate,
+            this = play_pass(messages(bag, topics, start, skipped), publish, wait_until, time.monotonic, wall0, rate,
                              duration, lead_ms, should_stop, reads, opens, say=log.info)
             if this.count == 0:
                 if k == 0:
@@ -266,7 +270,10 @@ def main(params, remaps, name, should_stop):
             # the next loop starts one period after this one's last message, its stamps one span later
             wall0 += span.pub_length_ns / 1e9 / rate if rate > 0 else 0.0
             stamp_shift += span.stamp_length_ns
-        log.info("published %d messages in %d loop(s)", total, k)
+        bad = skipped.get("malformed", 0)
+        log.info("published %d messages in %d loop(s)%s", total, k,
+                 f"; skipped {bad} malformed message(s) of the bag" + (" (counted over every loop)" if k > 1 else "")
+                 if bad else "")
         end = time.monotonic() + 0.3  # let the last messages leave and the counters reach the master
         while not should_stop() and time.monotonic() < end:
             node.spin_once(0.05)

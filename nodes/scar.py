@@ -67,6 +67,9 @@ def select_links(scenario, links):
     unknown = [l for l in links if l not in by_name]
     if unknown:
         raise SomError(f"links {unknown} are not in {scenario.path} (have {', '.join(by_name)})")
+    twice = sorted({l for l in links if links.count(l) > 1})
+    if twice:   # `somv2v run scar links:=[A-B,A-B]` published each map twice a frame (a launch review)
+        raise SomError(f"links: {', '.join(twice)}: a link is listed twice")
     return [by_name[l] for l in links]
 
 

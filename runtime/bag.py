@@ -19,10 +19,15 @@ import itertools
 import errno
 import logging
 import os
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
 from mcap.exceptions import McapError
+
+# what reading a damaged or foreign file raises: mcap's read_magic gives a struct.error on a file shorter than
+# its 8-byte magic, which was a traceback in `bag info` / `bag play` (a bag review)
+READ_ERRORS = (McapError, ValueError, OSError, EOFError, struct.error)
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
@@ -209,7 +214,7 @@ def _unreadable(path, exc) -> BagError:
 def _summary(reader, path):
     try:
         summary = reader.get_summary()
-    except (McapError, ValueError, OSError, EOFError, KeyError) as exc:
+    except (*READ_ERRORS, KeyError) as exc:
         raise _unreadable(path, exc) from None
     if summary is None or summary.statistics is None:
         raise BagError(f"bag {path}: no summary section (an interrupted recording?); " + RECOVER_HINT.format(path=path))
@@ -241,7 +246,11 @@ def iter_bag(path, topics=None, start_offset_ns: int = 0, reorder_ns: int = REOR
                 heapq.heappush(heap, (message.publish_time, channel.topic, next(order),
                                       BagMessage(channel.topic, mtype, message.data, message.log_time,
                                                  message.publish_time)))
-                while heap and heap[0][0] < message.log_time - reorder_ns:
+                # out when no later message can be published before it (publish times trail log times by at most
+                # the window), or when it has waited the window itself: a publisher whose clock stepped an hour
+                # ahead held every later message here, the whole bag in memory (a bag review)
+                while heap and (heap[0][0] < message.log_time - reorder_ns
+                                or heap[0][3].log_time_ns < message.log_time - reorder_ns):
                     m = heapq.heappop(heap)[3]
                     if t_first is None:
                         t_first = m.publish_time_ns
@@ -253,7 +262,7 @@ def iter_bag(path, topics=None, start_offset_ns: int = 0, reorder_ns: int = REOR
                     t_first = m.publish_time_ns
                 if m.publish_time_ns >= t_first + start_offset_ns:
                     yield m
-    except (McapError, ValueError, OSError, EOFError) as exc:
+    except READ_ERRORS as exc:
         raise _unreadable(path, exc) from None
 
 
@@ -270,7 +279,7 @@ def bag_topics(path, topics=None) -> dict:
     try:
         with open(p, "rb") as f:
             summary = _summary(make_reader(f), path)
-    except (McapError, ValueError, OSError, EOFError) as exc:
+    except READ_ERRORS as exc:
         raise _unreadable(path, exc) from None
     out, most = {}, {}
     counts = summary.statistics.channel_message_counts if summary.statistics else {}
@@ -376,40 +385,53 @@ def recover_bag(src, dst, compression: str = "zstd") -> dict:
     class _WriteFailed(Exception):
         pass
 
+    # into a temporary file beside the output, moved there only when whole: a Ctrl-C finished the partial bag
+    # under the output's name (BagWriter's exit), a readable bag of a part of the messages, said nowhere (a bag
+    # review); `bag sim` and `bag export` already wrote so
+    import tempfile
     try:
-        with open(p, "rb") as f, BagWriter(dst, compression) as w:
-            try:
-                for rec in records(ReadDataStream(f)):
-                    if isinstance(rec, Message):
-                        ch = channels.get(rec.channel_id)
-                        if ch is None or ch.message_encoding != MESSAGE_ENCODING:
-                            continue
-                        sch = schemas.get(ch.schema_id)
-                        mtype = ch.metadata.get("somv2v_type") or (sch.name.split("/", 1)[-1] if sch else "")
-                        if mtype not in msgs.types.MESSAGE_TYPES:
-                            continue
-                        try:
-                            w.write(ch.topic, mtype, rec.data, rec.log_time, rec.publish_time, rec.sequence)
-                        except OSError as exc:   # the output side (a full disk): not damage in the input
-                            raise _WriteFailed(exc) from None
-                        n += 1
-            except _WriteFailed:
-                raise
-            except Exception as exc:  # whatever a cut-off or corrupt record raises, what came before it is kept
-                # "EndOfFile: " read as unfinished (a README probe): a record cut off by the kill, said so
-                stopped = ("a record cut off at the end (the recording was killed)" if type(exc).__name__ == "EndOfFile"
-                           else f"{type(exc).__name__}: {exc}")
-    except (_WriteFailed, OSError) as exc:
-        # review, nineteenth session: on a full disk (the default output sits beside the bag) this ended in
-        # "No space left on device" naming no file, and left an empty output behind
-        err = exc.args[0] if isinstance(exc, _WriteFailed) else exc
-        Path(dst).unlink(missing_ok=True)
-        raise BagError(f"bag recover: cannot write {dst}: {getattr(err, 'strerror', None) or err}; nothing was "
-                       "written (give another place with -o)") from None
-    if n == 0:
-        Path(dst).unlink(missing_ok=True)
-        raise BagError(f"bag {src}: no complete somv2v message could be recovered ({stopped}"
-                       f"{f'; {bad_chunks} damaged chunk(s) skipped' if bad_chunks else ''})")
+        Path(dst).parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{Path(dst).name}.", suffix=".partial", dir=Path(dst).parent)
+        os.close(fd)
+    except OSError as exc:
+        raise BagError(f"bag recover: cannot write {dst}: {exc.strerror or exc}; nothing was written (give "
+                       "another place with -o)") from None
+    try:
+        try:
+            with open(p, "rb") as f, BagWriter(tmp, compression) as w:
+                try:
+                    for rec in records(ReadDataStream(f)):
+                        if isinstance(rec, Message):
+                            ch = channels.get(rec.channel_id)
+                            if ch is None or ch.message_encoding != MESSAGE_ENCODING:
+                                continue
+                            sch = schemas.get(ch.schema_id)
+                            mtype = ch.metadata.get("somv2v_type") or (sch.name.split("/", 1)[-1] if sch else "")
+                            if mtype not in msgs.types.MESSAGE_TYPES:
+                                continue
+                            try:
+                                w.write(ch.topic, mtype, rec.data, rec.log_time, rec.publish_time, rec.sequence)
+                            except OSError as exc:   # the output side (a full disk): not damage in the input
+                                raise _WriteFailed(exc) from None
+                            n += 1
+                except _WriteFailed:
+                    raise
+                except Exception as exc:  # whatever a cut-off or corrupt record raises, what came before it is kept
+                    # "EndOfFile: " read as unfinished (a README probe): a record cut off by the kill, said so
+                    stopped = ("a record cut off at the end (the recording was killed)"
+                               if type(exc).__name__ == "EndOfFile" else f"{type(exc).__name__}: {exc}")
+        except (_WriteFailed, OSError) as exc:
+            # review, nineteenth session: on a full disk (the default output sits beside the bag) this ended in
+            # "No space left on device" naming no file, and left an empty output behind
+            err = exc.args[0] if isinstance(exc, _WriteFailed) else exc
+            raise BagError(f"bag recover: cannot write {dst}: {getattr(err, 'strerror', None) or err}; nothing was "
+                           "written (give another place with -o)") from None
+        if n == 0:
+            raise BagError(f"bag {src}: no complete somv2v message could be recovered ({stopped}"
+                           f"{f'; {bad_chunks} damaged chunk(s) skipped' if bad_chunks else ''})")
+        finish_output(tmp, dst)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
     return {"messages": n, "topics": sorted({c.topic for c in channels.values()}), "stopped": stopped,
             "bad_chunks": bad_chunks, "output": str(dst)}
 
@@ -435,7 +457,7 @@ def bag_info(path) -> dict:
             for row in topics.values():   # the per-type counts only where there are several
                 if len(row["types"]) == 1:
                     del row["types"]
-    except (McapError, ValueError, OSError, EOFError) as exc:
+    except READ_ERRORS as exc:
         raise _unreadable(path, exc) from None
     return {"path": str(p), "bytes": p.stat().st_size, "messages": st.message_count,
             "start_ns": st.message_start_time, "end_ns": st.message_end_time,

@@ -119,6 +119,14 @@ def main(argv: list[str] | None = None) -> int:
     if func is None:
         parser.print_help()
         return 0 if command is None else 2
+    if getattr(args, "sigterm_interrupts", False):
+        # the commands that write an output beside it and rename it when whole: SIGTERM (`timeout`, `kill`, a CI
+        # job's stop) stops them as Ctrl-C does, so that their temporary file goes too (it stayed: a bag review)
+        import signal
+
+        def interrupt(signum, frame):
+            raise KeyboardInterrupt
+        signal.signal(signal.SIGTERM, interrupt)
     try:
         rc = func(args)
     except SomError as exc:

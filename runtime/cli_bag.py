@@ -32,7 +32,7 @@ def register(sub, name="bag"):
     rc.add_argument("bag")
     rc.add_argument("-o", "--output", default=None, help="file (default <bag>.recovered.mcap)")
     rc.add_argument("-f", "--force", action="store_true", help="replace an existing output file")
-    rc.set_defaults(func=_recover)
+    rc.set_defaults(func=_recover, sigterm_interrupts=True)
     s = bsub.add_parser("sim", help="write a bag of simulated LiDAR scans (no bus needed)")
     s.add_argument("output")
     s.add_argument("--seconds", type=float, default=12.0)
@@ -41,7 +41,7 @@ def register(sub, name="bag"):
     s.add_argument("--vehicles", nargs="*", default=None, help="default: the link vehicles")
     s.add_argument("--first-snapshot", type=int, default=1)
     s.add_argument("-f", "--force", action="store_true", help="replace an existing output file")
-    s.set_defaults(func=_sim)
+    s.set_defaults(func=_sim, sigterm_interrupts=True)
     from .cli_bag_io import register as register_io  # import / export (issue 12)
     register_io(bsub)
 
@@ -89,7 +89,11 @@ def _recover(args):
     from .cli_bag_io import refuse_existing
     out = args.output or str(Path(args.bag).with_suffix("")) + ".recovered.mcap"
     refuse_existing(out, args.force, "-o")
-    r = recover_bag(args.bag, out)
+    try:
+        r = recover_bag(args.bag, out)
+    except KeyboardInterrupt:   # the output goes under its name only when complete (recover_bag)
+        print(f"\nrecover: interrupted; {out} not written", file=sys.stderr)
+        return 130
     skipped = f"; {r['bad_chunks']} damaged chunk(s) skipped" if r.get("bad_chunks") else ""
     print(f"recovered {r['messages']} messages on {len(r['topics'])} topics into {r['output']} "
           f"(read up to: {r['stopped']}{skipped})")

@@ -34,7 +34,7 @@ def register(bsub):
     im.add_argument("--compression", default="none", choices=["zstd", "lz4", "none"],
                     help="of the output bag (default none: zstd makes it ~10%% smaller and the import ~1.5x slower)")
     im.add_argument("-f", "--force", action="store_true", help="replace an existing output bag")
-    im.set_defaults(func=_import)
+    im.set_defaults(func=_import, sigterm_interrupts=True)
     register_export(bsub)
 
 
@@ -88,7 +88,7 @@ def register_export(bsub):
     ex.add_argument("--storage", default=None, choices=["mcap", "sqlite3"], help="--ros2 storage plugin (default mcap)")
     ex.add_argument("--max-points", type=int, default=0, help="--foxglove: at most this many points per cloud (0 = all)")
     ex.add_argument("-f", "--force", action="store_true", help="--foxglove: replace an existing OUT.mcap")
-    ex.set_defaults(func=_export)
+    ex.set_defaults(func=_export, sigterm_interrupts=True)
 
 
 def refuse_existing(out, force: bool, flag: str) -> None:

@@ -25,6 +25,8 @@
 """
 from __future__ import annotations
 
+import re
+
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -77,13 +79,19 @@ def _fail(path, what):
     raise LaunchError(f"launch file {path}: {what}")
 
 
+NODE_NAME_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_\-]*")
+
+
 def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
     try:
         doc = yaml_load.load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        _fail(path, f"not valid YAML{where}: {getattr(exc, 'problem', exc)}")
+        # PyYAML's ReaderError (a NUL, a pasted ESC) has no `problem`, and its str() ends in a second line
+        # '  in "<unicode string>", position N' (a launch review): the first line only
+        what = str(getattr(exc, "problem", None) or exc).strip().splitlines()
+        _fail(path, f"not valid YAML{where}: {what[0] if what else type(exc).__name__}")
     if not isinstance(doc, dict):
         _fail(path, "expected a mapping with a `nodes:` list at the top")
     # `x_...` keys are the user's own, as docker compose's `x-` fields: a place for YAML anchors shared by
@@ -122,8 +130,10 @@ def parse_launch(text: str, path: str = "<string>") -> LaunchSpec:
         if ntype not in NODE_TYPES:
             _fail(path, f"{where}: node: {ntype!r} is not a node type; known: {', '.join(sorted(NODE_TYPES))}")
         name = nd.get("name", ntype)
-        if not isinstance(name, str) or not name or "/" in name or " " in name:
-            _fail(path, f"{where}: name: {name!r} should be a word")
+        # a word as ROS 2 node names are (letters, digits, _; and -): `mon.v2` was taken, and then no
+        # `NODE.key:=v` override could reach it, the dot being the separator (a launch review)
+        if not isinstance(name, str) or not NODE_NAME_RE.fullmatch(name):
+            _fail(path, f"{where}: name: {name!r} should be a word of letters, digits, _ and -")
         if name in names:
             _fail(path, f"{where}: name {name!r} is used twice")
         names.add(name)
@@ -195,7 +205,11 @@ def apply_overrides(spec: LaunchSpec, args: list[str]) -> LaunchSpec:
             # a bare key:=v sets that parameter on every node whose launch entry has it
             having = [n for n in spec.nodes if k in n.params]
             if k == "links" and spec.links is not None:
-                spec.links = v   # the graph's links: every node that takes links and sets none follows
+                # the graph's links: every node that takes links and sets none follows, and every node that sets
+                # its own too (a monitor kept links the graph no longer carried, "(no data)" for ever: a review)
+                spec.links = v
+                for n in having:
+                    n.params[k] = v
                 continue
             if k == "scenario":
                 # the graph's world, whether or not the file names one (runtime.sharding.expand hands it to

@@ -393,6 +393,9 @@ def parse_scenario(raw: dict, path: Path) -> Scenario:
         where = f"vehicles.{vname}"
         # a name is a topic segment (/<vehicle>/lidar) and one side of a link name (<tx>-<rx>): `car-a` made
         # `car-a-car-b` ambiguous, and the scar workers split its pairs apart (a layouts probe, 22nd session)
+        if not isinstance(vname, str):   # `1:` / `on:` unquoted: YAML's int and bool, refused as if not a word
+            c.fail(where, f"YAML read this name as a {type(vname).__name__} ({vname!r}): quote it, e.g. "
+                          f"\"{vname}\": (names are strings of letters, digits and _)")
         if not valid_vehicle_name(vname):
             c.fail(where, "a vehicle name is letters, digits and _ only (it names topics, /<vehicle>/lidar, "
                           "and links, <tx>-<rx>)")

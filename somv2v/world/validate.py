@@ -126,9 +126,19 @@ def scenario_problems(sc: Scenario, step: int = 1, limit: int = 20) -> list[str]
             seen.add(pair)
             s = int(snaps[np.argmax(ov[a, c])])
             problems.append(f"vehicles {pair[0]} and {pair[1]} overlap at snapshot {s} (vtd {vtd})")
+    # the static objects among themselves: two buildings on one footprint, a trunk inside a building (the help
+    # says "no overlaps"; only the vehicles were checked: a launch review). Trees among trees are a row's business.
+    static = _static_boxes(sc)
+    nb = len(sc.buildings)
+    if static:
+        fps = np.array([fp for _, fp in static])
+        ov = boxes_overlap(fps[:nb, None], fps[None, :])   # [buildings, all]
+        for a, c in zip(*np.nonzero(ov)):
+            if c > a:   # each pair once; a building against itself is not a pair
+                problems.append(f"{static[a][0]} overlaps {static[c][0]}")
     gx, gy = sc.ground_size[0] / 2, sc.ground_size[1] / 2
     ox, oy = sc.ground_centre
-    for name, fp in _static_boxes(sc):
+    for name, fp in static:
         hit = boxes_overlap(boxes, fp[None, None, :])
         for vi in np.flatnonzero(hit.any(1)):
             v = sc.vehicles[names[vi]]
