@@ -151,11 +151,13 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: f
 
     from somv2v.scar.train import load_checkpoint
 
+    model, ck = load_checkpoint(ckpt)
+    tc = ck["train_config"]
+    if vtd is None:   # "high" was the default: a model trained on low VTD only failed with --data (a review)
+        vtd = (tc.get("vtds") or ["high"])[0]
     if data is not None:   # a dataset that is not there stops the export before it writes anything
         from somv2v.world.dataset import read_manifest
         read_manifest(data, vtd)
-    model, ck = load_checkpoint(ckpt)
-    tc = ck["train_config"]
     if occ_threshold is not None:  # the occ-count head's cut is not learnt: it may be set on validation data
         if model.config.head != "occ-count":
             raise SomError(f"--occ-threshold: {ckpt} has the {model.config.head} head, not occ-count")
@@ -369,7 +371,8 @@ def register(sub, name):
         p.add_argument("--out", required=True)
         p.add_argument("--data", default=None, help="take parity inputs from this dataset's val split (default: "
                                                     "random inputs)")
-        p.add_argument("--vtd", default="high")
+        p.add_argument("--vtd", default=None, help="with --data: the VTD of the parity inputs (default: the "
+                       "first the checkpoint was trained on)")
         p.add_argument("--occ-threshold", type=float, default=None,
                        help="occ-count head: export with this occupancy cut instead of the trained one")
         p.add_argument("--round-counts", action="store_true",

@@ -361,6 +361,11 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
     from tqdm import tqdm
 
     cfg.check()
+    if not resume and (out_dir / "last.pt").is_file():
+        # it started over and wrote over the run there, an hour of training, without a word (a review): as
+        # `ros2 bag record -o` refuses an existing output, a run is replaced only when the user removes it
+        raise ModelError(f"{out_dir}: holds a training run (last.pt); pass --resume to go on with it, or give "
+                         "another --out (or remove it to start over)")
     for t in cfg.teachers:  # before the minutes of data preparation, not after
         if not Path(t).is_file():
             raise ModelError(f"--teacher {t}: no such checkpoint")
