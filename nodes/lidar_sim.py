@@ -94,20 +94,24 @@ def simulate_to_bag(output, seconds=12.0, vtd="high", scenario=None, vehicles=No
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
     os.close(fd)
+    from tqdm import tqdm
     try:
         with BagWriter(tmp) as w:
-            for seq, snap in enumerate(range(first_snapshot, last + 1)):
+            snaps = range(first_snapshot, last + 1)
+            for seq, snap in enumerate(tqdm(snaps, desc="sweeps", unit="frame", disable=not progress,
+                                            mininterval=0.5)):
                 for scan in sim.scans(snap):
                     w.write_message(f"/{scan.vehicle}/lidar", to_msg(scan, seq))
                     n += 1
-                if progress:
-                    print(f"\rsnapshot {snap}/{last}", end="", flush=True)
         finish_output(tmp, out)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        if exc.filename is None:   # a write that failed (a full disk) named no file: "No space left on device"
+            raise OSError(exc.errno, exc.strerror or str(exc), str(out)) from None
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    if progress:
-        print()
     return n
 
 

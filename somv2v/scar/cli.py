@@ -151,13 +151,15 @@ def _export(ckpt: Path, out: Path, data: Path | None, vtd: str, occ_threshold: f
 
     from somv2v.scar.train import load_checkpoint
 
+    from somv2v.world.dataset import read_manifest
+    if data is not None and (vtd is not None or not Path(data).is_dir()):
+        read_manifest(data, vtd or "high")   # a dataset that is not there stops the export before anything else
     model, ck = load_checkpoint(ckpt)
     tc = ck["train_config"]
     if vtd is None:   # "high" was the default: a model trained on low VTD only failed with --data (a review)
         vtd = (tc.get("vtds") or ["high"])[0]
-    if data is not None:   # a dataset that is not there stops the export before it writes anything
-        from somv2v.world.dataset import read_manifest
-        read_manifest(data, vtd)
+        if data is not None:
+            read_manifest(data, vtd)
     if occ_threshold is not None:  # the occ-count head's cut is not learnt: it may be set on validation data
         if model.config.head != "occ-count":
             raise SomError(f"--occ-threshold: {ckpt} has the {model.config.head} head, not occ-count")

@@ -483,7 +483,9 @@ def train(cfg: TrainConfig, data_root: Path, out_dir: Path, resume: bool = False
             lv = loss.item()
             run = 0.98 * run + 0.02 * lv if k else lv
             if k % 20 == 0:
-                bar.set_postfix(loss=f"{run:.4f}", lr=f"{sched.get_last_lr()[0]:.1e}")
+                # shown at the bar's next refresh: refreshing here drew tqdm's stale count (its iterator updates
+                # the count only when it draws), so the bar read 0/N all epoch while the loss moved (a review)
+                bar.set_postfix(loss=f"{run:.4f}", lr=f"{sched.get_last_lr()[0]:.1e}", refresh=False)
         sched.step()
         scored = model if ema is None else ema.module   # what validation, best.pt and best_by/ hold
 
