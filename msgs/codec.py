@@ -116,6 +116,11 @@ def _encode_array(arr, dtype: str, where: str, shape_spec=None, dims=None):
     return {"dtype": dtype, "shape": list(arr.shape), "data": data}
 
 
+def _counts(allowed) -> str:
+    """A list's allowed lengths as the spec says them: "exactly 2", "2 or 0"."""
+    return f"exactly {allowed[0]}" if len(allowed) == 1 else " or ".join(map(str, allowed))
+
+
 def _encode_value(value, spec, where, dims=None):
     """One field, checked; ``dims``: the named array dimensions (N, M) met so far in this message."""
     dims = {} if dims is None else dims
@@ -130,8 +135,8 @@ def _encode_value(value, spec, where, dims=None):
         return {k: _encode_value(value[k], s, f"{where}.{k}", dims) for k, s in spec[1].items()}
     if kind == "list":
         value = list(value)
-        if len(value) != spec[2]:
-            raise MessageError(f"{where}: {len(value)} entries, the spec says exactly {spec[2]}")
+        if len(value) not in spec[2]:
+            raise MessageError(f"{where}: {len(value)} entries, the spec says {_counts(spec[2])}")
         return [_encode_value(v, spec[1], f"{where}[{i}]", dims) for i, v in enumerate(value)]
     if kind == "floatmap":
         if len(value) > MAX_TIMINGS:
@@ -186,7 +191,7 @@ def _fast_encode(value, spec, dims=None):
             raise _Fallback
         return {k: _fast_encode(getattr(value, k), s, dims) for k, s in spec[1].items()}
     if kind == "list":
-        if type(value) is not list or len(value) != spec[2]:
+        if type(value) is not list or len(value) not in spec[2]:
             raise _Fallback
         return [_fast_encode(v, spec[1], dims) for v in value]
     if kind == "floatmap":
@@ -277,7 +282,7 @@ def _decode_value(value, spec, where, dims):
         return {k: _decode_value(value[k], s, f"{where}.{k}", dims) for k, s in spec[1].items()}
     if kind == "list":
         _check(isinstance(value, list), where, lambda: f"expected a list, got {type(value).__name__}")
-        _check(len(value) == spec[2], where, lambda: f"{len(value)} entries, the spec says exactly {spec[2]}")
+        _check(len(value) in spec[2], where, lambda: f"{len(value)} entries, the spec says {_counts(spec[2])}")
         return [_decode_value(v, spec[1], f"{where}[{i}]", dims) for i, v in enumerate(value)]
     if kind == "floatmap":
         _check(isinstance(value, dict), where, lambda: f"expected a map, got {type(value).__name__}")
@@ -336,7 +341,7 @@ def _fast_value(value, spec, dims):
         except KeyError:
             raise _Fallback from None
     if kind == "list":
-        if type(value) is not list or len(value) != spec[2]:
+        if type(value) is not list or len(value) not in spec[2]:
             raise _Fallback
         return [_fast_value(v, spec[1], dims) for v in value]
     if kind == "floatmap":

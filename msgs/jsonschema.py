@@ -18,15 +18,19 @@ def _node(spec) -> dict:
         return {"type": "object", "description": f"ndarray dtype {spec[1]} shape {list(spec[2])}",
                 "required": ["dtype", "shape", "data"], "additionalProperties": False,
                 "properties": {"dtype": {"const": spec[1]},
-                               "shape": {"type": "array", "items": {"type": "integer"}, "minItems": len(shape),
-                                         "maxItems": len(shape)},
+                               # each fixed dimension pinned, every one >= 0 (a pose of [5] was valid here: a review)
+                               "shape": {"type": "array", "minItems": len(shape), "maxItems": len(shape),
+                                         "prefixItems": [{"type": "integer", "minimum": 0} if d == "any" else
+                                                         {"const": d} for d in shape],
+                                         "items": False},
                                "data": {"type": "string", "contentMediaType": "application/octet-stream",
                                         "description": "msgpack bin: raw C-order little-endian buffer"}}}
     if kind == "map":
         return {"type": "object", "required": list(spec[1]), "additionalProperties": False,
                 "properties": {k: _node(s) for k, s in spec[1].items()}}
     if kind == "list":
-        return {"type": "array", "items": _node(spec[1]), "minItems": spec[2], "maxItems": spec[2]}
+        return {"type": "array", "items": _node(spec[1]),
+                "anyOf": [{"minItems": n, "maxItems": n} for n in spec[2]]}
     if kind == "floatmap":
         return {"type": "object", "additionalProperties": {"type": "number"}, "maxProperties": MAX_TIMINGS}
     return {"int": {"type": "integer", "minimum": INT64_MIN, "maximum": INT64_MAX},

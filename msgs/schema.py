@@ -13,7 +13,7 @@ SCHEMA_NAME = "somv2v"
 # ("time",) is an int >= 0 (nanoseconds); every ("int",) is signed 64-bit
 HEADER = ("map", {"stamp_ns": ("time",), "seq": ("int",), "frame_id": ("str",), "pub_time_ns": ("time",)})
 SOURCE = ("map", {"vehicle": ("str",), "stamp_ns": ("time",), "seq": ("int",), "pub_time_ns": ("time",)})
-SOURCES = ("list", SOURCE, 2)  # exactly two: the Tx scan, then the Rx scan
+SOURCES = ("list", SOURCE, (2, 0))  # the Tx scan, then the Rx scan; or none (a producer that keeps no record)
 TIMINGS = ("floatmap",)  # str -> float (ms), at most MAX_TIMINGS entries
 
 FIELDS: dict[str, dict[str, tuple]] = {

@@ -52,14 +52,14 @@ class ScattererMap:
     tx: str
     rx: str
     density: np.ndarray      # float32 [S, S]: predicted scatterer density (scatterers / m^2) over `box`
-    box: np.ndarray          # float64 [4]: xmin, ymin, xmax, ymax (world frame, m)
+    box: np.ndarray          # float64 [4]: xmin, ymin, xmax, ymax (m, in header.frame_id: world or world_yaw/<deg>)
     features: np.ndarray     # float32 [3, G, G]: ScaR input maps (density, max height, position encoding)
     n_valid: int             # LiDAR points left after the ground / height / ellipsoid filters
     tx_pose: np.ndarray      # float64 [4]
     rx_pose: np.ndarray      # float64 [4]
     tx_velocity: np.ndarray  # float64 [3]
     rx_velocity: np.ndarray  # float64 [3]
-    scatterers: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))  # float32 [K, 3] world frame
+    scatterers: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))  # float32 [K, 3], in header.frame_id
     scatterer_class: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))    # uint8 [K]: SCAT_*
     scatterer_cluster: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  # int32 [K]: -1 = none
     sources: list = field(default_factory=list)     # [Source tx, Source rx]

@@ -57,7 +57,9 @@ def main():
         if frame_topic != topic.encode():
             continue  # a longer topic with the same prefix
         m = msgpack.unpackb(payload)
-        if m.get("_schema") != "somv2v" or m.get("_v") != 1 or m.get("_type") != "ChannelState":
+        # `_v` must be the integer 1: in Python True == 1 == 1.0, which the spec says to reject
+        v = m.get("_v")
+        if m.get("_schema") != "somv2v" or type(v) is not int or v != 1 or m.get("_type") != "ChannelState":
             print(f"skipping a message of schema {m.get('_schema')} v{m.get('_v')} {m.get('_type')}", file=sys.stderr)
             continue
         gain = array(m["gain"])

@@ -52,16 +52,18 @@ def test_many_small_containers_are_cut_off_early():
     assert peak < 1 << 20
 
 
-def test_sources_must_be_exactly_two():
+def test_sources_must_be_two_or_none():
     w = _wire(examples.channel_state())
     w["sources"] = w["sources"] * 2
-    _reject(w, "sources.*4 entries, the spec says exactly 2")
+    _reject(w, "sources.*4 entries, the spec says 2 or 0")
     w["sources"] = w["sources"][:1]
-    _reject(w, "exactly 2")
+    _reject(w, "2 or 0")
     c = examples.channel_state()
     c.sources = c.sources[:1]
-    with pytest.raises(msgs.MessageError, match="exactly 2"):
+    with pytest.raises(msgs.MessageError, match="2 or 0"):
         msgs.encode(c)
+    c.sources = []   # a producer that keeps no record (msgs/README.md)
+    assert msgs.decode(msgs.encode(c)).sources == []
 
 
 def test_sixty_mib_of_sources_is_refused_at_once():

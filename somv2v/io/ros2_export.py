@@ -52,6 +52,9 @@ def ros2_problem(topic, m) -> str | None:
     if not 0 <= stamp <= ROS2_MAX_STAMP_NS:
         return f"stamp {stamp} ns is past what ROS 2's builtin_interfaces/Time holds (int32 seconds, to 2038)"
     kind = type(m).__name__
+    for src in getattr(m, "sources", ()):   # Source.msg's seq is uint32; it was masked to its low bits (a review)
+        if not 0 <= src.seq <= UINT32_MAX:
+            return f"a source seq {src.seq} outside uint32"
     if kind == "ScattererMap":
         if not 0 <= m.n_valid <= UINT32_MAX:
             return f"n_valid {m.n_valid} outside uint32"
@@ -73,7 +76,7 @@ class Ros2Converter:
 
     def _sources(self, srcs):
         S = self.t["somv2v_msgs/msg/Source"]
-        return [S(vehicle=s.vehicle, stamp_ns=int(s.stamp_ns), seq=int(s.seq) & 0xFFFFFFFF,
+        return [S(vehicle=s.vehicle, stamp_ns=int(s.stamp_ns), seq=int(s.seq),   # in range: ros2_problem
                   pub_time_ns=int(s.pub_time_ns)) for s in srcs]
 
     def _quat(self, yaw):

@@ -7,9 +7,9 @@ float64[] delay_s
 float32[] gain_re            # complex path gain (linear amplitude), real part
 float32[] gain_im
 float64[] doppler_hz
-uint8[] kind                 # 0 LoS, 1 ground, 2 static NLoS, 3 dynamic NLoS
+uint8[] kind                 # 0 LoS, 1 ground, 2 static NLoS, 3 dynamic NLoS (4-255 reserved: a reader takes them as unknown)
 float64 distance_m
-float64 k_factor_db          # -inf when the LiDAR sees the line of sight blocked
+float64 k_factor_db          # -inf when the LiDAR sees the line of sight blocked, +inf for LoS only
 float64 rms_delay_spread_s
 float64 doppler_spread_hz
 float64 path_gain_db
