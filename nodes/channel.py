@@ -367,13 +367,6 @@ def warm_up(cparams) -> None:
         bank.update_many(maps)
 
 
-def _asked_topic(remaps: dict, topic: str) -> str:
-    for src, dst in remaps.items():
-        if dst == topic:
-            return src
-    return topic
-
-
 def publish_frame(done: list, out: dict, sent: dict, start_ns: int, done_ns: int, recent_ms, counters: dict,
                   clock_ns=time.time_ns) -> int:
     """Publish a frame's [(ChannelState, ScattererMap)]: every state, then the scatterer maps (``out``: link ->
@@ -435,7 +428,7 @@ def main(params, remaps, name, should_stop):
     track_speed = get(params, "track_speed_mps", None, float, name, lo=0.5, hi=100)
     from somv2v.channel.api import ChannelParams
     from somv2v.world.scenario import load_scenario
-    from .scar import select_links
+    from .scar import node_topic_of, select_links
     # the scenario's links, as scar checks them: "bogus" was taken as five links b, o, g, u, s (a probe, twentieth
     # session), and [] as a node that serves nothing
     links = [ln[0] for ln in select_links(load_scenario(scenario_file), links)]
@@ -480,7 +473,7 @@ def main(params, remaps, name, should_stop):
             sent = {(m.link, m.header.stamp_ns): m.header.pub_time_ns for _, m, _ in items}
             sent[None] = items[-1][1].header.pub_time_ns   # a map a time jump held back: the last map's publication
             # every map that arrived together in one batched update (somv2v/channel/batch.py)
-            done = gate.process_many([(_asked_topic(remaps, topic), m) for topic, m, _ in items])
+            done = gate.process_many([(node_topic_of(remaps, topic), m) for topic, m, _ in items])
             publish_frame(done, out, sent, start_ns, time.time_ns(), recent_ms, node.counters)
     finally:
         node.close()

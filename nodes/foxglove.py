@@ -28,7 +28,7 @@ def main(params, remaps, name, should_stop):
     from somv2v.io.errors import need
     from somv2v.world.scenario import load_scenario
 
-    from .scar import select_links
+    from .scar import node_topic_of, select_links
     check_known(params, KNOWN, name)
     foxglove = need("foxglove", "the foxglove node")
     from somv2v.view.publisher import ViewPublisher
@@ -76,7 +76,8 @@ def main(params, remaps, name, should_stop):
             items = node.poll(0.1)
             scans = False
             for topic, m, recv_ns in items:
-                why = view.accept(topic, m, known)
+                # checked against the name asked for: a remapped /Car1/lidar:=/sim/Car1/lidar arrives on the latter
+                why = view.accept(node_topic_of(remaps, topic), m, known)
                 if why:
                     skip(topic, why)
                     continue

@@ -145,7 +145,9 @@ def main(params, remaps, name, should_stop):
         if dropped:
             # the bus lost them before the recorder got them (a slow disk, a paused process: the high-water marks
             # drop the newest); `topic list` showed it while recording, and the bag's holes were said nowhere after
-            log.warning("%d messages were lost on the bus before they reached the recorder (seq gaps): %s has "
-                        "holes", dropped, writer.path)
+            # (by the spec's seq, +1 a message: a publisher that skips numbers itself is counted here too)
+            log.warning("%d messages are missing by their seq numbers, lost on the bus before they reached the "
+                        "recorder: %s has holes (`dropped` in `somv2v topic list` while recording)", dropped,
+                        writer.path)
     if close_error is not None:   # a stop whose bag could not be finished is not a success (exit status 1)
         raise OSError(close_error.errno, close_error.strerror or str(close_error), str(writer.path))

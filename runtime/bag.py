@@ -41,6 +41,7 @@ _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none"
 U64 = 1 << 64
 REORDER_NS = 500_000_000   # replay order is publish_time; a bag is stored in log_time order, which differs by
                            # the recording latency (milliseconds): half a second of look-ahead sorts it
+HOLD_MAX_NS = 10_000_000_000   # the longest a message waits in iter_bag's reorder (log time): 10 s
 log = logging.getLogger("bag")
 
 
@@ -247,10 +248,12 @@ def iter_bag(path, topics=None, start_offset_ns: int = 0, reorder_ns: int = REOR
                                       BagMessage(channel.topic, mtype, message.data, message.log_time,
                                                  message.publish_time)))
                 # out when no later message can be published before it (publish times trail log times by at most
-                # the window), or when it has waited the window itself: a publisher whose clock stepped an hour
-                # ahead held every later message here, the whole bag in memory (a bag review)
+                # the window), or when it has been held HOLD_MAX_NS of log time: a publisher whose clock stepped an
+                # hour ahead held every later message here, the whole bag in memory (a bag review). Releasing after
+                # the window alone broke the order of a recording whose hosts' clocks differ by 2 s (a re-review):
+                # clocks apart by less than HOLD_MAX_NS keep the order, memory holds at most that much of the bag
                 while heap and (heap[0][0] < message.log_time - reorder_ns
-                                or heap[0][3].log_time_ns < message.log_time - reorder_ns):
+                                or heap[0][3].log_time_ns < message.log_time - HOLD_MAX_NS):
                     m = heapq.heappop(heap)[3]
                     if t_first is None:
                         t_first = m.publish_time_ns

@@ -34,6 +34,7 @@ def _messages(bag, left_out: Counter, problem=None, topics=None):
         if why:
             left_out[_reason_kind(why)] += 1
             continue
+        left_out["__exported__"] += 1   # what was taken, for "left out N of M" (not a reason: left_out_note skips it)
         yield m.topic, msg, m.publish_time_ns, m.log_time_ns
 
 
@@ -42,15 +43,16 @@ def _reason_kind(why: str) -> str:
     return re.sub(r"-?\d[\d.e+-]*", "N", why)
 
 
-def left_out_note(left_out: Counter, written: int | None = None) -> str | None:
-    """One line saying which messages an export left out (of how many, when `written` is known), or None."""
-    n = sum(left_out.values())
+def left_out_note(left_out: Counter) -> str | None:
+    """One line saying which of the bag's messages an export left out, and of how many, or None. (The count of
+    messages written is the export's own: a LidarScan is three ROS 2 messages, so "of M" is of the bag's.)"""
+    reasons = Counter({k: v for k, v in left_out.items() if k != "__exported__"})
+    n = sum(reasons.values())
     if not n:
         return None
-    kinds = "; ".join(f"{k} x{v}" for k, v in left_out.most_common(5))
-    more = f"; {len(left_out) - 5} more kinds" if len(left_out) > 5 else ""
-    of = f" of {n + written}" if written is not None else ""
-    return f"left out {n}{of} messages: {kinds}{more}"
+    kinds = "; ".join(f"{k} x{v}" for k, v in reasons.most_common(5))
+    more = f"; {len(reasons) - 5} more kinds" if len(reasons) > 5 else ""
+    return f"left out {n} of {n + left_out['__exported__']} messages: {kinds}{more}"
 
 
 def _nothing_left(bag, left_out: Counter) -> LogFormatError:

@@ -129,14 +129,12 @@ def _export(args):
         refuse_existing(args.foxglove, args.force, "--foxglove")
         counts = export_foxglove(args.bag, args.foxglove, args.max_points, left_out)
         print(f"wrote {args.foxglove}: " + ", ".join(f"{v} {k}" for k, v in counts.items() if v))
-        written = None   # the view's counts are of what it drew, not of messages
     else:
         args.storage = args.storage or "mcap"
         counts = export_ros2(args.bag, args.ros2, args.storage, left_out)
-        written = sum(counts.values())
-        print(f"wrote {args.ros2} ({args.storage}): {written} messages on {len(counts)} topics")
+        print(f"wrote {args.ros2} ({args.storage}): {sum(counts.values())} messages on {len(counts)} topics")
     # a bag with malformed or unwritable messages was exported without a word, so it looked whole (a view review)
-    note = left_out_note(left_out, written)
+    note = left_out_note(left_out)
     if note:
         print(f"warning: {note}", file=sys.stderr)
     return 0

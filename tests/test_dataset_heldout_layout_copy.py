@@ -16,5 +16,5 @@ def test_a_held_out_scene_identical_to_a_training_scene_is_refused(tmp_path):
     test = tmp_path / "test_world.yaml"
     shutil.copy(DEFAULT_SCENARIO, train)
     shutil.copy(DEFAULT_SCENARIO, test)
-    with pytest.raises(SomError):
+    with pytest.raises(SomError, match="--scenario FILE --role test"):   # and how to evaluate on such a variant
         scene_list({"train": [train], "val": [], "test": [test]})

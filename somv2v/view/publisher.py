@@ -171,7 +171,10 @@ class ViewPublisher:
         c = self._open(VEHICLES)
         if c is None:
             return False
-        c.log(scene.vehicles_scene(list(self._frame.values()), self.links), log_time=log_time_ns)
+        t = max(s.header.stamp_ns for s in self._frame.values())
+        heard = {v: tuple(float(x) for x in s.pose[:3]) for v, s in self.latest_scans.items()
+                 if abs(t - s.header.stamp_ns) <= GONE_NS}
+        c.log(scene.vehicles_scene(list(self._frame.values()), self.links, heard), log_time=log_time_ns)
         self.counts["vehicles"] += 1
         return True
 

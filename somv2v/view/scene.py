@@ -185,11 +185,14 @@ def link_scene(smap) -> object:
     return m.SceneUpdate(entities=ents)
 
 
-def vehicles_scene(scans, links=()) -> object:
-    """The vehicles (a car-sized box under each LiDAR, with its name) and the lines of the links between them."""
+def vehicles_scene(scans, links=(), positions=None) -> object:
+    """The vehicles (a car-sized box under each LiDAR, with its name) and the lines of the links between them.
+    ``positions``: vehicle -> (x, y, z) for the lines, of every vehicle heard lately (default: the scans'), so
+    that a frame a slower sensor has no sweep in keeps its links drawn; with no line to draw, no `links` entity is
+    sent (an empty one replaced the lines: at 10 and 20 Hz the link blinked at 10 Hz, a review)."""
     m = _fx()
     ents = []
-    pos = {}
+    pos = dict(positions or {})
     for s in scans:
         x, y, z, yaw = (float(v) for v in s.pose)
         pos[s.vehicle] = (x, y, z)
@@ -207,7 +210,7 @@ def vehicles_scene(scans, links=()) -> object:
         if tx in pos and rx in pos:
             lines.append(m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, pose=_pose(), thickness=0.05,
                                          points=_points([pos[tx], pos[rx]]), color=_color((0.3, 0.8, 1.0, 0.6))))
-    if scans:
+    if scans and lines:
         ents.append(m.SceneEntity(timestamp=timestamp(max(s.header.stamp_ns for s in scans)), frame_id="world",
                                   id="links", lifetime=m.Duration(sec=1, nsec=0), lines=lines))
     return m.SceneUpdate(entities=ents)

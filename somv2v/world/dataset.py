@@ -328,8 +328,12 @@ def scene_list(paths_by_role: dict[str, list[Path]]) -> list[dict]:
             if key is not None:
                 other = next(((n, r) for n, r in layouts.get(key, []) if r != role and "train" in (r, role)), None)
                 if other is not None:
+                    # (a traffic variant of a training layout is a seen layout: build it as a dataset of its own,
+                    # `dataset build --scenario FILE --role test`, where evaluate does not call it held out)
                     raise DatasetError(f"{p} ({role}) has the layout of {seen[other[0]]} ({other[1]}): the same "
-                                       f"buildings; a held-out scene must be a layout never trained on")
+                                       f"buildings; a held-out scene must be a layout never trained on (a traffic "
+                                       f"variant of a training layout: build it on its own with --scenario FILE "
+                                       f"--role {role if role != 'train' else other[1]})")
                 layouts.setdefault(key, []).append((name, role))
             out.append({"name": name, "scenario": str(p), "role": role, "kind": sc.kind,
                         "scenario_sha256": hashlib.sha256(Path(p).read_bytes()).hexdigest()})
