@@ -126,11 +126,26 @@ def _topic_type(topic: str, nodes) -> str | None:
     return topics_table(nodes).get(topic, {}).get("type")
 
 
+def _topic_arg(topic: str, what: str) -> str:
+    """A topic as typed, as the bus names it: a relative name is in the root namespace (`links/A-B/channel` is
+    /links/A-B/channel, as `topic info` and Node.subscribe take it; hz keyed its counts by the name as typed and
+    crashed: an ops review), and a name that is not text (a stray byte from the shell) is one line."""
+    from somv2v.errors import SomError
+
+    from .transport import full_name
+    try:
+        topic.encode()
+    except UnicodeEncodeError:
+        raise SomError(f"{what}: topic {topic!r} is not UTF-8 text") from None
+    return full_name(topic)
+
+
 def _echo(args):
     from somv2v.errors import SomError
 
     from .introspect import describe
     from .transport import Node
+    args.topic = _topic_arg(args.topic, "echo")
     if args.count < 0:
         raise SomError(f"echo: -n {args.count}: must be >= 0 (0 = until Ctrl-C)")
     _seconds("echo: --timeout", args.timeout)
@@ -159,31 +174,50 @@ def _echo(args):
     return 0
 
 
+def hz_of(arrivals: list, before: int | None) -> float:
+    """The rate of a window's receive times (ns) as `ros2 topic hz` gives it: 1 / the mean interval between
+    messages, counting from the window before's last one. The count over the window's length was off by one
+    message a window (windows end on a poll, not on a message: 6.7 and 13.3 Hz of a steady 10 Hz at 0.25 s)."""
+    times = ([before] if before is not None else []) + list(arrivals)
+    if len(times) < 2 or times[-1] <= times[0]:
+        return 0.0
+    return (len(times) - 1) / ((times[-1] - times[0]) / 1e9)
+
+
 def _hz(args):
     from .introspect import latency_ms
     from .transport import Node
     for what, v in (("--window", args.window), ("--duration", args.duration)):
         _seconds(f"hz: {what}", v, positive=what == "--window")
-    args.topics = list(dict.fromkeys(args.topics))   # `hz T T` printed T's rate, then 0 Hz for the second T
+    args.topics = list(dict.fromkeys(_topic_arg(t, "hz") for t in args.topics))   # `hz T T` printed T twice
     nodes = _nodes()
     with Node(f"_hz_{os.getpid()}") as node:
         for t in args.topics:
             node.subscribe(t, _topic_type(t, nodes))
         t_start = last = time.monotonic()
-        counts = {t: 0 for t in args.topics}
+        arrivals = {t: [] for t in args.topics}   # receive times (ns) in this window
+        before = {t: None for t in args.topics}   # the last arrival of the windows before
         lat = {t: [] for t in args.topics}
+
+        def report(now) -> None:
+            for t in args.topics:
+                l = sorted(lat[t])
+                extra = f"  latency p50 {l[len(l) // 2]:.1f} ms max {l[-1]:.1f} ms" if l else ""
+                st = node.subs[t]
+                print(f"{t}: {hz_of(arrivals[t], before[t]):.2f} Hz{extra}  (malformed {st.malformed})")
+                if arrivals[t]:
+                    before[t] = arrivals[t][-1]
+                arrivals[t], lat[t] = [], []
+            sys.stdout.flush()
+
         while not args.duration or time.monotonic() - t_start < args.duration:
             for topic, msg, recv_ns in node.poll(0.1):
-                counts[topic] += 1
+                arrivals[topic].append(recv_ns)
                 lat[topic].append(latency_ms(msg, recv_ns))
             now = time.monotonic()
             if now - last >= args.window:
-                for t in args.topics:
-                    l = sorted(lat[t])
-                    extra = f"  latency p50 {l[len(l) // 2]:.1f} ms max {l[-1]:.1f} ms" if l else ""
-                    st = node.subs[t]
-                    print(f"{t}: {counts[t] / (now - last):.2f} Hz{extra}  (malformed {st.malformed})")
-                    counts[t], lat[t] = 0, []
-                sys.stdout.flush()
+                report(now)
                 last = now
+        if args.duration and any(arrivals.values()):   # the stop ends a window too (--duration 0.5 said nothing)
+            report(time.monotonic())
     return 0

@@ -66,7 +66,10 @@ def load(name: str | None = None) -> Keys | None:
     master_file = directory / f"{MASTER_NAME}.key"
     if not master_file.is_file():
         raise ConfigError(f"SOMV2V_CURVE_KEYS={directory}: no {master_file.name} (the master's public key)")
-    master, _ = zmq.auth.load_certificate(master_file)
+    try:
+        master, _ = zmq.auth.load_certificate(master_file)
+    except (ValueError, OSError) as exc:   # a traceback in every command (an ops review)
+        raise ConfigError(f"{master_file}: not a ZeroMQ certificate ({exc})") from None
     return Keys(directory, name, public, secret, master)
 
 
@@ -79,6 +82,14 @@ def start_authenticator(ctx: zmq.Context, keys: Keys | None):
     if keys is None:
         return None
     from zmq.auth.thread import ThreadAuthenticator
+    # pyzmq's configure_curve swallows a key it cannot load and then admits no one, the listed keys included,
+    # while the master said it ran (an ops review): every public key is read here first, a bad one is one line
+    for f in sorted(Path(keys.directory).glob("*.key")):
+        try:
+            zmq.auth.load_certificate(f)
+        except (ValueError, OSError) as exc:
+            raise ConfigError(f"{f}: not a ZeroMQ certificate ({exc}); the key directory admits the public keys "
+                              "in it, so remove or mend this one") from None
     auth = ThreadAuthenticator(ctx)
     auth.start()
     auth.configure_curve(domain="*", location=str(keys.directory))
@@ -112,13 +123,18 @@ def generate(directory, names) -> list[Path]:
     for name in names:  # every name checked before anything is written (a refused one left an empty directory)
         if not name or "/" in name or name.startswith("."):
             raise ConfigError(f"key name {name!r}: use a plain word")
-    directory.mkdir(parents=True, exist_ok=True)
-    if not (directory / f"{MASTER_NAME}.key_secret").exists() and MASTER_NAME not in names:
+    # a master pair only where there is no master key at all: on a host given the master's public key (the
+    # documented setup), a new pair replaced it and every handshake with the real master failed (an ops review)
+    if not any((directory / f"{MASTER_NAME}{ext}").exists() for ext in (".key", ".key_secret")) \
+            and MASTER_NAME not in names:
         names.insert(0, MASTER_NAME)
+    for name in names:   # all refused before any is written (hostC's pair was written, then hostA refused)
+        for ext in (".key_secret", ".key"):
+            if (directory / f"{name}{ext}").exists():
+                raise ConfigError(f"{directory / name}{ext} exists; not overwriting it")
+    directory.mkdir(parents=True, exist_ok=True)
     out = []
     for name in names:
-        if (directory / f"{name}.key_secret").exists():
-            raise ConfigError(f"{directory / name}.key_secret exists; not overwriting it")
         public, secret = zmq.auth.create_certificates(directory, name)
         os.chmod(secret, 0o600)
         out += [Path(public), Path(secret)]
