@@ -138,11 +138,17 @@ def test_inference_runs_without_torch(tmp_path):
 
 
 def _onnx_with_input(path, shape):
+    """A stand-in model of this input shape whose output is the density grid [batch, 10, 10] (the loader checks
+    both): the first channel's top-left 10 x 10 cells."""
     import onnx
     from onnx import TensorProto, helper
     x = helper.make_tensor_value_info("features", TensorProto.FLOAT, shape)
-    y = helper.make_tensor_value_info("density", TensorProto.FLOAT, shape)
-    g = helper.make_graph([helper.make_node("Identity", ["features"], ["density"])], "g", [x], [y])
+    y = helper.make_tensor_value_info("density", TensorProto.FLOAT, [shape[0], 10, 10])
+    ints = lambda name, v: helper.make_tensor(name, TensorProto.INT64, [len(v)], v)  # noqa: E731
+    nodes = [helper.make_node("Slice", ["features", "starts", "ends", "axes"], ["cut"]),
+             helper.make_node("Squeeze", ["cut", "one"], ["density"])]
+    g = helper.make_graph(nodes, "g", [x], [y], initializer=[ints("starts", [0, 0, 0]), ints("ends", [1, 10, 10]),
+                                                            ints("axes", [1, 2, 3]), ints("one", [1])])
     onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)]), str(path))
     return path
 
