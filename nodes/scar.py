@@ -378,6 +378,14 @@ class FrameAssembler:
         self.stale = 0      # frames that waited longer than STALE_S for their turn (a stopped node), dropped
         self.heard_at: dict[str, float] = {}   # vehicle -> clock time of its last scan taken
         self.created: float | None = None       # clock time of the first scan taken
+        # the frames closed lately (processed, passed over or dropped unlinked): stamp -> (clock time the frame was
+        # first seen, its vehicles), so that a scan arriving after its frame closed is known for what it is
+        self.closed: dict[int, tuple] = {}
+        # per vehicle, the run of its scans that came after their frame had closed, past frame_timeout: [clock time
+        # of the first, scans, last delay (s)] (tell_unpaired says it once: raise frame_timeout_ms)
+        self.late_run: dict[str, list] = {}
+        self._pending = False   # ready() returned an older frame while a newer one is ready: no wait before it
+        self.told_late: set = set()   # the vehicles tell_unpaired has said are late on delivery
 
     # A vehicle not heard this long while the node runs is absent: frames stop waiting for it. A vehicle that is
     # never published (a scenario whose names differ from the sensors', a dead driver) held every frame for the
@@ -403,16 +411,37 @@ class FrameAssembler:
         self.last_done = -1
         self.last_done_vehicles = frozenset()
         self.alone_run.clear()
+        self.closed.clear()
+        self.late_run.clear()
+        self._pending = False
 
     def _open(self, stamp: int, first_seen: float, members: dict | None = None) -> None:
         self.frames[stamp] = {} if members is None else members
         self.first_seen[stamp] = first_seen
         bisect.insort(self._keys, stamp)
 
+    CLOSED_KEPT = 64   # frames remembered after they close (late_of)
+
     def _close(self, stamp: int) -> dict:
-        del self.first_seen[stamp]
+        seen = self.first_seen.pop(stamp)
         del self._keys[bisect.bisect_left(self._keys, stamp)]
-        return self.frames.pop(stamp)
+        scans = self.frames.pop(stamp)
+        self.closed[stamp] = (seen, frozenset(scans))
+        while len(self.closed) > self.CLOSED_KEPT:
+            del self.closed[next(iter(self.closed))]
+        return scans
+
+    def _late_of(self, scan, now: float) -> None:
+        """A scan whose frame has closed without its vehicle: how long after the frame was first seen it came
+        (its delivery delay past frame_timeout). A vehicle whose scans come 75 ms after the others' got no map,
+        and scar said nothing, or blamed the clocks (a timing review): recorded for tell_unpaired."""
+        stamp, tol = scan.header.stamp_ns, self.tolerance_ns
+        for key, (seen, members) in self.closed.items():
+            if abs(key - stamp) <= tol and scan.vehicle not in members:
+                run = self.late_run.setdefault(scan.vehicle, [now, 0, 0.0])
+                run[1] += 1
+                run[2] = now - seen
+                return
 
     def add(self, scan: msgs.LidarScan, now: float):
         """Take one scan; returns the guard's Verdict (OK, REJECT, or JUMP after which the assembler was reset)."""
@@ -459,6 +488,7 @@ class FrameAssembler:
         # and every other one was dropped as late: the re-read of the change)
         late = stamp <= self.last_done or (self.last_done >= 0 and stamp - self.last_done <= self.tolerance_ns
                                            and scan.vehicle not in self.last_done_vehicles)
+        self._late_of(scan, now)
         if late:
             self.late += 1
             # ... but its vehicle is there: once absent, frames no longer waited for it, so a vehicle whose scans
@@ -510,16 +540,31 @@ class FrameAssembler:
                     run[1] += 1
                 continue
             if complete or timed_out:
+                # an older frame that forms a link and came within the timeout is processed first: its missing
+                # vehicles have moved on to this frame, so it will not complete (two 20 Hz LiDARs beside a 10 Hz
+                # one: every other frame of their link was passed over, uncounted, and the link ran at 10 Hz: a
+                # timing review). Older ones (a backlog after a slow frame) are passed over, as before.
+                older = [s for s in sorted(self.frames) if s < stamp and now - self.first_seen[s] < self.timeout_s
+                         and self._links_any(self.frames[s])]
+                if older:
+                    stamp, scans, self._pending = older[0], self.frames[older[0]], True
+                else:
+                    self._pending = False
                 for s in [s for s in self.frames if s <= stamp]:
                     self._close(s)
                 self.last_done = stamp
                 self.last_done_vehicles = frozenset(scans)
                 for v in scans:
                     self.alone_run.pop(v, None)
+                    self.late_run.pop(v, None)
                 return stamp, scans
+        self._pending = False
         return None
 
     def next_deadline(self):
+        """When ready() should be asked again: now, while a ready frame waits behind one it returned."""
+        if self._pending and self.frames:
+            return 0.0
         return min(self.first_seen.values()) + self.timeout_s if self.first_seen else None
 
 
@@ -533,9 +578,20 @@ def tell_unpaired(asm: FrameAssembler, told: bool, now: float) -> bool:
     the others'. The count alone, `unlinked_frames`, was all a user publishing two free-running sensors saw (a
     client review, 31st session); a sensor that stopped (its partner then alone) is no longer heard, and is not
     told of (the re-read of the change)."""
+    live = {v for v, t in asm.heard_at.items() if now - t <= 0.5}
+    # scans that come after their frame closed: a delivery delay past frame_timeout_ms, not a clock (said once a
+    # vehicle; before, the vehicle's links got no frame in silence, or the clocks were blamed: a timing review)
+    for v, (first, n, delay) in sorted(asm.late_run.items()):
+        if v not in asm.told_late and now - first >= UNPAIRED_S and n >= 5 and v in live:
+            asm.told_late.add(v)
+            log.warning("/%s/lidar: its scans arrive about %.0f ms after the first scan of their frame, past "
+                        "frame_timeout_ms = %.0f: they miss their frames (%d lately, counted as `late`) and its links "
+                        "get none; raise scar's frame_timeout_ms above that delay (docs/streaming.md, 'Publishing "
+                        "from your own process')", v, delay * 1e3, asm.timeout_s * 1e3, n)
     if told:
         return told
-    live = {v for v, t in asm.heard_at.items() if now - t <= 0.5}
+    if any(n >= 5 for _, n, _ in asm.late_run.values()):
+        return told   # frames alone because a vehicle's scans come late: said above, not the clocks
     who = {v: run for v, run in asm.alone_run.items() if now - run[0] >= UNPAIRED_S and v in live and live - {v}}
     if not who:
         return told
