@@ -92,9 +92,11 @@ def format_table(result: dict) -> str:
         lines.append(f"  {stage:<15} " + " ".join(f"{p[k]:>8.1f}" for k in ("p50", "p90", "p99", "max"))
                      + (f"  {fl:>6.2f}" if fl is not None else ""))
     cpu = result.get("cpu_ms_per_frame")
+    from .bench_floor import usable_cores
+    cores = usable_cores()   # a 100 ms frame gives 100 ms of CPU a core (it said 200 ms on 2 cores anywhere)
     if cpu:
         lines.append("  CPU per frame: " + ", ".join(f"{k} {v:.1f} ms" for k, v in sorted(cpu.items()))
-                     + f" (total {sum(cpu.values()):.1f} ms of 200 ms on 2 cores)")
+                     + f" (total {sum(cpu.values()):.1f} ms of {100 * cores} ms on {cores} cores)")
     each = result.get("end_to_end_each_run")
     if each and len(each) > 1:
         lines.append("  end_to_end p99 of each run: " + ", ".join(f"{e['p99']:.1f}" for e in each) + " ms")
@@ -156,8 +158,10 @@ def _median_result(runs: list[dict]) -> dict:
     out = dict(runs[0])
     out["stages"] = {st: {k: statistics.median(r["stages"][st][k] for r in runs) for k in runs[0]["stages"][st]}
                      for st in runs[0]["stages"]}
-    out["lost"] = int(statistics.median(r["lost"] for r in runs))
-    out["received"] = int(statistics.median(r["received"] for r in runs))
+    # the run of median losses, and its own count received: two medians of an even number of runs, each cut by
+    # int(), left received + lost short of what was expected (10/10 and 7/10 gave "8/10, 1 lost": a review)
+    mid = sorted(runs, key=lambda r: r["lost"])[(len(runs) - 1) // 2]
+    out["lost"], out["received"] = mid["lost"], mid["received"]
     out["lost_each_run"] = [r["lost"] for r in runs]
     # each run's end-to-end percentiles: how far apart the runs behind the median are
     out["end_to_end_each_run"] = [r["stages"]["end_to_end"] for r in runs]

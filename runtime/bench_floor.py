@@ -40,7 +40,16 @@ def machine_peak(repeats: int = 5) -> dict:
     dst = np.empty_like(src)
     np.copyto(dst, src)
     best_copy = min(_timed(lambda: np.copyto(dst, src)) for _ in range(repeats))
-    return {"gflops": 2 * n**3 / best / 1e9, "copy_gbs": src.nbytes / best_copy / 1e9, "cores": os.cpu_count() or 1}
+    return {"gflops": 2 * n**3 / best / 1e9, "copy_gbs": src.nbytes / best_copy / 1e9, "cores": usable_cores()}
+
+
+def usable_cores() -> int:
+    """The CPUs this process may run on (its affinity mask: a container's cpuset, taskset), which the GEMM above
+    ran on: os.cpu_count() is the host's, and made the per-core floors 2-8x too high (a measurement review)."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 def _timed(fn) -> float:
@@ -102,7 +111,8 @@ def stage_floors(bag, links, scenario, model, peak: dict, scar_workers: int, cha
     ms = 1e3
     out = {"scar.wait": 2 * scan_bytes / bw * ms,
            "scar.features": visits / pairs * FLOPS_PER_POINT / per_core * ms,
-           "scar.feat_frame": visits * FLOPS_PER_POINT / all_cores * ms}
+           # all pairs on all cores, but never less than one pair on one core (a frame of one pair is that pair)
+           "scar.feat_frame": max(visits * FLOPS_PER_POINT / all_cores, visits / pairs * FLOPS_PER_POINT / per_core) * ms}
     gmac = gmac_per_link(model)
     if gmac is not None:
         out["scar.infer"] = 2 * gmac * 1e9 * pairs / all_cores * ms

@@ -29,8 +29,8 @@ def _bench(args):
     bad = [n for n in args.links if not (1 <= n <= 18 or n == 72)]
     if bad:
         raise SomError(f"--links {bad}: each must be 1..18 or 72")
-    if not 0 < args.seconds <= 3600:
-        raise SomError(f"--seconds {args.seconds}: must be > 0 and at most 3600")
+    if not 0.1 <= args.seconds <= 3600:   # below a frame it ran the graph, then divided by 0 frames (a review)
+        raise SomError(f"--seconds {args.seconds}: must be at least one frame (0.1 s) and at most 3600")
     for flag, v in (("--scar-workers", args.scar_workers), ("--channel-workers", args.channel_workers),
                     ("--repeats", args.repeats)):
         if v is not None and v < 1:
@@ -56,7 +56,11 @@ def _bench(args):
                     scar_workers=args.scar_workers, repeats=args.repeats, floors=not args.no_floors,
                     scar_params=scar_params)
     if args.json:
-        import json
         from pathlib import Path
-        Path(args.json).write_text(json.dumps(res, indent=1, default=float))
+
+        from somv2v.outputs import strict_json
+        # its folder made (checked before the run: the results were lost after it), and strict JSON: a stage
+        # without samples was the bare token NaN, which jq and JSON.parse refuse (a measurement review)
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(strict_json(res))
     return 0

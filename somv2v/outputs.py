@@ -63,3 +63,28 @@ def refuse_input(out, flag: str, *inputs) -> None:
         if i.is_dir() and o.is_relative_to(i) and o.exists():
             raise SomError(f"{flag} {out}: is a file of the input folder {given} (the command reads it); "
                            f"give a path outside it")
+
+
+def _finite_or_none(o):
+    """o with every non-finite float (NaN, inf) as None, recursively; numpy scalars and arrays as Python values."""
+    import math
+
+    import numpy as np
+    if isinstance(o, dict):
+        return {k: _finite_or_none(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite_or_none(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _finite_or_none(o.tolist())
+    if isinstance(o, np.generic):
+        o = o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+def strict_json(obj, indent: int = 1) -> str:
+    """JSON that every reader takes: NaN and infinities as null (json.dumps writes the tokens NaN / Infinity,
+    which are not JSON)."""
+    import json
+    return json.dumps(_finite_or_none(obj), indent=indent, allow_nan=False, default=float)
