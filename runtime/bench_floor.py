@@ -68,9 +68,17 @@ def gmac_per_link(model=None) -> float | None:
     variant = cfg.get("name") if isinstance(cfg, dict) else None
     table = Path(__file__).resolve().parent.parent / "somv2v" / "data" / "scar_bench.json"
     try:
-        return float(json.loads(table.read_text())["rows"][variant]["gmac_per_link"])
+        gmac = float(json.loads(table.read_text())["rows"][variant]["gmac_per_link"])
     except (OSError, KeyError, TypeError, ValueError):
         return None
+    # the table counts the variant on the paper's 3 input maps; a model fed more layers has a wider first conv
+    # (3 x 3, to max(4, 64 / width_div) channels, on the grid: somv2v/scar/segnet.py, VGG's first stage), which
+    # the floor left out (5 % of the shipped model's MACs: a measurement review). No torch here: counted by hand.
+    try:
+        cin, grid, div = int(cfg.get("in_channels", 3)), int(cfg.get("grid", 80)), int(cfg.get("width_div", 1))
+    except (TypeError, ValueError, AttributeError):
+        return gmac
+    return gmac + max(0, cin - 3) * grid * grid * 9 * max(4, 64 // div) / 1e9
 
 
 def _frame_sizes(bag, links, scenario, frames: int = 5):
