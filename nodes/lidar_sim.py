@@ -58,6 +58,10 @@ class Sim:
             self.vehicles = in_vtd
         elif isinstance(vehicles, list):
             self.vehicles = list(vehicles)
+            twice = sorted({v for v in vehicles if vehicles.count(v) > 1})
+            if twice or not vehicles:   # [Car1, Car1] sent two scans a frame, seq repeated; [] sent nothing (a review)
+                raise SomError(f"lidar_sim: vehicles {vehicles!r}: " + (f"{', '.join(map(str, twice))} listed twice"
+                                                                        if twice else "give at least one vehicle"))
         else:
             raise SomError(f"lidar_sim: vehicles {vehicles!r} should be links, all or a list of names")
         missing = [v for v in self.vehicles if v not in self.world.vehicles]

@@ -20,8 +20,8 @@ def lidar_main(params, remaps, name, should_stop):
     check_known(params, KNOWN, name)
     vehicles = get(params, "vehicles", ["Car1", "Car2"], list, name)
     rate = get(params, "rate_hz", 10.0, float, name, lo=0, hi=100_000)   # 0: as fast as possible
-    n_points = get(params, "n_points", 1000, int, name)
-    frames = get(params, "frames", 0, int, name)
+    n_points = get(params, "n_points", 1000, int, name, lo=0)   # -5 was a numpy traceback at the first publish
+    frames = get(params, "frames", 0, int, name, lo=0)        # 0 = forever; -1 published nothing, rc 0
     crash_after = get(params, "crash_after", 0, int, name)
     wait = get(params, "wait_subscribers", False, bool, name)   # before the Node: launch --check stops there
     node = Node(name, remaps)

@@ -379,9 +379,17 @@ def parse_scenario(raw: dict, path: Path) -> Scenario:
         size = c.get(t, "size", where, kind=("vec", 3))
         if min(size) <= 0:
             c.fail(f"{where}.size", f"all dimensions must be > 0, got {list(size)}")
+        mount = c.get(t, "mount", where, kind=("vec", 3))
+        # a LiDAR on or inside its own body sees nothing (every ray hits the body it starts from, and the body's
+        # returns are filtered): z = the car's height, "on the roof", gave 0 points a sweep, said nowhere (a sensor
+        # review). The vehicle frame's origin is the footprint's centre on the ground.
+        if abs(mount[0]) < size[0] / 2 and abs(mount[1]) < size[1] / 2 and mount[2] <= size[2]:
+            c.fail(f"{where}.mount", f"{list(mount)} is on or inside the body (size {list(size)}: length, width, "
+                                     f"height from the ground); a LiDAR there sees nothing: mount it above the roof, "
+                                     f"e.g. z = {size[2] + 0.3:g}")
         types[str(tname)] = dict(
             size=size,
-            mount=c.get(t, "mount", where, kind=("vec", 3)),
+            mount=mount,
             material=material(c.get(t, "material", where), f"{where}.material"),
         )
 
