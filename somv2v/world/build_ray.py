@@ -16,6 +16,7 @@ last bits, so keep one backend per dataset).
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 from somv2v.errors import SomError
@@ -34,9 +35,26 @@ def check_reachable(address: str, timeout_s: float = 5.0) -> None:
     if not host or not port.isdigit():
         raise SomError(f"--ray {address}: expected HOST:PORT (or ray://HOST:PORT, or auto)")
     try:
-        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+        sock = socket.create_connection((host, int(port)), timeout=timeout_s)
     except OSError as e:
         raise SomError(f"--ray {address}: no Ray cluster answers there ({e.strerror or e})") from None
+    # Ray's GCS (and its client server) speaks gRPC: an HTTP/2 server answers the client preface with a SETTINGS
+    # frame. Anything else (the dashboard's 8265 given for the GCS's 6379, another service) made ray.init retry
+    # for ever (a scale-out review: killed after 533 s)
+    try:
+        with sock:
+            sock.sendall(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00")
+            head = b""
+            while len(head) < 9:
+                got = sock.recv(9 - len(head))
+                if not got:
+                    break
+                head += got
+    except OSError:
+        head = b""
+    if len(head) < 9 or head[3] != 0x04:
+        raise SomError(f"--ray {address}: something answers there, but not Ray's GCS (a gRPC server): give the "
+                       f"cluster's GCS address (port 6379 by default; 8265 is its dashboard)")
 
 
 def _build_remote(cfg, task):
@@ -49,7 +67,9 @@ def _build_remote(cfg, task):
 
 
 def run_tasks_on_ray(tasks, cfg, address: str = "local", on_done=None, gpus_per_task: float | None = None,
-                     max_in_flight: int | None = None) -> None:
+                     max_in_flight: int | None = None, local_cpus: int | None = None) -> None:
+    """``local_cpus``: the CPUs a local Ray gets (--workers): it ran one Sionna builder (~0.75 GB) per CPU of the
+    machine whatever --workers said (a scale-out review)."""
     try:
         import ray
     except ImportError:
@@ -64,7 +84,10 @@ def run_tasks_on_ray(tasks, cfg, address: str = "local", on_done=None, gpus_per_
         env = {"working_dir": root, "excludes": [".git", ".venv", "data*", "runs", "bags", "*.onnx.tmp"]}
         try:
             if address == "local":
-                ray.init(include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": root}})
+                # address="local" starts one here: ray.init() alone joined whatever RAY_ADDRESS or the last `ray
+                # start` named (a scale-out review: hung on a stale RAY_ADDRESS)
+                ray.init(address="local", num_cpus=local_cpus, include_dashboard=False, log_to_driver=False,
+                         runtime_env={"env_vars": {"PYTHONPATH": root}})
             else:
                 check_reachable(address)
                 ray.init(address=address, log_to_driver=False, runtime_env=env)
@@ -92,8 +115,11 @@ def run_tasks_on_ray(tasks, cfg, address: str = "local", on_done=None, gpus_per_
                 try:
                     arrays = ray.get(ref)
                 except Exception as e:
+                    # the task's own exception (RayTaskError.cause), not Ray's coloured task header
+                    cause = getattr(e, "cause", None) or e
+                    text = re.sub(r"\x1b\[[0-9;]*m", "", str(cause)).strip().splitlines() or [""]
                     raise SomError(f"a Ray build task failed on {Path(t.scenario).name} {t.vtd} snapshot "
-                                   f"{t.snapshot}: {type(e).__name__}: {str(e).splitlines()[0][:300]}") from None
+                                   f"{t.snapshot}: {type(cause).__name__}: {text[0][:300]}") from None
                 write_shard(Path(t.out_dir) / shard_name(t.snapshot), arrays)
                 if on_done:
                     on_done()

@@ -252,7 +252,8 @@ def register(sub, name="dataset"):
     b.add_argument("--snapshots", default=None, help="range A:B (inclusive), N, or a comma list (default: all)")
 
     b.add_argument("--out", default="data", help="dataset directory")
-    b.add_argument("--workers", type=int, default=2, help="worker processes")
+    b.add_argument("--workers", type=int, default=2, help="worker processes (with --ray local: the CPUs the local "
+                   "Ray gets)")
     b.add_argument("--split-block", type=int, default=None,
                    help="snapshots per split block (default 50; small builds need small blocks)")
     b.add_argument("--split-guard", type=int, default=None, help="snapshots dropped on each side of a block edge (default: a tenth of --split-block, 5 for the default "
@@ -261,7 +262,7 @@ def register(sub, name="dataset"):
                    help="single-scene build: train = block split into train/val/test; val/test = the scene is "
                         "held out whole (every snapshot in that split, e.g. a few windows of a held-out world)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
-    b.set_defaults(func=cmd_build)
+    b.set_defaults(func=cmd_build, sigterm_interrupts=True)   # SIGTERM stops the pool as Ctrl-C does
 
     i = dsub.add_parser("info", help="samples, label sparsity, scatterers and points per link")
     i.add_argument("--data", default="data")

@@ -464,7 +464,9 @@ def _pool_worker(cfg: BuildConfig, jobs, q) -> None:
     # Ctrl-C reaches the whole process group: each worker printed a KeyboardInterrupt traceback (a CLI probe,
     # 23rd session). The parent stops them (terminate) and says so in one line; the build resumes on a rerun.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
     cache = BuilderCache(cfg)
+    t = None
     try:
         while True:
             chunk = jobs.get()
@@ -474,8 +476,21 @@ def _pool_worker(cfg: BuildConfig, jobs, q) -> None:
                 write_shard(Path(t.out_dir) / shard_name(t.snapshot), build_task(cache, t))
                 q.put(("done", t.snapshot))
     except BaseException as e:  # report, then let the parent stop the build
-        q.put(("error", f"{type(e).__name__}: {e}"))
+        # which shard, as the Ray path says it ("a build worker failed: RuntimeError: boom": a scale-out review)
+        at = f"{Path(t.scenario).name} {t.vtd} snapshot {t.snapshot}: " if t is not None else ""
+        q.put(("error", f"{at}{type(e).__name__}: {e}"))
         raise
+
+
+def _die_with_parent() -> None:
+    """Linux: this process gets SIGTERM when the build's driver dies (kill -9, or SIGTERM before it could stop the
+    pool): the workers went on building the dataset for hours after a `timeout` or a CI stop, racing a rerun into
+    the same --out (a scale-out review)."""
+    try:
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
 
 
 def chunk_tasks(tasks: list[BuildTask], workers: int) -> list[list[BuildTask]]:
@@ -518,7 +533,7 @@ def run_tasks(tasks: list[BuildTask], cfg: BuildConfig, total: int, workers: int
             return
         if ray_address is not None:
             from somv2v.world.build_ray import run_tasks_on_ray
-            run_tasks_on_ray(tasks, cfg, ray_address, on_done=lambda: bar.update(1))
+            run_tasks_on_ray(tasks, cfg, ray_address, on_done=lambda: bar.update(1), local_cpus=workers)
             return
         ctx = mp.get_context("spawn")  # Dr.Jit's threads do not survive fork
         q, jobs = ctx.Queue(), ctx.Queue()
