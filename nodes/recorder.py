@@ -135,7 +135,7 @@ def main(params, remaps, name, should_stop):
             # messages handed to the writer before its first flush failed never reached the disk: a bag review)
             # (only if the path is still our file: after a move another file may hold the old name)
             Path(writer.path).unlink(missing_ok=True)
-        dropped = sum(s.dropped for s in node.subs.values()) if hasattr(node, "subs") else 0
+        dropped = sum(s.dropped for s in node.subs.values())
         node.close()
         if broken:   # the count is of messages handed to the writer: the chunk being written when it failed is lost
             log.info("%d messages were given to %s before the error (%d skipped); `somv2v bag recover` keeps those "

@@ -488,8 +488,8 @@ class FrameAssembler:
         # and every other one was dropped as late: the re-read of the change)
         late = stamp <= self.last_done or (self.last_done >= 0 and stamp - self.last_done <= self.tolerance_ns
                                            and scan.vehicle not in self.last_done_vehicles)
-        self._late_of(scan, now)
         if late:
+            self._late_of(scan, now)
             self.late += 1
             # ... but its vehicle is there: once absent, frames no longer waited for it, so a vehicle whose scans
             # come a little after the others' stayed absent for good after a drop-out, every scan late (a restart
@@ -498,6 +498,7 @@ class FrameAssembler:
             return
         stamp = self._frame_of(scan)
         if stamp not in self.frames:
+            self._late_of(scan, now)   # (only a scan that opens a frame may have missed a closed one)
             self._open(stamp, now)
         self.frames[stamp][scan.vehicle] = scan
         self.heard_at[scan.vehicle] = now

@@ -20,7 +20,25 @@ from somv2v.io.errors import LogFormatError, need
 from .bag import iter_bag
 
 
-def _messages(bag, left_out: Counter, problem=None, topics=None):
+class LeftOut:
+    """What an export read of a bag: the messages it took, and those it left out, counted by reason."""
+
+    def __init__(self):
+        self.taken = 0
+        self.reasons: Counter = Counter()
+
+    def note(self) -> str | None:
+        """One line saying which of the bag's messages were left out, and of how many, or None. (Of the bag's
+        messages: a LidarScan is three ROS 2 messages, so the export's own count is not it.)"""
+        n = sum(self.reasons.values())
+        if not n:
+            return None
+        kinds = "; ".join(f"{k} x{v}" for k, v in self.reasons.most_common(5))
+        more = f"; {len(self.reasons) - 5} more kinds" if len(self.reasons) > 5 else ""
+        return f"left out {n} of {n + self.taken} messages: {kinds}{more}"
+
+
+def _messages(bag, left_out: LeftOut, problem=None, topics=None):
     """(topic, message, publish_time_ns, log_time_ns) of the somv2v messages of a bag in publish-time order,
     one at a time (iter_bag: chunk by chunk). Malformed ones, and those `problem(topic, m)` gives a reason for
     (what the target cannot hold), are left out and counted by reason in `left_out`: the command says so."""
@@ -28,13 +46,13 @@ def _messages(bag, left_out: Counter, problem=None, topics=None):
         try:
             msg = msgs.decode(m.payload)
         except msgs.MessageError:
-            left_out["malformed"] += 1
+            left_out.reasons["malformed"] += 1
             continue
         why = problem(m.topic, msg) if problem is not None else None
         if why:
-            left_out[_reason_kind(why)] += 1
+            left_out.reasons[_reason_kind(why)] += 1
             continue
-        left_out["__exported__"] += 1   # what was taken, for "left out N of M" (not a reason: left_out_note skips it)
+        left_out.taken += 1
         yield m.topic, msg, m.publish_time_ns, m.log_time_ns
 
 
@@ -43,24 +61,12 @@ def _reason_kind(why: str) -> str:
     return re.sub(r"-?\d[\d.e+-]*", "N", why)
 
 
-def left_out_note(left_out: Counter) -> str | None:
-    """One line saying which of the bag's messages an export left out, and of how many, or None. (The count of
-    messages written is the export's own: a LidarScan is three ROS 2 messages, so "of M" is of the bag's.)"""
-    reasons = Counter({k: v for k, v in left_out.items() if k != "__exported__"})
-    n = sum(reasons.values())
-    if not n:
-        return None
-    kinds = "; ".join(f"{k} x{v}" for k, v in reasons.most_common(5))
-    more = f"; {len(reasons) - 5} more kinds" if len(reasons) > 5 else ""
-    return f"left out {n} of {n + left_out['__exported__']} messages: {kinds}{more}"
-
-
-def _nothing_left(bag, left_out: Counter) -> LogFormatError:
-    note = left_out_note(left_out)
+def _nothing_left(bag, left_out: LeftOut) -> LogFormatError:
+    note = left_out.note()
     return LogFormatError(f"bag {bag}: no somv2v messages to export" + (f" ({note})" if note else ""))
 
 
-def export_foxglove(bag, output, max_points: int = 0, left_out: Counter | None = None) -> dict:
+def export_foxglove(bag, output, max_points: int = 0, left_out: LeftOut | None = None) -> dict:
     """What was written per kind; what was left out is counted by reason into `left_out`."""
     foxglove = need("foxglove", "bag export --foxglove")
     from somv2v.view.publisher import ViewPublisher, message_problem
@@ -72,7 +78,7 @@ def export_foxglove(bag, output, max_points: int = 0, left_out: Counter | None =
     # writes. The export held every decoded message in a list (about 3x the bag in memory; a 10-minute
     # recording of six LiDARs is ~7 GB), for these three sets.
     vehicles, links, sampled, n = set(), set(), set(), 0
-    left_out = Counter() if left_out is None else left_out
+    left_out = LeftOut() if left_out is None else left_out
     for topic, m, _, _ in _messages(bag, left_out, message_problem):
         n += 1
         if type(m).__name__ == "LidarScan":
@@ -90,7 +96,7 @@ def export_foxglove(bag, output, max_points: int = 0, left_out: Counter | None =
         ctx = foxglove.Context()
         writer = foxglove.open_mcap(tmp, allow_overwrite=True, context=ctx)
         view = ViewPublisher(ctx, links or _links_of(vehicles), max_points)
-        for topic, m, t_pub, t_log in _messages(bag, Counter(), message_problem):   # counted in the first pass
+        for topic, m, t_pub, t_log in _messages(bag, LeftOut(), message_problem):   # counted in the first pass
             kind = type(m).__name__
             if kind == "LidarScan":
                 view.scan(m, t_pub)
@@ -118,7 +124,7 @@ def _links_of(vehicles):
     return [f"{a}-{b}" for a in vehicles for b in vehicles if a != b]
 
 
-def export_ros2(bag, output, storage: str = "mcap", left_out: Counter | None = None) -> dict:
+def export_ros2(bag, output, storage: str = "mcap", left_out: LeftOut | None = None) -> dict:
     """Messages written per topic; what was left out is counted by reason into `left_out`."""
     from somv2v.io.ros2_export import ros2_problem, write_ros2
     out = Path(output)
@@ -128,7 +134,7 @@ def export_ros2(bag, output, storage: str = "mcap", left_out: Counter | None = N
     tmpdir = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
         inner = tmpdir / out.name
-        left_out = Counter() if left_out is None else left_out
+        left_out = LeftOut() if left_out is None else left_out
         counts = write_ros2(inner, ((t, m, tp) for t, m, tp, _ in _messages(bag, left_out, ros2_problem)), storage)
         if not counts:
             raise _nothing_left(bag, left_out)

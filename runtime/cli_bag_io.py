@@ -108,10 +108,8 @@ def refuse_existing(out, force: bool, flag: str) -> None:
 
 
 def _export(args):
-    from collections import Counter
-
     from .bag import BagError, refuse_same_file
-    from .bag_export import export_foxglove, export_ros2, left_out_note
+    from .bag_export import LeftOut, export_foxglove, export_ros2
     for flag, out in (("--foxglove", args.foxglove), ("--ros2", args.ros2)):
         if out is not None and not out.strip():   # '' is falsy: it was taken for "no --foxglove" (a view review)
             raise BagError(f"export: {flag} needs an output name")
@@ -124,7 +122,7 @@ def _export(args):
         raise BagError("export: --force is for --foxglove; --ros2 does not replace an existing folder")
     if args.max_points < 0:
         raise BagError(f"export: --max-points {args.max_points}: give 0 (every point) or a positive count")
-    left_out = Counter()
+    left_out = LeftOut()
     if args.foxglove:
         refuse_existing(args.foxglove, args.force, "--foxglove")
         counts = export_foxglove(args.bag, args.foxglove, args.max_points, left_out)
@@ -134,7 +132,7 @@ def _export(args):
         counts = export_ros2(args.bag, args.ros2, args.storage, left_out)
         print(f"wrote {args.ros2} ({args.storage}): {sum(counts.values())} messages on {len(counts)} topics")
     # a bag with malformed or unwritable messages was exported without a word, so it looked whole (a view review)
-    note = left_out_note(left_out)
+    note = left_out.note()
     if note:
         print(f"warning: {note}", file=sys.stderr)
     return 0

@@ -11,7 +11,6 @@ with `python -m pstats`). The launcher passes the environment on, so
 """
 from __future__ import annotations
 
-import ctypes
 import importlib
 import logging
 import os
@@ -19,18 +18,11 @@ import signal
 import sys
 
 from somv2v.errors import SomError
+from somv2v.process import die_with_parent
 
 from .config import ConfigError
 from .params import ParamError, ParamsChecked, parse_assignments
 from .registry import NODE_TYPES
-
-
-def _die_with_parent() -> None:
-    try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
 
 
 def load_node(node_type: str):
@@ -79,7 +71,7 @@ def run(node_type: str, params: dict, remaps: dict, name: str | None = None) -> 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if os.environ.get("SOMV2V_LAUNCHED"):
-        _die_with_parent()
+        die_with_parent()
     if not argv:
         print("usage: python -m runtime.runner NODE_TYPE [key:=value ...] [/topic:=/other ...]", file=sys.stderr)
         return 2

@@ -20,15 +20,21 @@ def check_output_file(path, flag: str, example: str = ".json") -> Path:
         raise SomError(f"{flag} {p}: is a directory; give a file name, e.g. {p / ('out' + (p.suffix or example))}")
     if p.exists() and not p.is_file():
         raise SomError(f"{flag} {p}: exists and is not a regular file (a device or a pipe): give a file path")
-    folder = p.absolute().parent
-    while not folder.exists():   # the first folder that exists must be one, and writable, to make the rest
-        folder = folder.parent
-    if not folder.is_dir():
-        raise SomError(f"{flag} {p}: {folder} is a file, not a folder")
+    folder = _first_existing_folder(p, p.absolute().parent, flag)
     target = p if p.exists() else folder
     if not os.access(target, os.W_OK):
         raise SomError(f"{flag} {p}: {target} is not writable")
     return p
+
+
+def _first_existing_folder(p: Path, folder: Path, flag: str) -> Path:
+    """The first part of ``folder`` that exists: it must be a folder, to make the rest in (SomError naming ``flag``
+    and ``p`` otherwise)."""
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir():
+        raise SomError(f"{flag} {p}: {folder} is a file, not a folder")
+    return folder
 
 
 def check_output_dir(path, flag: str) -> Path:
@@ -38,11 +44,7 @@ def check_output_dir(path, flag: str) -> Path:
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise SomError(f"{flag} {p}: is a file, not a folder; give a folder")
-    folder = p.absolute()
-    while not folder.exists():
-        folder = folder.parent
-    if not folder.is_dir():
-        raise SomError(f"{flag} {p}: {folder} is a file, not a folder")
+    folder = _first_existing_folder(p, p.absolute(), flag)
     if not os.access(folder, os.W_OK):
         raise SomError(f"{flag} {p}: {folder} is not writable")
     return p

@@ -1,6 +1,7 @@
 """Bags that survive (issue 14, findings 4-6): a SIGKILLed recording is recovered, an unwritable message is skipped,
 replay streams, -r 0 delivers everything, loops keep period and stamps continuous; synthetic spins at rate 0."""
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -465,3 +466,36 @@ def test_a_stopped_node_ends_at_once_and_loses_neither_its_bag_nor_its_last_log_
     text, _ = rec.communicate(timeout=10)
     assert rec.returncode == 0, text
     assert "wrote" in text.splitlines()[-1] and bag_info(out)["messages"] > 10, text
+
+
+def test_a_recorder_whose_bag_has_holes_says_so(tmp_path, bus):
+    """Messages the bus drops before the recorder reads them (a recorder that stalls: a slow disk, a paused
+    process; ZeroMQ's high-water marks then drop the newest) leave holes in the bag that the recorder counted
+    (`dropped` in `somv2v topic list`, from the seq gaps) but never said: its last line was "wrote N messages to BAG
+    (0 skipped)", so once it had exited nothing told that the bag is incomplete (a bag review: a recorder
+    SIGSTOPped 30 s with 3 x 50 Hz scans lost 1565 of 5307 messages)."""
+    env, procs = bus
+    out = tmp_path / "rec.mcap"
+    rec = _spawn("recorder", f"output:={out}", env=env)
+    procs.append(rec)
+    src = _spawn("synthetic_lidar", "vehicles:=[Car1,Car2,Car3]", "rate_hz:=1000", "n_points:=10",
+                 "wait_subscribers:=true", env=env)
+    procs.append(src)
+    time.sleep(3)
+    rec.send_signal(signal.SIGSTOP)   # a stalled recorder: the bus queues, then drops
+    try:
+        time.sleep(6)
+    finally:
+        rec.send_signal(signal.SIGCONT)
+    time.sleep(3)
+    stop_process(src, 5)
+    rec.send_signal(signal.SIGINT)
+    log = rec.communicate(timeout=20)[0]
+    holes = 0
+    for topic in ("/Car1/lidar", "/Car2/lidar", "/Car3/lidar"):
+        seqs = sorted(msgs.decode(m.payload).header.seq for m in read_bag(out, [topic]))
+        holes += seqs[-1] - seqs[0] + 1 - len(set(seqs))
+    assert holes > 0, "the stall lost nothing: no drop to report (make the stall longer)"
+    text = log.replace(str(tmp_path), "TMP")   # the pytest path has words of its own
+    said = re.search(r"\b(dropped|lost|missing)\b\D{0,40}\d+|\d+\D{0,40}\b(dropped|lost|missing)\b", text)
+    assert said, f"{holes} messages missing from the bag, and the recorder's log says nothing:\n{log[-600:]}"

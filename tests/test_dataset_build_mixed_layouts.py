@@ -13,21 +13,23 @@ def _no_build(monkeypatch):
     monkeypatch.setattr(D, "run_tasks", lambda *a, **k: None)   # no ray tracing: only the refusal matters
 
 
-def test_multi_scene_build_into_a_single_scene_dataset_is_refused(capsys, monkeypatch, tmp_path):
+def _refused(capsys, monkeypatch, root, *build) -> bool:
+    """`dataset build ... --out root` stops with rc 2 and no traceback."""
     _no_build(monkeypatch)
-    root = write_single_scene(tmp_path / "ds")
-    rc = cli_main(["dataset", "build", "--scenarios", str(DEFAULT_SCENARIO), "--vtd", "low", "--every", "1500",
-                   "--out", str(root), "--quiet"])
+    rc = cli_main(["dataset", "build", *build, "--vtd", "low", "--out", str(root), "--quiet"])
     err = capsys.readouterr().err
-    assert rc == 2 and "Traceback" not in err, "a multi-scene build was started over a single-scene dataset"
+    return rc == 2 and "Traceback" not in err
+
+
+def test_multi_scene_build_into_a_single_scene_dataset_is_refused(capsys, monkeypatch, tmp_path):
+    root = write_single_scene(tmp_path / "ds")
+    assert _refused(capsys, monkeypatch, root, "--scenarios", str(DEFAULT_SCENARIO), "--every", "1500"), \
+        "a multi-scene build was started over a single-scene dataset"
     assert not (root / "scenes.json").exists()   # the single-scene dataset stays readable
 
 
 def test_single_scene_build_into_a_multi_scene_dataset_is_refused(capsys, monkeypatch, tmp_path):
-    _no_build(monkeypatch)
     root = write_multi_scene(tmp_path / "ms")
-    rc = cli_main(["dataset", "build", "--scenario", str(DEFAULT_SCENARIO), "--vtd", "low", "--snapshots", "1",
-                   "--out", str(root), "--quiet"])
-    err = capsys.readouterr().err
-    assert rc == 2 and "Traceback" not in err, "a single-scene build was written into a multi-scene root"
+    assert _refused(capsys, monkeypatch, root, "--scenario", str(DEFAULT_SCENARIO), "--snapshots", "1"), \
+        "a single-scene build was written into a multi-scene root"
     assert not (root / "low" / "manifest.json").exists()

@@ -117,24 +117,31 @@ def publisher(topic, msg_type):
     return node, node.advertise(topic, msg_type)
 
 
+def publish_to_view(view, topic, msg_type, messages, spin_s=0.05):
+    """Publish ``messages`` on ``topic`` once the view subscribes, then let it take them (2 s)."""
+    node, pub = publisher(topic, msg_type)
+    try:
+        assert node.wait_for_subscribers(timeout_s=15), f"the foxglove node never subscribed to {topic}"
+        time.sleep(0.5)
+        for m in messages:
+            pub.publish(m)
+            node.spin_once(spin_s)
+        view.pump(2.0)
+    finally:
+        node.close()
+
+
 def test_a_zero_size_density_map_is_skipped_and_the_node_keeps_running(view):
     """A ScattererMap whose density is 0 x 0 (S = 0 is valid on the wire: the spec gives S no minimum) made
     scene.link_scene divide by zero; ZeroDivisionError is not among the exceptions the node skips, so the
     foxglove node died with a traceback (and a launch's respawn would crash again on the next such map)."""
     view.pump(2.0, subscribe={"/links/Car1-Car2/scene"})   # a client watches the scene: the node subscribes
-    node, pub = publisher("/links/Car1-Car2/scatterers", "ScattererMap")
-    try:
-        assert node.wait_for_subscribers(timeout_s=15), "the foxglove node never subscribed to the scatterers"
-        time.sleep(0.5)
-        m = examples.scatterer_map("Car1-Car2", grid=4, n_scat=0)
+    maps = []
+    for k in range(3):
+        m = examples.scatterer_map("Car1-Car2", grid=4, n_scat=0, seq=k)
         m.density = np.zeros((0, 0), np.float32)
-        for k in range(3):
-            m.header.seq = k
-            pub.publish(m)
-            node.spin_once(0.2)
-        view.pump(2.0)
-    finally:
-        node.close()
+        maps.append(m)
+    publish_to_view(view, "/links/Car1-Car2/scatterers", "ScattererMap", maps, spin_s=0.2)
     assert view.fox.poll() is None, "foxglove node died:\n" + view.log_path.read_text()[-1500:]
 
 
@@ -143,16 +150,9 @@ def test_a_scan_whose_vehicle_is_not_its_topics_is_not_served(view):
     takes any name from a scan on /Car1/lidar and makes (and advertises to every client) a new channel
     /<name>/points for it, and keeps its scan: one hostile publisher grows the node's channels without bound."""
     view.pump(1.0)
-    node, pub = publisher("/Car1/lidar", "LidarScan")
-    try:
-        assert node.wait_for_subscribers(timeout_s=15)
-        time.sleep(0.5)
-        for k in range(20):
-            pub.publish(examples.lidar_scan(f"Evil{k}", seq=k, n_points=10, stamp_ns=(k + 1) * 100_000_000))
-            node.spin_once(0.05)
-        view.pump(2.0)
-    finally:
-        node.close()
+    publish_to_view(view, "/Car1/lidar", "LidarScan",
+                    [examples.lidar_scan(f"Evil{k}", seq=k, n_points=10, stamp_ns=(k + 1) * 100_000_000)
+                     for k in range(20)])
     assert view.fox.poll() is None
     stray = sorted(t for t in view.topics() if t.startswith("/Evil"))
     assert not stray, f"{len(stray)} channels advertised for scans of no vehicle of the view: {stray[:5]}"
@@ -200,18 +200,12 @@ def test_a_channel_state_naming_another_link_is_not_served(view):
     """The same for ChannelState: one on /links/Car1-Car2/channel whose `link` says "EvilK-X" makes and advertises a
     channel /links/EvilK-X/summary per name (ViewPublisher._open creates any topic it is asked for)."""
     view.pump(1.0)
-    node, pub = publisher("/links/Car1-Car2/channel", "ChannelState")
-    try:
-        assert node.wait_for_subscribers(timeout_s=15)
-        time.sleep(0.5)
-        for k in range(20):
-            st = examples.channel_state("Car1-Car2", seq=k)
-            st.link, st.tx, st.rx = f"Evil{k}-X", f"Evil{k}", "X"
-            pub.publish(st)
-            node.spin_once(0.05)
-        view.pump(2.0)
-    finally:
-        node.close()
+    states = []
+    for k in range(20):
+        st = examples.channel_state("Car1-Car2", seq=k)
+        st.link, st.tx, st.rx = f"Evil{k}-X", f"Evil{k}", "X"
+        states.append(st)
+    publish_to_view(view, "/links/Car1-Car2/channel", "ChannelState", states)
     assert view.fox.poll() is None
     stray = sorted(t for t in view.topics() if "Evil" in t)
     assert not stray, f"{len(stray)} channels advertised for links the view does not show: {stray[:5]}"

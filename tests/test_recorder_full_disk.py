@@ -40,7 +40,7 @@ def _fake_node(stop_after=None):
 
     class Node:
         def __init__(self, *a, **k):
-            self.counters, self.master_uri, self.keep_raw = {}, "tcp://127.0.0.1:1", False
+            self.counters, self.master_uri, self.keep_raw, self.subs = {}, "tcp://127.0.0.1:1", False, {}
             self.timers, self.polls = [], 0
 
         def timer(self, period, fn):

@@ -12,6 +12,22 @@ from tests.conftest import HAVE_TORCH
 pytestmark = [pytest.mark.rt, pytest.mark.skipif(not HAVE_TORCH, reason="needs PyTorch (the `train` extra)")]
 
 
+def train_killed_after_epoch_1(monkeypatch, cfg, root, out) -> None:
+    """Train, and stop as a kill -9 would right after epoch 1's checkpoint (last.pt is written, nothing after)."""
+    import somv2v.scar.train as T
+    real = T._save_atomic
+
+    def kill(obj, path):
+        real(obj, path)
+        if path.name == "last.pt" and obj["epoch"] == 1:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(T, "_save_atomic", kill)
+    with pytest.raises(KeyboardInterrupt):
+        T.train(cfg, root, out, progress=False)
+    monkeypatch.setattr(T, "_save_atomic", real)
+
+
 def test_count_target_is_the_scatterer_number_per_cell(small_dataset):
     from somv2v.scar.train import load_split, target_counts
     root, _ = small_dataset
@@ -71,17 +87,7 @@ def test_ema_weights_are_validated_exported_and_resumed(small_dataset, tmp_path,
     if ck["best_epoch"] == 2:   # best.pt is the average of the last step, not the trained weights
         assert all(torch.equal(ck["model"][k], avg[k]) for k in avg)
     # killed right after epoch 1's checkpoint, then resumed
-    real = T._save_atomic
-
-    def kill(obj, path):
-        real(obj, path)
-        if path.name == "last.pt" and obj["epoch"] == 1:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(T, "_save_atomic", kill)
-    with pytest.raises(KeyboardInterrupt):
-        T.train(cfg, root, tmp_path / "b", progress=False)
-    monkeypatch.setattr(T, "_save_atomic", real)
+    train_killed_after_epoch_1(monkeypatch, cfg, root, tmp_path / "b")
     T.train(cfg, root, tmp_path / "b", resume=True, progress=False)
     lb = torch.load(tmp_path / "b" / "last.pt", weights_only=False)
     for part in ("model", "ema"):

@@ -5,43 +5,15 @@ and so does Node.subscribe (transport.full_name). `topic hz links/A-B/channel` s
 counts the message under the name as typed: KeyError '/links/A-B/channel', a traceback. `topic echo` of the same name
 prints the messages but first warns that there is no publisher of it.
 """
-import threading
-import time
-
-from msgs import examples
 from runtime.cli import main as cli_main
-from runtime.transport import Node
+from tests.bus_talker import talker
 
 TOPIC = "/links/A-B/channel"
 
 
-def _publisher(stop: threading.Event, rate_hz: float = 20.0):
-    node = Node("review_talker")
-    pub = node.advertise(TOPIC, "ChannelState")
-    seq, nxt = 0, time.monotonic()
-    try:
-        while not stop.is_set():
-            if time.monotonic() >= nxt:
-                m = examples.channel_state("A-B", seq=seq)
-                m.header.stamp_ns = m.header.pub_time_ns = time.time_ns()
-                pub.publish(m)
-                seq += 1
-                nxt += 1.0 / rate_hz
-            node.spin_once(0.01)
-    finally:
-        node.close()
-
-
 def _with_publisher(fn):
-    stop = threading.Event()
-    th = threading.Thread(target=_publisher, args=(stop,), daemon=True)
-    th.start()
-    time.sleep(1.5)   # registered with the master
-    try:
+    with talker(TOPIC, 20.0):
         return fn()
-    finally:
-        stop.set()
-        th.join(5)
 
 
 def test_hz_of_a_relative_name_reports_its_rate(bus, capsys):

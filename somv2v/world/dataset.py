@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from somv2v.errors import DatasetError, EmptySplitError
+from somv2v.process import die_with_parent
 from somv2v.scar.features import FeatureConfig, extract_features, scatterer_label
 from somv2v.world.lidar import LidarConfig, LidarSimulator, sensor_to_world
 from somv2v.world.background_links import dataset_scenario
@@ -268,7 +269,7 @@ def build_dataset(root: Path, scenario: Scenario, vtds: list[str], snapshots: li
     Ray, anything else joins that Ray cluster (``somv2v.world.build_ray``).
     """
     cfg = cfg or BuildConfig()
-    if (Path(root) / SCENES_FILE).exists():   # written beside the scenes, where no reader looks (a review)
+    if is_multiscene(root):   # written beside the scenes, where no reader looks (a review)
         raise DatasetError(f"{root}: holds a multi-scene dataset ({SCENES_FILE}: built with --scenarios); a "
                            f"single-scene build needs another --out")
     for s in snapshots:
@@ -294,12 +295,11 @@ def refuse_multi_scene(root, what: str) -> None:
     """DatasetError when ``root`` is a multi-scene dataset, for a command that reads one scene: it said "no
     ray-traced dataset" or "snapshot N is not in the dataset (it has none)" of a root whose scenes hold them (a
     review). The message names the scene folders to pass instead."""
-    ipath = Path(root) / SCENES_FILE
-    if not ipath.is_file():
+    if not is_multiscene(root):
         return
     try:
-        names = [sc["name"] for sc in json.loads(ipath.read_text())["scenes"]]
-    except (ValueError, KeyError, TypeError):
+        names = [sc["name"] for sc in read_scenes(root)]
+    except (DatasetError, KeyError, TypeError):
         names = []
     listed = ", ".join(names[:6]) + (f", ... ({len(names)} in all)" if len(names) > 6 else "")
     raise DatasetError(f"{root}: a multi-scene dataset ({SCENES_FILE}); {what} reads one scene: pass --data "
@@ -357,7 +357,7 @@ def build_scenes(root: Path, scenes: list[dict], vtds: list[str], every: int = 1
         raise DatasetError(f"--every must be >= 1, got {every}")
     root = Path(root)
     single = sorted(d.name for d in root.glob("*") if (d / "manifest.json").is_file()) if root.is_dir() else []
-    if single and not (root / SCENES_FILE).exists():   # it was taken, and the single-scene data vanished (a review)
+    if single and not is_multiscene(root):   # it was taken, and the single-scene data vanished (a review)
         raise DatasetError(f"{root}: holds a single-scene dataset ({', '.join(single)}: built with --scenario); "
                            f"a multi-scene build needs another --out")
     root.mkdir(parents=True, exist_ok=True)
@@ -464,7 +464,9 @@ def _pool_worker(cfg: BuildConfig, jobs, q) -> None:
     # Ctrl-C reaches the whole process group: each worker printed a KeyboardInterrupt traceback (a CLI probe,
     # 23rd session). The parent stops them (terminate) and says so in one line; the build resumes on a rerun.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent()
+    # SIGTERM when the build's driver dies (kill -9, or SIGTERM before it could stop the pool): the workers went on
+    # building for hours after a `timeout` or a CI stop, racing a rerun into the same --out (a scale-out review)
+    die_with_parent()
     cache = BuilderCache(cfg)
     t = None
     try:
@@ -481,16 +483,6 @@ def _pool_worker(cfg: BuildConfig, jobs, q) -> None:
         q.put(("error", f"{at}{type(e).__name__}: {e}"))
         raise
 
-
-def _die_with_parent() -> None:
-    """Linux: this process gets SIGTERM when the build's driver dies (kill -9, or SIGTERM before it could stop the
-    pool): the workers went on building the dataset for hours after a `timeout` or a CI stop, racing a rerun into
-    the same --out (a scale-out review)."""
-    try:
-        import ctypes
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
 
 
 def chunk_tasks(tasks: list[BuildTask], workers: int) -> list[list[BuildTask]]:
