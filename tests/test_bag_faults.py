@@ -371,7 +371,7 @@ def test_a_recorder_that_fails_before_writing_anything_names_its_file_and_leaves
 
     class FullDiskNode:
         def __init__(self, *a, **k):
-            self.counters, self.master_uri, self.keep_raw = {}, "tcp://127.0.0.1:1", False
+            self.counters, self.master_uri, self.keep_raw, self.subs = {}, "tcp://127.0.0.1:1", False, {}
 
         def timer(self, *a):
             pass
