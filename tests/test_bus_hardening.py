@@ -184,16 +184,18 @@ def test_slow_subscriber_drops_equal_the_seq_gaps(bus):
     """The review: a subscriber reading 2 ms per message got 2,000 of 6,000 and `dropped` stayed 0."""
     got = []
 
-    def slow(t, m, r):   # 5 ms a message: slower than the flood even on a loaded machine (2 ms kept up there once)
+    done = threading.Event()
+
+    def slow(t, m, r):   # 5 ms a message while flooding: slower than the flood even on a loaded machine
         got.append(m.header.seq)
-        time.sleep(0.005)
+        if not done.is_set():
+            time.sleep(0.005)
 
     with transport.Node("pub") as pn, transport.Node("sub") as sub:
         pub = pn.advertise("/links/A-B/density", "ScattererMap")
         sub.subscribe("/links/A-B/density", "ScattererMap", slow)
         assert spin_until([pn, sub], lambda: pub.subscribers > 0)
         maps = [examples.scatterer_map("A-B", seq=i, grid=20) for i in range(10)]
-        done = threading.Event()
 
         def flood():  # the publisher never blocks: what does not fit the high-water marks is lost
             for i in range(6000):
@@ -206,7 +208,15 @@ def test_slow_subscriber_drops_equal_the_seq_gaps(bus):
         while not done.is_set():
             sub.spin_once(0.05)
         th.join()
-        spin_until([sub], lambda: False, 1.0)  # drain what is queued
+        # Drain what is queued (up to both high-water marks: thousands of messages) until the
+        # subscriber has gone quiet, so the last message finds room; a fixed 1 s was too short on
+        # a loaded machine, and the last one was lost at the full publisher queue.
+        quiet_since, n = time.monotonic(), len(got)
+        end = time.monotonic() + 60
+        while time.monotonic() < end and time.monotonic() - quiet_since < 0.5:
+            sub.spin_once(0.05)
+            if len(got) != n:
+                quiet_since, n = time.monotonic(), len(got)
         m = maps[0]
         m.header.seq = 6000  # one more, once there is room: a loss at the tail becomes a gap
         pub.publish(m)
