@@ -140,6 +140,16 @@ def _topic_arg(topic: str, what: str) -> str:
     return full_name(topic)
 
 
+def _warn_unpublished(what: str, topics, nodes) -> None:
+    """Say which topics nobody publishes yet: echo and hz take exact names, as `ros2 topic echo/hz` do, and
+    waiting in silence on "/links/" (or printing 0.00 Hz for a typo: an ops review) helped nobody."""
+    published = {t for n in nodes for t in (n.get("pubs") or {})}
+    for t in topics:
+        if t not in published:
+            print(f"{what}: no publisher of {t} yet ({what} takes exact topic names: `somv2v topic list`); waiting",
+                  file=sys.stderr)
+
+
 def _echo(args):
     from somv2v.errors import SomError
 
@@ -150,10 +160,7 @@ def _echo(args):
         raise SomError(f"echo: -n {args.count}: must be >= 0 (0 = until Ctrl-C)")
     _seconds("echo: --timeout", args.timeout)
     nodes = _nodes()
-    if args.topic not in {t for n in nodes for t in (n.get("pubs") or {})}:
-        # echo takes an exact name, as `ros2 topic echo` does; waiting in silence on "/links/" helped nobody
-        print(f"echo: no publisher of {args.topic} yet (echo takes an exact topic name: `somv2v topic list`); "
-              "waiting", file=sys.stderr)
+    _warn_unpublished("echo", [args.topic], nodes)
     with Node(f"_echo_{os.getpid()}") as node:
         node.subscribe(args.topic, _topic_type(args.topic, nodes))
         n, end = 0, (time.monotonic() + args.timeout if args.timeout else None)
@@ -191,6 +198,7 @@ def _hz(args):
         _seconds(f"hz: {what}", v, positive=what == "--window")
     args.topics = list(dict.fromkeys(_topic_arg(t, "hz") for t in args.topics))   # `hz T T` printed T twice
     nodes = _nodes()
+    _warn_unpublished("hz", args.topics, nodes)
     with Node(f"_hz_{os.getpid()}") as node:
         for t in args.topics:
             node.subscribe(t, _topic_type(t, nodes))

@@ -27,3 +27,12 @@ def test_echo_of_a_relative_name_does_not_say_there_is_no_publisher(bus, capsys)
     cap = capsys.readouterr()
     assert rc == 0 and "--- /links/A-B/channel" in cap.out, cap
     assert "no publisher of" not in cap.err, cap.err
+
+
+def test_hz_of_a_topic_nobody_publishes_says_so(bus, capsys):
+    """`topic hz /links/A-B/chanel` (a typo) printed 0.00 Hz a window without a word (echo warned)."""
+    rc = _with_publisher(lambda: cli_main(["topic", "hz", "/links/A-B/chanel", TOPIC, "--duration", "1.5"]))
+    cap = capsys.readouterr()
+    assert rc == 0
+    assert "hz: no publisher of /links/A-B/chanel yet" in cap.err, cap.err
+    assert f"no publisher of {TOPIC}" not in cap.err, cap.err
