@@ -80,6 +80,44 @@ def goal_table(specs, view="sub") -> str:
     return "\n".join(rows)
 
 
+def goal_counts(specs, view="sub") -> str:
+    """How many sets meet each goal (the README's "met in N of M"), and against whom the proposed model's
+    TACF RMSE is better beyond / within / worse than the SE, per baseline."""
+    sets = list(_sets(specs))
+    n = len(sets)
+    count = {k: 0 for k in ("rmse_beyond_se", "lowest_rmse", "w1_beyond_se", "lowest_w1",
+                            "tacf20_within_0.05", "dspread_within_10pct")}
+    per_base = {b: {"rmse": [0, 0, 0], "w1": [0, 0, 0]} for b in BASELINES}
+    for _, s in sets:
+        v = s["views"][view]
+        for k in count:
+            count[k] += bool(v["goals"][k])
+        for b in BASELINES:
+            if b not in v:
+                continue
+            for key in ("rmse", "w1"):
+                d, se = v[b][f"d_{key}"], v[b][f"d_{key}_se"]   # baseline minus proposed: > 0 the proposed is better
+                per_base[b][key][0 if d > se else 1 if d > 0 else 2] += 1
+    lines = [f"goals over {n} sets:",
+             f"  lowest TACF RMSE beyond the SE: {count['rmse_beyond_se']} of {n} "
+             f"(lowest, within the SE: {count['lowest_rmse'] - count['rmse_beyond_se']} more)",
+             f"  lowest DPSD W1 beyond the SE: {count['w1_beyond_se']} of {n} "
+             f"(lowest, within the SE: {count['lowest_w1'] - count['w1_beyond_se']} more)",
+             f"  |TACF| at 20 ms within 0.05 of the RT: {count['tacf20_within_0.05']} of {n}",
+             f"  RMS Doppler spread within 10 %: {count['dspread_within_10pct']} of {n}",
+             "proposed against each baseline (better beyond the SE / better within it / worse), sets:"]
+    for b in BASELINES:
+        r, w = per_base[b]["rmse"], per_base[b]["w1"]
+        lines.append(f"  {LABELS[b]}: TACF RMSE {r[0]} / {r[1]} / {r[2]}, DPSD W1 {w[0]} / {w[1]} / {w[2]}")
+    d = [(s["views"][view]["proposed_lidar"]["d_rmse"], s["views"][view]["proposed_lidar"]["d_rmse_se"])
+         for _, s in sets if "proposed_lidar" in s["views"][view]]
+    if d:
+        lines.append(f"proposed, LiDAR placement minus proposed, TACF RMSE: {min(x for x, _ in d):+.3f} to "
+                     f"{max(x for x, _ in d):+.3f}; beyond the SE: better in {sum(x < -e for x, e in d)}, "
+                     f"worse in {sum(x > e for x, e in d)} of {len(d)}")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("sets", nargs="+", metavar="LABEL=error_table.json")
@@ -90,6 +128,8 @@ def main(argv=None) -> int:
         print(model_table(a.sets, a.view))
         print()
     print(goal_table(a.sets, a.view))
+    print()
+    print(goal_counts(a.sets, a.view))
     return 0
 
 

@@ -1,0 +1,71 @@
+#!/usr/bin/env bash
+# The channel validation (issue 11) from nothing: the small data it needs, the 15 sets validated
+# with the shipped ScaR model, and the tables. Resumable: a dataset build resumes where it stopped,
+# and a set whose error table exists is not validated again (delete it to redo it).
+#
+#   scripts/channel_validation.sh [DATA_ROOT]        # default: data; ~20 min of dataset build on
+#                                                    # 2 cores, then ~1 h of validation (2026-12-25)
+#
+# What it builds (label = specular paths to depth 3, the default build; not committed):
+# - the crossroad at Table I speeds, all three VTDs: the 12 test windows per VTD (2 warm-up + 7
+#   frames, two in each test block of the default 50-snapshot block split);
+# - the urban-speed crossroad (somv2v/data/crossroad_urban.yaml), all VTDs, snapshots 1-45 (its
+#   one test block: 5 windows);
+# - three held-out worlds (the reference dataset's test scenes), all VTDs, snapshots 101-154 in the
+#   test split (--role test; 6 windows each).
+# The fit (somv2v/data/channel_params.json) is not redone here: it needs 119 training snapshots per
+# VTD (`somv2v channel fit --data D`), and the validation reads only the test split.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+D=${1:-data}
+PY=${PY:-.venv/bin/python}
+SOM=${SOM:-.venv/bin/somv2v}
+OUT=${OUT:-docs/figures/channel}
+WORKERS=${WORKERS:-2}
+
+WINDOWS=""
+for s in 256 656 806 1156 1256 1356; do        # the first snapshot of each test block after its guard
+    WINDOWS="$WINDOWS,$s:$((s + 17))"
+done
+SNAPS=$($PY -c "import sys; print(','.join(str(i) for a in sys.argv[1].strip(',').split(',') for i in range(int(a.split(':')[0]), int(a.split(':')[1]) + 1)))" "$WINDOWS")
+
+$SOM dataset build --scenario somv2v/data/crossroad.yaml --snapshots "$SNAPS" --workers "$WORKERS" --out "$D/crossroad"
+$SOM dataset build --scenario somv2v/data/crossroad_urban.yaml --snapshots 1:45 --workers "$WORKERS" --out "$D/urban"
+for w in crossroad tjunction straight; do
+    $SOM dataset build --scenario "scenarios/reference/test/${w}_s300.yaml" --role test --snapshots 101:154 \
+        --workers "$WORKERS" --out "$D/heldout_$w"
+done
+
+V=${V:-out/channel_validation}   # one folder per set; what the docs keep is copied from there
+validate() {   # SET then the validate arguments; skipped when the set's folder holds its table
+    local out="$V/$1"; shift
+    if [ -f "$out/error_table.json" ]; then echo "$out: done"; return; fi
+    $SOM channel validate "$@" --out "$out"
+}
+validate tableI --data "$D/crossroad" --windows 12
+for v in high medium low; do
+    validate "urban_$v" --data "$D/urban" --vtd "$v" --windows 5 --no-fcf
+done
+for w in crossroad tjunction straight; do
+    validate "heldout_$w" --data "$D/heldout_$w" --windows 6 --no-fcf
+done
+# the file names of issue 11: Table I's tables and figures at the top, the urban sets as
+# error_table_urban (high) / _medium / _low with high's figures, each held-out world in its folder
+cp "$V"/tableI/error_table.{json,txt} "$V"/tableI/fig1[1-4]_*.png "$OUT/"
+for v in high medium low; do
+    sfx=$([ "$v" = high ] && echo "" || echo "_$v")
+    for e in json txt; do cp "$V/urban_$v/error_table.$e" "$OUT/error_table_urban$sfx.$e"; done
+done
+for f in fig12_tacf_vtd fig13_dpsd_vs_rt fig14_tacf_baselines; do
+    cp "$V/urban_high/$f.png" "$OUT/${f}_urban.png"
+done
+for w in crossroad tjunction straight; do
+    mkdir -p "$OUT/heldout_$w"
+    cp "$V/heldout_$w"/error_table.{json,txt} "$V/heldout_$w/fig14_tacf_baselines.png" "$OUT/heldout_$w/"
+done
+$PY benchmarks/channel_summary.py "Table I=$OUT/error_table.json" "urban=$OUT/error_table_urban.json" \
+    "urban=$OUT/error_table_urban_medium.json" "urban=$OUT/error_table_urban_low.json" \
+    "crossroad (held out)=$OUT/heldout_crossroad/error_table.json" \
+    "tjunction (held out)=$OUT/heldout_tjunction/error_table.json" \
+    "straight (held out)=$OUT/heldout_straight/error_table.json" > "$OUT/summary.md"
+echo "tables: $OUT/summary.md"
