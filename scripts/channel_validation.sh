@@ -37,10 +37,13 @@ for w in crossroad tjunction straight; do
 done
 
 V=${V:-out/channel_validation}   # one folder per set; what the docs keep is copied from there
+# DENSITY=label (the ray-traced label: an oracle) or DENSITY=MODEL.onnx validates with other maps into
+# V's folders and writes only V/summary.md; the docs keep the shipped model's run
+DENSITY=${DENSITY:-}
 validate() {   # SET then the validate arguments; skipped when the set's folder holds its table
     local out="$V/$1"; shift
     if [ -f "$out/error_table.json" ]; then echo "$out: done"; return; fi
-    $SOM channel validate "$@" --out "$out"
+    $SOM channel validate "$@" ${DENSITY:+--density "$DENSITY"} --out "$out"
 }
 validate tableI --data "$D/crossroad" --windows 12
 for v in high medium low; do
@@ -49,6 +52,15 @@ done
 for w in crossroad tjunction straight; do
     validate "heldout_$w" --data "$D/heldout_$w" --windows 6 --no-fcf
 done
+if [ -n "$DENSITY" ]; then
+    $PY benchmarks/channel_summary.py "Table I=$V/tableI/error_table.json" "urban=$V/urban_high/error_table.json" \
+        "urban=$V/urban_medium/error_table.json" "urban=$V/urban_low/error_table.json" \
+        "crossroad (held out)=$V/heldout_crossroad/error_table.json" \
+        "tjunction (held out)=$V/heldout_tjunction/error_table.json" \
+        "straight (held out)=$V/heldout_straight/error_table.json" > "$V/summary.md"
+    echo "tables: $V/summary.md"
+    exit 0
+fi
 # the file names of issue 11: Table I's tables and figures at the top, the urban sets as
 # error_table_urban (high) / _medium / _low with high's figures, each held-out world in its folder
 cp "$V"/tableI/error_table.{json,txt} "$V"/tableI/fig1[1-4]_*.png "$OUT/"
