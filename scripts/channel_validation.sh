@@ -3,8 +3,8 @@
 # with the shipped ScaR model, and the tables. Resumable: a dataset build resumes where it stopped,
 # and a set whose error table exists is not validated again (delete it to redo it).
 #
-#   scripts/channel_validation.sh [DATA_ROOT]        # default: data; ~20 min of dataset build on
-#                                                    # 2 cores, then ~1 h of validation (2026-12-25)
+#   scripts/channel_validation.sh [DATA_ROOT]        # default: data; ~11 min of dataset build on
+#                                                    # 2 cores, then ~8 min of validation (2026-12-25)
 #
 # What it builds (label = specular paths to depth 3, the default build; not committed):
 # - the crossroad at Table I speeds, all three VTDs: the 12 test windows per VTD (2 warm-up + 7

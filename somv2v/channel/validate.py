@@ -361,7 +361,9 @@ def make_figures(all_res: dict, params: dict, outdir: Path, cfg: ValidateConfig,
             ax.set_ylim(0, 1.02)
     axs[0][0].set_ylabel("|TACF| (normalised)"); axs[1][0].set_ylabel("|TACF| (normalised)")
     axs[0][0].legend(fontsize=6)
-    fig.suptitle("Fig. 14: TACF, ray tracing vs proposed vs baselines (same frames, grid and estimator)", fontsize=10)
+    # one set is one column (4.8 in): the title in one line ran off both edges
+    fig.suptitle("Fig. 14: TACF, ray tracing vs proposed vs baselines" + ("\n" if len(sets) < 2 else " ")
+                 + "(same frames, grid and estimator)", fontsize=10)
     paths.append(outdir / "fig14_tacf_baselines.png"); fig.tight_layout(); fig.savefig(paths[-1], dpi=110); plt.close(fig)
     return paths
 
