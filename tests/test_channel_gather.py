@@ -5,6 +5,8 @@ run), and every later part of a frame waited for the parts before it. Twentieth 
 preempted while it publishes, left gaps of 2-5 ms between a frame's maps, and a gap of one gather_ms split
 the frame (1-6 % of a bench run's states came in a second batch, 4-6 ms late): an expected link is now
 waited for through GATHER_SILENCE_POLLS gather_ms of silence."""
+import pytest
+
 from msgs import examples
 from nodes.channel import GATHER_SILENCE_POLLS, ExpectedLinks, gather_frame
 
@@ -34,6 +36,36 @@ class Poll:
         return self.batches.pop(0) if self.batches else []
 
 
+class Clock:
+    """gather_frame's clock, moved only by the polls: a wall clock made these tests fail on a loaded machine
+    (a 2 ms sleep that took 5 ms ended the silence early)."""
+    def __init__(self):
+        self.t = 1000.0
+
+    def monotonic(self):
+        return self.t
+
+
+@pytest.fixture
+def clock(monkeypatch):
+    import nodes.channel
+    c = Clock()
+    monkeypatch.setattr(nodes.channel, "time", c)
+    return c
+
+
+class Late(Poll):
+    """A poll that waits its whole timeout when it brings nothing, as a socket poll does."""
+    def __init__(self, clock, *batches):
+        super().__init__(*batches)
+        self.clock = clock
+
+    def __call__(self, timeout_s):
+        got = super().__call__(timeout_s)
+        self.clock.t += timeout_s if not got else timeout_s / 2
+        return got
+
+
 def test_the_rest_of_the_frame_is_waited_for_while_it_keeps_coming():
     poll = Poll([_item(LINKS[1], 3)], [_item(LINKS[2], 3)], [_item("Car9-Car8", 3)])
     got = gather_frame([_item(LINKS[0], 3)], poll, _all, 0.002)
@@ -41,34 +73,22 @@ def test_the_rest_of_the_frame_is_waited_for_while_it_keeps_coming():
     assert poll.timeouts == [0.002, 0.002] and len(poll.batches) == 1
 
 
-def test_a_gap_in_the_frame_does_not_split_it():
+def test_a_gap_in_the_frame_does_not_split_it(clock):
     """The reproduction: the third map comes after two silent polls (the publisher was preempted)."""
-    import time
-
-    class Late(Poll):
-        def __call__(self, timeout_s):
-            time.sleep(timeout_s)
-            return super().__call__(timeout_s)
-    poll = Late([_item(LINKS[1], 3)], [], [], [_item(LINKS[2], 3)])
+    poll = Late(clock, [_item(LINKS[1], 3)], [], [], [_item(LINKS[2], 3)])
     got = gather_frame([_item(LINKS[0], 3)], poll, _all, 0.002)
     assert [m.link for _, m, _ in got] == LINKS and poll.batches == []
 
 
-def test_a_missing_map_costs_the_silence_and_nothing_is_dropped():
-    import time
-
-    class Timed(Poll):
-        def __call__(self, timeout_s):
-            time.sleep(timeout_s)
-            return super().__call__(timeout_s)
-    poll = Timed([_item(LINKS[1], 3)])
-    t0 = time.monotonic()
+def test_a_missing_map_costs_the_silence_and_nothing_is_dropped(clock):
+    poll = Late(clock, [_item(LINKS[1], 3)])
+    t0 = clock.t
     got = gather_frame([_item(LINKS[0], 3)], poll, _all, 0.002)
-    took = time.monotonic() - t0
+    took = clock.t - t0
     assert [m.link for _, m, _ in got] == LINKS[:2]
-    assert len(poll.timeouts) == 1 + GATHER_SILENCE_POLLS and took < 0.1
+    assert len(poll.timeouts) == 1 + GATHER_SILENCE_POLLS and took == pytest.approx(0.001 + GATHER_SILENCE_POLLS * 0.002)
     # maps of another frame are kept too (the bank gives a link with two maps each in turn)
-    poll = Timed([_item(LINKS[0], 4)])
+    poll = Late(clock, [_item(LINKS[0], 4)])
     got = gather_frame([_item(LINKS[0], 3)], poll, _all, 0.002)
     assert [(m.link, m.header.seq) for _, m, _ in got] == [(LINKS[0], 3), (LINKS[0], 4)]
 
@@ -88,18 +108,17 @@ def test_a_link_that_stopped_coming_is_not_waited_for_after_two_frames():
     assert expected.missing(S(5), set()) == set(LINKS)
 
 
-def test_the_second_part_of_a_split_frame_does_not_wait_for_the_first_parts_links():
+def test_the_second_part_of_a_split_frame_does_not_wait_for_the_first_parts_links(clock):
     """Found in review: a frame whose maps came more than the silence apart is two gathers, and the second
     waited the whole silence for the links the first had already brought."""
-    import time
     expected = ExpectedLinks(LINKS)
     for k in (1, 2):
         expected.saw([_item(x, k) for x in LINKS])
     expected.saw([_item(LINKS[0], 3)])                                  # frame 3, first part
-    poll = Poll()
-    t0 = time.monotonic()
+    poll = Late(clock)
+    t0 = clock.t
     got = gather_frame([_item(LINKS[1], 3), _item(LINKS[2], 3)], poll, expected.missing, 0.002)
-    assert len(got) == 2 and poll.timeouts == [] and time.monotonic() - t0 < 0.002
+    assert len(got) == 2 and poll.timeouts == [] and clock.t == t0      # no poll: no wait at all
     # and late maps of an older frame alone are not held either
     expected.saw(got)
     expected.saw([_item(x, 4) for x in LINKS])

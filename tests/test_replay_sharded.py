@@ -26,7 +26,9 @@ def run(bag, scar_workers, channel_workers):
     with GraphRun(links, channel_procs=channel_workers, scar_workers=scar_workers) as g:
         g.wait_ready()
         names = sorted(n for n in g.cpu_seconds() if not n.startswith("_"))
-        rp = g.replay(bag, rate=0.4)
+        # 0.25x: at 0.4x a sharded scar skipped one pair's frame when the suite had a third of 2 cores
+        # (two busy loops beside it), a difference of load that the test is not about
+        rp = g.replay(bag, rate=0.25)
         got = g.collect(rp, keep=True)
         rp.wait(10)
         log = g.log_text()
