@@ -4,7 +4,8 @@ Table I's velocities are metres per *snapshot*; at 10 Hz the link cars move at 0
 while the paper's figure captions quote 8-19 m/s. The variant is the shipped crossroad with its
 time compressed by ``--scale`` (12: link cars 7-18 m/s): every velocity times the scale, every
 movement window (all start at snapshot 1) divided by it, so that snapshot s shows the original
-world at snapshot 1 + (s - 1) * scale, which `scenario validate` accepts. A vehicle that would
+world at snapshot 1 + (s - 1) * scale, which `scenario validate` accepts (a window rounded down ends up
+to one snapshot early: Car5 stops 0.9 m short of its crossroad twin). A vehicle that would
 leave the square |x|, |y| <= ``--extent`` m (the ground is 320 m wide) stops before it. The file
 is written only if it passes `scenario validate` (no vehicles through each other).
 
@@ -17,6 +18,7 @@ at snapshot 43: the channel validation's urban windows were not a physical world
 from __future__ import annotations
 
 import argparse
+import math
 import re
 from pathlib import Path
 
@@ -37,7 +39,7 @@ def urban_variant(text: str, scale: float, snapshots: int, extent: float) -> str
                 raise ValueError(f"{name}: a movement window from snapshot {m0}: the time compression needs 1")
             vx, vy, vz = vx * scale, vy * scale, vz * scale
             # the original's distance, not its snapshot count: (m1 - m0) / scale snapshots at scale x the speed
-            steps = min(int((m1 - m0) / scale), snapshots - m0)
+            steps = min(math.floor((m1 - m0) / scale + 1e-9), snapshots - m0)   # 33 / 1.1 is 29.999...
             # stop before leaving the square |x|, |y| <= extent
             for p, v in ((x, vx), (y, vy)):
                 if v > 0:
@@ -45,7 +47,7 @@ def urban_variant(text: str, scale: float, snapshots: int, extent: float) -> str
                 elif v < 0:
                     steps = min(steps, int((p + extent) / -v))
             line = (f"{ind}{name}: {{type: {typ}, start: [{x}, {y}], velocity: [{vx:.4g}, {vy:.4g}, {vz:.4g}], "
-                    f"move: [{m0}, {m0 + max(steps, 1)}]}}")
+                    f"move: [{m0}, {m0 + max(steps, 0)}]}}")   # a window cut to nothing: it stands
         elif line.startswith("snapshots:"):
             line = f"snapshots: {snapshots}          # per VTD (urban-speed variant)"
         elif line.startswith("name:"):

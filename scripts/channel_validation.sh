@@ -36,13 +36,25 @@ for w in crossroad tjunction straight; do
         --workers "$WORKERS" --out "$D/heldout_$w"
 done
 
-V=${V:-out/channel_validation}   # one folder per set; what the docs keep is copied from there
 # DENSITY=label (the ray-traced label: an oracle) or DENSITY=MODEL.onnx validates with other maps into
 # V's folders and writes only V/summary.md; the docs keep the shipped model's run
 DENSITY=${DENSITY:-}
-validate() {   # SET then the validate arguments; skipped when the set's folder holds its table
+FEED=$([ -z "$DENSITY" ] && echo "" || echo "_$(basename "$DENSITY" .onnx)")
+V=${V:-out/channel_validation$FEED}   # one folder per set (and feed); what the docs keep is copied from there
+validate() {   # SET then the validate arguments; skipped when the set's folder holds a table of the same maps
     local out="$V/$1"; shift
-    if [ -f "$out/error_table.json" ]; then echo "$out: done"; return; fi
+    if [ -f "$out/error_table.json" ]; then
+        # a table of other maps (another DENSITY into the same V) is not this run's: stop rather than mix them
+        $PY - "$out/error_table.json" "${DENSITY:-somv2v/data/scar_default.onnx}" <<'PYEOF' || exit 1
+import json, sys
+from pathlib import Path
+have, want = json.loads(Path(sys.argv[1]).read_text())["density"], sys.argv[2]
+if not (have == want or (want == "label" and have.startswith("label")) or Path(have).name == Path(want).name):
+    sys.exit(f"channel_validation: {sys.argv[1]} holds maps of {have}, not {want}: delete it or give another V")
+PYEOF
+        echo "$out: done"
+        return
+    fi
     $SOM channel validate "$@" ${DENSITY:+--density "$DENSITY"} --out "$out"
 }
 validate tableI --data "$D/crossroad" --windows 12

@@ -30,7 +30,13 @@ def talker(topic: str, rate_hz: float):
     stop = threading.Event()
     th = threading.Thread(target=_publish, args=(topic, rate_hz, stop), daemon=True)
     th.start()
-    time.sleep(1.5)
+    # until the master lists the topic (a fixed 1.5 s could be short on a loaded machine, and the hz / echo
+    # tests would then see "no publisher of" for it)
+    from runtime.master import require_master
+    end = time.monotonic() + 20
+    while time.monotonic() < end and not any(topic in (n.get("pubs") or {}) for n in require_master()["nodes"]):
+        time.sleep(0.1)
+    time.sleep(0.3)   # and a few messages of it on the wire
     try:
         yield
     finally:

@@ -8,7 +8,7 @@ waited for through GATHER_SILENCE_POLLS gather_ms of silence."""
 import pytest
 
 from msgs import examples
-from nodes.channel import GATHER_SILENCE_POLLS, ExpectedLinks, gather_frame
+from nodes.channel import GATHER_MAX_POLLS, GATHER_SILENCE_POLLS, ExpectedLinks, gather_frame
 
 LINKS = ["Car1-Car2", "Car2-Car1", "Car1-Car3"]
 
@@ -46,12 +46,16 @@ class Clock:
         return self.t
 
 
-@pytest.fixture
-def clock(monkeypatch):
+def _fake_clock(monkeypatch) -> Clock:
     import nodes.channel
     c = Clock()
-    monkeypatch.setattr(nodes.channel, "time", c)
+    monkeypatch.setattr(nodes.channel, "time", c)   # gather_frame reads only time.monotonic
     return c
+
+
+@pytest.fixture
+def clock(monkeypatch):
+    return _fake_clock(monkeypatch)
 
 
 class Late(Poll):
@@ -74,10 +78,14 @@ def test_the_rest_of_the_frame_is_waited_for_while_it_keeps_coming():
 
 
 def test_a_gap_in_the_frame_does_not_split_it(clock):
-    """The reproduction: the third map comes after two silent polls (the publisher was preempted)."""
-    poll = Late(clock, [_item(LINKS[1], 3)], [], [], [_item(LINKS[2], 3)])
+    """The reproduction: the third map comes after two silent polls (the publisher was preempted). Maps keep
+    coming before the gap (a link's map twice: 3 ms of arrivals, then 4 ms of silence), so that a silence
+    counted from the gather's start, not from the last map, would end it too early."""
+    poll = Late(clock, [_item(LINKS[1], 3)], [_item(LINKS[1], 3)], [_item(LINKS[1], 3)], [], [],
+                [_item(LINKS[2], 3)])
     got = gather_frame([_item(LINKS[0], 3)], poll, _all, 0.002)
-    assert [m.link for _, m, _ in got] == LINKS and poll.batches == []
+    links = [m.link for _, m, _ in got]
+    assert links[-1] == LINKS[2] and set(links) == set(LINKS) and poll.batches == []
 
 
 def test_a_missing_map_costs_the_silence_and_nothing_is_dropped(clock):
@@ -188,17 +196,19 @@ def test_a_gather_out_of_range_stops_the_node_with_one_line():
     assert "Traceback" not in r.stderr
 
 
-def test_a_frame_that_never_completes_does_not_hold_the_maps_past_the_deadline():
+def test_a_frame_that_never_completes_does_not_hold_the_maps_past_the_deadline(monkeypatch):
     """Found in review: maps of frame after frame, each within gather_ms of the last (a backlog, two scar
     workers out of phase), with one link that never comes, kept the gather going and the maps waiting."""
-    import time
     seq = iter(range(1, 10_000))
+    clock = _fake_clock(monkeypatch)
 
     def poll(timeout_s):
-        time.sleep(timeout_s / 2)   # the next frame's map comes within the gather window, every time
+        clock.t += timeout_s / 2   # the next frame's map comes within the gather window, every time
         return [_item(LINKS[0], next(seq))]
 
-    t0 = time.monotonic()
+    t0 = clock.t
     got = gather_frame([_item(LINKS[0], 0)], poll, _all, 0.002)
-    took = time.monotonic() - t0
-    assert took < 0.1 and 2 <= len(got) <= 25, (took, len(got))   # at most GATHER_MAX_POLLS x 2 ms (+ sleep slack)
+    took = clock.t - t0
+    # GATHER_MAX_POLLS x 2 ms (the poll that crosses the deadline ends it), a map each 1 ms of it
+    assert GATHER_MAX_POLLS * 0.002 <= took <= (GATHER_MAX_POLLS + 0.5) * 0.002 + 1e-9, took
+    assert len(got) == 1 + round(took / 0.001), (took, len(got))

@@ -7,19 +7,27 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _prose(md: Path) -> str:
+    """The file without its fenced code blocks (a `# comment` there is no heading, a `](x)` no link)."""
+    return re.sub(r"^```.*?^```", "", md.read_text(), flags=re.S | re.M)
+
+
 def _anchors(md: Path) -> set[str]:
-    out = set()
-    for line in md.read_text().splitlines():
+    out, seen = set(), {}
+    for line in _prose(md).splitlines():
         m = re.match(r"^#+\s+(.*)", line)
         if m:
-            out.add(re.sub(r"[^\w\- ]", "", m.group(1).strip().lower()).replace(" ", "-"))
+            a = re.sub(r"[^\w\- ]", "", m.group(1).strip().lower()).replace(" ", "-")
+            n = seen.get(a, 0)
+            seen[a] = n + 1
+            out.add(a if n == 0 else f"{a}-{n}")   # GitHub's suffix for a repeated heading
     return out
 
 
 def test_relative_links_and_anchors_resolve():
     bad = []
     for md in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
-        for link in re.findall(r"\]\(([^)\s]+)\)", md.read_text()):
+        for link in re.findall(r"\]\(([^)\s]+)\)", _prose(md)):
             if re.match(r"^[a-z]+:", link):
                 continue
             path, _, anchor = link.partition("#")

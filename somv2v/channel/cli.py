@@ -182,7 +182,10 @@ def cmd_validate(args) -> int:
     doc = {"density": "label (oracle)" if args.density == "label" else str(getattr(scar, "path", args.density)),
            "split": cfg.split, "params": str(args.params or PARAMS_PATH), "data": str(root),
            "sets": summaries}
-    (out / "error_table.json").write_text(json.dumps(doc, indent=2) + "\n")
+    # written last and atomically: scripts/channel_validation.sh takes a set whose error_table.json exists as done
+    tmp = out / "error_table.json.tmp"
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    tmp.replace(out / "error_table.json")
     print()
     for f in figs:
         print(f"figure: {f}")
