@@ -80,14 +80,25 @@ def goal_table(specs, view="sub") -> str:
     return "\n".join(rows)
 
 
+def _side(d: float, se: float) -> int:
+    """d = baseline minus proposed (> 0: the proposed model is better): 0 better beyond the SE, 1 better within it,
+    2 worse within it, 3 worse beyond it, 4 an exact tie."""
+    if d == 0:
+        return 4
+    if d > 0:
+        return 0 if d > se else 1
+    return 3 if -d > se else 2
+
+
 def goal_counts(specs, view="sub") -> str:
-    """How many sets meet each goal (the README's "met in N of M"), and against whom the proposed model's
-    TACF RMSE is better beyond / within / worse than the SE, per baseline."""
+    """How many sets meet each goal (the README's "met in N of M"), and against each baseline in how many sets the
+    proposed model is better beyond the SE / better within it / worse within it / worse beyond it. An exact tie is
+    counted apart (it is neither better nor worse), and said only when there is one."""
     sets = list(_sets(specs))
     n = len(sets)
     count = {k: 0 for k in ("rmse_beyond_se", "lowest_rmse", "w1_beyond_se", "lowest_w1",
                             "tacf20_within_0.05", "dspread_within_10pct")}
-    per_base = {b: {"rmse": [0, 0, 0], "w1": [0, 0, 0]} for b in BASELINES}
+    per_base = {b: {"rmse": [0] * 5, "w1": [0] * 5} for b in BASELINES}   # the buckets of _side, then ties
     for _, s in sets:
         v = s["views"][view]
         for k in count:
@@ -97,7 +108,7 @@ def goal_counts(specs, view="sub") -> str:
                 continue
             for key in ("rmse", "w1"):
                 d, se = v[b][f"d_{key}"], v[b][f"d_{key}_se"]   # baseline minus proposed: > 0 the proposed is better
-                per_base[b][key][0 if d > se else 1 if d > 0 else 2] += 1
+                per_base[b][key][_side(d, se)] += 1
     lines = [f"goals over {n} sets:",
              f"  lowest TACF RMSE beyond the SE: {count['rmse_beyond_se']} of {n} "
              f"(lowest, within the SE: {count['lowest_rmse'] - count['rmse_beyond_se']} more)",
@@ -105,10 +116,14 @@ def goal_counts(specs, view="sub") -> str:
              f"(lowest, within the SE: {count['lowest_w1'] - count['w1_beyond_se']} more)",
              f"  |TACF| at 20 ms within 0.05 of the RT: {count['tacf20_within_0.05']} of {n}",
              f"  RMS Doppler spread within 10 %: {count['dspread_within_10pct']} of {n}",
-             "proposed against each baseline (better beyond the SE / better within it / worse), sets:"]
+             "proposed against each baseline (better beyond the SE / better within it / worse within it / "
+             "worse beyond it), sets:"]
     for b in BASELINES:
-        r, w = per_base[b]["rmse"], per_base[b]["w1"]
-        lines.append(f"  {LABELS[b]}: TACF RMSE {r[0]} / {r[1]} / {r[2]}, DPSD W1 {w[0]} / {w[1]} / {w[2]}")
+        parts = []
+        for key, name in (("rmse", "TACF RMSE"), ("w1", "DPSD W1")):
+            c = per_base[b][key]
+            parts.append(f"{name} {c[0]} / {c[1]} / {c[2]} / {c[3]}" + (f" (ties {c[4]})" if c[4] else ""))
+        lines.append(f"  {LABELS[b]}: " + ", ".join(parts))
     d = [(s["views"][view]["proposed_lidar"]["d_rmse"], s["views"][view]["proposed_lidar"]["d_rmse_se"])
          for _, s in sets if "proposed_lidar" in s["views"][view]]
     if d:
