@@ -57,6 +57,10 @@ PYEOF
     fi
     $SOM channel validate "$@" ${DENSITY:+--density "$DENSITY"} --out "$out"
 }
+summarise() {   # SUMMARY.md then the seven error tables: Table I, urban high / medium / low, the held-out worlds
+    $PY benchmarks/channel_summary.py "Table I=$2" "urban=$3" "urban=$4" "urban=$5" "crossroad (held out)=$6" \
+        "tjunction (held out)=$7" "straight (held out)=$8" > "$1"
+}
 validate tableI --data "$D/crossroad" --windows 12
 for v in high medium low; do
     validate "urban_$v" --data "$D/urban" --vtd "$v" --windows 5 --no-fcf
@@ -65,11 +69,8 @@ for w in crossroad tjunction straight; do
     validate "heldout_$w" --data "$D/heldout_$w" --windows 6 --no-fcf
 done
 if [ -n "$DENSITY" ]; then
-    $PY benchmarks/channel_summary.py "Table I=$V/tableI/error_table.json" "urban=$V/urban_high/error_table.json" \
-        "urban=$V/urban_medium/error_table.json" "urban=$V/urban_low/error_table.json" \
-        "crossroad (held out)=$V/heldout_crossroad/error_table.json" \
-        "tjunction (held out)=$V/heldout_tjunction/error_table.json" \
-        "straight (held out)=$V/heldout_straight/error_table.json" > "$V/summary.md"
+    summarise "$V/summary.md" "$V"/{tableI,urban_high,urban_medium,urban_low}/error_table.json \
+        "$V"/heldout_{crossroad,tjunction,straight}/error_table.json
     echo "tables: $V/summary.md"
     exit 0
 fi
@@ -87,9 +88,6 @@ for w in crossroad tjunction straight; do
     mkdir -p "$OUT/heldout_$w"
     cp "$V/heldout_$w"/error_table.{json,txt} "$V/heldout_$w/fig14_tacf_baselines.png" "$OUT/heldout_$w/"
 done
-$PY benchmarks/channel_summary.py "Table I=$OUT/error_table.json" "urban=$OUT/error_table_urban.json" \
-    "urban=$OUT/error_table_urban_medium.json" "urban=$OUT/error_table_urban_low.json" \
-    "crossroad (held out)=$OUT/heldout_crossroad/error_table.json" \
-    "tjunction (held out)=$OUT/heldout_tjunction/error_table.json" \
-    "straight (held out)=$OUT/heldout_straight/error_table.json" > "$OUT/summary.md"
+summarise "$OUT/summary.md" "$OUT"/error_table{,_urban,_urban_medium,_urban_low}.json \
+    "$OUT"/heldout_{crossroad,tjunction,straight}/error_table.json
 echo "tables: $OUT/summary.md"

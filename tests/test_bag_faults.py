@@ -33,6 +33,16 @@ def _cli(*args, env=None):
                           timeout=60, env=env)
 
 
+def _record_synthetic(bus, out, *sim_args):
+    """A recorder into ``out`` and a synthetic LiDAR (``sim_args``) that waits for it, both reaped by ``bus``."""
+    env, procs = bus
+    rec = _spawn("recorder", f"output:={out}", env=env)
+    procs.append(rec)
+    src = _spawn("synthetic_lidar", *sim_args, "wait_subscribers:=true", env=env)
+    procs.append(src)
+    return rec, src
+
+
 @pytest.fixture
 def bus(tmp_path):
     env = dict(os.environ, SOMV2V_MASTER_URI=f"tcp://127.0.0.1:{free_port()}")
@@ -67,13 +77,9 @@ def _stream_reader_messages(path) -> int:
 
 
 def test_sigkilled_recording_is_recovered_and_info_points_to_recover(tmp_path, bus):
-    env, procs = bus
+    env, _ = bus
     out = tmp_path / "killed.mcap"
-    rec = _spawn("recorder", f"output:={out}", env=env)
-    procs.append(rec)
-    src = _spawn("synthetic_lidar", "vehicles:=[Car1,Car2]", "rate_hz:=20", "n_points:=3000",
-                 "wait_subscribers:=true", env=env)
-    procs.append(src)
+    rec, src = _record_synthetic(bus, out, "vehicles:=[Car1,Car2]", "rate_hz:=20", "n_points:=3000")
     time.sleep(3.5)
     assert rec.poll() is None and src.poll() is None
     rec.kill()  # SIGKILL: no summary, no footer, a chunk cut off
@@ -454,13 +460,8 @@ def test_a_stopped_node_ends_at_once_and_loses_neither_its_bag_nor_its_last_log_
     """A README probe (22nd session): on a loaded machine Ctrl-C SIGKILLed scar and the channel workers every
     time, as the interpreter's teardown (numba, numpy, ONNX Runtime) took 0.5-0.9 s past the node's own stop.
     A node process now ends right after its work (runtime.runner._exit_now): its files closed, its logs flushed."""
-    env, procs = bus
     out = tmp_path / "r.mcap"
-    rec = _spawn("recorder", f"output:={out}", env=env)
-    procs.append(rec)
-    src = _spawn("synthetic_lidar", "vehicles:=[Car1]", "rate_hz:=20", "n_points:=500", "wait_subscribers:=true",
-                 env=env)
-    procs.append(src)
+    rec, src = _record_synthetic(bus, out, "vehicles:=[Car1]", "rate_hz:=20", "n_points:=500")
     time.sleep(3.0)
     rec.send_signal(signal.SIGTERM)
     text, _ = rec.communicate(timeout=10)
@@ -474,13 +475,8 @@ def test_a_recorder_whose_bag_has_holes_says_so(tmp_path, bus):
     (`dropped` in `somv2v topic list`, from the seq gaps) but never said: its last line was "wrote N messages to BAG
     (0 skipped)", so once it had exited nothing told that the bag is incomplete (a bag review: a recorder
     SIGSTOPped 30 s with 3 x 50 Hz scans lost 1565 of 5307 messages)."""
-    env, procs = bus
     out = tmp_path / "rec.mcap"
-    rec = _spawn("recorder", f"output:={out}", env=env)
-    procs.append(rec)
-    src = _spawn("synthetic_lidar", "vehicles:=[Car1,Car2,Car3]", "rate_hz:=1000", "n_points:=10",
-                 "wait_subscribers:=true", env=env)
-    procs.append(src)
+    rec, src = _record_synthetic(bus, out, "vehicles:=[Car1,Car2,Car3]", "rate_hz:=1000", "n_points:=10")
     time.sleep(3)
     rec.send_signal(signal.SIGSTOP)   # a stalled recorder: the bus queues, then drops
     try:

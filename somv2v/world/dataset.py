@@ -484,7 +484,6 @@ def _pool_worker(cfg: BuildConfig, jobs, q) -> None:
         raise
 
 
-
 def chunk_tasks(tasks: list[BuildTask], workers: int) -> list[list[BuildTask]]:
     """Runs of consecutive tasks of one (scenario, VTD), small enough to balance the workers
     and large enough that each builder serves many shards."""
