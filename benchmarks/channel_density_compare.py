@@ -15,10 +15,11 @@ import argparse
 import json
 from pathlib import Path
 
+from channel_summary import BASELINES   # this script's folder is on sys.path
+
 SETS = (("tableI", "Table I"), ("urban_high", "urban"), ("urban_medium", "urban"), ("urban_low", "urban"),
         ("heldout_crossroad", "crossroad (held out)"), ("heldout_tjunction", "tjunction (held out)"),
         ("heldout_straight", "straight (held out)"))
-BASELINES = ("3gpp_38901", "3gpp_37885", "random_positions", "no_consistency")
 
 
 def rows(feeds: list[tuple[str, Path]], view: str = "sub"):

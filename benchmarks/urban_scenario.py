@@ -77,15 +77,12 @@ def main() -> int:
 
 
 def urban_problems(text: str) -> list[str]:
-    """What `scenario validate` finds wrong with a variant's text (an empty list: physical)."""
-    import tempfile
-
-    from somv2v.world.scenario import load_scenario
+    """What `scenario validate` finds wrong with a variant's text (an empty list: physical): the text is read as
+    load_scenario reads a file, without writing one."""
+    from somv2v import yaml_load
+    from somv2v.world.scenario import parse_scenario
     from somv2v.world.validate import scenario_problems
-    with tempfile.TemporaryDirectory() as d:
-        p = Path(d) / "crossroad_urban.yaml"
-        p.write_text(text)
-        return scenario_problems(load_scenario(p))
+    return scenario_problems(parse_scenario(yaml_load.load(text), Path("crossroad_urban.yaml")))
 
 
 if __name__ == "__main__":

@@ -27,9 +27,9 @@ WINDOWS=""
 for s in 256 656 806 1156 1256 1356; do        # the first snapshot of each test block after its guard
     WINDOWS="$WINDOWS,$s:$((s + 17))"
 done
-SNAPS=$($PY -c "import sys; print(','.join(str(i) for a in sys.argv[1].strip(',').split(',') for i in range(int(a.split(':')[0]), int(a.split(':')[1]) + 1)))" "$WINDOWS")
 
-$SOM dataset build --scenario somv2v/data/crossroad.yaml --snapshots "$SNAPS" --workers "$WORKERS" --out "$D/crossroad"
+# --snapshots takes the comma list of A:B ranges as it is
+$SOM dataset build --scenario somv2v/data/crossroad.yaml --snapshots "${WINDOWS#,}" --workers "$WORKERS" --out "$D/crossroad"
 $SOM dataset build --scenario somv2v/data/crossroad_urban.yaml --snapshots 1:45 --workers "$WORKERS" --out "$D/urban"
 for w in crossroad tjunction straight; do
     $SOM dataset build --scenario "scenarios/reference/test/${w}_s300.yaml" --role test --snapshots 101:154 \

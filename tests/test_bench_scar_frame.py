@@ -4,8 +4,7 @@ The split times the compiled stages by wrapping the module functions the feature
 code no longer reaches through its module (imported by name, renamed) would silently read 0 ms, and a
 wrapper left in place would slow every later caller. Both are checked here, on one real frame.
 """
-import importlib.util
-from pathlib import Path
+import importlib
 
 import numpy as np
 import pytest
@@ -13,16 +12,9 @@ import pytest
 from nodes.lidar_sim import Sim, to_msg
 from nodes.scar import FramePipeline, select_links
 from somv2v.scar import features_kernel, raylaunch, specular
+from tests.benchmark_scripts import load_benchmark
 
-ROOT = Path(__file__).resolve().parent.parent
 LAYERS = ("specular", "specular2", "sbr_wide_fast", "antennas", "excess")  # the shipped default's
-
-
-def load_bench():
-    spec = importlib.util.spec_from_file_location("bench_scar_frame", ROOT / "benchmarks" / "bench_scar_frame.py")
-    m = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(m)
-    return m
 
 
 class Recorder:
@@ -35,7 +27,7 @@ class Recorder:
 def test_stage_split_times_every_stage_and_leaves_the_code_as_it_found_it():
     if not (features_kernel.warm_up() and specular.warm_up() and raylaunch.warm_up()):
         pytest.skip("numba is not installed")
-    bench = load_bench()
+    bench = load_benchmark("bench_scar_frame")
     sim = Sim(vtd="high")
     scans = {s.vehicle: to_msg(s, 0) for s in sim.scans(400)}
     links = select_links(sim.scenario, "all")

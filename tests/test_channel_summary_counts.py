@@ -1,16 +1,7 @@
 """benchmarks/channel_summary.py counts the goals the README quotes ("met in N of 15") from the error tables."""
-import importlib.util
 import json
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _summary():
-    spec = importlib.util.spec_from_file_location("channel_summary", ROOT / "benchmarks" / "channel_summary.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from tests.benchmark_scripts import load_benchmark
 
 
 def _model(d_rmse, d_w1, se=0.01):
@@ -30,7 +21,7 @@ def _set(rmse_beyond, lowest_rmse, tacf, d_lidar, d_random):
 def test_goal_counts_count_each_goal_and_each_baseline(tmp_path):
     p = tmp_path / "t.json"
     p.write_text(json.dumps({"sets": {"high": _set(True, True, True, -0.02, -0.02), "low": _set(False, True, False, 0.001, -0.005)}}))
-    out = _summary().goal_counts([f"x={p}"])
+    out = load_benchmark("channel_summary").goal_counts([f"x={p}"])
     assert "lowest TACF RMSE beyond the SE: 1 of 2 (lowest, within the SE: 1 more)" in out
     assert "lowest DPSD W1 beyond the SE: 0 of 2 (lowest, within the SE: 2 more)" in out
     assert "|TACF| at 20 ms within 0.05 of the RT: 1 of 2" in out

@@ -1,7 +1,6 @@
 """The ablation's ranking tools (issue 10): recall at a fixed false-alarm rate, and the table
 regenerated from evaluation JSONs."""
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -9,18 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
+from tests.benchmark_scripts import load_benchmark
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _load(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    m = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(m)
-    return m
-
-
 def test_recall_at_fa_keeps_the_false_alarms_under_the_ceiling():
-    roc = _load("scar_roc")
+    roc = load_benchmark("scar_roc")
     rng = np.random.default_rng(0)
     pos = rng.random(20_000) < 0.05
     score = rng.normal(0, 1, pos.size) + 2.0 * pos  # positives score higher on average
@@ -67,7 +61,7 @@ def test_the_table_is_regenerated_from_the_jsons(tmp_path):
 def test_p_reg_budget_splits_the_loss_into_missed_cells_and_count_errors():
     """benchmarks/scar_preg_budget.py: P_reg = 1 - lost_missed - lost_count, each share computed by hand."""
     from somv2v.scar.metrics import scar_metrics
-    b = _load("scar_preg_budget")
+    b = load_benchmark("scar_preg_budget")
     area = np.array([1.0, 4.0])  # label cell areas of two links
     label = np.zeros((2, 10, 10))
     label[0, 0, 0] = 2.0  # 2 scatterers in 1 m^2: found, predicted 3

@@ -3,7 +3,6 @@
 Its first version cut each movement window to the original's snapshot count, not its distance, so the
 sped-up cars drove 12 times as far and through each other (Car5 and S5 at snapshot 43, inside the
 validation's windows 1-45)."""
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -11,17 +10,11 @@ import pytest
 
 from somv2v.world.scenario import load_scenario
 from somv2v.world.validate import scenario_problems
+from tests.benchmark_scripts import load_benchmark
 
 ROOT = Path(__file__).resolve().parents[1]
 URBAN = ROOT / "somv2v" / "data" / "crossroad_urban.yaml"
 CROSSROAD = ROOT / "somv2v" / "data" / "crossroad.yaml"
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("urban_scenario", ROOT / "benchmarks" / "urban_scenario.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def test_the_shipped_urban_crossroad_passes_scenario_validate():
@@ -30,7 +23,7 @@ def test_the_shipped_urban_crossroad_passes_scenario_validate():
 
 def test_the_shipped_urban_crossroad_is_what_the_script_writes():
     """So that it cannot drift from its recipe (or from the crossroad it is made of)."""
-    assert URBAN.read_text() == _script().urban_variant(CROSSROAD.read_text(), 12.0, 150, 150.0)
+    assert URBAN.read_text() == load_benchmark("urban_scenario").urban_variant(CROSSROAD.read_text(), 12.0, 150, 150.0)
 
 
 def test_each_urban_snapshot_shows_the_crossroad_at_scale_times_the_time():
@@ -51,7 +44,7 @@ def test_each_urban_snapshot_shows_the_crossroad_at_scale_times_the_time():
 
 
 def test_the_script_refuses_to_write_a_variant_whose_cars_collide(tmp_path, monkeypatch):
-    mod = _script()
+    mod = load_benchmark("urban_scenario")
     out = tmp_path / "u.yaml"
     # the first version's rule (the snapshot count, not the distance) comes back
     monkeypatch.setattr(mod, "urban_variant", lambda text, *a: URBAN.read_text().replace("move: [1, 27]", "move: [1, 150]"))
